@@ -1,0 +1,322 @@
+//! The backstepping controller with integral action, split as the stack runs it:
+//! [`OuterLoop`] (steps 1-2, eqs. 22-39, 100 Hz) and [`InnerLoop`] (steps 3-4, eqs. 40-47, 1 kHz).
+//!
+//! Choices the paper leaves open (see `paper-notes.md`), made here:
+//! - Eq. 28 uses `F_dot = (dF/dp) v + dF/dt` (the printed `+F` lost its dot), bounded in norm by
+//!   `max_field_rate` because the switch of eq. 8 is discontinuous.
+//! - Thrust direction: `a_hat = a/|a|`, tilted back to `max_tilt_deg` from vertical when `a`
+//!   points lower (strong downward demand); when `|a| < min_accel` the last direction is kept.
+//!   `u_T = m a . k_B` (eq. 35) with the measured `k_B`, clamped to `[0, max_thrust]`. Each case
+//!   raises a flag in the setpoint.
+//! - Yaw: `o_d = o_psi o_z` with `o_psi` a rotation about `a_hat` (eqs. 38-39). The angle is chosen
+//!   so that the body x axis, projected on the horizontal plane, points at `psi_d` exactly (for a
+//!   level vehicle this is the paper's angle).
+//! - `omega_d` (world frame) is the backward difference of successive `o_d`,
+//!   `2 ln(o_d[k] o_d[k-1]*) / dt`, and `omega_d_dot` that of successive `omega_d`. Between outer
+//!   updates the inner loop follows `o_ref(tau) = exp(omega_d tau / 2) o_d`, so its reference moves
+//!   smoothly at 1 kHz instead of jumping every 10 ms.
+//! - `phi_dot` in eq. 47 is analytic: `omega_ref_dot - k_o z_o_dot`, with
+//!   `z_o_dot = J_l^-1(z_o) (omega - R(e) omega_ref)` the exact derivative of the log map.
+
+use crate::field::FieldSample;
+use crate::plant::{Actuation, PlantState};
+use crate::quat::{advance, left_jacobian_inv, omega_body_from_world, rotation_error, shortest};
+use crate::scenario::{InputMode, Scenario, YawSpec};
+use crate::vehicle::Vehicle;
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// Setpoint flags (bits).
+pub mod flags {
+    /// `|a| < min_accel`: thrust direction held.
+    pub const DIRECTION_HELD: u8 = 1;
+    /// Thrust axis limited to `max_tilt_deg`.
+    pub const TILT_LIMITED: u8 = 2;
+    /// `u_T` clamped at 0 or `max_thrust`.
+    pub const THRUST_CLAMPED: u8 = 4;
+    /// `|F_dot|` bounded.
+    pub const FIELD_RATE_BOUNDED: u8 = 8;
+}
+
+/// Gains of steps 1-2.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OuterGains {
+    pub k_p: f64,
+    pub k_vi: f64,
+    pub k_v: f64,
+}
+
+/// Steps 1-2: from the state and the field to thrust and desired attitude.
+#[derive(Debug, Clone)]
+pub struct OuterLoop {
+    pub gains: OuterGains,
+    pub mass: f64,
+    pub g: f64,
+    pub yaw: YawSpec,
+    /// rad
+    pub max_tilt: f64,
+    pub min_accel: f64,
+    pub max_thrust: f64,
+    pub max_field_rate: f64,
+    /// `z_vI`, m.
+    pub z_vi: Vector3<f64>,
+    last_dir: Vector3<f64>,
+    last: Option<(UnitQuaternion<f64>, Vector3<f64>)>,
+}
+
+/// What the outer loop hands to the inner loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    /// Plant time of the state it was computed from, s.
+    pub t: f64,
+    /// N
+    pub thrust: f64,
+    pub o_d: UnitQuaternion<f64>,
+    /// World frame, rad/s.
+    pub omega_d: Vector3<f64>,
+    /// rad/s^2
+    pub omega_d_dot: Vector3<f64>,
+    /// `a` of eq. 28, m/s^2.
+    pub a: Vector3<f64>,
+    pub z_p: Vector3<f64>,
+    pub z_v: Vector3<f64>,
+    pub z_vi: Vector3<f64>,
+    /// `V_{p,v}`.
+    pub v_pv: f64,
+    pub flags: u8,
+}
+
+impl OuterLoop {
+    pub fn from_scenario(sc: &Scenario) -> OuterLoop {
+        OuterLoop {
+            gains: OuterGains {
+                k_p: sc.gains.k_p,
+                k_vi: sc.gains.k_vi,
+                k_v: sc.gains.k_v,
+            },
+            mass: sc.vehicle.mass,
+            g: sc.vehicle.g,
+            yaw: sc.control.yaw.clone(),
+            max_tilt: sc.control.max_tilt_deg.to_radians(),
+            min_accel: sc.control.min_accel,
+            max_thrust: sc.control.max_thrust,
+            max_field_rate: sc.field.max_field_rate,
+            z_vi: Vector3::zeros(),
+            last_dir: Vector3::z(),
+            last: None,
+        }
+    }
+
+    /// `V_{p,v} = k_p V_p + 1/2 k_vI |z_vI|^2 + 1/2 |z_v|^2`.
+    pub fn lyapunov(&self, z_p: &Vector3<f64>, z_v: &Vector3<f64>, z_vi: &Vector3<f64>) -> f64 {
+        0.5 * (self.gains.k_p * z_p.norm_squared()
+            + self.gains.k_vi * z_vi.norm_squared()
+            + z_v.norm_squared())
+    }
+
+    /// Thrust axis from `a` with the tilt limit and the hold below `min_accel`.
+    fn thrust_direction(&mut self, a: &Vector3<f64>, flags: &mut u8) -> Vector3<f64> {
+        let n = a.norm();
+        if !(n >= self.min_accel) {
+            *flags |= flags::DIRECTION_HELD;
+            return self.last_dir;
+        }
+        let mut dir = a / n;
+        let tilt = dir.z.clamp(-1.0, 1.0).acos();
+        if tilt > self.max_tilt {
+            *flags |= flags::TILT_LIMITED;
+            let horizontal = dir.xy();
+            let h = if horizontal.norm() > 1e-9 {
+                horizontal.normalize()
+            } else {
+                // Straight down: tilt toward the last direction's azimuth.
+                let l = self.last_dir.xy();
+                if l.norm() > 1e-9 {
+                    l.normalize()
+                } else {
+                    nalgebra::Vector2::x()
+                }
+            };
+            let (s, c) = self.max_tilt.sin_cos();
+            dir = Vector3::new(h.x * s, h.y * s, c);
+        }
+        self.last_dir = dir;
+        dir
+    }
+
+    /// `o_d = o_psi o_z` (eqs. 36-39) with the heading realised exactly (see module docs).
+    pub fn attitude(dir: &Vector3<f64>, psi_d: f64) -> UnitQuaternion<f64> {
+        let o_z = UnitQuaternion::rotation_between(&Vector3::z(), dir)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let x0 = o_z.transform_vector(&Vector3::x());
+        let heading = Vector3::new(psi_d.cos(), psi_d.sin(), 0.0);
+        let target = heading - dir * dir.dot(&heading);
+        if target.norm() < 1e-6 {
+            return o_z;
+        }
+        let target = target.normalize();
+        let angle = x0.cross(&target).dot(dir).atan2(x0.dot(&target));
+        let o_psi = UnitQuaternion::from_scaled_axis(dir * angle);
+        o_psi * o_z
+    }
+
+    /// One outer step at the state `x`, with the field sample computed from it; `dt` is the
+    /// outer period, s.
+    pub fn step(&mut self, x: &PlantState, field: &FieldSample, dt: f64) -> Setpoint {
+        let mut fl = 0u8;
+        let z_p = field.d;
+        let z_v = x.v - field.f;
+        let mut f_dot = field.df_dp * x.v + field.df_dt;
+        let rate = f_dot.norm();
+        if rate > self.max_field_rate {
+            f_dot *= self.max_field_rate / rate;
+            fl |= flags::FIELD_RATE_BOUNDED;
+        }
+        let z_vi = self.z_vi;
+        let g = &self.gains;
+        let a = Vector3::new(0.0, 0.0, self.g) + f_dot - g.k_v * z_v - g.k_vi * z_vi - g.k_p * z_p;
+        let v_pv = self.lyapunov(&z_p, &z_v, &z_vi);
+        // Integral state z_vI = int z_v dt (forward Euler, at the outer rate).
+        self.z_vi += z_v * dt;
+        let k_b = x.o.transform_vector(&Vector3::z());
+        let mut thrust = self.mass * a.dot(&k_b);
+        if !(thrust >= 0.0) || thrust > self.max_thrust {
+            thrust = thrust.clamp(0.0, self.max_thrust);
+            if thrust.is_nan() {
+                thrust = 0.0;
+            }
+            fl |= flags::THRUST_CLAMPED;
+        }
+        let dir = self.thrust_direction(&a, &mut fl);
+        let psi_d = match self.yaw {
+            YawSpec::Fixed { psi_d } => psi_d,
+            YawSpec::Field => field.psi_field,
+        };
+        let o_d = Self::attitude(&dir, psi_d);
+        let (omega_d, omega_d_dot) = match self.last {
+            Some((o_prev, w_prev)) => {
+                let w = rotation_error(&o_d, &o_prev) / dt;
+                (w, (w - w_prev) / dt)
+            }
+            None => (Vector3::zeros(), Vector3::zeros()),
+        };
+        self.last = Some((o_d, omega_d));
+        Setpoint {
+            t: x.t,
+            thrust,
+            o_d,
+            omega_d,
+            omega_d_dot,
+            a,
+            z_p,
+            z_v,
+            z_vi,
+            v_pv,
+            flags: fl,
+        }
+    }
+}
+
+/// Gains of steps 3-4.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InnerGains {
+    pub k_o: f64,
+    pub k_wi: f64,
+    pub k_w: f64,
+}
+
+/// Steps 3-4 (torque mode) or step 3 (rate mode).
+#[derive(Debug, Clone)]
+pub struct InnerLoop {
+    pub gains: InnerGains,
+    pub mode: InputMode,
+    pub vehicle: Vehicle,
+    /// `z_wI`, rad.
+    pub z_wi: Vector3<f64>,
+}
+
+/// What the inner loop commands, with its errors for logs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InnerOutput {
+    pub actuation: Actuation,
+    /// `u_tau` (torque mode; zeros in rate mode), world, N m.
+    pub torque_world: Vector3<f64>,
+    pub z_o: Vector3<f64>,
+    pub z_w: Vector3<f64>,
+    pub z_wi: Vector3<f64>,
+    /// `phi` of eq. 41, world, rad/s.
+    pub phi: Vector3<f64>,
+    /// `V_{o,w}`.
+    pub v_ow: f64,
+}
+
+impl InnerLoop {
+    pub fn from_scenario(sc: &Scenario) -> InnerLoop {
+        InnerLoop {
+            gains: InnerGains {
+                k_o: sc.gains.k_o,
+                k_wi: sc.gains.k_wi,
+                k_w: sc.gains.k_w,
+            },
+            mode: sc.control.mode,
+            vehicle: Vehicle::from_spec(&sc.vehicle),
+            z_wi: Vector3::zeros(),
+        }
+    }
+
+    /// `V_{o,w} = k_o V_o + 1/2 k_wI |z_wI|^2 + 1/2 |z_w|^2`.
+    pub fn lyapunov(&self, z_o: &Vector3<f64>, z_w: &Vector3<f64>, z_wi: &Vector3<f64>) -> f64 {
+        0.5 * (self.gains.k_o * z_o.norm_squared()
+            + self.gains.k_wi * z_wi.norm_squared()
+            + z_w.norm_squared())
+    }
+
+    /// One inner step at the state `x` with the latest setpoint; `dt` is the inner period, s.
+    pub fn step(&mut self, x: &PlantState, sp: &Setpoint, dt: f64) -> InnerOutput {
+        let tau = x.t - sp.t;
+        let o_ref = advance(&sp.o_d, &sp.omega_d, tau);
+        let omega_ref = sp.omega_d + sp.omega_d_dot * tau;
+        let z_o = rotation_error(&x.o, &o_ref);
+        let k_o = self.gains.k_o;
+        let phi = omega_ref - k_o * z_o;
+        match self.mode {
+            InputMode::Rate => InnerOutput {
+                actuation: Actuation::Rate {
+                    thrust: sp.thrust,
+                    omega_body: omega_body_from_world(&x.o, &phi),
+                },
+                torque_world: Vector3::zeros(),
+                z_o,
+                z_w: Vector3::zeros(),
+                z_wi: Vector3::zeros(),
+                phi,
+                v_ow: 0.5 * k_o * z_o.norm_squared(),
+            },
+            InputMode::Torque => {
+                let w = x.omega_world;
+                let z_w = w - phi;
+                let e = shortest(&(x.o * o_ref.inverse()));
+                let z_o_dot = left_jacobian_inv(&z_o) * (w - e.transform_vector(&omega_ref));
+                let phi_dot = sp.omega_d_dot - k_o * z_o_dot;
+                let z_wi = self.z_wi;
+                let g = &self.gains;
+                let u_aux = phi_dot - g.k_w * z_w - g.k_wi * z_wi - k_o * z_o;
+                let jw: Matrix3<f64> = self.vehicle.inertia_world(&x.o);
+                let torque = jw * u_aux + w.cross(&(jw * w));
+                let v_ow = self.lyapunov(&z_o, &z_w, &z_wi);
+                self.z_wi += z_w * dt;
+                InnerOutput {
+                    actuation: Actuation::Torque {
+                        thrust: sp.thrust,
+                        torque_world: torque,
+                    },
+                    torque_world: torque,
+                    z_o,
+                    z_w,
+                    z_wi,
+                    phi,
+                    v_ow,
+                }
+            }
+        }
+    }
+}

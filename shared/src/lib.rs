@@ -1,0 +1,24 @@
+//! The paper's integrated guidance and control (vector field + backstepping with integral
+//! action) as pure step functions: plant, curve, obstacles, field, outer and inner loops.
+//!
+//! # Conventions (stated once)
+//!
+//! - World frame: z up, gravity `-g k`. Body frame: FLU, `k_B` is the thrust axis.
+//! - Quaternions are Hamilton, `o` maps body to world: `v_world = o v_body o*`
+//!   (nalgebra's `UnitQuaternion` acting on a vector does exactly this).
+//! - `omega_world` is the angular velocity in the world frame (`o_dot = 1/2 omega_world o`, the
+//!   paper's convention); `omega_body = o* omega_world o` is what gyros and MAVLink use.
+//! - SI units throughout unless a name says otherwise (`_deg`, `_us`).
+
+pub mod control;
+pub mod curve;
+pub mod field;
+pub mod log;
+pub mod obstacle;
+pub mod plant;
+pub mod quat;
+pub mod scenario;
+pub mod sim;
+pub mod vehicle;
+
+pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};

@@ -1,0 +1,357 @@
+//! The quadcopter model of eqs. 3-6, integrated with fixed-step RK4.
+//!
+//! Eq. 6 is used with the world-frame inertia `J_w(o) = R J_B R^T`, which makes it Euler's
+//! equation exactly for any `J_B` (see `docs`): `J_w omega_dot = tau - omega x J_w omega + A_omega`.
+//!
+//! Actuation, in order: the command (thrust + world torque, or thrust + body-rate command) is
+//! turned into a body wrench, mixed into rotor forces and saturated when the vehicle has a rotor
+//! model, lagged by the motors, and held constant in the body over the step (the rotors are
+//! fixed to the body). Rate mode models the vehicle's own body-rate loop as first order with
+//! time constant `rate_time_constant`: it asks for the torque that makes
+//! `omega_dot = (omega_cmd - omega) / tau` without disturbance (feedback-linearised, like eq. 45).
+
+use crate::quat::{omega_world_from_body, quaternion_rate};
+use crate::scenario::DisturbanceSpec;
+use crate::vehicle::Vehicle;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+/// The vehicle's state. Vectors are world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantState {
+    /// s
+    pub t: f64,
+    /// m
+    pub p: Vector3<f64>,
+    /// m/s
+    pub v: Vector3<f64>,
+    /// Body to world.
+    pub o: UnitQuaternion<f64>,
+    /// rad/s
+    pub omega_world: Vector3<f64>,
+    /// Actual rotor forces (after lag), N; zeros without a rotor model.
+    pub rotor_forces: [f64; 4],
+}
+
+/// What the inner loop asks of the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Actuation {
+    /// Steps 1-4: total thrust (N) and torque `u_tau` (world frame, N m).
+    Torque {
+        thrust: f64,
+        torque_world: Vector3<f64>,
+    },
+    /// Steps 1-3: total thrust (N) and body-rate command (rad/s, body frame).
+    Rate {
+        thrust: f64,
+        omega_body: Vector3<f64>,
+    },
+}
+
+impl Actuation {
+    pub fn thrust(&self) -> f64 {
+        match self {
+            Actuation::Torque { thrust, .. } | Actuation::Rate { thrust, .. } => *thrust,
+        }
+    }
+}
+
+/// The wrench the plant applied over the last step (for logs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AppliedWrench {
+    /// N
+    pub thrust: f64,
+    /// World frame at the start of the step, N m.
+    pub torque_world: Vector3<f64>,
+    /// Rotor forces commanded after mixing and saturation, N.
+    pub rotor_commands: [f64; 4],
+}
+
+/// Sum of the disturbances active at `t` (constant over their windows): `(A_v, A_omega)`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Disturbances {
+    windows: Vec<(f64, f64, Vector3<f64>, Vector3<f64>)>,
+}
+
+impl Disturbances {
+    pub fn from_specs(specs: &[DisturbanceSpec]) -> Self {
+        Disturbances {
+            windows: specs
+                .iter()
+                .map(|d| (d.t_start, d.t_end, d.force.into(), d.torque.into()))
+                .collect(),
+        }
+    }
+
+    /// `(A_v [N], A_omega [N m])`, world frame, at time `t`.
+    pub fn at(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        self.windows
+            .iter()
+            .filter(|(a, b, _, _)| t >= *a && t < *b)
+            .fold((Vector3::zeros(), Vector3::zeros()), |(f, m), (_, _, df, dm)| {
+                (f + df, m + dm)
+            })
+    }
+}
+
+/// The plant: vehicle, disturbances, state; `step` advances by `dt`.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    pub vehicle: Vehicle,
+    pub disturbances: Disturbances,
+    pub state: PlantState,
+    /// RK4 sub-steps per `step`.
+    pub substeps: u32,
+}
+
+/// Time derivative of `(p, v, o, omega)`.
+#[derive(Clone, Copy)]
+struct Deriv {
+    p: Vector3<f64>,
+    v: Vector3<f64>,
+    o: Quaternion<f64>,
+    w: Vector3<f64>,
+}
+
+#[derive(Clone, Copy)]
+struct Rigid {
+    p: Vector3<f64>,
+    v: Vector3<f64>,
+    o: Quaternion<f64>,
+    w: Vector3<f64>,
+}
+
+impl Rigid {
+    fn add(&self, d: &Deriv, h: f64) -> Rigid {
+        Rigid {
+            p: self.p + d.p * h,
+            v: self.v + d.v * h,
+            o: self.o + d.o * h,
+            w: self.w + d.w * h,
+        }
+    }
+}
+
+impl Plant {
+    pub fn new(vehicle: Vehicle, disturbances: Disturbances, initial: PlantState, substeps: u32) -> Self {
+        Plant {
+            vehicle,
+            disturbances,
+            state: initial,
+            substeps: substeps.max(1),
+        }
+    }
+
+    /// Body wrench `(thrust, torque_body)` the actuation asks for in the current state.
+    fn requested_wrench(&self, cmd: &Actuation) -> (f64, Vector3<f64>) {
+        let s = &self.state;
+        match *cmd {
+            Actuation::Torque {
+                thrust,
+                torque_world,
+            } => (thrust, s.o.inverse_transform_vector(&torque_world)),
+            Actuation::Rate { thrust, omega_body } => {
+                let omega_cmd = omega_world_from_body(&s.o, &omega_body);
+                let jw = self.vehicle.inertia_world(&s.o);
+                let accel = (omega_cmd - s.omega_world) / self.vehicle.rate_time_constant;
+                let torque_world = jw * accel + s.omega_world.cross(&(jw * s.omega_world));
+                (thrust, s.o.inverse_transform_vector(&torque_world))
+            }
+        }
+    }
+
+    /// Advances the state by `dt` seconds under `cmd`; returns what was applied.
+    pub fn step(&mut self, cmd: &Actuation, dt: f64) -> AppliedWrench {
+        let (thrust_req, torque_req) = self.requested_wrench(cmd);
+        let (thrust, torque_body, rotor_commands) = match &self.vehicle.rotors {
+            None => (thrust_req, torque_req, [0.0; 4]),
+            Some(rotors) => {
+                let commanded = rotors.mix_saturated(thrust_req, &torque_req);
+                // Exact first-order lag over the step for a held command.
+                let alpha = if rotors.time_constant > 0.0 {
+                    1.0 - (-dt / rotors.time_constant).exp()
+                } else {
+                    1.0
+                };
+                let f = &mut self.state.rotor_forces;
+                for i in 0..4 {
+                    f[i] += alpha * (commanded[i] - f[i]);
+                }
+                let (t, tau) = rotors.wrench(f);
+                (t, tau, commanded)
+            }
+        };
+        let applied = AppliedWrench {
+            thrust,
+            torque_world: self.state.o.transform_vector(&torque_body),
+            rotor_commands,
+        };
+        let (a_v, a_omega) = self.disturbances.at(self.state.t);
+        let h = dt / self.substeps as f64;
+        let mut x = Rigid {
+            p: self.state.p,
+            v: self.state.v,
+            o: *self.state.o.quaternion(),
+            w: self.state.omega_world,
+        };
+        for _ in 0..self.substeps {
+            let f = |x: &Rigid| self.derivative(x, thrust, &torque_body, &a_v, &a_omega);
+            let k1 = f(&x);
+            let k2 = f(&x.add(&k1, h / 2.0));
+            let k3 = f(&x.add(&k2, h / 2.0));
+            let k4 = f(&x.add(&k3, h));
+            x = Rigid {
+                p: x.p + (k1.p + 2.0 * k2.p + 2.0 * k3.p + k4.p) * (h / 6.0),
+                v: x.v + (k1.v + 2.0 * k2.v + 2.0 * k3.v + k4.v) * (h / 6.0),
+                o: x.o + (k1.o + k2.o * 2.0 + k3.o * 2.0 + k4.o) * (h / 6.0),
+                w: x.w + (k1.w + 2.0 * k2.w + 2.0 * k3.w + k4.w) * (h / 6.0),
+            };
+            // Keep the quaternion unit: RK4 drifts off the sphere by O(h^5) a step.
+            x.o = UnitQuaternion::new_normalize(x.o).into_inner();
+        }
+        self.state.p = x.p;
+        self.state.v = x.v;
+        self.state.o = UnitQuaternion::new_unchecked(x.o);
+        self.state.omega_world = x.w;
+        self.state.t += dt;
+        applied
+    }
+
+    /// Eqs. 3-6 with the body torque held fixed in the body.
+    fn derivative(
+        &self,
+        x: &Rigid,
+        thrust: f64,
+        torque_body: &Vector3<f64>,
+        a_v: &Vector3<f64>,
+        a_omega: &Vector3<f64>,
+    ) -> Deriv {
+        let veh = &self.vehicle;
+        let o = UnitQuaternion::new_unchecked(x.o);
+        let k_b = o.transform_vector(&Vector3::z());
+        let v_dot = Vector3::new(0.0, 0.0, -veh.g) + (thrust * k_b + a_v) / veh.mass;
+        let jw = veh.inertia_world(&o);
+        let jw_inv = veh.inertia_world_inv(&o);
+        let torque_world = o.transform_vector(torque_body);
+        let w_dot = jw_inv * (torque_world - x.w.cross(&(jw * x.w)) + a_omega);
+        Deriv {
+            p: x.v,
+            v: v_dot,
+            o: quaternion_rate(&x.o, &x.w),
+            w: w_dot,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::VehicleSpec;
+    use approx::assert_relative_eq;
+
+    fn vehicle(inertia: [f64; 3]) -> Vehicle {
+        Vehicle::from_spec(&VehicleSpec {
+            mass: 0.7,
+            inertia,
+            inertia_products: [0.0; 3],
+            g: 9.81,
+            rotors: None,
+            rate_time_constant: 0.02,
+        })
+    }
+
+    fn at_rest() -> PlantState {
+        PlantState {
+            t: 0.0,
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            o: UnitQuaternion::identity(),
+            omega_world: Vector3::zeros(),
+            rotor_forces: [0.0; 4],
+        }
+    }
+
+    #[test]
+    fn hover_thrust_holds_position() {
+        let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), at_rest(), 1);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        for _ in 0..1000 {
+            plant.step(&cmd, 1e-3);
+        }
+        assert_relative_eq!(plant.state.p, Vector3::zeros(), epsilon = 1e-12);
+        assert_relative_eq!(plant.state.t, 1.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn free_fall_matches_the_closed_form() {
+        let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), at_rest(), 1);
+        let cmd = Actuation::Torque {
+            thrust: 0.0,
+            torque_world: Vector3::zeros(),
+        };
+        for _ in 0..2000 {
+            plant.step(&cmd, 1e-3);
+        }
+        assert_relative_eq!(plant.state.p.z, -0.5 * 9.81 * 4.0, epsilon = 1e-9);
+    }
+
+    /// Torque-free asymmetric body: energy and world angular momentum are conserved and the
+    /// quaternion stays unit (checks eq. 6 with `J_w(o)`).
+    #[test]
+    fn torque_free_tumbling_conserves_momentum_and_energy() {
+        let veh = vehicle([0.01, 0.02, 0.03]);
+        let mut s = at_rest();
+        s.omega_world = Vector3::new(1.0, 0.1, 2.0);
+        let mut plant = Plant::new(veh.clone(), Disturbances::default(), s, 2);
+        let l0 = veh.inertia_world(&s.o) * s.omega_world;
+        let e0 = 0.5 * s.omega_world.dot(&l0);
+        let cmd = Actuation::Torque {
+            thrust: 0.0,
+            torque_world: Vector3::zeros(),
+        };
+        for _ in 0..5000 {
+            plant.step(&cmd, 1e-3);
+        }
+        let st = plant.state;
+        let l = veh.inertia_world(&st.o) * st.omega_world;
+        assert_relative_eq!(l, l0, epsilon = 1e-9);
+        assert_relative_eq!(0.5 * st.omega_world.dot(&l), e0, epsilon = 1e-9);
+        assert_relative_eq!(st.o.quaternion().norm(), 1.0, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn constant_disturbance_force_accelerates_by_a_over_m() {
+        let d = Disturbances::from_specs(&[DisturbanceSpec {
+            t_start: 0.5,
+            t_end: f64::INFINITY,
+            force: [7.0, 0.0, 0.0],
+            torque: [0.0; 3],
+        }]);
+        let mut plant = Plant::new(vehicle([0.01; 3]), d, at_rest(), 1);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        for _ in 0..1500 {
+            plant.step(&cmd, 1e-3);
+        }
+        assert_relative_eq!(plant.state.v.x, 10.0 * 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn rate_mode_tracks_the_commanded_body_rate_first_order() {
+        let mut plant = Plant::new(vehicle([0.01, 0.02, 0.03]), Disturbances::default(), at_rest(), 1);
+        let cmd = Actuation::Rate {
+            thrust: 0.0,
+            omega_body: Vector3::new(0.0, 0.0, 1.0),
+        };
+        for _ in 0..20 {
+            plant.step(&cmd, 1e-3);
+        }
+        // One time constant (20 ms): 1 - 1/e of the command, within the ZOH error.
+        let w = plant.state.omega_world.z;
+        assert!((w - (1.0 - (-1.0f64).exp())).abs() < 0.02, "w = {w}");
+    }
+}

@@ -1,0 +1,703 @@
+//! Scenario files (TOML): vehicle, curve, obstacles, gains, rates, disturbances, initial state.
+//!
+//! Units sit in the key names where they are not SI base units (`max_tilt_deg`). Unknown keys are
+//! rejected; impossible values are rejected by [`Scenario::validate`] with the key path, and
+//! [`Scenario::from_file`] turns both into an error naming the file, line and key.
+
+use serde::Deserialize;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A 3-vector in a scenario file, `[x, y, z]`.
+pub type Vec3Spec = [f64; 3];
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Free text shown in reports.
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time to run, s.
+    pub duration: f64,
+    pub vehicle: VehicleSpec,
+    pub curve: CurveSpec,
+    #[serde(default)]
+    pub field: FieldSpec,
+    pub gains: GainsSpec,
+    #[serde(default)]
+    pub control: ControlSpec,
+    #[serde(default)]
+    pub rates: RatesSpec,
+    #[serde(default, rename = "obstacle")]
+    pub obstacles: Vec<ObstacleSpec>,
+    #[serde(default, rename = "disturbance")]
+    pub disturbances: Vec<DisturbanceSpec>,
+    pub initial: InitialSpec,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSpec {
+    /// kg
+    pub mass: f64,
+    /// Body-frame inertia diagonal `[Jxx, Jyy, Jzz]`, kg m^2.
+    pub inertia: Vec3Spec,
+    /// Body-frame products of inertia `[Jxy, Jxz, Jyz]`, kg m^2.
+    #[serde(default)]
+    pub inertia_products: Vec3Spec,
+    /// m/s^2
+    #[serde(default = "default_g")]
+    pub g: f64,
+    /// Rotor model (eq. 2). Absent: the plant takes thrust and torques as given (the paper's
+    /// Simulink experiment, an ideal actuator).
+    #[serde(default)]
+    pub rotors: Option<RotorSpec>,
+    /// Rate mode only: time constant of the vehicle's own body-rate loop, s.
+    #[serde(default = "default_rate_time_constant")]
+    pub rate_time_constant: f64,
+}
+
+fn default_g() -> f64 {
+    9.81
+}
+fn default_rate_time_constant() -> f64 {
+    0.02
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RotorSpec {
+    /// `l` of eq. 2: rotor axis to centre of mass, m.
+    pub arm_length: f64,
+    /// `k_r / b` of eq. 2: yaw torque per newton of rotor force, m.
+    pub yaw_moment_per_force: f64,
+    /// Per-rotor force limits, N.
+    #[serde(default)]
+    pub force_min: f64,
+    pub force_max: f64,
+    /// First-order motor lag, s (0: none).
+    #[serde(default)]
+    pub time_constant: f64,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CurveSpec {
+    /// Components of `r(s, t)` as expressions in `s` and `t`, m.
+    pub x: String,
+    pub y: String,
+    pub z: String,
+    /// Parameter range `[s_min, s_max]`.
+    pub s_min: f64,
+    pub s_max: f64,
+    /// Closed curves wrap `s` around the range; open ones end at its ends.
+    #[serde(default = "default_true")]
+    pub closed: bool,
+    /// Direction of travel (the sign of `H`).
+    #[serde(default)]
+    pub direction: Direction,
+    /// Samples of the global closest-point search over the range.
+    #[serde(default = "default_samples")]
+    pub samples: usize,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_samples() -> usize {
+    128
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    #[default]
+    Increasing,
+    Decreasing,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FieldSpec {
+    /// Circumnavigation distance, m.
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    /// Inner switching threshold `D_in`, m.
+    #[serde(default = "default_d_in")]
+    pub d_in: f64,
+    /// Outer switching threshold `D_in0`, m.
+    #[serde(default = "default_d_in0")]
+    pub d_in0: f64,
+    /// Gain of `G_o` in the obstacle field, 1/m (default: the curve's `k_G`).
+    #[serde(default)]
+    pub k_g_obstacle: Option<f64>,
+    /// Finite-difference steps of the field's Jacobian, m and s.
+    #[serde(default = "default_fd_step")]
+    pub jacobian_step_p: f64,
+    #[serde(default = "default_fd_step")]
+    pub jacobian_step_t: f64,
+    /// Bound on `|F_dot|`, m/s^2: the switch is discontinuous, its derivative is not a number.
+    #[serde(default = "default_max_field_rate")]
+    pub max_field_rate: f64,
+}
+
+fn default_lambda() -> f64 {
+    0.6
+}
+fn default_d_in() -> f64 {
+    0.8
+}
+fn default_d_in0() -> f64 {
+    1.2
+}
+fn default_fd_step() -> f64 {
+    1e-5
+}
+fn default_max_field_rate() -> f64 {
+    20.0
+}
+
+impl Default for FieldSpec {
+    fn default() -> Self {
+        Self {
+            lambda: default_lambda(),
+            d_in: default_d_in(),
+            d_in0: default_d_in0(),
+            k_g_obstacle: None,
+            jacobian_step_p: default_fd_step(),
+            jacobian_step_t: default_fd_step(),
+            max_field_rate: default_max_field_rate(),
+        }
+    }
+}
+
+/// The paper's gains (Section V), same names.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GainsSpec {
+    /// Speed along the field, m/s.
+    pub v_r: f64,
+    /// 1/m
+    pub k_g: f64,
+    /// 1/s^2
+    pub k_p: f64,
+    /// 1/s^2
+    pub k_vi: f64,
+    /// 1/s
+    pub k_v: f64,
+    /// 1/s (eq. 41)
+    pub k_o: f64,
+    /// 1/s^2 (torque mode only)
+    #[serde(default)]
+    pub k_wi: f64,
+    /// 1/s (torque mode only)
+    #[serde(default)]
+    pub k_w: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InputMode {
+    /// Steps 1-4: total thrust and torques.
+    #[default]
+    Torque,
+    /// Steps 1-3: total thrust and body-rate command (acro mode).
+    Rate,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, tag = "mode", rename_all = "snake_case")]
+pub enum YawSpec {
+    /// Constant heading `psi_d`, rad.
+    Fixed {
+        #[serde(default)]
+        psi_d: f64,
+    },
+    /// `psi_d = atan2(F_y, F_x)`.
+    Field,
+}
+
+impl Default for YawSpec {
+    fn default() -> Self {
+        YawSpec::Fixed { psi_d: 0.0 }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSpec {
+    #[serde(default)]
+    pub mode: InputMode,
+    #[serde(default)]
+    pub yaw: YawSpec,
+    /// Largest tilt of the thrust axis from vertical the outer loop commands, deg.
+    #[serde(default = "default_max_tilt")]
+    pub max_tilt_deg: f64,
+    /// Below this `|a|`, m/s^2, the thrust direction is undefined: keep the last one.
+    #[serde(default = "default_min_accel")]
+    pub min_accel: f64,
+    /// Largest total thrust the outer loop commands, N (default: unlimited).
+    #[serde(default = "default_inf")]
+    pub max_thrust: f64,
+}
+
+fn default_max_tilt() -> f64 {
+    80.0
+}
+fn default_min_accel() -> f64 {
+    0.5
+}
+fn default_inf() -> f64 {
+    f64::INFINITY
+}
+
+impl Default for ControlSpec {
+    fn default() -> Self {
+        Self {
+            mode: InputMode::default(),
+            yaw: YawSpec::default(),
+            max_tilt_deg: default_max_tilt(),
+            min_accel: default_min_accel(),
+            max_thrust: default_inf(),
+        }
+    }
+}
+
+/// Loop rates, Hz. The plant and the inner loop share a rate; guidance and the outer loop run on
+/// every `plant_hz / outer_hz`-th state.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RatesSpec {
+    #[serde(default = "default_plant_hz")]
+    pub plant_hz: f64,
+    #[serde(default = "default_outer_hz")]
+    pub outer_hz: f64,
+    /// RK4 sub-steps per plant step.
+    #[serde(default = "default_substeps")]
+    pub plant_substeps: u32,
+    /// Log one row every this many plant steps.
+    #[serde(default = "default_log_every")]
+    pub log_every: u32,
+}
+
+fn default_plant_hz() -> f64 {
+    1000.0
+}
+fn default_outer_hz() -> f64 {
+    100.0
+}
+fn default_substeps() -> u32 {
+    1
+}
+fn default_log_every() -> u32 {
+    10
+}
+
+impl Default for RatesSpec {
+    fn default() -> Self {
+        Self {
+            plant_hz: default_plant_hz(),
+            outer_hz: default_outer_hz(),
+            plant_substeps: default_substeps(),
+            log_every: default_log_every(),
+        }
+    }
+}
+
+impl RatesSpec {
+    /// Plant steps per outer step.
+    pub fn outer_divider(&self) -> u64 {
+        (self.plant_hz / self.outer_hz).round() as u64
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    /// `shape = { type = "ball", radius = 0.5 }` and so on.
+    pub shape: ShapeSpec,
+    /// World position of the shape's origin at t = 0, m.
+    pub position: Vec3Spec,
+    /// Orientation as a rotation vector (axis times angle), rad.
+    #[serde(default)]
+    pub rotation: Vec3Spec,
+    /// Constant world velocity, m/s.
+    #[serde(default)]
+    pub velocity: Vec3Spec,
+}
+
+/// Obstacle shapes (parry). Axes of capsule and cylinder: the shape's local z.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ShapeSpec {
+    Ball {
+        radius: f64,
+    },
+    Cuboid {
+        half_extents: Vec3Spec,
+    },
+    Capsule {
+        half_height: f64,
+        radius: f64,
+    },
+    Cylinder {
+        half_height: f64,
+        radius: f64,
+    },
+    ConvexHull {
+        points: Vec<Vec3Spec>,
+    },
+    TriMesh {
+        vertices: Vec<Vec3Spec>,
+        triangles: Vec<[u32; 3]>,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DisturbanceSpec {
+    /// Active over `[t_start, t_end)`, s.
+    pub t_start: f64,
+    #[serde(default = "default_inf")]
+    pub t_end: f64,
+    /// Force `A_v`, world frame, N.
+    #[serde(default)]
+    pub force: Vec3Spec,
+    /// Torque `A_omega`, world frame, N m.
+    #[serde(default)]
+    pub torque: Vec3Spec,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// m
+    pub position: Vec3Spec,
+    /// m/s
+    #[serde(default)]
+    pub velocity: Vec3Spec,
+    /// Unit quaternion `[w, x, y, z]`, body to world.
+    #[serde(default = "default_identity")]
+    pub orientation: [f64; 4],
+    /// World-frame angular velocity, rad/s.
+    #[serde(default)]
+    pub omega_world: Vec3Spec,
+}
+
+fn default_identity() -> [f64; 4] {
+    [1.0, 0.0, 0.0, 0.0]
+}
+
+/// What is wrong with a scenario, and where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    pub file: PathBuf,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// Dotted key path, e.g. `vehicle.mass` or `obstacle[2].radius`.
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(key) = &self.key {
+            write!(f, ": `{key}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// A value that breaks a rule, before the file and line are attached.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: String,
+    pub message: String,
+}
+
+impl Invalid {
+    fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_str_at(&text, path)
+    }
+
+    /// Parses and validates scenario text; `path` is only used in errors.
+    pub fn from_str_at(text: &str, path: &Path) -> Result<Scenario, ScenarioError> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+            file: path.to_path_buf(),
+            line: e.span().map(|s| line_of(text, s.start)),
+            key: None,
+            message: e.message().trim().to_string(),
+        })?;
+        scenario.validate().map_err(|inv| ScenarioError {
+            file: path.to_path_buf(),
+            line: locate_key(text, &inv.key),
+            key: Some(inv.key.clone()),
+            message: inv.message,
+        })?;
+        Ok(scenario)
+    }
+
+    /// Checks the values the types cannot: signs, orderings, definiteness, expressions.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Invalid::new(key, format!("must be positive and finite, got {v}")))
+            }
+        };
+        let non_negative = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(Invalid::new(key, format!("must be non-negative and finite, got {v}")))
+            }
+        };
+        let finite3 = |key: &str, v: &Vec3Spec| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err(Invalid::new(key, format!("must be finite, got {v:?}")))
+            }
+        };
+        positive("duration", self.duration)?;
+        let veh = &self.vehicle;
+        positive("vehicle.mass", veh.mass)?;
+        positive("vehicle.g", veh.g)?;
+        positive("vehicle.rate_time_constant", veh.rate_time_constant)?;
+        finite3("vehicle.inertia", &veh.inertia)?;
+        finite3("vehicle.inertia_products", &veh.inertia_products)?;
+        if crate::vehicle::inertia_matrix(veh.inertia, veh.inertia_products)
+            .cholesky()
+            .is_none()
+        {
+            return Err(Invalid::new(
+                "vehicle.inertia",
+                "inertia is not positive definite",
+            ));
+        }
+        if let Some(r) = &veh.rotors {
+            positive("vehicle.rotors.arm_length", r.arm_length)?;
+            positive("vehicle.rotors.yaw_moment_per_force", r.yaw_moment_per_force)?;
+            non_negative("vehicle.rotors.time_constant", r.time_constant)?;
+            if r.force_min.is_nan() || r.force_max.is_nan() || r.force_min >= r.force_max {
+                return Err(Invalid::new(
+                    "vehicle.rotors.force_max",
+                    format!(
+                        "force_min < force_max violated: {} >= {}",
+                        r.force_min, r.force_max
+                    ),
+                ));
+            }
+        }
+        let c = &self.curve;
+        if !(c.s_min.is_finite() && c.s_max.is_finite() && c.s_min < c.s_max) {
+            return Err(Invalid::new(
+                "curve.s_max",
+                format!("s_min < s_max violated: {} >= {}", c.s_min, c.s_max),
+            ));
+        }
+        if c.samples < 8 {
+            return Err(Invalid::new("curve.samples", "must be at least 8"));
+        }
+        for (key, text) in [("curve.x", &c.x), ("curve.y", &c.y), ("curve.z", &c.z)] {
+            crate::curve::check_expression(text).map_err(|m| Invalid::new(key, m))?;
+        }
+        let f = &self.field;
+        positive("field.lambda", f.lambda)?;
+        if !(f.lambda < f.d_in && f.d_in < f.d_in0 && f.d_in0.is_finite()) {
+            return Err(Invalid::new(
+                "field.d_in",
+                format!(
+                    "lambda < d_in < d_in0 violated: {} < {} < {}",
+                    f.lambda, f.d_in, f.d_in0
+                ),
+            ));
+        }
+        if let Some(k) = f.k_g_obstacle {
+            positive("field.k_g_obstacle", k)?;
+        }
+        positive("field.jacobian_step_p", f.jacobian_step_p)?;
+        positive("field.jacobian_step_t", f.jacobian_step_t)?;
+        positive("field.max_field_rate", f.max_field_rate)?;
+        let g = &self.gains;
+        positive("gains.v_r", g.v_r)?;
+        positive("gains.k_g", g.k_g)?;
+        non_negative("gains.k_p", g.k_p)?;
+        non_negative("gains.k_vi", g.k_vi)?;
+        positive("gains.k_v", g.k_v)?;
+        positive("gains.k_o", g.k_o)?;
+        non_negative("gains.k_wi", g.k_wi)?;
+        if self.control.mode == InputMode::Torque {
+            positive("gains.k_w", g.k_w)?;
+        } else {
+            non_negative("gains.k_w", g.k_w)?;
+        }
+        let ctl = &self.control;
+        if !(ctl.max_tilt_deg > 0.0 && ctl.max_tilt_deg < 90.0) {
+            return Err(Invalid::new(
+                "control.max_tilt_deg",
+                format!("must be in (0, 90), got {}", ctl.max_tilt_deg),
+            ));
+        }
+        positive("control.min_accel", ctl.min_accel)?;
+        if !(ctl.max_thrust > 0.0) {
+            return Err(Invalid::new("control.max_thrust", "must be positive"));
+        }
+        if let YawSpec::Fixed { psi_d } = ctl.yaw {
+            if !psi_d.is_finite() {
+                return Err(Invalid::new("control.yaw.psi_d", "must be finite"));
+            }
+        }
+        let r = &self.rates;
+        positive("rates.plant_hz", r.plant_hz)?;
+        positive("rates.outer_hz", r.outer_hz)?;
+        let div = r.plant_hz / r.outer_hz;
+        if (div - div.round()).abs() > 1e-9 || div < 1.0 {
+            return Err(Invalid::new(
+                "rates.outer_hz",
+                format!(
+                    "plant_hz / outer_hz must be a whole number, got {}",
+                    r.plant_hz / r.outer_hz
+                ),
+            ));
+        }
+        if r.plant_substeps == 0 {
+            return Err(Invalid::new("rates.plant_substeps", "must be at least 1"));
+        }
+        if r.log_every == 0 {
+            return Err(Invalid::new("rates.log_every", "must be at least 1"));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let k = |name: &str| format!("obstacle[{i}].{name}");
+            finite3(&k("position"), &o.position)?;
+            finite3(&k("rotation"), &o.rotation)?;
+            finite3(&k("velocity"), &o.velocity)?;
+            match &o.shape {
+                ShapeSpec::Ball { radius } => positive(&k("radius"), *radius)?,
+                ShapeSpec::Cuboid { half_extents } => {
+                    for v in half_extents {
+                        positive(&k("half_extents"), *v)?;
+                    }
+                }
+                ShapeSpec::Capsule {
+                    half_height,
+                    radius,
+                }
+                | ShapeSpec::Cylinder {
+                    half_height,
+                    radius,
+                } => {
+                    positive(&k("half_height"), *half_height)?;
+                    positive(&k("radius"), *radius)?;
+                }
+                ShapeSpec::ConvexHull { points } => {
+                    if points.len() < 4 {
+                        return Err(Invalid::new(k("points"), "a convex hull needs 4 points"));
+                    }
+                }
+                ShapeSpec::TriMesh {
+                    vertices,
+                    triangles,
+                } => {
+                    if triangles.is_empty() {
+                        return Err(Invalid::new(k("triangles"), "no triangles"));
+                    }
+                    if let Some(bad) = triangles
+                        .iter()
+                        .flatten()
+                        .find(|&&i| i as usize >= vertices.len())
+                    {
+                        return Err(Invalid::new(
+                            k("triangles"),
+                            format!("vertex index {bad} out of range ({})", vertices.len()),
+                        ));
+                    }
+                }
+            }
+            crate::obstacle::Obstacle::from_spec(o).map_err(|m| Invalid::new(k("shape"), m))?;
+        }
+        for (i, d) in self.disturbances.iter().enumerate() {
+            let k = |name: &str| format!("disturbance[{i}].{name}");
+            if !d.t_start.is_finite() || d.t_end.is_nan() || d.t_end <= d.t_start {
+                return Err(Invalid::new(k("t_end"), "t_start < t_end violated"));
+            }
+            finite3(&k("force"), &d.force)?;
+            finite3(&k("torque"), &d.torque)?;
+        }
+        let init = &self.initial;
+        finite3("initial.position", &init.position)?;
+        finite3("initial.velocity", &init.velocity)?;
+        finite3("initial.omega_world", &init.omega_world)?;
+        let qn = init.orientation.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !((qn - 1.0).abs() < 1e-6) {
+            return Err(Invalid::new(
+                "initial.orientation",
+                format!("must be a unit quaternion [w, x, y, z], norm is {qn}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// 1-based line of a byte offset.
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// Line where a dotted key (`vehicle.mass`, `obstacle[2].radius`) is set, found through the
+/// spans of toml's document model. Falls back to the table's line, then to none.
+fn locate_key(text: &str, key: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut best: Option<usize> = None;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (depth, part) in parts.iter().enumerate() {
+        let (name, index) = match part.find('[') {
+            Some(b) => (&part[..b], part[b + 1..part.len() - 1].parse::<usize>().ok()),
+            None => (*part, None),
+        };
+        let (k, v) = table.get_key_value(name)?;
+        best = Some(line_of(text, k.span().start));
+        let mut value = v;
+        if let Some(i) = index {
+            match value.get_ref() {
+                toml::de::DeValue::Array(items) => {
+                    value = items.get(i)?;
+                    best = Some(line_of(text, value.span().start));
+                }
+                _ => return best,
+            }
+        }
+        if depth + 1 == parts.len() {
+            return best;
+        }
+        match value.get_ref() {
+            toml::de::DeValue::Table(t) => table = t,
+            _ => return best,
+        }
+    }
+    best
+}
