@@ -95,6 +95,8 @@ pub struct FieldEval {
     pub mode: Mode,
     pub curve: CurveFieldEval,
     pub obstacle: Option<NearestObstacle>,
+    /// The way around used (committed, or chosen fresh by [`VectorField::eval`]).
+    pub circulation: Option<Circulation>,
 }
 
 /// What guidance publishes.
@@ -334,6 +336,7 @@ impl VectorField {
             mode,
             curve,
             obstacle,
+            circulation: circulation.copied(),
         }
     }
 
@@ -438,6 +441,250 @@ impl Guidance {
             psi_field: self.psi_field,
             eta_g: eval.curve.eta * eval.curve.g,
             curve_too_fast: eval.curve.too_fast,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{CurveSpec, Direction, ObstacleSpec, ShapeSpec};
+    use approx::assert_relative_eq;
+
+    fn params(v_r: f64, k_g: f64) -> FieldParams {
+        FieldParams {
+            v_r,
+            k_g,
+            k_g_obstacle: k_g,
+            lambda: 0.6,
+            d_in: 0.8,
+            d_in0: 1.2,
+            step_p: 1e-5,
+            step_t: 1e-5,
+        }
+    }
+
+    fn curve(x: &str, y: &str, z: &str, range: (f64, f64), closed: bool) -> Curve {
+        Curve::from_spec(&CurveSpec {
+            x: x.into(),
+            y: y.into(),
+            z: z.into(),
+            s_min: range.0,
+            s_max: range.1,
+            closed,
+            direction: Direction::Increasing,
+            samples: 128,
+        })
+        .unwrap()
+    }
+
+    fn paper_field() -> VectorField {
+        VectorField {
+            curve: curve(
+                "2*sin(0.5*t) + 0.05*(10*cos(s))^2",
+                "10*cos(s)",
+                "10*sin(s)",
+                (0.0, std::f64::consts::TAU),
+                true,
+            ),
+            obstacles: ObstacleSet::default(),
+            params: params(2.0, 15.0),
+        }
+    }
+
+    fn ball(at: [f64; 3], radius: f64) -> ObstacleSpec {
+        ObstacleSpec {
+            shape: ShapeSpec::Ball { radius },
+            position: at,
+            rotation: [0.0; 3],
+            velocity: [0.0; 3],
+        }
+    }
+
+    /// Deterministic pseudo-random points (no dependency for a handful of samples).
+    fn points(n: usize, scale: f64) -> Vec<(Vector3<f64>, f64)> {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        (0..n)
+            .map(|_| (Vector3::new(next(), next(), next()) * scale, (next() + 1.0) * 50.0))
+            .collect()
+    }
+
+    #[test]
+    fn curve_field_has_norm_v_r_everywhere_it_is_defined() {
+        let vf = paper_field();
+        for (p, t) in points(500, 25.0) {
+            let e = vf.eval(&p, t);
+            assert!(!e.curve.too_fast);
+            assert_relative_eq!(e.curve.phi.norm(), 2.0, epsilon = 1e-9);
+            assert_eq!(e.mode, Mode::Follow);
+        }
+    }
+
+    #[test]
+    fn composite_field_has_norm_v_r_in_every_mode() {
+        let mut vf = paper_field();
+        // Obstacles on the curve at s = 0 and s = pi/2 (t = 0).
+        vf.obstacles = ObstacleSet::from_specs(&[ball([5.0, 10.0, 0.0], 0.5), ball([0.0, 0.0, 10.0], 0.3)]).unwrap();
+        let mut seen = [0usize; 3];
+        for (dp, _) in points(4000, 2.0) {
+            for centre in [Vector3::new(5.0, 10.0, 0.0), Vector3::new(0.0, 0.0, 10.0)] {
+                let e = vf.eval(&(centre + dp), 0.0);
+                seen[e.mode as usize] += 1;
+                assert_relative_eq!(e.f.norm(), 2.0, epsilon = 1e-9);
+            }
+        }
+        assert!(seen.iter().all(|&n| n > 50), "every mode exercised: {seen:?}");
+    }
+
+    #[test]
+    fn curve_too_fast_is_flagged_not_complex() {
+        let vf = VectorField {
+            curve: curve("s", "5*t", "0", (-100.0, 100.0), false),
+            obstacles: ObstacleSet::default(),
+            params: params(2.0, 1.0),
+        };
+        let e = vf.eval(&Vector3::new(0.0, 1.0, 0.0), 0.0);
+        assert!(e.curve.too_fast);
+        assert!(e.f.iter().all(|x| x.is_finite()));
+        assert_relative_eq!(e.f, Vector3::new(0.0, 2.0, 0.0), epsilon = 1e-9);
+    }
+
+    /// Eq. 23 on a static curve: along `p_dot = F`, `V_p = |D|^2/2` decreases at `-eta G |D|`.
+    #[test]
+    fn v_p_decreases_along_the_static_field_at_the_rate_of_eq_23() {
+        let vf = VectorField {
+            curve: curve("5*cos(s)", "2*sin(s)", "cos(4*s) + 2", (0.0, std::f64::consts::TAU), true),
+            obstacles: ObstacleSet::default(),
+            params: params(0.5, 8.0),
+        };
+        let mut p = Vector3::new(8.0, -2.5, 3.0);
+        let dt = 1e-3;
+        let v_p = |p: &Vector3<f64>| 0.5 * vf.eval(p, 0.0).curve.d.norm_squared();
+        for _ in 0..2000 {
+            let e = vf.eval(&p, 0.0);
+            let predicted = -e.curve.eta * e.curve.g * e.curve.d.norm();
+            // Midpoint step so the finite difference is second-order accurate.
+            let mid = p + 0.5 * dt * e.f;
+            let next = p + dt * vf.eval(&mid, 0.0).f;
+            let rate = (v_p(&next) - v_p(&p)) / dt;
+            assert!(rate < 0.0, "V_p must decrease, rate = {rate}");
+            assert_relative_eq!(rate, predicted, epsilon = 2e-3 * predicted.abs().max(1e-3));
+            p = next;
+        }
+    }
+
+    /// Closed form for a straight line r(s, t) = (s, sin t, 0): with rho the distance to the
+    /// line and u = D / rho, Phi = v_r (-G u + H e_x) + (0, cos t, 0) feed-forward via eta.
+    #[test]
+    fn jacobian_matches_the_closed_form_on_a_moving_line() {
+        let v_r = 2.0;
+        let k_g = 1.5;
+        let vf = VectorField {
+            curve: curve("s", "sin(t)", "0", (-100.0, 100.0), false),
+            obstacles: ObstacleSet::default(),
+            params: params(v_r, k_g),
+        };
+        let phi = |p: &Vector3<f64>, t: f64| -> Vector3<f64> {
+            let d = Vector3::new(0.0, p.y - t.sin(), p.z);
+            let rho = d.norm();
+            let g = FRAC_2_PI * (k_g * rho).atan();
+            let h = (1.0 - g * g).sqrt();
+            let s = -g * d / rho + h * Vector3::x();
+            let ft = Vector3::new(0.0, t.cos(), 0.0);
+            let st = s.dot(&ft);
+            let eta = -st + (st * st + v_r * v_r - ft.norm_squared()).sqrt();
+            eta * s + ft
+        };
+        for (p, t) in [(Vector3::new(1.0, 0.7, -0.4), 0.3), (Vector3::new(-3.0, -2.0, 1.5), 2.0)] {
+            let e = vf.eval(&p, t);
+            assert_relative_eq!(e.f, phi(&p, t), epsilon = 1e-9);
+            let (jac, df_dt) = vf.derivatives(&p, t, &e, None);
+            // Independent reference: complex-free high-order differences of the closed form.
+            let h = 1e-4;
+            for i in 0..3 {
+                let mut dp = Vector3::zeros();
+                dp[i] = h;
+                let col = (-phi(&(p + 2.0 * dp), t) + 8.0 * phi(&(p + dp), t) - 8.0 * phi(&(p - dp), t)
+                    + phi(&(p - 2.0 * dp), t))
+                    / (12.0 * h);
+                assert_relative_eq!(jac.column(i).into_owned(), col, epsilon = 1e-5);
+            }
+            let dt_ref = (-phi(&p, t + 2.0 * h) + 8.0 * phi(&p, t + h) - 8.0 * phi(&p, t - h) + phi(&p, t - 2.0 * h))
+                / (12.0 * h);
+            assert_relative_eq!(df_dt, dt_ref, epsilon = 1e-5);
+        }
+    }
+
+    #[test]
+    fn switch_follows_eq_8_in_the_printed_order() {
+        let vf = paper_field();
+        let obs = |distance: f64| NearestObstacle {
+            index: 0,
+            point: Vector3::zeros(),
+            distance,
+            inside: false,
+            outward: Vector3::x(),
+            velocity: Vector3::zeros(),
+        };
+        let toward = Vector3::new(-1.0, 0.0, 0.0);
+        let away = Vector3::new(1.0, 0.0, 0.0);
+        assert_eq!(vf.mode_at(&toward, Some(&obs(0.7))), Mode::Avoid);
+        assert_eq!(vf.mode_at(&toward, Some(&obs(1.0))), Mode::Blend);
+        assert_eq!(vf.mode_at(&toward, Some(&obs(1.3))), Mode::Follow);
+        assert_eq!(vf.mode_at(&away, Some(&obs(0.7))), Mode::Follow);
+        // Boundaries: |D_o| = D_in is not < D_in, so the blend (Theta = 0, F = Psi) applies.
+        assert_eq!(vf.mode_at(&toward, Some(&obs(0.8))), Mode::Blend);
+        assert_eq!(vf.mode_at(&toward, None), Mode::Follow);
+    }
+
+    /// The head-on case of paper-notes (eq. 19): an obstacle centred on a straight path. The
+    /// kinematic vehicle `p_dot = F` must go around and carry on, not stall.
+    #[test]
+    fn head_on_obstacle_is_passed_without_stalling() {
+        let field = VectorField {
+            curve: curve("s", "0", "2", (-50.0, 50.0), false),
+            obstacles: ObstacleSet::from_specs(&[ball([5.0, 0.0, 2.0], 0.3)]).unwrap(),
+            params: params(0.5, 8.0),
+        };
+        let mut guidance = Guidance::new(field);
+        let mut p = Vector3::new(0.0, 0.0, 2.0);
+        let dt = 0.01;
+        let mut min_clearance = f64::INFINITY;
+        let mut t = 0.0;
+        while p.x < 8.0 {
+            let s = guidance.step(&p, t);
+            assert_relative_eq!(s.f.norm(), 0.5, epsilon = 1e-9);
+            min_clearance = min_clearance.min(s.obs_dist);
+            p += dt * s.f;
+            t += dt;
+            assert!(t < 40.0, "stalled at {p:?} after {t} s");
+        }
+        assert!(min_clearance > 0.3, "clearance {min_clearance}");
+        // Back on the path after the obstacle.
+        for _ in 0..3000 {
+            let s = guidance.step(&p, t);
+            p += dt * s.f;
+            t += dt;
+        }
+        assert!(guidance.field.eval(&p, t).curve.d.norm() < 0.01);
+    }
+
+    #[test]
+    fn jacobian_stays_bounded_across_the_switch() {
+        let mut vf = paper_field();
+        vf.obstacles = ObstacleSet::from_specs(&[ball([5.0, 10.0, 0.0], 0.5)]).unwrap();
+        // Walk through the switching surfaces; every derivative is of one smooth branch.
+        for i in 0..400 {
+            let p = Vector3::new(5.0 - 1.8 + i as f64 * 0.009, 10.0 + 0.05, 0.02);
+            let e = vf.eval(&p, 0.0);
+            let (jac, df_dt) = vf.derivatives(&p, 0.0, &e, e.circulation.as_ref());
+            assert!(jac.norm() < 1e3 && df_dt.norm() < 1e3, "at {p:?}: {jac} {df_dt}");
         }
     }
 }

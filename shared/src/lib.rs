@@ -14,6 +14,7 @@ pub mod control;
 pub mod curve;
 pub mod field;
 pub mod log;
+pub mod metrics;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;

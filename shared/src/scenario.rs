@@ -444,11 +444,14 @@ impl Scenario {
 
     /// Parses and validates scenario text; `path` is only used in errors.
     pub fn from_str_at(text: &str, path: &Path) -> Result<Scenario, ScenarioError> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
-            file: path.to_path_buf(),
-            line: e.span().map(|s| line_of(text, s.start)),
-            key: None,
-            message: e.message().trim().to_string(),
+        let scenario: Scenario = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| line_of(text, s.start));
+            ScenarioError {
+                file: path.to_path_buf(),
+                line,
+                key: line.and_then(|l| key_on_line(text, l)),
+                message: e.message().trim().to_string(),
+            }
         })?;
         scenario.validate().map_err(|inv| ScenarioError {
             file: path.to_path_buf(),
@@ -596,10 +599,10 @@ impl Scenario {
             finite3(&k("rotation"), &o.rotation)?;
             finite3(&k("velocity"), &o.velocity)?;
             match &o.shape {
-                ShapeSpec::Ball { radius } => positive(&k("radius"), *radius)?,
+                ShapeSpec::Ball { radius } => positive(&k("shape.radius"), *radius)?,
                 ShapeSpec::Cuboid { half_extents } => {
                     for v in half_extents {
-                        positive(&k("half_extents"), *v)?;
+                        positive(&k("shape.half_extents"), *v)?;
                     }
                 }
                 ShapeSpec::Capsule {
@@ -610,12 +613,12 @@ impl Scenario {
                     half_height,
                     radius,
                 } => {
-                    positive(&k("half_height"), *half_height)?;
-                    positive(&k("radius"), *radius)?;
+                    positive(&k("shape.half_height"), *half_height)?;
+                    positive(&k("shape.radius"), *radius)?;
                 }
                 ShapeSpec::ConvexHull { points } => {
                     if points.len() < 4 {
-                        return Err(Invalid::new(k("points"), "a convex hull needs 4 points"));
+                        return Err(Invalid::new(k("shape.points"), "a convex hull needs 4 points"));
                     }
                 }
                 ShapeSpec::TriMesh {
@@ -623,7 +626,7 @@ impl Scenario {
                     triangles,
                 } => {
                     if triangles.is_empty() {
-                        return Err(Invalid::new(k("triangles"), "no triangles"));
+                        return Err(Invalid::new(k("shape.triangles"), "no triangles"));
                     }
                     if let Some(bad) = triangles
                         .iter()
@@ -631,7 +634,7 @@ impl Scenario {
                         .find(|&&i| i as usize >= vertices.len())
                     {
                         return Err(Invalid::new(
-                            k("triangles"),
+                            k("shape.triangles"),
                             format!("vertex index {bad} out of range ({})", vertices.len()),
                         ));
                     }
@@ -667,6 +670,14 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
+/// The key set on a line (`key = value`), for parse errors that only carry a span.
+fn key_on_line(text: &str, line: usize) -> Option<String> {
+    let l = text.lines().nth(line - 1)?;
+    let (key, _) = l.split_once('=')?;
+    let key = key.trim();
+    (!key.is_empty() && !key.starts_with('#') && !key.contains('{')).then(|| key.to_string())
+}
+
 /// Line where a dotted key (`vehicle.mass`, `obstacle[2].radius`) is set, found through the
 /// spans of toml's document model. Falls back to the table's line, then to none.
 fn locate_key(text: &str, key: &str) -> Option<usize> {
@@ -700,4 +711,141 @@ fn locate_key(text: &str, key: &str) -> Option<usize> {
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+duration = 10.0
+
+[vehicle]
+mass = 0.7
+inertia = [1.2416, 1.2416, 1.2416]
+
+[curve]
+x = "10*cos(s)"
+y = "10*sin(s)"
+z = "2"
+s_min = 0.0
+s_max = 6.283185307179586
+
+[gains]
+v_r = 2.0
+k_g = 15.0
+k_p = 0.1
+k_vi = 2.0
+k_v = 10.0
+k_o = 100.0
+k_wi = 10.0
+k_w = 200.0
+
+[[obstacle]]
+shape = { type = "ball", radius = 0.5 }
+position = [10.0, 0.0, 2.0]
+
+[initial]
+position = [20.0, -10.0, 5.0]
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_str_at(text, Path::new("test.toml"))
+    }
+
+    /// Replaces the first occurrence of `from` and expects an error at `line` naming `key`.
+    fn expect_error(from: &str, to: &str, line: usize, needle: &str) -> ScenarioError {
+        assert!(GOOD.contains(from), "{from} not in the base scenario");
+        let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.line, Some(line), "{shown}");
+        assert!(shown.contains(needle), "{shown} should mention {needle}");
+        assert!(shown.starts_with("test.toml:"), "{shown}");
+        e
+    }
+
+    #[test]
+    fn the_base_scenario_parses() {
+        let sc = parse(GOOD).unwrap();
+        assert_eq!(sc.obstacles.len(), 1);
+        assert_eq!(sc.rates.outer_divider(), 10);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_line() {
+        expect_error("mass = 0.7", "mass = 0.7\nmas = 1.0", 6, "mas");
+    }
+
+    #[test]
+    fn non_positive_mass_is_rejected_with_line_and_key() {
+        let e = expect_error("mass = 0.7", "mass = -0.7", 5, "vehicle.mass");
+        assert_eq!(e.key.as_deref(), Some("vehicle.mass"));
+    }
+
+    #[test]
+    fn inertia_not_positive_definite_is_rejected() {
+        expect_error("inertia = [1.2416, 1.2416, 1.2416]", "inertia = [1.0, 1.0, -1.0]", 6, "positive definite");
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, 1.0, 1.0]\ninertia_products = [2.0, 0.0, 0.0]",
+            6,
+            "positive definite",
+        );
+    }
+
+    #[test]
+    fn switching_thresholds_out_of_order_are_rejected() {
+        let e = expect_error(
+            "[gains]",
+            "[field]\nlambda = 0.9\nd_in = 0.8\nd_in0 = 1.2\n\n[gains]",
+            17,
+            "lambda < d_in < d_in0",
+        );
+        assert_eq!(e.key.as_deref(), Some("field.d_in"));
+    }
+
+    #[test]
+    fn non_positive_speed_is_rejected() {
+        expect_error("v_r = 2.0", "v_r = 0.0", 16, "gains.v_r");
+    }
+
+    #[test]
+    fn expression_that_does_not_parse_is_rejected_with_where() {
+        expect_error(r#"y = "10*sin(s)""#, r#"y = "10*sin(s""#, 10, "curve.y");
+    }
+
+    #[test]
+    fn obstacle_value_errors_name_the_obstacle() {
+        expect_error("radius = 0.5", "radius = -0.5", 26, "obstacle[0].shape.radius");
+    }
+
+    #[test]
+    fn wrong_type_is_rejected_with_its_line() {
+        expect_error("duration = 10.0", "duration = \"long\"", 2, "duration");
+    }
+
+    #[test]
+    fn unknown_shape_is_rejected() {
+        expect_error(r#"type = "ball""#, r#"type = "blob""#, 26, "blob");
+    }
+
+    #[test]
+    fn missing_file_is_a_clear_error() {
+        let e = Scenario::from_file(Path::new("/nonexistent/x.toml")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/x.toml"));
+    }
+
+    #[test]
+    fn the_shipped_scenarios_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
 }

@@ -119,6 +119,11 @@ impl Simulation {
         self.k
     }
 
+    /// For callers that drive the step functions by hand (benchmarks): count one plant step.
+    pub fn advance_counter(&mut self) {
+        self.k += 1;
+    }
+
     pub fn done(&self) -> bool {
         self.k >= self.steps
     }

@@ -1,0 +1,183 @@
+//! The figures a run is judged by, computed from its log rows: tracking in the converged
+//! windows, the integral states against Theorems 1-2, and the avoidance episodes.
+
+use crate::log::LogRow;
+use crate::scenario::Scenario;
+use crate::sim::predicted_integral_equilibria;
+use nalgebra::{UnitQuaternion, Vector3, Vector4};
+use serde::Serialize;
+
+/// Tracking over one window `[t_start, t_end)`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Window {
+    pub t_start: f64,
+    pub t_end: f64,
+    /// Largest `|D|`, m.
+    pub max_dist: f64,
+    /// Largest `| |v| - v_r | / v_r`.
+    pub max_speed_error: f64,
+    /// `z_vI` and `z_wI` at the end of the window and what Theorems 1-2 predict there.
+    pub z_vi: [f64; 3],
+    pub z_vi_predicted: [f64; 3],
+    /// `|z_vI - z_vI*| / |z_vI*|` (absolute when the prediction is zero).
+    pub z_vi_error: f64,
+    pub z_wi: [f64; 3],
+    pub z_wi_predicted: [f64; 3],
+    pub z_wi_error: f64,
+}
+
+/// One stretch of `mode != 0`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Episode {
+    pub t_start: f64,
+    pub t_end: f64,
+    pub duration: f64,
+    /// Closest approach to an obstacle surface during the episode, m.
+    pub min_obs_dist: f64,
+    /// Smallest `|D|` between the end of this episode and the start of the next (or the end of
+    /// the run), m: the vehicle rejoined the curve when it is small.
+    pub dist_after: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    pub scenario: String,
+    pub duration: f64,
+    pub rows: usize,
+    pub windows: Vec<Window>,
+    /// Closest approach to any obstacle surface over the run, m (`null` without obstacles).
+    pub min_obs_dist: Option<f64>,
+    pub lambda: f64,
+    pub episodes: Vec<Episode>,
+    pub max_episode_duration: f64,
+    /// Laps completed along the direction of travel (progress of `s*` over the range).
+    pub laps: f64,
+    pub final_dist: f64,
+    /// Wall time of the simulation alone, s (filled by the caller).
+    pub wall_time_s: Option<f64>,
+}
+
+fn rel_error(z: &Vector3<f64>, z_star: &Vector3<f64>) -> f64 {
+    let n = z_star.norm();
+    if n > 1e-12 {
+        (z - z_star).norm() / n
+    } else {
+        z.norm()
+    }
+}
+
+/// Windows judged by default: the last 10 s before each disturbance change and before the end.
+pub fn default_windows(sc: &Scenario) -> Vec<(f64, f64)> {
+    let mut ends: Vec<f64> = sc
+        .disturbances
+        .iter()
+        .flat_map(|d| [d.t_start, d.t_end])
+        .filter(|t| t.is_finite() && *t > 10.0 && *t < sc.duration)
+        .collect();
+    ends.push(sc.duration);
+    ends.sort_by(f64::total_cmp);
+    ends.dedup();
+    ends.into_iter().map(|e| (e - 10.0, e)).collect()
+}
+
+pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Summary {
+    let disturbances = crate::plant::Disturbances::from_specs(&sc.disturbances);
+    let v_r = sc.gains.v_r;
+    let windows = windows
+        .iter()
+        .filter_map(|&(a, b)| {
+            let inside: Vec<&LogRow> = rows.iter().filter(|r| r.t >= a && r.t < b).collect();
+            let last = inside.last()?;
+            let [w, x, y, z] = last.q;
+            let o = UnitQuaternion::from_quaternion(Vector4::new(x, y, z, w).into());
+            let (a_v, a_omega) = disturbances.at(last.t);
+            let (zvi_star, zwi_star) = predicted_integral_equilibria(sc, &a_v, &a_omega, &o);
+            let zvi = Vector3::from(last.z_vi);
+            let zwi = Vector3::from(last.z_wi);
+            Some(Window {
+                t_start: a,
+                t_end: b,
+                max_dist: inside.iter().map(|r| r.dist).fold(0.0, f64::max),
+                max_speed_error: inside
+                    .iter()
+                    .map(|r| (r.speed - v_r).abs() / v_r)
+                    .fold(0.0, f64::max),
+                z_vi: last.z_vi,
+                z_vi_predicted: zvi_star.into(),
+                z_vi_error: rel_error(&zvi, &zvi_star),
+                z_wi: last.z_wi,
+                z_wi_predicted: zwi_star.into(),
+                z_wi_error: rel_error(&zwi, &zwi_star),
+            })
+        })
+        .collect();
+
+    let min_obs = rows
+        .iter()
+        .map(|r| r.obs_dist)
+        .filter(|d| d.is_finite())
+        .fold(f64::INFINITY, f64::min);
+
+    // Episodes of mode != 0.
+    let mut spans: Vec<(usize, usize)> = Vec::new();
+    let mut start = None;
+    for (i, r) in rows.iter().enumerate() {
+        match (r.mode != 0, start) {
+            (true, None) => start = Some(i),
+            (false, Some(s)) => {
+                spans.push((s, i));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(s) = start {
+        spans.push((s, rows.len()));
+    }
+    let episodes: Vec<Episode> = spans
+        .iter()
+        .enumerate()
+        .map(|(k, &(s, e))| {
+            let next = spans.get(k + 1).map_or(rows.len(), |n| n.0);
+            let t_end = rows.get(e).map_or(rows[e - 1].t, |r| r.t);
+            Episode {
+                t_start: rows[s].t,
+                t_end,
+                duration: t_end - rows[s].t,
+                min_obs_dist: rows[s..e].iter().map(|r| r.obs_dist).fold(f64::INFINITY, f64::min),
+                dist_after: rows[e.min(rows.len())..next]
+                    .iter()
+                    .map(|r| r.dist)
+                    .fold(f64::INFINITY, f64::min),
+            }
+        })
+        .collect();
+
+    // Laps: unwrap s* and measure progress along the direction of travel.
+    let period = sc.curve.s_max - sc.curve.s_min;
+    let sign = match sc.curve.direction {
+        crate::scenario::Direction::Increasing => 1.0,
+        crate::scenario::Direction::Decreasing => -1.0,
+    };
+    let mut progress = 0.0;
+    for w in rows.windows(2) {
+        let mut ds = w[1].s_star - w[0].s_star;
+        if sc.curve.closed {
+            ds -= period * (ds / period).round();
+        }
+        progress += ds;
+    }
+    Summary {
+        scenario: name.to_string(),
+        duration: sc.duration,
+        rows: rows.len(),
+        windows,
+        min_obs_dist: min_obs.is_finite().then_some(min_obs),
+        lambda: sc.field.lambda,
+        max_episode_duration: episodes.iter().map(|e| e.duration).fold(0.0, f64::max),
+        episodes,
+        laps: sign * progress / period,
+        final_dist: rows.last().map_or(f64::NAN, |r| r.dist),
+        wall_time_s: None,
+    }
+}

@@ -1,0 +1,117 @@
+//! `igc bench`: step timings measured along a real run (not a replayed state, so the closest-point
+//! tracker and the field see what they see in flight), and the wall time of whole runs.
+
+use igc::scenario::Scenario;
+use igc::sim::Simulation;
+use serde::Serialize;
+use std::error::Error;
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+#[derive(Debug, Serialize)]
+struct Stats {
+    samples: usize,
+    median_us: f64,
+    p90_us: f64,
+    p99_us: f64,
+    max_us: f64,
+}
+
+fn stats(mut ns: Vec<u64>) -> Stats {
+    ns.sort_unstable();
+    let q = |f: f64| ns[((ns.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0;
+    Stats {
+        samples: ns.len(),
+        median_us: q(0.5),
+        p90_us: q(0.9),
+        p99_us: q(0.99),
+        max_us: q(1.0),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    scenario: String,
+    outer_step_with_field: Stats,
+    inner_step: Stats,
+    run_simulated_s: f64,
+    run_wall_s_min: f64,
+    run_wall_s_median: f64,
+    real_time_factor: f64,
+    peak_rss_kib: Option<u64>,
+}
+
+/// Peak resident set size of this process (`VmHWM`), KiB.
+pub fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+pub fn run(path: &Path, samples: usize, runs: usize, json: Option<&Path>) -> Result<(), Box<dyn Error>> {
+    let sc = Scenario::from_file(path)?;
+    // Step timings along a run, each call timed on its own.
+    let mut sim = Simulation::from_scenario(&sc)?;
+    let dt_outer = sim.dt * sim.divider as f64;
+    let mut outer_ns = Vec::with_capacity(samples);
+    let mut inner_ns = Vec::with_capacity(samples);
+    let mut sp = None;
+    while (outer_ns.len() < samples || inner_ns.len() < samples) && !sim.done() {
+        let x = sim.plant.state;
+        if sim.step_index() % sim.divider == 0 {
+            let t0 = Instant::now();
+            let f = sim.guidance.step(&x.p, x.t);
+            let s = sim.outer.step(&x, &f, dt_outer);
+            outer_ns.push(t0.elapsed().as_nanos() as u64);
+            sp = Some(black_box(s));
+        }
+        let sp_now = sp.ok_or("no setpoint")?;
+        let t0 = Instant::now();
+        let out = sim.inner.step(&x, &sp_now, sim.dt);
+        inner_ns.push(t0.elapsed().as_nanos() as u64);
+        sim.plant.step(&out.actuation, sim.dt);
+        // Keep the simulation's own counter in step with what was done by hand.
+        sim.advance_counter();
+    }
+    // Whole runs, no logging.
+    let mut walls = Vec::new();
+    for _ in 0..runs.max(1) {
+        let mut s = Simulation::from_scenario(&sc)?;
+        let t0 = Instant::now();
+        let mut last = 0.0;
+        s.run(|row| last = row.dist);
+        walls.push(t0.elapsed().as_secs_f64());
+        black_box(last);
+    }
+    walls.sort_by(f64::total_cmp);
+    let report = Report {
+        scenario: path.display().to_string(),
+        outer_step_with_field: stats(outer_ns),
+        inner_step: stats(inner_ns),
+        run_simulated_s: sc.duration,
+        run_wall_s_min: walls[0],
+        run_wall_s_median: walls[walls.len() / 2],
+        real_time_factor: sc.duration / walls[walls.len() / 2],
+        peak_rss_kib: peak_rss_kib(),
+    };
+    let o = &report.outer_step_with_field;
+    let i = &report.inner_step;
+    println!("scenario {}", report.scenario);
+    println!("{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "samples");
+    println!("{:<34} {:>7.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>8}", "outer step (field+Jacobian+1-2)", o.median_us, o.p90_us, o.p99_us, o.max_us, o.samples);
+    println!("{:<34} {:>7.3}us {:>7.3}us {:>7.3}us {:>7.3}us {:>8}", "inner step (3-4)", i.median_us, i.p90_us, i.p99_us, i.max_us, i.samples);
+    println!(
+        "whole run: {:.0} s simulated in {:.3} s (median of {}, min {:.3} s): {:.0}x real time",
+        report.run_simulated_s, report.run_wall_s_median, walls.len(), report.run_wall_s_min, report.real_time_factor
+    );
+    if let Some(kib) = report.peak_rss_kib {
+        println!("peak RSS: {:.1} MiB", kib as f64 / 1024.0);
+    }
+    if let Some(p) = json {
+        std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")?;
+    }
+    Ok(())
+}
