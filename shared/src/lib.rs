@@ -13,8 +13,10 @@
 pub mod control;
 pub mod curve;
 pub mod field;
+pub mod ipc;
 pub mod log;
 pub mod metrics;
+pub mod msg;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;

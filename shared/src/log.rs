@@ -50,3 +50,525 @@ pub struct LogRow {
     /// Rotor forces after mixing and saturation, N (zeros without a rotor model).
     pub rotor_forces: [f64; 4],
 }
+
+// ---------------------------------------------------------------------------------------------
+// Columns
+// ---------------------------------------------------------------------------------------------
+
+/// Where one column's value lives inside a [`LogRow`].
+enum Slot<'a> {
+    F(&'a mut f64),
+    U(&'a mut u8),
+}
+
+type Accessor = fn(&mut LogRow) -> Slot<'_>;
+
+/// The single table that defines the column order, the names and where each value lives: the
+/// writer, the reader and [`CSV_HEADER`] are all derived from it, so they cannot drift apart.
+const COLUMNS: [(&str, Accessor); NCOLS] = [
+    // --- contract columns (docs/architecture.md), this exact order ---
+    ("t", |r| Slot::F(&mut r.t)),
+    ("px", |r| Slot::F(&mut r.p[0])),
+    ("py", |r| Slot::F(&mut r.p[1])),
+    ("pz", |r| Slot::F(&mut r.p[2])),
+    ("vx", |r| Slot::F(&mut r.v[0])),
+    ("vy", |r| Slot::F(&mut r.v[1])),
+    ("vz", |r| Slot::F(&mut r.v[2])),
+    ("qw", |r| Slot::F(&mut r.q[0])),
+    ("qx", |r| Slot::F(&mut r.q[1])),
+    ("qy", |r| Slot::F(&mut r.q[2])),
+    ("qz", |r| Slot::F(&mut r.q[3])),
+    ("wx", |r| Slot::F(&mut r.omega_world[0])),
+    ("wy", |r| Slot::F(&mut r.omega_world[1])),
+    ("wz", |r| Slot::F(&mut r.omega_world[2])),
+    ("dist", |r| Slot::F(&mut r.dist)),
+    ("obs_dist", |r| Slot::F(&mut r.obs_dist)),
+    ("uT", |r| Slot::F(&mut r.u_t)),
+    ("taux", |r| Slot::F(&mut r.tau[0])),
+    ("tauy", |r| Slot::F(&mut r.tau[1])),
+    ("tauz", |r| Slot::F(&mut r.tau[2])),
+    ("mode", |r| Slot::U(&mut r.mode)),
+    ("failsafe", |r| Slot::U(&mut r.failsafe)),
+    // --- extra columns for the figures ---
+    ("speed", |r| Slot::F(&mut r.speed)),
+    ("rsx", |r| Slot::F(&mut r.r_star[0])),
+    ("rsy", |r| Slot::F(&mut r.r_star[1])),
+    ("rsz", |r| Slot::F(&mut r.r_star[2])),
+    ("s_star", |r| Slot::F(&mut r.s_star)),
+    ("Fx", |r| Slot::F(&mut r.field[0])),
+    ("Fy", |r| Slot::F(&mut r.field[1])),
+    ("Fz", |r| Slot::F(&mut r.field[2])),
+    ("zpx", |r| Slot::F(&mut r.z_p[0])),
+    ("zpy", |r| Slot::F(&mut r.z_p[1])),
+    ("zpz", |r| Slot::F(&mut r.z_p[2])),
+    ("zvx", |r| Slot::F(&mut r.z_v[0])),
+    ("zvy", |r| Slot::F(&mut r.z_v[1])),
+    ("zvz", |r| Slot::F(&mut r.z_v[2])),
+    ("zvix", |r| Slot::F(&mut r.z_vi[0])),
+    ("zviy", |r| Slot::F(&mut r.z_vi[1])),
+    ("zviz", |r| Slot::F(&mut r.z_vi[2])),
+    ("zox", |r| Slot::F(&mut r.z_o[0])),
+    ("zoy", |r| Slot::F(&mut r.z_o[1])),
+    ("zoz", |r| Slot::F(&mut r.z_o[2])),
+    ("zwx", |r| Slot::F(&mut r.z_w[0])),
+    ("zwy", |r| Slot::F(&mut r.z_w[1])),
+    ("zwz", |r| Slot::F(&mut r.z_w[2])),
+    ("zwix", |r| Slot::F(&mut r.z_wi[0])),
+    ("zwiy", |r| Slot::F(&mut r.z_wi[1])),
+    ("zwiz", |r| Slot::F(&mut r.z_wi[2])),
+    ("qdw", |r| Slot::F(&mut r.q_d[0])),
+    ("qdx", |r| Slot::F(&mut r.q_d[1])),
+    ("qdy", |r| Slot::F(&mut r.q_d[2])),
+    ("qdz", |r| Slot::F(&mut r.q_d[3])),
+    ("V_pv", |r| Slot::F(&mut r.v_pv)),
+    ("V_ow", |r| Slot::F(&mut r.v_ow)),
+    ("f1", |r| Slot::F(&mut r.rotor_forces[0])),
+    ("f2", |r| Slot::F(&mut r.rotor_forces[1])),
+    ("f3", |r| Slot::F(&mut r.rotor_forces[2])),
+    ("f4", |r| Slot::F(&mut r.rotor_forces[3])),
+];
+
+/// Number of columns written by [`CsvLog`].
+pub const NCOLS: usize = 58;
+
+/// Number of leading columns that are the `log.csv` contract of `docs/architecture.md`.
+pub const N_CONTRACT: usize = 22;
+
+/// Contract columns that a log must have to be read back. `failsafe` is a contract column that
+/// is always written, but older logs predate it: read as 0 when absent.
+const REQUIRED: usize = 21;
+
+const fn column_names() -> [&'static str; NCOLS] {
+    let mut names = [""; NCOLS];
+    let mut i = 0;
+    while i < NCOLS {
+        names[i] = COLUMNS[i].0;
+        i += 1;
+    }
+    names
+}
+
+const NAMES: [&str; NCOLS] = column_names();
+
+/// The header of `log.csv`: the contract columns
+/// `t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,dist,obs_dist,uT,taux,tauy,tauz,mode,failsafe`
+/// (in this order), then the extra columns `speed`, `rs{x,y,z}` (`r*`), `s_star`, `F{x,y,z}`,
+/// `zp*`, `zv*`, `zvi*`, `zo*`, `zw*`, `zwi*` (`x,y,z` each), `qd{w,x,y,z}`, `V_pv`, `V_ow`,
+/// `f1..f4`.
+pub const CSV_HEADER: &[&str] = &NAMES;
+
+// ---------------------------------------------------------------------------------------------
+// Writing
+// ---------------------------------------------------------------------------------------------
+
+/// Formats `x` with Rust's shortest round-trip formatting: plain decimal (`Display`) for
+/// `1e-5 <= |x| < 1e16` and zero, exponent form (`LowerExp`, e.g. `1e-300`) otherwise, and
+/// `inf`, `-inf`, `NaN` for the non-finite values. Parsing the text with `str::parse::<f64>`
+/// gives back the same bits (NaN payloads excepted), and the same value always gives the same
+/// text.
+pub fn format_f64(x: f64, out: &mut String) {
+    use std::fmt::Write as _;
+    let a = x.abs();
+    // Writing into a String cannot fail.
+    let _ = if x.is_finite() && a != 0.0 && !(1e-5..1e16).contains(&a) {
+        write!(out, "{x:e}")
+    } else {
+        write!(out, "{x}")
+    };
+}
+
+impl LogRow {
+    /// Calls `f` with the text of each field, in [`CSV_HEADER`] order. `buf` is scratch space,
+    /// reused between fields: nothing is allocated once it has grown.
+    pub fn for_each_field<E>(
+        &self,
+        buf: &mut String,
+        mut f: impl FnMut(&str) -> Result<(), E>,
+    ) -> Result<(), E> {
+        use std::fmt::Write as _;
+        let mut row = *self;
+        for (_, acc) in COLUMNS.iter() {
+            buf.clear();
+            match acc(&mut row) {
+                Slot::F(x) => format_f64(*x, buf),
+                Slot::U(u) => {
+                    let _ = write!(buf, "{u}");
+                }
+            }
+            f(buf)?;
+        }
+        Ok(())
+    }
+
+    /// The fields as text, in [`CSV_HEADER`] order (allocates; [`CsvLog`] does not).
+    pub fn to_record(&self, out: &mut Vec<String>) {
+        out.clear();
+        let mut buf = String::new();
+        let _ = self.for_each_field(&mut buf, |s| {
+            out.push(s.to_owned());
+            Ok::<(), ()>(())
+        });
+    }
+}
+
+/// A `log.csv` writer: header on creation, one line per [`LogRow`].
+pub struct CsvLog<W: std::io::Write> {
+    wtr: csv::Writer<W>,
+    buf: String,
+}
+
+impl<W: std::io::Write> CsvLog<W> {
+    /// Wraps `w` and writes the header row.
+    pub fn new(w: W) -> std::io::Result<Self> {
+        let mut wtr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
+        wtr.write_record(CSV_HEADER)?;
+        Ok(Self {
+            wtr,
+            buf: String::with_capacity(32),
+        })
+    }
+
+    /// Writes one row.
+    pub fn write(&mut self, row: &LogRow) -> std::io::Result<()> {
+        let wtr = &mut self.wtr;
+        row.for_each_field(&mut self.buf, |s| wtr.write_field(s))?;
+        wtr.write_record(None::<&[u8]>)?;
+        Ok(())
+    }
+
+    /// Flushes the buffered lines to the underlying writer.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.wtr.flush()
+    }
+
+    /// Flushes and returns the underlying writer.
+    pub fn into_inner(self) -> std::io::Result<W> {
+        self.wtr.into_inner().map_err(|e| e.into_error())
+    }
+}
+
+impl CsvLog<std::io::BufWriter<std::fs::File>> {
+    /// Creates (truncates) the file at `path` and writes the header.
+    pub fn create(path: impl AsRef<std::path::Path>) -> std::io::Result<Self> {
+        Self::new(std::io::BufWriter::new(std::fs::File::create(path)?))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reading
+// ---------------------------------------------------------------------------------------------
+
+/// Reads a `log.csv` file. See [`read_csv_from`].
+pub fn read_csv(path: impl AsRef<std::path::Path>) -> Result<Vec<LogRow>, String> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    read_csv_from(std::io::BufReader::new(file)).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Reads `log.csv` text. Columns are found by header name, in any order; unknown columns are
+/// ignored. A missing contract column is an error that names it (`failsafe` excepted: read as
+/// 0 when absent, for logs that predate it); a missing extra column reads as NaN (0 for
+/// `f1..f4`, "no rotor model"). `obs_dist` may be empty, meaning `inf`. Errors name the line
+/// (1-based, the header is line 1) and the column.
+pub fn read_csv_from<R: std::io::Read>(r: R) -> Result<Vec<LogRow>, String> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(r);
+    let headers = rdr
+        .headers()
+        .map_err(|e| format!("reading the header: {e}"))?
+        .clone();
+    let mut index: [Option<usize>; NCOLS] = [None; NCOLS];
+    for (j, name) in headers.iter().enumerate() {
+        if let Some(k) = NAMES.iter().position(|n| *n == name) {
+            index[k].get_or_insert(j);
+        }
+    }
+    if let Some(k) = (0..REQUIRED).find(|&k| index[k].is_none()) {
+        return Err(format!(
+            "line 1: missing column `{}` (header: {})",
+            NAMES[k],
+            headers.iter().collect::<Vec<_>>().join(",")
+        ));
+    }
+    let obs_k = NAMES.iter().position(|n| *n == "obs_dist");
+    let first_rotor = NAMES.iter().position(|n| *n == "f1").unwrap_or(NCOLS);
+
+    let mut template = LogRow::default();
+    for (k, (_, acc)) in COLUMNS.iter().enumerate() {
+        if index[k].is_none() {
+            if let Slot::F(x) = acc(&mut template) {
+                *x = if k >= first_rotor { 0.0 } else { f64::NAN };
+            }
+        }
+    }
+
+    let mut rows = Vec::new();
+    let mut rec = csv::StringRecord::new();
+    loop {
+        match rdr.read_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                let line = e.position().map_or(0, |p| p.line());
+                return Err(format!("line {line}: {e}"));
+            }
+        }
+        let line = rec.position().map_or(0, |p| p.line());
+        let mut row = template;
+        for (k, (name, acc)) in COLUMNS.iter().enumerate() {
+            let Some(j) = index[k] else { continue };
+            let text = rec.get(j).unwrap_or("");
+            let bad =
+                |what: &str| format!("line {line}, column {} (`{name}`): {what} {text:?}", j + 1);
+            match acc(&mut row) {
+                Slot::F(x) => {
+                    *x = if text.is_empty() && Some(k) == obs_k {
+                        f64::INFINITY
+                    } else {
+                        text.parse::<f64>().map_err(|_| bad("not a number:"))?
+                    };
+                }
+                Slot::U(u) => {
+                    *u = text
+                        .parse::<u8>()
+                        .map_err(|_| bad("not an integer 0..255:"))?;
+                }
+            }
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const AWKWARD: [f64; 16] = [
+        1e-300,
+        -0.0,
+        0.1 + 0.2,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        5e-324,
+        f64::MIN_POSITIVE,
+        f64::MAX,
+        -f64::MAX,
+        1e16,
+        9_999_999_999_999_998.0,
+        1e-5,
+        9.999_999_999_999_999e-6,
+        123.456,
+        -7.0,
+        std::f64::consts::PI,
+    ];
+
+    /// Rows whose every float field takes awkward values, and pseudo-random bit patterns.
+    fn awkward_rows() -> Vec<LogRow> {
+        let mut rows = Vec::new();
+        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+        for i in 0..64 {
+            let mut row = LogRow::default();
+            for (k, (_, acc)) in COLUMNS.iter().enumerate() {
+                match acc(&mut row) {
+                    Slot::F(x) => {
+                        *x = if i < 32 {
+                            AWKWARD[(i + k) % AWKWARD.len()]
+                        } else {
+                            seed ^= seed << 13;
+                            seed ^= seed >> 7;
+                            seed ^= seed << 17;
+                            let v = f64::from_bits(seed);
+                            if v.is_nan() {
+                                0.5
+                            } else {
+                                v
+                            }
+                        }
+                    }
+                    Slot::U(u) => *u = ((i * 37 + k) % 256) as u8,
+                }
+            }
+            rows.push(row);
+        }
+        rows
+    }
+
+    fn write_all(rows: &[LogRow]) -> Vec<u8> {
+        let mut log = CsvLog::new(Vec::new()).unwrap();
+        for r in rows {
+            log.write(r).unwrap();
+        }
+        log.into_inner().unwrap()
+    }
+
+    fn bits(r: &LogRow) -> Vec<u64> {
+        let mut r = *r;
+        COLUMNS
+            .iter()
+            .map(|(_, acc)| match acc(&mut r) {
+                Slot::F(x) => x.to_bits(),
+                Slot::U(u) => u64::from(*u),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact_and_deterministic() {
+        let rows = awkward_rows();
+        let a = write_all(&rows);
+        let b = write_all(&rows);
+        assert_eq!(a, b, "two logs of the same values differ");
+        let back = read_csv_from(&a[..]).unwrap();
+        assert_eq!(back.len(), rows.len());
+        for (x, y) in rows.iter().zip(&back) {
+            assert_eq!(bits(x), bits(y));
+        }
+        let text = String::from_utf8(a).unwrap();
+        assert!(text.contains(",1e-300,"), "1e-300 not in short form");
+        assert!(text.contains(",inf,") && text.contains(",-inf,"));
+        assert!(text.contains(",-0,"));
+        assert!(text.contains(",0.30000000000000004,"));
+    }
+
+    #[test]
+    fn header_starts_with_the_contract_columns() {
+        let contract = "t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,dist,obs_dist,uT,taux,tauy,tauz,\
+                        mode,failsafe";
+        assert_eq!(CSV_HEADER[..N_CONTRACT].join(","), contract);
+        assert_eq!(CSV_HEADER.len(), NCOLS);
+        for name in [
+            "speed", "rsx", "s_star", "Fz", "zvix", "zwiz", "qdw", "V_pv", "V_ow", "f4",
+        ] {
+            assert!(CSV_HEADER.contains(&name), "{name}");
+        }
+        let mut unique = CSV_HEADER.to_vec();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), NCOLS, "duplicate column names");
+        let out = write_all(&[]);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            format!("{}\n", CSV_HEADER.join(","))
+        );
+    }
+
+    #[test]
+    fn every_field_has_exactly_one_column() {
+        // Each column writes its own field: no two accessors alias.
+        let mut row = LogRow::default();
+        for (k, (_, acc)) in COLUMNS.iter().enumerate() {
+            match acc(&mut row) {
+                Slot::F(x) => *x = k as f64,
+                Slot::U(u) => *u = k as u8,
+            }
+        }
+        for (k, (name, acc)) in COLUMNS.iter().enumerate() {
+            let v = match acc(&mut row) {
+                Slot::F(x) => *x,
+                Slot::U(u) => f64::from(*u),
+            };
+            assert_eq!(v, k as f64, "column `{name}` shares its field");
+        }
+        // And no field is left out: the f64 fields plus the two u8 fields fill the struct.
+        assert_eq!(
+            std::mem::size_of::<LogRow>(),
+            (NCOLS - 2) * 8 + 8,
+            "a LogRow field was added or removed: update COLUMNS (and NCOLS)"
+        );
+    }
+
+    #[test]
+    fn integers_are_written_as_integers() {
+        let row = LogRow {
+            mode: 2,
+            failsafe: 3,
+            ..LogRow::default()
+        };
+        let mut rec = Vec::new();
+        row.to_record(&mut rec);
+        assert_eq!(rec.len(), NCOLS);
+        assert_eq!(rec[20], "2");
+        assert_eq!(rec[21], "3");
+        assert_eq!(rec[0], "0");
+    }
+
+    #[test]
+    fn columns_by_name_extra_missing_and_empty_obs_dist() {
+        // Reordered contract columns, an unknown column, no extra columns, empty obs_dist.
+        let text =
+            "mode,t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,dist,obs_dist,uT,taux,tauy,tauz,note\n\
+                    1,0.5,1,2,3,4,5,6,1,0,0,0,7,8,9,0.25,,10,0.1,0.2,0.3,hello\n";
+        let rows = read_csv_from(text.as_bytes()).unwrap();
+        assert_eq!(rows.len(), 1);
+        let r = &rows[0];
+        assert_eq!(r.mode, 1);
+        assert_eq!(r.failsafe, 0);
+        assert_eq!(r.t, 0.5);
+        assert_eq!(r.p, [1.0, 2.0, 3.0]);
+        assert_eq!(r.obs_dist, f64::INFINITY);
+        assert_eq!(r.tau, [0.1, 0.2, 0.3]);
+        assert!(r.speed.is_nan() && r.v_pv.is_nan());
+        assert_eq!(r.rotor_forces, [0.0; 4]);
+    }
+
+    #[test]
+    fn missing_contract_column_is_named() {
+        let header: Vec<&str> = CSV_HEADER.iter().copied().filter(|c| *c != "uT").collect();
+        let err = read_csv_from(format!("{}\n", header.join(",")).as_bytes()).unwrap_err();
+        assert!(err.contains("`uT`"), "{err}");
+        assert!(err.contains("line 1"), "{err}");
+    }
+
+    #[test]
+    fn bad_number_names_line_and_column() {
+        let rows = [LogRow::default(); 3];
+        let text = String::from_utf8(write_all(&rows)).unwrap();
+        let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+        // Line 3 of the file (second data row): break column 6, `vy`.
+        let mut f: Vec<&str> = lines[2].split(',').collect();
+        f[5] = "1.2.3";
+        lines[2] = f.join(",");
+        let err = read_csv_from(lines.join("\n").as_bytes()).unwrap_err();
+        assert!(err.contains("line 3"), "{err}");
+        assert!(err.contains("column 6"), "{err}");
+        assert!(err.contains("`vy`"), "{err}");
+        assert!(err.contains("1.2.3"), "{err}");
+
+        let mut f: Vec<&str> = lines[1].split(',').collect();
+        f[20] = "2.0";
+        lines[1] = f.join(",");
+        let err = read_csv_from(lines.join("\n").as_bytes()).unwrap_err();
+        assert!(err.contains("line 2, column 21 (`mode`)"), "{err}");
+    }
+
+    #[test]
+    fn short_line_names_the_line() {
+        let text = String::from_utf8(write_all(&[LogRow::default(); 2])).unwrap();
+        let text = text.trim_end().rsplit_once(',').unwrap().0.to_owned();
+        let err = read_csv_from(text.as_bytes()).unwrap_err();
+        assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn file_round_trip() {
+        let dir = std::env::temp_dir().join(format!("igc-log-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("log.csv");
+        let rows = awkward_rows();
+        let mut log = CsvLog::create(&path).unwrap();
+        for r in &rows {
+            log.write(r).unwrap();
+        }
+        log.flush().unwrap();
+        drop(log);
+        let back = read_csv(&path).unwrap();
+        assert_eq!(back.len(), rows.len());
+        assert!(rows.iter().zip(&back).all(|(a, b)| bits(a) == bits(b)));
+        let err = read_csv(dir.join("nope.csv")).unwrap_err();
+        assert!(err.contains("nope.csv"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

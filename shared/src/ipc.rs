@@ -1,0 +1,292 @@
+//! The iceoryx2 plumbing every process shares: nodes and services named for the run, lossless
+//! publishers, and the wake-up events that replace polling.
+//!
+//! Isolation: every service and node name carries the run id (`igc/<run>/state`), so two runs
+//! on one machine never see each other's samples, and both stay visible to the stock `iox2`
+//! command-line tools, which use the default configuration.
+//!
+//! Wake-ups: each process owns one event service, `igc/<run>/wake/<process>`. Whoever produces
+//! something a process waits for notifies that service with an [`wake`] id after publishing. A
+//! process therefore blocks in one place (its listener) and never polls.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::error::Error;
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+pub type Svc = ipc::Service;
+pub type Res<T> = Result<T, Box<dyn Error>>;
+pub type Topic<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+
+/// Event ids on the wake services.
+pub mod wake {
+    use iceoryx2::prelude::EventId;
+    pub const STATE: EventId = EventId::new(1);
+    pub const OUTER_TICK: EventId = EventId::new(2);
+    pub const FIELD: EventId = EventId::new(3);
+    pub const SETPOINT: EventId = EventId::new(4);
+    pub const ACTUATOR: EventId = EventId::new(5);
+    pub const START: EventId = EventId::new(8);
+    pub const STOP: EventId = EventId::new(9);
+}
+
+/// The processes of the set, by their node and wake-service names.
+pub mod process {
+    pub const PLANT: &str = "plant";
+    pub const GUIDANCE: &str = "guidance";
+    pub const OUTER: &str = "outer";
+    pub const INNER: &str = "inner";
+    pub const RECORDER: &str = "recorder";
+    pub const ALL: [&str; 5] = [PLANT, GUIDANCE, OUTER, INNER, RECORDER];
+}
+
+/// Who subscribes to which topic (the launcher waits for exactly these before the start).
+pub mod topology {
+    use super::process::*;
+    use crate::msg::service::*;
+    pub const SUBSCRIBERS: [(&str, &[&str]); 4] = [
+        (STATE, &[GUIDANCE, OUTER, INNER, RECORDER]),
+        (FIELD, &[OUTER, RECORDER]),
+        (SETPOINT, &[INNER, RECORDER]),
+        (ACTUATOR, &[PLANT, RECORDER]),
+    ];
+}
+
+/// Depth of every subscriber's queue. In lockstep nothing is ever dropped: publishers wait for
+/// room (see [`publisher`]); the recorder, which drains every few milliseconds, needs the depth.
+pub const QUEUE_DEPTH: usize = 4096;
+
+/// How long a lossless publisher waits for a full queue before it gives up, s.
+pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// iceoryx2's own log: errors only, unless `IOX2_LOG_LEVEL` says otherwise.
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+fn name(run: &str, topic: &str) -> Res<ServiceName> {
+    let full = format!("igc/{run}/{}", topic.trim_start_matches("igc/"));
+    Ok(ServiceName::new(&full)?)
+}
+
+/// This process's node. Creating a node also removes the resources of dead nodes (iceoryx2's
+/// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
+pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(&format!("igc-{run}-{process}"))?)
+        // SIGTERM/SIGINT end `node.wait` with an error: the loops check it and stop cleanly.
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<Svc>()?;
+    Ok(node)
+}
+
+/// A topic with the QoS every process must agree on.
+pub fn topic<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
+    Ok(node
+        .service_builder(&name(run, topic)?)
+        .publish_subscribe::<T>()
+        // Never overwrite an unread sample: lockstep must lose nothing.
+        .enable_safe_overflow(false)
+        .history_size(0)
+        .subscriber_max_buffer_size(QUEUE_DEPTH)
+        .subscriber_max_borrowed_samples(4)
+        .max_publishers(2)
+        .max_subscribers(8)
+        .max_nodes(12)
+        .open_or_create()?)
+}
+
+/// A publisher that waits for room in a full queue (up to [`BACKPRESSURE_TIMEOUT`]) instead
+/// of dropping or overwriting.
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(topic: &Topic<T>) -> Res<Publisher<Svc, T, ()>> {
+    Ok(topic
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+        .set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.elapsed_time > BACKPRESSURE_TIMEOUT {
+                BackpressureAction::DiscardDataAndFail
+            } else {
+                BackpressureAction::Retry
+            }
+        })
+        .create()?)
+}
+
+pub fn subscriber<T: Debug + ZeroCopySend + 'static>(topic: &Topic<T>) -> Res<Subscriber<Svc, T, ()>> {
+    Ok(topic.subscriber_builder().buffer_size(QUEUE_DEPTH).create()?)
+}
+
+/// Publishes one sample (written in place in shared memory).
+pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(publisher: &Publisher<Svc, T, ()>, value: T) -> Res<()> {
+    publisher.loan_uninit()?.write_payload(value).send()?;
+    Ok(())
+}
+
+/// Newest sample in the queue, dropping older ones.
+pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Subscriber<Svc, T, ()>) -> Res<Option<T>> {
+    let mut last = None;
+    while let Some(s) = sub.receive()? {
+        last = Some(*s.payload());
+    }
+    Ok(last)
+}
+
+/// Next sample in the queue.
+pub fn next<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Subscriber<Svc, T, ()>) -> Res<Option<T>> {
+    Ok(sub.receive()?.map(|s| *s.payload()))
+}
+
+/// The wake service of a process.
+pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::PortFactory<Svc>> {
+    Ok(node
+        .service_builder(&name(run, &format!("wake/{process}"))?)
+        .event()
+        .max_notifiers(8)
+        .max_listeners(2)
+        .event_id_max_value(15)
+        .open_or_create()?)
+}
+
+/// Notifiers on other processes' wake services.
+pub struct Waker {
+    targets: Vec<(&'static str, Notifier<Svc>)>,
+}
+
+impl Waker {
+    pub fn new(node: &Node<Svc>, run: &str, targets: &[&'static str]) -> Res<Waker> {
+        let mut v = Vec::new();
+        for &t in targets {
+            v.push((t, wake_service(node, run, t)?.notifier_builder().create()?));
+        }
+        Ok(Waker { targets: v })
+    }
+
+    /// Wakes `process` with `id`.
+    pub fn wake(&self, process: &str, id: EventId) -> Res<()> {
+        for (t, n) in &self.targets {
+            if *t == process {
+                n.notify_with_custom_event_id(id)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Wakes every target with `id`.
+    pub fn wake_all(&self, id: EventId) -> Res<()> {
+        for (_, n) in &self.targets {
+            n.notify_with_custom_event_id(id)?;
+        }
+        Ok(())
+    }
+}
+
+/// What woke a process.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Woken {
+    /// Bit `id` set for each event id received.
+    pub ids: u32,
+}
+
+impl Woken {
+    pub fn has(&self, id: EventId) -> bool {
+        self.ids & (1 << id.as_value()) != 0
+    }
+}
+
+/// This process's listener.
+pub struct Inbox {
+    listener: Listener<Svc>,
+}
+
+/// Why a wait ended without the awaited input.
+#[derive(Debug)]
+pub enum WaitEnd {
+    /// SIGTERM / SIGINT: stop cleanly.
+    Terminated,
+    /// Another process said the run is over.
+    Stopped,
+    /// Nothing came within the budget.
+    TimedOut,
+}
+
+impl Inbox {
+    pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Inbox> {
+        Ok(Inbox {
+            listener: wake_service(node, run, process)?.listener_builder().create()?,
+        })
+    }
+
+    /// Blocks up to `timeout` for any wake-up (returns at once when one is pending).
+    pub fn wait(&self, timeout: Duration) -> Res<Woken> {
+        let mut w = Woken::default();
+        self.listener.timed_wait(
+            |a| w.ids |= 1u32.checked_shl(a.id.as_value() as u32).unwrap_or(0),
+            timeout,
+        )?;
+        Ok(w)
+    }
+
+    /// Waits until `ready` yields a value, re-checking it after every wake-up. Ends early on a
+    /// STOP wake-up, on SIGTERM, or when `budget` passes without the value.
+    pub fn wait_for<T>(
+        &self,
+        node: &Node<Svc>,
+        budget: Duration,
+        mut ready: impl FnMut() -> Res<Option<T>>,
+    ) -> Res<Result<T, WaitEnd>> {
+        let start = Instant::now();
+        loop {
+            if let Some(v) = ready()? {
+                return Ok(Ok(v));
+            }
+            if node.wait(Duration::ZERO).is_err() {
+                return Ok(Err(WaitEnd::Terminated));
+            }
+            let left = budget.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                return Ok(Err(WaitEnd::TimedOut));
+            }
+            // Slices of at most 100 ms so SIGTERM is seen promptly.
+            let woken = self.wait(left.min(Duration::from_millis(100)))?;
+            if woken.has(wake::STOP) {
+                // Take what arrived with the stop before giving up.
+                if let Some(v) = ready()? {
+                    return Ok(Ok(v));
+                }
+                return Ok(Err(WaitEnd::Stopped));
+            }
+        }
+    }
+}
+
+/// `CLOCK_MONOTONIC` now, ns.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Blocks (sleeping in slices) until `cond` holds or `timeout` passes.
+pub fn wait_until(node: &Node<Svc>, timeout: Duration, mut cond: impl FnMut() -> bool) -> Res<bool> {
+    let start = Instant::now();
+    while !cond() {
+        if start.elapsed() > timeout {
+            return Ok(false);
+        }
+        if node.wait(Duration::from_millis(2)).is_err() {
+            return Err("terminated while waiting for peers".into());
+        }
+    }
+    Ok(true)
+}

@@ -1,0 +1,311 @@
+//! The samples the processes exchange over iceoryx2, one `#[repr(C)]` type per topic, with the
+//! service names beside them and lossless conversions to the library's types at this boundary
+//! (every `f64` is copied, never recomputed, so a lockstep run is bit-identical to `sim`).
+//!
+//! Each type has an explicit, versioned `type_name`: iceoryx2 refuses to connect ports whose
+//! payload names differ, which catches two binaries built from different message layouts.
+
+use crate::control::{InnerOutput, Setpoint};
+use crate::field::{FieldSample, Mode};
+use crate::plant::{Actuation, AppliedWrench, PlantState};
+use iceoryx2::prelude::ZeroCopySend;
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+
+/// Service names (under the run's own iceoryx2 prefix, so runs do not see each other).
+pub mod service {
+    pub const STATE: &str = "igc/state";
+    pub const FIELD: &str = "igc/field";
+    pub const SETPOINT: &str = "igc/setpoint";
+    pub const ACTUATOR: &str = "igc/actuator";
+    /// Event services that wake the consumers of each topic.
+    pub const STATE_EVENT: &str = "igc/state/event";
+    /// Raised with the state that guidance and outer compute from (every `divider`-th).
+    pub const OUTER_TICK_EVENT: &str = "igc/state/outer-tick";
+    pub const FIELD_EVENT: &str = "igc/field/event";
+    pub const SETPOINT_EVENT: &str = "igc/setpoint/event";
+    pub const ACTUATOR_EVENT: &str = "igc/actuator/event";
+    /// Raised by the launcher when every port is connected: the clock may start.
+    pub const START_EVENT: &str = "igc/start";
+    /// Raised by the plant at the end of a lockstep run; everyone stops.
+    pub const STOP_EVENT: &str = "igc/stop";
+}
+
+/// What every sample carries.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("igc::Header.v1")]
+pub struct Header {
+    /// Plant time the sample is valid for, s.
+    pub t: f64,
+    /// Sequence number of this sample on its topic (0, 1, 2, ...).
+    pub seq: u64,
+    /// `CLOCK_MONOTONIC` when it was published, ns.
+    pub stamp_ns: u64,
+    /// Sequence number of the state it was computed from (a state's own `seq` for states).
+    pub source_seq: u64,
+    /// Monotonic stamp of that state, ns (sensor-to-actuator latency is `stamp_ns - source_stamp_ns`).
+    pub source_stamp_ns: u64,
+}
+
+/// `state`: the plant's state, plus what it applied over the step that led to it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("igc::StateMsg.v1")]
+pub struct StateMsg {
+    pub header: Header,
+    /// m, world
+    pub p: [f64; 3],
+    /// m/s, world
+    pub v: [f64; 3],
+    /// `[w, x, y, z]`, body to world
+    pub q: [f64; 4],
+    /// rad/s, world
+    pub omega_world: [f64; 3],
+    /// N, actual (after motor lag)
+    pub rotor_forces: [f64; 4],
+    /// Over the previous step: thrust (N), world torque (N m), rotor commands (N).
+    pub applied_thrust: f64,
+    pub applied_torque_world: [f64; 3],
+    pub applied_rotor_commands: [f64; 4],
+    /// Failsafe code (0 none).
+    pub failsafe: u8,
+    pub _pad: [u8; 7],
+}
+
+/// `field`: what guidance computed.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("igc::FieldMsg.v1")]
+pub struct FieldMsg {
+    pub header: Header,
+    /// m/s
+    pub f: [f64; 3],
+    /// `dF/dp`, column-major, 1/s
+    pub df_dp: [f64; 9],
+    /// m/s^2
+    pub df_dt: [f64; 3],
+    /// `D = p - r*`, m
+    pub d: [f64; 3],
+    pub r_star: [f64; 3],
+    pub s_star: f64,
+    pub obs_dist: f64,
+    pub psi_field: f64,
+    pub eta_g: f64,
+    /// 0 follow, 1 blend, 2 avoid
+    pub mode: u8,
+    pub curve_too_fast: u8,
+    pub _pad: [u8; 6],
+}
+
+/// `setpoint`: steps 1-2 for the inner loop.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("igc::SetpointMsg.v1")]
+pub struct SetpointMsg {
+    pub header: Header,
+    /// N
+    pub thrust: f64,
+    /// `[w, x, y, z]`
+    pub o_d: [f64; 4],
+    /// rad/s, world
+    pub omega_d: [f64; 3],
+    /// rad/s^2, world
+    pub omega_d_dot: [f64; 3],
+    /// m/s^2
+    pub a: [f64; 3],
+    pub z_p: [f64; 3],
+    pub z_v: [f64; 3],
+    pub z_vi: [f64; 3],
+    pub v_pv: f64,
+    pub flags: u8,
+    pub _pad: [u8; 7],
+}
+
+/// `actuator`: the inner loop's command.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("igc::ActuatorMsg.v1")]
+pub struct ActuatorMsg {
+    pub header: Header,
+    /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
+    pub mode: u8,
+    pub _pad: [u8; 7],
+    /// N
+    pub thrust: f64,
+    /// `u_tau`, world, N m (torque mode)
+    pub torque_world: [f64; 3],
+    /// Body-rate command, rad/s (rate mode)
+    pub omega_body: [f64; 3],
+    pub z_o: [f64; 3],
+    pub z_w: [f64; 3],
+    pub z_wi: [f64; 3],
+    pub phi: [f64; 3],
+    pub v_ow: f64,
+}
+
+fn quat_wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
+    [q.w, q.i, q.j, q.k]
+}
+
+fn unit_from_wxyz(q: &[f64; 4]) -> UnitQuaternion<f64> {
+    // The sender published a unit quaternion: keep its bits.
+    UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]))
+}
+
+impl StateMsg {
+    pub fn new(header: Header, x: &PlantState, applied: &AppliedWrench, failsafe: u8) -> Self {
+        StateMsg {
+            header,
+            p: x.p.into(),
+            v: x.v.into(),
+            q: quat_wxyz(&x.o),
+            omega_world: x.omega_world.into(),
+            rotor_forces: x.rotor_forces,
+            applied_thrust: applied.thrust,
+            applied_torque_world: applied.torque_world.into(),
+            applied_rotor_commands: applied.rotor_commands,
+            failsafe,
+            _pad: [0; 7],
+        }
+    }
+
+    pub fn state(&self) -> PlantState {
+        PlantState {
+            t: self.header.t,
+            p: self.p.into(),
+            v: self.v.into(),
+            o: unit_from_wxyz(&self.q),
+            omega_world: self.omega_world.into(),
+            rotor_forces: self.rotor_forces,
+        }
+    }
+
+    pub fn applied(&self) -> AppliedWrench {
+        AppliedWrench {
+            thrust: self.applied_thrust,
+            torque_world: self.applied_torque_world.into(),
+            rotor_commands: self.applied_rotor_commands,
+        }
+    }
+}
+
+impl FieldMsg {
+    pub fn new(header: Header, s: &FieldSample) -> Self {
+        let mut df_dp = [0.0; 9];
+        df_dp.copy_from_slice(s.df_dp.as_slice());
+        FieldMsg {
+            header,
+            f: s.f.into(),
+            df_dp,
+            df_dt: s.df_dt.into(),
+            d: s.d.into(),
+            r_star: s.r_star.into(),
+            s_star: s.s_star,
+            obs_dist: s.obs_dist,
+            psi_field: s.psi_field,
+            eta_g: s.eta_g,
+            mode: s.mode as u8,
+            curve_too_fast: s.curve_too_fast as u8,
+            _pad: [0; 6],
+        }
+    }
+
+    /// `None` when the mode byte is not a mode.
+    pub fn sample(&self) -> Option<FieldSample> {
+        Some(FieldSample {
+            t: self.header.t,
+            f: self.f.into(),
+            df_dp: Matrix3::from_column_slice(&self.df_dp),
+            df_dt: self.df_dt.into(),
+            d: self.d.into(),
+            r_star: self.r_star.into(),
+            s_star: self.s_star,
+            mode: Mode::from_u8(self.mode)?,
+            obs_dist: self.obs_dist,
+            psi_field: self.psi_field,
+            eta_g: self.eta_g,
+            curve_too_fast: self.curve_too_fast != 0,
+        })
+    }
+}
+
+impl SetpointMsg {
+    pub fn new(header: Header, s: &Setpoint) -> Self {
+        SetpointMsg {
+            header,
+            thrust: s.thrust,
+            o_d: quat_wxyz(&s.o_d),
+            omega_d: s.omega_d.into(),
+            omega_d_dot: s.omega_d_dot.into(),
+            a: s.a.into(),
+            z_p: s.z_p.into(),
+            z_v: s.z_v.into(),
+            z_vi: s.z_vi.into(),
+            v_pv: s.v_pv,
+            flags: s.flags,
+            _pad: [0; 7],
+        }
+    }
+
+    pub fn setpoint(&self) -> Setpoint {
+        Setpoint {
+            t: self.header.t,
+            thrust: self.thrust,
+            o_d: unit_from_wxyz(&self.o_d),
+            omega_d: self.omega_d.into(),
+            omega_d_dot: self.omega_d_dot.into(),
+            a: self.a.into(),
+            z_p: self.z_p.into(),
+            z_v: self.z_v.into(),
+            z_vi: self.z_vi.into(),
+            v_pv: self.v_pv,
+            flags: self.flags,
+        }
+    }
+}
+
+impl ActuatorMsg {
+    pub fn new(header: Header, out: &InnerOutput) -> Self {
+        let (mode, thrust, omega_body) = match out.actuation {
+            Actuation::Torque { thrust, .. } => (0, thrust, Vector3::zeros()),
+            Actuation::Rate { thrust, omega_body } => (1, thrust, omega_body),
+        };
+        ActuatorMsg {
+            header,
+            mode,
+            _pad: [0; 7],
+            thrust,
+            torque_world: out.torque_world.into(),
+            omega_body: omega_body.into(),
+            z_o: out.z_o.into(),
+            z_w: out.z_w.into(),
+            z_wi: out.z_wi.into(),
+            phi: out.phi.into(),
+            v_ow: out.v_ow,
+        }
+    }
+
+    /// `None` when the mode byte is not a mode.
+    pub fn output(&self) -> Option<InnerOutput> {
+        let actuation = match self.mode {
+            0 => Actuation::Torque {
+                thrust: self.thrust,
+                torque_world: self.torque_world.into(),
+            },
+            1 => Actuation::Rate {
+                thrust: self.thrust,
+                omega_body: self.omega_body.into(),
+            },
+            _ => return None,
+        };
+        Some(InnerOutput {
+            actuation,
+            torque_world: self.torque_world.into(),
+            z_o: self.z_o.into(),
+            z_w: self.z_w.into(),
+            z_wi: self.z_wi.into(),
+            phi: self.phi.into(),
+            v_ow: self.v_ow,
+        })
+    }
+}
