@@ -20,6 +20,7 @@ pub mod msg;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;
+pub mod runtime;
 pub mod scenario;
 pub mod sim;
 pub mod vehicle;

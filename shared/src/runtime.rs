@@ -1,0 +1,89 @@
+//! What every process of the set shares around its step function: arguments, the scenario, the
+//! schedule, and the clock mode. The math stays in the step functions; this is only wiring.
+
+use crate::scenario::Scenario;
+use clap::{Parser, ValueEnum};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Clock {
+    /// The plant advances only when the command for the current step has arrived; bit-identical
+    /// to the in-process `sim`, and as fast as the machine allows.
+    Lockstep,
+    /// Each process on its own period, using the latest samples.
+    Realtime,
+}
+
+/// Arguments every process takes.
+#[derive(Debug, Clone, Parser)]
+pub struct ProcessArgs {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Run id: names every service, so two runs on one machine stay apart.
+    #[arg(long)]
+    pub run: String,
+    #[arg(long, value_enum, default_value_t = Clock::Lockstep)]
+    pub clock: Clock,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output directory (recorder).
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// How long a process waits for an input before it gives up, s.
+    #[arg(long, default_value_t = 5.0)]
+    pub input_timeout: f64,
+}
+
+/// The fixed schedule of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    /// Plant period, s.
+    pub dt: f64,
+    /// Plant steps per outer step.
+    pub divider: u64,
+    /// Plant steps in the run (states `0..=steps` are published).
+    pub steps: u64,
+    pub log_every: u64,
+}
+
+impl Schedule {
+    pub fn of(sc: &Scenario) -> Schedule {
+        Schedule {
+            dt: 1.0 / sc.rates.plant_hz,
+            divider: sc.rates.outer_divider(),
+            steps: (sc.duration * sc.rates.plant_hz).round() as u64,
+            log_every: sc.rates.log_every as u64,
+        }
+    }
+
+    /// Outer period, s.
+    pub fn dt_outer(&self) -> f64 {
+        self.dt * self.divider as f64
+    }
+
+    /// The state guidance and outer compute from for state `k`.
+    pub fn outer_base(&self, k: u64) -> u64 {
+        k - k % self.divider
+    }
+}
+
+impl ProcessArgs {
+    pub fn load(&self) -> Result<(Scenario, Schedule), Box<dyn std::error::Error>> {
+        let mut sc = Scenario::from_file(&self.scenario)?;
+        if let Some(d) = self.duration {
+            if !(d > 0.0 && d.is_finite()) {
+                return Err(format!("--duration must be positive, got {d}").into());
+            }
+            sc.duration = d;
+        }
+        let schedule = Schedule::of(&sc);
+        Ok((sc, schedule))
+    }
+
+    pub fn input_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.input_timeout.max(0.001))
+    }
+}
