@@ -233,6 +233,24 @@ impl Inbox {
         Ok(w)
     }
 
+    /// Blocks until the launcher's START (true), or SIGTERM / STOP / `timeout` (false).
+    pub fn wait_start(&self, node: &Node<Svc>, timeout: Duration) -> Res<bool> {
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if node.wait(Duration::ZERO).is_err() {
+                return Ok(false);
+            }
+            let w = self.wait(Duration::from_millis(100))?;
+            if w.has(wake::START) {
+                return Ok(true);
+            }
+            if w.has(wake::STOP) {
+                return Ok(false);
+            }
+        }
+        Err(format!("no start signal within {timeout:?}").into())
+    }
+
     /// Waits until `ready` yields a value, re-checking it after every wake-up. Ends early on a
     /// STOP wake-up, on SIGTERM, or when `budget` passes without the value.
     pub fn wait_for<T>(

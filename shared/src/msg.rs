@@ -10,6 +10,7 @@ use crate::field::{FieldSample, Mode};
 use crate::plant::{Actuation, AppliedWrench, PlantState};
 use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use serde::Serialize;
 
 /// Service names (under the run's own iceoryx2 prefix, so runs do not see each other).
 pub mod service {
@@ -32,7 +33,7 @@ pub mod service {
 
 /// What every sample carries.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
 #[type_name("igc::Header.v1")]
 pub struct Header {
     /// Plant time the sample is valid for, s.
@@ -49,7 +50,7 @@ pub struct Header {
 
 /// `state`: the plant's state, plus what it applied over the step that led to it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
 #[type_name("igc::StateMsg.v1")]
 pub struct StateMsg {
     pub header: Header,
@@ -69,12 +70,13 @@ pub struct StateMsg {
     pub applied_rotor_commands: [f64; 4],
     /// Failsafe code (0 none).
     pub failsafe: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
 }
 
 /// `field`: what guidance computed.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
 #[type_name("igc::FieldMsg.v1")]
 pub struct FieldMsg {
     pub header: Header,
@@ -94,12 +96,13 @@ pub struct FieldMsg {
     /// 0 follow, 1 blend, 2 avoid
     pub mode: u8,
     pub curve_too_fast: u8,
+    #[serde(skip)]
     pub _pad: [u8; 6],
 }
 
 /// `setpoint`: steps 1-2 for the inner loop.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
 #[type_name("igc::SetpointMsg.v1")]
 pub struct SetpointMsg {
     pub header: Header,
@@ -118,17 +121,19 @@ pub struct SetpointMsg {
     pub z_vi: [f64; 3],
     pub v_pv: f64,
     pub flags: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
 }
 
 /// `actuator`: the inner loop's command.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
 #[type_name("igc::ActuatorMsg.v1")]
 pub struct ActuatorMsg {
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
     pub mode: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
     /// N
     pub thrust: f64,

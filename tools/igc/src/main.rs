@@ -5,6 +5,7 @@
 //! - `igc bench SCENARIO`: step timings and the wall time of a whole run.
 
 mod bench;
+mod launch;
 mod plots;
 
 use clap::{Parser, Subcommand};
@@ -49,6 +50,27 @@ enum Command {
         #[arg(long)]
         points: PathBuf,
     },
+    /// Start the process set (plant, guidance, outer, inner, recorder) over iceoryx2.
+    Launch {
+        scenario: PathBuf,
+        #[arg(long, value_enum, default_value_t = igc::runtime::Clock::Lockstep)]
+        clock: igc::runtime::Clock,
+        #[arg(long)]
+        duration: Option<f64>,
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Run id (default: derived from the launcher's pid).
+        #[arg(long)]
+        run_id: Option<String>,
+        /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
+        #[arg(long, value_parser = parse_pin)]
+        pin: Vec<(String, usize)>,
+        /// Seconds a process waits for an input before it gives up.
+        #[arg(long, default_value_t = 5.0)]
+        input_timeout: f64,
+        #[arg(long)]
+        no_plots: bool,
+    },
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
         scenario: PathBuf,
@@ -75,6 +97,28 @@ fn main() {
             quiet,
         } => sim(&scenario, &out, duration, !no_plots, !quiet),
         Command::Field { scenario, points } => field(&scenario, &points),
+        Command::Launch {
+            scenario,
+            clock,
+            duration,
+            out,
+            run_id,
+            pin,
+            input_timeout,
+            no_plots,
+        } => match launch::run(launch::LaunchArgs {
+            scenario,
+            clock,
+            duration,
+            out,
+            run_id,
+            pins: pin,
+            input_timeout,
+            plots: !no_plots,
+        }) {
+            Ok(code) => std::process::exit(code),
+            Err(e) => Err(e),
+        },
         Command::Bench {
             scenario,
             samples,
@@ -86,6 +130,14 @@ fn main() {
         eprintln!("igc: {e}");
         std::process::exit(1);
     }
+}
+
+fn parse_pin(s: &str) -> Result<(String, usize), String> {
+    let (name, cpu) = s.split_once('=').ok_or("expected process=cpu")?;
+    if !igc::ipc::process::ALL.contains(&name) {
+        return Err(format!("unknown process {name:?}; one of {:?}", igc::ipc::process::ALL));
+    }
+    Ok((name.to_string(), cpu.parse().map_err(|e| format!("cpu {cpu:?}: {e}"))?))
 }
 
 fn load(path: &Path, duration: Option<f64>) -> Result<Scenario, Box<dyn Error>> {

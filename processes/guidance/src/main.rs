@@ -1,0 +1,85 @@
+//! `igc-guidance`: the vector field (eqs. 7-21). The only process that knows the curve and the
+//! obstacles. Reads `state`, publishes `field` (with `dF/dp`, `dF/dt`) at the outer rate.
+//!
+//! Lockstep: computes from every `divider`-th state, woken by the plant's outer tick.
+//! Real time: every outer period from the newest state.
+
+use clap::Parser;
+use igc::field::{Guidance, VectorField};
+use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc::msg::{service, FieldMsg, Header, StateMsg};
+use igc::runtime::{Clock, ProcessArgs};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+fn main() -> ExitCode {
+    ipc::init_logging();
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("guidance: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Res<()> {
+    let args = ProcessArgs::parse();
+    let (sc, schedule) = args.load()?;
+    let node = ipc::node(&args.run, GUIDANCE)?;
+    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
+    let field_pub = ipc::publisher(&ipc::topic::<FieldMsg>(&node, &args.run, service::FIELD)?)?;
+    let inbox = Inbox::new(&node, &args.run, GUIDANCE)?;
+    let waker = Waker::new(&node, &args.run, &[OUTER])?;
+    let mut guidance = Guidance::new(VectorField::from_scenario(&sc)?);
+    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+        return Ok(());
+    }
+    let mut seq = 0u64;
+    let started = Instant::now();
+    loop {
+        let state = match args.clock {
+            Clock::Lockstep => {
+                let got = inbox.wait_for(&node, args.input_timeout(), || {
+                    while let Some(s) = ipc::next(&state_sub)? {
+                        if s.header.seq % schedule.divider == 0 && s.header.seq < schedule.steps {
+                            return Ok(Some(s));
+                        }
+                    }
+                    Ok(None)
+                })?;
+                match got {
+                    Ok(s) => s,
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
+                    Err(WaitEnd::TimedOut) => return Err("no state within the input timeout".into()),
+                }
+            }
+            Clock::Realtime => {
+                let deadline = started + Duration::from_secs_f64(seq as f64 * schedule.dt_outer());
+                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP) {
+                    return Ok(());
+                }
+                match ipc::latest(&state_sub)? {
+                    Some(s) => s,
+                    None => {
+                        seq += 1;
+                        continue;
+                    }
+                }
+            }
+        };
+        let x = state.state();
+        let sample = guidance.step(&x.p, x.t);
+        let header = Header {
+            t: x.t,
+            seq,
+            stamp_ns: ipc::monotonic_ns(),
+            source_seq: state.header.seq,
+            source_stamp_ns: state.header.stamp_ns,
+        };
+        ipc::send(&field_pub, FieldMsg::new(header, &sample))?;
+        waker.wake(OUTER, wake::FIELD)?;
+        seq += 1;
+    }
+}

@@ -1,0 +1,98 @@
+//! `igc-plant`: the simulated vehicle. Publishes `state` at the plant rate and steps the model
+//! of eqs. 3-6 with the latest `actuator` command.
+//!
+//! Lockstep: state `k` is published, then the plant waits for the actuator computed from state
+//! `k` before it steps to `k + 1`. Real time: it steps every `dt` with the newest command.
+
+use clap::Parser;
+use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc::msg::{service, ActuatorMsg, Header, StateMsg};
+use igc::plant::{Actuation, AppliedWrench};
+use igc::runtime::{Clock, ProcessArgs};
+use nalgebra::Vector3;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+fn main() -> ExitCode {
+    ipc::init_logging();
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("plant: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Res<()> {
+    let args = ProcessArgs::parse();
+    let (sc, schedule) = args.load()?;
+    let node = ipc::node(&args.run, PLANT)?;
+    let state_pub = ipc::publisher(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
+    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(&node, &args.run, service::ACTUATOR)?)?;
+    let inbox = Inbox::new(&node, &args.run, PLANT)?;
+    let waker = Waker::new(&node, &args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
+    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+        return Ok(());
+    }
+
+    let mut plant = igc::sim::plant(&sc);
+    let mut applied = AppliedWrench::default();
+    // Before the first command arrives (real time only): no thrust, no torque.
+    let mut command = Actuation::Torque {
+        thrust: 0.0,
+        torque_world: Vector3::zeros(),
+    };
+    let started = Instant::now();
+    for k in 0..=schedule.steps {
+        let x = plant.state;
+        let stamp = ipc::monotonic_ns();
+        let header = Header {
+            t: x.t,
+            seq: k,
+            stamp_ns: stamp,
+            source_seq: k,
+            source_stamp_ns: stamp,
+        };
+        ipc::send(&state_pub, StateMsg::new(header, &x, &applied, 0))?;
+        if k == schedule.steps {
+            break;
+        }
+        waker.wake(INNER, wake::STATE)?;
+        match args.clock {
+            Clock::Lockstep => {
+                if k % schedule.divider == 0 {
+                    waker.wake(GUIDANCE, wake::OUTER_TICK)?;
+                }
+                let got = inbox.wait_for(&node, args.input_timeout(), || {
+                    while let Some(a) = ipc::next(&actuator_sub)? {
+                        if a.header.source_seq == k {
+                            return Ok(Some(a));
+                        }
+                    }
+                    Ok(None)
+                })?;
+                match got {
+                    Ok(a) => command = a.output().ok_or("actuator sample with an unknown mode")?.actuation,
+                    Err(WaitEnd::Terminated) => break,
+                    Err(end) => return Err(format!("no actuator command for state {k}: {end:?}").into()),
+                }
+            }
+            Clock::Realtime => {
+                let deadline = started + Duration::from_secs_f64((k + 1) as f64 * schedule.dt);
+                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                if node.wait(Duration::ZERO).is_err() {
+                    break;
+                }
+                if let Some(a) = ipc::latest(&actuator_sub)? {
+                    if let Some(out) = a.output() {
+                        command = out.actuation;
+                    }
+                }
+            }
+        }
+        applied = plant.step(&command, schedule.dt);
+    }
+    waker.wake_all(wake::STOP)?;
+    Ok(())
+}

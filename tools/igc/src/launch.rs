@@ -1,0 +1,419 @@
+//! `igc launch`: starts the process set for a scenario, waits until every port is connected,
+//! starts the clock, shows a status line, stops everything cleanly at the end or on
+//! Ctrl-C/SIGTERM, checks that nothing of the run is left in iceoryx2, and writes the summary
+//! and figures from the recorder's log.
+
+use igc::ipc::{self, process, topology, wake, Waker};
+use igc::log::read_csv;
+use igc::metrics::{default_windows, summarize};
+use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc::runtime::Clock;
+use igc::scenario::Scenario;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use std::error::Error;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub struct LaunchArgs {
+    pub scenario: PathBuf,
+    pub clock: Clock,
+    pub duration: Option<f64>,
+    pub out: PathBuf,
+    pub run_id: Option<String>,
+    /// `process=cpu` pins; default in lockstep: control processes on cpu 0, recorder on cpu 1.
+    pub pins: Vec<(String, usize)>,
+    pub input_timeout: f64,
+    pub plots: bool,
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown".into(),
+    }
+}
+
+fn default_pin(clock: Clock, name: &str) -> Option<usize> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cpus < 2 {
+        return None;
+    }
+    match clock {
+        // Lockstep partners alternate strictly: one core saves the cross-core wake-up (~45 us
+        // here against ~7 us on one core). The recorder drains on the other core.
+        Clock::Lockstep => Some(if name == process::RECORDER { 1 } else { 0 }),
+        // Real time: plant and inner share a core, guidance and outer the other.
+        Clock::Realtime => Some(match name {
+            process::PLANT | process::INNER => 0,
+            _ => 1,
+        }),
+    }
+}
+
+fn pin(pid: u32, cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(pid as libc::pid_t, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on the pid of a child we spawned and have not reaped.
+    unsafe {
+        libc::kill(pid as libc::pid_t, sig);
+    }
+}
+
+pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
+    ipc::init_logging();
+    let mut sc = Scenario::from_file(&a.scenario)?;
+    if let Some(d) = a.duration {
+        sc.duration = d;
+    }
+    let run = a.run_id.clone().unwrap_or_else(|| format!("r{}", std::process::id()));
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let _ = std::fs::remove_file(a.out.join("status.json"));
+    let bin_dir = std::env::current_exe()?
+        .parent()
+        .ok_or("cannot locate the process binaries")?
+        .to_path_buf();
+
+    let stop_requested = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop_requested.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop_requested.clone())?;
+
+    // The launcher's node exists before the children so it sees every port they open.
+    let node = ipc::node(&run, "launch")?;
+    let topics = (
+        ipc::topic::<StateMsg>(&node, &run, service::STATE)?,
+        ipc::topic::<FieldMsg>(&node, &run, service::FIELD)?,
+        ipc::topic::<SetpointMsg>(&node, &run, service::SETPOINT)?,
+        ipc::topic::<ActuatorMsg>(&node, &run, service::ACTUATOR)?,
+    );
+    let waker = Waker::new(&node, &run, &process::ALL)?;
+    let wake_services: Vec<_> = process::ALL
+        .iter()
+        .map(|p| ipc::wake_service(&node, &run, p))
+        .collect::<Result<_, _>>()?;
+
+    let mut procs: Vec<Proc> = Vec::new();
+    for name in process::ALL {
+        let exe = bin_dir.join(format!("igc-{name}"));
+        let mut cmd = Command::new(&exe);
+        cmd.arg("--scenario")
+            .arg(&a.scenario)
+            .arg("--run")
+            .arg(&run)
+            .arg("--clock")
+            .arg(match a.clock {
+                Clock::Lockstep => "lockstep",
+                Clock::Realtime => "realtime",
+            })
+            .arg("--out")
+            .arg(&a.out)
+            .arg("--input-timeout")
+            .arg(a.input_timeout.to_string());
+        if let Some(d) = a.duration {
+            cmd.arg("--duration").arg(d.to_string());
+        }
+        let child = match cmd.spawn() {
+            Ok(c) => c,
+            Err(e) => {
+                stop_all(&mut procs, &waker);
+                return Err(format!("cannot start {}: {e}", exe.display()).into());
+            }
+        };
+        let cpu = a
+            .pins
+            .iter()
+            .find(|(p, _)| p == name)
+            .map(|(_, c)| *c)
+            .or_else(|| default_pin(a.clock, name));
+        if let Some(cpu) = cpu {
+            pin(child.id(), cpu);
+        }
+        procs.push(Proc {
+            name,
+            child,
+            status: None,
+        });
+    }
+    let pids: Vec<String> = procs.iter().map(|p| format!("{}={}", p.name, p.child.id())).collect();
+    eprintln!("launch: run {run}, {} clock, processes {}", clock_name(a.clock), pids.join(" "));
+
+    // Every port connected before the clock starts: no sample is lost at the start.
+    let expected = |topic: &str| {
+        topology::SUBSCRIBERS
+            .iter()
+            .find(|(t, _)| *t == topic)
+            .map_or(0, |(_, s)| s.len())
+    };
+    let connected = || {
+        let dc = [
+            (topics.0.dynamic_config().number_of_publishers(), topics.0.dynamic_config().number_of_subscribers(), service::STATE),
+            (topics.1.dynamic_config().number_of_publishers(), topics.1.dynamic_config().number_of_subscribers(), service::FIELD),
+            (topics.2.dynamic_config().number_of_publishers(), topics.2.dynamic_config().number_of_subscribers(), service::SETPOINT),
+            (topics.3.dynamic_config().number_of_publishers(), topics.3.dynamic_config().number_of_subscribers(), service::ACTUATOR),
+        ];
+        dc.iter().all(|(p, s, t)| *p >= 1 && *s >= expected(t))
+            && wake_services.iter().all(|w| w.dynamic_config().number_of_listeners() >= 1)
+    };
+    let t_connect = Instant::now();
+    while !connected() {
+        if let Some(failed) = reap(&mut procs) {
+            stop_all(&mut procs, &waker);
+            return Err(format!("{failed} before the start").into());
+        }
+        if stop_requested.load(Ordering::Relaxed) {
+            stop_all(&mut procs, &waker);
+            return Ok(130);
+        }
+        if t_connect.elapsed() > Duration::from_secs(30) {
+            stop_all(&mut procs, &waker);
+            return Err("processes did not connect within 30 s".into());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eprintln!("launch: all ports connected after {:.0} ms; starting the clock", t_connect.elapsed().as_secs_f64() * 1e3);
+    let started = Instant::now();
+    waker.wake_all(wake::START)?;
+
+    let tty = std::io::stderr().is_terminal();
+    let mut last_print = Instant::now();
+    let mut failures: Vec<String> = Vec::new();
+    let mut interrupted = false;
+    loop {
+        if let Some(failed) = reap(&mut procs) {
+            failures.push(failed);
+            break;
+        }
+        if procs.iter().all(|p| p.status.is_some()) {
+            break;
+        }
+        if stop_requested.load(Ordering::Relaxed) {
+            interrupted = true;
+            eprintln!("\nlaunch: interrupted, stopping the set");
+            break;
+        }
+        if last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 }) {
+            last_print = Instant::now();
+            let line = status_line(&a.out, &sc, started.elapsed().as_secs_f64());
+            if tty {
+                eprint!("\r{line}\x1b[K");
+            } else {
+                eprintln!("{line}");
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    if tty {
+        eprintln!();
+    }
+    // Failure or interruption: stop the rest; a clean end: give them a moment to exit.
+    let clean_end = failures.is_empty() && !interrupted;
+    if !clean_end {
+        stop_all(&mut procs, &waker);
+    } else {
+        let t = Instant::now();
+        while procs.iter().any(|p| p.status.is_none()) && t.elapsed() < Duration::from_secs(10) {
+            if let Some(failed) = reap(&mut procs) {
+                failures.push(failed);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        stop_all(&mut procs, &waker);
+    }
+    for p in &procs {
+        if let Some(s) = &p.status {
+            if !s.success() && !failures.iter().any(|f| f.starts_with(p.name)) && !interrupted {
+                failures.push(format!("{} failed ({})", p.name, describe(s)));
+            }
+        }
+    }
+    let wall = started.elapsed().as_secs_f64();
+    drop(waker);
+    drop(wake_services);
+    drop(topics);
+    drop(node);
+    let leftovers = cleanup(&run)?;
+
+    eprintln!("launch: {:.1} s simulated in {:.2} s wall ({:.1}x real time)", sc.duration, wall, sc.duration / wall);
+    for p in &procs {
+        eprintln!(
+            "  {:<9} pid {:<7} {}",
+            p.name,
+            p.child.id(),
+            p.status.as_ref().map_or("not reaped".into(), describe)
+        );
+    }
+    if !leftovers.is_empty() {
+        failures.push(format!("iceoryx2 resources of run {run} left behind: {}", leftovers.join(", ")));
+    }
+    // Results: summary and figures from the recorder's log, whatever happened.
+    let log_path = a.out.join("log.csv");
+    if log_path.exists() {
+        match read_csv(&log_path) {
+            Ok(rows) if !rows.is_empty() => {
+                let name = a.scenario.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+                let mut summary = summarize(&name, &sc, &rows, &default_windows(&sc));
+                summary.wall_time_s = Some(wall);
+                std::fs::write(a.out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+                if a.plots {
+                    let scene = crate::scene(&sc, &name)?;
+                    crate::plots::write_figures(&a.out, &rows, &scene)?;
+                }
+                eprintln!(
+                    "launch: {} rows; final |D| = {:.4} m; results in {}",
+                    rows.len(),
+                    summary.final_dist,
+                    a.out.display()
+                );
+            }
+            Ok(_) => eprintln!("launch: the log is empty"),
+            Err(e) => failures.push(format!("log.csv unreadable: {e}")),
+        }
+    }
+    if let Ok(text) = std::fs::read_to_string(a.out.join("recorder.json")) {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
+            if let Some(topics) = v["topics"].as_object() {
+                for (t, c) in topics {
+                    eprintln!(
+                        "  {:<16} {:>8} samples, {} missing, {} duplicate/reordered",
+                        t, c["count"], c["missing"], c["duplicates_or_reordered"]
+                    );
+                }
+            }
+        }
+    }
+    if interrupted {
+        return Ok(130);
+    }
+    if failures.is_empty() {
+        Ok(0)
+    } else {
+        for f in &failures {
+            eprintln!("launch: FAILED: {f}");
+        }
+        Ok(1)
+    }
+}
+
+fn clock_name(c: Clock) -> &'static str {
+    match c {
+        Clock::Lockstep => "lockstep",
+        Clock::Realtime => "real-time",
+    }
+}
+
+/// Collects exited children; the first one that failed, described.
+fn reap(procs: &mut [Proc]) -> Option<String> {
+    let mut failed = None;
+    for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+        if let Ok(Some(s)) = p.child.try_wait() {
+            if !s.success() && failed.is_none() {
+                failed = Some(format!("{} (pid {}) failed: {}", p.name, p.child.id(), describe(&s)));
+            }
+            p.status = Some(s);
+        }
+    }
+    failed
+}
+
+/// STOP wake-up, then SIGTERM, then SIGKILL after 3 s; every child reaped, by pid.
+fn stop_all(procs: &mut [Proc], waker: &Waker) {
+    let _ = waker.wake_all(wake::STOP);
+    let t = Instant::now();
+    let mut termed = false;
+    loop {
+        let _ = reap(procs);
+        if procs.iter().all(|p| p.status.is_some()) {
+            return;
+        }
+        if !termed && t.elapsed() > Duration::from_millis(500) {
+            for p in procs.iter().filter(|p| p.status.is_none()) {
+                signal(p.child.id(), libc::SIGTERM);
+            }
+            termed = true;
+        }
+        if t.elapsed() > Duration::from_secs(3) {
+            for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+                let _ = p.child.kill();
+                p.status = p.child.wait().ok();
+            }
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
+    let Ok(text) = std::fs::read_to_string(out.join("status.json")) else {
+        return format!("wall {wall:6.1} s  waiting for the first samples");
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return format!("wall {wall:6.1} s");
+    };
+    let t = v["t"].as_f64().unwrap_or(0.0);
+    let mode = match v["mode"].as_u64() {
+        Some(0) => "follow",
+        Some(1) => "blend",
+        Some(2) => "avoid",
+        _ => "?",
+    };
+    format!(
+        "t {t:6.1}/{:.0} s ({:.1}x)  |D| {:.4} m  |v| {:.3} m/s  {mode:<6} obs {}  rows {}",
+        sc.duration,
+        t / wall.max(1e-9),
+        v["dist"].as_f64().unwrap_or(f64::NAN),
+        v["speed"].as_f64().unwrap_or(f64::NAN),
+        v["obs_dist"].as_f64().map_or("-".into(), |d| format!("{d:.2} m")),
+        v["rows"]
+    )
+}
+
+/// Removes what dead nodes of this run left (iceoryx2's own cleanup) and returns what remains.
+fn cleanup(run: &str) -> Result<Vec<String>, Box<dyn Error>> {
+    let config = iceoryx2::config::Config::global_config();
+    let node_prefix = format!("igc-{run}-");
+    let service_prefix = format!("igc/{run}/");
+    let mut left = Vec::new();
+    Node::<ipc::Svc>::list(config, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                let _ = view.try_remove_stale_resources();
+            }
+            NodeState::Alive(view) => {
+                if let Some(d) = view.details() {
+                    if d.name().as_str().starts_with(&node_prefix) {
+                        left.push(format!("node {}", d.name().as_str()));
+                    }
+                }
+            }
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })?;
+    ipc::Svc::list(config, |s| {
+        let name = s.static_details.name().as_str();
+        if name.starts_with(&service_prefix) {
+            left.push(format!("service {name}"));
+        }
+        CallbackProgression::Continue
+    })?;
+    Ok(left)
+}
