@@ -131,6 +131,15 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         if let Some(d) = a.duration {
             cmd.arg("--duration").arg(d.to_string());
         }
+        // A child outlives no launcher: if we die (even by SIGKILL), it gets SIGTERM.
+        // SAFETY: prctl is async-signal-safe and touches only the child being set up.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+                Ok(())
+            });
+        }
         let child = match cmd.spawn() {
             Ok(c) => c,
             Err(e) => {
