@@ -293,7 +293,8 @@ impl VectorField {
             Mode::Avoid => self.obstacle_field(phi, obs, circulation),
             Mode::Blend => {
                 let psi = self.obstacle_field(phi, obs, circulation);
-                let theta = ((obs.distance - self.params.d_in) / (self.params.d_in0 - self.params.d_in))
+                let theta = ((obs.distance - self.params.d_in)
+                    / (self.params.d_in0 - self.params.d_in))
                     .clamp(0.0, 1.0);
                 let mix = theta * phi + (1.0 - theta) * psi;
                 let n = mix.norm();
@@ -407,7 +408,9 @@ impl Guidance {
     /// One guidance step at the vehicle position `p` and plant time `t`.
     pub fn step(&mut self, p: &Vector3<f64>, t: f64) -> FieldSample {
         let closest = self.tracker.closest(&self.field.curve, p, t);
-        let mut eval = self.field.eval_with(p, t, closest, self.circulation.as_ref(), None);
+        let mut eval = self
+            .field
+            .eval_with(p, t, closest, self.circulation.as_ref(), None);
         match (eval.mode, eval.obstacle) {
             (Mode::Follow, _) | (_, None) => self.circulation = None,
             (_, Some(obs)) => {
@@ -423,7 +426,9 @@ impl Guidance {
                 }
             }
         }
-        let (df_dp, df_dt) = self.field.derivatives(p, t, &eval, self.circulation.as_ref());
+        let (df_dp, df_dt) = self
+            .field
+            .derivatives(p, t, &eval, self.circulation.as_ref());
         let horizontal = eval.f.xy().norm();
         if horizontal > 1e-3 * self.field.params.v_r {
             self.psi_field = eval.f.y.atan2(eval.f.x);
@@ -511,7 +516,12 @@ mod tests {
             (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
         (0..n)
-            .map(|_| (Vector3::new(next(), next(), next()) * scale, (next() + 1.0) * 50.0))
+            .map(|_| {
+                (
+                    Vector3::new(next(), next(), next()) * scale,
+                    (next() + 1.0) * 50.0,
+                )
+            })
             .collect()
     }
 
@@ -530,7 +540,9 @@ mod tests {
     fn composite_field_has_norm_v_r_in_every_mode() {
         let mut vf = paper_field();
         // Obstacles on the curve at s = 0 and s = pi/2 (t = 0).
-        vf.obstacles = ObstacleSet::from_specs(&[ball([5.0, 10.0, 0.0], 0.5), ball([0.0, 0.0, 10.0], 0.3)]).unwrap();
+        vf.obstacles =
+            ObstacleSet::from_specs(&[ball([5.0, 10.0, 0.0], 0.5), ball([0.0, 0.0, 10.0], 0.3)])
+                .unwrap();
         let mut seen = [0usize; 3];
         for (dp, _) in points(4000, 2.0) {
             for centre in [Vector3::new(5.0, 10.0, 0.0), Vector3::new(0.0, 0.0, 10.0)] {
@@ -539,7 +551,10 @@ mod tests {
                 assert_relative_eq!(e.f.norm(), 2.0, epsilon = 1e-9);
             }
         }
-        assert!(seen.iter().all(|&n| n > 50), "every mode exercised: {seen:?}");
+        assert!(
+            seen.iter().all(|&n| n > 50),
+            "every mode exercised: {seen:?}"
+        );
     }
 
     #[test]
@@ -559,7 +574,13 @@ mod tests {
     #[test]
     fn v_p_decreases_along_the_static_field_at_the_rate_of_eq_23() {
         let vf = VectorField {
-            curve: curve("5*cos(s)", "2*sin(s)", "cos(4*s) + 2", (0.0, std::f64::consts::TAU), true),
+            curve: curve(
+                "5*cos(s)",
+                "2*sin(s)",
+                "cos(4*s) + 2",
+                (0.0, std::f64::consts::TAU),
+                true,
+            ),
             obstacles: ObstacleSet::default(),
             params: params(0.5, 8.0),
         };
@@ -601,7 +622,10 @@ mod tests {
             let eta = -st + (st * st + v_r * v_r - ft.norm_squared()).sqrt();
             eta * s + ft
         };
-        for (p, t) in [(Vector3::new(1.0, 0.7, -0.4), 0.3), (Vector3::new(-3.0, -2.0, 1.5), 2.0)] {
+        for (p, t) in [
+            (Vector3::new(1.0, 0.7, -0.4), 0.3),
+            (Vector3::new(-3.0, -2.0, 1.5), 2.0),
+        ] {
             let e = vf.eval(&p, t);
             assert_relative_eq!(e.f, phi(&p, t), epsilon = 1e-9);
             let (jac, df_dt) = vf.derivatives(&p, t, &e, None);
@@ -610,12 +634,14 @@ mod tests {
             for i in 0..3 {
                 let mut dp = Vector3::zeros();
                 dp[i] = h;
-                let col = (-phi(&(p + 2.0 * dp), t) + 8.0 * phi(&(p + dp), t) - 8.0 * phi(&(p - dp), t)
+                let col = (-phi(&(p + 2.0 * dp), t) + 8.0 * phi(&(p + dp), t)
+                    - 8.0 * phi(&(p - dp), t)
                     + phi(&(p - 2.0 * dp), t))
                     / (12.0 * h);
                 assert_relative_eq!(jac.column(i).into_owned(), col, epsilon = 1e-5);
             }
-            let dt_ref = (-phi(&p, t + 2.0 * h) + 8.0 * phi(&p, t + h) - 8.0 * phi(&p, t - h) + phi(&p, t - 2.0 * h))
+            let dt_ref = (-phi(&p, t + 2.0 * h) + 8.0 * phi(&p, t + h) - 8.0 * phi(&p, t - h)
+                + phi(&p, t - 2.0 * h))
                 / (12.0 * h);
             assert_relative_eq!(df_dt, dt_ref, epsilon = 1e-5);
         }
@@ -684,7 +710,10 @@ mod tests {
             let p = Vector3::new(5.0 - 1.8 + i as f64 * 0.009, 10.0 + 0.05, 0.02);
             let e = vf.eval(&p, 0.0);
             let (jac, df_dt) = vf.derivatives(&p, 0.0, &e, e.circulation.as_ref());
-            assert!(jac.norm() < 1e3 && df_dt.norm() < 1e3, "at {p:?}: {jac} {df_dt}");
+            assert!(
+                jac.norm() < 1e3 && df_dt.norm() < 1e3,
+                "at {p:?}: {jac} {df_dt}"
+            );
         }
     }
 }

@@ -87,7 +87,11 @@ pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
 }
 
 /// A topic with the QoS every process must agree on.
-pub fn topic<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
+pub fn topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    run: &str,
+    topic: &str,
+) -> Res<Topic<T>> {
     Ok(node
         .service_builder(&name(run, topic)?)
         .publish_subscribe::<T>()
@@ -104,7 +108,9 @@ pub fn topic<T: Debug + ZeroCopySend + 'static>(node: &Node<Svc>, run: &str, top
 
 /// A publisher that waits for room in a full queue (up to [`BACKPRESSURE_TIMEOUT`]) instead
 /// of dropping or overwriting.
-pub fn publisher<T: Debug + ZeroCopySend + 'static>(topic: &Topic<T>) -> Res<Publisher<Svc, T, ()>> {
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+    topic: &Topic<T>,
+) -> Res<Publisher<Svc, T, ()>> {
     Ok(topic
         .publisher_builder()
         .max_loaned_samples(2)
@@ -119,18 +125,28 @@ pub fn publisher<T: Debug + ZeroCopySend + 'static>(topic: &Topic<T>) -> Res<Pub
         .create()?)
 }
 
-pub fn subscriber<T: Debug + ZeroCopySend + 'static>(topic: &Topic<T>) -> Res<Subscriber<Svc, T, ()>> {
-    Ok(topic.subscriber_builder().buffer_size(QUEUE_DEPTH).create()?)
+pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+    topic: &Topic<T>,
+) -> Res<Subscriber<Svc, T, ()>> {
+    Ok(topic
+        .subscriber_builder()
+        .buffer_size(QUEUE_DEPTH)
+        .create()?)
 }
 
 /// Publishes one sample (written in place in shared memory).
-pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(publisher: &Publisher<Svc, T, ()>, value: T) -> Res<()> {
+pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(
+    publisher: &Publisher<Svc, T, ()>,
+    value: T,
+) -> Res<()> {
     publisher.loan_uninit()?.write_payload(value).send()?;
     Ok(())
 }
 
 /// Newest sample in the queue, dropping older ones.
-pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Subscriber<Svc, T, ()>) -> Res<Option<T>> {
+pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(
+    sub: &Subscriber<Svc, T, ()>,
+) -> Res<Option<T>> {
     let mut last = None;
     while let Some(s) = sub.receive()? {
         last = Some(*s.payload());
@@ -139,7 +155,9 @@ pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Subscriber<Svc, T,
 }
 
 /// Next sample in the queue.
-pub fn next<T: Debug + ZeroCopySend + Copy + 'static>(sub: &Subscriber<Svc, T, ()>) -> Res<Option<T>> {
+pub fn next<T: Debug + ZeroCopySend + Copy + 'static>(
+    sub: &Subscriber<Svc, T, ()>,
+) -> Res<Option<T>> {
     Ok(sub.receive()?.map(|s| *s.payload()))
 }
 
@@ -219,7 +237,9 @@ pub enum WaitEnd {
 impl Inbox {
     pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Inbox> {
         Ok(Inbox {
-            listener: wake_service(node, run, process)?.listener_builder().create()?,
+            listener: wake_service(node, run, process)?
+                .listener_builder()
+                .create()?,
         })
     }
 
@@ -296,7 +316,11 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Blocks (sleeping in slices) until `cond` holds or `timeout` passes.
-pub fn wait_until(node: &Node<Svc>, timeout: Duration, mut cond: impl FnMut() -> bool) -> Res<bool> {
+pub fn wait_until(
+    node: &Node<Svc>,
+    timeout: Duration,
+    mut cond: impl FnMut() -> bool,
+) -> Res<bool> {
     let start = Instant::now();
     while !cond() {
         if start.elapsed() > timeout {

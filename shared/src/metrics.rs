@@ -144,7 +144,10 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                 t_start: rows[s].t,
                 t_end,
                 duration: t_end - rows[s].t,
-                min_obs_dist: rows[s..e].iter().map(|r| r.obs_dist).fold(f64::INFINITY, f64::min),
+                min_obs_dist: rows[s..e]
+                    .iter()
+                    .map(|r| r.obs_dist)
+                    .fold(f64::INFINITY, f64::min),
                 dist_after: rows[e.min(rows.len())..next]
                     .iter()
                     .map(|r| r.dist)

@@ -87,9 +87,10 @@ impl Disturbances {
         self.windows
             .iter()
             .filter(|(a, b, _, _)| t >= *a && t < *b)
-            .fold((Vector3::zeros(), Vector3::zeros()), |(f, m), (_, _, df, dm)| {
-                (f + df, m + dm)
-            })
+            .fold(
+                (Vector3::zeros(), Vector3::zeros()),
+                |(f, m), (_, _, df, dm)| (f + df, m + dm),
+            )
     }
 }
 
@@ -132,7 +133,12 @@ impl Rigid {
 }
 
 impl Plant {
-    pub fn new(vehicle: Vehicle, disturbances: Disturbances, initial: PlantState, substeps: u32) -> Self {
+    pub fn new(
+        vehicle: Vehicle,
+        disturbances: Disturbances,
+        initial: PlantState,
+        substeps: u32,
+    ) -> Self {
         Plant {
             vehicle,
             disturbances,
@@ -342,7 +348,12 @@ mod tests {
 
     #[test]
     fn rate_mode_tracks_the_commanded_body_rate_first_order() {
-        let mut plant = Plant::new(vehicle([0.01, 0.02, 0.03]), Disturbances::default(), at_rest(), 1);
+        let mut plant = Plant::new(
+            vehicle([0.01, 0.02, 0.03]),
+            Disturbances::default(),
+            at_rest(),
+            1,
+        );
         let cmd = Actuation::Rate {
             thrust: 0.0,
             omega_body: Vector3::new(0.0, 0.0, 1.0),

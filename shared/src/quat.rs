@@ -39,7 +39,11 @@ pub fn quaternion_rate(o: &Quaternion<f64>, omega_world: &Vector3<f64>) -> Quate
 }
 
 /// The attitude reached from `o` after turning at a constant world rate for `dt` seconds.
-pub fn advance(o: &UnitQuaternion<f64>, omega_world: &Vector3<f64>, dt: f64) -> UnitQuaternion<f64> {
+pub fn advance(
+    o: &UnitQuaternion<f64>,
+    omega_world: &Vector3<f64>,
+    dt: f64,
+) -> UnitQuaternion<f64> {
     UnitQuaternion::from_scaled_axis(omega_world * dt) * o
 }
 
@@ -73,7 +77,11 @@ mod tests {
     fn rotation_error_of_half_radian_is_half_radian() {
         let o_d = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3);
         let o = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5) * o_d;
-        assert_relative_eq!(rotation_error(&o, &o_d), Vector3::new(0.0, 0.0, 0.5), epsilon = 1e-12);
+        assert_relative_eq!(
+            rotation_error(&o, &o_d),
+            Vector3::new(0.0, 0.0, 0.5),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -84,7 +92,11 @@ mod tests {
         let neg = UnitQuaternion::new_unchecked(-o.into_inner());
         for q in [o, neg] {
             let z = rotation_error(&q, &o_d);
-            assert_relative_eq!(z, Vector3::new(-10f64.to_radians(), 0.0, 0.0), epsilon = 1e-12);
+            assert_relative_eq!(
+                z,
+                Vector3::new(-10f64.to_radians(), 0.0, 0.0),
+                epsilon = 1e-12
+            );
         }
     }
 

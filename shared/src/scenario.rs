@@ -468,14 +468,20 @@ impl Scenario {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Invalid::new(key, format!("must be positive and finite, got {v}")))
+                Err(Invalid::new(
+                    key,
+                    format!("must be positive and finite, got {v}"),
+                ))
             }
         };
         let non_negative = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(Invalid::new(key, format!("must be non-negative and finite, got {v}")))
+                Err(Invalid::new(
+                    key,
+                    format!("must be non-negative and finite, got {v}"),
+                ))
             }
         };
         let finite3 = |key: &str, v: &Vec3Spec| {
@@ -503,7 +509,10 @@ impl Scenario {
         }
         if let Some(r) = &veh.rotors {
             positive("vehicle.rotors.arm_length", r.arm_length)?;
-            positive("vehicle.rotors.yaw_moment_per_force", r.yaw_moment_per_force)?;
+            positive(
+                "vehicle.rotors.yaw_moment_per_force",
+                r.yaw_moment_per_force,
+            )?;
             non_negative("vehicle.rotors.time_constant", r.time_constant)?;
             if r.force_min.is_nan() || r.force_max.is_nan() || r.force_min >= r.force_max {
                 return Err(Invalid::new(
@@ -618,7 +627,10 @@ impl Scenario {
                 }
                 ShapeSpec::ConvexHull { points } => {
                     if points.len() < 4 {
-                        return Err(Invalid::new(k("shape.points"), "a convex hull needs 4 points"));
+                        return Err(Invalid::new(
+                            k("shape.points"),
+                            "a convex hull needs 4 points",
+                        ));
                     }
                 }
                 ShapeSpec::TriMesh {
@@ -687,7 +699,10 @@ fn locate_key(text: &str, key: &str) -> Option<usize> {
     let parts: Vec<&str> = key.split('.').collect();
     for (depth, part) in parts.iter().enumerate() {
         let (name, index) = match part.find('[') {
-            Some(b) => (&part[..b], part[b + 1..part.len() - 1].parse::<usize>().ok()),
+            Some(b) => (
+                &part[..b],
+                part[b + 1..part.len() - 1].parse::<usize>().ok(),
+            ),
             None => (*part, None),
         };
         let (k, v) = table.get_key_value(name)?;
@@ -784,7 +799,12 @@ position = [20.0, -10.0, 5.0]
 
     #[test]
     fn inertia_not_positive_definite_is_rejected() {
-        expect_error("inertia = [1.2416, 1.2416, 1.2416]", "inertia = [1.0, 1.0, -1.0]", 6, "positive definite");
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, 1.0, -1.0]",
+            6,
+            "positive definite",
+        );
         expect_error(
             "inertia = [1.2416, 1.2416, 1.2416]",
             "inertia = [1.0, 1.0, 1.0]\ninertia_products = [2.0, 0.0, 0.0]",
@@ -816,7 +836,12 @@ position = [20.0, -10.0, 5.0]
 
     #[test]
     fn obstacle_value_errors_name_the_obstacle() {
-        expect_error("radius = 0.5", "radius = -0.5", 26, "obstacle[0].shape.radius");
+        expect_error(
+            "radius = 0.5",
+            "radius = -0.5",
+            26,
+            "obstacle[0].shape.radius",
+        );
     }
 
     #[test]

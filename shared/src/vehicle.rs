@@ -59,7 +59,8 @@ impl RotorModel {
     /// The mixer: rotor forces that produce `thrust` and `torque_body` exactly (inverse of eq. 2),
     /// before limits.
     pub fn mix(&self, thrust: f64, torque_body: &Vector3<f64>) -> [f64; 4] {
-        let f = self.allocation_inv * Vector4::new(thrust, torque_body.x, torque_body.y, torque_body.z);
+        let f =
+            self.allocation_inv * Vector4::new(thrust, torque_body.x, torque_body.y, torque_body.z);
         [f[0], f[1], f[2], f[3]]
     }
 
@@ -176,6 +177,10 @@ mod tests {
         // Body x now points along world y: the world yy moment is the body xx one.
         assert_relative_eq!(jw[(1, 1)], 0.01, epsilon = 1e-15);
         assert_relative_eq!(jw[(0, 0)], 0.02, epsilon = 1e-15);
-        assert_relative_eq!(jw * v.inertia_world_inv(&o), Matrix3::identity(), epsilon = 1e-12);
+        assert_relative_eq!(
+            jw * v.inertia_world_inv(&o),
+            Matrix3::identity(),
+            epsilon = 1e-12
+        );
     }
 }

@@ -51,13 +51,16 @@ fn run() -> Res<()> {
                 match got {
                     Ok(s) => s,
                     Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
-                    Err(WaitEnd::TimedOut) => return Err("no state within the input timeout".into()),
+                    Err(WaitEnd::TimedOut) => {
+                        return Err("no state within the input timeout".into())
+                    }
                 }
             }
             Clock::Realtime => {
                 let deadline = started + Duration::from_secs_f64(seq as f64 * schedule.dt_outer());
                 std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
-                if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP) {
+                if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP)
+                {
                     return Ok(());
                 }
                 match ipc::latest(&state_sub)? {

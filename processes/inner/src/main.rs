@@ -28,8 +28,16 @@ fn run() -> Res<()> {
     let (sc, schedule) = args.load()?;
     let node = ipc::node(&args.run, INNER)?;
     let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
-    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(&node, &args.run, service::SETPOINT)?)?;
-    let actuator_pub = ipc::publisher(&ipc::topic::<ActuatorMsg>(&node, &args.run, service::ACTUATOR)?)?;
+    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
+        &node,
+        &args.run,
+        service::SETPOINT,
+    )?)?;
+    let actuator_pub = ipc::publisher(&ipc::topic::<ActuatorMsg>(
+        &node,
+        &args.run,
+        service::ACTUATOR,
+    )?)?;
     let inbox = Inbox::new(&node, &args.run, INNER)?;
     let waker = Waker::new(&node, &args.run, &[PLANT])?;
     let mut inner = InnerLoop::from_scenario(&sc);
@@ -51,7 +59,8 @@ fn run() -> Res<()> {
         };
         let k = state.header.seq;
         if k >= schedule.steps {
-            continue;
+            // The final state: nothing is computed from it.
+            return Ok(());
         }
         match args.clock {
             Clock::Lockstep if k % schedule.divider == 0 => {
@@ -66,7 +75,9 @@ fn run() -> Res<()> {
                 match got {
                     Ok(sp) => setpoint = Some(sp),
                     Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
-                    Err(WaitEnd::TimedOut) => return Err(format!("no setpoint for state {k}").into()),
+                    Err(WaitEnd::TimedOut) => {
+                        return Err(format!("no setpoint for state {k}").into())
+                    }
                 }
             }
             Clock::Lockstep => {}

@@ -30,7 +30,11 @@ fn run() -> Res<()> {
     let node = ipc::node(&args.run, OUTER)?;
     let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
     let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &args.run, service::FIELD)?)?;
-    let setpoint_pub = ipc::publisher(&ipc::topic::<SetpointMsg>(&node, &args.run, service::SETPOINT)?)?;
+    let setpoint_pub = ipc::publisher(&ipc::topic::<SetpointMsg>(
+        &node,
+        &args.run,
+        service::SETPOINT,
+    )?)?;
     let inbox = Inbox::new(&node, &args.run, OUTER)?;
     let waker = Waker::new(&node, &args.run, &[INNER])?;
     let mut outer = OuterLoop::from_scenario(&sc);
@@ -46,7 +50,9 @@ fn run() -> Res<()> {
             Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
             Err(WaitEnd::TimedOut) => return Err("no field sample within the input timeout".into()),
         };
-        let field = field_msg.sample().ok_or("field sample with an unknown mode")?;
+        let field = field_msg
+            .sample()
+            .ok_or("field sample with an unknown mode")?;
         // The state the field was computed from was published before the field: it is queued.
         let wanted = field_msg.header.source_seq;
         while let Some(s) = ipc::next(&state_sub)? {
@@ -58,8 +64,17 @@ fn run() -> Res<()> {
                 break;
             }
         }
-        let Some(state) = recent.iter().rev().find(|s| s.header.seq == wanted).copied() else {
-            return Err(format!("state {wanted} of field sample {} not received", field_msg.header.seq).into());
+        let Some(state) = recent
+            .iter()
+            .rev()
+            .find(|s| s.header.seq == wanted)
+            .copied()
+        else {
+            return Err(format!(
+                "state {wanted} of field sample {} not received",
+                field_msg.header.seq
+            )
+            .into());
         };
         let setpoint = outer.step(&state.state(), &field, schedule.dt_outer());
         let header = Header {

@@ -29,7 +29,11 @@ fn run() -> Res<()> {
     let (sc, schedule) = args.load()?;
     let node = ipc::node(&args.run, PLANT)?;
     let state_pub = ipc::publisher(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
-    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(&node, &args.run, service::ACTUATOR)?)?;
+    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
+        &node,
+        &args.run,
+        service::ACTUATOR,
+    )?)?;
     let inbox = Inbox::new(&node, &args.run, PLANT)?;
     let waker = Waker::new(&node, &args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
     if !inbox.wait_start(&node, Duration::from_secs(60))? {
@@ -73,9 +77,16 @@ fn run() -> Res<()> {
                     Ok(None)
                 })?;
                 match got {
-                    Ok(a) => command = a.output().ok_or("actuator sample with an unknown mode")?.actuation,
+                    Ok(a) => {
+                        command = a
+                            .output()
+                            .ok_or("actuator sample with an unknown mode")?
+                            .actuation
+                    }
                     Err(WaitEnd::Terminated) => break,
-                    Err(end) => return Err(format!("no actuator command for state {k}: {end:?}").into()),
+                    Err(end) => {
+                        return Err(format!("no actuator command for state {k}: {end:?}").into())
+                    }
                 }
             }
             Clock::Realtime => {

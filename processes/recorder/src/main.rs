@@ -71,7 +71,12 @@ struct Mcap {
     scratch: Vec<u8>,
 }
 
-const TOPICS: [&str; 4] = [service::STATE, service::FIELD, service::SETPOINT, service::ACTUATOR];
+const TOPICS: [&str; 4] = [
+    service::STATE,
+    service::FIELD,
+    service::SETPOINT,
+    service::ACTUATOR,
+];
 
 impl Mcap {
     fn create(path: &Path) -> Res<Mcap> {
@@ -81,7 +86,12 @@ impl Mcap {
             .create(BufWriter::new(file))?;
         let mut channels = [0u16; 4];
         for (i, topic) in TOPICS.iter().enumerate() {
-            let title = ["igc.StateMsg", "igc.FieldMsg", "igc.SetpointMsg", "igc.ActuatorMsg"][i];
+            let title = [
+                "igc.StateMsg",
+                "igc.FieldMsg",
+                "igc.SetpointMsg",
+                "igc.ActuatorMsg",
+            ][i];
             let schema = format!(r#"{{"title":"{title}","type":"object"}}"#);
             let schema_id = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
             channels[i] = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
@@ -127,18 +137,28 @@ fn newest_at_or_before<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
 impl Pending {
     /// Writes every row whose inputs are all here. Lockstep joins exactly what the in-process
     /// loop used; real time joins the newest samples at or before each state.
-    fn join(&mut self, clock: Clock, schedule: &Schedule, csv: &mut CsvLog<BufWriter<File>>) -> Res<()> {
+    fn join(
+        &mut self,
+        clock: Clock,
+        schedule: &Schedule,
+        csv: &mut CsvLog<BufWriter<File>>,
+    ) -> Res<()> {
         loop {
             let k = self.next_row;
-            let (Some(x), Some(x_next)) = (self.states.get(&k).copied(), self.states.get(&(k + 1)).copied()) else {
+            let (Some(x), Some(x_next)) = (
+                self.states.get(&k).copied(),
+                self.states.get(&(k + 1)).copied(),
+            ) else {
                 return Ok(());
             };
             let base = schedule.outer_base(k);
             let parts = match clock {
                 Clock::Lockstep => {
-                    let (Some(f), Some(s), Some(a)) =
-                        (self.fields.get(&base), self.setpoints.get(&base), self.actuators.get(&k))
-                    else {
+                    let (Some(f), Some(s), Some(a)) = (
+                        self.fields.get(&base),
+                        self.setpoints.get(&base),
+                        self.actuators.get(&k),
+                    ) else {
                         return Ok(());
                     };
                     Some((*f, *s, *a))
@@ -156,14 +176,24 @@ impl Pending {
                 if k % schedule.log_every == 0 {
                     let field = f.sample().ok_or("field sample with an unknown mode")?;
                     let inner = a.output().ok_or("actuator sample with an unknown mode")?;
-                    let row = igc::sim::log_row(&x.state(), &field, &s.setpoint(), &inner, &x_next.applied());
+                    let row = igc::sim::log_row(
+                        &x.state(),
+                        &field,
+                        &s.setpoint(),
+                        &inner,
+                        &x_next.applied(),
+                    );
                     csv.write(&row)?;
                     self.rows += 1;
                 }
             }
             // Keep the newest sample at or before k of each derived topic for the next rows.
             self.states.remove(&k);
-            for m in [&mut self.fields as &mut dyn Prune, &mut self.setpoints, &mut self.actuators] {
+            for m in [
+                &mut self.fields as &mut dyn Prune,
+                &mut self.setpoints,
+                &mut self.actuators,
+            ] {
                 m.prune_before(base.min(k));
             }
             self.next_row += 1;
@@ -218,8 +248,16 @@ fn run() -> Res<()> {
     let node = ipc::node(&args.run, RECORDER)?;
     let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
     let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &args.run, service::FIELD)?)?;
-    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(&node, &args.run, service::SETPOINT)?)?;
-    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(&node, &args.run, service::ACTUATOR)?)?;
+    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
+        &node,
+        &args.run,
+        service::SETPOINT,
+    )?)?;
+    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
+        &node,
+        &args.run,
+        service::ACTUATOR,
+    )?)?;
     let inbox = Inbox::new(&node, &args.run, RECORDER)?;
     let csv_path = args.out.join("log.csv");
     let mut csv = CsvLog::new(BufWriter::new(
@@ -272,9 +310,17 @@ fn run() -> Res<()> {
                     mode: f.mode,
                     speed: nalgebra_norm(&x.v),
                     rows: pending.rows,
-                    samples: [checks[0].count, checks[1].count, checks[2].count, checks[3].count],
+                    samples: [
+                        checks[0].count,
+                        checks[1].count,
+                        checks[2].count,
+                        checks[3].count,
+                    ],
                 };
-                write_atomic(&args.out.join("status.json"), &serde_json::to_string(&status)?)?;
+                write_atomic(
+                    &args.out.join("status.json"),
+                    &serde_json::to_string(&status)?,
+                )?;
             }
         }
         if stop {
@@ -288,7 +334,10 @@ fn run() -> Res<()> {
         rows: pending.rows,
         topics: TOPICS.iter().copied().zip(checks.iter()).collect(),
     };
-    write_atomic(&args.out.join("recorder.json"), &(serde_json::to_string_pretty(&report)? + "\n"))?;
+    write_atomic(
+        &args.out.join("recorder.json"),
+        &(serde_json::to_string_pretty(&report)? + "\n"),
+    )?;
     Ok(())
 }
 

@@ -51,7 +51,12 @@ pub fn peak_rss_kib() -> Option<u64> {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
-pub fn run(path: &Path, samples: usize, runs: usize, json: Option<&Path>) -> Result<(), Box<dyn Error>> {
+pub fn run(
+    path: &Path,
+    samples: usize,
+    runs: usize,
+    json: Option<&Path>,
+) -> Result<(), Box<dyn Error>> {
     let sc = Scenario::from_file(path)?;
     // Step timings along a run, each call timed on its own.
     let mut sim = Simulation::from_scenario(&sc)?;
@@ -100,12 +105,25 @@ pub fn run(path: &Path, samples: usize, runs: usize, json: Option<&Path>) -> Res
     let o = &report.outer_step_with_field;
     let i = &report.inner_step;
     println!("scenario {}", report.scenario);
-    println!("{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "samples");
-    println!("{:<34} {:>7.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>8}", "outer step (field+Jacobian+1-2)", o.median_us, o.p90_us, o.p99_us, o.max_us, o.samples);
-    println!("{:<34} {:>7.3}us {:>7.3}us {:>7.3}us {:>7.3}us {:>8}", "inner step (3-4)", i.median_us, i.p90_us, i.p99_us, i.max_us, i.samples);
+    println!(
+        "{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}",
+        "", "median", "p90", "p99", "max", "samples"
+    );
+    println!(
+        "{:<34} {:>7.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>8}",
+        "outer step (field+Jacobian+1-2)", o.median_us, o.p90_us, o.p99_us, o.max_us, o.samples
+    );
+    println!(
+        "{:<34} {:>7.3}us {:>7.3}us {:>7.3}us {:>7.3}us {:>8}",
+        "inner step (3-4)", i.median_us, i.p90_us, i.p99_us, i.max_us, i.samples
+    );
     println!(
         "whole run: {:.0} s simulated in {:.3} s (median of {}, min {:.3} s): {:.0}x real time",
-        report.run_simulated_s, report.run_wall_s_median, walls.len(), report.run_wall_s_min, report.real_time_factor
+        report.run_simulated_s,
+        report.run_wall_s_median,
+        walls.len(),
+        report.run_wall_s_min,
+        report.real_time_factor
     );
     if let Some(kib) = report.peak_rss_kib {
         println!("peak RSS: {:.1} MiB", kib as f64 / 1024.0);

@@ -3,14 +3,14 @@
 //! Ctrl-C/SIGTERM, checks that nothing of the run is left in iceoryx2, and writes the summary
 //! and figures from the recorder's log.
 
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
 use igc::ipc::{self, process, topology, wake, Waker};
 use igc::log::read_csv;
 use igc::metrics::{default_windows, summarize};
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::runtime::Clock;
 use igc::scenario::Scenario;
-use iceoryx2::node::NodeView;
-use iceoryx2::prelude::*;
 use std::error::Error;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -68,7 +68,11 @@ fn pin(pid: u32, cpu: usize) {
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(pid as libc::pid_t, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        libc::sched_setaffinity(
+            pid as libc::pid_t,
+            std::mem::size_of::<libc::cpu_set_t>(),
+            &set,
+        );
     }
 }
 
@@ -85,7 +89,10 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     if let Some(d) = a.duration {
         sc.duration = d;
     }
-    let run = a.run_id.clone().unwrap_or_else(|| format!("r{}", std::process::id()));
+    let run = a
+        .run_id
+        .clone()
+        .unwrap_or_else(|| format!("r{}", std::process::id()));
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let _ = std::fs::remove_file(a.out.join("status.json"));
     let bin_dir = std::env::current_exe()?
@@ -162,8 +169,15 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             status: None,
         });
     }
-    let pids: Vec<String> = procs.iter().map(|p| format!("{}={}", p.name, p.child.id())).collect();
-    eprintln!("launch: run {run}, {} clock, processes {}", clock_name(a.clock), pids.join(" "));
+    let pids: Vec<String> = procs
+        .iter()
+        .map(|p| format!("{}={}", p.name, p.child.id()))
+        .collect();
+    eprintln!(
+        "launch: run {run}, {} clock, processes {}",
+        clock_name(a.clock),
+        pids.join(" ")
+    );
 
     // Every port connected before the clock starts: no sample is lost at the start.
     let expected = |topic: &str| {
@@ -174,13 +188,31 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     };
     let connected = || {
         let dc = [
-            (topics.0.dynamic_config().number_of_publishers(), topics.0.dynamic_config().number_of_subscribers(), service::STATE),
-            (topics.1.dynamic_config().number_of_publishers(), topics.1.dynamic_config().number_of_subscribers(), service::FIELD),
-            (topics.2.dynamic_config().number_of_publishers(), topics.2.dynamic_config().number_of_subscribers(), service::SETPOINT),
-            (topics.3.dynamic_config().number_of_publishers(), topics.3.dynamic_config().number_of_subscribers(), service::ACTUATOR),
+            (
+                topics.0.dynamic_config().number_of_publishers(),
+                topics.0.dynamic_config().number_of_subscribers(),
+                service::STATE,
+            ),
+            (
+                topics.1.dynamic_config().number_of_publishers(),
+                topics.1.dynamic_config().number_of_subscribers(),
+                service::FIELD,
+            ),
+            (
+                topics.2.dynamic_config().number_of_publishers(),
+                topics.2.dynamic_config().number_of_subscribers(),
+                service::SETPOINT,
+            ),
+            (
+                topics.3.dynamic_config().number_of_publishers(),
+                topics.3.dynamic_config().number_of_subscribers(),
+                service::ACTUATOR,
+            ),
         ];
         dc.iter().all(|(p, s, t)| *p >= 1 && *s >= expected(t))
-            && wake_services.iter().all(|w| w.dynamic_config().number_of_listeners() >= 1)
+            && wake_services
+                .iter()
+                .all(|w| w.dynamic_config().number_of_listeners() >= 1)
     };
     let t_connect = Instant::now();
     while !connected() {
@@ -198,7 +230,10 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    eprintln!("launch: all ports connected after {:.0} ms; starting the clock", t_connect.elapsed().as_secs_f64() * 1e3);
+    eprintln!(
+        "launch: all ports connected after {:.0} ms; starting the clock",
+        t_connect.elapsed().as_secs_f64() * 1e3
+    );
     let started = Instant::now();
     waker.wake_all(wake::START)?;
 
@@ -261,7 +296,12 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     drop(node);
     let leftovers = cleanup(&run)?;
 
-    eprintln!("launch: {:.1} s simulated in {:.2} s wall ({:.1}x real time)", sc.duration, wall, sc.duration / wall);
+    eprintln!(
+        "launch: {:.1} s simulated in {:.2} s wall ({:.1}x real time)",
+        sc.duration,
+        wall,
+        sc.duration / wall
+    );
     for p in &procs {
         eprintln!(
             "  {:<9} pid {:<7} {}",
@@ -271,17 +311,26 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         );
     }
     if !leftovers.is_empty() {
-        failures.push(format!("iceoryx2 resources of run {run} left behind: {}", leftovers.join(", ")));
+        failures.push(format!(
+            "iceoryx2 resources of run {run} left behind: {}",
+            leftovers.join(", ")
+        ));
     }
     // Results: summary and figures from the recorder's log, whatever happened.
     let log_path = a.out.join("log.csv");
     if log_path.exists() {
         match read_csv(&log_path) {
             Ok(rows) if !rows.is_empty() => {
-                let name = a.scenario.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+                let name = a
+                    .scenario
+                    .file_stem()
+                    .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
                 let mut summary = summarize(&name, &sc, &rows, &default_windows(&sc));
                 summary.wall_time_s = Some(wall);
-                std::fs::write(a.out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+                std::fs::write(
+                    a.out.join("summary.json"),
+                    serde_json::to_string_pretty(&summary)? + "\n",
+                )?;
                 if a.plots {
                     let scene = crate::scene(&sc, &name)?;
                     crate::plots::write_figures(&a.out, &rows, &scene)?;
@@ -335,7 +384,12 @@ fn reap(procs: &mut [Proc]) -> Option<String> {
     for p in procs.iter_mut().filter(|p| p.status.is_none()) {
         if let Ok(Some(s)) = p.child.try_wait() {
             if !s.success() && failed.is_none() {
-                failed = Some(format!("{} (pid {}) failed: {}", p.name, p.child.id(), describe(&s)));
+                failed = Some(format!(
+                    "{} (pid {}) failed: {}",
+                    p.name,
+                    p.child.id(),
+                    describe(&s)
+                ));
             }
             p.status = Some(s);
         }
@@ -390,7 +444,9 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
         t / wall.max(1e-9),
         v["dist"].as_f64().unwrap_or(f64::NAN),
         v["speed"].as_f64().unwrap_or(f64::NAN),
-        v["obs_dist"].as_f64().map_or("-".into(), |d| format!("{d:.2} m")),
+        v["obs_dist"]
+            .as_f64()
+            .map_or("-".into(), |d| format!("{d:.2} m")),
         v["rows"]
     )
 }

@@ -21,7 +21,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "igc", version, about = "Integrated vector-field guidance and backstepping control")]
+#[command(
+    name = "igc",
+    version,
+    about = "Integrated vector-field guidance and backstepping control"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -135,9 +139,15 @@ fn main() {
 fn parse_pin(s: &str) -> Result<(String, usize), String> {
     let (name, cpu) = s.split_once('=').ok_or("expected process=cpu")?;
     if !igc::ipc::process::ALL.contains(&name) {
-        return Err(format!("unknown process {name:?}; one of {:?}", igc::ipc::process::ALL));
+        return Err(format!(
+            "unknown process {name:?}; one of {:?}",
+            igc::ipc::process::ALL
+        ));
     }
-    Ok((name.to_string(), cpu.parse().map_err(|e| format!("cpu {cpu:?}: {e}"))?))
+    Ok((
+        name.to_string(),
+        cpu.parse().map_err(|e| format!("cpu {cpu:?}: {e}"))?,
+    ))
 }
 
 fn load(path: &Path, duration: Option<f64>) -> Result<Scenario, Box<dyn Error>> {
@@ -151,12 +161,21 @@ fn load(path: &Path, duration: Option<f64>) -> Result<Scenario, Box<dyn Error>> 
     Ok(sc)
 }
 
-fn sim(path: &Path, out: &Path, duration: Option<f64>, plots: bool, progress: bool) -> Result<(), Box<dyn Error>> {
+fn sim(
+    path: &Path,
+    out: &Path,
+    duration: Option<f64>,
+    plots: bool,
+    progress: bool,
+) -> Result<(), Box<dyn Error>> {
     let sc = load(path, duration)?;
-    let name = path.file_stem().map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    let name = path
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let log_path = out.join("log.csv");
-    let file = std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
+    let file =
+        std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
     let mut log = CsvLog::new(std::io::BufWriter::new(file))?;
     let mut sim = Simulation::from_scenario(&sc)?;
     let mut rows = Vec::with_capacity((sim.steps / sim.log_every + 1) as usize);
@@ -170,14 +189,22 @@ fn sim(path: &Path, out: &Path, duration: Option<f64>, plots: bool, progress: bo
             }
             rows.push(row);
             if progress && row.t >= next_report {
-                eprint!("\rsim {name}: t = {:6.1} / {:.1} s  |D| = {:.4} m   ", row.t, sc.duration, row.dist);
+                eprint!(
+                    "\rsim {name}: t = {:6.1} / {:.1} s  |D| = {:.4} m   ",
+                    row.t, sc.duration, row.dist
+                );
                 next_report += sc.duration / 50.0;
             }
         }
     }
     let wall = started.elapsed().as_secs_f64();
     if progress {
-        eprintln!("\rsim {name}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)      ", sc.duration, wall, sc.duration / wall);
+        eprintln!(
+            "\rsim {name}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)      ",
+            sc.duration,
+            wall,
+            sc.duration / wall
+        );
     }
     log.flush()?;
     if let Some(e) = io_error {
@@ -186,8 +213,11 @@ fn sim(path: &Path, out: &Path, duration: Option<f64>, plots: bool, progress: bo
     let mut summary = summarize(&name, &sc, &rows, &default_windows(&sc));
     summary.wall_time_s = Some(wall);
     let summary_path = out.join("summary.json");
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")
-        .map_err(|e| format!("{}: {e}", summary_path.display()))?;
+    std::fs::write(
+        &summary_path,
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )
+    .map_err(|e| format!("{}: {e}", summary_path.display()))?;
     if plots {
         let scene = scene(&sc, &name)?;
         let files = plots::write_figures(out, &rows, &scene)?;
@@ -211,7 +241,9 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
         .map_err(|e| format!("{}: {e}", points.display()))?;
     let stdout = std::io::stdout();
     let mut out = csv::Writer::from_writer(stdout.lock());
-    out.write_record(["x", "y", "z", "t", "Fx", "Fy", "Fz", "dist", "mode", "obs_dist"])?;
+    out.write_record([
+        "x", "y", "z", "t", "Fx", "Fy", "Fz", "dist", "mode", "obs_dist",
+    ])?;
     for (i, record) in reader.records().enumerate() {
         let record = record.map_err(|e| format!("{}: {e}", points.display()))?;
         let line = record.position().map_or(i as u64 + 1, |p| p.line());
@@ -221,7 +253,10 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
             // A header row is allowed on the first line only.
             Err(_) if line == 1 => continue,
             Err(_) => {
-                let col = record.iter().position(|f| f.parse::<f64>().is_err()).unwrap_or(0);
+                let col = record
+                    .iter()
+                    .position(|f| f.parse::<f64>().is_err())
+                    .unwrap_or(0);
                 return Err(format!(
                     "{}:{line}: column {} ({:?}) is not a number",
                     points.display(),
@@ -266,7 +301,13 @@ fn scene(sc: &Scenario, name: &str) -> Result<plots::Scene, Box<dyn Error>> {
     let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
     let curve_polylines = times
         .iter()
-        .map(|&t| vf.curve.polyline(t, 400).iter().map(|p| [p.x, p.y, p.z]).collect())
+        .map(|&t| {
+            vf.curve
+                .polyline(t, 400)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
         .collect();
     let obstacles = (0..vf.obstacles.len())
         .map(|i| {
