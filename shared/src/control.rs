@@ -148,8 +148,10 @@ impl OuterLoop {
         let o_z = UnitQuaternion::rotation_between(&Vector3::z(), dir)
             .unwrap_or_else(UnitQuaternion::identity);
         let x0 = o_z.transform_vector(&Vector3::x());
-        let heading = Vector3::new(psi_d.cos(), psi_d.sin(), 0.0);
-        let target = heading - dir * dir.dot(&heading);
+        // x_B normal to the horizontal y_c = (-sin psi, cos psi, 0) has its horizontal
+        // projection along (cos psi, sin psi): the heading is exact for any tilt.
+        let y_c = Vector3::new(-psi_d.sin(), psi_d.cos(), 0.0);
+        let target = y_c.cross(dir);
         if target.norm() < 1e-6 {
             return o_z;
         }
@@ -318,5 +320,171 @@ impl InnerLoop {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Mode;
+    use crate::plant::{Disturbances, Plant};
+    use crate::scenario::VehicleSpec;
+    use approx::assert_relative_eq;
+
+    fn outer() -> OuterLoop {
+        OuterLoop {
+            gains: OuterGains {
+                k_p: 0.1,
+                k_vi: 2.0,
+                k_v: 10.0,
+            },
+            mass: 0.7,
+            g: 9.81,
+            yaw: YawSpec::Fixed { psi_d: 0.0 },
+            max_tilt: 80f64.to_radians(),
+            min_accel: 0.5,
+            max_thrust: f64::INFINITY,
+            max_field_rate: 1e9,
+            z_vi: Vector3::zeros(),
+            last_dir: Vector3::z(),
+            last: None,
+        }
+    }
+
+    fn level(v: Vector3<f64>) -> PlantState {
+        PlantState {
+            t: 0.0,
+            p: Vector3::zeros(),
+            v,
+            o: UnitQuaternion::identity(),
+            omega_world: Vector3::zeros(),
+            rotor_forces: [0.0; 4],
+        }
+    }
+
+    fn field(f: Vector3<f64>, df_dp: Matrix3<f64>, df_dt: Vector3<f64>, d: Vector3<f64>) -> FieldSample {
+        FieldSample {
+            t: 0.0,
+            f,
+            df_dp,
+            df_dt,
+            d,
+            r_star: Vector3::zeros(),
+            s_star: 0.0,
+            mode: Mode::Follow,
+            obs_dist: f64::INFINITY,
+            psi_field: 0.0,
+            eta_g: 0.0,
+            curve_too_fast: false,
+        }
+    }
+
+    /// Eq. 28 with the dot restored: `a = g k + (dF/dp v + dF/dt) - k_v z_v - k_vI z_vI - k_p z_p`.
+    /// With the printed `+F` instead, `a` would differ by `F - F_dot`, which this case makes large.
+    #[test]
+    fn outer_law_uses_the_time_derivative_of_the_field_not_the_field() {
+        let mut o = outer();
+        let v = Vector3::new(1.0, 0.5, 0.0);
+        let f = Vector3::new(2.0, 0.0, 0.0);
+        let jac = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -0.5);
+        let df_dt = Vector3::new(0.1, 0.2, 0.3);
+        let d = Vector3::new(0.0, 0.3, 0.0);
+        let sp = o.step(&level(v), &field(f, jac, df_dt, d), 0.01);
+        let f_dot = jac * v + df_dt;
+        let expected = Vector3::new(0.0, 0.0, 9.81) + f_dot - 10.0 * (v - f) - 0.1 * d;
+        assert_relative_eq!(sp.a, expected, epsilon = 1e-12);
+        let with_f = Vector3::new(0.0, 0.0, 9.81) + f - 10.0 * (v - f) - 0.1 * d;
+        assert!((sp.a - with_f).norm() > 1.0);
+        // Level vehicle: u_T = m a . k.
+        assert_relative_eq!(sp.thrust, 0.7 * expected.z, epsilon = 1e-12);
+        // The integral state integrates z_v.
+        assert_relative_eq!(o.z_vi, (v - f) * 0.01, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn desired_attitude_points_the_thrust_axis_along_a_with_the_heading_exact() {
+        for (dir, psi) in [
+            (Vector3::new(0.3, -0.2, 1.0).normalize(), 0.0),
+            (Vector3::new(-0.5, 0.4, 0.8).normalize(), 2.0),
+            (Vector3::z(), -1.0),
+        ] {
+            let o_d = OuterLoop::attitude(&dir, psi);
+            assert_relative_eq!(o_d.transform_vector(&Vector3::z()), dir, epsilon = 1e-12);
+            let x_b = o_d.transform_vector(&Vector3::x());
+            assert_relative_eq!(x_b.y.atan2(x_b.x), psi, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn downward_or_vanishing_demand_is_limited_held_and_flagged() {
+        let mut o = outer();
+        // Strong downward demand: a points below the horizon.
+        let f = field(Vector3::zeros(), Matrix3::zeros(), Vector3::new(1.0, 0.0, -30.0), Vector3::zeros());
+        let sp = o.step(&level(Vector3::zeros()), &f, 0.01);
+        assert!(sp.flags & flags::TILT_LIMITED != 0);
+        assert!(sp.flags & flags::THRUST_CLAMPED != 0);
+        assert_eq!(sp.thrust, 0.0);
+        let k_d = sp.o_d.transform_vector(&Vector3::z());
+        assert_relative_eq!(k_d.z.acos(), 80f64.to_radians(), epsilon = 1e-9);
+        // |a| ~ 0 (free fall demanded): the thrust direction of the last step is kept.
+        let mut o = outer();
+        let f = field(Vector3::zeros(), Matrix3::zeros(), Vector3::new(0.0, 0.0, -9.81), Vector3::zeros());
+        let sp = o.step(&level(Vector3::zeros()), &f, 0.01);
+        assert!(sp.flags & flags::DIRECTION_HELD != 0);
+        assert_relative_eq!(sp.o_d.transform_vector(&Vector3::z()), Vector3::z(), epsilon = 1e-12);
+        assert!(sp.a.iter().all(|x| x.is_finite()));
+    }
+
+    /// Steps 3-4 against the plant with a fixed setpoint and no disturbance: `V_{o,w}` decreases
+    /// at every 1 ms step from a 40 degree error on a non-isotropic body.
+    #[test]
+    fn inner_lyapunov_function_decreases_in_closed_loop() {
+        let spec = VehicleSpec {
+            mass: 1.0,
+            inertia: [0.01, 0.015, 0.025],
+            inertia_products: [0.001, 0.0, 0.0],
+            g: 9.81,
+            rotors: None,
+            rate_time_constant: 0.02,
+        };
+        let vehicle = Vehicle::from_spec(&spec);
+        let mut inner = InnerLoop {
+            gains: InnerGains {
+                k_o: 10.0,
+                k_wi: 1.0,
+                k_w: 20.0,
+            },
+            mode: InputMode::Torque,
+            vehicle: vehicle.clone(),
+            z_wi: Vector3::zeros(),
+        };
+        let mut x0 = level(Vector3::zeros());
+        x0.o = UnitQuaternion::from_euler_angles(0.5, -0.3, 0.4);
+        let mut plant = Plant::new(vehicle, Disturbances::default(), x0, 1);
+        let sp = Setpoint {
+            t: 0.0,
+            thrust: 9.81,
+            o_d: UnitQuaternion::identity(),
+            omega_d: Vector3::zeros(),
+            omega_d_dot: Vector3::zeros(),
+            a: Vector3::zeros(),
+            z_p: Vector3::zeros(),
+            z_v: Vector3::zeros(),
+            z_vi: Vector3::zeros(),
+            v_pv: 0.0,
+            flags: 0,
+        };
+        let mut last = f64::INFINITY;
+        let mut first = None;
+        for _ in 0..3000 {
+            let out = inner.step(&plant.state, &sp, 1e-3);
+            assert!(out.v_ow <= last * (1.0 + 1e-9), "V_ow rose from {last} to {}", out.v_ow);
+            last = out.v_ow;
+            first.get_or_insert(out.v_ow);
+            plant.step(&out.actuation, 1e-3);
+        }
+        // What remains after 3 s is mostly the slow integral mode (~0.05 1/s with these gains).
+        let first = first.unwrap_or(f64::NAN);
+        assert!(last < 0.02 * first, "V_ow from {first} to {last}");
     }
 }

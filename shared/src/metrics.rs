@@ -24,6 +24,18 @@ pub struct Window {
     pub z_wi: [f64; 3],
     pub z_wi_predicted: [f64; 3],
     pub z_wi_error: f64,
+    /// Where the integral states are heading: Aitken's extrapolation of the exponential
+    /// approach from samples at `t_end - 10`, `t_end - 5` and `t_end` (the paper's inner gains
+    /// give a ~20 s slow mode, so `z_wI` is still on its way at the end of a 50 s window).
+    pub z_vi_settled: [f64; 3],
+    pub z_wi_settled: [f64; 3],
+    /// `|z_wI,settled - z_wI*| / scale`, the scale being the largest predicted `|z_wI*|` of the
+    /// run (so a window predicting zero is judged on the run's own scale).
+    pub z_wi_settled_error: f64,
+    pub z_vi_settled_error: f64,
+    /// `(z(t_end) - z(t_end-5)) / (z(t_end-5) - z(t_end-10))` of the slowest-settling component of
+    /// `z_wI`: `exp(5 lambda)` for a mode `exp(lambda t)`.
+    pub z_wi_decay_ratio: f64,
 }
 
 /// One stretch of `mode != 0`.
@@ -57,6 +69,19 @@ pub struct Summary {
     pub wall_time_s: Option<f64>,
 }
 
+/// Aitken's delta-squared extrapolation of `z0, z1, z2` (equally spaced samples of an
+/// exponential approach); the last sample where the sequence is not contracting.
+fn aitken(z0: f64, z1: f64, z2: f64) -> f64 {
+    let d1 = z1 - z0;
+    let d2 = z2 - z1;
+    let den = d2 - d1;
+    if den.abs() < 1e-15 || (d2 / d1).is_nan() || !(0.0..1.0).contains(&(d2 / d1)) {
+        z2
+    } else {
+        z2 - d2 * d2 / den
+    }
+}
+
 fn rel_error(z: &Vector3<f64>, z_star: &Vector3<f64>) -> f64 {
     let n = z_star.norm();
     if n > 1e-12 {
@@ -83,6 +108,24 @@ pub fn default_windows(sc: &Scenario) -> Vec<(f64, f64)> {
 pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Summary {
     let disturbances = crate::plant::Disturbances::from_specs(&sc.disturbances);
     let v_r = sc.gains.v_r;
+    let at = |t: f64| {
+        rows.iter()
+            .min_by(|x, y| (x.t - t).abs().total_cmp(&(y.t - t).abs()))
+            .copied()
+            .unwrap_or_default()
+    };
+    // The run's scale for z_wI: the largest equilibrium it predicts.
+    let zwi_scale = windows
+        .iter()
+        .map(|&(_, b)| {
+            let last = at(b);
+            let [w, x, y, z] = last.q;
+            let o = UnitQuaternion::from_quaternion(Vector4::new(x, y, z, w).into());
+            let (a_v, a_omega) = disturbances.at(b - 1e-9);
+            let (v, w_) = predicted_integral_equilibria(sc, &a_v, &a_omega, &o);
+            (v.norm(), w_.norm())
+        })
+        .fold((0.0f64, 0.0f64), |m, x| (m.0.max(x.0), m.1.max(x.1)));
     let windows = windows
         .iter()
         .filter_map(|&(a, b)| {
@@ -94,6 +137,18 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
             let (zvi_star, zwi_star) = predicted_integral_equilibria(sc, &a_v, &a_omega, &o);
             let zvi = Vector3::from(last.z_vi);
             let zwi = Vector3::from(last.z_wi);
+            let (r0, r1) = (at(last.t - 10.0), at(last.t - 5.0));
+            let settle = |f: fn(&LogRow) -> [f64; 3]| -> Vector3<f64> {
+                Vector3::from_fn(|i, _| aitken(f(&r0)[i], f(&r1)[i], f(last)[i]))
+            };
+            let zvi_settled = settle(|r| r.z_vi);
+            let zwi_settled = settle(|r| r.z_wi);
+            let slowest = (0..3)
+                .max_by(|&i, &j| {
+                    (last.z_wi[i] - r1.z_wi[i]).abs().total_cmp(&(last.z_wi[j] - r1.z_wi[j]).abs())
+                })
+                .unwrap_or(0);
+            let decay = (last.z_wi[slowest] - r1.z_wi[slowest]) / (r1.z_wi[slowest] - r0.z_wi[slowest]);
             Some(Window {
                 t_start: a,
                 t_end: b,
@@ -108,6 +163,11 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                 z_wi: last.z_wi,
                 z_wi_predicted: zwi_star.into(),
                 z_wi_error: rel_error(&zwi, &zwi_star),
+                z_vi_settled: zvi_settled.into(),
+                z_wi_settled: zwi_settled.into(),
+                z_wi_settled_error: (zwi_settled - zwi_star).norm() / zwi_scale.1.max(1e-12),
+                z_vi_settled_error: (zvi_settled - zvi_star).norm() / zwi_scale.0.max(1e-12),
+                z_wi_decay_ratio: decay,
             })
         })
         .collect();
