@@ -362,7 +362,12 @@ mod tests {
         }
     }
 
-    fn field(f: Vector3<f64>, df_dp: Matrix3<f64>, df_dt: Vector3<f64>, d: Vector3<f64>) -> FieldSample {
+    fn field(
+        f: Vector3<f64>,
+        df_dp: Matrix3<f64>,
+        df_dt: Vector3<f64>,
+        d: Vector3<f64>,
+    ) -> FieldSample {
         FieldSample {
             t: 0.0,
             f,
@@ -419,7 +424,12 @@ mod tests {
     fn downward_or_vanishing_demand_is_limited_held_and_flagged() {
         let mut o = outer();
         // Strong downward demand: a points below the horizon.
-        let f = field(Vector3::zeros(), Matrix3::zeros(), Vector3::new(1.0, 0.0, -30.0), Vector3::zeros());
+        let f = field(
+            Vector3::zeros(),
+            Matrix3::zeros(),
+            Vector3::new(1.0, 0.0, -30.0),
+            Vector3::zeros(),
+        );
         let sp = o.step(&level(Vector3::zeros()), &f, 0.01);
         assert!(sp.flags & flags::TILT_LIMITED != 0);
         assert!(sp.flags & flags::THRUST_CLAMPED != 0);
@@ -428,10 +438,19 @@ mod tests {
         assert_relative_eq!(k_d.z.acos(), 80f64.to_radians(), epsilon = 1e-9);
         // |a| ~ 0 (free fall demanded): the thrust direction of the last step is kept.
         let mut o = outer();
-        let f = field(Vector3::zeros(), Matrix3::zeros(), Vector3::new(0.0, 0.0, -9.81), Vector3::zeros());
+        let f = field(
+            Vector3::zeros(),
+            Matrix3::zeros(),
+            Vector3::new(0.0, 0.0, -9.81),
+            Vector3::zeros(),
+        );
         let sp = o.step(&level(Vector3::zeros()), &f, 0.01);
         assert!(sp.flags & flags::DIRECTION_HELD != 0);
-        assert_relative_eq!(sp.o_d.transform_vector(&Vector3::z()), Vector3::z(), epsilon = 1e-12);
+        assert_relative_eq!(
+            sp.o_d.transform_vector(&Vector3::z()),
+            Vector3::z(),
+            epsilon = 1e-12
+        );
         assert!(sp.a.iter().all(|x| x.is_finite()));
     }
 
@@ -478,7 +497,11 @@ mod tests {
         let mut first = None;
         for _ in 0..3000 {
             let out = inner.step(&plant.state, &sp, 1e-3);
-            assert!(out.v_ow <= last * (1.0 + 1e-9), "V_ow rose from {last} to {}", out.v_ow);
+            assert!(
+                out.v_ow <= last * (1.0 + 1e-9),
+                "V_ow rose from {last} to {}",
+                out.v_ow
+            );
             last = out.v_ow;
             first.get_or_insert(out.v_ow);
             plant.step(&out.actuation, 1e-3);

@@ -62,12 +62,20 @@ pub mod topology {
 /// room (see [`publisher`]); the recorder, which drains every few milliseconds, needs the depth.
 pub const QUEUE_DEPTH: usize = 4096;
 
+/// Longest single block in [`Inbox::wait_for`] before the input is re-checked.
+pub const WAIT_SLICE: Duration = Duration::from_millis(1);
+
 /// How long a lossless publisher waits for a full queue before it gives up, s.
 pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// iceoryx2's own log: errors only, unless `IOX2_LOG_LEVEL` says otherwise.
 pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Error);
+    // Sleeps end within a microsecond of their deadline instead of the default 50 us slack.
+    // SAFETY: PR_SET_TIMERSLACK only changes this thread's timer slack.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0);
+    }
 }
 
 fn name(run: &str, topic: &str) -> Res<ServiceName> {
@@ -246,10 +254,15 @@ impl Inbox {
     /// Blocks up to `timeout` for any wake-up (returns at once when one is pending).
     pub fn wait(&self, timeout: Duration) -> Res<Woken> {
         let mut w = Woken::default();
-        self.listener.timed_wait(
-            |a| w.ids |= 1u32.checked_shl(a.id.as_value() as u32).unwrap_or(0),
-            timeout,
-        )?;
+        let mark = |a: iceoryx2::prelude::EventActivation| {
+            w.ids |= 1u32.checked_shl(a.id.as_value() as u32).unwrap_or(0)
+        };
+        // A zero timeout must not block (iceoryx2 would wait without one).
+        if timeout.is_zero() {
+            self.listener.try_wait(mark)?;
+        } else {
+            self.listener.timed_wait(mark, timeout)?;
+        }
         Ok(w)
     }
 
@@ -291,8 +304,10 @@ impl Inbox {
             if left.is_zero() {
                 return Ok(Err(WaitEnd::TimedOut));
             }
-            // Slices of at most 100 ms so SIGTERM is seen promptly.
-            let woken = self.wait(left.min(Duration::from_millis(100)))?;
+            // Short slices: SIGTERM is seen promptly, and a wake-up that iceoryx2's event does
+            // not deliver (seen under real-time load with two notifiers on one listener) costs
+            // at most one slice instead of the whole budget. Blocking, not polling.
+            let woken = self.wait(left.min(WAIT_SLICE))?;
             if woken.has(wake::STOP) {
                 // Take what arrived with the stop before giving up.
                 if let Some(v) = ready()? {

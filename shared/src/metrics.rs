@@ -145,10 +145,13 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
             let zwi_settled = settle(|r| r.z_wi);
             let slowest = (0..3)
                 .max_by(|&i, &j| {
-                    (last.z_wi[i] - r1.z_wi[i]).abs().total_cmp(&(last.z_wi[j] - r1.z_wi[j]).abs())
+                    (last.z_wi[i] - r1.z_wi[i])
+                        .abs()
+                        .total_cmp(&(last.z_wi[j] - r1.z_wi[j]).abs())
                 })
                 .unwrap_or(0);
-            let decay = (last.z_wi[slowest] - r1.z_wi[slowest]) / (r1.z_wi[slowest] - r0.z_wi[slowest]);
+            let decay =
+                (last.z_wi[slowest] - r1.z_wi[slowest]) / (r1.z_wi[slowest] - r0.z_wi[slowest]);
             Some(Window {
                 t_start: a,
                 t_end: b,

@@ -36,6 +36,9 @@ fn run() -> Res<()> {
         return Ok(());
     }
     let mut seq = 0u64;
+    // Outer periods since the start (real time): the deadlines, whether or not a state came.
+    let mut tick = 0u64;
+    let mut last_state: Option<StateMsg> = None;
     let started = Instant::now();
     loop {
         let state = match args.clock {
@@ -57,21 +60,21 @@ fn run() -> Res<()> {
                 }
             }
             Clock::Realtime => {
-                let deadline = started + Duration::from_secs_f64(seq as f64 * schedule.dt_outer());
+                let deadline = started + Duration::from_secs_f64(tick as f64 * schedule.dt_outer());
+                tick += 1;
                 std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
                 if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP)
                 {
                     return Ok(());
                 }
-                match ipc::latest(&state_sub)? {
+                // The newest state, or the last one again when none came this period.
+                match ipc::latest(&state_sub)?.or(last_state) {
                     Some(s) => s,
-                    None => {
-                        seq += 1;
-                        continue;
-                    }
+                    None => continue,
                 }
             }
         };
+        last_state = Some(state);
         let x = state.state();
         let sample = guidance.step(&x.p, x.t);
         let header = Header {

@@ -47,11 +47,10 @@ fn run() -> Res<()> {
     let mut setpoint: Option<SetpointMsg> = None;
     let mut seq = 0u64;
     loop {
-        let got = inbox.wait_for(&node, args.input_timeout(), || match args.clock {
-            Clock::Lockstep => ipc::next(&state_sub),
-            // Behind? Only the newest state matters.
-            Clock::Realtime => ipc::latest(&state_sub),
-        })?;
+        // Every state in order, as a rate loop takes every gyro sample: after a stall (this VM
+        // stalls for tens of ms at times) the backlog is worked off and the plant applies the
+        // newest command.
+        let got = inbox.wait_for(&node, args.input_timeout(), || ipc::next(&state_sub))?;
         let state = match got {
             Ok(s) => s,
             Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),

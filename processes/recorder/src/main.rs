@@ -42,11 +42,22 @@ struct SeqCheck {
     gaps: Vec<[u64; 2]>,
     missing: u64,
     duplicates_or_reordered: u64,
+    /// Monotonic stamps of the first and last sample, ns, and the rate between them, Hz.
+    first_stamp_ns: u64,
+    last_stamp_ns: u64,
+    rate_hz: f64,
 }
 
 impl SeqCheck {
-    fn see(&mut self, seq: u64) {
+    fn see(&mut self, seq: u64, stamp_ns: u64) {
         self.count += 1;
+        if self.count == 1 {
+            self.first_stamp_ns = stamp_ns;
+        }
+        self.last_stamp_ns = stamp_ns;
+        if self.count > 1 && stamp_ns > self.first_stamp_ns {
+            self.rate_hz = (self.count - 1) as f64 * 1e9 / (stamp_ns - self.first_stamp_ns) as f64;
+        }
         match self.last {
             None => self.first = Some(seq),
             Some(last) if seq == last + 1 => {}
@@ -276,24 +287,24 @@ fn run() -> Res<()> {
         let stop = woken.has(wake::STOP) || node.wait(Duration::ZERO).is_err();
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
-            checks[0].see(s.header.seq);
+            checks[0].see(s.header.seq, s.header.stamp_ns);
             mcap.write(0, s.header.seq, s.header.stamp_ns, &s)?;
             pending.states.insert(s.header.seq, s);
             last_state = Some(s);
         }
         while let Some(s) = ipc::next(&field_sub)? {
-            checks[1].see(s.header.seq);
+            checks[1].see(s.header.seq, s.header.stamp_ns);
             mcap.write(1, s.header.seq, s.header.stamp_ns, &s)?;
             pending.fields.insert(s.header.source_seq, s);
             last_field = Some(s);
         }
         while let Some(s) = ipc::next(&setpoint_sub)? {
-            checks[2].see(s.header.seq);
+            checks[2].see(s.header.seq, s.header.stamp_ns);
             mcap.write(2, s.header.seq, s.header.stamp_ns, &s)?;
             pending.setpoints.insert(s.header.source_seq, s);
         }
         while let Some(s) = ipc::next(&actuator_sub)? {
-            checks[3].see(s.header.seq);
+            checks[3].see(s.header.seq, s.header.stamp_ns);
             mcap.write(3, s.header.seq, s.header.stamp_ns, &s)?;
             pending.actuators.insert(s.header.source_seq, s);
         }

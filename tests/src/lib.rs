@@ -1,0 +1,1 @@
+//! See `tests/`: integration tests that launch the process set.

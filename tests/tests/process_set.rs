@@ -1,0 +1,374 @@
+//! Launches the real process set (separate OS processes over iceoryx2) and checks it against
+//! the in-process simulation. Needs the release binaries: `cargo build --release --bins`.
+//!
+//! Every process a test starts is stopped by the test, by pid, also when the test fails (the
+//! guard's `Drop`); the launcher's children also get SIGTERM if the launcher dies.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// One process set at a time: on 2 cores, concurrent sets would measure each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn igc() -> PathBuf {
+    let p = root().join("target/release/igc");
+    assert!(
+        p.exists(),
+        "{} missing: run `cargo build --release --bins` first",
+        p.display()
+    );
+    p
+}
+
+fn scenario(name: &str) -> PathBuf {
+    root().join(format!("scenarios/{name}.toml"))
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("igc-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the pid exists.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+/// A running `igc launch`, stopped by pid on drop (SIGTERM, then SIGKILL), children included.
+struct Launch {
+    child: Child,
+    stderr: PathBuf,
+}
+
+impl Launch {
+    fn start(args: &[&str], out: &Path) -> Launch {
+        let stderr = out.join("launch.stderr");
+        let child = Command::new(igc())
+            .arg("launch")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .unwrap();
+        Launch { child, stderr }
+    }
+
+    fn stderr_text(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Pids of the set, from the launcher's first line.
+    fn children(&self) -> Vec<(String, i32)> {
+        let text = self.stderr_text();
+        let Some(line) = text.lines().find(|l| l.contains("processes ")) else {
+            return Vec::new();
+        };
+        line.split("processes ")
+            .nth(1)
+            .unwrap_or("")
+            .split_whitespace()
+            .filter_map(|kv| kv.split_once('='))
+            .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
+            .collect()
+    }
+
+    fn wait(&mut self, timeout: Duration) -> i32 {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code().unwrap_or(-1);
+            }
+            assert!(
+                t.elapsed() < timeout,
+                "launch did not end within {timeout:?}:\n{}",
+                self.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        let children = self.children();
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none()
+                && t.elapsed() < Duration::from_secs(8)
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+        for (_, pid) in children {
+            if alive(pid) {
+                // SAFETY: the pid of a process this test started (through the launcher).
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            }
+        }
+    }
+}
+
+fn sim_log(name: &str, out: &Path, extra: &[&str]) -> Vec<u8> {
+    let status = Command::new(igc())
+        .args([
+            "sim",
+            scenario(name).to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    std::fs::read(out.join("log.csv")).unwrap()
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap()
+}
+
+fn mcap_counts(path: &Path) -> Value {
+    let out = Command::new("python3")
+        .arg(root().join("tests/read_mcap.py"))
+        .arg(path)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "read_mcap.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn lockstep_matches_sim(name: &str, steps: u64, divider: u64) {
+    let _serial = serial();
+    let out = out_dir(&format!("lockstep-{name}"));
+    let mut launch = Launch::start(
+        &[
+            scenario(name).to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = launch.wait(Duration::from_secs(300));
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let expected = sim_log(name, &out.join("sim"), &[]);
+    let got = std::fs::read(out.join("log.csv")).unwrap();
+    assert!(got.len() > 1000);
+    assert!(
+        got == expected,
+        "the recorder's log.csv differs from the in-process sim's"
+    );
+    // Sequence numbers contiguous on every topic: none dropped, none duplicated.
+    let rec = json(&out.join("recorder.json"));
+    let counts = [
+        ("igc/state", steps + 1),
+        ("igc/field", steps / divider),
+        ("igc/setpoint", steps / divider),
+        ("igc/actuator", steps),
+    ];
+    for (topic, n) in counts {
+        let t = &rec["topics"][topic];
+        assert_eq!(t["count"].as_u64(), Some(n), "{topic}: {t}");
+        assert_eq!(t["missing"].as_u64(), Some(0), "{topic}: {t}");
+        assert_eq!(
+            t["duplicates_or_reordered"].as_u64(),
+            Some(0),
+            "{topic}: {t}"
+        );
+        assert_eq!(t["first"].as_u64(), Some(0));
+        assert_eq!(t["last"].as_u64(), Some(n - 1));
+    }
+    // The MCAP file, read by the `mcap` Python package: one channel per topic, every sample.
+    let mcap = mcap_counts(&out.join("run.mcap"));
+    for (topic, n) in counts {
+        assert_eq!(
+            mcap[topic]["count"].as_u64(),
+            Some(n),
+            "{topic} in MCAP: {mcap}"
+        );
+        assert_eq!(mcap[topic]["encoding"].as_str(), Some("json"));
+    }
+    // A summary is left in --out.
+    assert!(out.join("summary.json").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn lockstep_paper_simulink_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("paper-simulink", 100_000, 10);
+}
+
+#[test]
+fn lockstep_paper_obstacles_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("paper-obstacles", 84_000, 10);
+}
+
+#[test]
+fn free_running_set_samples_at_1_khz_and_100_hz() {
+    let _serial = serial();
+    let out = out_dir("realtime");
+    let mut launch = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "5",
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = launch.wait(Duration::from_secs(60));
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let rec = json(&out.join("recorder.json"));
+    for (topic, hz, count) in [
+        ("igc/state", 1000.0, 5001.0),
+        ("igc/actuator", 1000.0, 5000.0),
+        ("igc/field", 100.0, 500.0),
+        ("igc/setpoint", 100.0, 500.0),
+    ] {
+        let t = &rec["topics"][topic];
+        let rate = t["rate_hz"].as_f64().unwrap();
+        let n = t["count"].as_f64().unwrap();
+        assert!(
+            (rate - hz).abs() <= 0.01 * hz,
+            "{topic}: {rate} Hz, expected {hz}: {t}"
+        );
+        assert!(
+            (n - count).abs() <= 0.01 * count,
+            "{topic}: {n} samples, expected {count}: {t}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn launch_reports_a_killed_process_leaves_nothing_behind_and_relaunches_at_once() {
+    let _serial = serial();
+    let out = out_dir("kill");
+    let run_id = format!("t{}", std::process::id());
+    let sc = scenario("paper-simulink");
+    let args = [
+        sc.to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--duration",
+        "30",
+        "--no-plots",
+        "--run-id",
+        run_id.as_str(),
+    ];
+    let mut launch = Launch::start(&args, &out);
+    // Wait until the set runs, then kill -9 the outer loop.
+    let t = Instant::now();
+    while !launch.stderr_text().contains("starting the clock") {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let (_, outer) = launch
+        .children()
+        .into_iter()
+        .find(|(n, _)| n == "outer")
+        .expect("outer pid");
+    // SAFETY: the pid of the outer process this test started.
+    unsafe { libc::kill(outer, libc::SIGKILL) };
+    let code = launch.wait(Duration::from_secs(30));
+    let text = launch.stderr_text();
+    assert_ne!(code, 0, "{text}");
+    assert!(
+        text.contains("outer") && text.contains("signal 9"),
+        "the report names the dead process:\n{text}"
+    );
+    assert!(!text.contains("left behind"), "{text}");
+    for (name, pid) in launch.children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    drop(launch);
+    // The same run id again, at once: the dead node's resources were cleaned up.
+    let out2 = out_dir("kill-again");
+    let mut again = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--duration",
+            "2",
+            "--no-plots",
+            "--run-id",
+            run_id.as_str(),
+        ],
+        &out2,
+    );
+    let code = again.wait(Duration::from_secs(60));
+    assert_eq!(code, 0, "second launch:\n{}", again.stderr_text());
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&out2);
+}
+
+#[test]
+fn two_runs_on_one_machine_do_not_see_each_other() {
+    let _serial = serial();
+    let (a, b) = (out_dir("iso-a"), out_dir("iso-b"));
+    let mut la = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--duration",
+            "20",
+            "--no-plots",
+        ],
+        &a,
+    );
+    let mut lb = Launch::start(
+        &[
+            scenario("paper-obstacles").to_str().unwrap(),
+            "--duration",
+            "20",
+            "--no-plots",
+        ],
+        &b,
+    );
+    assert_eq!(la.wait(Duration::from_secs(120)), 0, "{}", la.stderr_text());
+    assert_eq!(lb.wait(Duration::from_secs(120)), 0, "{}", lb.stderr_text());
+    for (out, name) in [(&a, "paper-simulink"), (&b, "paper-obstacles")] {
+        let expected = sim_log(name, &out.join("sim"), &["--duration", "20"]);
+        assert!(
+            std::fs::read(out.join("log.csv")).unwrap() == expected,
+            "{name} differs"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
