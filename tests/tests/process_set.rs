@@ -166,7 +166,6 @@ fn mcap_counts(path: &Path) -> Value {
 }
 
 fn lockstep_matches_sim(name: &str, steps: u64, divider: u64) {
-    let _serial = serial();
     let out = out_dir(&format!("lockstep-{name}"));
     let mut launch = Launch::start(
         &[
