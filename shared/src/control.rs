@@ -116,7 +116,7 @@ impl OuterLoop {
     /// Thrust axis from `a` with the tilt limit and the hold below `min_accel`.
     fn thrust_direction(&mut self, a: &Vector3<f64>, flags: &mut u8) -> Vector3<f64> {
         let n = a.norm();
-        if !(n >= self.min_accel) {
+        if n.is_nan() || n < self.min_accel {
             *flags |= flags::DIRECTION_HELD;
             return self.last_dir;
         }
@@ -181,7 +181,7 @@ impl OuterLoop {
         self.z_vi += z_v * dt;
         let k_b = x.o.transform_vector(&Vector3::z());
         let mut thrust = self.mass * a.dot(&k_b);
-        if !(thrust >= 0.0) || thrust > self.max_thrust {
+        if thrust.is_nan() || thrust < 0.0 || thrust > self.max_thrust {
             thrust = thrust.clamp(0.0, self.max_thrust);
             if thrust.is_nan() {
                 thrust = 0.0;

@@ -575,7 +575,7 @@ impl Scenario {
             ));
         }
         positive("control.min_accel", ctl.min_accel)?;
-        if !(ctl.max_thrust > 0.0) {
+        if ctl.max_thrust.is_nan() || ctl.max_thrust <= 0.0 {
             return Err(Invalid::new("control.max_thrust", "must be positive"));
         }
         if let YawSpec::Fixed { psi_d } = ctl.yaw {
@@ -667,7 +667,7 @@ impl Scenario {
         finite3("initial.velocity", &init.velocity)?;
         finite3("initial.omega_world", &init.omega_world)?;
         let qn = init.orientation.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !((qn - 1.0).abs() < 1e-6) {
+        if qn.is_nan() || (qn - 1.0).abs() >= 1e-6 {
             return Err(Invalid::new(
                 "initial.orientation",
                 format!("must be a unit quaternion [w, x, y, z], norm is {qn}"),

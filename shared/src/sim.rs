@@ -131,7 +131,7 @@ impl Simulation {
     /// One plant step; returns the log row of the state it started from when one is due.
     pub fn step(&mut self) -> Option<LogRow> {
         let x = self.plant.state;
-        if self.k % self.divider == 0 || self.setpoint.is_none() {
+        if self.k.is_multiple_of(self.divider) || self.setpoint.is_none() {
             let field = self.guidance.step(&x.p, x.t);
             let dt_outer = self.dt * self.divider as f64;
             self.setpoint = Some(self.outer.step(&x, &field, dt_outer));
@@ -142,7 +142,10 @@ impl Simulation {
         };
         let out = self.inner.step(&x, &sp, self.dt);
         let applied = self.plant.step(&out.actuation, self.dt);
-        let row = (self.k % self.log_every == 0).then(|| log_row(&x, &field, &sp, &out, &applied));
+        let row = self
+            .k
+            .is_multiple_of(self.log_every)
+            .then(|| log_row(&x, &field, &sp, &out, &applied));
         self.k += 1;
         row
     }

@@ -184,7 +184,7 @@ impl Pending {
                 },
             };
             if let Some((f, s, a)) = parts {
-                if k % schedule.log_every == 0 {
+                if k.is_multiple_of(schedule.log_every) {
                     let field = f.sample().ok_or("field sample with an unknown mode")?;
                     let inner = a.output().ok_or("actuator sample with an unknown mode")?;
                     let row = igc::sim::log_row(
