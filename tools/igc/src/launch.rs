@@ -35,6 +35,8 @@ struct Proc {
     name: &'static str,
     child: Child,
     status: Option<ExitStatus>,
+    /// Peak resident set size, KiB (from the kernel when the child is reaped).
+    peak_rss_kib: Option<i64>,
 }
 
 fn describe(status: &ExitStatus) -> String {
@@ -95,6 +97,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         .unwrap_or_else(|| format!("r{}", std::process::id()));
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let _ = std::fs::remove_file(a.out.join("status.json"));
+    let launched_at = std::time::SystemTime::now() - Duration::from_secs(1);
     let bin_dir = std::env::current_exe()?
         .parent()
         .ok_or("cannot locate the process binaries")?
@@ -167,6 +170,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             name,
             child,
             status: None,
+            peak_rss_kib: None,
         });
     }
     let pids: Vec<String> = procs
@@ -234,6 +238,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         "launch: all ports connected after {:.0} ms; starting the clock",
         t_connect.elapsed().as_secs_f64() * 1e3
     );
+    let shm = shared_memory_since(launched_at);
     let started = Instant::now();
     waker.wake_all(wake::START)?;
 
@@ -304,12 +309,20 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     );
     for p in &procs {
         eprintln!(
-            "  {:<9} pid {:<7} {}",
+            "  {:<9} pid {:<7} {:<16} peak RSS {}",
             p.name,
             p.child.id(),
-            p.status.as_ref().map_or("not reaped".into(), describe)
+            p.status.as_ref().map_or("not reaped".into(), describe),
+            p.peak_rss_kib
+                .map_or("-".into(), |k| format!("{:.1} MiB", k as f64 / 1024.0))
         );
     }
+    eprintln!(
+        "  shared memory of the run: {:.1} MiB in {} segments (queues of {} samples on 4 topics, plus the wake services)",
+        shm.1 as f64 / (1024.0 * 1024.0),
+        shm.0,
+        ipc::QUEUE_DEPTH
+    );
     if !leftovers.is_empty() {
         failures.push(format!(
             "iceoryx2 resources of run {run} left behind: {}",
@@ -382,7 +395,21 @@ fn clock_name(c: Clock) -> &'static str {
 fn reap(procs: &mut [Proc]) -> Option<String> {
     let mut failed = None;
     for p in procs.iter_mut().filter(|p| p.status.is_none()) {
-        if let Ok(Some(s)) = p.child.try_wait() {
+        // wait4 instead of try_wait: it also gives the child's peak RSS.
+        let mut raw = 0;
+        // SAFETY: a zeroed rusage is valid; wait4 on our own child's pid, without blocking.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        let r = unsafe {
+            libc::wait4(
+                p.child.id() as libc::pid_t,
+                &mut raw,
+                libc::WNOHANG,
+                &mut usage,
+            )
+        };
+        if r == p.child.id() as libc::pid_t {
+            use std::os::unix::process::ExitStatusExt;
+            let s = ExitStatus::from_raw(raw);
             if !s.success() && failed.is_none() {
                 failed = Some(format!(
                     "{} (pid {}) failed: {}",
@@ -392,6 +419,7 @@ fn reap(procs: &mut [Proc]) -> Option<String> {
                 ));
             }
             p.status = Some(s);
+            p.peak_rss_kib = Some(usage.ru_maxrss);
         }
     }
     failed
@@ -413,12 +441,13 @@ fn stop_all(procs: &mut [Proc], waker: &Waker) {
             }
             termed = true;
         }
-        if t.elapsed() > Duration::from_secs(3) {
-            for p in procs.iter_mut().filter(|p| p.status.is_none()) {
-                let _ = p.child.kill();
-                p.status = p.child.wait().ok();
+        if t.elapsed() > Duration::from_secs(3) && procs.iter().any(|p| p.status.is_none()) {
+            for p in procs.iter().filter(|p| p.status.is_none()) {
+                signal(p.child.id(), libc::SIGKILL);
             }
-            return;
+            std::thread::sleep(Duration::from_millis(50));
+            let _ = reap(procs);
+            continue;
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -449,6 +478,24 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
             .map_or("-".into(), |d| format!("{d:.2} m")),
         v["rows"]
     )
+}
+
+/// Segments and bytes in `/dev/shm` created since `since` (this run's iceoryx2 segments: the
+/// launcher starts before its processes).
+fn shared_memory_since(since: std::time::SystemTime) -> (usize, u64) {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+                .filter_map(|e| e.metadata().ok())
+                .filter(|m| {
+                    m.created()
+                        .or_else(|_| m.modified())
+                        .is_ok_and(|t| t >= since)
+                })
+                .fold((0, 0), |(n, b), m| (n + 1, b + m.len()))
+        })
+        .unwrap_or((0, 0))
 }
 
 /// Removes what dead nodes of this run left (iceoryx2's own cleanup) and returns what remains.
