@@ -87,3 +87,19 @@ impl ProcessArgs {
         Duration::from_secs_f64(self.input_timeout.max(0.001))
     }
 }
+
+/// The `main` of every process: iceoryx2 logging and timer slack set up, `run` called, an
+/// error printed as `name: error` with a failing exit code.
+pub fn run_process(
+    name: &str,
+    run: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+) -> std::process::ExitCode {
+    crate::ipc::init_logging();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

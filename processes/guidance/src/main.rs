@@ -13,14 +13,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 fn main() -> ExitCode {
-    ipc::init_logging();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("guidance: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    igc::runtime::run_process("guidance", run)
 }
 
 fn run() -> Res<()> {

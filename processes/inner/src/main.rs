@@ -13,14 +13,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    ipc::init_logging();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("inner: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    igc::runtime::run_process("inner", run)
 }
 
 fn run() -> Res<()> {

@@ -11,14 +11,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    ipc::init_logging();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("outer: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    igc::runtime::run_process("outer", run)
 }
 
 /// States kept to find the one a field sample was computed from.

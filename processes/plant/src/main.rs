@@ -14,14 +14,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 fn main() -> ExitCode {
-    ipc::init_logging();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("plant: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    igc::runtime::run_process("plant", run)
 }
 
 fn run() -> Res<()> {

@@ -18,14 +18,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 fn main() -> ExitCode {
-    ipc::init_logging();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("recorder: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    igc::runtime::run_process("recorder", run)
 }
 
 /// Drain period, and the bound on how old unflushed data can get.
