@@ -23,6 +23,7 @@ pub mod quat;
 pub mod runtime;
 pub mod scenario;
 pub mod sim;
+pub mod timing;
 pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};

@@ -32,6 +32,9 @@ pub struct ProcessArgs {
     /// Output directory (recorder).
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+    /// SCHED_FIFO priority of the loop in real time (0: normal scheduling).
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: u8,
     /// How long a process waits for an input before it gives up, s.
     #[arg(long, default_value_t = 5.0)]
     pub input_timeout: f64,
@@ -81,6 +84,15 @@ impl ProcessArgs {
         }
         let schedule = Schedule::of(&sc);
         Ok((sc, schedule))
+    }
+
+    /// Real time only: SCHED_FIFO and locked memory when asked for; one warning when refused.
+    pub fn enter_realtime(&self, process: &str) {
+        if self.clock == Clock::Realtime && self.rt_priority > 0 {
+            if let Err(why) = crate::timing::enter_realtime(self.rt_priority) {
+                eprintln!("{process}: warning: {why}");
+            }
+        }
     }
 
     pub fn input_timeout(&self) -> Duration {

@@ -33,6 +33,45 @@ pub struct Scenario {
     #[serde(default, rename = "disturbance")]
     pub disturbances: Vec<DisturbanceSpec>,
     pub initial: InitialSpec,
+    #[serde(default)]
+    pub deadlines: DeadlineSpec,
+}
+
+/// Deadline budgets of the real-time loops (misses are counted against them).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DeadlineSpec {
+    /// The inner loop's command is due within this long of its state, us.
+    #[serde(default = "default_inner_us")]
+    pub inner_us: f64,
+    /// The outer loop's setpoint is due within this long of its state, ms.
+    #[serde(default = "default_outer_ms")]
+    pub outer_ms: f64,
+}
+
+fn default_inner_us() -> f64 {
+    500.0
+}
+fn default_outer_ms() -> f64 {
+    5.0
+}
+
+impl Default for DeadlineSpec {
+    fn default() -> Self {
+        Self {
+            inner_us: default_inner_us(),
+            outer_ms: default_outer_ms(),
+        }
+    }
+}
+
+impl DeadlineSpec {
+    pub fn inner_ns(&self) -> u64 {
+        (self.inner_us * 1e3) as u64
+    }
+    pub fn outer_ns(&self) -> u64 {
+        (self.outer_ms * 1e6) as u64
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -662,6 +701,8 @@ impl Scenario {
             finite3(&k("force"), &d.force)?;
             finite3(&k("torque"), &d.torque)?;
         }
+        positive("deadlines.inner_us", self.deadlines.inner_us)?;
+        positive("deadlines.outer_ms", self.deadlines.outer_ms)?;
         let init = &self.initial;
         finite3("initial.position", &init.position)?;
         finite3("initial.velocity", &init.velocity)?;

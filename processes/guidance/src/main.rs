@@ -9,8 +9,9 @@ use igc::field::{Guidance, VectorField};
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{service, FieldMsg, Header, StateMsg};
 use igc::runtime::{Clock, ProcessArgs};
+use igc::timing::{self, metric, Monitor};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn main() -> ExitCode {
     igc::runtime::run_process("guidance", run)
@@ -28,11 +29,23 @@ fn run() -> Res<()> {
     if !inbox.wait_start(&node, Duration::from_secs(60))? {
         return Ok(());
     }
+    args.enter_realtime(GUIDANCE);
+    // wake (lateness against the outer period's deadline), compute, input_age (state).
+    let mut monitor = Monitor::new(
+        GUIDANCE,
+        &[
+            (metric::WAKE, None),
+            (metric::COMPUTE, None),
+            (metric::INPUT_AGE, None),
+        ],
+    );
     let mut seq = 0u64;
     // Outer periods since the start (real time): the deadlines, whether or not a state came.
     let mut tick = 0u64;
     let mut last_state: Option<StateMsg> = None;
-    let started = Instant::now();
+    let started_ns = ipc::monotonic_ns();
+    let period_ns = (schedule.dt_outer() * 1e9).round() as u64;
+    let mut woke = started_ns;
     loop {
         let state = match args.clock {
             Clock::Lockstep => {
@@ -46,19 +59,21 @@ fn run() -> Res<()> {
                 })?;
                 match got {
                     Ok(s) => s,
-                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                     Err(WaitEnd::TimedOut) => {
                         return Err("no state within the input timeout".into())
                     }
                 }
             }
             Clock::Realtime => {
-                let deadline = started + Duration::from_secs_f64(tick as f64 * schedule.dt_outer());
+                let deadline = started_ns + tick * period_ns;
                 tick += 1;
-                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                timing::sleep_until(deadline);
+                woke = ipc::monotonic_ns();
+                monitor.record(0, woke.saturating_sub(deadline));
                 if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP)
                 {
-                    return Ok(());
+                    break;
                 }
                 // The newest state, or the last one again when none came this period.
                 match ipc::latest(&state_sub)?.or(last_state) {
@@ -79,6 +94,14 @@ fn run() -> Res<()> {
         };
         ipc::send(&field_pub, FieldMsg::new(header, &sample))?;
         waker.wake(OUTER, wake::FIELD)?;
+        if args.clock == Clock::Realtime {
+            monitor.record(1, ipc::monotonic_ns().saturating_sub(woke));
+            monitor.record(2, woke.saturating_sub(state.header.stamp_ns));
+        }
         seq += 1;
     }
+    if args.clock == Clock::Realtime {
+        monitor.write(&args.out)?;
+    }
+    Ok(())
 }

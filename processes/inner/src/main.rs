@@ -9,6 +9,7 @@ use igc::control::InnerLoop;
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{service, ActuatorMsg, Header, SetpointMsg, StateMsg};
 use igc::runtime::{Clock, ProcessArgs};
+use igc::timing::{metric, Monitor};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -37,6 +38,23 @@ fn run() -> Res<()> {
     if !inbox.wait_start(&node, Duration::from_secs(60))? {
         return Ok(());
     }
+    args.enter_realtime(INNER);
+    let realtime = args.clock == Clock::Realtime;
+    // wake (state published -> loop runs), compute, input_age (setpoint), response (state ->
+    // command published; budget `deadlines.inner_us`).
+    let mut monitor = Monitor::new(
+        INNER,
+        &[
+            (metric::WAKE, None),
+            (metric::COMPUTE, None),
+            (metric::INPUT_AGE, None),
+            ("response", Some(sc.deadlines.inner_ns())),
+        ],
+    );
+    // Test hook: a step that takes 2 ms (`IGC_TEST_SLOW_INNER_STEP=<state seq>`).
+    let slow_step: Option<u64> = std::env::var("IGC_TEST_SLOW_INNER_STEP")
+        .ok()
+        .and_then(|v| v.parse().ok());
     let mut setpoint: Option<SetpointMsg> = None;
     let mut seq = 0u64;
     loop {
@@ -46,13 +64,14 @@ fn run() -> Res<()> {
         let got = inbox.wait_for(&node, args.input_timeout(), || ipc::next(&state_sub))?;
         let state = match got {
             Ok(s) => s,
-            Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
+            Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
             Err(WaitEnd::TimedOut) => return Err("no state within the input timeout".into()),
         };
+        let woke = ipc::monotonic_ns();
         let k = state.header.seq;
         if k >= schedule.steps {
             // The final state: nothing is computed from it.
-            return Ok(());
+            break;
         }
         match args.clock {
             Clock::Lockstep if k % schedule.divider == 0 => {
@@ -66,7 +85,7 @@ fn run() -> Res<()> {
                 })?;
                 match got {
                     Ok(sp) => setpoint = Some(sp),
-                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                     Err(WaitEnd::TimedOut) => {
                         return Err(format!("no setpoint for state {k}").into())
                     }
@@ -83,6 +102,9 @@ fn run() -> Res<()> {
             continue;
         };
         let out = inner.step(&state.state(), &sp.setpoint(), schedule.dt);
+        if slow_step == Some(k) {
+            std::thread::sleep(Duration::from_millis(2));
+        }
         let header = Header {
             t: state.header.t,
             seq,
@@ -92,6 +114,17 @@ fn run() -> Res<()> {
         };
         ipc::send(&actuator_pub, ActuatorMsg::new(header, &out))?;
         waker.wake(PLANT, wake::ACTUATOR)?;
+        if realtime {
+            let sent = ipc::monotonic_ns();
+            monitor.record(0, woke.saturating_sub(state.header.stamp_ns));
+            monitor.record(1, sent.saturating_sub(woke));
+            monitor.record(2, woke.saturating_sub(sp.header.stamp_ns));
+            monitor.record(3, sent.saturating_sub(state.header.stamp_ns));
+        }
         seq += 1;
     }
+    if realtime {
+        monitor.write(&args.out)?;
+    }
+    Ok(())
 }

@@ -5,7 +5,9 @@ use clap::Parser;
 use igc::control::OuterLoop;
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{service, FieldMsg, Header, SetpointMsg, StateMsg};
+use igc::runtime::Clock;
 use igc::runtime::ProcessArgs;
+use igc::timing::{metric, Monitor};
 use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -34,15 +36,29 @@ fn run() -> Res<()> {
     if !inbox.wait_start(&node, Duration::from_secs(60))? {
         return Ok(());
     }
+    args.enter_realtime(OUTER);
+    let realtime = args.clock == Clock::Realtime;
+    // wake (field published -> loop runs), compute, input_age (state), response (state ->
+    // setpoint published; budget `deadlines.outer_ms`).
+    let mut monitor = Monitor::new(
+        OUTER,
+        &[
+            (metric::WAKE, None),
+            (metric::COMPUTE, None),
+            (metric::INPUT_AGE, None),
+            ("response", Some(sc.deadlines.outer_ns())),
+        ],
+    );
     let mut recent: VecDeque<StateMsg> = VecDeque::with_capacity(RECENT_STATES + 1);
     let mut seq = 0u64;
     loop {
         let got = inbox.wait_for(&node, args.input_timeout(), || ipc::next(&field_sub))?;
         let field_msg = match got {
             Ok(f) => f,
-            Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(()),
+            Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
             Err(WaitEnd::TimedOut) => return Err("no field sample within the input timeout".into()),
         };
+        let woke = ipc::monotonic_ns();
         let field = field_msg
             .sample()
             .ok_or("field sample with an unknown mode")?;
@@ -79,6 +95,17 @@ fn run() -> Res<()> {
         };
         ipc::send(&setpoint_pub, SetpointMsg::new(header, &setpoint))?;
         waker.wake(INNER, wake::SETPOINT)?;
+        if realtime {
+            let sent = ipc::monotonic_ns();
+            monitor.record(0, woke.saturating_sub(field_msg.header.stamp_ns));
+            monitor.record(1, sent.saturating_sub(woke));
+            monitor.record(2, woke.saturating_sub(state.header.stamp_ns));
+            monitor.record(3, sent.saturating_sub(state.header.stamp_ns));
+        }
         seq += 1;
     }
+    if realtime {
+        monitor.write(&args.out)?;
+    }
+    Ok(())
 }

@@ -9,9 +9,10 @@ use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{service, ActuatorMsg, Header, StateMsg};
 use igc::plant::{Actuation, AppliedWrench};
 use igc::runtime::{Clock, ProcessArgs};
+use igc::timing::{self, metric, Monitor};
 use nalgebra::Vector3;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn main() -> ExitCode {
     igc::runtime::run_process("plant", run)
@@ -33,6 +34,18 @@ fn run() -> Res<()> {
         return Ok(());
     }
 
+    args.enter_realtime(PLANT);
+    // wake, compute, input_age, sensor_to_actuator (budget: the inner loop's).
+    let mut monitor = Monitor::new(
+        PLANT,
+        &[
+            (metric::WAKE, None),
+            (metric::COMPUTE, None),
+            (metric::INPUT_AGE, None),
+            (metric::SENSOR_TO_ACTUATOR, Some(sc.deadlines.inner_ns())),
+        ],
+    );
+    let mut command_stamp: Option<u64> = None;
     let mut plant = igc::sim::plant(&sc);
     let mut applied = AppliedWrench::default();
     // Before the first command arrives (real time only): no thrust, no torque.
@@ -40,7 +53,8 @@ fn run() -> Res<()> {
         thrust: 0.0,
         torque_world: Vector3::zeros(),
     };
-    let started = Instant::now();
+    let started_ns = ipc::monotonic_ns();
+    let dt_ns = (schedule.dt * 1e9).round() as u64;
     for k in 0..=schedule.steps {
         let x = plant.state;
         let stamp = ipc::monotonic_ns();
@@ -83,20 +97,36 @@ fn run() -> Res<()> {
                 }
             }
             Clock::Realtime => {
-                let deadline = started + Duration::from_secs_f64((k + 1) as f64 * schedule.dt);
-                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                let deadline = started_ns + (k + 1) * dt_ns;
+                timing::sleep_until(deadline);
+                let woke = ipc::monotonic_ns();
+                monitor.record(0, woke.saturating_sub(deadline));
                 if node.wait(Duration::ZERO).is_err() {
                     break;
                 }
-                if let Some(a) = ipc::latest(&actuator_sub)? {
+                while let Some(a) = ipc::next(&actuator_sub)? {
+                    monitor.record(
+                        3,
+                        a.header.stamp_ns.saturating_sub(a.header.source_stamp_ns),
+                    );
                     if let Some(out) = a.output() {
                         command = out.actuation;
+                        command_stamp = Some(a.header.stamp_ns);
                     }
                 }
+                if let Some(stamp) = command_stamp {
+                    monitor.record(2, woke.saturating_sub(stamp));
+                }
+                applied = plant.step(&command, schedule.dt);
+                monitor.record(1, ipc::monotonic_ns().saturating_sub(woke));
+                continue;
             }
         }
         applied = plant.step(&command, schedule.dt);
     }
     waker.wake_all(wake::STOP)?;
+    if args.clock == Clock::Realtime {
+        monitor.write(&args.out)?;
+    }
     Ok(())
 }

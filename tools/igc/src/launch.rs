@@ -29,6 +29,20 @@ pub struct LaunchArgs {
     pub pins: Vec<(String, usize)>,
     pub input_timeout: f64,
     pub plots: bool,
+    /// Real time: run the loops at SCHED_FIFO priorities.
+    pub rt: bool,
+}
+
+/// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, guidance;
+/// the recorder is not real-time.
+fn rt_priority(name: &str) -> u8 {
+    match name {
+        process::INNER => 80,
+        process::PLANT => 70,
+        process::OUTER => 60,
+        process::GUIDANCE => 50,
+        _ => 0,
+    }
 }
 
 struct Proc {
@@ -97,6 +111,8 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         .unwrap_or_else(|| format!("r{}", std::process::id()));
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let _ = std::fs::remove_file(a.out.join("status.json"));
+    let _ = std::fs::remove_dir_all(a.out.join("latency"));
+    let _ = std::fs::remove_file(a.out.join("latency.json"));
     let launched_at = std::time::SystemTime::now() - Duration::from_secs(1);
     let bin_dir = std::env::current_exe()?
         .parent()
@@ -140,6 +156,9 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             .arg(a.input_timeout.to_string());
         if let Some(d) = a.duration {
             cmd.arg("--duration").arg(d.to_string());
+        }
+        if a.rt && a.clock == Clock::Realtime {
+            cmd.arg("--rt-priority").arg(rt_priority(name).to_string());
         }
         // A child outlives no launcher: if we die (even by SIGKILL), it gets SIGTERM.
         // SAFETY: prctl is async-signal-safe and touches only the child being set up.
@@ -371,6 +390,12 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             }
         }
     }
+    if a.clock == Clock::Realtime {
+        match latency_table(&a.out) {
+            Ok(table) => eprint!("{table}"),
+            Err(e) => failures.push(format!("latency histograms: {e}")),
+        }
+    }
     if interrupted {
         return Ok(130);
     }
@@ -478,6 +503,48 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
             .map_or("-".into(), |d| format!("{d:.2} m")),
         v["rows"]
     )
+}
+
+/// Merges `OUT/latency/<process>.json` into `OUT/latency.json` and formats one table.
+fn latency_table(out: &Path) -> Result<String, Box<dyn Error>> {
+    let mut all = serde_json::Map::new();
+    let mut text = format!(
+        "  {:<9} {:<18} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7}\n",
+        "process", "metric", "count", "p50 us", "p90 us", "p99 us", "p99.9 us", "max us", "misses"
+    );
+    for p in process::ALL {
+        let path = out.join("latency").join(format!("{p}.json"));
+        let Ok(body) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let v: serde_json::Value = serde_json::from_str(&body)?;
+        if let Some(metrics) = v.as_object() {
+            for (m, s) in metrics {
+                let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+                text += &format!(
+                    "  {:<9} {:<18} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>7}\n",
+                    p,
+                    m,
+                    s["count"],
+                    f("p50_us"),
+                    f("p90_us"),
+                    f("p99_us"),
+                    f("p999_us"),
+                    f("max_us"),
+                    s["misses"]
+                );
+            }
+        }
+        all.insert(p.to_string(), v);
+    }
+    if all.is_empty() {
+        return Err("no process wrote its histograms".into());
+    }
+    std::fs::write(
+        out.join("latency.json"),
+        serde_json::to_string_pretty(&all)? + "\n",
+    )?;
+    Ok(text)
 }
 
 /// Segments and bytes in `/dev/shm` created since `since` (this run's iceoryx2 segments: the

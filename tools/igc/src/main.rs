@@ -74,6 +74,9 @@ enum Command {
         input_timeout: f64,
         #[arg(long)]
         no_plots: bool,
+        /// Real time without SCHED_FIFO priorities.
+        #[arg(long)]
+        no_rt: bool,
     },
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
@@ -110,6 +113,7 @@ fn main() {
             pin,
             input_timeout,
             no_plots,
+            no_rt,
         } => match launch::run(launch::LaunchArgs {
             scenario,
             clock,
@@ -119,6 +123,7 @@ fn main() {
             pins: pin,
             input_timeout,
             plots: !no_plots,
+            rt: !no_rt,
         }) {
             Ok(code) => std::process::exit(code),
             Err(e) => Err(e),

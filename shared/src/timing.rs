@@ -1,0 +1,242 @@
+//! Real-time helpers every loop shares: absolute-deadline sleeps on `CLOCK_MONOTONIC`,
+//! SCHED_FIFO through `thread-priority` with memory locked, and deadline monitoring with
+//! hdrhistogram.
+//!
+//! Histogram values are nanoseconds (3 significant digits, 1 ns to 10 s, fixed size so recording
+//! never allocates). Files (a contract): `OUT/latency/<process>.<metric>.hlog` in HdrHistogram's
+//! interval-log format (max column in microseconds), and per process `OUT/latency/<process>.json`
+//! which the launcher merges into `OUT/latency.json`.
+
+use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, SystemTime};
+
+/// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute: no drift).
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: clock_nanosleep reads the timespec we own; no remainder with TIMER_ABSTIME.
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if r != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Puts the calling thread on SCHED_FIFO at `priority` (1-99) and locks memory. Without the
+/// permission (not root, no CAP_SYS_NICE) it changes nothing and says why.
+pub fn enter_realtime(priority: u8) -> Result<(), String> {
+    use thread_priority::unix::{
+        set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
+        ThreadSchedulePolicy,
+    };
+    use thread_priority::ThreadPriority;
+    let p = ThreadPriority::Crossplatform(
+        priority
+            .clamp(1, 99)
+            .try_into()
+            .map_err(|e| format!("{e:?}"))?,
+    );
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        p,
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("SCHED_FIFO {priority} refused ({e:?}): running at normal priority"))?;
+    // SAFETY: mlockall only changes this process's paging.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(format!(
+            "SCHED_FIFO {priority} set, but mlockall failed: {}",
+            std::io::Error::last_os_error()
+        ));
+    }
+    Ok(())
+}
+
+/// What `latency.json` holds per process and metric.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MetricStats {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    pub misses: u64,
+    /// The budget misses are counted against, us (none for metrics without one).
+    pub budget_us: Option<f64>,
+}
+
+struct Metric {
+    name: &'static str,
+    hist: Histogram<u64>,
+    budget_ns: Option<u64>,
+    misses: u64,
+}
+
+/// The histograms of one process.
+pub struct Monitor {
+    process: String,
+    metrics: Vec<Metric>,
+    started: SystemTime,
+    started_mono: Duration,
+}
+
+/// Metric names (a contract).
+pub mod metric {
+    pub const WAKE: &str = "wake";
+    pub const COMPUTE: &str = "compute";
+    pub const INPUT_AGE: &str = "input_age";
+    pub const SENSOR_TO_ACTUATOR: &str = "sensor_to_actuator";
+}
+
+impl Monitor {
+    /// `metrics`: names with an optional budget, ns.
+    pub fn new(process: &str, metrics: &[(&'static str, Option<u64>)]) -> Monitor {
+        Monitor {
+            process: process.to_string(),
+            metrics: metrics
+                .iter()
+                .map(|&(name, budget_ns)| Metric {
+                    name,
+                    // 1 ns .. 10 s at 3 significant digits: bounded, never resized.
+                    hist: Histogram::new_with_bounds(1, 10_000_000_000, 3).unwrap_or_else(|_| {
+                        Histogram::new(3).unwrap_or_else(|_| unreachable!("3 digits is valid"))
+                    }),
+                    budget_ns,
+                    misses: 0,
+                })
+                .collect(),
+            started: SystemTime::now(),
+            started_mono: Duration::from_nanos(crate::ipc::monotonic_ns()),
+        }
+    }
+
+    /// Records `ns` on metric `index` (its position in `new`); a value over the budget is a miss.
+    pub fn record(&mut self, index: usize, ns: u64) {
+        if let Some(m) = self.metrics.get_mut(index) {
+            m.hist.saturating_record(ns.max(1));
+            if m.budget_ns.is_some_and(|b| ns > b) {
+                m.misses += 1;
+            }
+        }
+    }
+
+    pub fn stats(&self) -> Vec<(&'static str, MetricStats)> {
+        self.metrics
+            .iter()
+            .map(|m| {
+                let q = |q: f64| m.hist.value_at_quantile(q) as f64 / 1000.0;
+                (
+                    m.name,
+                    MetricStats {
+                        count: m.hist.len(),
+                        p50_us: q(0.5),
+                        p90_us: q(0.9),
+                        p99_us: q(0.99),
+                        p999_us: q(0.999),
+                        max_us: m.hist.max() as f64 / 1000.0,
+                        misses: m.misses,
+                        budget_us: m.budget_ns.map(|b| b as f64 / 1000.0),
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// Writes `OUT/latency/<process>.<metric>.hlog` and `OUT/latency/<process>.json`.
+    pub fn write(&self, out: &Path) -> Result<(), Box<dyn std::error::Error>> {
+        let dir = out.join("latency");
+        std::fs::create_dir_all(&dir)?;
+        let elapsed =
+            Duration::from_nanos(crate::ipc::monotonic_ns()).saturating_sub(self.started_mono);
+        for m in &self.metrics {
+            let path = dir.join(format!("{}.{}.hlog", self.process, m.name));
+            let mut file = std::io::BufWriter::new(std::fs::File::create(&path)?);
+            let mut serializer = V2DeflateSerializer::new();
+            let mut log = IntervalLogWriterBuilder::new()
+                .add_comment(&format!("igc {} {} (values in ns)", self.process, m.name))
+                .with_start_time(self.started)
+                .with_base_time(self.started)
+                .with_max_value_divisor(1000.0)
+                .begin_log_with(&mut file, &mut serializer)?;
+            log.write_histogram(&m.hist, Duration::ZERO, elapsed, None)
+                .map_err(|e| format!("{}: {e:?}", path.display()))?;
+        }
+        let stats: std::collections::BTreeMap<&str, MetricStats> =
+            self.stats().into_iter().collect();
+        std::fs::write(
+            dir.join(format!("{}.json", self.process)),
+            serde_json::to_string_pretty(&stats)? + "\n",
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_over_the_budget_are_misses_and_quantiles_are_in_microseconds() {
+        let mut m = Monitor::new("t", &[("compute", Some(500_000)), ("wake", None)]);
+        for ns in [100_000, 200_000, 600_000] {
+            m.record(0, ns);
+        }
+        m.record(1, 5_000_000);
+        let s = m.stats();
+        assert_eq!(s[0].1.count, 3);
+        assert_eq!(s[0].1.misses, 1);
+        assert!((s[0].1.p50_us - 200.0).abs() < 1.0);
+        assert!((s[0].1.max_us - 600.0).abs() < 1.0);
+        assert_eq!(s[1].1.misses, 0);
+    }
+
+    #[test]
+    fn interval_log_is_read_back_by_hdrhistogram() {
+        let mut m = Monitor::new("t", &[("wake", None)]);
+        for ns in 1..=1000u64 {
+            m.record(0, ns * 1000);
+        }
+        let dir = std::env::temp_dir().join(format!("igc-timing-{}", std::process::id()));
+        m.write(&dir).unwrap();
+        let text = std::fs::read(dir.join("latency/t.wake.hlog")).unwrap();
+        let entries: Vec<_> =
+            hdrhistogram::serialization::interval_log::IntervalLogIterator::new(&text)
+                .filter_map(|e| match e {
+                    Ok(hdrhistogram::serialization::interval_log::LogEntry::Interval(h)) => {
+                        Some(h.max())
+                    }
+                    _ => None,
+                })
+                .collect();
+        assert_eq!(entries.len(), 1);
+        assert!((entries[0] - 1000.0).abs() < 2.0, "max {} us", entries[0]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn sleep_until_a_past_deadline_returns_at_once() {
+        let t = std::time::Instant::now();
+        sleep_until(crate::ipc::monotonic_ns().saturating_sub(1_000_000));
+        sleep_until(crate::ipc::monotonic_ns() + 2_000_000);
+        let e = t.elapsed();
+        assert!(
+            e >= Duration::from_millis(2) && e < Duration::from_secs(1),
+            "{e:?}"
+        );
+    }
+}
