@@ -371,3 +371,135 @@ fn two_runs_on_one_machine_do_not_see_each_other() {
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }
+
+fn realtime_run(
+    name: &str,
+    extra: &[&str],
+    env: &[(&str, &str)],
+    wrapper: Option<&[&str]>,
+) -> (PathBuf, String) {
+    let out = out_dir(name);
+    let stderr = out.join("launch.stderr");
+    let mut cmd = match wrapper {
+        Some(w) => {
+            let mut c = Command::new(w[0]);
+            c.args(&w[1..]).arg(igc());
+            c
+        }
+        None => Command::new(igc()),
+    };
+    cmd.arg("launch")
+        .arg(scenario("paper-simulink"))
+        .args(["--clock", "realtime", "--no-plots", "--out"])
+        .arg(&out)
+        .args(extra)
+        .envs(env.iter().copied())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&stderr).unwrap());
+    let mut launch = Launch {
+        child: cmd.spawn().unwrap(),
+        stderr,
+    };
+    let code = launch.wait(Duration::from_secs(60));
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "{text}");
+    (out, text)
+}
+
+#[test]
+fn a_3_s_real_time_run_writes_histograms_with_the_expected_counts() {
+    let _serial = serial();
+    let (out, text) = realtime_run("rt-hist", &["--duration", "3"], &[], None);
+    assert!(
+        text.contains("p99.9 us"),
+        "the launcher prints the table:\n{text}"
+    );
+    let lat = json(&out.join("latency.json"));
+    let rec = json(&out.join("recorder.json"));
+    let count = |p: &str, m: &str| {
+        lat[p][m]["count"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{p}.{m} in {lat}"))
+    };
+    let samples = |t: &str| rec["topics"][t]["count"].as_u64().unwrap();
+    // One wake-up and one step per plant period; one inner step per command; one outer step per
+    // setpoint; one guidance step per field.
+    assert_eq!(count("plant", "wake"), 3000);
+    assert_eq!(count("plant", "compute"), 3000);
+    assert_eq!(count("inner", "compute"), samples("igc/actuator"));
+    assert_eq!(
+        count("plant", "sensor_to_actuator"),
+        samples("igc/actuator")
+    );
+    assert_eq!(count("outer", "compute"), samples("igc/setpoint"));
+    assert_eq!(count("guidance", "compute"), samples("igc/field"));
+    for p in ["plant", "guidance", "outer", "inner"] {
+        for m in ["wake", "compute", "input_age"] {
+            let s = &lat[p][m];
+            for k in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us", "misses"] {
+                assert!(s[k].is_number(), "{p}.{m}.{k} in {s}");
+            }
+            let hlog = std::fs::read_to_string(out.join(format!("latency/{p}.{m}.hlog"))).unwrap();
+            assert!(hlog.contains("#[StartTime:"), "{hlog}");
+            // One interval line: start, length, max, then the base64 histogram.
+            let intervals = hlog
+                .lines()
+                .filter(|l| l.chars().next().is_some_and(|c| c.is_ascii_digit()))
+                .count();
+            assert_eq!(intervals, 1, "{hlog}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_forced_slow_inner_step_is_counted_as_a_miss() {
+    let _serial = serial();
+    let (out, _) = realtime_run(
+        "rt-slow",
+        &["--duration", "3"],
+        &[("IGC_TEST_SLOW_INNER_STEP", "1500")],
+        None,
+    );
+    let lat = json(&out.join("latency.json"));
+    assert!(
+        lat["inner"]["response"]["misses"].as_u64().unwrap() >= 1,
+        "{}",
+        lat["inner"]
+    );
+    assert!(
+        lat["plant"]["sensor_to_actuator"]["misses"]
+            .as_u64()
+            .unwrap()
+            >= 1,
+        "{}",
+        lat["plant"]
+    );
+    assert!(lat["inner"]["response"]["max_us"].as_f64().unwrap() >= 2000.0);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn without_permission_for_real_time_it_warns_once_and_still_works() {
+    let _serial = serial();
+    // Drop CAP_SYS_NICE (root keeps nothing it could regain it with); RLIMIT_RTPRIO 0.
+    let wrapper: &[&str] = &[
+        "setpriv",
+        "--bounding-set=-sys_nice",
+        "--inh-caps=-sys_nice",
+        "prlimit",
+        "--rtprio=0",
+        "--",
+    ];
+    let (out, text) = realtime_run("rt-nonroot", &["--duration", "2"], &[], Some(wrapper));
+    for p in ["plant", "guidance", "outer", "inner"] {
+        let warnings = text
+            .lines()
+            .filter(|l| l.starts_with(&format!("{p}: warning: SCHED_FIFO")))
+            .count();
+        assert_eq!(warnings, 1, "{p} warns once:\n{text}");
+    }
+    let rec = json(&out.join("recorder.json"));
+    assert_eq!(rec["topics"]["igc/state"]["count"].as_u64(), Some(2001));
+    let _ = std::fs::remove_dir_all(&out);
+}
