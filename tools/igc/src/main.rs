@@ -7,6 +7,7 @@
 mod bench;
 mod launch;
 mod plots;
+mod rtbench;
 
 use clap::{Parser, Subcommand};
 use igc::field::VectorField;
@@ -78,6 +79,19 @@ enum Command {
         #[arg(long)]
         no_rt: bool,
     },
+    /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
+    RtBench {
+        #[arg(default_value = "scenarios/paper-simulink.toml")]
+        scenario: PathBuf,
+        /// Seconds per condition.
+        #[arg(long, default_value_t = 60)]
+        duration: u64,
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+        /// Skip the run under load.
+        #[arg(long)]
+        idle_only: bool,
+    },
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
         scenario: PathBuf,
@@ -104,6 +118,12 @@ fn main() {
             quiet,
         } => sim(&scenario, &out, duration, !no_plots, !quiet),
         Command::Field { scenario, points } => field(&scenario, &points),
+        Command::RtBench {
+            scenario,
+            duration,
+            out,
+            idle_only,
+        } => rtbench::run(&scenario, duration, &out, idle_only),
         Command::Launch {
             scenario,
             clock,

@@ -1,0 +1,393 @@
+//! `igc rt-bench`: the process set in real time against the machine's own floor.
+//!
+//! For each condition (idle, then under a CPU load it starts and stops itself with `stress-ng`),
+//! it runs `cyclictest` at the inner loop's priority on both cores for the same duration as a
+//! real-time run of the set, then one-hop IPC micro-benchmarks: iceoryx2 and a Unix datagram
+//! socket, each with a receiver already awake (the data path, polling) and one woken by the
+//! sample (the wake-up path). Prints a table per condition and writes `OUT/bench.json`.
+
+use crate::launch::{self, LaunchArgs};
+use iceoryx2::prelude::*;
+use igc::ipc::{self, monotonic_ns};
+use igc::runtime::Clock;
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::error::Error;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Quantiles {
+    pub count: u64,
+    /// cyclictest only: wake-ups later than the inner loop's budget.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub over_budget: Option<u64>,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+fn quantiles(mut v: Vec<u64>) -> Quantiles {
+    v.sort_unstable();
+    if v.is_empty() {
+        return Quantiles {
+            count: 0,
+            over_budget: None,
+            p50_us: f64::NAN,
+            p99_us: f64::NAN,
+            max_us: f64::NAN,
+        };
+    }
+    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0;
+    Quantiles {
+        count: v.len() as u64,
+        over_budget: None,
+        p50_us: q(0.5),
+        p99_us: q(0.99),
+        max_us: q(1.0),
+    }
+}
+
+fn ensure_tools() -> Result<(), Box<dyn Error>> {
+    let have = |t: &str| {
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!("command -v {t}"))
+            .stdout(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if have("cyclictest") && have("stress-ng") {
+        return Ok(());
+    }
+    eprintln!("rt-bench: installing rt-tests and stress-ng (apt-get)");
+    let ok = Command::new("sh")
+        .arg("-c")
+        .arg("(apt-get install -y -q rt-tests stress-ng || (apt-get update -q && apt-get install -y -q rt-tests stress-ng)) >/dev/null 2>&1")
+        .status()?
+        .success();
+    if !ok || !have("cyclictest") {
+        return Err("cannot install rt-tests/stress-ng: install them (Debian: apt-get install rt-tests stress-ng)".into());
+    }
+    Ok(())
+}
+
+/// cyclictest on both cores at `priority`, `duration_s`; quantiles from its histogram (us).
+fn cyclictest(priority: u8, duration_s: u64) -> Result<std::process::Child, Box<dyn Error>> {
+    Ok(Command::new("cyclictest")
+        .args([
+            "-m", "-q", "-i", "1000", "-t", "2", "-a", "0,1", "-h", "200000",
+        ])
+        .arg("-p")
+        .arg(priority.to_string())
+        .arg("-D")
+        .arg(duration_s.to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()?)
+}
+
+fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
+    let mut buckets: Vec<(u64, u64)> = Vec::new();
+    let mut overflow_max = 0u64;
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
+            overflow_max = rest
+                .split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .max()
+                .unwrap_or(0);
+            continue;
+        }
+        if line.starts_with('#') {
+            continue;
+        }
+        let nums: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if nums.len() >= 2 {
+            buckets.push((nums[0], nums[1..].iter().sum()));
+        }
+    }
+    let total: u64 = buckets.iter().map(|b| b.1).sum();
+    let at = |q: f64| {
+        let target = (total as f64 * q).ceil() as u64;
+        let mut acc = 0;
+        for (us, n) in &buckets {
+            acc += n;
+            if acc >= target.max(1) {
+                return *us as f64;
+            }
+        }
+        overflow_max as f64
+    };
+    let over = buckets
+        .iter()
+        .filter(|(us, _)| *us > budget_us)
+        .map(|b| b.1)
+        .sum::<u64>()
+        + text
+            .lines()
+            .find_map(|l| l.strip_prefix("# Histogram Overflows:"))
+            .map_or(0, |r| {
+                r.split_whitespace()
+                    .filter_map(|x| x.parse::<u64>().ok())
+                    .sum()
+            });
+    Quantiles {
+        count: total,
+        over_budget: Some(over),
+        p50_us: at(0.5),
+        p99_us: at(0.99),
+        max_us: overflow_max as f64,
+    }
+}
+
+fn pin_self(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is empty; this thread only.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+const SAMPLES: usize = 5000;
+const GAP: Duration = Duration::from_micros(200);
+
+/// UDS datagram one-hop: the receiver polls (awake) or blocks (woken); sender on cpu 0,
+/// receiver on cpu 1.
+fn uds(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
+    let (tx, rx) = std::os::unix::net::UnixDatagram::pair()?;
+    rx.set_nonblocking(awake)?;
+    let receiver = std::thread::spawn(move || {
+        pin_self(1);
+        let mut lat = Vec::with_capacity(SAMPLES);
+        let mut buf = [0u8; 8];
+        while lat.len() < SAMPLES {
+            match rx.recv(&mut buf) {
+                Ok(8) => lat.push(monotonic_ns().saturating_sub(u64::from_ne_bytes(buf))),
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::hint::spin_loop(),
+                Err(_) => break,
+            }
+        }
+        lat
+    });
+    pin_self(0);
+    std::thread::sleep(Duration::from_millis(50));
+    for _ in 0..SAMPLES {
+        tx.send(&monotonic_ns().to_ne_bytes())?;
+        std::thread::sleep(GAP);
+    }
+    Ok(quantiles(
+        receiver.join().map_err(|_| "uds receiver panicked")?,
+    ))
+}
+
+/// iceoryx2 one-hop: pub-sub with a polling receiver (awake), or pub-sub plus an event the
+/// receiver blocks on (woken).
+fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
+    let run = format!("bench{}", std::process::id());
+    let run2 = run.clone();
+    let receiver = std::thread::spawn(move || -> Result<Vec<u64>, String> {
+        pin_self(1);
+        let e = |x: Box<dyn Error>| x.to_string();
+        let node = ipc::node(&run2, "bench-rx").map_err(e)?;
+        let topic = ipc::topic::<igc::msg::Header>(&node, &run2, "bench/hop").map_err(e)?;
+        let sub = ipc::subscriber(&topic).map_err(e)?;
+        let inbox = ipc::Inbox::new(&node, &run2, "bench-rx").map_err(e)?;
+        let mut lat = Vec::with_capacity(SAMPLES);
+        while lat.len() < SAMPLES {
+            match ipc::next(&sub).map_err(e)? {
+                Some(h) => lat.push(monotonic_ns().saturating_sub(h.stamp_ns)),
+                None if awake => std::hint::spin_loop(),
+                None => {
+                    inbox.wait(Duration::from_millis(100)).map_err(e)?;
+                }
+            }
+        }
+        Ok(lat)
+    });
+    pin_self(0);
+    let node = ipc::node(&run, "bench-tx")?;
+    let topic = ipc::topic::<igc::msg::Header>(&node, &run, "bench/hop")?;
+    let publisher = ipc::publisher(&topic)?;
+    let waker = ipc::Waker::new(&node, &run, &["bench-rx"])?;
+    ipc::wait_until(&node, Duration::from_secs(5), || {
+        topic.dynamic_config().number_of_subscribers() >= 1
+    })?;
+    std::thread::sleep(Duration::from_millis(50));
+    for i in 0..SAMPLES as u64 {
+        ipc::send(
+            &publisher,
+            igc::msg::Header {
+                seq: i,
+                stamp_ns: monotonic_ns(),
+                ..Default::default()
+            },
+        )?;
+        if !awake {
+            waker.wake("bench-rx", ipc::wake::STATE)?;
+        }
+        std::thread::sleep(GAP);
+    }
+    let lat = receiver
+        .join()
+        .map_err(|_| "iceoryx2 receiver panicked")??;
+    Ok(quantiles(lat))
+}
+
+fn condition(
+    name: &str,
+    scenario: &Path,
+    duration: u64,
+    out: &Path,
+    load: bool,
+) -> Result<Value, Box<dyn Error>> {
+    let dir = out.join(name);
+    let stress = if load {
+        Some(
+            Command::new("stress-ng")
+                .args(["--cpu", "2", "--cpu-load", "60", "--timeout"])
+                .arg(format!("{}s", 2 * duration + 60))
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()?,
+        )
+    } else {
+        None
+    };
+    eprintln!("rt-bench [{name}]: cyclictest and the process set in real time for {duration} s");
+    let ct = cyclictest(80, duration)?;
+    let started = Instant::now();
+    let code = launch::run(LaunchArgs {
+        scenario: scenario.to_path_buf(),
+        clock: Clock::Realtime,
+        duration: Some(duration as f64),
+        out: dir.clone(),
+        run_id: None,
+        pins: Vec::new(),
+        input_timeout: 5.0,
+        plots: false,
+        rt: true,
+    })?;
+    let ct_out = ct.wait_with_output()?;
+    let budget_us = igc::scenario::Scenario::from_file(scenario)?
+        .deadlines
+        .inner_us as u64;
+    let floor = parse_cyclictest(&String::from_utf8_lossy(&ct_out.stdout), budget_us);
+    eprintln!(
+        "rt-bench [{name}]: set ran {:.1} s (exit {code}); one-hop IPC micro-benchmarks",
+        started.elapsed().as_secs_f64()
+    );
+    let hops = json!({
+        "iceoryx2_data_path": iceoryx2_hop(true)?,
+        "iceoryx2_wake_path": iceoryx2_hop(false)?,
+        "uds_data_path": uds(true)?,
+        "uds_wake_path": uds(false)?,
+    });
+    if let Some(mut s) = stress {
+        // SAFETY: kill(2) on the stress-ng we started, by pid; its workers follow it.
+        unsafe { libc::kill(s.id() as i32, libc::SIGTERM) };
+        let _ = s.wait();
+    }
+    let latency: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("latency.json"))?)?;
+    Ok(json!({ "cyclictest": floor, "latency": latency, "ipc": hops, "launch_exit": code }))
+}
+
+fn row(label: &str, q: &Value) -> String {
+    let f = |k: &str| q[k].as_f64().map_or("-".into(), |v| format!("{v:.1}"));
+    format!(
+        "  {label:<44} {:>10} {:>10} {:>10}\n",
+        f("p50_us"),
+        f("p99_us"),
+        f("max_us")
+    )
+}
+
+pub fn run(
+    scenario: &Path,
+    duration: u64,
+    out: &Path,
+    idle_only: bool,
+) -> Result<(), Box<dyn Error>> {
+    ensure_tools()?;
+    std::fs::create_dir_all(out)?;
+    let mut report = serde_json::Map::new();
+    let conditions: &[(&str, bool)] = if idle_only {
+        &[("idle", false)]
+    } else {
+        &[("idle", false), ("load", true)]
+    };
+    let mut text = String::new();
+    for &(name, load) in conditions {
+        let r = condition(name, scenario, duration, out, load)?;
+        let ct = &r["cyclictest"];
+        let lat = &r["latency"];
+        let ipc_ = &r["ipc"];
+        text += &format!(
+            "\n{name} ({duration} s, this machine: a 2-core VM):\n  {:<44} {:>10} {:>10} {:>10}\n",
+            "", "p50 us", "p99 us", "max us"
+        );
+        text += &row("timer wake-up, cyclictest (prio 80, both cores)", ct);
+        for p in ["inner", "plant", "outer", "guidance"] {
+            text += &row(&format!("{p}: wake"), &lat[p]["wake"]);
+        }
+        text += &row(
+            "plant: sensor-to-actuator",
+            &lat["plant"]["sensor_to_actuator"],
+        );
+        for p in ["inner", "outer", "guidance", "plant"] {
+            text += &row(&format!("{p}: compute"), &lat[p]["compute"]);
+        }
+        text += &row(
+            "inner: state -> command (response)",
+            &lat["inner"]["response"],
+        );
+        text += &row(
+            "outer: state -> setpoint (response)",
+            &lat["outer"]["response"],
+        );
+        text += &row(
+            "one hop, iceoryx2, receiver awake",
+            &ipc_["iceoryx2_data_path"],
+        );
+        text += &row(
+            "one hop, Unix socket, receiver awake",
+            &ipc_["uds_data_path"],
+        );
+        text += &row(
+            "one hop, iceoryx2 + event, receiver woken",
+            &ipc_["iceoryx2_wake_path"],
+        );
+        text += &row(
+            "one hop, Unix socket, receiver woken",
+            &ipc_["uds_wake_path"],
+        );
+        let misses = |p: &str, m: &str| lat[p][m]["misses"].as_u64().unwrap_or(0);
+        text += &format!(
+            "  deadline misses: inner {} (budget {} us), outer {}, plant sensor-to-actuator {}; cyclictest wake-ups over the inner budget: {}\n",
+            misses("inner", "response"),
+            lat["inner"]["response"]["budget_us"],
+            misses("outer", "response"),
+            misses("plant", "sensor_to_actuator"),
+            ct["over_budget"]
+        );
+        report.insert(name.to_string(), r);
+    }
+    print!("{text}");
+    let path: PathBuf = out.join("bench.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&Value::Object(report))? + "\n",
+    )?;
+    eprintln!(
+        "rt-bench: {} and per-condition histograms under {}",
+        path.display(),
+        out.display()
+    );
+    Ok(())
+}
