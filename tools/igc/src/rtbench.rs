@@ -295,7 +295,84 @@ fn condition(
         let _ = s.wait();
     }
     let latency: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("latency.json"))?)?;
+    let mut series = vec![(
+        "cyclictest (timer floor)".to_string(),
+        cyclictest_points(&String::from_utf8_lossy(&ct_out.stdout)),
+    )];
+    for (p, m) in [
+        ("inner", "wake"),
+        ("plant", "wake"),
+        ("plant", "sensor_to_actuator"),
+        ("outer", "wake"),
+        ("guidance", "wake"),
+    ] {
+        if let Ok(points) = hlog_points(&dir.join(format!("latency/{p}.{m}.hlog"))) {
+            series.push((format!("{p} {m}"), points));
+        }
+    }
+    let png = out.join(format!("percentiles-{name}.png"));
+    crate::plots::percentile_plot(
+        &png,
+        &format!("latency percentiles, {name}, {duration} s"),
+        &series,
+    )?;
     Ok(json!({ "cyclictest": floor, "latency": latency, "ipc": hops, "launch_exit": code }))
+}
+
+/// Quantiles from 0 to 1 - 1e-5, evenly spaced in log(1 / (1 - q)).
+fn grid() -> Vec<f64> {
+    (0..=100)
+        .map(|i| 1.0 - 10f64.powf(-(i as f64) * 0.05))
+        .collect()
+}
+
+/// A histogram from `OUT/latency/<process>.<metric>.hlog`, as (q, us) points.
+fn hlog_points(path: &Path) -> Result<Vec<(f64, f64)>, Box<dyn Error>> {
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    let text = std::fs::read(path)?;
+    let mut deserializer = hdrhistogram::serialization::Deserializer::new();
+    for entry in IntervalLogIterator::new(&text) {
+        if let Ok(LogEntry::Interval(h)) = entry {
+            use base64::Engine;
+            let bytes = base64::engine::general_purpose::STANDARD.decode(h.encoded_histogram())?;
+            let hist: hdrhistogram::Histogram<u64> =
+                deserializer.deserialize(&mut std::io::Cursor::new(bytes))?;
+            return Ok(grid()
+                .into_iter()
+                .map(|q| (q, hist.value_at_quantile(q) as f64 / 1000.0))
+                .collect());
+        }
+    }
+    Err(format!("{}: no interval", path.display()).into())
+}
+
+/// cyclictest's histogram (us buckets) as (q, us) points.
+fn cyclictest_points(text: &str) -> Vec<(f64, f64)> {
+    let mut buckets: Vec<(u64, u64)> = Vec::new();
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let nums: Vec<u64> = line
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if nums.len() >= 2 {
+            buckets.push((nums[0], nums[1..].iter().sum()));
+        }
+    }
+    let total: u64 = buckets.iter().map(|b| b.1).sum();
+    grid()
+        .into_iter()
+        .filter_map(|q| {
+            let target = ((total as f64) * q).ceil().max(1.0) as u64;
+            let mut acc = 0;
+            buckets
+                .iter()
+                .find(|(_, n)| {
+                    acc += n;
+                    acc >= target
+                })
+                .map(|(us, _)| (q, (*us).max(1) as f64))
+        })
+        .collect()
 }
 
 fn row(label: &str, q: &Value) -> String {
