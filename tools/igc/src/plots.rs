@@ -1140,6 +1140,64 @@ fn draw_3d(area: &Area, p: &Paths, b: [(f64, f64); 3]) -> Res {
     Ok(())
 }
 
+/// The classic HdrHistogram percentile-distribution chart: latency (us, log) against
+/// `1 / (1 - q)` (log), so 90 %, 99 %, 99.9 % ... sit a decade apart. `series`: name and
+/// `(quantile, latency_us)` points.
+pub fn percentile_plot(
+    path: &Path,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<(), String> {
+    register_font()?;
+    let colors = [BLUE, ORANGE, GREEN, RED_, PURPLE, BROWN, GRAY, GOLD];
+    let pts: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .map(|(_, v)| {
+            v.iter()
+                .filter(|(q, us)| *q < 1.0 && us.is_finite() && *us > 0.0)
+                .map(|(q, us)| (1.0 / (1.0 - q), *us))
+                .collect()
+        })
+        .collect();
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for p in pts.iter().flatten() {
+        lo = lo.min(p.1);
+        hi = hi.max(p.1);
+    }
+    if !(lo.is_finite() && hi > 0.0) {
+        return Err(format!("{}: nothing to plot", path.display()));
+    }
+    let x_max = pts.iter().flatten().map(|p| p.0).fold(10.0, f64::max);
+    let draw = |root: &Area| -> Res {
+        let (plot, legend) = root.split_horizontally(px(980));
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(title, font(20))
+            .margin(px(10))
+            .x_label_area_size(px(50))
+            .y_label_area_size(px(70))
+            .build_cartesian_2d(
+                (1.0..x_max).log_scale(),
+                ((lo * 0.8)..(hi * 1.25)).log_scale(),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc("percentile, as 1/(1-q): 10 = 90 %, 100 = 99 %, 1000 = 99.9 %")
+            .y_desc("latency (us)")
+            .label_style(font(13))
+            .axis_desc_style(font(15))
+            .draw()?;
+        let mut items = Vec::new();
+        for (i, ((name, _), p)) in series.iter().zip(&pts).enumerate() {
+            let c = colors[i % colors.len()];
+            chart.draw_series(LineSeries::new(p.iter().copied(), c.stroke_width(px(2))))?;
+            items.push((name.clone(), Key::Line(c, false)));
+        }
+        draw_legend(&legend, &items)?;
+        Ok(())
+    };
+    render(path, (1300, 700), draw).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1205,62 +1263,4 @@ mod tests {
         fig_trajectory(&dir.join("t.png"), &empty, &s).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
-}
-
-/// The classic HdrHistogram percentile-distribution chart: latency (us, log) against
-/// `1 / (1 - q)` (log), so 90 %, 99 %, 99.9 % ... sit a decade apart. `series`: name and
-/// `(quantile, latency_us)` points.
-pub fn percentile_plot(
-    path: &Path,
-    title: &str,
-    series: &[(String, Vec<(f64, f64)>)],
-) -> Result<(), String> {
-    register_font()?;
-    let colors = [BLUE, ORANGE, GREEN, RED_, PURPLE, BROWN, GRAY, GOLD];
-    let pts: Vec<Vec<(f64, f64)>> = series
-        .iter()
-        .map(|(_, v)| {
-            v.iter()
-                .filter(|(q, us)| *q < 1.0 && us.is_finite() && *us > 0.0)
-                .map(|(q, us)| (1.0 / (1.0 - q), *us))
-                .collect()
-        })
-        .collect();
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for p in pts.iter().flatten() {
-        lo = lo.min(p.1);
-        hi = hi.max(p.1);
-    }
-    if !(lo.is_finite() && hi > 0.0) {
-        return Err(format!("{}: nothing to plot", path.display()));
-    }
-    let x_max = pts.iter().flatten().map(|p| p.0).fold(10.0, f64::max);
-    let draw = |root: &Area| -> Res {
-        let (plot, legend) = root.split_horizontally(px(980));
-        let mut chart = ChartBuilder::on(&plot)
-            .caption(title, font(20))
-            .margin(px(10))
-            .x_label_area_size(px(50))
-            .y_label_area_size(px(70))
-            .build_cartesian_2d(
-                (1.0..x_max).log_scale(),
-                ((lo * 0.8)..(hi * 1.25)).log_scale(),
-            )?;
-        chart
-            .configure_mesh()
-            .x_desc("percentile, as 1/(1-q): 10 = 90 %, 100 = 99 %, 1000 = 99.9 %")
-            .y_desc("latency (us)")
-            .label_style(font(13))
-            .axis_desc_style(font(15))
-            .draw()?;
-        let mut items = Vec::new();
-        for (i, ((name, _), p)) in series.iter().zip(&pts).enumerate() {
-            let c = colors[i % colors.len()];
-            chart.draw_series(LineSeries::new(p.iter().copied(), c.stroke_width(px(2))))?;
-            items.push((name.clone(), Key::Line(c, false)));
-        }
-        draw_legend(&legend, &items)?;
-        Ok(())
-    };
-    render(path, (1300, 700), draw).map_err(|e| format!("{}: {e}", path.display()))
 }
