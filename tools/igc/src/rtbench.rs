@@ -201,8 +201,8 @@ fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
         let inbox = ipc::Inbox::new(&node, &run2, "bench-rx").map_err(e)?;
         let mut lat = Vec::with_capacity(SAMPLES);
         while lat.len() < SAMPLES {
-            match ipc::next(&sub).map_err(e)? {
-                Some(h) => lat.push(monotonic_ns().saturating_sub(h.stamp_ns)),
+            match sub.receive().map_err(|x| x.to_string())? {
+                Some(h) => lat.push(monotonic_ns().saturating_sub(h.payload().stamp_ns)),
                 None if awake => std::hint::spin_loop(),
                 None => {
                     inbox.wait(Duration::from_millis(100)).map_err(e)?;
@@ -221,14 +221,15 @@ fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
     })?;
     std::thread::sleep(Duration::from_millis(50));
     for i in 0..SAMPLES as u64 {
-        ipc::send(
-            &publisher,
-            igc::msg::Header {
-                seq: i,
-                stamp_ns: monotonic_ns(),
-                ..Default::default()
-            },
-        )?;
+        // Loan first, stamp last: the hop measured is the data path (send -> visible to the
+        // receiver), as the socket's is (stamp -> send).
+        let sample = publisher.loan_uninit()?;
+        let sample = sample.write_payload(igc::msg::Header {
+            seq: i,
+            stamp_ns: monotonic_ns(),
+            ..Default::default()
+        });
+        sample.send()?;
         if !awake {
             waker.wake("bench-rx", ipc::wake::STATE)?;
         }
