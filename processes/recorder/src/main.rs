@@ -273,10 +273,8 @@ fn run() -> Res<()> {
     let mut last_flush = Instant::now();
     let mut last_state: Option<StateMsg> = None;
     let mut last_field: Option<FieldMsg> = None;
-    let mut started = false;
     loop {
         let woken = inbox.wait(DRAIN)?;
-        started |= woken.has(wake::START);
         let stop = woken.has(wake::STOP) || node.wait(Duration::ZERO).is_err();
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
@@ -331,7 +329,6 @@ fn run() -> Res<()> {
             break;
         }
     }
-    let _ = started;
     csv.flush()?;
     mcap.writer.finish()?;
     let report = Report {
