@@ -88,60 +88,66 @@ fn cyclictest(priority: u8, duration_s: u64) -> Result<std::process::Child, Box<
         .spawn()?)
 }
 
-fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
-    let mut buckets: Vec<(u64, u64)> = Vec::new();
-    let mut overflow_max = 0u64;
-    for line in text.lines() {
-        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
-            overflow_max = rest
+/// cyclictest's `-h` histogram: `(latency_us, count over all threads)` per bucket.
+fn cyclictest_buckets(text: &str) -> Vec<(u64, u64)> {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|line| {
+            let nums: Vec<u64> = line
                 .split_whitespace()
                 .filter_map(|x| x.parse().ok())
-                .max()
-                .unwrap_or(0);
-            continue;
-        }
-        if line.starts_with('#') {
-            continue;
-        }
-        let nums: Vec<u64> = line
-            .split_whitespace()
-            .filter_map(|x| x.parse().ok())
-            .collect();
-        if nums.len() >= 2 {
-            buckets.push((nums[0], nums[1..].iter().sum()));
-        }
-    }
+                .collect();
+            (nums.len() >= 2).then(|| (nums[0], nums[1..].iter().sum()))
+        })
+        .collect()
+}
+
+/// The numbers of a `# Label: n n` summary line of cyclictest.
+fn cyclictest_summary(text: &str, label: &str) -> Vec<u64> {
+    text.lines()
+        .find_map(|l| l.strip_prefix(label))
+        .map_or_else(Vec::new, |r| {
+            r.split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .collect()
+        })
+}
+
+/// Latency (us) at quantile `q` of the buckets; `None` past the histogram (overflows).
+fn bucket_quantile(buckets: &[(u64, u64)], q: f64) -> Option<u64> {
     let total: u64 = buckets.iter().map(|b| b.1).sum();
-    let at = |q: f64| {
-        let target = (total as f64 * q).ceil() as u64;
-        let mut acc = 0;
-        for (us, n) in &buckets {
+    let target = ((total as f64) * q).ceil().max(1.0) as u64;
+    let mut acc = 0;
+    buckets
+        .iter()
+        .find(|(_, n)| {
             acc += n;
-            if acc >= target.max(1) {
-                return *us as f64;
-            }
-        }
-        overflow_max as f64
-    };
+            acc >= target
+        })
+        .map(|(us, _)| *us)
+}
+
+fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
+    let buckets = cyclictest_buckets(text);
+    let max = cyclictest_summary(text, "# Max Latencies:")
+        .into_iter()
+        .max()
+        .unwrap_or(0) as f64;
     let over = buckets
         .iter()
         .filter(|(us, _)| *us > budget_us)
         .map(|b| b.1)
         .sum::<u64>()
-        + text
-            .lines()
-            .find_map(|l| l.strip_prefix("# Histogram Overflows:"))
-            .map_or(0, |r| {
-                r.split_whitespace()
-                    .filter_map(|x| x.parse::<u64>().ok())
-                    .sum()
-            });
+        + cyclictest_summary(text, "# Histogram Overflows:")
+            .iter()
+            .sum::<u64>();
+    let at = |q: f64| bucket_quantile(&buckets, q).map_or(max, |us| us as f64);
     Quantiles {
-        count: total,
+        count: buckets.iter().map(|b| b.1).sum(),
         over_budget: Some(over),
         p50_us: at(0.5),
         p99_us: at(0.99),
-        max_us: overflow_max as f64,
+        max_us: max,
     }
 }
 
@@ -349,30 +355,10 @@ fn hlog_points(path: &Path) -> Result<Vec<(f64, f64)>, Box<dyn Error>> {
 
 /// cyclictest's histogram (us buckets) as (q, us) points.
 fn cyclictest_points(text: &str) -> Vec<(f64, f64)> {
-    let mut buckets: Vec<(u64, u64)> = Vec::new();
-    for line in text.lines().filter(|l| !l.starts_with('#')) {
-        let nums: Vec<u64> = line
-            .split_whitespace()
-            .filter_map(|x| x.parse().ok())
-            .collect();
-        if nums.len() >= 2 {
-            buckets.push((nums[0], nums[1..].iter().sum()));
-        }
-    }
-    let total: u64 = buckets.iter().map(|b| b.1).sum();
+    let buckets = cyclictest_buckets(text);
     grid()
         .into_iter()
-        .filter_map(|q| {
-            let target = ((total as f64) * q).ceil().max(1.0) as u64;
-            let mut acc = 0;
-            buckets
-                .iter()
-                .find(|(_, n)| {
-                    acc += n;
-                    acc >= target
-                })
-                .map(|(us, _)| (q, (*us).max(1) as f64))
-        })
+        .filter_map(|q| bucket_quantile(&buckets, q).map(|us| (q, us.max(1) as f64)))
         .collect()
 }
 
