@@ -508,13 +508,7 @@ mod tests {
 
     /// Deterministic pseudo-random points (no dependency for a handful of samples).
     fn points(n: usize, scale: f64) -> Vec<(Vector3<f64>, f64)> {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = crate::testing::uniform();
         (0..n)
             .map(|_| {
                 (

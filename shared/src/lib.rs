@@ -27,3 +27,18 @@ pub mod timing;
 pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// Helpers shared by the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    /// Deterministic pseudo-random numbers in `[-1, 1)` (xorshift; no dependency for tests).
+    pub fn uniform() -> impl FnMut() -> f64 {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+    }
+}
