@@ -85,13 +85,21 @@ fn name(run: &str, topic: &str) -> Res<ServiceName> {
 
 /// This process's node. Creating a node also removes the resources of dead nodes (iceoryx2's
 /// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
+/// SIGTERM/SIGINT then end `node.wait` with an error: the loops check it and stop cleanly.
 pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
-    let node = NodeBuilder::new()
+    node_with(run, process, SignalHandlingMode::HandleTerminationRequests)
+}
+
+/// A node that leaves SIGINT/SIGTERM alone, for a process with its own handlers (the launcher).
+pub fn node_without_signal_handling(run: &str, process: &str) -> Res<Node<Svc>> {
+    node_with(run, process, SignalHandlingMode::Disabled)
+}
+
+fn node_with(run: &str, process: &str, mode: SignalHandlingMode) -> Res<Node<Svc>> {
+    Ok(NodeBuilder::new()
         .name(&NodeName::new(&format!("igc-{run}-{process}"))?)
-        // SIGTERM/SIGINT end `node.wait` with an error: the loops check it and stop cleanly.
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<Svc>()?;
-    Ok(node)
+        .signal_handling_mode(mode)
+        .create::<Svc>()?)
 }
 
 /// A topic with the QoS every process must agree on.
@@ -229,6 +237,8 @@ impl Woken {
 /// This process's listener.
 pub struct Inbox {
     listener: Listener<Svc>,
+    /// When SIGTERM/SIGINT was last checked, monotonic ns (see [`Inbox::terminated`]).
+    last_signal_check: std::cell::Cell<u64>,
 }
 
 /// Why a wait ended without the awaited input.
@@ -248,6 +258,7 @@ impl Inbox {
             listener: wake_service(node, run, process)?
                 .listener_builder()
                 .create()?,
+            last_signal_check: std::cell::Cell::new(0),
         })
     }
 
@@ -266,11 +277,22 @@ impl Inbox {
         Ok(w)
     }
 
+    /// SIGTERM or SIGINT received? Asked of iceoryx2 (a zero `nanosleep`, a syscall) at most every
+    /// 10 ms, so a 1 kHz loop does not pay a syscall per cycle for it.
+    pub fn terminated(&self, node: &Node<Svc>) -> bool {
+        let now = monotonic_ns();
+        if now.saturating_sub(self.last_signal_check.get()) < 10_000_000 {
+            return false;
+        }
+        self.last_signal_check.set(now);
+        node.wait(Duration::ZERO).is_err()
+    }
+
     /// Blocks until the launcher's START (true), or SIGTERM / STOP / `timeout` (false).
     pub fn wait_start(&self, node: &Node<Svc>, timeout: Duration) -> Res<bool> {
         let start = Instant::now();
         while start.elapsed() < timeout {
-            if node.wait(Duration::ZERO).is_err() {
+            if self.terminated(node) {
                 return Ok(false);
             }
             let w = self.wait(Duration::from_millis(100))?;
@@ -297,7 +319,7 @@ impl Inbox {
             if let Some(v) = ready()? {
                 return Ok(Ok(v));
             }
-            if node.wait(Duration::ZERO).is_err() {
+            if self.terminated(node) {
                 return Ok(Err(WaitEnd::Terminated));
             }
             let left = budget.saturating_sub(start.elapsed());

@@ -36,6 +36,21 @@ pub fn sleep_until(deadline_ns: u64) {
     }
 }
 
+/// Pins a process (or, with `pid` 0, the calling thread) to one cpu.
+pub fn pin_to_cpu(pid: i32, cpu: usize) -> std::io::Result<()> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    let r = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// Puts the calling thread on SCHED_FIFO at `priority` (1-99) and locks memory. Without the
 /// permission (not root, no CAP_SYS_NICE) it changes nothing and says why.
 pub fn enter_realtime(priority: u8) -> Result<(), String> {

@@ -503,3 +503,54 @@ fn without_permission_for_real_time_it_warns_once_and_still_works() {
     assert_eq!(rec["topics"]["igc/state"]["count"].as_u64(), Some(2001));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn sigterm_to_the_launcher_stops_the_set_cleanly_and_keeps_the_log() {
+    let _serial = serial();
+    let out = out_dir("sigterm");
+    let mut launch = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "30",
+            "--no-plots",
+        ],
+        &out,
+    );
+    let t = Instant::now();
+    while !launch.stderr_text().contains("starting the clock") {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    // SAFETY: the pid of the launcher this test started.
+    unsafe { libc::kill(launch.child.id() as i32, libc::SIGTERM) };
+    let stopped = Instant::now();
+    let code = launch.wait(Duration::from_secs(10));
+    let text = launch.stderr_text();
+    assert_eq!(code, 130, "{text}");
+    assert!(
+        stopped.elapsed() < Duration::from_secs(5),
+        "took {:?}",
+        stopped.elapsed()
+    );
+    assert!(
+        text.contains("interrupted") && !text.contains("left behind"),
+        "{text}"
+    );
+    for (name, pid) in launch.children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert!(
+        log.ends_with('\n') && log.lines().count() > 50,
+        "log kept up to the stop"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

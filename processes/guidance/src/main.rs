@@ -71,8 +71,7 @@ fn run() -> Res<()> {
                 timing::sleep_until(deadline);
                 woke = ipc::monotonic_ns();
                 monitor.record(0, woke.saturating_sub(deadline));
-                if node.wait(Duration::ZERO).is_err() || inbox.wait(Duration::ZERO)?.has(wake::STOP)
-                {
+                if inbox.terminated(&node) || inbox.wait(Duration::ZERO)?.has(wake::STOP) {
                     break;
                 }
                 // The newest state, or the last one again when none came this period.

@@ -101,7 +101,7 @@ fn run() -> Res<()> {
                 timing::sleep_until(deadline);
                 let woke = ipc::monotonic_ns();
                 monitor.record(0, woke.saturating_sub(deadline));
-                if node.wait(Duration::ZERO).is_err() {
+                if inbox.terminated(&node) {
                     break;
                 }
                 while let Some(a) = ipc::next(&actuator_sub)? {

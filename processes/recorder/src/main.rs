@@ -275,7 +275,7 @@ fn run() -> Res<()> {
     let mut last_field: Option<FieldMsg> = None;
     loop {
         let woken = inbox.wait(DRAIN)?;
-        let stop = woken.has(wake::STOP) || node.wait(Duration::ZERO).is_err();
+        let stop = woken.has(wake::STOP) || inbox.terminated(&node);
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
             checks[0].see(s.header.seq, s.header.stamp_ns);
@@ -307,10 +307,10 @@ fn run() -> Res<()> {
             if let (Some(x), Some(f)) = (last_state, last_field) {
                 let status = Status {
                     t: x.header.t,
-                    dist: nalgebra_norm(&f.d),
+                    dist: igc::Vector3::from(f.d).norm(),
                     obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
                     mode: f.mode,
-                    speed: nalgebra_norm(&x.v),
+                    speed: igc::Vector3::from(x.v).norm(),
                     rows: pending.rows,
                     samples: [
                         checks[0].count,
@@ -340,8 +340,4 @@ fn run() -> Res<()> {
         &(serde_json::to_string_pretty(&report)? + "\n"),
     )?;
     Ok(())
-}
-
-fn nalgebra_norm(v: &[f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }

@@ -79,19 +79,6 @@ fn default_pin(clock: Clock, name: &str) -> Option<usize> {
     }
 }
 
-fn pin(pid: u32, cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(
-            pid as libc::pid_t,
-            std::mem::size_of::<libc::cpu_set_t>(),
-            &set,
-        );
-    }
-}
-
 fn signal(pid: u32, sig: i32) {
     // SAFETY: kill(2) on the pid of a child we spawned and have not reaped.
     unsafe {
@@ -124,7 +111,8 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop_requested.clone())?;
 
     // The launcher's node exists before the children so it sees every port they open.
-    let node = ipc::node(&run, "launch")?;
+    // The launcher handles SIGINT/SIGTERM itself (above): iceoryx2 must not take them over.
+    let node = ipc::node_without_signal_handling(&run, "launch")?;
     let topics = (
         ipc::topic::<StateMsg>(&node, &run, service::STATE)?,
         ipc::topic::<FieldMsg>(&node, &run, service::FIELD)?,
@@ -183,7 +171,9 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             .map(|(_, c)| *c)
             .or_else(|| default_pin(a.clock, name));
         if let Some(cpu) = cpu {
-            pin(child.id(), cpu);
+            if let Err(e) = igc::timing::pin_to_cpu(child.id() as i32, cpu) {
+                eprintln!("launch: cannot pin {name} to cpu {cpu}: {e}");
+            }
         }
         procs.push(Proc {
             name,

@@ -152,12 +152,8 @@ fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
 }
 
 fn pin_self(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is empty; this thread only.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    // Best effort: an unpinned benchmark still measures, only less repeatably.
+    let _ = igc::timing::pin_to_cpu(0, cpu);
 }
 
 const SAMPLES: usize = 5000;
