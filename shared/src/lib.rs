@@ -28,6 +28,27 @@ pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
+/// `eprintln!` as a single `write(2)`: the processes of a set share the launcher's stderr, and
+/// `eprintln!` writes a line in pieces, so two processes warning at once would interleave
+/// mid-line. One write of less than `PIPE_BUF` bytes is atomic on a pipe.
+#[macro_export]
+macro_rules! say {
+    () => { $crate::write_stderr("\n") };
+    ($($arg:tt)*) => { $crate::write_stderr(&format!("{}\n", format_args!($($arg)*))) };
+}
+
+/// `eprint!` as a single `write(2)` (see [`say!`]).
+#[macro_export]
+macro_rules! say_part {
+    ($($arg:tt)*) => { $crate::write_stderr(&format!($($arg)*)) };
+}
+
+/// Writes `text` to stderr in one call; errors (a closed stderr) are ignored (`eprintln!` would panic).
+pub fn write_stderr(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().lock().write_all(text.as_bytes());
+}
+
 /// Helpers shared by the unit tests.
 #[cfg(test)]
 pub(crate) mod testing {

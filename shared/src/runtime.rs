@@ -90,7 +90,7 @@ impl ProcessArgs {
     pub fn enter_realtime(&self, process: &str) {
         if self.clock == Clock::Realtime && self.rt_priority > 0 {
             if let Err(why) = crate::timing::enter_realtime(self.rt_priority) {
-                eprintln!("{process}: warning: {why}");
+                crate::say!("{process}: warning: {why}");
             }
         }
     }
@@ -110,7 +110,7 @@ pub fn run_process(
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{name}: {e}");
+            crate::say!("{name}: {e}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -172,7 +172,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             .or_else(|| default_pin(a.clock, name));
         if let Some(cpu) = cpu {
             if let Err(e) = igc::timing::pin_to_cpu(child.id() as i32, cpu) {
-                eprintln!("launch: cannot pin {name} to cpu {cpu}: {e}");
+                igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
             }
         }
         procs.push(Proc {
@@ -186,7 +186,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         .iter()
         .map(|p| format!("{}={}", p.name, p.child.id()))
         .collect();
-    eprintln!(
+    igc::say!(
         "launch: run {run}, {} clock, processes {}",
         clock_name(a.clock),
         pids.join(" ")
@@ -243,7 +243,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    eprintln!(
+    igc::say!(
         "launch: all ports connected after {:.0} ms; starting the clock",
         t_connect.elapsed().as_secs_f64() * 1e3
     );
@@ -265,22 +265,22 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         }
         if stop_requested.load(Ordering::Relaxed) {
             interrupted = true;
-            eprintln!("\nlaunch: interrupted, stopping the set");
+            igc::say!("\nlaunch: interrupted, stopping the set");
             break;
         }
         if last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 5000 }) {
             last_print = Instant::now();
             let line = status_line(&a.out, &sc, started.elapsed().as_secs_f64());
             if tty {
-                eprint!("\r{line}\x1b[K");
+                igc::say_part!("\r{line}\x1b[K");
             } else {
-                eprintln!("{line}");
+                igc::say!("{line}");
             }
         }
         std::thread::sleep(Duration::from_millis(10));
     }
     if tty {
-        eprintln!();
+        igc::say!();
     }
     // Failure or interruption: stop the rest; a clean end: give them a moment to exit.
     let clean_end = failures.is_empty() && !interrupted;
@@ -310,14 +310,14 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     drop(node);
     let leftovers = cleanup(&run)?;
 
-    eprintln!(
+    igc::say!(
         "launch: {:.1} s simulated in {:.2} s wall ({:.1}x real time)",
         sc.duration,
         wall,
         sc.duration / wall
     );
     for p in &procs {
-        eprintln!(
+        igc::say!(
             "  {:<9} pid {:<7} {:<16} peak RSS {}",
             p.name,
             p.child.id(),
@@ -326,7 +326,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
                 .map_or("-".into(), |k| format!("{:.1} MiB", k as f64 / 1024.0))
         );
     }
-    eprintln!(
+    igc::say!(
         "  shared memory of the run: {:.1} MiB in {} segments (queues of {} samples on 4 topics, plus the wake services)",
         shm.1 as f64 / (1024.0 * 1024.0),
         shm.0,
@@ -357,14 +357,14 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
                     let scene = crate::scene(&sc, &name)?;
                     crate::plots::write_figures(&a.out, &rows, &scene)?;
                 }
-                eprintln!(
+                igc::say!(
                     "launch: {} rows; final |D| = {:.4} m; results in {}",
                     rows.len(),
                     summary.final_dist,
                     a.out.display()
                 );
             }
-            Ok(_) => eprintln!("launch: the log is empty"),
+            Ok(_) => igc::say!("launch: the log is empty"),
             Err(e) => failures.push(format!("log.csv unreadable: {e}")),
         }
     }
@@ -372,9 +372,12 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
             if let Some(topics) = v["topics"].as_object() {
                 for (t, c) in topics {
-                    eprintln!(
+                    igc::say!(
                         "  {:<16} {:>8} samples, {} missing, {} duplicate/reordered",
-                        t, c["count"], c["missing"], c["duplicates_or_reordered"]
+                        t,
+                        c["count"],
+                        c["missing"],
+                        c["duplicates_or_reordered"]
                     );
                 }
             }
@@ -382,7 +385,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     }
     if a.clock == Clock::Realtime {
         match latency_table(&a.out) {
-            Ok(table) => eprint!("{table}"),
+            Ok(table) => igc::say_part!("{table}"),
             Err(e) => failures.push(format!("latency histograms: {e}")),
         }
     }
@@ -393,7 +396,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         Ok(0)
     } else {
         for f in &failures {
-            eprintln!("launch: FAILED: {f}");
+            igc::say!("launch: FAILED: {f}");
         }
         Ok(1)
     }

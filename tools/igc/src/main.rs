@@ -156,7 +156,7 @@ fn main() {
         } => bench::run(&scenario, samples, runs, json.as_deref()),
     };
     if let Err(e) = result {
-        eprintln!("igc: {e}");
+        igc::say!("igc: {e}");
         std::process::exit(1);
     }
 }
@@ -214,9 +214,11 @@ fn sim(
             }
             rows.push(row);
             if progress && row.t >= next_report {
-                eprint!(
+                igc::say_part!(
                     "\rsim {name}: t = {:6.1} / {:.1} s  |D| = {:.4} m   ",
-                    row.t, sc.duration, row.dist
+                    row.t,
+                    sc.duration,
+                    row.dist
                 );
                 next_report += sc.duration / 50.0;
             }
@@ -224,7 +226,7 @@ fn sim(
     }
     let wall = started.elapsed().as_secs_f64();
     if progress {
-        eprintln!(
+        igc::say!(
             "\rsim {name}: {:.1} s simulated in {:.3} s wall ({:.0}x real time)      ",
             sc.duration,
             wall,
@@ -247,7 +249,7 @@ fn sim(
         let scene = scene(&sc, &name)?;
         let files = plots::write_figures(out, &rows, &scene)?;
         if progress {
-            eprintln!("figures: {}", files.len());
+            igc::say!("figures: {}", files.len());
         }
     }
     println!("{}", serde_json::to_string_pretty(&summary)?);

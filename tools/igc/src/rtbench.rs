@@ -61,7 +61,7 @@ fn ensure_tools() -> Result<(), Box<dyn Error>> {
     if have("cyclictest") && have("stress-ng") {
         return Ok(());
     }
-    eprintln!("rt-bench: installing rt-tests and stress-ng (apt-get)");
+    igc::say!("rt-bench: installing rt-tests and stress-ng (apt-get)");
     let ok = Command::new("sh")
         .arg("-c")
         .arg("(apt-get install -y -q rt-tests stress-ng || (apt-get update -q && apt-get install -y -q rt-tests stress-ng)) >/dev/null 2>&1")
@@ -263,7 +263,7 @@ fn condition(
     } else {
         None
     };
-    eprintln!("rt-bench [{name}]: cyclictest and the process set in real time for {duration} s");
+    igc::say!("rt-bench [{name}]: cyclictest and the process set in real time for {duration} s");
     let ct = cyclictest(80, duration)?;
     let started = Instant::now();
     let code = launch::run(LaunchArgs {
@@ -282,7 +282,7 @@ fn condition(
         .deadlines
         .inner_us as u64;
     let floor = parse_cyclictest(&String::from_utf8_lossy(&ct_out.stdout), budget_us);
-    eprintln!(
+    igc::say!(
         "rt-bench [{name}]: set ran {:.1} s (exit {code}); one-hop IPC micro-benchmarks",
         started.elapsed().as_secs_f64()
     );
@@ -444,7 +444,7 @@ pub fn run(
         &path,
         serde_json::to_string_pretty(&Value::Object(report))? + "\n",
     )?;
-    eprintln!(
+    igc::say!(
         "rt-bench: {} and per-condition histograms under {}",
         path.display(),
         out.display()
