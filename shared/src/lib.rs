@@ -12,6 +12,7 @@
 
 pub mod control;
 pub mod curve;
+pub mod failsafe;
 pub mod field;
 pub mod ipc;
 pub mod log;
