@@ -68,7 +68,7 @@ pub struct StateMsg {
     pub applied_thrust: f64,
     pub applied_torque_world: [f64; 3],
     pub applied_rotor_commands: [f64; 4],
-    /// Failsafe code (0 none).
+    /// Failsafe code of the plant or bridge ([`crate::failsafe`]; 0 none).
     pub failsafe: u8,
     #[serde(skip)]
     pub _pad: [u8; 7],
@@ -103,7 +103,7 @@ pub struct FieldMsg {
 /// `setpoint`: steps 1-2 for the inner loop.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::SetpointMsg.v1")]
+#[type_name("igc::SetpointMsg.v2")]
 pub struct SetpointMsg {
     pub header: Header,
     /// N
@@ -121,20 +121,24 @@ pub struct SetpointMsg {
     pub z_vi: [f64; 3],
     pub v_pv: f64,
     pub flags: u8,
+    /// Failsafe code of the outer loop ([`crate::failsafe`]; 0 none).
+    pub failsafe: u8,
     #[serde(skip)]
-    pub _pad: [u8; 7],
+    pub _pad: [u8; 6],
 }
 
 /// `actuator`: the inner loop's command.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::ActuatorMsg.v1")]
+#[type_name("igc::ActuatorMsg.v2")]
 pub struct ActuatorMsg {
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
     pub mode: u8,
+    /// Failsafe code of the inner loop ([`crate::failsafe`]; 0 none).
+    pub failsafe: u8,
     #[serde(skip)]
-    pub _pad: [u8; 7],
+    pub _pad: [u8; 6],
     /// N
     pub thrust: f64,
     /// `u_tau`, world, N m (torque mode)
@@ -235,7 +239,7 @@ impl FieldMsg {
 }
 
 impl SetpointMsg {
-    pub fn new(header: Header, s: &Setpoint) -> Self {
+    pub fn new(header: Header, s: &Setpoint, failsafe: u8) -> Self {
         SetpointMsg {
             header,
             thrust: s.thrust,
@@ -248,7 +252,8 @@ impl SetpointMsg {
             z_vi: s.z_vi.into(),
             v_pv: s.v_pv,
             flags: s.flags,
-            _pad: [0; 7],
+            failsafe,
+            _pad: [0; 6],
         }
     }
 
@@ -270,7 +275,7 @@ impl SetpointMsg {
 }
 
 impl ActuatorMsg {
-    pub fn new(header: Header, out: &InnerOutput) -> Self {
+    pub fn new(header: Header, out: &InnerOutput, failsafe: u8) -> Self {
         let (mode, thrust, omega_body) = match out.actuation {
             Actuation::Torque { thrust, .. } => (0, thrust, Vector3::zeros()),
             Actuation::Rate { thrust, omega_body } => (1, thrust, omega_body),
@@ -278,7 +283,8 @@ impl ActuatorMsg {
         ActuatorMsg {
             header,
             mode,
-            _pad: [0; 7],
+            failsafe,
+            _pad: [0; 6],
             thrust,
             torque_world: out.torque_world.into(),
             omega_body: omega_body.into(),

@@ -112,7 +112,7 @@ fn run() -> Res<()> {
             source_seq: k,
             source_stamp_ns: state.header.stamp_ns,
         };
-        ipc::send(&actuator_pub, ActuatorMsg::new(header, &out))?;
+        ipc::send(&actuator_pub, ActuatorMsg::new(header, &out, 0))?;
         waker.wake(PLANT, wake::ACTUATOR)?;
         if realtime {
             let sent = ipc::monotonic_ns();

@@ -93,7 +93,7 @@ fn run() -> Res<()> {
             source_seq: wanted,
             source_stamp_ns: state.header.stamp_ns,
         };
-        ipc::send(&setpoint_pub, SetpointMsg::new(header, &setpoint))?;
+        ipc::send(&setpoint_pub, SetpointMsg::new(header, &setpoint, 0))?;
         waker.wake(INNER, wake::SETPOINT)?;
         if realtime {
             let sent = ipc::monotonic_ns();
