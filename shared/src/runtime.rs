@@ -38,6 +38,9 @@ pub struct ProcessArgs {
     /// How long a process waits for an input before it gives up, s.
     #[arg(long, default_value_t = 5.0)]
     pub input_timeout: f64,
+    /// Restarted by the launcher into a running set: do not wait for the start event.
+    #[arg(long)]
+    pub join: bool,
 }
 
 /// The fixed schedule of a run.
@@ -93,6 +96,19 @@ impl ProcessArgs {
                 crate::say!("{process}: warning: {why}");
             }
         }
+    }
+
+    /// Waits for the launcher's start event (all ports connected); at once for a restarted
+    /// process. False when the set stopped first.
+    pub fn wait_start(
+        &self,
+        inbox: &crate::ipc::Inbox,
+        node: &iceoryx2::node::Node<crate::ipc::Svc>,
+    ) -> crate::ipc::Res<bool> {
+        if self.join {
+            return Ok(true);
+        }
+        inbox.wait_start(node, Duration::from_secs(60))
     }
 
     pub fn input_timeout(&self) -> Duration {

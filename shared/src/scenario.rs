@@ -35,6 +35,76 @@ pub struct Scenario {
     pub initial: InitialSpec,
     #[serde(default)]
     pub deadlines: DeadlineSpec,
+    #[serde(default)]
+    pub failsafe: FailsafeSpec,
+}
+
+/// Watchdog budgets and what the launcher does when a process dies. Ages are in plant time
+/// (the consumer knows it from the state it computes with), except where a name says wall.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FailsafeSpec {
+    /// Inner loop: a setpoint older than this holds a level attitude at hover thrust, ms.
+    pub setpoint_budget_ms: f64,
+    /// Inner loop: how long the level hold lasts before the controlled descent, s.
+    pub hold_s: f64,
+    /// Inner loop: sink rate of the controlled descent, m/s.
+    pub descent_speed: f64,
+    /// Inner loop: no state for this long (wall) publishes the safe command, ms.
+    pub state_budget_ms: f64,
+    /// Outer loop: a field older than this hovers at the last position, ms.
+    pub field_budget_ms: f64,
+    /// Plant (and bridge): a command older than this sets the motors to idle, ms.
+    pub command_budget_ms: f64,
+    /// Lockstep: how long (wall) a process waits for an input it is owed before it declares
+    /// the producer lost and goes on without it, ms.
+    pub lockstep_wait_ms: f64,
+    /// What the launcher does when a process dies: `stop` the set, or `restart` it (the plant
+    /// and the bridge are never restarted: a new simulator would start a new flight).
+    pub on_process_exit: ExitPolicy,
+    /// Restarts allowed per process before the launcher stops the set.
+    pub restart_limit: u32,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ExitPolicy {
+    Stop,
+    Restart,
+}
+
+impl Default for FailsafeSpec {
+    fn default() -> Self {
+        Self {
+            setpoint_budget_ms: 50.0,
+            hold_s: 2.0,
+            descent_speed: 0.5,
+            state_budget_ms: 20.0,
+            field_budget_ms: 50.0,
+            command_budget_ms: 20.0,
+            lockstep_wait_ms: 250.0,
+            on_process_exit: ExitPolicy::Stop,
+            restart_limit: 3,
+        }
+    }
+}
+
+impl FailsafeSpec {
+    pub fn setpoint_budget(&self) -> f64 {
+        self.setpoint_budget_ms * 1e-3
+    }
+    pub fn field_budget(&self) -> f64 {
+        self.field_budget_ms * 1e-3
+    }
+    pub fn command_budget(&self) -> f64 {
+        self.command_budget_ms * 1e-3
+    }
+    pub fn state_budget(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.state_budget_ms * 1e-3)
+    }
+    pub fn lockstep_wait(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.lockstep_wait_ms * 1e-3)
+    }
 }
 
 /// Deadline budgets of the real-time loops (misses are counted against them).
@@ -703,6 +773,14 @@ impl Scenario {
         }
         positive("deadlines.inner_us", self.deadlines.inner_us)?;
         positive("deadlines.outer_ms", self.deadlines.outer_ms)?;
+        let fs = &self.failsafe;
+        positive("failsafe.setpoint_budget_ms", fs.setpoint_budget_ms)?;
+        non_negative("failsafe.hold_s", fs.hold_s)?;
+        positive("failsafe.descent_speed", fs.descent_speed)?;
+        positive("failsafe.state_budget_ms", fs.state_budget_ms)?;
+        positive("failsafe.field_budget_ms", fs.field_budget_ms)?;
+        positive("failsafe.command_budget_ms", fs.command_budget_ms)?;
+        positive("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms)?;
         let init = &self.initial;
         finite3("initial.position", &init.position)?;
         finite3("initial.velocity", &init.velocity)?;

@@ -26,7 +26,7 @@ fn run() -> Res<()> {
     let inbox = Inbox::new(&node, &args.run, GUIDANCE)?;
     let waker = Waker::new(&node, &args.run, &[OUTER])?;
     let mut guidance = Guidance::new(VectorField::from_scenario(&sc)?);
-    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+    if !args.wait_start(&inbox, &node)? {
         return Ok(());
     }
     args.enter_realtime(GUIDANCE);

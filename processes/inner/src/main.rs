@@ -35,7 +35,7 @@ fn run() -> Res<()> {
     let inbox = Inbox::new(&node, &args.run, INNER)?;
     let waker = Waker::new(&node, &args.run, &[PLANT])?;
     let mut inner = InnerLoop::from_scenario(&sc);
-    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+    if !args.wait_start(&inbox, &node)? {
         return Ok(());
     }
     args.enter_realtime(INNER);

@@ -10,7 +10,6 @@ use igc::runtime::ProcessArgs;
 use igc::timing::{metric, Monitor};
 use std::collections::VecDeque;
 use std::process::ExitCode;
-use std::time::Duration;
 
 fn main() -> ExitCode {
     igc::runtime::run_process("outer", run)
@@ -33,7 +32,7 @@ fn run() -> Res<()> {
     let inbox = Inbox::new(&node, &args.run, OUTER)?;
     let waker = Waker::new(&node, &args.run, &[INNER])?;
     let mut outer = OuterLoop::from_scenario(&sc);
-    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+    if !args.wait_start(&inbox, &node)? {
         return Ok(());
     }
     args.enter_realtime(OUTER);

@@ -12,7 +12,6 @@ use igc::runtime::{Clock, ProcessArgs};
 use igc::timing::{self, metric, Monitor};
 use nalgebra::Vector3;
 use std::process::ExitCode;
-use std::time::Duration;
 
 fn main() -> ExitCode {
     igc::runtime::run_process("plant", run)
@@ -30,7 +29,7 @@ fn run() -> Res<()> {
     )?)?;
     let inbox = Inbox::new(&node, &args.run, PLANT)?;
     let waker = Waker::new(&node, &args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
-    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+    if !args.wait_start(&inbox, &node)? {
         return Ok(());
     }
 

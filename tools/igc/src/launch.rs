@@ -127,60 +127,18 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
 
     let mut procs: Vec<Proc> = Vec::new();
     for name in process::ALL {
-        let exe = bin_dir.join(format!("igc-{name}"));
-        let mut cmd = Command::new(&exe);
-        cmd.arg("--scenario")
-            .arg(&a.scenario)
-            .arg("--run")
-            .arg(&run)
-            .arg("--clock")
-            .arg(match a.clock {
-                Clock::Lockstep => "lockstep",
-                Clock::Realtime => "realtime",
-            })
-            .arg("--out")
-            .arg(&a.out)
-            .arg("--input-timeout")
-            .arg(a.input_timeout.to_string());
-        if let Some(d) = a.duration {
-            cmd.arg("--duration").arg(d.to_string());
-        }
-        if a.rt && a.clock == Clock::Realtime {
-            cmd.arg("--rt-priority").arg(rt_priority(name).to_string());
-        }
-        // A child outlives no launcher: if we die (even by SIGKILL), it gets SIGTERM.
-        // SAFETY: prctl is async-signal-safe and touches only the child being set up.
-        unsafe {
-            use std::os::unix::process::CommandExt;
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
-                Ok(())
-            });
-        }
-        let child = match cmd.spawn() {
-            Ok(c) => c,
+        match spawn(name, &a, &run, &bin_dir, false) {
+            Ok(child) => procs.push(Proc {
+                name,
+                child,
+                status: None,
+                peak_rss_kib: None,
+            }),
             Err(e) => {
                 stop_all(&mut procs, &waker);
-                return Err(format!("cannot start {}: {e}", exe.display()).into());
-            }
-        };
-        let cpu = a
-            .pins
-            .iter()
-            .find(|(p, _)| p == name)
-            .map(|(_, c)| *c)
-            .or_else(|| default_pin(a.clock, name));
-        if let Some(cpu) = cpu {
-            if let Err(e) = igc::timing::pin_to_cpu(child.id() as i32, cpu) {
-                igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
+                return Err(e);
             }
         }
-        procs.push(Proc {
-            name,
-            child,
-            status: None,
-            peak_rss_kib: None,
-        });
     }
     let pids: Vec<String> = procs
         .iter()
@@ -400,6 +358,65 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         }
         Ok(1)
     }
+}
+
+/// Starts one process of the set (`join`: a restart, which must not wait for the start event),
+/// pinned as configured.
+fn spawn(
+    name: &'static str,
+    a: &LaunchArgs,
+    run: &str,
+    bin_dir: &Path,
+    join: bool,
+) -> Result<Child, Box<dyn Error>> {
+    let exe = bin_dir.join(format!("igc-{name}"));
+    let mut cmd = Command::new(&exe);
+    cmd.arg("--scenario")
+        .arg(&a.scenario)
+        .arg("--run")
+        .arg(run)
+        .arg("--clock")
+        .arg(match a.clock {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        })
+        .arg("--out")
+        .arg(&a.out)
+        .arg("--input-timeout")
+        .arg(a.input_timeout.to_string());
+    if let Some(d) = a.duration {
+        cmd.arg("--duration").arg(d.to_string());
+    }
+    if a.rt && a.clock == Clock::Realtime {
+        cmd.arg("--rt-priority").arg(rt_priority(name).to_string());
+    }
+    if join {
+        cmd.arg("--join");
+    }
+    // A child outlives no launcher: if we die (even by SIGKILL), it gets SIGTERM.
+    // SAFETY: prctl is async-signal-safe and touches only the child being set up.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+            Ok(())
+        });
+    }
+    let child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    let cpu = a
+        .pins
+        .iter()
+        .find(|(p, _)| p == name)
+        .map(|(_, c)| *c)
+        .or_else(|| default_pin(a.clock, name));
+    if let Some(cpu) = cpu {
+        if let Err(e) = igc::timing::pin_to_cpu(child.id() as i32, cpu) {
+            igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
+        }
+    }
+    Ok(child)
 }
 
 fn clock_name(c: Clock) -> &'static str {
