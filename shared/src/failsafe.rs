@@ -4,6 +4,13 @@
 //! byte of each sample, and the `failsafe` column of `log.csv` (the OR of the latest sample of
 //! every topic), carry it. 0 means nominal.
 
+use crate::control::{InnerOutput, OuterLoop, Setpoint};
+use crate::field::{FieldSample, Mode};
+use crate::plant::{Actuation, PlantState};
+use crate::scenario::{InputMode, Scenario};
+use crate::vehicle::Vehicle;
+use nalgebra::{Matrix3, Vector3};
+
 /// Inner loop: setpoint older than its budget; holds a level attitude at hover thrust.
 pub const SETPOINT_STALE: u8 = 1 << 0;
 /// Inner loop: the hold lasted `hold_s`; a controlled descent at `descent_speed`.
@@ -52,9 +59,333 @@ pub fn all_finite_within(values: &[f64], limit: f64) -> bool {
     values.iter().all(|v| v.is_finite() && v.abs() <= limit)
 }
 
+/// Magnitude above which a value in a sample is absurd rather than merely large (m, m/s, rad/s,
+/// N, N m: nothing this vehicle does comes near).
+pub const ABSURD: f64 = 1e6;
+
+/// Vertical-speed gain of the controlled descent, 1/s.
+const DESCENT_GAIN: f64 = 2.0;
+
+/// The command the inner loop sends when it has no usable state: hover thrust, no torque, zero
+/// body rates. Without a state nothing better is known; level flight at hover thrust is what the
+/// vehicle was most likely doing.
+pub fn safe_command(mode: InputMode, vehicle: &Vehicle) -> Actuation {
+    let thrust = vehicle.mass * vehicle.g;
+    match mode {
+        InputMode::Torque => Actuation::Torque {
+            thrust,
+            torque_world: Vector3::zeros(),
+        },
+        InputMode::Rate => Actuation::Rate {
+            thrust,
+            omega_body: Vector3::zeros(),
+        },
+    }
+}
+
+/// Motors to idle: what the plant (or the bridge) applies when commands stop.
+pub fn idle_command(mode: InputMode) -> Actuation {
+    match mode {
+        InputMode::Torque => Actuation::Torque {
+            thrust: 0.0,
+            torque_world: Vector3::zeros(),
+        },
+        InputMode::Rate => Actuation::Rate {
+            thrust: 0.0,
+            omega_body: Vector3::zeros(),
+        },
+    }
+}
+
+/// The wrapped command as an inner-loop output (errors zero: there is no reference).
+pub fn as_output(actuation: Actuation) -> InnerOutput {
+    let torque_world = match actuation {
+        Actuation::Torque { torque_world, .. } => torque_world,
+        Actuation::Rate { .. } => Vector3::zeros(),
+    };
+    InnerOutput {
+        actuation,
+        torque_world,
+        z_o: Vector3::zeros(),
+        z_w: Vector3::zeros(),
+        z_wi: Vector3::zeros(),
+        phi: Vector3::zeros(),
+        v_ow: 0.0,
+    }
+}
+
+/// Inner-loop watchdog on the setpoint: within budget the latest setpoint is used; past it a
+/// level attitude (current heading) at hover thrust for `hold_s`, then a controlled descent at
+/// `descent_speed`. Ages are plant time, so lockstep and real time behave alike.
+#[derive(Debug, Clone)]
+pub struct SetpointGuard {
+    budget: f64,
+    hold: f64,
+    descent_speed: f64,
+    mass: f64,
+    g: f64,
+    /// Plant time the failsafe engaged.
+    engaged_at: Option<f64>,
+}
+
+impl SetpointGuard {
+    pub fn new(sc: &Scenario) -> Self {
+        Self {
+            budget: sc.failsafe.setpoint_budget(),
+            hold: sc.failsafe.hold_s,
+            descent_speed: sc.failsafe.descent_speed,
+            mass: sc.vehicle.mass,
+            g: sc.vehicle.g,
+            engaged_at: None,
+        }
+    }
+
+    /// The setpoint to track at state `x`, and the failsafe code (0 when `latest` is fresh).
+    pub fn setpoint(&mut self, x: &PlantState, latest: Option<&Setpoint>) -> (Setpoint, u8) {
+        if let Some(sp) = latest {
+            if x.t - sp.t <= self.budget {
+                self.engaged_at = None;
+                return (*sp, 0);
+            }
+        }
+        let engaged_at = *self.engaged_at.get_or_insert(x.t);
+        let body_x = x.o * Vector3::x();
+        let heading = body_x.y.atan2(body_x.x);
+        let hover = self.mass * self.g;
+        let (thrust, code) = if x.t - engaged_at < self.hold {
+            (hover, SETPOINT_STALE)
+        } else {
+            let accel = DESCENT_GAIN * (-self.descent_speed - x.v.z);
+            (
+                (hover + self.mass * accel).clamp(0.5 * hover, 1.5 * hover),
+                SETPOINT_STALE | DESCENT,
+            )
+        };
+        let level = Setpoint {
+            t: x.t,
+            thrust,
+            o_d: OuterLoop::attitude(&Vector3::z(), heading),
+            omega_d: Vector3::zeros(),
+            omega_d_dot: Vector3::zeros(),
+            a: Vector3::new(0.0, 0.0, thrust / self.mass),
+            z_p: Vector3::zeros(),
+            z_v: Vector3::zeros(),
+            z_vi: Vector3::zeros(),
+            v_pv: 0.0,
+            flags: 0,
+        };
+        (level, code)
+    }
+}
+
+/// Outer-loop watchdog on the field: within budget the latest field sample is used; past it a
+/// point attractor at the position where the vehicle was when the field went stale (hover in
+/// place), which the backstepping law tracks like any other field.
+#[derive(Debug, Clone)]
+pub struct FieldGuard {
+    budget: f64,
+    hold_at: Option<Vector3<f64>>,
+}
+
+/// Gain of the hover field `F = -k (p - p_hold)`, 1/s.
+const HOVER_GAIN: f64 = 1.0;
+
+impl FieldGuard {
+    pub fn new(sc: &Scenario) -> Self {
+        Self {
+            budget: sc.failsafe.field_budget(),
+            hold_at: None,
+        }
+    }
+
+    /// The field to follow at state `x`, and the failsafe code.
+    pub fn field(&mut self, x: &PlantState, latest: Option<&FieldSample>) -> (FieldSample, u8) {
+        if let Some(f) = latest {
+            if x.t - f.t <= self.budget {
+                self.hold_at = None;
+                return (*f, 0);
+            }
+        }
+        let hold = *self.hold_at.get_or_insert(x.p);
+        let d = x.p - hold;
+        let f = -HOVER_GAIN * d;
+        let sample = FieldSample {
+            t: x.t,
+            f,
+            df_dp: -HOVER_GAIN * Matrix3::identity(),
+            df_dt: Vector3::zeros(),
+            d,
+            r_star: hold,
+            s_star: latest.map_or(f64::NAN, |l| l.s_star),
+            mode: Mode::Follow,
+            obs_dist: f64::INFINITY,
+            psi_field: latest.map_or(0.0, |l| l.psi_field),
+            eta_g: 0.0,
+            curve_too_fast: false,
+        };
+        (sample, FIELD_STALE)
+    }
+}
+
+/// Plant (and bridge) watchdog on the actuator command: the latest command within budget,
+/// motors to idle past it.
+#[derive(Debug, Clone, Copy)]
+pub struct CommandGuard {
+    budget: f64,
+    mode: InputMode,
+}
+
+impl CommandGuard {
+    pub fn new(sc: &Scenario) -> Self {
+        Self {
+            budget: sc.failsafe.command_budget(),
+            mode: sc.control.mode,
+        }
+    }
+
+    /// `latest`: the newest valid command and the plant time of the state it answers.
+    pub fn command(&self, t: f64, latest: Option<(f64, Actuation)>) -> (Actuation, u8) {
+        match latest {
+            Some((t_cmd, a)) if t - t_cmd <= self.budget => (a, 0),
+            _ => (idle_command(self.mode), COMMAND_STALE),
+        }
+    }
+}
+
+/// True when an actuation is finite and not absurd.
+pub fn actuation_is_valid(a: &Actuation) -> bool {
+    match a {
+        Actuation::Torque {
+            thrust,
+            torque_world,
+        } => {
+            all_finite_within(&[*thrust], ABSURD)
+                && all_finite_within(torque_world.as_slice(), ABSURD)
+        }
+        Actuation::Rate { thrust, omega_body } => {
+            all_finite_within(&[*thrust], ABSURD)
+                && all_finite_within(omega_body.as_slice(), ABSURD)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::InnerLoop;
+
+    fn scenario(name: &str) -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(format!("{name}.toml"));
+        Scenario::from_file(&path).unwrap()
+    }
+
+    fn tilt_deg(x: &PlantState) -> f64 {
+        (x.o * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    #[test]
+    fn setpoint_guard_passes_fresh_setpoints_then_holds_level_then_descends() {
+        let sc = scenario("paper-simulink");
+        let mut plant = crate::sim::plant(&sc);
+        let mut inner = InnerLoop::from_scenario(&sc);
+        let mut guard = SetpointGuard::new(&sc);
+        let dt = 1.0 / sc.rates.plant_hz;
+        // A fresh setpoint passes unchanged.
+        let x0 = plant.state;
+        let (tilted, _) = guard.setpoint(&x0, None);
+        let fresh = Setpoint {
+            t: x0.t,
+            o_d: OuterLoop::attitude(&Vector3::new(0.3, 0.0, 1.0).normalize(), 0.0),
+            ..tilted
+        };
+        assert_eq!(guard.setpoint(&x0, Some(&fresh)), (fresh, 0));
+        // Stale from t = 0 on: level hold for hold_s, then the descent.
+        let mut codes = Vec::new();
+        let mut vz_level = None;
+        while plant.state.t < sc.failsafe.hold_s + 8.0 {
+            let x = plant.state;
+            let (sp, code) = guard.setpoint(&x, Some(&fresh));
+            codes.push((x.t, code));
+            let out = inner.step(&x, &sp, dt);
+            plant.step(&out.actuation, dt);
+            // After the 50 ms of the tilted setpoint: level, and hover thrust stops the climb
+            // rate from changing.
+            if x.t > 0.5 && x.t < sc.failsafe.hold_s {
+                assert!(
+                    tilt_deg(&x) < 0.5,
+                    "level during the hold: {} deg",
+                    tilt_deg(&x)
+                );
+                let vz0 = *vz_level.get_or_insert(x.v.z);
+                assert!(
+                    (x.v.z - vz0).abs() < 1e-4,
+                    "hover thrust: vz {} from {vz0}",
+                    x.v.z
+                );
+            }
+        }
+        let budget = sc.failsafe.setpoint_budget();
+        for (t, code) in codes {
+            let want = if t <= budget {
+                0
+            } else if t - (budget + dt) < sc.failsafe.hold_s - 1e-9 {
+                SETPOINT_STALE
+            } else {
+                SETPOINT_STALE | DESCENT
+            };
+            assert_eq!(code, want, "at t = {t}");
+        }
+        let x = plant.state;
+        assert!(
+            (x.v.z + sc.failsafe.descent_speed).abs() < 0.01,
+            "descends at the set speed: vz {}",
+            x.v.z
+        );
+        assert!(tilt_deg(&x) < 0.5);
+    }
+
+    #[test]
+    fn field_guard_hovers_at_the_last_position_against_a_constant_disturbance() {
+        let mut sc = scenario("paper-simulink");
+        sc.disturbances[0].t_start = 0.0;
+        let mut plant = crate::sim::plant(&sc);
+        let mut outer = OuterLoop::from_scenario(&sc);
+        let mut inner = InnerLoop::from_scenario(&sc);
+        let mut guard = FieldGuard::new(&sc);
+        let dt = 1.0 / sc.rates.plant_hz;
+        let divider = sc.rates.outer_divider();
+        let p_hold = plant.state.p;
+        let mut sp = None;
+        for k in 0..(40.0 / dt) as u64 {
+            let x = plant.state;
+            if k % divider == 0 {
+                let (field, code) = guard.field(&x, None);
+                assert_eq!(code, FIELD_STALE);
+                assert_eq!(field.r_star, p_hold, "holds where it went stale");
+                sp = Some(outer.step(&x, &field, dt * divider as f64));
+            }
+            let out = inner.step(&x, sp.as_ref().unwrap(), dt);
+            plant.step(&out.actuation, dt);
+        }
+        let x = plant.state;
+        assert!((x.p - p_hold).norm() < 0.01, "{:?}", x.p - p_hold);
+        assert!(x.v.norm() < 0.01, "{:?}", x.v);
+    }
+
+    #[test]
+    fn command_guard_idles_the_motors_past_its_budget() {
+        let sc = scenario("paper-obstacles");
+        let guard = CommandGuard::new(&sc);
+        let cmd = safe_command(sc.control.mode, &Vehicle::from_spec(&sc.vehicle));
+        let b = sc.failsafe.command_budget();
+        assert_eq!(guard.command(1.0 + 0.5 * b, Some((1.0, cmd))), (cmd, 0));
+        let (idle, code) = guard.command(1.0 + b + 1e-3, Some((1.0, cmd)));
+        assert_eq!(code, COMMAND_STALE);
+        assert_eq!(idle.thrust(), 0.0);
+        assert_eq!(guard.command(0.0, None).1, COMMAND_STALE);
+    }
 
     #[test]
     fn describe_names_every_bit_and_none() {

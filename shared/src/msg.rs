@@ -320,3 +320,196 @@ impl ActuatorMsg {
         })
     }
 }
+
+/// Input checks: a sample with a non-finite or absurd value (see [`failsafe::ABSURD`]), or a
+/// quaternion that is not unit, is rejected by its consumer and treated as missing.
+pub mod check {
+    use super::*;
+    use crate::failsafe::{self, all_finite_within, ABSURD};
+
+    fn unit(q: &[f64; 4]) -> bool {
+        all_finite_within(q, 2.0)
+            && (q.iter().map(|c| c * c).sum::<f64>().sqrt() - 1.0).abs() < 1e-6
+    }
+
+    pub fn state(m: &StateMsg) -> bool {
+        m.header.t.is_finite()
+            && all_finite_within(&m.p, ABSURD)
+            && all_finite_within(&m.v, ABSURD)
+            && all_finite_within(&m.omega_world, ABSURD)
+            && unit(&m.q)
+    }
+
+    pub fn field(m: &FieldMsg) -> bool {
+        m.header.t.is_finite()
+            && Mode::from_u8(m.mode).is_some()
+            && [&m.f[..], &m.df_dp, &m.df_dt, &m.d, &m.r_star]
+                .iter()
+                .all(|v| all_finite_within(v, ABSURD))
+    }
+
+    pub fn setpoint(m: &SetpointMsg) -> bool {
+        m.header.t.is_finite()
+            && all_finite_within(&[m.thrust], ABSURD)
+            && all_finite_within(&m.omega_d, ABSURD)
+            && all_finite_within(&m.omega_d_dot, ABSURD)
+            && unit(&m.o_d)
+    }
+
+    pub fn actuator(m: &ActuatorMsg) -> bool {
+        m.header.t.is_finite()
+            && m.output()
+                .is_some_and(|o| failsafe::actuation_is_valid(&o.actuation))
+    }
+}
+
+/// Test hook: `IGC_TEST_CORRUPT=<topic>@<seq>=<nan|inf|-inf|huge>` makes the producer of
+/// `<topic>` (e.g. `igc/setpoint`) corrupt its sample `<seq>` after its own checks, as a fault on
+/// the wire would, so the consumers' checks can be tested. Unset in normal runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corruption {
+    pub seq: u64,
+    pub value: f64,
+}
+
+impl Corruption {
+    pub fn from_env(topic: &str) -> Option<Corruption> {
+        Self::parse(&std::env::var("IGC_TEST_CORRUPT").ok()?, topic)
+    }
+
+    /// Parses `<topic>@<seq>=<value>[,...]`, keeping the entry for `topic`.
+    pub fn parse(spec: &str, topic: &str) -> Option<Corruption> {
+        spec.split(',').find_map(|entry| {
+            let (t, rest) = entry.split_once('@')?;
+            let (seq, value) = rest.split_once('=')?;
+            if t != topic {
+                return None;
+            }
+            let value = match value {
+                "nan" => f64::NAN,
+                "inf" => f64::INFINITY,
+                "-inf" => f64::NEG_INFINITY,
+                "huge" => 1e300,
+                _ => return None,
+            };
+            Some(Corruption {
+                seq: seq.parse().ok()?,
+                value,
+            })
+        })
+    }
+}
+
+/// Samples a [`Corruption`] can spoil: the fields a consumer acts on.
+pub trait Corruptible {
+    fn seq(&self) -> u64;
+    fn corrupt(&mut self, value: f64);
+    /// Applies `c` when it names this sample.
+    fn corrupt_if(&mut self, c: Option<Corruption>) {
+        if let Some(c) = c {
+            if c.seq == self.seq() {
+                self.corrupt(c.value);
+            }
+        }
+    }
+}
+
+impl Corruptible for StateMsg {
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+    fn corrupt(&mut self, value: f64) {
+        self.p[0] = value;
+        self.omega_world[2] = value;
+    }
+}
+
+impl Corruptible for FieldMsg {
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+    fn corrupt(&mut self, value: f64) {
+        self.f[0] = value;
+        self.df_dp[4] = value;
+    }
+}
+
+impl Corruptible for SetpointMsg {
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+    fn corrupt(&mut self, value: f64) {
+        self.thrust = value;
+        self.omega_d[1] = value;
+    }
+}
+
+impl Corruptible for ActuatorMsg {
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+    fn corrupt(&mut self, value: f64) {
+        self.thrust = value;
+        self.torque_world[0] = value;
+        self.omega_body[0] = value;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corruption_spec_picks_the_topic_and_value() {
+        let spec = "igc/state@5=nan,igc/setpoint@12=huge";
+        assert_eq!(
+            Corruption::parse(spec, "igc/setpoint"),
+            Some(Corruption {
+                seq: 12,
+                value: 1e300
+            })
+        );
+        assert!(Corruption::parse(spec, "igc/state").unwrap().value.is_nan());
+        assert_eq!(Corruption::parse(spec, "igc/field"), None);
+        assert_eq!(Corruption::parse("igc/field@x=nan", "igc/field"), None);
+    }
+
+    #[test]
+    fn checks_reject_every_corruption_and_accept_clean_samples() {
+        let mut state = StateMsg {
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let mut sp = SetpointMsg {
+            o_d: [1.0, 0.0, 0.0, 0.0],
+            thrust: 7.0,
+            ..Default::default()
+        };
+        let mut field = FieldMsg::default();
+        let mut act = ActuatorMsg {
+            thrust: 7.0,
+            ..Default::default()
+        };
+        assert!(check::state(&state) && check::setpoint(&sp));
+        assert!(check::field(&field) && check::actuator(&act));
+        for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300] {
+            let (mut s2, mut sp2, mut f2, mut a2) = (state, sp, field, act);
+            s2.corrupt(v);
+            sp2.corrupt(v);
+            f2.corrupt(v);
+            a2.corrupt(v);
+            assert!(!check::state(&s2), "{v}");
+            assert!(!check::setpoint(&sp2), "{v}");
+            assert!(!check::field(&f2), "{v}");
+            assert!(!check::actuator(&a2), "{v}");
+        }
+        state.q = [0.9, 0.0, 0.0, 0.0];
+        assert!(!check::state(&state), "a quaternion that is not unit");
+        sp.o_d = [f64::NAN; 4];
+        assert!(!check::setpoint(&sp));
+        field.mode = 7;
+        assert!(!check::field(&field), "an unknown mode");
+        act.mode = 9;
+        assert!(!check::actuator(&act), "an unknown mode");
+    }
+}
