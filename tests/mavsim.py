@@ -852,6 +852,7 @@ class Peer:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sps = max(1, math.floor(1.0 / self.dt + 0.5))
         self.wall0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         try:
             if self.args.clock == "lockstep":
                 self.run_lockstep()
@@ -866,6 +867,7 @@ class Peer:
         except LinkClosed as e:
             self.ended = str(e)
         self.wall = time.perf_counter() - self.wall0
+        self.cpu = time.process_time() - self.cpu0
 
     def run_lockstep(self):
         self.heartbeat()
@@ -966,6 +968,7 @@ class Peer:
                 "steps": self.model.k_step,
                 "plant_time_s": self.model.t,
                 "wall_s": round(self.wall, 3),
+                "cpu_s": round(self.cpu, 3),
                 "ended": self.ended,
             }
         )
@@ -1010,7 +1013,8 @@ def run(args, listener=None, out=sys.stdout):
     print("mavsim: summary " + json.dumps(s), file=out, flush=True)
     rtf = s["plant_time_s"] / s["wall_s"] if s["wall_s"] > 0 else math.inf
     print(
-        f"mavsim: {s['plant_time_s']:.3f} s simulated in {s['wall_s']:.2f} s wall ({rtf:.1f}x real time)",
+        f"mavsim: {s['plant_time_s']:.3f} s simulated in {s['wall_s']:.2f} s wall ({rtf:.1f}x real time),"
+        f" {s['cpu_s']:.2f} s cpu in this process",
         file=out,
         flush=True,
     )
@@ -1139,6 +1143,52 @@ def test_rate_mode_and_disturbances():
     _close(md.w, (0.0, 0.0, -1.0), 1e-9, "disturbance torque A_omega, world frame")
 
 
+def test_tilted_thrust_and_rotor_layout():
+    # Stack attitude: rolled by 30 deg about FLU x (the vehicle faces east, so it leans towards
+    # south: FLU z -> (0, -sin, cos) ENU). Thrust m g / cos holds the height and accelerates
+    # south at g tan(30 deg): NED north velocity -g tan t.
+    th = math.radians(30)
+    q = (math.cos(th / 2), math.sin(th / 2), 0.0, 0.0)
+    md = Quad(_scenario(orientation=q, inertia=(1e6, 1e6, 1e6)))
+    u = 0.7 * 9.81 / math.cos(th) / 4 / md.force_scale
+    for _ in range(1000):
+        md.step(("torque", [u] * 4))
+    _close(md.v, (-9.81 * math.tan(th), 0.0, 0.0), 1e-6, "tilted thrust: v_ned after 1 s")
+    # Each rotor's effect, checked against the stack's FLU formulas (shared/src/vehicle.rs):
+    # isotropic J and a constant body torque: omega = tau t / J exactly.
+    J, l, k = 0.02, 0.25, 0.016
+    rotors = {"arm_length": l, "yaw_moment_per_force": k, "force_min": -10.0, "force_max": 10.0, "time_constant": 0.0}
+    for f in ([1.0, 1.3, 1.0, 0.8], [0.9, 1.0, 1.4, 1.0], [1.2, 0.7, 1.1, 1.0]):
+        md = Quad(_scenario(inertia=(J, J, J), rotors=rotors))
+        for _ in range(100):
+            md.step(("torque", [x / 10.0 for x in f]))
+        f1, f2, f3, f4 = f
+        tau_flu = (l * (f2 - f4), l * (f3 - f1), k * (f1 - f2 + f3 - f4))
+        _close(frd_to_flu(md.w), [x * 0.1 / J for x in tau_flu], 1e-12, f"rotor layout, forces {f}")
+        T, tx, ty, tz = md.wrench(f)
+        _close(md.wrench(md.mix(T, tx, ty, tz)), (T, tx, ty, tz), 1e-12, "mixer inverts the layout")
+
+
+def test_world_torque_changes_world_momentum():
+    # Any inertia, any motion: d/dt (R J omega_b) = A_omega (world), so L(t) = L0 + A_omega t.
+    sc = _scenario(
+        inertia=(0.01, 0.02, 0.03), inertia_products=(0.001, -0.002, 0.0015), omega_world=(1.0, 0.1, 2.0),
+        orientation=qnorm((0.9, 0.2, -0.3, 0.1)), disturbances=[(0.0, math.inf, (0.0, 0.0, 0.0), (0.01, -0.02, 0.005))],
+        mode="rate",
+    )  # fmt: skip
+    md = Quad(sc)
+
+    def momentum():
+        return mat_vec(rot(md.q), mat_vec(md.J, md.w))
+
+    l0 = momentum()
+    F, M = md.disturbance(0.0)
+    for _ in range(3000):
+        md._rk4(md.dt, (0, 0, 0, 0), (0, 0, 0, 0), (0, 0, 0, 0), F, M)
+    want = [a + 3.0 * b for a, b in zip(l0, enu_to_ned((0.01, -0.02, 0.005)))]
+    _close(momentum(), want, 1e-9, "world momentum under a world torque")
+
+
 def test_frames():
     rng = random.Random(1)
     for _ in range(200):
@@ -1156,6 +1206,14 @@ def test_frames():
         md = Quad(_scenario(orientation=q, omega_world=v))
         back = ned_to_enu(mat_vec(rot(md.q), md.w))
         _close(back, v, 1e-12, "omega_world ENU -> body FRD -> world")
+        # Inertia with products: the world angular momentum is the stack's, in NED.
+        j = [rng.uniform(0.5, 1.0) for _ in range(3)]
+        jp = [rng.uniform(-0.1, 0.1) for _ in range(3)]
+        md = Quad(_scenario(orientation=q, omega_world=v, inertia=tuple(j), inertia_products=tuple(jp)))
+        j_flu = ((j[0], jp[0], jp[1]), (jp[0], j[1], jp[2]), (jp[1], jp[2], j[2]))
+        l_enu = mat_vec(rot(q), mat_vec(j_flu, mat_t_vec(rot(q), v)))
+        l_ned = mat_vec(rot(md.q), mat_vec(md.J, md.w))
+        _close(l_ned, enu_to_ned(l_enu), 1e-12, "inertia products FLU -> FRD")
     # Named directions: stack identity attitude faces east (NED yaw +90 deg), body up = -z_FRD.
     q = q_enu_flu_to_ned_frd((1, 0, 0, 0))
     _close(mat_vec(rot(q), (1, 0, 0)), (0, 1, 0), 1e-15, "FLU x (east) is NED east")
@@ -1294,6 +1352,40 @@ def test_protocol_lockstep_with_faults():
         raise AssertionError(f"heartbeats in 0.5 s of plant time: {st['heartbeats_sent']}")
 
 
+def test_gcs_listen():
+    """tests/gcs_listen.py receives what a stack would send to UDP 14550 (here an ephemeral port)."""
+    import csv
+    import io
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import gcs_listen
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    port = rx.getsockname()[1]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = [mavlink2.MAVLink_heartbeat_message(2, 8, 0, 0, 4, 3)]
+    for i in range(5):
+        msgs.append(mavlink2.MAVLink_local_position_ned_message(50 * i, 1.5 * i, -2.0, -3.25, 0.5, 0.0, -0.125))
+        msgs.append(mavlink2.MAVLink_attitude_quaternion_message(50 * i, 1.0, 0.0, 0.0, 0.0, 0, 0, 0, [0, 0, 0, 0]))
+        msgs.append(mavlink2.MAVLink_position_target_local_ned_message(50 * i, 1, 0, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    for m in msgs:
+        tx.sendto(m.pack(mav), ("127.0.0.1", port))
+        mav.seq = (mav.seq + 1) % 256
+    tx.sendto(b"\xfd\x05garbage", ("127.0.0.1", port))
+    buf = io.StringIO()
+    summary = gcs_listen.listen(rx, 2.0, len(msgs), csv.writer(buf))
+    rx.close()
+    tx.close()
+    rows = list(csv.reader(io.StringIO(buf.getvalue())))
+    if summary["heartbeats"] != 1 or summary["position_targets"] != 5 or summary["rows"] != 10 or len(rows) != 10:
+        raise AssertionError(f"gcs summary {summary}, {len(rows)} rows")
+    lp = [r for r in rows if r[0] == "LOCAL_POSITION_NED"]
+    if [float(x) for x in lp[2][4:10]] != [3.0, -2.0, -3.25, 0.5, 0.0, -0.125] or lp[2][3] != "100":
+        raise AssertionError(f"LOCAL_POSITION_NED row {lp[2]}")
+
+
 class _Two:
     """Two messages packed back to back (for the wrong-time test)."""
 
@@ -1358,10 +1450,13 @@ def self_test():
         test_yaw_torque_closed_form,
         test_torque_free_conservation,
         test_rate_mode_and_disturbances,
+        test_tilted_thrust_and_rotor_layout,
+        test_world_torque_changes_world_momentum,
         test_frames,
         test_protocol_lockstep_with_faults,
         test_protocol_rate_mode_and_stop,
         test_protocol_realtime,
+        test_gcs_listen,
     ]
     failed = 0
     for t in tests:
@@ -1409,6 +1504,8 @@ def main(argv=None):
         return self_test()
     if not args.scenario:
         ap.error("--scenario is required")
+    if not (0 <= args.port <= 65535):
+        ap.error(f"--port must be 0..65535, got {args.port}")
     if not (1 <= args.system_id <= 255):
         ap.error(f"--system-id must be 1..255, got {args.system_id}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
