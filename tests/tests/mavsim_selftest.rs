@@ -54,7 +54,10 @@ fn mavsim_self_test_passes() {
         std::thread::sleep(Duration::from_millis(20));
     };
     let out = std::fs::read_to_string(&log).unwrap_or_default();
-    assert!(status.success(), "mavsim self-test failed ({status}):\n{out}");
+    assert!(
+        status.success(),
+        "mavsim self-test failed ({status}):\n{out}"
+    );
     assert!(out.contains(" passed"), "unexpected output:\n{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
