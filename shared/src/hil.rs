@@ -1,0 +1,1237 @@
+//! MAVLink at the hardware-in-the-loop boundary: frame conversions, the state and command
+//! messages, and the input filter. Pure functions and one byte-stream decoder; no I/O (the
+//! transports are in [`crate::link`], the processes in `processes/hil` and `processes/gcs`).
+//!
+//! # Frames (converted here, once)
+//!
+//! | | the stack | MAVLink |
+//! |---|---|---|
+//! | world | ENU: x east, y north, z up | NED: x north, y east, z down |
+//! | body | FLU: x forward, y left, z up | FRD: x forward, y right, z down |
+//!
+//! Vectors: `ned = (enu.y, enu.x, -enu.z)` and `frd = (flu.x, -flu.y, -flu.z)`; each map is its
+//! own inverse and both are proper rotations (by pi about `(1, 1, 0)/sqrt 2` and about x). So
+//! the attitude converts as `q_ned_frd = q_ne * o * q_fb` with `q_ne`, `q_fb` those rotations
+//! (Hamilton `[w, x, y, z]`, body to world on both sides; MAVLink's `q` fields are the same
+//! convention: FRD body to NED). The stack's `omega_world` is the world-frame angular velocity;
+//! MAVLink carries body rates: `rates_frd = frd(o^-1 omega_world)`.
+//!
+//! # Precision of the state messages
+//!
+//! - `ODOMETRY`: float32 position, velocity, quaternion and rates: about 6e-8 relative (1.2 um at
+//!   20 m), the same resolution everywhere.
+//! - `HIL_STATE_QUATERNION`: float32 attitude and rates; position as lat/lon in 1e-7 degrees and
+//!   altitude in mm (integers), velocity in cm/s (`i16`, so at most 327 m/s). Converted with a
+//!   flat earth about [`Home`] (sphere of radius [`EARTH_RADIUS_M`], equirectangular): one lat
+//!   step is 1.113 cm, one lon step 1.113 cm * cos(lat0) (0.75 cm at PX4's home), altitude 1 mm,
+//!   velocity 1 cm/s; rounding halves these. The flat-earth error itself is below 1 mm within
+//!   1 km of home (it grows with the square of the distance).
+//!
+//! # Commands (see the README section "Hardware in the loop (MAVLink)")
+//!
+//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, `controls[i] = f_i / force_max` for rotors 1..4 in the
+//!   scenario's order (forces from [`RotorModel::mix_saturated`]), linear in force.
+//! - Rate mode: `SET_ATTITUDE_TARGET` with FRD body rates and `thrust = u_T / thrust_scale`,
+//!   [`thrust_scale`] = `4 force_max` with rotors, else `2 m g`.
+//!
+//! # The input filter: [`LinkDecoder`]
+//!
+//! ```text
+//! pub fn LinkDecoder::new(config: FilterConfig) -> LinkDecoder
+//! pub fn LinkDecoder::push(&mut self, bytes: &[u8]) -> Vec<Accepted>
+//! pub fn LinkDecoder::counters(&self) -> &Counters
+//! ```
+//!
+//! `push` takes raw link bytes in chunks of any size (a TCP read, a UDP datagram, one byte),
+//! frames MAVLink 2, and returns the states (and heartbeats) that pass the filter; everything
+//! else is counted in [`Counters`], never an error and never a panic, whatever the bytes.
+//! A fuzz target is one line: `LinkDecoder::new(FilterConfig::default()).push(data);`.
+
+use crate::plant::PlantState;
+use crate::vehicle::{RotorModel, Vehicle};
+use mavlink::dialects::common as mav;
+use mavlink::{MavHeader, MavlinkVersion, Message};
+use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+pub use mav::MavMessage;
+
+/// Earth radius of the flat-earth conversion, m (WGS84's semi-major axis; the test peer's).
+pub const EARTH_RADIUS_M: f64 = 6_378_137.0;
+
+/// Component id of the bridge (an autopilot) and of the simulator peer (the protocol's).
+pub const BRIDGE_COMPONENT: u8 = 1;
+pub const PEER_COMPONENT: u8 = 51;
+
+/// `ned` of an ENU vector (and `enu` of a NED one: the map is its own inverse).
+pub fn ned_from_enu(v: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(v.y, v.x, -v.z)
+}
+
+/// `enu` of a NED vector.
+pub fn enu_from_ned(v: &Vector3<f64>) -> Vector3<f64> {
+    ned_from_enu(v)
+}
+
+/// `frd` of an FLU vector (its own inverse).
+pub fn frd_from_flu(v: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(v.x, -v.y, -v.z)
+}
+
+/// `flu` of an FRD vector.
+pub fn flu_from_frd(v: &Vector3<f64>) -> Vector3<f64> {
+    frd_from_flu(v)
+}
+
+/// The rotation that maps ENU coordinates to NED ones (pi about `(1, 1, 0)/sqrt 2`).
+pub fn q_ned_from_enu() -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(
+        &Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0)),
+        std::f64::consts::PI,
+    )
+}
+
+/// The rotation that maps FRD coordinates to FLU ones (pi about x).
+pub fn q_flu_from_frd() -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+}
+
+/// MAVLink attitude (FRD body to NED) of the stack's `o` (FLU body to ENU).
+pub fn q_ned_frd(o: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    q_ned_from_enu() * o * q_flu_from_frd()
+}
+
+/// The stack's `o` (FLU body to ENU) of a MAVLink attitude (FRD body to NED).
+pub fn q_enu_flu(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    q_ned_from_enu().inverse() * q * q_flu_from_frd().inverse()
+}
+
+/// `[w, x, y, z]` as float32, `w >= 0` (the same rotation).
+pub fn wxyz_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    [q.w, q.i, q.j, q.k].map(|c| (s * c) as f32)
+}
+
+/// A unit quaternion from float32 `[w, x, y, z]`; `None` unless finite with a norm within 10 %
+/// of 1 (float32 quaternions are not exactly unit: renormalised here).
+pub fn unit_from_wxyz_f32(q: &[f32; 4]) -> Option<UnitQuaternion<f64>> {
+    let q = Quaternion::new(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
+    let n = q.norm();
+    (n.is_finite() && (n - 1.0).abs() < 0.1).then(|| UnitQuaternion::new_normalize(q))
+}
+
+/// Body rates FRD (MAVLink's `rollspeed, pitchspeed, yawspeed`) of the stack's `omega_world`.
+pub fn rates_frd(o: &UnitQuaternion<f64>, omega_world: &Vector3<f64>) -> Vector3<f64> {
+    frd_from_flu(&o.inverse_transform_vector(omega_world))
+}
+
+/// The stack's `omega_world` of FRD body rates, with `o` the stack's attitude.
+pub fn omega_world_from_rates_frd(o: &UnitQuaternion<f64>, rates: &Vector3<f64>) -> Vector3<f64> {
+    o.transform_vector(&flu_from_frd(rates))
+}
+
+/// The origin of the local frame on the earth, for `HIL_STATE_QUATERNION`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// m above mean sea level
+    pub alt_m: f64,
+}
+
+impl Default for Home {
+    /// PX4's default simulator home (Zurich).
+    fn default() -> Self {
+        Home {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        }
+    }
+}
+
+impl Home {
+    /// Local ENU position, m, of lat/lon (1e-7 deg) and altitude (mm).
+    pub fn local_enu(&self, lat_e7: i32, lon_e7: i32, alt_mm: i32) -> Vector3<f64> {
+        let dlat = (lat_e7 as f64 * 1e-7 - self.lat_deg).to_radians();
+        let dlon = (lon_e7 as f64 * 1e-7 - self.lon_deg).to_radians();
+        Vector3::new(
+            dlon * EARTH_RADIUS_M * self.lat_deg.to_radians().cos(),
+            dlat * EARTH_RADIUS_M,
+            alt_mm as f64 * 1e-3 - self.alt_m,
+        )
+    }
+
+    /// `(lat 1e-7 deg, lon 1e-7 deg, alt mm)` of a local ENU position (rounded, saturated).
+    pub fn geodetic(&self, p: &Vector3<f64>) -> (i32, i32, i32) {
+        let lat = self.lat_deg + (p.y / EARTH_RADIUS_M).to_degrees();
+        let lon =
+            self.lon_deg + (p.x / (EARTH_RADIUS_M * self.lat_deg.to_radians().cos())).to_degrees();
+        (
+            (lat * 1e7).round() as i32,
+            (lon * 1e7).round() as i32,
+            ((self.alt_m + p.z) * 1e3).round() as i32,
+        )
+    }
+}
+
+/// A state received from the peer, in the stack's frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkState {
+    /// Plant time, integer microseconds (the lockstep key).
+    pub time_usec: u64,
+    /// m, ENU
+    pub p: Vector3<f64>,
+    /// m/s, ENU
+    pub v: Vector3<f64>,
+    /// FLU body to ENU
+    pub o: UnitQuaternion<f64>,
+    /// rad/s, world
+    pub omega_world: Vector3<f64>,
+}
+
+impl LinkState {
+    /// Plant time, s.
+    pub fn t(&self) -> f64 {
+        self.time_usec as f64 * 1e-6
+    }
+
+    /// As the plant's state; the link carries no rotor forces, so they are given.
+    pub fn plant_state(&self, rotor_forces: [f64; 4]) -> PlantState {
+        PlantState {
+            t: self.t(),
+            p: self.p,
+            v: self.v,
+            o: self.o,
+            omega_world: self.omega_world,
+            rotor_forces,
+        }
+    }
+}
+
+/// Why a state message was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    /// Non-finite or absurd values (or a quaternion that is not near unit).
+    Invalid,
+    /// `frame_id` / `child_frame_id` the bridge does not handle.
+    UnsupportedFrame,
+}
+
+/// Largest magnitude accepted for a position (m), velocity (m/s) or rate (rad/s).
+pub const VALUE_LIMIT: f64 = 1e6;
+
+fn finite_within(values: &[f32]) -> bool {
+    values
+        .iter()
+        .all(|v| v.is_finite() && (*v as f64).abs() <= VALUE_LIMIT)
+}
+
+fn v3(x: f32, y: f32, z: f32) -> Vector3<f64> {
+    Vector3::new(x as f64, y as f64, z as f64)
+}
+
+/// `ODOMETRY` (frame `MAV_FRAME_LOCAL_NED`; velocity in `MAV_FRAME_BODY_FRD` or
+/// `MAV_FRAME_LOCAL_NED` per `child_frame_id`) in the stack's frames.
+pub fn state_from_odometry(m: &mav::ODOMETRY_DATA) -> Result<LinkState, Reject> {
+    let values = [
+        m.x,
+        m.y,
+        m.z,
+        m.vx,
+        m.vy,
+        m.vz,
+        m.rollspeed,
+        m.pitchspeed,
+        m.yawspeed,
+    ];
+    if !finite_within(&values) {
+        return Err(Reject::Invalid);
+    }
+    let q = unit_from_wxyz_f32(&m.q).ok_or(Reject::Invalid)?;
+    if m.frame_id != mav::MavFrame::MAV_FRAME_LOCAL_NED {
+        return Err(Reject::UnsupportedFrame);
+    }
+    let o = q_enu_flu(&q);
+    let vel = v3(m.vx, m.vy, m.vz);
+    let v = match m.child_frame_id {
+        mav::MavFrame::MAV_FRAME_BODY_FRD => o.transform_vector(&flu_from_frd(&vel)),
+        mav::MavFrame::MAV_FRAME_LOCAL_NED => enu_from_ned(&vel),
+        _ => return Err(Reject::UnsupportedFrame),
+    };
+    Ok(LinkState {
+        time_usec: m.time_usec,
+        p: enu_from_ned(&v3(m.x, m.y, m.z)),
+        v,
+        o,
+        omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+    })
+}
+
+/// `HIL_STATE_QUATERNION` in the stack's frames, positions about `home`.
+pub fn state_from_hil_state_quaternion(
+    m: &mav::HIL_STATE_QUATERNION_DATA,
+    home: &Home,
+) -> Result<LinkState, Reject> {
+    if !finite_within(&[m.rollspeed, m.pitchspeed, m.yawspeed]) {
+        return Err(Reject::Invalid);
+    }
+    let q = unit_from_wxyz_f32(&m.attitude_quaternion).ok_or(Reject::Invalid)?;
+    let o = q_enu_flu(&q);
+    let v_ned = Vector3::new(m.vx as f64, m.vy as f64, m.vz as f64) * 1e-2;
+    Ok(LinkState {
+        time_usec: m.time_usec,
+        p: home.local_enu(m.lat, m.lon, m.alt),
+        v: enu_from_ned(&v_ned),
+        o,
+        omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+    })
+}
+
+/// `ODOMETRY` of a state, as the protocol's peer sends it (velocity in the FRD body frame).
+pub fn odometry(x: &PlantState, time_usec: u64) -> mav::ODOMETRY_DATA {
+    let p = ned_from_enu(&x.p);
+    let v = frd_from_flu(&x.o.inverse_transform_vector(&x.v));
+    let w = rates_frd(&x.o, &x.omega_world);
+    mav::ODOMETRY_DATA {
+        time_usec,
+        x: p.x as f32,
+        y: p.y as f32,
+        z: p.z as f32,
+        q: wxyz_f32(&q_ned_frd(&x.o)),
+        vx: v.x as f32,
+        vy: v.y as f32,
+        vz: v.z as f32,
+        rollspeed: w.x as f32,
+        pitchspeed: w.y as f32,
+        yawspeed: w.z as f32,
+        pose_covariance: [f32::NAN; 21],
+        velocity_covariance: [f32::NAN; 21],
+        frame_id: mav::MavFrame::MAV_FRAME_LOCAL_NED,
+        child_frame_id: mav::MavFrame::MAV_FRAME_BODY_FRD,
+    }
+}
+
+fn cm_per_s(v: f64) -> i16 {
+    (v * 100.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16
+}
+
+/// `HIL_STATE_QUATERNION` of a state about `home`.
+pub fn hil_state_quaternion(
+    x: &PlantState,
+    time_usec: u64,
+    home: &Home,
+) -> mav::HIL_STATE_QUATERNION_DATA {
+    let (lat, lon, alt) = home.geodetic(&x.p);
+    let v = ned_from_enu(&x.v);
+    let w = rates_frd(&x.o, &x.omega_world);
+    mav::HIL_STATE_QUATERNION_DATA {
+        time_usec,
+        attitude_quaternion: wxyz_f32(&q_ned_frd(&x.o)),
+        rollspeed: w.x as f32,
+        pitchspeed: w.y as f32,
+        yawspeed: w.z as f32,
+        lat,
+        lon,
+        alt,
+        vx: cm_per_s(v.x),
+        vy: cm_per_s(v.y),
+        vz: cm_per_s(v.z),
+        ..Default::default()
+    }
+}
+
+/// Torque mode: rotor forces (N) that carry out `thrust` (N) and `torque_world` (N m) at
+/// attitude `o`: the plant's own mixer and limits, on the body torque.
+pub fn rotor_forces(
+    rotors: &RotorModel,
+    o: &UnitQuaternion<f64>,
+    thrust: f64,
+    torque_world: &Vector3<f64>,
+) -> [f64; 4] {
+    rotors.mix_saturated(thrust, &o.inverse_transform_vector(torque_world))
+}
+
+/// Normalised rotor commands `u_i = f_i / force_max` (linear in force).
+pub fn rotor_controls(forces: &[f64; 4], force_max: f64) -> [f32; 4] {
+    forces.map(|f| (f / force_max) as f32)
+}
+
+/// Rotor forces (N) of normalised commands: the peer's inverse, `f_i = u_i force_max`.
+pub fn forces_from_controls(u: &[f32; 4], force_max: f64) -> [f64; 4] {
+    u.map(|u| u as f64 * force_max)
+}
+
+/// `HIL_ACTUATOR_CONTROLS` for rotor forces (controls 5..16 zero), armed, HIL.
+pub fn hil_actuator_controls(
+    time_usec: u64,
+    forces: &[f64; 4],
+    force_max: f64,
+    lockstep: bool,
+) -> mav::HIL_ACTUATOR_CONTROLS_DATA {
+    let mut controls = [0.0f32; 16];
+    controls[..4].copy_from_slice(&rotor_controls(forces, force_max));
+    mav::HIL_ACTUATOR_CONTROLS_DATA {
+        time_usec,
+        flags: if lockstep {
+            mav::HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+        } else {
+            mav::HilActuatorControlsFlags::empty()
+        },
+        controls,
+        mode: mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            | mav::MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED,
+    }
+}
+
+/// Rate mode: the collective thrust (N) that `SET_ATTITUDE_TARGET.thrust = 1` stands for:
+/// `4 force_max` with a rotor model, else `2 m g`.
+pub fn thrust_scale(vehicle: &Vehicle) -> f64 {
+    match &vehicle.rotors {
+        Some(r) => 4.0 * r.force_max,
+        None => 2.0 * vehicle.mass * vehicle.g,
+    }
+}
+
+/// `SET_ATTITUDE_TARGET` with body rates (FLU command in, FRD on the link), attitude ignored.
+pub fn set_attitude_target(
+    time_boot_ms: u32,
+    omega_body_flu: &Vector3<f64>,
+    thrust: f64,
+    thrust_scale: f64,
+    target_system: u8,
+) -> mav::SET_ATTITUDE_TARGET_DATA {
+    let w = frd_from_flu(omega_body_flu);
+    mav::SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms,
+        q: [1.0, 0.0, 0.0, 0.0],
+        body_roll_rate: w.x as f32,
+        body_pitch_rate: w.y as f32,
+        body_yaw_rate: w.z as f32,
+        thrust: (thrust / thrust_scale) as f32,
+        target_system,
+        target_component: PEER_COMPONENT,
+        type_mask: mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+    }
+}
+
+/// `HEARTBEAT` of the bridge (a HIL quadrotor) or the ground-station telemetry.
+pub fn heartbeat(armed: bool) -> mav::HEARTBEAT_DATA {
+    let mut mode = mav::MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED;
+    if armed {
+        mode |= mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    mav::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: mav::MavType::MAV_TYPE_QUADROTOR,
+        autopilot: mav::MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode: mode,
+        system_status: mav::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    }
+}
+
+/// Telemetry: `ATTITUDE_QUATERNION` of a state.
+pub fn attitude_quaternion(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_QUATERNION_DATA {
+    let q = wxyz_f32(&q_ned_frd(&x.o));
+    let w = rates_frd(&x.o, &x.omega_world);
+    mav::ATTITUDE_QUATERNION_DATA {
+        time_boot_ms,
+        q1: q[0],
+        q2: q[1],
+        q3: q[2],
+        q4: q[3],
+        rollspeed: w.x as f32,
+        pitchspeed: w.y as f32,
+        yawspeed: w.z as f32,
+        ..Default::default()
+    }
+}
+
+/// Telemetry: `LOCAL_POSITION_NED` of a state.
+pub fn local_position_ned(time_boot_ms: u32, x: &PlantState) -> mav::LOCAL_POSITION_NED_DATA {
+    let p = ned_from_enu(&x.p);
+    let v = ned_from_enu(&x.v);
+    mav::LOCAL_POSITION_NED_DATA {
+        time_boot_ms,
+        x: p.x as f32,
+        y: p.y as f32,
+        z: p.z as f32,
+        vx: v.x as f32,
+        vy: v.y as f32,
+        vz: v.z as f32,
+    }
+}
+
+/// Telemetry: `POSITION_TARGET_LOCAL_NED` with the field's closest point `r*` as the position
+/// target and the field `F` as the velocity target (accelerations and yaw ignored).
+pub fn position_target_local_ned(
+    time_boot_ms: u32,
+    r_star: &Vector3<f64>,
+    field: &Vector3<f64>,
+) -> mav::POSITION_TARGET_LOCAL_NED_DATA {
+    use mav::PositionTargetTypemask as M;
+    let p = ned_from_enu(r_star);
+    let v = ned_from_enu(field);
+    mav::POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: p.x as f32,
+        y: p.y as f32,
+        z: p.z as f32,
+        vx: v.x as f32,
+        vy: v.y as f32,
+        vz: v.z as f32,
+        type_mask: M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        coordinate_frame: mav::MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    }
+}
+
+/// A MAVLink 2 frame of `message` from `system_id`/`component_id` with sequence `sequence`.
+pub fn encode(system_id: u8, component_id: u8, sequence: u8, message: &MavMessage) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64);
+    let header = MavHeader {
+        system_id: system_id.into(),
+        component_id,
+        sequence,
+    };
+    // Writing to a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(&mut out, header, message);
+    out
+}
+
+/// Which state message the bridge uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateSource {
+    #[default]
+    Odometry,
+    HilStateQuaternion,
+}
+
+/// What the filter accepts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterConfig {
+    /// Messages from any other system id are ignored (and counted).
+    pub peer_system_id: u8,
+    pub source: StateSource,
+    pub home: Home,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            peer_system_id: 1,
+            source: StateSource::Odometry,
+            home: Home::default(),
+        }
+    }
+}
+
+/// What the filter saw, by kind. Everything but `states`, `heartbeats` and `other_messages`
+/// is an ignored input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    /// Bytes pushed.
+    pub bytes: u64,
+    /// Valid MAVLink 2 frames (checksum correct), from anyone.
+    pub frames: u64,
+    /// Bytes outside any valid frame (noise, the remains of broken frames).
+    pub garbage_bytes: u64,
+    /// Frame candidates rejected: bad checksum (corrupt or truncated), unknown message id,
+    /// unsupported incompatibility flags.
+    pub bad_frames: u64,
+    /// Valid MAVLink 1 frames (the protocol is MAVLink 2 only).
+    pub mavlink1: u64,
+    /// Checksum right but the payload does not decode (an enum out of range).
+    pub unparseable: u64,
+    /// From a system id other than the peer's.
+    pub wrong_system: u64,
+    /// States with non-finite or absurd values.
+    pub invalid_values: u64,
+    /// States whose `time_usec` is not after the last accepted one (duplicates, reordering).
+    pub out_of_order: u64,
+    /// `ODOMETRY` in frames the bridge does not handle.
+    pub unsupported_frame: u64,
+    /// Valid states of the source not in use (`--state both` sends both).
+    pub other_source: u64,
+    /// Other messages from the peer (not needed, not an error).
+    pub other_messages: u64,
+    pub heartbeats: u64,
+    /// States accepted.
+    pub states: u64,
+}
+
+impl Counters {
+    /// Inputs ignored as bad (frames, system ids, values, order).
+    pub fn ignored(&self) -> u64 {
+        self.bad_frames
+            + self.mavlink1
+            + self.unparseable
+            + self.wrong_system
+            + self.invalid_values
+            + self.out_of_order
+            + self.unsupported_frame
+    }
+}
+
+/// What the filter lets through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Accepted {
+    State(LinkState),
+    Heartbeat,
+}
+
+const STX_V1: u8 = 0xFE;
+const STX_V2: u8 = 0xFD;
+const IFLAG_SIGNED: u8 = 0x01;
+const SIGNATURE_LEN: usize = 13;
+
+enum Candidate {
+    NeedMore,
+    Bad,
+    V1(usize),
+    V2(usize),
+}
+
+fn extra_crc(id: u32) -> Option<u8> {
+    MavMessage::default_message_from_id(id).map(|_| MavMessage::extra_crc(id))
+}
+
+fn checksum_ok(body: &[u8], id: u32, crc: [u8; 2]) -> bool {
+    extra_crc(id).is_some_and(|e| mavlink::calculate_crc(body, e) == u16::from_le_bytes(crc))
+}
+
+/// Classifies the bytes at a start-of-frame marker.
+fn candidate(b: &[u8]) -> Candidate {
+    match b.first() {
+        Some(&STX_V2) => {
+            if b.len() < 3 {
+                return Candidate::NeedMore;
+            }
+            let flags = b[2];
+            if flags & !IFLAG_SIGNED != 0 {
+                return Candidate::Bad;
+            }
+            let n = b[1] as usize;
+            let total = 12
+                + n
+                + if flags & IFLAG_SIGNED != 0 {
+                    SIGNATURE_LEN
+                } else {
+                    0
+                };
+            if b.len() < total {
+                return Candidate::NeedMore;
+            }
+            let id = u32::from_le_bytes([b[7], b[8], b[9], 0]);
+            if checksum_ok(&b[1..10 + n], id, [b[10 + n], b[11 + n]]) {
+                Candidate::V2(total)
+            } else {
+                Candidate::Bad
+            }
+        }
+        Some(&STX_V1) => {
+            if b.len() < 2 {
+                return Candidate::NeedMore;
+            }
+            let n = b[1] as usize;
+            let total = 8 + n;
+            if b.len() < total {
+                return Candidate::NeedMore;
+            }
+            if checksum_ok(&b[1..6 + n], b[5] as u32, [b[6 + n], b[7 + n]]) {
+                Candidate::V1(total)
+            } else {
+                Candidate::Bad
+            }
+        }
+        _ => Candidate::Bad,
+    }
+}
+
+fn is_marker(b: u8) -> bool {
+    b == STX_V1 || b == STX_V2
+}
+
+/// The input filter: MAVLink 2 framing, system id, values, time order (see the module docs).
+#[derive(Debug, Clone)]
+pub struct LinkDecoder {
+    config: FilterConfig,
+    buf: Vec<u8>,
+    last_time_usec: Option<u64>,
+    counters: Counters,
+}
+
+impl LinkDecoder {
+    pub fn new(config: FilterConfig) -> LinkDecoder {
+        LinkDecoder {
+            config,
+            buf: Vec::with_capacity(1024),
+            last_time_usec: None,
+            counters: Counters::default(),
+        }
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Feeds link bytes; returns what passed the filter, in order. An incomplete frame at the
+    /// end waits for the next call, unless a complete valid frame after it shows that it will
+    /// never complete (a truncated frame): then it is rejected at once, so a lockstep peer
+    /// waiting for an answer to that next frame is not kept waiting.
+    pub fn push(&mut self, bytes: &[u8]) -> Vec<Accepted> {
+        let mut out = Vec::new();
+        self.counters.bytes += bytes.len() as u64;
+        self.buf.extend_from_slice(bytes);
+        let mut pos = 0;
+        while pos < self.buf.len() {
+            let Some(skip) = self.buf[pos..].iter().position(|&b| is_marker(b)) else {
+                self.counters.garbage_bytes += (self.buf.len() - pos) as u64;
+                pos = self.buf.len();
+                break;
+            };
+            self.counters.garbage_bytes += skip as u64;
+            pos += skip;
+            match candidate(&self.buf[pos..]) {
+                Candidate::NeedMore => {
+                    let later = (pos + 1..self.buf.len()).find(|&j| {
+                        is_marker(self.buf[j])
+                            && matches!(
+                                candidate(&self.buf[j..]),
+                                Candidate::V1(_) | Candidate::V2(_)
+                            )
+                    });
+                    match later {
+                        Some(j) => {
+                            self.counters.bad_frames += 1;
+                            self.counters.garbage_bytes += (j - pos) as u64;
+                            pos = j;
+                        }
+                        None => break,
+                    }
+                }
+                Candidate::Bad => {
+                    self.counters.bad_frames += 1;
+                    self.counters.garbage_bytes += 1;
+                    pos += 1;
+                }
+                Candidate::V1(n) => {
+                    self.counters.mavlink1 += 1;
+                    pos += n;
+                }
+                Candidate::V2(n) => {
+                    let frame: Vec<u8> = self.buf[pos..pos + n].to_vec();
+                    self.frame(&frame, &mut out);
+                    pos += n;
+                }
+            }
+        }
+        self.buf.drain(..pos);
+        out
+    }
+
+    /// One valid MAVLink 2 frame.
+    fn frame(&mut self, f: &[u8], out: &mut Vec<Accepted>) {
+        let c = &mut self.counters;
+        c.frames += 1;
+        if f[5] != self.config.peer_system_id {
+            c.wrong_system += 1;
+            return;
+        }
+        let n = f[1] as usize;
+        let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
+        let state = match MavMessage::parse(MavlinkVersion::V2, id, &f[10..10 + n]) {
+            Err(_) => {
+                c.unparseable += 1;
+                return;
+            }
+            Ok(MavMessage::HEARTBEAT(_)) => {
+                c.heartbeats += 1;
+                out.push(Accepted::Heartbeat);
+                return;
+            }
+            Ok(MavMessage::ODOMETRY(m)) => {
+                if self.config.source != StateSource::Odometry {
+                    c.other_source += 1;
+                    return;
+                }
+                state_from_odometry(&m)
+            }
+            Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
+                if self.config.source != StateSource::HilStateQuaternion {
+                    c.other_source += 1;
+                    return;
+                }
+                state_from_hil_state_quaternion(&m, &self.config.home)
+            }
+            Ok(_) => {
+                c.other_messages += 1;
+                return;
+            }
+        };
+        match state {
+            Err(Reject::Invalid) => c.invalid_values += 1,
+            Err(Reject::UnsupportedFrame) => c.unsupported_frame += 1,
+            Ok(s) if self.last_time_usec.is_some_and(|t| s.time_usec <= t) => c.out_of_order += 1,
+            Ok(s) => {
+                self.last_time_usec = Some(s.time_usec);
+                c.states += 1;
+                out.push(Accepted::State(s));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    fn random_unit(r: &mut impl FnMut() -> f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::new_normalize(Quaternion::new(r(), r(), r(), r()))
+    }
+
+    fn random_vec(r: &mut impl FnMut() -> f64, scale: f64) -> Vector3<f64> {
+        Vector3::new(r(), r(), r()) * scale
+    }
+
+    fn angle_between(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+        a.angle_to(b)
+    }
+
+    #[test]
+    fn vector_maps_swap_axes_and_are_their_own_inverse() {
+        let v = Vector3::new(1.0, 2.0, 3.0);
+        assert_eq!(ned_from_enu(&v), Vector3::new(2.0, 1.0, -3.0));
+        assert_eq!(frd_from_flu(&v), Vector3::new(1.0, -2.0, -3.0));
+        assert_eq!(enu_from_ned(&ned_from_enu(&v)), v);
+        assert_eq!(flu_from_frd(&frd_from_flu(&v)), v);
+        // The quaternions are the same maps.
+        assert_relative_eq!(q_ned_from_enu() * v, ned_from_enu(&v), epsilon = 1e-15);
+        assert_relative_eq!(q_flu_from_frd() * v, flu_from_frd(&v), epsilon = 1e-15);
+    }
+
+    #[test]
+    fn level_nose_east_is_yaw_90_in_ned() {
+        // The stack's identity: FLU x (the nose) along ENU x = east.
+        let q = q_ned_frd(&UnitQuaternion::identity());
+        let (roll, pitch, yaw) = q.euler_angles();
+        assert_relative_eq!(roll, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(pitch, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(yaw, FRAC_PI_2, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn level_nose_north_is_the_ned_identity() {
+        // Yaw +90 deg about ENU z (counter-clockwise from above) turns the nose to north.
+        let o = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
+        let q = q_ned_frd(&o);
+        assert_relative_eq!(
+            angle_between(&q, &UnitQuaternion::identity()),
+            0.0,
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn roll_pitch_yaw_map_to_ned_euler_angles_with_their_signs() {
+        // From nose north: FLU roll +a about x (left side up = right wing down) is FRD roll +a;
+        // FLU +a about y (left) puts the nose down: FRD pitch -a; FLU +a about z (up,
+        // counter-clockwise) is NED yaw -a (clockwise positive).
+        let north = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
+        let a = 0.3;
+        for (axis, expect) in [
+            (Vector3::x_axis(), (a, 0.0, 0.0)),
+            (Vector3::y_axis(), (0.0, -a, 0.0)),
+            (Vector3::z_axis(), (0.0, 0.0, -a)),
+        ] {
+            let o = north * UnitQuaternion::from_axis_angle(&axis, a);
+            let (r, p, y) = q_ned_frd(&o).euler_angles();
+            assert_relative_eq!(r, expect.0, epsilon = 1e-12);
+            assert_relative_eq!(p, expect.1, epsilon = 1e-12);
+            assert_relative_eq!(y, expect.2, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn attitude_conversion_agrees_with_the_rotation_matrices() {
+        // Independent of the quaternion algebra: R_ned_frd = T_ne R_enu_flu T_fb.
+        let t_ne = nalgebra::Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+        let t_fb = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+        let mut r = crate::testing::uniform();
+        for _ in 0..200 {
+            let o = random_unit(&mut r);
+            let expect = t_ne * o.to_rotation_matrix().matrix() * t_fb;
+            let got = q_ned_frd(&o).to_rotation_matrix();
+            assert_relative_eq!(*got.matrix(), expect, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn attitude_round_trips_and_vectors_convert_consistently() {
+        let mut r = crate::testing::uniform();
+        for _ in 0..200 {
+            let o = random_unit(&mut r);
+            let back = q_enu_flu(&q_ned_frd(&o));
+            assert!(angle_between(&back, &o) < 1e-12);
+            // A body vector mapped to the world either way.
+            let b = random_vec(&mut r, 5.0);
+            let via_stack = ned_from_enu(&(o * b));
+            let via_mavlink = q_ned_frd(&o) * frd_from_flu(&b);
+            assert_relative_eq!(via_stack, via_mavlink, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn body_rates_round_trip_and_match_the_world_rate() {
+        let mut r = crate::testing::uniform();
+        for _ in 0..200 {
+            let o = random_unit(&mut r);
+            let w = random_vec(&mut r, 3.0);
+            let rates = rates_frd(&o, &w);
+            assert_relative_eq!(omega_world_from_rates_frd(&o, &rates), w, epsilon = 1e-12);
+            // Angular velocity is a vector: FRD body rates mapped by the MAVLink attitude give
+            // the NED world rate.
+            assert_relative_eq!(q_ned_frd(&o) * rates, ned_from_enu(&w), epsilon = 1e-12);
+        }
+        // Yawing left (counter-clockwise from above, +z ENU) is a negative NED yaw rate.
+        let rates = rates_frd(&UnitQuaternion::identity(), &Vector3::new(0.0, 0.0, 1.0));
+        assert_relative_eq!(rates, Vector3::new(0.0, 0.0, -1.0));
+    }
+
+    #[test]
+    fn geodetic_steps_have_the_stated_precision() {
+        let home = Home::default();
+        let (lat, lon, alt) = home.geodetic(&Vector3::zeros());
+        assert_eq!((lat, lon, alt), (473977420, 85455940, 488000));
+        let north = home.local_enu(lat + 1, lon, alt);
+        let east = home.local_enu(lat, lon + 1, alt);
+        assert_relative_eq!(north.y, 0.011132, epsilon = 1e-6);
+        assert_relative_eq!(
+            east.x,
+            0.011132 * 47.397742f64.to_radians().cos(),
+            epsilon = 1e-6
+        );
+        assert_relative_eq!(home.local_enu(lat, lon, alt + 1).z, 1e-3, epsilon = 1e-12);
+        let mut r = crate::testing::uniform();
+        for _ in 0..200 {
+            let p = random_vec(&mut r, 500.0);
+            let (a, b, c) = home.geodetic(&p);
+            let back = home.local_enu(a, b, c);
+            assert!((back.y - p.y).abs() <= 0.00557, "{back} {p}");
+            assert!((back.x - p.x).abs() <= 0.0038, "{back} {p}");
+            assert!((back.z - p.z).abs() <= 0.0005 + 1e-9, "{back} {p}");
+        }
+    }
+
+    fn state(r: &mut impl FnMut() -> f64) -> PlantState {
+        PlantState {
+            t: 1.234,
+            p: random_vec(r, 20.0),
+            v: random_vec(r, 3.0),
+            o: random_unit(r),
+            omega_world: random_vec(r, 2.0),
+            rotor_forces: [0.0; 4],
+        }
+    }
+
+    #[test]
+    fn odometry_carries_the_state_to_float32_precision() {
+        let mut r = crate::testing::uniform();
+        for _ in 0..100 {
+            let x = state(&mut r);
+            let s = state_from_odometry(&odometry(&x, 1_234_000)).unwrap();
+            assert_eq!(s.time_usec, 1_234_000);
+            assert_relative_eq!(s.p, x.p, epsilon = 20.0 * 1.2e-7);
+            assert_relative_eq!(s.v, x.v, epsilon = 1e-6);
+            assert!(angle_between(&s.o, &x.o) < 1e-6);
+            assert_relative_eq!(s.omega_world, x.omega_world, epsilon = 1e-6);
+        }
+    }
+
+    #[test]
+    fn odometry_velocity_in_the_local_ned_frame_is_used_as_such() {
+        let mut r = crate::testing::uniform();
+        let x = state(&mut r);
+        let mut m = odometry(&x, 5);
+        let v = ned_from_enu(&x.v);
+        (m.vx, m.vy, m.vz) = (v.x as f32, v.y as f32, v.z as f32);
+        m.child_frame_id = mav::MavFrame::MAV_FRAME_LOCAL_NED;
+        assert_relative_eq!(state_from_odometry(&m).unwrap().v, x.v, epsilon = 1e-6);
+        m.child_frame_id = mav::MavFrame::MAV_FRAME_LOCAL_ENU;
+        assert_eq!(state_from_odometry(&m), Err(Reject::UnsupportedFrame));
+        m.child_frame_id = mav::MavFrame::MAV_FRAME_BODY_FRD;
+        m.frame_id = mav::MavFrame::MAV_FRAME_LOCAL_FRD;
+        assert_eq!(state_from_odometry(&m), Err(Reject::UnsupportedFrame));
+    }
+
+    #[test]
+    fn hil_state_quaternion_carries_centimetres_and_cm_per_s() {
+        let home = Home::default();
+        let mut r = crate::testing::uniform();
+        for _ in 0..100 {
+            let x = state(&mut r);
+            let s = state_from_hil_state_quaternion(&hil_state_quaternion(&x, 7, &home), &home)
+                .unwrap();
+            assert!((s.p - x.p).abs().max() <= 0.00557, "{} {}", s.p, x.p);
+            assert!((s.v - x.v).abs().max() <= 0.005 + 1e-9);
+            assert!(angle_between(&s.o, &x.o) < 1e-6);
+            assert_relative_eq!(s.omega_world, x.omega_world, epsilon = 1e-6);
+        }
+    }
+
+    #[test]
+    fn non_finite_and_non_unit_states_are_invalid() {
+        let mut r = crate::testing::uniform();
+        let x = state(&mut r);
+        let good = odometry(&x, 1);
+        for bad in [
+            mav::ODOMETRY_DATA {
+                x: f32::NAN,
+                ..good.clone()
+            },
+            mav::ODOMETRY_DATA {
+                vz: f32::INFINITY,
+                ..good.clone()
+            },
+            mav::ODOMETRY_DATA {
+                yawspeed: 1e30,
+                ..good.clone()
+            },
+            mav::ODOMETRY_DATA {
+                q: [0.0; 4],
+                ..good.clone()
+            },
+            mav::ODOMETRY_DATA {
+                q: [2.0, 0.0, 0.0, 0.0],
+                ..good.clone()
+            },
+        ] {
+            assert_eq!(state_from_odometry(&bad), Err(Reject::Invalid));
+        }
+    }
+
+    fn rotors() -> RotorModel {
+        RotorModel::from_spec(&crate::scenario::RotorSpec {
+            arm_length: 0.25,
+            yaw_moment_per_force: 0.016,
+            force_min: 0.0,
+            force_max: 6.0,
+            time_constant: 0.0,
+        })
+    }
+
+    #[test]
+    fn rotor_commands_are_force_over_force_max_and_invert() {
+        let m = rotors();
+        let o = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7);
+        let torque_world = Vector3::new(0.05, -0.03, 0.01);
+        let f = rotor_forces(&m, &o, 7.0, &torque_world);
+        // The forces carry out the command in the body (no limit binds here).
+        let (t, tau) = m.wrench(&f);
+        assert_relative_eq!(t, 7.0, epsilon = 1e-12);
+        assert_relative_eq!(o * tau, torque_world, epsilon = 1e-12);
+        let msg = hil_actuator_controls(42, &f, 6.0, true);
+        for i in 0..4 {
+            assert_relative_eq!(msg.controls[i] as f64, f[i] / 6.0, epsilon = 1e-7);
+        }
+        assert!(msg.controls[4..].iter().all(|&c| c == 0.0));
+        assert_eq!(msg.flags.bits(), 1);
+        assert_eq!(msg.mode.bits(), 128 | 32);
+        assert_eq!(hil_actuator_controls(42, &f, 6.0, false).flags.bits(), 0);
+        let back = forces_from_controls(&msg.controls[..4].try_into().unwrap(), 6.0);
+        for i in 0..4 {
+            assert_relative_eq!(back[i], f[i], epsilon = 6.0 * 1e-7);
+        }
+        // Saturated: the limits of the scenario's rotors, 0..1 on the link.
+        let f = rotor_forces(&m, &o, 100.0, &Vector3::zeros());
+        assert!(rotor_controls(&f, 6.0).iter().all(|&u| u == 1.0));
+    }
+
+    #[test]
+    fn rate_command_goes_out_in_frd_with_normalised_thrust() {
+        let m = set_attitude_target(12, &Vector3::new(0.1, 0.2, 0.3), 6.0, 12.0, 1);
+        assert_eq!(
+            (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate),
+            (0.1, -0.2, -0.3)
+        );
+        assert_eq!(m.thrust, 0.5);
+        assert_eq!(m.type_mask.bits(), 128);
+        assert_eq!(m.time_boot_ms, 12);
+    }
+
+    // ---- the input filter ----
+
+    fn frame(sys: u8, seq: u8, m: MavMessage) -> Vec<u8> {
+        encode(sys, PEER_COMPONENT, seq, &m)
+    }
+
+    fn odo(time_usec: u64) -> MavMessage {
+        let mut r = crate::testing::uniform();
+        MavMessage::ODOMETRY(odometry(&state(&mut r), time_usec))
+    }
+
+    fn stream(n: u64) -> Vec<u8> {
+        let mut b = Vec::new();
+        for k in 0..n {
+            b.extend(frame(1, k as u8, odo(k * 1000)));
+            if k % 3 == 0 {
+                b.extend(frame(1, k as u8, MavMessage::HEARTBEAT(heartbeat(true))));
+            }
+        }
+        b
+    }
+
+    fn times(acc: &[Accepted]) -> Vec<u64> {
+        acc.iter()
+            .filter_map(|a| match a {
+                Accepted::State(s) => Some(s.time_usec),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_clean_stream_in_any_chunking_gives_every_state_once() {
+        let bytes = stream(20);
+        for chunk in [1, 2, 7, 64, 1000] {
+            let mut d = LinkDecoder::new(FilterConfig::default());
+            let mut got = Vec::new();
+            for c in bytes.chunks(chunk) {
+                got.extend(d.push(c));
+            }
+            assert_eq!(times(&got), (0..20).map(|k| k * 1000).collect::<Vec<_>>());
+            let c = d.counters();
+            assert_eq!((c.states, c.heartbeats, c.ignored()), (20, 7, 0), "{c:?}");
+            assert_eq!(c.garbage_bytes, 0);
+        }
+    }
+
+    #[test]
+    fn corrupt_truncated_and_noise_bytes_are_counted_and_skipped() {
+        let mut bytes = vec![0x00, 0xFD, 0x13, 0xFE, 0x55];
+        let mut corrupt = frame(1, 0, odo(1000));
+        corrupt[20] ^= 0x40;
+        bytes.extend(corrupt);
+        let truncated = frame(1, 1, odo(2000));
+        bytes.extend(&truncated[..truncated.len() / 2]);
+        bytes.extend(frame(1, 2, odo(3000)));
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        // The truncated frame does not hold back the valid one after it.
+        let got = d.push(&bytes);
+        assert_eq!(times(&got), vec![3000]);
+        let c = d.counters();
+        assert!(c.bad_frames >= 3, "{c:?}");
+        assert!(c.garbage_bytes > 0);
+        assert_eq!(c.states, 1);
+    }
+
+    #[test]
+    fn wrong_system_non_finite_out_of_order_and_duplicates_are_ignored() {
+        let mut r = crate::testing::uniform();
+        let mut nan = odometry(&state(&mut r), 4000);
+        nan.y = f32::NAN;
+        let mut bytes = frame(1, 0, odo(3000));
+        bytes.extend(frame(7, 1, odo(4000)));
+        bytes.extend(frame(7, 1, MavMessage::HEARTBEAT(heartbeat(true))));
+        bytes.extend(frame(1, 2, MavMessage::ODOMETRY(nan)));
+        bytes.extend(frame(1, 3, odo(3000)));
+        bytes.extend(frame(1, 4, odo(2000)));
+        bytes.extend(frame(1, 5, odo(5000)));
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        assert_eq!(times(&d.push(&bytes)), vec![3000, 5000]);
+        let c = d.counters();
+        assert_eq!(c.wrong_system, 2);
+        assert_eq!(c.invalid_values, 1);
+        assert_eq!(c.out_of_order, 2);
+        assert_eq!(c.ignored(), 5);
+    }
+
+    #[test]
+    fn mavlink1_and_undecodable_payloads_are_counted() {
+        let mut v1 = Vec::new();
+        mavlink::write_v1_msg(
+            &mut v1,
+            MavHeader {
+                system_id: 1,
+                component_id: 51,
+                sequence: 0,
+            },
+            &MavMessage::HEARTBEAT(heartbeat(true)),
+        )
+        .unwrap();
+        // A heartbeat whose `type` byte is not a MAV_TYPE, with a correct checksum.
+        let mut bad_enum = frame(1, 0, MavMessage::HEARTBEAT(heartbeat(true)));
+        bad_enum[10 + 4] = 250;
+        let n = bad_enum[1] as usize;
+        let crc = mavlink::calculate_crc(&bad_enum[1..10 + n], MavMessage::extra_crc(0));
+        bad_enum[10 + n..12 + n].copy_from_slice(&crc.to_le_bytes());
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        let mut bytes = v1;
+        bytes.extend(bad_enum);
+        bytes.extend(frame(1, 1, odo(1)));
+        assert_eq!(times(&d.push(&bytes)), vec![1]);
+        assert_eq!(d.counters().mavlink1, 1);
+        assert_eq!(d.counters().unparseable, 1);
+    }
+
+    #[test]
+    fn the_state_source_not_in_use_is_skipped_and_the_other_is_used() {
+        let mut r = crate::testing::uniform();
+        let x = state(&mut r);
+        let home = Home::default();
+        let mut bytes = frame(1, 0, MavMessage::ODOMETRY(odometry(&x, 10)));
+        bytes.extend(frame(
+            1,
+            1,
+            MavMessage::HIL_STATE_QUATERNION(hil_state_quaternion(&x, 10, &home)),
+        ));
+        let mut d = LinkDecoder::new(FilterConfig {
+            source: StateSource::HilStateQuaternion,
+            ..Default::default()
+        });
+        let got = d.push(&bytes);
+        assert_eq!(times(&got), vec![10]);
+        assert_eq!(d.counters().other_source, 1);
+    }
+
+    #[test]
+    fn arbitrary_bytes_never_panic_and_the_buffer_stays_bounded() {
+        let mut r = crate::testing::uniform();
+        let good = stream(50);
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        let mut total = 0;
+        for round in 0..2000 {
+            let n = ((r() + 1.0) * 300.0) as usize;
+            let mut chunk: Vec<u8> = (0..n).map(|_| ((r() + 1.0) * 128.0) as u8).collect();
+            if round % 3 == 0 {
+                // Markers and plausible headers, to reach the deeper branches.
+                for i in (0..chunk.len()).step_by(17) {
+                    chunk[i] = if i % 2 == 0 { 0xFD } else { 0xFE };
+                }
+            }
+            if round % 5 == 0 {
+                let a = ((r() + 1.0) * 0.5 * good.len() as f64) as usize;
+                chunk.extend(&good[a.min(good.len())..]);
+            }
+            total += times(&d.push(&chunk)).len();
+            assert!(d.buf.len() <= 600, "{}", d.buf.len());
+        }
+        assert_eq!(d.counters().states as usize, total);
+        assert!(d.counters().bad_frames > 0);
+    }
+
+    #[test]
+    fn pi_rotations_are_exact_enough() {
+        // The two fixed rotations are half turns: applying each twice is the identity.
+        let q = q_ned_from_enu() * q_ned_from_enu();
+        assert!(q.angle() < 1e-15 || (q.angle() - 2.0 * PI).abs() < 1e-15);
+    }
+}

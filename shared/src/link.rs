@@ -1,0 +1,347 @@
+//! Byte transports of a MAVLink link, named with the `mavlink` crate's connection strings:
+//!
+//! - `tcpout:HOST:PORT`: TCP client (PX4's simulator interface: the simulator listens on 4560);
+//!   retried until the connect timeout, Nagle off.
+//! - `tcpin:HOST:PORT`: TCP server, accepts one connection.
+//! - `udpin:HOST:PORT`: binds; replies go to the last sender.
+//! - `udpout:HOST:PORT`: sends there from an ephemeral port; replies are read from it.
+//! - `serial:DEVICE:BAUD`: a serial port, raw 8N1 (e.g. `serial:/dev/ttyUSB0:921600`).
+//!
+//! The bridge reads bytes itself (rather than through the crate's connections) so that its
+//! filter ([`crate::hil::LinkDecoder`]) sees, and counts, every broken frame.
+
+use std::io::{self, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs, UdpSocket};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// How long a read blocks before it returns `Ok(None)`, so a reader thread can check its stop
+/// flag.
+pub const READ_SLICE: Duration = Duration::from_millis(100);
+
+/// The receiving half.
+pub trait LinkRead: Send {
+    /// `Ok(Some(n))` bytes read, `Ok(None)` nothing within [`READ_SLICE`], `Ok(Some(0))` the peer
+    /// closed the link (TCP).
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>>;
+}
+
+/// The sending half.
+pub trait LinkWrite: Send {
+    fn write(&mut self, bytes: &[u8]) -> io::Result<()>;
+}
+
+pub struct Link {
+    pub reader: Box<dyn LinkRead>,
+    pub writer: Box<dyn LinkWrite>,
+    /// The connection string it was opened with.
+    pub name: String,
+}
+
+fn timed_out(e: &io::Error) -> bool {
+    matches!(
+        e.kind(),
+        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted
+    )
+}
+
+struct TcpRead(TcpStream);
+struct TcpWrite(TcpStream);
+
+impl LinkRead for TcpRead {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        match self.0.read(buf) {
+            Ok(n) => Ok(Some(n)),
+            Err(e) if timed_out(&e) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl LinkWrite for TcpWrite {
+    fn write(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.0.write_all(bytes)
+    }
+}
+
+struct UdpRead {
+    socket: UdpSocket,
+    /// Where replies go (`udpin`: the last sender).
+    peer: Option<Arc<Mutex<Option<SocketAddr>>>>,
+}
+struct UdpWrite {
+    socket: UdpSocket,
+    peer: Arc<Mutex<Option<SocketAddr>>>,
+}
+
+impl LinkRead for UdpRead {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        match self.socket.recv_from(buf) {
+            Ok((n, from)) => {
+                if let Some(p) = &self.peer {
+                    *p.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
+                }
+                // An empty datagram is not a closed link.
+                Ok(if n == 0 { None } else { Some(n) })
+            }
+            Err(e) if timed_out(&e) => Ok(None),
+            // A previous send hit a closed port (ICMP): UDP has no connection to lose.
+            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl LinkWrite for UdpWrite {
+    fn write(&mut self, bytes: &[u8]) -> io::Result<()> {
+        let to = *self.peer.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(to) = to else {
+            return Ok(()); // nobody to send to yet
+        };
+        match self.socket.send_to(bytes, to) {
+            Ok(_) => Ok(()),
+            // Nobody listening (yet): a ground station may come and go.
+            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(()),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+struct SerialRead(std::fs::File);
+struct SerialWrite(std::fs::File);
+
+impl LinkRead for SerialRead {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        match self.0.read(buf) {
+            // VMIN = 0, VTIME = 1: zero bytes is the read timeout, not an end.
+            Ok(0) => Ok(None),
+            Ok(n) => Ok(Some(n)),
+            Err(e) if timed_out(&e) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl LinkWrite for SerialWrite {
+    fn write(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.0.write_all(bytes)
+    }
+}
+
+fn resolve(addr: &str) -> io::Result<SocketAddr> {
+    addr.to_socket_addrs()?
+        .next()
+        .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, "no address"))
+}
+
+fn baud_constant(baud: u32) -> Option<libc::speed_t> {
+    Some(match baud {
+        9600 => libc::B9600,
+        19200 => libc::B19200,
+        38400 => libc::B38400,
+        57600 => libc::B57600,
+        115200 => libc::B115200,
+        230400 => libc::B230400,
+        460800 => libc::B460800,
+        500000 => libc::B500000,
+        921600 => libc::B921600,
+        1000000 => libc::B1000000,
+        1500000 => libc::B1500000,
+        2000000 => libc::B2000000,
+        3000000 => libc::B3000000,
+        _ => return None,
+    })
+}
+
+fn open_serial(path: &str, baud: u32) -> io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    use std::os::unix::io::AsRawFd;
+    let speed = baud_constant(baud).ok_or_else(|| {
+        io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("unsupported baud rate {baud}"),
+        )
+    })?;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(libc::O_NOCTTY)
+        .open(path)?;
+    let fd = file.as_raw_fd();
+    // SAFETY: termios calls on a descriptor we own; the struct is zeroed then filled by tcgetattr.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        if libc::tcgetattr(fd, &mut t) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        libc::cfmakeraw(&mut t);
+        t.c_cflag |= libc::CLOCAL | libc::CREAD;
+        t.c_cc[libc::VMIN] = 0;
+        t.c_cc[libc::VTIME] = 1;
+        libc::cfsetispeed(&mut t, speed);
+        libc::cfsetospeed(&mut t, speed);
+        if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+    }
+    Ok(file)
+}
+
+/// Opens a link; `connect_timeout` bounds how long `tcpout` retries and `tcpin` waits.
+pub fn open(spec: &str, connect_timeout: Duration) -> Result<Link, String> {
+    let err = |what: &str, e: io::Error| format!("link `{spec}`: {what}: {e}");
+    let (kind, rest) = spec.split_once(':').ok_or_else(|| {
+        format!("link `{spec}`: expected tcpout:, tcpin:, udpin:, udpout: or serial:")
+    })?;
+    let (reader, writer): (Box<dyn LinkRead>, Box<dyn LinkWrite>) = match kind {
+        "tcpout" => {
+            let addr = resolve(rest).map_err(|e| err("bad address", e))?;
+            let start = Instant::now();
+            let stream = loop {
+                match TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
+                    Ok(s) => break s,
+                    Err(e) if start.elapsed() >= connect_timeout => {
+                        return Err(err(
+                            &format!(
+                                "cannot connect within {:.1} s",
+                                connect_timeout.as_secs_f64()
+                            ),
+                            e,
+                        ))
+                    }
+                    Err(_) => std::thread::sleep(Duration::from_millis(100)),
+                }
+            };
+            tcp_halves(stream).map_err(|e| err("socket", e))?
+        }
+        "tcpin" => {
+            let listener = TcpListener::bind(rest).map_err(|e| err("cannot listen", e))?;
+            listener
+                .set_nonblocking(true)
+                .map_err(|e| err("socket", e))?;
+            let start = Instant::now();
+            let stream = loop {
+                match listener.accept() {
+                    Ok((s, _)) => break s,
+                    Err(e) if timed_out(&e) && start.elapsed() < connect_timeout => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
+                    Err(e) => return Err(err("no connection", e)),
+                }
+            };
+            stream
+                .set_nonblocking(false)
+                .map_err(|e| err("socket", e))?;
+            tcp_halves(stream).map_err(|e| err("socket", e))?
+        }
+        "udpin" | "udpout" => {
+            let addr = resolve(rest).map_err(|e| err("bad address", e))?;
+            let socket = if kind == "udpin" {
+                UdpSocket::bind(addr).map_err(|e| err("cannot bind", e))?
+            } else {
+                let any = if addr.is_ipv4() {
+                    "0.0.0.0:0"
+                } else {
+                    "[::]:0"
+                };
+                UdpSocket::bind(any).map_err(|e| err("cannot bind", e))?
+            };
+            socket
+                .set_read_timeout(Some(READ_SLICE))
+                .map_err(|e| err("socket", e))?;
+            let peer = Arc::new(Mutex::new((kind == "udpout").then_some(addr)));
+            let writer = UdpWrite {
+                socket: socket.try_clone().map_err(|e| err("socket", e))?,
+                peer: peer.clone(),
+            };
+            let reader = UdpRead {
+                socket,
+                peer: (kind == "udpin").then_some(peer),
+            };
+            (Box::new(reader), Box::new(writer))
+        }
+        "serial" => {
+            let (path, baud) = rest
+                .rsplit_once(':')
+                .ok_or_else(|| format!("link `{spec}`: expected serial:DEVICE:BAUD"))?;
+            let baud: u32 = baud
+                .parse()
+                .map_err(|_| format!("link `{spec}`: baud rate `{baud}` is not a number"))?;
+            let file = open_serial(path, baud).map_err(|e| err("cannot open", e))?;
+            let w = file.try_clone().map_err(|e| err("serial", e))?;
+            (Box::new(SerialRead(file)), Box::new(SerialWrite(w)))
+        }
+        other => {
+            return Err(format!(
+                "link `{spec}`: unknown kind `{other}` (tcpout, tcpin, udpin, udpout, serial)"
+            ))
+        }
+    };
+    Ok(Link {
+        reader,
+        writer,
+        name: spec.to_string(),
+    })
+}
+
+type Halves = (Box<dyn LinkRead>, Box<dyn LinkWrite>);
+
+fn tcp_halves(stream: TcpStream) -> io::Result<Halves> {
+    stream.set_nodelay(true)?;
+    stream.set_read_timeout(Some(READ_SLICE))?;
+    let w = stream.try_clone()?;
+    Ok((Box::new(TcpRead(stream)), Box::new(TcpWrite(w))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_connection_strings_are_clear_errors() {
+        let e = open("carrier-pigeon", Duration::ZERO).err().unwrap();
+        assert!(e.contains("expected tcpout:"), "{e}");
+        let e = open("tcp:1.2.3.4:5", Duration::ZERO).err().unwrap();
+        assert!(e.contains("unknown kind `tcp`"), "{e}");
+        let e = open("serial:/dev/null:12", Duration::ZERO).err().unwrap();
+        assert!(e.contains("unsupported baud rate 12"), "{e}");
+    }
+
+    #[test]
+    fn tcp_and_udp_carry_bytes_both_ways() {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let server = std::thread::spawn(move || {
+            let (mut s, _) = listener.accept().unwrap();
+            let mut b = [0u8; 3];
+            s.read_exact(&mut b).unwrap();
+            s.write_all(&b).unwrap();
+        });
+        let mut link = open(&format!("tcpout:127.0.0.1:{port}"), Duration::from_secs(2)).unwrap();
+        link.writer.write(b"abc").unwrap();
+        let mut got: Vec<u8> = Vec::new();
+        let mut buf = [0u8; 8];
+        while got.len() < 3 {
+            if let Some(n) = link.reader.read(&mut buf).unwrap() {
+                assert!(n > 0);
+                got.extend(&buf[..n]);
+            }
+        }
+        assert_eq!(got, b"abc".to_vec());
+        server.join().unwrap();
+
+        let echo = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = echo.local_addr().unwrap();
+        let mut out = open(&format!("udpout:{addr}"), Duration::ZERO).unwrap();
+        out.writer.write(b"xyz").unwrap();
+        let mut b = [0u8; 8];
+        let (n, from) = echo.recv_from(&mut b).unwrap();
+        assert_eq!(&b[..n], b"xyz");
+        echo.send_to(b"ok", from).unwrap();
+        let mut n = None;
+        while n.is_none() {
+            n = out.reader.read(&mut b).unwrap();
+        }
+        assert_eq!(&b[..n.unwrap()], b"ok");
+    }
+}
