@@ -118,6 +118,21 @@ state after it; 280 is the longest MAVLink 2 frame):
 The state kinds are sent in every --state format, so with `both` each counts 2 frames. A bridge
 that wrongly answers one of them answers with a time that is not the current state's: that
 command is ignored and counted here.
+
+Exit lines (stdout, one JSON object each)
+-----------------------------------------
+`mavsim: injected {...}` (with --inject-faults): points, random_chunks, random_bytes, truncated,
+bad_crc, wrong_system, out_of_order, duplicate, nan (frames), pad_bytes.
+`mavsim: summary {...}`: steps (model steps taken), plant_time_s, states_sent (regular states;
+with `both` each is two frames), heartbeats_sent, commands_received (HIL_ACTUATOR_CONTROLS and
+SET_ATTITUDE_TARGET frames), commands_used (lockstep: the ones that stepped the model; realtime:
+the ones taken as the latest), ignored {wrong_time, wrong_mode, wrong_target (SET_ATTITUDE_TARGET
+target_system not 0 or ours), invalid (non-finite)} and their sum ignored_commands,
+commands_after_end (answers to the last state), commands_with_lockstep_flag,
+heartbeats_received, other_received, bad_data_received (what pymavlink's parser rejected),
+late_steps and max_lateness_ms (realtime: steps run more than one dt after their deadline),
+wall_s, cpu_s (this process), ended (why it stopped). Then one line with the wall time and the
+real-time factor.
 """
 
 import os
@@ -632,7 +647,8 @@ class Peer:
             "heartbeats_sent": 0,
             "commands_received": 0,
             "commands_used": 0,
-            "ignored": {"wrong_time": 0, "wrong_mode": 0, "wrong_target": 0, "invalid": 0, "after_end": 0},
+            "ignored": {"wrong_time": 0, "wrong_mode": 0, "wrong_target": 0, "invalid": 0},
+            "commands_after_end": 0,
             "commands_with_lockstep_flag": 0,
             "heartbeats_received": 0,
             "other_received": 0,
@@ -880,7 +896,7 @@ class Peer:
                     continue
                 cmd, key = c
                 if self.model.k_step >= self.n_steps:
-                    self.stats["ignored"]["after_end"] += 1
+                    self.stats["commands_after_end"] += 1
                     continue
                 if not self.matches(key):
                     self.stats["ignored"]["wrong_time"] += 1
@@ -954,7 +970,7 @@ class Peer:
             try:
                 for msg in self.receive(block=False):
                     if self.classify(msg) is not None:
-                        self.stats["ignored"]["after_end"] += 1
+                        self.stats["commands_after_end"] += 1
             except LinkClosed:
                 return
 
