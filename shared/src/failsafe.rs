@@ -243,11 +243,13 @@ impl CommandGuard {
         }
     }
 
-    /// `latest`: the newest valid command and the plant time of the state it answers.
+    /// `latest`: the newest valid command and the plant time of the state it answers. Before
+    /// the first command (a real-time start) the motors idle without a failsafe: nothing was lost.
     pub fn command(&self, t: f64, latest: Option<(f64, Actuation)>) -> (Actuation, u8) {
         match latest {
             Some((t_cmd, a)) if t - t_cmd <= self.budget => (a, 0),
-            _ => (idle_command(self.mode), COMMAND_STALE),
+            Some(_) => (idle_command(self.mode), COMMAND_STALE),
+            None => (idle_command(self.mode), 0),
         }
     }
 }
@@ -266,6 +268,88 @@ pub fn actuation_is_valid(a: &Actuation) -> bool {
             all_finite_within(&[*thrust], ABSURD)
                 && all_finite_within(omega_body.as_slice(), ABSURD)
         }
+    }
+}
+
+/// One engagement of a failsafe: which code, from when to when (plant time, s).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Episode {
+    pub code: u8,
+    pub cause: String,
+    pub t_start: f64,
+    /// `None` while still active.
+    pub t_end: Option<f64>,
+}
+
+/// What a process's watchdogs did: failsafe episodes and rejected inputs per topic. Printed as
+/// it happens (transitions only) and written to `OUT/failsafe/<process>.json` at exit.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct FaultLog {
+    #[serde(skip)]
+    process: &'static str,
+    pub episodes: Vec<Episode>,
+    pub rejected: std::collections::BTreeMap<&'static str, u64>,
+    #[serde(skip)]
+    code: u8,
+}
+
+impl FaultLog {
+    pub fn new(process: &'static str) -> Self {
+        Self {
+            process,
+            ..Default::default()
+        }
+    }
+
+    /// The code now in force.
+    pub fn code(&self) -> u8 {
+        self.code
+    }
+
+    /// Records the code in force at plant time `t`; prints and logs each change.
+    pub fn update(&mut self, t: f64, code: u8) {
+        if code == self.code {
+            return;
+        }
+        if let Some(open) = self.episodes.last_mut().filter(|e| e.t_end.is_none()) {
+            open.t_end = Some(t);
+        }
+        if code == 0 {
+            crate::say!("{}: failsafe cleared at t = {t:.3} s", self.process);
+        } else {
+            crate::say!(
+                "{}: failsafe {} engaged at t = {t:.3} s",
+                self.process,
+                describe(code)
+            );
+            self.episodes.push(Episode {
+                code,
+                cause: describe(code),
+                t_start: t,
+                t_end: None,
+            });
+        }
+        self.code = code;
+    }
+
+    /// Counts a rejected sample of `topic`; the first of each topic is reported.
+    pub fn reject(&mut self, topic: &'static str, t: f64) {
+        let n = self.rejected.entry(topic).or_insert(0);
+        *n += 1;
+        if *n == 1 {
+            crate::say!(
+                "{}: rejected an invalid {topic} sample at t = {t:.3} s (non-finite or out of range)",
+                self.process
+            );
+        }
+    }
+
+    /// Writes `out/failsafe/<process>.json`.
+    pub fn write(&self, out: &std::path::Path) -> std::io::Result<()> {
+        let dir = out.join("failsafe");
+        std::fs::create_dir_all(&dir)?;
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join(format!("{}.json", self.process)), text + "\n")
     }
 }
 
@@ -384,7 +468,7 @@ mod tests {
         let (idle, code) = guard.command(1.0 + b + 1e-3, Some((1.0, cmd)));
         assert_eq!(code, COMMAND_STALE);
         assert_eq!(idle.thrust(), 0.0);
-        assert_eq!(guard.command(0.0, None).1, COMMAND_STALE);
+        assert_eq!(guard.command(0.0, None), (idle, 0), "not started");
     }
 
     #[test]

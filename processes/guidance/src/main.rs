@@ -5,9 +5,10 @@
 //! Real time: every outer period from the newest state.
 
 use clap::Parser;
+use igc::failsafe::FaultLog;
 use igc::field::{Guidance, VectorField};
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
-use igc::msg::{service, FieldMsg, Header, StateMsg};
+use igc::msg::{check, service, Corruptible, Corruption, FieldMsg, Header, StateMsg};
 use igc::runtime::{Clock, ProcessArgs};
 use igc::timing::{self, metric, Monitor};
 use std::process::ExitCode;
@@ -39,6 +40,8 @@ fn run() -> Res<()> {
             (metric::INPUT_AGE, None),
         ],
     );
+    let mut faults = FaultLog::new(GUIDANCE);
+    let corruption = Corruption::from_env(service::FIELD);
     let mut seq = 0u64;
     // Outer periods since the start (real time): the deadlines, whether or not a state came.
     let mut tick = 0u64;
@@ -81,6 +84,11 @@ fn run() -> Res<()> {
                 }
             }
         };
+        if !check::state(&state) {
+            // Nothing to compute from: no field this period (outer's watchdog sees the age).
+            faults.reject("state", state.header.t);
+            continue;
+        }
         last_state = Some(state);
         let x = state.state();
         let sample = guidance.step(&x.p, x.t);
@@ -91,7 +99,14 @@ fn run() -> Res<()> {
             source_seq: state.header.seq,
             source_stamp_ns: state.header.stamp_ns,
         };
-        ipc::send(&field_pub, FieldMsg::new(header, &sample))?;
+        let mut msg = FieldMsg::new(header, &sample);
+        if !check::field(&msg) {
+            // The field itself is not finite here: publish nothing rather than a NaN.
+            faults.reject("field (own output)", x.t);
+            continue;
+        }
+        msg.corrupt_if(corruption);
+        ipc::send(&field_pub, msg)?;
         waker.wake(OUTER, wake::FIELD)?;
         if args.clock == Clock::Realtime {
             monitor.record(1, ipc::monotonic_ns().saturating_sub(woke));
@@ -99,6 +114,7 @@ fn run() -> Res<()> {
         }
         seq += 1;
     }
+    faults.write(&args.out)?;
     if args.clock == Clock::Realtime {
         monitor.write(&args.out)?;
     }

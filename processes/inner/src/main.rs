@@ -3,13 +3,25 @@
 //!
 //! Lockstep: on every `divider`-th state it waits for the setpoint computed from that state;
 //! otherwise, and always in real time, it uses the newest setpoint.
+//!
+//! Watchdogs: a setpoint older than `failsafe.setpoint_budget_ms` (plant time) holds a level
+//! attitude at hover thrust, then descends ([`SetpointGuard`]); no state for
+//! `failsafe.state_budget_ms` (wall) sends the safe command (hover thrust, no torque, zero rates);
+//! invalid samples are rejected, counted, and treated as missing. The code rides in `actuator`.
 
 use clap::Parser;
-use igc::control::InnerLoop;
+use igc::control::{InnerLoop, InnerOutput, Setpoint};
+use igc::failsafe::{
+    actuation_is_valid, as_output, safe_command, FaultLog, SetpointGuard, INVALID_INPUT,
+    STATE_STALE,
+};
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
-use igc::msg::{service, ActuatorMsg, Header, SetpointMsg, StateMsg};
+use igc::msg::{
+    check, service, ActuatorMsg, Corruptible, Corruption, Header, SetpointMsg, StateMsg,
+};
 use igc::runtime::{Clock, ProcessArgs};
 use igc::timing::{metric, Monitor};
+use igc::vehicle::Vehicle;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -55,27 +67,100 @@ fn run() -> Res<()> {
     let slow_step: Option<u64> = std::env::var("IGC_TEST_SLOW_INNER_STEP")
         .ok()
         .and_then(|v| v.parse().ok());
-    let mut setpoint: Option<SetpointMsg> = None;
+    let vehicle = Vehicle::from_spec(&sc.vehicle);
+    let mut guard = SetpointGuard::new(&sc);
+    let mut faults = FaultLog::new(INNER);
+    let corruption = Corruption::from_env(service::ACTUATOR);
+    // The newest valid setpoint; none before the first (real time: no command until then).
+    let mut setpoint: Option<Setpoint> = None;
+    let mut setpoint_stamp = 0u64;
+    // Lockstep: false once the outer loop owed a setpoint and did not send it within
+    // `lockstep_wait`; setpoints are then taken as they come until one is on time again.
+    let mut outer_alive = true;
+    let state_wait = if realtime {
+        sc.failsafe.state_budget()
+    } else {
+        sc.failsafe.lockstep_wait()
+    };
+    let mut last_state: Option<StateMsg> = None;
+    let mut starved_since = std::time::Instant::now();
     let mut seq = 0u64;
+    let publish = |header: Header, out: &InnerOutput, code: u8| -> Res<()> {
+        let mut msg = ActuatorMsg::new(header, out, code);
+        msg.corrupt_if(corruption);
+        ipc::send(&actuator_pub, msg)?;
+        waker.wake(PLANT, wake::ACTUATOR)
+    };
     loop {
         // Every state in order, as a rate loop takes every gyro sample: after a stall (this VM
         // stalls for tens of ms at times) the backlog is worked off and the plant applies the
         // newest command.
-        let got = inbox.wait_for(&node, args.input_timeout(), || ipc::next(&state_sub))?;
+        let got = inbox.wait_for(&node, state_wait, || ipc::next(&state_sub))?;
         let state = match got {
             Ok(s) => s,
             Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-            Err(WaitEnd::TimedOut) => return Err("no state within the input timeout".into()),
+            Err(WaitEnd::TimedOut) => {
+                // No state within budget: the safe command, flagged, once per budget.
+                if starved_since.elapsed() > args.input_timeout() {
+                    return Err("no state within the input timeout".into());
+                }
+                if let Some(last) = last_state {
+                    faults.update(last.header.t, STATE_STALE);
+                    let header = Header {
+                        t: last.header.t,
+                        seq,
+                        stamp_ns: ipc::monotonic_ns(),
+                        source_seq: last.header.seq,
+                        source_stamp_ns: last.header.stamp_ns,
+                    };
+                    publish(
+                        header,
+                        &as_output(safe_command(sc.control.mode, &vehicle)),
+                        STATE_STALE,
+                    )?;
+                    seq += 1;
+                }
+                continue;
+            }
         };
+        starved_since = std::time::Instant::now();
         let woke = ipc::monotonic_ns();
         let k = state.header.seq;
         if k >= schedule.steps {
             // The final state: nothing is computed from it.
             break;
         }
+        let header = |stamp_ns| Header {
+            t: state.header.t,
+            seq,
+            stamp_ns,
+            source_seq: k,
+            source_stamp_ns: state.header.stamp_ns,
+        };
+        if !check::state(&state) {
+            // Nothing can be computed from it; the plant is owed an answer (lockstep).
+            faults.reject("state", state.header.t);
+            let code = STATE_STALE | INVALID_INPUT;
+            faults.update(state.header.t, code);
+            let safe = as_output(safe_command(sc.control.mode, &vehicle));
+            publish(header(ipc::monotonic_ns()), &safe, code)?;
+            seq += 1;
+            continue;
+        }
+        last_state = Some(state);
+        let mut code = 0;
+        let mut take = |sp: &SetpointMsg, code: &mut u8| {
+            if check::setpoint(sp) {
+                setpoint = Some(sp.setpoint());
+                setpoint_stamp = sp.header.stamp_ns;
+            } else {
+                faults.reject("setpoint", sp.header.t);
+                *code |= INVALID_INPUT;
+            }
+        };
         match args.clock {
-            Clock::Lockstep if k % schedule.divider == 0 => {
-                let got = inbox.wait_for(&node, args.input_timeout(), || {
+            Clock::Lockstep if outer_alive && k % schedule.divider == 0 => {
+                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
                     while let Some(sp) = ipc::next(&setpoint_sub)? {
                         if sp.header.source_seq == k {
                             return Ok(Some(sp));
@@ -84,45 +169,60 @@ fn run() -> Res<()> {
                     Ok(None)
                 })?;
                 match got {
-                    Ok(sp) => setpoint = Some(sp),
+                    Ok(sp) => take(&sp, &mut code),
                     Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                     Err(WaitEnd::TimedOut) => {
-                        return Err(format!("no setpoint for state {k}").into())
+                        outer_alive = false;
+                        igc::say!(
+                            "inner: no setpoint for state {k} within {} ms: going on without waiting",
+                            sc.failsafe.lockstep_wait_ms
+                        );
                     }
                 }
             }
-            Clock::Lockstep => {}
+            Clock::Lockstep if outer_alive => {}
+            Clock::Lockstep => {
+                while let Some(sp) = ipc::next(&setpoint_sub)? {
+                    take(&sp, &mut code);
+                    if sp.header.source_seq == k {
+                        outer_alive = true;
+                        igc::say!("inner: setpoints are back at state {k}: lockstep again");
+                    }
+                }
+            }
             Clock::Realtime => {
-                if let Some(sp) = ipc::latest(&setpoint_sub)? {
-                    setpoint = Some(sp);
+                while let Some(sp) = ipc::next(&setpoint_sub)? {
+                    take(&sp, &mut code);
                 }
             }
         }
-        let Some(sp) = setpoint else {
+        if setpoint.is_none() && realtime {
             continue;
-        };
-        let out = inner.step(&state.state(), &sp.setpoint(), schedule.dt);
+        }
+        let x = state.state();
+        let (sp, guard_code) = guard.setpoint(&x, setpoint.as_ref());
+        code |= guard_code;
+        let mut out = inner.step(&x, &sp, schedule.dt);
         if slow_step == Some(k) {
             std::thread::sleep(Duration::from_millis(2));
         }
-        let header = Header {
-            t: state.header.t,
-            seq,
-            stamp_ns: ipc::monotonic_ns(),
-            source_seq: k,
-            source_stamp_ns: state.header.stamp_ns,
-        };
-        ipc::send(&actuator_pub, ActuatorMsg::new(header, &out, 0))?;
-        waker.wake(PLANT, wake::ACTUATOR)?;
+        if !actuation_is_valid(&out.actuation) {
+            // Never hand a non-finite command on, whatever produced it.
+            out = as_output(safe_command(sc.control.mode, &vehicle));
+            code |= INVALID_INPUT;
+        }
+        faults.update(x.t, code);
+        publish(header(ipc::monotonic_ns()), &out, code)?;
         if realtime {
             let sent = ipc::monotonic_ns();
             monitor.record(0, woke.saturating_sub(state.header.stamp_ns));
             monitor.record(1, sent.saturating_sub(woke));
-            monitor.record(2, woke.saturating_sub(sp.header.stamp_ns));
+            monitor.record(2, woke.saturating_sub(setpoint_stamp));
             monitor.record(3, sent.saturating_sub(state.header.stamp_ns));
         }
         seq += 1;
     }
+    faults.write(&args.out)?;
     if realtime {
         monitor.write(&args.out)?;
     }

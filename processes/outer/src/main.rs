@@ -1,15 +1,25 @@
-//! `igc-outer`: backstepping steps 1-2 (eqs. 22-39). On each `field` sample, takes the state it
-//! was computed from and publishes `setpoint` (thrust, desired attitude and its rates).
+//! `igc-outer`: backstepping steps 1-2 (eqs. 22-39). Publishes `setpoint` (thrust, desired
+//! attitude and its rates) from a state and the field computed from it.
+//!
+//! Lockstep: on every `divider`-th state it waits for that state's field. Real time: on each
+//! field sample, with the state it was computed from.
+//!
+//! Watchdog: a field older than `failsafe.field_budget_ms` (plant time) is replaced by a hover
+//! field at the last position ([`FieldGuard`]); in real time the loop then runs on its own clock
+//! (1.5 periods without a field). Invalid samples are rejected, counted and treated as missing.
 
 use clap::Parser;
-use igc::control::OuterLoop;
+use igc::control::{OuterLoop, Setpoint};
+use igc::failsafe::{FaultLog, FieldGuard, INVALID_INPUT};
+use igc::field::FieldSample;
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
-use igc::msg::{service, FieldMsg, Header, SetpointMsg, StateMsg};
+use igc::msg::{check, service, Corruptible, Corruption, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc::runtime::Clock;
 use igc::runtime::ProcessArgs;
 use igc::timing::{metric, Monitor};
 use std::collections::VecDeque;
 use std::process::ExitCode;
+use std::time::Duration;
 
 fn main() -> ExitCode {
     igc::runtime::run_process("outer", run)
@@ -49,62 +59,173 @@ fn run() -> Res<()> {
         ],
     );
     let mut recent: VecDeque<StateMsg> = VecDeque::with_capacity(RECENT_STATES + 1);
+    let mut guard = FieldGuard::new(&sc);
+    let mut faults = FaultLog::new(OUTER);
+    let corruption = Corruption::from_env(service::SETPOINT);
+    // The newest valid field sample.
+    let mut field: Option<FieldSample> = None;
+    // Lockstep: false once guidance owed a field and did not send it within `lockstep_wait`.
+    let mut guidance_alive = true;
+    let mut last_setpoint: Option<Setpoint> = None;
     let mut seq = 0u64;
+    // Real time: without a field for 1.5 periods, the loop runs on its own clock.
+    let field_wait = Duration::from_secs_f64(1.5 * schedule.dt_outer());
     loop {
-        let got = inbox.wait_for(&node, args.input_timeout(), || ipc::next(&field_sub))?;
-        let field_msg = match got {
-            Ok(f) => f,
-            Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-            Err(WaitEnd::TimedOut) => return Err("no field sample within the input timeout".into()),
-        };
-        let woke = ipc::monotonic_ns();
-        let field = field_msg
-            .sample()
-            .ok_or("field sample with an unknown mode")?;
-        // The state the field was computed from was published before the field: it is queued.
-        let wanted = field_msg.header.source_seq;
-        while let Some(s) = ipc::next(&state_sub)? {
-            if recent.len() == RECENT_STATES {
-                recent.pop_front();
+        let mut code = 0;
+        let (state, woke, field_stamp) = match args.clock {
+            Clock::Lockstep => {
+                // Every `divider`-th state is a tick; its field is owed by guidance.
+                let got = inbox.wait_for(&node, args.input_timeout(), || {
+                    while let Some(s) = ipc::next(&state_sub)? {
+                        if s.header.seq % schedule.divider == 0 {
+                            return Ok(Some(s));
+                        }
+                    }
+                    Ok(None)
+                })?;
+                let state = match got {
+                    Ok(s) => s,
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
+                    Err(WaitEnd::TimedOut) => {
+                        return Err("no state within the input timeout".into())
+                    }
+                };
+                let k = state.header.seq;
+                if k >= schedule.steps {
+                    break;
+                }
+                if guidance_alive {
+                    let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
+                        while let Some(f) = ipc::next(&field_sub)? {
+                            if f.header.source_seq == k {
+                                return Ok(Some(f));
+                            }
+                        }
+                        Ok(None)
+                    })?;
+                    match got {
+                        Ok(f) => take(&f, &mut field, &mut faults, &mut code),
+                        Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
+                        Err(WaitEnd::TimedOut) => {
+                            guidance_alive = false;
+                            igc::say!(
+                                "outer: no field for state {k} within {} ms: going on without waiting",
+                                sc.failsafe.lockstep_wait_ms
+                            );
+                        }
+                    }
+                } else {
+                    while let Some(f) = ipc::next(&field_sub)? {
+                        take(&f, &mut field, &mut faults, &mut code);
+                        if f.header.source_seq == k {
+                            guidance_alive = true;
+                            igc::say!("outer: fields are back at state {k}: lockstep again");
+                        }
+                    }
+                }
+                (state, ipc::monotonic_ns(), None)
             }
-            recent.push_back(s);
-            if s.header.seq >= wanted {
-                break;
+            Clock::Realtime => {
+                let got = inbox.wait_for(&node, field_wait, || ipc::next(&field_sub))?;
+                let field_msg = match got {
+                    Ok(f) => Some(f),
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
+                    Err(WaitEnd::TimedOut) => None,
+                };
+                let woke = ipc::monotonic_ns();
+                // The state the field was computed from was published before it: it is
+                // queued. Without a field, the newest state.
+                let wanted = field_msg.map_or(u64::MAX, |f| f.header.source_seq);
+                while let Some(s) = ipc::next(&state_sub)? {
+                    if recent.len() == RECENT_STATES {
+                        recent.pop_front();
+                    }
+                    recent.push_back(s);
+                    if s.header.seq >= wanted {
+                        break;
+                    }
+                }
+                let state = match field_msg {
+                    Some(f) => {
+                        take(&f, &mut field, &mut faults, &mut code);
+                        recent
+                            .iter()
+                            .rev()
+                            .find(|s| s.header.seq == wanted)
+                            .copied()
+                    }
+                    None => recent.back().copied(),
+                };
+                let Some(state) = state else {
+                    continue;
+                };
+                if state.header.seq >= schedule.steps {
+                    break;
+                }
+                (state, woke, field_msg.map(|f| f.header.stamp_ns))
             }
-        }
-        let Some(state) = recent
-            .iter()
-            .rev()
-            .find(|s| s.header.seq == wanted)
-            .copied()
-        else {
-            return Err(format!(
-                "state {wanted} of field sample {} not received",
-                field_msg.header.seq
-            )
-            .into());
         };
-        let setpoint = outer.step(&state.state(), &field, schedule.dt_outer());
         let header = Header {
             t: state.header.t,
             seq,
-            stamp_ns: ipc::monotonic_ns(),
-            source_seq: wanted,
+            stamp_ns: 0,
+            source_seq: state.header.seq,
             source_stamp_ns: state.header.stamp_ns,
         };
-        ipc::send(&setpoint_pub, SetpointMsg::new(header, &setpoint, 0))?;
+        let setpoint = if check::state(&state) {
+            let x = state.state();
+            let (f, guard_code) = guard.field(&x, field.as_ref());
+            code |= guard_code;
+            let sp = outer.step(&x, &f, schedule.dt_outer());
+            last_setpoint = Some(sp);
+            sp
+        } else {
+            // Nothing can be computed from it: the last setpoint again, flagged (the inner
+            // loop is owed a setpoint in lockstep).
+            faults.reject("state", state.header.t);
+            code |= INVALID_INPUT;
+            match last_setpoint {
+                Some(sp) => sp,
+                None => continue,
+            }
+        };
+        faults.update(state.header.t, code);
+        let mut msg = SetpointMsg::new(
+            Header {
+                stamp_ns: ipc::monotonic_ns(),
+                ..header
+            },
+            &setpoint,
+            code,
+        );
+        msg.corrupt_if(corruption);
+        ipc::send(&setpoint_pub, msg)?;
         waker.wake(INNER, wake::SETPOINT)?;
         if realtime {
             let sent = ipc::monotonic_ns();
-            monitor.record(0, woke.saturating_sub(field_msg.header.stamp_ns));
+            if let Some(stamp) = field_stamp {
+                monitor.record(0, woke.saturating_sub(stamp));
+            }
             monitor.record(1, sent.saturating_sub(woke));
             monitor.record(2, woke.saturating_sub(state.header.stamp_ns));
             monitor.record(3, sent.saturating_sub(state.header.stamp_ns));
         }
         seq += 1;
     }
+    faults.write(&args.out)?;
     if realtime {
         monitor.write(&args.out)?;
     }
     Ok(())
+}
+
+/// Takes a field sample when it passes the input checks; counts and flags it otherwise.
+fn take(f: &FieldMsg, field: &mut Option<FieldSample>, faults: &mut FaultLog, code: &mut u8) {
+    match f.sample().filter(|_| check::field(f)) {
+        Some(sample) => *field = Some(sample),
+        None => {
+            faults.reject("field", f.header.t);
+            *code |= INVALID_INPUT;
+        }
+    }
 }
