@@ -245,11 +245,10 @@ def geodetic(p_ned):
     """(lat degE7, lon degE7, alt mm) of a NED position about home (flat earth, see docstring)."""
     lat = LAT0 + math.degrees(p_ned[0] / EARTH_R)
     lon = LON0 + math.degrees(p_ned[1] / (EARTH_R * math.cos(math.radians(LAT0))))
-    return (
-        math.floor(lat * 1e7 + 0.5),
-        math.floor(lon * 1e7 + 0.5),
-        math.floor((ALT0 - p_ned[2]) * 1000.0 + 0.5),
-    )
+    def i32(x):
+        return max(-(2**31), min(2**31 - 1, math.floor(x + 0.5)))
+
+    return (i32(lat * 1e7), i32(lon * 1e7), i32((ALT0 - p_ned[2]) * 1000.0))
 
 
 def ned_from_geodetic(lat_e7, lon_e7, alt_mm):
@@ -604,6 +603,10 @@ class LinkClosed(Exception):
     pass
 
 
+class ModelDiverged(Exception):
+    pass
+
+
 class Peer:
     def __init__(self, sc, args, listener):
         self.sc = sc
@@ -663,6 +666,7 @@ class Peer:
         self.out = bytearray()
         self.silent = False
         self.ended = None
+        self.diverged = False
 
     # -- output
     def _pack(self, msg, mav=None):
@@ -731,6 +735,9 @@ class Peer:
             self.heartbeat()
         if k in self.inject_at:
             self.inject()
+        md = self.model
+        if not all(abs(c) < 1e30 for c in (*md.p, *md.v, *md.q, *md.w)):  # float32 range, NaN
+            raise ModelDiverged(f"model state not finite (or past float32) at plant time {md.t:.6g} s (last command {self.cmd})")
         t_us = time_usec(k, self.dt)
         frames = b"".join(self._pack(m) for m in self.state_msgs(t_us))
         self.out += frames
@@ -882,6 +889,9 @@ class Peer:
                 self.drain()
         except LinkClosed as e:
             self.ended = str(e)
+        except ModelDiverged as e:
+            self.ended = str(e)
+            self.diverged = True
         self.wall = time.perf_counter() - self.wall0
         self.cpu = time.process_time() - self.cpu0
 
@@ -1527,13 +1537,19 @@ def main(argv=None):
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
         ap.error(f"--duration must be a non-negative number, got {args.duration}")
     try:
-        run(args)
+        peer = run(args)
     except ScenarioError as e:
         sys.stderr.write(f"mavsim: error: {e}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("mavsim: error: interrupted\n")
         return 130
+    except Exception as e:  # one line, not a traceback
+        sys.stderr.write(f"mavsim: error: {type(e).__name__}: {e}\n")
+        return 1
+    if peer.diverged:
+        sys.stderr.write(f"mavsim: error: {peer.ended}\n")
+        return 1
     return 0
 
 
