@@ -10,7 +10,9 @@ real vehicle), built on pymavlink, with its own quadrotor model.
 
 It LISTENS on TCP (as PX4's simulators do), prints `mavsim: listening on HOST:PORT` (flushed) when
 ready, accepts one connection (the bridge), and exits 0 when the bridge disconnects or the run is
-over. Errors are one line on stderr (`mavsim: error: ...`), exit code 2. At exit it prints
+over. Errors are one line on stderr (`mavsim: error: ...`), exit code 2 (bad arguments, scenario, port, no connection within
+--accept-timeout, default 60 s), 1 (the model diverged), 143 (SIGTERM; the summary is still
+printed when a bridge was connected). At exit it prints
 `mavsim: injected {...}` (with --inject-faults) and `mavsim: summary {...}`, one JSON line each,
 and the wall time. MAVLink 2 only, dialect common; this peer is system 1 (--system-id), component
 51.
@@ -144,6 +146,7 @@ import json  # noqa: E402
 import math  # noqa: E402
 import random  # noqa: E402
 import select  # noqa: E402
+import signal  # noqa: E402
 import socket  # noqa: E402
 import struct  # noqa: E402
 import sys  # noqa: E402
@@ -607,6 +610,14 @@ class ModelDiverged(Exception):
     pass
 
 
+class Terminated(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 class Peer:
     def __init__(self, sc, args, listener):
         self.sc = sc
@@ -667,6 +678,7 @@ class Peer:
         self.silent = False
         self.ended = None
         self.diverged = False
+        self.terminated = False
 
     # -- output
     def _pack(self, msg, mav=None):
@@ -892,6 +904,9 @@ class Peer:
         except ModelDiverged as e:
             self.ended = str(e)
             self.diverged = True
+        except Terminated:
+            self.ended = "terminated by SIGTERM"
+            self.terminated = True
         self.wall = time.perf_counter() - self.wall0
         self.cpu = time.process_time() - self.cpu0
 
@@ -1536,6 +1551,7 @@ def main(argv=None):
         ap.error(f"--system-id must be 1..255, got {args.system_id}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
         ap.error(f"--duration must be a non-negative number, got {args.duration}")
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         peer = run(args)
     except ScenarioError as e:
@@ -1544,9 +1560,14 @@ def main(argv=None):
     except KeyboardInterrupt:
         sys.stderr.write("mavsim: error: interrupted\n")
         return 130
+    except Terminated:
+        sys.stderr.write("mavsim: error: terminated by SIGTERM before a bridge connected\n")
+        return 143
     except Exception as e:  # one line, not a traceback
         sys.stderr.write(f"mavsim: error: {type(e).__name__}: {e}\n")
         return 1
+    if peer.terminated:
+        return 143
     if peer.diverged:
         sys.stderr.write(f"mavsim: error: {peer.ended}\n")
         return 1
