@@ -148,7 +148,6 @@ import random  # noqa: E402
 import select  # noqa: E402
 import signal  # noqa: E402
 import socket  # noqa: E402
-import struct  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -334,7 +333,7 @@ def scenario_from_dict(doc, file="<scenario>"):
         raise ScenarioError(f"{file}: `control.mode`: must be \"torque\" or \"rate\", got {s['mode']!r}")
     if s["plant_substeps"] < 1:
         s["plant_substeps"] = 1
-    for i, c in enumerate(s["inertia"]):
+    for c in s["inertia"]:
         if not (math.isfinite(c) and c > 0):
             raise ScenarioError(f"{file}: `vehicle.inertia`: must be positive and finite, got {c}")
     if "rotors" in veh:
