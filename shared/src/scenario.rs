@@ -28,6 +28,9 @@ pub struct Scenario {
     pub control: ControlSpec,
     #[serde(default)]
     pub rates: RatesSpec,
+    /// The MAVLink bridge (`igc-hil`) and its link.
+    #[serde(default)]
+    pub hil: HilSpec,
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<ObstacleSpec>,
     #[serde(default, rename = "disturbance")]
@@ -141,6 +144,42 @@ impl DeadlineSpec {
     }
     pub fn outer_ns(&self) -> u64 {
         (self.outer_ms * 1e6) as u64
+    }
+}
+
+/// The MAVLink bridge, `igc-hil` (README, "Hardware in the loop (MAVLink)").
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct HilSpec {
+    /// The bridge's MAVLink system id (component 1).
+    pub system_id: u8,
+    /// The simulator's or vehicle's system id: messages from any other are ignored and counted.
+    pub peer_system_id: u8,
+    /// `"odometry"` or `"hil_state_quaternion"`: the state message the bridge uses.
+    pub state_source: crate::hil::StateSource,
+    /// No state from the peer for this long (wall time) is a lost link, ms.
+    pub link_timeout_ms: f64,
+    /// After a lost link, how long (wall) the bridge keeps publishing the last state flagged
+    /// `LINK_LOST` before it exits with an error, ms.
+    pub give_up_ms: f64,
+    /// How long the bridge tries to connect to the peer, s.
+    pub connect_timeout_s: f64,
+    /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]`.
+    pub home: [f64; 3],
+}
+
+impl Default for HilSpec {
+    fn default() -> Self {
+        let h = crate::hil::Home::default();
+        Self {
+            system_id: 1,
+            peer_system_id: 1,
+            state_source: crate::hil::StateSource::Odometry,
+            link_timeout_ms: 500.0,
+            give_up_ms: 2000.0,
+            connect_timeout_s: 10.0,
+            home: [h.lat_deg, h.lon_deg, h.alt_m],
+        }
     }
 }
 
@@ -773,6 +812,28 @@ impl Scenario {
         }
         positive("deadlines.inner_us", self.deadlines.inner_us)?;
         positive("deadlines.outer_ms", self.deadlines.outer_ms)?;
+        let hil = &self.hil;
+        for (key, id) in [
+            ("hil.system_id", hil.system_id),
+            ("hil.peer_system_id", hil.peer_system_id),
+        ] {
+            if id == 0 {
+                return Err(Invalid::new(key, "must be 1..=255 (0 is broadcast)"));
+            }
+        }
+        positive("hil.link_timeout_ms", hil.link_timeout_ms)?;
+        non_negative("hil.give_up_ms", hil.give_up_ms)?;
+        positive("hil.connect_timeout_s", hil.connect_timeout_s)?;
+        let [lat, lon, alt] = hil.home;
+        if !(lat.abs() < 90.0 && lon.abs() <= 180.0 && alt.is_finite()) {
+            return Err(Invalid::new(
+                "hil.home",
+                format!(
+                    "must be [lat deg in (-90, 90), lon deg in [-180, 180], alt m], got {:?}",
+                    hil.home
+                ),
+            ));
+        }
         let fs = &self.failsafe;
         positive("failsafe.setpoint_budget_ms", fs.setpoint_budget_ms)?;
         non_negative("failsafe.hold_s", fs.hold_s)?;
