@@ -200,6 +200,22 @@ impl LogRow {
         Ok(())
     }
 
+    /// Appends this row as one complete `log.csv` line (fields joined by `,`, then `\n`), byte
+    /// for byte what [`CsvLog`] writes (no field ever needs quoting: numbers only). For writers
+    /// that must never leave a partial line in the file: build whole lines, write them at once.
+    pub fn write_line(&self, buf: &mut String, out: &mut String) {
+        let mut first = true;
+        let _ = self.for_each_field(buf, |s| {
+            if !first {
+                out.push(',');
+            }
+            first = false;
+            out.push_str(s);
+            Ok::<(), ()>(())
+        });
+        out.push('\n');
+    }
+
     /// The fields as text, in [`CSV_HEADER`] order (allocates; [`CsvLog`] does not).
     pub fn to_record(&self, out: &mut Vec<String>) {
         out.clear();
@@ -209,6 +225,13 @@ impl LogRow {
             Ok::<(), ()>(())
         });
     }
+}
+
+/// The header of `log.csv` as one line, `\n` included (what [`CsvLog::new`] writes first).
+pub fn header_line() -> String {
+    let mut line = CSV_HEADER.join(",");
+    line.push('\n');
+    line
 }
 
 /// A `log.csv` writer: header on creation, one line per [`LogRow`].
@@ -478,6 +501,20 @@ mod tests {
             (NCOLS - 2) * 8 + 8,
             "a LogRow field was added or removed: update COLUMNS (and NCOLS)"
         );
+    }
+
+    #[test]
+    fn whole_lines_are_what_the_csv_writer_writes() {
+        let rows = awkward_rows();
+        let mut text = header_line();
+        let mut buf = String::new();
+        for r in &rows {
+            let before = text.len();
+            r.write_line(&mut buf, &mut text);
+            assert!(text.ends_with('\n'));
+            assert_eq!(text[before..].matches('\n').count(), 1, "one line per row");
+        }
+        assert_eq!(text.as_bytes(), &write_all(&rows)[..]);
     }
 
     #[test]

@@ -1,18 +1,28 @@
 //! `igc-recorder`: subscribes to every topic and writes `OUT/log.csv` (the same rows, byte for
 //! byte, as the in-process `sim`), `OUT/run.mcap` (every sample, one channel per topic, JSON
-//! encoded so Foxglove and the `mcap` package read it), and `OUT/recorder.json` (counts and
-//! sequence gaps per topic). Not on the control path: it drains its queues every few
-//! milliseconds instead of being woken per sample.
+//! encoded so Foxglove and the `mcap` package read it), and `OUT/recorder.json` (counts,
+//! incarnations, gaps and failsafe bits per topic). Not on the control path: it drains its
+//! queues every few milliseconds instead of being woken per sample.
+//!
+//! Crash safety: everything is flushed together every `--flush-ms` (wall) and at the stop or
+//! SIGTERM; after a SIGKILL the files are valid up to the last flush (see `files.rs`). A
+//! recorder restarted in the same run (same run id, found in `recorder.json`) appends to
+//! `log.csv`, closes the dead one's MCAP file and starts the next (`run.1.mcap`, ...), and
+//! carries on the sequence accounting from the last flush.
+
+mod files;
+mod join;
+mod seq;
 
 use clap::Parser;
+use files::{close_unfinished_mcap, mcap_name, write_atomic, Closed, CsvFile, McapFile};
 use igc::ipc::{self, process::*, wake, Inbox, Res};
-use igc::log::CsvLog;
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
-use igc::runtime::{Clock, ProcessArgs, Schedule};
-use serde::Serialize;
-use std::collections::{BTreeMap, BTreeSet};
-use std::fs::File;
-use std::io::BufWriter;
+use igc::runtime::{Clock, ProcessArgs};
+use join::Joiner;
+use seq::{Seen, SeqCheck};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -21,59 +31,17 @@ fn main() -> ExitCode {
     igc::runtime::run_process("recorder", run)
 }
 
-/// Drain period, and the bound on how old unflushed data can get.
+#[derive(Debug, Parser)]
+struct Args {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// Flush `log.csv`, the MCAP file and `recorder.json` at least this often, ms (wall).
+    #[arg(long, default_value_t = 100)]
+    flush_ms: u64,
+}
+
+/// Drain period.
 const DRAIN: Duration = Duration::from_millis(5);
-const FLUSH: Duration = Duration::from_millis(200);
-
-/// Sequence bookkeeping of one topic.
-#[derive(Debug, Default, Serialize)]
-struct SeqCheck {
-    count: u64,
-    first: Option<u64>,
-    last: Option<u64>,
-    /// Missing sequence numbers as `[from, to]` ranges (inclusive), at most 100 kept.
-    gaps: Vec<[u64; 2]>,
-    missing: u64,
-    duplicates_or_reordered: u64,
-    /// Monotonic stamps of the first and last sample, ns, and the rate between them, Hz.
-    first_stamp_ns: u64,
-    last_stamp_ns: u64,
-    rate_hz: f64,
-}
-
-impl SeqCheck {
-    fn see(&mut self, seq: u64, stamp_ns: u64) {
-        self.count += 1;
-        if self.count == 1 {
-            self.first_stamp_ns = stamp_ns;
-        }
-        self.last_stamp_ns = stamp_ns;
-        if self.count > 1 && stamp_ns > self.first_stamp_ns {
-            self.rate_hz = (self.count - 1) as f64 * 1e9 / (stamp_ns - self.first_stamp_ns) as f64;
-        }
-        match self.last {
-            None => self.first = Some(seq),
-            Some(last) if seq == last + 1 => {}
-            Some(last) if seq > last + 1 => {
-                self.missing += seq - last - 1;
-                if self.gaps.len() < 100 {
-                    self.gaps.push([last + 1, seq - 1]);
-                }
-            }
-            Some(_) => {
-                self.duplicates_or_reordered += 1;
-                return;
-            }
-        }
-        self.last = Some(seq);
-    }
-}
-
-struct Mcap {
-    writer: mcap::Writer<BufWriter<File>>,
-    channels: [u16; 4],
-    scratch: Vec<u8>,
-}
 
 const TOPICS: [&str; 4] = [
     service::STATE,
@@ -82,26 +50,35 @@ const TOPICS: [&str; 4] = [
     service::ACTUATOR,
 ];
 
+const TITLES: [&str; 4] = [
+    "igc.StateMsg",
+    "igc.FieldMsg",
+    "igc.SetpointMsg",
+    "igc.ActuatorMsg",
+];
+
+struct Mcap {
+    file: McapFile,
+    channels: [u16; 4],
+    scratch: Vec<u8>,
+}
+
 impl Mcap {
     fn create(path: &Path) -> Res<Mcap> {
-        let file = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut writer = mcap::WriteOptions::new()
-            .profile("")
-            .create(BufWriter::new(file))?;
+        let mut file = McapFile::create(path)?;
         let mut channels = [0u16; 4];
         for (i, topic) in TOPICS.iter().enumerate() {
-            let title = [
-                "igc.StateMsg",
-                "igc.FieldMsg",
-                "igc.SetpointMsg",
-                "igc.ActuatorMsg",
-            ][i];
+            let title = TITLES[i];
             let schema = format!(r#"{{"title":"{title}","type":"object"}}"#);
-            let schema_id = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
-            channels[i] = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
+            let schema_id = file
+                .writer
+                .add_schema(title, "jsonschema", schema.as_bytes())?;
+            channels[i] = file
+                .writer
+                .add_channel(schema_id, topic, "json", &BTreeMap::new())?;
         }
         Ok(Mcap {
-            writer,
+            file,
             channels,
             scratch: Vec::with_capacity(2048),
         })
@@ -110,7 +87,7 @@ impl Mcap {
     fn write<T: Serialize>(&mut self, topic: usize, seq: u64, stamp_ns: u64, msg: &T) -> Res<()> {
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, msg)?;
-        self.writer.write_to_known_channel(
+        self.file.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: self.channels[topic],
                 sequence: seq as u32,
@@ -120,104 +97,6 @@ impl Mcap {
             &self.scratch,
         )?;
         Ok(())
-    }
-}
-
-/// Samples waiting to be joined into log rows.
-#[derive(Default)]
-struct Pending {
-    states: BTreeMap<u64, StateMsg>,
-    fields: BTreeMap<u64, FieldMsg>,
-    setpoints: BTreeMap<u64, SetpointMsg>,
-    actuators: BTreeMap<u64, ActuatorMsg>,
-    next_row: u64,
-    rows: u64,
-}
-
-fn newest_at_or_before<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
-    m.range(..=k).next_back().map(|(_, v)| *v)
-}
-
-impl Pending {
-    /// Writes every row whose inputs are all here. Lockstep joins exactly what the in-process
-    /// loop used; real time joins the newest samples at or before each state.
-    fn join(
-        &mut self,
-        clock: Clock,
-        schedule: &Schedule,
-        csv: &mut CsvLog<BufWriter<File>>,
-    ) -> Res<()> {
-        loop {
-            let k = self.next_row;
-            let (Some(x), Some(x_next)) = (
-                self.states.get(&k).copied(),
-                self.states.get(&(k + 1)).copied(),
-            ) else {
-                return Ok(());
-            };
-            let base = schedule.outer_base(k);
-            let parts = match clock {
-                Clock::Lockstep => {
-                    let (Some(f), Some(s), Some(a)) = (
-                        self.fields.get(&base),
-                        self.setpoints.get(&base),
-                        self.actuators.get(&k),
-                    ) else {
-                        return Ok(());
-                    };
-                    Some((*f, *s, *a))
-                }
-                Clock::Realtime => match (
-                    newest_at_or_before(&self.fields, k),
-                    newest_at_or_before(&self.setpoints, k),
-                    newest_at_or_before(&self.actuators, k),
-                ) {
-                    (Some(f), Some(s), Some(a)) => Some((f, s, a)),
-                    _ => None,
-                },
-            };
-            if let Some((f, s, a)) = parts {
-                if k.is_multiple_of(schedule.log_every) {
-                    let field = f.sample().ok_or("field sample with an unknown mode")?;
-                    let inner = a.output().ok_or("actuator sample with an unknown mode")?;
-                    let row = igc::sim::log_row(
-                        &x.state(),
-                        &field,
-                        &s.setpoint(),
-                        &inner,
-                        &x_next.applied(),
-                    );
-                    csv.write(&row)?;
-                    self.rows += 1;
-                }
-            }
-            // Keep the newest sample at or before k of each derived topic for the next rows.
-            self.states.remove(&k);
-            for m in [
-                &mut self.fields as &mut dyn Prune,
-                &mut self.setpoints,
-                &mut self.actuators,
-            ] {
-                m.prune_before(base.min(k));
-            }
-            self.next_row += 1;
-        }
-    }
-}
-
-trait Prune {
-    fn prune_before(&mut self, k: u64);
-}
-
-impl<T> Prune for BTreeMap<u64, T> {
-    /// Drops entries older than the newest one at or before `k`.
-    fn prune_before(&mut self, k: u64) {
-        if let Some(&keep) = self.range(..=k).next_back().map(|(key, _)| key) {
-            let old: BTreeSet<u64> = self.range(..keep).map(|(key, _)| *key).collect();
-            for key in old {
-                self.remove(&key);
-            }
-        }
     }
 }
 
@@ -232,77 +111,231 @@ struct Status {
     samples: [u64; 4],
 }
 
-#[derive(Serialize)]
-struct Report<'a> {
+/// `recorder.json`, rewritten at every flush.
+#[derive(Debug, Default, Serialize, Deserialize)]
+struct Report {
+    /// The run id: a recorder started again in the same run carries on from this report.
+    run: String,
+    /// How many recorders of this run started (1 unless one was restarted).
+    recorder_starts: u64,
+    /// True once a recorder stopped normally (everything flushed, MCAP finished).
+    complete: bool,
+    flush_ms: u64,
+    /// Rows in `log.csv`, and those joined with an older sample because theirs never came.
     rows: u64,
-    topics: BTreeMap<&'a str, &'a SeqCheck>,
+    degraded_rows: u64,
+    /// The next state sequence number a row would be made of.
+    next_row: u64,
+    /// The MCAP files of the recording, in order.
+    mcap_files: Vec<String>,
+    topics: BTreeMap<String, SeqCheck>,
 }
 
-fn write_atomic(path: &Path, text: &str) -> Res<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
+/// A fresh report, or the dead predecessor's of the same run.
+fn previous_report(path: &Path, run: &str) -> Option<Report> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let r: Report = serde_json::from_str(&text).ok()?;
+    (r.run == run).then_some(r)
 }
 
 fn run() -> Res<()> {
-    let args = ProcessArgs::parse();
-    let (_sc, schedule) = args.load()?;
-    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
-    let node = ipc::node(&args.run, RECORDER)?;
-    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &args.run, service::STATE)?)?;
-    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &args.run, service::FIELD)?)?;
+    let args = Args::parse();
+    if !(1..=60_000).contains(&args.flush_ms) {
+        return Err(format!("--flush-ms must be 1..=60000, got {}", args.flush_ms).into());
+    }
+    let flush_every = Duration::from_millis(args.flush_ms);
+    let a = &args.common;
+    let (_sc, schedule) = a.load()?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let report_path = a.out.join("recorder.json");
+    let csv_path = a.out.join("log.csv");
+    // A restart within the run appends; a new run starts the files afresh.
+    let mut report = match previous_report(&report_path, &a.run) {
+        Some(mut r) => {
+            r.recorder_starts += 1;
+            r.complete = false;
+            for name in &r.mcap_files {
+                let p = a.out.join(name);
+                if let Ok(Closed::Closed { cut }) = close_unfinished_mcap(&p) {
+                    igc::say!(
+                        "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
+                        p.display()
+                    );
+                }
+            }
+            igc::say!(
+                "recorder: restarted (start {} of run {}): appending to {}",
+                r.recorder_starts,
+                a.run,
+                csv_path.display()
+            );
+            r
+        }
+        None => {
+            // Segments of an earlier run in this directory would read as part of this one.
+            for n in 1.. {
+                let p = a.out.join(mcap_name(n));
+                if std::fs::remove_file(&p).is_err() {
+                    break;
+                }
+            }
+            Report {
+                run: a.run.clone(),
+                recorder_starts: 1,
+                topics: TOPICS
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| {
+                        let step = [
+                            None,
+                            Some(schedule.divider),
+                            Some(schedule.divider),
+                            Some(1),
+                        ];
+                        (t.to_string(), SeqCheck::new(i != 1, step[i]))
+                    })
+                    .collect(),
+                ..Report::default()
+            }
+        }
+    };
+    report.flush_ms = args.flush_ms;
+    let restarted = report.recorder_starts > 1;
+    let mut checks: [SeqCheck; 4] = Default::default();
+    for (i, t) in TOPICS.iter().enumerate() {
+        checks[i] = report.topics.remove(*t).unwrap_or_default();
+    }
+    let mut csv = if restarted {
+        CsvFile::append(&csv_path)?
+    } else {
+        CsvFile::create(&csv_path)?
+    };
+    let mcap_index = if restarted {
+        (report.mcap_files.len()..)
+            .find(|&n| !a.out.join(mcap_name(n)).exists())
+            .unwrap_or(report.mcap_files.len())
+    } else {
+        0
+    };
+    let name = mcap_name(mcap_index);
+    let mut mcap = Mcap::create(&a.out.join(&name))?;
+    report.mcap_files.push(name);
+
+    let node = ipc::node(&a.run, RECORDER)?;
+    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?)?;
+    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &a.run, service::FIELD)?)?;
     let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
         &node,
-        &args.run,
+        &a.run,
         service::SETPOINT,
     )?)?;
     let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
         &node,
-        &args.run,
+        &a.run,
         service::ACTUATOR,
     )?)?;
-    let inbox = Inbox::new(&node, &args.run, RECORDER)?;
-    let csv_path = args.out.join("log.csv");
-    let mut csv = CsvLog::new(BufWriter::new(
-        File::create(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?,
-    ))?;
-    let mut mcap = Mcap::create(&args.out.join("run.mcap"))?;
-    let mut checks: [SeqCheck; 4] = Default::default();
-    let mut pending = Pending::default();
-    let mut last_flush = Instant::now();
+    let inbox = Inbox::new(&node, &a.run, RECORDER)?;
+
+    let mut joiner = Joiner::new(a.clock, schedule);
+    joiner.next_row = report.next_row;
+    joiner.rows = report.rows;
+    joiner.degraded_rows = report.degraded_rows;
+    let bound = 2 * schedule.divider;
     let mut last_state: Option<StateMsg> = None;
     let mut last_field: Option<FieldMsg> = None;
+
+    // Everything flushed together: CSV lines, an MCAP chunk, then the report that counts them.
+    let flush = |csv: &mut CsvFile,
+                 mcap: &mut Mcap,
+                 checks: &mut [SeqCheck; 4],
+                 joiner: &Joiner,
+                 report: &mut Report,
+                 stop: bool|
+     -> Res<()> {
+        csv.flush()?;
+        if stop {
+            mcap.file.finish()?;
+        } else {
+            mcap.file.flush()?;
+        }
+        // States whose derived samples may still be on their way are not judged yet.
+        let last_state = checks[0].last.unwrap_or(0);
+        let until = if stop {
+            last_state
+        } else {
+            last_state.saturating_sub(bound)
+        };
+        for c in checks.iter_mut() {
+            c.update_report(until);
+        }
+        report.rows = joiner.rows;
+        report.degraded_rows = joiner.degraded_rows;
+        report.next_row = joiner.next_row;
+        report.complete = stop;
+        report.topics = TOPICS
+            .iter()
+            .zip(checks.iter())
+            .map(|(t, c)| (t.to_string(), c.clone()))
+            .collect();
+        let text = serde_json::to_string_pretty(&report)? + "\n";
+        report.topics.clear();
+        write_atomic(&report_path, &text)
+    };
+    // At once: the report names this run before any row reaches the log, so a recorder
+    // restarted after a kill appends instead of starting afresh.
+    flush(
+        &mut csv,
+        &mut mcap,
+        &mut checks,
+        &joiner,
+        &mut report,
+        false,
+    )?;
+    let mut last_flush = Instant::now();
     loop {
         let woken = inbox.wait(DRAIN)?;
         let stop = woken.has(wake::STOP) || inbox.terminated(&node);
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
-            checks[0].see(s.header.seq, s.header.stamp_ns);
-            mcap.write(0, s.header.seq, s.header.stamp_ns, &s)?;
-            pending.states.insert(s.header.seq, s);
+            let h = s.header;
+            if checks[0].see(h.seq, h.stamp_ns) == Seen::NewIncarnation {
+                // The plant restarted: finish the old rows, then start again from this state.
+                joiner.join(true, &mut csv.pending)?;
+                joiner.new_state_incarnation(&s);
+                igc::say!("recorder: the plant restarted (state seq {})", h.seq);
+            }
+            checks[0].see_failsafe(s.failsafe);
+            mcap.write(0, h.seq, h.stamp_ns, &s)?;
+            joiner.state(s);
             last_state = Some(s);
         }
         while let Some(s) = ipc::next(&field_sub)? {
-            checks[1].see(s.header.seq, s.header.stamp_ns);
-            mcap.write(1, s.header.seq, s.header.stamp_ns, &s)?;
-            pending.fields.insert(s.header.source_seq, s);
+            let h = s.header;
+            checks[1].see(h.seq, h.stamp_ns);
+            checks[1].see_source(h.source_seq);
+            mcap.write(1, h.seq, h.stamp_ns, &s)?;
+            joiner.field(s);
             last_field = Some(s);
         }
         while let Some(s) = ipc::next(&setpoint_sub)? {
-            checks[2].see(s.header.seq, s.header.stamp_ns);
-            mcap.write(2, s.header.seq, s.header.stamp_ns, &s)?;
-            pending.setpoints.insert(s.header.source_seq, s);
+            let h = s.header;
+            checks[2].see(h.seq, h.stamp_ns);
+            checks[2].see_source(h.source_seq);
+            checks[2].see_failsafe(s.failsafe);
+            mcap.write(2, h.seq, h.stamp_ns, &s)?;
+            joiner.setpoint(s);
         }
         while let Some(s) = ipc::next(&actuator_sub)? {
-            checks[3].see(s.header.seq, s.header.stamp_ns);
-            mcap.write(3, s.header.seq, s.header.stamp_ns, &s)?;
-            pending.actuators.insert(s.header.source_seq, s);
+            let h = s.header;
+            checks[3].see(h.seq, h.stamp_ns);
+            checks[3].see_source(h.source_seq);
+            checks[3].see_failsafe(s.failsafe);
+            mcap.write(3, h.seq, h.stamp_ns, &s)?;
+            joiner.actuator(s);
         }
-        pending.join(args.clock, &schedule, &mut csv)?;
-        if stop || last_flush.elapsed() >= FLUSH {
-            csv.flush()?;
-            mcap.writer.flush()?;
+        joiner.join(stop, &mut csv.pending)?;
+        if stop || last_flush.elapsed() >= flush_every {
+            flush(&mut csv, &mut mcap, &mut checks, &joiner, &mut report, stop)?;
             last_flush = Instant::now();
             if let (Some(x), Some(f)) = (last_state, last_field) {
                 let status = Status {
@@ -311,7 +344,7 @@ fn run() -> Res<()> {
                     obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
                     mode: f.mode,
                     speed: igc::Vector3::from(x.v).norm(),
-                    rows: pending.rows,
+                    rows: joiner.rows,
                     samples: [
                         checks[0].count,
                         checks[1].count,
@@ -319,25 +352,18 @@ fn run() -> Res<()> {
                         checks[3].count,
                     ],
                 };
-                write_atomic(
-                    &args.out.join("status.json"),
-                    &serde_json::to_string(&status)?,
-                )?;
+                write_atomic(&a.out.join("status.json"), &serde_json::to_string(&status)?)?;
             }
         }
         if stop {
             break;
         }
     }
-    csv.flush()?;
-    mcap.writer.finish()?;
-    let report = Report {
-        rows: pending.rows,
-        topics: TOPICS.iter().copied().zip(checks.iter()).collect(),
-    };
-    write_atomic(
-        &args.out.join("recorder.json"),
-        &(serde_json::to_string_pretty(&report)? + "\n"),
-    )?;
+    if a.clock == Clock::Lockstep && joiner.degraded_rows > 0 {
+        igc::say!(
+            "recorder: {} rows joined with an older sample (theirs never came)",
+            joiner.degraded_rows
+        );
+    }
     Ok(())
 }
