@@ -155,8 +155,9 @@ impl McapFile {
             .profile("")
             .library("igc-recorder")
             .disable_seeking(true)
-            // Chunks end at each flush only (a chunk never straddles a flush).
-            .chunk_size(None)
+            // Chunks of at most ~768 KiB (compressed as they fill, into the spool), and one
+            // always ends at a flush: a chunk never straddles a flush.
+            .chunk_size(Some(768 * 1024))
             .create(spool.clone())?;
         Ok(McapFile {
             writer,
