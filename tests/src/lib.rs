@@ -1,1 +1,135 @@
-//! See `tests/`: integration tests that launch the process set.
+//! The harness of the integration tests that launch the process set: paths, output
+//! directories, and [`Launch`], a running `igc launch` that is stopped by pid when dropped.
+//!
+//! Every process a test starts is stopped by the test, by pid, also when the test fails (the
+//! guard's `Drop`); the launcher's children also get SIGTERM if the launcher dies.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// One process set at a time: on 2 cores, concurrent sets would measure each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+pub fn igc() -> PathBuf {
+    let p = root().join("target/release/igc");
+    assert!(
+        p.exists(),
+        "{} missing: run `cargo build --release --bins` first",
+        p.display()
+    );
+    p
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    root().join(format!("scenarios/{name}.toml"))
+}
+
+pub fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("igc-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the pid exists.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+/// A running `igc launch`, stopped by pid on drop (SIGTERM, then SIGKILL), children included.
+pub struct Launch {
+    pub child: Child,
+    pub stderr: PathBuf,
+}
+
+impl Launch {
+    pub fn start(args: &[&str], out: &Path) -> Launch {
+        let stderr = out.join("launch.stderr");
+        let child = Command::new(igc())
+            .arg("launch")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .unwrap();
+        Launch { child, stderr }
+    }
+
+    pub fn stderr_text(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Pids of the set, from the launcher's first line.
+    pub fn children(&self) -> Vec<(String, i32)> {
+        let text = self.stderr_text();
+        let Some(line) = text.lines().find(|l| l.contains("processes ")) else {
+            return Vec::new();
+        };
+        line.split("processes ")
+            .nth(1)
+            .unwrap_or("")
+            .split_whitespace()
+            .filter_map(|kv| kv.split_once('='))
+            .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
+            .collect()
+    }
+
+    pub fn wait(&mut self, timeout: Duration) -> i32 {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code().unwrap_or(-1);
+            }
+            assert!(
+                t.elapsed() < timeout,
+                "launch did not end within {timeout:?}:\n{}",
+                self.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        let children = self.children();
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none()
+                && t.elapsed() < Duration::from_secs(8)
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+        for (_, pid) in children {
+            if alive(pid) {
+                // SAFETY: the pid of a process this test started (through the launcher).
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            }
+        }
+    }
+}
+
+pub fn json(path: &Path) -> Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap()
+}
+

@@ -10,7 +10,7 @@ use igc::log::read_csv;
 use igc::metrics::{default_windows, summarize};
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::runtime::Clock;
-use igc::scenario::Scenario;
+use igc::scenario::{ExitPolicy, Scenario};
 use std::error::Error;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -31,7 +31,25 @@ pub struct LaunchArgs {
     pub plots: bool,
     /// Real time: run the loops at SCHED_FIFO priorities.
     pub rt: bool,
+    /// What fills the plant slot: the simulated plant or the MAVLink bridge.
+    pub plant: PlantKind,
+    /// The bridge's MAVLink link (`igc-hil --link`; its default when `None`).
+    pub link: Option<String>,
+    /// Ground-station telemetry to this MAVLink address (`igc-gcs --to`); off when `None`.
+    pub telemetry: Option<String>,
 }
+
+/// The binary in the plant slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantKind {
+    /// `igc-plant`, the simulated vehicle.
+    Sim,
+    /// `igc-hil`, the MAVLink bridge to an external simulator or a vehicle.
+    Hil,
+}
+
+/// The telemetry process (not one of the set's five: nothing waits for it).
+pub const GCS: &str = "gcs";
 
 /// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, guidance;
 /// the recorder is not real-time.
@@ -87,6 +105,9 @@ fn signal(pid: u32, sig: i32) {
 }
 
 pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
+    if a.link.is_some() && a.plant != PlantKind::Hil {
+        return Err("--link needs --plant hil".into());
+    }
     ipc::init_logging();
     let mut sc = Scenario::from_file(&a.scenario)?;
     if let Some(d) = a.duration {
@@ -100,6 +121,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     let _ = std::fs::remove_file(a.out.join("status.json"));
     let _ = std::fs::remove_dir_all(a.out.join("latency"));
     let _ = std::fs::remove_file(a.out.join("latency.json"));
+    let _ = std::fs::remove_dir_all(a.out.join("failsafe"));
     let launched_at = std::time::SystemTime::now() - Duration::from_secs(1);
     let bin_dir = std::env::current_exe()?
         .parent()
@@ -130,6 +152,20 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         match spawn(name, &a, &run, &bin_dir, false) {
             Ok(child) => procs.push(Proc {
                 name,
+                child,
+                status: None,
+                peak_rss_kib: None,
+            }),
+            Err(e) => {
+                stop_all(&mut procs, &waker);
+                return Err(e);
+            }
+        }
+    }
+    if a.telemetry.is_some() {
+        match spawn(GCS, &a, &run, &bin_dir, false) {
+            Ok(child) => procs.push(Proc {
+                name: GCS,
                 child,
                 status: None,
                 peak_rss_kib: None,
@@ -213,10 +249,78 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     let mut last_print = Instant::now();
     let mut failures: Vec<String> = Vec::new();
     let mut interrupted = false;
-    loop {
+    let mut gone: Vec<Proc> = Vec::new();
+    let mut restarts: Vec<(&str, u32)> = Vec::new();
+    'run: loop {
         if let Some(failed) = reap(&mut procs) {
-            failures.push(failed);
-            break;
+            // A dead child is seen within one 10 ms poll. The restart policy decides.
+            let mut stop = None;
+            for i in 0..procs.len() {
+                let p = &procs[i];
+                let Some(status) = p.status else { continue };
+                if status.success() {
+                    continue;
+                }
+                let name = p.name;
+                let n = restarts.iter().find(|(r, _)| *r == name).map_or(0, |r| r.1);
+                let restartable = name != process::PLANT;
+                igc::say!(
+                    "launch: {name} (pid {}) died: {}",
+                    p.child.id(),
+                    describe(&status)
+                );
+                if sc.failsafe.on_process_exit != ExitPolicy::Restart
+                    || !restartable
+                    || n >= sc.failsafe.restart_limit
+                {
+                    stop = Some(
+                        if !restartable || sc.failsafe.on_process_exit != ExitPolicy::Restart {
+                            failed.clone()
+                        } else {
+                            format!(
+                                "{failed}; restart limit {} reached",
+                                sc.failsafe.restart_limit
+                            )
+                        },
+                    );
+                    break;
+                }
+                // Its node's stale iceoryx2 resources go first (iceoryx2's own dead-node
+                // cleanup), so the new process opens clean services.
+                remove_dead_nodes();
+                match spawn(name, &a, &run, &bin_dir, true) {
+                    Ok(child) => {
+                        igc::say!(
+                            "launch: restarted {name} as pid {} (restart {} of {})",
+                            child.id(),
+                            n + 1,
+                            sc.failsafe.restart_limit
+                        );
+                        let old = std::mem::replace(
+                            &mut procs[i],
+                            Proc {
+                                name,
+                                child,
+                                status: None,
+                                peak_rss_kib: None,
+                            },
+                        );
+                        gone.push(old);
+                        match restarts.iter_mut().find(|(r, _)| *r == name) {
+                            Some(r) => r.1 += 1,
+                            None => restarts.push((name, 1)),
+                        }
+                    }
+                    Err(e) => {
+                        stop = Some(format!("{failed}; restart failed: {e}"));
+                        break;
+                    }
+                }
+            }
+            if let Some(why) = stop {
+                failures.push(why);
+                break 'run;
+            }
         }
         if procs.iter().all(|p| p.status.is_some()) {
             break;
@@ -274,7 +378,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         wall,
         sc.duration / wall
     );
-    for p in &procs {
+    for p in gone.iter().chain(&procs) {
         igc::say!(
             "  {:<9} pid {:<7} {:<16} peak RSS {}",
             p.name,
@@ -341,6 +445,9 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
             }
         }
     }
+    for line in failsafe_report(&a.out) {
+        igc::say!("{line}");
+    }
     if a.clock == Clock::Realtime {
         match latency_table(&a.out) {
             Ok(table) => igc::say_part!("{table}"),
@@ -369,8 +476,22 @@ fn spawn(
     bin_dir: &Path,
     join: bool,
 ) -> Result<Child, Box<dyn Error>> {
-    let exe = bin_dir.join(format!("igc-{name}"));
+    let bridge = name == process::PLANT && a.plant == PlantKind::Hil;
+    let exe = bin_dir.join(if bridge {
+        "igc-hil".to_string()
+    } else {
+        format!("igc-{name}")
+    });
     let mut cmd = Command::new(&exe);
+    match (&a.link, &a.telemetry) {
+        (Some(link), _) if bridge => {
+            cmd.arg("--link").arg(link);
+        }
+        (_, Some(to)) if name == GCS => {
+            cmd.arg("--to").arg(to);
+        }
+        _ => {}
+    }
     cmd.arg("--scenario")
         .arg(&a.scenario)
         .arg("--run")
@@ -502,8 +623,12 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
         Some(2) => "avoid",
         _ => "?",
     };
+    let failsafe = match v["failsafe"].as_u64() {
+        Some(code) if code != 0 => format!("  FAILSAFE {}", igc::failsafe::describe(code as u8)),
+        _ => String::new(),
+    };
     format!(
-        "t {t:6.1}/{:.0} s ({:.1}x)  |D| {:.4} m  |v| {:.3} m/s  {mode:<6} obs {}  rows {}",
+        "t {t:6.1}/{:.0} s ({:.1}x)  |D| {:.4} m  |v| {:.3} m/s  {mode:<6} obs {}  rows {}{failsafe}",
         sc.duration,
         t / wall.max(1e-9),
         v["dist"].as_f64().unwrap_or(f64::NAN),
@@ -513,6 +638,34 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
             .map_or("-".into(), |d| format!("{d:.2} m")),
         v["rows"]
     )
+}
+
+/// One line per failsafe episode and per kind of rejected input, from `OUT/failsafe/*.json`.
+fn failsafe_report(out: &Path) -> Vec<String> {
+    let mut lines = Vec::new();
+    for p in process::ALL {
+        let Ok(text) = std::fs::read_to_string(out.join("failsafe").join(format!("{p}.json"))) else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            lines.push(format!("  {p:<9} failsafe/{p}.json unreadable"));
+            continue;
+        };
+        for e in v["episodes"].as_array().into_iter().flatten() {
+            let end = e["t_end"]
+                .as_f64()
+                .map_or("the end".to_string(), |t| format!("{t:.3} s"));
+            lines.push(format!(
+                "  {p:<9} failsafe {} from t = {:.3} s to {end}",
+                e["cause"].as_str().unwrap_or("?"),
+                e["t_start"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        for (topic, n) in v["rejected"].as_object().into_iter().flatten() {
+            lines.push(format!("  {p:<9} rejected {n} invalid {topic} sample(s)"));
+        }
+    }
+    lines
 }
 
 /// Merges `OUT/latency/<process>.json` into `OUT/latency.json` and formats one table.
@@ -576,6 +729,17 @@ fn shared_memory_since(since: std::time::SystemTime) -> (usize, u64) {
 }
 
 /// Removes what dead nodes of this run left (iceoryx2's own cleanup) and returns what remains.
+/// iceoryx2's dead-node cleanup: the resources of every dead node are removed.
+fn remove_dead_nodes() {
+    let config = iceoryx2::config::Config::global_config();
+    let _ = Node::<ipc::Svc>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+}
+
 fn cleanup(run: &str) -> Result<Vec<String>, Box<dyn Error>> {
     let config = iceoryx2::config::Config::global_config();
     let node_prefix = format!("igc-{run}-");
