@@ -120,6 +120,19 @@ pub fn unit_from_wxyz_f32(q: &[f32; 4]) -> Option<UnitQuaternion<f64>> {
     (n.is_finite() && (n - 1.0).abs() < 0.1).then(|| UnitQuaternion::new_normalize(q))
 }
 
+/// `q` or `-q` (the same rotation), whichever is nearer `reference`: keeps a stream of
+/// attitudes continuous when the sender picks `w >= 0`, as the stack's own plant does.
+pub fn nearest_sign(
+    q: &UnitQuaternion<f64>,
+    reference: &UnitQuaternion<f64>,
+) -> UnitQuaternion<f64> {
+    if q.coords.dot(&reference.coords) < 0.0 {
+        UnitQuaternion::new_unchecked(-q.into_inner())
+    } else {
+        *q
+    }
+}
+
 /// Body rates FRD (MAVLink's `rollspeed, pitchspeed, yawspeed`) of the stack's `omega_world`.
 pub fn rates_frd(o: &UnitQuaternion<f64>, omega_world: &Vector3<f64>) -> Vector3<f64> {
     frd_from_flu(&o.inverse_transform_vector(omega_world))
@@ -487,6 +500,25 @@ pub fn position_target_local_ned(
             | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
             | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
         coordinate_frame: mav::MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    }
+}
+
+/// Telemetry: `ATTITUDE_TARGET` with the desired attitude `o_d` (body rates ignored) and the
+/// normalised thrust (see [`thrust_scale`]).
+pub fn attitude_target(
+    time_boot_ms: u32,
+    o_d: &UnitQuaternion<f64>,
+    thrust_normalised: f64,
+) -> mav::ATTITUDE_TARGET_DATA {
+    use mav::AttitudeTargetTypemask as M;
+    mav::ATTITUDE_TARGET_DATA {
+        time_boot_ms,
+        q: wxyz_f32(&q_ned_frd(o_d)),
+        thrust: thrust_normalised as f32,
+        type_mask: M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
         ..Default::default()
     }
 }

@@ -78,6 +78,16 @@ enum Command {
         /// Real time without SCHED_FIFO priorities.
         #[arg(long)]
         no_rt: bool,
+        /// The plant slot: `sim` (igc-plant) or `hil` (igc-hil, the MAVLink bridge).
+        #[arg(long, value_enum, default_value_t = launch::PlantKind::Sim)]
+        plant: launch::PlantKind,
+        /// With `--plant hil`: the MAVLink link (default tcpout:127.0.0.1:4560).
+        #[arg(long)]
+        link: Option<String>,
+        /// Ground-station telemetry (igc-gcs), off by default; ADDR defaults to
+        /// udpout:127.0.0.1:14550 (QGroundControl, MAVProxy).
+        #[arg(long, num_args = 0..=1, default_missing_value = "udpout:127.0.0.1:14550", value_name = "ADDR")]
+        telemetry: Option<String>,
     },
     /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
     RtBench {
@@ -134,6 +144,9 @@ fn main() {
             input_timeout,
             no_plots,
             no_rt,
+            plant,
+            link,
+            telemetry,
         } => match launch::run(launch::LaunchArgs {
             scenario,
             clock,
@@ -144,6 +157,9 @@ fn main() {
             input_timeout,
             plots: !no_plots,
             rt: !no_rt,
+            plant,
+            link,
+            telemetry,
         }) {
             Ok(code) => std::process::exit(code),
             Err(e) => Err(e),

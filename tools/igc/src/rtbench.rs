@@ -276,6 +276,9 @@ fn condition(
         input_timeout: 5.0,
         plots: false,
         rt: true,
+        plant: launch::PlantKind::Sim,
+        link: None,
+        telemetry: None,
     })?;
     let ct_out = ct.wait_with_output()?;
     let budget_us = igc::scenario::Scenario::from_file(scenario)?
