@@ -147,6 +147,21 @@ fn run() -> Res<()> {
     let a = &args.common;
     let (_sc, schedule) = a.load()?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    // The node first: SIGTERM is handled (flush, finish) from here on.
+    let node = ipc::node(&a.run, RECORDER)?;
+    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?)?;
+    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &a.run, service::FIELD)?)?;
+    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
+        &node,
+        &a.run,
+        service::SETPOINT,
+    )?)?;
+    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
+        &node,
+        &a.run,
+        service::ACTUATOR,
+    )?)?;
+    let inbox = Inbox::new(&node, &a.run, RECORDER)?;
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
@@ -221,21 +236,6 @@ fn run() -> Res<()> {
     let mut mcap = Mcap::create(&a.out.join(&name))?;
     report.mcap_files.push(name);
 
-    let node = ipc::node(&a.run, RECORDER)?;
-    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?)?;
-    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &a.run, service::FIELD)?)?;
-    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
-        &node,
-        &a.run,
-        service::SETPOINT,
-    )?)?;
-    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
-        &node,
-        &a.run,
-        service::ACTUATOR,
-    )?)?;
-    let inbox = Inbox::new(&node, &a.run, RECORDER)?;
-
     let mut joiner = Joiner::new(a.clock, schedule);
     joiner.next_row = report.next_row;
     joiner.rows = report.rows;
@@ -293,8 +293,13 @@ fn run() -> Res<()> {
     )?;
     let mut last_flush = Instant::now();
     loop {
-        let woken = inbox.wait(DRAIN)?;
-        let stop = woken.has(wake::STOP) || inbox.terminated(&node);
+        // A SIGTERM or SIGINT that interrupts the wait is a stop too: flush and finish.
+        let stopped = match inbox.wait(DRAIN) {
+            Ok(woken) => woken.has(wake::STOP),
+            Err(_) if node.wait(Duration::ZERO).is_err() => true,
+            Err(e) => return Err(e),
+        };
+        let stop = stopped || inbox.terminated(&node);
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
             let h = s.header;
