@@ -71,19 +71,30 @@ impl Proc {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
 
-    /// Pids of the set, from the launcher's first line (`processes plant=PID ...`).
+    /// Pids of the set, from the launcher's first line (`processes plant=PID ...`), then those
+    /// of restarted processes (`launch: restarted NAME as pid PID`).
     fn children(&self) -> Vec<(String, i32)> {
         let text = self.stderr_text();
         let Some(line) = text.lines().find(|l| l.contains("processes ")) else {
             return Vec::new();
         };
-        line.split("processes ")
+        let mut all: Vec<(String, i32)> = line
+            .split("processes ")
             .nth(1)
             .unwrap_or("")
             .split_whitespace()
             .filter_map(|kv| kv.split_once('='))
             .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
-            .collect()
+            .collect();
+        for l in text.lines() {
+            if let Some(rest) = l.strip_prefix("launch: restarted ") {
+                let w: Vec<&str> = rest.split_whitespace().collect();
+                if let (Some(name), Some(Ok(pid))) = (w.first(), w.get(3).map(|p| p.parse())) {
+                    all.push((name.to_string(), pid));
+                }
+            }
+        }
+        all
     }
 
     fn pid_of(&self, name: &str) -> i32 {
