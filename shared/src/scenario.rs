@@ -67,6 +67,9 @@ pub struct FailsafeSpec {
     pub on_process_exit: ExitPolicy,
     /// Restarts allowed per process before the launcher stops the set.
     pub restart_limit: u32,
+    /// Wait before a restart, ms (a back-off, as a supervisor would; tests use it to make an
+    /// outage outlast the watchdog budgets in lockstep).
+    pub restart_delay_ms: f64,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
@@ -88,6 +91,7 @@ impl Default for FailsafeSpec {
             lockstep_wait_ms: 250.0,
             on_process_exit: ExitPolicy::Stop,
             restart_limit: 3,
+            restart_delay_ms: 0.0,
         }
     }
 }
@@ -536,6 +540,13 @@ fn default_identity() -> [f64; 4] {
     [1.0, 0.0, 0.0, 0.0]
 }
 
+/// Most samples of the global closest-point search: every guidance step may sample them all, so
+/// beyond this a step takes milliseconds (and an absurd count, found by fuzzing, hung the
+/// curve's construction).
+pub const MAX_CURVE_SAMPLES: usize = 100_000;
+/// Most RK4 sub-steps per plant step (each plant step runs them all, 1000 times a second).
+pub const MAX_PLANT_SUBSTEPS: u32 = 1000;
+
 /// What is wrong with a scenario, and where.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioError {
@@ -679,8 +690,11 @@ impl Scenario {
                 format!("s_min < s_max violated: {} >= {}", c.s_min, c.s_max),
             ));
         }
-        if c.samples < 8 {
-            return Err(Invalid::new("curve.samples", "must be at least 8"));
+        if !(8..=MAX_CURVE_SAMPLES).contains(&c.samples) {
+            return Err(Invalid::new(
+                "curve.samples",
+                format!("must be in 8..={MAX_CURVE_SAMPLES}, got {}", c.samples),
+            ));
         }
         for (key, text) in [("curve.x", &c.x), ("curve.y", &c.y), ("curve.z", &c.z)] {
             crate::curve::check_expression(text).map_err(|m| Invalid::new(key, m))?;
@@ -744,8 +758,14 @@ impl Scenario {
                 ),
             ));
         }
-        if r.plant_substeps == 0 {
-            return Err(Invalid::new("rates.plant_substeps", "must be at least 1"));
+        if !(1..=MAX_PLANT_SUBSTEPS).contains(&r.plant_substeps) {
+            return Err(Invalid::new(
+                "rates.plant_substeps",
+                format!(
+                    "must be in 1..={MAX_PLANT_SUBSTEPS}, got {}",
+                    r.plant_substeps
+                ),
+            ));
         }
         if r.log_every == 0 {
             return Err(Invalid::new("rates.log_every", "must be at least 1"));
@@ -842,6 +862,7 @@ impl Scenario {
         positive("failsafe.field_budget_ms", fs.field_budget_ms)?;
         positive("failsafe.command_budget_ms", fs.command_budget_ms)?;
         positive("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms)?;
+        non_negative("failsafe.restart_delay_ms", fs.restart_delay_ms)?;
         let init = &self.initial;
         finite3("initial.position", &init.position)?;
         finite3("initial.velocity", &init.velocity)?;
@@ -1032,6 +1053,95 @@ position = [20.0, -10.0, 5.0]
     #[test]
     fn unknown_shape_is_rejected() {
         expect_error(r#"type = "ball""#, r#"type = "blob""#, 26, "blob");
+    }
+
+    #[test]
+    fn unknown_key_in_a_nested_table_is_rejected_with_its_line() {
+        expect_error(
+            "position = [10.0, 0.0, 2.0]",
+            "position = [10.0, 0.0, 2.0]\nradius = 1.0",
+            28,
+            "radius",
+        );
+        expect_error(
+            r#"type = "ball", "#,
+            r#"type = "ball", radus = 1.0, "#,
+            26,
+            "radus",
+        );
+    }
+
+    #[test]
+    fn zero_and_nan_mass_are_rejected() {
+        expect_error("mass = 0.7", "mass = 0.0", 5, "vehicle.mass");
+        expect_error("mass = 0.7", "mass = nan", 5, "got NaN");
+        expect_error("mass = 0.7", "mass = inf", 5, "got inf");
+    }
+
+    #[test]
+    fn inertia_with_nan_is_rejected() {
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, nan, 1.0]",
+            6,
+            "vehicle.inertia",
+        );
+    }
+
+    #[test]
+    fn each_switching_threshold_ordering_is_checked() {
+        let field = |lambda: &str, d_in: &str, d_in0: &str| {
+            format!("[field]\nlambda = {lambda}\nd_in = {d_in}\nd_in0 = {d_in0}\n\n[gains]")
+        };
+        // d_in >= d_in0, lambda == d_in, d_in0 infinite, lambda zero (not positive).
+        for (l, d, d0, line, needle) in [
+            ("0.6", "1.2", "1.0", 17, "lambda < d_in < d_in0"),
+            ("0.6", "0.6", "1.0", 17, "lambda < d_in < d_in0"),
+            ("0.6", "0.8", "inf", 17, "lambda < d_in < d_in0"),
+            ("0.0", "0.8", "1.2", 16, "field.lambda"),
+            ("nan", "0.8", "1.2", 16, "field.lambda"),
+        ] {
+            expect_error("[gains]", &field(l, d, d0), line, needle);
+        }
+    }
+
+    #[test]
+    fn negative_and_nan_speed_are_rejected() {
+        expect_error("v_r = 2.0", "v_r = -2.0", 16, "gains.v_r");
+        expect_error("v_r = 2.0", "v_r = nan", 16, "gains.v_r");
+    }
+
+    #[test]
+    fn expression_errors_say_where_in_the_expression() {
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "10*cos(q)""#, 9, "curve.x");
+        assert!(e.message.contains("character 8"), "{e}");
+        expect_error(r#"z = "2""#, r#"z = """#, 11, "empty expression");
+    }
+
+    #[test]
+    fn empty_and_garbled_files_are_clear_errors() {
+        let e = parse("").unwrap_err();
+        assert!(e.to_string().starts_with("test.toml"), "{e}");
+        assert!(e.message.contains("missing field"), "{e}");
+        let e = parse("duration == 3\n").unwrap_err();
+        assert_eq!(e.line, Some(1), "{e}");
+    }
+
+    #[test]
+    fn absurd_sample_and_substep_counts_are_rejected() {
+        // Found by fuzzing: 2^64 - 1 samples hung the curve's construction.
+        expect_error(
+            "s_max = 6.283185307179586",
+            "s_max = 6.283185307179586\nsamples = 18446744073709551615",
+            14,
+            "curve.samples",
+        );
+        expect_error(
+            "[initial]",
+            "[rates]\nplant_substeps = 4294967295\n\n[initial]",
+            30,
+            "rates.plant_substeps",
+        );
     }
 
     #[test]
