@@ -101,6 +101,11 @@ fn exercise(sc: &Scenario) -> Outcome {
     let fs = &sc.failsafe;
     let _ = (fs.setpoint_budget(), fs.field_budget(), fs.command_budget());
     let _ = (fs.state_budget(), fs.lockstep_wait());
+    // As the launcher's restart back-off (tools/igc/src/launch.rs).
+    let _ = std::time::Instant::now()
+        + std::time::Duration::from_secs_f64(fs.restart_delay_ms * 1e-3)
+        + fs.state_budget()
+        + fs.lockstep_wait();
     let mut sim = match Simulation::from_scenario(sc) {
         Ok(sim) => sim,
         Err(m) => {
@@ -229,6 +234,7 @@ pub const KEYS: &[&str] = &[
     "lockstep_wait_ms",
     "on_process_exit",
     "restart_limit",
+    "restart_delay_ms",
     "mas",
 ];
 

@@ -547,6 +547,9 @@ pub const MAX_CURVE_SAMPLES: usize = 100_000;
 /// Most RK4 sub-steps per plant step (each plant step runs them all, 1000 times a second).
 pub const MAX_PLANT_SUBSTEPS: u32 = 1000;
 
+/// Largest wall-clock budget or delay in `[failsafe]`, ms (one hour).
+pub const MAX_WALL_BUDGET_MS: f64 = 3.6e6;
+
 /// What is wrong with a scenario, and where.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioError {
@@ -858,11 +861,26 @@ impl Scenario {
         positive("failsafe.setpoint_budget_ms", fs.setpoint_budget_ms)?;
         non_negative("failsafe.hold_s", fs.hold_s)?;
         positive("failsafe.descent_speed", fs.descent_speed)?;
-        positive("failsafe.state_budget_ms", fs.state_budget_ms)?;
+        // Wall-clock budgets become `Duration`s and deadlines (`Instant + Duration`), which
+        // panic on overflow: bounded (fuzzing found 1e300 ms passing `positive`).
+        let wall_ms = |key: &str, v: f64, min_ok: bool| {
+            if v.is_finite() && (v > 0.0 || min_ok && v == 0.0) && v <= MAX_WALL_BUDGET_MS {
+                Ok(())
+            } else {
+                Err(Invalid::new(
+                    key,
+                    format!(
+                        "must be {} and at most {MAX_WALL_BUDGET_MS} (one hour), got {v}",
+                        if min_ok { "non-negative" } else { "positive" }
+                    ),
+                ))
+            }
+        };
+        wall_ms("failsafe.state_budget_ms", fs.state_budget_ms, false)?;
         positive("failsafe.field_budget_ms", fs.field_budget_ms)?;
         positive("failsafe.command_budget_ms", fs.command_budget_ms)?;
-        positive("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms)?;
-        non_negative("failsafe.restart_delay_ms", fs.restart_delay_ms)?;
+        wall_ms("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms, false)?;
+        wall_ms("failsafe.restart_delay_ms", fs.restart_delay_ms, true)?;
         let init = &self.initial;
         finite3("initial.position", &init.position)?;
         finite3("initial.velocity", &init.velocity)?;
@@ -1142,6 +1160,23 @@ position = [20.0, -10.0, 5.0]
             30,
             "rates.plant_substeps",
         );
+    }
+
+    #[test]
+    fn absurd_wall_clock_budgets_are_rejected() {
+        // Found by fuzzing: `Duration::from_secs_f64` panicked on 1e300 ms.
+        for key in ["state_budget_ms", "lockstep_wait_ms", "restart_delay_ms"] {
+            let e = expect_error(
+                "[initial]",
+                &format!("[failsafe]\n{key} = 1e300\n\n[initial]"),
+                30,
+                key,
+            );
+            assert!(e.message.contains("one hour"), "{e}");
+        }
+        let mut ok = parse(GOOD).unwrap().failsafe;
+        ok.state_budget_ms = MAX_WALL_BUDGET_MS;
+        assert_eq!(ok.state_budget().as_secs(), 3600);
     }
 
     #[test]

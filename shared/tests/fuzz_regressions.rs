@@ -36,7 +36,10 @@ fn replay<T>(target: &str, check: fn(&[u8]) -> T) -> usize {
     let mut failures = Vec::new();
     for kind in ["seeds", "corpus", "artifacts"] {
         for path in files(&fuzz_dir().join(kind).join(target)) {
-            let data = std::fs::read(&path).unwrap();
+            // A running fuzzer replaces corpus files as it reduces them.
+            let Ok(data) = std::fs::read(&path) else {
+                continue;
+            };
             ran += 1;
             if let Err(e) = catch_unwind(AssertUnwindSafe(|| check(&data))) {
                 let msg = e
