@@ -7,8 +7,8 @@
 //!   ([`mutated_scenario`]), then the same check on the edited text.
 //!
 //! The check: [`igc::scenario::Scenario::from_str_at`] returns `Ok` or an error whose `Display`
-//! names the file (and the line and key it carries, consistently); a scenario that passes is
-//! built into an [`igc::sim::Simulation`] (curve compiler, obstacle shapes, field) and stepped,
+//! names the file (and the line and key it carries, consistently); a scenario that passes must
+//! build into an [`igc::sim::Simulation`] (curve compiler, obstacle shapes, field) that steps,
 //! and the field is evaluated at a few hostile points (on obstacle centres, on the curve, far
 //! away). Nothing may panic.
 
@@ -29,8 +29,6 @@ pub enum Outcome {
     NoText,
     /// Rejected with this error.
     Rejected(ScenarioError),
-    /// Accepted; `Simulation::from_scenario` refused it with this message.
-    SimRefused(String),
     /// Accepted, simulated for this many plant steps.
     Simulated(u64),
 }
@@ -108,13 +106,9 @@ fn exercise(sc: &Scenario) -> Outcome {
         + fs.lockstep_wait();
     let mut sim = match Simulation::from_scenario(sc) {
         Ok(sim) => sim,
-        Err(m) => {
-            assert!(
-                !m.trim().is_empty(),
-                "empty error from Simulation::from_scenario"
-            );
-            return Outcome::SimRefused(m);
-        }
+        // Validation builds the curve and the obstacles itself, so that their errors name the
+        // file and line: a scenario it accepts must make a simulation.
+        Err(m) => panic!("validation accepted a scenario the simulation refuses: {m}"),
     };
     let mut n = 0;
     while n < STEPS && !sim.done() {

@@ -702,6 +702,16 @@ impl Scenario {
         for (key, text) in [("curve.x", &c.x), ("curve.y", &c.y), ("curve.z", &c.z)] {
             crate::curve::check_expression(text).map_err(|m| Invalid::new(key, m))?;
         }
+        // Expressions that parse can still fail to make a curve (a value or derivative that is
+        // not finite on the range, a point, a closed curve that does not close): build it here
+        // so that the error names the file and line, not only the expression.
+        crate::curve::Curve::from_spec(c).map_err(|m| {
+            let key = ["x", "y", "z"]
+                .into_iter()
+                .find(|n| m.starts_with(&format!("curve {n} ")))
+                .map_or("curve".to_string(), |n| format!("curve.{n}"));
+            Invalid::new(key, m)
+        })?;
         let f = &self.field;
         positive("field.lambda", f.lambda)?;
         if !(f.lambda < f.d_in && f.d_in < f.d_in0 && f.d_in0.is_finite()) {
@@ -1177,6 +1187,18 @@ position = [20.0, -10.0, 5.0]
         let mut ok = parse(GOOD).unwrap().failsafe;
         ok.state_budget_ms = MAX_WALL_BUDGET_MS;
         assert_eq!(ok.state_budget().as_secs(), 3600);
+    }
+
+    #[test]
+    fn curves_that_cannot_be_built_are_rejected_with_line_and_key() {
+        // Found by fuzzing: these passed validation and failed later in `Simulation` with a
+        // message naming neither the file nor the line.
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "1/s""#, 9, "curve.x");
+        assert!(e.message.contains("inf"), "{e}");
+        let e = expect_error(r#"y = "10*sin(s)""#, r#"y = "ln(s - 1)""#, 10, "curve.y");
+        assert!(e.message.contains("NaN"), "{e}");
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "s""#, 8, "`curve`");
+        assert!(e.message.contains("closed"), "{e}");
     }
 
     #[test]
