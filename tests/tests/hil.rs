@@ -1,0 +1,487 @@
+//! The MAVLink bridge (`igc-hil`) and the telemetry (`igc-gcs`) against the pymavlink peer
+//! `tests/mavsim.py` and a pymavlink ground station. Needs the release binaries
+//! (`cargo build --release --bins`) and `pip install -r tests/requirements.txt`.
+//!
+//! Every process a test starts (the launcher, the peer, the listener) is stopped by the test by
+//! its pid, also when it fails (the guards' `Drop`).
+//!
+//! Tolerances come from the link's precision: ODOMETRY carries float32 (6e-8 relative: 1.2 um
+//! at 20 m, 6e-8 rad of attitude, 0.1 um/s at 2 m/s), and the peer integrates its own model (RK4
+//! in NED/FRD, body-frame Euler equation) whose round-off differs from the stack's plant. Those
+//! differences are of order 1e-6 m, three orders below the core issue's figures (|D| <= 1 mm,
+//! speed error <= 1 %, integral states within 5 % of Theorems 1-2), so the bridged flights are held
+//! to the same figures, and to the in-process simulation within 1e-4 m.
+
+use igc_integration_tests::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn free_port(udp: bool) -> u16 {
+    if udp {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    } else {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    }
+}
+
+/// A Python helper (the peer, the ground station), stopped by pid on drop.
+struct Py {
+    child: Child,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Py {
+    /// Starts `python3 ARGS` and waits until its stdout has a line starting with `ready`.
+    fn start(args: &[String], out: &Path, name: &str, ready: &str) -> Py {
+        let stdout = out.join(format!("{name}.stdout"));
+        let stderr = out.join(format!("{name}.stderr"));
+        let child = Command::new("python3")
+            .args(args)
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("python3");
+        let mut py = Py {
+            child,
+            stdout,
+            stderr,
+        };
+        let t = Instant::now();
+        while !py.stdout_text().lines().any(|l| l.starts_with(ready)) {
+            if let Some(s) = py.child.try_wait().unwrap() {
+                panic!(
+                    "{name} exited ({s}) before it was ready:\n{}",
+                    py.stderr_text()
+                );
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "{name} not ready:\n{}",
+                py.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        py
+    }
+
+    fn stdout_text(&self) -> String {
+        std::fs::read_to_string(&self.stdout).unwrap_or_default()
+    }
+
+    fn stderr_text(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Waits for its exit (then it is reaped and Drop has nothing to do).
+    fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let t = Instant::now();
+        while t.elapsed() < timeout {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// The JSON of the stdout line starting with `prefix`.
+    fn json_line(&self, prefix: &str) -> Value {
+        let text = self.stdout_text();
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix(prefix))
+            .unwrap_or_else(|| panic!("no `{prefix}` line in:\n{text}"));
+        serde_json::from_str(line.trim()).unwrap()
+    }
+}
+
+impl Drop for Py {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none()
+                && t.elapsed() < Duration::from_secs(3)
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The peer on a free port with `extra` options.
+fn peer(scenario_name: &str, out: &Path, extra: &[&str]) -> (Py, u16) {
+    let port = free_port(false);
+    let mut args = vec![
+        root().join("tests/mavsim.py").display().to_string(),
+        "--scenario".into(),
+        scenario(scenario_name).display().to_string(),
+        "--port".into(),
+        port.to_string(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    (
+        Py::start(&args, out, "mavsim", "mavsim: listening on"),
+        port,
+    )
+}
+
+/// Flies `name` through the bridge against the peer; returns the launcher's exit code.
+fn fly(name: &str, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i32, Launch, Py) {
+    let (mut sim, port) = peer(name, out, peer_extra);
+    let link = format!("tcpout:127.0.0.1:{port}");
+    let mut args = vec![
+        scenario(name).display().to_string(),
+        "--plant".into(),
+        "hil".into(),
+        "--link".into(),
+        link,
+        "--no-plots".into(),
+    ];
+    args.extend(launch_extra.iter().map(|s| s.to_string()));
+    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    let mut launch = Launch::start(&args, out);
+    let code = launch.wait(Duration::from_secs(400));
+    // The peer ends when the bridge disconnects.
+    sim.wait(Duration::from_secs(15));
+    (code, launch, sim)
+}
+
+fn sim_summary(name: &str, out: &Path, extra: &[&str]) -> Value {
+    let status = Command::new(igc())
+        .args([
+            "sim",
+            scenario(name).to_str().unwrap(),
+            "--no-plots",
+            "--quiet",
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    json(&out.join("summary.json"))
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// `log.csv` as (header, rows of numbers).
+fn log(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|x| {
+                    if x.is_empty() {
+                        f64::INFINITY
+                    } else {
+                        x.parse().unwrap()
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header.iter().position(|h| h == name).unwrap()
+}
+
+fn max_position_difference(a: &Path, b: &Path) -> f64 {
+    let (ha, ra) = log(a);
+    let (hb, rb) = log(b);
+    assert_eq!(ra.len(), rb.len());
+    let mut worst: f64 = 0.0;
+    for c in ["px", "py", "pz"] {
+        let (i, j) = (col(&ha, c), col(&hb, c));
+        for (x, y) in ra.iter().zip(&rb) {
+            worst = worst.max((x[i] - y[j]).abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
+    let _guard = serial();
+    let out = out_dir("hil-simulink");
+    let (code, launch, _peer) = fly("paper-simulink-hil", &out, &["--clock", "lockstep"], &[]);
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let s = json(&out.join("summary.json"));
+    let reference = sim_summary("paper-simulink-hil", &out.join("sim"), &[]);
+    for (w, r) in s["windows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(reference["windows"].as_array().unwrap())
+    {
+        // The core issue's figures (shared/tests/paper_experiments.rs)...
+        assert!(f(&w["max_dist"]) <= 1e-3, "{w}");
+        assert!(f(&w["max_speed_error"]) <= 0.01, "{w}");
+        assert!(f(&w["z_vi_settled_error"]) <= 0.05, "{w}");
+        assert!(f(&w["z_wi_settled_error"]) <= 0.05, "{w}");
+        // ... and the in-process flight, within what float32 states explain.
+        assert!(
+            (f(&w["max_dist"]) - f(&r["max_dist"])).abs() <= 1e-4,
+            "{w} against {r}"
+        );
+    }
+    let after = &s["windows"][1];
+    assert!(f(&after["z_vi_error"]) <= 0.05, "{after}");
+    let d = max_position_difference(&out.join("log.csv"), &out.join("sim/log.csv"));
+    assert!(d <= 2e-2, "bridged flight {d} m from the in-process one");
+    let hil = json(&out.join("hil.json"));
+    assert_eq!(hil["counters"]["states"].as_u64(), Some(100_001), "{hil}");
+    assert_eq!(hil["commands_sent"].as_u64(), Some(100_000), "{hil}");
+    assert_eq!(hil["ignored"].as_u64(), Some(0), "{hil}");
+    assert!(hil["link_lost"].is_null());
+}
+
+#[test]
+fn rate_mode_paper_obstacles_through_the_bridge_avoids_every_obstacle() {
+    let _guard = serial();
+    let out = out_dir("hil-obstacles");
+    let (code, launch, _peer) = fly("paper-obstacles", &out, &["--clock", "lockstep"], &[]);
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let s = json(&out.join("summary.json"));
+    let lambda = f(&s["lambda"]);
+    let min = f(&s["min_obs_dist"]);
+    assert!(min >= lambda / 2.0, "came within {min} m of a surface");
+    let episodes = s["episodes"].as_array().unwrap();
+    assert!(episodes.len() >= 3, "{episodes:?}");
+    for e in episodes {
+        assert!(f(&e["duration"]) <= 15.0, "{e}");
+        assert!(f(&e["dist_after"]) < 0.01, "{e}");
+        assert!(f(&e["min_obs_dist"]) > 0.9 * lambda, "{e}");
+    }
+    assert!(f(&s["laps"]) >= 1.0, "{s}");
+    sim_summary("paper-obstacles", &out.join("sim"), &[]);
+    let d = max_position_difference(&out.join("log.csv"), &out.join("sim/log.csv"));
+    assert!(d <= 2e-2, "bridged flight {d} m from the in-process one");
+    let hil = json(&out.join("hil.json"));
+    assert_eq!(hil["ignored"].as_u64(), Some(0), "{hil}");
+}
+
+#[test]
+fn telemetry_received_by_a_ground_station_matches_the_log() {
+    let _guard = serial();
+    let out = out_dir("hil-telemetry");
+    let port = free_port(true);
+    // A ground station: pymavlink listening on UDP, one JSON line per message.
+    let listener = r#"
+import json, os, sys, time
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+m = mavutil.mavlink_connection("udpin:127.0.0.1:" + sys.argv[1], dialect="common")
+print("ready", flush=True)
+end = time.time() + float(sys.argv[2])
+while time.time() < end:
+    msg = m.recv_match(blocking=True, timeout=0.2)
+    if msg is None or msg.get_type() == "BAD_DATA":
+        continue
+    d = msg.to_dict()
+    d["sysid"] = msg.get_srcSystem()
+    print("msg " + json.dumps(d), flush=True)
+"#;
+    let mut gs = Py::start(
+        &["-c".into(), listener.into(), port.to_string(), "30".into()],
+        &out,
+        "gcs-listener",
+        "ready",
+    );
+    let to = format!("udpout:127.0.0.1:{port}");
+    let sc = scenario("paper-simulink");
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--duration",
+            "60",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = launch.wait(Duration::from_secs(120));
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    std::thread::sleep(Duration::from_millis(300));
+    let _ = gs.child.kill();
+    let _ = gs.wait(Duration::from_secs(3));
+    let text = gs.stdout_text();
+    let msgs: Vec<Value> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("msg "))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let of = |t: &str| -> Vec<&Value> { msgs.iter().filter(|m| m["mavpackettype"] == t).collect() };
+    assert!(!of("HEARTBEAT").is_empty(), "no heartbeat:\n{text}");
+    let positions = of("LOCAL_POSITION_NED");
+    let attitudes = of("ATTITUDE_QUATERNION");
+    assert!(positions.len() >= 5, "{} positions", positions.len());
+    assert!(!of("POSITION_TARGET_LOCAL_NED").is_empty());
+    // The final state (t = 60 s) has no log row: nothing is computed from it.
+    let positions: Vec<&Value> = positions
+        .into_iter()
+        .filter(|m| m["time_boot_ms"].as_u64() < Some(60_000))
+        .collect();
+    let attitudes: Vec<&Value> = attitudes
+        .into_iter()
+        .filter(|m| m["time_boot_ms"].as_u64() < Some(60_000))
+        .collect();
+    let (h, rows) = log(&out.join("log.csv"));
+    let row_at = |ms: u64| -> &Vec<f64> {
+        rows.iter()
+            .find(|r| (r[0] * 1e3).round() as u64 == ms)
+            .unwrap_or_else(|| panic!("no log row at {ms} ms"))
+    };
+    let (px, py, pz) = (col(&h, "px"), col(&h, "py"), col(&h, "pz"));
+    for p in &positions {
+        let r = row_at(p["time_boot_ms"].as_u64().unwrap());
+        // NED -> ENU, written out here independently of igc::hil.
+        let enu = [f(&p["y"]), f(&p["x"]), -f(&p["z"])];
+        for (i, c) in [px, py, pz].into_iter().enumerate() {
+            assert!(
+                (enu[i] - r[c]).abs() <= 1e-5 * r[c].abs().max(1.0),
+                "{p} against {r:?}"
+            );
+        }
+    }
+    let q = ["qw", "qx", "qy", "qz"].map(|c| col(&h, c));
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    for a in &attitudes {
+        let r = row_at(a["time_boot_ms"].as_u64().unwrap());
+        let m = [f(&a["q1"]), f(&a["q2"]), f(&a["q3"]), f(&a["q4"])];
+        // q_enu_flu = q_T^-1 m q_B^-1 with q_T = (0, s, s, 0), q_B = (0, 1, 0, 0); both are half
+        // turns, so (up to sign) q_T m q_B.
+        let mul = |a: [f64; 4], b: [f64; 4]| {
+            [
+                a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+            ]
+        };
+        let enu = mul(mul([0.0, s, s, 0.0], m), [0.0, 1.0, 0.0, 0.0]);
+        let dot: f64 = (0..4).map(|i| enu[i] * r[q[i]]).sum();
+        assert!(dot.abs() > 1.0 - 1e-6, "{a} against {r:?} (dot {dot})");
+    }
+}
+
+#[test]
+fn a_silent_link_is_reported_within_its_budget_and_the_stack_fails_safe() {
+    let _guard = serial();
+    let out = out_dir("hil-link-loss");
+    let (code, launch, _peer) = fly(
+        "paper-simulink-hil",
+        &out,
+        &["--stop-answering-at", "5"],
+        &["--duration", "20"],
+    );
+    let err = launch.stderr_text();
+    assert_ne!(code, 0, "a lost link must fail the run:\n{err}");
+    assert!(err.contains("hil: link lost:"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let hil = json(&out.join("hil.json"));
+    let lost = &hil["link_lost"];
+    // Budget 500 ms (hil.link_timeout_ms) plus one 10 ms wait slice and scheduling.
+    assert!(f(&lost["detected_after_ms"]) <= 600.0, "{hil}");
+    assert!(f(&lost["detected_after_ms"]) >= 500.0, "{hil}");
+    let t_lost = f(&lost["t"]);
+    assert!((t_lost - 5.0).abs() < 0.01, "{hil}");
+    assert!(lost["republished"].as_u64().unwrap() > 100, "{hil}");
+    // The log up to the loss is intact: every row, in order, finite, no failsafe; after it
+    // the rows carry LINK_LOST.
+    let (h, rows) = log(&out.join("log.csv"));
+    let fs = col(&h, "failsafe");
+    let before: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] < t_lost - 1e-9).collect();
+    assert_eq!(before.len(), 500, "rows before the loss");
+    for (i, r) in before.iter().enumerate() {
+        assert!(
+            (r[0] - i as f64 * 0.01).abs() < 1e-6,
+            "row {i}: t = {}",
+            r[0]
+        );
+        assert!(r[..14].iter().all(|x| x.is_finite()), "row {i}");
+        assert_eq!(r[fs], 0.0, "row {i}");
+    }
+    let after: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] > t_lost + 0.02).collect();
+    assert!(!after.is_empty(), "no row after the loss");
+    assert!(
+        after.iter().all(|r| r[fs] as u64 & 64 != 0),
+        "rows after the loss without LINK_LOST"
+    );
+}
+
+#[test]
+fn malformed_truncated_foreign_and_reordered_messages_are_ignored_and_counted() {
+    let _guard = serial();
+    let out = out_dir("hil-faults");
+    let (code, launch, peer) = fly(
+        "paper-simulink-hil",
+        &out,
+        &["--inject-faults", "--state", "odometry"],
+        &["--duration", "10"],
+    );
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let injected = peer.json_line("mavsim: injected ");
+    let c = json(&out.join("hil.json"))["counters"].clone();
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or(0);
+    assert!(n(&injected, "points") >= 4, "{injected}");
+    assert_eq!(n(&c, "wrong_system"), n(&injected, "wrong_system"), "{c}");
+    assert_eq!(
+        n(&c, "out_of_order"),
+        n(&injected, "out_of_order") + n(&injected, "duplicate"),
+        "{c} {injected}"
+    );
+    assert_eq!(n(&c, "invalid_values"), n(&injected, "nan"), "{c}");
+    assert!(
+        n(&c, "bad_frames") >= n(&injected, "truncated") + n(&injected, "bad_crc"),
+        "{c} {injected}"
+    );
+    assert!(n(&c, "garbage_bytes") > 0);
+    assert_eq!(n(&c, "states"), 10_001, "{c}");
+    // The flight is unaffected: the same as the in-process one.
+    sim_summary(
+        "paper-simulink-hil",
+        &out.join("sim"),
+        &["--duration", "10"],
+    );
+    let d = max_position_difference(&out.join("log.csv"), &out.join("sim/log.csv"));
+    assert!(d <= 1e-4, "faults moved the flight by {d} m");
+}
+
+#[test]
+fn torque_mode_without_rotors_is_a_clear_error() {
+    let _guard = serial();
+    let out = out_dir("hil-no-rotors");
+    let (code, launch, _peer) = fly("paper-simulink", &out, &[], &["--duration", "1"]);
+    assert_ne!(code, 0);
+    let err = launch.stderr_text();
+    assert!(err.contains("`vehicle.rotors`"), "{err}");
+}
