@@ -445,7 +445,8 @@ fn malformed_truncated_foreign_and_reordered_messages_are_ignored_and_counted() 
     let (code, launch, peer) = fly(
         "paper-simulink-hil",
         &out,
-        &["--inject-faults", "--state", "odometry"],
+        // The peer places its faults at 20, 40, 60, 80 % of its own duration.
+        &["--inject-faults", "--state", "odometry", "--duration", "10"],
         &["--duration", "10"],
     );
     assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
