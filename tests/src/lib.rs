@@ -86,6 +86,22 @@ impl Launch {
             .collect()
     }
 
+    /// Every pid the launcher started: the first line's, and each restart's
+    /// (`launch: restarted NAME as pid N`).
+    pub fn all_children(&self) -> Vec<(String, i32)> {
+        let mut all = self.children();
+        for line in self.stderr_text().lines() {
+            if let Some(rest) = line.strip_prefix("launch: restarted ") {
+                let mut words = rest.split_whitespace();
+                let name = words.next().unwrap_or("").to_string();
+                if let Some(pid) = words.nth(2).and_then(|p| p.parse().ok()) {
+                    all.push((name, pid));
+                }
+            }
+        }
+        all
+    }
+
     pub fn wait(&mut self, timeout: Duration) -> i32 {
         let t = Instant::now();
         loop {
@@ -104,7 +120,7 @@ impl Launch {
 
 impl Drop for Launch {
     fn drop(&mut self) {
-        let children = self.children();
+        let children = self.all_children();
         if self.child.try_wait().ok().flatten().is_none() {
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
@@ -132,4 +148,3 @@ pub fn json(path: &Path) -> Value {
     )
     .unwrap()
 }
-

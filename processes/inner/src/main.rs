@@ -20,7 +20,7 @@ use igc::msg::{
     check, service, ActuatorMsg, Corruptible, Corruption, Header, SetpointMsg, StateMsg,
 };
 use igc::runtime::{Clock, ProcessArgs};
-use igc::timing::{metric, Monitor};
+use igc::timing::{self, metric, Monitor};
 use igc::vehicle::Vehicle;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -76,7 +76,9 @@ fn run() -> Res<()> {
     let mut setpoint_stamp = 0u64;
     // Lockstep: false once the outer loop owed a setpoint and did not send it within
     // `lockstep_wait`; setpoints are then taken as they come until one is on time again.
-    let mut outer_alive = true;
+    // A restarted inner loop joins a running set: it takes setpoints as they come until one is
+    // on time, instead of waiting for the first tick's (sent before it subscribed, maybe).
+    let mut outer_alive = !args.join;
     let state_wait = if realtime {
         sc.failsafe.state_budget()
     } else {
@@ -213,6 +215,11 @@ fn run() -> Res<()> {
         }
         faults.update(x.t, code);
         publish(header(ipc::monotonic_ns()), &out, code)?;
+        if !realtime && !outer_alive && !state_sub.has_samples()? {
+            // Lockstep without the outer loop: real-time pace once caught up, so the failsafe
+            // lasts in plant time about as long as the outage does on the wall clock.
+            timing::sleep_until(ipc::monotonic_ns() + (schedule.dt * 1e9) as u64);
+        }
         if realtime {
             let sent = ipc::monotonic_ns();
             monitor.record(0, woke.saturating_sub(state.header.stamp_ns));

@@ -16,7 +16,7 @@ use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{check, service, Corruptible, Corruption, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc::runtime::Clock;
 use igc::runtime::ProcessArgs;
-use igc::timing::{metric, Monitor};
+use igc::timing::{self, metric, Monitor};
 use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -65,7 +65,8 @@ fn run() -> Res<()> {
     // The newest valid field sample.
     let mut field: Option<FieldSample> = None;
     // Lockstep: false once guidance owed a field and did not send it within `lockstep_wait`.
-    let mut guidance_alive = true;
+    // A restarted outer loop takes fields as they come until one is on time (see inner).
+    let mut guidance_alive = !args.join;
     let mut last_setpoint: Option<Setpoint> = None;
     let mut seq = 0u64;
     // Real time: without a field for 1.5 periods, the loop runs on its own clock.
@@ -201,6 +202,10 @@ fn run() -> Res<()> {
         msg.corrupt_if(corruption);
         ipc::send(&setpoint_pub, msg)?;
         waker.wake(INNER, wake::SETPOINT)?;
+        if !realtime && !guidance_alive && !state_sub.has_samples()? {
+            // Lockstep without guidance: real-time pace once caught up (see the inner loop).
+            timing::sleep_until(ipc::monotonic_ns() + (schedule.dt_outer() * 1e9) as u64);
+        }
         if realtime {
             let sent = ipc::monotonic_ns();
             if let Some(stamp) = field_stamp {

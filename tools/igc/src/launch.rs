@@ -251,76 +251,87 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     let mut interrupted = false;
     let mut gone: Vec<Proc> = Vec::new();
     let mut restarts: Vec<(&str, u32)> = Vec::new();
+    // Dead processes waiting for their restart: (index in `procs`, when).
+    let mut pending: Vec<(usize, Instant)> = Vec::new();
+    let mut handled: Vec<u32> = Vec::new();
+    let restart_delay = Duration::from_secs_f64(sc.failsafe.restart_delay_ms * 1e-3);
     'run: loop {
-        if let Some(failed) = reap(&mut procs) {
-            // A dead child is seen within one 10 ms poll. The restart policy decides.
-            let mut stop = None;
-            for i in 0..procs.len() {
-                let p = &procs[i];
-                let Some(status) = p.status else { continue };
-                if status.success() {
-                    continue;
-                }
-                let name = p.name;
-                let n = restarts.iter().find(|(r, _)| *r == name).map_or(0, |r| r.1);
-                let restartable = name != process::PLANT;
-                igc::say!(
-                    "launch: {name} (pid {}) died: {}",
-                    p.child.id(),
-                    describe(&status)
-                );
-                if sc.failsafe.on_process_exit != ExitPolicy::Restart
-                    || !restartable
-                    || n >= sc.failsafe.restart_limit
-                {
-                    stop = Some(
-                        if !restartable || sc.failsafe.on_process_exit != ExitPolicy::Restart {
-                            failed.clone()
-                        } else {
-                            format!(
-                                "{failed}; restart limit {} reached",
-                                sc.failsafe.restart_limit
-                            )
-                        },
-                    );
-                    break;
-                }
-                // Its node's stale iceoryx2 resources go first (iceoryx2's own dead-node
-                // cleanup), so the new process opens clean services.
-                remove_dead_nodes();
-                match spawn(name, &a, &run, &bin_dir, true) {
-                    Ok(child) => {
-                        igc::say!(
-                            "launch: restarted {name} as pid {} (restart {} of {})",
-                            child.id(),
-                            n + 1,
-                            sc.failsafe.restart_limit
-                        );
-                        let old = std::mem::replace(
-                            &mut procs[i],
-                            Proc {
-                                name,
-                                child,
-                                status: None,
-                                peak_rss_kib: None,
-                            },
-                        );
-                        gone.push(old);
-                        match restarts.iter_mut().find(|(r, _)| *r == name) {
-                            Some(r) => r.1 += 1,
-                            None => restarts.push((name, 1)),
-                        }
-                    }
-                    Err(e) => {
-                        stop = Some(format!("{failed}; restart failed: {e}"));
-                        break;
-                    }
-                }
+        // A dead child is seen within one 10 ms poll. The restart policy decides.
+        let _ = reap(&mut procs);
+        for i in 0..procs.len() {
+            let p = &procs[i];
+            let Some(status) = p.status else { continue };
+            if status.success() || handled.contains(&p.child.id()) {
+                continue;
             }
-            if let Some(why) = stop {
+            handled.push(p.child.id());
+            // Its node's stale iceoryx2 resources go at once (iceoryx2's own dead-node
+            // cleanup): publishers stop waiting on its queues, and a restart opens clean services.
+            remove_dead_nodes();
+            let name = p.name;
+            let n = restarts.iter().find(|(r, _)| *r == name).map_or(0, |r| r.1);
+            igc::say!(
+                "launch: {name} (pid {}) died: {}",
+                p.child.id(),
+                describe(&status)
+            );
+            let why = format!(
+                "{name} (pid {}) failed: {}",
+                p.child.id(),
+                describe(&status)
+            );
+            if sc.failsafe.on_process_exit != ExitPolicy::Restart || name == process::PLANT {
                 failures.push(why);
                 break 'run;
             }
+            if n >= sc.failsafe.restart_limit {
+                failures.push(format!(
+                    "{why}; restart limit {} reached",
+                    sc.failsafe.restart_limit
+                ));
+                break 'run;
+            }
+            pending.push((i, Instant::now() + restart_delay));
+        }
+        let due: Vec<usize> = pending
+            .iter()
+            .filter(|(_, at)| Instant::now() >= *at)
+            .map(|(i, _)| *i)
+            .collect();
+        pending.retain(|(_, at)| Instant::now() < *at);
+        for i in due {
+            let name = procs[i].name;
+            let n = restarts.iter().find(|(r, _)| *r == name).map_or(0, |r| r.1);
+            remove_dead_nodes();
+            match spawn(name, &a, &run, &bin_dir, true) {
+                Ok(child) => {
+                    igc::say!(
+                        "launch: restarted {name} as pid {} (restart {} of {})",
+                        child.id(),
+                        n + 1,
+                        sc.failsafe.restart_limit
+                    );
+                    let new = Proc {
+                        name,
+                        child,
+                        status: None,
+                        peak_rss_kib: None,
+                    };
+                    gone.push(std::mem::replace(&mut procs[i], new));
+                    match restarts.iter_mut().find(|(r, _)| *r == name) {
+                        Some(r) => r.1 += 1,
+                        None => restarts.push((name, 1)),
+                    }
+                }
+                Err(e) => {
+                    failures.push(format!("{name} restart failed: {e}"));
+                    break 'run;
+                }
+            }
+        }
+        if !pending.is_empty() {
+            std::thread::sleep(Duration::from_millis(2));
+            continue;
         }
         if procs.iter().all(|p| p.status.is_some()) {
             break;
@@ -644,7 +655,8 @@ fn status_line(out: &Path, sc: &Scenario, wall: f64) -> String {
 fn failsafe_report(out: &Path) -> Vec<String> {
     let mut lines = Vec::new();
     for p in process::ALL {
-        let Ok(text) = std::fs::read_to_string(out.join("failsafe").join(format!("{p}.json"))) else {
+        let Ok(text) = std::fs::read_to_string(out.join("failsafe").join(format!("{p}.json")))
+        else {
             continue;
         };
         let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {

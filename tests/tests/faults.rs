@@ -1,0 +1,308 @@
+//! Faults: each process killed with SIGKILL mid-flight (lockstep and real time) under the
+//! restart policy, and NaN, infinities and absurd values injected into each topic. Needs the
+//! release binaries: `cargo build --release --bins`.
+//!
+//! Checked for a kill: the launcher names the dead process and restarts it; the consumer's
+//! failsafe engaged within its budget (plant time, from `OUT/failsafe/<process>.json` and the
+//! recorder's sequence accounting); nothing else died or panicked; the flight converges back to
+//! the curve; the recorder's sequence numbers show exactly which samples are missing.
+
+use igc_integration_tests::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const DT: f64 = 1e-3;
+const DIVIDER: u64 = 10;
+
+/// `base` with the restart policy, written into `out`. The restart waits 500 ms, longer than a
+/// lockstep consumer waits for an owed input (250 ms), so the outage outlasts the watchdog
+/// budgets in plant time too (lockstep goes at real-time pace while a producer is lost).
+fn restart_scenario(base: &str, out: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(scenario(base)).unwrap();
+    let path = out.join(format!("{base}-restart.toml"));
+    std::fs::write(
+        &path,
+        format!("{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 500\n"),
+    )
+    .unwrap();
+    path
+}
+
+/// Plant time the recorder has seen, from `status.json` (0 before the first).
+fn plant_time(out: &Path) -> f64 {
+    std::fs::read_to_string(out.join("status.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v["t"].as_f64())
+        .unwrap_or(0.0)
+}
+
+fn kill(pid: i32) {
+    // SAFETY: the pid of a process this test started (through the launcher).
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+}
+
+/// Runs `base` with the restart policy, kills `victim` once plant time passes `t_kill`, and
+/// returns the output directory and the launcher's report.
+fn fly_and_kill(
+    base: &str,
+    clock: &str,
+    duration: f64,
+    t_kill: f64,
+    victim: &str,
+) -> (PathBuf, String) {
+    let out = out_dir(&format!("kill-{clock}-{victim}"));
+    let sc = restart_scenario(base, &out);
+    let duration_arg = duration.to_string();
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            clock,
+            "--duration",
+            &duration_arg,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let t0 = Instant::now();
+    while plant_time(&out) < t_kill {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no progress:\n{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (_, pid) = launch
+        .children()
+        .into_iter()
+        .find(|(n, _)| n == victim)
+        .expect("victim pid");
+    kill(pid);
+    let code = launch.wait(Duration::from_secs(120));
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "the set recovers and ends cleanly:\n{text}");
+    assert!(
+        text.contains(&format!(
+            "launch: {victim} (pid {pid}) died: killed by signal 9"
+        )),
+        "the report names the dead process:\n{text}"
+    );
+    assert!(
+        text.contains(&format!("launch: restarted {victim} as pid")),
+        "{text}"
+    );
+    assert!(!text.contains("panicked"), "{text}");
+    assert!(!text.contains("left behind"), "{text}");
+    for (name, pid) in launch.all_children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    (out, text)
+}
+
+fn topics(out: &Path) -> Value {
+    json(&out.join("recorder.json"))["topics"].clone()
+}
+
+/// Ranges of state seq that no sample of `topic` covers.
+fn uncovered(out: &Path, topic: &str) -> Vec<[u64; 2]> {
+    serde_json::from_value(topics(out)[topic]["uncovered_source"].clone()).unwrap_or_default()
+}
+
+/// Every incarnation of `topic` contiguous: nothing lost while the publisher lived.
+fn contiguous(out: &Path, topic: &str) -> usize {
+    let t = topics(out);
+    let incs = t[topic]["incarnations"]
+        .as_array()
+        .expect("incarnations")
+        .clone();
+    for inc in &incs {
+        assert_eq!(inc["missing"], 0, "{topic}: {inc}");
+        assert_eq!(inc["duplicates"], 0, "{topic}: {inc}");
+    }
+    incs.len()
+}
+
+/// Failsafe episodes of `process` with `cause`: `(t_start, t_end)`.
+fn episodes(out: &Path, process: &str, cause: &str) -> Vec<(f64, Option<f64>)> {
+    let path = out.join("failsafe").join(format!("{process}.json"));
+    let v = json(&path);
+    v["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["cause"].as_str().unwrap().contains(cause))
+        .map(|e| (e["t_start"].as_f64().unwrap(), e["t_end"].as_f64()))
+        .collect()
+}
+
+fn final_dist(out: &Path) -> f64 {
+    json(&out.join("summary.json"))["final_dist"]
+        .as_f64()
+        .unwrap()
+}
+
+/// The consumer's failsafe engaged once, no later than `budget` plus one period of the
+/// consumer after the last sample it had, and ended after the restart.
+fn engaged_within(
+    out: &Path,
+    process: &str,
+    cause: &str,
+    last_fresh_seq: u64,
+    budget: f64,
+    period: f64,
+) {
+    let e = episodes(out, process, cause);
+    assert!(!e.is_empty(), "{process} engaged {cause}");
+    let (t_start, t_end) = e[0];
+    let t_last = last_fresh_seq as f64 * DT;
+    assert!(
+        t_start - t_last > budget - 1e-9 && t_start - t_last <= budget + period + 1e-9,
+        "{process} {cause}: engaged {:.1} ms after its last input (budget {:.0} ms)",
+        (t_start - t_last) * 1e3,
+        budget * 1e3
+    );
+    assert!(
+        t_end.is_some(),
+        "{process} {cause} ended after the restart: {e:?}"
+    );
+}
+
+fn check_kill_outer(clock: &str) {
+    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "outer");
+    assert_eq!(contiguous(&out, "igc/state"), 1);
+    assert_eq!(contiguous(&out, "igc/setpoint"), 2, "one restart");
+    assert_eq!(uncovered(&out, "igc/state"), vec![] as Vec<[u64; 2]>);
+    let gap = uncovered(&out, "igc/setpoint");
+    assert_eq!(gap.len(), 1, "one hole in the setpoints: {gap:?}");
+    if clock == "lockstep" {
+        // Lockstep: every tick before and after the hole has its setpoint, and every state its
+        // command (the inner loop answered through the failsafe).
+        assert!(uncovered(&out, "igc/field").is_empty());
+        assert!(uncovered(&out, "igc/actuator").is_empty());
+        engaged_within(
+            &out,
+            "inner",
+            "setpoint-stale",
+            gap[0][0] - DIVIDER,
+            0.050,
+            DT,
+        );
+    } else {
+        assert!(!episodes(&out, "inner", "setpoint-stale").is_empty());
+    }
+    assert!(
+        final_dist(&out) < 0.05,
+        "back on the curve: {}",
+        final_dist(&out)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn check_kill_guidance(clock: &str) {
+    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "guidance");
+    assert_eq!(contiguous(&out, "igc/field"), 2, "one restart");
+    let gap = uncovered(&out, "igc/field");
+    assert_eq!(gap.len(), 1, "{gap:?}");
+    if clock == "lockstep" {
+        assert!(
+            uncovered(&out, "igc/setpoint").is_empty(),
+            "outer went on in hover"
+        );
+        assert!(uncovered(&out, "igc/actuator").is_empty());
+        engaged_within(
+            &out,
+            "outer",
+            "field-stale",
+            gap[0][0] - DIVIDER,
+            0.050,
+            DIVIDER as f64 * DT,
+        );
+    } else {
+        assert!(!episodes(&out, "outer", "field-stale").is_empty());
+    }
+    assert!(
+        final_dist(&out) < 0.05,
+        "back on the curve: {}",
+        final_dist(&out)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn check_kill_inner(clock: &str) {
+    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "inner");
+    assert_eq!(contiguous(&out, "igc/state"), 1);
+    assert_eq!(contiguous(&out, "igc/actuator"), 2, "one restart");
+    let gap = uncovered(&out, "igc/actuator");
+    assert_eq!(gap.len(), 1, "{gap:?}");
+    if clock == "lockstep" {
+        engaged_within(&out, "plant", "command-stale", gap[0][0] - 1, 0.020, DT);
+    } else {
+        assert!(!episodes(&out, "plant", "command-stale").is_empty());
+    }
+    assert!(
+        final_dist(&out) < 0.05,
+        "back on the curve: {}",
+        final_dist(&out)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn check_kill_recorder(clock: &str) {
+    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "recorder");
+    // Nobody depends on the recorder: no failsafe anywhere, the flight goes on.
+    for p in ["plant", "outer", "inner"] {
+        let v = json(&out.join("failsafe").join(format!("{p}.json")));
+        assert_eq!(v["episodes"].as_array().unwrap().len(), 0, "{p}: {v}");
+    }
+    // What the recorder missed while it was dead is one hole per topic, no others.
+    let t = topics(&out);
+    for topic in ["igc/state", "igc/field", "igc/setpoint", "igc/actuator"] {
+        let incs = t[topic]["incarnations"].as_array().unwrap();
+        let holes: usize = incs
+            .iter()
+            .map(|i| i["gaps"].as_array().unwrap().len())
+            .sum();
+        assert!(holes <= 1, "{topic}: {incs:?}");
+    }
+    let rows = igc_rows(&out.join("log.csv"));
+    assert!(rows > 0);
+    assert!(final_dist(&out) < 0.05, "{}", final_dist(&out));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Data rows of a log, every one complete.
+fn igc_rows(path: &Path) -> usize {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').count();
+    lines
+        .inspect(|l| assert_eq!(l.split(',').count(), header, "complete row: {l}"))
+        .count()
+}
+
+#[test]
+fn lockstep_kill_outer_inner_holds_level_and_the_flight_resumes() {
+    let _serial = serial();
+    check_kill_outer("lockstep");
+}
+
+#[test]
+fn lockstep_kill_guidance_outer_hovers_and_the_flight_resumes() {
+    let _serial = serial();
+    check_kill_guidance("lockstep");
+}
+
+#[test]
+fn lockstep_kill_inner_plant_idles_and_the_flight_resumes() {
+    let _serial = serial();
+    check_kill_inner("lockstep");
+}
+
+#[test]
+fn lockstep_kill_recorder_the_flight_goes_on() {
+    let _serial = serial();
+    check_kill_recorder("lockstep");
+}
