@@ -457,7 +457,6 @@ pub fn attitude_quaternion(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_Q
         rollspeed: w.x as f32,
         pitchspeed: w.y as f32,
         yawspeed: w.z as f32,
-        ..Default::default()
     }
 }
 
@@ -1071,16 +1070,16 @@ mod tests {
         assert_relative_eq!(t, 7.0, epsilon = 1e-12);
         assert_relative_eq!(o * tau, torque_world, epsilon = 1e-12);
         let msg = hil_actuator_controls(42, &f, 6.0, true);
-        for i in 0..4 {
-            assert_relative_eq!(msg.controls[i] as f64, f[i] / 6.0, epsilon = 1e-7);
+        for (u, f) in msg.controls.iter().zip(&f) {
+            assert_relative_eq!(*u as f64, f / 6.0, epsilon = 1e-7);
         }
         assert!(msg.controls[4..].iter().all(|&c| c == 0.0));
         assert_eq!(msg.flags.bits(), 1);
         assert_eq!(msg.mode.bits(), 128 | 32);
         assert_eq!(hil_actuator_controls(42, &f, 6.0, false).flags.bits(), 0);
         let back = forces_from_controls(&msg.controls[..4].try_into().unwrap(), 6.0);
-        for i in 0..4 {
-            assert_relative_eq!(back[i], f[i], epsilon = 6.0 * 1e-7);
+        for (b, f) in back.iter().zip(&f) {
+            assert_relative_eq!(b, f, epsilon = 6.0 * 1e-7);
         }
         // Saturated: the limits of the scenario's rotors, 0..1 on the link.
         let f = rotor_forces(&m, &o, 100.0, &Vector3::zeros());

@@ -79,7 +79,7 @@ fn run() -> Res<()> {
     loop {
         // Drain everything (the lockstep publishers wait for room in every queue).
         while let Some(s) = ipc::next(&state_sub)? {
-            if s.header.seq % schedule.log_every == 0 {
+            if s.header.seq.is_multiple_of(schedule.log_every) {
                 state = Some(s);
             }
         }

@@ -413,7 +413,7 @@ fn run() -> Res<()> {
             }
             waker.wake(INNER, wake::STATE)?;
             if lockstep {
-                if k % schedule.divider == 0 {
+                if k.is_multiple_of(schedule.divider) {
                     waker.wake(GUIDANCE, wake::OUTER_TICK)?;
                 }
                 let got = inbox.wait_for(&node, args.common.input_timeout(), || {
@@ -543,7 +543,7 @@ fn run() -> Res<()> {
                 break;
             }
             waker.wake(INNER, wake::STATE)?;
-            if lockstep && k % schedule.divider == 0 {
+            if lockstep && k.is_multiple_of(schedule.divider) {
                 waker.wake(GUIDANCE, wake::OUTER_TICK)?;
             }
             n += 1;
