@@ -54,10 +54,16 @@ pub struct Launch {
 
 impl Launch {
     pub fn start(args: &[&str], out: &Path) -> Launch {
+        Self::start_with_env(args, out, &[])
+    }
+
+    /// [`Launch::start`] with extra environment variables (test hooks), which the set inherits.
+    pub fn start_with_env(args: &[&str], out: &Path, env: &[(&str, &str)]) -> Launch {
         let stderr = out.join("launch.stderr");
         let child = Command::new(igc())
             .arg("launch")
             .args(args)
+            .envs(env.iter().copied())
             .arg("--out")
             .arg(out)
             .stdout(Stdio::null())

@@ -306,3 +306,147 @@ fn lockstep_kill_recorder_the_flight_goes_on() {
     let _serial = serial();
     check_kill_recorder("lockstep");
 }
+
+#[test]
+fn real_time_kills_of_each_process_fail_safe_and_the_flight_resumes() {
+    let _serial = serial();
+    check_kill_outer("realtime");
+    check_kill_guidance("realtime");
+    check_kill_inner("realtime");
+    check_kill_recorder("realtime");
+}
+
+/// The plant is never restarted (a new simulator would start a new flight): the set stops,
+/// names it, and the inner loop's state watchdog engaged before the stop.
+fn check_kill_plant(clock: &str) {
+    let out = out_dir(&format!("kill-{clock}-plant"));
+    let sc = restart_scenario("paper-simulink", &out);
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            clock,
+            "--duration",
+            "40",
+            "--no-plots",
+        ],
+        &out,
+    );
+    let t0 = Instant::now();
+    while plant_time(&out) < 5.0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (_, pid) = launch
+        .children()
+        .into_iter()
+        .find(|(n, _)| n == "plant")
+        .unwrap();
+    kill(pid);
+    let code = launch.wait(Duration::from_secs(60));
+    let text = launch.stderr_text();
+    assert_ne!(code, 0, "{text}");
+    assert!(
+        text.contains(&format!(
+            "launch: plant (pid {pid}) died: killed by signal 9"
+        )),
+        "{text}"
+    );
+    assert!(!text.contains("restarted plant"), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+    assert!(
+        igc_rows(&out.join("log.csv")) > 0,
+        "the log up to the kill is intact"
+    );
+    for (name, pid) in launch.all_children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_killed_plant_stops_the_set_and_names_it() {
+    let _serial = serial();
+    check_kill_plant("lockstep");
+    check_kill_plant("realtime");
+}
+
+/// Column index of `name` in a log's header.
+fn column(header: &str, name: &str) -> usize {
+    header
+        .split(',')
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+}
+
+#[test]
+fn nan_infinities_and_absurd_values_on_every_topic_never_reach_an_actuator() {
+    let _serial = serial();
+    // Topic, the process that consumes it and must reject it, the sample corrupted (a tick of
+    // the 100 Hz loops, so every consumer of the state sees it).
+    let cases = [
+        ("igc/state", "inner", 12000),
+        ("igc/field", "outer", 1200),
+        ("igc/setpoint", "inner", 1200),
+        ("igc/actuator", "plant", 12000),
+    ];
+    for (topic, consumer, seq) in cases {
+        for value in ["nan", "inf", "-inf", "huge"] {
+            let out = out_dir(&format!("corrupt-{}-{value}", topic.replace('/', "-")));
+            let spec = format!("{topic}@{seq}={value}");
+            let mut launch = Launch::start_with_env(
+                &[
+                    scenario("paper-simulink").to_str().unwrap(),
+                    "--duration",
+                    "20",
+                    "--no-plots",
+                ],
+                &out,
+                &[("IGC_TEST_CORRUPT", spec.as_str())],
+            );
+            let code = launch.wait(Duration::from_secs(60));
+            let text = launch.stderr_text();
+            assert_eq!(code, 0, "{spec}:\n{text}");
+            assert!(!text.contains("panicked"), "{spec}:\n{text}");
+            let f = json(&out.join("failsafe").join(format!("{consumer}.json")));
+            let short = topic.trim_start_matches("igc/");
+            assert_eq!(
+                f["rejected"][short], 1,
+                "{spec}: {consumer} rejected it once: {f}"
+            );
+            // What the plant applied is in the log (uT, tau*): finite in every row, and the
+            // rejection is flagged in the failsafe column.
+            let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+            let mut lines = log.lines();
+            let header = lines.next().unwrap();
+            let cols: Vec<usize> = ["uT", "taux", "tauy", "tauz"]
+                .iter()
+                .map(|c| column(header, c))
+                .collect();
+            let fs = column(header, "failsafe");
+            let mut flagged = 0;
+            for line in lines {
+                let cells: Vec<&str> = line.split(',').collect();
+                for &c in &cols {
+                    let v: f64 = cells[c].parse().unwrap();
+                    assert!(v.is_finite() && v.abs() < 1e6, "{spec}: {line}");
+                }
+                let code: u8 = cells[fs].parse().unwrap();
+                if code & 32 != 0 {
+                    flagged += 1;
+                }
+            }
+            assert!(
+                flagged >= 1,
+                "{spec}: the rejection is in the log's failsafe column"
+            );
+            // One sample lost at 12 s: converged again by 20 s.
+            assert!(final_dist(&out) < 0.01, "{spec}: {}", final_dist(&out));
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+}
