@@ -205,25 +205,25 @@ const OP_DATA_END: u8 = 0x0F;
 
 /// What [`close_unfinished_mcap`] did.
 #[derive(Debug, PartialEq, Eq)]
-pub enum Closed {
+pub enum McapEnd {
     /// It had its footer already.
     Complete,
     /// Cut to its last whole record (`cut` bytes of a partial one dropped) and closed with a
     /// data end and a footer without summary (readers read it linearly).
-    Closed { cut: u64 },
+    Repaired { cut: u64 },
     /// Not an MCAP file (left alone).
     NotMcap,
 }
 
 /// Makes an MCAP file a killed recorder left readable by every reader: keeps its whole
 /// records and appends `DataEnd` and a `Footer` (no summary section) and the closing magic.
-pub fn close_unfinished_mcap(path: &Path) -> Res<Closed> {
+pub fn close_unfinished_mcap(path: &Path) -> Res<McapEnd> {
     let mut bytes = Vec::new();
     File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
         .map_err(named(path))?;
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
-        return Ok(Closed::NotMcap);
+        return Ok(McapEnd::NotMcap);
     }
     let mut pos = MAGIC.len();
     while bytes.len() - pos >= 9 {
@@ -238,7 +238,7 @@ pub fn close_unfinished_mcap(path: &Path) -> Res<Closed> {
             break;
         };
         if op == OP_FOOTER && bytes[end as usize..].starts_with(MAGIC) {
-            return Ok(Closed::Complete);
+            return Ok(McapEnd::Complete);
         }
         pos = end as usize;
     }
@@ -260,7 +260,7 @@ pub fn close_unfinished_mcap(path: &Path) -> Res<Closed> {
     f.set_len(pos as u64).map_err(named(path))?;
     f.seek(SeekFrom::Start(pos as u64)).map_err(named(path))?;
     f.write_all(&tail).map_err(named(path))?;
-    Ok(Closed::Closed { cut })
+    Ok(McapEnd::Repaired { cut })
 }
 
 #[cfg(test)]
@@ -346,10 +346,12 @@ mod tests {
 
     fn count(path: &Path) -> usize {
         let bytes = std::fs::read(path).unwrap();
-        mcap::MessageStream::new(&bytes)
-            .unwrap()
-            .map(|m| m.unwrap())
-            .count()
+        let mut n = 0;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            m.unwrap();
+            n += 1;
+        }
+        n
     }
 
     #[test]
@@ -366,21 +368,21 @@ mod tests {
         drop(f);
         assert_eq!(
             close_unfinished_mcap(&p).unwrap(),
-            Closed::Closed { cut: 12 }
+            McapEnd::Repaired { cut: 12 }
         );
         assert_eq!(count(&p), 30);
-        assert_eq!(close_unfinished_mcap(&p).unwrap(), Closed::Complete);
+        assert_eq!(close_unfinished_mcap(&p).unwrap(), McapEnd::Complete);
         // A finished file is left alone.
         let q = d.join("done.mcap");
         mcap_with(&q, 15, true);
         let before = std::fs::read(&q).unwrap();
-        assert_eq!(close_unfinished_mcap(&q).unwrap(), Closed::Complete);
+        assert_eq!(close_unfinished_mcap(&q).unwrap(), McapEnd::Complete);
         assert_eq!(std::fs::read(&q).unwrap(), before);
         assert_eq!(count(&q), 15);
         std::fs::write(d.join("x.mcap"), b"hello").unwrap();
         assert_eq!(
             close_unfinished_mcap(&d.join("x.mcap")).unwrap(),
-            Closed::NotMcap
+            McapEnd::NotMcap
         );
         std::fs::remove_dir_all(&d).unwrap();
     }

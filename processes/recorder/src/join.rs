@@ -194,12 +194,12 @@ impl Joiner {
         if degraded {
             self.degraded_rows += 1;
         }
-        Ok(Made::Row(row))
+        Ok(Made::Row(Box::new(row)))
     }
 }
 
 enum Made {
-    Row(LogRow),
+    Row(Box<LogRow>),
     Wait,
     Skip,
 }

@@ -15,7 +15,7 @@ mod join;
 mod seq;
 
 use clap::Parser;
-use files::{close_unfinished_mcap, mcap_name, write_atomic, Closed, CsvFile, McapFile};
+use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
 use igc::ipc::{self, process::*, wake, Inbox, Res};
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::runtime::{Clock, ProcessArgs};
@@ -162,6 +162,9 @@ fn run() -> Res<()> {
         service::ACTUATOR,
     )?)?;
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
+    // iceoryx2 installs its SIGTERM/SIGINT handler on the first wait: do it now, before any
+    // file is touched (a SIGTERM from here on is a stop, not a death).
+    let _ = node.wait(Duration::ZERO);
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
@@ -171,7 +174,7 @@ fn run() -> Res<()> {
             r.complete = false;
             for name in &r.mcap_files {
                 let p = a.out.join(name);
-                if let Ok(Closed::Closed { cut }) = close_unfinished_mcap(&p) {
+                if let Ok(McapEnd::Repaired { cut }) = close_unfinished_mcap(&p) {
                     igc::say!(
                         "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
                         p.display()
@@ -296,7 +299,10 @@ fn run() -> Res<()> {
         // A SIGTERM or SIGINT that interrupts the wait is a stop too: flush and finish.
         let stopped = match inbox.wait(DRAIN) {
             Ok(woken) => woken.has(wake::STOP),
-            Err(_) if node.wait(Duration::ZERO).is_err() => true,
+            // iceoryx2's listener reports the signal as `InterruptSignal` (boxed here).
+            Err(e) if e.to_string().contains("Interrupt") || node.wait(Duration::ZERO).is_err() => {
+                true
+            }
             Err(e) => return Err(e),
         };
         let stop = stopped || inbox.terminated(&node);
