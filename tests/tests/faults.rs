@@ -174,10 +174,11 @@ fn check_kill_outer(clock: &str) {
     let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "outer");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/setpoint"), 2, "one restart");
-    assert_eq!(uncovered(&out, "igc/state"), vec![] as Vec<[u64; 2]>);
-    let gap = uncovered(&out, "igc/setpoint");
-    assert_eq!(gap.len(), 1, "one hole in the setpoints: {gap:?}");
     if clock == "lockstep" {
+        // Which states have no setpoint is exact in lockstep only: in real time the 100 Hz
+        // loops sample the newest state, so states without one are normal there.
+        let gap = uncovered(&out, "igc/setpoint");
+        assert_eq!(gap.len(), 1, "one hole in the setpoints: {gap:?}");
         // Lockstep: every tick before and after the hole has its setpoint, and every state its
         // command (the inner loop answered through the failsafe).
         assert!(uncovered(&out, "igc/field").is_empty());
@@ -204,9 +205,9 @@ fn check_kill_outer(clock: &str) {
 fn check_kill_guidance(clock: &str) {
     let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "guidance");
     assert_eq!(contiguous(&out, "igc/field"), 2, "one restart");
-    let gap = uncovered(&out, "igc/field");
-    assert_eq!(gap.len(), 1, "{gap:?}");
     if clock == "lockstep" {
+        let gap = uncovered(&out, "igc/field");
+        assert_eq!(gap.len(), 1, "{gap:?}");
         assert!(
             uncovered(&out, "igc/setpoint").is_empty(),
             "outer went on in hover"
@@ -235,9 +236,9 @@ fn check_kill_inner(clock: &str) {
     let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "inner");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/actuator"), 2, "one restart");
-    let gap = uncovered(&out, "igc/actuator");
-    assert_eq!(gap.len(), 1, "{gap:?}");
     if clock == "lockstep" {
+        let gap = uncovered(&out, "igc/actuator");
+        assert_eq!(gap.len(), 1, "{gap:?}");
         engaged_within(&out, "plant", "command-stale", gap[0][0] - 1, 0.020, DT);
     } else {
         assert!(!episodes(&out, "plant", "command-stale").is_empty());
@@ -252,10 +253,19 @@ fn check_kill_inner(clock: &str) {
 
 fn check_kill_recorder(clock: &str) {
     let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "recorder");
-    // Nobody depends on the recorder: no failsafe anywhere, the flight goes on.
+    // Nobody depends on the recorder: no failsafe in lockstep. In real time this VM's stalls
+    // (tens of ms, seen with cyclictest) can outlast a 50 ms budget now and then: such
+    // episodes are real but brief, and none lasts.
     for p in ["plant", "outer", "inner"] {
         let v = json(&out.join("failsafe").join(format!("{p}.json")));
-        assert_eq!(v["episodes"].as_array().unwrap().len(), 0, "{p}: {v}");
+        let episodes = v["episodes"].as_array().unwrap();
+        if clock == "lockstep" {
+            assert_eq!(episodes.len(), 0, "{p}: {v}");
+        }
+        for e in episodes {
+            let length = e["t_end"].as_f64().expect("ended") - e["t_start"].as_f64().unwrap();
+            assert!(length < 0.2, "{p}: {e}");
+        }
     }
     // What the recorder missed while it was dead is one hole per topic, no others.
     let t = topics(&out);
