@@ -109,6 +109,8 @@ struct Status {
     speed: f64,
     rows: u64,
     samples: [u64; 4],
+    /// OR of the newest state, setpoint and actuator failsafe codes (the launcher's status line).
+    failsafe: u8,
 }
 
 /// `recorder.json`, rewritten at every flush.
@@ -246,6 +248,8 @@ fn run() -> Res<()> {
     let bound = 2 * schedule.divider;
     let mut last_state: Option<StateMsg> = None;
     let mut last_field: Option<FieldMsg> = None;
+    // Newest failsafe code per topic with one: state, setpoint, actuator.
+    let mut failsafe_now = [0u8; 3];
 
     // Everything flushed together: CSV lines, an MCAP chunk, then the report that counts them.
     let flush = |csv: &mut CsvFile,
@@ -316,6 +320,7 @@ fn run() -> Res<()> {
                 igc::say!("recorder: the plant restarted (state seq {})", h.seq);
             }
             checks[0].see_failsafe(s.failsafe);
+            failsafe_now[0] = s.failsafe;
             mcap.write(0, h.seq, h.stamp_ns, &s)?;
             joiner.state(s);
             last_state = Some(s);
@@ -333,6 +338,7 @@ fn run() -> Res<()> {
             checks[2].see(h.seq, h.stamp_ns);
             checks[2].see_source(h.source_seq);
             checks[2].see_failsafe(s.failsafe);
+            failsafe_now[1] = s.failsafe;
             mcap.write(2, h.seq, h.stamp_ns, &s)?;
             joiner.setpoint(s);
         }
@@ -341,6 +347,7 @@ fn run() -> Res<()> {
             checks[3].see(h.seq, h.stamp_ns);
             checks[3].see_source(h.source_seq);
             checks[3].see_failsafe(s.failsafe);
+            failsafe_now[2] = s.failsafe;
             mcap.write(3, h.seq, h.stamp_ns, &s)?;
             joiner.actuator(s);
         }
@@ -362,6 +369,7 @@ fn run() -> Res<()> {
                         checks[2].count,
                         checks[3].count,
                     ],
+                    failsafe: failsafe_now.iter().fold(0, |a, b| a | b),
                 };
                 write_atomic(&a.out.join("status.json"), &serde_json::to_string(&status)?)?;
             }

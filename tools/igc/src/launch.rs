@@ -258,8 +258,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     'run: loop {
         // A dead child is seen within one 10 ms poll. The restart policy decides.
         let _ = reap(&mut procs);
-        for i in 0..procs.len() {
-            let p = &procs[i];
+        for (i, p) in procs.iter().enumerate() {
             let Some(status) = p.status else { continue };
             if status.success() || handled.contains(&p.child.id()) {
                 continue;
