@@ -252,7 +252,10 @@ fn check_kill_inner(clock: &str) {
 }
 
 fn check_kill_recorder(clock: &str) {
-    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "recorder");
+    // Lockstep runs at ~40x: 100 s, so the restart (after its 500 ms back-off) comes well
+    // before the end and the new recorder records the rest.
+    let duration = if clock == "lockstep" { 100.0 } else { 40.0 };
+    let (out, _) = fly_and_kill("paper-simulink", clock, duration, 20.0, "recorder");
     // Nobody depends on the recorder: no failsafe in lockstep. In real time this VM's stalls
     // (tens of ms, seen with cyclictest) can outlast a 50 ms budget now and then: such
     // episodes are real but brief, and none lasts.
@@ -279,6 +282,12 @@ fn check_kill_recorder(clock: &str) {
     }
     let rows = igc_rows(&out.join("log.csv"));
     assert!(rows > 0);
+    let report = json(&out.join("recorder.json"));
+    assert_eq!(report["recorder_starts"], 2, "{report}");
+    assert!(
+        t["igc/state"]["incarnations"][0]["last"].as_u64().unwrap() as f64 * DT > duration - 1.0,
+        "the restarted recorder recorded to the end"
+    );
     assert!(final_dist(&out) < 0.05, "{}", final_dist(&out));
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -254,6 +254,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     // Dead processes waiting for their restart: (index in `procs`, when).
     let mut pending: Vec<(usize, Instant)> = Vec::new();
     let mut handled: Vec<u32> = Vec::new();
+    let mut run_over = false;
     let restart_delay = Duration::from_secs_f64(sc.failsafe.restart_delay_ms * 1e-3);
     'run: loop {
         // A dead child is seen within one 10 ms poll. The restart policy decides.
@@ -331,6 +332,18 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
         if !pending.is_empty() {
             std::thread::sleep(Duration::from_millis(2));
             continue;
+        }
+        // The plant ended the run (its STOP went out then): a process restarted since has not
+        // seen that STOP, so it is raised again, once.
+        if !run_over
+            && procs
+                .iter()
+                .any(|p| p.name == process::PLANT && p.status.is_some_and(|s| s.success()))
+        {
+            run_over = true;
+            if !gone.is_empty() {
+                let _ = waker.wake_all(wake::STOP);
+            }
         }
         if procs.iter().all(|p| p.status.is_some()) {
             break;
