@@ -469,3 +469,60 @@ fn nan_infinities_and_absurd_values_on_every_topic_never_reach_an_actuator() {
         }
     }
 }
+
+#[test]
+fn after_kill_9_of_the_whole_set_the_next_launch_with_the_same_run_id_works_at_once() {
+    let _serial = serial();
+    let out = out_dir("kill-all");
+    let run_id = format!("kall{}", std::process::id());
+    let mut launch = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "30",
+            "--no-plots",
+            "--run-id",
+            &run_id,
+        ],
+        &out,
+    );
+    let t0 = Instant::now();
+    while plant_time(&out) < 1.0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The launcher first (so it cannot clean up), then every process of the set.
+    kill(launch.child.id() as i32);
+    let _ = launch.child.wait();
+    for (_, pid) in launch.children() {
+        kill(pid);
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    for (name, pid) in launch.children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    let out2 = out_dir("kill-all-again");
+    let mut again = Launch::start(
+        &[
+            scenario("paper-simulink").to_str().unwrap(),
+            "--duration",
+            "2",
+            "--no-plots",
+            "--run-id",
+            &run_id,
+        ],
+        &out2,
+    );
+    let code = again.wait(Duration::from_secs(60));
+    let text = again.stderr_text();
+    assert_eq!(code, 0, "{text}");
+    assert!(!text.contains("left behind"), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&out2);
+}

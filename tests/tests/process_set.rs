@@ -303,7 +303,15 @@ fn a_3_s_real_time_run_writes_histograms_with_the_expected_counts() {
     // setpoint; one guidance step per field.
     assert_eq!(count("plant", "wake"), 3000);
     assert_eq!(count("plant", "compute"), 3000);
-    assert_eq!(count("inner", "compute"), samples("igc/actuator"));
+    // The inner loop also sends the safe command when no state comes for its budget (this
+    // VM stalls now and then): those are commands without a step.
+    let state_stale = rec["topics"]["igc/actuator"]["failsafe"]["state-stale"]
+        .as_u64()
+        .unwrap_or(0);
+    assert_eq!(
+        count("inner", "compute"),
+        samples("igc/actuator") - state_stale
+    );
     assert_eq!(
         count("plant", "sensor_to_actuator"),
         samples("igc/actuator")

@@ -14,10 +14,11 @@
 //! bridge stops the set and exits non-zero. `OUT/hil.json` has the link's counters.
 
 use clap::Parser;
+use igc::failsafe::{as_output, CommandGuard, FaultLog, INVALID_INPUT};
 use igc::hil::{self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage};
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::link::{LinkRead, LinkWrite};
-use igc::msg::{service, ActuatorMsg, Header, StateMsg};
+use igc::msg::{check, service, ActuatorMsg, Header, StateMsg};
 use igc::plant::{Actuation, AppliedWrench};
 use igc::runtime::{Clock, ProcessArgs};
 use igc::scenario::InputMode;
@@ -297,6 +298,12 @@ fn run() -> Res<()> {
     let inbox = Inbox::new(&node, &args.common.run, PLANT)?;
     let waker = Waker::new(&node, &args.common.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
 
+    let guard = CommandGuard::new(&sc);
+    let mut faults = FaultLog::new(PLANT);
+    let mut last_command: Option<ActuatorMsg> = None;
+    let mut waited_out: Option<u64> = None;
+    let mut rejected = false;
+    let mut state_code = 0u8;
     let link = igc::link::open(&args.link, Duration::from_secs_f64(hs.connect_timeout_s))?;
     let filter = FilterConfig {
         peer_system_id: hs.peer_system_id,
@@ -404,7 +411,7 @@ fn run() -> Res<()> {
             };
             ipc::send(
                 &state_pub,
-                StateMsg::new(header, &st.plant_state(rotor_forces), &applied, 0),
+                StateMsg::new(header, &st.plant_state(rotor_forces), &applied, state_code),
             )?;
             report.states_published += 1;
             last = Some((k, st, received));
@@ -415,8 +422,9 @@ fn run() -> Res<()> {
             if lockstep {
                 if k.is_multiple_of(schedule.divider) {
                     waker.wake(GUIDANCE, wake::OUTER_TICK)?;
+                    waker.wake(OUTER, wake::OUTER_TICK)?;
                 }
-                let got = inbox.wait_for(&node, args.common.input_timeout(), || {
+                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
                     while let Some(a) = ipc::next(&actuator_sub)? {
                         if a.header.source_seq == k {
                             return Ok(Some(a));
@@ -424,13 +432,45 @@ fn run() -> Res<()> {
                     }
                     Ok(None)
                 })?;
-                let a = match got {
-                    Ok(a) => a,
+                match got {
+                    Ok(a) if check::actuator(&a) => last_command = Some(a),
+                    Ok(a) => {
+                        faults.reject("actuator", a.header.t);
+                        rejected = true;
+                    }
                     Err(WaitEnd::Terminated | WaitEnd::Stopped) => break,
                     Err(WaitEnd::TimedOut) => {
-                        result = Err(format!("no actuator command for state {k}").into());
-                        break;
+                        if waited_out.is_none() {
+                            igc::say!(
+                                "hil: no command for state {k} within {} ms: the peer gets the command guard's",
+                                sc.failsafe.lockstep_wait_ms
+                            );
+                        }
+                        waited_out = Some(k);
                     }
+                }
+                // The command guard, as in the plant: the newest valid command within budget,
+                // motors to idle past it (the peer steps either way: lockstep goes on).
+                let fresh = last_command
+                    .map(|a| (a.header.t, a.output().map(|o| o.actuation)))
+                    .and_then(|(t, act)| Some((t, act?)));
+                let (actuation, code) = guard.command(st.t(), fresh);
+                faults.update(st.t(), code);
+                state_code = code | if rejected { INVALID_INPUT } else { 0 };
+                rejected = false;
+                let a = match last_command.filter(|_| code == 0) {
+                    Some(a) => a,
+                    None => ActuatorMsg::new(
+                        Header {
+                            t: st.t(),
+                            seq: 0,
+                            stamp_ns: 0,
+                            source_seq: k,
+                            source_stamp_ns: 0,
+                        },
+                        &as_output(actuation),
+                        code,
+                    ),
                 };
                 let (msg, wrench) = commander.command(&a, &st)?;
                 if let Err(e) = lock(&outbox).send(&msg) {
@@ -454,6 +494,11 @@ fn run() -> Res<()> {
                 let budget = Duration::from_secs_f64(schedule.dt);
                 let got = inbox.wait_for(&node, budget, || {
                     while let Some(a) = ipc::next(&actuator_sub)? {
+                        if !check::actuator(&a) {
+                            // Never forwarded: the peer keeps the last good command.
+                            faults.reject("actuator", a.header.t);
+                            continue;
+                        }
                         let Some((_, src)) = recent.iter().find(|(s, _)| *s == a.header.source_seq)
                         else {
                             continue;
@@ -488,6 +533,8 @@ fn run() -> Res<()> {
                 waker.wake_all(wake::STOP)?;
                 let _ = reader_thread.join();
                 let _ = heartbeat_thread.join();
+                let _ = faults.write(&args.common.out);
+                faults.write(&args.common.out)?;
                 finish(
                     &args,
                     &mut report,

@@ -175,6 +175,17 @@ fn run() -> Res<()> {
         };
         let setpoint = if check::state(&state) {
             let x = state.state();
+            if field_stamp.is_none()
+                && realtime
+                && field
+                    .as_ref()
+                    .is_some_and(|f| x.t - f.t <= sc.failsafe.field_budget())
+            {
+                // Real time, a field merely late (within budget): wait for it rather than
+                // compute twice in one period; the loop runs on its own clock only once the
+                // field is stale (hover).
+                continue;
+            }
             let (f, guard_code) = guard.field(&x, field.as_ref());
             code |= guard_code;
             let sp = outer.step(&x, &f, schedule.dt_outer());

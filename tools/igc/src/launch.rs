@@ -134,6 +134,8 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
 
     // The launcher's node exists before the children so it sees every port they open.
     // The launcher handles SIGINT/SIGTERM itself (above): iceoryx2 must not take them over.
+    // What a set killed with `kill -9` left behind (this run id's or another's) goes first.
+    remove_dead_nodes();
     let node = ipc::node_without_signal_handling(&run, "launch")?;
     let topics = (
         ipc::topic::<StateMsg>(&node, &run, service::STATE)?,
