@@ -20,14 +20,19 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-pub fn igc() -> PathBuf {
-    let p = root().join("target/release/igc");
+/// A release binary of the workspace.
+pub fn bin(name: &str) -> PathBuf {
+    let p = root().join("target/release").join(name);
     assert!(
         p.exists(),
         "{} missing: run `cargo build --release --bins` first",
         p.display()
     );
     p
+}
+
+pub fn igc() -> PathBuf {
+    bin("igc")
 }
 
 pub fn scenario(name: &str) -> PathBuf {

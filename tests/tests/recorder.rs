@@ -4,47 +4,11 @@
 //!
 //! Every process a test starts is stopped by the test, by pid, also when the test fails.
 
+use igc_integration_tests::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-/// One process set at a time: on 2 cores, concurrent sets would measure each other.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn bin(name: &str) -> PathBuf {
-    let p = root().join("target/release").join(name);
-    assert!(
-        p.exists(),
-        "{} missing: run `cargo build --release --bins` first",
-        p.display()
-    );
-    p
-}
-
-fn scenario(name: &str) -> PathBuf {
-    root().join(format!("scenarios/{name}.toml"))
-}
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("igc-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn alive(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks that the pid exists.
-    unsafe { libc::kill(pid, 0) == 0 }
-}
 
 /// A child stopped by pid on drop (SIGTERM, then SIGKILL); for the launcher, its children too.
 struct Proc {
@@ -155,13 +119,6 @@ impl Drop for Proc {
             }
         }
     }
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(
-        &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
-    )
-    .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// `tests/read_mcap.py` (the `mcap` package) on one file.
