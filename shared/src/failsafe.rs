@@ -15,8 +15,8 @@ use nalgebra::{Matrix3, Vector3};
 pub const SETPOINT_STALE: u8 = 1 << 0;
 /// Inner loop: the hold lasted `hold_s`; a controlled descent at `descent_speed`.
 pub const DESCENT: u8 = 1 << 1;
-/// Inner loop: state older than its budget; publishes the safe command (hover thrust, no
-/// torque, zero body rates).
+/// Inner loop: state older than its budget; publishes the safe command
+/// ([`command_without_state`]).
 pub const STATE_STALE: u8 = 1 << 2;
 /// Outer loop: field older than its budget; hovers at the last position.
 pub const FIELD_STALE: u8 = 1 << 3;
@@ -81,6 +81,19 @@ pub fn safe_command(mode: InputMode, vehicle: &Vehicle) -> Actuation {
             omega_body: Vector3::zeros(),
         },
     }
+}
+
+/// What the inner loop sends without a usable state: the last command computed from a valid
+/// state, held open loop (it carries the integral action's disturbance compensation, which a
+/// level-hover command would drop: with the paper's 35 N disturbance that is metres within a
+/// 100 ms stall), or, before the first, [`safe_command`]. The errors are zeroed: there is no
+/// state to compare with.
+pub fn command_without_state(
+    last: Option<&InnerOutput>,
+    mode: InputMode,
+    vehicle: &Vehicle,
+) -> InnerOutput {
+    as_output(last.map_or_else(|| safe_command(mode, vehicle), |o| o.actuation))
 }
 
 /// Motors to idle: what the plant (or the bridge) applies when commands stop.
@@ -456,6 +469,27 @@ mod tests {
         let x = plant.state;
         assert!((x.p - p_hold).norm() < 0.01, "{:?}", x.p - p_hold);
         assert!(x.v.norm() < 0.01, "{:?}", x.v);
+    }
+
+    #[test]
+    fn without_a_state_the_last_command_is_held_or_hover_before_the_first() {
+        let sc = scenario("paper-simulink");
+        let vehicle = Vehicle::from_spec(&sc.vehicle);
+        let first = command_without_state(None, sc.control.mode, &vehicle);
+        assert_eq!(first.actuation, safe_command(sc.control.mode, &vehicle));
+        assert_eq!(first.actuation.thrust(), sc.vehicle.mass * sc.vehicle.g);
+        let last = InnerOutput {
+            actuation: Actuation::Torque {
+                thrust: 12.0,
+                torque_world: Vector3::new(0.0, 0.0, 5.0),
+            },
+            z_o: Vector3::new(0.1, 0.0, 0.0),
+            ..first
+        };
+        let held = command_without_state(Some(&last), sc.control.mode, &vehicle);
+        assert_eq!(held.actuation, last.actuation);
+        assert_eq!(held.torque_world, Vector3::new(0.0, 0.0, 5.0));
+        assert_eq!(held.z_o, Vector3::zeros(), "no state, no error");
     }
 
     #[test]

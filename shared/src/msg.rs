@@ -343,9 +343,16 @@ pub mod check {
     pub fn field(m: &FieldMsg) -> bool {
         m.header.t.is_finite()
             && Mode::from_u8(m.mode).is_some()
-            && [&m.f[..], &m.df_dp, &m.df_dt, &m.d, &m.r_star]
-                .iter()
-                .all(|v| all_finite_within(v, ABSURD))
+            && [
+                &m.f[..],
+                &m.df_dp,
+                &m.df_dt,
+                &m.d,
+                &m.r_star,
+                &[m.psi_field],
+            ]
+            .iter()
+            .all(|v| all_finite_within(v, ABSURD))
     }
 
     pub fn setpoint(m: &SetpointMsg) -> bool {

@@ -15,15 +15,16 @@ use std::time::{Duration, Instant};
 const DT: f64 = 1e-3;
 const DIVIDER: u64 = 10;
 
-/// `base` with the restart policy, written into `out`. The restart waits 500 ms, longer than a
-/// lockstep consumer waits for an owed input (250 ms), so the outage outlasts the watchdog
-/// budgets in plant time too (lockstep goes at real-time pace while a producer is lost).
+/// `base` with the restart policy, written into `out`. The restart waits 1 s, longer than any
+/// lockstep consumer waits for an owed input (250, 500, 750 ms for outer, inner, plant), so the
+/// outage outlasts the watchdog budgets in plant time too (lockstep goes at real-time pace while
+/// a producer is lost).
 fn restart_scenario(base: &str, out: &Path) -> PathBuf {
     let text = std::fs::read_to_string(scenario(base)).unwrap();
     let path = out.join(format!("{base}-restart.toml"));
     std::fs::write(
         &path,
-        format!("{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 500\n"),
+        format!("{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 1000\n"),
     )
     .unwrap();
     path
@@ -252,7 +253,7 @@ fn check_kill_inner(clock: &str) {
 }
 
 fn check_kill_recorder(clock: &str) {
-    // Lockstep runs at ~40x: 100 s, so the restart (after its 500 ms back-off) comes well
+    // Lockstep runs at ~40x: 100 s, so the restart (after its 1 s back-off) comes well
     // before the end and the new recorder records the rest.
     let duration = if clock == "lockstep" { 100.0 } else { 40.0 };
     let (out, _) = fly_and_kill("paper-simulink", clock, duration, 20.0, "recorder");

@@ -14,7 +14,7 @@
 //! bridge stops the set and exits non-zero. `OUT/hil.json` has the link's counters.
 
 use clap::Parser;
-use igc::failsafe::{as_output, CommandGuard, FaultLog, INVALID_INPUT};
+use igc::failsafe::{as_output, idle_command, CommandGuard, FaultLog, INVALID_INPUT};
 use igc::hil::{self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage};
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::link::{LinkRead, LinkWrite};
@@ -304,6 +304,13 @@ fn run() -> Res<()> {
     let mut waited_out: Option<u64> = None;
     let mut rejected = false;
     let mut state_code = 0u8;
+    // Real time: plant time of the state the newest forwarded command answers.
+    let mut last_forwarded_t: Option<f64> = None;
+    // The actuator mode byte the scenario's control mode sends (msg.rs): any other is rejected.
+    let mode_byte = match sc.control.mode {
+        InputMode::Torque => 0,
+        InputMode::Rate => 1,
+    };
     let link = igc::link::open(&args.link, Duration::from_secs_f64(hs.connect_timeout_s))?;
     let filter = FilterConfig {
         peer_system_id: hs.peer_system_id,
@@ -424,7 +431,7 @@ fn run() -> Res<()> {
                     waker.wake(GUIDANCE, wake::OUTER_TICK)?;
                     waker.wake(OUTER, wake::OUTER_TICK)?;
                 }
-                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
+                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(3), || {
                     while let Some(a) = ipc::next(&actuator_sub)? {
                         if a.header.source_seq == k {
                             return Ok(Some(a));
@@ -433,7 +440,7 @@ fn run() -> Res<()> {
                     Ok(None)
                 })?;
                 match got {
-                    Ok(a) if check::actuator(&a) => last_command = Some(a),
+                    Ok(a) if check::actuator(&a) && a.mode == mode_byte => last_command = Some(a),
                     Ok(a) => {
                         faults.reject("actuator", a.header.t);
                         rejected = true;
@@ -443,7 +450,7 @@ fn run() -> Res<()> {
                         if waited_out.is_none() {
                             igc::say!(
                                 "hil: no command for state {k} within {} ms: the peer gets the command guard's",
-                                sc.failsafe.lockstep_wait_ms
+                                sc.failsafe.lockstep_wait(3).as_millis()
                             );
                         }
                         waited_out = Some(k);
@@ -494,11 +501,13 @@ fn run() -> Res<()> {
                 let budget = Duration::from_secs_f64(schedule.dt);
                 let got = inbox.wait_for(&node, budget, || {
                     while let Some(a) = ipc::next(&actuator_sub)? {
-                        if !check::actuator(&a) {
+                        if !check::actuator(&a) || a.mode != mode_byte {
                             // Never forwarded: the peer keeps the last good command.
                             faults.reject("actuator", a.header.t);
+                            rejected = true;
                             continue;
                         }
+                        last_forwarded_t = Some(a.header.t);
                         let Some((_, src)) = recent.iter().find(|(s, _)| *s == a.header.source_seq)
                         else {
                             continue;
@@ -520,6 +529,33 @@ fn run() -> Res<()> {
                         break;
                     }
                 }
+                // The command guard, as in the plant: past its budget the peer gets idle
+                // motors (once per state) until commands come back.
+                let idle = idle_command(sc.control.mode);
+                let (_, code) = guard.command(st.t(), last_forwarded_t.map(|t| (t, idle)));
+                faults.update(st.t(), code);
+                state_code = code | if rejected { INVALID_INPUT } else { 0 };
+                rejected = false;
+                if code != 0 {
+                    let a = ActuatorMsg::new(
+                        Header {
+                            t: st.t(),
+                            seq: 0,
+                            stamp_ns: 0,
+                            source_seq: k,
+                            source_stamp_ns: 0,
+                        },
+                        &as_output(idle),
+                        code,
+                    );
+                    let (msg, wrench) = commander.command(&a, &st)?;
+                    if let Err(e) = lock(&outbox).send(&msg) {
+                        lost = Some(format!("write error: {e}"));
+                        break;
+                    }
+                    applied = wrench;
+                    rotor_forces = wrench.rotor_commands;
+                }
             }
             k += 1;
         }
@@ -534,7 +570,6 @@ fn run() -> Res<()> {
                 let _ = reader_thread.join();
                 let _ = heartbeat_thread.join();
                 let _ = faults.write(&args.common.out);
-                faults.write(&args.common.out)?;
                 finish(
                     &args,
                     &mut report,
@@ -548,6 +583,7 @@ fn run() -> Res<()> {
             }
         };
         let detected = at.elapsed();
+        faults.update(st.t(), igc::failsafe::LINK_LOST);
         igc::say!(
             "hil: link lost: {reason}; last state t = {:.3} s (seq {seq}), detected {:.0} ms after it; \
              failing safe: no commands from stale state, last state republished with LINK_LOST for {:.1} s",
@@ -620,6 +656,7 @@ fn run() -> Res<()> {
             heartbeats += 1;
         }
     }
+    faults.write(&args.common.out)?;
     finish(
         &args,
         &mut report,

@@ -6,14 +6,16 @@
 //!
 //! Watchdogs: a setpoint older than `failsafe.setpoint_budget_ms` (plant time) holds a level
 //! attitude at hover thrust, then descends ([`SetpointGuard`]); no state for
-//! `failsafe.state_budget_ms` (wall) sends the safe command (hover thrust, no torque, zero rates);
+//! `failsafe.state_budget_ms` (wall) sends the safe command: the last command, held open loop
+//! (it carries the integral action's disturbance compensation), or hover thrust, no torque and
+//! zero rates before the first;
 //! invalid samples are rejected, counted, and treated as missing. The code rides in `actuator`.
 
 use clap::Parser;
 use igc::control::{InnerLoop, InnerOutput, Setpoint};
 use igc::failsafe::{
-    actuation_is_valid, as_output, safe_command, FaultLog, SetpointGuard, INVALID_INPUT,
-    STATE_STALE,
+    actuation_is_valid, as_output, command_without_state, safe_command, FaultLog, SetpointGuard,
+    INVALID_INPUT, STATE_STALE,
 };
 use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{
@@ -82,9 +84,14 @@ fn run() -> Res<()> {
     let state_wait = if realtime {
         sc.failsafe.state_budget()
     } else {
-        sc.failsafe.lockstep_wait()
+        // Longer than anyone else waits: the plant only stops publishing when it is gone.
+        sc.failsafe.lockstep_wait(4)
     };
     let mut last_state: Option<StateMsg> = None;
+    // The last command computed from a valid state; held (open loop) while there is no state.
+    let mut last_out: Option<InnerOutput> = None;
+    let without_state =
+        |last: Option<InnerOutput>| command_without_state(last.as_ref(), sc.control.mode, &vehicle);
     let mut starved_since = std::time::Instant::now();
     let mut seq = 0u64;
     let publish = |header: Header, out: &InnerOutput, code: u8| -> Res<()> {
@@ -115,11 +122,7 @@ fn run() -> Res<()> {
                         source_seq: last.header.seq,
                         source_stamp_ns: last.header.stamp_ns,
                     };
-                    publish(
-                        header,
-                        &as_output(safe_command(sc.control.mode, &vehicle)),
-                        STATE_STALE,
-                    )?;
+                    publish(header, &without_state(last_out), STATE_STALE)?;
                     seq += 1;
                 }
                 continue;
@@ -144,7 +147,7 @@ fn run() -> Res<()> {
             faults.reject("state", state.header.t);
             let code = STATE_STALE | INVALID_INPUT;
             faults.update(state.header.t, code);
-            let safe = as_output(safe_command(sc.control.mode, &vehicle));
+            let safe = without_state(last_out);
             publish(header(ipc::monotonic_ns()), &safe, code)?;
             seq += 1;
             continue;
@@ -162,7 +165,7 @@ fn run() -> Res<()> {
         };
         match args.clock {
             Clock::Lockstep if outer_alive && k % schedule.divider == 0 => {
-                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
+                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(2), || {
                     while let Some(sp) = ipc::next(&setpoint_sub)? {
                         if sp.header.source_seq == k {
                             return Ok(Some(sp));
@@ -177,7 +180,7 @@ fn run() -> Res<()> {
                         outer_alive = false;
                         igc::say!(
                             "inner: no setpoint for state {k} within {} ms: going on without waiting",
-                            sc.failsafe.lockstep_wait_ms
+                            sc.failsafe.lockstep_wait(2).as_millis()
                         );
                     }
                 }
@@ -214,6 +217,7 @@ fn run() -> Res<()> {
             code |= INVALID_INPUT;
         }
         faults.update(x.t, code);
+        last_out = Some(out);
         publish(header(ipc::monotonic_ns()), &out, code)?;
         if !realtime && !outer_alive && !state_sub.has_samples()? {
             // Lockstep without the outer loop: real-time pace once caught up, so the failsafe

@@ -95,8 +95,9 @@ fn run() -> Res<()> {
                 if k >= schedule.steps {
                     break;
                 }
-                if guidance_alive {
-                    let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
+                // An invalid state gets no field (guidance skips it): nothing to wait for.
+                if guidance_alive && check::state(&state) {
+                    let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(1), || {
                         while let Some(f) = ipc::next(&field_sub)? {
                             if f.header.source_seq == k {
                                 return Ok(Some(f));
@@ -111,7 +112,7 @@ fn run() -> Res<()> {
                             guidance_alive = false;
                             igc::say!(
                                 "outer: no field for state {k} within {} ms: going on without waiting",
-                                sc.failsafe.lockstep_wait_ms
+                                sc.failsafe.lockstep_wait(1).as_millis()
                             );
                         }
                     }
@@ -189,8 +190,17 @@ fn run() -> Res<()> {
             let (f, guard_code) = guard.field(&x, field.as_ref());
             code |= guard_code;
             let sp = outer.step(&x, &f, schedule.dt_outer());
-            last_setpoint = Some(sp);
-            sp
+            if check::setpoint(&SetpointMsg::new(header, &sp, 0)) {
+                last_setpoint = Some(sp);
+                sp
+            } else {
+                // Never hand a non-finite setpoint on: the last good one, flagged.
+                code |= INVALID_INPUT;
+                match last_setpoint {
+                    Some(sp) => sp,
+                    None => continue,
+                }
+            }
         } else {
             // Nothing can be computed from it: the last setpoint again, flagged (the inner
             // loop is owed a setpoint in lockstep).
@@ -204,6 +214,8 @@ fn run() -> Res<()> {
         faults.update(state.header.t, code);
         let mut msg = SetpointMsg::new(
             Header {
+                // A setpoint sent again keeps its own time: its age stays honest.
+                t: setpoint.t,
                 stamp_ns: ipc::monotonic_ns(),
                 ..header
             },

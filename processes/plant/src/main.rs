@@ -90,7 +90,7 @@ fn run() -> Res<()> {
                     waker.wake(OUTER, wake::OUTER_TICK)?;
                 }
                 if commander_alive {
-                    let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(), || {
+                    let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(3), || {
                         while let Some(a) = ipc::next(&actuator_sub)? {
                             if a.header.source_seq == k {
                                 return Ok(Some(a));
@@ -105,7 +105,7 @@ fn run() -> Res<()> {
                             commander_alive = false;
                             igc::say!(
                                 "plant: no command for state {k} within {} ms: stepping at real-time pace without it",
-                                sc.failsafe.lockstep_wait_ms
+                                sc.failsafe.lockstep_wait(3).as_millis()
                             );
                         }
                     }

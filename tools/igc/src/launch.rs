@@ -282,6 +282,14 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
                 p.child.id(),
                 describe(&status)
             );
+            if name == GCS {
+                // Telemetry is not part of the flight: its loss is reported, not acted on.
+                continue;
+            }
+            if run_over {
+                // The plant has ended the run: nothing to restart for.
+                continue;
+            }
             if sc.failsafe.on_process_exit != ExitPolicy::Restart || name == process::PLANT {
                 failures.push(why);
                 break 'run;
