@@ -478,6 +478,42 @@ fn malformed_truncated_foreign_and_reordered_messages_are_ignored_and_counted() 
 }
 
 #[test]
+fn free_running_over_the_link_flies_in_real_time() {
+    // The peer on its own clock (as a real vehicle or an external simulator runs), the set in
+    // real time: states as they come, each command sent at once. A Python peer on this noisy
+    // VM runs some steps late (it counts them), so the checks are what real time can promise:
+    // the run ends cleanly, nearly every state is answered, and the flight converges.
+    let _guard = serial();
+    let out = out_dir("hil-free-running");
+    let (code, launch, _peer) = fly(
+        "paper-simulink-hil",
+        &out,
+        &["--clock", "realtime", "--duration", "10"],
+        &["--clock", "realtime", "--duration", "10"],
+    );
+    let err = launch.stderr_text();
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        !err.contains("link lost"),
+        "the peer ending the flight is not a loss:\n{err}"
+    );
+    let hil = json(&out.join("hil.json"));
+    let states = hil["states_published"].as_u64().unwrap();
+    let commands = hil["commands_sent"].as_u64().unwrap();
+    assert!(states >= 9_900, "{hil}");
+    assert!(commands as f64 >= 0.95 * states as f64, "{hil}");
+    let (h, rows) = log(&out.join("log.csv"));
+    let dist = col(&h, "dist");
+    let last = rows.last().expect("rows");
+    assert!(
+        last[dist] < 0.05,
+        "converged in real time: |D| = {}",
+        last[dist]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
 fn torque_mode_without_rotors_is_a_clear_error() {
     let _guard = serial();
     let out = out_dir("hil-no-rotors");

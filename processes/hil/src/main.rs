@@ -397,7 +397,14 @@ fn run() -> Res<()> {
                 Ok(s) => s,
                 Err(NoState::Stop) => break,
                 Err(NoState::Lost(why)) => {
-                    lost = Some(why);
+                    // A peer that stops at the end of the flight (free-running: its own clock
+                    // ends the run) has not been lost.
+                    let ended = last
+                        .as_ref()
+                        .is_some_and(|(_, prev, _)| prev.t() >= sc.duration - 0.5 * schedule.dt);
+                    if !ended {
+                        lost = Some(why);
+                    }
                     break;
                 }
             };
