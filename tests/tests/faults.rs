@@ -253,9 +253,9 @@ fn check_kill_inner(clock: &str) {
 }
 
 fn check_kill_recorder(clock: &str) {
-    // Lockstep runs at ~40x: 100 s, so the restart (after its 1 s back-off) comes well
+    // Lockstep runs at ~45x: 200 s, so the restart (after its 1 s back-off) comes well
     // before the end and the new recorder records the rest.
-    let duration = if clock == "lockstep" { 100.0 } else { 40.0 };
+    let duration = if clock == "lockstep" { 200.0 } else { 40.0 };
     let (out, _) = fly_and_kill("paper-simulink", clock, duration, 20.0, "recorder");
     // Nobody depends on the recorder: no failsafe in lockstep. In real time this VM's stalls
     // (tens of ms, seen with cyclictest) can outlast a 50 ms budget now and then: such

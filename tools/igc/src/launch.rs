@@ -257,6 +257,7 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
     let mut pending: Vec<(usize, Instant)> = Vec::new();
     let mut handled: Vec<u32> = Vec::new();
     let mut run_over = false;
+    let mut last_stop = Instant::now();
     let restart_delay = Duration::from_secs_f64(sc.failsafe.restart_delay_ms * 1e-3);
     'run: loop {
         // A dead child is seen within one 10 ms poll. The restart policy decides.
@@ -339,21 +340,23 @@ pub fn run(a: LaunchArgs) -> Result<i32, Box<dyn Error>> {
                 }
             }
         }
+        // The plant ended the run (its STOP went out then): nothing is restarted any more, and
+        // a process restarted since has not seen that STOP, so it is raised again every 100 ms
+        // (a process just started may not be listening yet) until the set has exited.
+        if procs
+            .iter()
+            .any(|p| p.name == process::PLANT && p.status.is_some_and(|s| s.success()))
+        {
+            run_over = true;
+            pending.clear();
+            if !gone.is_empty() && last_stop.elapsed() >= Duration::from_millis(100) {
+                let _ = waker.wake_all(wake::STOP);
+                last_stop = Instant::now();
+            }
+        }
         if !pending.is_empty() {
             std::thread::sleep(Duration::from_millis(2));
             continue;
-        }
-        // The plant ended the run (its STOP went out then): a process restarted since has not
-        // seen that STOP, so it is raised again, once.
-        if !run_over
-            && procs
-                .iter()
-                .any(|p| p.name == process::PLANT && p.status.is_some_and(|s| s.success()))
-        {
-            run_over = true;
-            if !gone.is_empty() {
-                let _ = waker.wake_all(wake::STOP);
-            }
         }
         if procs.iter().all(|p| p.status.is_some()) {
             break;
