@@ -177,6 +177,20 @@ pub fn next<T: Debug + ZeroCopySend + Copy + 'static>(
     Ok(sub.receive()?.map(|s| *s.payload()))
 }
 
+/// Drains `sub` up to the sample computed from state `k` (lockstep: the one a process is owed);
+/// the ones before it answer states already handled and are dropped.
+pub fn next_computed_from<T: Debug + ZeroCopySend + Copy + crate::msg::Stamped + 'static>(
+    sub: &Subscriber<Svc, T, ()>,
+    k: u64,
+) -> Res<Option<T>> {
+    while let Some(s) = next(sub)? {
+        if s.header().source_seq == k {
+            return Ok(Some(s));
+        }
+    }
+    Ok(None)
+}
+
 /// The wake service of a process.
 pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::PortFactory<Svc>> {
     Ok(node

@@ -152,6 +152,22 @@ pub struct ActuatorMsg {
     pub v_ow: f64,
 }
 
+/// Every sample type: its header.
+pub trait Stamped {
+    fn header(&self) -> &Header;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {$(
+        impl Stamped for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    )*};
+}
+stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg);
+
 fn quat_wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.w, q.i, q.j, q.k]
 }

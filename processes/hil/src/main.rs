@@ -150,6 +150,16 @@ fn next_state(
     }
 }
 
+/// The command guard's actuation (idle motors) as the sample the commander turns into MAVLink.
+fn guard_sample(st: &LinkState, k: u64, actuation: Actuation, code: u8) -> ActuatorMsg {
+    let header = Header {
+        t: st.t(),
+        source_seq: k,
+        ..Header::default()
+    };
+    ActuatorMsg::new(header, &as_output(actuation), code)
+}
+
 /// How the bridge turns an actuator sample into a MAVLink command.
 struct Commander {
     vehicle: Vehicle,
@@ -439,12 +449,7 @@ fn run() -> Res<()> {
                     waker.wake(OUTER, wake::OUTER_TICK)?;
                 }
                 let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(3), || {
-                    while let Some(a) = ipc::next(&actuator_sub)? {
-                        if a.header.source_seq == k {
-                            return Ok(Some(a));
-                        }
-                    }
-                    Ok(None)
+                    ipc::next_computed_from(&actuator_sub, k)
                 })?;
                 match got {
                     Ok(a) if check::actuator(&a) && a.mode == mode_byte => last_command = Some(a),
@@ -474,17 +479,7 @@ fn run() -> Res<()> {
                 rejected = false;
                 let a = match last_command.filter(|_| code == 0) {
                     Some(a) => a,
-                    None => ActuatorMsg::new(
-                        Header {
-                            t: st.t(),
-                            seq: 0,
-                            stamp_ns: 0,
-                            source_seq: k,
-                            source_stamp_ns: 0,
-                        },
-                        &as_output(actuation),
-                        code,
-                    ),
+                    None => guard_sample(&st, k, actuation, code),
                 };
                 let (msg, wrench) = commander.command(&a, &st)?;
                 if let Err(e) = lock(&outbox).send(&msg) {
@@ -544,17 +539,7 @@ fn run() -> Res<()> {
                 state_code = code | if rejected { INVALID_INPUT } else { 0 };
                 rejected = false;
                 if code != 0 {
-                    let a = ActuatorMsg::new(
-                        Header {
-                            t: st.t(),
-                            seq: 0,
-                            stamp_ns: 0,
-                            source_seq: k,
-                            source_stamp_ns: 0,
-                        },
-                        &as_output(idle),
-                        code,
-                    );
+                    let a = guard_sample(&st, k, idle, code);
                     let (msg, wrench) = commander.command(&a, &st)?;
                     if let Err(e) = lock(&outbox).send(&msg) {
                         lost = Some(format!("write error: {e}"));

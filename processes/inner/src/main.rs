@@ -166,12 +166,7 @@ fn run() -> Res<()> {
         match args.clock {
             Clock::Lockstep if outer_alive && k % schedule.divider == 0 => {
                 let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(2), || {
-                    while let Some(sp) = ipc::next(&setpoint_sub)? {
-                        if sp.header.source_seq == k {
-                            return Ok(Some(sp));
-                        }
-                    }
-                    Ok(None)
+                    ipc::next_computed_from(&setpoint_sub, k)
                 })?;
                 match got {
                     Ok(sp) => take(&sp, &mut code),

@@ -98,12 +98,7 @@ fn run() -> Res<()> {
                 // An invalid state gets no field (guidance skips it): nothing to wait for.
                 if guidance_alive && check::state(&state) {
                     let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(1), || {
-                        while let Some(f) = ipc::next(&field_sub)? {
-                            if f.header.source_seq == k {
-                                return Ok(Some(f));
-                            }
-                        }
-                        Ok(None)
+                        ipc::next_computed_from(&field_sub, k)
                     })?;
                     match got {
                         Ok(f) => take(&f, &mut field, &mut faults, &mut code),

@@ -91,12 +91,7 @@ fn run() -> Res<()> {
                 }
                 if commander_alive {
                     let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(3), || {
-                        while let Some(a) = ipc::next(&actuator_sub)? {
-                            if a.header.source_seq == k {
-                                return Ok(Some(a));
-                            }
-                        }
-                        Ok(None)
+                        ipc::next_computed_from(&actuator_sub, k)
                     })?;
                     match got {
                         Ok(a) => accept(&a, &mut latest, &mut faults, &mut rejected),
