@@ -587,7 +587,9 @@ pub fn mutated_scenario(data: &[u8]) -> Option<String> {
 
 // ---- mavlink_input: the bridge's link decoder -------------------------------------------------
 
-use igc::hil::{self, Accepted, Counters, FilterConfig, LinkDecoder, MavMessage, StateSource};
+use igc_mavlink::hil::{
+    self, Accepted, Counters, FilterConfig, LinkDecoder, MavMessage, StateSource,
+};
 use mavlink::Message as _;
 
 /// Target `mavlink_input`. The first byte picks the state source the filter expects (bit 1),

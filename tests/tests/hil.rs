@@ -363,7 +363,7 @@ while time.time() < end:
     let (px, py, pz) = (col(&h, "px"), col(&h, "py"), col(&h, "pz"));
     for p in &positions {
         let r = row_at(p["time_boot_ms"].as_u64().unwrap());
-        // NED -> ENU, written out here independently of igc::hil.
+        // NED -> ENU, written out here independently of igc_mavlink::hil.
         let enu = [f(&p["y"]), f(&p["x"]), -f(&p["z"])];
         for (i, c) in [px, py, pz].into_iter().enumerate() {
             assert!(

@@ -2,7 +2,7 @@
 //! at `--rate-hz` (wall time), `ATTITUDE_QUATERNION`, `LOCAL_POSITION_NED`,
 //! `POSITION_TARGET_LOCAL_NED` (position target: the field's closest point `r*`; velocity
 //! target: the field `F`) and `ATTITUDE_TARGET` (the outer loop's `o_d`), plus a `HEARTBEAT` at
-//! 1 Hz, in NED/FRD (`igc::hil`), MAVLink 2, to `--to` (QGroundControl and MAVProxy listen on
+//! 1 Hz, in NED/FRD (`igc_mavlink::hil`), MAVLink 2, to `--to` (QGroundControl and MAVProxy listen on
 //! UDP 14550).
 //!
 //! Not on the control path and not real time: it drains its queues every 5 ms (so a lockstep
@@ -13,10 +13,10 @@
 
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
-use igc::hil::{self, MavMessage};
-use igc::ipc::{self, Res};
 use igc::msg::{service, FieldMsg, SetpointMsg, StateMsg};
-use igc::runtime::ProcessArgs;
+use igc_mavlink::hil::{self, MavMessage};
+use igc_runtime::args::ProcessArgs;
+use igc_runtime::ipc::{self, Res};
 use nalgebra::Vector3;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -38,7 +38,7 @@ const GCS: &str = "gcs";
 const DRAIN: Duration = Duration::from_millis(5);
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("gcs", run)
+    igc_runtime::args::run_process("gcs", run)
 }
 
 fn time_ms(t: f64) -> u32 {
@@ -57,7 +57,7 @@ fn run() -> Res<()> {
     let state_sub = ipc::subscriber(&state_topic)?;
     let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, run, service::FIELD)?)?;
     let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(&node, run, service::SETPOINT)?)?;
-    let mut link = igc::link::open(&args.to, Duration::from_secs(10))?;
+    let mut link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
     let system_id = sc.hil.system_id;
     let thrust_scale = hil::thrust_scale(&igc::vehicle::Vehicle::from_spec(&sc.vehicle));
     let mut sequence = 0u8;

@@ -7,15 +7,15 @@
 use clap::Parser;
 use igc::failsafe::FaultLog;
 use igc::field::{Guidance, VectorField};
-use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{check, service, Corruptible, Corruption, FieldMsg, Header, StateMsg};
-use igc::runtime::{Clock, ProcessArgs};
-use igc::timing::{self, metric, Monitor};
+use igc_runtime::args::{Clock, ProcessArgs};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc_runtime::timing::{self, metric, Monitor};
 use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("guidance", run)
+    igc_runtime::args::run_process("guidance", run)
 }
 
 fn run() -> Res<()> {

@@ -2,7 +2,7 @@
 //! node and wake-up names, same topics): it receives the vehicle state from a simulator or a
 //! vehicle over a MAVLink 2 link, publishes it as `state`, and sends every actuator command back
 //! (`HIL_ACTUATOR_CONTROLS` in torque mode, `SET_ATTITUDE_TARGET` in rate mode). Conversions and
-//! the input filter are `igc::hil`; the protocol is in the README ("Hardware in the loop").
+//! the input filter are `igc_mavlink::hil`; the protocol is in the README ("Hardware in the loop").
 //!
 //! Lockstep: state `k` is published, the command computed from it is sent with state `k`'s
 //! time, and the peer steps only then. Real time: states are published as they come and each
@@ -15,14 +15,16 @@
 
 use clap::Parser;
 use igc::failsafe::{as_output, idle_command, CommandGuard, FaultLog, INVALID_INPUT};
-use igc::hil::{self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage};
-use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
-use igc::link::{LinkRead, LinkWrite};
 use igc::msg::{check, service, ActuatorMsg, Header, StateMsg};
 use igc::plant::{Actuation, AppliedWrench};
-use igc::runtime::{Clock, ProcessArgs};
 use igc::scenario::InputMode;
 use igc::vehicle::Vehicle;
+use igc_mavlink::hil::{
+    self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage,
+};
+use igc_mavlink::link::{LinkRead, LinkWrite};
+use igc_runtime::args::{Clock, ProcessArgs};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::VecDeque;
@@ -43,7 +45,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("hil", run)
+    igc_runtime::args::run_process("hil", run)
 }
 
 /// What the reader thread passes on.
@@ -321,7 +323,7 @@ fn run() -> Res<()> {
         InputMode::Torque => 0,
         InputMode::Rate => 1,
     };
-    let link = igc::link::open(&args.link, Duration::from_secs_f64(hs.connect_timeout_s))?;
+    let link = igc_mavlink::link::open(&args.link, Duration::from_secs_f64(hs.connect_timeout_s))?;
     let filter = FilterConfig {
         peer_system_id: hs.peer_system_id,
         source: hs.state_source,
@@ -622,7 +624,7 @@ fn run() -> Res<()> {
                 waker.wake(GUIDANCE, wake::OUTER_TICK)?;
             }
             n += 1;
-            igc::timing::sleep_until(t0_ns + n * dt_ns);
+            igc_runtime::timing::sleep_until(t0_ns + n * dt_ns);
             while ipc::next(&actuator_sub)?.is_some() {
                 loss.withheld_commands += 1;
             }

@@ -17,18 +17,18 @@ use igc::failsafe::{
     actuation_is_valid, as_output, command_without_state, safe_command, FaultLog, SetpointGuard,
     INVALID_INPUT, STATE_STALE,
 };
-use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{
     check, service, ActuatorMsg, Corruptible, Corruption, Header, SetpointMsg, StateMsg,
 };
-use igc::runtime::{Clock, ProcessArgs};
-use igc::timing::{self, metric, Monitor};
 use igc::vehicle::Vehicle;
+use igc_runtime::args::{Clock, ProcessArgs};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc_runtime::timing::{self, metric, Monitor};
 use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("inner", run)
+    igc_runtime::args::run_process("inner", run)
 }
 
 fn run() -> Res<()> {

@@ -12,17 +12,17 @@ use clap::Parser;
 use igc::control::{OuterLoop, Setpoint};
 use igc::failsafe::{FaultLog, FieldGuard, INVALID_INPUT};
 use igc::field::FieldSample;
-use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{check, service, Corruptible, Corruption, FieldMsg, Header, SetpointMsg, StateMsg};
-use igc::runtime::Clock;
-use igc::runtime::ProcessArgs;
-use igc::timing::{self, metric, Monitor};
+use igc_runtime::args::Clock;
+use igc_runtime::args::ProcessArgs;
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc_runtime::timing::{self, metric, Monitor};
 use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("outer", run)
+    igc_runtime::args::run_process("outer", run)
 }
 
 /// States kept to find the one a field sample was computed from.

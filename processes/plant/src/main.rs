@@ -11,15 +11,15 @@
 
 use clap::Parser;
 use igc::failsafe::{CommandGuard, FaultLog, INVALID_INPUT};
-use igc::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
 use igc::msg::{check, service, ActuatorMsg, Corruptible, Corruption, Header, StateMsg};
 use igc::plant::{Actuation, AppliedWrench};
-use igc::runtime::{Clock, ProcessArgs};
-use igc::timing::{self, metric, Monitor};
+use igc_runtime::args::{Clock, ProcessArgs};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, WaitEnd, Waker};
+use igc_runtime::timing::{self, metric, Monitor};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("plant", run)
+    igc_runtime::args::run_process("plant", run)
 }
 
 fn run() -> Res<()> {

@@ -14,7 +14,7 @@
 
 use igc::log::LogRow;
 use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
-use igc::runtime::{Clock, Schedule};
+use igc_runtime::args::{Clock, Schedule};
 use std::collections::BTreeMap;
 
 pub type Res<T> = Result<T, Box<dyn std::error::Error>>;

@@ -16,9 +16,9 @@ mod seq;
 
 use clap::Parser;
 use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
-use igc::ipc::{self, process::*, wake, Inbox, Res};
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
-use igc::runtime::{Clock, ProcessArgs};
+use igc_runtime::args::{Clock, ProcessArgs};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res};
 use join::Joiner;
 use seq::{Seen, SeqCheck};
 use serde::{Deserialize, Serialize};
@@ -28,7 +28,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 fn main() -> ExitCode {
-    igc::runtime::run_process("recorder", run)
+    igc_runtime::args::run_process("recorder", run)
 }
 
 #[derive(Debug, Parser)]

@@ -5,12 +5,12 @@
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
-use igc::ipc::{self, process, topology, wake, Waker};
 use igc::log::read_csv;
 use igc::metrics::{default_windows, summarize};
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
-use igc::runtime::Clock;
 use igc::scenario::{ExitPolicy, Scenario};
+use igc_runtime::args::Clock;
+use igc_runtime::ipc::{self, process, topology, wake, Waker};
 use std::error::Error;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -569,7 +569,7 @@ fn spawn(
         .map(|(_, c)| *c)
         .or_else(|| default_pin(a.clock, name));
     if let Some(cpu) = cpu {
-        if let Err(e) = igc::timing::pin_to_cpu(child.id() as i32, cpu) {
+        if let Err(e) = igc_runtime::timing::pin_to_cpu(child.id() as i32, cpu) {
             igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
         }
     }

@@ -58,8 +58,8 @@ enum Command {
     /// Start the process set (plant, guidance, outer, inner, recorder) over iceoryx2.
     Launch {
         scenario: PathBuf,
-        #[arg(long, value_enum, default_value_t = igc::runtime::Clock::Lockstep)]
-        clock: igc::runtime::Clock,
+        #[arg(long, value_enum, default_value_t = igc_runtime::args::Clock::Lockstep)]
+        clock: igc_runtime::args::Clock,
         #[arg(long)]
         duration: Option<f64>,
         #[arg(long, default_value = "out")]
@@ -179,10 +179,10 @@ fn main() {
 
 fn parse_pin(s: &str) -> Result<(String, usize), String> {
     let (name, cpu) = s.split_once('=').ok_or("expected process=cpu")?;
-    if !igc::ipc::process::ALL.contains(&name) {
+    if !igc_runtime::ipc::process::ALL.contains(&name) {
         return Err(format!(
             "unknown process {name:?}; one of {:?}",
-            igc::ipc::process::ALL
+            igc_runtime::ipc::process::ALL
         ));
     }
     Ok((

@@ -8,8 +8,8 @@
 
 use crate::launch::{self, LaunchArgs};
 use iceoryx2::prelude::*;
-use igc::ipc::{self, monotonic_ns};
-use igc::runtime::Clock;
+use igc_runtime::args::Clock;
+use igc_runtime::ipc::{self, monotonic_ns};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::error::Error;
@@ -153,7 +153,7 @@ fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
 
 fn pin_self(cpu: usize) {
     // Best effort: an unpinned benchmark still measures, only less repeatably.
-    let _ = igc::timing::pin_to_cpu(0, cpu);
+    let _ = igc_runtime::timing::pin_to_cpu(0, cpu);
 }
 
 const SAMPLES: usize = 5000;
@@ -204,7 +204,7 @@ fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
         let mut lat = Vec::with_capacity(SAMPLES);
         while lat.len() < SAMPLES {
             match sub.receive().map_err(|x| x.to_string())? {
-                Some(h) => lat.push(monotonic_ns().saturating_sub(h.payload().stamp_ns)),
+                Some(h) => lat.push(monotonic_ns().saturating_sub(h.payload().0.stamp_ns)),
                 None if awake => std::hint::spin_loop(),
                 None => {
                     inbox.wait(Duration::from_millis(100)).map_err(e)?;
@@ -226,11 +226,11 @@ fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
         // Loan first, stamp last: the hop measured is the data path (send -> visible to the
         // receiver), as the socket's is (stamp -> send).
         let sample = publisher.loan_uninit()?;
-        let sample = sample.write_payload(igc::msg::Header {
+        let sample = sample.write_payload(ipc::Wire(igc::msg::Header {
             seq: i,
             stamp_ns: monotonic_ns(),
             ..Default::default()
-        });
+        }));
         sample.send()?;
         if !awake {
             waker.wake("bench-rx", ipc::wake::STATE)?;

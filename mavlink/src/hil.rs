@@ -47,8 +47,9 @@
 //! else is counted in [`Counters`], never an error and never a panic, whatever the bytes.
 //! A fuzz target is one line: `LinkDecoder::new(FilterConfig::default()).push(data);`.
 
-use crate::plant::PlantState;
-use crate::vehicle::{RotorModel, Vehicle};
+use igc::plant::PlantState;
+pub use igc::scenario::{Home, StateSource};
+use igc::vehicle::{RotorModel, Vehicle};
 use mavlink::dialects::common as mav;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
@@ -143,49 +144,28 @@ pub fn omega_world_from_rates_frd(o: &UnitQuaternion<f64>, rates: &Vector3<f64>)
     o.transform_vector(&flu_from_frd(rates))
 }
 
-/// The origin of the local frame on the earth, for `HIL_STATE_QUATERNION`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Home {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-    /// m above mean sea level
-    pub alt_m: f64,
+/// Local ENU position, m, of lat/lon (1e-7 deg) and altitude (mm), about `home`.
+pub fn local_enu(home: &Home, lat_e7: i32, lon_e7: i32, alt_mm: i32) -> Vector3<f64> {
+    let dlat = (lat_e7 as f64 * 1e-7 - home.lat_deg).to_radians();
+    let dlon = (lon_e7 as f64 * 1e-7 - home.lon_deg).to_radians();
+    Vector3::new(
+        dlon * EARTH_RADIUS_M * home.lat_deg.to_radians().cos(),
+        dlat * EARTH_RADIUS_M,
+        alt_mm as f64 * 1e-3 - home.alt_m,
+    )
 }
 
-impl Default for Home {
-    /// PX4's default simulator home (Zurich).
-    fn default() -> Self {
-        Home {
-            lat_deg: 47.397742,
-            lon_deg: 8.545594,
-            alt_m: 488.0,
-        }
-    }
-}
-
-impl Home {
-    /// Local ENU position, m, of lat/lon (1e-7 deg) and altitude (mm).
-    pub fn local_enu(&self, lat_e7: i32, lon_e7: i32, alt_mm: i32) -> Vector3<f64> {
-        let dlat = (lat_e7 as f64 * 1e-7 - self.lat_deg).to_radians();
-        let dlon = (lon_e7 as f64 * 1e-7 - self.lon_deg).to_radians();
-        Vector3::new(
-            dlon * EARTH_RADIUS_M * self.lat_deg.to_radians().cos(),
-            dlat * EARTH_RADIUS_M,
-            alt_mm as f64 * 1e-3 - self.alt_m,
-        )
-    }
-
-    /// `(lat 1e-7 deg, lon 1e-7 deg, alt mm)` of a local ENU position (rounded, saturated).
-    pub fn geodetic(&self, p: &Vector3<f64>) -> (i32, i32, i32) {
-        let lat = self.lat_deg + (p.y / EARTH_RADIUS_M).to_degrees();
-        let lon =
-            self.lon_deg + (p.x / (EARTH_RADIUS_M * self.lat_deg.to_radians().cos())).to_degrees();
-        (
-            (lat * 1e7).round() as i32,
-            (lon * 1e7).round() as i32,
-            ((self.alt_m + p.z) * 1e3).round() as i32,
-        )
-    }
+/// `(lat 1e-7 deg, lon 1e-7 deg, alt mm)` of a local ENU position about `home` (rounded,
+/// saturated).
+pub fn geodetic(home: &Home, p: &Vector3<f64>) -> (i32, i32, i32) {
+    let lat = home.lat_deg + (p.y / EARTH_RADIUS_M).to_degrees();
+    let lon =
+        home.lon_deg + (p.x / (EARTH_RADIUS_M * home.lat_deg.to_radians().cos())).to_degrees();
+    (
+        (lat * 1e7).round() as i32,
+        (lon * 1e7).round() as i32,
+        ((home.alt_m + p.z) * 1e3).round() as i32,
+    )
 }
 
 /// A state received from the peer, in the stack's frames.
@@ -294,7 +274,7 @@ pub fn state_from_hil_state_quaternion(
     let v_ned = Vector3::new(m.vx as f64, m.vy as f64, m.vz as f64) * 1e-2;
     Ok(LinkState {
         time_usec: m.time_usec,
-        p: home.local_enu(m.lat, m.lon, m.alt),
+        p: local_enu(home, m.lat, m.lon, m.alt),
         v: enu_from_ned(&v_ned),
         o,
         omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
@@ -335,7 +315,7 @@ pub fn hil_state_quaternion(
     time_usec: u64,
     home: &Home,
 ) -> mav::HIL_STATE_QUATERNION_DATA {
-    let (lat, lon, alt) = home.geodetic(&x.p);
+    let (lat, lon, alt) = geodetic(home, &x.p);
     let v = ned_from_enu(&x.v);
     let w = rates_frd(&x.o, &x.omega_world);
     mav::HIL_STATE_QUATERNION_DATA {
@@ -533,15 +513,6 @@ pub fn encode(system_id: u8, component_id: u8, sequence: u8, message: &MavMessag
     // Writing to a Vec cannot fail.
     let _ = mavlink::write_v2_msg(&mut out, header, message);
     out
-}
-
-/// Which state message the bridge uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StateSource {
-    #[default]
-    Odometry,
-    HilStateQuaternion,
 }
 
 /// What the filter accepts.
@@ -896,7 +867,7 @@ mod tests {
         // Independent of the quaternion algebra: R_ned_frd = T_ne R_enu_flu T_fb.
         let t_ne = nalgebra::Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
         let t_fb = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         for _ in 0..200 {
             let o = random_unit(&mut r);
             let expect = t_ne * o.to_rotation_matrix().matrix() * t_fb;
@@ -907,7 +878,7 @@ mod tests {
 
     #[test]
     fn attitude_round_trips_and_vectors_convert_consistently() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         for _ in 0..200 {
             let o = random_unit(&mut r);
             let back = q_enu_flu(&q_ned_frd(&o));
@@ -922,7 +893,7 @@ mod tests {
 
     #[test]
     fn body_rates_round_trip_and_match_the_world_rate() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         for _ in 0..200 {
             let o = random_unit(&mut r);
             let w = random_vec(&mut r, 3.0);
@@ -940,22 +911,22 @@ mod tests {
     #[test]
     fn geodetic_steps_have_the_stated_precision() {
         let home = Home::default();
-        let (lat, lon, alt) = home.geodetic(&Vector3::zeros());
+        let (lat, lon, alt) = geodetic(&home, &Vector3::zeros());
         assert_eq!((lat, lon, alt), (473977420, 85455940, 488000));
-        let north = home.local_enu(lat + 1, lon, alt);
-        let east = home.local_enu(lat, lon + 1, alt);
+        let north = local_enu(&home, lat + 1, lon, alt);
+        let east = local_enu(&home, lat, lon + 1, alt);
         assert_relative_eq!(north.y, 0.011132, epsilon = 1e-6);
         assert_relative_eq!(
             east.x,
             0.011132 * 47.397742f64.to_radians().cos(),
             epsilon = 1e-6
         );
-        assert_relative_eq!(home.local_enu(lat, lon, alt + 1).z, 1e-3, epsilon = 1e-12);
-        let mut r = crate::testing::uniform();
+        assert_relative_eq!(local_enu(&home, lat, lon, alt + 1).z, 1e-3, epsilon = 1e-12);
+        let mut r = igc::testing::uniform();
         for _ in 0..200 {
             let p = random_vec(&mut r, 500.0);
-            let (a, b, c) = home.geodetic(&p);
-            let back = home.local_enu(a, b, c);
+            let (a, b, c) = geodetic(&home, &p);
+            let back = local_enu(&home, a, b, c);
             assert!((back.y - p.y).abs() <= 0.00557, "{back} {p}");
             assert!((back.x - p.x).abs() <= 0.0038, "{back} {p}");
             assert!((back.z - p.z).abs() <= 0.0005 + 1e-9, "{back} {p}");
@@ -975,7 +946,7 @@ mod tests {
 
     #[test]
     fn odometry_carries_the_state_to_float32_precision() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         for _ in 0..100 {
             let x = state(&mut r);
             let s = state_from_odometry(&odometry(&x, 1_234_000)).unwrap();
@@ -989,7 +960,7 @@ mod tests {
 
     #[test]
     fn odometry_velocity_in_the_local_ned_frame_is_used_as_such() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         let x = state(&mut r);
         let mut m = odometry(&x, 5);
         let v = ned_from_enu(&x.v);
@@ -1006,7 +977,7 @@ mod tests {
     #[test]
     fn hil_state_quaternion_carries_centimetres_and_cm_per_s() {
         let home = Home::default();
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         for _ in 0..100 {
             let x = state(&mut r);
             let s = state_from_hil_state_quaternion(&hil_state_quaternion(&x, 7, &home), &home)
@@ -1020,7 +991,7 @@ mod tests {
 
     #[test]
     fn non_finite_and_non_unit_states_are_invalid() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         let x = state(&mut r);
         let good = odometry(&x, 1);
         for bad in [
@@ -1050,7 +1021,7 @@ mod tests {
     }
 
     fn rotors() -> RotorModel {
-        RotorModel::from_spec(&crate::scenario::RotorSpec {
+        RotorModel::from_spec(&igc::scenario::RotorSpec {
             arm_length: 0.25,
             yaw_moment_per_force: 0.016,
             force_min: 0.0,
@@ -1105,7 +1076,7 @@ mod tests {
     }
 
     fn odo(time_usec: u64) -> MavMessage {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         MavMessage::ODOMETRY(odometry(&state(&mut r), time_usec))
     }
 
@@ -1166,7 +1137,7 @@ mod tests {
 
     #[test]
     fn wrong_system_non_finite_out_of_order_and_duplicates_are_ignored() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         let mut nan = odometry(&state(&mut r), 4000);
         nan.y = f32::NAN;
         let mut bytes = frame(1, 0, odo(3000));
@@ -1215,7 +1186,7 @@ mod tests {
 
     #[test]
     fn the_state_source_not_in_use_is_skipped_and_the_other_is_used() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         let x = state(&mut r);
         let home = Home::default();
         let mut bytes = frame(1, 0, MavMessage::ODOMETRY(odometry(&x, 10)));
@@ -1235,7 +1206,7 @@ mod tests {
 
     #[test]
     fn arbitrary_bytes_never_panic_and_the_buffer_stays_bounded() {
-        let mut r = crate::testing::uniform();
+        let mut r = igc::testing::uniform();
         let good = stream(50);
         let mut d = LinkDecoder::new(FilterConfig::default());
         let mut total = 0;

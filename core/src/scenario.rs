@@ -164,7 +164,7 @@ pub struct HilSpec {
     /// The simulator's or vehicle's system id: messages from any other are ignored and counted.
     pub peer_system_id: u8,
     /// `"odometry"` or `"hil_state_quaternion"`: the state message the bridge uses.
-    pub state_source: crate::hil::StateSource,
+    pub state_source: StateSource,
     /// No state from the peer for this long (wall time) is a lost link, ms.
     pub link_timeout_ms: f64,
     /// After a lost link, how long (wall) the bridge keeps publishing the last state flagged
@@ -178,11 +178,11 @@ pub struct HilSpec {
 
 impl Default for HilSpec {
     fn default() -> Self {
-        let h = crate::hil::Home::default();
+        let h = Home::default();
         Self {
             system_id: 1,
             peer_system_id: 1,
-            state_source: crate::hil::StateSource::Odometry,
+            state_source: StateSource::Odometry,
             link_timeout_ms: 500.0,
             give_up_ms: 2000.0,
             connect_timeout_s: 10.0,
@@ -1224,4 +1224,33 @@ position = [20.0, -10.0, 5.0]
         }
         assert!(n >= 2);
     }
+}
+
+/// The origin of the local frame on the earth, for `HIL_STATE_QUATERNION`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// m above mean sea level
+    pub alt_m: f64,
+}
+
+impl Default for Home {
+    /// PX4's default simulator home (Zurich).
+    fn default() -> Self {
+        Home {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        }
+    }
+}
+
+/// Which state message the bridge uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateSource {
+    #[default]
+    Odometry,
+    HilStateQuaternion,
 }

@@ -14,19 +14,14 @@ pub mod control;
 pub mod curve;
 pub mod failsafe;
 pub mod field;
-pub mod hil;
-pub mod ipc;
-pub mod link;
 pub mod log;
 pub mod metrics;
 pub mod msg;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;
-pub mod runtime;
 pub mod scenario;
 pub mod sim;
-pub mod timing;
 pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -52,9 +47,9 @@ pub fn write_stderr(text: &str) {
     let _ = std::io::stderr().lock().write_all(text.as_bytes());
 }
 
-/// Helpers shared by the unit tests.
-#[cfg(test)]
-pub(crate) mod testing {
+/// Helpers shared by the unit tests of this crate and the layers above it.
+#[doc(hidden)]
+pub mod testing {
     /// Deterministic pseudo-random numbers in `[-1, 1)` (xorshift; no dependency for tests).
     pub fn uniform() -> impl FnMut() -> f64 {
         let mut state = 0x2545_f491_4f6c_dd1d_u64;

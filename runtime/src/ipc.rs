@@ -16,13 +16,29 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use igc::msg;
 use std::error::Error;
-use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
 pub type Svc = ipc::Service;
 pub type Res<T> = Result<T, Box<dyn Error>>;
-pub type Topic<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+pub type Topic<T> = publish_subscribe::PortFactory<Svc, Wire<T>, ()>;
+pub type Pub<T> = Publisher<Svc, Wire<T>, ()>;
+pub type Sub<T> = Subscriber<Svc, Wire<T>, ()>;
+
+/// A sample as it lies in shared memory: the core's plain `#[repr(C)]` type under its versioned
+/// name (the core knows nothing of iceoryx2).
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy)]
+pub struct Wire<T>(pub T);
+
+// SAFETY: every `msg::Wire` type is `#[repr(C)]`, `Copy`, and holds only numbers (no pointers),
+// and `repr(transparent)` keeps its layout.
+unsafe impl<T: msg::Wire> ZeroCopySend for Wire<T> {
+    unsafe fn type_name() -> &'static str {
+        T::TYPE_NAME
+    }
+}
 
 /// Event ids on the wake services.
 pub mod wake {
@@ -49,7 +65,7 @@ pub mod process {
 /// Who subscribes to which topic (the launcher waits for exactly these before the start).
 pub mod topology {
     use super::process::*;
-    use crate::msg::service::*;
+    use igc::msg::service::*;
     pub const SUBSCRIBERS: [(&str, &[&str]); 4] = [
         (STATE, &[GUIDANCE, OUTER, INNER, RECORDER]),
         (FIELD, &[OUTER, RECORDER]),
@@ -103,14 +119,10 @@ fn node_with(run: &str, process: &str, mode: SignalHandlingMode) -> Res<Node<Svc
 }
 
 /// A topic with the QoS every process must agree on.
-pub fn topic<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<Svc>,
-    run: &str,
-    topic: &str,
-) -> Res<Topic<T>> {
+pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
     Ok(node
         .service_builder(&name(run, topic)?)
-        .publish_subscribe::<T>()
+        .publish_subscribe::<Wire<T>>()
         // Never overwrite an unread sample: lockstep must lose nothing.
         .enable_safe_overflow(false)
         .history_size(0)
@@ -124,9 +136,7 @@ pub fn topic<T: Debug + ZeroCopySend + 'static>(
 
 /// A publisher that waits for room in a full queue (up to [`BACKPRESSURE_TIMEOUT`]) instead
 /// of dropping or overwriting.
-pub fn publisher<T: Debug + ZeroCopySend + 'static>(
-    topic: &Topic<T>,
-) -> Res<Publisher<Svc, T, ()>> {
+pub fn publisher<T: msg::Wire>(topic: &Topic<T>) -> Res<Pub<T>> {
     Ok(topic
         .publisher_builder()
         .max_loaned_samples(2)
@@ -141,9 +151,7 @@ pub fn publisher<T: Debug + ZeroCopySend + 'static>(
         .create()?)
 }
 
-pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
-    topic: &Topic<T>,
-) -> Res<Subscriber<Svc, T, ()>> {
+pub fn subscriber<T: msg::Wire>(topic: &Topic<T>) -> Res<Sub<T>> {
     Ok(topic
         .subscriber_builder()
         .buffer_size(QUEUE_DEPTH)
@@ -151,38 +159,28 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
 }
 
 /// Publishes one sample (written in place in shared memory).
-pub fn send<T: Debug + ZeroCopySend + Copy + 'static>(
-    publisher: &Publisher<Svc, T, ()>,
-    value: T,
-) -> Res<()> {
-    publisher.loan_uninit()?.write_payload(value).send()?;
+pub fn send<T: msg::Wire>(publisher: &Pub<T>, value: T) -> Res<()> {
+    publisher.loan_uninit()?.write_payload(Wire(value)).send()?;
     Ok(())
 }
 
 /// Newest sample in the queue, dropping older ones.
-pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(
-    sub: &Subscriber<Svc, T, ()>,
-) -> Res<Option<T>> {
+pub fn latest<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
     let mut last = None;
     while let Some(s) = sub.receive()? {
-        last = Some(*s.payload());
+        last = Some(s.payload().0);
     }
     Ok(last)
 }
 
 /// Next sample in the queue.
-pub fn next<T: Debug + ZeroCopySend + Copy + 'static>(
-    sub: &Subscriber<Svc, T, ()>,
-) -> Res<Option<T>> {
-    Ok(sub.receive()?.map(|s| *s.payload()))
+pub fn next<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
+    Ok(sub.receive()?.map(|s| s.payload().0))
 }
 
 /// Drains `sub` up to the sample computed from state `k` (lockstep: the one a process is owed);
 /// the ones before it answer states already handled and are dropped.
-pub fn next_computed_from<T: Debug + ZeroCopySend + Copy + crate::msg::Stamped + 'static>(
-    sub: &Subscriber<Svc, T, ()>,
-    k: u64,
-) -> Res<Option<T>> {
+pub fn next_computed_from<T: msg::Wire>(sub: &Sub<T>, k: u64) -> Res<Option<T>> {
     while let Some(s) = next(sub)? {
         if s.header().source_seq == k {
             return Ok(Some(s));

@@ -8,7 +8,6 @@
 use crate::control::{InnerOutput, Setpoint};
 use crate::field::{FieldSample, Mode};
 use crate::plant::{Actuation, AppliedWrench, PlantState};
-use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -33,8 +32,7 @@ pub mod service {
 
 /// What every sample carries.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::Header.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Header {
     /// Plant time the sample is valid for, s.
     pub t: f64,
@@ -50,8 +48,7 @@ pub struct Header {
 
 /// `state`: the plant's state, plus what it applied over the step that led to it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::StateMsg.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct StateMsg {
     pub header: Header,
     /// m, world
@@ -76,8 +73,7 @@ pub struct StateMsg {
 
 /// `field`: what guidance computed.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::FieldMsg.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct FieldMsg {
     pub header: Header,
     /// m/s
@@ -102,8 +98,7 @@ pub struct FieldMsg {
 
 /// `setpoint`: steps 1-2 for the inner loop.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::SetpointMsg.v2")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct SetpointMsg {
     pub header: Header,
     /// N
@@ -129,8 +124,7 @@ pub struct SetpointMsg {
 
 /// `actuator`: the inner loop's command.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize)]
-#[type_name("igc::ActuatorMsg.v2")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct ActuatorMsg {
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
@@ -167,6 +161,12 @@ macro_rules! stamped {
     )*};
 }
 stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg);
+
+impl Stamped for Header {
+    fn header(&self) -> &Header {
+        self
+    }
+}
 
 fn quat_wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.w, q.i, q.j, q.k]
@@ -535,4 +535,27 @@ mod tests {
         act.mode = 9;
         assert!(!check::actuator(&act), "an unknown mode");
     }
+}
+
+/// A sample that crosses a process boundary as it is in memory (`#[repr(C)]`, `Copy`, no
+/// pointers). The name is versioned: ports whose types differ must not connect, so a change of
+/// layout bumps it.
+pub trait Wire: Copy + Stamped + std::fmt::Debug + 'static {
+    const TYPE_NAME: &'static str;
+}
+
+impl Wire for Header {
+    const TYPE_NAME: &'static str = "igc::Header.v1";
+}
+impl Wire for StateMsg {
+    const TYPE_NAME: &'static str = "igc::StateMsg.v1";
+}
+impl Wire for FieldMsg {
+    const TYPE_NAME: &'static str = "igc::FieldMsg.v1";
+}
+impl Wire for SetpointMsg {
+    const TYPE_NAME: &'static str = "igc::SetpointMsg.v2";
+}
+impl Wire for ActuatorMsg {
+    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v2";
 }

@@ -1,8 +1,8 @@
 //! What every process of the set shares around its step function: arguments, the scenario, the
 //! schedule, and the clock mode. The math stays in the step functions; this is only wiring.
 
-use crate::scenario::Scenario;
 use clap::{Parser, ValueEnum};
+use igc::scenario::Scenario;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -93,7 +93,7 @@ impl ProcessArgs {
     pub fn enter_realtime(&self, process: &str) {
         if self.clock == Clock::Realtime && self.rt_priority > 0 {
             if let Err(why) = crate::timing::enter_realtime(self.rt_priority) {
-                crate::say!("{process}: warning: {why}");
+                igc::say!("{process}: warning: {why}");
             }
         }
     }
@@ -126,7 +126,7 @@ pub fn run_process(
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            crate::say!("{name}: {e}");
+            igc::say!("{name}: {e}");
             std::process::ExitCode::FAILURE
         }
     }

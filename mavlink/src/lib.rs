@@ -1,0 +1,6 @@
+//! The MAVLink boundary of the stack: frame conversions (NED/FRD to ENU/FLU), the decoder that
+//! turns a peer's byte stream into checked states, the messages the bridge and telemetry send,
+//! and the transports (tcp, udp, serial).
+
+pub mod hil;
+pub mod link;

@@ -1,0 +1,7 @@
+//! The process layer: what turns a core node into a process. iceoryx2 ports named for the run
+//! ([`ipc`]), the arguments every process takes ([`args`]), real-time scheduling and latency
+//! histograms ([`timing`]).
+
+pub mod args;
+pub mod ipc;
+pub mod timing;
