@@ -13,6 +13,7 @@
 pub mod control;
 pub mod curve;
 pub mod failsafe;
+pub mod fault;
 pub mod field;
 pub mod log;
 pub mod metrics;

@@ -40,6 +40,9 @@ pub struct Scenario {
     pub deadlines: DeadlineSpec,
     #[serde(default)]
     pub failsafe: FailsafeSpec,
+    /// Scripted faults, honoured alike by `igc sim` and the process set.
+    #[serde(default, rename = "fault")]
+    pub faults: Vec<crate::fault::FaultSpec>,
 }
 
 /// Watchdog budgets and what the launcher does when a process dies. Ages are in plant time
@@ -70,6 +73,9 @@ pub struct FailsafeSpec {
     /// Wait before a restart, ms (a back-off, as a supervisor would; tests use it to make an
     /// outage outlast the watchdog budgets in lockstep).
     pub restart_delay_ms: f64,
+    /// A process whose heartbeat stops for this long (wall) is hung: the launcher names it and
+    /// applies `on_process_exit` to it, ms.
+    pub hang_ms: f64,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
@@ -92,6 +98,7 @@ impl Default for FailsafeSpec {
             on_process_exit: ExitPolicy::Stop,
             restart_limit: 3,
             restart_delay_ms: 0.0,
+            hang_ms: 500.0,
         }
     }
 }
@@ -113,6 +120,9 @@ impl FailsafeSpec {
     /// bridge 3): a producer further up is declared lost first, so its consumer's failsafe
     /// output reaches the next process before that one's own wait ends, and only the process
     /// that is really gone is declared lost.
+    pub fn hang(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.hang_ms * 1e-3)
+    }
     pub fn lockstep_wait(&self, stage: u32) -> std::time::Duration {
         std::time::Duration::from_secs_f64(self.lockstep_wait_ms * 1e-3 * stage as f64)
     }
@@ -839,6 +849,10 @@ impl Scenario {
             }
             crate::obstacle::Obstacle::from_spec(o).map_err(|m| Invalid::new(k("shape"), m))?;
         }
+        for (i, f) in self.faults.iter().enumerate() {
+            f.check()
+                .map_err(|(key, message)| Invalid::new(format!("fault[{i}].{key}"), message))?;
+        }
         for (i, d) in self.disturbances.iter().enumerate() {
             let k = |name: &str| format!("disturbance[{i}].{name}");
             if !d.t_start.is_finite() || d.t_end.is_nan() || d.t_end <= d.t_start {
@@ -895,6 +909,7 @@ impl Scenario {
         positive("failsafe.command_budget_ms", fs.command_budget_ms)?;
         wall_ms("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms, false)?;
         wall_ms("failsafe.restart_delay_ms", fs.restart_delay_ms, true)?;
+        wall_ms("failsafe.hang_ms", fs.hang_ms, false)?;
         let init = &self.initial;
         finite3("initial.position", &init.position)?;
         finite3("initial.velocity", &init.velocity)?;
@@ -1179,7 +1194,12 @@ position = [20.0, -10.0, 5.0]
     #[test]
     fn absurd_wall_clock_budgets_are_rejected() {
         // Found by fuzzing: `Duration::from_secs_f64` panicked on 1e300 ms.
-        for key in ["state_budget_ms", "lockstep_wait_ms", "restart_delay_ms"] {
+        for key in [
+            "state_budget_ms",
+            "lockstep_wait_ms",
+            "restart_delay_ms",
+            "hang_ms",
+        ] {
             let e = expect_error(
                 "[initial]",
                 &format!("[failsafe]\n{key} = 1e300\n\n[initial]"),

@@ -13,7 +13,6 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use igc::msg;
@@ -74,15 +73,12 @@ pub mod topology {
     ];
 }
 
-/// Depth of every subscriber's queue. In lockstep nothing is ever dropped: publishers wait for
-/// room (see [`publisher`]); the recorder, which drains every few milliseconds, needs the depth.
+/// Depth of every subscriber's queue: 4 s of states, so that the recorder, which drains every
+/// few milliseconds, loses nothing to a stall of the machine.
 pub const QUEUE_DEPTH: usize = 4096;
 
 /// Longest single block in [`Inbox::wait_for`] before the input is re-checked.
 pub const WAIT_SLICE: Duration = Duration::from_millis(1);
-
-/// How long a lossless publisher waits for a full queue before it gives up, s.
-pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// iceoryx2's own log: errors only, unless `IOX2_LOG_LEVEL` says otherwise.
 pub fn init_logging() {
@@ -94,7 +90,8 @@ pub fn init_logging() {
     }
 }
 
-fn name(run: &str, topic: &str) -> Res<ServiceName> {
+/// The service `igc/<run>/<topic>`.
+pub fn service_name(run: &str, topic: &str) -> Res<ServiceName> {
     let full = format!("igc/{run}/{}", topic.trim_start_matches("igc/"));
     Ok(ServiceName::new(&full)?)
 }
@@ -119,12 +116,18 @@ fn node_with(run: &str, process: &str, mode: SignalHandlingMode) -> Res<Node<Svc
 }
 
 /// A topic with the QoS every process must agree on.
+///
+/// Safe overflow is on: a publisher never waits for a subscriber. A full queue loses its oldest
+/// sample, so an observer that stalls (the recorder, telemetry, a stock `iox2` subscriber, a
+/// paused debugger) loses samples instead of stalling the control chain, and counts them from
+/// the sequence numbers. In lockstep the chain's own queues never fill (each sample is answered
+/// before the next), and the plant paces the run to the recorder's heartbeat so that the
+/// recorder loses nothing (see `executor`).
 pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
     Ok(node
-        .service_builder(&name(run, topic)?)
+        .service_builder(&service_name(run, topic)?)
         .publish_subscribe::<Wire<T>>()
-        // Never overwrite an unread sample: lockstep must lose nothing.
-        .enable_safe_overflow(false)
+        .enable_safe_overflow(true)
         .history_size(0)
         .subscriber_max_buffer_size(QUEUE_DEPTH)
         .subscriber_max_borrowed_samples(4)
@@ -134,21 +137,9 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
         .open_or_create()?)
 }
 
-/// A publisher that waits for room in a full queue (up to [`BACKPRESSURE_TIMEOUT`]) instead
-/// of dropping or overwriting.
+/// A publisher: it never blocks (see [`topic`]).
 pub fn publisher<T: msg::Wire>(topic: &Topic<T>) -> Res<Pub<T>> {
-    Ok(topic
-        .publisher_builder()
-        .max_loaned_samples(2)
-        .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-        .set_backpressure_handler(|info: &BackpressureInfo| {
-            if info.elapsed_time > BACKPRESSURE_TIMEOUT {
-                BackpressureAction::DiscardDataAndFail
-            } else {
-                BackpressureAction::Retry
-            }
-        })
-        .create()?)
+    Ok(topic.publisher_builder().max_loaned_samples(2).create()?)
 }
 
 pub fn subscriber<T: msg::Wire>(topic: &Topic<T>) -> Res<Sub<T>> {
@@ -192,7 +183,7 @@ pub fn next_computed_from<T: msg::Wire>(sub: &Sub<T>, k: u64) -> Res<Option<T>> 
 /// The wake service of a process.
 pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::PortFactory<Svc>> {
     Ok(node
-        .service_builder(&name(run, &format!("wake/{process}"))?)
+        .service_builder(&service_name(run, &format!("wake/{process}"))?)
         .event()
         .max_notifiers(8)
         .max_listeners(2)

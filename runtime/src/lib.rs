@@ -3,5 +3,6 @@
 //! histograms ([`timing`]).
 
 pub mod args;
+pub mod heartbeat;
 pub mod ipc;
 pub mod timing;

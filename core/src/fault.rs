@@ -1,0 +1,352 @@
+//! Scripted faults (`[[fault]]` in a scenario): what a consumer receives, or whether a node
+//! runs, over an interval of plant time. The in-process simulation and the process set apply the
+//! same script at the same place (the receiving side of a topic, the stepping of a node), so a
+//! lockstep run and `igc sim` see the same faults at the same plant times and engage the same
+//! failsafes.
+//!
+//! ```toml
+//! [[fault]]
+//! kind = "drop"          # the consumers of `topic` receive none of its samples
+//! topic = "field"        # state | field | setpoint | actuator
+//! t_start = 20.0         # s, plant time of the samples (the state they were computed from)
+//! t_end = 20.5           # s, exclusive
+//!
+//! [[fault]]
+//! kind = "delay"         # the consumers receive each sample `delay` s of plant time late
+//! topic = "setpoint"
+//! t_start = 30.0
+//! t_end = 31.0
+//! delay = 0.03
+//!
+//! [[fault]]
+//! kind = "corrupt"       # the first sample at or after `t_start`: every value becomes `value`
+//! topic = "actuator"
+//! t_start = 40.0
+//! value = nan            # nan, inf, -inf or a number
+//!
+//! [[fault]]
+//! kind = "freeze"        # the node computes and publishes nothing (a hang)
+//! node = "guidance"      # guidance | outer | inner
+//! t_start = 50.0
+//! t_end = 50.2
+//! ```
+
+use serde::Deserialize;
+
+/// The four topics of the control chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Topic {
+    State,
+    Field,
+    Setpoint,
+    Actuator,
+}
+
+impl Topic {
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::State => "state",
+            Topic::Field => "field",
+            Topic::Setpoint => "setpoint",
+            Topic::Actuator => "actuator",
+        }
+    }
+}
+
+/// The nodes a fault can freeze (the plant is the clock: freezing it stops the run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeKind {
+    Guidance,
+    Outer,
+    Inner,
+}
+
+impl NodeKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeKind::Guidance => "guidance",
+            NodeKind::Outer => "outer",
+            NodeKind::Inner => "inner",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    Drop,
+    Delay,
+    Corrupt,
+    Freeze,
+}
+
+/// One `[[fault]]` table.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    pub kind: FaultKind,
+    /// drop, delay, corrupt: the topic whose consumers are affected.
+    #[serde(default)]
+    pub topic: Option<Topic>,
+    /// freeze: the node that stops.
+    #[serde(default)]
+    pub node: Option<NodeKind>,
+    /// Start, s of plant time.
+    pub t_start: f64,
+    /// End (exclusive), s of plant time; drop, delay and freeze.
+    #[serde(default)]
+    pub t_end: Option<f64>,
+    /// delay: how late each sample arrives, s of plant time.
+    #[serde(default)]
+    pub delay: Option<f64>,
+    /// corrupt: the value every field of the sample becomes.
+    #[serde(default)]
+    pub value: Option<f64>,
+}
+
+impl FaultSpec {
+    /// Checks what the types cannot; the error is `(key under the table, message)`.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if !(self.t_start.is_finite() && self.t_start >= 0.0) {
+            return Err((
+                "t_start",
+                format!("must be non-negative and finite, got {}", self.t_start),
+            ));
+        }
+        let needs_interval = matches!(
+            self.kind,
+            FaultKind::Drop | FaultKind::Delay | FaultKind::Freeze
+        );
+        match (self.kind, self.topic, self.node) {
+            (FaultKind::Freeze, _, None) => {
+                return Err((
+                    "node",
+                    "a freeze needs `node` (guidance, outer or inner)".into(),
+                ))
+            }
+            (FaultKind::Freeze, Some(_), _) => {
+                return Err(("topic", "a freeze names a `node`, not a `topic`".into()))
+            }
+            (FaultKind::Freeze, None, Some(_)) => {}
+            (_, None, _) => {
+                return Err((
+                    "topic",
+                    "this fault needs `topic` (state, field, setpoint or actuator)".into(),
+                ))
+            }
+            (_, Some(_), Some(_)) => {
+                return Err(("node", "only a freeze names a `node`".into()));
+            }
+            (_, Some(_), None) => {}
+        }
+        match (needs_interval, self.t_end) {
+            (true, None) => return Err(("t_end", "this fault needs `t_end`".into())),
+            (true, Some(end)) if !(end.is_finite() && end > self.t_start) => {
+                return Err((
+                    "t_end",
+                    format!(
+                        "must be finite and after t_start = {}, got {end}",
+                        self.t_start
+                    ),
+                ))
+            }
+            (false, Some(_)) => {
+                return Err((
+                    "t_end",
+                    "a corrupt fault hits one sample: no `t_end`".into(),
+                ))
+            }
+            _ => {}
+        }
+        match (self.kind, self.delay) {
+            (FaultKind::Delay, None) => return Err(("delay", "a delay needs `delay`, s".into())),
+            (FaultKind::Delay, Some(d)) if !(d.is_finite() && d > 0.0 && d <= 10.0) => {
+                return Err(("delay", format!("must be in (0, 10] s, got {d}")))
+            }
+            (FaultKind::Delay, Some(_)) => {}
+            (_, Some(_)) => return Err(("delay", "only a delay has `delay`".into())),
+            (_, None) => {}
+        }
+        match (self.kind, self.value) {
+            (FaultKind::Corrupt, None) => {
+                return Err((
+                    "value",
+                    "a corrupt fault needs `value` (nan, inf, -inf or a number)".into(),
+                ))
+            }
+            (FaultKind::Corrupt, Some(_)) | (_, None) => {}
+            (_, Some(_)) => return Err(("value", "only a corrupt fault has `value`".into())),
+        }
+        Ok(())
+    }
+
+    fn covers(&self, t: f64) -> bool {
+        t >= self.t_start && self.t_end.is_some_and(|end| t < end)
+    }
+}
+
+/// What a consumer does with one received sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Delivery {
+    /// Hand it on as it is.
+    Deliver,
+    /// Never hand it on.
+    Drop,
+    /// Hand it on once the consumer's plant time reaches this, s.
+    HoldUntil(f64),
+    /// Hand it on with every value replaced by this.
+    Corrupt(f64),
+}
+
+/// The faults of a scenario, asked by whoever delivers samples and steps nodes.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FaultScript {
+    faults: Vec<FaultSpec>,
+}
+
+/// Plant time within this of a boundary counts as on it (sample times are multiples of the
+/// plant period, computed as `k * dt`).
+const TIME_EPS: f64 = 1e-9;
+
+impl FaultScript {
+    pub fn new(faults: &[FaultSpec]) -> FaultScript {
+        FaultScript {
+            faults: faults.to_vec(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.faults.is_empty()
+    }
+
+    /// What happens to the sample of `topic` valid at plant time `t`. `previous_t` is the time
+    /// of the topic's sample before it (none for the first): a corrupt fault hits the first
+    /// sample at or after its start.
+    pub fn delivery(&self, topic: Topic, t: f64, previous_t: Option<f64>) -> Delivery {
+        let t_in = t + TIME_EPS;
+        for f in self.faults.iter().filter(|f| f.topic == Some(topic)) {
+            match f.kind {
+                FaultKind::Drop if f.covers(t_in) => return Delivery::Drop,
+                FaultKind::Delay if f.covers(t_in) => {
+                    return Delivery::HoldUntil(t + f.delay.unwrap_or(0.0))
+                }
+                FaultKind::Corrupt
+                    if t_in >= f.t_start && previous_t.is_none_or(|p| p + TIME_EPS < f.t_start) =>
+                {
+                    return Delivery::Corrupt(f.value.unwrap_or(f64::NAN))
+                }
+                _ => {}
+            }
+        }
+        Delivery::Deliver
+    }
+
+    /// Is `node` frozen at plant time `t` (it neither computes nor publishes)?
+    pub fn frozen(&self, node: NodeKind, t: f64) -> bool {
+        self.faults
+            .iter()
+            .any(|f| f.kind == FaultKind::Freeze && f.node == Some(node) && f.covers(t + TIME_EPS))
+    }
+
+    /// Will a consumer of `topic` never receive (in time) the sample computed from the state at
+    /// plant time `t`, because it is dropped, held, or its producer is frozen? In lockstep a
+    /// consumer does not wait for such a sample: the script is known to both sides.
+    pub fn withheld(&self, topic: Topic, producer: Option<NodeKind>, t: f64) -> bool {
+        producer.is_some_and(|n| self.frozen(n, t))
+            || matches!(
+                self.delivery(topic, t, Some(t)),
+                Delivery::Drop | Delivery::HoldUntil(_)
+            )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(kind: FaultKind) -> FaultSpec {
+        FaultSpec {
+            kind,
+            topic: Some(Topic::Field),
+            node: None,
+            t_start: 1.0,
+            t_end: Some(2.0),
+            delay: None,
+            value: None,
+        }
+    }
+
+    #[test]
+    fn drop_covers_its_interval_only() {
+        let s = FaultScript::new(&[spec(FaultKind::Drop)]);
+        assert_eq!(s.delivery(Topic::Field, 0.99, None), Delivery::Deliver);
+        assert_eq!(s.delivery(Topic::Field, 1.0, None), Delivery::Drop);
+        assert_eq!(s.delivery(Topic::Field, 1.99, None), Delivery::Drop);
+        assert_eq!(s.delivery(Topic::Field, 2.0, None), Delivery::Deliver);
+        assert_eq!(s.delivery(Topic::Setpoint, 1.5, None), Delivery::Deliver);
+        assert!(s.withheld(Topic::Field, None, 1.5));
+        assert!(!s.withheld(Topic::Field, None, 2.5));
+    }
+
+    #[test]
+    fn corrupt_hits_the_first_sample_at_or_after_its_start_once() {
+        let mut f = spec(FaultKind::Corrupt);
+        f.t_end = None;
+        f.value = Some(f64::INFINITY);
+        let s = FaultScript::new(&[f]);
+        assert_eq!(
+            s.delivery(Topic::Field, 0.99, Some(0.98)),
+            Delivery::Deliver
+        );
+        assert_eq!(
+            s.delivery(Topic::Field, 1.01, Some(0.99)),
+            Delivery::Corrupt(f64::INFINITY)
+        );
+        assert_eq!(
+            s.delivery(Topic::Field, 1.02, Some(1.01)),
+            Delivery::Deliver
+        );
+    }
+
+    #[test]
+    fn delay_holds_by_its_amount_and_freeze_names_the_node() {
+        let mut d = spec(FaultKind::Delay);
+        d.delay = Some(0.25);
+        let mut z = spec(FaultKind::Freeze);
+        z.topic = None;
+        z.node = Some(NodeKind::Outer);
+        let s = FaultScript::new(&[d, z]);
+        assert_eq!(
+            s.delivery(Topic::Field, 1.5, None),
+            Delivery::HoldUntil(1.75)
+        );
+        assert!(s.frozen(NodeKind::Outer, 1.0));
+        assert!(!s.frozen(NodeKind::Inner, 1.0));
+        assert!(!s.frozen(NodeKind::Outer, 2.0));
+        assert!(s.withheld(Topic::Setpoint, Some(NodeKind::Outer), 1.2));
+    }
+
+    #[test]
+    fn checks_name_the_key_that_is_wrong() {
+        let mut f = spec(FaultKind::Freeze);
+        assert_eq!(f.check().unwrap_err().0, "node");
+        f.node = Some(NodeKind::Inner);
+        assert_eq!(f.check().unwrap_err().0, "topic");
+        f.topic = None;
+        assert!(f.check().is_ok());
+        f.t_end = Some(0.5);
+        assert_eq!(f.check().unwrap_err().0, "t_end");
+        let mut c = spec(FaultKind::Corrupt);
+        assert_eq!(c.check().unwrap_err().0, "t_end");
+        c.t_end = None;
+        assert_eq!(c.check().unwrap_err().0, "value");
+        c.value = Some(f64::NAN);
+        assert!(c.check().is_ok());
+        let mut d = spec(FaultKind::Delay);
+        assert_eq!(d.check().unwrap_err().0, "delay");
+        d.delay = Some(-1.0);
+        assert_eq!(d.check().unwrap_err().0, "delay");
+    }
+}
