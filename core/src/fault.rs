@@ -160,6 +160,12 @@ impl FaultSpec {
             }
             _ => {}
         }
+        if self.kind == FaultKind::Delay && self.topic == Some(Topic::State) {
+            return Err((
+                "topic",
+                "states trigger every node and cannot be delayed: drop or corrupt them".into(),
+            ));
+        }
         match (self.kind, self.delay) {
             (FaultKind::Delay, None) => return Err(("delay", "a delay needs `delay`, s".into())),
             (FaultKind::Delay, Some(d)) if !(d.is_finite() && d > 0.0 && d <= 10.0) => {
@@ -250,15 +256,30 @@ impl FaultScript {
             .any(|f| f.kind == FaultKind::Freeze && f.node == Some(node) && f.covers(t + TIME_EPS))
     }
 
-    /// Will a consumer of `topic` never receive (in time) the sample computed from the state at
-    /// plant time `t`, because it is dropped, held, or its producer is frozen? In lockstep a
-    /// consumer does not wait for such a sample: the script is known to both sides.
-    pub fn withheld(&self, topic: Topic, producer: Option<NodeKind>, t: f64) -> bool {
-        producer.is_some_and(|n| self.frozen(n, t))
-            || matches!(
-                self.delivery(topic, t, Some(t)),
-                Delivery::Drop | Delivery::HoldUntil(_)
-            )
+    /// The plant time a freeze of `node` covering `t` ends.
+    pub fn frozen_until(&self, node: NodeKind, t: f64) -> Option<f64> {
+        self.faults
+            .iter()
+            .filter(|f| {
+                f.kind == FaultKind::Freeze && f.node == Some(node) && f.covers(t + TIME_EPS)
+            })
+            .filter_map(|f| f.t_end)
+            .reduce(f64::max)
+    }
+
+    /// Will the sample of `topic` computed from the state at plant time `t` never reach its
+    /// consumer? It is dropped, or its producer is frozen or never got that state. In lockstep a
+    /// consumer does not wait for such a sample: the script is known to both sides. (A delayed
+    /// sample does come: the consumer waits for it, then holds it.)
+    pub fn withheld(&self, topic: Topic, t: f64) -> bool {
+        let dropped = |topic| self.delivery(topic, t, Some(t)) == Delivery::Drop;
+        let producer = match topic {
+            Topic::State => return dropped(Topic::State),
+            Topic::Field => NodeKind::Guidance,
+            Topic::Setpoint => NodeKind::Outer,
+            Topic::Actuator => NodeKind::Inner,
+        };
+        dropped(topic) || dropped(Topic::State) || self.frozen(producer, t)
     }
 }
 
@@ -286,8 +307,8 @@ mod tests {
         assert_eq!(s.delivery(Topic::Field, 1.99, None), Delivery::Drop);
         assert_eq!(s.delivery(Topic::Field, 2.0, None), Delivery::Deliver);
         assert_eq!(s.delivery(Topic::Setpoint, 1.5, None), Delivery::Deliver);
-        assert!(s.withheld(Topic::Field, None, 1.5));
-        assert!(!s.withheld(Topic::Field, None, 2.5));
+        assert!(s.withheld(Topic::Field, 1.5));
+        assert!(!s.withheld(Topic::Field, 2.5));
     }
 
     #[test]
@@ -325,7 +346,9 @@ mod tests {
         assert!(s.frozen(NodeKind::Outer, 1.0));
         assert!(!s.frozen(NodeKind::Inner, 1.0));
         assert!(!s.frozen(NodeKind::Outer, 2.0));
-        assert!(s.withheld(Topic::Setpoint, Some(NodeKind::Outer), 1.2));
+        assert!(s.withheld(Topic::Setpoint, 1.2), "its producer is frozen");
+        assert!(!s.withheld(Topic::Field, 1.5), "a delayed sample comes");
+        assert_eq!(s.frozen_until(NodeKind::Outer, 1.2), Some(2.0));
     }
 
     #[test]

@@ -18,10 +18,12 @@ pub mod field;
 pub mod log;
 pub mod metrics;
 pub mod msg;
+pub mod node;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;
 pub mod scenario;
+pub mod schedule;
 pub mod sim;
 pub mod vehicle;
 

@@ -149,6 +149,7 @@ pub struct ActuatorMsg {
 /// Every sample type: its header.
 pub trait Stamped {
     fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
 }
 
 macro_rules! stamped {
@@ -157,6 +158,9 @@ macro_rules! stamped {
             fn header(&self) -> &Header {
                 &self.header
             }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
         }
     )*};
 }
@@ -164,6 +168,9 @@ stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg);
 
 impl Stamped for Header {
     fn header(&self) -> &Header {
+        self
+    }
+    fn header_mut(&mut self) -> &mut Header {
         self
     }
 }

@@ -1,17 +1,22 @@
-//! The in-process closed loop: the one place that chains plant, guidance, outer and inner loop
-//! without IPC, on the schedule the process set uses (plant and inner loop every plant step,
-//! guidance and outer loop on every `divider`-th state, the inner loop always on the latest
-//! setpoint).
+//! The in-process closed loop: the one place that chains the plant, guidance, outer and inner
+//! nodes without IPC, on the schedule the process set uses (plant and inner loop every plant
+//! step, guidance and outer loop on every `divider`-th state, the inner loop always on the
+//! latest setpoint).
 //!
 //! Each plant step `k` runs, in this order: (guidance, outer) on state `k` when `k % divider == 0`,
 //! inner on state `k`, a log row of state `k` with what was computed from it, plant step
 //! `k -> k + 1`. The process set reproduces exactly this order in lockstep.
 
-use crate::control::{InnerLoop, InnerOutput, OuterLoop, Setpoint};
-use crate::field::{FieldSample, Guidance, VectorField};
+use crate::control::{InnerOutput, Setpoint};
+use crate::failsafe::FaultLog;
+use crate::fault::{FaultScript, Topic};
+use crate::field::FieldSample;
 use crate::log::LogRow;
+use crate::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use crate::node::{GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
 use crate::plant::{AppliedWrench, Disturbances, Plant, PlantState};
 use crate::scenario::Scenario;
+use crate::schedule::Schedule;
 use crate::vehicle::Vehicle;
 use nalgebra::{UnitQuaternion, Vector3, Vector4};
 
@@ -78,12 +83,15 @@ pub fn log_row(
     }
 }
 
-/// The closed loop of one scenario.
+/// The closed loop of one scenario: the same guarded nodes the processes run, chained
+/// in-process in the lockstep order, with the scenario's scripted faults applied where the
+/// process set applies them (each consumer's inlet, each node's step).
 pub struct Simulation {
-    pub plant: Plant,
-    pub guidance: Guidance,
-    pub outer: OuterLoop,
-    pub inner: InnerLoop,
+    pub plant: PlantNode,
+    pub guidance: GuidanceNode,
+    pub outer: OuterNode,
+    pub inner: InnerNode,
+    pub schedule: Schedule,
     /// Plant period, s.
     pub dt: f64,
     /// Plant steps per outer step.
@@ -91,63 +99,165 @@ pub struct Simulation {
     pub log_every: u64,
     /// Plant steps in the run.
     pub steps: u64,
-    k: u64,
-    field: Option<FieldSample>,
-    setpoint: Option<Setpoint>,
+    script: FaultScript,
+    inlets: Inlets,
+    /// The state published last (state `k`).
+    state: StateMsg,
+    /// The newest sample published on each derived topic (what the recorder joins).
+    field: Option<FieldMsg>,
+    setpoint: Option<SetpointMsg>,
+    actuator: Option<ActuatorMsg>,
+}
+
+/// What each consumer receives.
+struct Inlets {
+    guidance_state: Inlet<StateMsg>,
+    outer_state: Inlet<StateMsg>,
+    inner_state: Inlet<StateMsg>,
+    field: Inlet<FieldMsg>,
+    setpoint: Inlet<SetpointMsg>,
+    actuator: Inlet<ActuatorMsg>,
+}
+
+impl Inlets {
+    fn new(script: &FaultScript) -> Inlets {
+        Inlets {
+            guidance_state: Inlet::new(Topic::State, script),
+            outer_state: Inlet::new(Topic::State, script),
+            inner_state: Inlet::new(Topic::State, script),
+            field: Inlet::new(Topic::Field, script),
+            setpoint: Inlet::new(Topic::Setpoint, script),
+            actuator: Inlet::new(Topic::Actuator, script),
+        }
+    }
+}
+
+/// One step of a node on `state` as its process runs it: nothing while frozen, else the inputs
+/// due, then the step.
+fn run_node<N: Node>(
+    node: &mut N,
+    script: &FaultScript,
+    state: Option<StateMsg>,
+    input: Option<&mut Inlet<N::Input>>,
+) -> Option<N::Output> {
+    let state = state.filter(|s| node.triggered_by(s.header.seq))?;
+    if script.frozen(N::KIND, state.header.t) {
+        return None;
+    }
+    if let Some(inlet) = input {
+        while let Some(sample) = inlet.pop(state.header.t) {
+            node.take(&sample);
+        }
+    }
+    node.step(&state)
 }
 
 impl Simulation {
     pub fn from_scenario(sc: &Scenario) -> Result<Simulation, String> {
-        let dt = 1.0 / sc.rates.plant_hz;
+        let schedule = Schedule::of(sc);
+        let script = FaultScript::new(&sc.faults);
+        let mut plant = PlantNode::new(sc);
+        let state = plant.state();
         Ok(Simulation {
-            plant: plant(sc),
-            guidance: Guidance::new(VectorField::from_scenario(sc)?),
-            outer: OuterLoop::from_scenario(sc),
-            inner: InnerLoop::from_scenario(sc),
-            dt,
-            divider: sc.rates.outer_divider(),
-            log_every: sc.rates.log_every as u64,
-            steps: (sc.duration * sc.rates.plant_hz).round() as u64,
-            k: 0,
+            plant,
+            guidance: GuidanceNode::new(sc)?,
+            outer: OuterNode::new(sc),
+            inner: InnerNode::new(sc),
+            schedule,
+            dt: schedule.dt,
+            divider: schedule.divider,
+            log_every: schedule.log_every,
+            steps: schedule.steps,
+            inlets: Inlets::new(&script),
+            script,
+            state,
             field: None,
             setpoint: None,
+            actuator: None,
         })
     }
 
     /// Plant steps done so far.
     pub fn step_index(&self) -> u64 {
-        self.k
-    }
-
-    /// For callers that drive the step functions by hand (benchmarks): count one plant step.
-    pub fn advance_counter(&mut self) {
-        self.k += 1;
+        self.plant.next_seq()
     }
 
     pub fn done(&self) -> bool {
-        self.k >= self.steps
+        self.plant.done()
+    }
+
+    /// The plant state now.
+    pub fn plant_state(&self) -> PlantState {
+        self.plant.model.state
+    }
+
+    /// The failsafe episodes and rejections of each node (as the processes write them).
+    pub fn fault_logs(&self) -> [&FaultLog; 4] {
+        [
+            self.plant.fault_log(),
+            self.guidance.fault_log(),
+            self.outer.fault_log(),
+            self.inner.fault_log(),
+        ]
     }
 
     /// One plant step; returns the log row of the state it started from when one is due.
     pub fn step(&mut self) -> Option<LogRow> {
-        let x = self.plant.state;
-        if self.k.is_multiple_of(self.divider) || self.setpoint.is_none() {
-            let field = self.guidance.step(&x.p, x.t);
-            let dt_outer = self.dt * self.divider as f64;
-            self.setpoint = Some(self.outer.step(&x, &field, dt_outer));
-            self.field = Some(field);
+        let s = self.state;
+        let k = s.header.seq;
+        let inl = &mut self.inlets;
+        let for_guidance = inl.guidance_state.pass(s);
+        let for_outer = inl.outer_state.pass(s);
+        let for_inner = inl.inner_state.pass(s);
+        if let Some(f) = run_node(&mut self.guidance, &self.script, for_guidance, None) {
+            self.field = Some(f);
+            inl.field.push(f);
         }
-        let (Some(field), Some(sp)) = (self.field, self.setpoint) else {
-            unreachable!("guidance and outer ran above")
-        };
-        let out = self.inner.step(&x, &sp, self.dt);
-        let applied = self.plant.step(&out.actuation, self.dt);
-        let row = self
-            .k
+        if let Some(sp) = run_node(
+            &mut self.outer,
+            &self.script,
+            for_outer,
+            Some(&mut inl.field),
+        ) {
+            self.setpoint = Some(sp);
+            inl.setpoint.push(sp);
+        }
+        let inner = run_node(
+            &mut self.inner,
+            &self.script,
+            for_inner,
+            Some(&mut inl.setpoint),
+        );
+        if let Some(a) = inner {
+            self.actuator = Some(a);
+            inl.actuator.push(a);
+        }
+        while let Some(a) = inl.actuator.pop(s.header.t) {
+            self.plant.take(&a);
+        }
+        self.plant.step();
+        self.state = self.plant.state();
+        let row = k
             .is_multiple_of(self.log_every)
-            .then(|| log_row(&x, &field, &sp, &out, &applied));
-        self.k += 1;
+            .then(|| self.row(&s))
+            .flatten();
         row
+    }
+
+    /// The log row of state `s` (the next state is published): the newest field, setpoint and
+    /// command published for it, as the recorder joins them.
+    fn row(&self, s: &StateMsg) -> Option<LogRow> {
+        let (f, sp, a) = (self.field?, self.setpoint?, self.actuator?);
+        let next = &self.state;
+        let mut row = log_row(
+            &s.state(),
+            &f.sample()?,
+            &sp.setpoint(),
+            &a.output()?,
+            &next.applied(),
+        );
+        row.failsafe = s.failsafe | next.failsafe | sp.failsafe | a.failsafe;
+        Some(row)
     }
 
     /// Runs to the end, handing each log row to `sink`.

@@ -115,7 +115,7 @@ fn exercise(sc: &Scenario) -> Outcome {
         sim.step();
         n += 1;
     }
-    let field = &sim.guidance.field;
+    let field = &sim.guidance.law.field;
     let mut points: Vec<(igc::Vector3<f64>, f64)> = sc
         .obstacles
         .iter()

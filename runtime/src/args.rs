@@ -43,38 +43,7 @@ pub struct ProcessArgs {
     pub join: bool,
 }
 
-/// The fixed schedule of a run.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Schedule {
-    /// Plant period, s.
-    pub dt: f64,
-    /// Plant steps per outer step.
-    pub divider: u64,
-    /// Plant steps in the run (states `0..=steps` are published).
-    pub steps: u64,
-    pub log_every: u64,
-}
-
-impl Schedule {
-    pub fn of(sc: &Scenario) -> Schedule {
-        Schedule {
-            dt: 1.0 / sc.rates.plant_hz,
-            divider: sc.rates.outer_divider(),
-            steps: (sc.duration * sc.rates.plant_hz).round() as u64,
-            log_every: sc.rates.log_every as u64,
-        }
-    }
-
-    /// Outer period, s.
-    pub fn dt_outer(&self) -> f64 {
-        self.dt * self.divider as f64
-    }
-
-    /// The state guidance and outer compute from for state `k`.
-    pub fn outer_base(&self, k: u64) -> u64 {
-        k - k % self.divider
-    }
-}
+pub use igc::schedule::Schedule;
 
 impl ProcessArgs {
     pub fn load(&self) -> Result<(Scenario, Schedule), Box<dyn std::error::Error>> {
@@ -100,15 +69,11 @@ impl ProcessArgs {
 
     /// Waits for the launcher's start event (all ports connected); at once for a restarted
     /// process. False when the set stopped first.
-    pub fn wait_start(
-        &self,
-        inbox: &crate::ipc::Inbox,
-        node: &iceoryx2::node::Node<crate::ipc::Svc>,
-    ) -> crate::ipc::Res<bool> {
+    pub fn wait_start(&self, inbox: &crate::ipc::Inbox) -> crate::ipc::Res<bool> {
         if self.join {
             return Ok(true);
         }
-        inbox.wait_start(node, Duration::from_secs(60))
+        inbox.wait_start(Duration::from_secs(60))
     }
 
     pub fn input_timeout(&self) -> Duration {
@@ -123,6 +88,10 @@ pub fn run_process(
     run: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
 ) -> std::process::ExitCode {
     crate::ipc::init_logging();
+    if let Err(e) = crate::signals::install() {
+        igc::say!("{name}: cannot install signal handlers: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -26,6 +26,9 @@ impl Stamped for Beat {
     fn header(&self) -> &Header {
         &self.header
     }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
 }
 
 impl msg::Wire for Beat {

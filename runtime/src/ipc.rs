@@ -9,7 +9,7 @@
 //! something a process waits for notifies that service with an [`wake`] id after publishing. A
 //! process therefore blocks in one place (its listener) and never polls.
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -98,21 +98,17 @@ pub fn service_name(run: &str, topic: &str) -> Res<ServiceName> {
 
 /// This process's node. Creating a node also removes the resources of dead nodes (iceoryx2's
 /// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
-/// SIGTERM/SIGINT then end `node.wait` with an error: the loops check it and stop cleanly.
+/// iceoryx2 leaves SIGINT/SIGTERM alone: each process handles them itself ([`crate::signals`]).
 pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
-    node_with(run, process, SignalHandlingMode::HandleTerminationRequests)
-}
-
-/// A node that leaves SIGINT/SIGTERM alone, for a process with its own handlers (the launcher).
-pub fn node_without_signal_handling(run: &str, process: &str) -> Res<Node<Svc>> {
-    node_with(run, process, SignalHandlingMode::Disabled)
-}
-
-fn node_with(run: &str, process: &str, mode: SignalHandlingMode) -> Res<Node<Svc>> {
     Ok(NodeBuilder::new()
         .name(&NodeName::new(&format!("igc-{run}-{process}"))?)
-        .signal_handling_mode(mode)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()?)
+}
+
+/// The same node for a process that has handlers of its own (the launcher).
+pub fn node_without_signal_handling(run: &str, process: &str) -> Res<Node<Svc>> {
+    node(run, process)
 }
 
 /// A topic with the QoS every process must agree on.
@@ -240,8 +236,6 @@ impl Woken {
 /// This process's listener.
 pub struct Inbox {
     listener: Listener<Svc>,
-    /// When SIGTERM/SIGINT was last checked, monotonic ns (see [`Inbox::terminated`]).
-    last_signal_check: std::cell::Cell<u64>,
 }
 
 /// Why a wait ended without the awaited input.
@@ -261,7 +255,6 @@ impl Inbox {
             listener: wake_service(node, run, process)?
                 .listener_builder()
                 .create()?,
-            last_signal_check: std::cell::Cell::new(0),
         })
     }
 
@@ -272,30 +265,29 @@ impl Inbox {
             w.ids |= 1u32.checked_shl(a.id.as_value() as u32).unwrap_or(0)
         };
         // A zero timeout must not block (iceoryx2 would wait without one).
-        if timeout.is_zero() {
-            self.listener.try_wait(mark)?;
+        let waited = if timeout.is_zero() {
+            self.listener.try_wait(mark)
         } else {
-            self.listener.timed_wait(mark, timeout)?;
+            self.listener.timed_wait(mark, timeout)
+        };
+        match waited {
+            // A signal interrupted the wait (SIGCONT, SIGINT): not an error; the caller looks
+            // at the termination flag.
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(w),
+            Err(e) => Err(format!("waiting for a wake-up: {e:?}").into()),
         }
-        Ok(w)
     }
 
-    /// SIGTERM or SIGINT received? Asked of iceoryx2 (a zero `nanosleep`, a syscall) at most every
-    /// 10 ms, so a 1 kHz loop does not pay a syscall per cycle for it.
-    pub fn terminated(&self, node: &Node<Svc>) -> bool {
-        let now = monotonic_ns();
-        if now.saturating_sub(self.last_signal_check.get()) < 10_000_000 {
-            return false;
-        }
-        self.last_signal_check.set(now);
-        node.wait(Duration::ZERO).is_err()
+    /// SIGTERM or SIGINT received?
+    pub fn terminated(&self) -> bool {
+        crate::signals::received().is_some()
     }
 
     /// Blocks until the launcher's START (true), or SIGTERM / STOP / `timeout` (false).
-    pub fn wait_start(&self, node: &Node<Svc>, timeout: Duration) -> Res<bool> {
+    pub fn wait_start(&self, timeout: Duration) -> Res<bool> {
         let start = Instant::now();
         while start.elapsed() < timeout {
-            if self.terminated(node) {
+            if self.terminated() {
                 return Ok(false);
             }
             let w = self.wait(Duration::from_millis(100))?;
@@ -313,7 +305,6 @@ impl Inbox {
     /// STOP wake-up, on SIGTERM, or when `budget` passes without the value.
     pub fn wait_for<T>(
         &self,
-        node: &Node<Svc>,
         budget: Duration,
         mut ready: impl FnMut() -> Res<Option<T>>,
     ) -> Res<Result<T, WaitEnd>> {
@@ -322,7 +313,7 @@ impl Inbox {
             if let Some(v) = ready()? {
                 return Ok(Ok(v));
             }
-            if self.terminated(node) {
+            if self.terminated() {
                 return Ok(Err(WaitEnd::Terminated));
             }
             let left = budget.saturating_sub(start.elapsed());
@@ -356,19 +347,16 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Blocks (sleeping in slices) until `cond` holds or `timeout` passes.
-pub fn wait_until(
-    node: &Node<Svc>,
-    timeout: Duration,
-    mut cond: impl FnMut() -> bool,
-) -> Res<bool> {
+pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> Res<bool> {
     let start = Instant::now();
     while !cond() {
         if start.elapsed() > timeout {
             return Ok(false);
         }
-        if node.wait(Duration::from_millis(2)).is_err() {
+        if crate::signals::received().is_some() {
             return Err("terminated while waiting for peers".into());
         }
+        std::thread::sleep(Duration::from_millis(2));
     }
     Ok(true)
 }

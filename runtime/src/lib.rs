@@ -3,6 +3,8 @@
 //! histograms ([`timing`]).
 
 pub mod args;
+pub mod executor;
 pub mod heartbeat;
 pub mod ipc;
+pub mod signals;
 pub mod timing;

@@ -115,34 +115,41 @@ pub mod metric {
     pub const WAKE: &str = "wake";
     pub const COMPUTE: &str = "compute";
     pub const INPUT_AGE: &str = "input_age";
+    pub const RESPONSE: &str = "response";
     pub const SENSOR_TO_ACTUATOR: &str = "sensor_to_actuator";
 }
 
+/// A handle on one metric of a [`Monitor`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MetricId(usize);
+
 impl Monitor {
-    /// `metrics`: names with an optional budget, ns.
-    pub fn new(process: &str, metrics: &[(&'static str, Option<u64>)]) -> Monitor {
+    pub fn new(process: &str) -> Monitor {
         Monitor {
             process: process.to_string(),
-            metrics: metrics
-                .iter()
-                .map(|&(name, budget_ns)| Metric {
-                    name,
-                    // 1 ns .. 10 s at 3 significant digits: bounded, never resized.
-                    hist: Histogram::new_with_bounds(1, 10_000_000_000, 3).unwrap_or_else(|_| {
-                        Histogram::new(3).unwrap_or_else(|_| unreachable!("3 digits is valid"))
-                    }),
-                    budget_ns,
-                    misses: 0,
-                })
-                .collect(),
+            metrics: Vec::new(),
             started: SystemTime::now(),
             started_mono: Duration::from_nanos(crate::ipc::monotonic_ns()),
         }
     }
 
-    /// Records `ns` on metric `index` (its position in `new`); a value over the budget is a miss.
-    pub fn record(&mut self, index: usize, ns: u64) {
-        if let Some(m) = self.metrics.get_mut(index) {
+    /// Adds the metric `name`, with an optional budget, ns (a value over it is a miss).
+    pub fn metric(&mut self, name: &'static str, budget_ns: Option<u64>) -> MetricId {
+        self.metrics.push(Metric {
+            name,
+            // 1 ns .. 10 s at 3 significant digits: bounded, never resized.
+            hist: Histogram::new_with_bounds(1, 10_000_000_000, 3).unwrap_or_else(|_| {
+                Histogram::new(3).unwrap_or_else(|_| unreachable!("3 digits is valid"))
+            }),
+            budget_ns,
+            misses: 0,
+        });
+        MetricId(self.metrics.len() - 1)
+    }
+
+    /// Records `ns` on `metric`.
+    pub fn record(&mut self, metric: MetricId, ns: u64) {
+        if let Some(m) = self.metrics.get_mut(metric.0) {
             m.hist.saturating_record(ns.max(1));
             if m.budget_ns.is_some_and(|b| ns > b) {
                 m.misses += 1;
@@ -207,11 +214,13 @@ mod tests {
 
     #[test]
     fn values_over_the_budget_are_misses_and_quantiles_are_in_microseconds() {
-        let mut m = Monitor::new("t", &[("compute", Some(500_000)), ("wake", None)]);
+        let mut m = Monitor::new("t");
+        let compute = m.metric("compute", Some(500_000));
+        let wake = m.metric("wake", None);
         for ns in [100_000, 200_000, 600_000] {
-            m.record(0, ns);
+            m.record(compute, ns);
         }
-        m.record(1, 5_000_000);
+        m.record(wake, 5_000_000);
         let s = m.stats();
         assert_eq!(s[0].1.count, 3);
         assert_eq!(s[0].1.misses, 1);
@@ -222,9 +231,10 @@ mod tests {
 
     #[test]
     fn interval_log_is_read_back_by_hdrhistogram() {
-        let mut m = Monitor::new("t", &[("wake", None)]);
+        let mut m = Monitor::new("t");
+        let wake = m.metric("wake", None);
         for ns in 1..=1000u64 {
-            m.record(0, ns * 1000);
+            m.record(wake, ns * 1000);
         }
         let dir = std::env::temp_dir().join(format!("igc-timing-{}", std::process::id()));
         m.write(&dir).unwrap();

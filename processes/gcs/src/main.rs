@@ -135,8 +135,8 @@ fn run() -> Res<()> {
         } else if seen_publisher {
             break; // the plant or bridge has ended
         }
-        // Sleeps; SIGTERM/SIGINT end the wait with an error.
-        if node.wait(DRAIN).is_err() {
+        std::thread::sleep(DRAIN);
+        if igc_runtime::signals::received().is_some() {
             break;
         }
     }

@@ -146,7 +146,7 @@ fn next_state(
                 return Ok(Err(NoState::Lost("the link reader ended".into())))
             }
         }
-        if inbox.terminated(node) || inbox.wait(Duration::ZERO)?.has(wake::STOP) {
+        if inbox.terminated() || inbox.wait(Duration::ZERO)?.has(wake::STOP) {
             return Ok(Err(NoState::Stop));
         }
     }
@@ -366,7 +366,7 @@ fn run() -> Res<()> {
         stop.store(true, Ordering::Relaxed);
     };
 
-    if !inbox.wait_start(&node, Duration::from_secs(60))? {
+    if !inbox.wait_start(Duration::from_secs(60))? {
         shutdown(&stop);
         return Ok(());
     }
@@ -450,7 +450,7 @@ fn run() -> Res<()> {
                     waker.wake(GUIDANCE, wake::OUTER_TICK)?;
                     waker.wake(OUTER, wake::OUTER_TICK)?;
                 }
-                let got = inbox.wait_for(&node, sc.failsafe.lockstep_wait(3), || {
+                let got = inbox.wait_for(sc.failsafe.lockstep_wait(3), || {
                     ipc::next_computed_from(&actuator_sub, k)
                 })?;
                 match got {
@@ -503,7 +503,7 @@ fn run() -> Res<()> {
                 // up to one plant period; later ones go out with the next state).
                 let mut sent_for_k = false;
                 let budget = Duration::from_secs_f64(schedule.dt);
-                let got = inbox.wait_for(&node, budget, || {
+                let got = inbox.wait_for(budget, || {
                     while let Some(a) = ipc::next(&actuator_sub)? {
                         if !check::actuator(&a) || a.mode != mode_byte {
                             // Never forwarded: the peer keeps the last good command.
@@ -628,7 +628,7 @@ fn run() -> Res<()> {
             while ipc::next(&actuator_sub)?.is_some() {
                 loss.withheld_commands += 1;
             }
-            if inbox.terminated(&node) {
+            if inbox.terminated() {
                 break;
             }
             k += 1;

@@ -164,9 +164,8 @@ fn run() -> Res<()> {
         service::ACTUATOR,
     )?)?;
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
-    // iceoryx2 installs its SIGTERM/SIGINT handler on the first wait: do it now, before any
-    // file is touched (a SIGTERM from here on is a stop, not a death).
-    let _ = node.wait(Duration::ZERO);
+    // SIGTERM/SIGINT handlers are installed by `run_process` before anything else: a SIGTERM
+    // from here on is a stop, not a death.
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
@@ -299,17 +298,17 @@ fn run() -> Res<()> {
         false,
     )?;
     let mut last_flush = Instant::now();
+    let mut hb = igc_runtime::heartbeat::Heartbeat::new(&node, &a.run, RECORDER)?;
     loop {
-        // A SIGTERM or SIGINT that interrupts the wait is a stop too: flush and finish.
-        let stopped = match inbox.wait(DRAIN) {
-            Ok(woken) => woken.has(wake::STOP),
-            // iceoryx2's listener reports the signal as `InterruptSignal` (boxed here).
-            Err(e) if e.to_string().contains("Interrupt") || node.wait(Duration::ZERO).is_err() => {
-                true
-            }
-            Err(e) => return Err(e),
-        };
-        let stop = stopped || inbox.terminated(&node);
+        if let Some(s) = last_state {
+            hb.progress(s.header.seq, s.header.t)?;
+        } else {
+            hb.beat()?;
+        }
+        // A signal that interrupts the wait is not an error (a stop/continue); SIGTERM or
+        // SIGINT is a stop: flush and finish.
+        let stopped = inbox.wait(DRAIN)?.has(wake::STOP);
+        let stop = stopped || inbox.terminated();
         // Drain everything queued; with `stop`, everything published before the stop is here.
         while let Some(s) = ipc::next(&state_sub)? {
             let h = s.header;

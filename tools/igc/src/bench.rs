@@ -1,6 +1,8 @@
 //! `igc bench`: step timings measured along a real run (not a replayed state, so the closest-point
 //! tracker and the field see what they see in flight), and the wall time of whole runs.
 
+use igc::control::{InnerLoop, OuterLoop};
+use igc::field::{Guidance, VectorField};
 use igc::scenario::Scenario;
 use igc::sim::Simulation;
 use serde::Serialize;
@@ -58,28 +60,33 @@ pub fn run(
     json: Option<&Path>,
 ) -> Result<(), Box<dyn Error>> {
     let sc = Scenario::from_file(path)?;
-    // Step timings along a run, each call timed on its own.
-    let mut sim = Simulation::from_scenario(&sc)?;
-    let dt_outer = sim.dt * sim.divider as f64;
+    // Step timings along a run, each call of the bare law timed on its own (the nodes add
+    // their checks around these; the whole runs below include them).
+    let schedule = igc::schedule::Schedule::of(&sc);
+    let mut plant = igc::sim::plant(&sc);
+    let mut guidance = Guidance::new(VectorField::from_scenario(&sc)?);
+    let mut outer = OuterLoop::from_scenario(&sc);
+    let mut inner = InnerLoop::from_scenario(&sc);
+    let (dt, dt_outer) = (schedule.dt, schedule.dt_outer());
     let mut outer_ns = Vec::with_capacity(samples);
     let mut inner_ns = Vec::with_capacity(samples);
     let mut sp = None;
-    while (outer_ns.len() < samples || inner_ns.len() < samples) && !sim.done() {
-        let x = sim.plant.state;
-        if sim.step_index() % sim.divider == 0 {
+    let mut k = 0u64;
+    while (outer_ns.len() < samples || inner_ns.len() < samples) && k < schedule.steps {
+        let x = plant.state;
+        if schedule.is_tick(k) {
             let t0 = Instant::now();
-            let f = sim.guidance.step(&x.p, x.t);
-            let s = sim.outer.step(&x, &f, dt_outer);
+            let f = guidance.step(&x.p, x.t);
+            let s = outer.step(&x, &f, dt_outer);
             outer_ns.push(t0.elapsed().as_nanos() as u64);
             sp = Some(black_box(s));
         }
         let sp_now = sp.ok_or("no setpoint")?;
         let t0 = Instant::now();
-        let out = sim.inner.step(&x, &sp_now, sim.dt);
+        let out = inner.step(&x, &sp_now, dt);
         inner_ns.push(t0.elapsed().as_nanos() as u64);
-        sim.plant.step(&out.actuation, sim.dt);
-        // Keep the simulation's own counter in step with what was done by hand.
-        sim.advance_counter();
+        plant.step(&out.actuation, dt);
+        k += 1;
     }
     // Whole runs, no logging.
     let mut walls = Vec::new();

@@ -218,7 +218,7 @@ fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
     let topic = ipc::topic::<igc::msg::Header>(&node, &run, "bench/hop")?;
     let publisher = ipc::publisher(&topic)?;
     let waker = ipc::Waker::new(&node, &run, &["bench-rx"])?;
-    ipc::wait_until(&node, Duration::from_secs(5), || {
+    ipc::wait_until(Duration::from_secs(5), || {
         topic.dynamic_config().number_of_subscribers() >= 1
     })?;
     std::thread::sleep(Duration::from_millis(50));

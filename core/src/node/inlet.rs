@@ -1,0 +1,68 @@
+//! What a consumer receives of one topic once the scenario's scripted faults are applied: the
+//! same code in `sim` and in every process, so both see the same faults at the same plant times.
+
+use crate::fault::{Delivery, FaultScript, Topic};
+use crate::msg::{Corruptible, Stamped};
+use std::collections::VecDeque;
+
+/// The receiving end of one topic for one consumer.
+#[derive(Debug, Clone)]
+pub struct Inlet<T> {
+    topic: Topic,
+    script: FaultScript,
+    /// Plant time of the previous sample received (a corrupt fault hits the first sample at or
+    /// after its start).
+    previous_t: Option<f64>,
+    /// Samples received, in order, with the plant time from which the consumer may use them.
+    queue: VecDeque<(f64, T)>,
+}
+
+impl<T: Stamped + Corruptible + Copy> Inlet<T> {
+    pub fn new(topic: Topic, script: &FaultScript) -> Inlet<T> {
+        Inlet {
+            topic,
+            script: script.clone(),
+            previous_t: None,
+            queue: VecDeque::new(),
+        }
+    }
+
+    /// A sample as it arrives. Delivered samples keep their order: one released later holds
+    /// back the ones behind it (a delayed link delays everything after it).
+    pub fn push(&mut self, mut sample: T) {
+        let t = sample.header().t;
+        let delivery = self.script.delivery(self.topic, t, self.previous_t);
+        self.previous_t = Some(t);
+        let from = match delivery {
+            Delivery::Drop => return,
+            Delivery::Deliver => t,
+            Delivery::HoldUntil(until) => until,
+            Delivery::Corrupt(value) => {
+                sample.corrupt(value);
+                t
+            }
+        };
+        let from = self.queue.back().map_or(from, |(last, _)| from.max(*last));
+        self.queue.push_back((from, sample));
+    }
+
+    /// The next sample the consumer may use at plant time `now_t`.
+    pub fn pop(&mut self, now_t: f64) -> Option<T> {
+        if self
+            .queue
+            .front()
+            .is_some_and(|(from, _)| *from <= now_t + 1e-9)
+        {
+            self.queue.pop_front().map(|(_, s)| s)
+        } else {
+            None
+        }
+    }
+
+    /// The sample itself, at once (a trigger: states are never held).
+    pub fn pass(&mut self, sample: T) -> Option<T> {
+        let t = sample.header().t;
+        self.push(sample);
+        self.pop(t)
+    }
+}

@@ -1,0 +1,139 @@
+//! What every process opens once: arguments, scenario, schedule, fault script, iceoryx2 node,
+//! wake-up inbox, heartbeat; and the waits, which beat while they block.
+
+use crate::args::{Clock, ProcessArgs, Schedule};
+use crate::heartbeat::Heartbeat;
+use crate::ipc::{self, Inbox, Pub, Res, Sub, Svc, WaitEnd, WAIT_SLICE};
+use clap::Parser;
+use iceoryx2::prelude::Node;
+use igc::fault::{FaultScript, Topic};
+use igc::msg::Wire;
+use igc::scenario::Scenario;
+use std::time::{Duration, Instant};
+
+pub struct Context {
+    pub name: &'static str,
+    pub args: ProcessArgs,
+    pub sc: Scenario,
+    pub schedule: Schedule,
+    pub script: FaultScript,
+    pub node: Node<Svc>,
+    pub inbox: Inbox,
+    pub heartbeat: Heartbeat,
+}
+
+/// The `main` of every process: signal handlers and iceoryx2 logging set up, the context
+/// opened, `body` run; an error is printed as `name: error` with a failing exit code.
+pub fn main(
+    name: &'static str,
+    body: impl FnOnce(&mut Context) -> Res<()>,
+) -> std::process::ExitCode {
+    ipc::init_logging();
+    let run = || -> Res<()> {
+        crate::signals::install()?;
+        let mut cx = Context::open(name)?;
+        body(&mut cx)
+    };
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            igc::say!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+impl Context {
+    pub fn open(name: &'static str) -> Res<Context> {
+        let args = ProcessArgs::parse();
+        let (sc, schedule) = args.load()?;
+        let node = ipc::node(&args.run, name)?;
+        let inbox = Inbox::new(&node, &args.run, name)?;
+        let heartbeat = Heartbeat::new(&node, &args.run, name)?;
+        Ok(Context {
+            name,
+            script: FaultScript::new(&sc.faults),
+            args,
+            sc,
+            schedule,
+            node,
+            inbox,
+            heartbeat,
+        })
+    }
+
+    pub fn lockstep(&self) -> bool {
+        self.args.clock == Clock::Lockstep
+    }
+
+    pub fn subscribe<T: Wire>(&self, topic: Topic) -> Res<Sub<T>> {
+        let t = ipc::topic::<T>(&self.node, &self.args.run, super::service_of(topic))?;
+        ipc::subscriber(&t)
+    }
+
+    pub fn publish<T: Wire>(&self, topic: Topic) -> Res<Pub<T>> {
+        let t = ipc::topic::<T>(&self.node, &self.args.run, super::service_of(topic))?;
+        ipc::publisher(&t)
+    }
+
+    /// Waits for the launcher's START (at once for a restarted process), beating; then enters
+    /// real-time scheduling when asked. False when the set stopped first.
+    pub fn start(&mut self) -> Res<bool> {
+        if !self.args.join {
+            let deadline = Instant::now() + Duration::from_secs(60);
+            loop {
+                self.heartbeat.beat()?;
+                if self.inbox.terminated() {
+                    return Ok(false);
+                }
+                let woken = self.inbox.wait(Duration::from_millis(5))?;
+                if woken.has(ipc::wake::START) {
+                    break;
+                }
+                if woken.has(ipc::wake::STOP) {
+                    return Ok(false);
+                }
+                if Instant::now() > deadline {
+                    return Err("no start signal within 60 s".into());
+                }
+            }
+        }
+        self.args.enter_realtime(self.name);
+        Ok(true)
+    }
+
+    /// Blocks until `ready` yields a value, re-checking it after every wake-up (and at least
+    /// every [`WAIT_SLICE`]: blocking, not polling), beating all the while. Ends early on STOP
+    /// (after a last look), on SIGINT/SIGTERM, or when `budget` passes.
+    pub fn wait_for<T>(
+        &mut self,
+        budget: Duration,
+        mut ready: impl FnMut() -> Res<Option<T>>,
+    ) -> Res<Result<T, WaitEnd>> {
+        let start = Instant::now();
+        loop {
+            if let Some(v) = ready()? {
+                return Ok(Ok(v));
+            }
+            self.heartbeat.beat()?;
+            if self.inbox.terminated() {
+                return Ok(Err(WaitEnd::Terminated));
+            }
+            let left = budget.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                return Ok(Err(WaitEnd::TimedOut));
+            }
+            if self.inbox.wait(left.min(WAIT_SLICE))?.has(ipc::wake::STOP) {
+                return Ok(match ready()? {
+                    Some(v) => Ok(v),
+                    None => Err(WaitEnd::Stopped),
+                });
+            }
+        }
+    }
+
+    /// Real time: has the run been ended (a signal, or STOP)? Does not block.
+    pub fn stopped_now(&self) -> Res<bool> {
+        Ok(self.inbox.terminated() || self.inbox.wait(Duration::ZERO)?.has(ipc::wake::STOP))
+    }
+}

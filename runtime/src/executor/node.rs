@@ -1,0 +1,203 @@
+//! The driver of a node triggered by states (guidance, outer, inner).
+
+use super::context::Context;
+use super::producer::Producer;
+use crate::ipc::{self, process, wake, Pub, Res, Sub, WaitEnd, Waker};
+use crate::timing::{self, metric, Monitor};
+use igc::fault::{NodeKind, Topic};
+use igc::msg::{Stamped, StateMsg, Wire};
+use igc::node::{Inlet, Node};
+use std::time::Duration;
+
+/// Who is woken when a topic is published (the state's consumers are woken by the plant).
+fn consumer_of(topic: Topic) -> (&'static str, iceoryx2::prelude::EventId) {
+    match topic {
+        Topic::Field => (process::OUTER, wake::FIELD),
+        Topic::Setpoint => (process::INNER, wake::SETPOINT),
+        Topic::Actuator | Topic::State => (process::PLANT, wake::ACTUATOR),
+    }
+}
+
+/// The lockstep stage of a consumer: how far down the chain it is (its wait grows with it, so
+/// that only the process that is really gone is declared lost).
+fn stage(kind: NodeKind) -> u32 {
+    match kind {
+        NodeKind::Guidance | NodeKind::Outer => 1,
+        NodeKind::Inner => 2,
+    }
+}
+
+/// The input side of a node: its subscriber and what the fault script lets through.
+struct Input<T: Wire + igc::msg::Corruptible> {
+    sub: Sub<T>,
+    inlet: Inlet<T>,
+    topic: Topic,
+}
+
+impl<T: Wire + igc::msg::Corruptible> Input<T> {
+    /// Takes what has come; true once a sample computed from state `k` or later was among it.
+    fn drain_up_to(&mut self, k: u64) -> Res<bool> {
+        let mut reached = false;
+        while let Some(sample) = ipc::next(&self.sub)? {
+            reached |= sample.header().source_seq >= k;
+            self.inlet.push(sample);
+            if reached {
+                break;
+            }
+        }
+        Ok(reached)
+    }
+}
+
+/// Runs `node` until the end of the run, STOP or a signal; writes its failsafe report and, in
+/// real time, its latency histograms.
+pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
+    let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
+    let mut input = match N::INPUT {
+        Some(topic) => Some(Input {
+            sub: cx.subscribe::<N::Input>(topic)?,
+            inlet: Inlet::new(topic, &cx.script),
+            topic,
+        }),
+        None => None,
+    };
+    let output: Pub<N::Output> = cx.publish(N::OUTPUT)?;
+    let (consumer, event) = consumer_of(N::OUTPUT);
+    let waker = Waker::new(&cx.node, &cx.args.run, &[consumer])?;
+    let mut state_inlet = Inlet::new(Topic::State, &cx.script);
+    let mut producer = Producer::new(
+        cx.name,
+        N::INPUT.map_or("input", Topic::name),
+        cx.sc.failsafe.lockstep_wait(stage(N::KIND)),
+        !cx.args.join,
+    );
+    let response_budget = match N::KIND {
+        NodeKind::Inner => Some(cx.sc.deadlines.inner_ns()),
+        NodeKind::Outer => Some(cx.sc.deadlines.outer_ns()),
+        NodeKind::Guidance => None,
+    };
+    let mut monitor = Monitor::new(cx.name);
+    let m_wake = monitor.metric(metric::WAKE, None);
+    let m_compute = monitor.metric(metric::COMPUTE, None);
+    let m_input_age = monitor.metric(metric::INPUT_AGE, None);
+    let m_response = monitor.metric(metric::RESPONSE, response_budget);
+    if !cx.start()? {
+        return finish(cx, &node, None);
+    }
+    let lockstep = cx.lockstep();
+    let steps = cx.schedule.steps;
+    let starved_after = match (lockstep, node.starved_after()) {
+        (false, Some(s)) => Duration::from_secs_f64(s),
+        _ => Duration::MAX,
+    };
+    let period_ns = match N::KIND {
+        NodeKind::Inner => cx.schedule.dt,
+        _ => cx.schedule.dt_outer(),
+    } * 1e9;
+    let mut input_stamp = 0u64;
+    loop {
+        // The next state that triggers a step (every one is seen: the fault script counts them).
+        let got = cx.wait_for(starved_after, || {
+            while let Some(s) = ipc::next(&states)? {
+                if let Some(s) = state_inlet.pass(s) {
+                    if s.header.seq >= steps || node.triggered_by(s.header.seq) {
+                        return Ok(Some(s));
+                    }
+                }
+            }
+            Ok(None)
+        })?;
+        let state = match got {
+            Ok(s) => s,
+            Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
+            Err(WaitEnd::TimedOut) => {
+                if let Some(out) = node.starved() {
+                    publish(&output, &waker, consumer, event, out)?;
+                }
+                continue;
+            }
+        };
+        let (k, t) = (state.header.seq, state.header.t);
+        if k >= steps {
+            break; // the final state: nothing is computed from it
+        }
+        let woke = ipc::monotonic_ns();
+        if let Some(until) = cx.script.frozen_until(N::KIND, t) {
+            if !lockstep {
+                // A real hang: no beat, no output, for as long as the freeze lasts.
+                timing::sleep_until(woke + ((until - t) * 1e9) as u64);
+            }
+            continue;
+        }
+        if let Some(input) = input.as_mut() {
+            let owed = node.owed_input(&state) && !cx.script.withheld(input.topic, t);
+            let wait = if lockstep && owed && producer.alive {
+                producer.wait
+            } else if !lockstep && owed {
+                Duration::from_secs_f64(node.realtime_input_wait())
+            } else {
+                Duration::ZERO
+            };
+            let reached = if wait.is_zero() {
+                input.drain_up_to(k)?
+            } else {
+                match cx.wait_for(wait, || Ok(input.drain_up_to(k)?.then_some(())))? {
+                    Ok(()) => true,
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
+                    Err(WaitEnd::TimedOut) => {
+                        if lockstep {
+                            producer.lost(k);
+                        }
+                        false
+                    }
+                }
+            };
+            if lockstep && reached && owed {
+                producer.back(k);
+            }
+            while let Some(sample) = input.inlet.pop(t) {
+                input_stamp = sample.header().stamp_ns;
+                node.take(&sample);
+            }
+        }
+        if let Some(out) = node.step(&state) {
+            publish(&output, &waker, consumer, event, out)?;
+        }
+        cx.heartbeat.progress(k, t)?;
+        if lockstep && !producer.alive && !states.has_samples()? {
+            // Without the producer: real-time pace once caught up, so a failsafe lasts in plant
+            // time about as long as the outage does on the wall clock.
+            timing::sleep_until(ipc::monotonic_ns() + period_ns as u64);
+        }
+        if !lockstep {
+            let sent = ipc::monotonic_ns();
+            monitor.record(m_wake, woke.saturating_sub(state.header.stamp_ns));
+            monitor.record(m_compute, sent.saturating_sub(woke));
+            if input.is_some() && input_stamp > 0 {
+                monitor.record(m_input_age, woke.saturating_sub(input_stamp));
+            }
+            monitor.record(m_response, sent.saturating_sub(state.header.stamp_ns));
+        }
+    }
+    finish(cx, &node, (!lockstep).then_some(&monitor))
+}
+
+fn publish<T: Wire>(
+    output: &Pub<T>,
+    waker: &Waker,
+    consumer: &str,
+    event: iceoryx2::prelude::EventId,
+    mut sample: T,
+) -> Res<()> {
+    sample.header_mut().stamp_ns = ipc::monotonic_ns();
+    ipc::send(output, sample)?;
+    waker.wake(consumer, event)
+}
+
+fn finish<N: Node>(cx: &Context, node: &N, monitor: Option<&Monitor>) -> Res<()> {
+    node.fault_log().write(&cx.args.out)?;
+    if let Some(m) = monitor {
+        m.write(&cx.args.out)?;
+    }
+    Ok(())
+}
