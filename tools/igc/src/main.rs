@@ -253,6 +253,12 @@ fn sim(
     if let Some(e) = io_error {
         return Err(format!("{}: {e}", log_path.display()).into());
     }
+    // The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).
+    for faults in sim.fault_logs() {
+        faults
+            .write(out)
+            .map_err(|e| format!("{}: {e}", out.join("failsafe").display()))?;
+    }
     let mut summary = summarize(&name, &sc, &rows, &default_windows(&sc));
     summary.wall_time_s = Some(wall);
     let summary_path = out.join("summary.json");
