@@ -393,55 +393,11 @@ pub mod check {
     }
 }
 
-/// Test hook: `IGC_TEST_CORRUPT=<topic>@<seq>=<nan|inf|-inf|huge>` makes the producer of
-/// `<topic>` (e.g. `igc/setpoint`) corrupt its sample `<seq>` after its own checks, as a fault on
-/// the wire would, so the consumers' checks can be tested. Unset in normal runs.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Corruption {
-    pub seq: u64,
-    pub value: f64,
-}
-
-impl Corruption {
-    pub fn from_env(topic: &str) -> Option<Corruption> {
-        Self::parse(&std::env::var("IGC_TEST_CORRUPT").ok()?, topic)
-    }
-
-    /// Parses `<topic>@<seq>=<value>[,...]`, keeping the entry for `topic`.
-    pub fn parse(spec: &str, topic: &str) -> Option<Corruption> {
-        spec.split(',').find_map(|entry| {
-            let (t, rest) = entry.split_once('@')?;
-            let (seq, value) = rest.split_once('=')?;
-            if t != topic {
-                return None;
-            }
-            let value = match value {
-                "nan" => f64::NAN,
-                "inf" => f64::INFINITY,
-                "-inf" => f64::NEG_INFINITY,
-                "huge" => 1e300,
-                _ => return None,
-            };
-            Some(Corruption {
-                seq: seq.parse().ok()?,
-                value,
-            })
-        })
-    }
-}
-
-/// Samples a [`Corruption`] can spoil: the fields a consumer acts on.
+/// Samples a scripted `corrupt` fault can spoil ([`crate::fault`]): the fields a consumer acts
+/// on.
 pub trait Corruptible {
     fn seq(&self) -> u64;
     fn corrupt(&mut self, value: f64);
-    /// Applies `c` when it names this sample.
-    fn corrupt_if(&mut self, c: Option<Corruption>) {
-        if let Some(c) = c {
-            if c.seq == self.seq() {
-                self.corrupt(c.value);
-            }
-        }
-    }
 }
 
 impl Corruptible for StateMsg {
@@ -488,21 +444,6 @@ impl Corruptible for ActuatorMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn corruption_spec_picks_the_topic_and_value() {
-        let spec = "igc/state@5=nan,igc/setpoint@12=huge";
-        assert_eq!(
-            Corruption::parse(spec, "igc/setpoint"),
-            Some(Corruption {
-                seq: 12,
-                value: 1e300
-            })
-        );
-        assert!(Corruption::parse(spec, "igc/state").unwrap().value.is_nan());
-        assert_eq!(Corruption::parse(spec, "igc/field"), None);
-        assert_eq!(Corruption::parse("igc/field@x=nan", "igc/field"), None);
-    }
 
     #[test]
     fn checks_reject_every_corruption_and_accept_clean_samples() {
