@@ -79,7 +79,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
     let mut monitor = Monitor::new(cx.name);
     let m_wake = monitor.metric(metric::WAKE, None);
     let m_compute = monitor.metric(metric::COMPUTE, None);
-    let m_input_age = monitor.metric(metric::INPUT_AGE, None);
+    let m_input_age = N::INPUT.map(|_| monitor.metric(metric::INPUT_AGE, None));
     let m_response = monitor.metric(metric::RESPONSE, response_budget);
     if !cx.start()? {
         return finish(cx, &node, None);
@@ -160,6 +160,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
                 node.take(&sample);
             }
         }
+        let ready = ipc::monotonic_ns();
         if let Some(out) = node.step(&state) {
             publish(&output, &waker, consumer, event, out)?;
         }
@@ -172,9 +173,9 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
         if !lockstep {
             let sent = ipc::monotonic_ns();
             monitor.record(m_wake, woke.saturating_sub(state.header.stamp_ns));
-            monitor.record(m_compute, sent.saturating_sub(woke));
-            if input.is_some() && input_stamp > 0 {
-                monitor.record(m_input_age, woke.saturating_sub(input_stamp));
+            monitor.record(m_compute, sent.saturating_sub(ready));
+            if let Some(m) = m_input_age.filter(|_| input_stamp > 0) {
+                monitor.record(m, ready.saturating_sub(input_stamp));
             }
             monitor.record(m_response, sent.saturating_sub(state.header.stamp_ns));
         }
