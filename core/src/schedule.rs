@@ -39,3 +39,24 @@ impl Schedule {
         k.is_multiple_of(self.divider)
     }
 }
+
+/// How far down the chain a lockstep consumer is. Its wait for an owed input grows with it
+/// (`failsafe.lockstep_wait_ms` times the stage), so that a producer further up is declared
+/// lost first, its consumer's failsafe output reaches the next process before that one's own
+/// wait ends, and only the process that is really gone is declared lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LockstepStage {
+    /// The outer loop, owed the field.
+    Outer = 1,
+    /// The inner loop, owed the setpoint.
+    Inner = 2,
+    /// The plant or the bridge, owed the command.
+    Plant = 3,
+}
+
+impl LockstepStage {
+    /// How long (wall) this stage waits for an owed input.
+    pub fn wait(self, failsafe: &crate::scenario::FailsafeSpec) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(failsafe.lockstep_wait_ms * 1e-3 * self as u32 as f64)
+    }
+}

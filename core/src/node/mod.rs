@@ -75,3 +75,111 @@ pub fn output_of(kind: NodeKind) -> Topic {
         NodeKind::Inner => Topic::Actuator,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::failsafe::{COMMAND_STALE, INVALID_INPUT, STATE_STALE};
+    use crate::fault::{FaultKind, FaultScript, FaultSpec};
+    use crate::msg::ActuatorMsg;
+    use crate::scenario::Scenario;
+
+    fn scenario() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/paper-simulink.toml");
+        Scenario::from_file(&path).unwrap()
+    }
+
+    #[test]
+    fn the_chain_of_nodes_answers_one_state_and_the_plant_steps_with_it() {
+        let sc = scenario();
+        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc).unwrap());
+        let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
+        let s0 = plant.state();
+        assert_eq!((s0.header.seq, s0.failsafe), (0, 0));
+        assert!(
+            inner.step(&s0).is_none(),
+            "no command before the first setpoint"
+        );
+        let field = guidance.step(&s0).unwrap();
+        outer.take(&field);
+        let sp = outer.step(&s0).unwrap();
+        assert_eq!((sp.header.source_seq, sp.failsafe), (0, 0));
+        inner.take(&sp);
+        let a = inner.step(&s0).unwrap();
+        assert_eq!((a.header.source_seq, a.failsafe), (0, 0));
+        plant.take(&a);
+        plant.step();
+        let s1 = plant.state();
+        assert_eq!(s1.header.seq, 1);
+        assert_eq!(s1.applied_thrust, a.thrust);
+    }
+
+    #[test]
+    fn an_invalid_input_is_rejected_counted_and_flagged_once() {
+        let sc = scenario();
+        let mut plant = PlantNode::new(&sc);
+        let s0 = plant.state();
+        let mut bad = ActuatorMsg {
+            thrust: f64::NAN,
+            ..Default::default()
+        };
+        bad.header.t = s0.header.t;
+        plant.take(&bad);
+        plant.step();
+        let s1 = plant.state();
+        assert_eq!(s1.failsafe & INVALID_INPUT, INVALID_INPUT);
+        assert_eq!(plant.fault_log().rejected.get("actuator"), Some(&1));
+        assert_eq!(plant.state().failsafe & INVALID_INPUT, 0, "flagged once");
+    }
+
+    #[test]
+    fn commands_that_stop_idle_the_motors_and_a_missing_state_holds_the_last_command() {
+        let sc = scenario();
+        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc).unwrap());
+        let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
+        let s0 = plant.state();
+        outer.take(&guidance.step(&s0).unwrap());
+        inner.take(&outer.step(&s0).unwrap());
+        let a0 = inner.step(&s0).unwrap();
+        plant.take(&a0);
+        // 30 ms without another command: past the 20 ms budget.
+        for _ in 0..30 {
+            plant.step();
+        }
+        assert_eq!(plant.fault_log().code(), COMMAND_STALE);
+        let held = inner.starved().unwrap();
+        assert_eq!(held.failsafe, STATE_STALE);
+        assert_eq!(held.thrust, a0.thrust, "the last command, held open loop");
+    }
+
+    #[test]
+    fn a_delayed_inlet_keeps_order_and_a_dropped_sample_never_comes() {
+        let spec = |kind, t_start, t_end, delay| FaultSpec {
+            kind,
+            topic: Some(Topic::Setpoint),
+            node: None,
+            t_start,
+            t_end: Some(t_end),
+            delay,
+            value: None,
+        };
+        let script = FaultScript::new(&[
+            spec(FaultKind::Delay, 1.0, 1.1, Some(0.05)),
+            spec(FaultKind::Drop, 2.0, 2.1, None),
+        ]);
+        let mut inlet = Inlet::new(Topic::Setpoint, &script);
+        let sample = |t: f64| {
+            let mut s = crate::msg::SetpointMsg::default();
+            s.header.t = t;
+            s
+        };
+        inlet.push(sample(1.0));
+        inlet.push(sample(1.2));
+        assert!(inlet.pop(1.02).is_none(), "held for 50 ms");
+        assert_eq!(inlet.pop(1.2).unwrap().header.t, 1.0);
+        assert_eq!(inlet.pop(1.2).unwrap().header.t, 1.2, "behind it, in order");
+        inlet.push(sample(2.05));
+        assert!(inlet.pop(3.0).is_none(), "dropped");
+    }
+}

@@ -7,6 +7,7 @@ use crate::timing::{self, metric, Monitor};
 use igc::fault::{NodeKind, Topic};
 use igc::msg::{Stamped, StateMsg, Wire};
 use igc::node::{Inlet, Node};
+use igc::schedule::LockstepStage;
 use std::time::Duration;
 
 /// Who is woken when a topic is published (the state's consumers are woken by the plant).
@@ -18,12 +19,11 @@ fn consumer_of(topic: Topic) -> (&'static str, iceoryx2::prelude::EventId) {
     }
 }
 
-/// The lockstep stage of a consumer: how far down the chain it is (its wait grows with it, so
-/// that only the process that is really gone is declared lost).
-fn stage(kind: NodeKind) -> u32 {
+/// The lockstep stage of a consumer (guidance is owed nothing).
+fn stage(kind: NodeKind) -> LockstepStage {
     match kind {
-        NodeKind::Guidance | NodeKind::Outer => 1,
-        NodeKind::Inner => 2,
+        NodeKind::Guidance | NodeKind::Outer => LockstepStage::Outer,
+        NodeKind::Inner => LockstepStage::Inner,
     }
 }
 
@@ -68,7 +68,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
     let mut producer = Producer::new(
         cx.name,
         N::INPUT.map_or("input", Topic::name),
-        cx.sc.failsafe.lockstep_wait(stage(N::KIND)),
+        stage(N::KIND).wait(&cx.sc.failsafe),
         !cx.args.join,
     );
     let response_budget = match N::KIND {

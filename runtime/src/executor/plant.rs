@@ -9,6 +9,7 @@ use crate::timing::{self, metric, Monitor};
 use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, StateMsg};
 use igc::node::{Inlet, PlantNode};
+use igc::schedule::LockstepStage;
 use std::time::{Duration, Instant};
 
 /// Lockstep: the plant does not publish a state more than this many states ahead of the
@@ -45,7 +46,12 @@ pub fn run_plant(cx: &mut Context, mut plant: PlantNode) -> Res<()> {
     };
     let waker = Waker::new(&cx.node, &cx.args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
     let mut recorder = Watch::new(&cx.node, &cx.args.run, RECORDER)?;
-    let mut commander = Producer::new(cx.name, "command", cx.sc.failsafe.lockstep_wait(3), true);
+    let mut commander = Producer::new(
+        cx.name,
+        "command",
+        LockstepStage::Plant.wait(&cx.sc.failsafe),
+        true,
+    );
     let mut monitor = Monitor::new(cx.name);
     let m_wake = monitor.metric(metric::WAKE, None);
     let m_compute = monitor.metric(metric::COMPUTE, None);
