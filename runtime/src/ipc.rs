@@ -9,6 +9,7 @@
 //! something a process waits for notifies that service with an [`wake`] id after publishing. A
 //! process therefore blocks in one place (its listener) and never polls.
 
+use crate::error::Context;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -16,11 +17,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use igc::msg;
-use std::error::Error;
 use std::time::{Duration, Instant};
 
 pub type Svc = ipc::Service;
-pub type Res<T> = Result<T, Box<dyn Error>>;
+pub type Res<T> = Result<T, crate::error::Error>;
 pub type Topic<T> = publish_subscribe::PortFactory<Svc, Wire<T>, ()>;
 pub type Pub<T> = Publisher<Svc, Wire<T>, ()>;
 pub type Sub<T> = Subscriber<Svc, Wire<T>, ()>;
@@ -93,17 +93,19 @@ pub fn init_logging() {
 /// The service `igc/<run>/<topic>`.
 pub fn service_name(run: &str, topic: &str) -> Res<ServiceName> {
     let full = format!("igc/{run}/{}", topic.trim_start_matches("igc/"));
-    Ok(ServiceName::new(&full)?)
+    ServiceName::new(&full).context(format!("service name {full}"))
 }
 
 /// This process's node. Creating a node also removes the resources of dead nodes (iceoryx2's
 /// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
 /// iceoryx2 leaves SIGINT/SIGTERM alone: each process handles them itself ([`crate::signals`]).
 pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
-    Ok(NodeBuilder::new()
-        .name(&NodeName::new(&format!("igc-{run}-{process}"))?)
+    let name = format!("igc-{run}-{process}");
+    NodeBuilder::new()
+        .name(&NodeName::new(&name).context(format!("node name {name}"))?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()?)
+        .create::<Svc>()
+        .context(format!("creating the iceoryx2 node {name}"))
 }
 
 /// The same node for a process that has handlers of its own (the launcher).
@@ -120,8 +122,8 @@ pub fn node_without_signal_handling(run: &str, process: &str) -> Res<Node<Svc>> 
 /// before the next), and the plant paces the run to the recorder's heartbeat so that the
 /// recorder loses nothing (see `executor`).
 pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
-    Ok(node
-        .service_builder(&service_name(run, topic)?)
+    let name = service_name(run, topic)?;
+    node.service_builder(&name)
         .publish_subscribe::<Wire<T>>()
         .enable_safe_overflow(true)
         .history_size(0)
@@ -130,7 +132,8 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
         .max_publishers(2)
         .max_subscribers(8)
         .max_nodes(12)
-        .open_or_create()?)
+        .open_or_create()
+        .context(format!("opening the service {name}"))
 }
 
 /// A publisher: it never blocks (see [`topic`]).

@@ -3,6 +3,7 @@
 //! histograms ([`timing`]).
 
 pub mod args;
+pub mod error;
 pub mod executor;
 pub mod heartbeat;
 pub mod ipc;
