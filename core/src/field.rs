@@ -157,10 +157,12 @@ fn eta(s: &Vector3<f64>, t: &Vector3<f64>, v_r: f64) -> Option<f64> {
 }
 
 impl VectorField {
+    /// The field of a checked scenario, from the curve and obstacles it built. Never fails (the
+    /// `Result` is kept for callers written against the fallible version).
     pub fn from_scenario(sc: &Scenario) -> Result<VectorField, String> {
         Ok(VectorField {
-            curve: Curve::from_spec(&sc.curve)?,
-            obstacles: ObstacleSet::from_specs(&sc.obstacles)?,
+            curve: sc.curve.built().clone(),
+            obstacles: sc.obstacles.built().clone(),
             params: FieldParams {
                 v_r: sc.gains.v_r,
                 k_g: sc.gains.k_g,
@@ -453,7 +455,7 @@ impl Guidance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::{CurveSpec, Direction, ObstacleSpec, ShapeSpec};
+    use crate::spec::{CurveSpec, Direction, ObstacleSpec, ShapeSpec};
     use approx::assert_relative_eq;
 
     fn params(v_r: f64, k_g: f64) -> FieldParams {

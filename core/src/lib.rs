@@ -25,6 +25,7 @@ pub mod quat;
 pub mod scenario;
 pub mod schedule;
 pub mod sim;
+pub mod spec;
 pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};

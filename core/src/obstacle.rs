@@ -33,7 +33,7 @@ use parry3d_f64::shape::{
     TrianglePointLocation,
 };
 
-use crate::scenario::{ObstacleSpec, ShapeSpec};
+use crate::spec::{ObstacleSpec, ShapeSpec};
 
 /// Below this distance from the surface, m, `p - p_o*` is too short to give a direction and the
 /// surface normal is used instead.
@@ -577,6 +577,11 @@ pub struct ObstacleSet {
 }
 
 impl ObstacleSet {
+    /// The set of built obstacles, indexed in the given order.
+    pub fn new(obstacles: Vec<Obstacle>) -> ObstacleSet {
+        ObstacleSet { obstacles }
+    }
+
     /// Builds every obstacle; the error names the first bad one (`obstacle[i]: ...`).
     pub fn from_specs(specs: &[ObstacleSpec]) -> Result<ObstacleSet, String> {
         let obstacles = specs
@@ -584,7 +589,7 @@ impl ObstacleSet {
             .enumerate()
             .map(|(i, spec)| Obstacle::from_spec(spec).map_err(|e| format!("obstacle[{i}]: {e}")))
             .collect::<Result<_, _>>()?;
-        Ok(ObstacleSet { obstacles })
+        Ok(ObstacleSet::new(obstacles))
     }
 
     pub fn is_empty(&self) -> bool {

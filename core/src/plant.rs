@@ -11,7 +11,7 @@
 //! `omega_dot = (omega_cmd - omega) / tau` without disturbance (feedback-linearised, like eq. 45).
 
 use crate::quat::{omega_world_from_body, quaternion_rate};
-use crate::scenario::DisturbanceSpec;
+use crate::spec::DisturbanceSpec;
 use crate::vehicle::Vehicle;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -251,7 +251,7 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::VehicleSpec;
+    use crate::spec::VehicleSpec;
     use approx::assert_relative_eq;
 
     fn vehicle(inertia: [f64; 3]) -> Vehicle {

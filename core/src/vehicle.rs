@@ -5,7 +5,7 @@
 //! puts rotor 3 on `-i_B` and 1 on `+i_B`; rotors 1 and 3 spin about `-k_B`, so their drag
 //! torque is `+k_r/b f` about `k_B`.
 
-use crate::scenario::{RotorSpec, VehicleSpec};
+use crate::spec::{RotorSpec, VehicleSpec};
 use nalgebra::{Matrix3, Matrix4, UnitQuaternion, Vector3, Vector4};
 
 /// Body inertia from its diagonal and products `[Jxy, Jxz, Jyz]`, kg m^2.

@@ -7,8 +7,8 @@
 //!   ([`mutated_scenario`]), then the same check on the edited text.
 //!
 //! The check: [`igc::scenario::Scenario::from_str_at`] returns `Ok` or an error whose `Display`
-//! names the file (and the line and key it carries, consistently); a scenario that passes must
-//! build into an [`igc::sim::Simulation`] (curve compiler, obstacle shapes, field) that steps,
+//! names the file (and the line and key it carries, consistently); a scenario that passes (its
+//! curve compiled and obstacle shapes built) must make an [`igc::sim::Simulation`] that steps,
 //! and the field is evaluated at a few hostile points (on obstacle centres, on the curve, far
 //! away). Nothing may panic.
 
@@ -106,8 +106,8 @@ fn exercise(sc: &Scenario) -> Outcome {
         + fs.lockstep_wait(4);
     let mut sim = match Simulation::from_scenario(sc) {
         Ok(sim) => sim,
-        // Validation builds the curve and the obstacles itself, so that their errors name the
-        // file and line: a scenario it accepts must make a simulation.
+        // The checked scenario holds the curve and obstacles it built (their errors name the
+        // file and line): a scenario it accepts must make a simulation.
         Err(m) => panic!("validation accepted a scenario the simulation refuses: {m}"),
     };
     let mut n = 0;

@@ -1,0 +1,570 @@
+//! Scenario files (TOML): vehicle, curve, obstacles, gains, rates, disturbances, initial state.
+//!
+//! Parsed once: [`Scenario::from_file`] reads the file into a [`ScenarioSpec`] (the format, in
+//! [`crate::spec`]; unknown keys are rejected there), then [`Scenario::from_spec`] checks the
+//! values the types cannot (`rules.rs`) and builds the curve, the obstacles and the vehicle on
+//! the way. A [`Scenario`] therefore holds a compiled [`Curve`] and built [`ObstacleSet`] and
+//! [`Vehicle`] that everything downstream uses; nothing compiles the curve again. Every error
+//! names the file, line and key: `file:line: \`key\`: message`.
+//!
+//! The spec types are re-exported here, so `igc::scenario::VehicleSpec` and the like still
+//! name them.
+
+use std::fmt;
+use std::ops::Deref;
+use std::path::{Path, PathBuf};
+
+use crate::curve::Curve;
+use crate::obstacle::ObstacleSet;
+use crate::vehicle::Vehicle;
+
+mod rules;
+
+pub use crate::spec::*;
+pub use rules::{MAX_CURVE_SAMPLES, MAX_PLANT_SUBSTEPS, MAX_WALL_BUDGET_MS};
+
+/// A checked scenario: the file's values, with the curve, the obstacles and the vehicle built
+/// from them. Made only by [`Scenario::from_spec`] (and so by [`Scenario::from_file`] and
+/// [`Scenario::from_str_at`]).
+///
+/// The fields read as the file's tables (`sc.vehicle.mass`, `sc.curve.s_min`, `sc.obstacles[0]`);
+/// `vehicle`, `curve` and `obstacles` also carry what was built from them
+/// ([`Built::built`]), and cannot be changed, so the two never disagree. The other fields are
+/// plain values that callers may adjust (a command line's `--duration`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Free text shown in reports.
+    pub description: String,
+    /// Simulated time to run, s.
+    pub duration: f64,
+    pub vehicle: Built<VehicleSpec, Vehicle>,
+    pub curve: Built<CurveSpec, Curve>,
+    pub field: FieldSpec,
+    pub gains: GainsSpec,
+    pub control: ControlSpec,
+    pub rates: RatesSpec,
+    /// The MAVLink bridge (`igc-hil`) and its link.
+    pub hil: HilSpec,
+    /// `[[obstacle]]` tables, in file order (the set's indices).
+    pub obstacles: Built<Vec<ObstacleSpec>, ObstacleSet>,
+    /// `[[disturbance]]` tables.
+    pub disturbances: Vec<DisturbanceSpec>,
+    pub initial: InitialSpec,
+    pub deadlines: DeadlineSpec,
+    pub failsafe: FailsafeSpec,
+    /// Scripted faults (`[[fault]]`), honoured alike by `igc sim` and the process set.
+    pub faults: Vec<crate::fault::FaultSpec>,
+}
+
+/// A spec and the domain object built from it when the scenario was checked. Reads go to the
+/// spec (`Deref`); there is no mutable access, so the built object always belongs to the spec.
+#[derive(Debug, Clone)]
+pub struct Built<S, T> {
+    spec: S,
+    built: T,
+}
+
+impl<S, T> Built<S, T> {
+    fn new(spec: S, built: T) -> Self {
+        Self { spec, built }
+    }
+
+    /// The spec as written in the file.
+    pub fn spec(&self) -> &S {
+        &self.spec
+    }
+
+    /// What was built from the spec.
+    pub fn built(&self) -> &T {
+        &self.built
+    }
+}
+
+impl<S, T> Deref for Built<S, T> {
+    type Target = S;
+
+    fn deref(&self) -> &S {
+        &self.spec
+    }
+}
+
+/// Equal specs build equal objects: only the specs are compared.
+impl<S: PartialEq, T> PartialEq for Built<S, T> {
+    fn eq(&self, other: &Self) -> bool {
+        self.spec == other.spec
+    }
+}
+
+impl<'a, S, T> IntoIterator for &'a Built<Vec<S>, T> {
+    type Item = &'a S;
+    type IntoIter = std::slice::Iter<'a, S>;
+
+    fn into_iter(self) -> Self::IntoIter {
+        self.spec.iter()
+    }
+}
+
+/// What is wrong with a scenario, and where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    pub file: PathBuf,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// Dotted key path, e.g. `vehicle.mass` or `obstacle[2].radius`.
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(key) = &self.key {
+            write!(f, ": `{key}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// A value that breaks a rule, before the file and line are attached.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: String,
+    pub message: String,
+}
+
+impl Invalid {
+    fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl Scenario {
+    /// Reads, parses and checks a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_str_at(&text, path)
+    }
+
+    /// Parses and checks scenario text; `path` is only used in errors.
+    pub fn from_str_at(text: &str, path: &Path) -> Result<Scenario, ScenarioError> {
+        let spec: ScenarioSpec = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| line_of(text, s.start));
+            ScenarioError {
+                file: path.to_path_buf(),
+                line,
+                key: line.and_then(|l| key_on_line(text, l)),
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        Self::from_spec(spec).map_err(|inv| ScenarioError {
+            file: path.to_path_buf(),
+            line: locate_key(text, &inv.key),
+            key: Some(inv.key.clone()),
+            message: inv.message,
+        })
+    }
+
+    /// Checks the values the types cannot (signs, orderings, definiteness, expressions) and
+    /// builds the curve, the obstacles and the vehicle; the error names the first key that
+    /// breaks a rule.
+    pub fn from_spec(spec: ScenarioSpec) -> Result<Scenario, Invalid> {
+        let parts = rules::check(&spec)?;
+        let ScenarioSpec {
+            description,
+            duration,
+            vehicle,
+            curve,
+            field,
+            gains,
+            control,
+            rates,
+            hil,
+            obstacles,
+            disturbances,
+            initial,
+            deadlines,
+            failsafe,
+            faults,
+        } = spec;
+        Ok(Scenario {
+            description,
+            duration,
+            vehicle: Built::new(vehicle, parts.vehicle),
+            curve: Built::new(curve, parts.curve),
+            field,
+            gains,
+            control,
+            rates,
+            hil,
+            obstacles: Built::new(obstacles, parts.obstacles),
+            disturbances,
+            initial,
+            deadlines,
+            failsafe,
+            faults,
+        })
+    }
+}
+
+/// 1-based line of a byte offset.
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// The key set on a line (`key = value`), for parse errors that only carry a span.
+fn key_on_line(text: &str, line: usize) -> Option<String> {
+    let l = text.lines().nth(line - 1)?;
+    let (key, _) = l.split_once('=')?;
+    let key = key.trim();
+    (!key.is_empty() && !key.starts_with('#') && !key.contains('{')).then(|| key.to_string())
+}
+
+/// Line where a dotted key (`vehicle.mass`, `obstacle[2].radius`) is set, found through the
+/// spans of toml's document model. Falls back to the table's line, then to none.
+fn locate_key(text: &str, key: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut best: Option<usize> = None;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (depth, part) in parts.iter().enumerate() {
+        let (name, index) = match part.find('[') {
+            Some(b) => (
+                &part[..b],
+                part[b + 1..part.len() - 1].parse::<usize>().ok(),
+            ),
+            None => (*part, None),
+        };
+        let (k, v) = table.get_key_value(name)?;
+        best = Some(line_of(text, k.span().start));
+        let mut value = v;
+        if let Some(i) = index {
+            match value.get_ref() {
+                toml::de::DeValue::Array(items) => {
+                    value = items.get(i)?;
+                    best = Some(line_of(text, value.span().start));
+                }
+                _ => return best,
+            }
+        }
+        if depth + 1 == parts.len() {
+            return best;
+        }
+        match value.get_ref() {
+            toml::de::DeValue::Table(t) => table = t,
+            _ => return best,
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+duration = 10.0
+
+[vehicle]
+mass = 0.7
+inertia = [1.2416, 1.2416, 1.2416]
+
+[curve]
+x = "10*cos(s)"
+y = "10*sin(s)"
+z = "2"
+s_min = 0.0
+s_max = 6.283185307179586
+
+[gains]
+v_r = 2.0
+k_g = 15.0
+k_p = 0.1
+k_vi = 2.0
+k_v = 10.0
+k_o = 100.0
+k_wi = 10.0
+k_w = 200.0
+
+[[obstacle]]
+shape = { type = "ball", radius = 0.5 }
+position = [10.0, 0.0, 2.0]
+
+[initial]
+position = [20.0, -10.0, 5.0]
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_str_at(text, Path::new("test.toml"))
+    }
+
+    /// Replaces the first occurrence of `from` and expects an error at `line` naming `key`.
+    fn expect_error(from: &str, to: &str, line: usize, needle: &str) -> ScenarioError {
+        assert!(GOOD.contains(from), "{from} not in the base scenario");
+        let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.line, Some(line), "{shown}");
+        assert!(shown.contains(needle), "{shown} should mention {needle}");
+        assert!(shown.starts_with("test.toml:"), "{shown}");
+        e
+    }
+
+    #[test]
+    fn the_base_scenario_parses() {
+        let sc = parse(GOOD).unwrap();
+        assert_eq!(sc.obstacles.len(), 1);
+        assert_eq!(sc.rates.outer_divider(), 10);
+    }
+
+    #[test]
+    fn the_scenario_holds_what_it_built_from_its_specs() {
+        let sc = parse(GOOD).unwrap();
+        // Reads go to the specs as written ...
+        assert_eq!(sc.vehicle.mass, 0.7);
+        assert_eq!(sc.curve.x, "10*cos(s)");
+        assert_eq!(sc.obstacles.len(), 1);
+        assert_eq!((&sc.obstacles).into_iter().count(), 1);
+        // ... and what was built is what those specs build.
+        let fresh = Curve::from_spec(&sc.curve).unwrap();
+        for s in [0.0, 1.0, 4.0] {
+            assert_eq!(sc.curve.built().eval(s, 0.3), fresh.eval(s, 0.3));
+        }
+        let above = nalgebra::Vector3::new(10.0, 0.0, 3.0);
+        let nearest = sc.obstacles.built().nearest(&above, 0.0).unwrap();
+        assert_eq!((sc.obstacles.built().len(), nearest.distance), (1, 0.5));
+        assert_eq!(*sc.vehicle.built(), Vehicle::from_spec(&sc.vehicle));
+        // A clone carries them along, and equal specs are equal scenarios.
+        assert_eq!(sc.clone(), sc);
+    }
+
+    #[test]
+    fn a_spec_that_breaks_a_rule_is_no_scenario() {
+        let mut spec: ScenarioSpec = toml::from_str(GOOD).unwrap();
+        spec.curve.z = "2/(s - s)".into();
+        let e = Scenario::from_spec(spec).unwrap_err();
+        assert_eq!(e.key, "curve.z", "{e:?}");
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_line() {
+        expect_error("mass = 0.7", "mass = 0.7\nmas = 1.0", 6, "mas");
+    }
+
+    #[test]
+    fn non_positive_mass_is_rejected_with_line_and_key() {
+        let e = expect_error("mass = 0.7", "mass = -0.7", 5, "vehicle.mass");
+        assert_eq!(e.key.as_deref(), Some("vehicle.mass"));
+    }
+
+    #[test]
+    fn inertia_not_positive_definite_is_rejected() {
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, 1.0, -1.0]",
+            6,
+            "positive definite",
+        );
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, 1.0, 1.0]\ninertia_products = [2.0, 0.0, 0.0]",
+            6,
+            "positive definite",
+        );
+    }
+
+    #[test]
+    fn switching_thresholds_out_of_order_are_rejected() {
+        let e = expect_error(
+            "[gains]",
+            "[field]\nlambda = 0.9\nd_in = 0.8\nd_in0 = 1.2\n\n[gains]",
+            17,
+            "lambda < d_in < d_in0",
+        );
+        assert_eq!(e.key.as_deref(), Some("field.d_in"));
+    }
+
+    #[test]
+    fn non_positive_speed_is_rejected() {
+        expect_error("v_r = 2.0", "v_r = 0.0", 16, "gains.v_r");
+    }
+
+    #[test]
+    fn expression_that_does_not_parse_is_rejected_with_where() {
+        expect_error(r#"y = "10*sin(s)""#, r#"y = "10*sin(s""#, 10, "curve.y");
+    }
+
+    #[test]
+    fn obstacle_value_errors_name_the_obstacle() {
+        expect_error(
+            "radius = 0.5",
+            "radius = -0.5",
+            26,
+            "obstacle[0].shape.radius",
+        );
+    }
+
+    #[test]
+    fn wrong_type_is_rejected_with_its_line() {
+        expect_error("duration = 10.0", "duration = \"long\"", 2, "duration");
+    }
+
+    #[test]
+    fn unknown_shape_is_rejected() {
+        expect_error(r#"type = "ball""#, r#"type = "blob""#, 26, "blob");
+    }
+
+    #[test]
+    fn unknown_key_in_a_nested_table_is_rejected_with_its_line() {
+        expect_error(
+            "position = [10.0, 0.0, 2.0]",
+            "position = [10.0, 0.0, 2.0]\nradius = 1.0",
+            28,
+            "radius",
+        );
+        expect_error(
+            r#"type = "ball", "#,
+            r#"type = "ball", radus = 1.0, "#,
+            26,
+            "radus",
+        );
+    }
+
+    #[test]
+    fn zero_and_nan_mass_are_rejected() {
+        expect_error("mass = 0.7", "mass = 0.0", 5, "vehicle.mass");
+        expect_error("mass = 0.7", "mass = nan", 5, "got NaN");
+        expect_error("mass = 0.7", "mass = inf", 5, "got inf");
+    }
+
+    #[test]
+    fn inertia_with_nan_is_rejected() {
+        expect_error(
+            "inertia = [1.2416, 1.2416, 1.2416]",
+            "inertia = [1.0, nan, 1.0]",
+            6,
+            "vehicle.inertia",
+        );
+    }
+
+    #[test]
+    fn each_switching_threshold_ordering_is_checked() {
+        let field = |lambda: &str, d_in: &str, d_in0: &str| {
+            format!("[field]\nlambda = {lambda}\nd_in = {d_in}\nd_in0 = {d_in0}\n\n[gains]")
+        };
+        // d_in >= d_in0, lambda == d_in, d_in0 infinite, lambda zero (not positive).
+        for (l, d, d0, line, needle) in [
+            ("0.6", "1.2", "1.0", 17, "lambda < d_in < d_in0"),
+            ("0.6", "0.6", "1.0", 17, "lambda < d_in < d_in0"),
+            ("0.6", "0.8", "inf", 17, "lambda < d_in < d_in0"),
+            ("0.0", "0.8", "1.2", 16, "field.lambda"),
+            ("nan", "0.8", "1.2", 16, "field.lambda"),
+        ] {
+            expect_error("[gains]", &field(l, d, d0), line, needle);
+        }
+    }
+
+    #[test]
+    fn negative_and_nan_speed_are_rejected() {
+        expect_error("v_r = 2.0", "v_r = -2.0", 16, "gains.v_r");
+        expect_error("v_r = 2.0", "v_r = nan", 16, "gains.v_r");
+    }
+
+    #[test]
+    fn expression_errors_say_where_in_the_expression() {
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "10*cos(q)""#, 9, "curve.x");
+        assert!(e.message.contains("character 8"), "{e}");
+        expect_error(r#"z = "2""#, r#"z = """#, 11, "empty expression");
+    }
+
+    #[test]
+    fn empty_and_garbled_files_are_clear_errors() {
+        let e = parse("").unwrap_err();
+        assert!(e.to_string().starts_with("test.toml"), "{e}");
+        assert!(e.message.contains("missing field"), "{e}");
+        let e = parse("duration == 3\n").unwrap_err();
+        assert_eq!(e.line, Some(1), "{e}");
+    }
+
+    #[test]
+    fn absurd_sample_and_substep_counts_are_rejected() {
+        // Found by fuzzing: 2^64 - 1 samples hung the curve's construction.
+        expect_error(
+            "s_max = 6.283185307179586",
+            "s_max = 6.283185307179586\nsamples = 18446744073709551615",
+            14,
+            "curve.samples",
+        );
+        expect_error(
+            "[initial]",
+            "[rates]\nplant_substeps = 4294967295\n\n[initial]",
+            30,
+            "rates.plant_substeps",
+        );
+    }
+
+    #[test]
+    fn absurd_wall_clock_budgets_are_rejected() {
+        // Found by fuzzing: `Duration::from_secs_f64` panicked on 1e300 ms.
+        for key in [
+            "state_budget_ms",
+            "lockstep_wait_ms",
+            "restart_delay_ms",
+            "hang_ms",
+        ] {
+            let e = expect_error(
+                "[initial]",
+                &format!("[failsafe]\n{key} = 1e300\n\n[initial]"),
+                30,
+                key,
+            );
+            assert!(e.message.contains("one hour"), "{e}");
+        }
+        let mut ok = parse(GOOD).unwrap().failsafe;
+        ok.state_budget_ms = MAX_WALL_BUDGET_MS;
+        assert_eq!(ok.state_budget().as_secs(), 3600);
+    }
+
+    #[test]
+    fn curves_that_cannot_be_built_are_rejected_with_line_and_key() {
+        // Found by fuzzing: these passed validation and failed later in `Simulation` with a
+        // message naming neither the file nor the line.
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "1/s""#, 9, "curve.x");
+        assert!(e.message.contains("inf"), "{e}");
+        let e = expect_error(r#"y = "10*sin(s)""#, r#"y = "ln(s - 1)""#, 10, "curve.y");
+        assert!(e.message.contains("NaN"), "{e}");
+        let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "s""#, 8, "`curve`");
+        assert!(e.message.contains("closed"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_a_clear_error() {
+        let e = Scenario::from_file(Path::new("/nonexistent/x.toml")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/x.toml"));
+    }
+
+    #[test]
+    fn the_shipped_scenarios_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
+}

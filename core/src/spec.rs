@@ -1,0 +1,586 @@
+//! The scenario file's format (TOML) as plain data: every table and key with its unit and
+//! default, and nothing else. This module imports no domain module (curve, obstacle, vehicle,
+//! plant): those take these specs, and [`crate::scenario`] turns a [`ScenarioSpec`] into a
+//! checked `Scenario` that holds what it built.
+//!
+//! Units sit in the key names where they are not SI base units (`max_tilt_deg`). Unknown keys are
+//! rejected by the types (`deny_unknown_fields`).
+
+use serde::Deserialize;
+
+/// A 3-vector in a scenario file, `[x, y, z]`.
+pub type Vec3Spec = [f64; 3];
+
+/// A scenario file as written: every table and key, before any value is checked or any curve
+/// or obstacle built ([`crate::scenario::Scenario::from_spec`] does both).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSpec {
+    /// Free text shown in reports.
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time to run, s.
+    pub duration: f64,
+    pub vehicle: VehicleSpec,
+    pub curve: CurveSpec,
+    #[serde(default)]
+    pub field: FieldSpec,
+    pub gains: GainsSpec,
+    #[serde(default)]
+    pub control: ControlSpec,
+    #[serde(default)]
+    pub rates: RatesSpec,
+    /// The MAVLink bridge (`igc-hil`) and its link.
+    #[serde(default)]
+    pub hil: HilSpec,
+    #[serde(default, rename = "obstacle")]
+    pub obstacles: Vec<ObstacleSpec>,
+    #[serde(default, rename = "disturbance")]
+    pub disturbances: Vec<DisturbanceSpec>,
+    pub initial: InitialSpec,
+    #[serde(default)]
+    pub deadlines: DeadlineSpec,
+    #[serde(default)]
+    pub failsafe: FailsafeSpec,
+    /// Scripted faults, honoured alike by `igc sim` and the process set.
+    #[serde(default, rename = "fault")]
+    pub faults: Vec<crate::fault::FaultSpec>,
+}
+
+/// Watchdog budgets and what the launcher does when a process dies. Ages are in plant time
+/// (the consumer knows it from the state it computes with), except where a name says wall.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FailsafeSpec {
+    /// Inner loop: a setpoint older than this holds a level attitude at hover thrust, ms.
+    pub setpoint_budget_ms: f64,
+    /// Inner loop: how long the level hold lasts before the controlled descent, s.
+    pub hold_s: f64,
+    /// Inner loop: sink rate of the controlled descent, m/s.
+    pub descent_speed: f64,
+    /// Inner loop: no state for this long (wall) publishes the safe command, ms.
+    pub state_budget_ms: f64,
+    /// Outer loop: a field older than this hovers at the last position, ms.
+    pub field_budget_ms: f64,
+    /// Plant (and bridge): a command older than this sets the motors to idle, ms.
+    pub command_budget_ms: f64,
+    /// Lockstep: how long (wall) a process waits for an input it is owed before it declares
+    /// the producer lost and goes on without it, ms.
+    pub lockstep_wait_ms: f64,
+    /// What the launcher does when a process dies: `stop` the set, or `restart` it (the plant
+    /// and the bridge are never restarted: a new simulator would start a new flight).
+    pub on_process_exit: ExitPolicy,
+    /// Restarts allowed per process before the launcher stops the set.
+    pub restart_limit: u32,
+    /// Wait before a restart, ms (a back-off, as a supervisor would; tests use it to make an
+    /// outage outlast the watchdog budgets in lockstep).
+    pub restart_delay_ms: f64,
+    /// A process whose heartbeat stops for this long (wall) is hung: the launcher names it and
+    /// applies `on_process_exit` to it, ms.
+    pub hang_ms: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ExitPolicy {
+    Stop,
+    Restart,
+}
+
+impl Default for FailsafeSpec {
+    fn default() -> Self {
+        Self {
+            setpoint_budget_ms: 50.0,
+            hold_s: 2.0,
+            descent_speed: 0.5,
+            state_budget_ms: 20.0,
+            field_budget_ms: 50.0,
+            command_budget_ms: 20.0,
+            lockstep_wait_ms: 250.0,
+            on_process_exit: ExitPolicy::Stop,
+            restart_limit: 3,
+            restart_delay_ms: 0.0,
+            hang_ms: 500.0,
+        }
+    }
+}
+
+impl FailsafeSpec {
+    pub fn setpoint_budget(&self) -> f64 {
+        self.setpoint_budget_ms * 1e-3
+    }
+    pub fn field_budget(&self) -> f64 {
+        self.field_budget_ms * 1e-3
+    }
+    pub fn command_budget(&self) -> f64 {
+        self.command_budget_ms * 1e-3
+    }
+    pub fn state_budget(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.state_budget_ms * 1e-3)
+    }
+    /// How long a process `stage` links down the chain waits (outer 1, inner 2, plant and
+    /// bridge 3): a producer further up is declared lost first, so its consumer's failsafe
+    /// output reaches the next process before that one's own wait ends, and only the process
+    /// that is really gone is declared lost.
+    pub fn hang(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.hang_ms * 1e-3)
+    }
+    pub fn lockstep_wait(&self, stage: u32) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.lockstep_wait_ms * 1e-3 * stage as f64)
+    }
+}
+
+/// Deadline budgets of the real-time loops (misses are counted against them).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DeadlineSpec {
+    /// The inner loop's command is due within this long of its state, us.
+    #[serde(default = "default_inner_us")]
+    pub inner_us: f64,
+    /// The outer loop's setpoint is due within this long of its state, ms.
+    #[serde(default = "default_outer_ms")]
+    pub outer_ms: f64,
+}
+
+fn default_inner_us() -> f64 {
+    500.0
+}
+fn default_outer_ms() -> f64 {
+    5.0
+}
+
+impl Default for DeadlineSpec {
+    fn default() -> Self {
+        Self {
+            inner_us: default_inner_us(),
+            outer_ms: default_outer_ms(),
+        }
+    }
+}
+
+impl DeadlineSpec {
+    pub fn inner_ns(&self) -> u64 {
+        (self.inner_us * 1e3) as u64
+    }
+    pub fn outer_ns(&self) -> u64 {
+        (self.outer_ms * 1e6) as u64
+    }
+}
+
+/// The MAVLink bridge, `igc-hil` (README, "Hardware in the loop (MAVLink)").
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct HilSpec {
+    /// The bridge's MAVLink system id (component 1).
+    pub system_id: u8,
+    /// The simulator's or vehicle's system id: messages from any other are ignored and counted.
+    pub peer_system_id: u8,
+    /// `"odometry"` or `"hil_state_quaternion"`: the state message the bridge uses.
+    pub state_source: StateSource,
+    /// No state from the peer for this long (wall time) is a lost link, ms.
+    pub link_timeout_ms: f64,
+    /// After a lost link, how long (wall) the bridge keeps publishing the last state flagged
+    /// `LINK_LOST` before it exits with an error, ms.
+    pub give_up_ms: f64,
+    /// How long the bridge tries to connect to the peer, s.
+    pub connect_timeout_s: f64,
+    /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]`.
+    pub home: [f64; 3],
+}
+
+impl Default for HilSpec {
+    fn default() -> Self {
+        let h = Home::default();
+        Self {
+            system_id: 1,
+            peer_system_id: 1,
+            state_source: StateSource::Odometry,
+            link_timeout_ms: 500.0,
+            give_up_ms: 2000.0,
+            connect_timeout_s: 10.0,
+            home: [h.lat_deg, h.lon_deg, h.alt_m],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSpec {
+    /// kg
+    pub mass: f64,
+    /// Body-frame inertia diagonal `[Jxx, Jyy, Jzz]`, kg m^2.
+    pub inertia: Vec3Spec,
+    /// Body-frame products of inertia `[Jxy, Jxz, Jyz]`, kg m^2.
+    #[serde(default)]
+    pub inertia_products: Vec3Spec,
+    /// m/s^2
+    #[serde(default = "default_g")]
+    pub g: f64,
+    /// Rotor model (eq. 2). Absent: the plant takes thrust and torques as given (the paper's
+    /// Simulink experiment, an ideal actuator).
+    #[serde(default)]
+    pub rotors: Option<RotorSpec>,
+    /// Rate mode only: time constant of the vehicle's own body-rate loop, s.
+    #[serde(default = "default_rate_time_constant")]
+    pub rate_time_constant: f64,
+}
+
+fn default_g() -> f64 {
+    9.81
+}
+fn default_rate_time_constant() -> f64 {
+    0.02
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RotorSpec {
+    /// `l` of eq. 2: rotor axis to centre of mass, m.
+    pub arm_length: f64,
+    /// `k_r / b` of eq. 2: yaw torque per newton of rotor force, m.
+    pub yaw_moment_per_force: f64,
+    /// Per-rotor force limits, N.
+    #[serde(default)]
+    pub force_min: f64,
+    pub force_max: f64,
+    /// First-order motor lag, s (0: none).
+    #[serde(default)]
+    pub time_constant: f64,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CurveSpec {
+    /// Components of `r(s, t)` as expressions in `s` and `t`, m.
+    pub x: String,
+    pub y: String,
+    pub z: String,
+    /// Parameter range `[s_min, s_max]`.
+    pub s_min: f64,
+    pub s_max: f64,
+    /// Closed curves wrap `s` around the range; open ones end at its ends.
+    #[serde(default = "default_true")]
+    pub closed: bool,
+    /// Direction of travel (the sign of `H`).
+    #[serde(default)]
+    pub direction: Direction,
+    /// Samples of the global closest-point search over the range.
+    #[serde(default = "default_samples")]
+    pub samples: usize,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_samples() -> usize {
+    128
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    #[default]
+    Increasing,
+    Decreasing,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FieldSpec {
+    /// Circumnavigation distance, m.
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    /// Inner switching threshold `D_in`, m.
+    #[serde(default = "default_d_in")]
+    pub d_in: f64,
+    /// Outer switching threshold `D_in0`, m.
+    #[serde(default = "default_d_in0")]
+    pub d_in0: f64,
+    /// Gain of `G_o` in the obstacle field, 1/m (default: the curve's `k_G`).
+    #[serde(default)]
+    pub k_g_obstacle: Option<f64>,
+    /// Finite-difference steps of the field's Jacobian, m and s.
+    #[serde(default = "default_fd_step")]
+    pub jacobian_step_p: f64,
+    #[serde(default = "default_fd_step")]
+    pub jacobian_step_t: f64,
+    /// Bound on `|F_dot|`, m/s^2: the switch is discontinuous, its derivative is not a number.
+    #[serde(default = "default_max_field_rate")]
+    pub max_field_rate: f64,
+}
+
+fn default_lambda() -> f64 {
+    0.6
+}
+fn default_d_in() -> f64 {
+    0.8
+}
+fn default_d_in0() -> f64 {
+    1.2
+}
+fn default_fd_step() -> f64 {
+    1e-5
+}
+fn default_max_field_rate() -> f64 {
+    20.0
+}
+
+impl Default for FieldSpec {
+    fn default() -> Self {
+        Self {
+            lambda: default_lambda(),
+            d_in: default_d_in(),
+            d_in0: default_d_in0(),
+            k_g_obstacle: None,
+            jacobian_step_p: default_fd_step(),
+            jacobian_step_t: default_fd_step(),
+            max_field_rate: default_max_field_rate(),
+        }
+    }
+}
+
+/// The paper's gains (Section V), same names.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GainsSpec {
+    /// Speed along the field, m/s.
+    pub v_r: f64,
+    /// 1/m
+    pub k_g: f64,
+    /// 1/s^2
+    pub k_p: f64,
+    /// 1/s^2
+    pub k_vi: f64,
+    /// 1/s
+    pub k_v: f64,
+    /// 1/s (eq. 41)
+    pub k_o: f64,
+    /// 1/s^2 (torque mode only)
+    #[serde(default)]
+    pub k_wi: f64,
+    /// 1/s (torque mode only)
+    #[serde(default)]
+    pub k_w: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InputMode {
+    /// Steps 1-4: total thrust and torques.
+    #[default]
+    Torque,
+    /// Steps 1-3: total thrust and body-rate command (acro mode).
+    Rate,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, tag = "mode", rename_all = "snake_case")]
+pub enum YawSpec {
+    /// Constant heading `psi_d`, rad.
+    Fixed {
+        #[serde(default)]
+        psi_d: f64,
+    },
+    /// `psi_d = atan2(F_y, F_x)`.
+    Field,
+}
+
+impl Default for YawSpec {
+    fn default() -> Self {
+        YawSpec::Fixed { psi_d: 0.0 }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSpec {
+    #[serde(default)]
+    pub mode: InputMode,
+    #[serde(default)]
+    pub yaw: YawSpec,
+    /// Largest tilt of the thrust axis from vertical the outer loop commands, deg.
+    #[serde(default = "default_max_tilt")]
+    pub max_tilt_deg: f64,
+    /// Below this `|a|`, m/s^2, the thrust direction is undefined: keep the last one.
+    #[serde(default = "default_min_accel")]
+    pub min_accel: f64,
+    /// Largest total thrust the outer loop commands, N (default: unlimited).
+    #[serde(default = "default_inf")]
+    pub max_thrust: f64,
+}
+
+fn default_max_tilt() -> f64 {
+    80.0
+}
+fn default_min_accel() -> f64 {
+    0.5
+}
+fn default_inf() -> f64 {
+    f64::INFINITY
+}
+
+impl Default for ControlSpec {
+    fn default() -> Self {
+        Self {
+            mode: InputMode::default(),
+            yaw: YawSpec::default(),
+            max_tilt_deg: default_max_tilt(),
+            min_accel: default_min_accel(),
+            max_thrust: default_inf(),
+        }
+    }
+}
+
+/// Loop rates, Hz. The plant and the inner loop share a rate; guidance and the outer loop run on
+/// every `plant_hz / outer_hz`-th state.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RatesSpec {
+    #[serde(default = "default_plant_hz")]
+    pub plant_hz: f64,
+    #[serde(default = "default_outer_hz")]
+    pub outer_hz: f64,
+    /// RK4 sub-steps per plant step.
+    #[serde(default = "default_substeps")]
+    pub plant_substeps: u32,
+    /// Log one row every this many plant steps.
+    #[serde(default = "default_log_every")]
+    pub log_every: u32,
+}
+
+fn default_plant_hz() -> f64 {
+    1000.0
+}
+fn default_outer_hz() -> f64 {
+    100.0
+}
+fn default_substeps() -> u32 {
+    1
+}
+fn default_log_every() -> u32 {
+    10
+}
+
+impl Default for RatesSpec {
+    fn default() -> Self {
+        Self {
+            plant_hz: default_plant_hz(),
+            outer_hz: default_outer_hz(),
+            plant_substeps: default_substeps(),
+            log_every: default_log_every(),
+        }
+    }
+}
+
+impl RatesSpec {
+    /// Plant steps per outer step.
+    pub fn outer_divider(&self) -> u64 {
+        (self.plant_hz / self.outer_hz).round() as u64
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    /// `shape = { type = "ball", radius = 0.5 }` and so on.
+    pub shape: ShapeSpec,
+    /// World position of the shape's origin at t = 0, m.
+    pub position: Vec3Spec,
+    /// Orientation as a rotation vector (axis times angle), rad.
+    #[serde(default)]
+    pub rotation: Vec3Spec,
+    /// Constant world velocity, m/s.
+    #[serde(default)]
+    pub velocity: Vec3Spec,
+}
+
+/// Obstacle shapes (parry). Axes of capsule and cylinder: the shape's local z.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ShapeSpec {
+    Ball {
+        radius: f64,
+    },
+    Cuboid {
+        half_extents: Vec3Spec,
+    },
+    Capsule {
+        half_height: f64,
+        radius: f64,
+    },
+    Cylinder {
+        half_height: f64,
+        radius: f64,
+    },
+    ConvexHull {
+        points: Vec<Vec3Spec>,
+    },
+    TriMesh {
+        vertices: Vec<Vec3Spec>,
+        triangles: Vec<[u32; 3]>,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DisturbanceSpec {
+    /// Active over `[t_start, t_end)`, s.
+    pub t_start: f64,
+    #[serde(default = "default_inf")]
+    pub t_end: f64,
+    /// Force `A_v`, world frame, N.
+    #[serde(default)]
+    pub force: Vec3Spec,
+    /// Torque `A_omega`, world frame, N m.
+    #[serde(default)]
+    pub torque: Vec3Spec,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// m
+    pub position: Vec3Spec,
+    /// m/s
+    #[serde(default)]
+    pub velocity: Vec3Spec,
+    /// Unit quaternion `[w, x, y, z]`, body to world.
+    #[serde(default = "default_identity")]
+    pub orientation: [f64; 4],
+    /// World-frame angular velocity, rad/s.
+    #[serde(default)]
+    pub omega_world: Vec3Spec,
+}
+
+fn default_identity() -> [f64; 4] {
+    [1.0, 0.0, 0.0, 0.0]
+}
+
+/// The origin of the local frame on the earth, for `HIL_STATE_QUATERNION`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// m above mean sea level
+    pub alt_m: f64,
+}
+
+impl Default for Home {
+    /// PX4's default simulator home (Zurich).
+    fn default() -> Self {
+        Home {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        }
+    }
+}
+
+/// Which state message the bridge uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateSource {
+    #[default]
+    Odometry,
+    HilStateQuaternion,
+}
