@@ -441,6 +441,29 @@ impl Corruptible for ActuatorMsg {
     }
 }
 
+/// A sample that crosses a process boundary as it is in memory (`#[repr(C)]`, `Copy`, no
+/// pointers). The name is versioned: ports whose types differ must not connect, so a change of
+/// layout bumps it.
+pub trait Wire: Copy + Stamped + std::fmt::Debug + 'static {
+    const TYPE_NAME: &'static str;
+}
+
+impl Wire for Header {
+    const TYPE_NAME: &'static str = "igc::Header.v1";
+}
+impl Wire for StateMsg {
+    const TYPE_NAME: &'static str = "igc::StateMsg.v1";
+}
+impl Wire for FieldMsg {
+    const TYPE_NAME: &'static str = "igc::FieldMsg.v1";
+}
+impl Wire for SetpointMsg {
+    const TYPE_NAME: &'static str = "igc::SetpointMsg.v2";
+}
+impl Wire for ActuatorMsg {
+    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v2";
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -483,27 +506,4 @@ mod tests {
         act.mode = 9;
         assert!(!check::actuator(&act), "an unknown mode");
     }
-}
-
-/// A sample that crosses a process boundary as it is in memory (`#[repr(C)]`, `Copy`, no
-/// pointers). The name is versioned: ports whose types differ must not connect, so a change of
-/// layout bumps it.
-pub trait Wire: Copy + Stamped + std::fmt::Debug + 'static {
-    const TYPE_NAME: &'static str;
-}
-
-impl Wire for Header {
-    const TYPE_NAME: &'static str = "igc::Header.v1";
-}
-impl Wire for StateMsg {
-    const TYPE_NAME: &'static str = "igc::StateMsg.v1";
-}
-impl Wire for FieldMsg {
-    const TYPE_NAME: &'static str = "igc::FieldMsg.v1";
-}
-impl Wire for SetpointMsg {
-    const TYPE_NAME: &'static str = "igc::SetpointMsg.v2";
-}
-impl Wire for ActuatorMsg {
-    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v2";
 }

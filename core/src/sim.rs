@@ -237,11 +237,9 @@ impl Simulation {
         }
         self.plant.step();
         self.state = self.plant.state();
-        let row = k
-            .is_multiple_of(self.log_every)
+        k.is_multiple_of(self.log_every)
             .then(|| self.row(&s))
-            .flatten();
-        row
+            .flatten()
     }
 
     /// The log row of state `s` (the next state is published): the newest field, setpoint and

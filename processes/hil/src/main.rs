@@ -124,7 +124,7 @@ fn next_state(
     since: Instant,
     budget: Duration,
     inbox: &Inbox,
-    node: &iceoryx2::node::Node<ipc::Svc>,
+    _node: &iceoryx2::node::Node<ipc::Svc>,
 ) -> Res<Result<LinkState, NoState>> {
     loop {
         let left = budget.saturating_sub(since.elapsed());
