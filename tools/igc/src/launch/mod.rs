@@ -1,0 +1,179 @@
+//! `igc launch`: starts the process set for a scenario, waits until every port is connected,
+//! starts the clock, shows a status line, supervises the set (deaths, hangs, the restart
+//! policy), stops everything cleanly at the end or on Ctrl-C/SIGTERM, checks that nothing of
+//! the run is left in iceoryx2, and writes the summary and figures from the recorder's log.
+
+mod child;
+mod hang;
+mod interrupt;
+mod ports;
+mod report;
+mod set;
+mod spawn;
+mod supervise;
+
+use igc::scenario::Scenario;
+use igc_runtime::args::Clock;
+use igc_runtime::ipc::{self, process, wake, Res};
+use interrupt::Interrupt;
+use ports::Ports;
+use set::{Early, Set};
+use spawn::Spawner;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime};
+use supervise::{End, Supervisor};
+
+pub struct LaunchArgs {
+    pub scenario: PathBuf,
+    pub clock: Clock,
+    pub duration: Option<f64>,
+    pub out: PathBuf,
+    pub run_id: Option<String>,
+    /// `process=cpu` pins; default in lockstep: control processes on cpu 0, recorder on cpu 1.
+    pub pins: Vec<(String, usize)>,
+    pub input_timeout: f64,
+    pub plots: bool,
+    /// Real time: run the loops at SCHED_FIFO priorities.
+    pub rt: bool,
+    /// What fills the plant slot: the simulated plant or the MAVLink bridge.
+    pub plant: PlantKind,
+    /// The bridge's MAVLink link (`igc-hil --link`; its default when `None`).
+    pub link: Option<String>,
+    /// Ground-station telemetry to this MAVLink address (`igc-gcs --to`); off when `None`.
+    pub telemetry: Option<String>,
+}
+
+/// The binary in the plant slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantKind {
+    /// `igc-plant`, the simulated vehicle.
+    Sim,
+    /// `igc-hil`, the MAVLink bridge to an external simulator or a vehicle.
+    Hil,
+}
+
+/// The telemetry process (not one of the set's five: nothing waits for it).
+pub const GCS: &str = "gcs";
+
+/// Runs the set; the launcher's exit code (0, 1 on a failure, 128 + the signal when
+/// interrupted).
+pub fn run(a: LaunchArgs) -> Res<i32> {
+    if a.link.is_some() && a.plant != PlantKind::Hil {
+        return Err("--link needs --plant hil".into());
+    }
+    ipc::init_logging();
+    let sc = scenario(&a)?;
+    let run = a
+        .run_id
+        .clone()
+        .unwrap_or_else(|| format!("r{}", std::process::id()));
+    report::clear_outputs(&a.out)?;
+    let launched_at = SystemTime::now() - Duration::from_secs(1);
+    let interrupt = Interrupt::install()?;
+    let ports = Ports::open(&run)?;
+    let spawner = Spawner::new(&a, &run)?;
+    let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
+    igc::say!(
+        "launch: run {run}, {} clock, processes {}",
+        clock_name(a.clock),
+        set.pids()
+    );
+    if let Some(code) = start(&mut set, &ports, &interrupt)? {
+        return Ok(code);
+    }
+    let shm = report::shared_memory_since(launched_at);
+    let started = Instant::now();
+    let mut supervisor = Supervisor::new(set, &spawner, &ports, &sc, &a.out, &interrupt);
+    let end = supervisor.supervise();
+    let (set, mut failures) = supervisor.finish(end);
+    let wall = started.elapsed().as_secs_f64();
+    drop(ports);
+    let leftovers = ports::leftovers(&run)?;
+    if !leftovers.is_empty() {
+        let left = leftovers.join(", ");
+        failures.push(format!(
+            "iceoryx2 resources of run {run} left behind: {left}"
+        ));
+    }
+    report::processes(sc.duration, wall, set.all_procs());
+    report::shared_memory(shm);
+    report_results(&a, &sc, wall, &mut failures)?;
+    for f in &failures {
+        igc::say!("launch: FAILED: {f}");
+    }
+    Ok(match end {
+        End::Interrupted(signal) => signal.exit_code(),
+        _ if failures.is_empty() => 0,
+        _ => 1,
+    })
+}
+
+fn scenario(a: &LaunchArgs) -> Res<Scenario> {
+    let mut sc = Scenario::from_file(&a.scenario)?;
+    if let Some(d) = a.duration {
+        sc.duration = d;
+    }
+    Ok(sc)
+}
+
+/// The processes to start, in order: the five, and telemetry when asked for.
+fn names(a: &LaunchArgs) -> Vec<&'static str> {
+    let mut names = process::ALL.to_vec();
+    if a.telemetry.is_some() {
+        names.push(GCS);
+    }
+    names
+}
+
+/// Every port connected, then START: no sample is lost at the start. `Some(code)`: the set
+/// was stopped before (interrupted).
+fn start(set: &mut Set, ports: &Ports, interrupt: &Interrupt) -> Res<Option<i32>> {
+    let connected_after = match set.await_ports(ports, interrupt) {
+        Ok(t) => t,
+        Err(early) => {
+            set.stop(&ports.waker);
+            return match early {
+                Early::Interrupted(signal) => {
+                    igc::say!("launch: interrupted by {} before the start", signal.name());
+                    Ok(Some(signal.exit_code()))
+                }
+                Early::Failed(e) => Err(e),
+            };
+        }
+    };
+    igc::say!(
+        "launch: all ports connected after {:.0} ms; starting the clock",
+        connected_after.as_secs_f64() * 1e3
+    );
+    set.started(ipc::monotonic_ns());
+    if let Err(e) = ports.waker.wake_all(wake::START) {
+        set.stop(&ports.waker);
+        return Err(e);
+    }
+    Ok(None)
+}
+
+/// The summary, figures and the recorder's, failsafes' and latencies' reports.
+fn report_results(a: &LaunchArgs, sc: &Scenario, wall: f64, failures: &mut Vec<String>) -> Res<()> {
+    if let Some(why) = report::results(&a.out, &a.scenario, sc, wall, a.plots)? {
+        failures.push(why);
+    }
+    report::recorder(&a.out);
+    for line in report::failsafe(&a.out) {
+        igc::say!("{line}");
+    }
+    if a.clock == Clock::Realtime {
+        match report::latency_table(&a.out) {
+            Ok(table) => igc::say_part!("{table}"),
+            Err(e) => failures.push(format!("latency histograms: {e}")),
+        }
+    }
+    Ok(())
+}
+
+fn clock_name(c: Clock) -> &'static str {
+    match c {
+        Clock::Lockstep => "lockstep",
+        Clock::Realtime => "real-time",
+    }
+}

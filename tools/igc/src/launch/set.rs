@@ -1,0 +1,150 @@
+//! The process set: one slot per process (its current incarnation, its heartbeats, its
+//! restarts), the incarnations that ended before, the start and the stop of the whole set.
+
+use super::child::Proc;
+use super::hang::Beats;
+use super::interrupt::{Interrupt, Signal};
+use super::ports::Ports;
+use super::spawn::Spawner;
+use igc_runtime::ipc::{self, wake, Res, Waker};
+use std::time::{Duration, Instant};
+
+/// One process of the set.
+pub struct Slot {
+    pub proc: Proc,
+    /// Its heartbeats (none when they cannot be read: it is then not watched for hangs).
+    pub beats: Option<Beats>,
+    /// This incarnation's end (a death, a hang) has been acted on.
+    pub handled: bool,
+    pub restarts: u32,
+    /// When it is due to be started again.
+    pub restart_at: Option<Instant>,
+}
+
+pub struct Set {
+    pub slots: Vec<Slot>,
+    /// Incarnations replaced by a restart, for the report.
+    pub gone: Vec<Proc>,
+}
+
+/// Why the set did not get to START.
+pub enum Early {
+    Interrupted(Signal),
+    Failed(Box<dyn std::error::Error>),
+}
+
+/// How long the set has to connect every port.
+const CONNECT_WITHIN: Duration = Duration::from_secs(30);
+
+impl Set {
+    /// Starts `names` in order; on an error, stops those already started.
+    pub fn spawn(spawner: &Spawner, ports: &Ports, names: &[&'static str]) -> Res<Set> {
+        let mut set = Set {
+            slots: Vec::new(),
+            gone: Vec::new(),
+        };
+        for &name in names {
+            if let Err(e) = set.spawn_one(spawner, ports, name) {
+                set.stop(&ports.waker);
+                return Err(e);
+            }
+        }
+        Ok(set)
+    }
+
+    fn spawn_one(&mut self, spawner: &Spawner, ports: &Ports, name: &'static str) -> Res<()> {
+        let watch = ports.watch(name)?;
+        let child = spawner.spawn(name, false)?;
+        let beats = Beats::new(watch, child.id(), ipc::monotonic_ns());
+        self.slots.push(Slot {
+            proc: Proc::new(name, child),
+            beats: Some(beats),
+            handled: false,
+            restarts: 0,
+            restart_at: None,
+        });
+        Ok(())
+    }
+
+    /// `plant=123 guidance=124 ...`
+    pub fn pids(&self) -> String {
+        let pids: Vec<String> = self
+            .slots
+            .iter()
+            .map(|s| format!("{}={}", s.proc.name, s.proc.pid()))
+            .collect();
+        pids.join(" ")
+    }
+
+    /// Every incarnation, in the order they started.
+    pub fn all_procs(&self) -> impl Iterator<Item = &Proc> {
+        self.gone.iter().chain(self.slots.iter().map(|s| &s.proc))
+    }
+
+    fn running(&mut self) -> impl Iterator<Item = &mut Proc> {
+        self.slots
+            .iter_mut()
+            .map(|s| &mut s.proc)
+            .filter(|p| p.running())
+    }
+
+    pub fn reap(&mut self) {
+        self.running().for_each(Proc::poll);
+    }
+
+    /// Waits until every port is connected; the time that took.
+    pub fn await_ports(&mut self, ports: &Ports, interrupt: &Interrupt) -> Result<Duration, Early> {
+        let t = Instant::now();
+        while !ports.connected() {
+            self.reap();
+            if let Some(signal) = interrupt.received() {
+                return Err(Early::Interrupted(signal));
+            }
+            // Each process waits for START: one that ended already failed.
+            if let Some(p) = self.slots.iter().map(|s| &s.proc).find(|p| !p.running()) {
+                let why = format!(
+                    "{} (pid {}) failed before the start: {}",
+                    p.name,
+                    p.pid(),
+                    p.describe_status()
+                );
+                return Err(Early::Failed(why.into()));
+            }
+            if t.elapsed() > CONNECT_WITHIN {
+                let why = format!("processes did not connect within {CONNECT_WITHIN:?}");
+                return Err(Early::Failed(why.into()));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(t.elapsed())
+    }
+
+    /// The first-beat budget of every process runs from START.
+    pub fn started(&mut self, at_ns: u64) {
+        for beats in self.slots.iter_mut().filter_map(|s| s.beats.as_mut()) {
+            beats.restart_clock(at_ns);
+        }
+    }
+
+    /// STOP wake-up, then SIGTERM after 500 ms, then SIGKILL after 3 s; every child reaped, by
+    /// pid.
+    pub fn stop(&mut self, waker: &Waker) {
+        let _ = waker.wake_all(wake::STOP);
+        let t = Instant::now();
+        let mut termed = false;
+        loop {
+            self.reap();
+            if self.running().next().is_none() {
+                return;
+            }
+            if !termed && t.elapsed() > Duration::from_millis(500) {
+                self.running().for_each(|p| p.signal(libc::SIGTERM));
+                termed = true;
+            }
+            if t.elapsed() > Duration::from_secs(3) {
+                self.running().for_each(Proc::kill);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}

@@ -1,0 +1,136 @@
+//! Starting one process of the set: its binary and arguments, its cpu, its real-time priority.
+
+use super::{LaunchArgs, PlantKind, GCS};
+use igc_runtime::args::Clock;
+use igc_runtime::ipc::{process, Res};
+use std::path::PathBuf;
+use std::process::{Child, Command};
+
+/// Starts the processes of one run.
+pub struct Spawner<'a> {
+    args: &'a LaunchArgs,
+    run: &'a str,
+    /// Where the process binaries are: beside the launcher's own.
+    bin_dir: PathBuf,
+}
+
+impl<'a> Spawner<'a> {
+    pub fn new(args: &'a LaunchArgs, run: &'a str) -> Res<Spawner<'a>> {
+        let bin_dir = std::env::current_exe()?
+            .parent()
+            .ok_or("cannot locate the process binaries")?
+            .to_path_buf();
+        Ok(Spawner { args, run, bin_dir })
+    }
+
+    /// Starts `name` (`join`: a restart into the running set, which must not wait for START),
+    /// pinned as configured.
+    pub fn spawn(&self, name: &'static str, join: bool) -> Res<Child> {
+        let mut cmd = self.command(name, join);
+        // A child outlives no launcher: if the launcher dies (even by SIGKILL), it gets SIGTERM.
+        // SAFETY: prctl is async-signal-safe and touches only the child being set up.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", cmd.get_program().to_string_lossy()))?;
+        self.pin(name, child.id());
+        Ok(child)
+    }
+
+    fn command(&self, name: &'static str, join: bool) -> Command {
+        let a = self.args;
+        let bridge = name == process::PLANT && a.plant == PlantKind::Hil;
+        let exe = if bridge {
+            "igc-hil".to_string()
+        } else {
+            format!("igc-{name}")
+        };
+        let mut cmd = Command::new(self.bin_dir.join(exe));
+        match (&a.link, &a.telemetry) {
+            (Some(link), _) if bridge => {
+                cmd.arg("--link").arg(link);
+            }
+            (_, Some(to)) if name == GCS => {
+                cmd.arg("--to").arg(to);
+            }
+            _ => {}
+        }
+        cmd.arg("--scenario")
+            .arg(&a.scenario)
+            .arg("--run")
+            .arg(self.run)
+            .arg("--clock")
+            .arg(clock_arg(a.clock))
+            .arg("--out")
+            .arg(&a.out)
+            .arg("--input-timeout")
+            .arg(a.input_timeout.to_string());
+        if let Some(d) = a.duration {
+            cmd.arg("--duration").arg(d.to_string());
+        }
+        if a.rt && a.clock == Clock::Realtime {
+            cmd.arg("--rt-priority").arg(rt_priority(name).to_string());
+        }
+        if join {
+            cmd.arg("--join");
+        }
+        cmd
+    }
+
+    fn pin(&self, name: &str, pid: u32) {
+        let cpu = self
+            .args
+            .pins
+            .iter()
+            .find(|(p, _)| p == name)
+            .map(|(_, c)| *c)
+            .or_else(|| default_pin(self.args.clock, name));
+        if let Some(cpu) = cpu {
+            if let Err(e) = igc_runtime::timing::pin_to_cpu(pid as i32, cpu) {
+                igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
+            }
+        }
+    }
+}
+
+fn clock_arg(c: Clock) -> &'static str {
+    match c {
+        Clock::Lockstep => "lockstep",
+        Clock::Realtime => "realtime",
+    }
+}
+
+/// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, guidance;
+/// the recorder is not real-time.
+fn rt_priority(name: &str) -> u8 {
+    match name {
+        process::INNER => 80,
+        process::PLANT => 70,
+        process::OUTER => 60,
+        process::GUIDANCE => 50,
+        _ => 0,
+    }
+}
+
+fn default_pin(clock: Clock, name: &str) -> Option<usize> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cpus < 2 {
+        return None;
+    }
+    match clock {
+        // Lockstep partners alternate strictly: one core saves the cross-core wake-up (~45 us
+        // here against ~7 us on one core). The recorder drains on the other core.
+        Clock::Lockstep => Some(if name == process::RECORDER { 1 } else { 0 }),
+        // Real time: plant and inner share a core, guidance and outer the other.
+        Clock::Realtime => Some(match name {
+            process::PLANT | process::INNER => 0,
+            _ => 1,
+        }),
+    }
+}

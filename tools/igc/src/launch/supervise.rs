@@ -1,0 +1,322 @@
+//! The set while it runs: a process that dies or hangs is named and the scenario's
+//! `failsafe.on_process_exit` applied (stop the set, or restart it with `--join`); the end of the
+//! run; Ctrl-C and SIGTERM.
+
+use super::child::{self, Ending};
+use super::hang::Budgets;
+use super::interrupt::{Interrupt, Signal};
+use super::ports::{self, Ports};
+use super::report::StatusLine;
+use super::set::Set;
+use super::spawn::Spawner;
+use super::GCS;
+use igc::scenario::{ExitPolicy, Scenario};
+use igc_runtime::heartbeat::Watch;
+use igc_runtime::ipc::{self, process, wake, Res};
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// How the run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// Every process exited by itself.
+    Finished,
+    /// A death, a hang or a failed restart stopped the set (in `failures`).
+    Failed,
+    Interrupted(Signal),
+}
+
+/// A dead child is seen within one poll.
+const POLL: Duration = Duration::from_millis(10);
+/// How long the others have to exit once the plant has ended the run.
+const EXIT_AFTER_THE_END: Duration = Duration::from_secs(10);
+/// How often the end-of-run STOP is raised again for restarted processes.
+const STOP_AGAIN_EVERY: Duration = Duration::from_millis(100);
+
+pub struct Supervisor<'a> {
+    pub set: Set,
+    spawner: &'a Spawner<'a>,
+    ports: &'a Ports,
+    sc: &'a Scenario,
+    out: &'a Path,
+    interrupt: &'a Interrupt,
+    budgets: Budgets,
+    pub failures: Vec<String>,
+    /// When the plant ended the run (it exited cleanly, having sent STOP).
+    run_over: Option<Instant>,
+    last_stop: Instant,
+    started: Instant,
+    status: StatusLine,
+}
+
+impl<'a> Supervisor<'a> {
+    pub fn new(
+        set: Set,
+        spawner: &'a Spawner<'a>,
+        ports: &'a Ports,
+        sc: &'a Scenario,
+        out: &'a Path,
+        interrupt: &'a Interrupt,
+    ) -> Supervisor<'a> {
+        Supervisor {
+            set,
+            spawner,
+            ports,
+            sc,
+            out,
+            interrupt,
+            budgets: Budgets::new(sc.failsafe.hang()),
+            failures: Vec::new(),
+            run_over: None,
+            last_stop: Instant::now(),
+            started: Instant::now(),
+            status: StatusLine::new(),
+        }
+    }
+
+    /// Supervises the set from START until it has exited, failed, or was interrupted.
+    pub fn supervise(&mut self) -> End {
+        self.started = Instant::now();
+        loop {
+            self.set.reap();
+            // Asked after the reap: a child ended by the launcher's own Ctrl-C is not a death.
+            if let Some(signal) = self.interrupt.received() {
+                self.say(&format!(
+                    "launch: interrupted by {}, stopping the set",
+                    signal.name()
+                ));
+                return End::Interrupted(signal);
+            }
+            if self.deaths().is_break() || self.hangs().is_break() || self.restarts().is_break() {
+                return End::Failed;
+            }
+            self.end_of_run();
+            if self.all_ended() {
+                return End::Finished;
+            }
+            if self.late_after_the_end() {
+                return End::Failed;
+            }
+            let wall = self.started.elapsed().as_secs_f64();
+            self.status.tick(self.out, self.sc, wall);
+            std::thread::sleep(self.next_poll());
+        }
+    }
+
+    /// Stops what still runs, closes the heartbeat watches, and judges every exit; the
+    /// failures.
+    pub fn finish(mut self, end: End) -> (Set, Vec<String>) {
+        self.status.end();
+        self.set.stop(&self.ports.waker);
+        // The watches hold the launcher's node and the heartbeat services open.
+        self.set.slots.iter_mut().for_each(|s| s.beats = None);
+        for p in self.set.slots.iter().map(|s| &s.proc) {
+            let Some(status) = p.status else { continue };
+            // Interrupted: exits caused by the same signal are not failures.
+            let failed = match end {
+                End::Interrupted(_) => child::ending_of(&status) == Ending::Failed,
+                _ => !status.success(),
+            };
+            if failed && !self.failures.iter().any(|f| f.starts_with(p.name)) {
+                let why = format!("{} failed ({})", p.name, child::describe(&status));
+                self.failures.push(why);
+            }
+        }
+        (self.set, self.failures)
+    }
+
+    /// A line of its own, after the status line.
+    fn say(&mut self, line: &str) {
+        self.status.end();
+        igc::say!("{line}");
+    }
+
+    /// Names each child that died, removes its iceoryx2 resources, applies the policy.
+    fn deaths(&mut self) -> ControlFlow<()> {
+        for i in 0..self.set.slots.len() {
+            let slot = &mut self.set.slots[i];
+            let Some(status) = slot.proc.status else {
+                continue;
+            };
+            if status.success() || slot.handled {
+                continue;
+            }
+            slot.handled = true;
+            // Publishers stop waiting on its queues, and a restart opens clean services.
+            ports::remove_dead_nodes();
+            let how = child::describe(&status);
+            let (name, pid) = (slot.proc.name, slot.proc.pid());
+            self.say(&format!("launch: {name} (pid {pid}) died: {how}"));
+            self.apply_policy(i, format!("{name} (pid {pid}) failed: {how}"))?;
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Names each child whose heartbeats stopped, kills it (by pid), removes its iceoryx2
+    /// resources as for a death, applies the policy. Not once the run is over: the processes
+    /// then close their files and exit, and `EXIT_AFTER_THE_END` bounds that.
+    fn hangs(&mut self) -> ControlFlow<()> {
+        if self.run_over.is_some() {
+            return ControlFlow::Continue(());
+        }
+        let now_ns = ipc::monotonic_ns();
+        for i in 0..self.set.slots.len() {
+            let slot = &mut self.set.slots[i];
+            if !slot.proc.running() || slot.handled {
+                continue;
+            }
+            let Some(beats) = slot.beats.as_mut() else {
+                continue;
+            };
+            let (name, pid) = (slot.proc.name, slot.proc.pid());
+            let what = match beats.verdict(now_ns, self.budgets) {
+                Ok(verdict) => verdict.hang_description(),
+                Err(e) => {
+                    slot.beats = None;
+                    self.say(&format!(
+                        "launch: {name}'s heartbeat unreadable ({e}): not watched for hangs"
+                    ));
+                    continue;
+                }
+            };
+            let Some(what) = what else { continue };
+            slot.handled = true;
+            self.say(&format!("launch: {name} (pid {pid}) hung: {what}"));
+            // A stuck process holds its ports and serves nobody: it goes, stopped or not.
+            self.set.slots[i].proc.kill();
+            ports::remove_dead_nodes();
+            self.apply_policy(i, format!("{name} (pid {pid}) hung: {what}"))?;
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// `failsafe.on_process_exit` for slot `i`, whose process died or hung (`why`).
+    fn apply_policy(&mut self, i: usize, why: String) -> ControlFlow<()> {
+        let fs = &self.sc.failsafe;
+        let slot = &mut self.set.slots[i];
+        let name = slot.proc.name;
+        // Telemetry is not part of the flight: its loss is reported, not acted on. Once the
+        // plant has ended the run there is nothing to restart for.
+        if name == GCS || self.run_over.is_some() {
+            return ControlFlow::Continue(());
+        }
+        // The plant is the flight: a new one would start another.
+        if fs.on_process_exit != ExitPolicy::Restart || name == process::PLANT {
+            self.failures.push(why);
+            return ControlFlow::Break(());
+        }
+        if slot.restarts >= fs.restart_limit {
+            let limit = fs.restart_limit;
+            self.failures
+                .push(format!("{why}; restart limit {limit} reached"));
+            return ControlFlow::Break(());
+        }
+        let delay = Duration::from_secs_f64(fs.restart_delay_ms * 1e-3);
+        slot.restart_at = Some(Instant::now() + delay);
+        ControlFlow::Continue(())
+    }
+
+    /// Starts again every process whose restart is due.
+    fn restarts(&mut self) -> ControlFlow<()> {
+        let now = Instant::now();
+        for i in 0..self.set.slots.len() {
+            let slot = &mut self.set.slots[i];
+            if slot.restart_at.is_none_or(|at| now < at) {
+                continue;
+            }
+            slot.restart_at = None;
+            if let Err(e) = self.restart(i) {
+                let name = self.set.slots[i].proc.name;
+                self.failures.push(format!("{name} restart failed: {e}"));
+                return ControlFlow::Break(());
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    fn restart(&mut self, i: usize) -> Res<()> {
+        ports::remove_dead_nodes();
+        let slot = &mut self.set.slots[i];
+        let name = slot.proc.name;
+        // A fresh watch for the new incarnation, opened before it starts.
+        slot.beats = None;
+        let watch: Watch = self.ports.watch(name)?;
+        let child = self.spawner.spawn(name, true)?;
+        let pid = child.id();
+        slot.restarts += 1;
+        let old = std::mem::replace(&mut slot.proc, super::child::Proc::new(name, child));
+        slot.beats = Some(super::hang::Beats::new(watch, pid, ipc::monotonic_ns()));
+        slot.handled = false;
+        let (n, limit) = (slot.restarts, self.sc.failsafe.restart_limit);
+        self.set.gone.push(old);
+        self.say(&format!(
+            "launch: restarted {name} as pid {pid} (restart {n} of {limit})"
+        ));
+        Ok(())
+    }
+
+    /// The plant ended the run (its STOP went out then): nothing is restarted any more, and a
+    /// process restarted since has not seen that STOP, so it is raised again every 100 ms (a
+    /// process just started may not be listening yet) until the set has exited.
+    fn end_of_run(&mut self) {
+        let plant_done =
+            self.set.slots.iter().any(|s| {
+                s.proc.name == process::PLANT && s.proc.status.is_some_and(|st| st.success())
+            });
+        if !plant_done {
+            return;
+        }
+        if self.run_over.is_none() {
+            self.run_over = Some(Instant::now());
+        }
+        self.set.slots.iter_mut().for_each(|s| s.restart_at = None);
+        if !self.set.gone.is_empty() && self.last_stop.elapsed() >= STOP_AGAIN_EVERY {
+            let _ = self.ports.waker.wake_all(wake::STOP);
+            self.last_stop = Instant::now();
+        }
+    }
+
+    fn all_ended(&self) -> bool {
+        self.set
+            .slots
+            .iter()
+            .all(|s| !s.proc.running() && s.restart_at.is_none())
+    }
+
+    /// A process still running long after the plant ended the run is a failure.
+    fn late_after_the_end(&mut self) -> bool {
+        if self
+            .run_over
+            .is_none_or(|t| t.elapsed() <= EXIT_AFTER_THE_END)
+        {
+            return false;
+        }
+        for p in self
+            .set
+            .slots
+            .iter()
+            .map(|s| &s.proc)
+            .filter(|p| p.running())
+        {
+            let why = format!(
+                "{} (pid {}) still running {EXIT_AFTER_THE_END:?} after the end of the run",
+                p.name,
+                p.pid()
+            );
+            self.failures.push(why);
+        }
+        true
+    }
+
+    /// The next poll, or a due restart if sooner.
+    fn next_poll(&self) -> Duration {
+        let now = Instant::now();
+        self.set
+            .slots
+            .iter()
+            .filter_map(|s| s.restart_at)
+            .map(|at| at.saturating_duration_since(now))
+            .fold(POLL, Duration::min)
+    }
+}
