@@ -6,7 +6,9 @@ use super::hang::Beats;
 use super::interrupt::{Interrupt, Signal};
 use super::ports::Ports;
 use super::spawn::Spawner;
+use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, wake, Res, Waker};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 /// One process of the set.
@@ -19,6 +21,28 @@ pub struct Slot {
     pub restarts: u32,
     /// When it is due to be started again.
     pub restart_at: Option<Instant>,
+}
+
+impl Slot {
+    fn new(name: &'static str, child: Child, watch: Watch) -> Slot {
+        let beats = Beats::new(watch, child.id(), ipc::monotonic_ns());
+        Slot {
+            proc: Proc::new(name, child),
+            beats: Some(beats),
+            handled: false,
+            restarts: 0,
+            restart_at: None,
+        }
+    }
+
+    /// A restart: `child` is the new incarnation, watched by `watch`; the one before.
+    pub fn replace(&mut self, child: Child, watch: Watch) -> Proc {
+        let new = Slot::new(self.proc.name, child, watch);
+        let restarts = self.restarts + 1;
+        let old = std::mem::replace(self, new);
+        self.restarts = restarts;
+        old.proc
+    }
 }
 
 pub struct Set {
@@ -55,14 +79,7 @@ impl Set {
     fn spawn_one(&mut self, spawner: &Spawner, ports: &Ports, name: &'static str) -> Res<()> {
         let watch = ports.watch(name)?;
         let child = spawner.spawn(name, false)?;
-        let beats = Beats::new(watch, child.id(), ipc::monotonic_ns());
-        self.slots.push(Slot {
-            proc: Proc::new(name, child),
-            beats: Some(beats),
-            handled: false,
-            restarts: 0,
-            restart_at: None,
-        });
+        self.slots.push(Slot::new(name, child, watch));
         Ok(())
     }
 

@@ -11,7 +11,6 @@ use super::set::Set;
 use super::spawn::Spawner;
 use super::GCS;
 use igc::scenario::{ExitPolicy, Scenario};
-use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, process, wake, Res};
 use std::ops::ControlFlow;
 use std::path::Path;
@@ -195,26 +194,30 @@ impl<'a> Supervisor<'a> {
     fn apply_policy(&mut self, i: usize, why: String) -> ControlFlow<()> {
         let fs = &self.sc.failsafe;
         let slot = &mut self.set.slots[i];
-        let name = slot.proc.name;
-        // Telemetry is not part of the flight: its loss is reported, not acted on. Once the
-        // plant has ended the run there is nothing to restart for.
-        if name == GCS || self.run_over.is_some() {
-            return ControlFlow::Continue(());
+        match decide(
+            fs.on_process_exit,
+            slot.proc.name,
+            slot.restarts,
+            fs.restart_limit,
+            self.run_over.is_some(),
+        ) {
+            Action::Nothing => ControlFlow::Continue(()),
+            Action::Restart => {
+                let delay = Duration::from_secs_f64(fs.restart_delay_ms * 1e-3);
+                slot.restart_at = Some(Instant::now() + delay);
+                ControlFlow::Continue(())
+            }
+            Action::Stop => {
+                self.failures.push(why);
+                ControlFlow::Break(())
+            }
+            Action::StopAtTheLimit => {
+                let limit = fs.restart_limit;
+                self.failures
+                    .push(format!("{why}; restart limit {limit} reached"));
+                ControlFlow::Break(())
+            }
         }
-        // The plant is the flight: a new one would start another.
-        if fs.on_process_exit != ExitPolicy::Restart || name == process::PLANT {
-            self.failures.push(why);
-            return ControlFlow::Break(());
-        }
-        if slot.restarts >= fs.restart_limit {
-            let limit = fs.restart_limit;
-            self.failures
-                .push(format!("{why}; restart limit {limit} reached"));
-            return ControlFlow::Break(());
-        }
-        let delay = Duration::from_secs_f64(fs.restart_delay_ms * 1e-3);
-        slot.restart_at = Some(Instant::now() + delay);
-        ControlFlow::Continue(())
     }
 
     /// Starts again every process whose restart is due.
@@ -239,15 +242,13 @@ impl<'a> Supervisor<'a> {
         ports::remove_dead_nodes();
         let slot = &mut self.set.slots[i];
         let name = slot.proc.name;
-        // A fresh watch for the new incarnation, opened before it starts.
+        // A fresh watch, opened before the new incarnation starts. (The old one would do too:
+        // the new beats reach it once the dead publisher's resources are gone.)
         slot.beats = None;
-        let watch: Watch = self.ports.watch(name)?;
+        let watch = self.ports.watch(name)?;
         let child = self.spawner.spawn(name, true)?;
         let pid = child.id();
-        slot.restarts += 1;
-        let old = std::mem::replace(&mut slot.proc, super::child::Proc::new(name, child));
-        slot.beats = Some(super::hang::Beats::new(watch, pid, ipc::monotonic_ns()));
-        slot.handled = false;
+        let old = slot.replace(child, watch);
         let (n, limit) = (slot.restarts, self.sc.failsafe.restart_limit);
         self.set.gone.push(old);
         self.say(&format!(
@@ -318,5 +319,76 @@ impl<'a> Supervisor<'a> {
             .filter_map(|s| s.restart_at)
             .map(|at| at.saturating_duration_since(now))
             .fold(POLL, Duration::min)
+    }
+}
+
+/// What to do about a process that died or hung.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Action {
+    Nothing,
+    Restart,
+    /// Stop the set: a failure.
+    Stop,
+    /// Stop the set: restarted `restart_limit` times already.
+    StopAtTheLimit,
+}
+
+/// The restart policy for process `name`, restarted `restarts` times so far; `run_over`: the
+/// plant has ended the run.
+fn decide(
+    policy: ExitPolicy,
+    name: &str,
+    restarts: u32,
+    restart_limit: u32,
+    run_over: bool,
+) -> Action {
+    // Telemetry is not part of the flight: its loss is reported, not acted on. Once the plant
+    // has ended the run there is nothing to restart for.
+    if name == GCS || run_over {
+        return Action::Nothing;
+    }
+    // The plant is the flight: a new one would start another.
+    if policy != ExitPolicy::Restart || name == process::PLANT {
+        return Action::Stop;
+    }
+    if restarts >= restart_limit {
+        return Action::StopAtTheLimit;
+    }
+    Action::Restart
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_policy_restarts_up_to_the_limit_and_never_the_plant() {
+        let restart = ExitPolicy::Restart;
+        assert_eq!(
+            decide(restart, process::INNER, 0, 3, false),
+            Action::Restart
+        );
+        assert_eq!(
+            decide(restart, process::INNER, 2, 3, false),
+            Action::Restart
+        );
+        assert_eq!(
+            decide(restart, process::INNER, 3, 3, false),
+            Action::StopAtTheLimit
+        );
+        assert_eq!(decide(restart, process::PLANT, 0, 3, false), Action::Stop);
+        assert_eq!(
+            decide(ExitPolicy::Stop, process::RECORDER, 0, 3, false),
+            Action::Stop
+        );
+    }
+
+    #[test]
+    fn nothing_is_done_for_telemetry_or_after_the_end_of_the_run() {
+        for policy in [ExitPolicy::Stop, ExitPolicy::Restart] {
+            assert_eq!(decide(policy, GCS, 0, 3, false), Action::Nothing);
+            assert_eq!(decide(policy, process::OUTER, 0, 3, true), Action::Nothing);
+            assert_eq!(decide(policy, process::PLANT, 0, 3, true), Action::Nothing);
+        }
     }
 }
