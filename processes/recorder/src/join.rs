@@ -9,15 +9,223 @@
 //! In lockstep a missing sample is waited for only while it can still come: once the topic has
 //! a newer sample (one publisher per topic, delivered in order) or states beyond `k + bound`
 //! arrived, or at the stop, the row takes the newest sample at or before the wanted one instead
-//! (as real time does). A row is left out only when a topic has no usable sample at all, or when
-//! its state or the next state never reached the recorder.
+//! (as real time does) and counts as degraded.
+//!
+//! Like a flight data recorder, the log has a row for every logging instant whose state `k` and
+//! next state `k + 1` reached the recorder, t = 0 included. A topic with no sample to show (none
+//! computed yet, e.g. the inner loop has not answered state 0, or the one that applied was lost
+//! from the recorder's queue) leaves its columns NaN, and the row counts as partial. A row
+//! whose state or next state never reached the recorder cannot be made: it is counted in
+//! `rows_lost`, with its interval.
 
 use igc::log::LogRow;
 use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, Schedule};
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 pub type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// At most this many intervals of lost rows are kept (the count stays exact).
+pub const MAX_INTERVALS: usize = 10_000;
+
+/// Rows the log could not have: log instants `from..=to` (state sequence numbers, every
+/// `log_every`-th), plant time `t_from..=t_to` (s).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RowsLost {
+    pub from: u64,
+    pub to: u64,
+    pub rows: u64,
+    pub t_from: f64,
+    pub t_to: f64,
+}
+
+/// Partial rows per topic whose columns they lack.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ByTopic {
+    pub field: u64,
+    pub setpoint: u64,
+    pub actuator: u64,
+}
+
+/// The joiner's counts, as `recorder.json` shows them (carried on by a restarted recorder).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RowCounts {
+    /// Rows written, and those joined with an older sample because theirs never came.
+    pub rows: u64,
+    pub degraded_rows: u64,
+    /// Rows written with a topic's columns NaN (no sample of it to show), by topic.
+    #[serde(default)]
+    pub partial_rows: u64,
+    #[serde(default)]
+    pub partial_rows_by_topic: ByTopic,
+    /// Log instants without a row: their state or next state never reached a recorder (lost
+    /// from its queue, or published while none ran).
+    #[serde(default)]
+    pub rows_lost: u64,
+    #[serde(default)]
+    pub rows_lost_intervals: Vec<RowsLost>,
+    #[serde(default)]
+    pub rows_lost_truncated: bool,
+    /// The next state sequence number a row would be made of.
+    pub next_row: u64,
+}
+
+/// What a row shows of a derived topic.
+#[derive(Debug, Clone, Copy)]
+enum Pick<T> {
+    /// The sample it wants.
+    Exact(T),
+    /// Lockstep: an older one, since the wanted one never came.
+    Older(T),
+    /// Nothing to show: none computed yet, or the one that applied was lost.
+    Unknown,
+}
+
+impl<T: Copy> Pick<T> {
+    fn sample(&self) -> Option<T> {
+        match self {
+            Pick::Exact(v) | Pick::Older(v) => Some(*v),
+            Pick::Unknown => None,
+        }
+    }
+}
+
+/// The samples of one derived topic by the state they were computed from (`source_seq`), and
+/// the source ranges `[lo, hi)` around samples the recorder's queue lost: between the sources
+/// of the samples taken just before and just after the hole, the applying sample is not known.
+struct Track<T> {
+    by_source: BTreeMap<u64, T>,
+    holes: Vec<[u64; 2]>,
+    last_source: Option<u64>,
+}
+
+impl<T: Copy> Track<T> {
+    fn new() -> Track<T> {
+        Track {
+            by_source: BTreeMap::new(),
+            holes: Vec::new(),
+            last_source: None,
+        }
+    }
+
+    /// `gap_before`: samples just before this one never reached the recorder.
+    fn insert(&mut self, source: u64, v: T, gap_before: bool) {
+        if let (true, Some(lo)) = (gap_before, self.last_source) {
+            if lo < source {
+                self.holes.push([lo, source]);
+            }
+        }
+        self.last_source = Some(self.last_source.map_or(source, |s| s.max(source)));
+        self.by_source.insert(source, v);
+    }
+
+    fn newest_at_or_before(&self, k: u64) -> Option<T> {
+        self.by_source.range(..=k).next_back().map(|(_, v)| *v)
+    }
+
+    /// Real time: the newest sample computed from a state at or before `k`, unless a lost one
+    /// may have been newer.
+    fn realtime(&self, k: u64) -> Pick<T> {
+        if self.holes.iter().any(|h| h[0] <= k && k < h[1]) {
+            return Pick::Unknown;
+        }
+        self.newest_at_or_before(k)
+            .map_or(Pick::Unknown, Pick::Exact)
+    }
+
+    /// Lockstep: the sample computed from `want`; once it cannot come any more (`gone`, or the
+    /// topic has a newer one), the newest before it. `Err(())`: wait.
+    fn lockstep(&self, want: u64, gone: bool) -> Result<Pick<T>, ()> {
+        if let Some(v) = self.by_source.get(&want) {
+            return Ok(Pick::Exact(*v));
+        }
+        if self.holes.iter().any(|h| h[0] < want && want < h[1]) {
+            return Ok(Pick::Unknown);
+        }
+        let newer = self.by_source.range(want + 1..).next().is_some();
+        if gone || newer {
+            Ok(self
+                .newest_at_or_before(want)
+                .map_or(Pick::Unknown, Pick::Older))
+        } else {
+            Err(())
+        }
+    }
+
+    /// Drops what no later row can use: samples older than the newest at or before `keep`,
+    /// holes ending at or before it.
+    fn prune(&mut self, keep: u64) {
+        if let Some(&newest) = self.by_source.range(..=keep).next_back().map(|(k, _)| k) {
+            self.by_source = self.by_source.split_off(&newest);
+        }
+        self.holes.retain(|h| h[1] > keep);
+    }
+}
+
+/// Columns of a topic with nothing to show: NaN (the mode column 0, its value before the
+/// field is computed).
+fn unknown_field() -> FieldMsg {
+    let nan = f64::NAN;
+    FieldMsg {
+        f: [nan; 3],
+        d: [nan; 3],
+        r_star: [nan; 3],
+        s_star: nan,
+        obs_dist: nan,
+        ..FieldMsg::default()
+    }
+}
+
+fn unknown_setpoint() -> SetpointMsg {
+    let nan = f64::NAN;
+    SetpointMsg {
+        o_d: [nan; 4],
+        z_p: [nan; 3],
+        z_v: [nan; 3],
+        z_vi: [nan; 3],
+        v_pv: nan,
+        ..SetpointMsg::default()
+    }
+}
+
+fn unknown_actuator() -> ActuatorMsg {
+    let nan = f64::NAN;
+    ActuatorMsg {
+        z_o: [nan; 3],
+        z_w: [nan; 3],
+        z_wi: [nan; 3],
+        v_ow: nan,
+        ..ActuatorMsg::default()
+    }
+}
+
+/// The row of state `x` (next state `x_next`) and the samples it shows (NaN columns for a
+/// `None`). A mode byte that is no mode is logged as received: the raw byte in `mode`, the
+/// values as they came (an observer never refuses a sample).
+fn row_of(
+    x: &StateMsg,
+    x_next: &StateMsg,
+    f: Option<FieldMsg>,
+    s: Option<SetpointMsg>,
+    a: Option<ActuatorMsg>,
+) -> Res<LogRow> {
+    let f = f.unwrap_or_else(unknown_field);
+    let s = s.unwrap_or_else(unknown_setpoint);
+    let a = a.unwrap_or_else(unknown_actuator);
+    let field = FieldMsg { mode: 0, ..f }
+        .sample()
+        .ok_or("the field's follow mode does not read back")?;
+    let inner = ActuatorMsg { mode: 0, ..a }
+        .output()
+        .ok_or("the actuator's torque mode does not read back")?;
+    let mut row = igc::sim::log_row(&x.state(), &field, &s.setpoint(), &inner, &x_next.applied());
+    row.mode = f.mode;
+    // The field sample has no failsafe byte; the state's next state carries the plant's
+    // failsafe over the step whose wrench the row shows.
+    row.failsafe = x.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
+    Ok(row)
+}
 
 /// Samples waiting to be joined into log rows.
 pub struct Joiner {
@@ -26,44 +234,14 @@ pub struct Joiner {
     /// States beyond `k + bound` mean row `k`'s missing samples will not come.
     bound: u64,
     states: BTreeMap<u64, StateMsg>,
-    fields: BTreeMap<u64, FieldMsg>,
-    setpoints: BTreeMap<u64, SetpointMsg>,
-    actuators: BTreeMap<u64, ActuatorMsg>,
-    /// The next state sequence number to make a row of.
-    pub next_row: u64,
-    /// Rows written; rows made with a stand-in (lockstep: a sample that never came).
-    pub rows: u64,
-    pub degraded_rows: u64,
+    fields: Track<FieldMsg>,
+    setpoints: Track<SetpointMsg>,
+    actuators: Track<ActuatorMsg>,
+    pub counts: RowCounts,
     /// Derived samples computed from states older than this stamp belong to a previous plant
     /// incarnation and are not joined.
     epoch_stamp_ns: u64,
     line_buf: String,
-}
-
-fn newest_at_or_before<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
-    m.range(..=k).next_back().map(|(_, v)| *v)
-}
-
-/// Lockstep: the sample at `want`, or, once it cannot come any more, the newest before it.
-/// `Err(())`: wait.
-fn pick<T: Copy>(m: &BTreeMap<u64, T>, want: u64, lost: bool) -> Result<Option<(T, bool)>, ()> {
-    if let Some(v) = m.get(&want) {
-        return Ok(Some((*v, false)));
-    }
-    let newer = m.range(want + 1..).next().is_some();
-    if lost || newer {
-        Ok(newest_at_or_before(m, want).map(|v| (v, true)))
-    } else {
-        Err(())
-    }
-}
-
-/// Drops entries older than the newest one at or before `k`.
-fn prune_before<T>(m: &mut BTreeMap<u64, T>, k: u64) {
-    if let Some(&keep) = m.range(..=k).next_back().map(|(key, _)| key) {
-        let rest = m.split_off(&keep);
-        *m = rest;
-    }
 }
 
 impl Joiner {
@@ -73,12 +251,10 @@ impl Joiner {
             schedule,
             bound: 2 * schedule.divider.max(1),
             states: BTreeMap::new(),
-            fields: BTreeMap::new(),
-            setpoints: BTreeMap::new(),
-            actuators: BTreeMap::new(),
-            next_row: 0,
-            rows: 0,
-            degraded_rows: 0,
+            fields: Track::new(),
+            setpoints: Track::new(),
+            actuators: Track::new(),
+            counts: RowCounts::default(),
             epoch_stamp_ns: 0,
             line_buf: String::with_capacity(32),
         }
@@ -87,34 +263,65 @@ impl Joiner {
     /// The plant restarted (its `seq` went back): rows start again from its new states.
     pub fn new_state_incarnation(&mut self, first: &StateMsg) {
         self.states.clear();
-        self.fields.clear();
-        self.setpoints.clear();
-        self.actuators.clear();
-        self.next_row = first.header.seq;
+        self.fields = Track::new();
+        self.setpoints = Track::new();
+        self.actuators = Track::new();
+        self.counts.next_row = first.header.seq;
         self.epoch_stamp_ns = first.header.stamp_ns;
     }
 
     pub fn state(&mut self, s: StateMsg) {
-        if s.header.seq >= self.next_row {
+        if s.header.seq >= self.counts.next_row {
             self.states.insert(s.header.seq, s);
         }
     }
 
-    pub fn field(&mut self, s: FieldMsg) {
+    /// `gap_before`: field samples just before this one never reached the recorder.
+    pub fn field(&mut self, s: FieldMsg, gap_before: bool) {
         if s.header.source_stamp_ns >= self.epoch_stamp_ns {
-            self.fields.insert(s.header.source_seq, s);
+            self.fields.insert(s.header.source_seq, s, gap_before);
         }
     }
 
-    pub fn setpoint(&mut self, s: SetpointMsg) {
+    pub fn setpoint(&mut self, s: SetpointMsg, gap_before: bool) {
         if s.header.source_stamp_ns >= self.epoch_stamp_ns {
-            self.setpoints.insert(s.header.source_seq, s);
+            self.setpoints.insert(s.header.source_seq, s, gap_before);
         }
     }
 
-    pub fn actuator(&mut self, s: ActuatorMsg) {
+    pub fn actuator(&mut self, s: ActuatorMsg, gap_before: bool) {
         if s.header.source_stamp_ns >= self.epoch_stamp_ns {
-            self.actuators.insert(s.header.source_seq, s);
+            self.actuators.insert(s.header.source_seq, s, gap_before);
+        }
+    }
+
+    /// Counts the log instants among states `from..=to` as rows that cannot be made.
+    fn lose_rows(&mut self, from: u64, to: u64) {
+        let every = self.schedule.log_every.max(1);
+        let first = from.div_ceil(every) * every;
+        if first > to {
+            return;
+        }
+        let last = to - to % every;
+        let rows = (last - first) / every + 1;
+        let c = &mut self.counts;
+        c.rows_lost += rows;
+        let dt = self.schedule.dt;
+        let full = c.rows_lost_intervals.len() >= MAX_INTERVALS;
+        match c.rows_lost_intervals.last_mut() {
+            Some(r) if r.to + every == first => {
+                r.to = last;
+                r.rows += rows;
+                r.t_to = last as f64 * dt;
+            }
+            _ if full => c.rows_lost_truncated = true,
+            _ => c.rows_lost_intervals.push(RowsLost {
+                from: first,
+                to: last,
+                rows,
+                t_from: first as f64 * dt,
+                t_to: last as f64 * dt,
+            }),
         }
     }
 
@@ -122,12 +329,15 @@ impl Joiner {
     /// samples will come; everything left that has a next state is joined.
     pub fn join(&mut self, stop: bool, out: &mut String) -> Res<()> {
         loop {
-            // States below `next_row` are gone; a lost state is skipped once a later one is here.
             let Some((&first, _)) = self.states.iter().next() else {
                 return Ok(());
             };
-            self.next_row = self.next_row.max(first);
-            let k = self.next_row;
+            // States below `next_row` are done; the ones up to `first` never came.
+            if first > self.counts.next_row {
+                self.lose_rows(self.counts.next_row, first - 1);
+                self.counts.next_row = first;
+            }
+            let k = self.counts.next_row;
             let base = self.schedule.outer_base(k);
             if k.is_multiple_of(self.schedule.log_every) {
                 let Some((&next_seq, _)) = self.states.range(k + 1..).next() else {
@@ -136,72 +346,75 @@ impl Joiner {
                 if next_seq == k + 1 {
                     let newest = *self.states.keys().next_back().unwrap_or(&k);
                     match self.make_row(k, base, stop || newest > k + self.bound)? {
-                        Made::Row(row) => {
+                        Some(row) => {
                             row.write_line(&mut self.line_buf, out);
-                            self.rows += 1;
+                            self.counts.rows += 1;
                         }
-                        Made::Skip => {}
-                        Made::Wait if stop => {}
-                        Made::Wait => return Ok(()),
+                        None if stop => {}
+                        None => return Ok(()), // wait: a sample may still come
                     }
+                } else {
+                    // State k + 1 never came: the row has no applied wrench.
+                    self.lose_rows(k, k);
                 }
-                // else: state k + 1 never came (lost); the row cannot be made.
             }
             self.states.remove(&k);
             let keep = base.min(k);
-            prune_before(&mut self.fields, keep);
-            prune_before(&mut self.setpoints, keep);
-            prune_before(&mut self.actuators, keep);
-            self.next_row = k + 1;
+            self.fields.prune(keep);
+            self.setpoints.prune(keep);
+            self.actuators.prune(keep);
+            self.counts.next_row = k + 1;
         }
     }
 
-    /// Row `k`, or wait (lockstep: a sample may still come), or leave the row out (a topic has
-    /// no sample to use and will not get one).
-    fn make_row(&mut self, k: u64, base: u64, lost: bool) -> Res<Made> {
-        let x = self.states[&k];
-        let x_next = self.states[&(k + 1)];
-        let (f, s, a, degraded) = match self.clock {
+    /// Row `k`, or `None`: wait (lockstep: a sample may still come).
+    fn make_row(&mut self, k: u64, base: u64, gone: bool) -> Res<Option<LogRow>> {
+        let (f, s, a) = match self.clock {
             Clock::Lockstep => {
                 let (Ok(f), Ok(s), Ok(a)) = (
-                    pick(&self.fields, base, lost),
-                    pick(&self.setpoints, base, lost),
-                    pick(&self.actuators, k, lost),
+                    self.fields.lockstep(base, gone),
+                    self.setpoints.lockstep(base, gone),
+                    self.actuators.lockstep(k, gone),
                 ) else {
-                    return Ok(Made::Wait);
+                    return Ok(None);
                 };
-                let (Some((f, df)), Some((s, ds)), Some((a, da))) = (f, s, a) else {
-                    return Ok(Made::Skip);
-                };
-                (f, s, a, df || ds || da)
+                (f, s, a)
             }
-            Clock::Realtime => match (
-                newest_at_or_before(&self.fields, k),
-                newest_at_or_before(&self.setpoints, k),
-                newest_at_or_before(&self.actuators, k),
-            ) {
-                (Some(f), Some(s), Some(a)) => (f, s, a, false),
-                _ => return Ok(Made::Skip),
-            },
+            Clock::Realtime => (
+                self.fields.realtime(k),
+                self.setpoints.realtime(k),
+                self.actuators.realtime(k),
+            ),
         };
-        let field = f.sample().ok_or("field sample with an unknown mode")?;
-        let inner = a.output().ok_or("actuator sample with an unknown mode")?;
-        let mut row =
-            igc::sim::log_row(&x.state(), &field, &s.setpoint(), &inner, &x_next.applied());
-        // The field sample has no failsafe byte; the state's next state carries the plant's
-        // failsafe over the step whose wrench the row shows.
-        row.failsafe = x.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
-        if degraded {
-            self.degraded_rows += 1;
+        let row = row_of(
+            &self.states[&k],
+            &self.states[&(k + 1)],
+            f.sample(),
+            s.sample(),
+            a.sample(),
+        )?;
+        let c = &mut self.counts;
+        if matches!(f, Pick::Older(_)) || matches!(s, Pick::Older(_)) || matches!(a, Pick::Older(_))
+        {
+            c.degraded_rows += 1;
         }
-        Ok(Made::Row(Box::new(row)))
+        let unknown = [
+            matches!(f, Pick::Unknown),
+            matches!(s, Pick::Unknown),
+            matches!(a, Pick::Unknown),
+        ];
+        if unknown.contains(&true) {
+            c.partial_rows += 1;
+            let by = &mut c.partial_rows_by_topic;
+            for (n, u) in [&mut by.field, &mut by.setpoint, &mut by.actuator]
+                .into_iter()
+                .zip(unknown)
+            {
+                *n += u as u64;
+            }
+        }
+        Ok(Some(row))
     }
-}
-
-enum Made {
-    Row(Box<LogRow>),
-    Wait,
-    Skip,
 }
 
 #[cfg(test)]
@@ -274,13 +487,13 @@ mod tests {
             j.state(state(k));
             if k < n {
                 if k % 10 == 0 && keep("field", k) {
-                    j.field(field(k));
+                    j.field(field(k), false);
                 }
                 if k % 10 == 0 && keep("setpoint", k) {
-                    j.setpoint(setpoint(k));
+                    j.setpoint(setpoint(k), false);
                 }
                 if keep("actuator", k) {
-                    j.actuator(actuator(k));
+                    j.actuator(actuator(k), false);
                 }
             }
             j.join(false, &mut out).unwrap();
@@ -296,7 +509,7 @@ mod tests {
         let (j, out) = run(Clock::Lockstep, 100, |_, _| true, false);
         let r = rows(&out);
         assert_eq!(r.len(), 10);
-        assert_eq!(j.degraded_rows, 0);
+        assert_eq!(j.counts.degraded_rows, 0);
         for (i, row) in r.iter().enumerate() {
             let k = (i * 10) as f64;
             assert_eq!(
@@ -329,7 +542,7 @@ mod tests {
             assert_eq!(row.field[0], base);
             assert_eq!(row.z_p[0], base.min(30.0), "row {base}");
         }
-        assert_eq!(j.degraded_rows, 14);
+        assert_eq!(j.counts.degraded_rows, 14);
         // At the stop the rest is joined too.
         let (_, out) = run(
             Clock::Lockstep,
@@ -352,14 +565,79 @@ mod tests {
         let r = rows(&out);
         let row50 = r.iter().find(|r| r.p[0] == 50.0).expect("row 50");
         assert_eq!(row50.z_o[0], 49.0);
-        assert_eq!(j.degraded_rows, 1);
+        assert_eq!(j.counts.degraded_rows, 1);
     }
 
     #[test]
-    fn a_topic_with_no_sample_at_all_leaves_rows_out_only() {
+    fn a_topic_with_no_sample_at_all_leaves_its_columns_nan() {
         let (j, out) = run(Clock::Lockstep, 100, |t, _| t != "setpoint", true);
-        assert_eq!(rows(&out).len(), 0);
-        assert_eq!(j.next_row, 100, "no stall: every state was passed");
+        let r = rows(&out);
+        assert_eq!(r.len(), 10, "every log instant has its row");
+        for row in &r {
+            assert!(row.z_p[0].is_nan() && row.v_pv.is_nan() && row.q_d[0].is_nan());
+            assert_eq!(
+                (row.p[0], row.field[0], row.z_o[0]),
+                (row.p[0], row.p[0], row.p[0])
+            );
+        }
+        assert_eq!(j.counts.next_row, 100, "no stall: every state was passed");
+        assert_eq!(j.counts.partial_rows, 10);
+        assert_eq!(
+            j.counts.partial_rows_by_topic,
+            ByTopic {
+                field: 0,
+                setpoint: 10,
+                actuator: 0
+            }
+        );
+    }
+
+    #[test]
+    fn the_first_row_is_t_0_when_the_first_command_comes_late() {
+        // The inner loop answers state 3 first: rows 0 shows the state, the field, the
+        // setpoint, the applied wrench, and NaN for the actuator's columns.
+        for clock in [Clock::Lockstep, Clock::Realtime] {
+            let (j, out) = run(clock, 30, |t, k| t != "actuator" || k >= 3, true);
+            let r = rows(&out);
+            let t: Vec<f64> = r.iter().map(|r| r.p[0]).collect();
+            assert_eq!(t, vec![0.0, 10.0, 20.0], "{clock:?}");
+            assert_eq!(r[0].t, 0.0);
+            assert_eq!((r[0].field[0], r[0].z_p[0]), (0.0, 0.0));
+            assert!(r[0].z_o[0].is_nan() && r[0].z_wi[2].is_nan() && r[0].v_ow.is_nan());
+            assert!(r[0].u_t.is_finite(), "what the plant applied is known");
+            assert_eq!(r[1].z_o[0], 10.0);
+            assert_eq!(j.counts.partial_rows, 1, "{clock:?}");
+            assert_eq!(j.counts.partial_rows_by_topic.actuator, 1);
+            assert_eq!((j.counts.rows_lost, j.counts.degraded_rows), (0, 0));
+        }
+    }
+
+    #[test]
+    fn a_sample_of_unknown_mode_is_logged_as_it_came() {
+        let mut j = Joiner::new(Clock::Lockstep, schedule());
+        let mut out = String::new();
+        for k in 0..=1 {
+            j.state(state(k));
+        }
+        j.field(
+            FieldMsg {
+                mode: 9,
+                ..field(0)
+            },
+            false,
+        );
+        j.setpoint(setpoint(0), false);
+        j.actuator(
+            ActuatorMsg {
+                mode: 7,
+                ..actuator(0)
+            },
+            false,
+        );
+        j.join(true, &mut out).unwrap();
+        let r = rows(&out);
+        assert_eq!(r.len(), 1);
+        assert_eq!((r[0].mode, r[0].z_o[0]), (9, 0.0));
     }
 
     #[test]
@@ -369,10 +647,10 @@ mod tests {
         for k in (0..=40).filter(|k| !(15..=21).contains(k)) {
             j.state(state(k));
             if k % 10 == 0 {
-                j.field(field(k));
-                j.setpoint(setpoint(k));
+                j.field(field(k), false);
+                j.setpoint(setpoint(k), false);
             }
-            j.actuator(actuator(k));
+            j.actuator(actuator(k), false);
             j.join(false, &mut out).unwrap();
         }
         let t: Vec<f64> = rows(&out).iter().map(|r| r.p[0]).collect();
@@ -380,6 +658,17 @@ mod tests {
             t,
             vec![0.0, 10.0, 30.0],
             "row 20 has no state; 40 has no next state"
+        );
+        assert_eq!(j.counts.rows_lost, 1, "row 20, counted");
+        assert_eq!(
+            j.counts.rows_lost_intervals,
+            vec![RowsLost {
+                from: 20,
+                to: 20,
+                rows: 1,
+                t_from: 0.02,
+                t_to: 0.02
+            }]
         );
     }
 
@@ -399,15 +688,15 @@ mod tests {
         sp.failsafe = FIELD_STALE;
         let mut a = actuator(0);
         a.failsafe = SETPOINT_STALE;
-        j.field(field(0));
-        j.setpoint(sp);
-        j.actuator(a);
+        j.field(field(0), false);
+        j.setpoint(sp, false);
+        j.actuator(a, false);
         for k in 1..10 {
-            j.actuator(actuator(k));
+            j.actuator(actuator(k), false);
         }
-        j.field(field(10));
-        j.setpoint(setpoint(10));
-        j.actuator(actuator(10));
+        j.field(field(10), false);
+        j.setpoint(setpoint(10), false);
+        j.actuator(actuator(10), false);
         j.join(false, &mut out).unwrap();
         let r = rows(&out);
         assert_eq!(r.len(), 2);
@@ -434,10 +723,10 @@ mod tests {
         let mut out = String::new();
         for k in 0..=15 {
             j.state(state(k));
-            j.actuator(actuator(k));
+            j.actuator(actuator(k), false);
             if k % 10 == 0 {
-                j.field(field(k));
-                j.setpoint(setpoint(k));
+                j.field(field(k), false);
+                j.setpoint(setpoint(k), false);
             }
         }
         j.join(false, &mut out).unwrap();
@@ -445,9 +734,9 @@ mod tests {
         let mut first = state(0);
         first.header.stamp_ns = 1_000_000;
         j.new_state_incarnation(&first);
-        assert_eq!(j.next_row, 0);
+        assert_eq!(j.counts.next_row, 0);
         // A late actuator of the old plant is not joined with the new states.
-        j.actuator(actuator(14));
-        assert!(j.actuators.is_empty());
+        j.actuator(actuator(14), false);
+        assert!(j.actuators.by_source.is_empty());
     }
 }

@@ -1,8 +1,16 @@
 //! `igc-recorder`: subscribes to every topic and writes `OUT/log.csv` (the same rows, byte for
 //! byte, as the in-process `sim`), `OUT/run.mcap` (every sample, one channel per topic, JSON
 //! encoded so Foxglove and the `mcap` package read it), and `OUT/recorder.json` (counts,
-//! incarnations, gaps and failsafe bits per topic). Not on the control path: it drains its
-//! queues every few milliseconds instead of being woken per sample.
+//! incarnations, gaps, losses and failsafe bits per topic, and the rows it made, made partial or
+//! could not make).
+//!
+//! An observer, never on the control path: its queues overwrite their oldest samples when full
+//! (no publisher ever waits for it), and it counts from the sequence numbers exactly what it lost.
+//! It drains all four queues every few milliseconds instead of being woken per sample, and
+//! publishes a heartbeat with the newest state it took (in lockstep the plant paces the run to
+//! it, so that nothing is lost). A stop and continue (SIGSTOP, SIGCONT) or any signal that
+//! interrupts its wait is not an error: it carries on; only SIGTERM, SIGINT or the STOP event
+//! end it.
 //!
 //! Crash safety: everything is flushed together every `--flush-ms` (wall) and at the stop or
 //! SIGTERM; after a SIGKILL the files are valid up to the last flush (see `files.rs`). A
@@ -13,19 +21,25 @@
 mod files;
 mod join;
 mod seq;
+mod take;
 
 use clap::Parser;
 use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
-use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use iceoryx2::node::{Node, NodeWaitFailure};
+use iceoryx2::port::listener::ListenerWaitError;
+use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, ProcessArgs};
-use igc_runtime::ipc::{self, process::*, wake, Inbox, Res};
-use join::Joiner;
-use seq::{Seen, SeqCheck};
+use igc_runtime::heartbeat::Heartbeat;
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc};
+use join::{Joiner, RowCounts};
+use seq::SeqCheck;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::error::Error;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use take::{Taker, ACTUATOR, FIELD, SETPOINT, STATE};
 
 fn main() -> ExitCode {
     igc_runtime::args::run_process("recorder", run)
@@ -84,15 +98,15 @@ impl Mcap {
         })
     }
 
-    fn write<T: Serialize>(&mut self, topic: usize, seq: u64, stamp_ns: u64, msg: &T) -> Res<()> {
+    fn write<T: Serialize>(&mut self, topic: usize, h: &Header, msg: &T) -> Res<()> {
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, msg)?;
         self.file.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: self.channels[topic],
-                sequence: seq as u32,
-                log_time: stamp_ns,
-                publish_time: stamp_ns,
+                sequence: h.seq as u32,
+                log_time: h.stamp_ns,
+                publish_time: h.stamp_ns,
             },
             &self.scratch,
         )?;
@@ -123,11 +137,9 @@ struct Report {
     /// True once a recorder stopped normally (everything flushed, MCAP finished).
     complete: bool,
     flush_ms: u64,
-    /// Rows in `log.csv`, and those joined with an older sample because theirs never came.
-    rows: u64,
-    degraded_rows: u64,
-    /// The next state sequence number a row would be made of.
-    next_row: u64,
+    /// `rows`, `degraded_rows`, `partial_rows`, `rows_lost`, ..., `next_row`.
+    #[serde(flatten)]
+    rows: RowCounts,
     /// The MCAP files of the recording, in order.
     mcap_files: Vec<String>,
     topics: BTreeMap<String, SeqCheck>,
@@ -138,6 +150,231 @@ fn previous_report(path: &Path, run: &str) -> Option<Report> {
     let text = std::fs::read_to_string(path).ok()?;
     let r: Report = serde_json::from_str(&text).ok()?;
     (r.run == run).then_some(r)
+}
+
+/// The four queues.
+struct Ports {
+    state: Sub<StateMsg>,
+    field: Sub<FieldMsg>,
+    setpoint: Sub<SetpointMsg>,
+    actuator: Sub<ActuatorMsg>,
+}
+
+/// The next sample in a queue, with the id of the publisher that sent it.
+fn next_with_publisher<T: igc::msg::Wire>(sub: &Sub<T>) -> Res<Option<(T, u128)>> {
+    Ok(sub
+        .receive()?
+        .map(|s| (s.payload().0, s.header().publisher_id().value())))
+}
+
+impl Ports {
+    fn new(node: &Node<Svc>, run: &str) -> Res<Ports> {
+        Ok(Ports {
+            state: ipc::subscriber(&ipc::topic::<StateMsg>(node, run, service::STATE)?)?,
+            field: ipc::subscriber(&ipc::topic::<FieldMsg>(node, run, service::FIELD)?)?,
+            setpoint: ipc::subscriber(&ipc::topic::<SetpointMsg>(node, run, service::SETPOINT)?)?,
+            actuator: ipc::subscriber(&ipc::topic::<ActuatorMsg>(node, run, service::ACTUATOR)?)?,
+        })
+    }
+
+    /// Takes everything queued on all four topics, states first: a derived sample is
+    /// published after the state it was computed from, so the derived topics are never behind
+    /// the states taken. Finished rows of a restarted plant go to `out`.
+    fn drain(&self, taker: &mut Taker, mcap: &mut Mcap, out: &mut String) -> Res<()> {
+        while let Some((s, id)) = next_with_publisher(&self.state)? {
+            mcap.write(STATE, &s.header, &s)?;
+            taker.state(s, Some(id), out)?;
+        }
+        while let Some((s, id)) = next_with_publisher(&self.field)? {
+            mcap.write(FIELD, &s.header, &s)?;
+            taker.field(s, Some(id));
+        }
+        while let Some((s, id)) = next_with_publisher(&self.setpoint)? {
+            mcap.write(SETPOINT, &s.header, &s)?;
+            taker.setpoint(s, Some(id));
+        }
+        while let Some((s, id)) = next_with_publisher(&self.actuator)? {
+            mcap.write(ACTUATOR, &s.header, &s)?;
+            taker.actuator(s, Some(id));
+        }
+        Ok(())
+    }
+}
+
+/// A wait that a signal interrupted (EINTR: the SIGCONT after a SIGSTOP, or any handled
+/// signal). Not an error; whether the signal asked for termination is checked on its own.
+fn interrupted(e: &(dyn Error + 'static)) -> bool {
+    matches!(
+        e.downcast_ref::<ListenerWaitError>(),
+        Some(ListenerWaitError::InterruptSignal)
+    )
+}
+
+/// SIGTERM or SIGINT received (iceoryx2's handler records them; asking clears the record, so
+/// the answer is kept by the caller).
+fn termination_requested(node: &Node<Svc>) -> bool {
+    matches!(
+        node.wait(Duration::ZERO),
+        Err(NodeWaitFailure::TerminationRequest)
+    )
+}
+
+/// Waits up to one drain period for the STOP event (true); anything else wakes it too.
+fn wait_for_stop(inbox: &Inbox) -> Res<bool> {
+    match inbox.wait(DRAIN) {
+        Ok(woken) => Ok(woken.has(wake::STOP)),
+        Err(e) if interrupted(&*e) => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
+/// The recorder's open files.
+struct Files {
+    csv: CsvFile,
+    mcap: Mcap,
+    report_path: PathBuf,
+}
+
+/// Flushes everything together: CSV lines, an MCAP chunk (the summary and footer at the stop),
+/// then the report that counts them. States whose derived samples may still be on their way
+/// (the last `bound`) are not judged before the stop.
+fn flush(
+    files: &mut Files,
+    taker: &mut Taker,
+    report: &mut Report,
+    bound: u64,
+    stop: bool,
+) -> Res<()> {
+    files.csv.flush()?;
+    if stop {
+        files.mcap.file.finish()?;
+    } else {
+        files.mcap.file.flush()?;
+    }
+    let last_state = taker.checks[STATE].last.unwrap_or(0);
+    let until = if stop {
+        last_state
+    } else {
+        last_state.saturating_sub(bound)
+    };
+    for c in taker.checks.iter_mut() {
+        c.update_report(until);
+    }
+    report.rows = taker.joiner.counts.clone();
+    report.complete = stop;
+    report.topics = TOPICS
+        .iter()
+        .zip(taker.checks.iter())
+        .map(|(t, c)| (t.to_string(), c.clone()))
+        .collect();
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    report.topics.clear();
+    write_atomic(&files.report_path, &text)
+}
+
+/// The launcher's status line, from the newest samples.
+fn write_status(out: &Path, taker: &Taker) -> Res<()> {
+    let (Some(x), Some(f)) = (taker.last_state, taker.last_field) else {
+        return Ok(());
+    };
+    let status = Status {
+        t: x.header.t,
+        dist: igc::Vector3::from(f.d).norm(),
+        obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
+        mode: f.mode,
+        speed: igc::Vector3::from(x.v).norm(),
+        rows: taker.joiner.counts.rows,
+        samples: [0, 1, 2, 3].map(|i| taker.checks[i].count),
+        failsafe: taker.failsafe_now.iter().fold(0, |a, b| a | b),
+    };
+    write_atomic(&out.join("status.json"), &serde_json::to_string(&status)?)
+}
+
+/// A fresh report for run `run`: every topic's accounting empty.
+fn fresh_report(out: &Path, run: &str, divider: u64) -> Report {
+    // Segments of an earlier run in this directory would read as part of this one.
+    for n in 1.. {
+        if std::fs::remove_file(out.join(mcap_name(n))).is_err() {
+            break;
+        }
+    }
+    let steps = [None, Some(divider), Some(divider), Some(1)];
+    Report {
+        run: run.to_string(),
+        recorder_starts: 1,
+        topics: TOPICS
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.to_string(), SeqCheck::new(i != FIELD, steps[i])))
+            .collect(),
+        ..Report::default()
+    }
+}
+
+/// The dead predecessor's report, its MCAP files closed so that every reader opens them.
+fn carry_on(mut r: Report, out: &Path, csv_path: &Path) -> Report {
+    r.recorder_starts += 1;
+    r.complete = false;
+    for name in &r.mcap_files {
+        let p = out.join(name);
+        if let Ok(McapEnd::Repaired { cut }) = close_unfinished_mcap(&p) {
+            igc::say!(
+                "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
+                p.display()
+            );
+        }
+    }
+    igc::say!(
+        "recorder: restarted (start {} of run {}): appending to {}",
+        r.recorder_starts,
+        r.run,
+        csv_path.display()
+    );
+    r
+}
+
+/// What the recording lacks, on stderr at the end (the counts are in `recorder.json`).
+fn say_losses(taker: &Taker, clock: Clock) {
+    for (topic, c) in TOPICS.iter().zip(&taker.checks) {
+        if c.lost > 0 {
+            let span = match (c.lost_intervals.first(), c.lost_intervals.last()) {
+                (Some(a), Some(b)) => format!(
+                    ", {} interval(s) between t = {:.3} s and {:.3} s",
+                    c.lost_intervals.len(),
+                    a.t_before.unwrap_or(0.0),
+                    b.t_after
+                ),
+                _ => String::new(),
+            };
+            igc::say!(
+                "recorder: {topic}: {} samples lost from its queue (overwritten while it was behind){span}",
+                c.lost
+            );
+        }
+    }
+    let r = &taker.joiner.counts;
+    if r.rows_lost > 0 {
+        igc::say!(
+            "recorder: {} log rows not made: their state or next state never reached the recorder",
+            r.rows_lost
+        );
+    }
+    if r.partial_rows > 0 {
+        let by = r.partial_rows_by_topic;
+        igc::say!(
+            "recorder: {} rows written with a topic's columns NaN (nothing to show: field {}, setpoint {}, actuator {})",
+            r.partial_rows,
+            by.field,
+            by.setpoint,
+            by.actuator
+        );
+    }
+    if clock == Clock::Lockstep && r.degraded_rows > 0 {
+        igc::say!(
+            "recorder: {} rows joined with an older sample (theirs never came)",
+            r.degraded_rows
+        );
+    }
 }
 
 fn run() -> Res<()> {
@@ -151,73 +388,18 @@ fn run() -> Res<()> {
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
-    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?)?;
-    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &a.run, service::FIELD)?)?;
-    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
-        &node,
-        &a.run,
-        service::SETPOINT,
-    )?)?;
-    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
-        &node,
-        &a.run,
-        service::ACTUATOR,
-    )?)?;
+    let ports = Ports::new(&node, &a.run)?;
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
+    let mut heartbeat = Heartbeat::new(&node, &a.run, RECORDER)?;
     // iceoryx2 installs its SIGTERM/SIGINT handler on the first wait: do it now, before any
     // file is touched (a SIGTERM from here on is a stop, not a death).
-    let _ = node.wait(Duration::ZERO);
+    let mut stop_requested = termination_requested(&node);
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
     let mut report = match previous_report(&report_path, &a.run) {
-        Some(mut r) => {
-            r.recorder_starts += 1;
-            r.complete = false;
-            for name in &r.mcap_files {
-                let p = a.out.join(name);
-                if let Ok(McapEnd::Repaired { cut }) = close_unfinished_mcap(&p) {
-                    igc::say!(
-                        "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
-                        p.display()
-                    );
-                }
-            }
-            igc::say!(
-                "recorder: restarted (start {} of run {}): appending to {}",
-                r.recorder_starts,
-                a.run,
-                csv_path.display()
-            );
-            r
-        }
-        None => {
-            // Segments of an earlier run in this directory would read as part of this one.
-            for n in 1.. {
-                let p = a.out.join(mcap_name(n));
-                if std::fs::remove_file(&p).is_err() {
-                    break;
-                }
-            }
-            Report {
-                run: a.run.clone(),
-                recorder_starts: 1,
-                topics: TOPICS
-                    .iter()
-                    .enumerate()
-                    .map(|(i, t)| {
-                        let step = [
-                            None,
-                            Some(schedule.divider),
-                            Some(schedule.divider),
-                            Some(1),
-                        ];
-                        (t.to_string(), SeqCheck::new(i != 1, step[i]))
-                    })
-                    .collect(),
-                ..Report::default()
-            }
-        }
+        Some(r) => carry_on(r, &a.out, &csv_path),
+        None => fresh_report(&a.out, &a.run, schedule.divider),
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;
@@ -225,7 +407,7 @@ fn run() -> Res<()> {
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
-    let mut csv = if restarted {
+    let csv = if restarted {
         CsvFile::append(&csv_path)?
     } else {
         CsvFile::create(&csv_path)?
@@ -238,151 +420,69 @@ fn run() -> Res<()> {
         0
     };
     let name = mcap_name(mcap_index);
-    let mut mcap = Mcap::create(&a.out.join(&name))?;
+    let mcap = Mcap::create(&a.out.join(&name))?;
     report.mcap_files.push(name);
+    let mut files = Files {
+        csv,
+        mcap,
+        report_path,
+    };
 
     let mut joiner = Joiner::new(a.clock, schedule);
-    joiner.next_row = report.next_row;
-    joiner.rows = report.rows;
-    joiner.degraded_rows = report.degraded_rows;
+    joiner.counts = report.rows.clone();
+    let mut taker = Taker::new(checks, joiner);
     let bound = 2 * schedule.divider;
-    let mut last_state: Option<StateMsg> = None;
-    let mut last_field: Option<FieldMsg> = None;
-    // Newest failsafe code per topic with one: state, setpoint, actuator.
-    let mut failsafe_now = [0u8; 3];
 
-    // Everything flushed together: CSV lines, an MCAP chunk, then the report that counts them.
-    let flush = |csv: &mut CsvFile,
-                 mcap: &mut Mcap,
-                 checks: &mut [SeqCheck; 4],
-                 joiner: &Joiner,
-                 report: &mut Report,
-                 stop: bool|
-     -> Res<()> {
-        csv.flush()?;
-        if stop {
-            mcap.file.finish()?;
-        } else {
-            mcap.file.flush()?;
-        }
-        // States whose derived samples may still be on their way are not judged yet.
-        let last_state = checks[0].last.unwrap_or(0);
-        let until = if stop {
-            last_state
-        } else {
-            last_state.saturating_sub(bound)
-        };
-        for c in checks.iter_mut() {
-            c.update_report(until);
-        }
-        report.rows = joiner.rows;
-        report.degraded_rows = joiner.degraded_rows;
-        report.next_row = joiner.next_row;
-        report.complete = stop;
-        report.topics = TOPICS
-            .iter()
-            .zip(checks.iter())
-            .map(|(t, c)| (t.to_string(), c.clone()))
-            .collect();
-        let text = serde_json::to_string_pretty(&report)? + "\n";
-        report.topics.clear();
-        write_atomic(&report_path, &text)
-    };
     // At once: the report names this run before any row reaches the log, so a recorder
     // restarted after a kill appends instead of starting afresh.
-    flush(
-        &mut csv,
-        &mut mcap,
-        &mut checks,
-        &joiner,
-        &mut report,
-        false,
-    )?;
+    flush(&mut files, &mut taker, &mut report, bound, false)?;
     let mut last_flush = Instant::now();
+    let mut heartbeat_failed = false;
     loop {
-        // A SIGTERM or SIGINT that interrupts the wait is a stop too: flush and finish.
-        let stopped = match inbox.wait(DRAIN) {
-            Ok(woken) => woken.has(wake::STOP),
-            // iceoryx2's listener reports the signal as `InterruptSignal` (boxed here).
-            Err(e) if e.to_string().contains("Interrupt") || node.wait(Duration::ZERO).is_err() => {
-                true
+        let stop = wait_for_stop(&inbox)? || stop_requested || termination_requested(&node);
+        stop_requested = stop;
+        // With `stop`, everything published before the stop is queued: drained here.
+        ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
+        let beat = match taker.progress() {
+            Some((seq, t)) => heartbeat.progress(seq, t),
+            None => heartbeat.beat(),
+        }
+        // The final progress goes out whenever the last beat was.
+        .and_then(|()| match stop {
+            true => heartbeat.beat_now(ipc::monotonic_ns()),
+            false => Ok(()),
+        });
+        if let Err(e) = beat {
+            // The recording does not depend on it: say so once and carry on.
+            if !std::mem::replace(&mut heartbeat_failed, true) {
+                igc::say!("recorder: heartbeat not sent: {e} (recording goes on)");
             }
-            Err(e) => return Err(e),
-        };
-        let stop = stopped || inbox.terminated(&node);
-        // Drain everything queued; with `stop`, everything published before the stop is here.
-        while let Some(s) = ipc::next(&state_sub)? {
-            let h = s.header;
-            if checks[0].see(h.seq, h.stamp_ns) == Seen::NewIncarnation {
-                // The plant restarted: finish the old rows, then start again from this state.
-                joiner.join(true, &mut csv.pending)?;
-                joiner.new_state_incarnation(&s);
-                igc::say!("recorder: the plant restarted (state seq {})", h.seq);
-            }
-            checks[0].see_failsafe(s.failsafe);
-            failsafe_now[0] = s.failsafe;
-            mcap.write(0, h.seq, h.stamp_ns, &s)?;
-            joiner.state(s);
-            last_state = Some(s);
         }
-        while let Some(s) = ipc::next(&field_sub)? {
-            let h = s.header;
-            checks[1].see(h.seq, h.stamp_ns);
-            checks[1].see_source(h.source_seq);
-            mcap.write(1, h.seq, h.stamp_ns, &s)?;
-            joiner.field(s);
-            last_field = Some(s);
-        }
-        while let Some(s) = ipc::next(&setpoint_sub)? {
-            let h = s.header;
-            checks[2].see(h.seq, h.stamp_ns);
-            checks[2].see_source(h.source_seq);
-            checks[2].see_failsafe(s.failsafe);
-            failsafe_now[1] = s.failsafe;
-            mcap.write(2, h.seq, h.stamp_ns, &s)?;
-            joiner.setpoint(s);
-        }
-        while let Some(s) = ipc::next(&actuator_sub)? {
-            let h = s.header;
-            checks[3].see(h.seq, h.stamp_ns);
-            checks[3].see_source(h.source_seq);
-            checks[3].see_failsafe(s.failsafe);
-            failsafe_now[2] = s.failsafe;
-            mcap.write(3, h.seq, h.stamp_ns, &s)?;
-            joiner.actuator(s);
-        }
-        joiner.join(stop, &mut csv.pending)?;
+        taker.joiner.join(stop, &mut files.csv.pending)?;
         if stop || last_flush.elapsed() >= flush_every {
-            flush(&mut csv, &mut mcap, &mut checks, &joiner, &mut report, stop)?;
+            flush(&mut files, &mut taker, &mut report, bound, stop)?;
             last_flush = Instant::now();
-            if let (Some(x), Some(f)) = (last_state, last_field) {
-                let status = Status {
-                    t: x.header.t,
-                    dist: igc::Vector3::from(f.d).norm(),
-                    obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
-                    mode: f.mode,
-                    speed: igc::Vector3::from(x.v).norm(),
-                    rows: joiner.rows,
-                    samples: [
-                        checks[0].count,
-                        checks[1].count,
-                        checks[2].count,
-                        checks[3].count,
-                    ],
-                    failsafe: failsafe_now.iter().fold(0, |a, b| a | b),
-                };
-                write_atomic(&a.out.join("status.json"), &serde_json::to_string(&status)?)?;
-            }
+            write_status(&a.out, &taker)?;
         }
         if stop {
             break;
         }
     }
-    if a.clock == Clock::Lockstep && joiner.degraded_rows > 0 {
-        igc::say!(
-            "recorder: {} rows joined with an older sample (theirs never came)",
-            joiner.degraded_rows
-        );
-    }
+    say_losses(&taker, a.clock);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_interrupted_wait_is_told_from_a_failed_one() {
+        let e: Box<dyn Error> = ListenerWaitError::InterruptSignal.into();
+        assert!(interrupted(&*e));
+        let e: Box<dyn Error> = ListenerWaitError::InternalFailure.into();
+        assert!(!interrupted(&*e));
+        let e: Box<dyn Error> = "Self::InterruptSignal".into();
+        assert!(!interrupted(&*e), "told by type, not by its text");
+    }
 }
