@@ -30,7 +30,7 @@ use iceoryx2::port::listener::ListenerWaitError;
 use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, ProcessArgs};
 use igc_runtime::heartbeat::Heartbeat;
-use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc};
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc, QUEUE_DEPTH};
 use join::{Joiner, RowCounts};
 use seq::SeqCheck;
 use serde::{Deserialize, Serialize};
@@ -56,6 +56,9 @@ struct Args {
 
 /// Drain period.
 const DRAIN: Duration = Duration::from_millis(5);
+
+/// Samples taken from one queue before the next queue's turn.
+const BATCH: usize = 64;
 
 const TOPICS: [&str; 4] = [
     service::STATE,
@@ -177,28 +180,61 @@ impl Ports {
         })
     }
 
-    /// Takes everything queued on all four topics, states first: a derived sample is
-    /// published after the state it was computed from, so the derived topics are never behind
-    /// the states taken. Finished rows of a restarted plant go to `out`.
-    fn drain(&self, taker: &mut Taker, mcap: &mut Mcap, out: &mut String) -> Res<()> {
-        while let Some((s, id)) = next_with_publisher(&self.state)? {
-            mcap.write(STATE, &s.header, &s)?;
-            taker.state(s, Some(id), out)?;
+    /// Takes what is queued on all four topics: at most one queue's depth per topic, which
+    /// is everything queued when the drain began, so a drain ends even while the publishers
+    /// outpace the recorder (then the rows are joined and flushed and the heartbeat goes out
+    /// before the next). In rounds of at most [`BATCH`] samples per topic: after a stall the
+    /// queues are full, and draining one whole queue first would let the others overflow
+    /// meanwhile. Each round takes states first: a derived sample is published after the state
+    /// it was computed from. Finished rows of a restarted plant go to `out`. Returns true if a
+    /// topic may have more queued.
+    fn drain(&self, taker: &mut Taker, mcap: &mut Mcap, out: &mut String) -> Res<bool> {
+        let mut left = [QUEUE_DEPTH; 4];
+        loop {
+            let taken = [
+                take_some(&self.state, STATE, &mut left, mcap, |s, id| {
+                    taker.state(s, id, out)
+                })?,
+                take_some(&self.field, FIELD, &mut left, mcap, |s, id| {
+                    taker.field(s, id);
+                    Ok(())
+                })?,
+                take_some(&self.setpoint, SETPOINT, &mut left, mcap, |s, id| {
+                    taker.setpoint(s, id);
+                    Ok(())
+                })?,
+                take_some(&self.actuator, ACTUATOR, &mut left, mcap, |s, id| {
+                    taker.actuator(s, id);
+                    Ok(())
+                })?,
+            ];
+            if taken.iter().sum::<usize>() == 0 {
+                return Ok(left.contains(&0));
+            }
         }
-        while let Some((s, id)) = next_with_publisher(&self.field)? {
-            mcap.write(FIELD, &s.header, &s)?;
-            taker.field(s, Some(id));
-        }
-        while let Some((s, id)) = next_with_publisher(&self.setpoint)? {
-            mcap.write(SETPOINT, &s.header, &s)?;
-            taker.setpoint(s, Some(id));
-        }
-        while let Some((s, id)) = next_with_publisher(&self.actuator)? {
-            mcap.write(ACTUATOR, &s.header, &s)?;
-            taker.actuator(s, Some(id));
-        }
-        Ok(())
     }
+}
+
+/// Takes at most [`BATCH`] samples, and at most `left[topic]`, from one queue: each to the
+/// MCAP file, then to `take`. Returns how many.
+fn take_some<T: igc::msg::Wire + igc::msg::Stamped + Serialize>(
+    sub: &Sub<T>,
+    topic: usize,
+    left: &mut [usize; 4],
+    mcap: &mut Mcap,
+    mut take: impl FnMut(T, Option<u128>) -> Res<()>,
+) -> Res<usize> {
+    let most = BATCH.min(left[topic]);
+    for n in 0..most {
+        let Some((s, id)) = next_with_publisher(sub)? else {
+            left[topic] -= n;
+            return Ok(n);
+        };
+        mcap.write(topic, s.header(), &s)?;
+        take(s, Some(id))?;
+    }
+    left[topic] -= most;
+    Ok(most)
 }
 
 /// A wait that a signal interrupted (EINTR: the SIGCONT after a SIGSTOP, or any handled
@@ -219,9 +255,9 @@ fn termination_requested(node: &Node<Svc>) -> bool {
     )
 }
 
-/// Waits up to one drain period for the STOP event (true); anything else wakes it too.
-fn wait_for_stop(inbox: &Inbox) -> Res<bool> {
-    match inbox.wait(DRAIN) {
+/// Waits up to `timeout` for the STOP event (true); anything else wakes it too.
+fn wait_for_stop(inbox: &Inbox, timeout: Duration) -> Res<bool> {
+    match inbox.wait(timeout) {
         Ok(woken) => Ok(woken.has(wake::STOP)),
         Err(e) if interrupted(&*e) => Ok(false),
         Err(e) => Err(e),
@@ -438,11 +474,14 @@ fn run() -> Res<()> {
     flush(&mut files, &mut taker, &mut report, bound, false)?;
     let mut last_flush = Instant::now();
     let mut heartbeat_failed = false;
+    // A drain that left samples queued: the next one comes at once.
+    let mut backlog = false;
     loop {
-        let stop = wait_for_stop(&inbox)? || stop_requested || termination_requested(&node);
+        let wait = if backlog { Duration::ZERO } else { DRAIN };
+        let stop = wait_for_stop(&inbox, wait)? || stop_requested || termination_requested(&node);
         stop_requested = stop;
         // With `stop`, everything published before the stop is queued: drained here.
-        ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
+        backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
         let beat = match taker.progress() {
             Some((seq, t)) => heartbeat.progress(seq, t),
             None => heartbeat.beat(),
