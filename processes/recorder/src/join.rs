@@ -4,7 +4,9 @@
 //! and the field, setpoint and actuator computed for it:
 //! - lockstep: exactly the samples the in-process loop used (field and setpoint computed from
 //!   state `outer_base(k)`, actuator from state `k`), so the log is bit-identical to `sim`;
-//! - real time: the newest sample computed from a state at or before `k`.
+//! - real time: the newest sample computed from a state at or before `k`, joined once states
+//!   beyond `k + bound` arrived (or at the stop), so that one published a little after state
+//!   `k + 1` is not missed.
 //!
 //! In lockstep a missing sample is waited for only while it can still come: once the topic has
 //! a newer sample (one publisher per topic, delivered in order) or states beyond `k + bound`
@@ -380,6 +382,8 @@ impl Joiner {
                 };
                 (f, s, a)
             }
+            // A sample computed from a state at or before `k` may still be on its way.
+            Clock::Realtime if !gone => return Ok(None),
             Clock::Realtime => (
                 self.fields.realtime(k),
                 self.setpoints.realtime(k),
@@ -715,6 +719,36 @@ mod tests {
         let r = rows(&out);
         assert_eq!(r.len(), 10);
         assert_eq!(r[9].z_p[0], 30.0);
+    }
+
+    #[test]
+    fn real_time_takes_a_sample_published_just_after_the_next_state() {
+        let mut j = Joiner::new(Clock::Realtime, schedule());
+        let mut out = String::new();
+        for k in 0..=12 {
+            j.state(state(k));
+            if k < 10 {
+                j.actuator(actuator(k), false);
+            }
+        }
+        j.field(field(0), false);
+        j.setpoint(setpoint(0), false);
+        j.join(false, &mut out).unwrap();
+        assert_eq!(rows(&out).len(), 0, "row 0 waits for states beyond 20");
+        // The outer and inner loops answer state 10 after states 11 and 12 are out.
+        j.field(field(10), false);
+        j.setpoint(setpoint(10), false);
+        j.actuator(actuator(10), false);
+        for k in 13..=31 {
+            j.state(state(k));
+        }
+        j.join(false, &mut out).unwrap();
+        let r = rows(&out);
+        assert_eq!(r.len(), 2);
+        assert_eq!(
+            (r[1].field[0], r[1].z_p[0], r[1].z_o[0]),
+            (10.0, 10.0, 10.0)
+        );
     }
 
     #[test]

@@ -413,6 +413,24 @@ fn say_losses(taker: &Taker, clock: Clock) {
     }
 }
 
+/// Beats with the newest state taken, the final progress at once at the stop. A beat that
+/// cannot be sent is said once: the recording does not depend on it.
+fn send_beat(heartbeat: &mut Heartbeat, taker: &Taker, stop: bool, failed: &mut bool) {
+    let beat = match taker.progress() {
+        Some((seq, t)) => heartbeat.progress(seq, t),
+        None => heartbeat.beat(),
+    }
+    .and_then(|()| match stop {
+        true => heartbeat.beat_now(ipc::monotonic_ns()),
+        false => Ok(()),
+    });
+    if let Err(e) = beat {
+        if !std::mem::replace(failed, true) {
+            igc::say!("recorder: heartbeat not sent: {e} (recording goes on)");
+        }
+    }
+}
+
 fn run() -> Res<()> {
     let args = Args::parse();
     if !(1..=60_000).contains(&args.flush_ms) {
@@ -482,21 +500,7 @@ fn run() -> Res<()> {
         stop_requested = stop;
         // With `stop`, everything published before the stop is queued: drained here.
         backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
-        let beat = match taker.progress() {
-            Some((seq, t)) => heartbeat.progress(seq, t),
-            None => heartbeat.beat(),
-        }
-        // The final progress goes out whenever the last beat was.
-        .and_then(|()| match stop {
-            true => heartbeat.beat_now(ipc::monotonic_ns()),
-            false => Ok(()),
-        });
-        if let Err(e) = beat {
-            // The recording does not depend on it: say so once and carry on.
-            if !std::mem::replace(&mut heartbeat_failed, true) {
-                igc::say!("recorder: heartbeat not sent: {e} (recording goes on)");
-            }
-        }
+        send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
         if stop || last_flush.elapsed() >= flush_every {
             flush(&mut files, &mut taker, &mut report, bound, stop)?;

@@ -146,6 +146,7 @@ fn wait_progress(watch: &mut Watch, seq: u64, rec: &Recorder) {
 
 #[test]
 fn a_recorder_stopped_for_10000_states_carries_on_and_counts_exactly_what_it_lost() {
+    ipc::init_logging();
     let run = format!("recstop{}", std::process::id());
     let out = std::env::temp_dir().join(format!("igc-{run}"));
     let _ = std::fs::remove_dir_all(&out);
