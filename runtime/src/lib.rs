@@ -3,6 +3,9 @@
 //! histograms ([`timing`]).
 
 pub mod args;
+pub mod error;
+pub mod executor;
 pub mod heartbeat;
 pub mod ipc;
+pub mod signals;
 pub mod timing;

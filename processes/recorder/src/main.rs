@@ -25,8 +25,7 @@ mod take;
 
 use clap::Parser;
 use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
-use iceoryx2::node::{Node, NodeWaitFailure};
-use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::node::Node;
 use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, ProcessArgs};
 use igc_runtime::heartbeat::Heartbeat;
@@ -35,7 +34,6 @@ use join::{Joiner, RowCounts};
 use seq::SeqCheck;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -237,31 +235,10 @@ fn take_some<T: igc::msg::Wire + igc::msg::Stamped + Serialize>(
     Ok(most)
 }
 
-/// A wait that a signal interrupted (EINTR: the SIGCONT after a SIGSTOP, or any handled
-/// signal). Not an error; whether the signal asked for termination is checked on its own.
-fn interrupted(e: &(dyn Error + 'static)) -> bool {
-    matches!(
-        e.downcast_ref::<ListenerWaitError>(),
-        Some(ListenerWaitError::InterruptSignal)
-    )
-}
-
-/// SIGTERM or SIGINT received (iceoryx2's handler records them; asking clears the record, so
-/// the answer is kept by the caller).
-fn termination_requested(node: &Node<Svc>) -> bool {
-    matches!(
-        node.wait(Duration::ZERO),
-        Err(NodeWaitFailure::TerminationRequest)
-    )
-}
-
-/// Waits up to `timeout` for the STOP event (true); anything else wakes it too.
+/// Waits up to `timeout` for the STOP event (true); anything else wakes it too, and a signal
+/// that interrupts the wait (SIGCONT after SIGSTOP) is not an error.
 fn wait_for_stop(inbox: &Inbox, timeout: Duration) -> Res<bool> {
-    match inbox.wait(timeout) {
-        Ok(woken) => Ok(woken.has(wake::STOP)),
-        Err(e) if interrupted(&*e) => Ok(false),
-        Err(e) => Err(e),
-    }
+    Ok(inbox.wait(timeout)?.has(wake::STOP))
 }
 
 /// The recorder's open files.
@@ -445,9 +422,8 @@ fn run() -> Res<()> {
     let ports = Ports::new(&node, &a.run)?;
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
     let mut heartbeat = Heartbeat::new(&node, &a.run, RECORDER)?;
-    // iceoryx2 installs its SIGTERM/SIGINT handler on the first wait: do it now, before any
-    // file is touched (a SIGTERM from here on is a stop, not a death).
-    let mut stop_requested = termination_requested(&node);
+    // SIGTERM/SIGINT handlers are installed by `run_process` before anything else: a SIGTERM
+    // from here on is a stop, not a death.
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
@@ -496,8 +472,7 @@ fn run() -> Res<()> {
     let mut backlog = false;
     loop {
         let wait = if backlog { Duration::ZERO } else { DRAIN };
-        let stop = wait_for_stop(&inbox, wait)? || stop_requested || termination_requested(&node);
-        stop_requested = stop;
+        let stop = wait_for_stop(&inbox, wait)? || inbox.terminated();
         // With `stop`, everything published before the stop is queued: drained here.
         backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
@@ -513,19 +488,4 @@ fn run() -> Res<()> {
     }
     say_losses(&taker, a.clock);
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn an_interrupted_wait_is_told_from_a_failed_one() {
-        let e: Box<dyn Error> = ListenerWaitError::InterruptSignal.into();
-        assert!(interrupted(&*e));
-        let e: Box<dyn Error> = ListenerWaitError::InternalFailure.into();
-        assert!(!interrupted(&*e));
-        let e: Box<dyn Error> = "Self::InterruptSignal".into();
-        assert!(!interrupted(&*e), "told by type, not by its text");
-    }
 }
