@@ -1,8 +1,16 @@
 //! `igc-recorder`: subscribes to every topic and writes `OUT/log.csv` (the same rows, byte for
 //! byte, as the in-process `sim`), `OUT/run.mcap` (every sample, one channel per topic, JSON
 //! encoded so Foxglove and the `mcap` package read it), and `OUT/recorder.json` (counts,
-//! incarnations, gaps and failsafe bits per topic). Not on the control path: it drains its
-//! queues every few milliseconds instead of being woken per sample.
+//! incarnations, gaps, losses and failsafe bits per topic, and the rows it made, made partial or
+//! could not make).
+//!
+//! An observer, never on the control path: its queues overwrite their oldest samples when full
+//! (no publisher ever waits for it), and it counts from the sequence numbers exactly what it lost.
+//! It drains all four queues every few milliseconds instead of being woken per sample, and
+//! publishes a heartbeat with the newest state it took (in lockstep the plant paces the run to
+//! it, so that nothing is lost). A stop and continue (SIGSTOP, SIGCONT) or any signal that
+//! interrupts its wait is not an error: it carries on; only SIGTERM, SIGINT or the STOP event
+//! end it.
 //!
 //! Crash safety: everything is flushed together every `--flush-ms` (wall) and at the stop or
 //! SIGTERM; after a SIGKILL the files are valid up to the last flush (see `files.rs`). A
@@ -13,19 +21,23 @@
 mod files;
 mod join;
 mod seq;
+mod take;
 
 use clap::Parser;
 use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
-use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use iceoryx2::node::Node;
+use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, ProcessArgs};
-use igc_runtime::ipc::{self, process::*, wake, Inbox, Res};
-use join::Joiner;
-use seq::{Seen, SeqCheck};
+use igc_runtime::heartbeat::Heartbeat;
+use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc, QUEUE_DEPTH};
+use join::{Joiner, RowCounts};
+use seq::SeqCheck;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use take::{Taker, ACTUATOR, FIELD, SETPOINT, STATE};
 
 fn main() -> ExitCode {
     igc_runtime::args::run_process("recorder", run)
@@ -42,6 +54,9 @@ struct Args {
 
 /// Drain period.
 const DRAIN: Duration = Duration::from_millis(5);
+
+/// Samples taken from one queue before the next queue's turn.
+const BATCH: usize = 64;
 
 const TOPICS: [&str; 4] = [
     service::STATE,
@@ -84,15 +99,15 @@ impl Mcap {
         })
     }
 
-    fn write<T: Serialize>(&mut self, topic: usize, seq: u64, stamp_ns: u64, msg: &T) -> Res<()> {
+    fn write<T: Serialize>(&mut self, topic: usize, h: &Header, msg: &T) -> Res<()> {
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, msg)?;
         self.file.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: self.channels[topic],
-                sequence: seq as u32,
-                log_time: stamp_ns,
-                publish_time: stamp_ns,
+                sequence: h.seq as u32,
+                log_time: h.stamp_ns,
+                publish_time: h.stamp_ns,
             },
             &self.scratch,
         )?;
@@ -123,11 +138,9 @@ struct Report {
     /// True once a recorder stopped normally (everything flushed, MCAP finished).
     complete: bool,
     flush_ms: u64,
-    /// Rows in `log.csv`, and those joined with an older sample because theirs never came.
-    rows: u64,
-    degraded_rows: u64,
-    /// The next state sequence number a row would be made of.
-    next_row: u64,
+    /// `rows`, `degraded_rows`, `partial_rows`, `rows_lost`, ..., `next_row`.
+    #[serde(flatten)]
+    rows: RowCounts,
     /// The MCAP files of the recording, in order.
     mcap_files: Vec<String>,
     topics: BTreeMap<String, SeqCheck>,
@@ -138,6 +151,261 @@ fn previous_report(path: &Path, run: &str) -> Option<Report> {
     let text = std::fs::read_to_string(path).ok()?;
     let r: Report = serde_json::from_str(&text).ok()?;
     (r.run == run).then_some(r)
+}
+
+/// The four queues.
+struct Ports {
+    state: Sub<StateMsg>,
+    field: Sub<FieldMsg>,
+    setpoint: Sub<SetpointMsg>,
+    actuator: Sub<ActuatorMsg>,
+}
+
+/// The next sample in a queue, with the id of the publisher that sent it.
+fn next_with_publisher<T: igc::msg::Wire>(sub: &Sub<T>) -> Res<Option<(T, u128)>> {
+    Ok(sub
+        .receive()?
+        .map(|s| (s.payload().0, s.header().publisher_id().value())))
+}
+
+impl Ports {
+    fn new(node: &Node<Svc>, run: &str) -> Res<Ports> {
+        Ok(Ports {
+            state: ipc::subscriber(&ipc::topic::<StateMsg>(node, run, service::STATE)?)?,
+            field: ipc::subscriber(&ipc::topic::<FieldMsg>(node, run, service::FIELD)?)?,
+            setpoint: ipc::subscriber(&ipc::topic::<SetpointMsg>(node, run, service::SETPOINT)?)?,
+            actuator: ipc::subscriber(&ipc::topic::<ActuatorMsg>(node, run, service::ACTUATOR)?)?,
+        })
+    }
+
+    /// Takes what is queued on all four topics: at most one queue's depth per topic, which
+    /// is everything queued when the drain began, so a drain ends even while the publishers
+    /// outpace the recorder (then the rows are joined and flushed and the heartbeat goes out
+    /// before the next). In rounds of at most [`BATCH`] samples per topic: after a stall the
+    /// queues are full, and draining one whole queue first would let the others overflow
+    /// meanwhile. Each round takes states first: a derived sample is published after the state
+    /// it was computed from. Finished rows of a restarted plant go to `out`. Returns true if a
+    /// topic may have more queued.
+    fn drain(&self, taker: &mut Taker, mcap: &mut Mcap, out: &mut String) -> Res<bool> {
+        let mut left = [QUEUE_DEPTH; 4];
+        loop {
+            let taken = [
+                take_some(&self.state, STATE, &mut left, mcap, |s, id| {
+                    taker.state(s, id, out)
+                })?,
+                take_some(&self.field, FIELD, &mut left, mcap, |s, id| {
+                    taker.field(s, id);
+                    Ok(())
+                })?,
+                take_some(&self.setpoint, SETPOINT, &mut left, mcap, |s, id| {
+                    taker.setpoint(s, id);
+                    Ok(())
+                })?,
+                take_some(&self.actuator, ACTUATOR, &mut left, mcap, |s, id| {
+                    taker.actuator(s, id);
+                    Ok(())
+                })?,
+            ];
+            if taken.iter().sum::<usize>() == 0 {
+                return Ok(left.contains(&0));
+            }
+        }
+    }
+}
+
+/// Takes at most [`BATCH`] samples, and at most `left[topic]`, from one queue: each to the
+/// MCAP file, then to `take`. Returns how many.
+fn take_some<T: igc::msg::Wire + igc::msg::Stamped + Serialize>(
+    sub: &Sub<T>,
+    topic: usize,
+    left: &mut [usize; 4],
+    mcap: &mut Mcap,
+    mut take: impl FnMut(T, Option<u128>) -> Res<()>,
+) -> Res<usize> {
+    let most = BATCH.min(left[topic]);
+    for n in 0..most {
+        let Some((s, id)) = next_with_publisher(sub)? else {
+            left[topic] -= n;
+            return Ok(n);
+        };
+        mcap.write(topic, s.header(), &s)?;
+        take(s, Some(id))?;
+    }
+    left[topic] -= most;
+    Ok(most)
+}
+
+/// Waits up to `timeout` for the STOP event (true); anything else wakes it too, and a signal
+/// that interrupts the wait (SIGCONT after SIGSTOP) is not an error.
+fn wait_for_stop(inbox: &Inbox, timeout: Duration) -> Res<bool> {
+    Ok(inbox.wait(timeout)?.has(wake::STOP))
+}
+
+/// The recorder's open files.
+struct Files {
+    csv: CsvFile,
+    mcap: Mcap,
+    report_path: PathBuf,
+}
+
+/// Flushes everything together: CSV lines, an MCAP chunk (the summary and footer at the stop),
+/// then the report that counts them. States whose derived samples may still be on their way
+/// (the last `bound`) are not judged before the stop.
+fn flush(
+    files: &mut Files,
+    taker: &mut Taker,
+    report: &mut Report,
+    bound: u64,
+    stop: bool,
+) -> Res<()> {
+    files.csv.flush()?;
+    if stop {
+        files.mcap.file.finish()?;
+    } else {
+        files.mcap.file.flush()?;
+    }
+    let last_state = taker.checks[STATE].last.unwrap_or(0);
+    let until = if stop {
+        last_state
+    } else {
+        last_state.saturating_sub(bound)
+    };
+    for c in taker.checks.iter_mut() {
+        c.update_report(until);
+    }
+    report.rows = taker.joiner.counts.clone();
+    report.complete = stop;
+    report.topics = TOPICS
+        .iter()
+        .zip(taker.checks.iter())
+        .map(|(t, c)| (t.to_string(), c.clone()))
+        .collect();
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    report.topics.clear();
+    write_atomic(&files.report_path, &text)
+}
+
+/// The launcher's status line, from the newest samples.
+fn write_status(out: &Path, taker: &Taker) -> Res<()> {
+    let (Some(x), Some(f)) = (taker.last_state, taker.last_field) else {
+        return Ok(());
+    };
+    let status = Status {
+        t: x.header.t,
+        dist: igc::Vector3::from(f.d).norm(),
+        obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
+        mode: f.mode,
+        speed: igc::Vector3::from(x.v).norm(),
+        rows: taker.joiner.counts.rows,
+        samples: [0, 1, 2, 3].map(|i| taker.checks[i].count),
+        failsafe: taker.failsafe_now.iter().fold(0, |a, b| a | b),
+    };
+    write_atomic(&out.join("status.json"), &serde_json::to_string(&status)?)
+}
+
+/// A fresh report for run `run`: every topic's accounting empty.
+fn fresh_report(out: &Path, run: &str, divider: u64) -> Report {
+    // Segments of an earlier run in this directory would read as part of this one.
+    for n in 1.. {
+        if std::fs::remove_file(out.join(mcap_name(n))).is_err() {
+            break;
+        }
+    }
+    let steps = [None, Some(divider), Some(divider), Some(1)];
+    Report {
+        run: run.to_string(),
+        recorder_starts: 1,
+        topics: TOPICS
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.to_string(), SeqCheck::new(i != FIELD, steps[i])))
+            .collect(),
+        ..Report::default()
+    }
+}
+
+/// The dead predecessor's report, its MCAP files closed so that every reader opens them.
+fn carry_on(mut r: Report, out: &Path, csv_path: &Path) -> Report {
+    r.recorder_starts += 1;
+    r.complete = false;
+    for name in &r.mcap_files {
+        let p = out.join(name);
+        if let Ok(McapEnd::Repaired { cut }) = close_unfinished_mcap(&p) {
+            igc::say!(
+                "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
+                p.display()
+            );
+        }
+    }
+    igc::say!(
+        "recorder: restarted (start {} of run {}): appending to {}",
+        r.recorder_starts,
+        r.run,
+        csv_path.display()
+    );
+    r
+}
+
+/// What the recording lacks, on stderr at the end (the counts are in `recorder.json`).
+fn say_losses(taker: &Taker, clock: Clock) {
+    for (topic, c) in TOPICS.iter().zip(&taker.checks) {
+        if c.lost > 0 {
+            let span = match (c.lost_intervals.first(), c.lost_intervals.last()) {
+                (Some(a), Some(b)) => format!(
+                    ", {} interval(s) between t = {:.3} s and {:.3} s",
+                    c.lost_intervals.len(),
+                    a.t_before.unwrap_or(0.0),
+                    b.t_after
+                ),
+                _ => String::new(),
+            };
+            igc::say!(
+                "recorder: {topic}: {} samples lost from its queue (overwritten while it was behind){span}",
+                c.lost
+            );
+        }
+    }
+    let r = &taker.joiner.counts;
+    if r.rows_lost > 0 {
+        igc::say!(
+            "recorder: {} log rows not made: their state or next state never reached the recorder",
+            r.rows_lost
+        );
+    }
+    if r.partial_rows > 0 {
+        let by = r.partial_rows_by_topic;
+        igc::say!(
+            "recorder: {} rows written with a topic's columns NaN (nothing to show: field {}, setpoint {}, actuator {})",
+            r.partial_rows,
+            by.field,
+            by.setpoint,
+            by.actuator
+        );
+    }
+    if clock == Clock::Lockstep && r.degraded_rows > 0 {
+        igc::say!(
+            "recorder: {} rows joined with an older sample (theirs never came)",
+            r.degraded_rows
+        );
+    }
+}
+
+/// Beats with the newest state taken, the final progress at once at the stop. A beat that
+/// cannot be sent is said once: the recording does not depend on it.
+fn send_beat(heartbeat: &mut Heartbeat, taker: &Taker, stop: bool, failed: &mut bool) {
+    let beat = match taker.progress() {
+        Some((seq, t)) => heartbeat.progress(seq, t),
+        None => heartbeat.beat(),
+    }
+    .and_then(|()| match stop {
+        true => heartbeat.beat_now(ipc::monotonic_ns()),
+        false => Ok(()),
+    });
+    if let Err(e) = beat {
+        if !std::mem::replace(failed, true) {
+            igc::say!("recorder: heartbeat not sent: {e} (recording goes on)");
+        }
+    }
 }
 
 fn run() -> Res<()> {
@@ -151,72 +419,17 @@ fn run() -> Res<()> {
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
-    let state_sub = ipc::subscriber(&ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?)?;
-    let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, &a.run, service::FIELD)?)?;
-    let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(
-        &node,
-        &a.run,
-        service::SETPOINT,
-    )?)?;
-    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(
-        &node,
-        &a.run,
-        service::ACTUATOR,
-    )?)?;
+    let ports = Ports::new(&node, &a.run)?;
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
+    let mut heartbeat = Heartbeat::new(&node, &a.run, RECORDER)?;
     // SIGTERM/SIGINT handlers are installed by `run_process` before anything else: a SIGTERM
     // from here on is a stop, not a death.
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
     // A restart within the run appends; a new run starts the files afresh.
     let mut report = match previous_report(&report_path, &a.run) {
-        Some(mut r) => {
-            r.recorder_starts += 1;
-            r.complete = false;
-            for name in &r.mcap_files {
-                let p = a.out.join(name);
-                if let Ok(McapEnd::Repaired { cut }) = close_unfinished_mcap(&p) {
-                    igc::say!(
-                        "recorder: closed {} left by the previous recorder ({cut} bytes of a partial record dropped)",
-                        p.display()
-                    );
-                }
-            }
-            igc::say!(
-                "recorder: restarted (start {} of run {}): appending to {}",
-                r.recorder_starts,
-                a.run,
-                csv_path.display()
-            );
-            r
-        }
-        None => {
-            // Segments of an earlier run in this directory would read as part of this one.
-            for n in 1.. {
-                let p = a.out.join(mcap_name(n));
-                if std::fs::remove_file(&p).is_err() {
-                    break;
-                }
-            }
-            Report {
-                run: a.run.clone(),
-                recorder_starts: 1,
-                topics: TOPICS
-                    .iter()
-                    .enumerate()
-                    .map(|(i, t)| {
-                        let step = [
-                            None,
-                            Some(schedule.divider),
-                            Some(schedule.divider),
-                            Some(1),
-                        ];
-                        (t.to_string(), SeqCheck::new(i != 1, step[i]))
-                    })
-                    .collect(),
-                ..Report::default()
-            }
-        }
+        Some(r) => carry_on(r, &a.out, &csv_path),
+        None => fresh_report(&a.out, &a.run, schedule.divider),
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;
@@ -224,7 +437,7 @@ fn run() -> Res<()> {
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
-    let mut csv = if restarted {
+    let csv = if restarted {
         CsvFile::append(&csv_path)?
     } else {
         CsvFile::create(&csv_path)?
@@ -237,151 +450,42 @@ fn run() -> Res<()> {
         0
     };
     let name = mcap_name(mcap_index);
-    let mut mcap = Mcap::create(&a.out.join(&name))?;
+    let mcap = Mcap::create(&a.out.join(&name))?;
     report.mcap_files.push(name);
+    let mut files = Files {
+        csv,
+        mcap,
+        report_path,
+    };
 
     let mut joiner = Joiner::new(a.clock, schedule);
-    joiner.next_row = report.next_row;
-    joiner.rows = report.rows;
-    joiner.degraded_rows = report.degraded_rows;
+    joiner.counts = report.rows.clone();
+    let mut taker = Taker::new(checks, joiner);
     let bound = 2 * schedule.divider;
-    let mut last_state: Option<StateMsg> = None;
-    let mut last_field: Option<FieldMsg> = None;
-    // Newest failsafe code per topic with one: state, setpoint, actuator.
-    let mut failsafe_now = [0u8; 3];
 
-    // Everything flushed together: CSV lines, an MCAP chunk, then the report that counts them.
-    let flush = |csv: &mut CsvFile,
-                 mcap: &mut Mcap,
-                 checks: &mut [SeqCheck; 4],
-                 joiner: &Joiner,
-                 report: &mut Report,
-                 stop: bool|
-     -> Res<()> {
-        csv.flush()?;
-        if stop {
-            mcap.file.finish()?;
-        } else {
-            mcap.file.flush()?;
-        }
-        // States whose derived samples may still be on their way are not judged yet.
-        let last_state = checks[0].last.unwrap_or(0);
-        let until = if stop {
-            last_state
-        } else {
-            last_state.saturating_sub(bound)
-        };
-        for c in checks.iter_mut() {
-            c.update_report(until);
-        }
-        report.rows = joiner.rows;
-        report.degraded_rows = joiner.degraded_rows;
-        report.next_row = joiner.next_row;
-        report.complete = stop;
-        report.topics = TOPICS
-            .iter()
-            .zip(checks.iter())
-            .map(|(t, c)| (t.to_string(), c.clone()))
-            .collect();
-        let text = serde_json::to_string_pretty(&report)? + "\n";
-        report.topics.clear();
-        write_atomic(&report_path, &text)
-    };
     // At once: the report names this run before any row reaches the log, so a recorder
     // restarted after a kill appends instead of starting afresh.
-    flush(
-        &mut csv,
-        &mut mcap,
-        &mut checks,
-        &joiner,
-        &mut report,
-        false,
-    )?;
+    flush(&mut files, &mut taker, &mut report, bound, false)?;
     let mut last_flush = Instant::now();
-    let mut hb = igc_runtime::heartbeat::Heartbeat::new(&node, &a.run, RECORDER)?;
+    let mut heartbeat_failed = false;
+    // A drain that left samples queued: the next one comes at once.
+    let mut backlog = false;
     loop {
-        if let Some(s) = last_state {
-            hb.progress(s.header.seq, s.header.t)?;
-        } else {
-            hb.beat()?;
-        }
-        // A signal that interrupts the wait is not an error (a stop/continue); SIGTERM or
-        // SIGINT is a stop: flush and finish.
-        let stopped = inbox.wait(DRAIN)?.has(wake::STOP);
-        let stop = stopped || inbox.terminated();
-        // Drain everything queued; with `stop`, everything published before the stop is here.
-        while let Some(s) = ipc::next(&state_sub)? {
-            let h = s.header;
-            if checks[0].see(h.seq, h.stamp_ns) == Seen::NewIncarnation {
-                // The plant restarted: finish the old rows, then start again from this state.
-                joiner.join(true, &mut csv.pending)?;
-                joiner.new_state_incarnation(&s);
-                igc::say!("recorder: the plant restarted (state seq {})", h.seq);
-            }
-            checks[0].see_failsafe(s.failsafe);
-            failsafe_now[0] = s.failsafe;
-            mcap.write(0, h.seq, h.stamp_ns, &s)?;
-            joiner.state(s);
-            last_state = Some(s);
-        }
-        while let Some(s) = ipc::next(&field_sub)? {
-            let h = s.header;
-            checks[1].see(h.seq, h.stamp_ns);
-            checks[1].see_source(h.source_seq);
-            mcap.write(1, h.seq, h.stamp_ns, &s)?;
-            joiner.field(s);
-            last_field = Some(s);
-        }
-        while let Some(s) = ipc::next(&setpoint_sub)? {
-            let h = s.header;
-            checks[2].see(h.seq, h.stamp_ns);
-            checks[2].see_source(h.source_seq);
-            checks[2].see_failsafe(s.failsafe);
-            failsafe_now[1] = s.failsafe;
-            mcap.write(2, h.seq, h.stamp_ns, &s)?;
-            joiner.setpoint(s);
-        }
-        while let Some(s) = ipc::next(&actuator_sub)? {
-            let h = s.header;
-            checks[3].see(h.seq, h.stamp_ns);
-            checks[3].see_source(h.source_seq);
-            checks[3].see_failsafe(s.failsafe);
-            failsafe_now[2] = s.failsafe;
-            mcap.write(3, h.seq, h.stamp_ns, &s)?;
-            joiner.actuator(s);
-        }
-        joiner.join(stop, &mut csv.pending)?;
+        let wait = if backlog { Duration::ZERO } else { DRAIN };
+        let stop = wait_for_stop(&inbox, wait)? || inbox.terminated();
+        // With `stop`, everything published before the stop is queued: drained here.
+        backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
+        send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
+        taker.joiner.join(stop, &mut files.csv.pending)?;
         if stop || last_flush.elapsed() >= flush_every {
-            flush(&mut csv, &mut mcap, &mut checks, &joiner, &mut report, stop)?;
+            flush(&mut files, &mut taker, &mut report, bound, stop)?;
             last_flush = Instant::now();
-            if let (Some(x), Some(f)) = (last_state, last_field) {
-                let status = Status {
-                    t: x.header.t,
-                    dist: igc::Vector3::from(f.d).norm(),
-                    obs_dist: f.obs_dist.is_finite().then_some(f.obs_dist),
-                    mode: f.mode,
-                    speed: igc::Vector3::from(x.v).norm(),
-                    rows: joiner.rows,
-                    samples: [
-                        checks[0].count,
-                        checks[1].count,
-                        checks[2].count,
-                        checks[3].count,
-                    ],
-                    failsafe: failsafe_now.iter().fold(0, |a, b| a | b),
-                };
-                write_atomic(&a.out.join("status.json"), &serde_json::to_string(&status)?)?;
-            }
+            write_status(&a.out, &taker)?;
         }
         if stop {
             break;
         }
     }
-    if a.clock == Clock::Lockstep && joiner.degraded_rows > 0 {
-        igc::say!(
-            "recorder: {} rows joined with an older sample (theirs never came)",
-            joiner.degraded_rows
-        );
-    }
+    say_losses(&taker, a.clock);
     Ok(())
 }
