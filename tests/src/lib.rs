@@ -20,9 +20,18 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The workspace's target directory: `CARGO_TARGET_DIR` when set (relative to the workspace
+/// root), else `target/`.
+pub fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(dir) => root().join(dir),
+        None => root().join("target"),
+    }
+}
+
 /// A release binary of the workspace.
 pub fn bin(name: &str) -> PathBuf {
-    let p = root().join("target/release").join(name);
+    let p = target_dir().join("release").join(name);
     assert!(
         p.exists(),
         "{} missing: run `cargo build --release --bins` first",
@@ -70,23 +79,98 @@ pub struct Launch {
 
 impl Launch {
     pub fn start(args: &[&str], out: &Path) -> Launch {
-        Self::start_with_env(args, out, &[])
+        Self::spawn(args, out, &[], false)
     }
 
-    /// [`Launch::start`] with extra environment variables (test hooks), which the set inherits.
+    /// [`Launch::start`] with extra environment variables, which the set inherits.
     pub fn start_with_env(args: &[&str], out: &Path, env: &[(&str, &str)]) -> Launch {
+        Self::spawn(args, out, env, false)
+    }
+
+    /// [`Launch::start`] as the leader of a process group of its own, which the set inherits: a
+    /// test can then signal the whole group as a terminal's Ctrl-C does ([`Launch::interrupt`]).
+    pub fn start_in_own_group(args: &[&str], out: &Path) -> Launch {
+        Self::spawn(args, out, &[], true)
+    }
+
+    fn spawn(args: &[&str], out: &Path, env: &[(&str, &str)], own_group: bool) -> Launch {
+        use std::os::unix::process::CommandExt;
         let stderr = out.join("launch.stderr");
-        let child = Command::new(igc())
-            .arg("launch")
+        let mut cmd = Command::new(igc());
+        cmd.arg("launch")
             .args(args)
             .envs(env.iter().copied())
             .arg("--out")
             .arg(out)
             .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&stderr).unwrap())
-            .spawn()
-            .unwrap();
-        Launch { child, stderr }
+            .stderr(std::fs::File::create(&stderr).unwrap());
+        if own_group {
+            cmd.process_group(0);
+        }
+        Launch {
+            child: cmd.spawn().unwrap(),
+            stderr,
+        }
+    }
+
+    /// SIGINT to the launcher's process group (it leads it: [`Launch::start_in_own_group`]).
+    pub fn interrupt(&self) {
+        let pgid = self.child.id() as i32;
+        // SAFETY: kill(2) on the process group this test created; the launcher is not reaped
+        // yet (`&self` holds the unwaited child), so the group id is still ours.
+        assert_eq!(
+            unsafe { libc::kill(-pgid, libc::SIGINT) },
+            0,
+            "SIGINT to group {pgid}"
+        );
+    }
+
+    /// The pid of the set's process `name` (the first line's).
+    pub fn pid_of(&self, name: &str) -> i32 {
+        self.children()
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, pid)| pid)
+            .unwrap_or_else(|| panic!("no {name} pid in:\n{}", self.stderr_text()))
+    }
+
+    /// Sends `signal` to `pid` if it is still a child of this launcher (not reaped, not reused).
+    pub fn signal_child(&self, pid: i32, signal: i32) -> bool {
+        if parent_of(pid) != Some(self.child.id() as i32) {
+            return false;
+        }
+        // SAFETY: kill(2) on a live child of the launcher this test started.
+        unsafe { libc::kill(pid, signal) == 0 }
+    }
+
+    /// Blocks until the launcher's stderr contains `what`; when it was seen.
+    pub fn wait_for_text(&self, what: &str, timeout: Duration) -> Instant {
+        let start = Instant::now();
+        loop {
+            if self.stderr_text().contains(what) {
+                return Instant::now();
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "no `{what}` within {timeout:?}:\n{}",
+                self.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Blocks until the recorder's plant time (`OUT/status.json`) reaches `t`, s.
+    pub fn wait_for_plant_time(&self, out: &Path, t: f64, timeout: Duration) {
+        let start = Instant::now();
+        while plant_time(out) < t {
+            assert!(
+                start.elapsed() < timeout,
+                "plant time {} s short of {t} s after {timeout:?}:\n{}",
+                plant_time(out),
+                self.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
     }
 
     pub fn stderr_text(&self) -> String {
@@ -144,6 +228,10 @@ impl Drop for Launch {
     fn drop(&mut self) {
         let children = self.all_children();
         if self.child.try_wait().ok().flatten().is_none() {
+            // A child a test stopped (SIGSTOP) must run to act on the launcher's SIGTERM.
+            for (_, pid) in &children {
+                self.signal_child(*pid, libc::SIGCONT);
+            }
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
             let t = Instant::now();
@@ -169,4 +257,43 @@ pub fn json(path: &Path) -> Value {
         &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
     )
     .unwrap()
+}
+
+/// Plant time the recorder has seen, from `OUT/status.json` (0 before the first), s.
+pub fn plant_time(out: &Path) -> f64 {
+    std::fs::read_to_string(out.join("status.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v["t"].as_f64())
+        .unwrap_or(0.0)
+}
+
+/// Fields of `/proc/PID/stat` after the command name: state first.
+fn stat_fields(pid: i32) -> Option<Vec<String>> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    Some(rest.split_whitespace().map(str::to_string).collect())
+}
+
+/// The parent pid of a live process.
+pub fn parent_of(pid: i32) -> Option<i32> {
+    stat_fields(pid)?.get(1)?.parse().ok()
+}
+
+/// The scheduler state of a process (`R`, `S`, `T` stopped, `Z`...).
+pub fn proc_state(pid: i32) -> Option<char> {
+    stat_fields(pid)?.first()?.chars().next()
+}
+
+/// Blocks until `pid` is stopped (a SIGSTOP delivered), within `timeout`.
+pub fn wait_until_stopped(pid: i32, timeout: Duration) {
+    let start = Instant::now();
+    while proc_state(pid) != Some('T') {
+        assert!(
+            start.elapsed() < timeout,
+            "{pid} not stopped after {timeout:?}: state {:?}",
+            proc_state(pid)
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }

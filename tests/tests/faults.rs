@@ -1,42 +1,51 @@
-//! Faults: each process killed with SIGKILL mid-flight (lockstep and real time) under the
-//! restart policy, and NaN, infinities and absurd values injected into each topic. Needs the
+//! Faults that only a process set has: each process killed with SIGKILL mid-flight (lockstep
+//! and real time) under the restart policy, the plant killed, and the whole set killed. Needs the
 //! release binaries: `cargo build --release --bins`.
 //!
 //! Checked for a kill: the launcher names the dead process and restarts it; the consumer's
 //! failsafe engaged within its budget (plant time, from `OUT/failsafe/<process>.json` and the
 //! recorder's sequence accounting); nothing else died or panicked; the flight converges back to
 //! the curve; the recorder's sequence numbers show exactly which samples are missing.
+//!
+//! Corrupted, dropped, delayed and frozen inputs are scripted faults (`[[fault]]`): their
+//! failsafes are tested in-process (core/tests/scripted_faults.rs), and the set's equality with
+//! `igc sim` under them in tests/tests/scripted_faults.rs.
 
 use igc_integration_tests::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const DT: f64 = 1e-3;
 const DIVIDER: u64 = 10;
 
-/// `base` with the restart policy, written into `out`. The restart waits 1 s, longer than any
-/// lockstep consumer waits for an owed input (250, 500, 750 ms for outer, inner, plant), so the
-/// outage outlasts the watchdog budgets in plant time too (lockstep goes at real-time pace while
-/// a producer is lost).
-fn restart_scenario(base: &str, out: &Path) -> PathBuf {
+/// `base` with the restart policy, written into `out`. In lockstep the restart waits 1 s,
+/// longer than any consumer waits for an owed input (250, 500, 750 ms for outer, inner, plant),
+/// so the outage outlasts the watchdog budgets in plant time too (lockstep goes at real-time
+/// pace while a producer is lost). In real time 300 ms outlast them already (20 and 50 ms), and
+/// the shorter outage lets a shorter flight converge again.
+fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     let text = std::fs::read_to_string(scenario(base)).unwrap();
+    let delay_ms = if clock == "lockstep" { 1000 } else { 300 };
     let path = out.join(format!("{base}-restart.toml"));
     std::fs::write(
         &path,
-        format!("{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 1000\n"),
+        format!(
+            "{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = {delay_ms}\n"
+        ),
     )
     .unwrap();
     path
 }
 
-/// Plant time the recorder has seen, from `status.json` (0 before the first).
-fn plant_time(out: &Path) -> f64 {
-    std::fs::read_to_string(out.join("status.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| v["t"].as_f64())
-        .unwrap_or(0.0)
+/// Duration and kill time of a kill test, s: in real time the flight is on the curve from
+/// about 9 s and back on it within a few seconds of a restart.
+fn flight(clock: &str) -> (f64, f64) {
+    if clock == "lockstep" {
+        (40.0, 20.0)
+    } else {
+        (14.0, 9.5)
+    }
 }
 
 fn kill(pid: i32) {
@@ -54,7 +63,7 @@ fn fly_and_kill(
     victim: &str,
 ) -> (PathBuf, String) {
     let out = out_dir(&format!("kill-{clock}-{victim}"));
-    let sc = restart_scenario(base, &out);
+    let sc = restart_scenario(base, clock, &out);
     let duration_arg = duration.to_string();
     let mut launch = Launch::start(
         &[
@@ -67,20 +76,8 @@ fn fly_and_kill(
         ],
         &out,
     );
-    let t0 = Instant::now();
-    while plant_time(&out) < t_kill {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "no progress:\n{}",
-            launch.stderr_text()
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let (_, pid) = launch
-        .children()
-        .into_iter()
-        .find(|(n, _)| n == victim)
-        .expect("victim pid");
+    launch.wait_for_plant_time(&out, t_kill, Duration::from_secs(60));
+    let pid = launch.pid_of(victim);
     kill(pid);
     let code = launch.wait(Duration::from_secs(120));
     let text = launch.stderr_text();
@@ -172,7 +169,8 @@ fn engaged_within(
 }
 
 fn check_kill_outer(clock: &str) {
-    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "outer");
+    let (duration, t_kill) = flight(clock);
+    let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "outer");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/setpoint"), 2, "one restart");
     if clock == "lockstep" {
@@ -204,7 +202,8 @@ fn check_kill_outer(clock: &str) {
 }
 
 fn check_kill_guidance(clock: &str) {
-    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "guidance");
+    let (duration, t_kill) = flight(clock);
+    let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "guidance");
     assert_eq!(contiguous(&out, "igc/field"), 2, "one restart");
     if clock == "lockstep" {
         let gap = uncovered(&out, "igc/field");
@@ -234,7 +233,8 @@ fn check_kill_guidance(clock: &str) {
 }
 
 fn check_kill_inner(clock: &str) {
-    let (out, _) = fly_and_kill("paper-simulink", clock, 40.0, 20.0, "inner");
+    let (duration, t_kill) = flight(clock);
+    let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "inner");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/actuator"), 2, "one restart");
     if clock == "lockstep" {
@@ -255,8 +255,11 @@ fn check_kill_inner(clock: &str) {
 fn check_kill_recorder(clock: &str) {
     // Lockstep runs at ~45x: 200 s, so the restart (after its 1 s back-off) comes well
     // before the end and the new recorder records the rest.
-    let duration = if clock == "lockstep" { 200.0 } else { 40.0 };
-    let (out, _) = fly_and_kill("paper-simulink", clock, duration, 20.0, "recorder");
+    let (duration, t_kill) = match flight(clock) {
+        (_, t_kill) if clock == "lockstep" => (200.0, t_kill),
+        other => other,
+    };
+    let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "recorder");
     // Nobody depends on the recorder: no failsafe in lockstep. In real time this VM's stalls
     // (tens of ms, seen with cyclictest) can outlast a 50 ms budget now and then: such
     // episodes are real but brief, and none lasts.
@@ -340,7 +343,7 @@ fn real_time_kills_of_each_process_fail_safe_and_the_flight_resumes() {
 /// names it, and the inner loop's state watchdog engaged before the stop.
 fn check_kill_plant(clock: &str) {
     let out = out_dir(&format!("kill-{clock}-plant"));
-    let sc = restart_scenario("paper-simulink", &out);
+    let sc = restart_scenario("paper-simulink", clock, &out);
     let mut launch = Launch::start(
         &[
             sc.to_str().unwrap(),
@@ -352,20 +355,8 @@ fn check_kill_plant(clock: &str) {
         ],
         &out,
     );
-    let t0 = Instant::now();
-    while plant_time(&out) < 5.0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "{}",
-            launch.stderr_text()
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let (_, pid) = launch
-        .children()
-        .into_iter()
-        .find(|(n, _)| n == "plant")
-        .unwrap();
+    launch.wait_for_plant_time(&out, 5.0, Duration::from_secs(60));
+    let pid = launch.pid_of("plant");
     kill(pid);
     let code = launch.wait(Duration::from_secs(60));
     let text = launch.stderr_text();
@@ -395,82 +386,6 @@ fn a_killed_plant_stops_the_set_and_names_it() {
     check_kill_plant("realtime");
 }
 
-/// Column index of `name` in a log's header.
-fn column(header: &str, name: &str) -> usize {
-    header
-        .split(',')
-        .position(|c| c == name)
-        .unwrap_or_else(|| panic!("no column {name}"))
-}
-
-#[test]
-fn nan_infinities_and_absurd_values_on_every_topic_never_reach_an_actuator() {
-    let _serial = serial();
-    // Topic, the process that consumes it and must reject it, the sample corrupted (a tick of
-    // the 100 Hz loops, so every consumer of the state sees it).
-    let cases = [
-        ("igc/state", "inner", 12000),
-        ("igc/field", "outer", 1200),
-        ("igc/setpoint", "inner", 1200),
-        ("igc/actuator", "plant", 12000),
-    ];
-    for (topic, consumer, seq) in cases {
-        for value in ["nan", "inf", "-inf", "huge"] {
-            let out = out_dir(&format!("corrupt-{}-{value}", topic.replace('/', "-")));
-            let spec = format!("{topic}@{seq}={value}");
-            let mut launch = Launch::start_with_env(
-                &[
-                    scenario("paper-simulink").to_str().unwrap(),
-                    "--duration",
-                    "20",
-                    "--no-plots",
-                ],
-                &out,
-                &[("IGC_TEST_CORRUPT", spec.as_str())],
-            );
-            let code = launch.wait(Duration::from_secs(60));
-            let text = launch.stderr_text();
-            assert_eq!(code, 0, "{spec}:\n{text}");
-            assert!(!text.contains("panicked"), "{spec}:\n{text}");
-            let f = json(&out.join("failsafe").join(format!("{consumer}.json")));
-            let short = topic.trim_start_matches("igc/");
-            assert_eq!(
-                f["rejected"][short], 1,
-                "{spec}: {consumer} rejected it once: {f}"
-            );
-            // What the plant applied is in the log (uT, tau*): finite in every row, and the
-            // rejection is flagged in the failsafe column.
-            let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
-            let mut lines = log.lines();
-            let header = lines.next().unwrap();
-            let cols: Vec<usize> = ["uT", "taux", "tauy", "tauz"]
-                .iter()
-                .map(|c| column(header, c))
-                .collect();
-            let fs = column(header, "failsafe");
-            let mut flagged = 0;
-            for line in lines {
-                let cells: Vec<&str> = line.split(',').collect();
-                for &c in &cols {
-                    let v: f64 = cells[c].parse().unwrap();
-                    assert!(v.is_finite() && v.abs() < 1e6, "{spec}: {line}");
-                }
-                let code: u8 = cells[fs].parse().unwrap();
-                if code & 32 != 0 {
-                    flagged += 1;
-                }
-            }
-            assert!(
-                flagged >= 1,
-                "{spec}: the rejection is in the log's failsafe column"
-            );
-            // One sample lost at 12 s: converged again by 20 s.
-            assert!(final_dist(&out) < 0.01, "{spec}: {}", final_dist(&out));
-            let _ = std::fs::remove_dir_all(&out);
-        }
-    }
-}
-
 #[test]
 fn after_kill_9_of_the_whole_set_the_next_launch_with_the_same_run_id_works_at_once() {
     let _serial = serial();
@@ -489,15 +404,7 @@ fn after_kill_9_of_the_whole_set_the_next_launch_with_the_same_run_id_works_at_o
         ],
         &out,
     );
-    let t0 = Instant::now();
-    while plant_time(&out) < 1.0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "{}",
-            launch.stderr_text()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    launch.wait_for_plant_time(&out, 1.0, Duration::from_secs(30));
     // The launcher first (so it cannot clean up), then every process of the set.
     kill(launch.child.id() as i32);
     let _ = launch.child.wait();

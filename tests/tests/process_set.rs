@@ -337,30 +337,59 @@ fn a_3_s_real_time_run_writes_histograms_with_the_expected_counts() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A scripted freeze in real time is a real stall of the node for the freeze's length (no
+/// output, no heartbeat), and no longer: a 60 ms freeze of the inner loop idles the motors
+/// through the plant's command watchdog (20 ms) for the rest of the 60 ms.
 #[test]
-fn a_forced_slow_inner_step_is_counted_as_a_miss() {
+fn a_real_time_freeze_of_the_inner_loop_stalls_it_for_the_freeze_only() {
     let _serial = serial();
-    let (out, _) = realtime_run(
-        "rt-slow",
-        &["--duration", "3"],
-        &[("IGC_TEST_SLOW_INNER_STEP", "1500")],
-        None,
+    let out = out_dir("rt-freeze");
+    let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
+    let (t0, t1) = (1.0, 1.06);
+    let sc = out.join("freeze.toml");
+    std::fs::write(
+        &sc,
+        format!(
+            "{text}\n[[fault]]\nkind = \"freeze\"\nnode = \"inner\"\nt_start = {t0:?}\nt_end = {t1:?}\n"
+        ),
+    )
+    .unwrap();
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "3",
+            "--no-plots",
+        ],
+        &out,
     );
-    let lat = json(&out.join("latency.json"));
+    let code = launch.wait(Duration::from_secs(60));
+    assert_eq!(code, 0, "{}", launch.stderr_text());
+    let plant = json(&out.join("failsafe/plant.json"));
+    let stale: Vec<(f64, f64)> = plant["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["cause"] == "command-stale")
+        .map(|e| {
+            (
+                e["t_start"].as_f64().unwrap(),
+                e["t_end"].as_f64().unwrap_or(f64::NAN),
+            )
+        })
+        .collect();
+    // Real time: plant time is wall time; 30 ms of slack for this VM.
+    let budget = 0.020;
     assert!(
-        lat["inner"]["response"]["misses"].as_u64().unwrap() >= 1,
-        "{}",
-        lat["inner"]
+        stale.iter().any(|&(start, end)| start >= t0 + budget
+            && start <= t0 + budget + 0.03
+            && end >= t1 - 1e-6
+            && end <= t1 + 0.03),
+        "command-stale from {:.3} s to about {t1} s expected: {stale:?}",
+        t0 + budget
     );
-    assert!(
-        lat["plant"]["sensor_to_actuator"]["misses"]
-            .as_u64()
-            .unwrap()
-            >= 1,
-        "{}",
-        lat["plant"]
-    );
-    assert!(lat["inner"]["response"]["max_us"].as_f64().unwrap() >= 2000.0);
     let _ = std::fs::remove_dir_all(&out);
 }
 

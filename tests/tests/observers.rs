@@ -1,0 +1,427 @@
+//! Processes that stall without dying, and interrupts: the recorder or a foreign subscriber
+//! stopped (SIGSTOP) for 10 s in real time holds nobody up; the inner loop stopped for 100 ms
+//! carries on through the plant's command watchdog; a stopped guidance is named as hung and
+//! restarted; Ctrl-C at any moment of a lockstep run is an interrupt, never a failure. Needs the
+//! release binaries: `cargo build --release --bins`.
+//!
+//! Every process a test starts is stopped by the test, by pid, also when the test fails (the
+//! guards' `Drop`).
+
+use igc_integration_tests::*;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// `paper-simulink` with `extra` appended, written into `out`.
+fn scenario_with(out: &Path, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
+    let path = out.join("scenario.toml");
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+fn realtime(sc: &Path, duration_s: &str, out: &Path) -> Launch {
+    Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            duration_s,
+            "--no-plots",
+        ],
+        out,
+    )
+}
+
+/// Stops `pid` (a child of `launch`) for `length`, then continues it; returns the plant time
+/// when it was stopped.
+fn stop_for(launch: &Launch, out: &Path, pid: i32, length: Duration) -> f64 {
+    assert!(launch.signal_child(pid, libc::SIGSTOP), "SIGSTOP {pid}");
+    wait_until_stopped(pid, Duration::from_secs(2));
+    let t = plant_time(out);
+    std::thread::sleep(length);
+    assert!(launch.signal_child(pid, libc::SIGCONT), "SIGCONT {pid}");
+    t
+}
+
+fn episodes(out: &Path, process: &str) -> Vec<Value> {
+    json(&out.join("failsafe").join(format!("{process}.json")))["episodes"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{process}.json has no episodes"))
+        .clone()
+}
+
+/// The episodes of `process` whose cause includes `cause`: `(t_start, t_end)`.
+fn episodes_of(out: &Path, process: &str, cause: &str) -> Vec<(f64, Option<f64>)> {
+    episodes(out, process)
+        .iter()
+        .filter(|e| e["cause"].as_str().unwrap().contains(cause))
+        .map(|e| (e["t_start"].as_f64().unwrap(), e["t_end"].as_f64()))
+        .collect()
+}
+
+fn inner_wake_p99_us(out: &Path) -> f64 {
+    let lat = json(&out.join("latency.json"));
+    lat["inner"]["wake"]["p99_us"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no inner.wake.p99_us in {lat}"))
+}
+
+/// The `t` column of a log.
+fn log_times(out: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("t,"), "{header}");
+    lines
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}
+
+/// The steps between rows that are not 10 ms (strictly increasing `t` everywhere).
+fn row_gaps(times: &[f64]) -> Vec<(f64, f64)> {
+    let mut gaps = Vec::new();
+    for w in times.windows(2) {
+        assert!(w[1] > w[0], "rows out of order: {} then {}", w[0], w[1]);
+        if (w[1] - w[0] - 0.01).abs() > 1e-6 {
+            gaps.push((w[0], w[1]));
+        }
+    }
+    gaps
+}
+
+const CONTROL: [&str; 4] = ["plant", "guidance", "outer", "inner"];
+
+/// A real-time run that ends cleanly: exit 0, nothing panicked, hung or died, every process
+/// gone; its report.
+fn ended_cleanly(launch: &mut Launch, timeout: Duration) -> String {
+    let code = launch.wait(timeout);
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "{text}");
+    for bad in ["panicked", "died", "hung", "FAILED", "left behind"] {
+        assert!(!text.contains(bad), "`{bad}`:\n{text}");
+    }
+    for (name, pid) in launch.all_children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
+    text
+}
+
+/// 30 s in real time, with `during` done to the running set; the output directory.
+fn thirty_seconds(name: &str, extra: &str, during: impl FnOnce(&Launch, &Path)) -> PathBuf {
+    let out = out_dir(name);
+    let sc = scenario_with(&out, extra);
+    let mut launch = realtime(&sc, "30", &out);
+    during(&launch, &out);
+    ended_cleanly(&mut launch, Duration::from_secs(90));
+    out
+}
+
+/// A stall of an observer must not disturb the loops: the inner loop's wake-up p99 within 2x of
+/// the run without it (plus 20 us: at tens of microseconds the VM's own noise is that large).
+fn wake_p99_close_to(stalled: &Path, baseline: &Path) {
+    let (p99, base) = (inner_wake_p99_us(stalled), inner_wake_p99_us(baseline));
+    assert!(
+        p99 <= 2.0 * base + 20.0,
+        "inner wake p99 {p99} us with the stall, {base} us without"
+    );
+}
+
+/// No control process engaged a failsafe.
+fn no_failsafe(out: &Path) {
+    for p in CONTROL {
+        let e = episodes(out, p);
+        assert!(e.is_empty(), "{p}: {e:?}");
+    }
+}
+
+/// The recorder stopped with SIGSTOP for 10 s, then continued, in a 30 s real-time run. The
+/// launcher would rightly name a recorder silent for 10 s as hung (`failsafe.hang_ms`, 500 ms
+/// by default): the budget is raised here, this test is about what the others do meanwhile.
+#[test]
+fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
+    let _serial = serial();
+    let extra = "[failsafe]\nhang_ms = 20000\n";
+    let baseline = thirty_seconds("rec-stop-baseline", extra, |_, _| {});
+    let mut stopped_at = 0.0;
+    let out = thirty_seconds("rec-stop", extra, |launch, out| {
+        launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
+        let pid = launch.pid_of("recorder");
+        stopped_at = stop_for(launch, out, pid, Duration::from_secs(10));
+    });
+    no_failsafe(&out);
+    wake_p99_close_to(&out, &baseline);
+    // Every state the plant published was either taken or counted as lost by the recorder.
+    let rec = json(&out.join("recorder.json"));
+    let state = &rec["topics"]["igc/state"];
+    let (count, lost) = (state["count"].as_u64(), state["lost"].as_u64());
+    let (Some(count), Some(lost)) = (count, lost) else {
+        panic!("recorder.json igc/state has no count or lost: {state}");
+    };
+    assert_eq!(count + lost, 30_001, "{state}");
+    assert!(
+        lost > 5000,
+        "a 10 s stop at 1 kHz loses more than its queue: {state}"
+    );
+    // The rows around the stall are intact: 10 ms apart, one hole where the stall was.
+    let times = log_times(&out);
+    let gaps = row_gaps(&times);
+    assert_eq!(gaps.len(), 1, "one hole in the rows: {gaps:?}");
+    let (before, after) = gaps[0];
+    assert!(
+        before >= stopped_at - 0.5 && after <= stopped_at + 10.5,
+        "the hole {gaps:?} is the stall at {stopped_at} s"
+    );
+    assert_eq!(
+        times.len(),
+        log_times(&baseline).len() - ((after - before) / 0.01).round() as usize + 1
+    );
+    assert!(times.last().unwrap() > &29.9, "recorded to the end");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&baseline);
+}
+
+/// A subscriber from outside the set, stopped by pid on drop.
+struct Subscriber {
+    child: Child,
+    /// Closing it ends the subscriber.
+    stdin: Option<ChildStdin>,
+}
+
+impl Subscriber {
+    /// Subscribes to the `state` of `run`; returns once it is connected.
+    fn start(run: &str) -> Subscriber {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_igc-test-subscriber"))
+            .arg(run)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take();
+        let mut sub = Subscriber { child, stdin };
+        let mut line = String::new();
+        BufReader::new(sub.child.stdout.as_mut().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), "subscribed");
+        sub
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// Ends it (stdin closed); the samples it took.
+    fn finish(mut self) -> u64 {
+        self.stdin = None;
+        let mut text = String::new();
+        let mut stdout = self.child.stdout.take().unwrap();
+        std::io::Read::read_to_string(&mut stdout, &mut text).unwrap();
+        let status = self.child.wait().unwrap();
+        assert!(status.success(), "subscriber: {status}");
+        text.trim()
+            .strip_prefix("taken ")
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("subscriber said {text:?}"))
+    }
+}
+
+impl Drop for Subscriber {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on the subscriber this test started and has not reaped.
+            unsafe {
+                libc::kill(self.pid(), libc::SIGCONT);
+                libc::kill(self.pid(), libc::SIGKILL);
+            }
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The run id from the launcher's first line (`launch: run ID, ...`).
+fn run_id(launch: &Launch) -> String {
+    launch.wait_for_text("processes ", Duration::from_secs(30));
+    let text = launch.stderr_text();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("launch: run "))
+        .unwrap();
+    line["launch: run ".len()..]
+        .split(',')
+        .next()
+        .unwrap()
+        .to_string()
+}
+
+#[test]
+fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
+    let _serial = serial();
+    let baseline = thirty_seconds("tap-stop-baseline", "", |_, _| {});
+    let mut taken = 0;
+    let out = thirty_seconds("tap-stop", "", |launch, out| {
+        let sub = Subscriber::start(&run_id(launch));
+        launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
+        // SAFETY: kill(2) on the subscriber this test started.
+        unsafe { libc::kill(sub.pid(), libc::SIGSTOP) };
+        wait_until_stopped(sub.pid(), Duration::from_secs(2));
+        std::thread::sleep(Duration::from_secs(10));
+        // SAFETY: as above.
+        unsafe { libc::kill(sub.pid(), libc::SIGCONT) };
+        // Before the end of the run: the launcher finds no node of the run left behind.
+        launch.wait_for_plant_time(out, 17.0, Duration::from_secs(30));
+        taken = sub.finish();
+    });
+    assert!(taken > 10_000, "the subscriber took {taken} states");
+    no_failsafe(&out);
+    wake_p99_close_to(&out, &baseline);
+    // The recorder lost nothing.
+    let rec = json(&out.join("recorder.json"));
+    let state = &rec["topics"]["igc/state"];
+    assert_eq!(state["count"].as_u64(), Some(30_001), "{state}");
+    assert_eq!(state["missing"].as_u64(), Some(0), "{state}");
+    let times = log_times(&out);
+    assert!(row_gaps(&times).is_empty());
+    assert_eq!(times.len(), log_times(&baseline).len());
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&baseline);
+}
+
+#[test]
+fn an_inner_loop_stopped_for_100_ms_carries_on_through_the_plants_command_watchdog() {
+    let _serial = serial();
+    let out = out_dir("inner-stop");
+    let sc = scenario_with(&out, "");
+    let mut launch = realtime(&sc, "5", &out);
+    launch.wait_for_plant_time(&out, 2.0, Duration::from_secs(30));
+    let pid = launch.pid_of("inner");
+    let stopped_at = stop_for(&launch, &out, pid, Duration::from_millis(100));
+    ended_cleanly(&mut launch, Duration::from_secs(30));
+    // Idle motors while it was stopped, and commands again after.
+    let stale = episodes_of(&out, "plant", "command-stale");
+    assert!(!stale.is_empty(), "plant: {:?}", episodes(&out, "plant"));
+    for (t_start, t_end) in &stale {
+        let t_end = t_end.unwrap_or_else(|| panic!("command-stale never cleared: {stale:?}"));
+        assert!(
+            *t_start >= stopped_at - 0.2 && t_end <= stopped_at + 0.5,
+            "{stale:?} for a stop at {stopped_at} s"
+        );
+    }
+    // It carried on: commands to the end, and its late answers counted as misses.
+    let rec = json(&out.join("recorder.json"));
+    let last = rec["topics"]["igc/actuator"]["last"].as_u64().unwrap();
+    assert!(
+        last >= 4_990,
+        "last command {last}: {}",
+        rec["topics"]["igc/actuator"]
+    );
+    let lat = json(&out.join("latency.json"));
+    let misses = |p: &str, m: &str| lat[p][m]["misses"].as_u64().unwrap();
+    assert!(misses("inner", "response") >= 1, "{}", lat["inner"]);
+    assert!(
+        misses("plant", "sensor_to_actuator") >= 1,
+        "{}",
+        lat["plant"]
+    );
+    assert!(
+        lat["inner"]["response"]["max_us"].as_f64().unwrap() >= 50_000.0,
+        "a 100 ms stop answers some states 50 ms late or more: {}",
+        lat["inner"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Deterministic pseudo-random numbers in `[0, 1)` (xorshift), seeded.
+fn uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed | 1;
+    move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+#[test]
+fn ctrl_c_at_random_moments_of_a_lockstep_run_is_an_interrupt_every_time() {
+    let _serial = serial();
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    let mut random = uniform(seed);
+    for i in 0..20 {
+        let out = out_dir(&format!("ctrl-c-{i}"));
+        let mut launch = Launch::start_in_own_group(
+            &[
+                scenario("paper-simulink").to_str().unwrap(),
+                "--clock",
+                "lockstep",
+                "--no-plots",
+            ],
+            &out,
+        );
+        // From before the processes are up to well into the flight (100 s take about 2 s).
+        let after = Duration::from_secs_f64(1.5 * random());
+        std::thread::sleep(after);
+        launch.interrupt();
+        let code = launch.wait(Duration::from_secs(20));
+        let text = launch.stderr_text();
+        let case = format!("run {i}, Ctrl-C {after:?} after the start (seed {seed})");
+        assert_eq!(code, 130, "{case}:\n{text}");
+        assert!(text.contains("launch: interrupted"), "{case}:\n{text}");
+        for bad in ["FAILED", "panicked", "left behind"] {
+            assert!(!text.contains(bad), "{case}: `{bad}`:\n{text}");
+        }
+        for (name, pid) in launch.all_children() {
+            assert!(!alive(pid), "{case}: {name} ({pid}) still running");
+        }
+        drop(launch);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
+#[test]
+fn a_guidance_stopped_for_5_s_is_named_hung_within_its_budget_and_restarted() {
+    let _serial = serial();
+    let out = out_dir("guidance-hang");
+    let sc = scenario_with(
+        &out,
+        "[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 100\n",
+    );
+    let mut launch = realtime(&sc, "20", &out);
+    launch.wait_for_plant_time(&out, 5.0, Duration::from_secs(30));
+    let pid = launch.pid_of("guidance");
+    assert!(launch.signal_child(pid, libc::SIGSTOP));
+    wait_until_stopped(pid, Duration::from_secs(2));
+    let stopped = Instant::now();
+    let hung = format!("launch: guidance (pid {pid}) hung: no progress for");
+    let named = launch.wait_for_text(&hung, Duration::from_secs(5));
+    let after = named.duration_since(stopped);
+    // 500 ms of silence (it beat every 10 ms until the stop), seen within one 10 ms poll of
+    // the launcher; 200 ms of slack for this VM.
+    assert!(
+        after >= Duration::from_millis(480) && after <= Duration::from_millis(700),
+        "named {after:?} after the stop:\n{}",
+        launch.stderr_text()
+    );
+    // The stop lasts 5 s unless the launcher has ended it (it kills a hung process).
+    std::thread::sleep(Duration::from_secs(5).saturating_sub(stopped.elapsed()));
+    launch.signal_child(pid, libc::SIGCONT);
+    let code = launch.wait(Duration::from_secs(60));
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("launch: restarted guidance as pid"), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+    let stale = episodes_of(&out, "outer", "field-stale");
+    assert!(!stale.is_empty(), "outer: {:?}", episodes(&out, "outer"));
+    assert!(stale.iter().all(|(_, end)| end.is_some()), "{stale:?}");
+    let d = json(&out.join("summary.json"))["final_dist"]
+        .as_f64()
+        .unwrap();
+    assert!(d < 0.05, "back on the curve: |D| = {d} m");
+    let _ = std::fs::remove_dir_all(&out);
+}

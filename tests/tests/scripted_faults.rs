@@ -1,0 +1,191 @@
+//! Scripted faults (`[[fault]]`) through the process set in lockstep against `igc sim`: every
+//! kind on every topic or node it applies to gives the same failsafe episodes (codes and plant
+//! times: the `OUT/failsafe/<node>.json` files are equal byte for byte) and the same `log.csv`.
+//! The failsafes themselves are judged in-process (core/tests/scripted_faults.rs). Needs the
+//! release binaries: `cargo build --release --bins`.
+
+use igc_integration_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const DURATION: &str = "12";
+const NODES: [&str; 4] = ["plant", "guidance", "outer", "inner"];
+
+fn interval(kind: &str, key: &str, what: &str, t: (f64, f64), extra: &str) -> String {
+    format!(
+        "[[fault]]\nkind = \"{kind}\"\n{key} = \"{what}\"\nt_start = {:?}\nt_end = {:?}\n{extra}\n",
+        t.0, t.1
+    )
+}
+
+fn drop_fault(topic: &str, t: (f64, f64)) -> String {
+    interval("drop", "topic", topic, t, "")
+}
+
+fn delay_fault(topic: &str, t: (f64, f64), by_s: f64) -> String {
+    interval("delay", "topic", topic, t, &format!("delay = {by_s:?}"))
+}
+
+fn freeze_fault(node: &str, t: (f64, f64)) -> String {
+    interval("freeze", "node", node, t, "")
+}
+
+fn corrupt_fault(topic: &str, t_start: f64, value: &str) -> String {
+    format!("[[fault]]\nkind = \"corrupt\"\ntopic = \"{topic}\"\nt_start = {t_start:?}\nvalue = {value}\n")
+}
+
+/// `paper-simulink` with `faults` appended, written into `out`.
+fn with_faults(out: &Path, faults: &[String]) -> PathBuf {
+    let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
+    let path = out.join("scenario.toml");
+    std::fs::write(&path, format!("{text}\n{}", faults.concat())).unwrap();
+    path
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Runs the scenario both ways and compares; returns the output directory of the set.
+fn same_in_process_and_in_lockstep(name: &str, faults: &[String]) -> PathBuf {
+    let out = out_dir(&format!("scripted-{name}"));
+    let sc = with_faults(&out, faults);
+    let sim_out = out.join("sim");
+    let sim = Command::new(igc())
+        .arg("sim")
+        .arg(&sc)
+        .args(["--duration", DURATION, "--no-plots", "--quiet", "--out"])
+        .arg(&sim_out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(sim.success(), "igc sim {}", sc.display());
+    let set_out = out.join("set");
+    std::fs::create_dir_all(&set_out).unwrap();
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--duration",
+            DURATION,
+            "--no-plots",
+        ],
+        &set_out,
+    );
+    let code = launch.wait(Duration::from_secs(120));
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "{name}:\n{text}");
+    assert!(!text.contains("panicked"), "{name}:\n{text}");
+    // No producer was declared lost: the script told every consumer what not to wait for.
+    assert!(
+        !text.contains("going on without waiting"),
+        "{name}:\n{text}"
+    );
+    for node in NODES {
+        let file = format!("failsafe/{node}.json");
+        let (a, b) = (read(&sim_out.join(&file)), read(&set_out.join(&file)));
+        assert!(
+            a == b,
+            "{name}: {file} differs\nigc sim:\n{}\nlockstep:\n{}",
+            String::from_utf8_lossy(&a),
+            String::from_utf8_lossy(&b)
+        );
+    }
+    let (a, b) = (
+        read(&sim_out.join("log.csv")),
+        read(&set_out.join("log.csv")),
+    );
+    assert!(a.len() > 1000, "{name}: a short log");
+    assert!(a == b, "{name}: log.csv differs from igc sim's");
+    out
+}
+
+/// The causes of `node`'s episodes, in order.
+fn causes(out: &Path, node: &str) -> Vec<String> {
+    let v = json(&out.join(format!("set/failsafe/{node}.json")));
+    v["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["cause"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn rejected(out: &Path, node: &str, topic: &str) -> u64 {
+    let v = json(&out.join(format!("set/failsafe/{node}.json")));
+    v["rejected"][topic].as_u64().unwrap_or(0)
+}
+
+#[test]
+fn dropped_samples_of_every_topic_fail_safe_alike_in_process_and_in_lockstep() {
+    let _serial = serial();
+    let out = same_in_process_and_in_lockstep(
+        "drop",
+        &[
+            drop_fault("state", (2.0, 2.3)),
+            drop_fault("field", (4.0, 4.5)),
+            drop_fault("setpoint", (6.0, 6.5)),
+            drop_fault("actuator", (8.0, 8.1)),
+        ],
+    );
+    // Without states nothing answers the plant (idle), then the commands themselves stop.
+    assert_eq!(causes(&out, "plant"), ["command-stale", "command-stale"]);
+    assert_eq!(causes(&out, "outer"), ["field-stale"]);
+    assert_eq!(causes(&out, "inner"), ["setpoint-stale"]);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn delays_and_a_frozen_guidance_fail_safe_alike_in_process_and_in_lockstep() {
+    let _serial = serial();
+    // Each delay is longer than its consumer's budget (50, 50, 20 ms).
+    let out = same_in_process_and_in_lockstep(
+        "delay",
+        &[
+            delay_fault("field", (2.0, 2.5), 0.08),
+            delay_fault("setpoint", (4.0, 4.5), 0.07),
+            delay_fault("actuator", (6.0, 6.3), 0.025),
+            freeze_fault("guidance", (8.0, 8.5)),
+        ],
+    );
+    assert_eq!(causes(&out, "outer"), ["field-stale", "field-stale"]);
+    assert_eq!(causes(&out, "inner"), ["setpoint-stale"]);
+    assert_eq!(causes(&out, "plant"), ["command-stale"]);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn corrupted_samples_and_frozen_loops_fail_safe_alike_in_process_and_in_lockstep() {
+    let _serial = serial();
+    let out = same_in_process_and_in_lockstep(
+        "corrupt-freeze",
+        &[
+            corrupt_fault("state", 2.0, "nan"),
+            corrupt_fault("field", 3.0, "inf"),
+            corrupt_fault("setpoint", 4.0, "-inf"),
+            corrupt_fault("actuator", 5.0, "1e300"),
+            freeze_fault("outer", (7.0, 7.5)),
+            freeze_fault("inner", (9.0, 9.2)),
+        ],
+    );
+    for (node, topic) in [
+        ("guidance", "state"),
+        ("outer", "state"),
+        ("inner", "state"),
+        ("outer", "field"),
+        ("inner", "setpoint"),
+        ("plant", "actuator"),
+    ] {
+        assert_eq!(
+            rejected(&out, node, topic),
+            1,
+            "{node} rejected one {topic}"
+        );
+    }
+    assert!(causes(&out, "inner").contains(&"setpoint-stale".to_string()));
+    assert!(causes(&out, "plant").contains(&"command-stale".to_string()));
+    let _ = std::fs::remove_dir_all(&out);
+}
