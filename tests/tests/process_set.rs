@@ -383,7 +383,7 @@ fn a_real_time_freeze_of_the_inner_loop_stalls_it_for_the_freeze_only() {
     // Real time: plant time is wall time; 30 ms of slack for this VM.
     let budget = 0.020;
     assert!(
-        stale.iter().any(|&(start, end)| start >= t0 + budget
+        stale.iter().any(|&(start, end)| start >= t0 + budget - 1e-6
             && start <= t0 + budget + 0.03
             && end >= t1 - 1e-6
             && end <= t1 + 0.03),
@@ -448,7 +448,7 @@ fn sigterm_to_the_launcher_stops_the_set_cleanly_and_keeps_the_log() {
     let stopped = Instant::now();
     let code = launch.wait(Duration::from_secs(10));
     let text = launch.stderr_text();
-    assert_eq!(code, 130, "{text}");
+    assert_eq!(code, 143, "128 + SIGTERM: {text}");
     assert!(
         stopped.elapsed() < Duration::from_secs(5),
         "took {:?}",

@@ -79,7 +79,8 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
     let mut monitor = Monitor::new(cx.name);
     let m_wake = monitor.metric(metric::WAKE, None);
     let m_compute = monitor.metric(metric::COMPUTE, None);
-    let m_input_age = N::INPUT.map(|_| monitor.metric(metric::INPUT_AGE, None));
+    // The age of the input used: the newest one taken, or for guidance its state.
+    let m_input_age = monitor.metric(metric::INPUT_AGE, None);
     let m_response = monitor.metric(metric::RESPONSE, response_budget);
     if !cx.start()? {
         return finish(cx, &node, None);
@@ -95,6 +96,8 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
         _ => cx.schedule.dt_outer(),
     } * 1e9;
     let mut input_stamp = 0u64;
+    // Real time: the end of the freeze already slept through.
+    let mut slept_through: Option<f64> = None;
     loop {
         // The next state that triggers a step (every one is seen: the fault script counts them).
         let got = cx.wait_for(starved_after, || {
@@ -123,9 +126,11 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
         }
         let woke = ipc::monotonic_ns();
         if let Some(until) = cx.script.frozen_until(N::KIND, t) {
-            if !lockstep {
-                // A real hang: no beat, no output, for as long as the freeze lasts.
+            if !lockstep && slept_through != Some(until) {
+                // A real hang: no beat, no output, for as long as the freeze lasts (once: the
+                // states queued meanwhile fall in the same freeze).
                 timing::sleep_until(woke + ((until - t) * 1e9) as u64);
+                slept_through = Some(until);
             }
             continue;
         }
@@ -161,21 +166,27 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             }
         }
         let ready = ipc::monotonic_ns();
-        if let Some(out) = node.step(&state) {
-            publish(&output, &waker, consumer, event, out)?;
-        }
+        let published = match node.step(&state) {
+            Some(out) => publish(&output, &waker, consumer, event, out).map(|()| true)?,
+            None => false,
+        };
         cx.heartbeat.progress(k, t)?;
         if lockstep && !producer.alive && !states.has_samples()? {
             // Without the producer: real-time pace once caught up, so a failsafe lasts in plant
             // time about as long as the outage does on the wall clock.
             timing::sleep_until(ipc::monotonic_ns() + period_ns as u64);
         }
-        if !lockstep {
+        if !lockstep && published {
             let sent = ipc::monotonic_ns();
             monitor.record(m_wake, woke.saturating_sub(state.header.stamp_ns));
             monitor.record(m_compute, sent.saturating_sub(ready));
-            if let Some(m) = m_input_age.filter(|_| input_stamp > 0) {
-                monitor.record(m, ready.saturating_sub(input_stamp));
+            let used = if N::INPUT.is_some() {
+                input_stamp
+            } else {
+                state.header.stamp_ns
+            };
+            if used > 0 {
+                monitor.record(m_input_age, ready.saturating_sub(used));
             }
             monitor.record(m_response, sent.saturating_sub(state.header.stamp_ns));
         }

@@ -95,7 +95,9 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
             "iceoryx2 resources of run {run} left behind: {left}"
         ));
     }
-    report::processes(sc.duration, wall, set.all_procs());
+    // The plant time reached (an interrupted run ends early), from the recorder's status.
+    let simulated = report::plant_time(&a.out).unwrap_or(sc.duration);
+    report::processes(simulated, wall, set.all_procs());
     report::shared_memory(shm);
     report_results(&a, &sc, wall, &mut failures)?;
     for f in &failures {

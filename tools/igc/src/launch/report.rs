@@ -54,6 +54,12 @@ impl StatusLine {
     }
 }
 
+/// The plant time of the newest row the recorder has written (`status.json`), s.
+pub fn plant_time(out: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(out.join("status.json")).ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["t"].as_f64()
+}
+
 fn status_text(out: &Path, sc: &Scenario, wall: f64) -> String {
     let Ok(text) = std::fs::read_to_string(out.join("status.json")) else {
         return format!("wall {wall:6.1} s  waiting for the first samples");
