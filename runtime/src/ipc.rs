@@ -267,8 +267,9 @@ impl Inbox {
         let mark = |a: iceoryx2::prelude::EventActivation| {
             w.ids |= 1u32.checked_shl(a.id.as_value() as u32).unwrap_or(0)
         };
-        // A zero timeout must not block (iceoryx2 would wait without one).
-        let waited = if timeout.is_zero() {
+        // A zero timeout must not block; nor one under a microsecond, which iceoryx2 rounds to
+        // a zero `SO_RCVTIMEO`: no timeout at all.
+        let waited = if timeout < Duration::from_micros(1) {
             self.listener.try_wait(mark)
         } else {
             self.listener.timed_wait(mark, timeout)

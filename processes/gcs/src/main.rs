@@ -76,8 +76,14 @@ fn run() -> Res<()> {
     let mut setpoint: Option<SetpointMsg> = None;
     let mut seen_publisher = false;
     let mut sent = 0u64;
+    let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, run, GCS)?;
     loop {
-        // Drain everything (the lockstep publishers wait for room in every queue).
+        match state {
+            Some(s) => beats.progress(s.header.seq, s.header.t)?,
+            None => beats.beat()?,
+        }
+        // Drain everything (an observer: a full queue loses its oldest samples, never stalls a
+        // publisher).
         while let Some(s) = ipc::next(&state_sub)? {
             if s.header.seq.is_multiple_of(schedule.log_every) {
                 state = Some(s);

@@ -138,6 +138,10 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             let owed = node.owed_input(&state) && !cx.script.withheld(input.topic, t);
             let wait = if lockstep && owed && producer.alive {
                 producer.wait
+            } else if lockstep && owed {
+                // Without the producer, one period for each owed sample: real-time pace, and
+                // lockstep again as soon as a sample is on time.
+                Duration::from_nanos(period_ns as u64)
             } else if !lockstep && owed {
                 Duration::from_secs_f64(node.realtime_input_wait())
             } else {
@@ -150,7 +154,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
                     Ok(()) => true,
                     Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                     Err(WaitEnd::TimedOut) => {
-                        if lockstep {
+                        if lockstep && producer.alive {
                             producer.lost(k);
                         }
                         false
@@ -171,7 +175,8 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             None => false,
         };
         cx.heartbeat.progress(k, t)?;
-        if lockstep && !producer.alive && !states.has_samples()? {
+        let owed_waited = input.is_some() && node.owed_input(&state);
+        if lockstep && !producer.alive && !owed_waited && !states.has_samples()? {
             // Without the producer: real-time pace once caught up, so a failsafe lasts in plant
             // time about as long as the outage does on the wall clock.
             timing::sleep_until(ipc::monotonic_ns() + period_ns as u64);

@@ -83,25 +83,19 @@ pub fn run_plant(cx: &mut Context, mut plant: PlantNode) -> Res<()> {
             }
             if lockstep {
                 let owed = !cx.script.withheld(Topic::Actuator, t);
-                if owed && commander.alive {
-                    match cx.wait_for(commander.wait, || {
-                        Ok(commands.drain_up_to(k)?.then_some(()))
-                    })? {
-                        Ok(()) => {}
-                        Err(WaitEnd::TimedOut) => commander.lost(k),
-                        Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-                    }
-                } else {
-                    if !commander.alive {
-                        // Without the inner loop: real-time pace, so that it can rejoin.
-                        timing::sleep_until(ipc::monotonic_ns() + dt_ns);
-                        if cx.inbox.terminated() {
-                            break;
-                        }
-                    }
-                    if commands.drain_up_to(k)? && owed {
-                        commander.back(k);
-                    }
+                // Without the inner loop, one period for each command: real-time pace, and
+                // lockstep again as soon as a command is on time.
+                let wait = match (owed, commander.alive) {
+                    (true, true) => commander.wait,
+                    (_, false) => Duration::from_nanos(dt_ns),
+                    (false, true) => Duration::ZERO,
+                };
+                match cx.wait_for(wait, || Ok(commands.drain_up_to(k)?.then_some(())))? {
+                    Ok(()) if owed => commander.back(k),
+                    Ok(()) => {}
+                    Err(WaitEnd::TimedOut) if owed && commander.alive => commander.lost(k),
+                    Err(WaitEnd::TimedOut) => {}
+                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                 }
             } else {
                 let deadline = started_ns + (k + 1) * dt_ns;
@@ -145,10 +139,9 @@ pub fn run_plant(cx: &mut Context, mut plant: PlantNode) -> Res<()> {
 /// [`RECORDER_LAG`] before `k`; names a recorder that holds the run up. Without a recorder (it
 /// never beat) nothing is waited for. False when the run was stopped meanwhile.
 fn pace_to_recorder(cx: &mut Context, recorder: &mut Watch, k: u64) -> Res<bool> {
-    let caught_up = |progress: u64| {
-        let taken = if progress == NO_PROGRESS { 0 } else { progress };
-        k <= taken + RECORDER_LAG
-    };
+    // A recorder that has taken no state yet (one just restarted, or at the start) takes
+    // whatever comes next: nothing to wait for.
+    let caught_up = |progress: u64| progress == NO_PROGRESS || k <= progress + RECORDER_LAG;
     let Some(beat) = recorder.newest()? else {
         return Ok(true);
     };
