@@ -18,7 +18,7 @@ pub use guidance::GuidanceNode;
 pub use inlet::Inlet;
 pub use inner::InnerNode;
 pub use outer::OuterNode;
-pub use plant::PlantNode;
+pub use plant::{CommandInput, PlantNode};
 
 use crate::failsafe::FaultLog;
 use crate::fault::{NodeKind, Topic};

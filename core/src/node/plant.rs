@@ -8,18 +8,82 @@ use crate::plant::{Actuation, AppliedWrench, Plant};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 
-pub struct PlantNode {
-    pub model: Plant,
+/// The commands' side of whatever sits in the plant's slot (the simulated plant, or a bridge to
+/// an external one): the input checks, the newest valid command, the command watchdog, and the
+/// failsafe log they write.
+#[derive(Debug, Clone)]
+pub struct CommandInput {
     guard: CommandGuard,
-    schedule: Schedule,
     faults: FaultLog,
     /// The newest valid command and the plant time of the state it answers; until the first,
     /// the guard idles the motors.
     latest: Option<(f64, Actuation)>,
-    /// What the last step applied (it rides in the next state).
-    applied: AppliedWrench,
     /// A command was rejected since the last state.
     rejected: bool,
+}
+
+impl CommandInput {
+    pub fn new(sc: &Scenario) -> CommandInput {
+        CommandInput {
+            guard: CommandGuard::new(sc),
+            faults: FaultLog::new("plant"),
+            latest: None,
+            rejected: false,
+        }
+    }
+
+    /// Takes a command when it passes the input checks (true); counts and flags it otherwise.
+    pub fn take(&mut self, a: &ActuatorMsg) -> bool {
+        match a.output().filter(|_| check::actuator(a)) {
+            Some(out) => {
+                self.latest = Some((a.header.t, out.actuation));
+                true
+            }
+            None => {
+                self.reject(a.header.t);
+                false
+            }
+        }
+    }
+
+    /// Counts and flags a command its consumer cannot use (plant time `t` of its state).
+    pub fn reject(&mut self, t: f64) {
+        self.faults.reject("actuator", t);
+        self.rejected = true;
+    }
+
+    /// What to apply at plant time `t`: the newest valid command the guard lets through, or
+    /// idle motors; with the guard's failsafe code, logged.
+    pub fn command(&mut self, t: f64) -> (Actuation, u8) {
+        let (command, code) = self.guard.command(t, self.latest);
+        self.faults.update(t, code);
+        (command, code)
+    }
+
+    /// The failsafe code the next state carries: the code in force, and [`INVALID_INPUT`] when
+    /// a command was rejected since the previous state.
+    pub fn state_code(&mut self) -> u8 {
+        let code = self.faults.code() | if self.rejected { INVALID_INPUT } else { 0 };
+        self.rejected = false;
+        code
+    }
+
+    pub fn fault_log(&self) -> &FaultLog {
+        &self.faults
+    }
+
+    /// For a failsafe of the slot's own (the bridge's lost link).
+    pub fn fault_log_mut(&mut self) -> &mut FaultLog {
+        &mut self.faults
+    }
+}
+
+pub struct PlantNode {
+    pub model: Plant,
+    commands: CommandInput,
+    schedule: Schedule,
+    /// What the last step applied (it rides in the next state).
+    applied: AppliedWrench,
     /// The state to publish next.
     k: u64,
 }
@@ -28,12 +92,9 @@ impl PlantNode {
     pub fn new(sc: &Scenario) -> PlantNode {
         PlantNode {
             model: crate::sim::plant(sc),
-            guard: CommandGuard::new(sc),
+            commands: CommandInput::new(sc),
             schedule: Schedule::of(sc),
-            faults: FaultLog::new("plant"),
-            latest: None,
             applied: AppliedWrench::default(),
-            rejected: false,
             k: 0,
         }
     }
@@ -48,27 +109,17 @@ impl PlantNode {
             source_seq: self.k,
             source_stamp_ns: 0,
         };
-        let code = self.faults.code() | if self.rejected { INVALID_INPUT } else { 0 };
-        self.rejected = false;
-        StateMsg::new(header, &x, &self.applied, code)
+        StateMsg::new(header, &x, &self.applied, self.commands.state_code())
     }
 
     /// Takes a command when it passes the input checks; counts and flags it otherwise.
     pub fn take(&mut self, a: &ActuatorMsg) {
-        match a.output().filter(|_| check::actuator(a)) {
-            Some(out) => self.latest = Some((a.header.t, out.actuation)),
-            None => {
-                self.faults.reject("actuator", a.header.t);
-                self.rejected = true;
-            }
-        }
+        self.commands.take(a);
     }
 
     /// Steps `k -> k + 1` with the newest command the guard lets through.
     pub fn step(&mut self) {
-        let t = self.model.state.t;
-        let (command, code) = self.guard.command(t, self.latest);
-        self.faults.update(t, code);
+        let (command, _) = self.commands.command(self.model.state.t);
         self.applied = self.model.step(&command, self.schedule.dt);
         self.k += 1;
     }
@@ -84,6 +135,6 @@ impl PlantNode {
     }
 
     pub fn fault_log(&self) -> &FaultLog {
-        &self.faults
+        self.commands.fault_log()
     }
 }
