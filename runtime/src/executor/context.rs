@@ -28,10 +28,20 @@ pub fn main(
     name: &'static str,
     body: impl FnOnce(&mut Context) -> Res<()>,
 ) -> std::process::ExitCode {
+    main_with(name, ProcessArgs::parse(), body)
+}
+
+/// [`main`] for a process that takes options of its own besides [`ProcessArgs`] (the bridge's
+/// link): it parses them, and hands the common ones here.
+pub fn main_with(
+    name: &'static str,
+    args: ProcessArgs,
+    body: impl FnOnce(&mut Context) -> Res<()>,
+) -> std::process::ExitCode {
     ipc::init_logging();
     let run = || -> Res<()> {
         crate::signals::install()?;
-        let mut cx = Context::open(name)?;
+        let mut cx = Context::open_with(name, args)?;
         body(&mut cx)
     };
     match run() {
@@ -45,7 +55,10 @@ pub fn main(
 
 impl Context {
     pub fn open(name: &'static str) -> Res<Context> {
-        let args = ProcessArgs::parse();
+        Self::open_with(name, ProcessArgs::parse())
+    }
+
+    pub fn open_with(name: &'static str, args: ProcessArgs) -> Res<Context> {
         let (sc, schedule) = args.load()?;
         let node = ipc::node(&args.run, name)?;
         let inbox = Inbox::new(&node, &args.run, name)?;

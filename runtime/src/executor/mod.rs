@@ -20,10 +20,12 @@ mod context;
 mod node;
 mod plant;
 mod producer;
+mod source;
 
-pub use context::{main, Context};
+pub use context::{main, main_with, Context};
 pub use node::run_node;
 pub use plant::run_plant;
+pub use source::{Pace, Source};
 
 use igc::fault::Topic;
 use igc::msg::service;

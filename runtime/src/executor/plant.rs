@@ -1,14 +1,16 @@
-//! The driver of the source of the chain: the plant steps on the commands it is owed
-//! (lockstep) or on absolute deadlines (real time), and paces a lockstep run to its recorder.
+//! The driver of the source of the chain (the plant's slot, a [`Source`]): it publishes each
+//! state, steps on the commands it is owed (lockstep) or on absolute deadlines or the peer's
+//! states (real time), and paces a lockstep run to its recorder.
 
 use super::context::Context;
 use super::producer::Producer;
+use super::source::{Pace, Source};
 use crate::heartbeat::{Watch, NO_PROGRESS};
 use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
-use crate::timing::{self, metric, Monitor};
+use crate::timing::{self, metric, MetricId, Monitor};
 use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, StateMsg};
-use igc::node::{Inlet, PlantNode};
+use igc::node::Inlet;
 use igc::schedule::LockstepStage;
 use std::time::{Duration, Instant};
 
@@ -17,18 +19,23 @@ use std::time::{Duration, Instant};
 /// stalled recorder slows the run instead of stopping it.
 pub const RECORDER_LAG: u64 = 2048;
 
-/// The commands' side of the plant.
+/// The commands' side of the slot.
 struct Commands {
     sub: Sub<ActuatorMsg>,
     inlet: Inlet<ActuatorMsg>,
+    /// `stamp_ns` of the newest command received.
+    newest_stamp_ns: Option<u64>,
 }
 
 impl Commands {
-    /// Takes what has come; true once the command computed from state `k` was among it.
-    fn drain_up_to(&mut self, k: u64) -> Res<bool> {
+    /// Takes what has come, each seen by `seen`; true once the command computed from state `k`
+    /// was among it (`u64::MAX`: takes everything).
+    fn drain_up_to(&mut self, k: u64, mut seen: impl FnMut(&ActuatorMsg)) -> Res<bool> {
         let mut reached = false;
         while let Some(a) = ipc::next(&self.sub)? {
             reached |= a.header.source_seq >= k;
+            seen(&a);
+            self.newest_stamp_ns = Some(a.header.stamp_ns);
             self.inlet.push(a);
             if reached {
                 break;
@@ -38,107 +45,190 @@ impl Commands {
     }
 }
 
-pub fn run_plant(cx: &mut Context, mut plant: PlantNode) -> Res<()> {
-    let states: Pub<StateMsg> = cx.publish(Topic::State)?;
-    let mut commands = Commands {
-        sub: cx.subscribe(Topic::Actuator)?,
-        inlet: Inlet::new(Topic::Actuator, &cx.script),
-    };
-    let waker = Waker::new(&cx.node, &cx.args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?;
-    let mut recorder = Watch::new(&cx.node, &cx.args.run, RECORDER)?;
-    let mut commander = Producer::new(
-        cx.name,
-        "command",
-        LockstepStage::Plant.wait(&cx.sc.failsafe),
-        true,
-    );
-    let mut monitor = Monitor::new(cx.name);
-    let m_wake = monitor.metric(metric::WAKE, None);
-    let m_compute = monitor.metric(metric::COMPUTE, None);
-    let m_input_age = monitor.metric(metric::INPUT_AGE, None);
-    let m_s2a = monitor.metric(metric::SENSOR_TO_ACTUATOR, Some(cx.sc.deadlines.inner_ns()));
-    let lockstep = cx.lockstep();
+/// Real-time histograms.
+struct Metrics {
+    wake: MetricId,
+    compute: MetricId,
+    input_age: MetricId,
+    sensor_to_actuator: MetricId,
+}
+
+/// The slot's ports and its view of the others.
+struct Driver {
+    states: Pub<StateMsg>,
+    commands: Commands,
+    waker: Waker,
+    recorder: Watch,
+    commander: Producer,
+    monitor: Monitor,
+    metrics: Metrics,
+    lockstep: bool,
+    dt_ns: u64,
+}
+
+pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
+    let mut driver = Driver::open(cx)?;
     if cx.start()? {
+        driver.run(cx, &mut source)?;
+    }
+    source.fault_log().write(&cx.args.out)?;
+    driver.waker.wake_all(wake::STOP)?;
+    if !driver.lockstep {
+        driver.monitor.write(&cx.args.out)?;
+    }
+    source.finish(cx)
+}
+
+impl Driver {
+    fn open(cx: &Context) -> Res<Driver> {
+        let mut monitor = Monitor::new(cx.name);
+        let metrics = Metrics {
+            wake: monitor.metric(metric::WAKE, None),
+            compute: monitor.metric(metric::COMPUTE, None),
+            input_age: monitor.metric(metric::INPUT_AGE, None),
+            sensor_to_actuator: monitor
+                .metric(metric::SENSOR_TO_ACTUATOR, Some(cx.sc.deadlines.inner_ns())),
+        };
+        Ok(Driver {
+            states: cx.publish(Topic::State)?,
+            commands: Commands {
+                sub: cx.subscribe(Topic::Actuator)?,
+                inlet: Inlet::new(Topic::Actuator, &cx.script),
+                newest_stamp_ns: None,
+            },
+            waker: Waker::new(&cx.node, &cx.args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?,
+            recorder: Watch::new(&cx.node, &cx.args.run, RECORDER)?,
+            commander: Producer::new(
+                cx.name,
+                "command",
+                LockstepStage::Plant.wait(&cx.sc.failsafe),
+                true,
+            ),
+            monitor,
+            metrics,
+            lockstep: cx.lockstep(),
+            dt_ns: (cx.schedule.dt * 1e9).round() as u64,
+        })
+    }
+
+    /// Until the final state, the source's end, STOP or a signal.
+    fn run<S: Source>(&mut self, cx: &mut Context, source: &mut S) -> Res<()> {
         let started_ns = ipc::monotonic_ns();
-        let dt_ns = (cx.schedule.dt * 1e9).round() as u64;
-        let mut command_stamp: Option<u64> = None;
-        loop {
-            let mut state = plant.state();
+        while let Some(state) = source.next_state(cx)? {
             let (k, t) = (state.header.seq, state.header.t);
-            if lockstep && !pace_to_recorder(cx, &mut recorder, k)? {
+            if self.lockstep && !pace_to_recorder(cx, &mut self.recorder, k)? {
                 break;
             }
-            let stamp = ipc::monotonic_ns();
-            state.header.stamp_ns = stamp;
-            state.header.source_stamp_ns = stamp;
-            ipc::send(&states, state)?;
-            cx.heartbeat.progress(k, t)?;
-            if plant.done() {
-                break;
+            self.publish(cx, state)?;
+            if k >= cx.schedule.steps {
+                break; // the final state: nothing is computed from it
             }
-            waker.wake(INNER, wake::STATE)?;
-            if cx.schedule.is_tick(k) {
-                waker.wake(GUIDANCE, wake::OUTER_TICK)?;
-                waker.wake(OUTER, wake::OUTER_TICK)?;
-            }
-            if lockstep {
-                let owed = !cx.script.withheld(Topic::Actuator, t);
-                if owed && commander.alive {
-                    match cx.wait_for(commander.wait, || {
-                        Ok(commands.drain_up_to(k)?.then_some(()))
-                    })? {
-                        Ok(()) => {}
-                        Err(WaitEnd::TimedOut) => commander.lost(k),
-                        Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-                    }
-                } else {
-                    if !commander.alive {
-                        // Without the inner loop: real-time pace, so that it can rejoin.
-                        timing::sleep_until(ipc::monotonic_ns() + dt_ns);
-                        if cx.inbox.terminated() {
-                            break;
-                        }
-                    }
-                    if commands.drain_up_to(k)? && owed {
-                        commander.back(k);
-                    }
-                }
+            self.wake_consumers(cx, k)?;
+            let go_on = if self.lockstep {
+                self.await_owed_command(cx, k, t)?
             } else {
-                let deadline = started_ns + (k + 1) * dt_ns;
-                timing::sleep_until(deadline);
-                let woke = ipc::monotonic_ns();
-                monitor.record(m_wake, woke.saturating_sub(deadline));
-                if cx.stopped_now()? {
-                    break;
-                }
-                while let Some(a) = ipc::next(&commands.sub)? {
-                    monitor.record(
-                        m_s2a,
-                        a.header.stamp_ns.saturating_sub(a.header.source_stamp_ns),
-                    );
-                    command_stamp = Some(a.header.stamp_ns);
-                    commands.inlet.push(a);
-                }
-                if let Some(stamp) = command_stamp {
-                    monitor.record(m_input_age, woke.saturating_sub(stamp));
-                }
+                let deadline = started_ns + (k + 1) * self.dt_ns;
+                self.await_realtime(cx, source.pace(), k, deadline)?
+            };
+            if !go_on {
+                break;
             }
-            while let Some(a) = commands.inlet.pop(t) {
-                plant.take(&a);
+            while let Some(a) = self.commands.inlet.pop(t) {
+                source.take(&a);
             }
             let before_step = ipc::monotonic_ns();
-            plant.step();
-            if !lockstep {
-                monitor.record(m_compute, ipc::monotonic_ns().saturating_sub(before_step));
+            source.step()?;
+            if !self.lockstep {
+                let compute = ipc::monotonic_ns().saturating_sub(before_step);
+                self.monitor.record(self.metrics.compute, compute);
             }
         }
+        Ok(())
     }
-    plant.fault_log().write(&cx.args.out)?;
-    waker.wake_all(wake::STOP)?;
-    if !lockstep {
-        monitor.write(&cx.args.out)?;
+
+    fn publish(&mut self, cx: &mut Context, mut state: StateMsg) -> Res<()> {
+        let stamp = ipc::monotonic_ns();
+        state.header.stamp_ns = stamp;
+        state.header.source_stamp_ns = stamp;
+        ipc::send(&self.states, state)?;
+        cx.heartbeat.progress(state.header.seq, state.header.t)
     }
-    Ok(())
+
+    fn wake_consumers(&self, cx: &Context, k: u64) -> Res<()> {
+        self.waker.wake(INNER, wake::STATE)?;
+        if cx.schedule.is_tick(k) {
+            self.waker.wake(GUIDANCE, wake::OUTER_TICK)?;
+            self.waker.wake(OUTER, wake::OUTER_TICK)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep: waits for the command computed from state `k` while the commander answers;
+    /// without it, goes on at real-time pace so that it can rejoin. False when the run was
+    /// stopped meanwhile.
+    fn await_owed_command(&mut self, cx: &mut Context, k: u64, t: f64) -> Res<bool> {
+        let owed = !cx.script.withheld(Topic::Actuator, t);
+        let commands = &mut self.commands;
+        if owed && self.commander.alive {
+            match cx.wait_for(self.commander.wait, || {
+                Ok(commands.drain_up_to(k, |_| {})?.then_some(()))
+            })? {
+                Ok(()) => {}
+                Err(WaitEnd::TimedOut) => self.commander.lost(k),
+                Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(false),
+            }
+            return Ok(true);
+        }
+        if !self.commander.alive {
+            timing::sleep_until(ipc::monotonic_ns() + self.dt_ns);
+            if cx.inbox.terminated() {
+                return Ok(false);
+            }
+        }
+        if commands.drain_up_to(k, |_| {})? && owed {
+            self.commander.back(k);
+        }
+        Ok(true)
+    }
+
+    /// Real time: waits as `pace` says (until `deadline`, ns, or for the command computed from
+    /// state `k`), then takes every command that has come. False when the run was stopped.
+    fn await_realtime(&mut self, cx: &mut Context, pace: Pace, k: u64, deadline: u64) -> Res<bool> {
+        match pace {
+            Pace::Deadlines => {
+                timing::sleep_until(deadline);
+                let late = ipc::monotonic_ns().saturating_sub(deadline);
+                self.monitor.record(self.metrics.wake, late);
+                if cx.stopped_now()? {
+                    return Ok(false);
+                }
+            }
+            Pace::Peer => {
+                let period = Duration::from_nanos(self.dt_ns);
+                let got = cx.wait_for(period, || Ok(self.take_timed(k)?.then_some(())))?;
+                if let Err(WaitEnd::Stopped | WaitEnd::Terminated) = got {
+                    return Ok(false);
+                }
+            }
+        }
+        self.take_timed(u64::MAX)?;
+        if let Some(stamp) = self.commands.newest_stamp_ns {
+            let age = ipc::monotonic_ns().saturating_sub(stamp);
+            self.monitor.record(self.metrics.input_age, age);
+        }
+        Ok(true)
+    }
+
+    /// Real time: [`Commands::drain_up_to`], each command's sensor-to-actuator latency recorded.
+    fn take_timed(&mut self, k: u64) -> Res<bool> {
+        let (monitor, metric) = (&mut self.monitor, self.metrics.sensor_to_actuator);
+        self.commands.drain_up_to(k, |a| {
+            monitor.record(
+                metric,
+                a.header.stamp_ns.saturating_sub(a.header.source_stamp_ns),
+            )
+        })
+    }
 }
 
 /// Lockstep: waits (beating) until the recorder has taken a state no more than

@@ -1,0 +1,70 @@
+//! The plant's slot: what [`super::run_plant`] drives. The simulated plant ([`PlantNode`])
+//! computes each state from the command it took; a bridge (`igc-hil`) receives each state from
+//! an external simulator or vehicle and sends the command there. Everything else (the ports,
+//! the scripted faults, the owed-command waits, losing and regaining the commander, real-time
+//! deadlines, monitoring, heartbeats, pacing to the recorder, STOP and signals) is the driver's,
+//! the same for both.
+
+use super::context::Context;
+use crate::ipc::Res;
+use igc::failsafe::FaultLog;
+use igc::msg::{ActuatorMsg, StateMsg};
+use igc::node::PlantNode;
+
+/// Real time: who keeps the clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// The source has no clock of its own: the driver steps it on absolute deadlines, one plant
+    /// period apart (the simulated plant).
+    Deadlines,
+    /// The states come on an external clock (a free-running peer): the driver waits up to one
+    /// plant period for the command computed from each state, then steps at once.
+    Peer,
+}
+
+/// What sits in the plant's slot.
+pub trait Source {
+    /// State `k`, the next to publish (its stamps are the driver's to set), waited for through
+    /// `cx` as long as it must be. `None` ends the run: a STOP, a signal, or an end of the
+    /// source's own, which [`Source::finish`] reports.
+    fn next_state(&mut self, cx: &mut Context) -> Res<Option<StateMsg>>;
+
+    /// One command, as the scenario's fault script delivers it.
+    fn take(&mut self, command: &ActuatorMsg);
+
+    /// Acts on the commands taken since the last state: the step to the next state, or the
+    /// guarded command sent on.
+    fn step(&mut self) -> Res<()>;
+
+    /// Real time: who keeps the clock.
+    fn pace(&self) -> Pace {
+        Pace::Deadlines
+    }
+
+    /// The failsafe episodes and rejections so far.
+    fn fault_log(&self) -> &FaultLog;
+
+    /// After the run, once STOP is sent: the source's own report; an error fails the process.
+    fn finish(&mut self, _cx: &Context) -> Res<()> {
+        Ok(())
+    }
+}
+
+impl Source for PlantNode {
+    fn next_state(&mut self, _cx: &mut Context) -> Res<Option<StateMsg>> {
+        Ok(Some(self.state()))
+    }
+
+    fn take(&mut self, command: &ActuatorMsg) {
+        PlantNode::take(self, command);
+    }
+
+    fn step(&mut self) -> Res<()> {
+        PlantNode::step(self);
+        Ok(())
+    }
+
+    fn fault_log(&self) -> &FaultLog {
+        PlantNode::fault_log(self)
+    }
+}
