@@ -1,0 +1,247 @@
+//! The bridge in the plant's slot: an executor [`Source`] whose states come from the peer and
+//! whose guarded commands go to it. The command guard and the input checks are the plant's own
+//! ([`CommandInput`]); the commands must also be in the scenario's control mode, the one the
+//! peer is sent.
+//!
+//! Lockstep: state `k` is published, the guarded command for it is sent with state `k`'s time,
+//! and the peer steps only then; one command a state. Real time: states are published as they
+//! come; a command goes out as soon as the inner loop's next one is taken, and idle motors once
+//! a state while the guard holds them.
+//!
+//! The link opens once the set has started (a free-running peer starts its clock when
+//! connected), and the first state may take `hil.connect_timeout_s` more than the others.
+
+use crate::commander::Commander;
+use crate::link::{Event, PeerLink};
+use crate::lost::LinkLost;
+use crate::report::Report;
+use igc::failsafe::FaultLog;
+use igc::msg::{ActuatorMsg, Header, StateMsg};
+use igc::node::CommandInput;
+use igc::plant::AppliedWrench;
+use igc_mavlink::hil::{self, LinkState};
+use igc_runtime::executor::{Context, Pace, Source};
+use igc_runtime::ipc::{Res, WaitEnd};
+use std::time::{Duration, Instant};
+
+pub struct Bridge {
+    /// The connection string; the link opens once the set has started.
+    spec: String,
+    link: Option<PeerLink>,
+    commands: CommandInput,
+    commander: Commander,
+    lockstep: bool,
+    /// Plant period, s.
+    dt: f64,
+    /// Plant time the flight ends at, s (a free-running peer ends it on its own clock).
+    duration: f64,
+    link_timeout: Duration,
+    connect_timeout: Duration,
+    give_up: Duration,
+    /// The state to publish next.
+    k: u64,
+    /// The newest state received, and when.
+    current: Option<(LinkState, Instant)>,
+    /// Since when the first state is awaited.
+    awaited_since: Option<Instant>,
+    /// A valid command was taken since the last step.
+    fresh: bool,
+    /// When the last command was sent (lockstep: the peer's next state is due from then).
+    sent_at: Option<Instant>,
+    /// What the last command sent asks of the vehicle (it rides in the next state).
+    applied: AppliedWrench,
+    lost: Option<LinkLost>,
+    /// An end without a state to fail safe on (the link lost before the first).
+    failure: Option<String>,
+    report: Report,
+}
+
+impl Bridge {
+    /// The bridge to the peer on `link`, once the scenario is known to fly over MAVLink.
+    pub fn new(cx: &Context, link: &str) -> Res<Bridge> {
+        let commander = Commander::new(&cx.sc, &cx.args.scenario, cx.lockstep())?;
+        let hs = &cx.sc.hil;
+        Ok(Bridge {
+            report: Report::new(link, hs.state_source),
+            spec: link.to_string(),
+            link: None,
+            commands: CommandInput::new(&cx.sc),
+            commander,
+            lockstep: cx.lockstep(),
+            dt: cx.schedule.dt,
+            duration: cx.sc.duration,
+            link_timeout: Duration::from_secs_f64(hs.link_timeout_ms * 1e-3),
+            connect_timeout: Duration::from_secs_f64(hs.connect_timeout_s),
+            give_up: Duration::from_secs_f64(hs.give_up_ms * 1e-3),
+            k: 0,
+            current: None,
+            awaited_since: None,
+            fresh: false,
+            sent_at: None,
+            applied: AppliedWrench::default(),
+            lost: None,
+            failure: None,
+        })
+    }
+
+    /// The next event from the peer within the link's budget (a silent link is a closed one;
+    /// the first state may also take the connection's); `None` on STOP or a signal.
+    fn receive(&mut self, cx: &mut Context) -> Res<Option<Event>> {
+        let (since, budget) = match self.current {
+            Some((_, received)) if self.lockstep => {
+                (self.sent_at.unwrap_or(received), self.link_timeout)
+            }
+            Some((_, received)) => (received, self.link_timeout),
+            None => (
+                *self.awaited_since.get_or_insert_with(Instant::now),
+                self.connect_timeout + self.link_timeout,
+            ),
+        };
+        let link = self
+            .link
+            .get_or_insert_with(|| PeerLink::open(&self.spec, &cx.sc.hil, &cx.args.run));
+        let left = budget.saturating_sub(since.elapsed());
+        Ok(match cx.wait_for(left, || Ok(link.poll()))? {
+            Ok(event) => Some(event),
+            Err(WaitEnd::TimedOut) => Some(Event::Closed(format!(
+                "no state from the peer for {:.0} ms (budget {:.0} ms)",
+                since.elapsed().as_secs_f64() * 1e3,
+                budget.as_secs_f64() * 1e3
+            ))),
+            Err(WaitEnd::Stopped | WaitEnd::Terminated) => None,
+        })
+    }
+
+    /// State `k` from the peer's `st`, with what the last command asked and the guard's code.
+    fn accept(&mut self, mut st: LinkState) -> StateMsg {
+        let received = Instant::now();
+        if let Some((previous, _)) = &self.current {
+            st.o = hil::nearest_sign(&st.o, &previous.o);
+        }
+        if let (true, Some(sent)) = (self.lockstep, self.sent_at) {
+            self.report.round_trip.add(received.duration_since(sent));
+        }
+        let header = Header {
+            t: st.t(),
+            seq: self.k,
+            stamp_ns: 0,
+            source_seq: self.k,
+            source_stamp_ns: 0,
+        };
+        let x = st.plant_state(self.applied.rotor_commands);
+        let state = StateMsg::new(header, &x, &self.applied, self.commands.state_code());
+        self.current = Some((st, received));
+        state
+    }
+
+    /// The link ended for `reason`: the fail-safe on the last state, or, before the first, the
+    /// end. A peer that ends the flight on its own clock has not been lost.
+    fn lose(&mut self, reason: String) {
+        let Some((last, received)) = self.current else {
+            self.failure = Some(format!("link lost before the first state: {reason}"));
+            return;
+        };
+        if last.t() >= self.duration - 0.5 * self.dt {
+            return;
+        }
+        let seq = self.k - 1;
+        let lost = LinkLost::detect(reason, last, seq, received, self.give_up, self.dt);
+        self.commands
+            .fault_log_mut()
+            .update(last.t(), igc::failsafe::LINK_LOST);
+        self.lost = Some(lost);
+    }
+
+    /// Sends what the guard lets through at the newest state; a failed write loses the link.
+    fn send_guarded(&mut self) -> Res<()> {
+        let Some((st, received)) = self.current else {
+            return Ok(());
+        };
+        let (actuation, code) = self.commands.command(st.t());
+        let fresh = std::mem::take(&mut self.fresh);
+        // The lockstep peer steps on every command; a free-running one keeps the last it got.
+        if !(self.lockstep || fresh || code != 0) {
+            return Ok(());
+        }
+        let (msg, asked) = self.commander.command(&actuation, &st)?;
+        let sent = match &self.link {
+            Some(link) => link.send(&msg),
+            None => Err(std::io::ErrorKind::NotConnected.into()),
+        };
+        if let Err(e) = sent {
+            self.lose(format!("write error: {e}"));
+            return Ok(());
+        }
+        let sent = Instant::now();
+        if self.lockstep {
+            self.report.response.add(sent.duration_since(received));
+        }
+        self.report.commands_sent += 1;
+        self.sent_at = Some(sent);
+        self.applied = asked;
+        Ok(())
+    }
+}
+
+impl Source for Bridge {
+    fn next_state(&mut self, cx: &mut Context) -> Res<Option<StateMsg>> {
+        if self.lost.is_none() {
+            match self.receive(cx)? {
+                Some(Event::State(st)) => {
+                    let state = self.accept(st);
+                    self.k += 1;
+                    self.report.states_published += 1;
+                    return Ok(Some(state));
+                }
+                Some(Event::Closed(reason)) => self.lose(reason),
+                Some(Event::Failed(why)) => self.failure = Some(why),
+                None => return Ok(None),
+            }
+        }
+        let Some(lost) = self.lost.as_mut() else {
+            return Ok(None);
+        };
+        let state = lost.republish(cx, self.k, &self.applied)?;
+        if state.is_some() {
+            self.k += 1;
+            self.report.states_published += 1;
+        }
+        Ok(state)
+    }
+
+    fn take(&mut self, command: &ActuatorMsg) {
+        if let Some(lost) = self.lost.as_mut() {
+            lost.withhold();
+        } else if command.mode != self.commander.mode_byte() {
+            self.commands.reject(command.header.t);
+        } else {
+            self.fresh |= self.commands.take(command);
+        }
+    }
+
+    fn step(&mut self) -> Res<()> {
+        if self.lost.is_some() {
+            return Ok(());
+        }
+        self.send_guarded()
+    }
+
+    fn pace(&self) -> Pace {
+        Pace::Peer
+    }
+
+    fn fault_log(&self) -> &FaultLog {
+        self.commands.fault_log()
+    }
+
+    fn finish(&mut self, cx: &Context) -> Res<()> {
+        let totals = self.link.as_mut().map(PeerLink::close).unwrap_or_default();
+        self.report.link_lost = self.lost.as_ref().map(|l| l.loss.clone());
+        self.report.write(totals, &cx.args.out)?;
+        match (self.failure.take(), &self.lost) {
+            (Some(failure), _) => Err(failure.into()),
+            (None, Some(lost)) => Err(lost.error().into()),
+            (None, None) => Ok(()),
+        }
+    }
+}

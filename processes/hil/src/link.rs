@@ -1,0 +1,230 @@
+//! The link to the peer: the transport (`igc_mavlink::link`), opened and read on a thread of
+//! its own through the input filter (`igc_mavlink::hil::LinkDecoder`), and the sending half.
+//!
+//! The reader thread passes every accepted state on and wakes the bridge (its own `plant` wake
+//! service, event `STATE`), so the bridge blocks in one place, the executor's wait, for states
+//! and commands alike. It also sends the bridge's HEARTBEAT at 1 Hz (wall), whatever the bridge
+//! does meanwhile.
+
+use igc::scenario::HilSpec;
+use igc_mavlink::hil::{
+    self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage,
+};
+use igc_mavlink::link::LinkWrite;
+use igc_runtime::ipc::{self, process::PLANT, wake, Waker};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// The reader thread's iceoryx2 node (`igc-<run>-plant-link`): it only wakes the bridge.
+const READER_NODE: &str = "plant-link";
+
+/// What the link delivers.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    State(LinkState),
+    /// The link ended (closed by the peer, a read error): why.
+    Closed(String),
+    /// The link could not be opened: why.
+    Failed(String),
+}
+
+/// The sending half with its MAVLink sequence number.
+struct Outbox {
+    /// `None` until connected.
+    writer: Option<Box<dyn LinkWrite>>,
+    system_id: u8,
+    sequence: u8,
+    sent: u64,
+}
+
+impl Outbox {
+    fn send(&mut self, msg: &MavMessage) -> std::io::Result<()> {
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or(std::io::ErrorKind::NotConnected)?;
+        let bytes = hil::encode(self.system_id, hil::BRIDGE_COMPONENT, self.sequence, msg);
+        self.sequence = self.sequence.wrapping_add(1);
+        writer.write(&bytes)?;
+        self.sent += 1;
+        Ok(())
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// What the link did, for the report.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Totals {
+    pub counters: Counters,
+    /// Every MAVLink message sent (commands and heartbeats).
+    pub messages_sent: u64,
+}
+
+pub struct PeerLink {
+    events: Receiver<Event>,
+    outbox: Arc<Mutex<Outbox>>,
+    counters: Arc<Mutex<Counters>>,
+    stop: Arc<AtomicBool>,
+    reader: Option<JoinHandle<()>>,
+}
+
+impl PeerLink {
+    /// Starts the reader thread of run `run`: it connects to `spec` (for up to
+    /// `hil.connect_timeout_s`), then reads. Does not block: the outcome comes as an [`Event`].
+    /// A peer that runs on its own clock starts it when connected, so the bridge connects only
+    /// once the set has started.
+    pub fn open(spec: &str, hs: &HilSpec, run: &str) -> PeerLink {
+        let outbox = Arc::new(Mutex::new(Outbox {
+            writer: None,
+            system_id: hs.system_id,
+            sequence: 0,
+            sent: 0,
+        }));
+        let stop = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(Mutex::new(Counters::default()));
+        let (events_tx, events) = mpsc::channel();
+        let reading = Reading {
+            spec: spec.to_string(),
+            connect_timeout: Duration::from_secs_f64(hs.connect_timeout_s),
+            decoder: LinkDecoder::new(filter_of(hs)),
+            events: events_tx,
+            outbox: outbox.clone(),
+            counters: counters.clone(),
+            stop: stop.clone(),
+        };
+        let run = run.to_string();
+        let reader = std::thread::spawn(move || reading.run(&run));
+        PeerLink {
+            events,
+            outbox,
+            counters,
+            stop,
+            reader: Some(reader),
+        }
+    }
+
+    /// The next event, if one has come (does not block).
+    pub fn poll(&self) -> Option<Event> {
+        match self.events.try_recv() {
+            Ok(e) => Some(e),
+            Err(TryRecvError::Empty) => None,
+            Err(TryRecvError::Disconnected) => Some(Event::Closed("the link reader ended".into())),
+        }
+    }
+
+    pub fn send(&self, msg: &MavMessage) -> std::io::Result<()> {
+        lock(&self.outbox).send(msg)
+    }
+
+    /// Stops the reader thread; what the link did.
+    pub fn close(&mut self) -> Totals {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(reader) = self.reader.take() {
+            let _ = reader.join();
+        }
+        Totals {
+            counters: *lock(&self.counters),
+            messages_sent: lock(&self.outbox).sent,
+        }
+    }
+}
+
+impl Drop for PeerLink {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+fn filter_of(hs: &HilSpec) -> FilterConfig {
+    FilterConfig {
+        peer_system_id: hs.peer_system_id,
+        source: hs.state_source,
+        home: Home {
+            lat_deg: hs.home[0],
+            lon_deg: hs.home[1],
+            alt_m: hs.home[2],
+        },
+    }
+}
+
+/// The reader thread's side.
+struct Reading {
+    spec: String,
+    connect_timeout: Duration,
+    decoder: LinkDecoder,
+    events: Sender<Event>,
+    outbox: Arc<Mutex<Outbox>>,
+    counters: Arc<Mutex<Counters>>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Reading {
+    /// Opens the waker and the link, then reads until `stop` or the end of the link.
+    fn run(mut self, run: &str) {
+        let opened = ipc::node(run, READER_NODE)
+            .and_then(|node| Ok((Waker::new(&node, run, &[PLANT])?, node)));
+        // The node lives as long as its waker.
+        let (waker, _node) = match opened {
+            Ok(w) => w,
+            Err(e) => {
+                let _ = self
+                    .events
+                    .send(Event::Failed(format!("the link reader: {e}")));
+                return;
+            }
+        };
+        let mut link = match igc_mavlink::link::open(&self.spec, self.connect_timeout) {
+            Ok(link) => link,
+            Err(e) => {
+                let _ = self.events.send(Event::Failed(e));
+                let _ = waker.wake(PLANT, wake::STATE);
+                return;
+            }
+        };
+        lock(&self.outbox).writer = Some(link.writer);
+        let mut buf = vec![0u8; 4096];
+        let mut next_heartbeat = Instant::now();
+        while !self.stop.load(Ordering::Relaxed) {
+            if Instant::now() >= next_heartbeat {
+                let beat = MavMessage::HEARTBEAT(hil::heartbeat(true));
+                let _ = lock(&self.outbox).send(&beat);
+                next_heartbeat += Duration::from_secs(1);
+            }
+            let (news, ended) = match link.reader.read(&mut buf) {
+                Ok(None) => (false, false),
+                Ok(Some(0)) => (self.end("the peer closed the connection".into()), true),
+                Ok(Some(n)) => (self.accept(&buf[..n]), false),
+                Err(e) => (self.end(format!("read error: {e}")), true),
+            };
+            if news {
+                // A lost wake-up costs the bridge one wait slice, never the state.
+                let _ = waker.wake(PLANT, wake::STATE);
+            }
+            if ended {
+                return;
+            }
+        }
+    }
+
+    /// Filters `bytes`; true when a state was passed on.
+    fn accept(&mut self, bytes: &[u8]) -> bool {
+        let mut news = false;
+        for a in self.decoder.push(bytes) {
+            if let Accepted::State(s) = a {
+                news |= self.events.send(Event::State(s)).is_ok();
+            }
+        }
+        *lock(&self.counters) = *self.decoder.counters();
+        news
+    }
+
+    fn end(&mut self, why: String) -> bool {
+        self.events.send(Event::Closed(why)).is_ok()
+    }
+}

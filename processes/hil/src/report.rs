@@ -1,0 +1,116 @@
+//! What the bridge did: the link's counters on stderr and in `OUT/hil.json`.
+
+use crate::link::Totals;
+use igc_mavlink::hil::{Counters, StateSource};
+use igc_runtime::ipc::Res;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Duration;
+
+/// The fail-safe after a lost link.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct LinkLoss {
+    pub reason: String,
+    /// Plant time and sequence number of the last state received.
+    pub t: f64,
+    pub seq: u64,
+    /// Wall time from the last state received to the detection, ms.
+    pub detected_after_ms: f64,
+    /// States republished with LINK_LOST, commands not sent.
+    pub republished: u64,
+    pub withheld_commands: u64,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct Report {
+    pub link: String,
+    pub state_source: StateSource,
+    pub counters: Counters,
+    pub ignored: u64,
+    pub states_published: u64,
+    /// Commands sent to the peer (the command guard's idle ones included).
+    pub commands_sent: u64,
+    pub messages_sent: u64,
+    pub heartbeats_received: u64,
+    /// Lockstep: state received -> its command sent (the stack's response), mean and max, us.
+    pub response_mean_us: f64,
+    pub response_max_us: f64,
+    /// Lockstep: command sent -> next state received (the link and the peer's step), us.
+    pub round_trip_mean_us: f64,
+    pub round_trip_max_us: f64,
+    pub link_lost: Option<LinkLoss>,
+    #[serde(skip)]
+    pub response: Stat,
+    #[serde(skip)]
+    pub round_trip: Stat,
+}
+
+/// Mean and max of a wall-time interval.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Stat {
+    n: u64,
+    sum_us: f64,
+    max_us: f64,
+}
+
+impl Stat {
+    pub fn add(&mut self, d: Duration) {
+        let us = d.as_secs_f64() * 1e6;
+        self.n += 1;
+        self.sum_us += us;
+        self.max_us = self.max_us.max(us);
+    }
+
+    fn mean_us(&self) -> f64 {
+        if self.n == 0 {
+            0.0
+        } else {
+            self.sum_us / self.n as f64
+        }
+    }
+}
+
+impl Report {
+    pub fn new(link: &str, state_source: StateSource) -> Report {
+        Report {
+            link: link.to_string(),
+            state_source,
+            ..Report::default()
+        }
+    }
+
+    /// Completes the report with the link's `totals`, says it on stderr, writes `out/hil.json`.
+    pub fn write(&mut self, totals: Totals, out: &Path) -> Res<()> {
+        let c = totals.counters;
+        self.counters = c;
+        self.ignored = c.ignored();
+        self.heartbeats_received = c.heartbeats;
+        self.messages_sent = totals.messages_sent;
+        self.response_mean_us = self.response.mean_us();
+        self.response_max_us = self.response.max_us;
+        self.round_trip_mean_us = self.round_trip.mean_us();
+        self.round_trip_max_us = self.round_trip.max_us;
+        igc::say!(
+            "hil: link {}: {} states accepted, {} commands sent; ignored {} (bad frames {}, \
+             MAVLink 1 {}, unparseable {}, wrong system {}, invalid values {}, out of order {}, \
+             unsupported frame {}), garbage bytes {}",
+            self.link,
+            c.states,
+            self.commands_sent,
+            c.ignored(),
+            c.bad_frames,
+            c.mavlink1,
+            c.unparseable,
+            c.wrong_system,
+            c.invalid_values,
+            c.out_of_order,
+            c.unsupported_frame,
+            c.garbage_bytes
+        );
+        std::fs::create_dir_all(out)?;
+        let path = out.join("hil.json");
+        std::fs::write(&path, serde_json::to_string_pretty(self)? + "\n")
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(())
+    }
+}
