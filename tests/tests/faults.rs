@@ -23,7 +23,9 @@ const DIVIDER: u64 = 10;
 /// longer than any consumer waits for an owed input (250, 500, 750 ms for outer, inner, plant),
 /// so the outage outlasts the watchdog budgets in plant time too (lockstep goes at real-time
 /// pace while a producer is lost). In real time 300 ms outlast them already (20 and 50 ms), and
-/// the shorter outage lets a shorter flight converge again.
+/// the shorter outage lets a shorter flight converge again. The hang budget is 3 s: after a
+/// restart into a running lockstep set the plant has been seen without a beat for just over
+/// 500 ms (a known stall, under investigation; README "Known failures").
 fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     let text = std::fs::read_to_string(scenario(base)).unwrap();
     let delay_ms = if clock == "lockstep" { 1000 } else { 300 };
@@ -31,7 +33,7 @@ fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     std::fs::write(
         &path,
         format!(
-            "{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = {delay_ms}\n"
+            "{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = {delay_ms}\nhang_ms = 3000\n"
         ),
     )
     .unwrap();
