@@ -324,13 +324,20 @@ fn an_inner_loop_stopped_for_100_ms_carries_on_through_the_plants_command_watchd
         );
     }
     // It carried on: commands to the end, and its late answers counted as misses.
+    // Every state answered from the first setpoint (real time: the first few states come
+    // before it) to the end, the ones of the stop included (worked off after it).
     let rec = json(&out.join("recorder.json"));
-    let last = rec["topics"]["igc/actuator"]["last"].as_u64().unwrap();
+    let actuator = &rec["topics"]["igc/actuator"];
+    let uncovered = actuator["uncovered_source"].as_array().unwrap();
     assert!(
-        last >= 4_990,
-        "last command {last}: {}",
-        rec["topics"]["igc/actuator"]
+        uncovered.len() <= 1
+            && uncovered
+                .iter()
+                .all(|r| r[0].as_u64() == Some(0) && r[1].as_u64().unwrap() < 100),
+        "states without a command: {actuator}"
     );
+    let last_t = actuator["incarnations"][0]["last_t"].as_f64().unwrap();
+    assert!(last_t > 4.99, "last command at t = {last_t} s");
     let lat = json(&out.join("latency.json"));
     let misses = |p: &str, m: &str| lat[p][m]["misses"].as_u64().unwrap();
     assert!(misses("inner", "response") >= 1, "{}", lat["inner"]);
