@@ -410,7 +410,7 @@ fn a_guidance_stopped_for_5_s_is_named_hung_within_its_budget_and_restarted() {
     let out = out_dir("guidance-hang");
     let sc = scenario_with(
         &out,
-        "[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 100\n",
+        "[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 100\nhang_ms = 500\n",
     );
     let mut launch = realtime(&sc, "20", &out);
     launch.wait_for_plant_time(&out, 5.0, Duration::from_secs(30));
