@@ -32,20 +32,28 @@ struct Input<T: Wire + igc::msg::Corruptible> {
     sub: Sub<T>,
     inlet: Inlet<T>,
     topic: Topic,
+    /// The newest state a sample taken so far was computed from.
+    newest_source: Option<u64>,
 }
 
 impl<T: Wire + igc::msg::Corruptible> Input<T> {
     /// Takes what has come; true once a sample computed from state `k` or later was among it.
     fn drain_up_to(&mut self, k: u64) -> Res<bool> {
-        let mut reached = false;
+        // A sample for state `k` may already be in the inlet: taken early, while the node
+        // handled an earlier state (its producer ran ahead: a plant not waiting for withheld
+        // commands), and held there until its time.
+        if self.newest_source.is_some_and(|s| s >= k) {
+            return Ok(true);
+        }
         while let Some(sample) = ipc::next(&self.sub)? {
-            reached |= sample.header().source_seq >= k;
+            let source = sample.header().source_seq;
+            self.newest_source = Some(self.newest_source.map_or(source, |s| s.max(source)));
             self.inlet.push(sample);
-            if reached {
-                break;
+            if source >= k {
+                return Ok(true);
             }
         }
-        Ok(reached)
+        Ok(false)
     }
 }
 
@@ -58,6 +66,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             sub: cx.subscribe::<N::Input>(topic)?,
             inlet: Inlet::new(topic, &cx.script),
             topic,
+            newest_source: None,
         }),
         None => None,
     };
