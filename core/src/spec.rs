@@ -118,15 +118,9 @@ impl FailsafeSpec {
     pub fn state_budget(&self) -> std::time::Duration {
         std::time::Duration::from_secs_f64(self.state_budget_ms * 1e-3)
     }
-    /// How long a process `stage` links down the chain waits (outer 1, inner 2, plant and
-    /// bridge 3): a producer further up is declared lost first, so its consumer's failsafe
-    /// output reaches the next process before that one's own wait ends, and only the process
-    /// that is really gone is declared lost.
+    /// How long a process may go without a heartbeat before the launcher names it hung.
     pub fn hang(&self) -> std::time::Duration {
         std::time::Duration::from_secs_f64(self.hang_ms * 1e-3)
-    }
-    pub fn lockstep_wait(&self, stage: u32) -> std::time::Duration {
-        std::time::Duration::from_secs_f64(self.lockstep_wait_ms * 1e-3 * stage as f64)
     }
 }
 

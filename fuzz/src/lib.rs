@@ -98,12 +98,15 @@ fn exercise(sc: &Scenario) -> Outcome {
     let _ = (sc.rates.outer_divider(), sc.rates.plant_hz.recip());
     let fs = &sc.failsafe;
     let _ = (fs.setpoint_budget(), fs.field_budget(), fs.command_budget());
-    let _ = (fs.state_budget(), fs.lockstep_wait(4));
+    let _ = (
+        fs.state_budget(),
+        igc::schedule::LockstepStage::Plant.wait(fs),
+    );
     // As the launcher's restart back-off (tools/igc/src/launch.rs).
     let _ = std::time::Instant::now()
         + std::time::Duration::from_secs_f64(fs.restart_delay_ms * 1e-3)
         + fs.state_budget()
-        + fs.lockstep_wait(4);
+        + igc::schedule::LockstepStage::Plant.wait(fs);
     let mut sim = match Simulation::from_scenario(sc) {
         Ok(sim) => sim,
         // The checked scenario holds the curve and obstacles it built (their errors name the

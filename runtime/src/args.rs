@@ -67,15 +67,6 @@ impl ProcessArgs {
         }
     }
 
-    /// Waits for the launcher's start event (all ports connected); at once for a restarted
-    /// process. False when the set stopped first.
-    pub fn wait_start(&self, inbox: &crate::ipc::Inbox) -> crate::ipc::Res<bool> {
-        if self.join {
-            return Ok(true);
-        }
-        inbox.wait_start(Duration::from_secs(60))
-    }
-
     pub fn input_timeout(&self) -> Duration {
         Duration::from_secs_f64(self.input_timeout.max(0.001))
     }

@@ -108,11 +108,6 @@ pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
         .context(format!("creating the iceoryx2 node {name}"))
 }
 
-/// The same node for a process that has handlers of its own (the launcher).
-pub fn node_without_signal_handling(run: &str, process: &str) -> Res<Node<Svc>> {
-    node(run, process)
-}
-
 /// A topic with the QoS every process must agree on.
 ///
 /// Safe overflow is on: a publisher never waits for a subscriber. A full queue loses its oldest
@@ -166,17 +161,6 @@ pub fn latest<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
 /// Next sample in the queue.
 pub fn next<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
     Ok(sub.receive()?.map(|s| s.payload().0))
-}
-
-/// Drains `sub` up to the sample computed from state `k` (lockstep: the one a process is owed);
-/// the ones before it answer states already handled and are dropped.
-pub fn next_computed_from<T: msg::Wire>(sub: &Sub<T>, k: u64) -> Res<Option<T>> {
-    while let Some(s) = next(sub)? {
-        if s.header().source_seq == k {
-            return Ok(Some(s));
-        }
-    }
-    Ok(None)
 }
 
 /// The wake service of a process.
@@ -285,57 +269,6 @@ impl Inbox {
     /// SIGTERM or SIGINT received?
     pub fn terminated(&self) -> bool {
         crate::signals::received().is_some()
-    }
-
-    /// Blocks until the launcher's START (true), or SIGTERM / STOP / `timeout` (false).
-    pub fn wait_start(&self, timeout: Duration) -> Res<bool> {
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if self.terminated() {
-                return Ok(false);
-            }
-            let w = self.wait(Duration::from_millis(100))?;
-            if w.has(wake::START) {
-                return Ok(true);
-            }
-            if w.has(wake::STOP) {
-                return Ok(false);
-            }
-        }
-        Err(format!("no start signal within {timeout:?}").into())
-    }
-
-    /// Waits until `ready` yields a value, re-checking it after every wake-up. Ends early on a
-    /// STOP wake-up, on SIGTERM, or when `budget` passes without the value.
-    pub fn wait_for<T>(
-        &self,
-        budget: Duration,
-        mut ready: impl FnMut() -> Res<Option<T>>,
-    ) -> Res<Result<T, WaitEnd>> {
-        let start = Instant::now();
-        loop {
-            if let Some(v) = ready()? {
-                return Ok(Ok(v));
-            }
-            if self.terminated() {
-                return Ok(Err(WaitEnd::Terminated));
-            }
-            let left = budget.saturating_sub(start.elapsed());
-            if left.is_zero() {
-                return Ok(Err(WaitEnd::TimedOut));
-            }
-            // Short slices: SIGTERM is seen promptly, and a wake-up that iceoryx2's event does
-            // not deliver (seen under real-time load with two notifiers on one listener) costs
-            // at most one slice instead of the whole budget. Blocking, not polling.
-            let woken = self.wait(left.min(WAIT_SLICE))?;
-            if woken.has(wake::STOP) {
-                // Take what arrived with the stop before giving up.
-                if let Some(v) = ready()? {
-                    return Ok(Ok(v));
-                }
-                return Ok(Err(WaitEnd::Stopped));
-            }
-        }
     }
 }
 

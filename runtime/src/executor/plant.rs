@@ -116,7 +116,10 @@ impl Driver {
         let started_ns = ipc::monotonic_ns();
         while let Some(state) = source.next_state(cx)? {
             let (k, t) = (state.header.seq, state.header.t);
-            if self.lockstep && !pace_to_recorder(cx, &mut self.recorder, k)? {
+            // Every 64 states is often enough against a lag of 2048 (and keeps a receive off
+            // most lockstep steps).
+            let pace = self.lockstep && k.is_multiple_of(64);
+            if pace && !pace_to_recorder(cx, &mut self.recorder, k)? {
                 break;
             }
             self.publish(cx, state)?;
@@ -194,7 +197,9 @@ impl Driver {
                 timing::sleep_until(deadline);
                 let late = ipc::monotonic_ns().saturating_sub(deadline);
                 self.monitor.record(self.metrics.wake, late);
-                if cx.stopped_now()? {
+                // STOP comes with SIGINT/SIGTERM or at the end: a look every 10 ms (a syscall)
+                // is enough, not every period.
+                if k.is_multiple_of(10) && cx.stopped_now()? {
                     return Ok(false);
                 }
             }

@@ -26,7 +26,7 @@ impl Ports {
     pub fn open(run: &str) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
-        let node = ipc::node_without_signal_handling(run, "launch")?;
+        let node = ipc::node(run, "launch")?;
         let wake_services = process::ALL
             .iter()
             .map(|p| ipc::wake_service(&node, run, p))
