@@ -124,6 +124,7 @@ fn thirty_seconds(name: &str, extra: &str, during: impl FnOnce(&Launch, &Path)) 
 /// the run without it (plus 20 us: at tens of microseconds the VM's own noise is that large).
 fn wake_p99_close_to(stalled: &Path, baseline: &Path) {
     let (p99, base) = (inner_wake_p99_us(stalled), inner_wake_p99_us(baseline));
+    eprintln!("inner wake p99: {p99} us with the stall, {base} us without");
     assert!(
         p99 <= 2.0 * base + 20.0,
         "inner wake p99 {p99} us with the stall, {base} us without"
@@ -134,20 +135,15 @@ fn wake_p99_close_to(stalled: &Path, baseline: &Path) {
 /// of this VM's own stalls (20-200 ms without the CPU: the run without the observer's stall
 /// shows them too). A publisher held up by the observer would engage the command, setpoint or
 /// field watchdogs, or hold the state back for seconds.
-fn no_failsafe(out: &Path) {
+fn no_failsafe_but_the_vms_own_stalls(out: &Path) {
     for p in CONTROL {
-        let e = episodes(out, p);
-        let caused: Vec<_> = e
-            .iter()
-            .filter(|ep| {
-                let short = ep["t_end"]
-                    .as_f64()
-                    .zip(ep["t_start"].as_f64())
-                    .is_some_and(|(end, start)| end - start <= 0.2);
-                !(p == "inner" && ep["cause"] == "state-stale" && short)
-            })
-            .collect();
-        assert!(caused.is_empty(), "{p}: {caused:?}");
+        for e in episodes(out, p) {
+            let length =
+                e["t_end"].as_f64().unwrap_or(f64::INFINITY) - e["t_start"].as_f64().unwrap();
+            let vm_stall = p == "inner" && e["cause"] == "state-stale" && length <= 0.2;
+            assert!(vm_stall, "{p}: {e}");
+            eprintln!("{p}: a stall of the VM: {e}");
+        }
     }
 }
 
@@ -165,7 +161,7 @@ fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
         let pid = launch.pid_of("recorder");
         stopped_at = stop_for(launch, out, pid, Duration::from_secs(10));
     });
-    no_failsafe(&out);
+    no_failsafe_but_the_vms_own_stalls(&out);
     wake_p99_close_to(&out, &baseline);
     // Every state the plant published was either taken or counted as lost by the recorder.
     let rec = json(&out.join("recorder.json"));
@@ -289,7 +285,7 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
         taken = sub.finish();
     });
     assert!(taken > 10_000, "the subscriber took {taken} states");
-    no_failsafe(&out);
+    no_failsafe_but_the_vms_own_stalls(&out);
     wake_p99_close_to(&out, &baseline);
     // The recorder lost nothing.
     let rec = json(&out.join("recorder.json"));
@@ -373,6 +369,7 @@ fn ctrl_c_at_random_moments_of_a_lockstep_run_is_an_interrupt_every_time() {
         .unwrap()
         .as_nanos() as u64;
     let mut random = uniform(seed);
+    let mut failures = Vec::new();
     for i in 0..20 {
         let out = out_dir(&format!("ctrl-c-{i}"));
         let mut launch = Launch::start_in_own_group(
@@ -390,18 +387,36 @@ fn ctrl_c_at_random_moments_of_a_lockstep_run_is_an_interrupt_every_time() {
         launch.interrupt();
         let code = launch.wait(Duration::from_secs(20));
         let text = launch.stderr_text();
-        let case = format!("run {i}, Ctrl-C {after:?} after the start (seed {seed})");
-        assert_eq!(code, 130, "{case}:\n{text}");
-        assert!(text.contains("launch: interrupted"), "{case}:\n{text}");
+        let case = format!("run {i}, Ctrl-C {after:?} after the start");
+        let mut wrong = Vec::new();
+        if code != 130 {
+            wrong.push(format!("exit code {code}"));
+        }
+        if !text.contains("launch: interrupted") {
+            wrong.push("no `launch: interrupted`".to_string());
+        }
         for bad in ["FAILED", "panicked", "left behind"] {
-            assert!(!text.contains(bad), "{case}: `{bad}`:\n{text}");
+            if text.contains(bad) {
+                wrong.push(format!("`{bad}`"));
+            }
         }
         for (name, pid) in launch.all_children() {
-            assert!(!alive(pid), "{case}: {name} ({pid}) still running");
+            if alive(pid) {
+                wrong.push(format!("{name} ({pid}) still running"));
+            }
+        }
+        if !wrong.is_empty() {
+            failures.push(format!("{case}: {}:\n{text}", wrong.join(", ")));
         }
         drop(launch);
         let _ = std::fs::remove_dir_all(&out);
     }
+    assert!(
+        failures.is_empty(),
+        "{} of 20 runs (seed {seed}):\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -421,6 +436,7 @@ fn a_guidance_stopped_for_5_s_is_named_hung_within_its_budget_and_restarted() {
     let hung = format!("launch: guidance (pid {pid}) hung: no progress for");
     let named = launch.wait_for_text(&hung, Duration::from_secs(5));
     let after = named.duration_since(stopped);
+    eprintln!("guidance named hung {after:?} after its SIGSTOP");
     // 500 ms of silence (it beat every 10 ms until the stop), seen within one 10 ms poll of
     // the launcher; 200 ms of slack for this VM.
     assert!(
