@@ -58,14 +58,8 @@ pub fn out_dir(name: &str) -> PathBuf {
 pub fn alive(pid: i32) -> bool {
     // A zombie (dead, not yet reaped: an orphan whose new parent has not waited for it yet)
     // counts as gone.
-    if let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        if let Some(state) = stat
-            .rsplit(')')
-            .next()
-            .and_then(|r| r.split_whitespace().next())
-        {
-            return state != "Z" && state != "X";
-        }
+    if let Some(state) = proc_state(pid) {
+        return state != 'Z' && state != 'X';
     }
     // SAFETY: signal 0 only checks that the pid exists.
     unsafe { libc::kill(pid, 0) == 0 }
