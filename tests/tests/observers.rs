@@ -120,10 +120,35 @@ fn thirty_seconds(name: &str, extra: &str, during: impl FnOnce(&Launch, &Path)) 
     out
 }
 
+/// The recorder stopped for 10 s hangs by the launcher's measure (`failsafe.hang_ms`, 500 ms):
+/// the budget is raised where it is stopped, and in the baseline it is compared with (the
+/// budget changes nothing in the loops).
+const NO_HANG_SUPERVISION: &str = "[failsafe]\nhang_ms = 20000\n";
+
+/// What a 30 s real-time run without any stall gives, measured once for the tests that
+/// compare with it.
+struct Baseline {
+    inner_wake_p99_us: f64,
+    rows: usize,
+}
+
+fn baseline() -> &'static Baseline {
+    static BASELINE: std::sync::OnceLock<Baseline> = std::sync::OnceLock::new();
+    BASELINE.get_or_init(|| {
+        let out = thirty_seconds("stall-baseline", NO_HANG_SUPERVISION, |_, _| {});
+        let b = Baseline {
+            inner_wake_p99_us: inner_wake_p99_us(&out),
+            rows: log_times(&out).len(),
+        };
+        let _ = std::fs::remove_dir_all(&out);
+        b
+    })
+}
+
 /// A stall of an observer must not disturb the loops: the inner loop's wake-up p99 within 2x of
 /// the run without it (plus 20 us: at tens of microseconds the VM's own noise is that large).
-fn wake_p99_close_to(stalled: &Path, baseline: &Path) {
-    let (p99, base) = (inner_wake_p99_us(stalled), inner_wake_p99_us(baseline));
+fn wake_p99_close_to_baseline(stalled: &Path) {
+    let (p99, base) = (inner_wake_p99_us(stalled), baseline().inner_wake_p99_us);
     eprintln!("inner wake p99: {p99} us with the stall, {base} us without");
     assert!(
         p99 <= 2.0 * base + 20.0,
@@ -153,16 +178,15 @@ fn no_failsafe_but_the_vms_own_stalls(out: &Path) {
 #[test]
 fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     let _serial = serial();
-    let extra = "[failsafe]\nhang_ms = 20000\n";
-    let baseline = thirty_seconds("rec-stop-baseline", extra, |_, _| {});
+    let rows_without_stall = baseline().rows;
     let mut stopped_at = 0.0;
-    let out = thirty_seconds("rec-stop", extra, |launch, out| {
+    let out = thirty_seconds("rec-stop", NO_HANG_SUPERVISION, |launch, out| {
         launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
         let pid = launch.pid_of("recorder");
         stopped_at = stop_for(launch, out, pid, Duration::from_secs(10));
     });
     no_failsafe_but_the_vms_own_stalls(&out);
-    wake_p99_close_to(&out, &baseline);
+    wake_p99_close_to_baseline(&out);
     // Every state the plant published was either taken or counted as lost by the recorder.
     let rec = json(&out.join("recorder.json"));
     let state = &rec["topics"]["igc/state"];
@@ -186,11 +210,10 @@ fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     );
     assert_eq!(
         times.len(),
-        log_times(&baseline).len() - ((after - before) / 0.01).round() as usize + 1
+        rows_without_stall - ((after - before) / 0.01).round() as usize + 1
     );
     assert!(times.last().unwrap() > &29.9, "recorded to the end");
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&baseline);
 }
 
 /// A subscriber from outside the set, stopped by pid on drop.
@@ -269,8 +292,9 @@ fn run_id(launch: &Launch) -> String {
 #[test]
 fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     let _serial = serial();
-    let baseline = thirty_seconds("tap-stop-baseline", "", |_, _| {});
+    let rows_without_stall = baseline().rows;
     let mut taken = 0;
+    // Hang supervision on: nothing of the set may hang for a stalled stranger.
     let out = thirty_seconds("tap-stop", "", |launch, out| {
         let sub = Subscriber::start(&run_id(launch));
         launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
@@ -286,7 +310,7 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     });
     assert!(taken > 10_000, "the subscriber took {taken} states");
     no_failsafe_but_the_vms_own_stalls(&out);
-    wake_p99_close_to(&out, &baseline);
+    wake_p99_close_to_baseline(&out);
     // The recorder lost nothing.
     let rec = json(&out.join("recorder.json"));
     let state = &rec["topics"]["igc/state"];
@@ -294,9 +318,8 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     assert_eq!(state["missing"].as_u64(), Some(0), "{state}");
     let times = log_times(&out);
     assert!(row_gaps(&times).is_empty());
-    assert_eq!(times.len(), log_times(&baseline).len());
+    assert_eq!(times.len(), rows_without_stall);
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&baseline);
 }
 
 #[test]
