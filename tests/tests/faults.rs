@@ -40,13 +40,15 @@ fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     path
 }
 
-/// Duration and kill time of a kill test, s: in real time the flight is on the curve from
-/// about 9 s and back on it within a few seconds of a restart.
-fn flight(clock: &str) -> (f64, f64) {
-    if clock == "lockstep" {
-        (40.0, 20.0)
-    } else {
-        (14.0, 9.5)
+/// Duration and kill time of a kill test, s. In real time the flight is on the curve from
+/// about 9 s; it is back on it within a few seconds of a restart, but for the inner loop's: the
+/// motors idle until the restarted loop runs (0.3 s of restart delay, and up to a second more
+/// for the new process to start on this VM), and the vehicle falls metres.
+fn flight(clock: &str, victim: &str) -> (f64, f64) {
+    match (clock, victim) {
+        ("lockstep", _) => (40.0, 20.0),
+        (_, "inner") => (22.0, 9.5),
+        _ => (14.0, 9.5),
     }
 }
 
@@ -171,7 +173,7 @@ fn engaged_within(
 }
 
 fn check_kill_outer(clock: &str) {
-    let (duration, t_kill) = flight(clock);
+    let (duration, t_kill) = flight(clock, "outer");
     let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "outer");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/setpoint"), 2, "one restart");
@@ -204,7 +206,7 @@ fn check_kill_outer(clock: &str) {
 }
 
 fn check_kill_guidance(clock: &str) {
-    let (duration, t_kill) = flight(clock);
+    let (duration, t_kill) = flight(clock, "guidance");
     let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "guidance");
     assert_eq!(contiguous(&out, "igc/field"), 2, "one restart");
     if clock == "lockstep" {
@@ -235,7 +237,7 @@ fn check_kill_guidance(clock: &str) {
 }
 
 fn check_kill_inner(clock: &str) {
-    let (duration, t_kill) = flight(clock);
+    let (duration, t_kill) = flight(clock, "inner");
     let (out, _) = fly_and_kill("paper-simulink", clock, duration, t_kill, "inner");
     assert_eq!(contiguous(&out, "igc/state"), 1);
     assert_eq!(contiguous(&out, "igc/actuator"), 2, "one restart");
@@ -257,7 +259,7 @@ fn check_kill_inner(clock: &str) {
 fn check_kill_recorder(clock: &str) {
     // Lockstep runs at ~45x: 200 s, so the restart (after its 1 s back-off) comes well
     // before the end and the new recorder records the rest.
-    let (duration, t_kill) = match flight(clock) {
+    let (duration, t_kill) = match flight(clock, "recorder") {
         (_, t_kill) if clock == "lockstep" => (200.0, t_kill),
         other => other,
     };
