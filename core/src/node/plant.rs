@@ -138,3 +138,45 @@ impl PlantNode {
         self.commands.fault_log()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::failsafe::COMMAND_STALE;
+
+    fn scenario() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/paper-simulink.toml");
+        Scenario::from_file(&path).unwrap()
+    }
+
+    fn command(t: f64, thrust: f64) -> ActuatorMsg {
+        let mut a = ActuatorMsg {
+            thrust,
+            ..Default::default()
+        };
+        a.header.t = t;
+        a
+    }
+
+    #[test]
+    fn a_command_its_consumer_cannot_use_is_flagged_once_and_the_last_valid_one_holds() {
+        let sc = scenario();
+        let mut commands = CommandInput::new(&sc);
+        assert!(commands.take(&command(0.0, 7.0)));
+        commands.reject(0.001);
+        assert!(!commands.take(&command(0.001, f64::NAN)));
+        let (held, code) = commands.command(0.001);
+        assert_eq!((held.thrust(), code), (7.0, 0));
+        assert_eq!(commands.state_code(), INVALID_INPUT);
+        assert_eq!(commands.state_code(), 0, "flagged once");
+        assert_eq!(commands.fault_log().rejected.get("actuator"), Some(&2));
+        let (idle, code) = commands.command(1.0);
+        assert_eq!(
+            (idle.thrust(), code),
+            (0.0, COMMAND_STALE),
+            "past the budget"
+        );
+        assert_eq!(commands.state_code(), COMMAND_STALE);
+    }
+}

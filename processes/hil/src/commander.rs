@@ -100,3 +100,74 @@ impl Commander {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+    use std::path::PathBuf;
+
+    fn scenario(name: &str) -> (Scenario, PathBuf) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../scenarios")
+            .join(format!("{name}.toml"));
+        (Scenario::from_file(&path).unwrap(), path)
+    }
+
+    fn state(time_usec: u64) -> LinkState {
+        LinkState {
+            time_usec,
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            o: UnitQuaternion::identity(),
+            omega_world: Vector3::zeros(),
+        }
+    }
+
+    #[test]
+    fn torque_mode_without_rotors_names_the_key_and_the_file() {
+        let (sc, path) = scenario("paper-simulink");
+        let e = Commander::new(&sc, &path, true).err().unwrap().to_string();
+        assert!(e.contains("`vehicle.rotors`"), "{e}");
+        assert!(e.contains("paper-simulink.toml"), "{e}");
+    }
+
+    #[test]
+    fn a_torque_command_is_rotor_controls_keyed_by_the_states_time() {
+        let (sc, path) = scenario("paper-simulink-hil");
+        let commander = Commander::new(&sc, &path, true).unwrap();
+        let hover = sc.vehicle.mass * 9.81;
+        let actuation = Actuation::Torque {
+            thrust: hover,
+            torque_world: Vector3::new(0.0, 0.0, 0.5),
+        };
+        let (msg, asked) = commander.command(&actuation, &state(1_234_000)).unwrap();
+        let MavMessage::HIL_ACTUATOR_CONTROLS(m) = msg else {
+            panic!("{msg:?}");
+        };
+        assert_eq!(m.time_usec, 1_234_000);
+        assert!(!m.flags.is_empty(), "the lockstep flag");
+        let force_max = commander.vehicle.rotors.as_ref().unwrap().force_max;
+        for (u, f) in m.controls[..4].iter().zip(asked.rotor_commands) {
+            assert!(
+                (*u as f64 * force_max - f).abs() <= 1e-6 * force_max,
+                "{u} {f}"
+            );
+        }
+        assert!((asked.thrust - hover).abs() < 1e-6 * hover, "{asked:?}");
+        assert!((asked.torque_world.z - 0.5).abs() < 1e-6, "{asked:?}");
+    }
+
+    #[test]
+    fn a_command_in_another_mode_than_the_scenarios_is_an_error() {
+        let (sc, path) = scenario("paper-simulink-hil");
+        let commander = Commander::new(&sc, &path, false).unwrap();
+        assert_eq!(commander.mode_byte(), 0);
+        let rate = Actuation::Rate {
+            thrust: 1.0,
+            omega_body: Vector3::zeros(),
+        };
+        let e = commander.command(&rate, &state(0)).err().unwrap();
+        assert!(e.to_string().contains("control.mode"), "{e}");
+    }
+}

@@ -114,3 +114,42 @@ impl Report {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_has_the_means_and_counters_it_was_given() {
+        let out = std::env::temp_dir().join(format!("igc-hil-report-{}", std::process::id()));
+        let mut report = Report::new("tcpout:127.0.0.1:4560", StateSource::Odometry);
+        report.response.add(Duration::from_micros(10));
+        report.response.add(Duration::from_micros(30));
+        report.states_published = 3;
+        let totals = Totals {
+            counters: Counters {
+                states: 3,
+                wrong_system: 2,
+                ..Counters::default()
+            },
+            messages_sent: 5,
+        };
+        report.write(totals, &out).unwrap();
+        let text = std::fs::read_to_string(out.join("hil.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["states_published"], 3);
+        assert_eq!(v["messages_sent"], 5);
+        assert_eq!(v["ignored"], 2);
+        assert!(
+            (v["response_mean_us"].as_f64().unwrap() - 20.0).abs() < 1e-9,
+            "{v}"
+        );
+        assert!(
+            (v["response_max_us"].as_f64().unwrap() - 30.0).abs() < 1e-9,
+            "{v}"
+        );
+        assert_eq!(v["round_trip_mean_us"], 0.0, "no samples: zero, not NaN");
+        assert!(v["link_lost"].is_null());
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
