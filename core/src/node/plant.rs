@@ -144,12 +144,6 @@ mod tests {
     use super::*;
     use crate::failsafe::COMMAND_STALE;
 
-    fn scenario() -> Scenario {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios/paper-simulink.toml");
-        Scenario::from_file(&path).unwrap()
-    }
-
     fn command(t: f64, thrust: f64) -> ActuatorMsg {
         let mut a = ActuatorMsg {
             thrust,
@@ -161,7 +155,8 @@ mod tests {
 
     #[test]
     fn a_command_its_consumer_cannot_use_is_flagged_once_and_the_last_valid_one_holds() {
-        let sc = scenario();
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let sc = Scenario::from_file(&dir.join("../scenarios/paper-simulink.toml")).unwrap();
         let mut commands = CommandInput::new(&sc);
         assert!(commands.take(&command(0.0, 7.0)));
         commands.reject(0.001);
