@@ -47,7 +47,8 @@ impl Commands {
 
 /// Real-time histograms.
 struct Metrics {
-    wake: MetricId,
+    /// Lateness past the deadline (only a source on deadlines has one).
+    wake: Option<MetricId>,
     compute: MetricId,
     input_age: MetricId,
     sensor_to_actuator: MetricId,
@@ -67,7 +68,7 @@ struct Driver {
 }
 
 pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
-    let mut driver = Driver::open(cx)?;
+    let mut driver = Driver::open(cx, source.pace())?;
     if cx.start()? {
         driver.run(cx, &mut source)?;
     }
@@ -80,10 +81,10 @@ pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
 }
 
 impl Driver {
-    fn open(cx: &Context) -> Res<Driver> {
+    fn open(cx: &Context, pace: Pace) -> Res<Driver> {
         let mut monitor = Monitor::new(cx.name);
         let metrics = Metrics {
-            wake: monitor.metric(metric::WAKE, None),
+            wake: (pace == Pace::Deadlines).then(|| monitor.metric(metric::WAKE, None)),
             compute: monitor.metric(metric::COMPUTE, None),
             input_age: monitor.metric(metric::INPUT_AGE, None),
             sensor_to_actuator: monitor
@@ -192,8 +193,10 @@ impl Driver {
         match pace {
             Pace::Deadlines => {
                 timing::sleep_until(deadline);
-                let late = ipc::monotonic_ns().saturating_sub(deadline);
-                self.monitor.record(self.metrics.wake, late);
+                if let Some(wake) = self.metrics.wake {
+                    let late = ipc::monotonic_ns().saturating_sub(deadline);
+                    self.monitor.record(wake, late);
+                }
                 if cx.stopped_now()? {
                     return Ok(false);
                 }
