@@ -158,6 +158,11 @@ impl McapFile {
             // Chunks of at most ~768 KiB (compressed as they fill, into the spool), and one
             // always ends at a flush: a chunk never straddles a flush.
             .chunk_size(Some(768 * 1024))
+            // One thread at zstd's fastest level: on a 2-core machine the recorder is an
+            // observer and must leave the cores to the control chain (zstd's default of one
+            // worker per core made it a third of a lockstep run's CPU).
+            .compression_threads(0)
+            .compression_level(1)
             .create(spool.clone())?;
         Ok(McapFile {
             writer,

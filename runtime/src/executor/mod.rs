@@ -18,12 +18,14 @@
 
 mod context;
 mod node;
+mod pace;
 mod plant;
 mod producer;
 mod source;
 
 pub use context::{main, main_with, Context};
 pub use node::run_node;
+pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
 pub use source::{Pace, Source};
 

@@ -3,21 +3,16 @@
 //! states (real time), and paces a lockstep run to its recorder.
 
 use super::context::Context;
+use super::pace::RecorderPace;
 use super::producer::Producer;
 use super::source::{Pace, Source};
-use crate::heartbeat::{Watch, NO_PROGRESS};
 use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, MetricId, Monitor};
 use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, StateMsg};
 use igc::node::Inlet;
 use igc::schedule::LockstepStage;
-use std::time::{Duration, Instant};
-
-/// Lockstep: the plant does not publish a state more than this many states ahead of the
-/// newest one the recorder has taken (its queues hold 4096): the recorder loses nothing, and a
-/// stalled recorder slows the run instead of stopping it.
-pub const RECORDER_LAG: u64 = 2048;
+use std::time::Duration;
 
 /// The commands' side of the slot.
 struct Commands {
@@ -59,7 +54,7 @@ struct Driver {
     states: Pub<StateMsg>,
     commands: Commands,
     waker: Waker,
-    recorder: Watch,
+    recorder: RecorderPace,
     commander: Producer,
     monitor: Monitor,
     metrics: Metrics,
@@ -98,7 +93,7 @@ impl Driver {
                 newest_stamp_ns: None,
             },
             waker: Waker::new(&cx.node, &cx.args.run, &[GUIDANCE, OUTER, INNER, RECORDER])?,
-            recorder: Watch::new(&cx.node, &cx.args.run, RECORDER)?,
+            recorder: RecorderPace::new(cx)?,
             commander: Producer::new(
                 cx.name,
                 "command",
@@ -120,7 +115,7 @@ impl Driver {
             // Every 64 states is often enough against a lag of 2048 (and keeps a receive off
             // most lockstep steps).
             let pace = self.lockstep && k.is_multiple_of(64);
-            if pace && !pace_to_recorder(cx, &mut self.recorder, k)? {
+            if pace && !self.recorder.wait(cx, k)? {
                 break;
             }
             self.publish(cx, state)?;
@@ -231,46 +226,5 @@ impl Driver {
                 a.header.stamp_ns.saturating_sub(a.header.source_stamp_ns),
             )
         })
-    }
-}
-
-/// Lockstep: waits (beating) until the recorder has taken a state no more than
-/// [`RECORDER_LAG`] before `k`; names a recorder that holds the run up. Without a recorder (it
-/// never beat) nothing is waited for. False when the run was stopped meanwhile.
-fn pace_to_recorder(cx: &mut Context, recorder: &mut Watch, k: u64) -> Res<bool> {
-    // A recorder that has taken no state yet (one just restarted, or at the start) takes
-    // whatever comes next: nothing to wait for.
-    let caught_up = |progress: u64| progress == NO_PROGRESS || k <= progress + RECORDER_LAG;
-    let Some(beat) = recorder.newest()? else {
-        return Ok(true);
-    };
-    if caught_up(beat.header.source_seq) {
-        return Ok(true);
-    }
-    let since = Instant::now();
-    let mut named = false;
-    loop {
-        if !named && since.elapsed() > Duration::from_millis(500) {
-            named = true;
-            igc::say!(
-                "plant: the recorder is {} states behind at state {k}: the run waits for it",
-                k - recorder.newest()?.map_or(0, |b| b.header.source_seq.min(k))
-            );
-        }
-        match cx.wait_for(Duration::from_millis(50), || {
-            Ok(recorder
-                .newest()?
-                .filter(|b| caught_up(b.header.source_seq))
-                .map(|_| ()))
-        })? {
-            Ok(()) => {
-                if named {
-                    igc::say!("plant: the recorder caught up; the run goes on");
-                }
-                return Ok(true);
-            }
-            Err(WaitEnd::TimedOut) => {}
-            Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(false),
-        }
     }
 }
