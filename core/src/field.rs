@@ -233,8 +233,7 @@ impl VectorField {
         let v_r = self.params.v_r;
         let lambda = self.params.lambda;
         let n = obs.outward;
-        // D_lambda = D_o - lambda n = (|D_o| - lambda) n (eq. 18).
-        let d_lambda = (obs.distance - lambda) * n;
+        let d_lambda = obs.d_lambda(lambda);
         let mut t_lambda = reject(&n, phi);
         if let Some(c) = circulation.filter(|c| c.obstacle == obs.index) {
             let along = c.axis.cross(&n);
@@ -250,14 +249,9 @@ impl VectorField {
         let g = FRAC_2_PI * (self.params.k_g_obstacle * d_lambda.norm()).atan();
         let h = (1.0 - g * g).max(0.0).sqrt();
         let psi_s = unit_or_zero(&(-g * unit_or_zero(&d_lambda) + h * t_hat));
-        // dD_o/dt = -v_obs for a translating obstacle; dD_lambda/dt through n (eq. 18).
-        let dd_o = -obs.velocity;
-        let dd_lambda = if obs.distance > 1e-9 {
-            dd_o - (lambda / obs.distance) * reject(&n, &dd_o)
-        } else {
-            dd_o
-        };
-        let psi_t = -reject(&t_hat, &dd_lambda);
+        // Eq. 20 with the partial time derivative of D_lambda at p: the obstacle's motion and
+        // the sliding of its nearest point (`obstacle/motion.rs`).
+        let psi_t = -reject(&t_hat, &obs.d_lambda_rate(lambda));
         match eta(&psi_s, &psi_t, v_r) {
             Some(e) => e * psi_s + psi_t,
             None => v_r * unit_or_zero(&psi_t),
@@ -505,6 +499,7 @@ mod tests {
             position: at,
             rotation: [0.0; 3],
             velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
         }
     }
 
@@ -652,7 +647,8 @@ mod tests {
             distance,
             inside: false,
             outward: Vector3::x(),
-            velocity: Vector3::zeros(),
+            d_o_rate: Vector3::zeros(),
+            outward_rate: Vector3::zeros(),
         };
         let toward = Vector3::new(-1.0, 0.0, 0.0);
         let away = Vector3::new(1.0, 0.0, 0.0);

@@ -1,10 +1,14 @@
-//! Obstacles: parry shapes with a pose and a constant velocity, and the nearest-point query the
-//! obstacle field needs (eqs. 16-17: `p_o* = argmin |p - p_o|`, `D_o = p - p_o*`).
+//! Obstacles: parry shapes with a pose, a constant velocity and a constant rotation rate, and the
+//! nearest-point query the obstacle field needs (eqs. 16-17: `p_o* = argmin |p - p_o|`,
+//! `D_o = p - p_o*`), with the partial time derivatives of `D_o` and of its direction at the
+//! query point (eq. 20 needs `dD_lambda/dt`; see `obstacle/motion.rs`).
 //!
 //! # Frames and conventions
 //!
-//! - An obstacle's pose at time `t` is `x_world = R x_shape + position + velocity t`, with `R` the
-//!   rotation vector `rotation` (axis times angle, rad; `[0, 0, pi/2]` maps x to y).
+//! - An obstacle's pose at time `t` is `x_world = R(t) x_shape + position + velocity t`, with
+//!   `R(t) = exp(angular_velocity t) R_0` and `R_0` the rotation vector `rotation` (axis times
+//!   angle, rad; `[0, 0, pi/2]` maps x to y): the body turns about its own origin at a constant
+//!   world-frame rate.
 //! - Capsule and cylinder axes are the shape's **local z** axis (scenario convention). Parry builds
 //!   them along its local y, so those two shapes carry a fixed extra rotation `R_x(+90 deg)`
 //!   (y to z) between the parry frame and the shape frame; nothing outside this file sees it.
@@ -18,14 +22,16 @@
 //! # Types
 //!
 //! The crate uses nalgebra; parry 0.31 uses glam (`DVec3`, `DQuat`, its own `Pose`). The two meet
-//! only in the private helpers `to_glam`, `from_glam`, `rotation_from_vector`, `y_to_z` and
-//! `Obstacle::pose_at`.
+//! only in the private helpers `to_glam`, `from_glam`, `rotation_from_vector`, `y_to_z`,
+//! `Obstacle::rotation_at` and `Obstacle::pose_at`.
+
+mod motion;
 
 use std::f64::consts::FRAC_PI_2;
 use std::fmt;
 use std::sync::Arc;
 
-use nalgebra::Vector3;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use parry3d_f64::math::{Pose, Rotation, Vector};
 use parry3d_f64::query::{PointQuery, PointQueryWithLocation, Ray};
 use parry3d_f64::shape::{
@@ -54,8 +60,25 @@ pub struct NearestObstacle {
     /// Unit vector out of the obstacle at `point`: `(p - p_o*) / |p - p_o*|` outside, the reverse
     /// of that inside, and the surface normal at `p_o*` when the query is on the surface.
     pub outward: Vector3<f64>,
-    /// Obstacle velocity, world frame, m/s (feed-forward for `dD/dt`).
-    pub velocity: Vector3<f64>,
+    /// `dD_o/dt` at the fixed query point, world frame, m/s, with `D_o = distance * outward`
+    /// (zero inside, where `distance` is held at 0): how the obstacle's motion and the sliding of
+    /// `p_o*` over its surface change `D_o`.
+    pub d_o_rate: Vector3<f64>,
+    /// `d outward/dt` at the fixed query point, world frame, 1/s.
+    pub outward_rate: Vector3<f64>,
+}
+
+impl NearestObstacle {
+    /// `D_lambda = D_o - lambda D_o / |D_o|` (eq. 18), written `(|D_o| - lambda) n` so that it is
+    /// defined inside too (`-lambda n`), m.
+    pub fn d_lambda(&self, lambda: f64) -> Vector3<f64> {
+        (self.distance - lambda) * self.outward
+    }
+
+    /// `dD_lambda/dt` at the fixed query point (eq. 20), world frame, m/s.
+    pub fn d_lambda_rate(&self, lambda: f64) -> Vector3<f64> {
+        self.d_o_rate - lambda * self.outward_rate
+    }
 }
 
 /// One obstacle: a shape, its orientation and its (constantly moving) position.
@@ -66,10 +89,14 @@ pub struct Obstacle {
     position: Vector3<f64>,
     /// World velocity, m/s.
     velocity: Vector3<f64>,
-    /// Parry-local to world rotation (includes the y-to-z fix of capsule and cylinder).
+    /// World-frame angular velocity about `position(t)`, rad/s.
+    angular_velocity: Vector3<f64>,
+    /// Parry-local to world rotation at t = 0 (includes the y-to-z fix of capsule and cylinder).
     rotation: Rotation,
-    /// Bounding-sphere centre relative to `position(t)`, world axes, m.
-    sphere_offset: Vector3<f64>,
+    /// Parry-local to shape frame: the y-to-z fix of capsule and cylinder, identity otherwise.
+    parry_to_shape: Rotation,
+    /// Bounding-sphere centre, parry-local, m.
+    sphere_centre: Vector,
     /// Bounding-sphere radius, m.
     sphere_radius: f64,
 }
@@ -80,6 +107,7 @@ impl fmt::Debug for Obstacle {
             .field("geometry", &self.geometry)
             .field("position", &self.position)
             .field("velocity", &self.velocity)
+            .field("angular_velocity", &self.angular_velocity)
             .field("rotation", &self.rotation)
             .field("sphere_radius", &self.sphere_radius)
             .finish()
@@ -128,6 +156,7 @@ impl Obstacle {
             ("position", &spec.position),
             ("rotation", &spec.rotation),
             ("velocity", &spec.velocity),
+            ("angular_velocity", &spec.angular_velocity),
         ] {
             if !v.iter().all(|x| x.is_finite()) {
                 return Err(format!("{name} {v:?} is not finite"));
@@ -135,6 +164,7 @@ impl Obstacle {
         }
         let rotation_vector = Vector3::from(spec.rotation);
         let mut rotation = rotation_from_vector(&rotation_vector);
+        let mut parry_to_shape = Rotation::IDENTITY;
 
         let geometry = match &spec.shape {
             ShapeSpec::Ball { radius } => {
@@ -154,6 +184,7 @@ impl Obstacle {
                 positive("half_height", *half_height)?;
                 positive("radius", *radius)?;
                 rotation *= y_to_z();
+                parry_to_shape = y_to_z();
                 Geometry::Capsule(Capsule::new_y(*half_height, *radius))
             }
             ShapeSpec::Cylinder {
@@ -163,6 +194,7 @@ impl Obstacle {
                 positive("half_height", *half_height)?;
                 positive("radius", *radius)?;
                 rotation *= y_to_z();
+                parry_to_shape = y_to_z();
                 Geometry::Cylinder(Cylinder::new(*half_height, *radius))
             }
             ShapeSpec::ConvexHull { points } => convex_hull(points)?,
@@ -177,8 +209,10 @@ impl Obstacle {
             geometry,
             position: Vector3::from(spec.position),
             velocity: Vector3::from(spec.velocity),
+            angular_velocity: Vector3::from(spec.angular_velocity),
             rotation,
-            sphere_offset: from_glam(rotation * sphere.center),
+            parry_to_shape,
+            sphere_centre: sphere.center,
             sphere_radius: sphere.radius,
         })
     }
@@ -195,7 +229,8 @@ impl Obstacle {
                 distance: f64::NAN,
                 inside: false,
                 outward: nan,
-                velocity: self.velocity,
+                d_o_rate: nan,
+                outward_rate: nan,
             };
         }
         let pose = self.pose_at(t);
@@ -203,23 +238,26 @@ impl Obstacle {
         let proj = self.geometry.project(local);
         let offset = local - proj.point;
         let gap = offset.length();
+        // Inside, the nearest surface point lies outward of the query.
+        let sign = if proj.inside { -1.0 } else { 1.0 };
         let outward_local = if gap > ON_SURFACE {
-            // Inside, the nearest surface point lies outward of the query.
-            if proj.inside {
-                -offset / gap
-            } else {
-                offset / gap
-            }
+            offset * (sign / gap)
         } else {
             self.geometry.normal_at(&proj)
         };
+        let rates = self.rates_local(pose.rotation, local, &proj, outward_local, sign);
         NearestObstacle {
             index: 0,
             point: from_glam(pose.transform_point(proj.point)),
             distance: if proj.inside { 0.0 } else { gap },
             inside: proj.inside,
             outward: from_glam(pose.rotation * outward_local),
-            velocity: self.velocity,
+            d_o_rate: if proj.inside {
+                Vector3::zeros()
+            } else {
+                from_glam(pose.rotation * rates.offset)
+            },
+            outward_rate: from_glam(pose.rotation * rates.outward),
         }
     }
 
@@ -228,9 +266,20 @@ impl Obstacle {
         self.velocity
     }
 
+    /// World-frame angular velocity about [`Self::position`], rad/s.
+    pub fn angular_velocity(&self) -> Vector3<f64> {
+        self.angular_velocity
+    }
+
     /// World position of the shape origin at time `t` (s), m.
     pub fn position(&self, t: f64) -> Vector3<f64> {
         self.position + self.velocity * t
+    }
+
+    /// Shape frame (capsule and cylinder along local z) to world at time `t` (s).
+    pub fn orientation(&self, t: f64) -> UnitQuaternion<f64> {
+        let q = self.rotation_at(t) * self.parry_to_shape.inverse();
+        UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))
     }
 
     /// World-frame axis-aligned bounds `(min, max)` at time `t` (s), m (for plots).
@@ -269,14 +318,24 @@ impl Obstacle {
             .collect()
     }
 
+    /// Parry-local to world rotation at time `t`, s.
+    fn rotation_at(&self, t: f64) -> Rotation {
+        if self.angular_velocity == Vector3::zeros() {
+            // A fixed orientation stays bit for bit the one the scenario gave.
+            self.rotation
+        } else {
+            rotation_from_vector(&(self.angular_velocity * t)) * self.rotation
+        }
+    }
+
     /// Parry pose (parry-local to world) at time `t`, s.
     fn pose_at(&self, t: f64) -> Pose {
-        Pose::from_parts(to_glam(&self.position(t)), self.rotation)
+        Pose::from_parts(to_glam(&self.position(t)), self.rotation_at(t))
     }
 
     /// Lower bound of the distance from `p` to this obstacle at time `t` (bounding sphere), m.
     fn distance_lower_bound(&self, p: &Vector3<f64>, t: f64) -> f64 {
-        let centre = self.position(t) + self.sphere_offset;
+        let centre = self.position(t) + from_glam(self.rotation_at(t) * self.sphere_centre);
         ((p - centre).norm() - self.sphere_radius).max(0.0)
     }
 }
@@ -658,6 +717,7 @@ mod tests {
             position,
             rotation,
             velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
         }
     }
 
@@ -1176,7 +1236,10 @@ mod tests {
         let n = o.nearest(&v(3.0, 4.0, 5.0), 2.0);
         assert_relative_eq!(n.point, v(3.0, 4.0, 1.0), epsilon = 1e-12);
         assert_relative_eq!(n.distance, 4.0, epsilon = 1e-12);
-        assert_eq!(n.velocity, v(1.0, 2.0, 0.0));
+        // A ball moving sideways under the query: p_o* follows the centre at R / |p - c| = 1/5
+        // of its speed, so D_o = (0, 0, 4) tilts at -(1 - 1/5) v and n at -v / |p - c|.
+        assert_relative_eq!(n.d_o_rate, -0.8 * v(1.0, 2.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(n.outward_rate, -v(1.0, 2.0, 0.0) / 5.0, epsilon = 1e-12);
         let (lo, hi) = o.aabb(2.0);
         assert_relative_eq!(lo, v(2.0, 3.0, -1.0), epsilon = 1e-12);
         assert_relative_eq!(hi, v(4.0, 5.0, 1.0), epsilon = 1e-12);

@@ -486,6 +486,9 @@ pub struct ObstacleSpec {
     /// Constant world velocity, m/s.
     #[serde(default)]
     pub velocity: Vec3Spec,
+    /// Constant world-frame angular velocity about the shape's origin, rad/s.
+    #[serde(default)]
+    pub angular_velocity: Vec3Spec,
 }
 
 /// Obstacle shapes (parry). Axes of capsule and cylinder: the shape's local z.

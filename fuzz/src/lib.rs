@@ -210,6 +210,7 @@ pub const KEYS: &[&str] = &[
     "position",
     "rotation",
     "velocity",
+    "angular_velocity",
     "disturbance",
     "t_start",
     "t_end",

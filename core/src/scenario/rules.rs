@@ -238,6 +238,7 @@ fn obstacles(specs: &[ObstacleSpec]) -> Result<ObstacleSet, Invalid> {
         finite3(&k("position"), &o.position)?;
         finite3(&k("rotation"), &o.rotation)?;
         finite3(&k("velocity"), &o.velocity)?;
+        finite3(&k("angular_velocity"), &o.angular_velocity)?;
         shape(i, &o.shape)?;
         built.push(Obstacle::from_spec(o).map_err(|m| Invalid::new(k("shape"), m))?);
     }
