@@ -241,7 +241,11 @@ impl Obstacle {
         // Inside, the nearest surface point lies outward of the query.
         let sign = if proj.inside { -1.0 } else { 1.0 };
         let outward_local = if gap > ON_SURFACE {
-            offset * (sign / gap)
+            if proj.inside {
+                -offset / gap
+            } else {
+                offset / gap
+            }
         } else {
             self.geometry.normal_at(&proj)
         };

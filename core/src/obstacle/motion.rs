@@ -107,7 +107,11 @@ impl Geometry {
             }
             Geometry::Cylinder(cylinder) => {
                 // Side: the height follows the query; caps: it is held at +-half_height.
-                let axial = if p.y == q.y { Vector::Y * w.y } else { Vector::ZERO };
+                let axial = if p.y == q.y {
+                    Vector::Y * w.y
+                } else {
+                    Vector::ZERO
+                };
                 // Caps: the radial position follows the query; side and rim: it is held at the
                 // radius and only turns about the axis.
                 let w_radial = Vector::new(w.x, 0.0, w.z);
