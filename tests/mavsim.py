@@ -41,11 +41,11 @@ RK4 at the plant dt (`rates.plant_hz`, default 1000 Hz, `rates.plant_substeps` R
 quaternion renormalised after every sub-step. Disturbances `[[disturbance]]` (world force A_v and
 world torque A_omega, active on [t_start, t_end)) are evaluated at the start of each step and held
 over it; A_omega is fixed in the world, so it is rotated into the body at every RK4 stage, while
-the actuator torque is fixed in the body (as in shared/src/plant.rs).
+the actuator torque is fixed in the body (as in core/src/plant.rs).
 
 Actuation
 ---------
-Rotor layout of the paper (shared/src/vehicle.rs), in FLU: rotor 1 on +x, 2 on +y, 3 on -x, 4 on
+Rotor layout of the paper (core/src/vehicle.rs), in FLU: rotor 1 on +x, 2 on +y, 3 on -x, 4 on
 -y, arm l; yaw moment per force k. In FLU: T = f1+f2+f3+f4, tau_x = l (f2 - f4),
 tau_y = l (f3 - f1), tau_z = k (f1 - f2 + f3 - f4); so in FRD:
     tau_frd = (l (f2 - f4), l (f1 - f3), -k (f1 - f2 + f3 - f4)).
@@ -61,7 +61,7 @@ full-scale thrust), arm_length = 1 m, yaw_moment_per_force = 1 m. Options --nomi
 
 Rate mode, SET_ATTITUDE_TARGET (type_mask 128: attitude ignored): body_roll/pitch/yaw_rate in
 rad/s FRD, thrust normalised: T = thrust * 4 * force_max with rotors, else thrust * 2 m g. The
-vehicle's own rate loop is the stack's model (shared/src/plant.rs): at the start of each step it
+vehicle's own rate loop is the stack's model (core/src/plant.rs): at the start of each step it
 asks for the feedback-linearised torque
     tau_b = J (omega_cmd - omega_b) / rate_time_constant + omega_b x J omega_b
 held in the body over the step (so omega_b_dot = (omega_cmd - omega_b) / rate_time_constant at
@@ -305,7 +305,7 @@ def load_scenario(path):
 
 
 def scenario_from_dict(doc, file="<scenario>"):
-    """The keys this peer uses, with the defaults of shared/src/scenario.rs, in the STACK's frames."""
+    """The keys this peer uses, with the defaults of core/src/spec.rs, in the STACK's frames."""
     veh = _get(doc, "vehicle", ScenarioError, "", file)
     rates = doc.get("rates", {})
     ctrl = doc.get("control", {})
@@ -1194,7 +1194,7 @@ def test_tilted_thrust_and_rotor_layout():
     for _ in range(1000):
         md.step(("torque", [u] * 4))
     _close(md.v, (-9.81 * math.tan(th), 0.0, 0.0), 1e-6, "tilted thrust: v_ned after 1 s")
-    # Each rotor's effect, checked against the stack's FLU formulas (shared/src/vehicle.rs):
+    # Each rotor's effect, checked against the stack's FLU formulas (core/src/vehicle.rs):
     # isotropic J and a constant body torque: omega = tau t / J exactly.
     J, l, k = 0.02, 0.25, 0.016
     rotors = {"arm_length": l, "yaw_moment_per_force": k, "force_min": -10.0, "force_max": 10.0, "time_constant": 0.0}

@@ -5,7 +5,7 @@
 //! the way around the current obstacle (see [`Circulation`]) and returns a [`FieldSample`]
 //! with `F`, `dF/dp` and `dF/dt`.
 //!
-//! Deviations from the printed equations, each for a reason given in `paper-notes.md`:
+//! Departures from the printed equations (the reasons: `docs/equations.md`):
 //! - `Phi_T = Pi_T dr/dt(s*, t)` (eq. 13 with `dD/dt` written out).
 //! - When `|Phi_T| > v_r` the curve outruns the vehicle: `eta` would be complex; the field is
 //!   then `v_r Phi_T / |Phi_T|` and the sample is flagged `curve_too_fast`.
@@ -14,6 +14,9 @@
 //!   a deterministic horizontal choice) and, for the rest of the episode, adds to `T_lambda` the
 //!   least multiple of `c x n` that keeps its component along `c x n` at least
 //!   `MIN_TANGENT * v_r`. Where the printed `T_lambda` already goes that way nothing changes.
+//! - Eq. 20's `dD_lambda/dt` is the partial time derivative at `p` of the obstacle's own motion
+//!   (translation and rotation) and of the sliding of its nearest point over the surface
+//!   ([`NearestObstacle::d_lambda_rate`]), not a point obstacle's `-v`.
 //! - `dF/dp` and `dF/dt` are central finite differences of the branch of eq. 8 active at the
 //!   sample (same mode, same obstacle, same circulation), so they stay bounded across the switch.
 
@@ -661,8 +664,8 @@ mod tests {
         assert_eq!(vf.mode_at(&toward, None), Mode::Follow);
     }
 
-    /// The head-on case of paper-notes (eq. 19): an obstacle centred on a straight path. The
-    /// kinematic vehicle `p_dot = F` must go around and carry on, not stall.
+    /// The head-on case of eq. 19 (`docs/equations.md`): an obstacle centred on a straight path.
+    /// The kinematic vehicle `p_dot = F` must go around and carry on, not stall.
     #[test]
     fn head_on_obstacle_is_passed_without_stalling() {
         let field = VectorField {

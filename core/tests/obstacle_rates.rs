@@ -192,13 +192,41 @@ fn d_lambda_rate_matches_central_differences_around_every_shape() {
             if name != "open mesh" {
                 assert!(inside > 0, "{name}: no inside point checked");
             }
-            println!("{name:<12} v {velocity:?} omega {omega:?}: {agreed} points, {kinks} kinks, {inside} inside, worst {worst:.1e} m/s");
+            println!(
+                "{name:<12} v {velocity:?} omega {omega:?}: {agreed} points, {kinks} kinks, \
+                 {inside} inside, worst {worst:.1e} m/s"
+            );
         }
     }
 }
 
+/// Where the nearest point of a cuboid, capsule or cylinder lies, from its coordinates in the
+/// shape's own frame (half extents `h` for the cuboid; half height `h[2]` and radius `h[0]` for
+/// the capsule and the cylinder).
+fn region(shape: &str, h: [f64; 3], inside: bool, near: &Vector3<f64>) -> &'static str {
+    let on = |x: f64, limit: f64| (x.abs() - limit).abs() < 1e-9;
+    match shape {
+        _ if inside && shape != "cylinder" => "inside",
+        "cuboid" => match (0..3).filter(|&i| on(near[i], h[i])).count() {
+            1 => "face",
+            2 => "edge",
+            _ => "vertex",
+        },
+        "capsule" if near.z.abs() > h[2] => "cap",
+        "capsule" => "side",
+        // The cylinder's inside points are told apart by the surface they go to.
+        _ => match (on(near.z, h[2]), on(near.xy().norm(), h[0]), inside) {
+            (true, true, _) => "rim",
+            (true, false, false) => "cap",
+            (true, false, true) => "inside, cap",
+            (false, _, false) => "side",
+            (false, _, true) => "inside, side",
+        },
+    }
+}
+
 /// Points placed in each region of the cuboid (faces, edges, vertices) and of the capsule and the
-/// cylinder (caps, side, rim), in the shape's own frame.
+/// cylinder (caps, side, rim), in the shape's own frame, each checked to be in its region.
 #[test]
 fn d_lambda_rate_matches_in_every_region_of_cuboid_capsule_and_cylinder() {
     let cuboid = ShapeSpec::Cuboid {
@@ -212,66 +240,66 @@ fn d_lambda_rate_matches_in_every_region_of_cuboid_capsule_and_cylinder() {
         half_height: 0.5,
         radius: 0.4,
     };
-    let regions: [(&str, &ShapeSpec, Vec<[f64; 3]>); 3] = [
+    type Placed = Vec<(&'static str, [f64; 3])>;
+    let cases: [(&str, &ShapeSpec, [f64; 3], Placed); 3] = [
         (
             "cuboid",
             &cuboid,
+            [0.4, 0.6, 0.3],
             vec![
-                // faces
-                [1.1, 0.1, -0.1],
-                [-0.1, -1.3, 0.05],
-                [0.2, 0.3, 0.9],
-                // edges
-                [0.9, 1.0, 0.1],
-                [-0.1, -0.9, -0.8],
-                [-0.8, 0.2, 0.7],
-                // vertices
-                [0.9, 1.1, 0.8],
-                [-0.7, -1.0, -0.9],
-                // inside
-                [0.3, 0.1, 0.0],
+                ("face", [1.1, 0.1, -0.1]),
+                ("face", [-0.1, -1.3, 0.05]),
+                ("face", [0.2, 0.3, 0.9]),
+                ("edge", [0.9, 1.0, 0.1]),
+                ("edge", [-0.1, -0.9, -0.8]),
+                ("edge", [-0.8, 0.2, 0.7]),
+                ("vertex", [0.9, 1.1, 0.8]),
+                ("vertex", [-0.7, -1.0, -0.9]),
+                ("inside", [0.3, 0.1, 0.0]),
             ],
         ),
         (
             "capsule",
             &capsule,
+            [0.3, 0.3, 0.7],
             vec![
-                // cylinder part (the axis is local z)
-                [0.8, 0.1, 0.2],
-                [-0.3, -0.7, -0.5],
-                // top and bottom caps
-                [0.2, -0.1, 1.5],
-                [0.6, 0.5, 1.0],
-                [-0.1, 0.3, -1.6],
-                [0.5, -0.5, -0.9],
-                // inside
-                [0.1, 0.0, 0.3],
+                ("side", [0.8, 0.1, 0.2]),
+                ("side", [-0.3, -0.7, -0.5]),
+                ("cap", [0.2, -0.1, 1.5]),
+                ("cap", [0.6, 0.5, 1.0]),
+                ("cap", [-0.1, 0.3, -1.6]),
+                ("cap", [0.5, -0.5, -0.9]),
+                ("inside", [0.1, 0.0, 0.3]),
             ],
         ),
         (
             "cylinder",
             &cylinder,
+            [0.4, 0.4, 0.5],
             vec![
-                // side
-                [0.9, 0.2, 0.1],
-                [-0.2, -1.0, -0.3],
-                // flat caps
-                [0.1, 0.2, 1.1],
-                [-0.2, 0.1, -1.0],
-                // rims
-                [0.8, 0.5, 0.9],
-                [-0.9, 0.1, -0.8],
-                // inside, nearest the side and nearest a cap
-                [0.3, 0.1, 0.0],
-                [0.0, 0.1, 0.4],
+                ("side", [0.9, 0.2, 0.1]),
+                ("side", [-0.2, -1.0, -0.3]),
+                ("cap", [0.1, 0.2, 1.1]),
+                ("cap", [-0.2, 0.1, -1.0]),
+                ("rim", [0.8, 0.5, 0.9]),
+                ("rim", [-0.9, 0.1, -0.8]),
+                ("inside, side", [0.3, 0.1, 0.0]),
+                ("inside, cap", [0.0, 0.1, 0.4]),
             ],
         ),
     ];
-    for (name, shape, local_points) in regions {
+    for (name, shape, h, placed) in cases {
         for (velocity, omega) in motions() {
             let moving = build(shape, velocity, omega);
-            for q in &local_points {
+            for (expected, q) in &placed {
                 let p = shape_to_world(&moving, q);
+                let at = moving.nearest(&p, T);
+                let near = moving.orientation(T).inverse() * (at.point - moving.position(T));
+                assert_eq!(
+                    region(name, h, at.inside, &near),
+                    *expected,
+                    "{name}: local {q:?}, nearest {near:?}"
+                );
                 match check(&moving, &p, &format!("{name} at local {q:?}")) {
                     Outcome::Agrees(_) => {}
                     Outcome::Kink => panic!("{name}: local {q:?} is on a region boundary"),
@@ -349,7 +377,10 @@ fn point_obstacle_rate_holds_on_the_lambda_shell_only() {
             on_shell += 1;
         }
         assert!(on_shell > 500, "{name}: {on_shell} points on the shell");
-        println!("{name:<12} off the shell, the point obstacle's value is more than 5 % of |v| off at {off_shell_differs} of {off_shell} points");
+        println!(
+            "{name:<12} off the shell, the point obstacle's value is more than 5 % of |v| off \
+             at {off_shell_differs} of {off_shell} points"
+        );
         assert!(
             off_shell_differs > off_shell / 4,
             "{name}: only {off_shell_differs} of {off_shell} points off the shell differ"

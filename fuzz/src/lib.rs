@@ -1,4 +1,4 @@
-//! The checks the fuzz targets run, in one file that `shared/tests/fuzz_regressions.rs` also
+//! The checks the fuzz targets run, in one file that `mavlink/tests/fuzz_regressions.rs` also
 //! includes (`#[path]`), so that CI replays every kept corpus and crash input through exactly
 //! this code on stable without a fuzzer. Depends only on `igc` and `toml`.
 //!

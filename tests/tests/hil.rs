@@ -241,7 +241,7 @@ fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
         .iter()
         .zip(reference["windows"].as_array().unwrap())
     {
-        // The core issue's figures (shared/tests/paper_experiments.rs)...
+        // The core issue's figures (core/tests/paper_experiments.rs)...
         assert!(f(&w["max_dist"]) <= 1e-3, "{w}");
         assert!(f(&w["max_speed_error"]) <= 0.01, "{w}");
         assert!(f(&w["z_vi_settled_error"]) <= 0.05, "{w}");

@@ -129,7 +129,8 @@ impl Geometry {
                     let (normal, _) = nearest_face(hull, q);
                     w - normal * normal.dot(w)
                 } else {
-                    // The faces through p_o*: one (a face), two (an edge), three or more (a vertex).
+                    // The faces through p_o*: one (a face), two (an edge), three or more (a
+                    // vertex).
                     let active = face_planes(hull, p)
                         .filter(|(_, d)| d.abs() <= tol)
                         .map(|(n, _)| n);
