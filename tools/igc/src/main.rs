@@ -102,6 +102,12 @@ enum Command {
         #[arg(long)]
         idle_only: bool,
     },
+    /// One hop of the stack's `state` between two processes: iceoryx2 and a Unix socket, 1 ms
+    /// and 200 us, receiver spinning and woken; latency quantiles and peak RSS per row.
+    HopBench(rtbench::hop::HopArgs),
+    /// One side of `igc hop-bench`, as its own process (spawned by it).
+    #[command(hide = true)]
+    HopPeer(rtbench::peer::PeerArgs),
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
         scenario: PathBuf,
@@ -134,6 +140,8 @@ fn main() {
             out,
             idle_only,
         } => rtbench::run(&scenario, duration, &out, idle_only),
+        Command::HopBench(args) => rtbench::hop::run(&args),
+        Command::HopPeer(args) => rtbench::peer::run(&args),
         Command::Launch {
             scenario,
             clock,

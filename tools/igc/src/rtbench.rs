@@ -2,20 +2,22 @@
 //!
 //! For each condition (idle, then under a CPU load it starts and stops itself with `stress-ng`),
 //! it runs `cyclictest` at the inner loop's priority on both cores for the same duration as a
-//! real-time run of the set, then one-hop IPC micro-benchmarks: iceoryx2 and a Unix datagram
-//! socket, each with a receiver already awake (the data path, polling) and one woken by the
-//! sample (the wake-up path). Prints a table per condition and writes `OUT/bench.json`.
+//! real-time run of the set, then the one-hop benchmark between two processes ([`hop`]). Prints
+//! a table per condition and writes `OUT/bench.json`.
+
+mod child;
+pub mod hop;
+mod hop_table;
+pub mod peer;
 
 use crate::launch::{self, LaunchArgs};
-use iceoryx2::prelude::*;
 use igc_runtime::args::Clock;
-use igc_runtime::ipc::{self, monotonic_ns};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Quantiles {
@@ -26,27 +28,6 @@ pub struct Quantiles {
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
-}
-
-fn quantiles(mut v: Vec<u64>) -> Quantiles {
-    v.sort_unstable();
-    if v.is_empty() {
-        return Quantiles {
-            count: 0,
-            over_budget: None,
-            p50_us: f64::NAN,
-            p99_us: f64::NAN,
-            max_us: f64::NAN,
-        };
-    }
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0;
-    Quantiles {
-        count: v.len() as u64,
-        over_budget: None,
-        p50_us: q(0.5),
-        p99_us: q(0.99),
-        max_us: q(1.0),
-    }
 }
 
 fn ensure_tools() -> Result<(), Box<dyn Error>> {
@@ -151,96 +132,17 @@ fn parse_cyclictest(text: &str, budget_us: u64) -> Quantiles {
     }
 }
 
-fn pin_self(cpu: usize) {
-    // Best effort: an unpinned benchmark still measures, only less repeatably.
-    let _ = igc_runtime::timing::pin_to_cpu(0, cpu);
-}
+/// The load generator of a condition, stopped by its pid when the condition ends, also on an
+/// error.
+struct Load(std::process::Child);
 
-const SAMPLES: usize = 5000;
-const GAP: Duration = Duration::from_micros(200);
-
-/// UDS datagram one-hop: the receiver polls (awake) or blocks (woken); sender on cpu 0,
-/// receiver on cpu 1.
-fn uds(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
-    let (tx, rx) = std::os::unix::net::UnixDatagram::pair()?;
-    rx.set_nonblocking(awake)?;
-    let receiver = std::thread::spawn(move || {
-        pin_self(1);
-        let mut lat = Vec::with_capacity(SAMPLES);
-        let mut buf = [0u8; 8];
-        while lat.len() < SAMPLES {
-            match rx.recv(&mut buf) {
-                Ok(8) => lat.push(monotonic_ns().saturating_sub(u64::from_ne_bytes(buf))),
-                Ok(_) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::hint::spin_loop(),
-                Err(_) => break,
-            }
-        }
-        lat
-    });
-    pin_self(0);
-    std::thread::sleep(Duration::from_millis(50));
-    for _ in 0..SAMPLES {
-        tx.send(&monotonic_ns().to_ne_bytes())?;
-        std::thread::sleep(GAP);
+impl Drop for Load {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on the stress-ng we started and have not reaped, by pid; its
+        // workers follow it.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let _ = self.0.wait();
     }
-    Ok(quantiles(
-        receiver.join().map_err(|_| "uds receiver panicked")?,
-    ))
-}
-
-/// iceoryx2 one-hop: pub-sub with a polling receiver (awake), or pub-sub plus an event the
-/// receiver blocks on (woken).
-fn iceoryx2_hop(awake: bool) -> Result<Quantiles, Box<dyn Error>> {
-    let run = format!("bench{}", std::process::id());
-    let run2 = run.clone();
-    let receiver = std::thread::spawn(move || -> Result<Vec<u64>, String> {
-        pin_self(1);
-        let e = |x: Box<dyn Error>| x.to_string();
-        let node = ipc::node(&run2, "bench-rx").map_err(e)?;
-        let topic = ipc::topic::<igc::msg::Header>(&node, &run2, "bench/hop").map_err(e)?;
-        let sub = ipc::subscriber(&topic).map_err(e)?;
-        let inbox = ipc::Inbox::new(&node, &run2, "bench-rx").map_err(e)?;
-        let mut lat = Vec::with_capacity(SAMPLES);
-        while lat.len() < SAMPLES {
-            match sub.receive().map_err(|x| x.to_string())? {
-                Some(h) => lat.push(monotonic_ns().saturating_sub(h.payload().0.stamp_ns)),
-                None if awake => std::hint::spin_loop(),
-                None => {
-                    inbox.wait(Duration::from_millis(100)).map_err(e)?;
-                }
-            }
-        }
-        Ok(lat)
-    });
-    pin_self(0);
-    let node = ipc::node(&run, "bench-tx")?;
-    let topic = ipc::topic::<igc::msg::Header>(&node, &run, "bench/hop")?;
-    let publisher = ipc::publisher(&topic)?;
-    let waker = ipc::Waker::new(&node, &run, &["bench-rx"])?;
-    ipc::wait_until(Duration::from_secs(5), || {
-        topic.dynamic_config().number_of_subscribers() >= 1
-    })?;
-    std::thread::sleep(Duration::from_millis(50));
-    for i in 0..SAMPLES as u64 {
-        // Loan first, stamp last: the hop measured is the data path (send -> visible to the
-        // receiver), as the socket's is (stamp -> send).
-        let sample = publisher.loan_uninit()?;
-        let sample = sample.write_payload(ipc::Wire(igc::msg::Header {
-            seq: i,
-            stamp_ns: monotonic_ns(),
-            ..Default::default()
-        }));
-        sample.send()?;
-        if !awake {
-            waker.wake("bench-rx", ipc::wake::STATE)?;
-        }
-        std::thread::sleep(GAP);
-    }
-    let lat = receiver
-        .join()
-        .map_err(|_| "iceoryx2 receiver panicked")??;
-    Ok(quantiles(lat))
 }
 
 fn condition(
@@ -249,17 +151,18 @@ fn condition(
     duration: u64,
     out: &Path,
     load: bool,
-) -> Result<Value, Box<dyn Error>> {
+) -> Result<(Value, Vec<hop_table::HopRow>), Box<dyn Error>> {
     let dir = out.join(name);
     let stress = if load {
-        Some(
+        // The timeout is only a backstop (it is stopped by pid): the set, then the hops.
+        Some(Load(
             Command::new("stress-ng")
                 .args(["--cpu", "2", "--cpu-load", "60", "--timeout"])
-                .arg(format!("{}s", 2 * duration + 60))
+                .arg(format!("{}s", 2 * duration + 600))
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()?,
-        )
+        ))
     } else {
         None
     };
@@ -286,20 +189,12 @@ fn condition(
         .inner_us as u64;
     let floor = parse_cyclictest(&String::from_utf8_lossy(&ct_out.stdout), budget_us);
     igc::say!(
-        "rt-bench [{name}]: set ran {:.1} s (exit {code}); one-hop IPC micro-benchmarks",
+        "rt-bench [{name}]: set ran {:.1} s (exit {code}); one hop between two processes",
         started.elapsed().as_secs_f64()
     );
-    let hops = json!({
-        "iceoryx2_data_path": iceoryx2_hop(true)?,
-        "iceoryx2_wake_path": iceoryx2_hop(false)?,
-        "uds_data_path": uds(true)?,
-        "uds_wake_path": uds(false)?,
-    });
-    if let Some(mut s) = stress {
-        // SAFETY: kill(2) on the stress-ng we started, by pid; its workers follow it.
-        unsafe { libc::kill(s.id() as i32, libc::SIGTERM) };
-        let _ = s.wait();
-    }
+    let hops = hop::measure(&hop::HopArgs::default());
+    drop(stress);
+    let hops = hops?;
     let latency: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("latency.json"))?)?;
     let mut series = vec![(
         "cyclictest (timer floor)".to_string(),
@@ -322,7 +217,13 @@ fn condition(
         &format!("latency percentiles, {name}, {duration} s"),
         &series,
     )?;
-    Ok(json!({ "cyclictest": floor, "latency": latency, "ipc": hops, "launch_exit": code }))
+    let report = json!({
+        "cyclictest": floor,
+        "latency": latency,
+        "ipc_one_hop": serde_json::to_value(&hops)?,
+        "launch_exit": code,
+    });
+    Ok((report, hops))
 }
 
 /// Quantiles from 0 to 1 - 1e-5, evenly spaced in log(1 / (1 - q)).
@@ -387,10 +288,9 @@ pub fn run(
     };
     let mut text = String::new();
     for &(name, load) in conditions {
-        let r = condition(name, scenario, duration, out, load)?;
+        let (r, hops) = condition(name, scenario, duration, out, load)?;
         let ct = &r["cyclictest"];
         let lat = &r["latency"];
-        let ipc_ = &r["ipc"];
         text += &format!(
             "\n{name} ({duration} s, this machine: a 2-core VM):\n  {:<44} {:>10} {:>10} {:>10}\n",
             "", "p50 us", "p99 us", "max us"
@@ -414,22 +314,6 @@ pub fn run(
             "outer: state -> setpoint (response)",
             &lat["outer"]["response"],
         );
-        text += &row(
-            "one hop, iceoryx2, receiver awake",
-            &ipc_["iceoryx2_data_path"],
-        );
-        text += &row(
-            "one hop, Unix socket, receiver awake",
-            &ipc_["uds_data_path"],
-        );
-        text += &row(
-            "one hop, iceoryx2 + event, receiver woken",
-            &ipc_["iceoryx2_wake_path"],
-        );
-        text += &row(
-            "one hop, Unix socket, receiver woken",
-            &ipc_["uds_wake_path"],
-        );
         let misses = |p: &str, m: &str| lat[p][m]["misses"].as_u64().unwrap_or(0);
         text += &format!(
             "  deadline misses: inner {} (budget {} us), outer {}, plant sensor-to-actuator {}; cyclictest wake-ups over the inner budget: {}\n",
@@ -439,6 +323,8 @@ pub fn run(
             misses("plant", "sensor_to_actuator"),
             ct["over_budget"]
         );
+        let defaults = hop::HopArgs::default();
+        text += &hop_table::text(&hops, defaults.samples, defaults.warmup);
         report.insert(name.to_string(), r);
     }
     print!("{text}");
