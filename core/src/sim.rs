@@ -266,7 +266,59 @@ impl Simulation {
             }
         }
     }
+
+    /// Runs to the end like [`Simulation::run`], but stops where the flight diverges.
+    pub fn run_checked(&mut self, mut sink: impl FnMut(&LogRow)) -> Result<(), Diverged> {
+        while !self.done() {
+            if let Some(row) = self.step() {
+                sink(&row);
+            }
+            if let Some(d) = self.diverged() {
+                return Err(d);
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the plant state is no longer finite (gains or a vehicle the law cannot fly: the
+    /// state grows to infinity, then NaN, and every row after it is NaN).
+    pub fn diverged(&self) -> Option<Diverged> {
+        let x = &self.plant.model.state;
+        let finite = x.p.iter().all(|v| v.is_finite())
+            && x.v.iter().all(|v| v.is_finite())
+            && x.o.coords.iter().all(|v| v.is_finite())
+            && x.omega_world.iter().all(|v| v.is_finite())
+            && x.rotor_forces.iter().all(|v| v.is_finite());
+        (!finite).then_some(Diverged {
+            t: x.t,
+            p: x.p.into(),
+            v: x.v.into(),
+        })
+    }
 }
+
+/// The flight diverged: the plant state at plant time `t` is not finite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Diverged {
+    /// Plant time of the first state that is not finite, s.
+    pub t: f64,
+    /// Its position, m, and velocity, m/s.
+    pub p: [f64; 3],
+    pub v: [f64; 3],
+}
+
+impl std::fmt::Display for Diverged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the flight diverged: the plant state is not finite at t = {} s (position {:?} m, \
+             velocity {:?} m/s): the law cannot fly this scenario's gains, rates and vehicle",
+            self.t, self.p, self.v
+        )
+    }
+}
+
+impl std::error::Error for Diverged {}
 
 /// Equilibria of the integral states predicted by Theorems 1-2 for constant disturbances:
 /// `z_vI = A_v / (m k_vI)`, `z_wI = J^-1 A_omega / k_wI` (world inertia at attitude `o`).

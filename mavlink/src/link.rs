@@ -189,7 +189,25 @@ fn open_serial(path: &str, baud: u32) -> io::Result<std::fs::File> {
 
 /// Opens a link; `connect_timeout` bounds how long `tcpout` retries and `tcpin` waits.
 pub fn open(spec: &str, connect_timeout: Duration) -> Result<Link, String> {
+    open_unless(spec, connect_timeout, || false)
+}
+
+/// [`open`], giving up early when `stop()` turns true (checked between connection attempts):
+/// a bridge stopped while it waits for its peer ends at once, not after the connect timeout.
+/// A link that never connected says so, with the last reason the peer gave.
+pub fn open_unless(
+    spec: &str,
+    connect_timeout: Duration,
+    stop: impl Fn() -> bool,
+) -> Result<Link, String> {
     let err = |what: &str, e: io::Error| format!("link `{spec}`: {what}: {e}");
+    let never = |why: String, start: Instant| {
+        format!(
+            "link `{spec}` never connected: {why} in {:.1} s (connect timeout {:.1} s)",
+            start.elapsed().as_secs_f64(),
+            connect_timeout.as_secs_f64()
+        )
+    };
     let (kind, rest) = spec.split_once(':').ok_or_else(|| {
         format!("link `{spec}`: expected tcpout:, tcpin:, udpin:, udpout: or serial:")
     })?;
@@ -200,13 +218,10 @@ pub fn open(spec: &str, connect_timeout: Duration) -> Result<Link, String> {
             let stream = loop {
                 match TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
                     Ok(s) => break s,
-                    Err(e) if start.elapsed() >= connect_timeout => {
-                        return Err(err(
-                            &format!(
-                                "cannot connect within {:.1} s",
-                                connect_timeout.as_secs_f64()
-                            ),
-                            e,
+                    Err(e) if start.elapsed() >= connect_timeout || stop() => {
+                        return Err(never(
+                            format!("nothing accepted a connection to {addr} (last attempt: {e})"),
+                            start,
                         ))
                     }
                     Err(_) => std::thread::sleep(Duration::from_millis(100)),
@@ -223,8 +238,11 @@ pub fn open(spec: &str, connect_timeout: Duration) -> Result<Link, String> {
             let stream = loop {
                 match listener.accept() {
                     Ok((s, _)) => break s,
-                    Err(e) if timed_out(&e) && start.elapsed() < connect_timeout => {
+                    Err(e) if timed_out(&e) && start.elapsed() < connect_timeout && !stop() => {
                         std::thread::sleep(Duration::from_millis(20))
+                    }
+                    Err(e) if timed_out(&e) => {
+                        return Err(never(format!("nobody connected to {rest}"), start))
                     }
                     Err(e) => return Err(err("no connection", e)),
                 }
@@ -305,6 +323,37 @@ mod tests {
         assert!(e.contains("unknown kind `tcp`"), "{e}");
         let e = open("serial:/dev/null:12", Duration::ZERO).err().unwrap();
         assert!(e.contains("unsupported baud rate 12"), "{e}");
+    }
+
+    #[test]
+    fn a_peer_that_never_answers_is_a_link_that_never_connected() {
+        // A port nothing listens on: bound, then closed.
+        let port = TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let spec = format!("tcpout:127.0.0.1:{port}");
+        let e = open(&spec, Duration::from_millis(300)).err().unwrap();
+        assert!(e.contains("never connected"), "{e}");
+        assert!(
+            e.contains(&spec) && e.contains("connect timeout 0.3 s"),
+            "{e}"
+        );
+        let e = open("tcpin:127.0.0.1:0", Duration::from_millis(100))
+            .err()
+            .unwrap();
+        assert!(
+            e.contains("never connected") && e.contains("nobody connected"),
+            "{e}"
+        );
+        // Asked to stop, it gives up at once, not at the end of the timeout.
+        let started = Instant::now();
+        let e = open_unless(&spec, Duration::from_secs(3600), || true)
+            .err()
+            .unwrap();
+        assert!(e.contains("never connected"), "{e}");
+        assert!(started.elapsed() < Duration::from_secs(5));
     }
 
     #[test]

@@ -36,9 +36,13 @@ pub fn sleep_until(deadline_ns: u64) {
     }
 }
 
-/// Pins a process (or, with `pid` 0, the calling thread) to one cpu.
+/// Pins a process (or, with `pid` 0, the calling thread) to one cpu; a cpu this process may not
+/// run on is an error naming the ones it may ([`check_cpu`]), not a panic (found trying the
+/// stack: `--pin inner=1024` aborted in `CPU_SET`).
 pub fn pin_to_cpu(pid: i32, cpu: usize) -> std::io::Result<()> {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+    check_cpu(cpu).map_err(|m| std::io::Error::new(std::io::ErrorKind::InvalidInput, m))?;
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it (`cpu` is below
+    // CPU_SETSIZE: `check_cpu` found it in the set).
     let r = unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
@@ -49,6 +53,60 @@ pub fn pin_to_cpu(pid: i32, cpu: usize) -> std::io::Result<()> {
     } else {
         Err(std::io::Error::last_os_error())
     }
+}
+
+/// The cpus this process may run on (its affinity), ascending; empty if the kernel does not
+/// say.
+pub fn usable_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set that sched_getaffinity fills; CPU_ISSET
+    // reads below CPU_SETSIZE only.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
+}
+
+/// `Ok` if this process may run on `cpu`; else an error that lists the cpus it may run on.
+/// For whatever takes a cpu from a user (the launcher's `--pin`), before it starts anything.
+pub fn check_cpu(cpu: usize) -> Result<(), String> {
+    let usable = usable_cpus();
+    if usable.contains(&cpu) {
+        Ok(())
+    } else {
+        Err(format!(
+            "no cpu {cpu} to run on: this machine's usable cpus are {}",
+            cpu_list(&usable)
+        ))
+    }
+}
+
+/// `0-3,6` for `[0, 1, 2, 3, 6]`, as `taskset` and `/sys` write cpu lists.
+fn cpu_list(cpus: &[usize]) -> String {
+    if cpus.is_empty() {
+        return "unknown".into();
+    }
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for &c in cpus {
+        match runs.last_mut() {
+            Some((_, end)) if *end + 1 == c => *end = c,
+            _ => runs.push((c, c)),
+        }
+    }
+    runs.iter()
+        .map(|&(a, b)| {
+            if a == b {
+                a.to_string()
+            } else {
+                format!("{a}-{b}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Puts the calling thread on SCHED_FIFO at `priority` (1-99) and locks memory. Without the
@@ -251,6 +309,24 @@ mod tests {
         assert_eq!(entries.len(), 1);
         assert!((entries[0] - 1000.0).abs() < 2.0, "max {} us", entries[0]);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_cpu_out_of_range_is_an_error_listing_the_usable_ones() {
+        // Found trying the stack: `--pin inner=1024` panicked in CPU_SET (abort, rc 134);
+        // `--pin inner=7` on 2 cpus only warned.
+        let usable = usable_cpus();
+        assert!(!usable.is_empty());
+        assert_eq!(check_cpu(usable[0]), Ok(()));
+        for cpu in [1024, 7777, usize::MAX, usable.last().unwrap() + 1] {
+            let e = check_cpu(cpu).unwrap_err();
+            assert!(e.contains(&format!("no cpu {cpu}")), "{e}");
+            assert!(e.contains(&cpu_list(&usable)), "{e}");
+            let e = pin_to_cpu(0, cpu).unwrap_err();
+            assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
+        }
+        assert_eq!(cpu_list(&[0, 1, 2, 3, 6, 8, 9]), "0-3,6,8-9");
+        assert_eq!(cpu_list(&[5]), "5");
     }
 
     #[test]

@@ -31,7 +31,62 @@ use std::collections::HashMap;
 use std::fmt;
 
 use exmex::prelude::*;
-use exmex::{FloatOpsFactory, MakeOperators};
+use exmex::{FloatOpsFactory, MakeOperators, MatchLiteral};
+
+/// exmex's expression type with [`DecimalLiteral`] numbers.
+type FlatExpr = FlatEx<f64, FloatOpsFactory<f64>, DecimalLiteral>;
+
+/// Number literals as exmex writes them (`2`, `0.5`, `.5`, `5.`), and with a decimal exponent
+/// (`1e9`, `2.5E-3`, `1e+6`), which exmex's own matcher reads as a number followed by the name
+/// `e9`.
+#[derive(Clone, Debug)]
+struct DecimalLiteral;
+
+impl MatchLiteral for DecimalLiteral {
+    fn is_literal(text: &str) -> Option<&str> {
+        number_prefix(text)
+    }
+}
+
+/// The number literal at the start of `text`, if one is there (see [`number_len`]).
+fn number_prefix(text: &str) -> Option<&str> {
+    let bytes = text.as_bytes();
+    number_len(|i| bytes.get(i).map(|&b| char::from(b))).map(|n| &text[..n])
+}
+
+/// Length of the number literal whose characters `at(0), at(1), ...` gives: digits with at most
+/// one `.` (a lone `.` is none), then an optional exponent `e`/`E`, an optional sign and at
+/// least one digit (without the digit, the `e` is not part of the number). Every character of a
+/// number is ASCII, so the length is in bytes and in characters alike.
+fn number_len(at: impl Fn(usize) -> Option<char>) -> Option<usize> {
+    let digits_from = |start: usize| {
+        (start..)
+            .take_while(|&i| at(i).is_some_and(|c| c.is_ascii_digit()))
+            .count()
+    };
+    let mut mantissa = 0;
+    let mut dots = 0;
+    while let Some(c) = at(mantissa).filter(|c| c.is_ascii_digit() || *c == '.') {
+        dots += usize::from(c == '.');
+        mantissa += 1;
+    }
+    if dots > 1 || mantissa == dots {
+        return None;
+    }
+    if !matches!(at(mantissa), Some('e' | 'E')) {
+        return Some(mantissa);
+    }
+    let sign = usize::from(matches!(at(mantissa + 1), Some('+' | '-')));
+    match digits_from(mantissa + 1 + sign) {
+        0 => Some(mantissa),
+        n => Some(mantissa + 1 + sign + n),
+    }
+}
+
+/// Parses `text` with exmex (and [`DecimalLiteral`] numbers).
+fn exmex_parse(text: &str) -> exmex::ExResult<FlatExpr> {
+    FlatExpr::parse(text)
+}
 
 /// Relative step of a central difference of a symbolic expression (about `eps^(1/3)`).
 const FD_STEP_1: f64 = 6e-6;
@@ -574,20 +629,11 @@ impl Parser<'_> {
             return self.variable(&name);
         }
         if c.is_ascii_digit() || c == '.' {
-            let start = self.pos;
-            while self
-                .chars
-                .get(self.pos)
-                .is_some_and(|c| c.is_ascii_digit() || *c == '.')
-            {
-                self.pos += 1;
-            }
-            let text: String = self.chars[start..self.pos].iter().collect();
-            let dots = text.matches('.').count();
-            if dots > 1 || text == "." {
-                return None;
-            }
-            return Some(self.b.num(text.parse().ok()?));
+            let (start, chars) = (self.pos, &self.chars);
+            let len = number_len(|i| chars.get(start + i).copied())?;
+            self.pos += len;
+            let number: String = self.chars[start..self.pos].iter().collect();
+            return Some(self.b.num(number.parse().ok()?));
         }
         if !is_name_start(c) {
             return None;
@@ -718,7 +764,7 @@ enum Args {
 }
 
 impl Args {
-    fn of(ex: &FlatEx<f64>) -> Option<Args> {
+    fn of(ex: &FlatExpr) -> Option<Args> {
         match ex.var_names() {
             [] => Some(Args::None),
             [a] if a == "s" => Some(Args::S),
@@ -737,7 +783,7 @@ enum Expr {
     /// Compiled from exmex's text and checked against exmex.
     Tape(Tape),
     /// exmex's own evaluator (boxed: a `FlatEx` is about 20 kB), where no checked tape exists.
-    Exmex { ex: Box<FlatEx<f64>>, args: Args },
+    Exmex { ex: Box<FlatExpr>, args: Args },
     /// Central difference of `of` in `wrt`, step `rel_step * max(1, |wrt|)`.
     Diff {
         of: Box<Expr>,
@@ -835,7 +881,7 @@ impl Component {
         let text = normalise_whitespace(text);
         let fail = |what: String| format!("curve {name} = `{text}`: {what}");
         check_expression(&text).map_err(fail)?;
-        let ex = exmex::parse::<f64>(&text).map_err(|e| fail(format!("cannot parse: {e}")))?;
+        let ex = exmex_parse(&text).map_err(|e| fail(format!("cannot parse: {e}")))?;
         let args = Args::of(&ex).ok_or_else(|| fail("uses variables other than s, t".into()))?;
         let reference = Expr::Exmex {
             ex: Box::new(ex),
@@ -1124,7 +1170,13 @@ pub fn check_expression(text: &str) -> Result<(), String> {
                     return Err(unknown(&name, start + 1));
                 }
             }
-            c if c.is_ascii_digit() || c == '.' || c == ',' || c == ' ' => {}
+            c if c.is_ascii_digit() || c == '.' => {
+                // A number, with its exponent (`1e9`: not the name `e9`); the rest is exmex's.
+                if let Some(len) = number_len(|k| chars.get(i + k).copied()) {
+                    i += len - 1;
+                }
+            }
+            ',' | ' ' => {}
             c if symbols.contains(&c) => {}
             c => return Err(format!("unexpected character `{c}` at character {}", i + 1)),
         }
@@ -1133,7 +1185,7 @@ pub fn check_expression(text: &str) -> Result<(), String> {
     if let Some(&at) = open.last() {
         return Err(format!("unclosed `(` at character {}", at + 1));
     }
-    let ex = exmex::parse::<f64>(&text).map_err(|e| format!("cannot parse: {e}"))?;
+    let ex = exmex_parse(&text).map_err(|e| format!("cannot parse: {e}"))?;
     if let Some(bad) = ex.var_names().iter().find(|v| *v != "s" && *v != "t") {
         return Err(format!(
             "unknown variable `{bad}`: only `s` and `t` are allowed"
@@ -1225,7 +1277,7 @@ mod tests {
             "tan(s) + asin(0.5) + acos(0.2) + atan(s) + sinh(s) + cosh(t) + tanh(s)",
             "asinh(s) + acosh(2 + t^2) + atanh(0.3) + 4. + .5",
         ] {
-            let ex = exmex::parse::<f64>(text).unwrap();
+            let ex = exmex_parse(text).unwrap();
             let e = Component::parse("x", text, &probes).unwrap().e[R].clone();
             assert!(matches!(e, Expr::Tape(_) | Expr::Const(_)), "{text}: {e:?}");
             for s in [0.3, 1.5, -2.2, 4.0] {
@@ -1354,11 +1406,42 @@ mod tests {
     }
 
     #[test]
+    fn numbers_take_a_decimal_exponent() {
+        assert_eq!(number_prefix("1e9*s"), Some("1e9"));
+        assert_eq!(number_prefix("2.5E-3)"), Some("2.5E-3"));
+        assert_eq!(number_prefix("1e+6"), Some("1e+6"));
+        assert_eq!(number_prefix(".5e1"), Some(".5e1"));
+        // Without a digit after it, `e` is not part of the number.
+        assert_eq!(number_prefix("2e"), Some("2"));
+        assert_eq!(number_prefix("2e-s"), Some("2"));
+        assert_eq!(number_prefix("3*e"), Some("3"));
+        assert_eq!(number_prefix("."), None);
+        assert_eq!(number_prefix("1.2.3"), None);
+        assert_eq!(number_prefix("e5"), None);
+        // Found trying the stack: `s^1e9` was `unknown variable e9`.
+        for ok in ["s^1e9", "1e-3*s", "2.5E+1 + t", "1e0*cos(s)", "s*1E2"] {
+            assert_eq!(check_expression(ok), Ok(()), "{ok}");
+        }
+        assert!(check_expression("2e").is_err());
+        let c =
+            Curve::from_spec(&spec("1e-3*s + 2.5E+1", "s*1E2", "1e0", 0.0, 1.0, false)).unwrap();
+        let p = c.eval(0.5, 0.0);
+        assert_relative_eq!(p.r, Vector3::new(25.0005, 50.0, 1.0), max_relative = 1e-12);
+        assert_relative_eq!(p.dr_ds, Vector3::new(1e-3, 100.0, 0.0), max_relative = 1e-9);
+        // exmex (the reference the tapes are checked against) reads them alike.
+        let ex = exmex_parse("2.5e-1*s").unwrap();
+        assert_eq!(ex.eval(&[2.0]).unwrap(), 0.5);
+        // A value too large for the range is a curve error, no longer a parse error.
+        let e = Curve::from_spec(&spec("s^1e9", "s", "0", 0.0, 2.0, false)).unwrap_err();
+        assert!(!e.contains("unknown variable"), "{e}");
+    }
+
+    #[test]
     fn random_text_never_panics() {
         let tokens = [
             "s", "t", "(", ")", "+", "-", "*", "/", "^", "sin", "cos", "abs", "atan2", ",", "2",
             "0.5", ".", "{", "}", "PI", "π", "e", " ", "q", "sqrt", "ln", "min", "é", "{s}", "\n",
-            "1e-3", "#", "τ",
+            "1e-3", "#", "τ", "2E+", "e9",
         ];
         let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
         let mut next = || {

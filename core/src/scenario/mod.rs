@@ -21,7 +21,11 @@ use crate::vehicle::Vehicle;
 mod rules;
 
 pub use crate::spec::*;
-pub use rules::{MAX_CURVE_SAMPLES, MAX_PLANT_SUBSTEPS, MAX_WALL_BUDGET_MS};
+pub use rules::{
+    MAX_CURVE_SAMPLES, MAX_DESCRIPTION_CHARS, MAX_GAIN, MAX_MAGNITUDE, MAX_PLANT_HZ,
+    MAX_PLANT_STEPS, MAX_PLANT_SUBSTEPS, MAX_WALL_BUDGET_MS, MIN_HANG_MS, MIN_PLANT_HZ,
+    MIN_WALL_WAIT_MS,
+};
 
 /// A checked scenario: the file's values, with the curve, the obstacles and the vehicle built
 /// from them. Made only by [`Scenario::from_spec`] (and so by [`Scenario::from_file`] and
@@ -130,6 +134,12 @@ impl fmt::Display for ScenarioError {
 
 impl std::error::Error for ScenarioError {}
 
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "`{}`: {}", self.key, self.message)
+    }
+}
+
 /// A value that breaks a rule, before the file and line are attached.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
@@ -175,6 +185,14 @@ impl Scenario {
             key: Some(inv.key.clone()),
             message: inv.message,
         })
+    }
+
+    /// Sets the run's length, s (a command line's `--duration`), under the rules of the file's
+    /// `duration`: positive, at least one plant step, at most [`MAX_PLANT_STEPS`].
+    pub fn set_duration(&mut self, duration: f64) -> Result<(), Invalid> {
+        rules::duration(duration, &self.rates)?;
+        self.duration = duration;
+        Ok(())
     }
 
     /// Checks the values the types cannot (signs, orderings, definiteness, expressions) and
@@ -534,6 +552,120 @@ position = [20.0, -10.0, 5.0]
         let mut ok = parse(GOOD).unwrap().failsafe;
         ok.state_budget_ms = MAX_WALL_BUDGET_MS;
         assert_eq!(ok.state_budget().as_secs(), 3600);
+    }
+
+    #[test]
+    fn every_wall_clock_value_of_every_table_is_bounded() {
+        // Found trying the stack: `[hil] connect_timeout_s = 1e300` and `link_timeout_ms =
+        // 1e300` passed validation and panicked in `igc-hil`.
+        for (table, key, v) in [
+            ("hil", "connect_timeout_s", "1e300"),
+            ("hil", "link_timeout_ms", "1e300"),
+            ("hil", "give_up_ms", "1e300"),
+            ("hil", "link_timeout_ms", "0"),
+            ("hil", "connect_timeout_s", "1e-9"),
+            ("deadlines", "inner_us", "1e300"),
+            ("deadlines", "outer_ms", "inf"),
+            ("failsafe", "lockstep_wait_ms", "1e-300"),
+            ("failsafe", "hang_ms", "1"),
+            ("failsafe", "state_budget_ms", "0.0001"),
+        ] {
+            let e = expect_error(
+                "[initial]",
+                &format!("[{table}]\n{key} = {v}\n\n[initial]"),
+                30,
+                &format!("{table}.{key}"),
+            );
+            assert!(e.message.contains("one hour"), "{e}");
+            assert!(
+                e.message
+                    .contains(&format!("got {:?}", v.parse::<f64>().unwrap())),
+                "{e}"
+            );
+        }
+        let e = expect_error(
+            "[initial]",
+            "[failsafe]\nhang_ms = 50\n\n[initial]",
+            30,
+            "at least 100 ms",
+        );
+        assert_eq!(e.key.as_deref(), Some("failsafe.hang_ms"));
+        let e = expect_error(
+            "[initial]",
+            "[hil]\nconnect_timeout_s = 7200\n\n[initial]",
+            30,
+            "at most 3600 s",
+        );
+        assert_eq!(e.key.as_deref(), Some("hil.connect_timeout_s"));
+        // The edges are accepted.
+        let ok = format!(
+            "{GOOD}\n[hil]\nconnect_timeout_s = 3600\nlink_timeout_ms = 1\ngive_up_ms = 0\n\
+             \n[failsafe]\nlockstep_wait_ms = 1\nhang_ms = 100\n"
+        );
+        parse(&ok).unwrap();
+    }
+
+    #[test]
+    fn rates_that_give_no_step_or_absurd_ones_are_rejected() {
+        // Found trying the stack: 0.001 Hz ran no step and wrote an empty log, exit 0; 1e9 Hz
+        // aborted asking for 456 GB of rows.
+        for hz in ["0.001", "1e9", "nan"] {
+            expect_error(
+                "[initial]",
+                &format!("[rates]\nplant_hz = {hz}\nouter_hz = 0.001\n\n[initial]"),
+                30,
+                "rates.plant_hz",
+            );
+        }
+        let e = expect_error("duration = 10.0", "duration = 0.0001", 2, "no plant step");
+        assert_eq!(e.key.as_deref(), Some("duration"));
+        let e = expect_error("duration = 10.0", "duration = 1e8", 2, "at most 1e10");
+        assert!(e.message.contains("plant steps"), "{e}");
+        let mut sc = parse(GOOD).unwrap();
+        let e = sc.set_duration(1e-4).unwrap_err();
+        assert!(e.message.contains("no plant step"), "{e}");
+        assert_eq!(e.to_string(), format!("`duration`: {}", e.message));
+        assert!(sc.set_duration(-1.0).is_err());
+        assert!(sc.set_duration(f64::NAN).is_err());
+        assert!(sc.set_duration(1e7 * 1e3).is_err());
+        assert_eq!(sc.duration, 10.0, "a refused duration changes nothing");
+        sc.set_duration(0.001).unwrap();
+        assert_eq!(crate::schedule::Schedule::of(&sc).steps, 1);
+    }
+
+    #[test]
+    fn gains_and_other_numbers_are_bounded() {
+        // Found trying the stack: `k_w = 1e300` flew NaN rows and exited 0.
+        let e = expect_error("k_w = 200.0", "k_w = 1e300", 23, "gains.k_w");
+        assert!(e.message.contains("at most 1e6"), "{e}");
+        expect_error("k_g = 15.0", "k_g = 1e7", 17, "gains.k_g");
+        expect_error("mass = 0.7", "mass = 1e300", 5, "vehicle.mass");
+        expect_error(
+            "position = [20.0, -10.0, 5.0]",
+            "position = [1e300, -10.0, 5.0]",
+            30,
+            "initial.position",
+        );
+        expect_error(
+            "position = [10.0, 0.0, 2.0]",
+            "position = [10.0, 1e10, 2.0]",
+            27,
+            "obstacle[0].position",
+        );
+        expect_error("s_min = 0.0", "s_min = -1e300", 12, "curve.s_min");
+    }
+
+    #[test]
+    fn an_absurd_description_is_rejected() {
+        // Found trying the stack: a 10 KB description made the figures take 17 s.
+        let long = "x".repeat(MAX_DESCRIPTION_CHARS + 1);
+        let text = format!("description = \"{long}\"\n{GOOD}");
+        let e = parse(&text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("description"), "{e}");
+        assert_eq!(e.line, Some(1), "{e}");
+        assert!(e.message.contains("2001 characters"), "{e}");
+        let fits = "é".repeat(MAX_DESCRIPTION_CHARS);
+        parse(&format!("description = \"{fits}\"\n{GOOD}")).unwrap();
     }
 
     #[test]

@@ -19,8 +19,30 @@ pub const MAX_CURVE_SAMPLES: usize = 100_000;
 /// Most RK4 sub-steps per plant step (each plant step runs them all, 1000 times a second).
 pub const MAX_PLANT_SUBSTEPS: u32 = 1000;
 
-/// Largest wall-clock budget or delay in `[failsafe]`, ms (one hour).
+/// Largest wall-clock budget, timeout or delay in any table, ms (one hour).
 pub const MAX_WALL_BUDGET_MS: f64 = 3.6e6;
+/// Smallest wall-clock wait (a timeout, a watchdog's budget), ms: a shorter one expires before a
+/// wake-up of another process can arrive, and a process that waits it every step floods the
+/// terminal with what it did not get.
+pub const MIN_WALL_WAIT_MS: f64 = 1.0;
+/// Smallest `failsafe.hang_ms`: heartbeats come every 10 ms, and a loaded machine delays some
+/// by tens of ms; below this every process would be named hung.
+pub const MIN_HANG_MS: f64 = 100.0;
+/// Largest magnitude of any other number in a scenario (SI units: m, m/s, kg, N, s ...). Past
+/// it no quadcopter flight is described, and products of such values overflow to infinity.
+pub const MAX_MAGNITUDE: f64 = 1e9;
+/// Largest controller or field gain.
+pub const MAX_GAIN: f64 = 1e6;
+/// Plant rates, Hz: below the floor a plant step is longer than any of the loops it feeds
+/// waits for it; above the ceiling a second of flight is over 100 000 steps.
+pub const MIN_PLANT_HZ: f64 = 1.0;
+pub const MAX_PLANT_HZ: f64 = 1e5;
+/// Most plant steps in a run (`duration * plant_hz`): 116 days at 1 kHz.
+pub const MAX_PLANT_STEPS: f64 = 1e10;
+/// Longest `description`, characters (it is the figures' title and stands in reports).
+pub const MAX_DESCRIPTION_CHARS: usize = 2000;
+/// Largest finite-difference step of the field's Jacobian, m and s.
+pub const MAX_JACOBIAN_STEP: f64 = 1.0;
 
 /// What the checks built.
 pub(super) struct Parts {
@@ -32,6 +54,7 @@ pub(super) struct Parts {
 /// Checks every rule; the first one broken is the error. Builds the curve, the obstacles and
 /// the vehicle.
 pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
+    description(&sc.description)?;
     positive("duration", sc.duration)?;
     let vehicle = vehicle(&sc.vehicle)?;
     let curve = curve(&sc.curve)?;
@@ -39,14 +62,15 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     gains(&sc.gains, sc.control.mode)?;
     control(&sc.control)?;
     rates(&sc.rates)?;
+    duration(sc.duration, &sc.rates)?;
     let obstacles = obstacles(&sc.obstacles)?;
     for (i, f) in sc.faults.iter().enumerate() {
         f.check()
+            .and_then(|()| fault_interval(f))
             .map_err(|(key, message)| Invalid::new(format!("fault[{i}].{key}"), message))?;
     }
     disturbances(&sc.disturbances)?;
-    positive("deadlines.inner_us", sc.deadlines.inner_us)?;
-    positive("deadlines.outer_ms", sc.deadlines.outer_ms)?;
+    deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
     failsafe(&sc.failsafe)?;
     initial(&sc.initial)?;
@@ -57,33 +81,104 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     })
 }
 
-fn positive(key: &str, v: f64) -> Result<(), Invalid> {
-    if v.is_finite() && v > 0.0 {
+fn description(text: &str) -> Result<(), Invalid> {
+    let n = text.chars().count();
+    if n <= MAX_DESCRIPTION_CHARS {
         Ok(())
     } else {
         Err(Invalid::new(
-            key,
-            format!("must be positive and finite, got {v}"),
+            "description",
+            format!(
+                "{n} characters, at most {MAX_DESCRIPTION_CHARS}: it titles the figures \
+                 (put longer notes in a TOML comment)"
+            ),
         ))
     }
 }
 
+/// The run's length against its plant rate: at least one plant step, at most
+/// [`MAX_PLANT_STEPS`]. Also checked when a command line overrides the duration.
+pub(super) fn duration(duration: f64, rates: &RatesSpec) -> Result<(), Invalid> {
+    positive("duration", duration)?;
+    let steps = (duration * rates.plant_hz).round();
+    if steps < 1.0 {
+        return Err(Invalid::new(
+            "duration",
+            format!(
+                "{duration:?} s at rates.plant_hz = {:?} Hz is no plant step: the run would \
+                 log nothing",
+                rates.plant_hz
+            ),
+        ));
+    }
+    if steps > MAX_PLANT_STEPS {
+        return Err(Invalid::new(
+            "duration",
+            format!(
+                "{duration:?} s at rates.plant_hz = {:?} Hz is {steps:e} plant steps, at \
+                 most {MAX_PLANT_STEPS:e}",
+                rates.plant_hz
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Finite, positive and at most `max`.
+fn positive_at_most(key: &str, v: f64, max: f64) -> Result<(), Invalid> {
+    match v {
+        v if v.is_finite() && v > 0.0 && v <= max => Ok(()),
+        v if v.is_finite() && v > max => Err(too_large(key, v, max)),
+        v => Err(Invalid::new(
+            key,
+            format!("must be positive and finite, got {v:?}"),
+        )),
+    }
+}
+
+fn non_negative_at_most(key: &str, v: f64, max: f64) -> Result<(), Invalid> {
+    match v {
+        v if v.is_finite() && v >= 0.0 && v <= max => Ok(()),
+        v if v.is_finite() && v > max => Err(too_large(key, v, max)),
+        v => Err(Invalid::new(
+            key,
+            format!("must be non-negative and finite, got {v:?}"),
+        )),
+    }
+}
+
+fn too_large(key: &str, v: f64, max: f64) -> Invalid {
+    Invalid::new(key, format!("must be at most {max:e}, got {v:?}"))
+}
+
+fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    positive_at_most(key, v, MAX_MAGNITUDE)
+}
+
 fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
-    if v.is_finite() && v >= 0.0 {
+    non_negative_at_most(key, v, MAX_MAGNITUDE)
+}
+
+/// Finite and within `[-MAX_MAGNITUDE, MAX_MAGNITUDE]`.
+fn finite(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v.abs() <= MAX_MAGNITUDE {
         Ok(())
     } else {
         Err(Invalid::new(
             key,
-            format!("must be non-negative and finite, got {v}"),
+            format!("must be finite (within ±{MAX_MAGNITUDE:e}), got {v:?}"),
         ))
     }
 }
 
 fn finite3(key: &str, v: &Vec3Spec) -> Result<(), Invalid> {
-    if v.iter().all(|x| x.is_finite()) {
+    if v.iter().all(|x| x.is_finite() && x.abs() <= MAX_MAGNITUDE) {
         Ok(())
     } else {
-        Err(Invalid::new(key, format!("must be finite, got {v:?}")))
+        Err(Invalid::new(
+            key,
+            format!("must be finite (within ±{MAX_MAGNITUDE:e}), got {v:?}"),
+        ))
     }
 }
 
@@ -109,7 +204,9 @@ fn vehicle(veh: &VehicleSpec) -> Result<Vehicle, Invalid> {
             r.yaw_moment_per_force,
         )?;
         non_negative("vehicle.rotors.time_constant", r.time_constant)?;
-        if r.force_min.is_nan() || r.force_max.is_nan() || r.force_min >= r.force_max {
+        finite("vehicle.rotors.force_min", r.force_min)?;
+        finite("vehicle.rotors.force_max", r.force_max)?;
+        if r.force_min >= r.force_max {
             return Err(Invalid::new(
                 "vehicle.rotors.force_max",
                 format!(
@@ -123,7 +220,9 @@ fn vehicle(veh: &VehicleSpec) -> Result<Vehicle, Invalid> {
 }
 
 fn curve(c: &CurveSpec) -> Result<Curve, Invalid> {
-    if !(c.s_min.is_finite() && c.s_max.is_finite() && c.s_min < c.s_max) {
+    finite("curve.s_min", c.s_min)?;
+    finite("curve.s_max", c.s_max)?;
+    if c.s_min >= c.s_max {
         return Err(Invalid::new(
             "curve.s_max",
             format!("s_min < s_max violated: {} >= {}", c.s_min, c.s_max),
@@ -162,25 +261,34 @@ fn field(f: &FieldSpec) -> Result<(), Invalid> {
         ));
     }
     if let Some(k) = f.k_g_obstacle {
-        positive("field.k_g_obstacle", k)?;
+        positive_at_most("field.k_g_obstacle", k, MAX_GAIN)?;
     }
-    positive("field.jacobian_step_p", f.jacobian_step_p)?;
-    positive("field.jacobian_step_t", f.jacobian_step_t)?;
+    positive_at_most(
+        "field.jacobian_step_p",
+        f.jacobian_step_p,
+        MAX_JACOBIAN_STEP,
+    )?;
+    positive_at_most(
+        "field.jacobian_step_t",
+        f.jacobian_step_t,
+        MAX_JACOBIAN_STEP,
+    )?;
     positive("field.max_field_rate", f.max_field_rate)
 }
 
+/// Every gain at most [`MAX_GAIN`] (found trying the stack: `k_w = 1e300` flew NaN rows).
 fn gains(g: &GainsSpec, mode: InputMode) -> Result<(), Invalid> {
     positive("gains.v_r", g.v_r)?;
-    positive("gains.k_g", g.k_g)?;
-    non_negative("gains.k_p", g.k_p)?;
-    non_negative("gains.k_vi", g.k_vi)?;
-    positive("gains.k_v", g.k_v)?;
-    positive("gains.k_o", g.k_o)?;
-    non_negative("gains.k_wi", g.k_wi)?;
+    positive_at_most("gains.k_g", g.k_g, MAX_GAIN)?;
+    non_negative_at_most("gains.k_p", g.k_p, MAX_GAIN)?;
+    non_negative_at_most("gains.k_vi", g.k_vi, MAX_GAIN)?;
+    positive_at_most("gains.k_v", g.k_v, MAX_GAIN)?;
+    positive_at_most("gains.k_o", g.k_o, MAX_GAIN)?;
+    non_negative_at_most("gains.k_wi", g.k_wi, MAX_GAIN)?;
     if mode == InputMode::Torque {
-        positive("gains.k_w", g.k_w)
+        positive_at_most("gains.k_w", g.k_w, MAX_GAIN)
     } else {
-        non_negative("gains.k_w", g.k_w)
+        non_negative_at_most("gains.k_w", g.k_w, MAX_GAIN)
     }
 }
 
@@ -192,19 +300,28 @@ fn control(ctl: &ControlSpec) -> Result<(), Invalid> {
         ));
     }
     positive("control.min_accel", ctl.min_accel)?;
-    if ctl.max_thrust.is_nan() || ctl.max_thrust <= 0.0 {
-        return Err(Invalid::new("control.max_thrust", "must be positive"));
+    // `inf` (the default) is no limit.
+    if ctl.max_thrust != f64::INFINITY {
+        positive("control.max_thrust", ctl.max_thrust)?;
     }
     if let YawSpec::Fixed { psi_d } = ctl.yaw {
-        if !psi_d.is_finite() {
-            return Err(Invalid::new("control.yaw.psi_d", "must be finite"));
-        }
+        finite("control.yaw.psi_d", psi_d)?;
     }
     Ok(())
 }
 
 fn rates(r: &RatesSpec) -> Result<(), Invalid> {
-    positive("rates.plant_hz", r.plant_hz)?;
+    // Found trying the stack: 0.001 Hz gave a run of no step and an empty log, exit 0; 1e9 Hz
+    // asked for 456 GB of log rows.
+    if !(r.plant_hz.is_finite() && (MIN_PLANT_HZ..=MAX_PLANT_HZ).contains(&r.plant_hz)) {
+        return Err(Invalid::new(
+            "rates.plant_hz",
+            format!(
+                "must be in [{MIN_PLANT_HZ}, {MAX_PLANT_HZ:e}] Hz, got {:?}",
+                r.plant_hz
+            ),
+        ));
+    }
     positive("rates.outer_hz", r.outer_hz)?;
     let div = r.plant_hz / r.outer_hz;
     if (div - div.round()).abs() > 1e-9 || div < 1.0 {
@@ -266,6 +383,9 @@ fn shape(i: usize, shape: &ShapeSpec) -> Result<(), Invalid> {
             positive(&k("shape.radius"), *radius)?;
         }
         ShapeSpec::ConvexHull { points } => {
+            for p in points {
+                finite3(&k("shape.points"), p)?;
+            }
             if points.len() < 4 {
                 return Err(Invalid::new(
                     k("shape.points"),
@@ -277,6 +397,9 @@ fn shape(i: usize, shape: &ShapeSpec) -> Result<(), Invalid> {
             vertices,
             triangles,
         } => {
+            for v in vertices {
+                finite3(&k("shape.vertices"), v)?;
+            }
             if triangles.is_empty() {
                 return Err(Invalid::new(k("shape.triangles"), "no triangles"));
             }
@@ -298,7 +421,12 @@ fn shape(i: usize, shape: &ShapeSpec) -> Result<(), Invalid> {
 fn disturbances(specs: &[DisturbanceSpec]) -> Result<(), Invalid> {
     for (i, d) in specs.iter().enumerate() {
         let k = |name: &str| format!("disturbance[{i}].{name}");
-        if !d.t_start.is_finite() || d.t_end.is_nan() || d.t_end <= d.t_start {
+        finite(&k("t_start"), d.t_start)?;
+        // `inf` (the default) lasts to the end of the run.
+        if d.t_end != f64::INFINITY {
+            finite(&k("t_end"), d.t_end)?;
+        }
+        if d.t_end <= d.t_start {
             return Err(Invalid::new(k("t_end"), "t_start < t_end violated"));
         }
         finite3(&k("force"), &d.force)?;
@@ -316,11 +444,12 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
             return Err(Invalid::new(key, "must be 1..=255 (0 is broadcast)"));
         }
     }
-    positive("hil.link_timeout_ms", hil.link_timeout_ms)?;
-    non_negative("hil.give_up_ms", hil.give_up_ms)?;
-    positive("hil.connect_timeout_s", hil.connect_timeout_s)?;
+    // Found trying the stack: 1e300 passed `positive` and panicked in `igc-hil`.
+    wall("hil.link_timeout_ms", hil.link_timeout_ms, Wall::WAIT_MS)?;
+    wall("hil.give_up_ms", hil.give_up_ms, Wall::DELAY_MS)?;
+    wall("hil.connect_timeout_s", hil.connect_timeout_s, Wall::WAIT_S)?;
     let [lat, lon, alt] = hil.home;
-    if !(lat.abs() < 90.0 && lon.abs() <= 180.0 && alt.is_finite()) {
+    if !(lat.abs() < 90.0 && lon.abs() <= 180.0 && alt.is_finite() && alt.abs() <= MAX_MAGNITUDE) {
         return Err(Invalid::new(
             "hil.home",
             format!(
@@ -332,32 +461,130 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
     Ok(())
 }
 
-/// Wall-clock budgets become `Duration`s and deadlines (`Instant + Duration`), which panic on
-/// overflow: bounded (fuzzing found 1e300 ms passing `positive`). `zero_ok` allows 0.
-fn wall_ms(key: &str, v: f64, zero_ok: bool) -> Result<(), Invalid> {
-    if v.is_finite() && (v > 0.0 || zero_ok && v == 0.0) && v <= MAX_WALL_BUDGET_MS {
-        Ok(())
-    } else {
-        Err(Invalid::new(
-            key,
-            format!(
-                "must be {} and at most {MAX_WALL_BUDGET_MS} (one hour), got {v}",
-                if zero_ok { "non-negative" } else { "positive" }
-            ),
-        ))
+/// The bounds of one wall-clock value and the unit it is written in. Every such value becomes a
+/// `Duration` and deadlines (`Instant + Duration`), which panic on overflow (fuzzing found
+/// 1e300 ms passing `positive`): all are at most [`MAX_WALL_BUDGET_MS`], the waits at least
+/// `min_ms`.
+#[derive(Clone, Copy)]
+struct Wall {
+    /// The unit's length, ms.
+    unit_ms: f64,
+    unit: &'static str,
+    /// Smallest value, ms; 0 allows 0.
+    min_ms: f64,
+}
+
+impl Wall {
+    /// A timeout or watchdog budget in ms.
+    const WAIT_MS: Wall = Wall {
+        unit_ms: 1.0,
+        unit: "ms",
+        min_ms: MIN_WALL_WAIT_MS,
+    };
+    /// A timeout in s.
+    const WAIT_S: Wall = Wall {
+        unit_ms: 1e3,
+        unit: "s",
+        min_ms: MIN_WALL_WAIT_MS,
+    };
+    /// A delay or grace period in ms: 0 is none.
+    const DELAY_MS: Wall = Wall {
+        unit_ms: 1.0,
+        unit: "ms",
+        min_ms: 0.0,
+    };
+    /// A latency budget misses are counted against, in ms or us: any positive value.
+    const BUDGET_MS: Wall = Wall {
+        unit_ms: 1.0,
+        unit: "ms",
+        min_ms: f64::MIN_POSITIVE,
+    };
+    const BUDGET_US: Wall = Wall {
+        unit_ms: 1e-3,
+        unit: "us",
+        min_ms: f64::MIN_POSITIVE,
+    };
+
+    fn at_least(self, min_ms: f64) -> Wall {
+        Wall { min_ms, ..self }
     }
 }
 
+fn wall(key: &str, v: f64, w: Wall) -> Result<(), Invalid> {
+    let (min, max) = (w.min_ms / w.unit_ms, MAX_WALL_BUDGET_MS / w.unit_ms);
+    if v.is_finite() && v >= min && v <= max && (v > 0.0 || w.min_ms == 0.0) {
+        return Ok(());
+    }
+    let lower = if w.min_ms == 0.0 {
+        "non-negative".to_string()
+    } else if w.min_ms == f64::MIN_POSITIVE {
+        "positive".to_string()
+    } else {
+        format!("at least {min} {}", w.unit)
+    };
+    Err(Invalid::new(
+        key,
+        format!(
+            "must be {lower} and at most {max} {} (one hour), got {v:?}",
+            w.unit
+        ),
+    ))
+}
+
+fn deadlines(d: &crate::spec::DeadlineSpec) -> Result<(), Invalid> {
+    wall("deadlines.inner_us", d.inner_us, Wall::BUDGET_US)?;
+    wall("deadlines.outer_ms", d.outer_ms, Wall::BUDGET_MS)
+}
+
 fn failsafe(fs: &FailsafeSpec) -> Result<(), Invalid> {
-    positive("failsafe.setpoint_budget_ms", fs.setpoint_budget_ms)?;
+    // Plant-time budgets: as long as a run may be, but finite.
+    for (key, v) in [
+        ("failsafe.setpoint_budget_ms", fs.setpoint_budget_ms),
+        ("failsafe.field_budget_ms", fs.field_budget_ms),
+        ("failsafe.command_budget_ms", fs.command_budget_ms),
+    ] {
+        positive(key, v)?;
+    }
     non_negative("failsafe.hold_s", fs.hold_s)?;
     positive("failsafe.descent_speed", fs.descent_speed)?;
-    wall_ms("failsafe.state_budget_ms", fs.state_budget_ms, false)?;
-    positive("failsafe.field_budget_ms", fs.field_budget_ms)?;
-    positive("failsafe.command_budget_ms", fs.command_budget_ms)?;
-    wall_ms("failsafe.lockstep_wait_ms", fs.lockstep_wait_ms, false)?;
-    wall_ms("failsafe.restart_delay_ms", fs.restart_delay_ms, true)?;
-    wall_ms("failsafe.hang_ms", fs.hang_ms, false)
+    wall(
+        "failsafe.state_budget_ms",
+        fs.state_budget_ms,
+        Wall::WAIT_MS,
+    )?;
+    // Found trying the stack: 1e-300 ms declared every producer lost and back on every state,
+    // 566 000 lines in 2 s.
+    wall(
+        "failsafe.lockstep_wait_ms",
+        fs.lockstep_wait_ms,
+        Wall::WAIT_MS,
+    )?;
+    wall(
+        "failsafe.restart_delay_ms",
+        fs.restart_delay_ms,
+        Wall::DELAY_MS,
+    )?;
+    wall(
+        "failsafe.hang_ms",
+        fs.hang_ms,
+        Wall::WAIT_MS.at_least(MIN_HANG_MS),
+    )
+}
+
+/// A freeze stalls a real-time process on the wall clock for its whole interval: bounded like
+/// the wall budgets.
+fn fault_interval(f: &crate::fault::FaultSpec) -> Result<(), (&'static str, String)> {
+    let max_s = MAX_WALL_BUDGET_MS * 1e-3;
+    match f.t_end {
+        Some(end) if f.kind == crate::fault::FaultKind::Freeze && end - f.t_start > max_s => Err((
+            "t_end",
+            format!(
+                "a freeze of {} s: at most {max_s} s (one hour)",
+                end - f.t_start
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 fn initial(init: &InitialSpec) -> Result<(), Invalid> {

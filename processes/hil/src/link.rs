@@ -179,14 +179,17 @@ impl Reading {
                 return;
             }
         };
-        let mut link = match igc_mavlink::link::open(&self.spec, self.connect_timeout) {
-            Ok(link) => link,
-            Err(e) => {
-                let _ = self.events.send(Event::Failed(e));
-                let _ = waker.wake(PLANT, wake::STATE);
-                return;
-            }
-        };
+        let stop = self.stop.clone();
+        let stopped = move || stop.load(Ordering::Relaxed);
+        let mut link =
+            match igc_mavlink::link::open_unless(&self.spec, self.connect_timeout, stopped) {
+                Ok(link) => link,
+                Err(e) => {
+                    let _ = self.events.send(Event::Failed(e));
+                    let _ = waker.wake(PLANT, wake::STATE);
+                    return;
+                }
+            };
         lock(&self.outbox).writer = Some(link.writer);
         let mut buf = vec![0u8; 4096];
         let mut next_heartbeat = Instant::now();

@@ -20,9 +20,20 @@ struct Stats {
     max_us: f64,
 }
 
+/// Most samples per step timing (`--samples`): two vectors of this many `u64`.
+pub const MAX_SAMPLES: usize = 1_000_000;
+/// Most whole runs (`--runs`).
+pub const MAX_RUNS: usize = 1000;
+
+/// Quantiles of the samples, us; NaN without samples (found trying the stack: `--samples 0`
+/// indexed an empty vector).
 fn stats(mut ns: Vec<u64>) -> Stats {
     ns.sort_unstable();
-    let q = |f: f64| ns[((ns.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0;
+    let q = |f: f64| {
+        let last = ns.len().saturating_sub(1);
+        ns.get((last as f64 * f).round() as usize)
+            .map_or(f64::NAN, |&v| v as f64 / 1000.0)
+    };
     Stats {
         samples: ns.len(),
         median_us: q(0.5),
@@ -59,6 +70,12 @@ pub fn run(
     runs: usize,
     json: Option<&Path>,
 ) -> Result<(), Box<dyn Error>> {
+    if !(1..=MAX_SAMPLES).contains(&samples) || !(1..=MAX_RUNS).contains(&runs) {
+        return Err(format!(
+            "--samples must be 1..={MAX_SAMPLES} and --runs 1..={MAX_RUNS}, got {samples} and {runs}"
+        )
+        .into());
+    }
     let sc = Scenario::from_file(path)?;
     // Step timings along a run, each call of the bare law timed on its own (the nodes add
     // their checks around these; the whole runs below include them).
@@ -90,11 +107,12 @@ pub fn run(
     }
     // Whole runs, no logging.
     let mut walls = Vec::new();
-    for _ in 0..runs.max(1) {
+    for _ in 0..runs {
         let mut s = Simulation::from_scenario(&sc)?;
         let t0 = Instant::now();
         let mut last = 0.0;
-        s.run(|row| last = row.dist);
+        s.run_checked(|row| last = row.dist)
+            .map_err(|d| format!("{}: {d}", path.display()))?;
         walls.push(t0.elapsed().as_secs_f64());
         black_box(last);
     }
@@ -111,21 +129,21 @@ pub fn run(
     };
     let o = &report.outer_step_with_field;
     let i = &report.inner_step;
-    println!("scenario {}", report.scenario);
-    println!(
-        "{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}",
+    let mut text = format!("scenario {}\n", report.scenario);
+    text += &format!(
+        "{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}\n",
         "", "median", "p90", "p99", "max", "samples"
     );
-    println!(
-        "{:<34} {:>7.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>8}",
+    text += &format!(
+        "{:<34} {:>7.2}us {:>7.2}us {:>7.2}us {:>7.2}us {:>8}\n",
         "outer step (field+Jacobian+1-2)", o.median_us, o.p90_us, o.p99_us, o.max_us, o.samples
     );
-    println!(
-        "{:<34} {:>7.3}us {:>7.3}us {:>7.3}us {:>7.3}us {:>8}",
+    text += &format!(
+        "{:<34} {:>7.3}us {:>7.3}us {:>7.3}us {:>7.3}us {:>8}\n",
         "inner step (3-4)", i.median_us, i.p90_us, i.p99_us, i.max_us, i.samples
     );
-    println!(
-        "whole run: {:.0} s simulated in {:.3} s (median of {}, min {:.3} s): {:.0}x real time",
+    text += &format!(
+        "whole run: {:.0} s simulated in {:.3} s (median of {}, min {:.3} s): {:.0}x real time\n",
         report.run_simulated_s,
         report.run_wall_s_median,
         walls.len(),
@@ -133,10 +151,12 @@ pub fn run(
         report.real_time_factor
     );
     if let Some(kib) = report.peak_rss_kib {
-        println!("peak RSS: {:.1} MiB", kib as f64 / 1024.0);
+        text += &format!("peak RSS: {:.1} MiB\n", kib as f64 / 1024.0);
     }
+    crate::write_stdout(&text)?;
     if let Some(p) = json {
-        std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")?;
+        std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
+            .map_err(|e| format!("--json {}: {e}", p.display()))?;
     }
     Ok(())
 }

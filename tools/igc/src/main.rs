@@ -70,8 +70,8 @@ enum Command {
         /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
         #[arg(long, value_parser = parse_pin)]
         pin: Vec<(String, usize)>,
-        /// Seconds a process waits for an input before it gives up.
-        #[arg(long, default_value_t = 5.0)]
+        /// Seconds a process waits for an input before it gives up (at most 3600).
+        #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
         input_timeout: f64,
         #[arg(long)]
         no_plots: bool,
@@ -105,11 +105,11 @@ enum Command {
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
         scenario: PathBuf,
-        /// Samples per step timing.
-        #[arg(long, default_value_t = 20000)]
+        /// Samples per step timing (1 to 1000000).
+        #[arg(long, default_value_t = 20000, value_parser = parse_count::<{ bench::MAX_SAMPLES }>)]
         samples: usize,
-        /// Whole runs to time.
-        #[arg(long, default_value_t = 5)]
+        /// Whole runs to time (1 to 1000).
+        #[arg(long, default_value_t = 5, value_parser = parse_count::<{ bench::MAX_RUNS }>)]
         runs: usize,
         /// Write the figures as JSON here too.
         #[arg(long)]
@@ -147,19 +147,21 @@ fn main() {
             plant,
             link,
             telemetry,
-        } => match launch::run(launch::LaunchArgs {
-            scenario,
-            clock,
-            duration,
-            out,
-            run_id,
-            pins: pin,
-            input_timeout,
-            plots: !no_plots,
-            rt: !no_rt,
-            plant,
-            link,
-            telemetry,
+        } => match load(&scenario, duration).and_then(|_| {
+            launch::run(launch::LaunchArgs {
+                scenario,
+                clock,
+                duration,
+                out,
+                run_id,
+                pins: pin,
+                input_timeout,
+                plots: !no_plots,
+                rt: !no_rt,
+                plant,
+                link,
+                telemetry,
+            })
         }) {
             Ok(code) => std::process::exit(code),
             Err(e) => Err(e),
@@ -185,21 +187,122 @@ fn parse_pin(s: &str) -> Result<(String, usize), String> {
             igc_runtime::ipc::process::ALL
         ));
     }
-    Ok((
-        name.to_string(),
-        cpu.parse().map_err(|e| format!("cpu {cpu:?}: {e}"))?,
-    ))
+    let cpu: usize = cpu
+        .parse()
+        .map_err(|_| format!("cpu {cpu:?} is not a cpu number"))?;
+    igc_runtime::timing::check_cpu(cpu)?;
+    Ok((name.to_string(), cpu))
+}
+
+/// Longest `--input-timeout`, s (one hour, as the scenario's wall-clock budgets).
+const MAX_INPUT_TIMEOUT_S: f64 = igc::scenario::MAX_WALL_BUDGET_MS * 1e-3;
+
+fn parse_input_timeout(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of seconds"))?;
+    if v.is_finite() && v >= 1e-3 && v <= MAX_INPUT_TIMEOUT_S {
+        Ok(v)
+    } else {
+        Err(format!(
+            "must be at least 0.001 and at most {MAX_INPUT_TIMEOUT_S} s (one hour), got {s}"
+        ))
+    }
+}
+
+/// A count from 1 to `MAX`.
+fn parse_count<const MAX: usize>(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (1..=MAX).contains(&n) => Ok(n),
+        _ => Err(format!("must be a whole number from 1 to {MAX}, got {s}")),
+    }
 }
 
 fn load(path: &Path, duration: Option<f64>) -> Result<Scenario, Box<dyn Error>> {
     let mut sc = Scenario::from_file(path)?;
     if let Some(d) = duration {
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(format!("--duration must be positive, got {d}").into());
-        }
-        sc.duration = d;
+        sc.set_duration(d)
+            .map_err(|e| format!("--duration {d}: {}", e.message))?;
     }
     Ok(sc)
+}
+
+/// Most bytes of log rows `igc sim` holds for the summary and the figures (1 GiB).
+const MAX_ROW_BYTES: u64 = 1 << 30;
+
+/// Refuses a run whose rows would not fit in [`MAX_ROW_BYTES`], saying why and what fits.
+fn check_rows_fit(sc: &Scenario) -> Result<u64, String> {
+    let schedule = igc::schedule::Schedule::of(sc);
+    let rows = schedule.steps / schedule.log_every + 1;
+    let row_bytes = std::mem::size_of::<igc::log::LogRow>() as u64;
+    let max_rows = MAX_ROW_BYTES / row_bytes;
+    if rows <= max_rows {
+        return Ok(rows);
+    }
+    let row_s = schedule.dt * schedule.log_every as f64;
+    Err(format!(
+        "{} s at {} Hz, a row every {} steps, is {rows} log rows: the summary and the figures \
+         hold every row in memory ({:.1} GiB), more than the {} GiB igc sim allows ({max_rows} \
+         rows, {:.0} s of this scenario); shorten --duration or raise rates.log_every",
+        sc.duration,
+        sc.rates.plant_hz,
+        schedule.log_every,
+        (rows * row_bytes) as f64 / (1u64 << 30) as f64,
+        MAX_ROW_BYTES >> 30,
+        (max_rows - 1) as f64 * row_s,
+    ))
+}
+
+/// Creates the output directory; a path that is (or runs through) a file says so.
+fn create_out_dir(out: &Path) -> Result<(), String> {
+    if out.as_os_str().is_empty() {
+        return Err("--out: an empty path (give a directory)".into());
+    }
+    std::fs::create_dir_all(out).map_err(|e| {
+        let file = out.ancestors().find(|a| a.is_file());
+        match file {
+            Some(f) if f == out => format!("--out {}: is a file, not a directory", out.display()),
+            Some(f) => format!(
+                "--out {}: {} is a file, not a directory",
+                out.display(),
+                f.display()
+            ),
+            None => format!("--out {}: cannot create the directory: {e}", out.display()),
+        }
+    })
+}
+
+/// `log.csv` being written: every error names the file.
+struct LogFile {
+    path: PathBuf,
+    log: CsvLog<std::io::BufWriter<std::fs::File>>,
+    rows: u64,
+}
+
+impl LogFile {
+    fn create(path: PathBuf) -> Result<LogFile, String> {
+        let log =
+            CsvLog::create(&path).map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+        Ok(LogFile { path, log, rows: 0 })
+    }
+
+    fn write(&mut self, row: &igc::log::LogRow) -> Result<(), String> {
+        self.log.write(row).map_err(|e| self.failed(e))?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), String> {
+        self.log.flush().map_err(|e| self.failed(e))
+    }
+
+    fn failed(&self, e: std::io::Error) -> String {
+        format!(
+            "{}: cannot write (after {} rows): {e}",
+            self.path.display(),
+            self.rows
+        )
+    }
 }
 
 fn sim(
@@ -213,21 +316,17 @@ fn sim(
     let name = path
         .file_stem()
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let log_path = out.join("log.csv");
-    let file =
-        std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let mut log = CsvLog::new(std::io::BufWriter::new(file))?;
+    let rows_due = check_rows_fit(&sc).map_err(|e| format!("{}: {e}", path.display()))?;
+    create_out_dir(out)?;
+    let mut log = LogFile::create(out.join("log.csv"))?;
     let mut sim = Simulation::from_scenario(&sc)?;
-    let mut rows = Vec::with_capacity((sim.steps / sim.log_every + 1) as usize);
+    // Rows go to the file as they are made; the summary and the figures need them all after.
+    let mut rows = Vec::with_capacity(rows_due as usize);
     let started = Instant::now();
     let mut next_report = 0.0;
-    let mut io_error = None;
     while !sim.done() {
         if let Some(row) = sim.step() {
-            if io_error.is_none() {
-                io_error = log.write(&row).err();
-            }
+            log.write(&row)?;
             rows.push(row);
             if progress && row.t >= next_report {
                 igc::say_part!(
@@ -238,6 +337,18 @@ fn sim(
                 );
                 next_report += sc.duration / 50.0;
             }
+        }
+        if let Some(d) = sim.diverged() {
+            if progress {
+                igc::say!();
+            }
+            log.flush()?;
+            return Err(format!(
+                "{name}: {d}; {} holds the {} rows before it",
+                log.path.display(),
+                log.rows
+            )
+            .into());
         }
     }
     let wall = started.elapsed().as_secs_f64();
@@ -250,9 +361,6 @@ fn sim(
         );
     }
     log.flush()?;
-    if let Some(e) = io_error {
-        return Err(format!("{}: {e}", log_path.display()).into());
-    }
     // The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).
     for faults in sim.fault_logs() {
         faults
@@ -274,74 +382,131 @@ fn sim(
             igc::say!("figures: {}", files.len());
         }
     }
-    println!("{}", serde_json::to_string_pretty(&summary)?);
-    Ok(())
+    write_stdout(&(serde_json::to_string_pretty(&summary)? + "\n"))
+}
+
+/// Writes `text` to stdout; a closed or full stdout is an error that says so (`println!` would
+/// panic).
+fn write_stdout(text: &str) -> Result<(), Box<dyn Error>> {
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+        .map_err(|e| format!("writing to stdout: {e}").into())
+}
+
+/// Largest coordinate or time `igc field` evaluates at, m and s: past it `|D|^2` and the like
+/// lose all precision, and at 1e155 overflow (found trying the stack: `x = 1e300` gave F = 0).
+const MAX_POINT: f64 = igc::scenario::MAX_MAGNITUDE;
+
+/// One row of the points file: `Some([x, y, z, t])`, `None` for the header, else an error naming
+/// the line and the column.
+fn parse_point(
+    record: &csv::StringRecord,
+    line: u64,
+    first: bool,
+) -> Result<Option<[f64; 4]>, String> {
+    const COLUMNS: [&str; 4] = ["x", "y", "z", "t"];
+    let fields: Vec<&str> = record.iter().collect();
+    // A header, on the first row only, names the columns (found trying the stack: any bad
+    // first row was taken for one, and a file of nothing else printed nothing, exit 0).
+    if first && fields.iter().map(|f| f.to_ascii_lowercase()).eq(COLUMNS) {
+        return Ok(None);
+    }
+    if fields.len() == 1 && fields[0].contains([';', '\t', ' ']) {
+        return Err(format!(
+            "{line}: expected 4 comma-separated numbers x,y,z,t, got {:?} (separate the \
+             columns with commas)",
+            fields[0]
+        ));
+    }
+    if fields.len() != 4 {
+        return Err(format!(
+            "{line}: expected 4 numbers x,y,z,t, got {} fields {fields:?}",
+            fields.len()
+        ));
+    }
+    let mut point = [0.0f64; 4];
+    for (k, (text, slot)) in fields.iter().zip(&mut point).enumerate() {
+        let col = COLUMNS[k];
+        let v: f64 = text
+            .parse()
+            .map_err(|_| format!("{line}: column {} ({col}): {text:?} is not a number", k + 1))?;
+        *slot = v;
+        if !(v.is_finite() && v.abs() <= MAX_POINT) {
+            return Err(format!(
+                "{line}: column {} ({col}): {text} is out of range: at most {MAX_POINT:e} in \
+                 magnitude",
+                k + 1
+            ));
+        }
+    }
+    Ok(Some(point))
+}
+
+/// A CSV reader's error in words, `file:line: ...` (not the reader's own `CSV parse error:
+/// record ...`).
+fn csv_error(file: &Path, e: &csv::Error) -> String {
+    let at = match e.position() {
+        Some(p) => format!("{}:{}", file.display(), p.line()),
+        None => file.display().to_string(),
+    };
+    match e.kind() {
+        csv::ErrorKind::Io(io) => format!("{at}: cannot read: {io}"),
+        csv::ErrorKind::Utf8 { .. } => format!("{at}: not UTF-8 text"),
+        _ => format!("{at}: {e}"),
+    }
 }
 
 fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
     let sc = load(path, None)?;
     let vf = VectorField::from_scenario(&sc)?;
+    let file = points.display();
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .trim(csv::Trim::All)
         .comment(Some(b'#'))
         .flexible(true)
         .from_path(points)
-        .map_err(|e| format!("{}: {e}", points.display()))?;
-    let stdout = std::io::stdout();
-    let mut out = csv::Writer::from_writer(stdout.lock());
-    out.write_record([
-        "x", "y", "z", "t", "Fx", "Fy", "Fz", "dist", "mode", "obs_dist",
-    ])?;
+        .map_err(|e| csv_error(points, &e))?;
+    let mut text = String::from("x,y,z,t,Fx,Fy,Fz,dist,mode,obs_dist\n");
+    let mut n = 0usize;
     for (i, record) in reader.records().enumerate() {
-        let record = record.map_err(|e| format!("{}: {e}", points.display()))?;
+        let record = record.map_err(|e| csv_error(points, &e))?;
         let line = record.position().map_or(i as u64 + 1, |p| p.line());
-        let parsed: Result<Vec<f64>, _> = record.iter().map(str::parse::<f64>).collect();
-        let values = match parsed {
-            Ok(v) => v,
-            // A header row is allowed on the first line only.
-            Err(_) if line == 1 => continue,
-            Err(_) => {
-                let col = record
-                    .iter()
-                    .position(|f| f.parse::<f64>().is_err())
-                    .unwrap_or(0);
-                return Err(format!(
-                    "{}:{line}: column {} ({:?}) is not a number",
-                    points.display(),
-                    ["x", "y", "z", "t"].get(col).unwrap_or(&"extra"),
-                    record.get(col).unwrap_or("")
-                )
-                .into());
-            }
+        let Some([x, y, z, t]) =
+            parse_point(&record, line, i == 0).map_err(|e| format!("{file}:{e}"))?
+        else {
+            continue;
         };
-        if values.len() != 4 || values.iter().any(|v| !v.is_finite()) {
+        let e = vf.eval(&Vector3::new(x, y, z), t);
+        let obs = e.obstacle.map_or(f64::INFINITY, |o| o.distance);
+        if !e.f.iter().all(|v| v.is_finite()) {
             return Err(format!(
-                "{}:{line}: expected 4 finite numbers x,y,z,t, got {:?}",
-                points.display(),
-                record.iter().collect::<Vec<_>>()
+                "{file}:{line}: the field is not finite at ({x}, {y}, {z}) m, t = {t} s: \
+                 F = [{}, {}, {}]",
+                e.f.x, e.f.y, e.f.z
             )
             .into());
         }
-        let p = Vector3::new(values[0], values[1], values[2]);
-        let e = vf.eval(&p, values[3]);
-        let obs = e.obstacle.map_or(f64::INFINITY, |o| o.distance);
-        out.write_record([
-            values[0].to_string(),
-            values[1].to_string(),
-            values[2].to_string(),
-            values[3].to_string(),
-            e.f.x.to_string(),
-            e.f.y.to_string(),
-            e.f.z.to_string(),
-            e.curve.d.norm().to_string(),
-            (e.mode as u8).to_string(),
-            obs.to_string(),
-        ])?;
+        text += &format!(
+            "{x},{y},{z},{t},{},{},{},{},{},{obs}\n",
+            e.f.x,
+            e.f.y,
+            e.f.z,
+            e.curve.d.norm(),
+            e.mode as u8
+        );
+        n += 1;
+        // Printed in blocks, so that a large file is not held whole.
+        if text.len() > 1 << 16 {
+            write_stdout(&std::mem::take(&mut text))?;
+        }
     }
-    out.flush()?;
-    std::io::stdout().flush()?;
-    Ok(())
+    if n == 0 {
+        return Err(format!("{file}: no points (rows x,y,z,t)").into());
+    }
+    write_stdout(&text)
 }
 
 /// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.

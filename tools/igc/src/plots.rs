@@ -673,26 +673,62 @@ fn downsample(big: &[u8], bw: usize) -> Vec<u8> {
     small
 }
 
-/// Puts the figure title `"{prefix} — {what}"` on top, shortening `prefix` with an ellipsis if
-/// the title is too wide.
+/// Puts the figure title `"{prefix} — {what}"` on top, on one line, shortening `prefix` with an
+/// ellipsis if the title is too wide ([`fit_title`]).
 fn titled<'a>(root: &Area<'a>, prefix: &str, what: &str) -> Result<Area<'a>, Box<dyn Error>> {
     let style = font(TITLE_SIZE);
     let max_w = root.dim_in_pixel().0.saturating_sub(px(40));
-    let join = |p: &str| {
+    // Every glyph is at least a pixel wide: no more characters than pixels can fit.
+    let shown = fit_title(prefix, what, max_w as usize, |title| {
+        Ok::<_, Box<dyn Error>>(root.estimate_text_size(title, &style)?.0 <= max_w)
+    })?;
+    Ok(root.titled(&shown, style)?)
+}
+
+/// `"{prefix} — {what}"` with `prefix` on one line (whitespace runs become one space) and cut
+/// to at most `max_chars` characters, then as far as needed for `fits`, with an ellipsis. The
+/// length is found by bisection: trying every length of a 10 KB description, one character at
+/// a time, took 17 s a figure set.
+fn fit_title<E>(
+    prefix: &str,
+    what: &str,
+    max_chars: usize,
+    mut fits: impl FnMut(&str) -> Result<bool, E>,
+) -> Result<String, E> {
+    let chars: Vec<char> = one_line(prefix).chars().collect();
+    let title = |n: usize| {
+        let p: String = chars[..n].iter().collect();
+        let p = if n < chars.len() {
+            p.trim_end().to_string() + "…"
+        } else {
+            p
+        };
         if p.is_empty() {
             what.to_string()
         } else {
             format!("{p} — {what}")
         }
     };
-    let mut chars: Vec<char> = prefix.chars().collect();
-    let mut shown = join(prefix);
-    while !chars.is_empty() && root.estimate_text_size(&shown, &style)?.0 > max_w {
-        chars.pop();
-        let p: String = chars.iter().collect();
-        shown = join(&(p.trim_end().to_string() + "…"));
+    let cap = chars.len().min(max_chars);
+    if fits(&title(cap))? {
+        return Ok(title(cap));
     }
-    Ok(root.titled(&shown, style)?)
+    // `lo` fits (or is 0, the shortest there is), `hi` does not.
+    let (mut lo, mut hi) = (0, cap);
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if fits(&title(mid))? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(title(lo))
+}
+
+/// `text` on one line: every run of whitespace (newlines included) as one space.
+fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1224,6 +1260,52 @@ mod tests {
         let e = euler_deg(&[(a / 2.0).cos(), 0.0, 0.0, (a / 2.0).sin()]);
         assert!(e[0].abs() < 1e-12 && e[1].abs() < 1e-12);
         assert!((e[2] - a.to_degrees()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_long_description_is_cut_to_the_figure_in_a_few_tries() {
+        // Found trying the stack: a 10 KB description made the figures take 17 s, 100 KB over
+        // 100 s (the title was shortened one character at a time).
+        let long = "a long\ndescription ".repeat(5000);
+        let mut tries = 0;
+        let shown = fit_title(&long, "speed", 2000, |t| {
+            tries += 1;
+            Ok::<_, ()>(t.chars().count() <= 60)
+        })
+        .unwrap();
+        assert!(tries <= 13, "{tries} tries");
+        assert!(shown.chars().count() <= 60, "{shown}");
+        assert!(
+            shown.ends_with("… — speed") && !shown.contains('\n'),
+            "{shown}"
+        );
+        assert!(shown.starts_with("a long description a long"), "{shown}");
+        // Short enough: as it is; nothing fits: the ellipsis alone; no prefix: the figure's name.
+        let ok = |t: &str| Ok::<_, ()>(t.chars().count() <= 60);
+        assert_eq!(
+            fit_title("paper  run", "speed", 2000, ok).unwrap(),
+            "paper run — speed"
+        );
+        let none = |_: &str| Ok::<_, ()>(false);
+        assert_eq!(fit_title(&long, "speed", 2000, none).unwrap(), "… — speed");
+        assert_eq!(fit_title("", "speed", 2000, ok).unwrap(), "speed");
+        // And a figure with it is drawn at once.
+        register_font().unwrap();
+        let dir = std::env::temp_dir().join(format!("igc-plots-title-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let rows = [LogRow {
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..LogRow::default()
+        }; 2];
+        let scene = Scene {
+            title: long,
+            ..Scene::default()
+        };
+        let started = std::time::Instant::now();
+        fig_speed(&dir.join("s.png"), &Data::new(&rows), &scene).unwrap();
+        let took = started.elapsed();
+        assert!(took < std::time::Duration::from_secs(5), "{took:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
