@@ -155,13 +155,16 @@ fn a_pin_to_a_cpu_that_does_not_exist_is_refused_naming_the_usable_ones() {
     let usable = igc_runtime::timing::usable_cpus();
     let past = (usable.last().unwrap() + 1).to_string();
     let sc = scenario("paper-simulink");
-    for cpu in ["1024", past.as_str(), "99999999999999999999999"] {
+    for cpu in ["1024", past.as_str()] {
         let pin = format!("inner={cpu}");
         let r = quick(&["launch", s(&sc), "--pin", &pin]);
         r.assert_refused(2, &["--pin", "usable cpus are"]);
     }
-    let r = quick(&["launch", s(&sc), "--pin", "inner=-1"]);
-    r.assert_refused(2, &["is not a cpu number"]);
+    for cpu in ["-1", "99999999999999999999999", "one"] {
+        let pin = format!("inner={cpu}");
+        let r = quick(&["launch", s(&sc), "--pin", &pin]);
+        r.assert_refused(2, &["is not a cpu number"]);
+    }
 }
 
 #[test]
@@ -279,8 +282,8 @@ fn field_points_that_are_not_points_are_errors_naming_file_and_line() {
             ":3: column 1 (x): 1e300 is out of range",
         ),
         ("short.csv", "1,2,3\n", ":1: expected 4 numbers"),
-        ("empty.csv", "", "no points"),
-        ("header-only.csv", "x,y,z,t\n", "no points"),
+        ("empty.csv", "", ": no points"),
+        ("header-only.csv", "x,y,z,t\n", ": no points"),
         (
             "nan.csv",
             "0,0,nan,0\n",
@@ -431,7 +434,7 @@ const JUNK: &[&str] = &[
     "--bogus",
     "-x",
     "é",
-    "\u{0}",
+    "\u{7f}",
     "sim",
     "--out",
     "--duration",
@@ -494,8 +497,52 @@ impl Files {
         }
     }
 
-    fn scenario(&self, rng: &mut Rng) -> String {
-        self.scenarios[rng.below(self.scenarios.len())].clone()
+    /// One of the files, or (a third of the time) the short scenario with one or two values
+    /// replaced by numbers a user might type, so that the commands run on odd but valid values
+    /// too. `long_ok`: the duration may be among them (`igc sim` refuses what it cannot hold;
+    /// `igc bench` runs whatever it is given, for as long as that takes).
+    fn scenario(&self, rng: &mut Rng, long_ok: bool) -> String {
+        if rng.chance(67) {
+            return self.scenarios[rng.below(self.scenarios.len())].clone();
+        }
+        let text = std::fs::read_to_string(&self.scenarios[0]).unwrap();
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        for _ in 0..1 + rng.below(2) {
+            let numeric: Vec<usize> = (0..lines.len())
+                .filter(|&i| {
+                    lines[i].split_once(" = ").is_some_and(|(k, v)| {
+                        v.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '[')
+                            && (long_ok || k != "duration")
+                    })
+                })
+                .collect();
+            let i = numeric[rng.below(numeric.len())];
+            let key = lines[i].split_once(" = ").unwrap().0.to_string();
+            let v = if rng.chance(50) {
+                rng.pick(NUMBERS)
+            } else {
+                rng.pick(&["0.5", "3", "1e3", "1e5", "1e6", "1e9", "1e-3", "50", "-5"])
+            };
+            lines[i] = if lines[i].contains('[') && rng.chance(70) {
+                format!("{key} = [{v}, {v}, {v}]")
+            } else {
+                format!("{key} = {v}")
+            };
+        }
+        if rng.chance(30) {
+            let table = rng.pick(&[
+                "[rates]\nplant_hz = 1e4\nouter_hz = 100",
+                "[rates]\nlog_every = 1",
+                "[rates]\nplant_substeps = 50",
+                "[field]\nmax_field_rate = 1e9",
+                "[control]\nmax_thrust = 1e-3",
+                "[failsafe]\nhold_s = 0",
+            ]);
+            lines.push(table.to_string());
+        }
+        let path = self.dir.join("mutant.toml");
+        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+        path.to_str().unwrap().to_string()
     }
 }
 
@@ -504,12 +551,11 @@ impl Files {
 /// or refused durations.
 fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
     let mut a: Vec<String> = Vec::new();
-    let mut push =
-        |a: &mut Vec<String>, items: &[&str]| a.extend(items.iter().map(|s| s.to_string()));
+    let push = |a: &mut Vec<String>, items: &[&str]| a.extend(items.iter().map(|s| s.to_string()));
     match rng.below(5) {
         0 => {
             push(&mut a, &["launch"]);
-            a.push(f.scenario(rng));
+            a.push(f.scenario(rng, true));
             let poison = rng.below(4);
             match poison {
                 0 => push(
@@ -552,13 +598,15 @@ fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
         }
         1 => {
             push(&mut a, &["sim"]);
-            a.push(f.scenario(rng));
+            a.push(f.scenario(rng, true));
             // The shipped scenario is 100 s: short or refused durations only.
             let shipped = a[1].ends_with("paper-simulink.toml");
             if shipped || rng.chance(50) {
-                let d = rng.pick(&[
-                    "0.05", "0.02", "0", "-1", "nan", "1e7", "1e300", "1e-9", "abc", "1e-3",
-                ]);
+                let d = if rng.chance(50) {
+                    rng.pick(&["0.05", "0.02", "0.2", "1e-3"])
+                } else {
+                    rng.pick(&["0", "-1", "nan", "1e7", "1e300", "1e-9", "abc", "1e-3"])
+                };
                 push(&mut a, &["--duration", d]);
             }
             if rng.chance(80) {
@@ -572,7 +620,7 @@ fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
         }
         2 => {
             push(&mut a, &["field"]);
-            a.push(f.scenario(rng));
+            a.push(f.scenario(rng, true));
             if rng.chance(90) {
                 a.push("--points".into());
                 a.push(f.points[rng.below(f.points.len())].clone());
@@ -580,10 +628,15 @@ fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
         }
         3 => {
             push(&mut a, &["bench"]);
-            let sc = f.scenario(rng);
+            let sc = f.scenario(rng, false);
             let shipped = sc.ends_with("paper-simulink.toml");
             a.push(sc);
-            push(&mut a, &["--samples", rng.pick(COUNTS)]);
+            let samples = if rng.chance(50) {
+                "100"
+            } else {
+                rng.pick(COUNTS)
+            };
+            push(&mut a, &["--samples", samples]);
             // Whole runs of the 100 s scenario take a while: refused counts only there.
             let runs = if shipped {
                 rng.pick(&["0", "abc", "1001"])
@@ -657,6 +710,6 @@ fn random_argument_vectors_never_panic() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(4);
-    let n = fuzz_for(Duration::from_secs(secs), 0x16c_c11_f022);
+    let n = fuzz_for(Duration::from_secs(secs), 0x0016_cc11_f022);
     assert!(n >= 10, "only {n} cases ran");
 }

@@ -522,3 +522,36 @@ fn torque_mode_without_rotors_is_a_clear_error() {
     let err = launch.stderr_text();
     assert!(err.contains("`vehicle.rotors`"), "{err}");
 }
+
+#[test]
+fn a_link_that_never_connects_is_named_as_such() {
+    // Found trying the stack: with nothing listening, the run ended on `guidance: no state
+    // within the input timeout`, not on the link that never connected.
+    let _guard = serial();
+    let out = out_dir("hil-never-connected");
+    let text = std::fs::read_to_string(scenario("paper-simulink-hil")).unwrap();
+    let sc = out.join("never.toml");
+    std::fs::write(&sc, format!("{text}\n[hil]\nconnect_timeout_s = 1\n")).unwrap();
+    let link = format!("tcpout:127.0.0.1:{}", free_port(false));
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--plant",
+            "hil",
+            "--link",
+            &link,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = launch.wait(Duration::from_secs(30));
+    let err = launch.stderr_text();
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&format!("link `{link}` never connected")),
+        "{err}"
+    );
+    assert!(err.contains("connect timeout 1.0 s"), "{err}");
+    assert!(!err.contains("input timeout"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}

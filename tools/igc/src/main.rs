@@ -201,7 +201,7 @@ fn parse_input_timeout(s: &str) -> Result<f64, String> {
     let v: f64 = s
         .parse()
         .map_err(|_| format!("{s:?} is not a number of seconds"))?;
-    if v.is_finite() && v >= 1e-3 && v <= MAX_INPUT_TIMEOUT_S {
+    if (1e-3..=MAX_INPUT_TIMEOUT_S).contains(&v) {
         Ok(v)
     } else {
         Err(format!(
