@@ -653,6 +653,12 @@ position = [20.0, -10.0, 5.0]
             "obstacle[0].position",
         );
         expect_error("s_min = 0.0", "s_min = -1e300", 12, "curve.s_min");
+        expect_error(
+            "[gains]",
+            "[field]\nd_in0 = 1e300\n\n[gains]",
+            16,
+            "field.d_in0",
+        );
     }
 
     #[test]

@@ -260,6 +260,7 @@ fn field(f: &FieldSpec) -> Result<(), Invalid> {
             ),
         ));
     }
+    positive("field.d_in0", f.d_in0)?;
     if let Some(k) = f.k_g_obstacle {
         positive_at_most("field.k_g_obstacle", k, MAX_GAIN)?;
     }
