@@ -22,12 +22,12 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub scenario: PathBuf,
     /// Run id: names every service, so two runs on one machine stay apart.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_run_id)]
     pub run: String,
     #[arg(long, value_enum, default_value_t = Clock::Lockstep)]
     pub clock: Clock,
     /// Override the scenario's duration, s.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_duration)]
     pub duration: Option<f64>,
     /// Output directory (recorder).
     #[arg(long, default_value = "out")]
@@ -36,7 +36,7 @@ pub struct ProcessArgs {
     #[arg(long, default_value_t = 0)]
     pub rt_priority: u8,
     /// How long a process waits for an input before it gives up, s.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
     pub input_timeout: f64,
     /// Restarted by the launcher into a running set: do not wait for the start event.
     #[arg(long)]
@@ -49,10 +49,7 @@ impl ProcessArgs {
     pub fn load(&self) -> Result<(Scenario, Schedule), Box<dyn std::error::Error>> {
         let mut sc = Scenario::from_file(&self.scenario)?;
         if let Some(d) = self.duration {
-            if !(d > 0.0 && d.is_finite()) {
-                return Err(format!("--duration must be positive, got {d}").into());
-            }
-            sc.duration = d;
+            sc.duration = check_duration(d)?;
         }
         let schedule = Schedule::of(&sc);
         Ok((sc, schedule))
@@ -68,8 +65,82 @@ impl ProcessArgs {
     }
 
     pub fn input_timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.input_timeout.max(0.001))
+        // Within [MIN_INPUT_TIMEOUT_S, MAX_INPUT_TIMEOUT_S] (the parser's bounds): converts.
+        Duration::from_secs_f64(
+            self.input_timeout
+                .clamp(MIN_INPUT_TIMEOUT_S, MAX_INPUT_TIMEOUT_S),
+        )
     }
+}
+
+/// Longest run id: `igc-<run>-recorder` must fit iceoryx2's node names (128 bytes) with room
+/// to spare, and it reads in a terminal line.
+pub const MAX_RUN_ID_LEN: usize = 64;
+
+/// A run id names iceoryx2 services and nodes (`igc/<run>/state`, `igc-<run>-plant`): ASCII
+/// letters, digits, `-` and `_`, starting with a letter or digit, at most [`MAX_RUN_ID_LEN`]
+/// characters. Returns what is wrong, for `--run-id` / `--run`.
+pub fn check_run_id(id: &str) -> Result<(), String> {
+    if id.is_empty() {
+        return Err("is empty".into());
+    }
+    if id.chars().count() > MAX_RUN_ID_LEN {
+        return Err(format!(
+            "is {} characters long, at most {MAX_RUN_ID_LEN} are allowed",
+            id.chars().count()
+        ));
+    }
+    if let Some(c) = id
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+    {
+        return Err(format!(
+            "contains {c:?}: only ASCII letters, digits, `-` and `_` are allowed"
+        ));
+    }
+    if !id.starts_with(|c: char| c.is_ascii_alphanumeric()) {
+        return Err("must start with an ASCII letter or digit".into());
+    }
+    Ok(())
+}
+
+fn parse_run_id(s: &str) -> Result<String, String> {
+    check_run_id(s).map(|()| s.to_string())
+}
+
+/// `--duration`: positive and finite, s.
+pub fn check_duration(d: f64) -> Result<f64, String> {
+    if d > 0.0 && d.is_finite() {
+        Ok(d)
+    } else {
+        Err(format!("--duration must be positive and finite, got {d}"))
+    }
+}
+
+fn parse_duration(s: &str) -> Result<f64, String> {
+    let d: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    check_duration(d)
+}
+
+/// Bounds of `--input-timeout`, s: a millisecond to an hour (longer is no timeout in
+/// practice, and must still convert to a `Duration`).
+pub const MIN_INPUT_TIMEOUT_S: f64 = 0.001;
+pub const MAX_INPUT_TIMEOUT_S: f64 = 3600.0;
+
+/// `--input-timeout`: within [`MIN_INPUT_TIMEOUT_S`, `MAX_INPUT_TIMEOUT_S`], s.
+pub fn check_input_timeout(t: f64) -> Result<f64, String> {
+    if (MIN_INPUT_TIMEOUT_S..=MAX_INPUT_TIMEOUT_S).contains(&t) {
+        Ok(t)
+    } else {
+        Err(format!(
+            "--input-timeout must be between {MIN_INPUT_TIMEOUT_S} and {MAX_INPUT_TIMEOUT_S} s, got {t}"
+        ))
+    }
+}
+
+fn parse_input_timeout(s: &str) -> Result<f64, String> {
+    let t: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    check_input_timeout(t)
 }
 
 /// The `main` of every process: iceoryx2 logging and timer slack set up, `run` called, an
@@ -89,5 +160,42 @@ pub fn run_process(
             igc::say!("{name}: {e}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_short_ascii_names() {
+        for ok in ["r123", "myrun", "a-b", "T_1", "0"] {
+            assert_eq!(check_run_id(ok), Ok(()), "{ok}");
+        }
+        assert!(check_run_id("ünï").unwrap_err().contains("only ASCII"));
+        assert!(check_run_id("a/b").unwrap_err().contains("'/'"));
+        assert!(check_run_id("-a").unwrap_err().contains("start"));
+        assert!(check_run_id("").unwrap_err().contains("empty"));
+        let long = "x".repeat(MAX_RUN_ID_LEN + 1);
+        assert!(check_run_id(&long).unwrap_err().contains("at most 64"));
+        assert_eq!(check_run_id(&long[1..]), Ok(()));
+    }
+
+    #[test]
+    fn durations_and_input_timeouts_are_bounded_with_the_flag_named() {
+        assert_eq!(check_duration(2.0), Ok(2.0));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(
+                check_duration(bad).unwrap_err().contains("--duration"),
+                "{bad}"
+            );
+        }
+        assert_eq!(check_input_timeout(5.0), Ok(5.0));
+        for bad in [0.0, f64::INFINITY, 1e30, f64::NAN, -1.0] {
+            let e = check_input_timeout(bad).unwrap_err();
+            assert!(e.contains("--input-timeout"), "{e}");
+        }
+        assert!(parse_input_timeout("inf").is_err());
+        assert!(parse_duration("soon").unwrap_err().contains("not a number"));
     }
 }

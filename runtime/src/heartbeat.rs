@@ -5,6 +5,7 @@
 //! never holds up the writer). A beat carries the plant step the process last handled, so a
 //! beat also tells how far behind an observer is.
 
+use crate::error::Context;
 use crate::ipc::{self, Res, Svc};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -47,8 +48,8 @@ fn topic(
     process: &str,
 ) -> Res<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, ipc::Wire<Beat>, ()>>
 {
-    Ok(node
-        .service_builder(&ipc::service_name(run, &format!("heartbeat/{process}"))?)
+    let name = ipc::service_name(run, &format!("heartbeat/{process}"))?;
+    node.service_builder(&name)
         .publish_subscribe::<ipc::Wire<Beat>>()
         // The newest beat is all a reader wants: overwrite, never wait.
         .enable_safe_overflow(true)
@@ -57,7 +58,8 @@ fn topic(
         .max_publishers(1)
         .max_subscribers(4)
         .max_nodes(6)
-        .open_or_create()?)
+        .open_or_create()
+        .context(format!("opening the service {name}"))
 }
 
 /// The sending side, one per process.
@@ -71,7 +73,10 @@ pub struct Heartbeat {
 
 impl Heartbeat {
     pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Heartbeat> {
-        let publisher = topic(node, run, process)?.publisher_builder().create()?;
+        let publisher = topic(node, run, process)?
+            .publisher_builder()
+            .create()
+            .context(format!("creating the heartbeat publisher of {process}"))?;
         Ok(Heartbeat {
             publisher,
             count: 0,
@@ -110,11 +115,7 @@ impl Heartbeat {
             },
             pid: self.pid,
         };
-        self.publisher
-            .loan_uninit()?
-            .write_payload(ipc::Wire(beat))
-            .send()?;
-        Ok(())
+        ipc::send(&self.publisher, beat)
     }
 }
 
@@ -129,7 +130,8 @@ impl Watch {
         let subscriber = topic(node, run, process)?
             .subscriber_builder()
             .buffer_size(1)
-            .create()?;
+            .create()
+            .context(format!("watching the heartbeats of {process}"))?;
         Ok(Watch {
             subscriber,
             newest: None,
@@ -138,8 +140,8 @@ impl Watch {
 
     /// The newest beat received so far (none before the first).
     pub fn newest(&mut self) -> Res<Option<Beat>> {
-        while let Some(s) = self.subscriber.receive()? {
-            self.newest = Some(s.payload().0);
+        if let Some(beat) = ipc::latest(&self.subscriber)? {
+            self.newest = Some(beat);
         }
         Ok(self.newest)
     }

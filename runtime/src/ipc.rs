@@ -100,12 +100,63 @@ pub fn service_name(run: &str, topic: &str) -> Res<ServiceName> {
 /// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
 /// iceoryx2 leaves SIGINT/SIGTERM alone: each process handles them itself ([`crate::signals`]).
 pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
-    let name = format!("igc-{run}-{process}");
+    let name = node_name(run, process);
+    let valid = NodeName::new(&name).map_err(|_| {
+        format!(
+            "run id {run:?}: not usable in an iceoryx2 node name ({})",
+            crate::args::check_run_id(run)
+                .err()
+                .unwrap_or_else(|| "too long".into())
+        )
+    })?;
     NodeBuilder::new()
-        .name(&NodeName::new(&name).context(format!("node name {name}"))?)
+        .name(&valid)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .context(format!("creating the iceoryx2 node {name}"))
+        .map_err(with_access_hint)
+}
+
+/// The node name of `process` in run `run`: `igc-<run>-<process>`.
+pub fn node_name(run: &str, process: &str) -> String {
+    format!("igc-{run}-{process}")
+}
+
+/// `e`, and what to do when this user cannot use iceoryx2's directory: the usual cause of a
+/// node or service that cannot be created (another user ran a set first: iceoryx2 makes its
+/// directory mode 0750).
+fn with_access_hint(e: crate::error::Error) -> crate::error::Error {
+    match access_problem() {
+        Some(hint) => format!("{e}: {hint}").into(),
+        None => e,
+    }
+}
+
+/// Why this user cannot write iceoryx2's directory, if it cannot.
+fn access_problem() -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let root = iceoryx2::config::Config::global_config()
+        .global
+        .root_path()
+        .as_str()
+        .to_string();
+    let meta = std::fs::metadata(&root).ok()?;
+    let c_root = std::ffi::CString::new(root.as_str()).ok()?;
+    // SAFETY: access(2) on a NUL-terminated path we own.
+    let ok = unsafe { libc::access(c_root.as_ptr(), libc::R_OK | libc::W_OK | libc::X_OK) } == 0;
+    if ok {
+        return None;
+    }
+    Some(format!(
+        "this user (uid {}) cannot write iceoryx2's directory {root} (owner uid {}, mode {:o}): \
+         runs of different users cannot share it; run as uid {}, or have that user remove {root} \
+         while no run is going",
+        // SAFETY: getuid(2) cannot fail.
+        unsafe { libc::getuid() },
+        meta.uid(),
+        meta.mode() & 0o7777,
+        meta.uid()
+    ))
 }
 
 /// A topic with the QoS every process must agree on.
@@ -129,30 +180,58 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
         .max_nodes(12)
         .open_or_create()
         .context(format!("opening the service {name}"))
+        .map_err(with_access_hint)
 }
 
 /// A publisher: it never blocks (see [`topic`]).
 pub fn publisher<T: msg::Wire>(topic: &Topic<T>) -> Res<Pub<T>> {
-    Ok(topic.publisher_builder().max_loaned_samples(2).create()?)
+    topic
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .create()
+        .context(format!("creating a publisher on {}", topic.name()))
 }
 
 pub fn subscriber<T: msg::Wire>(topic: &Topic<T>) -> Res<Sub<T>> {
-    Ok(topic
+    topic
         .subscriber_builder()
         .buffer_size(QUEUE_DEPTH)
-        .create()?)
+        .create()
+        .context(format!("creating a subscriber on {}", topic.name()))
 }
 
 /// Publishes one sample (written in place in shared memory).
 pub fn send<T: msg::Wire>(publisher: &Pub<T>, value: T) -> Res<()> {
-    publisher.loan_uninit()?.write_payload(Wire(value)).send()?;
+    let sample = publisher
+        .loan_uninit()
+        .context("publishing a sample: no shared memory to write it in")?;
+    sample
+        .write_payload(Wire(value))
+        .send()
+        .map_err(send_failed)?;
     Ok(())
+}
+
+/// A sample that could not be delivered, in words, with what usually causes it.
+fn send_failed(e: iceoryx2::port::SendError) -> crate::error::Error {
+    use iceoryx2::port::SendError::*;
+    let what = match e {
+        ConnectionBrokenSinceSenderNoLongerExists => "the publisher no longer exists",
+        LoanError(_) => "no shared memory to write it in",
+        ConnectionError(_) => "a subscriber could not be connected",
+        ConnectionCorrupted | UnableToDeliver | InternalError => "not every subscriber got it",
+    };
+    format!(
+        "publishing a sample: {what}: a process of the run died or its shared memory was \
+         removed, or another launch uses the same run id"
+    )
+    .into()
 }
 
 /// Newest sample in the queue, dropping older ones.
 pub fn latest<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
     let mut last = None;
-    while let Some(s) = sub.receive()? {
+    while let Some(s) = sub.receive().context("receiving a sample")? {
         last = Some(s.payload().0);
     }
     Ok(last)
@@ -160,18 +239,23 @@ pub fn latest<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
 
 /// Next sample in the queue.
 pub fn next<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
-    Ok(sub.receive()?.map(|s| s.payload().0))
+    Ok(sub
+        .receive()
+        .context("receiving a sample")?
+        .map(|s| s.payload().0))
 }
 
 /// The wake service of a process.
 pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::PortFactory<Svc>> {
-    Ok(node
-        .service_builder(&service_name(run, &format!("wake/{process}"))?)
+    let name = service_name(run, &format!("wake/{process}"))?;
+    node.service_builder(&name)
         .event()
         .max_notifiers(8)
         .max_listeners(2)
         .event_id_max_value(15)
-        .open_or_create()?)
+        .open_or_create()
+        .context(format!("opening the service {name}"))
+        .map_err(with_access_hint)
 }
 
 /// Notifiers on other processes' wake services.
@@ -183,7 +267,11 @@ impl Waker {
     pub fn new(node: &Node<Svc>, run: &str, targets: &[&'static str]) -> Res<Waker> {
         let mut v = Vec::new();
         for &t in targets {
-            v.push((t, wake_service(node, run, t)?.notifier_builder().create()?));
+            let notifier = wake_service(node, run, t)?
+                .notifier_builder()
+                .create()
+                .context(format!("creating a notifier on the wake service of {t}"))?;
+            v.push((t, notifier));
         }
         Ok(Waker { targets: v })
     }
@@ -192,7 +280,8 @@ impl Waker {
     pub fn wake(&self, process: &str, id: EventId) -> Res<()> {
         for (t, n) in &self.targets {
             if *t == process {
-                n.notify_with_custom_event_id(id)?;
+                n.notify_with_custom_event_id(id)
+                    .context("waking a process of the run")?;
             }
         }
         Ok(())
@@ -201,7 +290,8 @@ impl Waker {
     /// Wakes every target with `id`.
     pub fn wake_all(&self, id: EventId) -> Res<()> {
         for (_, n) in &self.targets {
-            n.notify_with_custom_event_id(id)?;
+            n.notify_with_custom_event_id(id)
+                .context("waking the processes of the run")?;
         }
         Ok(())
     }
@@ -241,7 +331,8 @@ impl Inbox {
         Ok(Inbox {
             listener: wake_service(node, run, process)?
                 .listener_builder()
-                .create()?,
+                .create()
+                .context(format!("creating the wake-up listener of {process}"))?,
         })
     }
 
@@ -262,7 +353,7 @@ impl Inbox {
             // A signal interrupted the wait (SIGCONT, SIGINT): not an error; the caller looks
             // at the termination flag.
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(w),
-            Err(e) => Err(format!("waiting for a wake-up: {e:?}").into()),
+            Err(e) => Err(e).context("waiting for a wake-up"),
         }
     }
 

@@ -228,13 +228,14 @@ fn a_recorder_killed_with_sigkill_leaves_valid_files_and_a_restarted_one_appends
         assert!(read_mcap(&out.join("run.mcap"), false).is_err());
     }
 
-    // A recorder started again in the same run: appends, closes the dead one's MCAP file.
+    // A recorder started again into the same run (as the launcher restarts one, `--join`):
+    // appends, closes the dead one's MCAP file.
     let stderr = out.join("recorder2.stderr");
     let mut again = Proc {
         child: Command::new(bin("igc-recorder"))
             .arg("--scenario")
             .arg(&sc)
-            .args(["--run", &run_id, "--clock", "lockstep", "--out"])
+            .args(["--run", &run_id, "--clock", "lockstep", "--join", "--out"])
             .arg(&out)
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr).unwrap())

@@ -1,13 +1,15 @@
-//! The recorder's files, written so that a SIGKILL at any instant leaves them valid up to the
-//! last flush:
-//! - `log.csv`: whole lines are built in memory and written with one `write_all` per flush, so
-//!   the file only ever grows by complete lines;
-//! - MCAP: chunked; the writer's output is spooled in memory and written with one `write_all`
-//!   per flush, each flush ending a chunk, so the file is a sequence of complete records (header,
-//!   chunks, message indexes). Only a normal stop writes the summary and footer; a file without
-//!   them is read linearly (`mcap recover`, Foxglove, `tests/read_mcap.py`), and a restarted
-//!   recorder closes its predecessor's file with [`close_unfinished_mcap`];
-//! - JSON reports: written to a temporary file and renamed.
+//! The recorder's files, written so that a SIGKILL at any instant, or a full disk, leaves them
+//! valid up to the last flush:
+//! - `log.csv`: whole lines are built in memory and written together at each flush; a write
+//!   cut short (the disk full) is cut back to its last whole line, so the file only ever holds
+//!   complete lines;
+//! - MCAP: chunked; the writer's output is spooled in memory and written at each flush, each
+//!   flush ending a chunk, so the file is a sequence of complete records (header, chunks,
+//!   message indexes); a flush cut short is cut back whole. Only a normal stop writes the
+//!   summary and footer; a file without them is read linearly (`mcap recover`, Foxglove,
+//!   `tests/read_mcap.py`), and a restarted recorder closes its predecessor's file with
+//!   [`close_unfinished_mcap`];
+//! - JSON reports: written to a temporary file and renamed (a temporary cut short is removed).
 
 use std::cell::RefCell;
 use std::fs::{File, OpenOptions};
@@ -25,15 +27,74 @@ fn named(path: &Path) -> impl Fn(std::io::Error) -> String + '_ {
 /// killed halfway) see the old file or the new one, never a part.
 pub fn write_atomic(path: &Path, text: &str) -> Res<()> {
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(named(&tmp))?;
+    if let Err(e) = std::fs::write(&tmp, text) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(cut_short(path, e));
+    }
     std::fs::rename(&tmp, path).map_err(named(path))?;
     Ok(())
+}
+
+/// A write to `path` that failed, the file kept as it was before it.
+fn cut_short(path: &Path, e: std::io::Error) -> Box<dyn std::error::Error> {
+    format!(
+        "cannot write {}: {e}; the recording stops here, the file keeps what was written before",
+        path.display()
+    )
+    .into()
+}
+
+/// Appends `bytes` at `*len` (the file's length, which it advances). If the write stops part
+/// way (the disk full), the file is cut back to `*len` plus `whole(written)` bytes of what
+/// did reach it: whatever is kept is whole (lines, records), never part of one.
+fn append_whole(
+    file: &mut File,
+    len: &mut u64,
+    bytes: &[u8],
+    path: &Path,
+    whole: impl Fn(&[u8]) -> usize,
+) -> Res<()> {
+    let mut written = 0;
+    while written < bytes.len() {
+        match file.write(&bytes[written..]) {
+            Ok(0) => {
+                let e = std::io::Error::from(std::io::ErrorKind::WriteZero);
+                return Err(cut_back(file, len, &bytes[..written], path, whole, e));
+            }
+            Ok(n) => written += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(cut_back(file, len, &bytes[..written], path, whole, e)),
+        }
+    }
+    *len += bytes.len() as u64;
+    Ok(())
+}
+
+fn cut_back(
+    file: &mut File,
+    len: &mut u64,
+    written: &[u8],
+    path: &Path,
+    whole: impl Fn(&[u8]) -> usize,
+    e: std::io::Error,
+) -> Box<dyn std::error::Error> {
+    *len += whole(written) as u64;
+    let _ = file.set_len(*len);
+    let _ = file.seek(SeekFrom::Start(*len));
+    cut_short(path, e)
+}
+
+/// The whole lines at the start of `bytes`, bytes.
+fn whole_lines(bytes: &[u8]) -> usize {
+    bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1)
 }
 
 /// `log.csv`, appended to in whole lines.
 pub struct CsvFile {
     file: File,
     pub path: PathBuf,
+    /// Length of the file: its whole lines, bytes.
+    len: u64,
     /// Complete lines not yet written.
     pub pending: String,
 }
@@ -45,6 +106,7 @@ impl CsvFile {
         Ok(CsvFile {
             file,
             path: path.to_owned(),
+            len: 0,
             pending: igc::log::header_line(),
         })
     }
@@ -62,10 +124,10 @@ impl CsvFile {
         file.read_to_end(&mut text).map_err(named(path))?;
         let header = igc::log::header_line();
         let mut pending = String::new();
+        let whole = whole_lines(&text);
         if text.is_empty() {
             pending = header;
         } else {
-            let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
             if !text.starts_with(header.as_bytes()) {
                 return Err(format!(
                     "{}: not appending: its header is not this recorder's",
@@ -85,16 +147,22 @@ impl CsvFile {
         Ok(CsvFile {
             file,
             path: path.to_owned(),
+            len: whole as u64,
             pending,
         })
     }
 
-    /// Writes the pending lines in one `write_all`.
+    /// Writes the pending lines; on a failure (the disk full) the file keeps the whole lines
+    /// that fitted, and the error names it.
     pub fn flush(&mut self) -> Res<()> {
         if !self.pending.is_empty() {
-            self.file
-                .write_all(self.pending.as_bytes())
-                .map_err(named(&self.path))?;
+            append_whole(
+                &mut self.file,
+                &mut self.len,
+                self.pending.as_bytes(),
+                &self.path,
+                whole_lines,
+            )?;
             self.pending.clear();
         }
         Ok(())
@@ -170,14 +238,15 @@ impl McapFile {
     fn drain(&mut self) -> Res<()> {
         let mut s = self.spool.0.borrow_mut();
         if !s.buf.is_empty() {
-            self.file.write_all(&s.buf).map_err(named(&self.path))?;
-            s.base += s.buf.len() as u64;
-            s.buf.clear();
+            let SpoolInner { buf, base } = &mut *s;
+            // A chunk cut short is dropped whole: the file stays a sequence of records.
+            append_whole(&mut self.file, base, buf, &self.path, |_| 0)?;
+            buf.clear();
         }
         Ok(())
     }
 
-    /// Ends the current chunk and writes it (with its message indexes) in one `write_all`.
+    /// Ends the current chunk and writes it (with its message indexes).
     pub fn flush(&mut self) -> Res<()> {
         self.writer.flush()?;
         self.drain()
@@ -311,6 +380,19 @@ mod tests {
         let err = CsvFile::append(&d.join("other.csv")).err().unwrap();
         assert!(err.to_string().contains("header"), "{err}");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_full_disk_is_an_error_naming_the_log_and_only_whole_lines_are_kept() {
+        assert_eq!(whole_lines(b"a,b\n1,2\n3,"), 8);
+        assert_eq!(whole_lines(b"a,b"), 0);
+        // /dev/full: every write fails with ENOSPC.
+        let mut csv = CsvFile::create(Path::new("/dev/full")).unwrap();
+        let err = csv.flush().unwrap_err().to_string();
+        assert!(
+            err.contains("/dev/full") && err.contains("No space left"),
+            "{err}"
+        );
     }
 
     fn mcap_with(path: &Path, n: u32, finish: bool) -> u64 {

@@ -13,10 +13,13 @@
 //! end it.
 //!
 //! Crash safety: everything is flushed together every `--flush-ms` (wall) and at the stop or
-//! SIGTERM; after a SIGKILL the files are valid up to the last flush (see `files.rs`). A
-//! recorder restarted in the same run (same run id, found in `recorder.json`) appends to
-//! `log.csv`, closes the dead one's MCAP file and starts the next (`run.1.mcap`, ...), and
-//! carries on the sequence accounting from the last flush.
+//! SIGTERM; after a SIGKILL, or when the disk is full, the files are valid up to the last flush
+//! (see `files.rs`), and a write that fails ends the recorder with an error naming the file. A
+//! recorder restarted into its run by the launcher (`--join`, and `recorder.json` of the same
+//! run id) appends to `log.csv`, closes the dead one's MCAP file and starts the next
+//! (`run.1.mcap`, ...), and carries on the sequence accounting from the last flush. Any other
+//! start is a new recording: the files start afresh (the launcher has removed the previous
+//! run's).
 
 mod files;
 mod join;
@@ -146,7 +149,7 @@ struct Report {
     topics: BTreeMap<String, SeqCheck>,
 }
 
-/// A fresh report, or the dead predecessor's of the same run.
+/// The dead predecessor's report of the same run, if there is one.
 fn previous_report(path: &Path, run: &str) -> Option<Report> {
     let text = std::fs::read_to_string(path).ok()?;
     let r: Report = serde_json::from_str(&text).ok()?;
@@ -304,13 +307,7 @@ fn write_status(out: &Path, taker: &Taker) -> Res<()> {
 }
 
 /// A fresh report for run `run`: every topic's accounting empty.
-fn fresh_report(out: &Path, run: &str, divider: u64) -> Report {
-    // Segments of an earlier run in this directory would read as part of this one.
-    for n in 1.. {
-        if std::fs::remove_file(out.join(mcap_name(n))).is_err() {
-            break;
-        }
-    }
+fn fresh_report(run: &str, divider: u64) -> Report {
     let steps = [None, Some(divider), Some(divider), Some(1)];
     Report {
         run: run.to_string(),
@@ -426,10 +423,15 @@ fn run() -> Res<()> {
     // from here on is a stop, not a death.
     let report_path = a.out.join("recorder.json");
     let csv_path = a.out.join("log.csv");
-    // A restart within the run appends; a new run starts the files afresh.
-    let mut report = match previous_report(&report_path, &a.run) {
+    // Only a restart by the launcher into the running set appends; any other start is a new
+    // recording, even with a run id used before.
+    let previous = a
+        .join
+        .then(|| previous_report(&report_path, &a.run))
+        .flatten();
+    let mut report = match previous {
         Some(r) => carry_on(r, &a.out, &csv_path),
-        None => fresh_report(&a.out, &a.run, schedule.divider),
+        None => fresh_report(&a.run, schedule.divider),
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;

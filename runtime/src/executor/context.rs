@@ -89,6 +89,26 @@ impl Context {
         ipc::publisher(&t)
     }
 
+    /// Writes the node's failsafe report (`OUT/failsafe/`); an error names where.
+    pub fn write_fault_log(&self, log: &igc::failsafe::FaultLog) -> Res<()> {
+        log.write(&self.args.out).map_err(|e| {
+            let dir = self.args.out.join("failsafe");
+            format!("cannot write its failsafe report in {}: {e}", dir.display()).into()
+        })
+    }
+
+    /// Writes the latency histograms (`OUT/latency/`); an error names where.
+    pub fn write_latency(&self, monitor: &crate::timing::Monitor) -> Res<()> {
+        monitor.write(&self.args.out).map_err(|e| {
+            let dir = self.args.out.join("latency");
+            format!(
+                "cannot write its latency histograms in {}: {e}",
+                dir.display()
+            )
+            .into()
+        })
+    }
+
     /// Waits for the launcher's START (at once for a restarted process), beating; then enters
     /// real-time scheduling when asked. False when the set stopped first.
     pub fn start(&mut self) -> Res<bool> {

@@ -221,9 +221,9 @@ fn publish<T: Wire>(
 }
 
 fn finish<N: Node>(cx: &Context, node: &N, monitor: Option<&Monitor>) -> Res<()> {
-    node.fault_log().write(&cx.args.out)?;
+    cx.write_fault_log(node.fault_log())?;
     if let Some(m) = monitor {
-        m.write(&cx.args.out)?;
+        cx.write_latency(m)?;
     }
     Ok(())
 }

@@ -72,10 +72,10 @@ pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
     if cx.start()? {
         driver.run(cx, &mut source)?;
     }
-    source.fault_log().write(&cx.args.out)?;
+    cx.write_fault_log(source.fault_log())?;
     driver.waker.wake_all(wake::STOP)?;
     if !driver.lockstep {
-        driver.monitor.write(&cx.args.out)?;
+        cx.write_latency(&driver.monitor)?;
     }
     source.finish(cx)
 }

@@ -3,6 +3,7 @@
 
 use std::os::unix::process::ExitStatusExt;
 use std::process::{Child, ExitStatus};
+use std::time::Instant;
 
 /// One incarnation of a process of the set.
 pub struct Proc {
@@ -12,6 +13,8 @@ pub struct Proc {
     pub status: Option<ExitStatus>,
     /// Peak resident set size, KiB (from the kernel when the child is reaped).
     pub peak_rss_kib: Option<i64>,
+    /// When it was reaped.
+    pub reaped_at: Option<Instant>,
 }
 
 impl Proc {
@@ -21,6 +24,7 @@ impl Proc {
             child,
             status: None,
             peak_rss_kib: None,
+            reaped_at: None,
         }
     }
 
@@ -68,6 +72,7 @@ impl Proc {
         if r == self.pid() as libc::pid_t {
             self.status = Some(ExitStatus::from_raw(raw));
             self.peak_rss_kib = Some(usage.ru_maxrss);
+            self.reaped_at = Some(Instant::now());
         }
     }
 

@@ -1,11 +1,15 @@
-//! `igc launch`: starts the process set for a scenario, waits until every port is connected,
-//! starts the clock, shows a status line, supervises the set (deaths, hangs, the restart
-//! policy), stops everything cleanly at the end or on Ctrl-C/SIGTERM, checks that nothing of
-//! the run is left in iceoryx2, and writes the summary and figures from the recorder's log.
+//! `igc launch`: checks its arguments, takes the output directory and the run id (one run
+//! each at a time), starts the process set for a scenario, waits until every port is
+//! connected, starts the clock, shows a status line, supervises the set (deaths, hangs, the
+//! restart policy), stops everything cleanly at the end or on Ctrl-C/SIGTERM, checks that
+//! nothing of the run is left in iceoryx2, and writes the summary and figures from the
+//! recorder's log.
 
+mod check;
 mod child;
 mod hang;
 mod interrupt;
+mod outdir;
 mod ports;
 mod report;
 mod set;
@@ -16,6 +20,7 @@ use igc::scenario::Scenario;
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{self, process, wake, Res};
 use interrupt::Interrupt;
+use outdir::OutDir;
 use ports::Ports;
 use set::{Early, Set};
 use spawn::Spawner;
@@ -58,20 +63,21 @@ pub const GCS: &str = "gcs";
 /// Runs the set; the launcher's exit code (0, 1 on a failure, 128 + the signal when
 /// interrupted).
 pub fn run(a: LaunchArgs) -> Res<i32> {
-    if a.link.is_some() && a.plant != PlantKind::Hil {
-        return Err("--link needs --plant hil".into());
-    }
+    check::arguments(&a)?;
     ipc::init_logging();
-    let sc = scenario(&a)?;
-    let run = a
-        .run_id
-        .clone()
-        .unwrap_or_else(|| format!("r{}", std::process::id()));
-    report::clear_outputs(&a.out)?;
+    // Read once: the copy every process reads is these bytes, whatever happens to the file.
+    let text = std::fs::read_to_string(&a.scenario)
+        .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
+    let sc = scenario(&a, &text)?;
+    let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
+    let mut out = OutDir::lock(&a.out, outdir::launch_outputs())?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
     let interrupt = Interrupt::install()?;
     let ports = Ports::open(&run)?;
-    let spawner = Spawner::new(&a, &run)?;
+    // Only once the run id is this launch's: a refused launch removes nothing.
+    out.claim(&run)?;
+    let scenario_copy = out.keep_scenario(&text)?;
+    let spawner = Spawner::new(&a, &run, &scenario_copy)?;
     let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
     igc::say!(
         "launch: run {run}, {} clock, processes {}",
@@ -95,11 +101,15 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
             "iceoryx2 resources of run {run} left behind: {left}"
         ));
     }
-    // The plant time reached (an interrupted run ends early), from the recorder's status.
-    let simulated = report::plant_time(&a.out).unwrap_or(sc.duration);
+    // What ran, from the log: an interrupted or cut-short run ends before the scenario does.
+    let log = report::read_log(&a.out);
+    let simulated = report::simulated(&log, &a.out);
     report::processes(simulated, wall, set.all_procs());
     report::shared_memory(shm);
-    report_results(&a, &sc, wall, &mut failures)?;
+    report_results(&a, &sc, &log, wall, &mut failures);
+    if !matches!(end, End::Interrupted(_)) {
+        failures.extend(report::early_end(simulated, &sc));
+    }
     for f in &failures {
         igc::say!("launch: FAILED: {f}");
     }
@@ -110,8 +120,9 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     })
 }
 
-fn scenario(a: &LaunchArgs) -> Res<Scenario> {
-    let mut sc = Scenario::from_file(&a.scenario)?;
+/// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
+fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
+    let mut sc = Scenario::from_str_at(text, &a.scenario)?;
     if let Some(d) = a.duration {
         sc.duration = d;
     }
@@ -155,13 +166,22 @@ fn start(set: &mut Set, ports: &Ports, interrupt: &Interrupt) -> Res<Option<i32>
     Ok(None)
 }
 
-/// The summary, figures and the recorder's, failsafes' and latencies' reports.
-fn report_results(a: &LaunchArgs, sc: &Scenario, wall: f64, failures: &mut Vec<String>) -> Res<()> {
-    if let Some(why) = report::results(&a.out, &a.scenario, sc, wall, a.plots)? {
+/// The summary, figures and the recorder's, failsafes' and latencies' reports; what could
+/// not be made is a failure.
+fn report_results(
+    a: &LaunchArgs,
+    sc: &Scenario,
+    log: &report::Log,
+    wall: f64,
+    failures: &mut Vec<String>,
+) {
+    if let Err(why) = report::results(&a.out, &a.scenario, sc, log, wall, a.plots) {
         failures.push(why);
     }
-    report::recorder(&a.out);
-    for line in report::failsafe(&a.out) {
+    for line in report::recorder(&a.out)
+        .into_iter()
+        .chain(report::failsafe(&a.out))
+    {
         igc::say!("{line}");
     }
     if a.clock == Clock::Realtime {
@@ -170,7 +190,6 @@ fn report_results(a: &LaunchArgs, sc: &Scenario, wall: f64, failures: &mut Vec<S
             Err(e) => failures.push(format!("latency histograms: {e}")),
         }
     }
-    Ok(())
 }
 
 fn clock_name(c: Clock) -> &'static str {

@@ -1,12 +1,32 @@
-//! The launcher's own iceoryx2 side of a run: its node, a view of the four topics and of every
-//! wake service (to see when all ports are connected), the notifier for START and STOP, the
-//! heartbeat watches, and iceoryx2's cleanup of dead nodes.
+//! The launcher's own iceoryx2 side of a run: its claim on the run id, its node, a view of the
+//! four topics and of every wake service (to see when all ports are connected), the notifier
+//! for START and STOP, the heartbeat watches, and iceoryx2's cleanup of dead nodes.
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventCreateError;
+use iceoryx2::service::port_factory::event::PortFactory as EventService;
 use igc::msg::{self, service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc_runtime::error::Context;
 use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, process, topology, Res, Topic, Waker};
+
+/// The launcher's node name within its run.
+const LAUNCH: &str = "launch";
+
+/// Every node a run's processes make (`igc-<run>-<name>`): the five, the launcher, telemetry,
+/// and the bridge's reader thread (`processes/hil/src/link.rs`). The leftovers check matches
+/// names exactly: a prefix would take run `a-b`'s nodes for run `a`'s.
+const RUN_NODES: [&str; 8] = [
+    process::PLANT,
+    process::GUIDANCE,
+    process::OUTER,
+    process::INNER,
+    process::RECORDER,
+    LAUNCH,
+    super::GCS,
+    "plant-link",
+];
 
 pub struct Ports {
     run: String,
@@ -17,16 +37,20 @@ pub struct Ports {
     field: Topic<FieldMsg>,
     setpoint: Topic<SetpointMsg>,
     actuator: Topic<ActuatorMsg>,
+    /// Held for the whole run: only one launch at a time has the run id.
+    _claim: EventService<ipc::Svc>,
     node: Node<ipc::Svc>,
 }
 
 impl Ports {
     /// Opens the launcher's node before any child, so that it sees every port they open.
     /// What a set killed with `kill -9` left behind (this run id's or another's) goes first.
+    /// Fails at once, naming the other launch, if the run id is in use.
     pub fn open(run: &str) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
-        let node = ipc::node(run, "launch")?;
+        let node = ipc::node(run, LAUNCH)?;
+        let claim = claim_run(&node, run)?;
         let wake_services = process::ALL
             .iter()
             .map(|p| ipc::wake_service(&node, run, p))
@@ -39,6 +63,7 @@ impl Ports {
             field: ipc::topic(&node, run, service::FIELD)?,
             setpoint: ipc::topic(&node, run, service::SETPOINT)?,
             actuator: ipc::topic(&node, run, service::ACTUATOR)?,
+            _claim: claim,
             node,
         })
     }
@@ -59,6 +84,48 @@ impl Ports {
     pub fn watch(&self, process: &str) -> Res<Watch> {
         Watch::new(&self.node, &self.run, process)
     }
+}
+
+/// `igc/<run>/launch`, created exclusively (iceoryx2 lets exactly one creator succeed): the
+/// launch that has it owns the run id until its node goes (a killed launcher's with the
+/// dead-node cleanup). A second launch with the same id fails here, before it starts anything.
+fn claim_run(node: &Node<ipc::Svc>, run: &str) -> Res<EventService<ipc::Svc>> {
+    let name = ipc::service_name(run, LAUNCH)?;
+    match node.service_builder(&name).event().create() {
+        Ok(claim) => Ok(claim),
+        Err(
+            EventCreateError::AlreadyExists | EventCreateError::IsBeingCreatedByAnotherInstance,
+        ) => Err(in_use(node, run).into()),
+        Err(e) => Err(e).context(format!("claiming the run id {run} (service {name})")),
+    }
+}
+
+/// Run `run` is another launch's: which one.
+fn in_use(own: &Node<ipc::Svc>, run: &str) -> String {
+    let launcher = ipc::node_name(run, LAUNCH);
+    let mut pids = Vec::new();
+    let _ = Node::<ipc::Svc>::list(own.config(), |state| {
+        if let NodeState::Alive(view) = state {
+            let named = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == launcher);
+            if named && view.id() != own.id() {
+                if let Ok(pid) = view.id().pid::<ipc::Svc>() {
+                    pids.push(pid.value().to_string());
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let holder = match pids.as_slice() {
+        [] => "another launch (its launcher is gone: try again in a moment)".to_string(),
+        _ => format!("another launch (launcher pid {})", pids.join(", ")),
+    };
+    format!(
+        "run id {run} is in use by {holder}: give this launch another --run-id, or leave \
+         --run-id out for a fresh one"
+    )
 }
 
 fn topic_connected<T: msg::Wire>(topic: &Topic<T>, name: &str) -> bool {
@@ -86,7 +153,7 @@ pub fn remove_dead_nodes() {
 /// the nodes and services of run `run` that are still there, which should be none.
 pub fn leftovers(run: &str) -> Res<Vec<String>> {
     let config = iceoryx2::config::Config::global_config();
-    let node_prefix = format!("igc-{run}-");
+    let run_nodes = RUN_NODES.map(|p| ipc::node_name(run, p));
     let service_prefix = format!("igc/{run}/");
     let mut left = Vec::new();
     Node::<ipc::Svc>::list(config, |state| {
@@ -96,7 +163,7 @@ pub fn leftovers(run: &str) -> Res<Vec<String>> {
             }
             NodeState::Alive(view) => {
                 if let Some(d) = view.details() {
-                    if d.name().as_str().starts_with(&node_prefix) {
+                    if run_nodes.iter().any(|n| n == d.name().as_str()) {
                         left.push(format!("node {}", d.name().as_str()));
                     }
                 }
@@ -104,13 +171,15 @@ pub fn leftovers(run: &str) -> Res<Vec<String>> {
             _ => {}
         }
         CallbackProgression::Continue
-    })?;
+    })
+    .context("listing the iceoryx2 nodes")?;
     ipc::Svc::list(config, |s| {
         let name = s.static_details.name().as_str();
         if name.starts_with(&service_prefix) {
             left.push(format!("service {name}"));
         }
         CallbackProgression::Continue
-    })?;
+    })
+    .context("listing the iceoryx2 services")?;
     Ok(left)
 }

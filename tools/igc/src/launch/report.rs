@@ -1,11 +1,13 @@
-//! What the launcher prints and writes: the status line during the run, then the wall time,
-//! each process's exit and peak RSS, the shared memory of the run, the summary and figures from
-//! the recorder's log, the recorder's accounting, the failsafe episodes and the latency table.
+//! What the launcher prints and writes: the status line during the run, then the plant time
+//! reached and the wall time, each process's exit and peak RSS, the shared memory of the run,
+//! the summary and figures from the recorder's log, the recorder's accounting, the failsafe
+//! episodes and the latency table.
 
 use super::child::Proc;
-use igc::log::read_csv;
+use igc::log::{read_csv, LogRow};
 use igc::metrics::{default_windows, summarize};
 use igc::scenario::Scenario;
+use igc::schedule::Schedule;
 use igc_runtime::ipc::{self, process, Res};
 use std::io::IsTerminal;
 use std::path::Path;
@@ -55,9 +57,54 @@ impl StatusLine {
 }
 
 /// The plant time of the newest row the recorder has written (`status.json`), s.
-pub fn plant_time(out: &Path) -> Option<f64> {
+fn status_time(out: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(out.join("status.json")).ok()?;
     serde_json::from_str::<serde_json::Value>(&text).ok()?["t"].as_f64()
+}
+
+/// The recorder's log, read once after the run.
+pub enum Log {
+    Missing,
+    /// Why it cannot be read (names the file, the line and the column).
+    Unreadable(String),
+    Rows(Vec<LogRow>),
+}
+
+pub fn read_log(out: &Path) -> Log {
+    let path = out.join("log.csv");
+    if !path.exists() {
+        return Log::Missing;
+    }
+    match read_csv(&path) {
+        Ok(rows) => Log::Rows(rows),
+        Err(e) => Log::Unreadable(e),
+    }
+}
+
+/// The plant time the run reached, s: the newest state the recorder took (its last status),
+/// else the log's last row.
+pub fn simulated(log: &Log, out: &Path) -> Option<f64> {
+    status_time(out).or(match log {
+        Log::Rows(rows) => rows.last().map(|r| r.t),
+        _ => None,
+    })
+}
+
+/// Why a run that was not interrupted ended short of its duration, if it did: `simulated`
+/// (s, `None`: nothing recorded) against the plant time of its final state.
+pub fn early_end(simulated: Option<f64>, sc: &Scenario) -> Option<String> {
+    let s = Schedule::of(sc);
+    let end = s.steps as f64 * s.dt;
+    match simulated {
+        // Half a plant step of slack for the rounding of times.
+        Some(t) if t + 0.5 * s.dt >= end => None,
+        Some(t) => Some(format!(
+            "the run ended early: {t:.3} s of {end:.3} s simulated"
+        )),
+        None => Some(format!(
+            "the run ended early: nothing of its {end:.3} s was recorded"
+        )),
+    }
 }
 
 fn status_text(out: &Path, sc: &Scenario, wall: f64) -> String {
@@ -91,22 +138,16 @@ fn status_text(out: &Path, sc: &Scenario, wall: f64) -> String {
     )
 }
 
-/// Removes what an earlier run into `out` left that this run writes anew.
-pub fn clear_outputs(out: &Path) -> Res<()> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let _ = std::fs::remove_file(out.join("status.json"));
-    let _ = std::fs::remove_dir_all(out.join("latency"));
-    let _ = std::fs::remove_file(out.join("latency.json"));
-    let _ = std::fs::remove_dir_all(out.join("failsafe"));
-    Ok(())
-}
-
-/// The wall time, and one line per process incarnation: exit and peak RSS.
-pub fn processes<'a>(duration: f64, wall: f64, procs: impl Iterator<Item = &'a Proc>) {
-    igc::say!(
-        "launch: {duration:.1} s simulated in {wall:.2} s wall ({:.1}x real time)",
-        duration / wall
-    );
+/// The plant time reached and the wall time, and one line per process incarnation: exit and
+/// peak RSS.
+pub fn processes<'a>(simulated: Option<f64>, wall: f64, procs: impl Iterator<Item = &'a Proc>) {
+    match simulated {
+        Some(t) => igc::say!(
+            "launch: {t:.1} s simulated in {wall:.2} s wall ({:.1}x real time)",
+            t / wall
+        ),
+        None => igc::say!("launch: nothing simulated was recorded, {wall:.2} s wall"),
+    }
     for p in procs {
         igc::say!(
             "  {:<9} pid {:<7} {:<16} peak RSS {}",
@@ -145,39 +186,41 @@ pub fn shared_memory((segments, bytes): (usize, u64)) {
     );
 }
 
-/// Summary and figures from the recorder's log, whatever happened; the rows line.
-/// `Ok(Some(why))`: the log is there but unreadable.
+/// Summary and figures from the recorder's log, whatever happened; the rows line. `Err(why)`:
+/// no summary (the log unreadable, a file that could not be written: named).
 pub fn results(
     out: &Path,
     scenario: &Path,
     sc: &Scenario,
+    log: &Log,
     wall: f64,
     plots: bool,
-) -> Res<Option<String>> {
-    let log_path = out.join("log.csv");
-    if !log_path.exists() {
-        return Ok(None);
-    }
-    let rows = match read_csv(&log_path) {
-        Ok(rows) => rows,
-        Err(e) => return Ok(Some(format!("log.csv unreadable: {e}"))),
+) -> Result<(), String> {
+    let rows = match log {
+        Log::Missing => return Ok(()),
+        Log::Unreadable(why) => return Err(format!("no summary: {why}")),
+        Log::Rows(rows) if rows.is_empty() => {
+            igc::say!("launch: the log has no rows");
+            return Ok(());
+        }
+        Log::Rows(rows) => rows,
     };
-    if rows.is_empty() {
-        igc::say!("launch: the log is empty");
-        return Ok(None);
-    }
     let name = scenario
         .file_stem()
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-    let mut summary = summarize(&name, sc, &rows, &default_windows(sc));
+    let mut summary = summarize(&name, sc, rows, &default_windows(sc));
     summary.wall_time_s = Some(wall);
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )?;
+    let path = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())? + "\n";
+    if let Err(e) = std::fs::write(&path, text) {
+        // A summary cut short (the disk full) is no summary.
+        let _ = std::fs::remove_file(&path);
+        return Err(format!("cannot write {}: {e}", path.display()));
+    }
     if plots {
-        let scene = crate::scene(sc, &name)?;
-        crate::plots::write_figures(out, &rows, &scene)?;
+        let scene = crate::scene(sc, &name).map_err(|e| format!("figures: {e}"))?;
+        crate::plots::write_figures(out, rows, &scene)
+            .map_err(|e| format!("figures in {}: {e}", out.display()))?;
     }
     igc::say!(
         "launch: {} rows; final |D| = {:.4} m; results in {}",
@@ -185,26 +228,35 @@ pub fn results(
         summary.final_dist,
         out.display()
     );
-    Ok(None)
+    Ok(())
 }
 
-/// One line per topic from `OUT/recorder.json`: samples, missing, duplicate or reordered.
-pub fn recorder(out: &Path) {
+/// One line per topic from `OUT/recorder.json`: samples, missing, duplicate or reordered, and
+/// what the recorder's queue lost; then the log rows not made, when any.
+pub fn recorder(out: &Path) -> Vec<String> {
     let Ok(text) = std::fs::read_to_string(out.join("recorder.json")) else {
-        return;
+        return Vec::new();
     };
     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
-        return;
+        return vec!["  recorder.json unreadable".into()];
     };
+    let mut lines = Vec::new();
     for (t, c) in v["topics"].as_object().into_iter().flatten() {
-        igc::say!(
-            "  {:<16} {:>8} samples, {} missing, {} duplicate/reordered",
-            t,
-            c["count"],
-            c["missing"],
-            c["duplicates_or_reordered"]
-        );
+        let lost = match c["lost"].as_u64() {
+            Some(n) if n > 0 => format!(", {n} lost from the recorder's queue"),
+            _ => String::new(),
+        };
+        lines.push(format!(
+            "  {:<16} {:>8} samples, {} missing, {} duplicate/reordered{lost}",
+            t, c["count"], c["missing"], c["duplicates_or_reordered"]
+        ));
     }
+    if let Some(n) = v["rows_lost"].as_u64().filter(|&n| n > 0) {
+        lines.push(format!(
+            "  {n} log rows not made: their state never reached the recorder"
+        ));
+    }
+    lines
 }
 
 /// One line per failsafe episode and per kind of rejected input, from `OUT/failsafe/*.json`.
@@ -270,9 +322,52 @@ pub fn latency_table(out: &Path) -> Res<String> {
     if all.is_empty() {
         return Err("no process wrote its histograms".into());
     }
-    std::fs::write(
-        out.join("latency.json"),
-        serde_json::to_string_pretty(&all)? + "\n",
-    )?;
+    let path = out.join("latency.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&all)? + "\n")
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recorder_lines_show_losses_only_when_there_are_some() {
+        let d = std::env::temp_dir().join(format!("igc-report-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let topic = |lost: u64| serde_json::json!({"count": 10, "missing": lost, "duplicates_or_reordered": 0, "lost": lost});
+        let write = |lost: u64, rows_lost: u64| {
+            let v = serde_json::json!({
+                "rows_lost": rows_lost,
+                "topics": {"igc/state": topic(lost)}
+            });
+            std::fs::write(d.join("recorder.json"), v.to_string()).unwrap();
+        };
+        write(0, 0);
+        let lines = recorder(&d);
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        assert!(!lines[0].contains("lost"), "{lines:?}");
+        write(7, 3);
+        let lines = recorder(&d);
+        assert!(
+            lines[0].ends_with(", 7 lost from the recorder's queue"),
+            "{lines:?}"
+        );
+        assert!(lines[1].contains("3 log rows not made"), "{lines:?}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_run_short_of_its_last_row_ended_early() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper-simulink.toml");
+        let mut sc = Scenario::from_file(&path).unwrap();
+        sc.duration = 2.0;
+        assert_eq!(early_end(Some(2.0), &sc), None);
+        assert_eq!(early_end(Some(1.9999999), &sc), None);
+        let e = early_end(Some(1.999), &sc).unwrap();
+        assert!(e.contains("1.999 s of 2.000 s"), "{e}");
+        assert!(early_end(None, &sc).unwrap().contains("nothing"));
+    }
 }

@@ -1,26 +1,35 @@
 //! Starting one process of the set: its binary and arguments, its cpu, its real-time priority.
+//! Every process, a restarted one too, reads the run's copy of the scenario (in `--out`), not
+//! the file given: an edit of that file during the run changes nothing.
 
 use super::{LaunchArgs, PlantKind, GCS};
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{process, Res};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 
 /// Starts the processes of one run.
 pub struct Spawner<'a> {
     args: &'a LaunchArgs,
     run: &'a str,
+    /// The run's copy of the scenario.
+    scenario: &'a Path,
     /// Where the process binaries are: beside the launcher's own.
     bin_dir: PathBuf,
 }
 
 impl<'a> Spawner<'a> {
-    pub fn new(args: &'a LaunchArgs, run: &'a str) -> Res<Spawner<'a>> {
+    pub fn new(args: &'a LaunchArgs, run: &'a str, scenario: &'a Path) -> Res<Spawner<'a>> {
         let bin_dir = std::env::current_exe()?
             .parent()
             .ok_or("cannot locate the process binaries")?
             .to_path_buf();
-        Ok(Spawner { args, run, bin_dir })
+        Ok(Spawner {
+            args,
+            run,
+            scenario,
+            bin_dir,
+        })
     }
 
     /// Starts `name` (`join`: a restart into the running set, which must not wait for START),
@@ -62,7 +71,7 @@ impl<'a> Spawner<'a> {
             _ => {}
         }
         cmd.arg("--scenario")
-            .arg(&a.scenario)
+            .arg(self.scenario)
             .arg("--run")
             .arg(self.run)
             .arg("--clock")

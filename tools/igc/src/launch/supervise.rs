@@ -32,6 +32,10 @@ const POLL: Duration = Duration::from_millis(10);
 const EXIT_AFTER_THE_END: Duration = Duration::from_secs(10);
 /// How often the end-of-run STOP is raised again for restarted processes.
 const STOP_AGAIN_EVERY: Duration = Duration::from_millis(100);
+/// A process that exits cleanly while the plant still runs (a SIGTERM to it alone) has left the
+/// set as surely as one that crashed, unless the plant's own end follows: at the end of a run
+/// the others exit on the plant's STOP, moments before the plant itself.
+const CLEAN_EXIT_BEFORE_THE_END: Duration = Duration::from_secs(2);
 
 pub struct Supervisor<'a> {
     pub set: Set,
@@ -131,20 +135,31 @@ impl<'a> Supervisor<'a> {
         igc::say!("{line}");
     }
 
-    /// Names each child that died, removes its iceoryx2 resources, applies the policy.
+    /// Names each child that died (or exited cleanly before the end of the run), removes its
+    /// iceoryx2 resources, applies the policy.
     fn deaths(&mut self) -> ControlFlow<()> {
         for i in 0..self.set.slots.len() {
+            let run_over = self.run_over.is_some();
             let slot = &mut self.set.slots[i];
             let Some(status) = slot.proc.status else {
                 continue;
             };
-            if status.success() || slot.handled {
+            if slot.handled {
                 continue;
             }
+            let how = if status.success() {
+                let since = slot.proc.reaped_at.map_or(Duration::ZERO, |t| t.elapsed());
+                if run_over || slot.proc.name == process::PLANT || since < CLEAN_EXIT_BEFORE_THE_END
+                {
+                    continue;
+                }
+                "exited with code 0 before the end of the run".to_string()
+            } else {
+                child::describe(&status)
+            };
             slot.handled = true;
             // Publishers stop waiting on its queues, and a restart opens clean services.
             ports::remove_dead_nodes();
-            let how = child::describe(&status);
             let (name, pid) = (slot.proc.name, slot.proc.pid());
             self.say(&format!("launch: {name} (pid {pid}) died: {how}"));
             self.apply_policy(i, format!("{name} (pid {pid}) failed: {how}"))?;

@@ -1,0 +1,115 @@
+//! The launch's arguments, checked once before anything starts (each error names its flag, so
+//! that five processes do not each print their own), and the default run id.
+
+use super::{LaunchArgs, PlantKind};
+use igc_runtime::args::{check_duration, check_input_timeout, check_run_id};
+use igc_runtime::ipc::Res;
+use std::net::ToSocketAddrs;
+use std::path::Path;
+
+/// Every flag the processes or the launcher would otherwise refuse later (the telemetry
+/// address after the flight, a bad duration in each process).
+pub fn arguments(a: &LaunchArgs) -> Res<()> {
+    if a.link.is_some() && a.plant != PlantKind::Hil {
+        return Err("--link needs --plant hil".into());
+    }
+    if let Some(d) = a.duration {
+        check_duration(d)?;
+    }
+    check_input_timeout(a.input_timeout)?;
+    if let Some(id) = &a.run_id {
+        check_run_id(id).map_err(|why| format!("--run-id {id:?}: {why}"))?;
+    }
+    if let Some(to) = &a.telemetry {
+        link(to).map_err(|why| format!("--telemetry {to}: {why}"))?;
+    }
+    if let Some(l) = &a.link {
+        link(l).map_err(|why| format!("--link {l}: {why}"))?;
+    }
+    Ok(())
+}
+
+/// A MAVLink link as `igc_mavlink::link::open` takes it, checked without opening it (that would
+/// connect): its kind, an address that resolves, or a serial device and a numeric baud rate.
+fn link(spec: &str) -> Result<(), String> {
+    let (kind, rest) = spec.split_once(':').ok_or(
+        "expected tcpout:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or \
+         serial:DEVICE:BAUD",
+    )?;
+    match kind {
+        "tcpout" | "tcpin" | "udpin" | "udpout" => {
+            let mut addrs = rest
+                .to_socket_addrs()
+                .map_err(|e| format!("`{rest}` is not a HOST:PORT address: {e}"))?;
+            addrs
+                .next()
+                .map(drop)
+                .ok_or_else(|| format!("`{rest}` resolves to no address"))
+        }
+        "serial" => {
+            let (device, baud) = rest.rsplit_once(':').ok_or("expected serial:DEVICE:BAUD")?;
+            baud.parse::<u32>()
+                .map_err(|_| format!("baud rate `{baud}` is not a number"))?;
+            if !Path::new(device).exists() {
+                return Err(format!("no device {device}"));
+            }
+            Ok(())
+        }
+        other => Err(format!(
+            "unknown kind `{other}` (tcpout, tcpin, udpin, udpout, serial)"
+        )),
+    }
+}
+
+/// A run id no other launch picks: the pid alone repeats (every container's launcher can be
+/// pid 1, and iceoryx2's names are shared by every pid namespace on the machine), so 32 random
+/// bits follow it.
+pub fn default_run_id() -> String {
+    format!("r{}-{:08x}", std::process::id(), random_u32())
+}
+
+fn random_u32() -> u32 {
+    let mut bytes = [0u8; 4];
+    // SAFETY: getrandom(2) writes at most `bytes.len()` bytes into the array we own.
+    let n = unsafe { libc::getrandom(bytes.as_mut_ptr().cast(), bytes.len(), 0) };
+    if n == bytes.len() as isize {
+        return u32::from_ne_bytes(bytes);
+    }
+    // No getrandom (an old kernel): the clock's nanoseconds differ between launches too.
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() ^ d.as_secs() as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn links_are_checked_without_being_opened() {
+        assert_eq!(link("udpout:127.0.0.1:14550"), Ok(()));
+        assert_eq!(link("tcpout:127.0.0.1:4560"), Ok(()));
+        assert!(link("bogus").unwrap_err().contains("expected"));
+        assert!(link("127.0.0.1:14550")
+            .unwrap_err()
+            .contains("unknown kind"));
+        assert!(link("udp:127.0.0.1:1")
+            .unwrap_err()
+            .contains("unknown kind"));
+        assert!(link("udpout:127.0.0.1").unwrap_err().contains("HOST:PORT"));
+        assert!(link("serial:/dev/null:fast")
+            .unwrap_err()
+            .contains("baud rate"));
+        assert!(link("serial:/no/such/tty:57600")
+            .unwrap_err()
+            .contains("no device"));
+    }
+
+    #[test]
+    fn default_run_ids_are_valid_and_differ() {
+        let (a, b) = (default_run_id(), default_run_id());
+        assert_ne!(a, b);
+        assert_eq!(check_run_id(&a), Ok(()));
+        assert!(a.starts_with(&format!("r{}-", std::process::id())), "{a}");
+    }
+}
