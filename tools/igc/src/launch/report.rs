@@ -81,13 +81,18 @@ pub fn read_log(out: &Path) -> Log {
     }
 }
 
-/// The plant time the run reached, s: the newest state the recorder took (its last status),
-/// else the log's last row.
+/// The plant time the run reached, s: the newest state the recorder took (its last status) or
+/// the log's last row, whichever is later (a recorder that failed may have written rows after
+/// its last status).
 pub fn simulated(log: &Log, out: &Path) -> Option<f64> {
-    status_time(out).or(match log {
+    let last_row = match log {
         Log::Rows(rows) => rows.last().map(|r| r.t),
         _ => None,
-    })
+    };
+    match (status_time(out), last_row) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
+    }
 }
 
 /// Why a run that was not interrupted ended short of its duration, if it did: `simulated`
