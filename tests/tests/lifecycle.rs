@@ -59,7 +59,10 @@ fn assert_fresh_2_s_log(out: &Path, text: &str) {
     let t = row_times(out);
     assert_eq!(t.len(), 200, "{text}");
     assert_eq!(t[0], 0.0);
-    assert!(t.windows(2).all(|w| w[1] > w[0]), "time jumps back:\n{text}");
+    assert!(
+        t.windows(2).all(|w| w[1] > w[0]),
+        "time jumps back:\n{text}"
+    );
     let rec = json(&out.join("recorder.json"));
     assert_eq!(rec["recorder_starts"].as_u64(), Some(1), "{rec}");
     assert!(!text.contains("appending"), "{text}");
@@ -96,7 +99,10 @@ fn bad_flags_fail_at_once_with_one_error_naming_the_flag() {
         let t = Instant::now();
         let (code, text) = launch(&args, &out);
         assert_eq!(code, 1, "{flags:?}:\n{text}");
-        assert!(t.elapsed() < Duration::from_secs(5), "{flags:?}: not at once");
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "{flags:?}: not at once"
+        );
         assert!(
             !text.contains("processes "),
             "{flags:?}: processes started:\n{text}"
@@ -121,8 +127,15 @@ fn a_run_id_used_again_starts_a_fresh_recording() {
     let _serial = serial();
     let out = out_dir("again");
     let id = format!("tagain{}", std::process::id());
-    let args = [simulink(), "--duration", "2", "--no-plots", "--run-id", &id];
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let sc = simulink();
+    let args = [
+        sc.as_str(),
+        "--duration",
+        "2",
+        "--no-plots",
+        "--run-id",
+        &id,
+    ];
     for n in 0..2 {
         let (code, text) = launch(&args, &out);
         assert_eq!(code, 0, "launch {n}:\n{text}");
@@ -148,7 +161,14 @@ fn default_run_ids_differ_between_launches_with_the_same_pid() {
         let mut child = Command::new("unshare")
             .args(["--pid", "--fork", "--kill-child", "--mount-proc"])
             .arg(igc())
-            .args(["launch", &simulink(), "--duration", "2", "--no-plots", "--out"])
+            .args([
+                "launch",
+                &simulink(),
+                "--duration",
+                "2",
+                "--no-plots",
+                "--out",
+            ])
             .arg(&out)
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr).unwrap())
@@ -212,7 +232,9 @@ fn matches(pattern: &str, name: &str) -> bool {
     }
     match pfile.split_once('*') {
         None => pfile == nfile,
-        Some((a, b)) => nfile.len() >= a.len() + b.len() && nfile.starts_with(a) && nfile.ends_with(b),
+        Some((a, b)) => {
+            nfile.len() >= a.len() + b.len() && nfile.starts_with(a) && nfile.ends_with(b)
+        }
     }
 }
 
@@ -220,7 +242,12 @@ fn matches(pattern: &str, name: &str) -> bool {
 fn a_new_run_replaces_only_the_previous_runs_outputs() {
     let _serial = serial();
     let out = out_dir("outputs");
-    let mine = ["notes.txt", "failsafe/mine.txt", "latency/mine.txt", "run.csv"];
+    let mine = [
+        "notes.txt",
+        "failsafe/mine.txt",
+        "latency/mine.txt",
+        "run.csv",
+    ];
     for f in mine {
         let p = out.join(f);
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
@@ -279,8 +306,7 @@ fn files_no_run_wrote_are_refused_by_name_and_left_alone() {
     let (code, text) = launch(&[&simulink(), "--duration", "2", "--no-plots"], &out);
     assert_eq!(code, 1, "{text}");
     assert!(
-        text.contains(&out.display().to_string())
-            && text.contains("latency.json and run.3.mcap"),
+        text.contains(&out.display().to_string()) && text.contains("latency.json and run.3.mcap"),
         "{text}"
     );
     assert!(!text.contains("processes "), "{text}");
@@ -305,7 +331,14 @@ fn a_busy_directory_or_run_id_is_refused_and_the_running_launch_goes_on() {
     let long_id = format!("{id}-b");
     let sc = simulink();
     // The run that holds both, 3 s in real time (normal scheduling).
-    let mut held = vec![sc.as_str(), "--clock", "realtime", "--no-rt", "--duration", "3"];
+    let mut held = vec![
+        sc.as_str(),
+        "--clock",
+        "realtime",
+        "--no-rt",
+        "--duration",
+        "3",
+    ];
     held.extend(["--no-plots", "--run-id", &long_id]);
     let mut holder = Launch::start(&held, &da);
     holder.wait_for_text("starting the clock", Duration::from_secs(30));
@@ -367,7 +400,11 @@ fn a_busy_directory_or_run_id_is_refused_and_the_running_launch_goes_on() {
     let text = holder.stderr_text();
     assert_eq!(code, 0, "{text}");
     let rec = json(&da.join("recorder.json"));
-    assert_eq!(rec["topics"]["igc/state"]["count"].as_u64(), Some(3001), "{rec}");
+    assert_eq!(
+        rec["topics"]["igc/state"]["count"].as_u64(),
+        Some(3001),
+        "{rec}"
+    );
     assert_eq!(rec["recorder_starts"].as_u64(), Some(1), "{rec}");
     for d in [da, db, dc] {
         let _ = std::fs::remove_dir_all(&d);
@@ -421,7 +458,15 @@ fn a_full_disk_stops_the_run_with_whole_lines_and_the_file_named() {
     "#;
     let mut full = FullDisk {
         shell: Command::new("unshare")
-            .args(["--mount", "--propagation", "private", "sh", "-c", script, "sh"])
+            .args([
+                "--mount",
+                "--propagation",
+                "private",
+                "sh",
+                "-c",
+                script,
+                "sh",
+            ])
             .arg(&mnt)
             .arg(igc())
             .arg(simulink())
@@ -462,7 +507,10 @@ fn a_full_disk_stops_the_run_with_whole_lines_and_the_file_named() {
     );
     assert!(text.contains("ended early"), "{text}");
     assert_plain_error(&text);
-    assert!(!text.contains("left behind") && !text.contains("still running"), "{text}");
+    assert!(
+        !text.contains("left behind") && !text.contains("still running"),
+        "{text}"
+    );
     drop(full);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -531,7 +579,7 @@ fn a_run_cut_short_says_what_ran_and_fails() {
     let text = l.stderr_text();
     assert_eq!(code, 1, "{text}");
     let t = simulated(&text);
-    assert!(t >= 1.0 && t < 900.0, "{text}");
+    assert!((1.0..900.0).contains(&t), "{text}");
     assert!(
         text.contains(&format!("the run ended early: {t:.3} s of 1000.000 s")),
         "{text}"
@@ -562,7 +610,7 @@ fn a_run_cut_short_says_what_ran_and_fails() {
     let text = l.stderr_text();
     assert_eq!(code, 130, "{text}");
     let t = simulated(&text);
-    assert!(t >= 1.0 && t < 1000.0, "{text}");
+    assert!((1.0..1000.0).contains(&t), "{text}");
     assert!(!text.contains("FAILED"), "{text}");
     drop(l);
     for d in [out, out2, out3] {
@@ -592,7 +640,14 @@ fn another_user_than_iceoryx2s_directorys_owner_is_told_why_and_what_to_do() {
     let mut child = Command::new("setpriv")
         .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
         .arg(igc())
-        .args(["launch", &simulink(), "--duration", "2", "--no-plots", "--out"])
+        .args([
+            "launch",
+            &simulink(),
+            "--duration",
+            "2",
+            "--no-plots",
+            "--out",
+        ])
         .arg(out.join("run"))
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&stderr).unwrap())
