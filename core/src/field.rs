@@ -160,10 +160,10 @@ fn eta(s: &Vector3<f64>, t: &Vector3<f64>, v_r: f64) -> Option<f64> {
 }
 
 impl VectorField {
-    /// The field of a checked scenario, from the curve and obstacles it built. Never fails (the
-    /// `Result` is kept for callers written against the fallible version).
-    pub fn from_scenario(sc: &Scenario) -> Result<VectorField, String> {
-        Ok(VectorField {
+    /// The field of a checked scenario, from the curve and obstacles it built (the scenario
+    /// reported their errors, so this cannot fail).
+    pub fn from_scenario(sc: &Scenario) -> VectorField {
+        VectorField {
             curve: sc.curve.built().clone(),
             obstacles: sc.obstacles.built().clone(),
             params: FieldParams {
@@ -176,7 +176,7 @@ impl VectorField {
                 step_p: sc.field.jacobian_step_p,
                 step_t: sc.field.jacobian_step_t,
             },
-        })
+        }
     }
 
     /// The curve field `Phi` (eqs. 11-15) at `p`, given the closest point.

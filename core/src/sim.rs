@@ -153,14 +153,14 @@ fn run_node<N: Node>(
 }
 
 impl Simulation {
-    pub fn from_scenario(sc: &Scenario) -> Result<Simulation, String> {
+    pub fn from_scenario(sc: &Scenario) -> Simulation {
         let schedule = Schedule::of(sc);
         let script = FaultScript::new(&sc.faults);
         let mut plant = PlantNode::new(sc);
         let state = plant.state();
-        Ok(Simulation {
+        Simulation {
             plant,
-            guidance: GuidanceNode::new(sc)?,
+            guidance: GuidanceNode::new(sc),
             outer: OuterNode::new(sc),
             inner: InnerNode::new(sc),
             schedule,
@@ -174,7 +174,7 @@ impl Simulation {
             field: None,
             setpoint: None,
             actuator: None,
-        })
+        }
     }
 
     /// Plant steps done so far.

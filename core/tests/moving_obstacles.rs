@@ -12,7 +12,7 @@ use std::path::Path;
 fn run(name: &str) -> (Scenario, Vec<LogRow>, Summary) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/{name}.toml"));
     let sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    let mut sim = Simulation::from_scenario(&sc).unwrap();
+    let mut sim = Simulation::from_scenario(&sc);
     let mut rows = Vec::new();
     sim.run(|r| rows.push(*r));
     let summary = summarize(name, &sc, &rows, &default_windows(&sc));

@@ -44,7 +44,7 @@ struct Flight {
 const NODES: [&str; 4] = ["plant", "guidance", "outer", "inner"];
 
 fn fly(sc: Scenario) -> Flight {
-    let mut sim = Simulation::from_scenario(&sc).unwrap();
+    let mut sim = Simulation::from_scenario(&sc);
     let mut rows = Vec::new();
     sim.run(|r| rows.push(*r));
     let logs = NODES

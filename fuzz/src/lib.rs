@@ -107,12 +107,9 @@ fn exercise(sc: &Scenario) -> Outcome {
         + std::time::Duration::from_secs_f64(fs.restart_delay_ms * 1e-3)
         + fs.state_budget()
         + igc::schedule::LockstepStage::Plant.wait(fs);
-    let mut sim = match Simulation::from_scenario(sc) {
-        Ok(sim) => sim,
-        // The checked scenario holds the curve and obstacles it built (their errors name the
-        // file and line): a scenario it accepts must make a simulation.
-        Err(m) => panic!("validation accepted a scenario the simulation refuses: {m}"),
-    };
+    // The checked scenario holds the curve and obstacles it built (their errors name the file
+    // and line), so a scenario it accepts makes a simulation.
+    let mut sim = Simulation::from_scenario(sc);
     let mut n = 0;
     while n < STEPS && !sim.done() {
         sim.step();

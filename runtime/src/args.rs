@@ -46,7 +46,7 @@ pub struct ProcessArgs {
 pub use igc::schedule::Schedule;
 
 impl ProcessArgs {
-    pub fn load(&self) -> Result<(Scenario, Schedule), Box<dyn std::error::Error>> {
+    pub fn load(&self) -> Result<(Scenario, Schedule), crate::error::Error> {
         let mut sc = Scenario::from_file(&self.scenario)?;
         if let Some(d) = self.duration {
             sc.duration = check_duration(d)?;
@@ -147,7 +147,7 @@ fn parse_input_timeout(s: &str) -> Result<f64, String> {
 /// error printed as `name: error` with a failing exit code.
 pub fn run_process(
     name: &str,
-    run: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+    run: impl FnOnce() -> Result<(), crate::error::Error>,
 ) -> std::process::ExitCode {
     crate::ipc::init_logging();
     if let Err(e) = crate::signals::install() {

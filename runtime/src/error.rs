@@ -7,6 +7,9 @@ use std::fmt;
 /// The runtime's error: a message that says what failed and where (see [`Context`]).
 pub type Error = Box<dyn std::error::Error>;
 
+/// A result of the runtime (and of the processes built on it).
+pub type Res<T> = Result<T, Error>;
+
 /// Says where an error happened: `result.context("opening service igc/r1/state")?`.
 pub trait Context<T> {
     fn context(self, what: impl fmt::Display) -> Result<T, Error>;

@@ -20,7 +20,7 @@ use igc::msg;
 use std::time::{Duration, Instant};
 
 pub type Svc = ipc::Service;
-pub type Res<T> = Result<T, crate::error::Error>;
+pub use crate::error::Res;
 pub type Topic<T> = publish_subscribe::PortFactory<Svc, Wire<T>, ()>;
 pub type Pub<T> = Publisher<Svc, Wire<T>, ()>;
 pub type Sub<T> = Subscriber<Svc, Wire<T>, ()>;

@@ -238,7 +238,7 @@ impl Monitor {
     }
 
     /// Writes `OUT/latency/<process>.<metric>.hlog` and `OUT/latency/<process>.json`.
-    pub fn write(&self, out: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    pub fn write(&self, out: &Path) -> Result<(), crate::error::Error> {
         let dir = out.join("latency");
         std::fs::create_dir_all(&dir)?;
         let elapsed =

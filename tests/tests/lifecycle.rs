@@ -54,6 +54,18 @@ fn simulated(text: &str) -> f64 {
         .unwrap_or_else(|| panic!("no `s simulated` line in:\n{text}"))
 }
 
+/// The report says the run ended early, at the plant time of its `simulated` line `t` (which
+/// is rounded to 0.1 s).
+fn assert_early_end_at(text: &str, t: f64) {
+    let early: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("launch: FAILED: the run ended early: "))
+        .and_then(|l| l.strip_suffix(" s of 1000.000 s simulated"))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no early end of a 1000 s run reported:\n{text}"));
+    assert!((early - t).abs() <= 0.05, "{early} s vs {t} s:\n{text}");
+}
+
 /// 200 rows from t = 0 in steps of 10 ms: a fresh 2 s recording.
 fn assert_fresh_2_s_log(out: &Path, text: &str) {
     let t = row_times(out);
@@ -98,7 +110,9 @@ fn bad_flags_fail_at_once_with_one_error_naming_the_flag() {
         args.extend_from_slice(flags);
         let t = Instant::now();
         let (code, text) = launch(&args, &out);
-        assert_eq!(code, 1, "{flags:?}:\n{text}");
+        // The launcher's own checks exit 1 with one `igc:` line; clap's exit 2 with its usage
+        // hint after the one error line.
+        assert!(code == 1 || code == 2, "{flags:?}: exit {code}:\n{text}");
         assert!(
             t.elapsed() < Duration::from_secs(5),
             "{flags:?}: not at once"
@@ -107,12 +121,18 @@ fn bad_flags_fail_at_once_with_one_error_naming_the_flag() {
             !text.contains("processes "),
             "{flags:?}: processes started:\n{text}"
         );
-        let errors: Vec<&str> = text.lines().collect();
+        let errors: Vec<&str> = text
+            .lines()
+            .filter(|l| l.starts_with("igc: ") || l.starts_with("error: "))
+            .collect();
         assert_eq!(errors.len(), 1, "{flags:?}: one error:\n{text}");
-        assert!(
-            errors[0].starts_with("igc: ") && errors[0].contains(named),
-            "{flags:?}:\n{text}"
-        );
+        assert!(errors[0].contains(named), "{flags:?}:\n{text}");
+        if code == 2 {
+            assert!(
+                errors[0].starts_with("error: invalid value"),
+                "{flags:?}:\n{text}"
+            );
+        }
         assert_plain_error(&text);
     }
     assert!(
@@ -580,10 +600,7 @@ fn a_run_cut_short_says_what_ran_and_fails() {
     assert_eq!(code, 1, "{text}");
     let t = simulated(&text);
     assert!((1.0..900.0).contains(&t), "{text}");
-    assert!(
-        text.contains(&format!("the run ended early: {t:.3} s of 1000.000 s")),
-        "{text}"
-    );
+    assert_early_end_at(&text, t);
     drop(l);
     // Another process alone: it left the set, as if it had died.
     let out2 = out_dir("short-inner");
@@ -603,7 +620,7 @@ fn a_run_cut_short_says_what_ran_and_fails() {
     drop(l);
     // Ctrl-C: interrupted, with the plant time reached, not the scenario's.
     let out3 = out_dir("short-ctrl-c");
-    let mut l = Launch::start_in_own_group(&[&sc, "--duration", "1e12", "--no-plots"], &out3);
+    let mut l = Launch::start_in_own_group(&[&sc, "--duration", "1e6", "--no-plots"], &out3);
     l.wait_for_plant_time(&out3, 1.0, Duration::from_secs(30));
     l.interrupt();
     let code = l.wait(Duration::from_secs(30));

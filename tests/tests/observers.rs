@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 /// `paper-simulink` with `extra` appended, written into `out`.
 fn scenario_with(out: &Path, extra: &str) -> PathBuf {
     let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
-    let path = out.join("scenario.toml");
+    let path = out.join("input.toml");
     std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
     path
 }

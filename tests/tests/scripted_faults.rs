@@ -38,7 +38,7 @@ fn corrupt_fault(topic: &str, t_start: f64, value: &str) -> String {
 /// `paper-simulink` with `faults` appended, written into `out`.
 fn with_faults(out: &Path, faults: &[String]) -> PathBuf {
     let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
-    let path = out.join("scenario.toml");
+    let path = out.join("input.toml");
     std::fs::write(&path, format!("{text}\n{}", faults.concat())).unwrap();
     path
 }

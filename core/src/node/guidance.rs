@@ -16,13 +16,13 @@ pub struct GuidanceNode {
 }
 
 impl GuidanceNode {
-    pub fn new(sc: &Scenario) -> Result<GuidanceNode, String> {
-        Ok(GuidanceNode {
-            law: Guidance::new(VectorField::from_scenario(sc)?),
+    pub fn new(sc: &Scenario) -> GuidanceNode {
+        GuidanceNode {
+            law: Guidance::new(VectorField::from_scenario(sc)),
             schedule: Schedule::of(sc),
             faults: FaultLog::new("guidance"),
             seq: 0,
-        })
+        }
     }
 }
 

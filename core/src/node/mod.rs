@@ -93,7 +93,7 @@ mod tests {
     #[test]
     fn the_chain_of_nodes_answers_one_state_and_the_plant_steps_with_it() {
         let sc = scenario();
-        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc).unwrap());
+        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc));
         let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
         let s0 = plant.state();
         assert_eq!((s0.header.seq, s0.failsafe), (0, 0));
@@ -136,7 +136,7 @@ mod tests {
     #[test]
     fn commands_that_stop_idle_the_motors_and_a_missing_state_holds_the_last_command() {
         let sc = scenario();
-        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc).unwrap());
+        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc));
         let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
         let s0 = plant.state();
         outer.take(&guidance.step(&s0).unwrap());

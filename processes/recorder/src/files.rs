@@ -11,13 +11,14 @@
 //!   [`close_unfinished_mcap`];
 //! - JSON reports: written to a temporary file and renamed (a temporary cut short is removed).
 
+use igc_runtime::error::Error;
 use std::cell::RefCell;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
-pub type Res<T> = Result<T, Box<dyn std::error::Error>>;
+pub use igc_runtime::error::Res;
 
 fn named(path: &Path) -> impl Fn(std::io::Error) -> String + '_ {
     move |e| format!("{}: {e}", path.display())
@@ -36,7 +37,7 @@ pub fn write_atomic(path: &Path, text: &str) -> Res<()> {
 }
 
 /// A write to `path` that failed, the file kept as it was before it.
-fn cut_short(path: &Path, e: std::io::Error) -> Box<dyn std::error::Error> {
+fn cut_short(path: &Path, e: std::io::Error) -> Error {
     format!(
         "cannot write {}: {e}; the recording stops here, the file keeps what was written before",
         path.display()
@@ -77,7 +78,7 @@ fn cut_back(
     path: &Path,
     whole: impl Fn(&[u8]) -> usize,
     e: std::io::Error,
-) -> Box<dyn std::error::Error> {
+) -> Error {
     *len += whole(written) as u64;
     let _ = file.set_len(*len);
     let _ = file.seek(SeekFrom::Start(*len));

@@ -26,7 +26,7 @@ use igc_runtime::args::{Clock, Schedule};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-pub type Res<T> = Result<T, Box<dyn std::error::Error>>;
+pub use igc_runtime::error::Res;
 
 /// At most this many intervals of lost rows are kept (the count stays exact).
 pub const MAX_INTERVALS: usize = 10_000;

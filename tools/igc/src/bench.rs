@@ -81,7 +81,7 @@ pub fn run(
     // their checks around these; the whole runs below include them).
     let schedule = igc::schedule::Schedule::of(&sc);
     let mut plant = igc::sim::plant(&sc);
-    let mut guidance = Guidance::new(VectorField::from_scenario(&sc)?);
+    let mut guidance = Guidance::new(VectorField::from_scenario(&sc));
     let mut outer = OuterLoop::from_scenario(&sc);
     let mut inner = InnerLoop::from_scenario(&sc);
     let (dt, dt_outer) = (schedule.dt, schedule.dt_outer());
@@ -108,7 +108,7 @@ pub fn run(
     // Whole runs, no logging.
     let mut walls = Vec::new();
     for _ in 0..runs {
-        let mut s = Simulation::from_scenario(&sc)?;
+        let mut s = Simulation::from_scenario(&sc);
         let t0 = Instant::now();
         let mut last = 0.0;
         s.run_checked(|row| last = row.dist)

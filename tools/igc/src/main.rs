@@ -327,7 +327,7 @@ fn sim(
     let rows_due = check_rows_fit(&sc).map_err(|e| format!("{}: {e}", path.display()))?;
     create_out_dir(out)?;
     let mut log = LogFile::create(out.join("log.csv"))?;
-    let mut sim = Simulation::from_scenario(&sc)?;
+    let mut sim = Simulation::from_scenario(&sc);
     // Rows go to the file as they are made; the summary and the figures need them all after.
     let mut rows = Vec::with_capacity(rows_due as usize);
     let started = Instant::now();
@@ -468,7 +468,7 @@ fn csv_error(file: &Path, e: &csv::Error) -> String {
 
 fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
     let sc = load(path, None)?;
-    let vf = VectorField::from_scenario(&sc)?;
+    let vf = VectorField::from_scenario(&sc);
     let file = points.display();
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
@@ -519,7 +519,7 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
 
 /// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.
 fn scene(sc: &Scenario, name: &str) -> Result<plots::Scene, Box<dyn Error>> {
-    let vf = VectorField::from_scenario(sc)?;
+    let vf = VectorField::from_scenario(sc);
     let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
     let curve_polylines = times
         .iter()

@@ -70,7 +70,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
-    let mut out = OutDir::lock(&a.out, outdir::launch_outputs())?;
+    let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
     let interrupt = Interrupt::install()?;
     let ports = Ports::open(&run)?;

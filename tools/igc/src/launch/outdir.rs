@@ -83,7 +83,9 @@ impl OutDir {
     /// Creates `dir` if needed and locks it for a run that writes `outputs`; removes nothing
     /// yet. Fails, saying why, if another run holds it or if files the run would overwrite
     /// are not a previous run's.
-    pub fn lock(dir: &Path, outputs: Vec<String>) -> Res<OutDir> {
+    /// `scenario_text` is the run's scenario: a `DIR/scenario.toml` that holds exactly it (a
+    /// run launched from its own directory's copy) is not someone else's file.
+    pub fn lock(dir: &Path, outputs: Vec<String>, scenario_text: &str) -> Res<OutDir> {
         std::fs::create_dir_all(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
         let path = dir.join(RUN_FILE);
         let existed = path.exists();
@@ -117,9 +119,12 @@ impl OutDir {
             .into_iter()
             .filter(|f| previous.iter().any(|p| matches(p, f)))
             .collect();
+        let same_scenario = |f: &str| {
+            f == SCENARIO && std::fs::read_to_string(dir.join(f)).is_ok_and(|t| t == scenario_text)
+        };
         let foreign: Vec<String> = present(dir, &outputs)
             .into_iter()
-            .filter(|f| !previous.contains(f))
+            .filter(|f| !previous.contains(f) && !same_scenario(f))
             .collect();
         if !foreign.is_empty() {
             return Err(refuse(format!(
@@ -319,7 +324,7 @@ mod tests {
     #[test]
     fn a_new_run_removes_the_previous_runs_outputs_and_nothing_else() {
         let d = dir("claim");
-        let mut first = OutDir::lock(&d, launch_outputs()).unwrap();
+        let mut first = OutDir::lock(&d, launch_outputs(), "").unwrap();
         first.claim("one").unwrap();
         for f in ["log.csv", "summary.json", "states.png", "run.2.mcap"] {
             touch(&d, f);
@@ -331,7 +336,7 @@ mod tests {
         for f in ["notes.txt", "failsafe/mine.txt", "run.csv"] {
             touch(&d, f);
         }
-        let mut second = OutDir::lock(&d, launch_outputs()).unwrap();
+        let mut second = OutDir::lock(&d, launch_outputs(), "").unwrap();
         second.claim("two").unwrap();
         for gone in ["log.csv", "summary.json", "states.png", "run.2.mcap"] {
             assert!(!d.join(gone).exists(), "{gone}");
@@ -348,11 +353,29 @@ mod tests {
     }
 
     #[test]
+    fn a_scenario_launched_from_the_directory_it_is_copied_to_is_not_foreign() {
+        let d = dir("own-scenario");
+        std::fs::write(d.join(SCENARIO), "duration = 1.0\n").unwrap();
+        let mut out = OutDir::lock(&d, launch_outputs(), "duration = 1.0\n").unwrap();
+        out.claim("r").unwrap();
+        out.keep_scenario("duration = 1.0\n").unwrap();
+        drop(out);
+        // Another file of that name, with other contents, is someone else's.
+        std::fs::remove_file(d.join(RUN_FILE)).unwrap();
+        let e = OutDir::lock(&d, launch_outputs(), "duration = 2.0\n")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("holds scenario.toml"), "{e}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
     fn files_no_run_wrote_are_refused_by_name_and_left_alone() {
         let d = dir("foreign");
         touch(&d, "log.csv");
         touch(&d, "latency/outer.json");
-        let e = OutDir::lock(&d, launch_outputs())
+        let e = OutDir::lock(&d, launch_outputs(), "")
             .err()
             .unwrap()
             .to_string();
@@ -364,7 +387,7 @@ mod tests {
         std::fs::remove_file(d.join("log.csv")).unwrap();
         std::fs::remove_file(d.join("latency/outer.json")).unwrap();
         std::fs::write(d.join(RUN_FILE), "{\"theirs\": 1}").unwrap();
-        let e = OutDir::lock(&d, launch_outputs())
+        let e = OutDir::lock(&d, launch_outputs(), "")
             .err()
             .unwrap()
             .to_string();
@@ -379,9 +402,9 @@ mod tests {
     #[test]
     fn a_locked_directory_is_refused_naming_the_run_that_holds_it() {
         let d = dir("locked");
-        let mut first = OutDir::lock(&d, launch_outputs()).unwrap();
+        let mut first = OutDir::lock(&d, launch_outputs(), "").unwrap();
         first.claim("holder").unwrap();
-        let e = OutDir::lock(&d, launch_outputs())
+        let e = OutDir::lock(&d, launch_outputs(), "")
             .err()
             .unwrap()
             .to_string();
@@ -389,7 +412,7 @@ mod tests {
         assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
         drop(first);
         assert!(
-            OutDir::lock(&d, launch_outputs()).is_ok(),
+            OutDir::lock(&d, launch_outputs(), "").is_ok(),
             "free once it ends"
         );
         std::fs::remove_dir_all(&d).unwrap();

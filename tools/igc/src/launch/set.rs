@@ -54,7 +54,7 @@ pub struct Set {
 /// Why the set did not get to START.
 pub enum Early {
     Interrupted(Signal),
-    Failed(Box<dyn std::error::Error>),
+    Failed(igc_runtime::error::Error),
 }
 
 /// How long the set has to connect every port.
