@@ -33,7 +33,7 @@ fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     std::fs::write(
         &path,
         format!(
-            "{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = {delay_ms}\nhang_ms = 3000\n"
+            "{text}\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = {delay_ms}\n"
         ),
     )
     .unwrap();
@@ -311,7 +311,6 @@ fn igc_rows(path: &Path) -> usize {
 }
 
 #[test]
-#[ignore = "known failure: the plant is named hung (no beat for 500 ms) soon after the restarted outer loop rejoins; under investigation"]
 fn lockstep_kill_outer_inner_holds_level_and_the_flight_resumes() {
     let _serial = serial();
     check_kill_outer("lockstep");
@@ -344,7 +343,6 @@ fn real_time_kills_of_guidance_outer_and_recorder_fail_safe_and_the_flight_resum
 }
 
 #[test]
-#[ignore = "known failure: a restarted inner loop sends no command for about 3 s in real time (command-stale until then) and the flight is lost; under investigation"]
 fn real_time_kill_of_the_inner_loop_fails_safe_and_the_flight_resumes() {
     let _serial = serial();
     check_kill_inner("realtime");
