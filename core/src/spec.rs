@@ -100,7 +100,7 @@ impl Default for FailsafeSpec {
             on_process_exit: ExitPolicy::Stop,
             restart_limit: 3,
             restart_delay_ms: 0.0,
-            hang_ms: 1000.0,
+            hang_ms: 500.0,
         }
     }
 }
