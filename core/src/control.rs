@@ -358,7 +358,7 @@ mod tests {
             v,
             o: UnitQuaternion::identity(),
             omega_world: Vector3::zeros(),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; crate::rotors::MAX_ROTORS],
         }
     }
 

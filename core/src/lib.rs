@@ -22,6 +22,7 @@ pub mod node;
 pub mod obstacle;
 pub mod plant;
 pub mod quat;
+pub mod rotors;
 pub mod scenario;
 pub mod schedule;
 pub mod sim;

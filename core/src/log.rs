@@ -1,6 +1,13 @@
 //! One row of `log.csv` (the column contract of `docs/architecture.md`, plus extra columns for
 //! the figures). Written by the in-process `sim` and by the recorder, so both logs compare
 //! byte for byte.
+//!
+//! The trailing rotor columns depend on the vehicle ([`Layout`]): `f1..f4` always (zeros
+//! without a rotor model), `f5..fN` for a vehicle with `N > 4` rotors, and `sat` (what the
+//! allocator gave up to the rotor limits) for any vehicle with a rotor model. A scenario
+//! without a rotor model logs exactly the columns it logged before rotor geometries existed.
+
+use crate::rotors::{RotorForces, MAX_ROTORS};
 
 /// One logged instant. Vectors are world frame unless named `_body`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -48,7 +55,9 @@ pub struct LogRow {
     pub v_pv: f64,
     pub v_ow: f64,
     /// Rotor forces after mixing and saturation, N (zeros without a rotor model).
-    pub rotor_forces: [f64; 4],
+    pub rotor_forces: RotorForces,
+    /// What the allocator gave up to the rotor limits ([`crate::rotors::saturation_bits`]).
+    pub saturation: u8,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -126,10 +135,21 @@ const COLUMNS: [(&str, Accessor); NCOLS] = [
     ("f2", |r| Slot::F(&mut r.rotor_forces[1])),
     ("f3", |r| Slot::F(&mut r.rotor_forces[2])),
     ("f4", |r| Slot::F(&mut r.rotor_forces[3])),
+    // --- the columns of a vehicle with more than four rotors, then of any rotor model ---
+    ("f5", |r| Slot::F(&mut r.rotor_forces[4])),
+    ("f6", |r| Slot::F(&mut r.rotor_forces[5])),
+    ("f7", |r| Slot::F(&mut r.rotor_forces[6])),
+    ("f8", |r| Slot::F(&mut r.rotor_forces[7])),
+    ("sat", |r| Slot::U(&mut r.saturation)),
 ];
 
-/// Number of columns written by [`CsvLog`].
-pub const NCOLS: usize = 58;
+/// Number of columns a log may have (every column of the table).
+pub const NCOLS: usize = 63;
+
+/// Number of columns every log has (up to `f4`).
+pub const N_ALWAYS: usize = 58;
+
+const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1);
 
 /// Number of leading columns that are the `log.csv` contract of `docs/architecture.md`.
 pub const N_CONTRACT: usize = 22;
@@ -150,12 +170,70 @@ const fn column_names() -> [&'static str; NCOLS] {
 
 const NAMES: [&str; NCOLS] = column_names();
 
-/// The header of `log.csv`: the contract columns
+/// The header of a `log.csv` without a rotor model: the contract columns
 /// `t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,dist,obs_dist,uT,taux,tauy,tauz,mode,failsafe`
 /// (in this order), then the extra columns `speed`, `rs{x,y,z}` (`r*`), `s_star`, `F{x,y,z}`,
 /// `zp*`, `zv*`, `zvi*`, `zo*`, `zw*`, `zwi*` (`x,y,z` each), `qd{w,x,y,z}`, `V_pv`, `V_ow`,
-/// `f1..f4`.
-pub const CSV_HEADER: &[&str] = &NAMES;
+/// `f1..f4`. [`Layout::header`] gives any vehicle's.
+pub const CSV_HEADER: &[&str] = NAMES.split_at(N_ALWAYS).0;
+
+/// Which columns a log has: decided once, by the vehicle, for the whole file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Rotor columns `f1..fN`, `N` in `4..=MAX_ROTORS`.
+    rotor_columns: usize,
+    /// The `sat` column.
+    saturation: bool,
+}
+
+impl Default for Layout {
+    /// A vehicle without a rotor model: [`CSV_HEADER`].
+    fn default() -> Self {
+        Layout {
+            rotor_columns: 4,
+            saturation: false,
+        }
+    }
+}
+
+impl Layout {
+    /// The columns of a vehicle with `rotors` rotors (`None`: no rotor model).
+    pub fn for_rotors(rotors: Option<usize>) -> Layout {
+        match rotors {
+            None => Layout::default(),
+            Some(n) => Layout {
+                rotor_columns: n.clamp(4, MAX_ROTORS),
+                saturation: true,
+            },
+        }
+    }
+
+    /// The columns of a scenario's vehicle.
+    pub fn of(sc: &crate::scenario::Scenario) -> Layout {
+        Layout::for_rotors(sc.vehicle.built().rotors.as_ref().map(|r| r.count()))
+    }
+
+    /// Indices into [`COLUMNS`] of the columns written, in order.
+    fn indices(&self) -> impl Iterator<Item = usize> {
+        let sat = NCOLS - 1;
+        (0..N_ALWAYS - 4 + self.rotor_columns).chain(self.saturation.then_some(sat))
+    }
+
+    /// The header's column names.
+    pub fn header(&self) -> Vec<&'static str> {
+        self.indices().map(|k| NAMES[k]).collect()
+    }
+
+    /// Number of columns written.
+    pub fn len(&self) -> usize {
+        self.indices().count()
+    }
+
+    /// Never: every log has the contract columns.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+}
 
 // ---------------------------------------------------------------------------------------------
 // Writing
@@ -178,18 +256,19 @@ pub fn format_f64(x: f64, out: &mut String) {
 }
 
 impl LogRow {
-    /// Calls `f` with the text of each field, in [`CSV_HEADER`] order. `buf` is scratch space,
-    /// reused between fields: nothing is allocated once it has grown.
+    /// Calls `f` with the text of each field of `layout`, in its header's order. `buf` is
+    /// scratch space, reused between fields: nothing is allocated once it has grown.
     pub fn for_each_field<E>(
         &self,
+        layout: &Layout,
         buf: &mut String,
         mut f: impl FnMut(&str) -> Result<(), E>,
     ) -> Result<(), E> {
         use std::fmt::Write as _;
         let mut row = *self;
-        for (_, acc) in COLUMNS.iter() {
+        for k in layout.indices() {
             buf.clear();
-            match acc(&mut row) {
+            match (COLUMNS[k].1)(&mut row) {
                 Slot::F(x) => format_f64(*x, buf),
                 Slot::U(u) => {
                     let _ = write!(buf, "{u}");
@@ -203,9 +282,9 @@ impl LogRow {
     /// Appends this row as one complete `log.csv` line (fields joined by `,`, then `\n`), byte
     /// for byte what [`CsvLog`] writes (no field ever needs quoting: numbers only). For writers
     /// that must never leave a partial line in the file: build whole lines, write them at once.
-    pub fn write_line(&self, buf: &mut String, out: &mut String) {
+    pub fn write_line(&self, layout: &Layout, buf: &mut String, out: &mut String) {
         let mut first = true;
-        let _ = self.for_each_field(buf, |s| {
+        let _ = self.for_each_field(layout, buf, |s| {
             if !first {
                 out.push(',');
             }
@@ -216,20 +295,21 @@ impl LogRow {
         out.push('\n');
     }
 
-    /// The fields as text, in [`CSV_HEADER`] order (allocates; [`CsvLog`] does not).
-    pub fn to_record(&self, out: &mut Vec<String>) {
+    /// The fields of `layout` as text, in its header's order (allocates; [`CsvLog`] does not).
+    pub fn to_record(&self, layout: &Layout, out: &mut Vec<String>) {
         out.clear();
         let mut buf = String::new();
-        let _ = self.for_each_field(&mut buf, |s| {
+        let _ = self.for_each_field(layout, &mut buf, |s| {
             out.push(s.to_owned());
             Ok::<(), ()>(())
         });
     }
 }
 
-/// The header of `log.csv` as one line, `\n` included (what [`CsvLog::new`] writes first).
-pub fn header_line() -> String {
-    let mut line = CSV_HEADER.join(",");
+/// The header of a `log.csv` of `layout` as one line, `\n` included (what [`CsvLog::new`]
+/// writes first).
+pub fn header_line(layout: &Layout) -> String {
+    let mut line = layout.header().join(",");
     line.push('\n');
     line
 }
@@ -238,23 +318,25 @@ pub fn header_line() -> String {
 pub struct CsvLog<W: std::io::Write> {
     wtr: csv::Writer<W>,
     buf: String,
+    layout: Layout,
 }
 
 impl<W: std::io::Write> CsvLog<W> {
-    /// Wraps `w` and writes the header row.
-    pub fn new(w: W) -> std::io::Result<Self> {
+    /// Wraps `w` and writes the header row of `layout`.
+    pub fn new(w: W, layout: Layout) -> std::io::Result<Self> {
         let mut wtr = csv::WriterBuilder::new().has_headers(false).from_writer(w);
-        wtr.write_record(CSV_HEADER)?;
+        wtr.write_record(layout.header())?;
         Ok(Self {
             wtr,
             buf: String::with_capacity(32),
+            layout,
         })
     }
 
     /// Writes one row.
     pub fn write(&mut self, row: &LogRow) -> std::io::Result<()> {
         let wtr = &mut self.wtr;
-        row.for_each_field(&mut self.buf, |s| wtr.write_field(s))?;
+        row.for_each_field(&self.layout, &mut self.buf, |s| wtr.write_field(s))?;
         wtr.write_record(None::<&[u8]>)?;
         Ok(())
     }
@@ -271,9 +353,9 @@ impl<W: std::io::Write> CsvLog<W> {
 }
 
 impl CsvLog<std::io::BufWriter<std::fs::File>> {
-    /// Creates (truncates) the file at `path` and writes the header.
-    pub fn create(path: impl AsRef<std::path::Path>) -> std::io::Result<Self> {
-        Self::new(std::io::BufWriter::new(std::fs::File::create(path)?))
+    /// Creates (truncates) the file at `path` and writes the header of `layout`.
+    pub fn create(path: impl AsRef<std::path::Path>, layout: Layout) -> std::io::Result<Self> {
+        Self::new(std::io::BufWriter::new(std::fs::File::create(path)?), layout)
     }
 }
 
@@ -291,7 +373,7 @@ pub fn read_csv(path: impl AsRef<std::path::Path>) -> Result<Vec<LogRow>, String
 /// Reads `log.csv` text. Columns are found by header name, in any order; unknown columns are
 /// ignored. A missing contract column is an error that names it (`failsafe` excepted: read as
 /// 0 when absent, for logs that predate it); a missing extra column reads as NaN (0 for
-/// `f1..f4`, "no rotor model"). `obs_dist` may be empty, meaning `inf`. Errors name the line
+/// `f1..f8` and `sat`: no such rotor). `obs_dist` may be empty, meaning `inf`. Errors name the line
 /// (1-based, the header is line 1) and the column.
 pub fn read_csv_from<R: std::io::Read>(r: R) -> Result<Vec<LogRow>, String> {
     let mut rdr = csv::ReaderBuilder::new()
@@ -419,8 +501,13 @@ mod tests {
         rows
     }
 
+    /// Every column of the table: the widest log.
+    fn full() -> Layout {
+        Layout::for_rotors(Some(MAX_ROTORS))
+    }
+
     fn write_all(rows: &[LogRow]) -> Vec<u8> {
-        let mut log = CsvLog::new(Vec::new()).unwrap();
+        let mut log = CsvLog::new(Vec::new(), full()).unwrap();
         for r in rows {
             log.write(r).unwrap();
         }
@@ -461,21 +548,57 @@ mod tests {
         let contract = "t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz,dist,obs_dist,uT,taux,tauy,tauz,\
                         mode,failsafe";
         assert_eq!(CSV_HEADER[..N_CONTRACT].join(","), contract);
-        assert_eq!(CSV_HEADER.len(), NCOLS);
+        assert_eq!(CSV_HEADER.len(), N_ALWAYS);
+        assert_eq!(CSV_HEADER.last(), Some(&"f4"));
+        assert_eq!(full().header(), NAMES.to_vec());
         for name in [
             "speed", "rsx", "s_star", "Fz", "zvix", "zwiz", "qdw", "V_pv", "V_ow", "f4",
         ] {
             assert!(CSV_HEADER.contains(&name), "{name}");
         }
-        let mut unique = CSV_HEADER.to_vec();
+        let mut unique = NAMES.to_vec();
         unique.sort_unstable();
         unique.dedup();
         assert_eq!(unique.len(), NCOLS, "duplicate column names");
         let out = write_all(&[]);
+        assert_eq!(String::from_utf8(out).unwrap(), header_line(&full()));
+    }
+
+    #[test]
+    fn the_vehicle_decides_the_trailing_rotor_columns() {
+        // No rotor model: the columns logs had before rotor geometries, f1..f4 included.
+        assert_eq!(Layout::for_rotors(None).header(), CSV_HEADER.to_vec());
+        assert_eq!(Layout::default(), Layout::for_rotors(None));
+        let with = |extra: &[&'static str]| {
+            let mut h = CSV_HEADER.to_vec();
+            h.extend_from_slice(extra);
+            h
+        };
+        // Columns are only ever added at the end.
+        assert_eq!(Layout::for_rotors(Some(4)).header(), with(&["sat"]));
         assert_eq!(
-            String::from_utf8(out).unwrap(),
-            format!("{}\n", CSV_HEADER.join(","))
+            Layout::for_rotors(Some(6)).header(),
+            with(&["f5", "f6", "sat"])
         );
+        assert_eq!(Layout::for_rotors(Some(6)).len(), N_ALWAYS + 3);
+        // A row writes exactly its layout's fields, and reads back with the others zero.
+        let row = LogRow {
+            rotor_forces: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 0.0, 0.0],
+            saturation: 5,
+            ..LogRow::default()
+        };
+        let hex = Layout::for_rotors(Some(6));
+        let mut text = header_line(&hex);
+        row.write_line(&hex, &mut String::new(), &mut text);
+        assert!(text.ends_with(",4,5,6,5\n"), "{text}");
+        let back = read_csv_from(text.as_bytes()).unwrap();
+        assert_eq!(back[0].rotor_forces, row.rotor_forces);
+        assert_eq!(back[0].saturation, 5);
+        let mut text = header_line(&Layout::default());
+        row.write_line(&Layout::default(), &mut String::new(), &mut text);
+        let back = read_csv_from(text.as_bytes()).unwrap();
+        assert_eq!(back[0].rotor_forces, [1.0, 2.0, 3.0, 4.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(back[0].saturation, 0);
     }
 
     #[test]
@@ -495,10 +618,10 @@ mod tests {
             };
             assert_eq!(v, k as f64, "column `{name}` shares its field");
         }
-        // And no field is left out: the f64 fields plus the two u8 fields fill the struct.
+        // And no field is left out: the f64 fields plus the three u8 fields fill the struct.
         assert_eq!(
             std::mem::size_of::<LogRow>(),
-            (NCOLS - 2) * 8 + 8,
+            (NCOLS - 3) * 8 + 8,
             "a LogRow field was added or removed: update COLUMNS (and NCOLS)"
         );
     }
@@ -506,11 +629,11 @@ mod tests {
     #[test]
     fn whole_lines_are_what_the_csv_writer_writes() {
         let rows = awkward_rows();
-        let mut text = header_line();
+        let mut text = header_line(&full());
         let mut buf = String::new();
         for r in &rows {
             let before = text.len();
-            r.write_line(&mut buf, &mut text);
+            r.write_line(&full(), &mut buf, &mut text);
             assert!(text.ends_with('\n'));
             assert_eq!(text[before..].matches('\n').count(), 1, "one line per row");
         }
@@ -525,7 +648,7 @@ mod tests {
             ..LogRow::default()
         };
         let mut rec = Vec::new();
-        row.to_record(&mut rec);
+        row.to_record(&full(), &mut rec);
         assert_eq!(rec.len(), NCOLS);
         assert_eq!(rec[20], "2");
         assert_eq!(rec[21], "3");
@@ -548,7 +671,8 @@ mod tests {
         assert_eq!(r.obs_dist, f64::INFINITY);
         assert_eq!(r.tau, [0.1, 0.2, 0.3]);
         assert!(r.speed.is_nan() && r.v_pv.is_nan());
-        assert_eq!(r.rotor_forces, [0.0; 4]);
+        assert_eq!(r.rotor_forces, [0.0; MAX_ROTORS]);
+        assert_eq!(r.saturation, 0);
     }
 
     #[test]
@@ -595,7 +719,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("log.csv");
         let rows = awkward_rows();
-        let mut log = CsvLog::create(&path).unwrap();
+        let mut log = CsvLog::create(&path, full()).unwrap();
         for r in &rows {
             log.write(r).unwrap();
         }

@@ -8,6 +8,7 @@
 use crate::control::{InnerOutput, Setpoint};
 use crate::field::{FieldSample, Mode};
 use crate::plant::{Actuation, AppliedWrench, PlantState};
+use crate::rotors::RotorForces;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -59,16 +60,19 @@ pub struct StateMsg {
     pub q: [f64; 4],
     /// rad/s, world
     pub omega_world: [f64; 3],
-    /// N, actual (after motor lag)
-    pub rotor_forces: [f64; 4],
+    /// N, actual (after motor lag), in the rotor model's order
+    pub rotor_forces: RotorForces,
     /// Over the previous step: thrust (N), world torque (N m), rotor commands (N).
     pub applied_thrust: f64,
     pub applied_torque_world: [f64; 3],
-    pub applied_rotor_commands: [f64; 4],
+    pub applied_rotor_commands: RotorForces,
     /// Failsafe code of the plant or bridge ([`crate::failsafe`]; 0 none).
     pub failsafe: u8,
+    /// Over the previous step: what the allocator gave up to the rotor limits
+    /// ([`crate::rotors::saturation_bits`]; 0 none).
+    pub applied_saturation: u8,
     #[serde(skip)]
-    pub _pad: [u8; 7],
+    pub _pad: [u8; 6],
 }
 
 /// `field`: what guidance computed.
@@ -197,7 +201,8 @@ impl StateMsg {
             applied_torque_world: applied.torque_world.into(),
             applied_rotor_commands: applied.rotor_commands,
             failsafe,
-            _pad: [0; 7],
+            applied_saturation: applied.saturation,
+            _pad: [0; 6],
         }
     }
 
@@ -217,6 +222,7 @@ impl StateMsg {
             thrust: self.applied_thrust,
             torque_world: self.applied_torque_world.into(),
             rotor_commands: self.applied_rotor_commands,
+            saturation: self.applied_saturation,
         }
     }
 }
@@ -452,7 +458,7 @@ impl Wire for Header {
     const TYPE_NAME: &'static str = "igc::Header.v1";
 }
 impl Wire for StateMsg {
-    const TYPE_NAME: &'static str = "igc::StateMsg.v1";
+    const TYPE_NAME: &'static str = "igc::StateMsg.v2";
 }
 impl Wire for FieldMsg {
     const TYPE_NAME: &'static str = "igc::FieldMsg.v1";

@@ -11,6 +11,7 @@
 //! `omega_dot = (omega_cmd - omega) / tau` without disturbance (feedback-linearised, like eq. 45).
 
 use crate::quat::{omega_world_from_body, quaternion_rate};
+use crate::rotors::{RotorForces, MAX_ROTORS};
 use crate::spec::DisturbanceSpec;
 use crate::vehicle::Vehicle;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -28,8 +29,9 @@ pub struct PlantState {
     pub o: UnitQuaternion<f64>,
     /// rad/s
     pub omega_world: Vector3<f64>,
-    /// Actual rotor forces (after lag), N; zeros without a rotor model.
-    pub rotor_forces: [f64; 4],
+    /// Actual rotor forces (after lag), N, in the rotor model's order; zeros without one and
+    /// past its rotor count.
+    pub rotor_forces: RotorForces,
 }
 
 /// What the inner loop asks of the vehicle.
@@ -63,7 +65,9 @@ pub struct AppliedWrench {
     /// World frame at the start of the step, N m.
     pub torque_world: Vector3<f64>,
     /// Rotor forces commanded after mixing and saturation, N.
-    pub rotor_commands: [f64; 4],
+    pub rotor_commands: RotorForces,
+    /// What the allocator gave up to the rotor limits ([`crate::rotors::saturation_bits`]).
+    pub saturation: u8,
 }
 
 /// Sum of the disturbances active at `t` (constant over their windows): `(A_v, A_omega)`.
@@ -168,8 +172,9 @@ impl Plant {
     /// Advances the state by `dt` seconds under `cmd`; returns what was applied.
     pub fn step(&mut self, cmd: &Actuation, dt: f64) -> AppliedWrench {
         let (thrust_req, torque_req) = self.requested_wrench(cmd);
-        let (thrust, torque_body, rotor_commands) = match &self.vehicle.rotors {
-            None => (thrust_req, torque_req, [0.0; 4]),
+        let mut lateral_body = None;
+        let (thrust, torque_body, rotor_commands, saturation) = match &self.vehicle.rotors {
+            None => (thrust_req, torque_req, [0.0; MAX_ROTORS], 0),
             Some(rotors) => {
                 let commanded = rotors.mix_saturated(thrust_req, &torque_req);
                 // Exact first-order lag over the step for a held command.
@@ -179,17 +184,19 @@ impl Plant {
                     1.0
                 };
                 let f = &mut self.state.rotor_forces;
-                for i in 0..4 {
-                    f[i] += alpha * (commanded[i] - f[i]);
+                for i in 0..rotors.count() {
+                    f[i] += alpha * (commanded.forces[i] - f[i]);
                 }
                 let (t, tau) = rotors.wrench(f);
-                (t, tau, commanded)
+                lateral_body = rotors.lateral_force(f);
+                (t, tau, commanded.forces, commanded.saturation)
             }
         };
         let applied = AppliedWrench {
             thrust,
             torque_world: self.state.o.transform_vector(&torque_body),
             rotor_commands,
+            saturation,
         };
         let (a_v, a_omega) = self.disturbances.at(self.state.t);
         let h = dt / self.substeps as f64;
@@ -200,7 +207,9 @@ impl Plant {
             w: self.state.omega_world,
         };
         for _ in 0..self.substeps {
-            let f = |x: &Rigid| self.derivative(x, thrust, &torque_body, &a_v, &a_omega);
+            let f = |x: &Rigid| {
+                self.derivative(x, thrust, lateral_body.as_ref(), &torque_body, &a_v, &a_omega)
+            };
             let k1 = f(&x);
             let k2 = f(&x.add(&k1, h / 2.0));
             let k3 = f(&x.add(&k2, h / 2.0));
@@ -222,11 +231,13 @@ impl Plant {
         applied
     }
 
-    /// Eqs. 3-6 with the body torque held fixed in the body.
+    /// Eqs. 3-6 with the body wrench held fixed in the body; `lateral_body` is the force across
+    /// `k_B` of tilted rotors (none for rotors along `k_B`).
     fn derivative(
         &self,
         x: &Rigid,
         thrust: f64,
+        lateral_body: Option<&Vector3<f64>>,
         torque_body: &Vector3<f64>,
         a_v: &Vector3<f64>,
         a_omega: &Vector3<f64>,
@@ -234,7 +245,11 @@ impl Plant {
         let veh = &self.vehicle;
         let o = UnitQuaternion::new_unchecked(x.o);
         let k_b = o.transform_vector(&Vector3::z());
-        let v_dot = Vector3::new(0.0, 0.0, -veh.g) + (thrust * k_b + a_v) / veh.mass;
+        let force = match lateral_body {
+            None => thrust * k_b + a_v,
+            Some(lateral) => thrust * k_b + o.transform_vector(lateral) + a_v,
+        };
+        let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
         let jw = veh.inertia_world(&o);
         let jw_inv = veh.inertia_world_inv(&o);
         let torque_world = o.transform_vector(torque_body);
@@ -272,7 +287,7 @@ mod tests {
             v: Vector3::zeros(),
             o: UnitQuaternion::identity(),
             omega_world: Vector3::zeros(),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; MAX_ROTORS],
         }
     }
 

@@ -30,7 +30,7 @@ pub fn initial_state(sc: &Scenario) -> PlantState {
         v: i.velocity.into(),
         o: UnitQuaternion::from_quaternion(Vector4::new(x, y, z, w).into()),
         omega_world: i.omega_world.into(),
-        rotor_forces: [0.0; 4],
+        rotor_forces: [0.0; crate::rotors::MAX_ROTORS],
     }
 }
 
@@ -80,6 +80,7 @@ pub fn log_row(
         v_pv: sp.v_pv,
         v_ow: inner.v_ow,
         rotor_forces: applied.rotor_commands,
+        saturation: applied.saturation,
     }
 }
 

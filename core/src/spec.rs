@@ -226,13 +226,25 @@ fn default_rate_time_constant() -> f64 {
     0.02
 }
 
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+/// `[vehicle.rotors]`: the rotor geometry (a preset, or one `[[vehicle.rotors.rotor]]` table per
+/// rotor in PX4's `CA_ROTORn_*` convention), the per-rotor force limits and the motor lag.
+/// Without `preset` and `rotor` tables, `arm_length` and `yaw_moment_per_force` describe the
+/// paper's + layout (`quad_plus`), as files written before the presets do.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RotorSpec {
-    /// `l` of eq. 2: rotor axis to centre of mass, m.
-    pub arm_length: f64,
-    /// `k_r / b` of eq. 2: yaw torque per newton of rotor force, m.
-    pub yaw_moment_per_force: f64,
+    /// A preset layout (rotor order and spin directions as documented on [`RotorPreset`]).
+    #[serde(default)]
+    pub preset: Option<RotorPreset>,
+    /// Presets: distance from the centre of mass to each rotor axis, m (`l` of eq. 2).
+    #[serde(default)]
+    pub arm_length: Option<f64>,
+    /// Presets: `|KM|`, yaw moment per newton of rotor force, m (`k_r / b` of eq. 2).
+    #[serde(default)]
+    pub yaw_moment_per_force: Option<f64>,
+    /// Explicit rotors, in output order, instead of a preset.
+    #[serde(default, rename = "rotor")]
+    pub rotors: Vec<RotorGeometrySpec>,
     /// Per-rotor force limits, N.
     #[serde(default)]
     pub force_min: f64,
@@ -240,6 +252,43 @@ pub struct RotorSpec {
     /// First-order motor lag, s (0: none).
     #[serde(default)]
     pub time_constant: f64,
+}
+
+/// Rotor layouts by name. Rotor numbers are output order (`f1` is the first rotor); CW and CCW
+/// are seen from above.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RotorPreset {
+    /// PX4's Quadrotor X (`CA_AIRFRAME` multirotor, quad x): 1 front right CCW, 2 rear left
+    /// CCW, 3 front left CW, 4 rear right CW.
+    QuadX,
+    /// The paper's + layout (Fig. 1, eq. 2): 1 front (`+x`) CW, 2 left (`+y`) CCW, 3 rear CW,
+    /// 4 right CCW. (PX4's Quadrotor + numbers them 1 right, 2 left, 3 front, 4 rear: write
+    /// `rotor` tables for that order.)
+    QuadPlus,
+    /// PX4's Hexarotor X: 1 right CW, 2 left CCW, 3 front left CW, 4 rear right CCW,
+    /// 5 front right CCW, 6 rear left CW (arms 60 degrees apart, none on the nose).
+    HexX,
+}
+
+/// `[[vehicle.rotors.rotor]]`: one rotor in PX4's convention (body FRD, as the parameters
+/// `CA_ROTORn_PX/PY/PZ`, `CA_ROTORn_AX/AY/AZ`, `CA_ROTORn_KM`); converted once to the stack's
+/// FLU body when the vehicle is built.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RotorGeometrySpec {
+    /// Rotor centre relative to the centre of mass, FRD body, m (`CA_ROTORn_PX/PY/PZ`).
+    pub position_frd: Vec3Spec,
+    /// Thrust direction, FRD body (`CA_ROTORn_AX/AY/AZ`; normalised); default up, `[0, 0, -1]`.
+    #[serde(default = "default_axis_frd")]
+    pub axis_frd: Vec3Spec,
+    /// Moment coefficient `CA_ROTORn_KM`: reaction moment per newton of thrust, m; positive for
+    /// a rotor spinning counter-clockwise seen from above, negative for clockwise.
+    pub km: f64,
+}
+
+fn default_axis_frd() -> Vec3Spec {
+    [0.0, 0.0, -1.0]
 }
 
 #[derive(Debug, Clone, Deserialize, PartialEq)]

@@ -5,10 +5,11 @@
 use super::Invalid;
 use crate::curve::{check_expression, Curve};
 use crate::obstacle::{Obstacle, ObstacleSet};
+use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
     ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec,
-    InitialSpec, InputMode, ObstacleSpec, RatesSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
-    VehicleSpec, YawSpec,
+    InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec,
+    Vec3Spec, VehicleSpec, YawSpec,
 };
 use crate::vehicle::{inertia_matrix, Vehicle};
 
@@ -103,23 +104,105 @@ fn vehicle(veh: &VehicleSpec) -> Result<Vehicle, Invalid> {
         ));
     }
     if let Some(r) = &veh.rotors {
-        positive("vehicle.rotors.arm_length", r.arm_length)?;
-        positive(
+        rotors(r)?;
+    }
+    Ok(Vehicle::from_spec(veh))
+}
+
+/// `[vehicle.rotors]`: a preset with its arm and moment, or explicit rotors (not both); the
+/// limits and the lag; and a geometry that commands thrust, roll, pitch and yaw independently.
+fn rotors(r: &RotorSpec) -> Result<(), Invalid> {
+    if r.rotors.is_empty() {
+        for (key, value) in [
+            ("vehicle.rotors.arm_length", r.arm_length),
+            ("vehicle.rotors.yaw_moment_per_force", r.yaw_moment_per_force),
+        ] {
+            let v = value.ok_or_else(|| {
+                Invalid::new(
+                    key,
+                    "missing: a preset (`quad_plus` when `preset` is absent) needs `arm_length` \
+                     and `yaw_moment_per_force`; or give [[vehicle.rotors.rotor]] tables",
+                )
+            })?;
+            positive(key, v)?;
+        }
+    } else {
+        rotor_tables(r)?;
+    }
+    non_negative("vehicle.rotors.time_constant", r.time_constant)?;
+    if r.force_min.is_nan() || r.force_max.is_nan() || r.force_min >= r.force_max {
+        return Err(Invalid::new(
+            "vehicle.rotors.force_max",
+            format!(
+                "force_min < force_max violated: {} >= {}",
+                r.force_min, r.force_max
+            ),
+        ));
+    }
+    let axes = RotorModel::from_spec(r).independent_axes();
+    if axes < 4 {
+        return Err(Invalid::new(
+            if r.rotors.is_empty() {
+                "vehicle.rotors"
+            } else {
+                "vehicle.rotors.rotor"
+            },
+            format!(
+                "these rotors cannot command thrust, roll, pitch and yaw independently (the \
+                 allocation matrix has rank {axes}, not 4): check the positions and the signs \
+                 of km"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `[[vehicle.rotors.rotor]]` tables: 4 to [`MAX_ROTORS`] of them, instead of a preset, each
+/// with a finite position and km and a non-zero finite axis.
+fn rotor_tables(r: &RotorSpec) -> Result<(), Invalid> {
+    for (key, given) in [
+        ("vehicle.rotors.preset", r.preset.is_some()),
+        ("vehicle.rotors.arm_length", r.arm_length.is_some()),
+        (
             "vehicle.rotors.yaw_moment_per_force",
-            r.yaw_moment_per_force,
-        )?;
-        non_negative("vehicle.rotors.time_constant", r.time_constant)?;
-        if r.force_min.is_nan() || r.force_max.is_nan() || r.force_min >= r.force_max {
+            r.yaw_moment_per_force.is_some(),
+        ),
+    ] {
+        if given {
             return Err(Invalid::new(
-                "vehicle.rotors.force_max",
-                format!(
-                    "force_min < force_max violated: {} >= {}",
-                    r.force_min, r.force_max
-                ),
+                key,
+                "not with [[vehicle.rotors.rotor]] tables, which give each rotor's position and km",
             ));
         }
     }
-    Ok(Vehicle::from_spec(veh))
+    if !(4..=MAX_ROTORS).contains(&r.rotors.len()) {
+        return Err(Invalid::new(
+            "vehicle.rotors.rotor",
+            format!(
+                "{} rotor tables: 4 to {MAX_ROTORS} are supported",
+                r.rotors.len()
+            ),
+        ));
+    }
+    for (i, rotor) in r.rotors.iter().enumerate() {
+        let key = |name: &str| format!("vehicle.rotors.rotor[{i}].{name}");
+        finite3(&key("position_frd"), &rotor.position_frd)?;
+        finite3(&key("axis_frd"), &rotor.axis_frd)?;
+        let norm = rotor.axis_frd.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if !(norm > 1e-9 && norm.is_finite()) {
+            return Err(Invalid::new(
+                key("axis_frd"),
+                format!("must be a direction, got {:?}", rotor.axis_frd),
+            ));
+        }
+        if !rotor.km.is_finite() {
+            return Err(Invalid::new(
+                key("km"),
+                format!("must be finite, got {}", rotor.km),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn curve(c: &CurveSpec) -> Result<Curve, Invalid> {
