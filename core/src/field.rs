@@ -5,7 +5,7 @@
 //! the way around the current obstacle (see [`Circulation`]) and returns a [`FieldSample`]
 //! with `F`, `dF/dp` and `dF/dt`.
 //!
-//! Deviations from the printed equations, each for a reason given in `paper-notes.md`:
+//! Departures from the printed equations (the reasons: `docs/equations.md`):
 //! - `Phi_T = Pi_T dr/dt(s*, t)` (eq. 13 with `dD/dt` written out).
 //! - When `|Phi_T| > v_r` the curve outruns the vehicle: `eta` would be complex; the field is
 //!   then `v_r Phi_T / |Phi_T|` and the sample is flagged `curve_too_fast`.
@@ -14,6 +14,9 @@
 //!   a deterministic horizontal choice) and, for the rest of the episode, adds to `T_lambda` the
 //!   least multiple of `c x n` that keeps its component along `c x n` at least
 //!   `MIN_TANGENT * v_r`. Where the printed `T_lambda` already goes that way nothing changes.
+//! - Eq. 20's `dD_lambda/dt` is the partial time derivative at `p` of the obstacle's own motion
+//!   (translation and rotation) and of the sliding of its nearest point over the surface
+//!   ([`NearestObstacle::d_lambda_rate`]), not a point obstacle's `-v`.
 //! - `dF/dp` and `dF/dt` are central finite differences of the branch of eq. 8 active at the
 //!   sample (same mode, same obstacle, same circulation), so they stay bounded across the switch.
 
@@ -233,8 +236,7 @@ impl VectorField {
         let v_r = self.params.v_r;
         let lambda = self.params.lambda;
         let n = obs.outward;
-        // D_lambda = D_o - lambda n = (|D_o| - lambda) n (eq. 18).
-        let d_lambda = (obs.distance - lambda) * n;
+        let d_lambda = obs.d_lambda(lambda);
         let mut t_lambda = reject(&n, phi);
         if let Some(c) = circulation.filter(|c| c.obstacle == obs.index) {
             let along = c.axis.cross(&n);
@@ -250,14 +252,9 @@ impl VectorField {
         let g = FRAC_2_PI * (self.params.k_g_obstacle * d_lambda.norm()).atan();
         let h = (1.0 - g * g).max(0.0).sqrt();
         let psi_s = unit_or_zero(&(-g * unit_or_zero(&d_lambda) + h * t_hat));
-        // dD_o/dt = -v_obs for a translating obstacle; dD_lambda/dt through n (eq. 18).
-        let dd_o = -obs.velocity;
-        let dd_lambda = if obs.distance > 1e-9 {
-            dd_o - (lambda / obs.distance) * reject(&n, &dd_o)
-        } else {
-            dd_o
-        };
-        let psi_t = -reject(&t_hat, &dd_lambda);
+        // Eq. 20 with the partial time derivative of D_lambda at p: the obstacle's motion and
+        // the sliding of its nearest point (`obstacle/motion.rs`).
+        let psi_t = -reject(&t_hat, &obs.d_lambda_rate(lambda));
         match eta(&psi_s, &psi_t, v_r) {
             Some(e) => e * psi_s + psi_t,
             None => v_r * unit_or_zero(&psi_t),
@@ -505,6 +502,7 @@ mod tests {
             position: at,
             rotation: [0.0; 3],
             velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
         }
     }
 
@@ -652,7 +650,8 @@ mod tests {
             distance,
             inside: false,
             outward: Vector3::x(),
-            velocity: Vector3::zeros(),
+            d_o_rate: Vector3::zeros(),
+            outward_rate: Vector3::zeros(),
         };
         let toward = Vector3::new(-1.0, 0.0, 0.0);
         let away = Vector3::new(1.0, 0.0, 0.0);
@@ -665,8 +664,8 @@ mod tests {
         assert_eq!(vf.mode_at(&toward, None), Mode::Follow);
     }
 
-    /// The head-on case of paper-notes (eq. 19): an obstacle centred on a straight path. The
-    /// kinematic vehicle `p_dot = F` must go around and carry on, not stall.
+    /// The head-on case of eq. 19 (`docs/equations.md`): an obstacle centred on a straight path.
+    /// The kinematic vehicle `p_dot = F` must go around and carry on, not stall.
     #[test]
     fn head_on_obstacle_is_passed_without_stalling() {
         let field = VectorField {

@@ -241,7 +241,7 @@ fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
         .iter()
         .zip(reference["windows"].as_array().unwrap())
     {
-        // The core issue's figures (shared/tests/paper_experiments.rs)...
+        // The core issue's figures (core/tests/paper_experiments.rs)...
         assert!(f(&w["max_dist"]) <= 1e-3, "{w}");
         assert!(f(&w["max_speed_error"]) <= 0.01, "{w}");
         assert!(f(&w["z_vi_settled_error"]) <= 0.05, "{w}");
@@ -521,4 +521,37 @@ fn torque_mode_without_rotors_is_a_clear_error() {
     assert_ne!(code, 0);
     let err = launch.stderr_text();
     assert!(err.contains("`vehicle.rotors`"), "{err}");
+}
+
+#[test]
+fn a_link_that_never_connects_is_named_as_such() {
+    // Found trying the stack: with nothing listening, the run ended on `guidance: no state
+    // within the input timeout`, not on the link that never connected.
+    let _guard = serial();
+    let out = out_dir("hil-never-connected");
+    let text = std::fs::read_to_string(scenario("paper-simulink-hil")).unwrap();
+    let sc = out.join("never.toml");
+    std::fs::write(&sc, format!("{text}\n[hil]\nconnect_timeout_s = 1\n")).unwrap();
+    let link = format!("tcpout:127.0.0.1:{}", free_port(false));
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--plant",
+            "hil",
+            "--link",
+            &link,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = launch.wait(Duration::from_secs(30));
+    let err = launch.stderr_text();
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&format!("link `{link}` never connected")),
+        "{err}"
+    );
+    assert!(err.contains("connect timeout 1.0 s"), "{err}");
+    assert!(!err.contains("input timeout"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
 }
