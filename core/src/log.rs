@@ -355,7 +355,10 @@ impl<W: std::io::Write> CsvLog<W> {
 impl CsvLog<std::io::BufWriter<std::fs::File>> {
     /// Creates (truncates) the file at `path` and writes the header of `layout`.
     pub fn create(path: impl AsRef<std::path::Path>, layout: Layout) -> std::io::Result<Self> {
-        Self::new(std::io::BufWriter::new(std::fs::File::create(path)?), layout)
+        Self::new(
+            std::io::BufWriter::new(std::fs::File::create(path)?),
+            layout,
+        )
     }
 }
 
@@ -597,7 +600,10 @@ mod tests {
         let mut text = header_line(&Layout::default());
         row.write_line(&Layout::default(), &mut String::new(), &mut text);
         let back = read_csv_from(text.as_bytes()).unwrap();
-        assert_eq!(back[0].rotor_forces, [1.0, 2.0, 3.0, 4.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            back[0].rotor_forces,
+            [1.0, 2.0, 3.0, 4.0, 0.0, 0.0, 0.0, 0.0]
+        );
         assert_eq!(back[0].saturation, 0);
     }
 

@@ -208,7 +208,14 @@ impl Plant {
         };
         for _ in 0..self.substeps {
             let f = |x: &Rigid| {
-                self.derivative(x, thrust, lateral_body.as_ref(), &torque_body, &a_v, &a_omega)
+                self.derivative(
+                    x,
+                    thrust,
+                    lateral_body.as_ref(),
+                    &torque_body,
+                    &a_v,
+                    &a_omega,
+                )
             };
             let k1 = f(&x);
             let k2 = f(&x.add(&k1, h / 2.0));

@@ -155,6 +155,11 @@ pub const KEYS: &[&str] = &[
     "g",
     "rate_time_constant",
     "rotors",
+    "preset",
+    "rotor",
+    "position_frd",
+    "axis_frd",
+    "km",
     "arm_length",
     "yaw_moment_per_force",
     "force_min",
@@ -337,6 +342,9 @@ const STRINGS: &[&str] = &[
     "cylinder",
     "convex_hull",
     "tri_mesh",
+    "quad_x",
+    "quad_plus",
+    "hex_x",
     "torque",
     "rate",
     "fixed",
@@ -714,7 +722,7 @@ fn link_state(b: &mut Bytes) -> igc::plant::PlantState {
         v: vel,
         o,
         omega_world: w,
-        rotor_forces: [0.0; 4],
+        rotor_forces: [0.0; igc::rotors::MAX_ROTORS],
     }
 }
 

@@ -29,10 +29,10 @@
 //!
 //! # Commands (see the README section "Hardware in the loop (MAVLink)")
 //!
-//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, `controls[i] = f_i / force_max` for rotors 1..4 in the
-//!   scenario's order (forces from [`RotorModel::mix_saturated`]), linear in force.
+//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, `controls[i] = f_i / force_max` for rotors `1..n` in
+//!   the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear in force.
 //! - Rate mode: `SET_ATTITUDE_TARGET` with FRD body rates and `thrust = u_T / thrust_scale`,
-//!   [`thrust_scale`] = `4 force_max` with rotors, else `2 m g`.
+//!   [`thrust_scale`] = `n force_max` with `n` rotors, else `2 m g`.
 //!
 //! # The input filter: [`LinkDecoder`]
 //!
@@ -48,6 +48,7 @@
 //! A fuzz target is one line: `LinkDecoder::new(FilterConfig::default()).push(data);`.
 
 use igc::plant::PlantState;
+use igc::rotors::{Allocated, RotorForces};
 pub use igc::scenario::{Home, StateSource};
 use igc::vehicle::{RotorModel, Vehicle};
 use mavlink::dialects::common as mav;
@@ -190,7 +191,7 @@ impl LinkState {
     }
 
     /// As the plant's state; the link carries no rotor forces, so they are given.
-    pub fn plant_state(&self, rotor_forces: [f64; 4]) -> PlantState {
+    pub fn plant_state(&self, rotor_forces: RotorForces) -> PlantState {
         PlantState {
             t: self.t(),
             p: self.p,
@@ -335,35 +336,38 @@ pub fn hil_state_quaternion(
 }
 
 /// Torque mode: rotor forces (N) that carry out `thrust` (N) and `torque_world` (N m) at
-/// attitude `o`: the plant's own mixer and limits, on the body torque.
+/// attitude `o`: the plant's own mixer and limits, on the body torque, with what the limits
+/// cost ([`Allocated::saturation`]).
 pub fn rotor_forces(
     rotors: &RotorModel,
     o: &UnitQuaternion<f64>,
     thrust: f64,
     torque_world: &Vector3<f64>,
-) -> [f64; 4] {
+) -> Allocated {
     rotors.mix_saturated(thrust, &o.inverse_transform_vector(torque_world))
 }
 
-/// Normalised rotor commands `u_i = f_i / force_max` (linear in force).
-pub fn rotor_controls(forces: &[f64; 4], force_max: f64) -> [f32; 4] {
-    forces.map(|f| (f / force_max) as f32)
+/// Normalised rotor commands `u_i = f_i / force_max` (linear in force), one per force given.
+pub fn rotor_controls(forces: &[f64], force_max: f64) -> Vec<f32> {
+    forces.iter().map(|f| (f / force_max) as f32).collect()
 }
 
 /// Rotor forces (N) of normalised commands: the peer's inverse, `f_i = u_i force_max`.
-pub fn forces_from_controls(u: &[f32; 4], force_max: f64) -> [f64; 4] {
-    u.map(|u| u as f64 * force_max)
+pub fn forces_from_controls(u: &[f32], force_max: f64) -> Vec<f64> {
+    u.iter().map(|&u| u as f64 * force_max).collect()
 }
 
-/// `HIL_ACTUATOR_CONTROLS` for rotor forces (controls 5..16 zero), armed, HIL.
+/// `HIL_ACTUATOR_CONTROLS` for the forces of rotors `1..n` (`n = forces.len()`, at most
+/// [`igc::rotors::MAX_ROTORS`]; controls past `n` zero), armed, HIL.
 pub fn hil_actuator_controls(
     time_usec: u64,
-    forces: &[f64; 4],
+    forces: &[f64],
     force_max: f64,
     lockstep: bool,
 ) -> mav::HIL_ACTUATOR_CONTROLS_DATA {
     let mut controls = [0.0f32; 16];
-    controls[..4].copy_from_slice(&rotor_controls(forces, force_max));
+    let n = forces.len().min(igc::rotors::MAX_ROTORS);
+    controls[..n].copy_from_slice(&rotor_controls(&forces[..n], force_max));
     mav::HIL_ACTUATOR_CONTROLS_DATA {
         time_usec,
         flags: if lockstep {
@@ -378,10 +382,10 @@ pub fn hil_actuator_controls(
 }
 
 /// Rate mode: the collective thrust (N) that `SET_ATTITUDE_TARGET.thrust = 1` stands for:
-/// `4 force_max` with a rotor model, else `2 m g`.
+/// `n force_max` with a rotor model of `n` rotors, else `2 m g`.
 pub fn thrust_scale(vehicle: &Vehicle) -> f64 {
     match &vehicle.rotors {
-        Some(r) => 4.0 * r.force_max,
+        Some(r) => r.count() as f64 * r.force_max,
         None => 2.0 * vehicle.mass * vehicle.g,
     }
 }
@@ -940,7 +944,7 @@ mod tests {
             v: random_vec(r, 3.0),
             o: random_unit(r),
             omega_world: random_vec(r, 2.0),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; igc::rotors::MAX_ROTORS],
         }
     }
 
@@ -1022,11 +1026,12 @@ mod tests {
 
     fn rotors() -> RotorModel {
         RotorModel::from_spec(&igc::scenario::RotorSpec {
-            arm_length: 0.25,
-            yaw_moment_per_force: 0.016,
+            arm_length: Some(0.25),
+            yaw_moment_per_force: Some(0.016),
             force_min: 0.0,
             force_max: 6.0,
             time_constant: 0.0,
+            ..Default::default()
         })
     }
 
@@ -1035,26 +1040,34 @@ mod tests {
         let m = rotors();
         let o = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7);
         let torque_world = Vector3::new(0.05, -0.03, 0.01);
-        let f = rotor_forces(&m, &o, 7.0, &torque_world);
+        let a = rotor_forces(&m, &o, 7.0, &torque_world);
+        assert_eq!(a.saturation, 0);
+        let f = a.forces;
         // The forces carry out the command in the body (no limit binds here).
         let (t, tau) = m.wrench(&f);
         assert_relative_eq!(t, 7.0, epsilon = 1e-12);
         assert_relative_eq!(o * tau, torque_world, epsilon = 1e-12);
-        let msg = hil_actuator_controls(42, &f, 6.0, true);
+        let msg = hil_actuator_controls(42, &f[..4], 6.0, true);
         for (u, f) in msg.controls.iter().zip(&f) {
             assert_relative_eq!(*u as f64, f / 6.0, epsilon = 1e-7);
         }
         assert!(msg.controls[4..].iter().all(|&c| c == 0.0));
         assert_eq!(msg.flags.bits(), 1);
         assert_eq!(msg.mode.bits(), 128 | 32);
-        assert_eq!(hil_actuator_controls(42, &f, 6.0, false).flags.bits(), 0);
-        let back = forces_from_controls(&msg.controls[..4].try_into().unwrap(), 6.0);
+        assert_eq!(
+            hil_actuator_controls(42, &f[..4], 6.0, false).flags.bits(),
+            0
+        );
+        let back = forces_from_controls(&msg.controls[..4], 6.0);
         for (b, f) in back.iter().zip(&f) {
             assert_relative_eq!(b, f, epsilon = 6.0 * 1e-7);
         }
         // Saturated: the limits of the scenario's rotors, 0..1 on the link.
-        let f = rotor_forces(&m, &o, 100.0, &Vector3::zeros());
-        assert!(rotor_controls(&f, 6.0).iter().all(|&u| u == 1.0));
+        let a = rotor_forces(&m, &o, 100.0, &Vector3::zeros());
+        assert_ne!(a.saturation, 0);
+        assert!(rotor_controls(&a.forces[..4], 6.0)
+            .iter()
+            .all(|&u| u == 1.0));
     }
 
     #[test]

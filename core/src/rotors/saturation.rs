@@ -68,7 +68,8 @@ impl RotorModel {
     /// `mixAirmodeDisabled` then `mixYaw`, then the clip.
     fn desaturate(&self, thrust: f64, torque_body: &Vector3<f64>) -> Allocated {
         let column = |j: usize| -> Column { self.mixer.column(j).into_owned() };
-        let (thrust_col, roll_col, pitch_col, yaw_col) = (column(0), column(1), column(2), column(3));
+        let (thrust_col, roll_col, pitch_col, yaw_col) =
+            (column(0), column(1), column(2), column(3));
         let (min, max) = (self.force_min, self.force_max);
         let mut f = self.mixer * Vector4::new(thrust, torque_body.x, torque_body.y, 0.0);
         let mut saturation = 0;

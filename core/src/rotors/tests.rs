@@ -50,8 +50,16 @@ fn quad_plus_is_eq_2_bit_for_bit_and_so_are_its_mixer_and_products() {
     let old_inv = old.try_inverse().unwrap();
     for r in 0..4 {
         for c in 0..4 {
-            assert_eq!(m.allocation[(r, c)].to_bits(), old[(r, c)].to_bits(), "({r}, {c})");
-            assert_eq!(m.mixer[(c, r)].to_bits(), old_inv[(c, r)].to_bits(), "({c}, {r})");
+            assert_eq!(
+                m.allocation[(r, c)].to_bits(),
+                old[(r, c)].to_bits(),
+                "({r}, {c})"
+            );
+            assert_eq!(
+                m.mixer[(c, r)].to_bits(),
+                old_inv[(c, r)].to_bits(),
+                "({c}, {r})"
+            );
         }
     }
     // A file without `preset` (the format before the presets) is this layout.
@@ -71,7 +79,11 @@ fn quad_plus_is_eq_2_bit_for_bit_and_so_are_its_mixer_and_products() {
         for i in 0..4 {
             assert_eq!(f[i].to_bits(), f_old[i].to_bits());
         }
-        assert_eq!(m.mix_saturated(w[0], &Vector3::new(w[1], w[2], w[3])).forces, f);
+        assert_eq!(
+            m.mix_saturated(w[0], &Vector3::new(w[1], w[2], w[3]))
+                .forces,
+            f
+        );
         let (t, tau) = m.wrench(&f);
         let w_old = old * Vector4::new(f[0], f[1], f[2], f[3]);
         assert_eq!(t.to_bits(), w_old[0].to_bits());
@@ -271,7 +283,11 @@ fn a_tilted_rotor_pushes_sideways_and_an_upright_set_does_not() {
         ..RotorSpec::default()
     });
     let side = m.lateral_force(&forces(&[2.0, 0.0, 0.0, 0.0])).unwrap();
-    assert_relative_eq!(side, Vector3::new(0.0, -2.0 * tilt.sin(), 0.0), epsilon = 1e-12);
+    assert_relative_eq!(
+        side,
+        Vector3::new(0.0, -2.0 * tilt.sin(), 0.0),
+        epsilon = 1e-12
+    );
     let (t, _) = m.wrench(&forces(&[2.0, 0.0, 0.0, 0.0]));
     assert_relative_eq!(t, 2.0 * tilt.cos(), epsilon = 1e-12);
 }

@@ -8,8 +8,8 @@ use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
     ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec,
-    InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec,
-    Vec3Spec, VehicleSpec, YawSpec,
+    InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
+    VehicleSpec, YawSpec,
 };
 use crate::vehicle::{inertia_matrix, Vehicle};
 
@@ -210,7 +210,10 @@ fn rotors(r: &RotorSpec) -> Result<(), Invalid> {
     if r.rotors.is_empty() {
         for (key, value) in [
             ("vehicle.rotors.arm_length", r.arm_length),
-            ("vehicle.rotors.yaw_moment_per_force", r.yaw_moment_per_force),
+            (
+                "vehicle.rotors.yaw_moment_per_force",
+                r.yaw_moment_per_force,
+            ),
         ] {
             let v = value.ok_or_else(|| {
                 Invalid::new(

@@ -65,18 +65,19 @@ impl Commander {
                 },
             ) => {
                 let rotors = self.vehicle.rotors.as_ref().ok_or("no rotor model")?;
-                let forces = hil::rotor_forces(rotors, &st.o, thrust, &torque_world);
-                let (t, tau_body) = rotors.wrench(&forces);
+                let allocated = hil::rotor_forces(rotors, &st.o, thrust, &torque_world);
+                let (t, tau_body) = rotors.wrench(&allocated.forces);
                 let msg = hil::hil_actuator_controls(
                     st.time_usec,
-                    &forces,
+                    &allocated.forces[..rotors.count()],
                     rotors.force_max,
                     self.lockstep,
                 );
                 let asked = AppliedWrench {
                     thrust: t,
                     torque_world: st.o.transform_vector(&tau_body),
-                    rotor_commands: forces,
+                    rotor_commands: allocated.forces,
+                    saturation: allocated.saturation,
                 };
                 Ok((MavMessage::HIL_ACTUATOR_CONTROLS(msg), asked))
             }
@@ -92,7 +93,8 @@ impl Commander {
                 let asked = AppliedWrench {
                     thrust,
                     torque_world: Vector3::zeros(),
-                    rotor_commands: [0.0; 4],
+                    rotor_commands: [0.0; igc::rotors::MAX_ROTORS],
+                    saturation: 0,
                 };
                 Ok((MavMessage::SET_ATTITUDE_TARGET(msg), asked))
             }

@@ -11,6 +11,7 @@
 //!   [`close_unfinished_mcap`];
 //! - JSON reports: written to a temporary file and renamed (a temporary cut short is removed).
 
+use igc::log::Layout;
 use std::cell::RefCell;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -100,20 +101,21 @@ pub struct CsvFile {
 }
 
 impl CsvFile {
-    /// A new log (truncates `path`); the header goes out with the first flush.
-    pub fn create(path: &Path) -> Res<CsvFile> {
+    /// A new log of `layout`'s columns (truncates `path`); the header goes out with the first
+    /// flush.
+    pub fn create(path: &Path, layout: &Layout) -> Res<CsvFile> {
         let file = File::create(path).map_err(named(path))?;
         Ok(CsvFile {
             file,
             path: path.to_owned(),
             len: 0,
-            pending: igc::log::header_line(),
+            pending: igc::log::header_line(layout),
         })
     }
 
     /// Carries on a log a killed recorder left: appends without a second header. A partial
     /// last line (a write cut short by the kill) is cut off first, so every line stays whole.
-    pub fn append(path: &Path) -> Res<CsvFile> {
+    pub fn append(path: &Path, layout: &Layout) -> Res<CsvFile> {
         let mut file = OpenOptions::new()
             .read(true)
             .append(true)
@@ -122,7 +124,7 @@ impl CsvFile {
             .map_err(named(path))?;
         let mut text = Vec::new();
         file.read_to_end(&mut text).map_err(named(path))?;
-        let header = igc::log::header_line();
+        let header = igc::log::header_line(layout);
         let mut pending = String::new();
         let whole = whole_lines(&text);
         if text.is_empty() {
@@ -353,13 +355,13 @@ mod tests {
     fn csv_lines_reach_the_file_whole_and_only_at_a_flush() {
         let d = dir("csv");
         let p = d.join("log.csv");
-        let mut csv = CsvFile::create(&p).unwrap();
+        let mut csv = CsvFile::create(&p, &Layout::default()).unwrap();
         let row = igc::log::LogRow {
             t: 0.25,
             ..Default::default()
         };
         let mut buf = String::new();
-        row.write_line(&mut buf, &mut csv.pending);
+        row.write_line(&Layout::default(), &mut buf, &mut csv.pending);
         assert_eq!(
             std::fs::read(&p).unwrap().len(),
             0,
@@ -373,8 +375,8 @@ mod tests {
         // A killed writer's partial line is cut, and the restarted one appends, no header.
         let mut f = OpenOptions::new().append(true).open(&p).unwrap();
         f.write_all(b"0.5,1,2").unwrap();
-        let mut csv = CsvFile::append(&p).unwrap();
-        row.write_line(&mut buf, &mut csv.pending);
+        let mut csv = CsvFile::append(&p, &Layout::default()).unwrap();
+        row.write_line(&Layout::default(), &mut buf, &mut csv.pending);
         csv.flush().unwrap();
         let rows = igc::log::read_csv(&p).unwrap();
         assert_eq!(rows.len(), 2);
@@ -382,7 +384,9 @@ mod tests {
         assert_eq!(text.matches("t,px").count(), 1, "one header");
         // Not our log: refused, untouched.
         std::fs::write(d.join("other.csv"), "a,b\n1,2\n").unwrap();
-        let err = CsvFile::append(&d.join("other.csv")).err().unwrap();
+        let err = CsvFile::append(&d.join("other.csv"), &Layout::default())
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("header"), "{err}");
         std::fs::remove_dir_all(&d).unwrap();
     }
@@ -392,7 +396,7 @@ mod tests {
         assert_eq!(whole_lines(b"a,b\n1,2\n3,"), 8);
         assert_eq!(whole_lines(b"a,b"), 0);
         // /dev/full: every write fails with ENOSPC.
-        let mut csv = CsvFile::create(Path::new("/dev/full")).unwrap();
+        let mut csv = CsvFile::create(Path::new("/dev/full"), &Layout::default()).unwrap();
         let err = csv.flush().unwrap_err().to_string();
         assert!(
             err.contains("/dev/full") && err.contains("No space left"),

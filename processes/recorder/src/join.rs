@@ -244,6 +244,8 @@ pub struct Joiner {
     /// incarnation and are not joined.
     epoch_stamp_ns: u64,
     line_buf: String,
+    /// The columns of the log: the scenario's vehicle decides its rotor columns.
+    pub layout: igc::log::Layout,
 }
 
 impl Joiner {
@@ -259,6 +261,7 @@ impl Joiner {
             counts: RowCounts::default(),
             epoch_stamp_ns: 0,
             line_buf: String::with_capacity(32),
+            layout: igc::log::Layout::default(),
         }
     }
 
@@ -349,7 +352,7 @@ impl Joiner {
                     let newest = *self.states.keys().next_back().unwrap_or(&k);
                     match self.make_row(k, base, stop || newest > k + self.bound)? {
                         Some(row) => {
-                            row.write_line(&mut self.line_buf, out);
+                            row.write_line(&self.layout, &mut self.line_buf, out);
                             self.counts.rows += 1;
                         }
                         None if stop => {}
@@ -480,7 +483,14 @@ mod tests {
     }
 
     fn rows(text: &str) -> Vec<LogRow> {
-        igc::log::read_csv_from(format!("{}{text}", igc::log::header_line()).as_bytes()).unwrap()
+        igc::log::read_csv_from(
+            format!(
+                "{}{text}",
+                igc::log::header_line(&igc::log::Layout::default())
+            )
+            .as_bytes(),
+        )
+        .unwrap()
     }
 
     /// Feeds states `0..=n` and, for each, the derived samples `keep` allows.

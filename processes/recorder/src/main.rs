@@ -412,7 +412,8 @@ fn run() -> Res<()> {
     }
     let flush_every = Duration::from_millis(args.flush_ms);
     let a = &args.common;
-    let (_sc, schedule) = a.load()?;
+    let (sc, schedule) = a.load()?;
+    let layout = igc::log::Layout::of(&sc);
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
@@ -440,9 +441,9 @@ fn run() -> Res<()> {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
     let csv = if restarted {
-        CsvFile::append(&csv_path)?
+        CsvFile::append(&csv_path, &layout)?
     } else {
-        CsvFile::create(&csv_path)?
+        CsvFile::create(&csv_path, &layout)?
     };
     let mcap_index = if restarted {
         (report.mcap_files.len()..)
@@ -461,6 +462,7 @@ fn run() -> Res<()> {
     };
 
     let mut joiner = Joiner::new(a.clock, schedule);
+    joiner.layout = layout;
     joiner.counts = report.rows.clone();
     let mut taker = Taker::new(checks, joiner);
     let bound = 2 * schedule.divider;

@@ -235,7 +235,10 @@ mod tests {
     }
 
     fn parse(line: &str) -> LogRow {
-        let text = format!("{}{line}\n", igc::log::header_line());
+        let text = format!(
+            "{}{line}\n",
+            igc::log::header_line(&igc::log::Layout::default())
+        );
         igc::log::read_csv_from(text.as_bytes()).unwrap()[0]
     }
 

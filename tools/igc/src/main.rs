@@ -288,9 +288,9 @@ struct LogFile {
 }
 
 impl LogFile {
-    fn create(path: PathBuf) -> Result<LogFile, String> {
-        let log =
-            CsvLog::create(&path).map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+    fn create(path: PathBuf, layout: igc::log::Layout) -> Result<LogFile, String> {
+        let log = CsvLog::create(&path, layout)
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
         Ok(LogFile { path, log, rows: 0 })
     }
 
@@ -326,7 +326,7 @@ fn sim(
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
     let rows_due = check_rows_fit(&sc).map_err(|e| format!("{}: {e}", path.display()))?;
     create_out_dir(out)?;
-    let mut log = LogFile::create(out.join("log.csv"))?;
+    let mut log = LogFile::create(out.join("log.csv"), igc::log::Layout::of(&sc))?;
     let mut sim = Simulation::from_scenario(&sc)?;
     // Rows go to the file as they are made; the summary and the figures need them all after.
     let mut rows = Vec::with_capacity(rows_due as usize);

@@ -16,7 +16,7 @@ fn a_short_hop_bench_prints_a_labelled_row_per_case_and_leaves_no_process() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{}\n{stdout}\n{stderr}", out.status);
-    let rows: Vec<&str> = stdout.lines().filter(|l| l.contains("248 B")).collect();
+    let rows: Vec<&str> = stdout.lines().filter(|l| l.contains("312 B")).collect();
     let two_cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2;
     let per_transport = if two_cpus { 3 } else { 1 };
     assert_eq!(rows.len(), 2 * per_transport, "{stdout}");
@@ -37,7 +37,7 @@ fn a_short_hop_bench_prints_a_labelled_row_per_case_and_leaves_no_process() {
             .expect("JSON rows");
     let _ = std::fs::remove_file(&json);
     for row in report.as_array().expect("an array of rows") {
-        assert_eq!(row["payload_bytes"], 248, "{row}");
+        assert_eq!(row["payload_bytes"], 312, "{row}");
         assert_eq!(row["period_us"], 200, "{row}");
         assert_eq!(row["processes"], 2, "{row}");
         assert_eq!(row["sent"], 210, "{row}");

@@ -2,7 +2,7 @@
 //!
 //! Each row starts two processes of its own (`igc hop-peer sender` and `receiver`, see
 //! [`super::peer`]): the sender pinned to cpu 0 at the plant's SCHED_FIFO 70, publishing
-//! `igc::msg::StateMsg` (248 bytes) on absolute deadlines through the stack's iceoryx2 ports,
+//! `igc::msg::StateMsg` (312 bytes) on absolute deadlines through the stack's iceoryx2 ports,
 //! or its bytes on a Unix datagram socket; the receiver pinned to cpu 1, either spinning at
 //! normal priority or woken at the inner loop's SCHED_FIFO 80 (and, woken, also on cpu 0 with
 //! the sender: the stack's own plant/inner layout). Every row says its transport, payload,

@@ -160,7 +160,7 @@ mod tests {
         let row = HopRow {
             transport: Transport::Uds,
             payload: "igc::msg::StateMsg (state)",
-            payload_bytes: 248,
+            payload_bytes: 312,
             period_us: 200,
             processes: 2,
             layout: Layout::SameCpu,
@@ -185,7 +185,7 @@ mod tests {
         let line = t.lines().nth(2).unwrap();
         for part in [
             "Unix dgram",
-            "248 B",
+            "312 B",
             "200 us",
             "2 procs, both cpu 0",
             "woken (recv)",

@@ -111,9 +111,9 @@ const QUIET_END_NS: u64 = 2_000_000_000;
 /// Longest single block of a woken receiver before it re-checks the end.
 const WAIT_SLICE: Duration = Duration::from_millis(100);
 
-// The fields of `StateMsg` add up to its 248 bytes: no padding holes, so its bytes are all
+// The fields of `StateMsg` add up to its 312 bytes (eight rotors wide): no padding holes, so its bytes are all
 // initialised (see `state_bytes`). A new field must keep it so.
-const _: () = assert!(std::mem::size_of::<StateMsg>() == 248);
+const _: () = assert!(std::mem::size_of::<StateMsg>() == 312);
 
 pub fn run(a: &PeerArgs) -> Res<()> {
     ipc::init_logging();
