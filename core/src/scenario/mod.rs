@@ -265,13 +265,19 @@ fn locate_key(text: &str, key: &str) -> Option<usize> {
             ),
             None => (*part, None),
         };
-        let (k, v) = table.get_key_value(name)?;
+        // A key that is not there (a missing required one) is placed at its table.
+        let Some((k, v)) = table.get_key_value(name) else {
+            return best;
+        };
         best = Some(line_of(text, k.span().start));
         let mut value = v;
         if let Some(i) = index {
             match value.get_ref() {
                 toml::de::DeValue::Array(items) => {
-                    value = items.get(i)?;
+                    let Some(item) = items.get(i) else {
+                        return best;
+                    };
+                    value = item;
                     best = Some(line_of(text, value.span().start));
                 }
                 _ => return best,
@@ -684,6 +690,129 @@ position = [20.0, -10.0, 5.0]
         assert!(e.message.contains("NaN"), "{e}");
         let e = expect_error(r#"x = "10*cos(s)""#, r#"x = "s""#, 8, "`curve`");
         assert!(e.message.contains("closed"), "{e}");
+    }
+
+    /// `GOOD` with `[vehicle.rotors]` text after the `[vehicle]` table (line 7 on).
+    fn with_rotors(rotors: &str) -> String {
+        GOOD.replacen(
+            "inertia = [1.2416, 1.2416, 1.2416]\n",
+            &format!("inertia = [1.2416, 1.2416, 1.2416]\n{rotors}"),
+            1,
+        )
+    }
+
+    /// Parses `GOOD` with `rotors` and expects an error at `line` naming `key`.
+    fn rotor_error(rotors: &str, line: usize, key: &str, needle: &str) -> ScenarioError {
+        let e = parse(&with_rotors(rotors)).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.line, Some(line), "{shown}");
+        assert_eq!(e.key.as_deref(), Some(key), "{shown}");
+        assert!(shown.starts_with("test.toml:"), "{shown}");
+        assert!(shown.contains(needle), "{shown} should mention {needle}");
+        e
+    }
+
+    /// Four rotor tables of a quad X in PX4's convention; `{km3}` is rotor 3's `km`.
+    fn px4_quad_x(km3: &str, axis2: &str) -> String {
+        let rotor = |px: f64, py: f64, km: &str, axis: &str| {
+            format!("[[vehicle.rotors.rotor]]\nposition_frd = [{px}, {py}, 0.0]\n{axis}km = {km}\n")
+        };
+        format!(
+            "[vehicle.rotors]\nforce_max = 6.0\n{}{}{}{}",
+            rotor(0.1, 0.1, "0.016", ""),
+            rotor(-0.1, -0.1, "0.016", axis2),
+            rotor(0.1, -0.1, km3, ""),
+            rotor(-0.1, 0.1, "-0.016", ""),
+        )
+    }
+
+    #[test]
+    fn rotor_presets_and_px4_rotor_tables_parse() {
+        for preset in ["quad_x", "quad_plus", "hex_x"] {
+            let text = with_rotors(&format!(
+                "[vehicle.rotors]\npreset = \"{preset}\"\narm_length = 0.25\n\
+                 yaw_moment_per_force = 0.016\nforce_max = 6.0\n"
+            ));
+            let sc = parse(&text).unwrap_or_else(|e| panic!("{e}"));
+            let n = sc.vehicle.built().rotors.as_ref().unwrap().count();
+            assert_eq!(n, if preset == "hex_x" { 6 } else { 4 });
+        }
+        // The tables, each rotor's axis defaulting to up.
+        let sc = parse(&with_rotors(&px4_quad_x("-0.016", ""))).unwrap_or_else(|e| panic!("{e}"));
+        let spec = sc.vehicle.rotors.as_ref().unwrap();
+        assert_eq!(spec.rotors.len(), 4);
+        assert_eq!(spec.rotors[0].axis_frd, [0.0, 0.0, -1.0]);
+        assert_eq!(spec.rotors[2].km, -0.016);
+    }
+
+    #[test]
+    fn rotor_errors_name_the_file_the_line_and_the_key() {
+        // An unknown preset: the parser's error, at its line.
+        let e = parse(&with_rotors(
+            "[vehicle.rotors]\npreset = \"quad_y\"\narm_length = 0.25\n",
+        ))
+        .unwrap_err();
+        assert_eq!(e.line, Some(8), "{e}");
+        assert!(e.to_string().contains("quad_x"), "{e}");
+        // A preset without its arm: placed at the table.
+        rotor_error(
+            "[vehicle.rotors]\npreset = \"quad_x\"\nyaw_moment_per_force = 0.016\n\
+             force_max = 6.0\n",
+            7,
+            "vehicle.rotors.arm_length",
+            "missing",
+        );
+        rotor_error(
+            "[vehicle.rotors]\npreset = \"hex_x\"\narm_length = -0.25\n\
+             yaw_moment_per_force = 0.016\nforce_max = 6.0\n",
+            9,
+            "vehicle.rotors.arm_length",
+            "positive",
+        );
+        // Rotor tables and a preset's keys together.
+        let mut text = px4_quad_x("-0.016", "");
+        text = text.replacen(
+            "force_max = 6.0\n",
+            "force_max = 6.0\narm_length = 0.2\n",
+            1,
+        );
+        rotor_error(&text, 9, "vehicle.rotors.arm_length", "not with");
+        // A rotor's bad km, and a rotor axis that is no direction: the rotor's own line.
+        rotor_error(
+            &px4_quad_x("inf", ""),
+            17,
+            "vehicle.rotors.rotor[2].km",
+            "finite",
+        );
+        rotor_error(
+            &px4_quad_x("-0.016", "axis_frd = [0.0, 0.0, 0.0]\n"),
+            14,
+            "vehicle.rotors.rotor[1].axis_frd",
+            "direction",
+        );
+        // Spins that cannot yaw: km of one sign on every rotor (rank 3).
+        rotor_error(
+            &px4_quad_x("0.016", "").replace("km = -0.016", "km = 0.016"),
+            9,
+            "vehicle.rotors.rotor",
+            "rank 3",
+        );
+        // Three rotors.
+        let three: String = px4_quad_x("-0.016", "")
+            .split_inclusive("[[vehicle.rotors.rotor]]")
+            .take(4)
+            .collect::<String>()
+            .trim_end_matches("[[vehicle.rotors.rotor]]")
+            .to_string();
+        rotor_error(&three, 9, "vehicle.rotors.rotor", "3 rotor tables");
+        // Limits out of order.
+        rotor_error(
+            "[vehicle.rotors]\narm_length = 0.25\nyaw_moment_per_force = 0.016\n\
+             force_min = 6.0\nforce_max = 1.0\n",
+            11,
+            "vehicle.rotors.force_max",
+            "force_min < force_max",
+        );
     }
 
     #[test]
