@@ -17,11 +17,6 @@
 //!   smoothly at 1 kHz instead of jumping every 10 ms.
 //! - `phi_dot` in eq. 47 is analytic: `omega_ref_dot - k_o z_o_dot`, with
 //!   `z_o_dot = J_l^-1(z_o) (omega - R(e) omega_ref)` the exact derivative of the log map.
-//! - With a rotor model, `z_wI` does not integrate the body axes the rotors cannot serve: the
-//!   inner loop runs the plant's allocator on its own torque ([`crate::rotors`], deterministic,
-//!   so it sees what the plant will do) and, where the allocator gave up roll and pitch or yaw
-//!   or clipped a rotor, holds those body components of `z_wI` (PX4's rate controller does the
-//!   same with its allocator's saturation flags). Away from the rotor limits nothing changes.
 
 use crate::field::FieldSample;
 use crate::plant::{Actuation, PlantState};
@@ -257,41 +252,6 @@ pub struct InnerOutput {
 }
 
 impl InnerLoop {
-    /// What of `z_w` (world) `z_wI` integrates under the command `thrust`, `torque_world` at
-    /// attitude `o`: all of it without a rotor model or when the allocator makes the torque;
-    /// else `z_w` without the body components the allocator gave up (x and y for roll and
-    /// pitch, z for yaw, all three when it clipped a rotor), so that the integral does not wind
-    /// up while the rotors are at their limits. `z_w` itself, bit for bit, in the first case.
-    fn integrable(
-        &self,
-        o: &UnitQuaternion<f64>,
-        thrust: f64,
-        torque_world: &Vector3<f64>,
-        z_w: &Vector3<f64>,
-    ) -> Vector3<f64> {
-        use crate::rotors::saturation_bits as bits;
-        let Some(rotors) = &self.vehicle.rotors else {
-            return *z_w;
-        };
-        let saturation = rotors
-            .mix_saturated(thrust, &o.inverse_transform_vector(torque_world))
-            .saturation;
-        let roll_pitch = saturation & (bits::ROLL_PITCH | bits::CLIPPED) != 0;
-        let yaw = saturation & (bits::YAW | bits::CLIPPED) != 0;
-        if !roll_pitch && !yaw {
-            return *z_w;
-        }
-        let mut body = o.inverse_transform_vector(z_w);
-        if roll_pitch {
-            body.x = 0.0;
-            body.y = 0.0;
-        }
-        if yaw {
-            body.z = 0.0;
-        }
-        o.transform_vector(&body)
-    }
-
     pub fn from_scenario(sc: &Scenario) -> InnerLoop {
         InnerLoop {
             gains: InnerGains {
@@ -345,7 +305,7 @@ impl InnerLoop {
                 let jw: Matrix3<f64> = self.vehicle.inertia_world(&x.o);
                 let torque = jw * u_aux + w.cross(&(jw * w));
                 let v_ow = self.lyapunov(&z_o, &z_w, &z_wi);
-                self.z_wi += self.integrable(&x.o, sp.thrust, &torque, &z_w) * dt;
+                self.z_wi += z_w * dt;
                 InnerOutput {
                     actuation: Actuation::Torque {
                         thrust: sp.thrust,
