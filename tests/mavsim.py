@@ -339,6 +339,12 @@ def scenario_from_dict(doc, file="<scenario>"):
     if "rotors" in veh:
         r = veh["rotors"]
         p = "vehicle.rotors."
+        # This peer models the paper's + layout only (rotors at +x, +y, -x, -y): refuse any
+        # other geometry rather than fly it with the wrong rotors.
+        if r.get("preset", "quad_plus") != "quad_plus":
+            raise ScenarioError(f"{file}: `{p}preset`: this peer models quad_plus only, got {r['preset']!r}")
+        if "rotor" in r:
+            raise ScenarioError(f"{file}: `{p}rotor`: this peer models the quad_plus preset only, not rotor tables")
         s["rotors"] = {
             "arm_length": _num(_get(r, "arm_length", ScenarioError, p, file), p + "arm_length", file, positive=True),
             "yaw_moment_per_force": _num(
