@@ -839,16 +839,24 @@ fn fig_controls(path: &Path, d: &Data, s: &Scene) -> Res {
             ..Panel::default()
         },
     ];
-    let has_rotors = d
+    // Rotors 1..n, n the last rotor that ever carries a force (at least four: the columns every
+    // log has); none without a rotor model.
+    let rotors = d
         .rows
         .iter()
-        .any(|r| r.rotor_forces.iter().any(|f| f.is_finite() && *f != 0.0));
-    if has_rotors {
-        let colors = [BLUE, ORANGE, GREEN, PURPLE];
+        .filter_map(|r| {
+            r.rotor_forces
+                .iter()
+                .rposition(|f| f.is_finite() && *f != 0.0)
+        })
+        .max()
+        .map(|last| (last + 1).max(4));
+    if let Some(n) = rotors {
+        let colors = [BLUE, ORANGE, GREEN, PURPLE, BROWN, RED_, GRAY, GOLD];
         panels.push(Panel {
-            caption: "Rotor forces (after mixing and saturation)".into(),
+            caption: "Rotor forces commanded (after the allocator and the limits)".into(),
             y_desc: "f_i (N)".into(),
-            lines: (0..4)
+            lines: (0..n.min(colors.len()))
                 .map(|k| {
                     line(
                         format!("f{}", k + 1),
