@@ -184,8 +184,9 @@ impl Plant {
                     1.0
                 };
                 let f = &mut self.state.rotor_forces;
-                for i in 0..rotors.count() {
-                    f[i] += alpha * (commanded.forces[i] - f[i]);
+                let n = rotors.count();
+                for (f, c) in f[..n].iter_mut().zip(&commanded.forces[..n]) {
+                    *f += alpha * (c - *f);
                 }
                 let (t, tau) = rotors.wrench(f);
                 lateral_body = rotors.lateral_force(f);

@@ -109,6 +109,18 @@ fn lockstep_paper_obstacles_is_bit_identical_to_the_in_process_sim() {
     lockstep_matches_sim("paper-obstacles", 84_000, 10);
 }
 
+/// Six rotors through the process set: the plant's allocator, the eight-wide rotor arrays of
+/// the samples and the recorder's columns for this vehicle (`f5`, `f6`, `sat`) log what the
+/// in-process sim logs, bit for bit.
+#[test]
+fn lockstep_hex_x_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("hex-x", 60_000, 10);
+    let sc = igc::scenario::Scenario::from_file(&scenario("hex-x")).unwrap();
+    let header = igc::log::Layout::of(&sc).header();
+    assert_eq!(&header[header.len() - 3..], &["f5", "f6", "sat"]);
+}
+
 #[test]
 fn free_running_set_samples_at_1_khz_and_100_hz() {
     let _serial = serial();
