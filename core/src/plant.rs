@@ -369,6 +369,96 @@ mod tests {
         assert_relative_eq!(plant.state.v.x, 10.0 * 1.0, epsilon = 1e-9);
     }
 
+    fn with_rotors(rotors: crate::spec::RotorSpec) -> Vehicle {
+        Vehicle::from_spec(&VehicleSpec {
+            mass: 0.7,
+            inertia: [0.004, 0.004, 0.007],
+            inertia_products: [0.0; 3],
+            g: 9.81,
+            rotors: Some(rotors),
+            rate_time_constant: 0.02,
+        })
+    }
+
+    /// The plant flies the rotors the controller mixes for: a quad X asked for hover thrust
+    /// and a roll torque gets exactly that wrench from its four rotors (no lag), reports no
+    /// saturation, and rolls the way the torque says.
+    #[test]
+    fn the_plant_applies_the_wrench_of_its_rotor_geometry() {
+        let veh = with_rotors(crate::spec::RotorSpec {
+            preset: Some(crate::spec::RotorPreset::QuadX),
+            arm_length: Some(0.17),
+            yaw_moment_per_force: Some(0.016),
+            force_min: 0.0,
+            force_max: 5.0,
+            ..Default::default()
+        });
+        let mut plant = Plant::new(veh.clone(), Disturbances::default(), at_rest(), 1);
+        let torque = Vector3::new(0.01, 0.0, 0.0);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: torque,
+        };
+        let applied = plant.step(&cmd, 1e-3);
+        assert_eq!(applied.saturation, 0);
+        assert_relative_eq!(applied.thrust, 0.7 * 9.81, epsilon = 1e-12);
+        assert_relative_eq!(applied.torque_world, torque, epsilon = 1e-12);
+        // Rotors 2 and 3 (the left ones in PX4's quad X) push harder to roll right side down.
+        let f = applied.rotor_commands;
+        assert!(f[1] > f[0] && f[2] > f[3], "{f:?}");
+        assert_eq!(plant.state.rotor_forces, f);
+        assert!(plant.state.omega_world.x > 0.0);
+        // Asked for more than the rotors have: the allocator's forces, within the limits.
+        let applied = plant.step(
+            &Actuation::Torque {
+                thrust: 30.0,
+                torque_world: Vector3::zeros(),
+            },
+            1e-3,
+        );
+        assert_ne!(applied.saturation, 0);
+        for f in &applied.rotor_commands[..4] {
+            assert_relative_eq!(*f, 5.0, epsilon = 1e-12);
+        }
+        assert_relative_eq!(applied.thrust, 20.0, epsilon = 1e-12);
+    }
+
+    /// Rotors tilted towards the body's y axis push it sideways: the plant integrates the
+    /// lateral force the geometry gives, which rotors along `k_B` never make.
+    #[test]
+    fn tilted_rotors_push_the_body_sideways() {
+        let tilt = 10f64.to_radians();
+        let l = 0.2;
+        let rotors = [[l, 0.0], [0.0, -l], [-l, 0.0], [0.0, l]]
+            .iter()
+            .enumerate()
+            .map(|(i, &[px, py])| crate::spec::RotorGeometrySpec {
+                position_frd: [px, py, 0.0],
+                // Every rotor leans to the right (FRD +y): the body is pushed to FLU -y.
+                axis_frd: [0.0, tilt.sin(), -tilt.cos()],
+                km: if i % 2 == 0 { -0.016 } else { 0.016 },
+            })
+            .collect();
+        let veh = with_rotors(crate::spec::RotorSpec {
+            rotors,
+            force_min: -10.0,
+            force_max: 10.0,
+            ..Default::default()
+        });
+        let mut plant = Plant::new(veh, Disturbances::default(), at_rest(), 1);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        let dt = 1e-3;
+        plant.step(&cmd, dt);
+        // Each rotor gives thrust / 4 / cos(tilt) along its axis: thrust along k_B, and
+        // thrust tan(tilt) to the side.
+        let side = -0.7 * 9.81 * tilt.tan() / 0.7;
+        assert_relative_eq!(plant.state.v.y, side * dt, epsilon = 1e-9);
+        assert_relative_eq!(plant.state.v.z, 0.0, epsilon = 1e-9);
+    }
+
     #[test]
     fn rate_mode_tracks_the_commanded_body_rate_first_order() {
         let mut plant = Plant::new(
