@@ -11,6 +11,7 @@
 //! `omega_dot = (omega_cmd - omega) / tau` without disturbance (feedback-linearised, like eq. 45).
 
 use crate::quat::{omega_world_from_body, quaternion_rate};
+use crate::rotors::{RotorForces, MAX_ROTORS};
 use crate::spec::DisturbanceSpec;
 use crate::vehicle::Vehicle;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -28,8 +29,9 @@ pub struct PlantState {
     pub o: UnitQuaternion<f64>,
     /// rad/s
     pub omega_world: Vector3<f64>,
-    /// Actual rotor forces (after lag), N; zeros without a rotor model.
-    pub rotor_forces: [f64; 4],
+    /// Actual rotor forces (after lag), N, in the rotor model's order; zeros without one and
+    /// past its rotor count.
+    pub rotor_forces: RotorForces,
 }
 
 /// What the inner loop asks of the vehicle.
@@ -63,7 +65,9 @@ pub struct AppliedWrench {
     /// World frame at the start of the step, N m.
     pub torque_world: Vector3<f64>,
     /// Rotor forces commanded after mixing and saturation, N.
-    pub rotor_commands: [f64; 4],
+    pub rotor_commands: RotorForces,
+    /// What the allocator gave up to the rotor limits ([`crate::rotors::saturation_bits`]).
+    pub saturation: u8,
 }
 
 /// Sum of the disturbances active at `t` (constant over their windows): `(A_v, A_omega)`.
@@ -168,8 +172,9 @@ impl Plant {
     /// Advances the state by `dt` seconds under `cmd`; returns what was applied.
     pub fn step(&mut self, cmd: &Actuation, dt: f64) -> AppliedWrench {
         let (thrust_req, torque_req) = self.requested_wrench(cmd);
-        let (thrust, torque_body, rotor_commands) = match &self.vehicle.rotors {
-            None => (thrust_req, torque_req, [0.0; 4]),
+        let mut lateral_body = None;
+        let (thrust, torque_body, rotor_commands, saturation) = match &self.vehicle.rotors {
+            None => (thrust_req, torque_req, [0.0; MAX_ROTORS], 0),
             Some(rotors) => {
                 let commanded = rotors.mix_saturated(thrust_req, &torque_req);
                 // Exact first-order lag over the step for a held command.
@@ -179,17 +184,20 @@ impl Plant {
                     1.0
                 };
                 let f = &mut self.state.rotor_forces;
-                for i in 0..4 {
-                    f[i] += alpha * (commanded[i] - f[i]);
+                let n = rotors.count();
+                for (f, c) in f[..n].iter_mut().zip(&commanded.forces[..n]) {
+                    *f += alpha * (c - *f);
                 }
                 let (t, tau) = rotors.wrench(f);
-                (t, tau, commanded)
+                lateral_body = rotors.lateral_force(f);
+                (t, tau, commanded.forces, commanded.saturation)
             }
         };
         let applied = AppliedWrench {
             thrust,
             torque_world: self.state.o.transform_vector(&torque_body),
             rotor_commands,
+            saturation,
         };
         let (a_v, a_omega) = self.disturbances.at(self.state.t);
         let h = dt / self.substeps as f64;
@@ -200,7 +208,16 @@ impl Plant {
             w: self.state.omega_world,
         };
         for _ in 0..self.substeps {
-            let f = |x: &Rigid| self.derivative(x, thrust, &torque_body, &a_v, &a_omega);
+            let f = |x: &Rigid| {
+                self.derivative(
+                    x,
+                    thrust,
+                    lateral_body.as_ref(),
+                    &torque_body,
+                    &a_v,
+                    &a_omega,
+                )
+            };
             let k1 = f(&x);
             let k2 = f(&x.add(&k1, h / 2.0));
             let k3 = f(&x.add(&k2, h / 2.0));
@@ -222,11 +239,13 @@ impl Plant {
         applied
     }
 
-    /// Eqs. 3-6 with the body torque held fixed in the body.
+    /// Eqs. 3-6 with the body wrench held fixed in the body; `lateral_body` is the force across
+    /// `k_B` of tilted rotors (none for rotors along `k_B`).
     fn derivative(
         &self,
         x: &Rigid,
         thrust: f64,
+        lateral_body: Option<&Vector3<f64>>,
         torque_body: &Vector3<f64>,
         a_v: &Vector3<f64>,
         a_omega: &Vector3<f64>,
@@ -234,7 +253,11 @@ impl Plant {
         let veh = &self.vehicle;
         let o = UnitQuaternion::new_unchecked(x.o);
         let k_b = o.transform_vector(&Vector3::z());
-        let v_dot = Vector3::new(0.0, 0.0, -veh.g) + (thrust * k_b + a_v) / veh.mass;
+        let force = match lateral_body {
+            None => thrust * k_b + a_v,
+            Some(lateral) => thrust * k_b + o.transform_vector(lateral) + a_v,
+        };
+        let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
         let jw = veh.inertia_world(&o);
         let jw_inv = veh.inertia_world_inv(&o);
         let torque_world = o.transform_vector(torque_body);
@@ -272,7 +295,7 @@ mod tests {
             v: Vector3::zeros(),
             o: UnitQuaternion::identity(),
             omega_world: Vector3::zeros(),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; MAX_ROTORS],
         }
     }
 
@@ -344,6 +367,96 @@ mod tests {
             plant.step(&cmd, 1e-3);
         }
         assert_relative_eq!(plant.state.v.x, 10.0 * 1.0, epsilon = 1e-9);
+    }
+
+    fn with_rotors(rotors: crate::spec::RotorSpec) -> Vehicle {
+        Vehicle::from_spec(&VehicleSpec {
+            mass: 0.7,
+            inertia: [0.004, 0.004, 0.007],
+            inertia_products: [0.0; 3],
+            g: 9.81,
+            rotors: Some(rotors),
+            rate_time_constant: 0.02,
+        })
+    }
+
+    /// The plant flies the rotors the controller mixes for: a quad X asked for hover thrust
+    /// and a roll torque gets exactly that wrench from its four rotors (no lag), reports no
+    /// saturation, and rolls the way the torque says.
+    #[test]
+    fn the_plant_applies_the_wrench_of_its_rotor_geometry() {
+        let veh = with_rotors(crate::spec::RotorSpec {
+            preset: Some(crate::spec::RotorPreset::QuadX),
+            arm_length: Some(0.17),
+            yaw_moment_per_force: Some(0.016),
+            force_min: 0.0,
+            force_max: 5.0,
+            ..Default::default()
+        });
+        let mut plant = Plant::new(veh.clone(), Disturbances::default(), at_rest(), 1);
+        let torque = Vector3::new(0.01, 0.0, 0.0);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: torque,
+        };
+        let applied = plant.step(&cmd, 1e-3);
+        assert_eq!(applied.saturation, 0);
+        assert_relative_eq!(applied.thrust, 0.7 * 9.81, epsilon = 1e-12);
+        assert_relative_eq!(applied.torque_world, torque, epsilon = 1e-12);
+        // Rotors 2 and 3 (the left ones in PX4's quad X) push harder to roll right side down.
+        let f = applied.rotor_commands;
+        assert!(f[1] > f[0] && f[2] > f[3], "{f:?}");
+        assert_eq!(plant.state.rotor_forces, f);
+        assert!(plant.state.omega_world.x > 0.0);
+        // Asked for more than the rotors have: the allocator's forces, within the limits.
+        let applied = plant.step(
+            &Actuation::Torque {
+                thrust: 30.0,
+                torque_world: Vector3::zeros(),
+            },
+            1e-3,
+        );
+        assert_ne!(applied.saturation, 0);
+        for f in &applied.rotor_commands[..4] {
+            assert_relative_eq!(*f, 5.0, epsilon = 1e-12);
+        }
+        assert_relative_eq!(applied.thrust, 20.0, epsilon = 1e-12);
+    }
+
+    /// Rotors tilted towards the body's y axis push it sideways: the plant integrates the
+    /// lateral force the geometry gives, which rotors along `k_B` never make.
+    #[test]
+    fn tilted_rotors_push_the_body_sideways() {
+        let tilt = 10f64.to_radians();
+        let l = 0.2;
+        let rotors = [[l, 0.0], [0.0, -l], [-l, 0.0], [0.0, l]]
+            .iter()
+            .enumerate()
+            .map(|(i, &[px, py])| crate::spec::RotorGeometrySpec {
+                position_frd: [px, py, 0.0],
+                // Every rotor leans to the right (FRD +y): the body is pushed to FLU -y.
+                axis_frd: [0.0, tilt.sin(), -tilt.cos()],
+                km: if i % 2 == 0 { -0.016 } else { 0.016 },
+            })
+            .collect();
+        let veh = with_rotors(crate::spec::RotorSpec {
+            rotors,
+            force_min: -10.0,
+            force_max: 10.0,
+            ..Default::default()
+        });
+        let mut plant = Plant::new(veh, Disturbances::default(), at_rest(), 1);
+        let cmd = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        let dt = 1e-3;
+        plant.step(&cmd, dt);
+        // Each rotor gives thrust / 4 / cos(tilt) along its axis: thrust along k_B, and
+        // thrust tan(tilt) to the side.
+        let side = -0.7 * 9.81 * tilt.tan() / 0.7;
+        assert_relative_eq!(plant.state.v.y, side * dt, epsilon = 1e-9);
+        assert_relative_eq!(plant.state.v.z, 0.0, epsilon = 1e-9);
     }
 
     #[test]
