@@ -337,17 +337,45 @@ fn an_output_that_cannot_be_written_names_the_file() {
     // on a file said `File exists`.
     let dir = out_dir("cli-disk");
     let sc = scenario("paper-simulink");
-    let out = dir.join("full");
-    std::fs::create_dir_all(&out).unwrap();
-    std::os::unix::fs::symlink("/dev/full", out.join("log.csv")).unwrap();
-    let r = quick(&["sim", s(&sc), "--out", s(&out), "--no-plots", "--quiet"]);
-    let log = out.join("log.csv");
-    r.assert_refused(
-        1,
-        &[&format!("{}: cannot write", log.display()), "No space left"],
-    );
-    // It stops at the first failed write, not at the end of the run.
-    assert!(r.took < Duration::from_secs(10), "{:?}", r.took);
+    let mnt = dir.join("tmpfs");
+    std::fs::create_dir_all(&mnt).unwrap();
+    // A 64 KiB tmpfs in a mount namespace of its own (gone with it): a full disk.
+    let script = r#"
+        mount -t tmpfs -o size=64k igc-test "$1" || exit 97
+        exec timeout -s KILL 60 "$2" sim "$3" --out "$1/run" --no-plots --quiet
+    "#;
+    let started = Instant::now();
+    let done = Command::new("unshare")
+        .args([
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+            script,
+            "sh",
+        ])
+        .arg(&mnt)
+        .arg(igc())
+        .arg(&sc)
+        .output()
+        .unwrap();
+    let took = started.elapsed();
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    if done.status.code() == Some(97) {
+        eprintln!("skipped the full disk: no tmpfs in a mount namespace here ({stderr})");
+    } else {
+        let log = mnt.join("run/log.csv");
+        assert_eq!(done.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains(&format!("{}: cannot write", log.display()))
+                && stderr.contains("No space left"),
+            "{stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        // It stops at the first failed write, not at the end of the run.
+        assert!(took < Duration::from_secs(10), "{took:?}");
+    }
 
     let file = dir.join("a-file");
     std::fs::write(&file, "").unwrap();

@@ -317,6 +317,50 @@ fn a_new_run_replaces_only_the_previous_runs_outputs() {
 }
 
 #[test]
+fn igc_sim_into_a_launch_directory_removes_the_launchs_outputs_and_refuses_foreign_ones() {
+    let _serial = serial();
+    let out = out_dir("sim-after-launch");
+    let sc = simulink();
+    let (code, text) = launch(&[&sc, "--duration", "1", "--no-plots"], &out);
+    assert_eq!(code, 0, "{text}");
+    assert!(out.join("run.mcap").exists(), "{text}");
+    let sim = |dir: &Path| {
+        Command::new(igc())
+            .args(["sim", &sc, "--duration", "2", "--no-plots", "--out"])
+            .arg(dir)
+            .output()
+            .unwrap()
+    };
+    let done = sim(&out);
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success(), "{stderr}");
+    for f in ["run.mcap", "recorder.json", "latency.json", "scenario.toml"] {
+        assert!(
+            !out.join(f).exists(),
+            "the launch's {f} stayed beside igc sim's log"
+        );
+    }
+    assert_eq!(row_times(&out).len(), 200, "igc sim's own 2 s log");
+    assert_eq!(json(&out.join("run.json"))["writer"], "igc sim");
+    // A log no igc run wrote there is someone else's: refused by name, left as it was.
+    let theirs = out_dir("sim-foreign");
+    std::fs::write(theirs.join("log.csv"), "theirs").unwrap();
+    let refused = sim(&theirs);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("holds log.csv that no igc run wrote there"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(theirs.join("log.csv")).unwrap(),
+        "theirs"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&theirs);
+}
+
+#[test]
 fn files_no_run_wrote_are_refused_by_name_and_left_alone() {
     let _serial = serial();
     let out = out_dir("foreign");

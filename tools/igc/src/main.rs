@@ -326,6 +326,10 @@ fn sim(
         .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
     let rows_due = check_rows_fit(&sc).map_err(|e| format!("{}: {e}", path.display()))?;
     create_out_dir(out)?;
+    // As a launch does: one writer at a time, the previous run's outputs (a launch's
+    // `run.mcap` too) removed, someone else's files refused.
+    let mut dir = launch::outdir::OutDir::lock(out, launch::outdir::sim_outputs(), "")?;
+    dir.claim_as("igc sim", &name)?;
     let mut log = LogFile::create(out.join("log.csv"), igc::log::Layout::of(&sc))?;
     let mut sim = Simulation::from_scenario(&sc);
     // Rows go to the file as they are made; the summary and the figures need them all after.

@@ -9,7 +9,7 @@ mod check;
 mod child;
 mod hang;
 mod interrupt;
-mod outdir;
+pub mod outdir;
 mod ports;
 mod report;
 mod set;

@@ -59,10 +59,18 @@ pub fn launch_outputs() -> Vec<String> {
     names
 }
 
+/// What `igc sim` writes in its directory: the log, the summary and the figures.
+pub fn sim_outputs() -> Vec<String> {
+    launch_outputs()
+        .into_iter()
+        .filter(|f| f == "log.csv" || f == "summary.json" || f.ends_with(".png"))
+        .collect()
+}
+
 /// `DIR/run.json`.
 #[derive(Debug, Serialize, Deserialize)]
 struct RunFile {
-    /// `igc launch`.
+    /// `igc launch` or `igc sim`.
     writer: String,
     run: String,
     pid: u32,
@@ -115,7 +123,9 @@ impl OutDir {
             .map_or_else(Vec::new, |r| r.outputs);
         // A previous run's names, only as far as they are outputs of a launch: a damaged or
         // foreign list never removes anything else.
-        let previous: Vec<String> = present(dir, &outputs)
+        // Over every output an igc run writes, not only this run's: `igc sim` into a launch's
+        // directory removes its `run.mcap` too.
+        let previous: Vec<String> = present(dir, &launch_outputs())
             .into_iter()
             .filter(|f| previous.iter().any(|p| matches(p, f)))
             .collect();
@@ -147,6 +157,11 @@ impl OutDir {
     /// Removes the previous run's outputs and writes `run.json` naming run `run` of this
     /// launcher and its outputs.
     pub fn claim(&mut self, run: &str) -> Res<()> {
+        self.claim_as("igc launch", run)
+    }
+
+    /// [`OutDir::claim`] for another writer (`igc sim`).
+    pub fn claim_as(&mut self, writer: &str, run: &str) -> Res<()> {
         for f in &self.previous {
             let path = self.dir.join(f);
             match std::fs::remove_file(&path) {
@@ -160,7 +175,7 @@ impl OutDir {
             let _ = std::fs::remove_dir(self.dir.join(sub));
         }
         let me = RunFile {
-            writer: "igc launch".into(),
+            writer: writer.into(),
             run: run.into(),
             pid: std::process::id(),
             outputs: self.outputs.clone(),
