@@ -33,6 +33,9 @@ pub struct ScenarioSpec {
     /// The MAVLink bridge (`igc-hil`) and its link.
     #[serde(default)]
     pub hil: HilSpec,
+    /// Where the local frame's origin is on the earth (ground stations' maps, `igc-gcs`).
+    #[serde(default)]
+    pub home: Home,
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<ObstacleSpec>,
     #[serde(default, rename = "disturbance")]
@@ -178,13 +181,13 @@ pub struct HilSpec {
     pub give_up_ms: f64,
     /// How long the bridge tries to connect to the peer, s.
     pub connect_timeout_s: f64,
-    /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]`.
-    pub home: [f64; 3],
+    /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]` (default: the
+    /// scenario's `[home]`).
+    pub home: Option<[f64; 3]>,
 }
 
 impl Default for HilSpec {
     fn default() -> Self {
-        let h = Home::default();
         Self {
             system_id: 1,
             peer_system_id: 1,
@@ -192,7 +195,7 @@ impl Default for HilSpec {
             link_timeout_ms: 500.0,
             give_up_ms: 2000.0,
             connect_timeout_s: 10.0,
-            home: [h.lat_deg, h.lon_deg, h.alt_m],
+            home: None,
         }
     }
 }
@@ -553,9 +556,13 @@ fn default_identity() -> [f64; 4] {
     [1.0, 0.0, 0.0, 0.0]
 }
 
-/// The origin of the local frame on the earth, for `HIL_STATE_QUATERNION`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The origin of the local frame (ENU, z up) on the earth: the scenario's `[home]` table, the
+/// home and global origin `igc-gcs` reports, and the default of `hil.home`. Each key defaults to
+/// PX4's simulator home (Zurich).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Home {
+    /// deg, WGS84 latitude, in (-90, 90)
     pub lat_deg: f64,
     pub lon_deg: f64,
     /// m above mean sea level

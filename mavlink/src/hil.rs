@@ -302,6 +302,7 @@ pub fn odometry(x: &PlantState, time_usec: u64) -> mav::ODOMETRY_DATA {
         velocity_covariance: [f32::NAN; 21],
         frame_id: mav::MavFrame::MAV_FRAME_LOCAL_NED,
         child_frame_id: mav::MavFrame::MAV_FRAME_BODY_FRD,
+        ..Default::default()
     }
 }
 
@@ -405,6 +406,7 @@ pub fn set_attitude_target(
         target_system,
         target_component: PEER_COMPONENT,
         type_mask: mav::AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+        ..Default::default()
     }
 }
 
@@ -437,6 +439,7 @@ pub fn attitude_quaternion(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_Q
         rollspeed: w.x as f32,
         pitchspeed: w.y as f32,
         yawspeed: w.z as f32,
+        ..Default::default()
     }
 }
 

@@ -49,6 +49,8 @@ pub struct Scenario {
     pub rates: RatesSpec,
     /// The MAVLink bridge (`igc-hil`) and its link.
     pub hil: HilSpec,
+    /// `[home]`: the local frame's origin on the earth.
+    pub home: Home,
     /// `[[obstacle]]` tables, in file order (the set's indices).
     pub obstacles: Built<Vec<ObstacleSpec>, ObstacleSet>,
     /// `[[disturbance]]` tables.
@@ -187,6 +189,18 @@ impl Scenario {
         })
     }
 
+    /// The home of `HIL_STATE_QUATERNION` positions: `hil.home`, else `[home]`.
+    pub fn hil_home(&self) -> Home {
+        match self.hil.home {
+            Some([lat_deg, lon_deg, alt_m]) => Home {
+                lat_deg,
+                lon_deg,
+                alt_m,
+            },
+            None => self.home,
+        }
+    }
+
     /// Sets the run's length, s (a command line's `--duration`), under the rules of the file's
     /// `duration`: positive, at least one plant step, at most [`MAX_PLANT_STEPS`].
     pub fn set_duration(&mut self, duration: f64) -> Result<(), Invalid> {
@@ -210,6 +224,7 @@ impl Scenario {
             control,
             rates,
             hil,
+            home,
             obstacles,
             disturbances,
             initial,
@@ -227,6 +242,7 @@ impl Scenario {
             control,
             rates,
             hil,
+            home,
             obstacles: Built::new(obstacles, parts.obstacles),
             disturbances,
             initial,
@@ -373,6 +389,42 @@ position = [20.0, -10.0, 5.0]
         spec.curve.z = "2/(s - s)".into();
         let e = Scenario::from_spec(spec).unwrap_err();
         assert_eq!(e.key, "curve.z", "{e:?}");
+    }
+
+    #[test]
+    fn home_defaults_to_px4s_and_is_checked_key_by_key() {
+        let sc = parse(GOOD).unwrap();
+        assert_eq!(sc.home, Home::default());
+        assert_eq!(sc.hil_home(), Home::default());
+        let with = |t: &str| GOOD.replacen("[initial]", &format!("{t}\n[initial]"), 1);
+        let sc = parse(&with("[home]\nlat_deg = -33.9\nlon_deg = 151.2")).unwrap();
+        assert_eq!((sc.home.lat_deg, sc.home.lon_deg), (-33.9, 151.2));
+        assert_eq!(sc.home.alt_m, Home::default().alt_m);
+        // `hil.home` follows `[home]` unless it is given.
+        assert_eq!(sc.hil_home(), sc.home);
+        let sc = parse(&with("[home]\nalt_m = 10.0\n[hil]\nhome = [1.0, 2.0, 3.0]")).unwrap();
+        assert_eq!(sc.home.alt_m, 10.0);
+        assert_eq!(
+            (
+                sc.hil_home().lat_deg,
+                sc.hil_home().lon_deg,
+                sc.hil_home().alt_m
+            ),
+            (1.0, 2.0, 3.0)
+        );
+        for (table, key) in [
+            ("[home]\nlat_deg = 90.0", "home.lat_deg"),
+            ("[home]\nlon_deg = -180.5", "home.lon_deg"),
+            ("[home]\nalt_m = nan", "home.alt_m"),
+            ("[home]\nalt_m = 2e5", "home.alt_m"),
+            ("[hil]\nhome = [95.0, 0.0, 0.0]", "hil.home"),
+        ] {
+            let e = parse(&with(table)).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
+            assert!(e.line.is_some(), "{e}");
+        }
+        let e = parse(&with("[home]\nlatitude = 1.0")).unwrap_err();
+        assert!(e.to_string().contains("latitude"), "{e}");
     }
 
     #[test]

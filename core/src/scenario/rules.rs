@@ -6,7 +6,7 @@ use super::Invalid;
 use crate::curve::{check_expression, Curve};
 use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::spec::{
-    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec,
+    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec, Home,
     InitialSpec, InputMode, ObstacleSpec, RatesSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
     VehicleSpec, YawSpec,
 };
@@ -72,6 +72,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     disturbances(&sc.disturbances)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
+    home(&sc.home)?;
     failsafe(&sc.failsafe)?;
     initial(&sc.initial)?;
     Ok(Parts {
@@ -450,13 +451,46 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
     wall("hil.link_timeout_ms", hil.link_timeout_ms, Wall::WAIT_MS)?;
     wall("hil.give_up_ms", hil.give_up_ms, Wall::DELAY_MS)?;
     wall("hil.connect_timeout_s", hil.connect_timeout_s, Wall::WAIT_S)?;
-    let [lat, lon, alt] = hil.home;
-    if !(lat.abs() < 90.0 && lon.abs() <= 180.0 && alt.is_finite() && alt.abs() <= MAX_MAGNITUDE) {
+    if let Some(h @ [lat, lon, alt]) = hil.home {
+        if !geodetic_ok(lat, lon, alt) {
+            return Err(Invalid::new(
+                "hil.home",
+                format!("must be [lat deg in (-90, 90), lon deg in [-180, 180], alt m], got {h:?}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A latitude off the poles (the flat-earth conversion divides by `cos(lat)`), a longitude, and
+/// a finite altitude of at most [`MAX_MAGNITUDE`] m.
+fn geodetic_ok(lat: f64, lon: f64, alt: f64) -> bool {
+    lat.abs() < 90.0 && lon.abs() <= 180.0 && alt.is_finite() && alt.abs() <= MAX_MAGNITUDE
+}
+
+/// Largest `|home.alt_m|`, m: far above anything that flies, far within the `i32` millimetres
+/// of MAVLink's altitudes.
+pub const MAX_HOME_ALT_M: f64 = 1e5;
+
+fn home(h: &Home) -> Result<(), Invalid> {
+    if h.lat_deg.is_nan() || h.lat_deg.abs() >= 90.0 {
         return Err(Invalid::new(
-            "hil.home",
+            "home.lat_deg",
+            format!("must be in (-90, 90) deg, got {}", h.lat_deg),
+        ));
+    }
+    if h.lon_deg.is_nan() || h.lon_deg.abs() > 180.0 {
+        return Err(Invalid::new(
+            "home.lon_deg",
+            format!("must be in [-180, 180] deg, got {}", h.lon_deg),
+        ));
+    }
+    if !(h.alt_m.is_finite() && h.alt_m.abs() <= MAX_HOME_ALT_M) {
+        return Err(Invalid::new(
+            "home.alt_m",
             format!(
-                "must be [lat deg in (-90, 90), lon deg in [-180, 180], alt m], got {:?}",
-                hil.home
+                "must be finite, |alt| <= {MAX_HOME_ALT_M} m (above mean sea level), got {}",
+                h.alt_m
             ),
         ));
     }

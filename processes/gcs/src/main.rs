@@ -1,24 +1,36 @@
-//! `igc-gcs`: ground-station telemetry. Subscribes to `state`, `field` and `setpoint` and sends,
-//! at `--rate-hz` (wall time), `ATTITUDE_QUATERNION`, `LOCAL_POSITION_NED`,
-//! `POSITION_TARGET_LOCAL_NED` (position target: the field's closest point `r*`; velocity
-//! target: the field `F`) and `ATTITUDE_TARGET` (the outer loop's `o_d`), plus a `HEARTBEAT` at
-//! 1 Hz, in NED/FRD (`igc_mavlink::hil`), MAVLink 2, to `--to` (QGroundControl and MAVProxy listen on
-//! UDP 14550).
+//! `igc-gcs`: the vehicle as a ground station sees it (a PX4-like MAVLink 2 endpoint, system
+//! `hil.system_id`, component 1). Subscribes to `state`, `field`, `setpoint` and `actuator` and
+//! sends to `--to` (QGroundControl and MAVProxy listen on UDP 14550), in NED/FRD
+//! (`igc_mavlink::hil`):
+//!
+//! - at `--rate-hz` (wall time): `ATTITUDE_QUATERNION`, `ATTITUDE`, `LOCAL_POSITION_NED`,
+//!   `GLOBAL_POSITION_INT` (about the scenario's `[home]`), `POSITION_TARGET_LOCAL_NED`
+//!   (position target: the field's closest point `r*`; velocity target: the field `F`) and
+//!   `ATTITUDE_TARGET` (the outer loop's `o_d`);
+//! - at 1 Hz: `HEARTBEAT` (PX4 mode of what the stack does), `SYS_STATUS`,
+//!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
+//!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
+//! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
+//!   `igc_mavlink::vehicle`.
 //!
 //! Not on the control path and not real time: it drains its queues every 5 ms (so a lockstep
-//! publisher never waits for it) and sleeps in between. The state it sends is the newest one on
-//! a log row (`seq` a multiple of `rates.log_every`), so each sample matches a row of `log.csv`;
-//! `time_boot_ms` is that state's plant time in ms. It ends on SIGTERM/SIGINT, or when the
-//! state's publisher (plant or bridge) has gone after the run.
+//! publisher never waits for it) and sleeps in between; a reader thread takes the link's bytes,
+//! so a ground station that floods or goes silent never holds the drain up. The state it sends
+//! is the newest one on a log row (`seq` a multiple of `rates.log_every`), so each sample
+//! matches a row of `log.csv`; `time_boot_ms` is that state's plant time in ms. It ends on
+//! SIGTERM/SIGINT, or when the state's publisher (plant or bridge) has gone after the run.
 
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
-use igc::msg::{service, FieldMsg, SetpointMsg, StateMsg};
+use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc_mavlink::hil::{self, MavMessage};
+use igc_mavlink::vehicle::{self, Answer, Endpoint, FrameReader, Now, Observed};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Res};
 use nalgebra::Vector3;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Parser)]
@@ -57,16 +69,56 @@ fn run() -> Res<()> {
     let state_sub = ipc::subscriber(&state_topic)?;
     let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, run, service::FIELD)?)?;
     let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(&node, run, service::SETPOINT)?)?;
-    let mut link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
+    let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(&node, run, service::ACTUATOR)?)?;
+    let link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
+    let mut writer = link.writer;
+    // The link's reader blocks up to `READ_SLICE`: it runs on its own thread and hands the
+    // bytes over, so the drain below never waits for a ground station.
+    let stop = Arc::new(AtomicBool::new(false));
+    let (bytes_tx, bytes_rx) = mpsc::channel::<Vec<u8>>();
+    let reader = {
+        let stop = stop.clone();
+        let mut r = link.reader;
+        std::thread::Builder::new()
+            .name("gcs-link".into())
+            .spawn(move || {
+                let mut buf = vec![0u8; 65536];
+                while !stop.load(Ordering::Relaxed) {
+                    match r.read(&mut buf) {
+                        Ok(Some(0)) => break, // TCP peer closed
+                        Ok(Some(n)) => {
+                            if bytes_tx.send(buf[..n].to_vec()).is_err() {
+                                break;
+                            }
+                        }
+                        Ok(None) => {}
+                        Err(e) => {
+                            igc::say!("gcs: link read failed: {e}");
+                            break;
+                        }
+                    }
+                }
+            })?
+    };
     let system_id = sc.hil.system_id;
+    let home = sc.home;
     let thrust_scale = hil::thrust_scale(&igc::vehicle::Vehicle::from_spec(&sc.vehicle));
+    let mut endpoint = Endpoint::new(&sc);
+    let mut frames = FrameReader::new();
     let mut sequence = 0u8;
-    let mut send = |msg: &MavMessage| -> Res<()> {
-        let bytes = hil::encode(system_id, hil::BRIDGE_COMPONENT, sequence, msg);
+    let mut send = |answer: &Answer| -> Res<()> {
+        let bytes = match answer {
+            Answer::Message(msg) => hil::encode(system_id, vehicle::COMPONENT, sequence, msg),
+            Answer::UnsupportedCommand { command, to } => {
+                vehicle::command_ack_frame(system_id, sequence, *command, to)
+            }
+        };
         sequence = sequence.wrapping_add(1);
-        link.writer.write(&bytes)?;
+        writer.write(&bytes)?;
         Ok(())
     };
+    let msg = |m: MavMessage| Answer::Message(m);
+    let started = Instant::now();
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let mut next_send = Instant::now();
     let mut next_heartbeat = Instant::now();
@@ -74,78 +126,149 @@ fn run() -> Res<()> {
     let mut sent_seq: Option<u64> = None;
     let mut field: Option<FieldMsg> = None;
     let mut setpoint: Option<SetpointMsg> = None;
+    let mut actuator: Option<ActuatorMsg> = None;
+    let mut state_failsafe = 0u8;
+    let mut reported: Option<(Observed, &'static str)> = None;
     let mut seen_publisher = false;
     let mut sent = 0u64;
     let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, run, GCS)?;
-    loop {
-        match state {
-            Some(s) => beats.progress(s.header.seq, s.header.t)?,
-            None => beats.beat()?,
-        }
-        // Drain everything (an observer: a full queue loses its oldest samples, never stalls a
-        // publisher).
-        while let Some(s) = ipc::next(&state_sub)? {
-            if s.header.seq.is_multiple_of(schedule.log_every) {
-                state = Some(s);
+    let result = (|| -> Res<()> {
+        loop {
+            match state {
+                Some(s) => beats.progress(s.header.seq, s.header.t)?,
+                None => beats.beat()?,
             }
-        }
-        if let Some(f) = ipc::latest(&field_sub)? {
-            field = Some(f);
-        }
-        if let Some(s) = ipc::latest(&setpoint_sub)? {
-            setpoint = Some(s);
-        }
-        let now = Instant::now();
-        if now >= next_heartbeat {
-            send(&MavMessage::HEARTBEAT(hil::heartbeat(true)))?;
-            next_heartbeat += Duration::from_secs(1);
-        }
-        if now >= next_send {
-            next_send += period;
-            if next_send < now {
-                next_send = now + period; // after a stall: no burst
-            }
-            if let Some(s) = state.filter(|s| Some(s.header.seq) != sent_seq) {
-                sent_seq = Some(s.header.seq);
-                let x = s.state();
-                let ms = time_ms(x.t);
-                send(&MavMessage::ATTITUDE_QUATERNION(hil::attitude_quaternion(
-                    ms, &x,
-                )))?;
-                send(&MavMessage::LOCAL_POSITION_NED(hil::local_position_ned(
-                    ms, &x,
-                )))?;
-                if let Some(f) = &field {
-                    send(&MavMessage::POSITION_TARGET_LOCAL_NED(
-                        hil::position_target_local_ned(
-                            time_ms(f.header.t),
-                            &Vector3::from(f.r_star),
-                            &Vector3::from(f.f),
-                        ),
-                    ))?;
+            // Drain everything (an observer: a full queue loses its oldest samples, never
+            // stalls a publisher).
+            while let Some(s) = ipc::next(&state_sub)? {
+                state_failsafe = s.failsafe;
+                if s.header.seq.is_multiple_of(schedule.log_every) {
+                    state = Some(s);
                 }
-                if let Some(sp) = &setpoint {
-                    let o_d = sp.setpoint().o_d;
-                    send(&MavMessage::ATTITUDE_TARGET(hil::attitude_target(
-                        time_ms(sp.header.t),
-                        &o_d,
-                        sp.thrust / thrust_scale,
+            }
+            if let Some(f) = ipc::latest(&field_sub)? {
+                field = Some(f);
+            }
+            if let Some(s) = ipc::latest(&setpoint_sub)? {
+                setpoint = Some(s);
+            }
+            if let Some(a) = ipc::latest(&actuator_sub)? {
+                actuator = Some(a);
+            }
+            let observed = Observed {
+                have_state: state.is_some(),
+                field_mode: field.map(|f| f.mode),
+                failsafe: state_failsafe
+                    | setpoint.map_or(0, |s| s.failsafe)
+                    | actuator.map_or(0, |a| a.failsafe),
+            };
+            let x = state.map(|s| s.state());
+            let now_ms = x.as_ref().map_or(0, |x| time_ms(x.t));
+            // Requests first: their answers use what was just drained.
+            let now = Now {
+                observed,
+                state: x.as_ref(),
+                clock_ns: started.elapsed().as_nanos().min(i64::MAX as u128) as i64,
+            };
+            while let Ok(bytes) = bytes_rx.try_recv() {
+                for incoming in frames.push(&bytes, &mut endpoint.counters) {
+                    for answer in endpoint.handle(&incoming, &now) {
+                        send(&answer)?;
+                    }
+                }
+            }
+            let mode = vehicle::flight_mode(&observed);
+            if reported.is_none_or(|(o, name)| o != observed || name != mode.name) {
+                send(&msg(vehicle::status_text(&observed)))?;
+                reported = Some((observed, mode.name));
+                next_heartbeat = Instant::now(); // the new mode at once
+            }
+            let now_wall = Instant::now();
+            if now_wall >= next_heartbeat {
+                send(&msg(MavMessage::HEARTBEAT(vehicle::heartbeat(&observed))))?;
+                send(&msg(MavMessage::SYS_STATUS(vehicle::sys_status(&observed))))?;
+                send(&msg(MavMessage::EXTENDED_SYS_STATE(
+                    vehicle::extended_sys_state(&observed),
+                )))?;
+                send(&msg(MavMessage::HOME_POSITION(vehicle::home_position(
+                    &home,
+                ))))?;
+                send(&msg(MavMessage::GPS_GLOBAL_ORIGIN(
+                    vehicle::gps_global_origin(&home),
+                )))?;
+                for v in vehicle::named_values(now_ms, &observed) {
+                    send(&msg(MavMessage::NAMED_VALUE_INT(v)))?;
+                }
+                next_heartbeat = now_wall + Duration::from_secs(1);
+            }
+            if now_wall >= next_send {
+                next_send += period;
+                if next_send < now_wall {
+                    next_send = now_wall + period; // after a stall: no burst
+                }
+                if let Some(s) = state.filter(|s| Some(s.header.seq) != sent_seq) {
+                    sent_seq = Some(s.header.seq);
+                    let x = s.state();
+                    let ms = time_ms(x.t);
+                    send(&msg(MavMessage::ATTITUDE_QUATERNION(
+                        hil::attitude_quaternion(ms, &x),
                     )))?;
+                    send(&msg(MavMessage::ATTITUDE(vehicle::attitude(ms, &x))))?;
+                    send(&msg(MavMessage::LOCAL_POSITION_NED(
+                        hil::local_position_ned(ms, &x),
+                    )))?;
+                    send(&msg(MavMessage::GLOBAL_POSITION_INT(
+                        vehicle::global_position_int(ms, &x, &home),
+                    )))?;
+                    if let Some(f) = &field {
+                        send(&msg(MavMessage::POSITION_TARGET_LOCAL_NED(
+                            hil::position_target_local_ned(
+                                time_ms(f.header.t),
+                                &Vector3::from(f.r_star),
+                                &Vector3::from(f.f),
+                            ),
+                        )))?;
+                    }
+                    if let Some(sp) = &setpoint {
+                        let o_d = sp.setpoint().o_d;
+                        send(&msg(MavMessage::ATTITUDE_TARGET(hil::attitude_target(
+                            time_ms(sp.header.t),
+                            &o_d,
+                            sp.thrust / thrust_scale,
+                        ))))?;
+                    }
+                    sent += 1;
                 }
-                sent += 1;
+            }
+            let publishers = state_topic.dynamic_config().number_of_publishers();
+            if publishers > 0 {
+                seen_publisher = true;
+            } else if seen_publisher {
+                return Ok(()); // the plant or bridge has ended
+            }
+            std::thread::sleep(DRAIN);
+            if igc_runtime::signals::received().is_some() {
+                return Ok(());
             }
         }
-        let publishers = state_topic.dynamic_config().number_of_publishers();
-        if publishers > 0 {
-            seen_publisher = true;
-        } else if seen_publisher {
-            break; // the plant or bridge has ended
-        }
-        std::thread::sleep(DRAIN);
-        if igc_runtime::signals::received().is_some() {
-            break;
-        }
-    }
-    igc::say!("gcs: {sent} telemetry samples sent to {}", args.to);
+    })();
+    stop.store(true, Ordering::Relaxed);
+    let _ = reader.join();
+    result?;
+    let c = &endpoint.counters;
+    igc::say!(
+        "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
+        args.to,
+        c.requests,
+        c.answered,
+        c.commands,
+        c.param_reads,
+        c.param_sets_refused,
+        c.mission_requests,
+        c.ftp_requests,
+        c.timesyncs,
+        c.frames,
+        c.not_for_us
+    );
     Ok(())
 }

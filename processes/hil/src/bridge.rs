@@ -97,9 +97,9 @@ impl Bridge {
                 self.connect_timeout + self.link_timeout,
             ),
         };
-        let link = self
-            .link
-            .get_or_insert_with(|| PeerLink::open(&self.spec, &cx.sc.hil, &cx.args.run));
+        let link = self.link.get_or_insert_with(|| {
+            PeerLink::open(&self.spec, &cx.sc.hil, cx.sc.hil_home(), &cx.args.run)
+        });
         let left = budget.saturating_sub(since.elapsed());
         Ok(match cx.wait_for(left, || Ok(link.poll()))? {
             Ok(event) => Some(event),

@@ -79,7 +79,7 @@ impl PeerLink {
     /// `hil.connect_timeout_s`), then reads. Does not block: the outcome comes as an [`Event`].
     /// A peer that runs on its own clock starts it when connected, so the bridge connects only
     /// once the set has started.
-    pub fn open(spec: &str, hs: &HilSpec, run: &str) -> PeerLink {
+    pub fn open(spec: &str, hs: &HilSpec, home: Home, run: &str) -> PeerLink {
         let outbox = Arc::new(Mutex::new(Outbox {
             writer: None,
             system_id: hs.system_id,
@@ -92,7 +92,7 @@ impl PeerLink {
         let reading = Reading {
             spec: spec.to_string(),
             connect_timeout: Duration::from_secs_f64(hs.connect_timeout_s),
-            decoder: LinkDecoder::new(filter_of(hs)),
+            decoder: LinkDecoder::new(filter_of(hs, home)),
             events: events_tx,
             outbox: outbox.clone(),
             counters: counters.clone(),
@@ -141,15 +141,11 @@ impl Drop for PeerLink {
     }
 }
 
-fn filter_of(hs: &HilSpec) -> FilterConfig {
+fn filter_of(hs: &HilSpec, home: Home) -> FilterConfig {
     FilterConfig {
         peer_system_id: hs.peer_system_id,
         source: hs.state_source,
-        home: Home {
-            lat_deg: hs.home[0],
-            lon_deg: hs.home[1],
-            alt_m: hs.home[2],
-        },
+        home,
     }
 }
 
