@@ -555,3 +555,145 @@ fn a_link_that_never_connects_is_named_as_such() {
     assert!(!err.contains("input timeout"), "{err}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn ground_station_clients_get_an_answer_to_every_request() {
+    let _guard = serial();
+    let out = out_dir("gcs-clients");
+    let port = free_port(true);
+    // MAVSDK and pymavlink behind a relay that writes both directions to a tlog.
+    let mut clients = Py::start(
+        &[
+            root().join("tests/gcs_clients.py").display().to_string(),
+            "--port".into(),
+            port.to_string(),
+            "--out".into(),
+            out.display().to_string(),
+            "--seconds".into(),
+            "25".into(),
+        ],
+        &out,
+        "gcs-clients",
+        "ready",
+    );
+    let to = format!("udpout:127.0.0.1:{port}");
+    let sc = scenario("paper-simulink");
+    let launch = Launch::start_in_own_group(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "45",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = clients.wait(Duration::from_secs(90));
+    assert_eq!(
+        code,
+        Some(0),
+        "clients failed:\n{}\n{}",
+        clients.stdout_text(),
+        clients.stderr_text()
+    );
+    let r = clients.json_line("clients: ");
+    // The clients are done: the flight may end (dropping `launch` stops it by pid).
+    launch.interrupt();
+    let sc_text = std::fs::read_to_string(&sc).unwrap();
+    let gain = |key: &str| -> f64 {
+        let line = sc_text
+            .lines()
+            .find(|l| l.trim_start().starts_with(&format!("{key} ")))
+            .unwrap_or_else(|| panic!("{key} not in the scenario"));
+        line.split('=').nth(1).unwrap().trim().parse().unwrap()
+    };
+    // MAVSDK: version, parameters, in air, home, health, mode.
+    let sdk = &r["mavsdk"];
+    assert!(sdk["timeouts"].is_null(), "MAVSDK waited in vain: {sdk}");
+    let version: Vec<u64> = env!("CARGO_PKG_VERSION")
+        .split('.')
+        .map(|p| p.parse().unwrap())
+        .collect();
+    assert_eq!(sdk["version"], serde_json::json!(version), "{sdk}");
+    let params = sdk["params"].as_object().expect("parameters");
+    for key in ["v_r", "k_g", "k_p", "k_vi", "k_v", "k_o", "k_wi", "k_w"] {
+        let v = params[key].as_f64().unwrap();
+        assert_eq!(v, gain(key) as f32 as f64, "{key}: {sdk}");
+    }
+    for key in ["lambda", "d_in", "d_in0"] {
+        assert!(params.contains_key(key), "{key}: {sdk}");
+    }
+    assert_eq!(sdk["k_v"].as_f64(), Some(gain("k_v") as f32 as f64));
+    assert_eq!(sdk["in_air"], true, "{sdk}");
+    assert_eq!(sdk["flight_mode"], "OFFBOARD", "{sdk}");
+    let home = sdk["home"].as_array().expect("home");
+    assert!(
+        (home[0].as_f64().unwrap() - 47.397742).abs() < 1e-6,
+        "{sdk}"
+    );
+    assert!((home[1].as_f64().unwrap() - 8.545594).abs() < 1e-6, "{sdk}");
+    assert!((home[2].as_f64().unwrap() - 488.0).abs() < 1e-3, "{sdk}");
+    let health = &sdk["health"];
+    for key in [
+        "is_global_position_ok",
+        "is_local_position_ok",
+        "is_home_position_ok",
+    ] {
+        assert_eq!(health[key], true, "{key}: {sdk}");
+    }
+    assert!(
+        sdk["set_k_v"].as_str().unwrap().starts_with("refused"),
+        "{sdk}"
+    );
+    // pymavlink (MAVProxy's mode names): the parameter list and the mode.
+    let pm = &r["pymavlink"];
+    assert_eq!(pm["autopilot"], 12, "MAV_AUTOPILOT_PX4: {pm}");
+    assert_eq!(
+        pm["param_count"].as_u64(),
+        Some(params.len() as u64),
+        "{pm}"
+    );
+    assert_eq!(
+        pm["params"].as_object().unwrap().len(),
+        params.len(),
+        "{pm}"
+    );
+    assert!(
+        pm["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m == "OFFBOARD"),
+        "{pm}"
+    );
+    assert_eq!(pm["mission_count"], 0, "{pm}");
+    assert_eq!(pm["request_message_ack"], 0, "ACCEPTED: {pm}");
+    assert!(pm["flight_sw_version"].as_u64().unwrap() > 0, "{pm}");
+    assert_eq!(
+        pm["home"],
+        serde_json::json!([473977420, 85455940, 488000]),
+        "{pm}"
+    );
+    assert_eq!(pm["arm_ack"], 3, "UNSUPPORTED: {pm}");
+    assert_eq!(pm["timesync"], true, "{pm}");
+    // FTP: seq 8, NAK (129) of OpenFileRO (4), FileNotFound (10).
+    let ftp: Vec<u64> = pm["ftp"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert_eq!((ftp[0], ftp[3], ftp[5], ftp[6]), (8, 129, 4, 10), "{pm}");
+    assert_eq!(pm["igc_mode"], 0, "following: {pm}");
+    // Every request either client made of the vehicle was answered.
+    let audit = &r["audit"];
+    assert!(audit["requests"].as_u64().unwrap() >= 10, "{audit}");
+    assert_eq!(
+        audit["unanswered"].as_array().unwrap().len(),
+        0,
+        "unanswered requests: {audit}"
+    );
+}
