@@ -23,6 +23,7 @@ pub mod obstacle;
 pub mod plant;
 pub mod quat;
 pub mod scenario;
+pub mod scene;
 pub mod schedule;
 pub mod sim;
 pub mod spec;

@@ -81,6 +81,29 @@ impl NearestObstacle {
     }
 }
 
+/// An obstacle's shape in its own frame, m (see [`Obstacle::outline`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outline {
+    Ball {
+        radius: f64,
+    },
+    Cuboid {
+        half_extents: Vector3<f64>,
+    },
+    /// Axis along local z: a cylinder of `2 half_height` between two half-balls.
+    Capsule {
+        half_height: f64,
+        radius: f64,
+    },
+    /// Axis along local z, `2 half_height` long.
+    Cylinder {
+        half_height: f64,
+        radius: f64,
+    },
+    /// Triangles, each three corners.
+    Triangles(Vec<[Vector3<f64>; 3]>),
+}
+
 /// One obstacle: a shape, its orientation and its (constantly moving) position.
 #[derive(Clone)]
 pub struct Obstacle {
@@ -284,6 +307,44 @@ impl Obstacle {
     pub fn orientation(&self, t: f64) -> UnitQuaternion<f64> {
         let q = self.rotation_at(t) * self.parry_to_shape.inverse();
         UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))
+    }
+
+    /// Whether the obstacle moves or turns (a viewer re-sends only moving ones often).
+    pub fn is_moving(&self) -> bool {
+        self.velocity != Vector3::zeros() || self.angular_velocity != Vector3::zeros()
+    }
+
+    /// The shape in its own frame (the frame [`Self::orientation`] maps to world, at
+    /// [`Self::position`]): capsule and cylinder along local z, convex hulls and meshes as
+    /// their triangles (a hull's faces fanned, a mesh after the clean-up `from_spec` did).
+    pub fn outline(&self) -> Outline {
+        let triangles = |vertices: &[Vector], indices: &[[u32; 3]]| {
+            indices
+                .iter()
+                .map(|t| t.map(|i| from_glam(vertices[i as usize])))
+                .collect()
+        };
+        match &self.geometry {
+            Geometry::Ball(b) => Outline::Ball { radius: b.radius },
+            Geometry::Cuboid(c) => Outline::Cuboid {
+                half_extents: from_glam(c.half_extents),
+            },
+            Geometry::Capsule(c) => Outline::Capsule {
+                half_height: c.half_height(),
+                radius: c.radius,
+            },
+            Geometry::Cylinder(c) => Outline::Cylinder {
+                half_height: c.half_height,
+                radius: c.radius,
+            },
+            Geometry::Convex(hull) => {
+                let (vertices, indices) = hull.to_trimesh();
+                Outline::Triangles(triangles(&vertices, &indices))
+            }
+            Geometry::Mesh { mesh, .. } => {
+                Outline::Triangles(triangles(mesh.vertices(), mesh.indices()))
+            }
+        }
     }
 
     /// World-frame axis-aligned bounds `(min, max)` at time `t` (s), m (for plots).

@@ -221,6 +221,11 @@ impl Curve {
         self.closed
     }
 
+    /// Whether `r` depends on `t` (a viewer re-samples only a moving curve).
+    pub fn is_moving(&self) -> bool {
+        self.moving
+    }
+
     /// `(s_min, s_max)`.
     pub fn s_range(&self) -> (f64, f64) {
         (self.s_min, self.s_max)
