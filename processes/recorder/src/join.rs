@@ -244,6 +244,8 @@ pub struct Joiner {
     /// incarnation and are not joined.
     epoch_stamp_ns: u64,
     line_buf: String,
+    /// The rows written since the caller last took them (the MCAP file's scene messages).
+    pub made: Vec<LogRow>,
 }
 
 impl Joiner {
@@ -259,6 +261,7 @@ impl Joiner {
             counts: RowCounts::default(),
             epoch_stamp_ns: 0,
             line_buf: String::with_capacity(32),
+            made: Vec::new(),
         }
     }
 
@@ -350,6 +353,7 @@ impl Joiner {
                     match self.make_row(k, base, stop || newest > k + self.bound)? {
                         Some(row) => {
                             row.write_line(&mut self.line_buf, out);
+                            self.made.push(row);
                             self.counts.rows += 1;
                         }
                         None if stop => {}

@@ -22,14 +22,17 @@
 //! run's).
 
 mod files;
+mod foxglove;
 mod join;
 mod seq;
 mod take;
 
 use clap::Parser;
 use files::{close_unfinished_mcap, mcap_name, write_atomic, CsvFile, McapEnd, McapFile};
+use foxglove::SceneWriter;
 use iceoryx2::node::Node;
 use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
+use igc::scene::Scene;
 use igc_runtime::args::{Clock, ProcessArgs};
 use igc_runtime::heartbeat::Heartbeat;
 use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc, QUEUE_DEPTH};
@@ -79,10 +82,26 @@ struct Mcap {
     file: McapFile,
     channels: [u16; 4],
     scratch: Vec<u8>,
+    /// MCAP time of plant time 0, ns (see [`foxglove::plant_ns`]).
+    epoch_ns: u64,
+    scene: SceneWriter,
+}
+
+/// What the MCAP file says about its run besides the samples.
+struct RunInfo<'a> {
+    run: &'a str,
+    clock: Clock,
+    /// The scenario file the processes read (the run's copy) and its bytes, as flown.
+    scenario_path: &'a Path,
+    scenario: &'a [u8],
+    duration: f64,
+    epoch_ns: u64,
+    recorder_start: u64,
+    file_name: &'a str,
 }
 
 impl Mcap {
-    fn create(path: &Path) -> Res<Mcap> {
+    fn create(path: &Path, scene: Scene, info: &RunInfo) -> Res<Mcap> {
         let mut file = McapFile::create(path)?;
         let mut channels = [0u16; 4];
         for (i, topic) in TOPICS.iter().enumerate() {
@@ -95,27 +114,84 @@ impl Mcap {
                 .writer
                 .add_channel(schema_id, topic, "json", &BTreeMap::new())?;
         }
+        let scene = SceneWriter::new(&mut file.writer, scene, info.epoch_ns)?;
+        file.writer.attach(&mcap::Attachment {
+            log_time: info.epoch_ns,
+            create_time: info.epoch_ns,
+            name: "scenario.toml".into(),
+            media_type: "application/toml".into(),
+            data: std::borrow::Cow::Borrowed(info.scenario),
+        })?;
+        let clock = match info.clock {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        };
+        let metadata: BTreeMap<String, String> = [
+            ("run", info.run.to_string()),
+            ("clock", clock.to_string()),
+            ("scenario", info.scenario_path.display().to_string()),
+            ("scenario_bytes", info.scenario.len().to_string()),
+            ("duration_s", info.duration.to_string()),
+            ("plant_time_epoch_ns", info.epoch_ns.to_string()),
+            (
+                "log_time",
+                "plant time: plant_time_epoch_ns + t (ns) on every channel".to_string(),
+            ),
+            ("recorder_start", info.recorder_start.to_string()),
+            ("file", info.file_name.to_string()),
+            ("igc_version", env!("CARGO_PKG_VERSION").to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        file.writer.write_metadata(&mcap::records::Metadata {
+            name: "igc.run".into(),
+            metadata,
+        })?;
         Ok(Mcap {
             file,
             channels,
             scratch: Vec::with_capacity(2048),
+            epoch_ns: info.epoch_ns,
+            scene,
         })
     }
 
     fn write<T: Serialize>(&mut self, topic: usize, h: &Header, msg: &T) -> Res<()> {
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, msg)?;
+        // Plant time, as the scene channels: Foxglove plays the flight at its pace. The
+        // monotonic publish stamp stays in the message (`header.stamp_ns`).
+        let ns = foxglove::plant_ns(self.epoch_ns, h.t);
         self.file.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: self.channels[topic],
                 sequence: h.seq as u32,
-                log_time: h.stamp_ns,
-                publish_time: h.stamp_ns,
+                log_time: ns,
+                publish_time: ns,
             },
             &self.scratch,
         )?;
         Ok(())
     }
+
+    /// The scene messages of the rows made since the last call.
+    fn scene_rows(&mut self, rows: &mut Vec<igc::log::LogRow>) -> Res<()> {
+        for row in rows.drain(..) {
+            self.scene
+                .row(&mut self.file.writer, &mut self.scratch, &row)?;
+        }
+        Ok(())
+    }
+}
+
+/// The wall clock now, floored to a whole second, ns since the UNIX epoch: the MCAP time of
+/// plant time 0 of a new recording.
+fn epoch_now_ns() -> u64 {
+    let s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    s * 1_000_000_000
 }
 
 #[derive(Serialize)]
@@ -146,6 +222,10 @@ struct Report {
     rows: RowCounts,
     /// The MCAP files of the recording, in order.
     mcap_files: Vec<String>,
+    /// MCAP time (`log_time`) of plant time 0, ns since the UNIX epoch: the wall clock at the
+    /// recording's start, kept by a restarted recorder.
+    #[serde(default)]
+    plant_time_epoch_ns: u64,
     topics: BTreeMap<String, SeqCheck>,
 }
 
@@ -412,7 +492,11 @@ fn run() -> Res<()> {
     }
     let flush_every = Duration::from_millis(args.flush_ms);
     let a = &args.common;
-    let (_sc, schedule) = a.load()?;
+    // The bytes of the scenario as flown (the run's copy), for the MCAP attachment; read
+    // before the parse so that the two are the same file.
+    let scenario_bytes =
+        std::fs::read(&a.scenario).map_err(|e| format!("{}: {e}", a.scenario.display()))?;
+    let (sc, schedule) = a.load()?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
@@ -452,7 +536,20 @@ fn run() -> Res<()> {
         0
     };
     let name = mcap_name(mcap_index);
-    let mcap = Mcap::create(&a.out.join(&name))?;
+    if report.plant_time_epoch_ns == 0 {
+        report.plant_time_epoch_ns = epoch_now_ns();
+    }
+    let info = RunInfo {
+        run: &a.run,
+        clock: a.clock,
+        scenario_path: &a.scenario,
+        scenario: &scenario_bytes,
+        duration: sc.duration,
+        epoch_ns: report.plant_time_epoch_ns,
+        recorder_start: report.recorder_starts,
+        file_name: &name,
+    };
+    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&sc), &info)?;
     report.mcap_files.push(name);
     let mut files = Files {
         csv,
@@ -479,6 +576,7 @@ fn run() -> Res<()> {
         backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
+        files.mcap.scene_rows(&mut taker.joiner.made)?;
         if stop || last_flush.elapsed() >= flush_every {
             flush(&mut files, &mut taker, &mut report, bound, stop)?;
             last_flush = Instant::now();
