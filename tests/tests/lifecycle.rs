@@ -508,11 +508,15 @@ fn a_full_disk_stops_the_run_with_whole_lines_and_the_file_named() {
     let text = std::fs::read_to_string(dir.join("launch.stderr")).unwrap();
     assert_eq!(launch_code.trim(), "1", "{text}");
     let run = dir.join("run");
+    // The file whose write found the disk full is named: the log or the MCAP file, whichever
+    // flush crossed the limit (the MCAP file, with its scene channels, grows the faster).
     assert!(
-        text.contains(&format!(
-            "cannot write {}: No space left on device",
-            mnt.join("run/log.csv").display()
-        )),
+        ["log.csv", "run.mcap"]
+            .iter()
+            .any(|f| text.contains(&format!(
+                "cannot write {}: No space left on device",
+                mnt.join("run").join(f).display()
+            ))),
         "{text}"
     );
     // Whole lines only, and as many as fitted.
