@@ -24,6 +24,7 @@ pub mod plant;
 pub mod quat;
 pub mod rotors;
 pub mod scenario;
+pub mod scene;
 pub mod schedule;
 pub mod sim;
 pub mod spec;

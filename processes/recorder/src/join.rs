@@ -246,6 +246,8 @@ pub struct Joiner {
     line_buf: String,
     /// The columns of the log: the scenario's vehicle decides its rotor columns.
     pub layout: igc::log::Layout,
+    /// The rows written since the caller last took them (the MCAP file's scene messages).
+    pub made: Vec<LogRow>,
 }
 
 impl Joiner {
@@ -262,6 +264,7 @@ impl Joiner {
             epoch_stamp_ns: 0,
             line_buf: String::with_capacity(32),
             layout: igc::log::Layout::default(),
+            made: Vec::new(),
         }
     }
 
@@ -353,6 +356,7 @@ impl Joiner {
                     match self.make_row(k, base, stop || newest > k + self.bound)? {
                         Some(row) => {
                             row.write_line(&self.layout, &mut self.line_buf, out);
+                            self.made.push(row);
                             self.counts.rows += 1;
                         }
                         None if stop => {}
