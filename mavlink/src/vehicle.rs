@@ -1207,7 +1207,7 @@ mod tests {
             o: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
                 * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2),
             omega_world: Vector3::zeros(),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; igc::rotors::MAX_ROTORS],
         };
         let g = global_position_int(1500, &x, &home);
         assert_eq!(g.relative_alt, 5000);
@@ -1317,7 +1317,7 @@ mod tests {
             v: Vector3::zeros(),
             o: UnitQuaternion::identity(),
             omega_world: Vector3::zeros(),
-            rotor_forces: [0.0; 4],
+            rotor_forces: [0.0; igc::rotors::MAX_ROTORS],
         };
         let with_state = Now {
             state: Some(&x),
