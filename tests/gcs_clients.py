@@ -27,6 +27,7 @@ os.environ["MAVLINK20"] = "1"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import select  # noqa: E402
 import socket  # noqa: E402
 import struct  # noqa: E402
@@ -36,6 +37,17 @@ import time  # noqa: E402
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
+
+
+def finite(v):
+    """`v` with every NaN or infinity in it replaced by None (JSON has neither)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [finite(x) for x in v]
+    return v
 
 
 def udp(port=0):
@@ -132,13 +144,22 @@ def run_mavsdk(port, seconds, out):
     res["in_air"] = until("in_air", telemetry.in_air, bool)
     mode = until("flight_mode", telemetry.flight_mode, lambda m: m is not None and int(m) != 0)
     res["flight_mode"] = getattr(mode, "name", str(mode))
-    home = until("home", telemetry.home, lambda h: h is not None and h.latitude_deg != 0)
+    home = until(
+        "home",
+        telemetry.home,
+        lambda h: h is not None and math.isfinite(h.latitude_deg) and h.latitude_deg != 0,
+    )
     if not isinstance(home, Exception) and home is not None:
         res["home"] = [home.latitude_deg, home.longitude_deg, home.absolute_altitude_m]
     h = until("health", telemetry.health, lambda h: h is not None and h.is_global_position_ok)
     if not isinstance(h, Exception) and h is not None:
         res["health"] = {k: v for k, v in vars(h).items() if isinstance(v, bool)}
-    pos = until("position", telemetry.position, lambda p: p is not None and p.latitude_deg != 0)
+    # MAVSDK gives NaN until GLOBAL_POSITION_INT has come.
+    pos = until(
+        "position",
+        telemetry.position,
+        lambda p: p is not None and math.isfinite(p.latitude_deg) and p.latitude_deg != 0,
+    )
     if not isinstance(pos, Exception) and pos is not None:
         res["position"] = [pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m]
     try:
@@ -328,7 +349,8 @@ def main(argv=None):
     relay.stop = True
     relay.join(2)
     out["audit"] = audit(tlog, args.system_id)
-    print("clients: " + json.dumps(out, default=str), flush=True)
+    # Strict JSON for the test's reader: a value not received (NaN) is null.
+    print("clients: " + json.dumps(finite(out), default=str), flush=True)
     os._exit(0)  # MAVSDK's threads do not end on their own
 
 
