@@ -2,22 +2,12 @@
 //! `lambda` from a translating capsule and from a translating, turning cuboid, and rejoins the
 //! curve after each.
 
-use igc::log::LogRow;
-use igc::metrics::{default_windows, summarize, Summary};
-use igc::scenario::Scenario;
-use igc::sim::Simulation;
-use nalgebra::Vector3;
-use std::path::Path;
+mod common;
 
-fn run(name: &str) -> (Scenario, Vec<LogRow>, Summary) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/{name}.toml"));
-    let sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    let mut sim = Simulation::from_scenario(&sc);
-    let mut rows = Vec::new();
-    sim.run(|r| rows.push(*r));
-    let summary = summarize(name, &sc, &rows, &default_windows(&sc));
-    (sc, rows, summary)
-}
+use common::run;
+use igc::log::LogRow;
+use igc::scenario::Scenario;
+use nalgebra::Vector3;
 
 /// The obstacle sweeps over the curve point it is aimed at (so the path is really blocked).
 fn blocks_the_path(sc: &Scenario, rows: &[LogRow], curve_point: Vector3<f64>) -> bool {

@@ -1,21 +1,12 @@
 //! The paper's two experiments, run in-process, judged by the figures of the core issue.
 
-use igc::log::LogRow;
-use igc::metrics::{default_windows, summarize, Summary};
-use igc::scenario::Scenario;
-use igc::sim::Simulation;
-use nalgebra::Matrix3;
-use std::path::Path;
+mod common;
 
-fn run(name: &str) -> (Scenario, Vec<LogRow>, Summary) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/{name}.toml"));
-    let sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    let mut sim = Simulation::from_scenario(&sc);
-    let mut rows = Vec::new();
-    sim.run(|r| rows.push(*r));
-    let summary = summarize(name, &sc, &rows, &default_windows(&sc));
-    (sc, rows, summary)
-}
+use common::run;
+use igc::log::LogRow;
+use igc::metrics::Summary;
+use igc::scenario::Scenario;
+use nalgebra::Matrix3;
 
 #[test]
 fn paper_simulink_tracks_within_a_millimetre_and_rejects_the_disturbance() {
