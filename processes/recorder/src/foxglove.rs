@@ -28,6 +28,10 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 use crate::files::Spool;
+use crate::live::{ChannelSpec, Live};
+
+/// Index of the first scene channel among the live view's (after the four raw topics).
+const LIVE_FIRST: usize = 4;
 
 pub const FRAME_TRANSFORM_SCHEMA: &[u8] = include_bytes!("../schemas/foxglove/FrameTransform.json");
 pub const POSE_IN_FRAME_SCHEMA: &[u8] = include_bytes!("../schemas/foxglove/PoseInFrame.json");
@@ -393,22 +397,35 @@ pub const TOPICS: [&str; 6] = [
     "/flight",
 ];
 
+/// The scene channels as the MCAP file has them, for the live view.
+pub fn channel_specs() -> Vec<ChannelSpec> {
+    let schemas: [(&str, &[u8]); 6] = [
+        ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
+        ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA),
+        ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+        ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+        ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+        ("igc.Flight", FLIGHT_SCHEMA.as_bytes()),
+    ];
+    TOPICS
+        .iter()
+        .zip(schemas)
+        .map(|(topic, (name, schema))| ChannelSpec {
+            topic: topic.to_string(),
+            schema_name: name.to_string(),
+            schema: schema.to_vec(),
+        })
+        .collect()
+}
+
 impl SceneWriter {
     /// Adds the schemas and channels to `writer`.
     pub fn new(writer: &mut mcap::Writer<Spool>, scene: Scene, epoch_ns: u64) -> Res<SceneWriter> {
-        let tf = writer.add_schema(
-            "foxglove.FrameTransform",
-            "jsonschema",
-            FRAME_TRANSFORM_SCHEMA,
-        )?;
-        let pose = writer.add_schema("foxglove.PoseInFrame", "jsonschema", POSE_IN_FRAME_SCHEMA)?;
-        let update =
-            writer.add_schema("foxglove.SceneUpdate", "jsonschema", SCENE_UPDATE_SCHEMA)?;
-        let flight = writer.add_schema("igc.Flight", "jsonschema", FLIGHT_SCHEMA.as_bytes())?;
-        let schemas = [tf, pose, update, update, update, flight];
+        // The same schema name and bytes are one schema record (the writer reuses it).
         let mut channels = [0u16; 6];
-        for (i, topic) in TOPICS.iter().enumerate() {
-            channels[i] = writer.add_channel(schemas[i], topic, "json", &BTreeMap::new())?;
+        for (i, spec) in channel_specs().iter().enumerate() {
+            let schema = writer.add_schema(&spec.schema_name, "jsonschema", &spec.schema)?;
+            channels[i] = writer.add_channel(schema, &spec.topic, "json", &BTreeMap::new())?;
         }
         Ok(SceneWriter {
             scene,
@@ -420,10 +437,12 @@ impl SceneWriter {
         })
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn write<T: Serialize>(
         &mut self,
         writer: &mut mcap::Writer<Spool>,
         scratch: &mut Vec<u8>,
+        live: &mut Option<Live>,
         channel: usize,
         ns: u64,
         msg: &T,
@@ -439,6 +458,9 @@ impl SceneWriter {
             },
             scratch,
         )?;
+        if let Some(live) = live {
+            live.log(LIVE_FIRST + channel, scratch, ns);
+        }
         self.sequence[channel] = self.sequence[channel].wrapping_add(1);
         Ok(())
     }
@@ -448,6 +470,7 @@ impl SceneWriter {
         &mut self,
         writer: &mut mcap::Writer<Spool>,
         scratch: &mut Vec<u8>,
+        live: &mut Option<Live>,
         row: &LogRow,
     ) -> Res<()> {
         let t = row.t;
@@ -466,7 +489,7 @@ impl SceneWriter {
             translation,
             rotation,
         };
-        self.write(writer, scratch, TF, ns, &tf)?;
+        self.write(writer, scratch, live, TF, ns, &tf)?;
         let pose = PoseInFrame {
             timestamp: ts,
             frame_id: WORLD,
@@ -475,7 +498,7 @@ impl SceneWriter {
                 orientation: rotation,
             },
         };
-        self.write(writer, scratch, POSE, ns, &pose)?;
+        self.write(writer, scratch, live, POSE, ns, &pose)?;
         let flight = Flight {
             t,
             dist: row.dist,
@@ -486,7 +509,7 @@ impl SceneWriter {
             v_pv: row.v_pv,
             v_ow: row.v_ow,
         };
-        self.write(writer, scratch, FLIGHT, ns, &flight)?;
+        self.write(writer, scratch, live, FLIGHT, ns, &flight)?;
 
         let p = Vector3::from(row.p);
         let mut r_star = SceneEntity::new(ts, "r_star".into());
@@ -502,7 +525,7 @@ impl SceneWriter {
             deletions: [],
             entities: vec![r_star, field],
         };
-        self.write(writer, scratch, VECTORS, ns, &vectors)?;
+        self.write(writer, scratch, live, VECTORS, ns, &vectors)?;
 
         if scene::due(self.last_curve, t, self.scene.curve_moves()) {
             let mut curve = SceneEntity::new(ts, "curve".into());
@@ -525,7 +548,7 @@ impl SceneWriter {
                 deletions: [],
                 entities: vec![curve],
             };
-            self.write(writer, scratch, CURVE, ns, &update)?;
+            self.write(writer, scratch, live, CURVE, ns, &update)?;
             self.last_curve = Some(t);
         }
         if self.scene.obstacle_count() > 0
@@ -537,7 +560,7 @@ impl SceneWriter {
                     .map(|i| obstacle_entity(&self.scene, i, t, ts))
                     .collect(),
             };
-            self.write(writer, scratch, OBSTACLES, ns, &update)?;
+            self.write(writer, scratch, live, OBSTACLES, ns, &update)?;
             self.last_obstacles = Some(t);
         }
         Ok(())

@@ -24,6 +24,7 @@
 mod files;
 mod foxglove;
 mod join;
+mod live;
 mod seq;
 mod take;
 
@@ -37,6 +38,7 @@ use igc_runtime::args::{Clock, ProcessArgs};
 use igc_runtime::heartbeat::Heartbeat;
 use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc, QUEUE_DEPTH};
 use join::{Joiner, RowCounts};
+use live::{ChannelSpec, Live, LiveReport};
 use seq::SeqCheck;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -56,6 +58,10 @@ struct Args {
     /// Flush `log.csv`, the MCAP file and `recorder.json` at least this often, ms (wall).
     #[arg(long, default_value_t = 100)]
     flush_ms: u64,
+    /// Serve the channels of `run.mcap` live over the Foxglove WebSocket protocol at HOST:PORT
+    /// (port 0: one the system picks; the recorder says which).
+    #[arg(long, value_name = "HOST:PORT")]
+    foxglove: Option<String>,
 }
 
 /// Drain period.
@@ -85,6 +91,8 @@ struct Mcap {
     /// MCAP time of plant time 0, ns (see [`foxglove::plant_ns`]).
     epoch_ns: u64,
     scene: SceneWriter,
+    /// The live view, when `--foxglove` asked for it: each message written is handed to it.
+    live: Option<Live>,
 }
 
 /// What the MCAP file says about its run besides the samples.
@@ -100,13 +108,29 @@ struct RunInfo<'a> {
     file_name: &'a str,
 }
 
+/// The raw topics' JSON schema (a title and an object: the fields are the message's).
+fn raw_schema(title: &str) -> String {
+    format!(r#"{{"title":"{title}","type":"object"}}"#)
+}
+
+/// Every channel of the MCAP file, in the order of the live view's channel indexes: the four
+/// raw topics, then the scene's.
+fn channel_specs() -> Vec<ChannelSpec> {
+    let raw = TOPICS.iter().zip(TITLES).map(|(topic, title)| ChannelSpec {
+        topic: topic.to_string(),
+        schema_name: title.to_string(),
+        schema: raw_schema(title).into_bytes(),
+    });
+    raw.chain(foxglove::channel_specs()).collect()
+}
+
 impl Mcap {
-    fn create(path: &Path, scene: Scene, info: &RunInfo) -> Res<Mcap> {
+    fn create(path: &Path, scene: Scene, info: &RunInfo, live: Option<Live>) -> Res<Mcap> {
         let mut file = McapFile::create(path)?;
         let mut channels = [0u16; 4];
         for (i, topic) in TOPICS.iter().enumerate() {
             let title = TITLES[i];
-            let schema = format!(r#"{{"title":"{title}","type":"object"}}"#);
+            let schema = raw_schema(title);
             let schema_id = file
                 .writer
                 .add_schema(title, "jsonschema", schema.as_bytes())?;
@@ -154,6 +178,7 @@ impl Mcap {
             scratch: Vec::with_capacity(2048),
             epoch_ns: info.epoch_ns,
             scene,
+            live,
         })
     }
 
@@ -172,14 +197,22 @@ impl Mcap {
             },
             &self.scratch,
         )?;
+        if let Some(live) = &mut self.live {
+            live.log(topic, &self.scratch, ns);
+        }
         Ok(())
     }
 
     /// The scene messages of the rows made since the last call.
     fn scene_rows(&mut self, rows: &mut Vec<igc::log::LogRow>) -> Res<()> {
+        let mut last_t = None;
         for row in rows.drain(..) {
             self.scene
-                .row(&mut self.file.writer, &mut self.scratch, &row)?;
+                .row(&mut self.file.writer, &mut self.scratch, &mut self.live, &row)?;
+            last_t = Some(row.t);
+        }
+        if let (Some(live), Some(t)) = (&self.live, last_t) {
+            live.time(foxglove::plant_ns(self.epoch_ns, t));
         }
         Ok(())
     }
@@ -227,6 +260,9 @@ struct Report {
     #[serde(default)]
     plant_time_epoch_ns: u64,
     topics: BTreeMap<String, SeqCheck>,
+    /// What went to the live view (`--foxglove`), this recorder's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    live: Option<LiveReport>,
 }
 
 /// The dead predecessor's report of the same run, if there is one.
@@ -357,6 +393,7 @@ fn flush(
         c.update_report(until);
     }
     report.rows = taker.joiner.counts.clone();
+    report.live = files.mcap.live.as_ref().map(Live::report);
     report.complete = stop;
     report.topics = TOPICS
         .iter()
@@ -499,6 +536,20 @@ fn run() -> Res<()> {
     let (sc, schedule) = a.load()?;
     let layout = igc::log::Layout::of(&sc);
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    // The live view before the node: an address it cannot serve (the port in use) ends the
+    // recorder before its ports connect, so the launcher never starts the clock.
+    let live = match &args.foxglove {
+        Some(spec) => {
+            let addr = live::parse_addr(spec).map_err(|why| format!("--foxglove {spec}: {why}"))?;
+            let live = Live::start(addr, &channel_specs())?;
+            igc::say!(
+                "recorder: live view on ws://{} (Foxglove: Open connection -> Foxglove WebSocket)",
+                live.addr()
+            );
+            Some(live)
+        }
+        None => None,
+    };
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
     let ports = Ports::new(&node, &a.run)?;
@@ -550,7 +601,7 @@ fn run() -> Res<()> {
         recorder_start: report.recorder_starts,
         file_name: &name,
     };
-    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&sc), &info)?;
+    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&sc), &info, live)?;
     report.mcap_files.push(name);
     let mut files = Files {
         csv,
@@ -587,6 +638,10 @@ fn run() -> Res<()> {
         if stop {
             break;
         }
+    }
+    // After the last flush: the clients have had every message (or lost them to their queue).
+    if let Some(live) = &mut files.mcap.live {
+        live.stop();
     }
     say_losses(&taker, a.clock);
     Ok(())

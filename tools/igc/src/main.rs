@@ -88,6 +88,11 @@ enum Command {
         /// udpout:127.0.0.1:14550 (QGroundControl, MAVProxy).
         #[arg(long, num_args = 0..=1, default_missing_value = "udpout:127.0.0.1:14550", value_name = "ADDR")]
         telemetry: Option<String>,
+        /// Live view: the recorder serves the channels of `run.mcap` over the Foxglove
+        /// WebSocket protocol while the set flies, off by default; HOST:PORT defaults to
+        /// 127.0.0.1:8765 (port 0: a free one, which the recorder prints).
+        #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "HOST:PORT")]
+        foxglove: Option<String>,
     },
     /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
     RtBench {
@@ -155,6 +160,7 @@ fn main() {
             plant,
             link,
             telemetry,
+            foxglove,
         } => match load(&scenario, duration).and_then(|_| {
             launch::run(launch::LaunchArgs {
                 scenario,
@@ -169,6 +175,7 @@ fn main() {
                 plant,
                 link,
                 telemetry,
+                foxglove,
             })
         }) {
             Ok(code) => std::process::exit(code),

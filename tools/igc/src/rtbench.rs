@@ -182,6 +182,7 @@ fn condition(
         plant: launch::PlantKind::Sim,
         link: None,
         telemetry: None,
+        foxglove: None,
     })?;
     let ct_out = ct.wait_with_output()?;
     let budget_us = igc::scenario::Scenario::from_file(scenario)?

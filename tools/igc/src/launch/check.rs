@@ -23,6 +23,9 @@ pub fn arguments(a: &LaunchArgs) -> Res<()> {
     if let Some(to) = &a.telemetry {
         link(to).map_err(|why| format!("--telemetry {to}: {why}"))?;
     }
+    if let Some(addr) = &a.foxglove {
+        live_view(addr).map_err(|why| format!("--foxglove {addr}: {why}"))?;
+    }
     if let Some(l) = &a.link {
         link(l).map_err(|why| format!("--link {l}: {why}"))?;
     }
@@ -59,6 +62,20 @@ fn link(spec: &str) -> Result<(), String> {
             "unknown kind `{other}` (tcpout, tcpin, udpin, udpout, serial)"
         )),
     }
+}
+
+/// The live view's address: one that resolves and can be listened on now (bound and released
+/// at once; the recorder binds it again at its start). A port in use stops the launch before
+/// any process starts, so a user who asked for a live view never gets a flight without one.
+fn live_view(spec: &str) -> Result<(), String> {
+    let addr = spec
+        .to_socket_addrs()
+        .map_err(|e| format!("`{spec}` is not a HOST:PORT address: {e}"))?
+        .next()
+        .ok_or_else(|| format!("`{spec}` resolves to no address"))?;
+    std::net::TcpListener::bind(addr)
+        .map(drop)
+        .map_err(|e| format!("cannot listen on {addr}: {e}"))
 }
 
 /// A run id no other launch picks: the pid alone repeats (every container's launcher can be
@@ -103,6 +120,16 @@ mod tests {
         assert!(link("serial:/no/such/tty:57600")
             .unwrap_err()
             .contains("no device"));
+    }
+
+    #[test]
+    fn a_live_view_address_in_use_or_malformed_is_refused() {
+        assert_eq!(live_view("127.0.0.1:0"), Ok(()));
+        assert!(live_view("127.0.0.1").unwrap_err().contains("HOST:PORT"));
+        let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = taken.local_addr().unwrap().to_string();
+        let err = live_view(&addr).unwrap_err();
+        assert!(err.contains("cannot listen on") && err.contains(&addr), "{err}");
     }
 
     #[test]

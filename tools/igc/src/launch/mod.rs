@@ -46,6 +46,8 @@ pub struct LaunchArgs {
     pub link: Option<String>,
     /// Ground-station telemetry to this MAVLink address (`igc-gcs --to`); off when `None`.
     pub telemetry: Option<String>,
+    /// The recorder's live view at this `HOST:PORT` (`igc-recorder --foxglove`); off when `None`.
+    pub foxglove: Option<String>,
 }
 
 /// The binary in the plant slot.

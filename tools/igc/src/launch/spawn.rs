@@ -70,6 +70,9 @@ impl<'a> Spawner<'a> {
             }
             _ => {}
         }
+        if let (Some(addr), process::RECORDER) = (&a.foxglove, name) {
+            cmd.arg("--foxglove").arg(addr);
+        }
         cmd.arg("--scenario")
             .arg(self.scenario)
             .arg("--run")
