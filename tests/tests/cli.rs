@@ -196,6 +196,22 @@ fn absurd_wall_clock_budgets_are_refused_before_the_set_starts() {
 }
 
 #[test]
+fn a_live_view_address_that_cannot_be_served_is_refused_naming_the_flag() {
+    let sc = scenario("paper-simulink");
+    let dir = out_dir("cli-foxglove");
+    for addr in [
+        "x",
+        "127.0.0.1",
+        "127.0.0.1:99999",
+        "localhost:http-alt-nope",
+    ] {
+        let r = quick(&["launch", s(&sc), "--foxglove", addr, "--out", s(&dir)]);
+        r.assert_refused(1, &[&format!("--foxglove {addr}"), "HOST:PORT"]);
+        assert!(!r.stderr.contains("launch: run"), "{}", r.stderr);
+    }
+}
+
+#[test]
 fn a_run_too_long_to_hold_is_refused_at_once_saying_why() {
     // Found trying the stack: `--duration 1e7` and `plant_hz = 1e9` aborted with `memory
     // allocation of 456000000456 bytes failed` and an empty log.
@@ -608,7 +624,7 @@ fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
                 _ => push(&mut a, &["--clock", rng.pick(&["fast", "", "LOCKSTEP"])]),
             }
             for _ in 0..rng.below(4) {
-                match rng.below(7) {
+                match rng.below(8) {
                     0 => push(&mut a, &["--clock", rng.pick(&["lockstep", "realtime"])]),
                     1 => push(&mut a, &["--plant", rng.pick(&["sim", "hil", "x"])]),
                     2 => push(
@@ -618,6 +634,13 @@ fn case(rng: &mut Rng, f: &Files) -> Vec<String> {
                     3 => push(&mut a, &["--no-rt"]),
                     4 => push(&mut a, &["--telemetry"]),
                     5 => push(&mut a, &["--run-id", rng.pick(&["r", "", "a/b", "é"])]),
+                    6 => {
+                        push(&mut a, &["--foxglove"]);
+                        if rng.chance(70) {
+                            let addr = ["127.0.0.1:0", "x", "", "127.0.0.1:99999", "[::1]:0"];
+                            push(&mut a, &[rng.pick(&addr)]);
+                        }
+                    }
                     _ => push(&mut a, &["--no-plots"]),
                 }
             }

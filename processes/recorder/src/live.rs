@@ -89,6 +89,8 @@ pub struct LiveReport {
 
 /// The running server and its channels, index for index the caller's channel list.
 pub struct Live {
+    /// Held: the channels and the server live in it.
+    _ctx: Arc<Context>,
     channels: Vec<Arc<RawChannel>>,
     offered: Vec<u64>,
     clients: Arc<Clients>,
@@ -139,6 +141,7 @@ impl Live {
             .map_err(|e| format!("--foxglove {addr}: cannot serve the live view: {e}"))?;
         let addr = SocketAddr::new(addr.ip(), server.port());
         Ok(Live {
+            _ctx: ctx,
             offered: vec![0; raw.len()],
             channels: raw,
             clients,

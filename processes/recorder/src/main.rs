@@ -207,8 +207,12 @@ impl Mcap {
     fn scene_rows(&mut self, rows: &mut Vec<igc::log::LogRow>) -> Res<()> {
         let mut last_t = None;
         for row in rows.drain(..) {
-            self.scene
-                .row(&mut self.file.writer, &mut self.scratch, &mut self.live, &row)?;
+            self.scene.row(
+                &mut self.file.writer,
+                &mut self.scratch,
+                &mut self.live,
+                &row,
+            )?;
             last_t = Some(row.t);
         }
         if let (Some(live), Some(t)) = (&self.live, last_t) {

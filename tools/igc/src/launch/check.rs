@@ -129,7 +129,10 @@ mod tests {
         let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let addr = taken.local_addr().unwrap().to_string();
         let err = live_view(&addr).unwrap_err();
-        assert!(err.contains("cannot listen on") && err.contains(&addr), "{err}");
+        assert!(
+            err.contains("cannot listen on") && err.contains(&addr),
+            "{err}"
+        );
     }
 
     #[test]
