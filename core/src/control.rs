@@ -106,6 +106,18 @@ impl OuterLoop {
         }
     }
 
+    /// Takes a retuned scenario's gains and limits (`crate::tuning`), keeping `z_vI` and the
+    /// last thrust direction.
+    pub fn retune(&mut self, sc: &Scenario) {
+        let fresh = OuterLoop::from_scenario(sc);
+        self.gains = fresh.gains;
+        self.yaw = fresh.yaw;
+        self.max_tilt = fresh.max_tilt;
+        self.min_accel = fresh.min_accel;
+        self.max_thrust = fresh.max_thrust;
+        self.max_field_rate = fresh.max_field_rate;
+    }
+
     /// `V_{p,v} = k_p V_p + 1/2 k_vI |z_vI|^2 + 1/2 |z_v|^2`.
     pub fn lyapunov(&self, z_p: &Vector3<f64>, z_v: &Vector3<f64>, z_vi: &Vector3<f64>) -> f64 {
         0.5 * (self.gains.k_p * z_p.norm_squared()
@@ -263,6 +275,11 @@ impl InnerLoop {
             vehicle: Vehicle::from_spec(&sc.vehicle),
             z_wi: Vector3::zeros(),
         }
+    }
+
+    /// Takes a retuned scenario's gains (`crate::tuning`), keeping `z_wI`.
+    pub fn retune(&mut self, sc: &Scenario) {
+        self.gains = InnerLoop::from_scenario(sc).gains;
     }
 
     /// `V_{o,w} = k_o V_o + 1/2 k_wI |z_wI|^2 + 1/2 |z_w|^2`.

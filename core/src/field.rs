@@ -159,6 +159,22 @@ fn eta(s: &Vector3<f64>, t: &Vector3<f64>, v_r: f64) -> Option<f64> {
     (disc >= 0.0).then(|| -st + disc.sqrt())
 }
 
+impl FieldParams {
+    /// The field's parameters of a checked scenario (also a retuned one: `crate::tuning`).
+    pub fn of(sc: &Scenario) -> FieldParams {
+        FieldParams {
+            v_r: sc.gains.v_r,
+            k_g: sc.gains.k_g,
+            k_g_obstacle: sc.field.k_g_obstacle.unwrap_or(sc.gains.k_g),
+            lambda: sc.field.lambda,
+            d_in: sc.field.d_in,
+            d_in0: sc.field.d_in0,
+            step_p: sc.field.jacobian_step_p,
+            step_t: sc.field.jacobian_step_t,
+        }
+    }
+}
+
 impl VectorField {
     /// The field of a checked scenario, from the curve and obstacles it built (the scenario
     /// reported their errors, so this cannot fail).
@@ -166,16 +182,7 @@ impl VectorField {
         VectorField {
             curve: sc.curve.built().clone(),
             obstacles: sc.obstacles.built().clone(),
-            params: FieldParams {
-                v_r: sc.gains.v_r,
-                k_g: sc.gains.k_g,
-                k_g_obstacle: sc.field.k_g_obstacle.unwrap_or(sc.gains.k_g),
-                lambda: sc.field.lambda,
-                d_in: sc.field.d_in,
-                d_in0: sc.field.d_in0,
-                step_p: sc.field.jacobian_step_p,
-                step_t: sc.field.jacobian_step_t,
-            },
+            params: FieldParams::of(sc),
         }
     }
 

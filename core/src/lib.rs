@@ -28,6 +28,7 @@ pub mod scene;
 pub mod schedule;
 pub mod sim;
 pub mod spec;
+pub mod tuning;
 pub mod vehicle;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};

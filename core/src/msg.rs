@@ -18,6 +18,11 @@ pub mod service {
     pub const FIELD: &str = "igc/field";
     pub const SETPOINT: &str = "igc/setpoint";
     pub const ACTUATOR: &str = "igc/actuator";
+    /// The parameter set in force, published by the plant's slot before the state it applies
+    /// from (`crate::tuning`); kept for late joiners.
+    pub const PARAMS: &str = "igc/params";
+    /// A ground station's parameter change, to the plant's slot.
+    pub const PARAM_REQUEST: &str = "igc/params/request";
     /// Event services that wake the consumers of each topic.
     pub const STATE_EVENT: &str = "igc/state/event";
     /// Raised with the state that guidance and outer compute from (every `divider`-th).
@@ -72,7 +77,10 @@ pub struct StateMsg {
     /// ([`crate::rotors::saturation_bits`]; 0 none).
     pub applied_saturation: u8,
     #[serde(skip)]
-    pub _pad: [u8; 6],
+    pub _pad: [u8; 2],
+    /// The revision of the live parameters in force from this state (`crate::tuning`; 0 the
+    /// scenario's own).
+    pub param_rev: u32,
 }
 
 /// `field`: what guidance computed.
@@ -150,6 +158,69 @@ pub struct ActuatorMsg {
     pub v_ow: f64,
 }
 
+/// `params`: the whole live parameter set in force from the state at `header.t` of revision
+/// `rev` (`crate::tuning`), and the change that made it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ParamsMsg {
+    pub header: Header,
+    /// The revision in force (the states from `header.t` on carry it as `param_rev`).
+    pub rev: u32,
+    /// The ground station's request this answers (0 for a scripted change).
+    pub request_id: u32,
+    /// `crate::tuning::Param` index of the parameter changed (or asked for).
+    pub param: u8,
+    /// `crate::tuning::source`.
+    pub source: u8,
+    /// `crate::tuning::status`: applied, or refused (the set is unchanged).
+    pub status: u8,
+    #[serde(skip)]
+    pub _pad: [u8; 5],
+    /// Bit `i`: the scenario has parameter `i`.
+    pub present: u32,
+    #[serde(skip)]
+    pub _pad2: [u8; 4],
+    /// The parameter's value before the change.
+    pub previous: f64,
+    /// The value asked for (applied: the value now in force).
+    pub requested: f64,
+    /// Every parameter's value in force, by index.
+    pub values: [f64; crate::tuning::COUNT],
+}
+
+impl Default for ParamsMsg {
+    fn default() -> Self {
+        ParamsMsg {
+            header: Header::default(),
+            rev: 0,
+            request_id: 0,
+            param: 0,
+            source: 0,
+            status: 0,
+            _pad: [0; 5],
+            present: 0,
+            _pad2: [0; 4],
+            previous: 0.0,
+            requested: 0.0,
+            values: [0.0; crate::tuning::COUNT],
+        }
+    }
+}
+
+/// `params/request`: a ground station asks the plant's slot to change one parameter.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct ParamRequestMsg {
+    pub header: Header,
+    /// Chosen by the sender; the answering [`ParamsMsg`] carries it.
+    pub id: u32,
+    /// `crate::tuning::Param` index.
+    pub param: u8,
+    #[serde(skip)]
+    pub _pad: [u8; 3],
+    pub value: f64,
+}
+
 /// Every sample type: its header.
 pub trait Stamped {
     fn header(&self) -> &Header;
@@ -168,7 +239,7 @@ macro_rules! stamped {
         }
     )*};
 }
-stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg);
+stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg, ParamsMsg, ParamRequestMsg);
 
 impl Stamped for Header {
     fn header(&self) -> &Header {
@@ -202,7 +273,8 @@ impl StateMsg {
             applied_rotor_commands: applied.rotor_commands,
             failsafe,
             applied_saturation: applied.saturation,
-            _pad: [0; 6],
+            _pad: [0; 2],
+            param_rev: 0,
         }
     }
 
@@ -458,7 +530,13 @@ impl Wire for Header {
     const TYPE_NAME: &'static str = "igc::Header.v1";
 }
 impl Wire for StateMsg {
-    const TYPE_NAME: &'static str = "igc::StateMsg.v2";
+    const TYPE_NAME: &'static str = "igc::StateMsg.v3";
+}
+impl Wire for ParamsMsg {
+    const TYPE_NAME: &'static str = "igc::ParamsMsg.v1";
+}
+impl Wire for ParamRequestMsg {
+    const TYPE_NAME: &'static str = "igc::ParamRequestMsg.v1";
 }
 impl Wire for FieldMsg {
     const TYPE_NAME: &'static str = "igc::FieldMsg.v1";

@@ -12,7 +12,8 @@ use crate::failsafe::FaultLog;
 use crate::fault::{FaultScript, Topic};
 use crate::field::FieldSample;
 use crate::log::LogRow;
-use crate::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use crate::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
+use crate::tuning::{Retuner, Tuning};
 use crate::node::{GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
 use crate::plant::{AppliedWrench, Disturbances, Plant, PlantState};
 use crate::scenario::Scenario;
@@ -102,6 +103,11 @@ pub struct Simulation {
     pub steps: u64,
     script: FaultScript,
     inlets: Inlets,
+    /// The live parameters (`crate::tuning`): the plant slot's side and each node's.
+    tuning: Tuning,
+    retuners: [Retuner; 3],
+    /// Every change made so far, in order (`params.csv`).
+    pub param_changes: Vec<ParamsMsg>,
     /// The state published last (state `k`).
     state: StateMsg,
     /// The newest sample published on each derived topic (what the recorder joins).
@@ -138,12 +144,16 @@ impl Inlets {
 fn run_node<N: Node>(
     node: &mut N,
     script: &FaultScript,
+    retuner: &mut Retuner,
     state: Option<StateMsg>,
     input: Option<&mut Inlet<N::Input>>,
 ) -> Option<N::Output> {
     let state = state.filter(|s| node.triggered_by(s.header.seq))?;
     if script.frozen(N::KIND, state.header.t) {
         return None;
+    }
+    if let Some(sc) = retuner.due(state.param_rev) {
+        node.retune(&sc);
     }
     if let Some(inlet) = input {
         while let Some(sample) = inlet.pop(state.header.t) {
@@ -159,7 +169,7 @@ impl Simulation {
         let script = FaultScript::new(&sc.faults);
         let mut plant = PlantNode::new(sc);
         let state = plant.state();
-        Simulation {
+        let mut sim = Simulation {
             plant,
             guidance: GuidanceNode::new(sc),
             outer: OuterNode::new(sc),
@@ -171,11 +181,35 @@ impl Simulation {
             steps: schedule.steps,
             inlets: Inlets::new(&script),
             script,
+            tuning: Tuning::new(sc),
+            retuners: [Retuner::new(sc), Retuner::new(sc), Retuner::new(sc)],
+            param_changes: Vec::new(),
             state,
             field: None,
             setpoint: None,
             actuator: None,
+        };
+        sim.state = sim.stamp(state);
+        sim
+    }
+
+    /// A state as the plant's slot publishes it: the parameter changes due before it handed to
+    /// every node, then the state with the revision in force.
+    fn stamp(&mut self, mut state: StateMsg) -> StateMsg {
+        for m in self.tuning.due(state.header.t) {
+            for r in &mut self.retuners {
+                r.take(&m);
+            }
+            self.param_changes.push(m);
         }
+        state.param_rev = self.tuning.rev();
+        state
+    }
+
+    /// A ground station's request (as `igc-gcs` sends it to the plant's slot): applied before
+    /// the next state.
+    pub fn request_param(&mut self, r: ParamRequestMsg) {
+        self.tuning.request(r);
     }
 
     /// Plant steps done so far.
@@ -210,13 +244,21 @@ impl Simulation {
         let for_guidance = inl.guidance_state.pass(s);
         let for_outer = inl.outer_state.pass(s);
         let for_inner = inl.inner_state.pass(s);
-        if let Some(f) = run_node(&mut self.guidance, &self.script, for_guidance, None) {
+        let [r_guidance, r_outer, r_inner] = &mut self.retuners;
+        if let Some(f) = run_node(
+            &mut self.guidance,
+            &self.script,
+            r_guidance,
+            for_guidance,
+            None,
+        ) {
             self.field = Some(f);
             inl.field.push(f);
         }
         if let Some(sp) = run_node(
             &mut self.outer,
             &self.script,
+            r_outer,
             for_outer,
             Some(&mut inl.field),
         ) {
@@ -226,6 +268,7 @@ impl Simulation {
         let inner = run_node(
             &mut self.inner,
             &self.script,
+            r_inner,
             for_inner,
             Some(&mut inl.setpoint),
         );
@@ -237,7 +280,8 @@ impl Simulation {
             self.plant.take(&a);
         }
         self.plant.step();
-        self.state = self.plant.state();
+        let next = self.plant.state();
+        self.state = self.stamp(next);
         k.is_multiple_of(self.log_every)
             .then(|| self.row(&s))
             .flatten()

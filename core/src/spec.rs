@@ -48,6 +48,21 @@ pub struct ScenarioSpec {
     /// Scripted faults, honoured alike by `igc sim` and the process set.
     #[serde(default, rename = "fault")]
     pub faults: Vec<crate::fault::FaultSpec>,
+    /// Scripted parameter changes (`[[param]]`), honoured alike by `igc sim` and the process set.
+    #[serde(default, rename = "param")]
+    pub params: Vec<ParamChangeSpec>,
+}
+
+/// `[[param]]`: a scripted change of a live parameter (`crate::tuning`), in force from the first
+/// state at or after `at`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ParamChangeSpec {
+    /// Plant time, s.
+    pub at: f64,
+    /// The parameter's name (`k_v`, `lambda`, ...: the names ground stations see).
+    pub name: String,
+    pub value: f64,
 }
 
 /// Watchdog budgets and what the launcher does when a process dies. Ages are in plant time

@@ -69,6 +69,10 @@ impl Node for GuidanceNode {
         Some(msg)
     }
 
+    fn retune(&mut self, sc: &Scenario) {
+        self.law.field.params = crate::field::FieldParams::of(sc);
+    }
+
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }

@@ -133,6 +133,10 @@ impl Node for InnerNode {
         Some(self.publish(&last, &safe, STATE_STALE))
     }
 
+    fn retune(&mut self, sc: &Scenario) {
+        self.law.retune(sc);
+    }
+
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }

@@ -63,6 +63,10 @@ pub trait Node {
         0.0
     }
 
+    /// Takes the live parameters of a new revision (`crate::tuning`), before stepping on the
+    /// first state that carries it; the law's own state (integrators) is kept.
+    fn retune(&mut self, sc: &crate::scenario::Scenario);
+
     /// The failsafe episodes and rejections so far.
     fn fault_log(&self) -> &FaultLog;
 }

@@ -115,6 +115,10 @@ impl Node for OuterNode {
         0.5 * self.schedule.dt_outer()
     }
 
+    fn retune(&mut self, sc: &Scenario) {
+        self.law.retune(sc);
+    }
+
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }

@@ -60,6 +60,8 @@ pub struct Scenario {
     pub failsafe: FailsafeSpec,
     /// Scripted faults (`[[fault]]`), honoured alike by `igc sim` and the process set.
     pub faults: Vec<crate::fault::FaultSpec>,
+    /// Scripted parameter changes (`[[param]]`, [`crate::tuning`]), checked in order.
+    pub params: Vec<ParamChangeSpec>,
 }
 
 /// A spec and the domain object built from it when the scenario was checked. Reads go to the
@@ -231,8 +233,9 @@ impl Scenario {
             deadlines,
             failsafe,
             faults,
+            params,
         } = spec;
-        Ok(Scenario {
+        let sc = Scenario {
             description,
             duration,
             vehicle: Built::new(vehicle, parts.vehicle),
@@ -249,7 +252,50 @@ impl Scenario {
             deadlines,
             failsafe,
             faults,
-        })
+            params,
+        };
+        sc.check_param_script()?;
+        Ok(sc)
+    }
+
+    /// `[gains]`, `[field]` and `[control]` under the file's rules (what a live change must keep).
+    pub(crate) fn check_tunable(&self) -> Result<(), Invalid> {
+        rules::tunable(&self.field, &self.gains, &self.control)
+    }
+
+    /// Each `[[param]]` names a parameter the scenario has, at a time in the run, and every value
+    /// keeps the scenario valid when applied in time order.
+    fn check_param_script(&self) -> Result<(), Invalid> {
+        let mut order: Vec<usize> = (0..self.params.len()).collect();
+        order.sort_by(|&a, &b| self.params[a].at.total_cmp(&self.params[b].at));
+        let mut sc = self.clone();
+        for i in order {
+            let c = &self.params[i];
+            if !(c.at.is_finite() && c.at >= 0.0) {
+                return Err(Invalid::new(
+                    format!("param[{i}].at"),
+                    format!("must be non-negative and finite, got {}", c.at),
+                ));
+            }
+            let Some(p) = crate::tuning::Param::from_name(&c.name) else {
+                let names: Vec<&str> = crate::tuning::Param::ALL.iter().map(|p| p.name()).collect();
+                return Err(Invalid::new(
+                    format!("param[{i}].name"),
+                    format!("no parameter `{}`; one of {}", c.name, names.join(", ")),
+                ));
+            };
+            sc = sc.with_param(p, c.value).map_err(|e| match e {
+                crate::tuning::Refused::Unknown(_) => Invalid::new(
+                    format!("param[{i}].name"),
+                    format!("this scenario has no `{}` (see its [control] table)", c.name),
+                ),
+                crate::tuning::Refused::Invalid(inv) => Invalid::new(
+                    format!("param[{i}].value"),
+                    format!("as `{}`: {}", inv.key, inv.message),
+                ),
+            })?;
+        }
+        Ok(())
     }
 }
 

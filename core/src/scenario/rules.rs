@@ -59,9 +59,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     positive("duration", sc.duration)?;
     let vehicle = vehicle(&sc.vehicle)?;
     let curve = curve(&sc.curve)?;
-    field(&sc.field)?;
-    gains(&sc.gains, sc.control.mode)?;
-    control(&sc.control)?;
+    tunable(&sc.field, &sc.gains, &sc.control)?;
     rates(&sc.rates)?;
     duration(sc.duration, &sc.rates)?;
     let obstacles = obstacles(&sc.obstacles)?;
@@ -329,6 +327,13 @@ fn curve(c: &CurveSpec) -> Result<Curve, Invalid> {
             .map_or("curve".to_string(), |n| format!("curve.{n}"));
         Invalid::new(key, m)
     })
+}
+
+/// The tables a live change may touch (`crate::tuning`).
+pub(super) fn tunable(f: &FieldSpec, g: &GainsSpec, c: &ControlSpec) -> Result<(), Invalid> {
+    field(f)?;
+    gains(g, c.mode)?;
+    control(c)
 }
 
 fn field(f: &FieldSpec) -> Result<(), Invalid> {

@@ -1,0 +1,555 @@
+//! Live tuning: the controller and field parameters a running set may change, and the one rule
+//! that makes a change deterministic.
+//!
+//! The rule: a change is in force from a state. The plant's slot owns the [`Tuning`]: before it
+//! publishes state `k` it takes the changes due (a scenario's `[[param]]` script at its plant
+//! time, a ground station's request at once), publishes each as a [`ParamsMsg`] carrying the
+//! whole set in force, then publishes state `k` with `param_rev` = the newest revision. Every
+//! node retunes ([`Retuner`]) when it takes a state whose `param_rev` is newer than its own, from
+//! the newest set it received; so every node, and `igc sim`, changes at the same state, and a
+//! lockstep run with changes is bit-identical to `igc sim`.
+//!
+//! A value is checked by the scenario's own rules ([`Scenario::with_param`]): what a file may not
+//! say, a change may not set.
+
+use crate::msg::{Header, ParamRequestMsg, ParamsMsg};
+use crate::scenario::{Invalid, Scenario, YawSpec};
+pub use crate::spec::ParamChangeSpec;
+
+/// A parameter that can be changed while the set flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Param {
+    VR,
+    KG,
+    KP,
+    KVi,
+    KV,
+    KO,
+    KWi,
+    KW,
+    Lambda,
+    DIn,
+    DIn0,
+    KGObstacle,
+    MaxFieldRate,
+    JacobianStepP,
+    JacobianStepT,
+    MaxTiltDeg,
+    MinAccel,
+    MaxThrust,
+    PsiD,
+}
+
+/// How many [`Param`]s there are.
+pub const COUNT: usize = 19;
+
+impl Param {
+    /// Every parameter, in index order (the order of `PARAM_VALUE.param_index` when present).
+    pub const ALL: [Param; COUNT] = [
+        Param::VR,
+        Param::KG,
+        Param::KP,
+        Param::KVi,
+        Param::KV,
+        Param::KO,
+        Param::KWi,
+        Param::KW,
+        Param::Lambda,
+        Param::DIn,
+        Param::DIn0,
+        Param::KGObstacle,
+        Param::MaxFieldRate,
+        Param::JacobianStepP,
+        Param::JacobianStepT,
+        Param::MaxTiltDeg,
+        Param::MinAccel,
+        Param::MaxThrust,
+        Param::PsiD,
+    ];
+
+    /// The name a ground station shows (at most 16 characters, MAVLink's `param_id`).
+    pub fn name(self) -> &'static str {
+        self.key().rsplit('.').next().unwrap_or("")
+    }
+
+    /// The scenario key it sets (`gains.k_v`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Param::VR => "gains.v_r",
+            Param::KG => "gains.k_g",
+            Param::KP => "gains.k_p",
+            Param::KVi => "gains.k_vi",
+            Param::KV => "gains.k_v",
+            Param::KO => "gains.k_o",
+            Param::KWi => "gains.k_wi",
+            Param::KW => "gains.k_w",
+            Param::Lambda => "field.lambda",
+            Param::DIn => "field.d_in",
+            Param::DIn0 => "field.d_in0",
+            Param::KGObstacle => "field.k_g_obstacle",
+            Param::MaxFieldRate => "field.max_field_rate",
+            Param::JacobianStepP => "field.jacobian_step_p",
+            Param::JacobianStepT => "field.jacobian_step_t",
+            Param::MaxTiltDeg => "control.max_tilt_deg",
+            Param::MinAccel => "control.min_accel",
+            Param::MaxThrust => "control.max_thrust",
+            Param::PsiD => "control.yaw.psi_d",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Param> {
+        Param::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    pub fn from_index(i: u8) -> Option<Param> {
+        Param::ALL.get(i as usize).copied()
+    }
+
+    /// Its value in `sc`; `None` when the scenario does not have it (`max_thrust` unlimited,
+    /// `psi_d` with the yaw from the field).
+    pub fn get(self, sc: &Scenario) -> Option<f64> {
+        let (g, f, c) = (&sc.gains, &sc.field, &sc.control);
+        Some(match self {
+            Param::VR => g.v_r,
+            Param::KG => g.k_g,
+            Param::KP => g.k_p,
+            Param::KVi => g.k_vi,
+            Param::KV => g.k_v,
+            Param::KO => g.k_o,
+            Param::KWi => g.k_wi,
+            Param::KW => g.k_w,
+            Param::Lambda => f.lambda,
+            Param::DIn => f.d_in,
+            Param::DIn0 => f.d_in0,
+            // The value in use: `k_g` unless set.
+            Param::KGObstacle => f.k_g_obstacle.unwrap_or(g.k_g),
+            Param::MaxFieldRate => f.max_field_rate,
+            Param::JacobianStepP => f.jacobian_step_p,
+            Param::JacobianStepT => f.jacobian_step_t,
+            Param::MaxTiltDeg => c.max_tilt_deg,
+            Param::MinAccel => c.min_accel,
+            Param::MaxThrust if c.max_thrust.is_finite() => c.max_thrust,
+            Param::MaxThrust => return None,
+            Param::PsiD => match c.yaw {
+                YawSpec::Fixed { psi_d } => psi_d,
+                YawSpec::Field => return None,
+            },
+        })
+    }
+
+    /// Writes `value` into `sc` (unchecked: [`Scenario::with_param`] checks).
+    fn set(self, sc: &mut Scenario, value: f64) {
+        let (g, f, c) = (&mut sc.gains, &mut sc.field, &mut sc.control);
+        match self {
+            Param::VR => g.v_r = value,
+            Param::KG => g.k_g = value,
+            Param::KP => g.k_p = value,
+            Param::KVi => g.k_vi = value,
+            Param::KV => g.k_v = value,
+            Param::KO => g.k_o = value,
+            Param::KWi => g.k_wi = value,
+            Param::KW => g.k_w = value,
+            Param::Lambda => f.lambda = value,
+            Param::DIn => f.d_in = value,
+            Param::DIn0 => f.d_in0 = value,
+            Param::KGObstacle => f.k_g_obstacle = Some(value),
+            Param::MaxFieldRate => f.max_field_rate = value,
+            Param::JacobianStepP => f.jacobian_step_p = value,
+            Param::JacobianStepT => f.jacobian_step_t = value,
+            Param::MaxTiltDeg => c.max_tilt_deg = value,
+            Param::MinAccel => c.min_accel = value,
+            Param::MaxThrust => c.max_thrust = value,
+            Param::PsiD => c.yaw = YawSpec::Fixed { psi_d: value },
+        }
+    }
+}
+
+/// The values in force, one per parameter the scenario has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamSet {
+    /// Indexed by `Param as usize`; meaningful where `present` has the bit.
+    pub values: [f64; COUNT],
+    /// Bit `i`: the scenario has `Param::ALL[i]`.
+    pub present: u32,
+}
+
+impl ParamSet {
+    pub fn of(sc: &Scenario) -> ParamSet {
+        let mut set = ParamSet {
+            values: [0.0; COUNT],
+            present: 0,
+        };
+        for p in Param::ALL {
+            if let Some(v) = p.get(sc) {
+                set.values[p as usize] = v;
+                set.present |= 1 << p as u32;
+            }
+        }
+        set
+    }
+
+    pub fn get(&self, p: Param) -> Option<f64> {
+        (self.present & (1 << p as u32) != 0).then(|| self.values[p as usize])
+    }
+
+    /// The present parameters and their values, in index order.
+    pub fn iter(&self) -> impl Iterator<Item = (Param, f64)> + '_ {
+        Param::ALL
+            .into_iter()
+            .filter_map(|p| self.get(p).map(|v| (p, v)))
+    }
+}
+
+/// Why a change was not made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refused {
+    /// No such parameter (or the scenario does not have it).
+    Unknown(String),
+    /// The value breaks a rule of the scenario: the key and the rule.
+    Invalid(Invalid),
+}
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refused::Unknown(name) => write!(f, "`{name}`: no such parameter in this scenario"),
+            Refused::Invalid(inv) => write!(f, "{inv}"),
+        }
+    }
+}
+
+impl Scenario {
+    /// The scenario with `set`'s values, checked by the rules of the file's `[gains]`, `[field]`
+    /// and `[control]`.
+    pub fn tuned(&self, set: &ParamSet) -> Result<Scenario, Invalid> {
+        let mut sc = self.clone();
+        for (p, v) in set.iter() {
+            if p.get(self).is_some() {
+                p.set(&mut sc, v);
+            }
+        }
+        sc.check_tunable()?;
+        Ok(sc)
+    }
+
+    /// The scenario with `param` set to `value`, checked by the same rules as a file.
+    pub fn with_param(&self, param: Param, value: f64) -> Result<Scenario, Refused> {
+        if param.get(self).is_none() {
+            return Err(Refused::Unknown(param.name().to_string()));
+        }
+        let mut sc = self.clone();
+        param.set(&mut sc, value);
+        sc.check_tunable().map_err(Refused::Invalid)?;
+        Ok(sc)
+    }
+}
+
+/// Where a change came from (`ParamsMsg::source`, the `source` column of `params.csv`).
+pub mod source {
+    /// The scenario's `[[param]]` script.
+    pub const SCRIPT: u8 = 0;
+    /// A ground station's `PARAM_SET`.
+    pub const GROUND_STATION: u8 = 1;
+
+    pub fn name(source: u8) -> &'static str {
+        match source {
+            SCRIPT => "script",
+            _ => "ground-station",
+        }
+    }
+}
+
+/// `ParamsMsg::status`: the request was applied, or refused (the set is unchanged).
+pub mod status {
+    pub const APPLIED: u8 = 0;
+    pub const REFUSED: u8 = 1;
+}
+
+/// The plant slot's side: the set in force and the changes still to come.
+#[derive(Debug, Clone)]
+pub struct Tuning {
+    sc: Scenario,
+    set: ParamSet,
+    rev: u32,
+    /// Scripted changes by time (stable: file order among equal times).
+    script: Vec<(f64, Param, f64)>,
+    next_scripted: usize,
+    requests: Vec<ParamRequestMsg>,
+}
+
+impl Tuning {
+    /// The scenario's script was checked with it (`[[param]]`), so it applies in order.
+    pub fn new(sc: &Scenario) -> Tuning {
+        let mut script: Vec<(f64, Param, f64)> = sc
+            .params
+            .iter()
+            .filter_map(|c| Param::from_name(&c.name).map(|p| (c.at, p, c.value)))
+            .collect();
+        script.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Tuning {
+            sc: sc.clone(),
+            set: ParamSet::of(sc),
+            rev: 0,
+            script,
+            next_scripted: 0,
+            requests: Vec::new(),
+        }
+    }
+
+    /// The revision in force (0: the scenario's own values).
+    pub fn rev(&self) -> u32 {
+        self.rev
+    }
+
+    pub fn set(&self) -> &ParamSet {
+        &self.set
+    }
+
+    /// A ground station's request, to apply before the next state.
+    pub fn request(&mut self, r: ParamRequestMsg) {
+        self.requests.push(r);
+    }
+
+    /// Before the state at plant time `t`: every change due, scripted ones first, each as the
+    /// message to publish (a refused request too: `status::REFUSED`, the set unchanged).
+    pub fn due(&mut self, t: f64) -> Vec<ParamsMsg> {
+        let mut out = Vec::new();
+        while let Some(&(at, p, v)) = self.script.get(self.next_scripted) {
+            if at > t {
+                break;
+            }
+            self.next_scripted += 1;
+            out.push(self.apply(t, p, v, source::SCRIPT, 0));
+        }
+        for r in std::mem::take(&mut self.requests) {
+            match Param::from_index(r.param) {
+                Some(p) => out.push(self.apply(t, p, r.value, source::GROUND_STATION, r.id)),
+                None => out.push(self.message(t, r.param, f64::NAN, source::GROUND_STATION, r.id)),
+            }
+        }
+        out
+    }
+
+    fn apply(&mut self, t: f64, p: Param, value: f64, source: u8, id: u32) -> ParamsMsg {
+        let previous = self.set.get(p).unwrap_or(f64::NAN);
+        match self.sc.with_param(p, value) {
+            Ok(sc) => {
+                self.sc = sc;
+                self.set = ParamSet::of(&self.sc);
+                self.rev += 1;
+                self.message(t, p as u8, previous, source, id)
+            }
+            Err(_) => {
+                let mut m = self.message(t, p as u8, previous, source, id);
+                m.status = status::REFUSED;
+                m.requested = value;
+                m
+            }
+        }
+    }
+
+    fn message(&self, t: f64, param: u8, previous: f64, source: u8, id: u32) -> ParamsMsg {
+        ParamsMsg {
+            header: Header {
+                t,
+                seq: 0,
+                ..Header::default()
+            },
+            rev: self.rev,
+            request_id: id,
+            param,
+            source,
+            status: if param as usize >= COUNT {
+                status::REFUSED
+            } else {
+                status::APPLIED
+            },
+            _pad: [0; 5],
+            present: self.set.present,
+            _pad2: [0; 4],
+            previous,
+            requested: param_value(&self.set, param),
+            values: self.set.values,
+        }
+    }
+}
+
+fn param_value(set: &ParamSet, param: u8) -> f64 {
+    Param::from_index(param)
+        .and_then(|p| set.get(p))
+        .unwrap_or(f64::NAN)
+}
+
+/// The header of `params.csv` (one row per change, written by `igc sim` and the recorder
+/// byte for byte alike), `\n` included.
+pub const CSV_HEADER: &str = "t,rev,name,value,previous,source,status,request_id\n";
+
+/// One row of `params.csv`: the plant time from which the change is in force (the state it
+/// came with), the revision, the parameter, the value asked for, the one before, who asked,
+/// `applied` or `refused` (the set unchanged), the ground station's request id (0 scripted).
+pub fn csv_line(m: &ParamsMsg) -> String {
+    let mut line = String::new();
+    let num = |x: f64, line: &mut String| {
+        crate::log::format_f64(x, line);
+        line.push(',');
+    };
+    num(m.header.t, &mut line);
+    line.push_str(&format!("{},", m.rev));
+    line.push_str(Param::from_index(m.param).map_or("?", Param::name));
+    line.push(',');
+    num(m.requested, &mut line);
+    num(m.previous, &mut line);
+    line.push_str(source::name(m.source));
+    line.push(',');
+    line.push_str(if m.status == status::APPLIED {
+        "applied"
+    } else {
+        "refused"
+    });
+    line.push_str(&format!(",{}\n", m.request_id));
+    line
+}
+
+/// A node's side: the newest set received, applied when a state says it is in force.
+#[derive(Debug, Clone)]
+pub struct Retuner {
+    base: Scenario,
+    applied: u32,
+    newest: Option<ParamsMsg>,
+}
+
+impl Retuner {
+    pub fn new(sc: &Scenario) -> Retuner {
+        Retuner {
+            base: sc.clone(),
+            applied: 0,
+            newest: None,
+        }
+    }
+
+    /// A set as it arrives (the newest revision wins).
+    pub fn take(&mut self, m: &ParamsMsg) {
+        if self.newest.is_none_or(|n| m.rev >= n.rev) {
+            self.newest = Some(*m);
+        }
+    }
+
+    /// The scenario to retune to before stepping on a state of revision `state_rev`, once.
+    pub fn due(&mut self, state_rev: u32) -> Option<Scenario> {
+        let m = self.newest?;
+        if m.rev == self.applied || m.rev > state_rev {
+            return None;
+        }
+        self.applied = m.rev;
+        let set = ParamSet {
+            values: m.values,
+            present: m.present,
+        };
+        // The plant's slot checked it; a set that fails here changes nothing.
+        self.base.tuned(&set).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/paper-simulink.toml");
+        Scenario::from_file(&path).unwrap()
+    }
+
+    fn request(p: Param, value: f64, id: u32) -> ParamRequestMsg {
+        ParamRequestMsg {
+            id,
+            param: p as u8,
+            value,
+            ..ParamRequestMsg::default()
+        }
+    }
+
+    #[test]
+    fn names_fit_mavlink_and_round_trip() {
+        for p in Param::ALL {
+            assert!(p.name().len() <= 16, "{}", p.name());
+            assert_eq!(Param::from_name(p.name()), Some(p));
+            assert_eq!(Param::from_index(p as u8), Some(p));
+        }
+        assert_eq!(Param::KV.name(), "k_v");
+        assert_eq!(Param::PsiD.name(), "psi_d");
+        assert_eq!(Param::from_name("nope"), None);
+    }
+
+    #[test]
+    fn a_change_is_checked_by_the_files_rules() {
+        let sc = scenario();
+        let e = sc.with_param(Param::VR, -1.0).unwrap_err();
+        assert!(
+            matches!(&e, Refused::Invalid(i) if i.key == "gains.v_r"),
+            "{e}"
+        );
+        // d_in must stay between lambda and d_in0.
+        let e = sc.with_param(Param::DIn, sc.field.d_in0 + 1.0).unwrap_err();
+        assert!(e.to_string().contains("lambda < d_in < d_in0"), "{e}");
+        let ok = sc.with_param(Param::KV, 3.5).unwrap();
+        assert_eq!(ok.gains.k_v, 3.5);
+        assert_eq!(ParamSet::of(&ok).get(Param::KV), Some(3.5));
+    }
+
+    #[test]
+    fn scripted_changes_apply_at_their_time_and_requests_at_the_next_state() {
+        let mut sc = scenario();
+        sc.params = vec![ParamChangeSpec {
+            at: 0.5,
+            name: "k_v".into(),
+            value: 2.0,
+        }];
+        let mut tuning = Tuning::new(&sc);
+        assert!(tuning.due(0.499).is_empty());
+        let m = tuning.due(0.5);
+        assert_eq!(m.len(), 1);
+        assert_eq!((m[0].rev, m[0].status, m[0].source), (1, status::APPLIED, 0));
+        assert_eq!(m[0].values[Param::KV as usize], 2.0);
+        assert_eq!(m[0].previous, sc.gains.k_v);
+        assert!(tuning.due(0.6).is_empty(), "once");
+        tuning.request(request(Param::VR, -1.0, 7));
+        tuning.request(request(Param::KO, 9.0, 8));
+        let m = tuning.due(0.7);
+        assert_eq!(m.len(), 2);
+        assert_eq!((m[0].status, m[0].rev, m[0].request_id), (status::REFUSED, 1, 7));
+        assert_eq!(m[0].requested, -1.0);
+        assert_eq!((m[1].status, m[1].rev, m[1].request_id), (status::APPLIED, 2, 8));
+        assert_eq!(tuning.set().get(Param::KO), Some(9.0));
+    }
+
+    #[test]
+    fn a_node_retunes_at_the_state_that_carries_the_revision() {
+        let sc = scenario();
+        let mut tuning = Tuning::new(&sc);
+        tuning.request(request(Param::KV, 2.5, 1));
+        let m = tuning.due(1.0);
+        let mut node = Retuner::new(&sc);
+        node.take(&m[0]);
+        assert!(node.due(0).is_none(), "a state of the old revision");
+        let tuned = node.due(1).unwrap();
+        assert_eq!(tuned.gains.k_v, 2.5);
+        assert_eq!(tuned.gains.k_p, sc.gains.k_p);
+        assert!(node.due(1).is_none(), "once");
+    }
+
+    #[test]
+    fn parameters_the_scenario_lacks_are_absent() {
+        let mut sc = scenario();
+        sc.control.yaw = YawSpec::Field;
+        sc.control.max_thrust = f64::INFINITY;
+        let set = ParamSet::of(&sc);
+        assert_eq!(set.get(Param::PsiD), None);
+        assert_eq!(set.get(Param::MaxThrust), None);
+        assert!(matches!(
+            sc.with_param(Param::PsiD, 1.0),
+            Err(Refused::Unknown(_))
+        ));
+    }
+}
