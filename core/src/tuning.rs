@@ -276,6 +276,8 @@ pub struct Tuning {
     script: Vec<(f64, Param, f64)>,
     next_scripted: usize,
     requests: Vec<ParamRequestMsg>,
+    /// Messages made so far (each one's `header.seq`).
+    made: u64,
 }
 
 impl Tuning {
@@ -294,6 +296,7 @@ impl Tuning {
             script,
             next_scripted: 0,
             requests: Vec::new(),
+            made: 0,
         }
     }
 
@@ -349,11 +352,12 @@ impl Tuning {
         }
     }
 
-    fn message(&self, t: f64, param: u8, previous: f64, source: u8, id: u32) -> ParamsMsg {
+    fn message(&mut self, t: f64, param: u8, previous: f64, source: u8, id: u32) -> ParamsMsg {
+        self.made += 1;
         ParamsMsg {
             header: Header {
                 t,
-                seq: 0,
+                seq: self.made - 1,
                 ..Header::default()
             },
             rev: self.rev,

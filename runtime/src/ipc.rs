@@ -183,6 +183,35 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
         .map_err(with_access_hint)
 }
 
+/// The live parameters (`igc/params`): [`topic`]'s QoS, but the newest sample is kept for a
+/// subscriber that joins later (a restarted node, the recorder, `igc-gcs`), and any process may
+/// publish (only the plant's slot does).
+pub fn params_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamsMsg>> {
+    kept_topic(node, run, msg::service::PARAMS)
+}
+
+/// A ground station's parameter requests (`igc/params/request`), to the plant's slot (none
+/// kept: a restarted plant must not apply an old request again).
+pub fn param_request_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamRequestMsg>> {
+    topic(node, run, msg::service::PARAM_REQUEST)
+}
+
+fn kept_topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
+    let name = service_name(run, topic)?;
+    node.service_builder(&name)
+        .publish_subscribe::<Wire<T>>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(QUEUE_DEPTH)
+        .subscriber_max_borrowed_samples(4)
+        .max_publishers(2)
+        .max_subscribers(8)
+        .max_nodes(12)
+        .open_or_create()
+        .context(format!("opening the service {name}"))
+        .map_err(with_access_hint)
+}
+
 /// A publisher: it never blocks (see [`topic`]).
 pub fn publisher<T: msg::Wire>(topic: &Topic<T>) -> Res<Pub<T>> {
     topic

@@ -24,6 +24,7 @@
 mod files;
 mod foxglove;
 mod join;
+mod params;
 mod seq;
 mod take;
 
@@ -502,6 +503,7 @@ fn run() -> Res<()> {
     // The node first: SIGTERM is handled (flush, finish) from here on.
     let node = ipc::node(&a.run, RECORDER)?;
     let ports = Ports::new(&node, &a.run)?;
+
     let inbox = Inbox::new(&node, &a.run, RECORDER)?;
     let mut heartbeat = Heartbeat::new(&node, &a.run, RECORDER)?;
     // SIGTERM/SIGINT handlers are installed by `run_process` before anything else: a SIGTERM
@@ -520,6 +522,7 @@ fn run() -> Res<()> {
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;
+    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted)?;
     let mut checks: [SeqCheck; 4] = Default::default();
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
@@ -576,6 +579,7 @@ fn run() -> Res<()> {
         let stop = wait_for_stop(&inbox, wait)? || inbox.terminated();
         // With `stop`, everything published before the stop is queued: drained here.
         backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
+        params.drain()?;
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
         files.mcap.scene_rows(&mut taker.joiner.made)?;

@@ -5,7 +5,8 @@ use super::producer::Producer;
 use crate::ipc::{self, process, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, Monitor};
 use igc::fault::{NodeKind, Topic};
-use igc::msg::{Stamped, StateMsg, Wire};
+use igc::msg::{ParamsMsg, Stamped, StateMsg, Wire};
+use igc::tuning::Retuner;
 use igc::node::{Inlet, Node};
 use igc::schedule::LockstepStage;
 use std::time::Duration;
@@ -60,6 +61,9 @@ impl<T: Wire + igc::msg::Corruptible> Input<T> {
 /// Runs `node` until the end of the run, STOP or a signal; writes its failsafe report and, in
 /// real time, its latency histograms.
 pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
+    // Before the states: a state's parameters have always come by the time it is seen.
+    let params: Sub<ParamsMsg> = ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
+    let mut retuner = Retuner::new(&cx.sc);
     let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
     let mut input = match N::INPUT {
         Some(topic) => Some(Input {
@@ -142,6 +146,12 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
                 slept_through = Some(until);
             }
             continue;
+        }
+        while let Some(m) = ipc::next(&params)? {
+            retuner.take(&m);
+        }
+        if let Some(tuned) = retuner.due(state.param_rev) {
+            node.retune(&tuned);
         }
         if let Some(input) = input.as_mut() {
             let owed = node.owed_input(&state) && !cx.script.withheld(input.topic, t);

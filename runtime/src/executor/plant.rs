@@ -9,7 +9,10 @@ use super::source::{Pace, Source};
 use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, MetricId, Monitor};
 use igc::fault::Topic;
-use igc::msg::{ActuatorMsg, StateMsg};
+use crate::error::Context as _;
+use iceoryx2::port::update_connections::UpdateConnections;
+use igc::msg::{ActuatorMsg, ParamRequestMsg, ParamsMsg, StateMsg};
+use igc::tuning::Tuning;
 use igc::node::Inlet;
 use igc::schedule::LockstepStage;
 use std::time::Duration;
@@ -40,6 +43,56 @@ impl Commands {
     }
 }
 
+/// The live parameters (`igc::tuning`): requests in, each change published before the state it
+/// is in force from.
+struct Params {
+    publisher: Pub<ParamsMsg>,
+    requests: Sub<ParamRequestMsg>,
+    tuning: Tuning,
+}
+
+impl Params {
+    fn open(cx: &Context) -> Res<Params> {
+        let publisher = ipc::publisher(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
+        let requests = ipc::subscriber(&ipc::param_request_topic(&cx.node, &cx.args.run)?)?;
+        Ok(Params {
+            publisher,
+            requests,
+            tuning: Tuning::new(&cx.sc),
+        })
+    }
+
+    /// Before `state` is published: the changes due published, and `state` stamped with the
+    /// revision in force.
+    fn stamp(&mut self, state: &mut StateMsg) -> Res<()> {
+        while let Some(r) = ipc::next(&self.requests)? {
+            self.tuning.request(r);
+        }
+        for mut m in self.tuning.due(state.header.t) {
+            m.header.stamp_ns = ipc::monotonic_ns();
+            m.header.source_seq = state.header.seq;
+            ipc::send(&self.publisher, m)?;
+            igc::say!(
+                "plant: parameter {}: {} (rev {}, t = {} s)",
+                igc::tuning::Param::from_index(m.param).map_or("?", |p| p.name()),
+                if m.status == igc::tuning::status::APPLIED {
+                    format!("{} -> {}", m.previous, m.requested)
+                } else {
+                    format!("{} refused", m.requested)
+                },
+                m.rev,
+                state.header.t
+            );
+        }
+        // A subscriber that joined since (a restarted node) gets the set in force now.
+        self.publisher
+            .update_connections()
+            .context("delivering the parameters to a new subscriber")?;
+        state.param_rev = self.tuning.rev();
+        Ok(())
+    }
+}
+
 /// Real-time histograms.
 struct Metrics {
     /// Lateness past the deadline (only a source on deadlines has one).
@@ -51,6 +104,7 @@ struct Metrics {
 
 /// The slot's ports and its view of the others.
 struct Driver {
+    params: Params,
     states: Pub<StateMsg>,
     commands: Commands,
     waker: Waker,
@@ -86,6 +140,8 @@ impl Driver {
                 .metric(metric::SENSOR_TO_ACTUATOR, Some(cx.sc.deadlines.inner_ns())),
         };
         Ok(Driver {
+            // Before the states: whoever sees a state can see the parameters it carries.
+            params: Params::open(cx)?,
             states: cx.publish(Topic::State)?,
             commands: Commands {
                 sub: cx.subscribe(Topic::Actuator)?,
@@ -110,7 +166,8 @@ impl Driver {
     /// Until the final state, the source's end, STOP or a signal.
     fn run<S: Source>(&mut self, cx: &mut Context, source: &mut S) -> Res<()> {
         let started_ns = ipc::monotonic_ns();
-        while let Some(state) = source.next_state(cx)? {
+        while let Some(mut state) = source.next_state(cx)? {
+            self.params.stamp(&mut state)?;
             let (k, t) = (state.header.seq, state.header.t);
             // Every 64 states is often enough against a lag of 2048 (and keeps a receive off
             // most lockstep steps).

@@ -313,6 +313,16 @@ impl LogFile {
     }
 }
 
+/// `OUT/params.csv`, as the recorder writes it (`igc::tuning::csv_line`).
+fn write_param_changes(out: &Path, changes: &[igc::msg::ParamsMsg]) -> Result<(), Box<dyn Error>> {
+    let mut text = String::from(igc::tuning::CSV_HEADER);
+    for m in changes {
+        text.push_str(&igc::tuning::csv_line(m));
+    }
+    let path = out.join("params.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
 fn sim(
     path: &Path,
     out: &Path,
@@ -373,6 +383,7 @@ fn sim(
         );
     }
     log.flush()?;
+    write_param_changes(out, &sim.param_changes)?;
     // The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).
     for faults in sim.fault_logs() {
         faults

@@ -32,6 +32,7 @@ pub const SCENARIO: &str = "scenario.toml";
 pub fn launch_outputs() -> Vec<String> {
     let mut names: Vec<String> = [
         "log.csv",
+        "params.csv",
         "run.mcap",
         "run.*.mcap",
         "recorder.json",
@@ -63,7 +64,9 @@ pub fn launch_outputs() -> Vec<String> {
 pub fn sim_outputs() -> Vec<String> {
     launch_outputs()
         .into_iter()
-        .filter(|f| f == "log.csv" || f == "summary.json" || f.ends_with(".png"))
+        .filter(|f| {
+            f == "log.csv" || f == "params.csv" || f == "summary.json" || f.ends_with(".png")
+        })
         .collect()
 }
 
