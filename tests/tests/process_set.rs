@@ -62,6 +62,9 @@ fn lockstep_matches_sim(name: &str, steps: u64, divider: u64) {
         got == expected,
         "the recorder's log.csv differs from the in-process sim's"
     );
+    // The parameter changes, at the same states.
+    let params = |dir: &Path| std::fs::read_to_string(dir.join("params.csv")).unwrap();
+    assert_eq!(params(&out), params(&out.join("sim")), "params.csv");
     // Sequence numbers contiguous on every topic: none dropped, none duplicated.
     let rec = json(&out.join("recorder.json"));
     let counts = [
@@ -119,6 +122,15 @@ fn lockstep_hex_x_is_bit_identical_to_the_in_process_sim() {
     let sc = igc::scenario::Scenario::from_file(&scenario("hex-x")).unwrap();
     let header = igc::log::Layout::of(&sc).header();
     assert_eq!(&header[header.len() - 3..], &["f5", "f6", "sat"]);
+}
+
+/// Parameters changed in flight by the scenario's script: every process retunes at the state
+/// the change is in force from, so the set still logs what `igc sim` logs, bit for bit, and
+/// `params.csv` names the same changes at the same plant times.
+#[test]
+fn lockstep_with_scripted_parameter_changes_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("paper-simulink-retuned", 60_000, 10);
 }
 
 #[test]
