@@ -39,8 +39,14 @@
 //!   state-based message before the first state: `TEMPORARILY_REJECTED`. Everything else:
 //!   `UNSUPPORTED` (the stack takes no commands: no arming, no mode changes, no message rates).
 //! - Parameters: `PARAM_REQUEST_LIST` and `PARAM_REQUEST_READ` (by name or index) answer
-//!   `PARAM_VALUE` ([`Params`]); `PARAM_SET` is refused: the answer is the unchanged value and a
-//!   `STATUSTEXT` saying so. Unknown names and indices: a `STATUSTEXT`, no `PARAM_VALUE`.
+//!   `PARAM_VALUE` ([`Params`]). `PARAM_SET` changes the running set (`igc::tuning`): a value
+//!   the scenario's rules refuse is answered at once with the unchanged value and a `STATUSTEXT`
+//!   naming the rule; an accepted one goes to the plant's slot ([`Endpoint::outbox`]), and the
+//!   `PARAM_VALUE` with the new value follows when the change is in force
+//!   ([`Endpoint::on_params`]), with a `STATUSTEXT` giving the plant time it is in force from.
+//!   Any change (a scenario's script too) is announced with a `PARAM_VALUE`, as PX4 does. A set
+//!   the plant's slot does not take within [`PARAM_SET_TIMEOUT_NS`] (the flight is over) is
+//!   refused. Unknown names and indices: a `STATUSTEXT`, no `PARAM_VALUE`.
 //! - Missions (any `mission_type`): `MISSION_REQUEST_LIST` answers `MISSION_COUNT` 0;
 //!   `MISSION_COUNT` (an upload) `MISSION_ACK` `DENIED`; `MISSION_CLEAR_ALL` `MISSION_ACK`
 //!   `ACCEPTED` (there is nothing to clear); `MISSION_REQUEST(_INT)` `MISSION_ACK`
@@ -53,7 +59,9 @@
 use crate::hil::{self, geodetic, ned_from_enu, q_ned_frd, rates_frd, Home};
 use igc::failsafe;
 use igc::plant::PlantState;
-use igc::scenario::{Scenario, YawSpec};
+use igc::msg::{ParamRequestMsg, ParamsMsg};
+use igc::scenario::Scenario;
+use igc::tuning::{self, Param, ParamSet};
 use mavlink::dialects::common as mav;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use serde::Serialize;
@@ -419,8 +427,8 @@ pub fn autopilot_version(system_id: u8) -> mav::AUTOPILOT_VERSION_DATA {
     }
 }
 
-/// The parameters a ground station reads: the scenario's controller and field values, float32,
-/// named as the scenario's keys (all at most 16 characters), in this order:
+/// The parameters a ground station reads: the live parameters of `igc::tuning` the scenario
+/// has, float32, named as the scenario's keys (all at most 16 characters), in this order:
 ///
 /// `v_r k_g k_p k_vi k_v k_o k_wi k_w` (`[gains]`), `lambda d_in d_in0 k_g_obstacle
 /// max_field_rate jacobian_step_p jacobian_step_t` (`[field]`; `k_g_obstacle` is the value in
@@ -428,41 +436,17 @@ pub fn autopilot_version(system_id: u8) -> mav::AUTOPILOT_VERSION_DATA {
 /// finite), `psi_d` (only with `yaw.mode = "fixed"`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
-    entries: Vec<(&'static str, f32)>,
+    entries: Vec<(Param, f32)>,
 }
 
 impl Params {
     pub fn from_scenario(sc: &Scenario) -> Params {
-        let g = &sc.gains;
-        let f = &sc.field;
-        let c = &sc.control;
-        let mut e: Vec<(&'static str, f64)> = vec![
-            ("v_r", g.v_r),
-            ("k_g", g.k_g),
-            ("k_p", g.k_p),
-            ("k_vi", g.k_vi),
-            ("k_v", g.k_v),
-            ("k_o", g.k_o),
-            ("k_wi", g.k_wi),
-            ("k_w", g.k_w),
-            ("lambda", f.lambda),
-            ("d_in", f.d_in),
-            ("d_in0", f.d_in0),
-            ("k_g_obstacle", f.k_g_obstacle.unwrap_or(g.k_g)),
-            ("max_field_rate", f.max_field_rate),
-            ("jacobian_step_p", f.jacobian_step_p),
-            ("jacobian_step_t", f.jacobian_step_t),
-            ("max_tilt_deg", c.max_tilt_deg),
-            ("min_accel", c.min_accel),
-        ];
-        if c.max_thrust.is_finite() {
-            e.push(("max_thrust", c.max_thrust));
-        }
-        if let YawSpec::Fixed { psi_d } = c.yaw {
-            e.push(("psi_d", psi_d));
-        }
+        Params::from_set(&ParamSet::of(sc))
+    }
+
+    pub fn from_set(set: &ParamSet) -> Params {
         Params {
-            entries: e.into_iter().map(|(n, v)| (n, v as f32)).collect(),
+            entries: set.iter().map(|(p, v)| (p, v as f32)).collect(),
         }
     }
 
@@ -476,23 +460,48 @@ impl Params {
 
     /// `(name, value)` in index order.
     pub fn iter(&self) -> impl Iterator<Item = (&'static str, f32)> + '_ {
-        self.entries.iter().copied()
+        self.entries.iter().map(|(p, v)| (p.name(), *v))
     }
 
     pub fn index_of(&self, name: &str) -> Option<usize> {
-        self.entries.iter().position(|(n, _)| *n == name)
+        self.entries.iter().position(|(p, _)| p.name() == name)
+    }
+
+    fn index_of_param(&self, param: Param) -> Option<usize> {
+        self.entries.iter().position(|(p, _)| *p == param)
     }
 
     /// `PARAM_VALUE` of the parameter at `index`.
     pub fn value(&self, index: usize) -> Option<mav::PARAM_VALUE_DATA> {
-        let (name, value) = *self.entries.get(index)?;
+        let (param, value) = *self.entries.get(index)?;
         Some(mav::PARAM_VALUE_DATA {
             param_value: value,
             param_count: self.entries.len() as u16,
             param_index: index as u16,
-            param_id: name.into(),
+            param_id: param.name().into(),
             param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
         })
+    }
+}
+
+/// How long a `PARAM_SET` waits for the plant's slot to put it in force, ns (wall).
+pub const PARAM_SET_TIMEOUT_NS: i64 = 2_000_000_000;
+
+/// A `PARAM_SET` sent on to the plant's slot, not yet in force.
+#[derive(Debug, Clone, Copy)]
+struct PendingSet {
+    id: u32,
+    param: Param,
+    value: f32,
+    asked_ns: i64,
+}
+
+/// A refusal as a ground station shows it: the rule, and its key when the rule is on another
+/// key than the parameter's (a `STATUSTEXT` holds 50 characters: the rule comes first).
+fn reason_text(r: &tuning::Refused) -> String {
+    match r {
+        tuning::Refused::Invalid(inv) => inv.message.clone(),
+        other => other.to_string(),
     }
 }
 
@@ -572,6 +581,8 @@ pub struct Counters {
     pub commands: u64,
     pub commands_accepted: u64,
     pub param_reads: u64,
+    /// `PARAM_SET`s put in force, and refused (a rule, or not taken in time).
+    pub param_sets: u64,
     pub param_sets_refused: u64,
     pub mission_requests: u64,
     pub ftp_requests: u64,
@@ -786,6 +797,14 @@ pub struct Endpoint {
     pub params: Params,
     pub home: Home,
     pub counters: Counters,
+    /// Parameter changes for the plant's slot (`igc/params/request`): the process publishes
+    /// and clears them.
+    pub outbox: Vec<ParamRequestMsg>,
+    /// The scenario as flown, and with the parameters in force (what a change is checked on).
+    base: Scenario,
+    tuned: Scenario,
+    pending: Vec<PendingSet>,
+    next_id: u32,
 }
 
 /// What the answers to state-based requests are made of.
@@ -809,7 +828,143 @@ impl Endpoint {
             params: Params::from_scenario(sc),
             home: sc.home,
             counters: Counters::default(),
+            outbox: Vec::new(),
+            base: sc.clone(),
+            tuned: sc.clone(),
+            pending: Vec::new(),
+            next_id: 1,
         }
+    }
+
+    fn param_value(&self, param: Param) -> Option<Answer> {
+        let i = self.params.index_of_param(param)?;
+        self.params.value(i).map(|v| Answer::Message(MavMessage::PARAM_VALUE(v)))
+    }
+
+    /// `PARAM_SET`: refused at once by the scenario's rules, or sent on to the plant's slot
+    /// (answered by [`Endpoint::on_params`]).
+    fn param_set(&mut self, m: &mav::PARAM_SET_DATA, now: &Now) -> Vec<Answer> {
+        use mav::MavSeverity as S;
+        let name = param_name(&m.param_id);
+        let Some(param) = self.params.index_of(&name).and_then(|_| Param::from_name(&name)) else {
+            return vec![Self::statustext(
+                S::MAV_SEVERITY_WARNING,
+                &format!("unknown param {name}"),
+            )];
+        };
+        let current = self.params.value(self.params.index_of_param(param).unwrap_or(0));
+        if current.is_some_and(|v| v.param_value == m.param_value) {
+            // Nothing to change (also a retry of a set already in force).
+            self.counters.param_sets += 1;
+            return self.param_value(param).into_iter().collect();
+        }
+        if self
+            .pending
+            .iter()
+            .any(|p| p.param == param && p.value == m.param_value)
+        {
+            // A retry while the change is on its way: its answer is coming.
+            self.counters.answered += 1;
+            return Vec::new();
+        }
+        if let Err(reason) = self.tuned.with_param(param, m.param_value as f64) {
+            self.counters.param_sets_refused += 1;
+            let mut out: Vec<Answer> = self.param_value(param).into_iter().collect();
+            out.push(Self::statustext(
+                S::MAV_SEVERITY_WARNING,
+                &format!("{name} refused: {}", reason_text(&reason)),
+            ));
+            return out;
+        }
+        let id = self.next_id;
+        self.next_id = self.next_id.wrapping_add(1).max(1);
+        self.outbox.push(ParamRequestMsg {
+            id,
+            param: param as u8,
+            value: m.param_value as f64,
+            ..ParamRequestMsg::default()
+        });
+        self.pending.push(PendingSet {
+            id,
+            param,
+            value: m.param_value,
+            asked_ns: now.clock_ns,
+        });
+        // Answered when in force; counted as answered then.
+        self.counters.answered += 1;
+        Vec::new()
+    }
+
+    /// A change published by the plant's slot (any source): the parameters now in force, and
+    /// the answers: the new `PARAM_VALUE` (to every ground station, as PX4 announces a change),
+    /// or for a refused request of ours the unchanged value and the reason.
+    pub fn on_params(&mut self, m: &ParamsMsg) -> Vec<Answer> {
+        use mav::MavSeverity as S;
+        let ours = self.pending.iter().position(|p| p.id == m.request_id && m.request_id != 0);
+        let pending = ours.map(|i| self.pending.remove(i));
+        let set = ParamSet {
+            values: m.values,
+            present: m.present,
+        };
+        if let Ok(tuned) = self.base.tuned(&set) {
+            self.tuned = tuned;
+            self.params = Params::from_set(&set);
+        }
+        let Some(param) = Param::from_index(m.param) else {
+            return Vec::new();
+        };
+        let mut out: Vec<Answer> = self.param_value(param).into_iter().collect();
+        if m.status == tuning::status::APPLIED {
+            if pending.is_some() {
+                self.counters.param_sets += 1;
+            }
+            out.push(Self::statustext(
+                S::MAV_SEVERITY_INFO,
+                &format!(
+                    "param {}: {} -> {} in force from t = {:.3} s ({})",
+                    param.name(),
+                    m.previous,
+                    m.requested,
+                    m.header.t,
+                    tuning::source::name(m.source)
+                ),
+            ));
+        } else if pending.is_some() {
+            self.counters.param_sets_refused += 1;
+            let why = match self.tuned.with_param(param, m.requested) {
+                Err(reason) => reason_text(&reason),
+                Ok(_) => "the plant's slot refused it".to_string(),
+            };
+            out.push(Self::statustext(
+                S::MAV_SEVERITY_WARNING,
+                &format!("{} refused: {why}", param.name()),
+            ));
+        }
+        out
+    }
+
+    /// Sets the plant's slot has not put in force within [`PARAM_SET_TIMEOUT_NS`]: refused,
+    /// with the unchanged value.
+    pub fn expire(&mut self, now: &Now) -> Vec<Answer> {
+        let (late, waiting): (Vec<PendingSet>, Vec<PendingSet>) = self
+            .pending
+            .iter()
+            .partition(|p| now.clock_ns - p.asked_ns > PARAM_SET_TIMEOUT_NS);
+        self.pending = waiting;
+        let mut out = Vec::new();
+        for p in late {
+            self.counters.param_sets_refused += 1;
+            out.extend(self.param_value(p.param));
+            out.push(Self::statustext(
+                mav::MavSeverity::MAV_SEVERITY_WARNING,
+                &format!(
+                    "{} refused: not taken by the plant in {} s",
+                    p.param.name(),
+                    PARAM_SET_TIMEOUT_NS / 1_000_000_000
+                ),
+            ));
+        }
+        out
     }
 
     fn for_us(&self, system: u8, component: u8) -> bool {
@@ -996,29 +1151,7 @@ impl Endpoint {
                     )],
                 }
             }
-            MavMessage::PARAM_SET(m) => {
-                let name = param_name(&m.param_id);
-                match self
-                    .params
-                    .index_of(&name)
-                    .and_then(|i| self.params.value(i))
-                {
-                    Some(v) => {
-                        self.counters.param_sets_refused += 1;
-                        vec![
-                            Answer::Message(MavMessage::PARAM_VALUE(v)),
-                            Self::statustext(
-                                S::MAV_SEVERITY_WARNING,
-                                &format!("param {name}: read-only, not changed"),
-                            ),
-                        ]
-                    }
-                    None => vec![Self::statustext(
-                        S::MAV_SEVERITY_WARNING,
-                        &format!("unknown param {name}"),
-                    )],
-                }
-            }
+            MavMessage::PARAM_SET(m) => self.param_set(m, now),
             MavMessage::MISSION_REQUEST_LIST(m) => {
                 self.counters.mission_requests += 1;
                 vec![Answer::Message(MavMessage::MISSION_COUNT(
@@ -1372,7 +1505,7 @@ mod tests {
     }
 
     #[test]
-    fn parameters_are_listed_read_and_a_set_is_refused_with_the_current_value() {
+    fn parameters_are_listed_read_and_a_set_is_checked_then_answered_when_in_force() {
         let mut e = endpoint();
         let now = Now::default();
         let from = header(255, 190);
@@ -1408,20 +1541,53 @@ mod tests {
             msgs(&e.handle(&read("nope", -1), &now))[0],
             MavMessage::STATUSTEXT(_)
         ));
-        let set = Incoming::Message(
-            from,
-            MavMessage::PARAM_SET(mav::PARAM_SET_DATA {
-                param_value: 99.0,
-                target_system: 1,
-                target_component: 1,
-                param_id: "k_v".into(),
-                param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
-            }),
-        );
-        let a = e.handle(&set, &now);
-        assert_eq!(value(&a), expect);
+        let set = |name: &str, value: f32| {
+            Incoming::Message(
+                from,
+                MavMessage::PARAM_SET(mav::PARAM_SET_DATA {
+                    param_value: value,
+                    target_system: 1,
+                    target_component: 1,
+                    param_id: name.into(),
+                    param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
+                }),
+            )
+        };
+        // Against the scenario's rules: refused at once, the value unchanged, the rule named.
+        let a = e.handle(&set("v_r", -1.0), &now);
+        assert_eq!(value(&a), ("v_r".to_string(), scenario().gains.v_r as f32));
+        let text = match msgs(&a)[1] {
+            MavMessage::STATUSTEXT(t) => String::from_utf8_lossy(&t.text.to_vec()).into_owned(),
+            m => panic!("{m:?}"),
+        };
+        assert!(text.starts_with("v_r refused: must be positive"), "{text}");
         assert_eq!(e.counters.param_sets_refused, 1);
-        assert_eq!(value(&e.handle(&read("k_v", -1), &now)), expect);
+        assert!(e.outbox.is_empty());
+        // Accepted: on to the plant's slot, answered when in force.
+        assert!(e.handle(&set("k_v", 4.5), &now).is_empty());
+        assert_eq!(e.outbox.len(), 1);
+        let r = e.outbox[0];
+        assert_eq!((r.param, r.value), (Param::KV as u8, 4.5));
+        assert!(e.handle(&set("k_v", 4.5), &now).is_empty(), "a retry waits");
+        assert_eq!(e.outbox.len(), 1, "and is not sent twice");
+        assert_eq!(value(&e.handle(&read("k_v", -1), &now)), expect, "not yet");
+        let mut tuning = igc::tuning::Tuning::new(&scenario());
+        tuning.request(r);
+        let m = tuning.due(3.25);
+        let a = e.on_params(&m[0]);
+        assert_eq!(value(&a), ("k_v".to_string(), 4.5));
+        assert_eq!(value(&e.handle(&read("k_v", -1), &now)), ("k_v".to_string(), 4.5));
+        assert_eq!(e.counters.param_sets, 1);
+        // A set never taken (the flight is over): refused after the timeout.
+        e.outbox.clear();
+        assert!(e.handle(&set("k_o", 50.0), &now).is_empty());
+        let later = Now {
+            clock_ns: PARAM_SET_TIMEOUT_NS + 1,
+            ..Now::default()
+        };
+        let a = e.expire(&later);
+        assert_eq!(value(&a), ("k_o".to_string(), scenario().gains.k_o as f32));
+        assert_eq!(e.counters.param_sets_refused, 2);
     }
 
     #[test]

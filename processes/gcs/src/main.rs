@@ -11,7 +11,9 @@
 //!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
 //!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
 //! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
-//!   `igc_mavlink::vehicle`.
+//!   `igc_mavlink::vehicle`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
+//!   (`igc/params/request`), and its `PARAM_VALUE` follows once the change is in force
+//!   (`igc/params`, `igc::tuning`).
 //!
 //! Not on the control path and not real time: it drains its queues every 5 ms (so a lockstep
 //! publisher never waits for it) and sleeps in between; a reader thread takes the link's bytes,
@@ -70,6 +72,9 @@ fn run() -> Res<()> {
     let field_sub = ipc::subscriber(&ipc::topic::<FieldMsg>(&node, run, service::FIELD)?)?;
     let setpoint_sub = ipc::subscriber(&ipc::topic::<SetpointMsg>(&node, run, service::SETPOINT)?)?;
     let actuator_sub = ipc::subscriber(&ipc::topic::<ActuatorMsg>(&node, run, service::ACTUATOR)?)?;
+    // Live parameters: changes in force (any source), and this ground station's requests.
+    let params_sub = ipc::subscriber(&ipc::params_topic(&node, run)?)?;
+    let requests = ipc::publisher(&ipc::param_request_topic(&node, run)?)?;
     let link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
     let mut writer = link.writer;
     // The link's reader blocks up to `READ_SLICE`: it runs on its own thread and hands the
@@ -177,6 +182,17 @@ fn run() -> Res<()> {
                     }
                 }
             }
+            for r in endpoint.outbox.drain(..) {
+                ipc::send(&requests, r)?;
+            }
+            while let Some(m) = ipc::next(&params_sub)? {
+                for answer in endpoint.on_params(&m) {
+                    send(&answer)?;
+                }
+            }
+            for answer in endpoint.expire(&now) {
+                send(&answer)?;
+            }
             let mode = vehicle::flight_mode(&observed);
             if reported.is_none_or(|(o, name)| o != observed || name != mode.name) {
                 send(&msg(vehicle::status_text(&observed)))?;
@@ -257,12 +273,13 @@ fn run() -> Res<()> {
     result?;
     let c = &endpoint.counters;
     igc::say!(
-        "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
+        "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets applied, {} refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
         args.to,
         c.requests,
         c.answered,
         c.commands,
         c.param_reads,
+        c.param_sets,
         c.param_sets_refused,
         c.mission_requests,
         c.ftp_requests,
