@@ -9,8 +9,9 @@ datagram from a client back to the vehicle; both directions go, as received, int
 `DIR/clients.tlog` (the tlog format: 8-byte big-endian microseconds, then the bytes).
 
 - MAVSDK (the `mavsdk` package, its C++ library in the wheel) on `udpin://` reads version
-  information, all parameters, in-air state, home, health and the flight mode, and tries to set
-  `k_v` (refused: the parameters are read only).
+  information, all parameters, in-air state, home, health and the flight mode, sets `k_v` to
+  --set-k-v (a live change: the answer comes once it is in force), reads it back, and tries a
+  negative `v_r` (refused by the scenario's rules, with the reason in a STATUSTEXT).
 - pymavlink (MAVProxy's library: `mode_string_v10` is MAVProxy's mode name) waits for a
   heartbeat, fetches the parameter list, asks for the mission list, AUTOPILOT_VERSION, the home
   position, a time sync and an FTP file.
@@ -98,7 +99,7 @@ def free_port():
     return p
 
 
-def run_mavsdk(port, seconds, out):
+def run_mavsdk(port, seconds, out, set_k_v):
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.info import Info
     from mavsdk.plugins.param import Param
@@ -162,11 +163,22 @@ def run_mavsdk(port, seconds, out):
     )
     if not isinstance(pos, Exception) and pos is not None:
         res["position"] = [pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m]
+    time.sleep(2.0)  # into the flight
     try:
-        param.set_param_float("k_v", 99.0)
+        param.set_param_float("k_v", set_k_v)
         res["set_k_v"] = "accepted"
+        res["k_v_after"] = param.get_param_float("k_v")
     except Exception as e:
         res["set_k_v"] = f"refused: {e}"
+    try:
+        param.set_param_float("v_r", -1.0)
+        res["set_v_r"] = "accepted"
+    except Exception as e:
+        res["set_v_r"] = f"refused: {e}"
+    try:
+        res["v_r_after"] = param.get_param_float("v_r")
+    except Exception as e:
+        res["v_r_after"] = f"error: {e}"
     out.update(mavsdk=res)
 
 
@@ -287,6 +299,10 @@ def audit(tlog, vehicle_sys):
     log = mavutil.mavlink_connection(tlog, dialect="common", notimestamps=False)
     pending, counted, kinds, statustexts = [], 0, {}, []
     vehicle_msgs = {}
+    # Plant time (s) of the newest telemetry sample from the vehicle, and per PARAM_SET the
+    # plant time seen when it was sent and when its PARAM_VALUE came.
+    plant_t = None
+    sets = []
     while True:
         msg = log.recv_match()
         if msg is None:
@@ -299,6 +315,16 @@ def audit(tlog, vehicle_sys):
             vehicle_msgs[t] = vehicle_msgs.get(t, 0) + 1
             if t == "STATUSTEXT":
                 statustexts.append(msg.text)
+            if t == "ATTITUDE_QUATERNION":
+                plant_t = msg.time_boot_ms / 1000.0
+                for x in sets:
+                    if x["answer_t"] is not None and x["after_answer_t"] is None:
+                        x["after_answer_t"] = plant_t
+            if t == "PARAM_VALUE":
+                for x in sets:
+                    if x["answer_t"] is None and x["name"] == msg.param_id:
+                        x["answer_t"] = plant_t
+                        x["answered_value"] = msg.param_value
             pending = [(k, d) for (k, d) in pending if not answers(msg, k)]
             continue
         key = request_key(msg)
@@ -308,6 +334,19 @@ def audit(tlog, vehicle_sys):
             continue
         counted += 1
         name = msg.get_type()
+        if name == "PARAM_SET" and not any(
+            x["name"] == msg.param_id and x["value"] == msg.param_value and x["answer_t"] is None
+            for x in sets
+        ):
+            sets.append(
+                {
+                    "name": msg.param_id,
+                    "value": msg.param_value,
+                    "sent_t": plant_t,
+                    "answer_t": None,
+                    "after_answer_t": None,
+                }
+            )
         kinds[name] = kinds.get(name, 0) + 1
         pending.append((key, f"{name} from {src}/{msg.get_srcComponent()}: {msg.to_dict()}"))
     return {
@@ -315,7 +354,8 @@ def audit(tlog, vehicle_sys):
         "request_kinds": kinds,
         "unanswered": [d for _, d in pending],
         "vehicle_messages": vehicle_msgs,
-        "statustexts": statustexts[:20],
+        "statustexts": statustexts[:40],
+        "param_sets": sets,
     }
 
 
@@ -325,6 +365,7 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--system-id", type=int, default=1)
+    ap.add_argument("--set-k-v", type=float, default=6.0)
     args = ap.parse_args(argv)
     try:
         sdk_port, pym_port = free_port(), free_port()
@@ -337,7 +378,7 @@ def main(argv=None):
     print("ready", flush=True)
     out = {}
     threads = [
-        threading.Thread(target=run_mavsdk, args=(sdk_port, args.seconds, out), daemon=True),
+        threading.Thread(target=run_mavsdk, args=(sdk_port, args.seconds, out, args.set_k_v), daemon=True),
         threading.Thread(target=run_pymavlink, args=(pym_port, args.seconds, out), daemon=True),
     ]
     for t in threads:

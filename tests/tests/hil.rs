@@ -578,7 +578,7 @@ fn ground_station_clients_get_an_answer_to_every_request() {
     );
     let to = format!("udpout:127.0.0.1:{port}");
     let sc = scenario("paper-simulink");
-    let launch = Launch::start_in_own_group(
+    let mut launch = Launch::start_in_own_group(
         &[
             sc.to_str().unwrap(),
             "--clock",
@@ -600,8 +600,9 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         clients.stderr_text()
     );
     let r = clients.json_line("clients: ");
-    // The clients are done: the flight may end (dropping `launch` stops it by pid).
+    // The clients are done: the flight may end.
     launch.interrupt();
+    launch.wait(Duration::from_secs(30));
     let sc_text = std::fs::read_to_string(&sc).unwrap();
     let gain = |key: &str| -> f64 {
         let line = sc_text
@@ -644,10 +645,46 @@ fn ground_station_clients_get_an_answer_to_every_request() {
     ] {
         assert_eq!(health[key], true, "{key}: {sdk}");
     }
+    // A live change: accepted, read back, in the log from a state between the request and
+    // the answer (plant times of the telemetry around them in the tlog).
+    assert_eq!(sdk["set_k_v"], "accepted", "{sdk}");
+    assert_eq!(sdk["k_v_after"].as_f64(), Some(6.0), "{sdk}");
+    let changes = std::fs::read_to_string(out.join("params.csv")).unwrap();
+    let row: Vec<&str> = changes
+        .lines()
+        .find(|l| l.contains(",k_v,6,") && l.contains("ground-station,applied"))
+        .unwrap_or_else(|| panic!("no k_v change in params.csv:\n{changes}"))
+        .split(',')
+        .collect();
+    let in_force_from: f64 = row[0].parse().unwrap();
+    assert_eq!(row[4].parse::<f64>().unwrap(), gain("k_v"), "{changes}");
+    let set = r["audit"]["param_sets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "k_v" && s["value"] == 6.0)
+        .unwrap_or_else(|| panic!("no PARAM_SET k_v in the tlog: {}", r["audit"]));
+    let sent = set["sent_t"].as_f64().expect("telemetry before the set");
+    let after = set["after_answer_t"].as_f64().expect("telemetry after the answer");
+    // Telemetry times are whole ms.
     assert!(
-        sdk["set_k_v"].as_str().unwrap().starts_with("refused"),
+        sent <= in_force_from && in_force_from <= after + 1e-3,
+        "in force from {in_force_from} s; sent at {sent} s, answered by {after} s: {set}"
+    );
+    // A value the scenario's rules refuse: refused, the reason told, nothing changed.
+    assert!(
+        sdk["set_v_r"].as_str().unwrap().starts_with("refused"),
         "{sdk}"
     );
+    assert_eq!(sdk["v_r_after"].as_f64(), Some(gain("v_r")), "{sdk}");
+    let texts = r["audit"]["statustexts"].as_array().unwrap();
+    assert!(
+        texts
+            .iter()
+            .any(|t| t.as_str().unwrap().starts_with("v_r refused: must be positive")),
+        "{texts:?}"
+    );
+    assert!(!changes.contains(",v_r,"), "{changes}");
     // pymavlink (MAVProxy's mode names): the parameter list and the mode.
     let pm = &r["pymavlink"];
     assert_eq!(pm["autopilot"], 12, "MAV_AUTOPILOT_PX4: {pm}");
