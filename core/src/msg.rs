@@ -239,7 +239,14 @@ macro_rules! stamped {
         }
     )*};
 }
-stamped!(StateMsg, FieldMsg, SetpointMsg, ActuatorMsg, ParamsMsg, ParamRequestMsg);
+stamped!(
+    StateMsg,
+    FieldMsg,
+    SetpointMsg,
+    ActuatorMsg,
+    ParamsMsg,
+    ParamRequestMsg
+);
 
 impl Stamped for Header {
     fn header(&self) -> &Header {

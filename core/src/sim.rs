@@ -13,11 +13,11 @@ use crate::fault::{FaultScript, Topic};
 use crate::field::FieldSample;
 use crate::log::LogRow;
 use crate::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
-use crate::tuning::{Retuner, Tuning};
 use crate::node::{GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
 use crate::plant::{AppliedWrench, Disturbances, Plant, PlantState};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
+use crate::tuning::{Retuner, Tuning};
 use crate::vehicle::Vehicle;
 use nalgebra::{UnitQuaternion, Vector3, Vector4};
 

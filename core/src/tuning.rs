@@ -514,7 +514,10 @@ mod tests {
         assert!(tuning.due(0.499).is_empty());
         let m = tuning.due(0.5);
         assert_eq!(m.len(), 1);
-        assert_eq!((m[0].rev, m[0].status, m[0].source), (1, status::APPLIED, 0));
+        assert_eq!(
+            (m[0].rev, m[0].status, m[0].source),
+            (1, status::APPLIED, 0)
+        );
         assert_eq!(m[0].values[Param::KV as usize], 2.0);
         assert_eq!(m[0].previous, sc.gains.k_v);
         assert!(tuning.due(0.6).is_empty(), "once");
@@ -522,9 +525,15 @@ mod tests {
         tuning.request(request(Param::KO, 9.0, 8));
         let m = tuning.due(0.7);
         assert_eq!(m.len(), 2);
-        assert_eq!((m[0].status, m[0].rev, m[0].request_id), (status::REFUSED, 1, 7));
+        assert_eq!(
+            (m[0].status, m[0].rev, m[0].request_id),
+            (status::REFUSED, 1, 7)
+        );
         assert_eq!(m[0].requested, -1.0);
-        assert_eq!((m[1].status, m[1].rev, m[1].request_id), (status::APPLIED, 2, 8));
+        assert_eq!(
+            (m[1].status, m[1].rev, m[1].request_id),
+            (status::APPLIED, 2, 8)
+        );
         assert_eq!(tuning.set().get(Param::KO), Some(9.0));
     }
 

@@ -58,8 +58,8 @@
 
 use crate::hil::{self, geodetic, ned_from_enu, q_ned_frd, rates_frd, Home};
 use igc::failsafe;
-use igc::plant::PlantState;
 use igc::msg::{ParamRequestMsg, ParamsMsg};
+use igc::plant::PlantState;
 use igc::scenario::Scenario;
 use igc::tuning::{self, Param, ParamSet};
 use mavlink::dialects::common as mav;
@@ -281,7 +281,9 @@ pub fn sys_status(o: &Observed) -> mav::SYS_STATUS_DATA {
     let prearm = B::MAV_SYS_STATUS_PREARM_CHECK;
     let present = state | inner | outer | motors | prearm;
     let c = o.failsafe;
-    let mut health = present;
+    // No geofence: reported healthy (not breached) though absent, as ArduPilot does, so that
+    // ground stations do not announce a breach.
+    let mut health = present | B::MAV_SYS_STATUS_GEOFENCE;
     if !o.have_state
         || c & (failsafe::STATE_STALE | failsafe::LINK_LOST | failsafe::INVALID_INPUT) != 0
     {
@@ -838,7 +840,9 @@ impl Endpoint {
 
     fn param_value(&self, param: Param) -> Option<Answer> {
         let i = self.params.index_of_param(param)?;
-        self.params.value(i).map(|v| Answer::Message(MavMessage::PARAM_VALUE(v)))
+        self.params
+            .value(i)
+            .map(|v| Answer::Message(MavMessage::PARAM_VALUE(v)))
     }
 
     /// `PARAM_SET`: refused at once by the scenario's rules, or sent on to the plant's slot
@@ -846,13 +850,19 @@ impl Endpoint {
     fn param_set(&mut self, m: &mav::PARAM_SET_DATA, now: &Now) -> Vec<Answer> {
         use mav::MavSeverity as S;
         let name = param_name(&m.param_id);
-        let Some(param) = self.params.index_of(&name).and_then(|_| Param::from_name(&name)) else {
+        let Some(param) = self
+            .params
+            .index_of(&name)
+            .and_then(|_| Param::from_name(&name))
+        else {
             return vec![Self::statustext(
                 S::MAV_SEVERITY_WARNING,
                 &format!("unknown param {name}"),
             )];
         };
-        let current = self.params.value(self.params.index_of_param(param).unwrap_or(0));
+        let current = self
+            .params
+            .value(self.params.index_of_param(param).unwrap_or(0));
         if current.is_some_and(|v| v.param_value == m.param_value) {
             // Nothing to change (also a retry of a set already in force).
             self.counters.param_sets += 1;
@@ -900,7 +910,10 @@ impl Endpoint {
     /// or for a refused request of ours the unchanged value and the reason.
     pub fn on_params(&mut self, m: &ParamsMsg) -> Vec<Answer> {
         use mav::MavSeverity as S;
-        let ours = self.pending.iter().position(|p| p.id == m.request_id && m.request_id != 0);
+        let ours = self
+            .pending
+            .iter()
+            .position(|p| p.id == m.request_id && m.request_id != 0);
         let pending = ours.map(|i| self.pending.remove(i));
         let set = ParamSet {
             values: m.values,
@@ -1576,7 +1589,10 @@ mod tests {
         let m = tuning.due(3.25);
         let a = e.on_params(&m[0]);
         assert_eq!(value(&a), ("k_v".to_string(), 4.5));
-        assert_eq!(value(&e.handle(&read("k_v", -1), &now)), ("k_v".to_string(), 4.5));
+        assert_eq!(
+            value(&e.handle(&read("k_v", -1), &now)),
+            ("k_v".to_string(), 4.5)
+        );
         assert_eq!(e.counters.param_sets, 1);
         // A set never taken (the flight is over): refused after the timeout.
         e.outbox.clear();

@@ -665,7 +665,9 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         .find(|s| s["name"] == "k_v" && s["value"] == 6.0)
         .unwrap_or_else(|| panic!("no PARAM_SET k_v in the tlog: {}", r["audit"]));
     let sent = set["sent_t"].as_f64().expect("telemetry before the set");
-    let after = set["after_answer_t"].as_f64().expect("telemetry after the answer");
+    let after = set["after_answer_t"]
+        .as_f64()
+        .expect("telemetry after the answer");
     // Telemetry times are whole ms.
     assert!(
         sent <= in_force_from && in_force_from <= after + 1e-3,
@@ -679,9 +681,10 @@ fn ground_station_clients_get_an_answer_to_every_request() {
     assert_eq!(sdk["v_r_after"].as_f64(), Some(gain("v_r")), "{sdk}");
     let texts = r["audit"]["statustexts"].as_array().unwrap();
     assert!(
-        texts
-            .iter()
-            .any(|t| t.as_str().unwrap().starts_with("v_r refused: must be positive")),
+        texts.iter().any(|t| t
+            .as_str()
+            .unwrap()
+            .starts_with("v_r refused: must be positive")),
         "{texts:?}"
     );
     assert!(!changes.contains(",v_r,"), "{changes}");
@@ -733,4 +736,77 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         0,
         "unanswered requests: {audit}"
     );
+}
+
+/// MAVProxy itself (the PyPI package, non-interactive): it fetches the parameter list (the FTP
+/// path refused, then `PARAM_REQUEST_LIST`), saves the scenario's values, and names the mode.
+#[test]
+fn mavproxy_fetches_the_parameter_list_and_shows_the_mode_name() {
+    let _guard = serial();
+    let out = out_dir("gcs-mavproxy");
+    let port = free_port(true);
+    let mavproxy = Py::start(
+        &[
+            "-u".into(),
+            "-m".into(),
+            "MAVProxy.mavproxy".into(),
+            format!("--master=udpin:127.0.0.1:{port}"),
+            "--non-interactive".into(),
+            "--cmd=param fetch".into(),
+            format!("--state-basedir={}", out.display()),
+            format!("--logfile={}", out.join("mavproxy.tlog").display()),
+        ],
+        &out,
+        "mavproxy",
+        "Waiting for heartbeat",
+    );
+    let sc = scenario("paper-simulink");
+    let mut launch = Launch::start_in_own_group(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "20",
+            "--telemetry",
+            &format!("udpout:127.0.0.1:{port}"),
+            "--no-plots",
+        ],
+        &out,
+    );
+    let expected: Vec<(&str, f32)> =
+        igc::tuning::ParamSet::of(&igc::scenario::Scenario::from_file(&sc).unwrap())
+            .iter()
+            .map(|(p, v)| (p.name(), v as f32))
+            .collect();
+    let want = format!("Received {} parameters", expected.len());
+    let t = Instant::now();
+    while !(mavproxy.stdout_text().contains(&want)
+        && mavproxy.stdout_text().contains("Mode OFFBOARD"))
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "MAVProxy did not get there:\n{}\n{}",
+            mavproxy.stdout_text(),
+            mavproxy.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    launch.interrupt();
+    launch.wait(Duration::from_secs(30));
+    drop(mavproxy); // stopped by pid
+                    // The values MAVProxy saved are the scenario's, float32.
+    let saved = std::fs::read_to_string(out.join("mav.parm")).unwrap();
+    for &(name, value) in &expected {
+        let line = saved
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .unwrap_or_else(|| panic!("{name} not in mav.parm:\n{saved}"));
+        let got: f32 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+        assert!(
+            (got - value).abs() <= 1e-6 * value.abs().max(1.0),
+            "{name}: {got} against {value}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
 }

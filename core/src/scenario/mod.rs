@@ -287,7 +287,10 @@ impl Scenario {
             sc = sc.with_param(p, c.value).map_err(|e| match e {
                 crate::tuning::Refused::Unknown(_) => Invalid::new(
                     format!("param[{i}].name"),
-                    format!("this scenario has no `{}` (see its [control] table)", c.name),
+                    format!(
+                        "this scenario has no `{}` (see its [control] table)",
+                        c.name
+                    ),
                 ),
                 crate::tuning::Refused::Invalid(inv) => Invalid::new(
                     format!("param[{i}].value"),

@@ -1,10 +1,10 @@
 //! `params.csv`: every live parameter change as the plant's slot published it (`igc::tuning`),
 //! one row each, the same bytes `igc sim` writes.
 
+use iceoryx2::prelude::Node;
 use igc::msg::ParamsMsg;
 use igc_runtime::error::Res;
 use igc_runtime::ipc::{self, Sub, Svc};
-use iceoryx2::prelude::Node;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -6,9 +6,9 @@ use crate::ipc::{self, process, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, Monitor};
 use igc::fault::{NodeKind, Topic};
 use igc::msg::{ParamsMsg, Stamped, StateMsg, Wire};
-use igc::tuning::Retuner;
 use igc::node::{Inlet, Node};
 use igc::schedule::LockstepStage;
+use igc::tuning::Retuner;
 use std::time::Duration;
 
 /// Who is woken when a topic is published (the state's consumers are woken by the plant).

@@ -6,15 +6,15 @@ use super::context::Context;
 use super::pace::RecorderPace;
 use super::producer::Producer;
 use super::source::{Pace, Source};
+use crate::error::Context as _;
 use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, MetricId, Monitor};
-use igc::fault::Topic;
-use crate::error::Context as _;
 use iceoryx2::port::update_connections::UpdateConnections;
+use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, ParamRequestMsg, ParamsMsg, StateMsg};
-use igc::tuning::Tuning;
 use igc::node::Inlet;
 use igc::schedule::LockstepStage;
+use igc::tuning::Tuning;
 use std::time::Duration;
 
 /// The commands' side of the slot.
