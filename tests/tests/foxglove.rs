@@ -147,7 +147,7 @@ fn the_checker_refuses_a_scenario_that_was_not_flown() {
 }
 
 /// Every channel of `run.mcap`, and so of the live view.
-const LIVE_TOPICS: [&str; 10] = [
+const LIVE_TOPICS: [&str; 11] = [
     "igc/state",
     "igc/field",
     "igc/setpoint",
@@ -158,6 +158,7 @@ const LIVE_TOPICS: [&str; 10] = [
     "/scene/curve",
     "/scene/obstacles",
     "/flight",
+    "/params",
 ];
 
 /// `tests/foxglove_live.py KIND URL OUT [opts]`, stopped by pid on drop.
@@ -301,7 +302,10 @@ fn a_live_view_serves_the_runs_channels_and_a_stalled_client_disturbs_nothing() 
     let mut expected = LIVE_TOPICS.to_vec();
     expected.sort_unstable();
     assert_eq!(advertised, expected, "the live channels are run.mcap's");
-    assert_eq!(subscribed["subscribed"].as_array().unwrap().len(), 10);
+    assert_eq!(
+        subscribed["subscribed"].as_array().unwrap().len(),
+        LIVE_TOPICS.len()
+    );
     for c in got["channels"].as_array().unwrap() {
         assert_eq!(c["encoding"], "json", "{c}");
         assert_eq!(c["schemaEncoding"], "jsonschema", "{c}");
@@ -319,8 +323,12 @@ fn a_live_view_serves_the_runs_channels_and_a_stalled_client_disturbs_nothing() 
         if let Some(f) = file.get(topic) {
             assert_eq!(f["schema"], c["schemaName"], "{topic}");
         } else {
-            // Only a channel without a message is absent from the reader's listing.
-            assert_eq!(topic, "/scene/obstacles", "{topic} not in run.mcap");
+            // Only a channel without a message is absent from the reader's listing (no
+            // obstacles, no parameter change in this flight).
+            assert!(
+                ["/scene/obstacles", "/params"].contains(&topic),
+                "{topic} not in run.mcap"
+            );
         }
     }
 

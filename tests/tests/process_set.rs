@@ -133,6 +133,36 @@ fn lockstep_with_scripted_parameter_changes_is_bit_identical_to_the_in_process_s
     lockstep_matches_sim("paper-simulink-retuned", 60_000, 10);
 }
 
+/// The changes of a retuned run are in `run.mcap` too (`/params`, at the plant time they are
+/// in force from), as `params.csv` has them.
+#[test]
+fn scripted_parameter_changes_are_in_the_mcap_file_at_their_plant_times() {
+    let _serial = serial();
+    let out = out_dir("retuned-mcap");
+    let mut launch = Launch::start(
+        &[
+            scenario("paper-simulink-retuned").to_str().unwrap(),
+            "--duration",
+            "31",
+            "--no-plots",
+        ],
+        &out,
+    );
+    assert_eq!(
+        launch.wait(Duration::from_secs(120)),
+        0,
+        "{}",
+        launch.stderr_text()
+    );
+    let csv = std::fs::read_to_string(out.join("params.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2, "v_r at 20 s, k_v at 30 s:\n{csv}");
+    let mcap = mcap_counts(&out.join("run.mcap"));
+    assert_eq!(mcap["/params"]["count"].as_u64(), Some(2), "{mcap}");
+    assert_eq!(mcap["/params"]["first"].as_u64(), Some(0), "{mcap}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn free_running_set_samples_at_1_khz_and_100_hz() {
     let _serial = serial();

@@ -85,9 +85,16 @@ const TITLES: [&str; 4] = [
     "igc.ActuatorMsg",
 ];
 
+/// The channel of the live parameter changes (`params.csv`'s rows, one message each).
+const PARAMS_TOPIC: &str = "/params";
+const PARAMS_TITLE: &str = "igc.ParamChange";
+
 struct Mcap {
     file: McapFile,
     channels: [u16; 4],
+    params_channel: u16,
+    /// Its index among [`channel_specs`] (the live view's).
+    params_live: usize,
     scratch: Vec<u8>,
     /// MCAP time of plant time 0, ns (see [`foxglove::plant_ns`]).
     epoch_ns: u64,
@@ -122,7 +129,14 @@ fn channel_specs() -> Vec<ChannelSpec> {
         schema_name: title.to_string(),
         schema: raw_schema(title).into_bytes(),
     });
-    raw.chain(foxglove::channel_specs()).collect()
+    let params = ChannelSpec {
+        topic: PARAMS_TOPIC.to_string(),
+        schema_name: PARAMS_TITLE.to_string(),
+        schema: raw_schema(PARAMS_TITLE).into_bytes(),
+    };
+    raw.chain(foxglove::channel_specs())
+        .chain(std::iter::once(params))
+        .collect()
 }
 
 impl Mcap {
@@ -140,6 +154,14 @@ impl Mcap {
                 .add_channel(schema_id, topic, "json", &BTreeMap::new())?;
         }
         let scene = SceneWriter::new(&mut file.writer, scene, info.epoch_ns)?;
+        let params_schema = file.writer.add_schema(
+            PARAMS_TITLE,
+            "jsonschema",
+            raw_schema(PARAMS_TITLE).as_bytes(),
+        )?;
+        let params_channel =
+            file.writer
+                .add_channel(params_schema, PARAMS_TOPIC, "json", &BTreeMap::new())?;
         file.writer.attach(&mcap::Attachment {
             log_time: info.epoch_ns,
             create_time: info.epoch_ns,
@@ -176,6 +198,8 @@ impl Mcap {
         Ok(Mcap {
             file,
             channels,
+            params_channel,
+            params_live: channel_specs().len() - 1,
             scratch: Vec::with_capacity(2048),
             epoch_ns: info.epoch_ns,
             scene,
@@ -200,6 +224,38 @@ impl Mcap {
         )?;
         if let Some(live) = &mut self.live {
             live.log(topic, &self.scratch, ns);
+        }
+        Ok(())
+    }
+
+    /// A live parameter change, at the plant time it is in force from.
+    fn write_param(&mut self, m: &igc::msg::ParamsMsg) -> Res<()> {
+        let name = igc::tuning::Param::from_index(m.param).map_or("?", |p| p.name());
+        let applied = m.status == igc::tuning::status::APPLIED;
+        let msg = serde_json::json!({
+            "t": m.header.t,
+            "rev": m.rev,
+            "name": name,
+            "value": m.requested,
+            "previous": m.previous,
+            "source": igc::tuning::source::name(m.source),
+            "status": if applied { "applied" } else { "refused" },
+            "request_id": m.request_id,
+        });
+        self.scratch.clear();
+        serde_json::to_writer(&mut self.scratch, &msg)?;
+        let ns = foxglove::plant_ns(self.epoch_ns, m.header.t);
+        self.file.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: self.params_channel,
+                sequence: m.header.seq as u32,
+                log_time: ns,
+                publish_time: ns,
+            },
+            &self.scratch,
+        )?;
+        if let Some(live) = &mut self.live {
+            live.log(self.params_live, &self.scratch, ns);
         }
         Ok(())
     }
@@ -634,7 +690,9 @@ fn run() -> Res<()> {
         let stop = wait_for_stop(&inbox, wait)? || inbox.terminated();
         // With `stop`, everything published before the stop is queued: drained here.
         backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
-        params.drain()?;
+        for m in params.drain()? {
+            files.mcap.write_param(&m)?;
+        }
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
         files.mcap.scene_rows(&mut taker.joiner.made)?;
