@@ -2,6 +2,8 @@
 //! turns a peer's byte stream into checked states, the messages the bridge and telemetry send,
 //! and the transports (tcp, udp, serial).
 
+pub mod gate;
 pub mod hil;
 pub mod link;
+pub mod signing;
 pub mod vehicle;

@@ -497,7 +497,7 @@ impl Params {
 }
 
 /// The name in a `param_id` (NUL-terminated unless 16 characters long).
-fn param_name(id: &[u8; 16]) -> String {
+pub(crate) fn param_name(id: &[u8; 16]) -> String {
     let end = id.iter().position(|&b| b == 0).unwrap_or(16);
     String::from_utf8_lossy(&id[..end]).into_owned()
 }
@@ -597,11 +597,19 @@ pub enum Incoming {
 }
 
 /// MAVLink 1 and 2 framing of a byte stream (a UDP datagram, TCP reads, serial), for any
-/// sender; signed MAVLink 2 frames are read (their signature is not checked: nothing here
-/// changes the vehicle). Bounded: bytes that cannot start a frame are dropped at once.
+/// sender; signed MAVLink 2 frames are read, and their bytes kept ([`Frame`]) for
+/// [`crate::gate`], which checks the signature of what would change the vehicle. Bounded:
+/// bytes that cannot start a frame are dropped at once.
 #[derive(Debug, Default)]
 pub struct FrameReader {
     buf: Vec<u8>,
+}
+
+/// One frame as it arrived: what it says, and its bytes (a signature is checked on these).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub incoming: Incoming,
+    pub bytes: Vec<u8>,
 }
 
 const STX_V1: u8 = 0xFE;
@@ -619,6 +627,14 @@ impl FrameReader {
     /// Feeds bytes; returns the frames completed by them, in order. An incomplete frame waits
     /// for more bytes unless a complete valid frame follows it (then it was noise, or cut).
     pub fn push(&mut self, bytes: &[u8], counters: &mut Counters) -> Vec<Incoming> {
+        self.push_frames(bytes, counters)
+            .into_iter()
+            .map(|f| f.incoming)
+            .collect()
+    }
+
+    /// [`FrameReader::push`], each message with its frame's bytes.
+    pub fn push_frames(&mut self, bytes: &[u8], counters: &mut Counters) -> Vec<Frame> {
         self.buf.extend_from_slice(bytes);
         let mut out = Vec::new();
         let mut pos = 0;
@@ -640,7 +656,12 @@ impl FrameReader {
                 Candidate::Frame(total) => {
                     let b = &self.buf[pos..pos + total];
                     counters.frames += 1;
-                    decode(b, counters, &mut out);
+                    if let Some(incoming) = decode(b, counters) {
+                        out.push(Frame {
+                            incoming,
+                            bytes: b.to_vec(),
+                        });
+                    }
                     pos += total;
                 }
             }
@@ -693,7 +714,7 @@ fn candidate(b: &[u8]) -> Candidate {
 }
 
 /// One frame with a good checksum.
-fn decode(b: &[u8], counters: &mut Counters, out: &mut Vec<Incoming>) {
+fn decode(b: &[u8], counters: &mut Counters) -> Option<Incoming> {
     let v2 = b[0] == STX_V2;
     let header_len = if v2 { 10 } else { 6 };
     let n = b[1] as usize;
@@ -714,21 +735,24 @@ fn decode(b: &[u8], counters: &mut Counters, out: &mut Vec<Incoming>) {
     };
     let payload = &b[header_len..header_len + n];
     match MavMessage::parse(version, id, payload) {
-        Ok(m) => out.push(Incoming::Message(header, m)),
+        Ok(m) => Some(Incoming::Message(header, m)),
         Err(_) if id == 75 || id == 76 => {
             // Both keep the command at bytes 28..30 and the targets at 30 and 31; MAVLink 2
             // drops trailing zero bytes, restored here.
             let mut p = [0u8; 35];
             let k = payload.len().min(35);
             p[..k].copy_from_slice(&payload[..k]);
-            out.push(Incoming::UnknownCommand {
+            Some(Incoming::UnknownCommand {
                 header,
                 command: u16::from_le_bytes([p[28], p[29]]),
                 target_system: p[30],
                 target_component: p[31],
-            });
+            })
         }
-        Err(_) => counters.unparseable += 1,
+        Err(_) => {
+            counters.unparseable += 1;
+            None
+        }
     }
 }
 
