@@ -11,6 +11,9 @@ datagram from a client back to the vehicle; both directions go, as received, int
 - MAVSDK (the `mavsdk` package, its C++ library in the wheel) on `udpin://` reads version
   information, all parameters, in-air state, home, health and the flight mode, and tries to set
   `k_v` (refused: the parameters are read only).
+Both are the ground station the vehicle lets change it (system 255: MAVSDK with
+QGroundControl's ids 255/190, pymavlink with MAVProxy's 255/230), through the one relay address.
+
 - pymavlink (MAVProxy's library: `mode_string_v10` is MAVProxy's mode name) waits for a
   heartbeat, fetches the parameter list, asks for the mission list, AUTOPILOT_VERSION, the home
   position, a time sync and an FTP file.
@@ -99,13 +102,15 @@ def free_port():
 
 
 def run_mavsdk(port, seconds, out):
-    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk import Configuration, Mavsdk
     from mavsdk.plugins.info import Info
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import Telemetry
 
     res = {}
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    # QGroundControl's ids (255/190), the ground station the vehicle lets change it by default
+    # (MAVSDK's own default is 245/190).
+    sdk = Mavsdk(Configuration.create_manual(255, 190, True))
     res["connection"] = str(sdk.add_any_connection(f"udpin://127.0.0.1:{port}"))
     system = sdk.first_autopilot(seconds)
     if system is None:
@@ -173,7 +178,7 @@ def run_mavsdk(port, seconds, out):
 def run_pymavlink(port, seconds, out):
     res = {"requests": []}
     m = mavutil.mavlink_connection(
-        f"udpin:127.0.0.1:{port}", dialect="common", source_system=250, source_component=190
+        f"udpin:127.0.0.1:{port}", dialect="common", source_system=255, source_component=230
     )
     end = time.monotonic() + seconds
     hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=seconds)

@@ -36,6 +36,9 @@ pub struct ScenarioSpec {
     /// Where the local frame's origin is on the earth (ground stations' maps, `igc-gcs`).
     #[serde(default)]
     pub home: Home,
+    /// The ground station allowed to change the vehicle through `igc-gcs`.
+    #[serde(default)]
+    pub gcs: GcsSpec,
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<ObstacleSpec>,
     #[serde(default, rename = "disturbance")]
@@ -161,6 +164,31 @@ impl DeadlineSpec {
     }
     pub fn outer_ns(&self) -> u64 {
         (self.outer_ms * 1e6) as u64
+    }
+}
+
+/// Who may change the vehicle through `igc-gcs` (README, "Who may change the vehicle"): the
+/// ground station's ids, and the key when MAVLink 2 signing is on. The defaults admit
+/// QGroundControl (255/190) and MAVProxy (255/230); MAVSDK's default ground station is
+/// 245/190.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GcsSpec {
+    /// The ground station's system id.
+    pub system_id: u8,
+    /// Its component id; absent: any component of that system.
+    pub component_id: Option<u8>,
+    /// The signing key file (relative to the scenario file's folder); absent: no signing.
+    pub signing_key: Option<std::path::PathBuf>,
+}
+
+impl Default for GcsSpec {
+    fn default() -> Self {
+        Self {
+            system_id: 255,
+            component_id: None,
+            signing_key: None,
+        }
     }
 }
 

@@ -24,6 +24,12 @@ pub trait LinkRead: Send {
     /// `Ok(Some(n))` bytes read, `Ok(None)` nothing within [`READ_SLICE`], `Ok(Some(0))` the peer
     /// closed the link (TCP).
     fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>>;
+
+    /// [`LinkRead::read`], with the sender's address where the link has senders (UDP); a TCP
+    /// or serial link has one peer and says `None`.
+    fn read_from(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Option<SocketAddr>)>> {
+        Ok(self.read(buf)?.map(|n| (n, None)))
+    }
 }
 
 /// The sending half.
@@ -76,13 +82,17 @@ struct UdpWrite {
 
 impl LinkRead for UdpRead {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        Ok(self.read_from(buf)?.map(|(n, _)| n))
+    }
+
+    fn read_from(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Option<SocketAddr>)>> {
         match self.socket.recv_from(buf) {
             Ok((n, from)) => {
                 if let Some(p) = &self.peer {
                     *p.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
                 }
                 // An empty datagram is not a closed link.
-                Ok(if n == 0 { None } else { Some(n) })
+                Ok(if n == 0 { None } else { Some((n, Some(from))) })
             }
             Err(e) if timed_out(&e) => Ok(None),
             // A previous send hit a closed port (ICMP): UDP has no connection to lose.
@@ -389,8 +399,10 @@ mod tests {
         echo.send_to(b"ok", from).unwrap();
         let mut n = None;
         while n.is_none() {
-            n = out.reader.read(&mut b).unwrap();
+            n = out.reader.read_from(&mut b).unwrap();
         }
-        assert_eq!(&b[..n.unwrap()], b"ok");
+        let (n, sender) = n.unwrap();
+        assert_eq!(&b[..n], b"ok");
+        assert_eq!(sender, Some(addr), "the sender's address");
     }
 }

@@ -22,9 +22,9 @@
 //!
 //! - exactly 64 hexadecimal digits: the key itself, or
 //! - a passphrase (one line, anything else): the key is `SHA-256(passphrase)`, which is what
-//!   MAVProxy's `signing setup PASSPHRASE` and `signing key PASSPHRASE` use (and QGroundControl
-//!   and Mission Planner derive the same way), so the same passphrase on both ends is the same
-//!   key.
+//!   MAVProxy's `signing setup PASSPHRASE` and `signing key PASSPHRASE` use
+//!   (`mavproxy_signing.py`, `passphrase_to_key`), so the same passphrase on both ends is the
+//!   same key.
 
 use mavlink::{consts, MAVLinkV2MessageRaw};
 use sha2::{Digest, Sha256};

@@ -697,3 +697,172 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         "unanswered requests: {audit}"
     );
 }
+
+/// One realtime flight with `tests/gcs_gate.py` as the ground stations: its `gate:` report and
+/// the telemetry's `gcs.json`. With `key`, the key file (mode 0600) is named in a copy of the
+/// scenario (`[gcs] signing_key`, relative to the copy's folder).
+fn gate_flight(name: &str, key: Option<&str>) -> (Value, Value) {
+    use std::os::unix::fs::PermissionsExt;
+    let out = out_dir(name);
+    let port = free_port(true);
+    let mut sc = scenario("paper-simulink");
+    let mut py_args = vec![
+        root().join("tests/gcs_gate.py").display().to_string(),
+        "--port".into(),
+        port.to_string(),
+    ];
+    if let Some(passphrase) = key {
+        let key_file = out.join("gcs.key");
+        std::fs::write(&key_file, format!("{passphrase}\n")).unwrap();
+        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let text = std::fs::read_to_string(&sc).unwrap();
+        sc = out.join("signed.toml");
+        std::fs::write(&sc, format!("{text}\n[gcs]\nsigning_key = \"gcs.key\"\n")).unwrap();
+        py_args.extend(["--key".into(), key_file.display().to_string()]);
+    }
+    let mut gate = Py::start(&py_args, &out, "gcs-gate", "ready");
+    let to = format!("udpout:127.0.0.1:{port}");
+    let mut launch = Launch::start_in_own_group(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "40",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = gate.wait(Duration::from_secs(60));
+    assert_eq!(
+        code,
+        Some(0),
+        "ground stations failed:\n{}\n{}\n{}",
+        gate.stdout_text(),
+        gate.stderr_text(),
+        launch.stderr_text()
+    );
+    let r = gate.json_line("gate: ");
+    launch.interrupt();
+    launch.wait(Duration::from_secs(30));
+    let gcs = json(&out.join("gcs.json"));
+    let err = launch.stderr_text();
+    assert!(err.contains("gcs: changes from 255/any"), "{err}");
+    (r, gcs)
+}
+
+fn k_v_of_the_scenario() -> f64 {
+    let sc = igc::scenario::Scenario::from_file(&scenario("paper-simulink")).unwrap();
+    sc.gains.k_v as f32 as f64
+}
+
+/// The gate's reasons in a step's STATUSTEXTs.
+fn refused_for(step: &Value, reason: &str) -> bool {
+    step["texts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|t| t.as_str().unwrap().contains(&format!("refused: {reason}")))
+}
+
+#[test]
+fn only_the_ground_station_changes_the_vehicle_on_an_unsigned_link() {
+    let _guard = serial();
+    let (r, gcs) = gate_flight("gcs-gate-unsigned", None);
+    let k_v = k_v_of_the_scenario();
+    // Another system id: the unchanged value and the reason; the command DENIED (4).
+    let s = &r["intruder_set"];
+    assert_eq!(s["param_value"].as_f64(), Some(k_v), "{r}");
+    assert!(refused_for(s, "not GCS sysid 255"), "{r}");
+    assert_eq!(r["intruder_arm"]["ack"], 4, "{r}");
+    assert!(refused_for(&r["intruder_arm"], "not GCS sysid 255"), "{r}");
+    // The ground station passes the gate (the endpoint takes no arming: UNSUPPORTED, 3).
+    assert!(r["gcs_set"]["param_value"].is_number(), "{r}");
+    assert!(r["gcs_set"]["texts"].as_array().unwrap().is_empty(), "{r}");
+    assert_eq!(r["gcs_arm"]["ack"], 3, "{r}");
+    // Its ids from another address.
+    assert_eq!(r["spoofer_set"]["param_value"].as_f64(), Some(k_v), "{r}");
+    assert!(refused_for(&r["spoofer_set"], "not the GCS address"), "{r}");
+    assert_eq!(r["spoofer_arm"]["ack"], 4, "{r}");
+    // Counted per reason; nothing signed.
+    let g = &gcs["gate"];
+    assert_eq!(
+        (
+            g["changes"].as_u64(),
+            g["authorised"].as_u64(),
+            g["refused_system"].as_u64(),
+            g["refused_address"].as_u64()
+        ),
+        (Some(6), Some(2), Some(2), Some(2)),
+        "{gcs}"
+    );
+    assert_eq!(gcs["gcs"]["signing"], false, "{gcs}");
+    assert!(gcs["gcs"]["bound_address"].is_string(), "{gcs}");
+    assert_eq!(r["vehicle"]["signed"], 0, "{r}");
+    assert!(r["vehicle"]["frames"].as_u64().unwrap() > 10, "{r}");
+}
+
+#[test]
+fn with_signing_only_fresh_signed_changes_pass_and_readers_still_read() {
+    let _guard = serial();
+    let (r, gcs) = gate_flight("gcs-gate-signed", Some("correct horse battery staple"));
+    let k_v = k_v_of_the_scenario();
+    for (step, reason) in [
+        ("unsigned", "unsigned"),
+        ("wrong_key", "bad signature"),
+        ("replay", "replayed"),
+        ("intruder", "not GCS sysid 255"),
+    ] {
+        assert_eq!(r[step]["param_value"].as_f64(), Some(k_v), "{step}: {r}");
+        assert!(refused_for(&r[step], reason), "{step}: {r}");
+    }
+    // The correctly signed set passes the gate (no refusal).
+    assert!(r["signed"]["param_value"].is_number(), "{r}");
+    assert!(r["signed"]["texts"].as_array().unwrap().is_empty(), "{r}");
+    // A reader without the key reads a parameter and the (signed) telemetry.
+    assert_eq!(r["reader"]["param_value"].as_f64(), Some(k_v), "{r}");
+    assert!(r["reader"]["heartbeats_read"].as_u64().unwrap() >= 1, "{r}");
+    let g = &gcs["gate"];
+    for (key, n) in [
+        ("refused_unsigned", 1),
+        ("refused_bad_signature", 1),
+        ("refused_replayed", 1),
+        ("refused_system", 1),
+        ("authorised", 1),
+    ] {
+        assert_eq!(g[key].as_u64(), Some(n), "{key}: {gcs}");
+    }
+    assert_eq!(gcs["gcs"]["signing"], true, "{gcs}");
+    // Everything the vehicle sent was signed, and pymavlink accepts every signature.
+    let v = &r["vehicle"];
+    let frames = v["frames"].as_u64().unwrap();
+    assert!(frames > 10, "{r}");
+    assert_eq!(v["signed"].as_u64(), Some(frames), "{r}");
+    assert_eq!(v["keyed_good"].as_u64(), Some(frames), "{r}");
+    assert_eq!(v["keyed_rejected"], 0, "{r}");
+}
+
+#[test]
+fn a_signing_key_others_can_read_is_refused_by_name_and_mode() {
+    use std::os::unix::fs::PermissionsExt;
+    let out = out_dir("gcs-key-mode");
+    let key = out.join("open.key");
+    std::fs::write(&key, "hello\n").unwrap();
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let o = Command::new(bin("igc-gcs"))
+        .arg("--scenario")
+        .arg(scenario("paper-simulink"))
+        .args(["--run", "keymode", "--signing-key"])
+        .arg(&key)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&key.display().to_string()) && err.contains("mode 0644"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -51,6 +51,8 @@ pub struct Scenario {
     pub hil: HilSpec,
     /// `[home]`: the local frame's origin on the earth.
     pub home: Home,
+    /// `[gcs]`: the ground station allowed to change the vehicle.
+    pub gcs: GcsSpec,
     /// `[[obstacle]]` tables, in file order (the set's indices).
     pub obstacles: Built<Vec<ObstacleSpec>, ObstacleSet>,
     /// `[[disturbance]]` tables.
@@ -225,6 +227,7 @@ impl Scenario {
             rates,
             hil,
             home,
+            gcs,
             obstacles,
             disturbances,
             initial,
@@ -243,6 +246,7 @@ impl Scenario {
             rates,
             hil,
             home,
+            gcs,
             obstacles: Built::new(obstacles, parts.obstacles),
             disturbances,
             initial,

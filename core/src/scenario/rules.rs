@@ -7,7 +7,7 @@ use crate::curve::{check_expression, Curve};
 use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
-    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec, Home,
+    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, GcsSpec, HilSpec, Home,
     InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
     VehicleSpec, YawSpec,
 };
@@ -73,6 +73,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     disturbances(&sc.disturbances)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
+    gcs(&sc.gcs)?;
     home(&sc.home)?;
     failsafe(&sc.failsafe)?;
     initial(&sc.initial)?;
@@ -515,6 +516,22 @@ fn disturbances(specs: &[DisturbanceSpec]) -> Result<(), Invalid> {
         }
         finite3(&k("force"), &d.force)?;
         finite3(&k("torque"), &d.torque)?;
+    }
+    Ok(())
+}
+
+fn gcs(gcs: &GcsSpec) -> Result<(), Invalid> {
+    if gcs.system_id == 0 {
+        return Err(Invalid::new(
+            "gcs.system_id",
+            "must be 1..=255 (0 is broadcast)",
+        ));
+    }
+    if gcs.signing_key.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+        return Err(Invalid::new(
+            "gcs.signing_key",
+            "is empty (leave it out for no signing)",
+        ));
     }
     Ok(())
 }

@@ -11,7 +11,13 @@
 //!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
 //!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
 //! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
-//!   `igc_mavlink::vehicle`.
+//!   `igc_mavlink::vehicle`, behind the gate that lets only the configured ground station change
+//!   the vehicle (`igc_mavlink::gate`; the scenario's `[gcs]`, or `--gcs-system-id`,
+//!   `--gcs-component-id`), with MAVLink 2 signing when there is a key (`[gcs] signing_key` or
+//!   `--signing-key`; `igc_mavlink::signing`): then everything it sends is signed.
+//!
+//! At the end its counters (requests, answers, changes authorised and refused per reason) go
+//! to stderr and to `OUT/gcs.json`.
 //!
 //! Not on the control path and not real time: it drains its queues every 5 ms (so a lockstep
 //! publisher never waits for it) and sleeps in between; a reader thread takes the link's bytes,
@@ -23,11 +29,17 @@
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc_mavlink::gate::{Gate, GcsConfig, Verdict};
 use igc_mavlink::hil::{self, MavMessage};
+use igc_mavlink::signing::{self, Key, Signing};
 use igc_mavlink::vehicle::{self, Answer, Endpoint, FrameReader, Now, Observed};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Res};
+use mavlink::Message;
 use nalgebra::Vector3;
+use std::cell::RefCell;
+use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -43,7 +55,33 @@ struct Args {
     /// Telemetry messages per second (wall time).
     #[arg(long, default_value_t = 20.0)]
     rate_hz: f64,
+    /// The ground station's system id: only it may change the vehicle (default: the
+    /// scenario's `gcs.system_id`, 255).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
+    gcs_system_id: Option<u8>,
+    /// Its component id, or `any` (default: the scenario's `gcs.component_id`, any).
+    #[arg(long, value_parser = parse_component)]
+    gcs_component_id: Option<Component>,
+    /// MAVLink 2 signing key file (64 hex digits or a passphrase, mode 0600): signing on
+    /// (default: the scenario's `gcs.signing_key`).
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
 }
+
+#[derive(Debug, Clone, Copy)]
+struct Component(Option<u8>);
+
+fn parse_component(s: &str) -> Result<Component, String> {
+    if s == "any" {
+        return Ok(Component(None));
+    }
+    s.parse::<u8>()
+        .map(|c| Component(Some(c)))
+        .map_err(|_| format!("expected a component id 0..=255 or `any`, got `{s}`"))
+}
+
+/// The signing link id of what the vehicle sends (it has one link).
+const LINK_ID: u8 = 0;
 
 /// The process name: node `igc-<run>-gcs`.
 const GCS: &str = "gcs";
@@ -63,6 +101,25 @@ fn run() -> Res<()> {
         return Err(format!("--rate-hz must be in (0, 1000], got {}", args.rate_hz).into());
     }
     let (sc, schedule) = args.common.load()?;
+    let gcs = GcsConfig {
+        system_id: args.gcs_system_id.unwrap_or(sc.gcs.system_id),
+        component_id: args
+            .gcs_component_id
+            .map_or(sc.gcs.component_id, |Component(c)| c),
+    };
+    // A key path in the scenario is relative to the scenario's folder.
+    let key_path = args.signing_key.clone().or_else(|| {
+        sc.gcs.signing_key.as_ref().map(|p| {
+            args.common
+                .scenario
+                .parent()
+                .map_or_else(|| p.clone(), |dir| dir.join(p))
+        })
+    });
+    let signing = RefCell::new(match &key_path {
+        Some(path) => Some(Signing::new(Key::from_file(path)?, LINK_ID)),
+        None => None,
+    });
     let run = &args.common.run;
     let node = ipc::node(run, GCS)?;
     let state_topic = ipc::topic::<StateMsg>(&node, run, service::STATE)?;
@@ -75,7 +132,7 @@ fn run() -> Res<()> {
     // The link's reader blocks up to `READ_SLICE`: it runs on its own thread and hands the
     // bytes over, so the drain below never waits for a ground station.
     let stop = Arc::new(AtomicBool::new(false));
-    let (bytes_tx, bytes_rx) = mpsc::channel::<Vec<u8>>();
+    let (bytes_tx, bytes_rx) = mpsc::channel::<(Vec<u8>, Option<SocketAddr>)>();
     let reader = {
         let stop = stop.clone();
         let mut r = link.reader;
@@ -84,10 +141,10 @@ fn run() -> Res<()> {
             .spawn(move || {
                 let mut buf = vec![0u8; 65536];
                 while !stop.load(Ordering::Relaxed) {
-                    match r.read(&mut buf) {
-                        Ok(Some(0)) => break, // TCP peer closed
-                        Ok(Some(n)) => {
-                            if bytes_tx.send(buf[..n].to_vec()).is_err() {
+                    match r.read_from(&mut buf) {
+                        Ok(Some((0, _))) => break, // TCP peer closed
+                        Ok(Some((n, from))) => {
+                            if bytes_tx.send((buf[..n].to_vec(), from)).is_err() {
                                 break;
                             }
                         }
@@ -104,15 +161,23 @@ fn run() -> Res<()> {
     let home = sc.home;
     let thrust_scale = hil::thrust_scale(&igc::vehicle::Vehicle::from_spec(&sc.vehicle));
     let mut endpoint = Endpoint::new(&sc);
+    let mut gate = Gate::new(gcs, system_id);
     let mut frames = FrameReader::new();
     let mut sequence = 0u8;
     let mut send = |answer: &Answer| -> Res<()> {
-        let bytes = match answer {
-            Answer::Message(msg) => hil::encode(system_id, vehicle::COMPONENT, sequence, msg),
-            Answer::UnsupportedCommand { command, to } => {
-                vehicle::command_ack_frame(system_id, sequence, *command, to)
-            }
+        let (mut bytes, crc_extra) = match answer {
+            Answer::Message(msg) => (
+                hil::encode(system_id, vehicle::COMPONENT, sequence, msg),
+                MavMessage::extra_crc(msg.message_id()),
+            ),
+            Answer::UnsupportedCommand { command, to } => (
+                vehicle::command_ack_frame(system_id, sequence, *command, to),
+                MavMessage::extra_crc(77), // COMMAND_ACK
+            ),
         };
+        if let Some(s) = signing.borrow_mut().as_mut() {
+            s.sign(&mut bytes, crc_extra, signing::timestamp_now());
+        }
         sequence = sequence.wrapping_add(1);
         writer.write(&bytes)?;
         Ok(())
@@ -170,9 +235,24 @@ fn run() -> Res<()> {
                 state: x.as_ref(),
                 clock_ns: started.elapsed().as_nanos().min(i64::MAX as u128) as i64,
             };
-            while let Ok(bytes) = bytes_rx.try_recv() {
-                for incoming in frames.push(&bytes, &mut endpoint.counters) {
-                    for answer in endpoint.handle(&incoming, &now) {
+            while let Ok((bytes, from)) = bytes_rx.try_recv() {
+                for frame in frames.push_frames(&bytes, &mut endpoint.counters) {
+                    let verdict = gate.check(
+                        &frame,
+                        from,
+                        signing.borrow_mut().as_mut(),
+                        signing::timestamp_now(),
+                    );
+                    let answers = match verdict {
+                        // Refused: the endpoint never sees it, so nothing changes.
+                        Verdict::Refused(why) => {
+                            gate.refusal(&frame.incoming, why, &endpoint.params)
+                        }
+                        Verdict::Open | Verdict::Authorised => {
+                            endpoint.handle(&frame.incoming, &now)
+                        }
+                    };
+                    for answer in answers {
                         send(&answer)?;
                     }
                 }
@@ -255,6 +335,11 @@ fn run() -> Res<()> {
     stop.store(true, Ordering::Relaxed);
     let _ = reader.join();
     result?;
+    report(&args, &endpoint, &gate, key_path.is_some(), sent)
+}
+
+/// The exit report: on stderr, and in `OUT/gcs.json`.
+fn report(args: &Args, endpoint: &Endpoint, gate: &Gate, signed: bool, sent: u64) -> Res<()> {
     let c = &endpoint.counters;
     igc::say!(
         "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
@@ -270,5 +355,45 @@ fn run() -> Res<()> {
         c.frames,
         c.not_for_us
     );
+    let g = &gate.counters;
+    let component = gate
+        .config
+        .component_id
+        .map_or("any".to_string(), |c| c.to_string());
+    let bound = gate
+        .bound()
+        .map(|a| a.map_or("the link's peer".to_string(), |a| a.to_string()));
+    igc::say!(
+        "gcs: changes from {}/{component}{}: {} authorised, {} refused (system {}, component {}, unsigned {}, bad signature {}, replayed {}, stale {}, address {}); ground station {}",
+        gate.config.system_id,
+        if signed { ", signed" } else { "" },
+        g.authorised,
+        g.refused(),
+        g.refused_system,
+        g.refused_component,
+        g.refused_unsigned,
+        g.refused_bad_signature,
+        g.refused_replayed,
+        g.refused_too_old,
+        g.refused_address,
+        bound.as_deref().map_or("never heard".to_string(), |a| format!("at {a}"))
+    );
+    let out = &args.common.out;
+    std::fs::create_dir_all(out)?;
+    let path = out.join("gcs.json");
+    let json = serde_json::json!({
+        "to": args.to,
+        "telemetry_samples": sent,
+        "endpoint": c,
+        "gcs": {
+            "system_id": gate.config.system_id,
+            "component_id": gate.config.component_id,
+            "signing": signed,
+            "bound_address": bound,
+        },
+        "gate": g,
+    });
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())
 }
