@@ -772,11 +772,11 @@ fn only_the_ground_station_changes_the_vehicle_on_an_unsigned_link() {
     let _guard = serial();
     let (r, gcs) = gate_flight("gcs-gate-unsigned", None);
     let k_v = k_v_of_the_scenario();
-    // Another system id: the unchanged value and the reason; the command DENIED (4).
+    // Another system id: the unchanged value and the reason; the command DENIED (2).
     let s = &r["intruder_set"];
     assert_eq!(s["param_value"].as_f64(), Some(k_v), "{r}");
     assert!(refused_for(s, "not GCS sysid 255"), "{r}");
-    assert_eq!(r["intruder_arm"]["ack"], 4, "{r}");
+    assert_eq!(r["intruder_arm"]["ack"], 2, "DENIED: {r}");
     assert!(refused_for(&r["intruder_arm"], "not GCS sysid 255"), "{r}");
     // The ground station passes the gate (the endpoint takes no arming: UNSUPPORTED, 3).
     assert!(r["gcs_set"]["param_value"].is_number(), "{r}");
@@ -785,7 +785,7 @@ fn only_the_ground_station_changes_the_vehicle_on_an_unsigned_link() {
     // Its ids from another address.
     assert_eq!(r["spoofer_set"]["param_value"].as_f64(), Some(k_v), "{r}");
     assert!(refused_for(&r["spoofer_set"], "not the GCS address"), "{r}");
-    assert_eq!(r["spoofer_arm"]["ack"], 4, "{r}");
+    assert_eq!(r["spoofer_arm"]["ack"], 2, "DENIED: {r}");
     // Counted per reason; nothing signed.
     let g = &gcs["gate"];
     assert_eq!(

@@ -402,6 +402,43 @@ position = [20.0, -10.0, 5.0]
     }
 
     #[test]
+    fn the_ground_station_defaults_to_255_any_component_no_signing_and_is_checked() {
+        let sc = parse(GOOD).unwrap();
+        assert_eq!(sc.gcs, GcsSpec::default());
+        assert_eq!(
+            (sc.gcs.system_id, sc.gcs.component_id, &sc.gcs.signing_key),
+            (255, None, &None)
+        );
+        let with = |t: &str| GOOD.replacen("[initial]", &format!("{t}\n[initial]"), 1);
+        let sc = parse(&with(
+            "[gcs]\nsystem_id = 245\ncomponent_id = 190\nsigning_key = \"k\"",
+        ))
+        .unwrap();
+        assert_eq!((sc.gcs.system_id, sc.gcs.component_id), (245, Some(190)));
+        assert_eq!(sc.gcs.signing_key.as_deref(), Some(Path::new("k")));
+        let e = parse(&with("[gcs]\nsystem_id = 0"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`gcs.system_id`") && e.contains("broadcast"),
+            "{e}"
+        );
+        let e = parse(&with("[gcs]\nsigning_key = \"\""))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`gcs.signing_key`"), "{e}");
+        let e = parse(&with("[gcs]\nsystem = 1")).unwrap_err().to_string();
+        assert!(e.contains("unknown field `system`"), "{e}");
+        let e = parse(&with("[gcs]\ncomponent_id = 256"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test.toml:") && e.contains("component_id"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn home_defaults_to_px4s_and_is_checked_key_by_key() {
         let sc = parse(GOOD).unwrap();
         assert_eq!(sc.home, Home::default());

@@ -7,9 +7,9 @@ use crate::curve::{check_expression, Curve};
 use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
-    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, GcsSpec, HilSpec, Home,
-    InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
-    VehicleSpec, YawSpec,
+    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, GcsSpec, HilSpec,
+    Home, InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec,
+    Vec3Spec, VehicleSpec, YawSpec,
 };
 use crate::vehicle::{inertia_matrix, Vehicle};
 
@@ -527,7 +527,11 @@ fn gcs(gcs: &GcsSpec) -> Result<(), Invalid> {
             "must be 1..=255 (0 is broadcast)",
         ));
     }
-    if gcs.signing_key.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+    if gcs
+        .signing_key
+        .as_ref()
+        .is_some_and(|p| p.as_os_str().is_empty())
+    {
         return Err(Invalid::new(
             "gcs.signing_key",
             "is empty (leave it out for no signing)",
