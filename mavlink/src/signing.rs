@@ -109,6 +109,15 @@ impl Key {
     }
 }
 
+/// The key file a scenario names (`[gcs] signing_key`), relative to the scenario file's folder.
+pub fn key_file(scenario_file: &Path, signing_key: Option<&Path>) -> Option<std::path::PathBuf> {
+    let key = signing_key?;
+    Some(match scenario_file.parent() {
+        Some(dir) => dir.join(key),
+        None => key.to_path_buf(),
+    })
+}
+
 /// A signing timestamp (10 us units since 2015-01-01 UTC) of a time after the Unix epoch.
 pub fn timestamp_of(since_unix_epoch: Duration) -> u64 {
     let us = since_unix_epoch
@@ -448,6 +457,16 @@ mod tests {
         let e = Key::from_file(&dir).unwrap_err();
         assert!(e.contains("not a regular file"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
+        let sc = Path::new("scenarios/x.toml");
+        assert_eq!(
+            key_file(sc, Some(Path::new("k"))),
+            Some(Path::new("scenarios/k").to_path_buf())
+        );
+        assert_eq!(
+            key_file(sc, Some(Path::new("/etc/k"))),
+            Some(Path::new("/etc/k").to_path_buf())
+        );
+        assert_eq!(key_file(sc, None), None);
     }
 
     #[test]

@@ -712,11 +712,14 @@ fn gate_flight(name: &str, key: Option<&str>) -> (Value, Value) {
         port.to_string(),
     ];
     if let Some(passphrase) = key {
-        let key_file = out.join("gcs.key");
+        // Beside the scenario, not in `--out` (where the launch keeps its copy of it).
+        let dir = out.join("scenario");
+        std::fs::create_dir_all(&dir).unwrap();
+        let key_file = dir.join("gcs.key");
         std::fs::write(&key_file, format!("{passphrase}\n")).unwrap();
         std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
         let text = std::fs::read_to_string(&sc).unwrap();
-        sc = out.join("signed.toml");
+        sc = dir.join("signed.toml");
         std::fs::write(&sc, format!("{text}\n[gcs]\nsigning_key = \"gcs.key\"\n")).unwrap();
         py_args.extend(["--key".into(), key_file.display().to_string()]);
     }
@@ -864,5 +867,26 @@ fn a_signing_key_others_can_read_is_refused_by_name_and_mode() {
         err.contains(&key.display().to_string()) && err.contains("mode 0644"),
         "{err}"
     );
+    // A launch whose scenario names it refuses before anything starts.
+    let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
+    let sc = out.join("open.toml");
+    std::fs::write(&sc, format!("{text}\n[gcs]\nsigning_key = \"open.key\"\n")).unwrap();
+    let run = out.join("run");
+    let started = Instant::now();
+    let o = Command::new(igc())
+        .arg("launch")
+        .arg(&sc)
+        .args(["--telemetry", "udpout:127.0.0.1:9", "--no-plots", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&key.display().to_string()) && err.contains("mode 0644"),
+        "{err}"
+    );
+    assert!(!run.join("log.csv").exists(), "nothing started: {err}");
+    assert!(started.elapsed() < Duration::from_secs(10), "{err}");
     let _ = std::fs::remove_dir_all(&out);
 }

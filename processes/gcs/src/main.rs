@@ -107,15 +107,12 @@ fn run() -> Res<()> {
             .gcs_component_id
             .map_or(sc.gcs.component_id, |Component(c)| c),
     };
-    // A key path in the scenario is relative to the scenario's folder.
-    let key_path = args.signing_key.clone().or_else(|| {
-        sc.gcs.signing_key.as_ref().map(|p| {
-            args.common
-                .scenario
-                .parent()
-                .map_or_else(|| p.clone(), |dir| dir.join(p))
-        })
-    });
+    // A key path in the scenario is relative to the scenario's folder (a launch passes
+    // `--signing-key`: its processes read a copy of the scenario in `--out`).
+    let key_path = args
+        .signing_key
+        .clone()
+        .or_else(|| signing::key_file(&args.common.scenario, sc.gcs.signing_key.as_deref()));
     let signing = RefCell::new(match &key_path {
         Some(path) => Some(Signing::new(Key::from_file(path)?, LINK_ID)),
         None => None,

@@ -17,6 +17,7 @@ mod spawn;
 mod supervise;
 
 use igc::scenario::Scenario;
+use igc_mavlink::signing;
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{self, process, wake, Res};
 use interrupt::Interrupt;
@@ -69,6 +70,18 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
+    // The key file is named relative to the scenario given, and the processes read a copy of
+    // it elsewhere: resolved and checked here, before anything starts, and handed to igc-gcs.
+    let signing_key = match (
+        &a.telemetry,
+        signing::key_file(&a.scenario, sc.gcs.signing_key.as_deref()),
+    ) {
+        (Some(_), Some(path)) => {
+            signing::Key::from_file(&path)?;
+            Some(std::path::absolute(&path)?)
+        }
+        _ => None,
+    };
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
@@ -77,7 +90,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     // Only once the run id is this launch's: a refused launch removes nothing.
     out.claim(&run)?;
     let scenario_copy = out.keep_scenario(&text)?;
-    let spawner = Spawner::new(&a, &run, &scenario_copy)?;
+    let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref())?;
     let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
     igc::say!(
         "launch: run {run}, {} clock, processes {}",

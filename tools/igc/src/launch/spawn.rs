@@ -16,10 +16,17 @@ pub struct Spawner<'a> {
     scenario: &'a Path,
     /// Where the process binaries are: beside the launcher's own.
     bin_dir: PathBuf,
+    /// The telemetry's signing key file (checked), when the scenario names one.
+    signing_key: Option<&'a Path>,
 }
 
 impl<'a> Spawner<'a> {
-    pub fn new(args: &'a LaunchArgs, run: &'a str, scenario: &'a Path) -> Res<Spawner<'a>> {
+    pub fn new(
+        args: &'a LaunchArgs,
+        run: &'a str,
+        scenario: &'a Path,
+        signing_key: Option<&'a Path>,
+    ) -> Res<Spawner<'a>> {
         let bin_dir = std::env::current_exe()?
             .parent()
             .ok_or("cannot locate the process binaries")?
@@ -29,6 +36,7 @@ impl<'a> Spawner<'a> {
             run,
             scenario,
             bin_dir,
+            signing_key,
         })
     }
 
@@ -67,6 +75,9 @@ impl<'a> Spawner<'a> {
             }
             (_, Some(to)) if name == GCS => {
                 cmd.arg("--to").arg(to);
+                if let Some(key) = self.signing_key {
+                    cmd.arg("--signing-key").arg(key);
+                }
             }
             _ => {}
         }
