@@ -29,7 +29,9 @@
 //! # What is answered
 //!
 //! Messages for another system, or for a component other than 1 (the autopilot) or 0 (all), are
-//! not for this vehicle and get no answer (PX4 does the same).
+//! not for this vehicle and get no answer (PX4 does the same). What would change the vehicle
+//! reaches [`Endpoint::handle`] only from the configured ground station: `igc-gcs` puts
+//! [`crate::gate`] in front of it.
 //!
 //! - `COMMAND_LONG` / `COMMAND_INT`: a `COMMAND_ACK` for every one, also for command ids the
 //!   dialect does not know ([`command_ack_frame`]). Accepted: `REQUEST_MESSAGE` (512) of the
