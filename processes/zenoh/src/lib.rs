@@ -1,0 +1,13 @@
+//! `igc-zenoh`, the gateway that carries chosen topics of a run between its local iceoryx2
+//! services and Zenoh key expressions `igc/<run>/<topic>`, so that the process set can be split
+//! across hosts. The only crate of the workspace that links `zenoh`: the single-host path pays
+//! nothing for it.
+//!
+//! - [`wire`]: the documented, versioned encoding of each sample type;
+//! - [`topics`]: which topics exist, their keys, and which a part exports and imports;
+//! - [`outbox`]: the bounded hand-over between the iceoryx2 side and the Zenoh side, which
+//!   drops and counts rather than blocks.
+
+pub mod outbox;
+pub mod topics;
+pub mod wire;

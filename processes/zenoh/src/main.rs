@@ -1,0 +1,470 @@
+//! `igc-zenoh`: the gateway of one part of a split set. It forwards chosen topics of its run
+//! between the local iceoryx2 services and Zenoh keys `igc/<run>/<topic>`, both ways:
+//!
+//! - export: every sample published locally on an exported topic is encoded (`wire`) and put
+//!   on `igc/<run>/<topic>`;
+//! - import: every sample on `igc/<from-run>/<topic>` (`--from-run`, default the own run) is
+//!   decoded and published on the local service, and the local consumers are woken as the
+//!   producer would have woken them on this host (`topics::consumer_of`).
+//!
+//! `--part vehicle|ground` chooses the topics (`topics::Part`); `--export` and `--import`
+//! override them. The two sides of the gateway are joined by bounded outboxes (`--queue`
+//! samples each way): a Zenoh link that cannot keep up loses samples, counted per topic, and
+//! never holds up the iceoryx2 side; a flood from Zenoh never holds up Zenoh's threads.
+//!
+//! Zenoh runs in peer mode, without multicast scouting: the gateway listens only on
+//! `--listen` endpoints (none by default) and connects only to `--connect` ones.
+//!
+//! Like every process: `--scenario` and `--run`, a heartbeat (`igc/<run>/heartbeat/zenoh`),
+//! its own wake service (`wake/zenoh`: STOP ends it), and SIGTERM/SIGINT. At the end its
+//! counters go to stderr and to `OUT/zenoh.json`.
+//!
+//! This slice polls the exported subscribers every `--poll-us` (the producers do not wake a
+//! gateway yet), and waits for imports in between, so an import is published at once.
+
+use clap::Parser;
+use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
+use igc_runtime::args::ProcessArgs;
+use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
+use igc_zenoh::outbox::{self, Offered};
+use igc_zenoh::topics::{self, Part, Topic};
+use igc_zenoh::wire::{self, Encoded};
+use iceoryx2::prelude::Node;
+use serde::Serialize;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use zenoh::Wait;
+
+#[derive(Debug, Parser)]
+struct Args {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// Which part of a split set this gateway serves: its default exports and imports.
+    #[arg(long, value_enum)]
+    part: Option<Part>,
+    /// Topics sent to Zenoh (comma-separated: state, field, setpoint, actuator, params,
+    /// params/request), instead of the part's.
+    #[arg(long, value_parser = topics::parse_list)]
+    export: Option<Vec<Topic>>,
+    /// Topics taken from Zenoh and published locally, instead of the part's.
+    #[arg(long = "import", value_parser = topics::parse_list)]
+    import_: Option<Vec<Topic>>,
+    /// The run whose keys are imported (`igc/<from-run>/<topic>`); default: `--run`.
+    #[arg(long, value_parser = parse_run)]
+    from_run: Option<String>,
+    /// Zenoh endpoint to listen on (e.g. `tcp/10.0.0.1:7447`); repeatable; none by default.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Zenoh endpoint to connect to; repeatable.
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Samples each outbox holds before it drops (each way).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    queue: u32,
+    /// How often the exported topics are drained, us.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
+    poll_us: u64,
+}
+
+fn parse_run(s: &str) -> Result<String, String> {
+    igc_runtime::args::check_run_id(s).map(|()| s.to_string())
+}
+
+/// The process name: node `igc-<run>-zenoh`, wake service `wake/zenoh`.
+const ZENOH: &str = "zenoh";
+
+fn main() -> ExitCode {
+    igc_runtime::args::run_process(ZENOH, run)
+}
+
+/// Counters of one topic, shared with Zenoh's threads.
+#[derive(Debug, Default)]
+struct Counts {
+    /// Export: taken from iceoryx2 and queued for Zenoh.
+    queued: AtomicU64,
+    /// Export: dropped, the outbox to Zenoh being full.
+    export_dropped: AtomicU64,
+    /// Export: put on Zenoh.
+    sent: AtomicU64,
+    /// Export: Zenoh refused the put.
+    send_errors: AtomicU64,
+    /// Import: received from Zenoh.
+    received: AtomicU64,
+    /// Import: dropped, the outbox from Zenoh being full.
+    import_dropped: AtomicU64,
+    /// Import: published into the run.
+    published: AtomicU64,
+    /// Import: not a sample of the topic's type (wire version, tag or length).
+    refused: AtomicU64,
+}
+
+fn add(c: &AtomicU64) {
+    c.fetch_add(1, Ordering::Relaxed);
+}
+
+#[derive(Debug, Serialize)]
+struct TopicReport {
+    topic: &'static str,
+    direction: &'static str,
+    key: String,
+    queued: u64,
+    export_dropped: u64,
+    sent: u64,
+    send_errors: u64,
+    received: u64,
+    import_dropped: u64,
+    published: u64,
+    refused: u64,
+}
+
+/// One exported topic: its local subscriber.
+trait Export {
+    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<u64>;
+}
+
+struct ExportPort<T: Encoded> {
+    /// Index of the topic's Zenoh publisher.
+    index: usize,
+    sub: Sub<T>,
+}
+
+impl<T: Encoded> Export for ExportPort<T> {
+    /// Everything queued since the last drain, in order; returns the last state seq seen.
+    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<u64> {
+        let mut last = igc_runtime::heartbeat::NO_PROGRESS;
+        while let Some(m) = ipc::next(&self.sub)? {
+            last = m.header().seq;
+            match out.offer((self.index, wire::encode(&m))) {
+                Offered::Queued => add(&counts.queued),
+                Offered::Dropped => add(&counts.export_dropped),
+                Offered::Closed => return Err("the gateway's Zenoh sender has ended".into()),
+            }
+        }
+        Ok(last)
+    }
+}
+
+/// One imported topic: its local publisher.
+trait Import {
+    /// Publishes the sample in `bytes`; `Ok(None)` when they are not one (counted by the
+    /// caller); the wake-ups it owes otherwise.
+    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Vec<Wake>, wire::WireError>>;
+}
+
+type Wake = (&'static str, iceoryx2::prelude::EventId);
+
+struct ImportPort<T: Encoded> {
+    topic: Topic,
+    publisher: Pub<T>,
+}
+
+impl<T: Encoded> Import for ImportPort<T> {
+    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Vec<Wake>, wire::WireError>> {
+        let m: T = match wire::decode(bytes) {
+            Ok(m) => m,
+            Err(e) => return Ok(Err(e)),
+        };
+        // As it was: the sample is forwarded bit for bit (its stamps are the sender's clock).
+        ipc::send(&self.publisher, m)?;
+        Ok(Ok(match self.topic {
+            Topic::State => topics::wakes_for_state(m.header().seq, divider),
+            t => topics::consumer_of(t).into_iter().collect(),
+        }))
+    }
+}
+
+fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<Box<dyn Export>> {
+    fn port<T: Encoded>(t: &ipc::Topic<T>, index: usize) -> Res<Box<dyn Export>> {
+        Ok(Box::new(ExportPort {
+            index,
+            sub: ipc::subscriber(t)?,
+        }))
+    }
+    let s = topic.service();
+    match topic {
+        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, index),
+        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, index),
+        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, index),
+        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, index),
+        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, index),
+        Topic::ParamRequest => port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index),
+    }
+}
+
+fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>> {
+    fn port<T: Encoded>(t: &ipc::Topic<T>, topic: Topic) -> Res<Box<dyn Import>> {
+        Ok(Box::new(ImportPort {
+            topic,
+            publisher: ipc::publisher(t)?,
+        }))
+    }
+    let s = topic.service();
+    match topic {
+        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, topic),
+        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, topic),
+        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, topic),
+        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, topic),
+        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, topic),
+        Topic::ParamRequest => port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic),
+    }
+}
+
+/// The Zenoh configuration: peer mode, no multicast scouting, only the given endpoints.
+fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, key: &str, value: &str, flag: &str| -> Res<()> {
+        c.insert_json5(key, value)
+            .map_err(|e| format!("{flag} {value}: {e}").into())
+    };
+    set(&mut c, "mode", "\"peer\"", "mode")?;
+    set(&mut c, "scouting/multicast/enabled", "false", "scouting")?;
+    set(&mut c, "scouting/gossip/enabled", "false", "scouting")?;
+    set(
+        &mut c,
+        "listen/endpoints",
+        &serde_json::to_string(&args.listen)?,
+        "--listen",
+    )?;
+    set(
+        &mut c,
+        "connect/endpoints",
+        &serde_json::to_string(&args.connect)?,
+        "--connect",
+    )?;
+    Ok(c)
+}
+
+fn run() -> Res<()> {
+    let args = Args::parse();
+    let (_sc, schedule) = args.common.load()?;
+    let exports = args
+        .export
+        .clone()
+        .or(args.part.map(Part::exports))
+        .unwrap_or_default();
+    let imports = args
+        .import_
+        .clone()
+        .or(args.part.map(Part::imports))
+        .unwrap_or_default();
+    if exports.is_empty() && imports.is_empty() {
+        return Err("nothing to forward: give --part vehicle|ground, or --export/--import".into());
+    }
+    if let Some(t) = exports.iter().find(|t| imports.contains(t)) {
+        return Err(format!(
+            "topic `{t}` is both exported and imported: the gateway would send its own samples back"
+        )
+        .into());
+    }
+    if args.listen.is_empty() && args.connect.is_empty() {
+        return Err("no Zenoh endpoint: give --listen ENDPOINT or --connect ENDPOINT".into());
+    }
+    let run = args.common.run.clone();
+    let from_run = args.from_run.clone().unwrap_or_else(|| run.clone());
+    let node = ipc::node(&run, ZENOH)?;
+
+    let session = zenoh::open(zenoh_config(&args)?)
+        .wait()
+        .map_err(|e| format!("opening the Zenoh session: {e}"))?;
+
+    // One counter set per topic, exports first, then imports.
+    let mut directions: Vec<(Topic, &'static str, String)> = Vec::new();
+    for &t in &exports {
+        directions.push((t, "export", topics::key(&run, t)));
+    }
+    for &t in &imports {
+        directions.push((t, "import", topics::key(&from_run, t)));
+    }
+    let counts: Arc<Vec<Counts>> =
+        Arc::new(directions.iter().map(|_| Counts::default()).collect());
+
+    // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread.
+    let mut export_ports = Vec::new();
+    let mut publishers = Vec::new();
+    for (i, &t) in exports.iter().enumerate() {
+        export_ports.push(export_port(&node, &run, t, i)?);
+        let key = topics::key(&run, t);
+        publishers.push(
+            session
+                .declare_publisher(key.clone())
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .priority(zenoh::qos::Priority::RealTime)
+                .express(true)
+                .wait()
+                .map_err(|e| format!("declaring the Zenoh publisher {key}: {e}"))?,
+        );
+    }
+    let (to_zenoh, from_local) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
+    let sender = {
+        let counts = counts.clone();
+        std::thread::Builder::new()
+            .name("zenoh-send".into())
+            .spawn(move || {
+                // Ends when the main loop drops its end of the outbox.
+                while let Ok(item) = from_local.take(Duration::from_millis(100)) {
+                    if let Some((i, bytes)) = item {
+                        match publishers[i].put(bytes).wait() {
+                            Ok(()) => add(&counts[i].sent),
+                            Err(_) => add(&counts[i].send_errors),
+                        }
+                    }
+                }
+                publishers
+            })?
+    };
+
+    // Import: Zenoh subscribers hand the bytes over; the iceoryx2 publishers are here.
+    let (to_local, from_zenoh) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
+    let mut import_ports = Vec::new();
+    let mut subscribers = Vec::new();
+    for (j, &t) in imports.iter().enumerate() {
+        let i = exports.len() + j;
+        import_ports.push(import_port(&node, &run, t)?);
+        let key = topics::key(&from_run, t);
+        let tx = to_local.clone();
+        let counts = counts.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    add(&counts[i].received);
+                    if tx.offer((j, sample.payload().to_bytes().into_owned())) == Offered::Dropped
+                    {
+                        add(&counts[i].import_dropped);
+                    }
+                })
+                .wait()
+                .map_err(|e| format!("declaring the Zenoh subscriber {key}: {e}"))?,
+        );
+    }
+    drop(to_local);
+
+    let mut wake_targets: Vec<&'static str> = Vec::new();
+    for &t in &imports {
+        let wakes = match t {
+            Topic::State => topics::wakes_for_state(0, 1),
+            t => topics::consumer_of(t).into_iter().collect(),
+        };
+        for (p, _) in wakes {
+            if !wake_targets.contains(&p) {
+                wake_targets.push(p);
+            }
+        }
+    }
+    let waker = Waker::new(&node, &run, &wake_targets)?;
+    let inbox = ipc::Inbox::new(&node, &run, ZENOH)?;
+    let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, &run, ZENOH)?;
+    igc::say!(
+        "zenoh: run {run}: exporting [{}] to igc/{run}/..., importing [{}] from igc/{from_run}/...; listening on [{}], connecting to [{}]",
+        exports.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "),
+        imports.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "),
+        args.listen.join(", "),
+        args.connect.join(", "),
+    );
+
+    let poll = Duration::from_micros(args.poll_us);
+    let result = (|| -> Res<()> {
+        loop {
+            // Imports: publish each one as it comes; wait at most one poll for the first.
+            let mut next = from_zenoh.take(poll).unwrap_or(None);
+            while let Some((j, bytes)) = next {
+                let i = exports.len() + j;
+                match import_ports[j].deliver(&bytes, schedule.divider)? {
+                    Ok(wakes) => {
+                        add(&counts[i].published);
+                        for (p, e) in wakes {
+                            waker.wake(p, e)?;
+                        }
+                    }
+                    Err(e) => {
+                        if counts[i].refused.fetch_add(1, Ordering::Relaxed) == 0 {
+                            igc::say!("zenoh: {}: refused: {e}", directions[i].2);
+                        }
+                    }
+                }
+                next = from_zenoh.try_take();
+            }
+            for (i, port) in export_ports.iter_mut().enumerate() {
+                let last = port.drain(&to_zenoh, &counts[i])?;
+                if exports[i] == Topic::State && last != igc_runtime::heartbeat::NO_PROGRESS {
+                    beats.progress(last, f64::NAN)?;
+                }
+            }
+            beats.beat()?;
+            if inbox.terminated() {
+                return Ok(());
+            }
+            if inbox.wait(Duration::ZERO)?.has(ipc::wake::STOP) {
+                return Ok(());
+            }
+        }
+    })();
+    drop(to_zenoh);
+    let publishers = sender
+        .join()
+        .map_err(|_| "the gateway's Zenoh sender panicked")?;
+    drop(subscribers);
+    drop(publishers);
+    let _ = session.close().wait();
+    result?;
+    report(&args, &directions, &counts)
+}
+
+fn report(args: &Args, directions: &[(Topic, &'static str, String)], counts: &[Counts]) -> Res<()> {
+    let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+    let topics: Vec<TopicReport> = directions
+        .iter()
+        .zip(counts)
+        .map(|((t, dir, key), c)| TopicReport {
+            topic: t.name(),
+            direction: dir,
+            key: key.clone(),
+            queued: get(&c.queued),
+            export_dropped: get(&c.export_dropped),
+            sent: get(&c.sent),
+            send_errors: get(&c.send_errors),
+            received: get(&c.received),
+            import_dropped: get(&c.import_dropped),
+            published: get(&c.published),
+            refused: get(&c.refused),
+        })
+        .collect();
+    for r in &topics {
+        if r.direction == "export" {
+            igc::say!(
+                "zenoh: {} -> {}: {} sent, {} dropped (outbox full), {} refused by zenoh",
+                r.topic,
+                r.key,
+                r.sent,
+                r.export_dropped,
+                r.send_errors
+            );
+        } else {
+            igc::say!(
+                "zenoh: {} <- {}: {} received, {} published, {} dropped (outbox full), {} refused (not a {} sample)",
+                r.topic,
+                r.key,
+                r.received,
+                r.published,
+                r.import_dropped,
+                r.refused,
+                r.topic
+            );
+        }
+    }
+    let out = &args.common.out;
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let path = out.join("zenoh.json");
+    let json = serde_json::json!({
+        "run": args.common.run,
+        "listen": args.listen,
+        "connect": args.connect,
+        "queue": args.queue,
+        "topics": topics,
+    });
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(())
+}

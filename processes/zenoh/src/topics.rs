@@ -1,0 +1,190 @@
+//! The topics the gateway can carry, their Zenoh keys, and which way each goes for a part of a
+//! split set.
+
+use iceoryx2::prelude::EventId;
+use igc::msg::service;
+use std::fmt;
+
+/// A topic of the run (a publish-subscribe service `igc/<run>/<topic>`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    State,
+    Field,
+    Setpoint,
+    Actuator,
+    Params,
+    ParamRequest,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 6] = [
+        Topic::State,
+        Topic::Field,
+        Topic::Setpoint,
+        Topic::Actuator,
+        Topic::Params,
+        Topic::ParamRequest,
+    ];
+
+    /// The name in flags and keys (`params/request` for the requests).
+    pub fn name(self) -> &'static str {
+        self.service().trim_start_matches("igc/")
+    }
+
+    /// The iceoryx2 service, without the run (`igc::msg::service`).
+    pub fn service(self) -> &'static str {
+        match self {
+            Topic::State => service::STATE,
+            Topic::Field => service::FIELD,
+            Topic::Setpoint => service::SETPOINT,
+            Topic::Actuator => service::ACTUATOR,
+            Topic::Params => service::PARAMS,
+            Topic::ParamRequest => service::PARAM_REQUEST,
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<Topic, String> {
+        Topic::ALL
+            .into_iter()
+            .find(|t| t.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown topic `{s}`: expected one of {}",
+                    Topic::ALL.map(Topic::name).join(", ")
+                )
+            })
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The Zenoh key of `topic` in run `run`: `igc/<run>/<topic>`. A run id is ASCII letters,
+/// digits, `-` and `_` (`igc_runtime::args::check_run_id`), so the key has no wildcard.
+pub fn key(run: &str, topic: Topic) -> String {
+    format!("igc/{run}/{}", topic.name())
+}
+
+/// `state,params`: a comma-separated list of topics, each at most once (empty: none).
+pub fn parse_list(s: &str) -> Result<Vec<Topic>, String> {
+    let mut v: Vec<Topic> = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let t = Topic::parse(part)?;
+        if v.contains(&t) {
+            return Err(format!("topic `{t}` is given twice"));
+        }
+        v.push(t);
+    }
+    Ok(v)
+}
+
+/// One part of a split set, by where its processes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    /// Plant (or HIL bridge) and inner loop: the flight computer.
+    Vehicle,
+    /// Guidance, outer loop, recorder and telemetry: a companion or ground computer.
+    Ground,
+}
+
+impl Part {
+    /// What this part's gateway sends to the other part: what its own processes publish and
+    /// the other part's processes read.
+    pub fn exports(self) -> Vec<Topic> {
+        match self {
+            // Guidance, outer and recorder read states; the recorder reads commands and params.
+            Part::Vehicle => vec![Topic::State, Topic::Actuator, Topic::Params],
+            // The inner loop reads setpoints; the plant's slot reads parameter requests.
+            // (`field` stays on the ground: only the outer loop and the recorder read it.)
+            Part::Ground => vec![Topic::Setpoint, Topic::ParamRequest],
+        }
+    }
+
+    /// What it receives: what the other part exports.
+    pub fn imports(self) -> Vec<Topic> {
+        self.other().exports()
+    }
+
+    pub fn other(self) -> Part {
+        match self {
+            Part::Vehicle => Part::Ground,
+            Part::Ground => Part::Vehicle,
+        }
+    }
+}
+
+/// The local processes woken when an imported sample of `topic` is published into the run, and
+/// with which event: those the producer would have woken had it been on this host
+/// (`runtime/src/executor`). States also raise the outer tick on every `divider`-th state
+/// (see [`wakes_for_state`]).
+pub fn consumer_of(topic: Topic) -> Option<(&'static str, EventId)> {
+    use igc_runtime::ipc::{process, wake};
+    let (p, e) = match topic {
+        Topic::State => (process::INNER, wake::STATE),
+        Topic::Field => (process::OUTER, wake::FIELD),
+        Topic::Setpoint => (process::INNER, wake::SETPOINT),
+        Topic::Actuator => (process::PLANT, wake::ACTUATOR),
+        // Read by polling (the plant's slot drains requests each step, observers each drain).
+        Topic::Params | Topic::ParamRequest => return None,
+    };
+    Some((p, e))
+}
+
+/// The wake-ups of an imported state of sequence number `seq`, as the plant raises them.
+pub fn wakes_for_state(seq: u64, divider: u64) -> Vec<(&'static str, EventId)> {
+    use igc_runtime::ipc::{process, wake};
+    let mut v = vec![(process::INNER, wake::STATE)];
+    if divider > 0 && seq.is_multiple_of(divider) {
+        v.push((process::GUIDANCE, wake::OUTER_TICK));
+        v.push((process::OUTER, wake::OUTER_TICK));
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_names_are_the_service_names_and_parse_back() {
+        for t in Topic::ALL {
+            assert_eq!(Topic::parse(t.name()), Ok(t));
+            assert_eq!(format!("igc/{}", t.name()), t.service());
+        }
+        assert_eq!(key("r1", Topic::ParamRequest), "igc/r1/params/request");
+        assert_eq!(key("r1", Topic::State), "igc/r1/state");
+    }
+
+    #[test]
+    fn lists_are_checked_and_name_the_bad_entry() {
+        assert_eq!(
+            parse_list("state, params"),
+            Ok(vec![Topic::State, Topic::Params])
+        );
+        assert_eq!(parse_list(""), Ok(vec![]));
+        let e = parse_list("state,stat").unwrap_err();
+        assert!(e.contains("`stat`") && e.contains("setpoint"), "{e}");
+        assert!(parse_list("state,state").unwrap_err().contains("twice"));
+    }
+
+    #[test]
+    fn the_parts_export_what_the_other_imports_and_nothing_twice() {
+        for p in [Part::Vehicle, Part::Ground] {
+            assert_eq!(p.imports(), p.other().exports());
+            assert!(p.exports().iter().all(|t| !p.imports().contains(t)));
+        }
+        assert!(Part::Vehicle.imports().contains(&Topic::Setpoint));
+        assert!(Part::Ground.imports().contains(&Topic::State));
+    }
+
+    #[test]
+    fn a_state_wakes_the_inner_loop_and_on_a_tick_guidance_and_outer() {
+        assert_eq!(wakes_for_state(3, 10).len(), 1);
+        let w = wakes_for_state(20, 10);
+        assert_eq!(w.len(), 3);
+        assert!(w.iter().any(|(p, _)| *p == "guidance"));
+    }
+}
