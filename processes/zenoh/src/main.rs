@@ -10,7 +10,9 @@
 //! `--part vehicle|ground` chooses the topics (`topics::Part`); `--export` and `--import`
 //! override them. The two sides of the gateway are joined by bounded outboxes (`--queue`
 //! samples each way): a Zenoh link that cannot keep up loses samples, counted per topic, and
-//! never holds up the iceoryx2 side; a flood from Zenoh never holds up Zenoh's threads.
+//! never holds up the iceoryx2 side; a flood from Zenoh never holds up Zenoh's threads. Zenoh
+//! itself is reliable and blocking (only the gateway's sender thread waits), so every loss is
+//! one the gateway counts.
 //!
 //! Zenoh runs in peer mode, without multicast scouting: the gateway listens only on
 //! `--listen` endpoints (none by default) and connects only to `--connect` ones.
@@ -23,13 +25,13 @@
 //! gateway yet), and waits for imports in between, so an import is published at once.
 
 use clap::Parser;
+use iceoryx2::prelude::Node;
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
 use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::topics::{self, Part, Topic};
 use igc_zenoh::wire::{self, Encoded};
-use iceoryx2::prelude::Node;
 use serde::Serialize;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -46,11 +48,11 @@ struct Args {
     part: Option<Part>,
     /// Topics sent to Zenoh (comma-separated: state, field, setpoint, actuator, params,
     /// params/request), instead of the part's.
-    #[arg(long, value_parser = topics::parse_list)]
-    export: Option<Vec<Topic>>,
+    #[arg(long, value_parser = parse_topics)]
+    export: Option<Topics>,
     /// Topics taken from Zenoh and published locally, instead of the part's.
-    #[arg(long = "import", value_parser = topics::parse_list)]
-    import_: Option<Vec<Topic>>,
+    #[arg(long = "import", value_parser = parse_topics)]
+    import_: Option<Topics>,
     /// The run whose keys are imported (`igc/<from-run>/<topic>`); default: `--run`.
     #[arg(long, value_parser = parse_run)]
     from_run: Option<String>,
@@ -66,6 +68,14 @@ struct Args {
     /// How often the exported topics are drained, us.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
+}
+
+/// A list of topics as one flag value (clap would take a `Vec` for repeated values).
+#[derive(Debug, Clone)]
+struct Topics(Vec<Topic>);
+
+fn parse_topics(s: &str) -> Result<Topics, String> {
+    topics::parse_list(s).map(Topics)
 }
 
 fn parse_run(s: &str) -> Result<String, String> {
@@ -189,7 +199,9 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<B
         Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, index),
         Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, index),
         Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, index),
-        Topic::ParamRequest => port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index),
+        Topic::ParamRequest => {
+            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index)
+        }
     }
 }
 
@@ -207,7 +219,9 @@ fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>
         Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, topic),
         Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, topic),
         Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, topic),
-        Topic::ParamRequest => port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic),
+        Topic::ParamRequest => {
+            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic)
+        }
     }
 }
 
@@ -242,11 +256,13 @@ fn run() -> Res<()> {
     let exports = args
         .export
         .clone()
+        .map(|Topics(v)| v)
         .or(args.part.map(Part::exports))
         .unwrap_or_default();
     let imports = args
         .import_
         .clone()
+        .map(|Topics(v)| v)
         .or(args.part.map(Part::imports))
         .unwrap_or_default();
     if exports.is_empty() && imports.is_empty() {
@@ -277,8 +293,7 @@ fn run() -> Res<()> {
     for &t in &imports {
         directions.push((t, "import", topics::key(&from_run, t)));
     }
-    let counts: Arc<Vec<Counts>> =
-        Arc::new(directions.iter().map(|_| Counts::default()).collect());
+    let counts: Arc<Vec<Counts>> = Arc::new(directions.iter().map(|_| Counts::default()).collect());
 
     // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread.
     let mut export_ports = Vec::new();
@@ -289,7 +304,10 @@ fn run() -> Res<()> {
         publishers.push(
             session
                 .declare_publisher(key.clone())
-                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                // Block: only this gateway's sender thread waits for a congested link, and
+                // the outbox in front of it drops and counts; zenoh's own `Drop` would lose
+                // samples uncounted whenever its transmit task is late by a millisecond.
+                .congestion_control(zenoh::qos::CongestionControl::Block)
                 .priority(zenoh::qos::Priority::RealTime)
                 .express(true)
                 .wait()
@@ -330,8 +348,7 @@ fn run() -> Res<()> {
                 .declare_subscriber(key.clone())
                 .callback(move |sample| {
                     add(&counts[i].received);
-                    if tx.offer((j, sample.payload().to_bytes().into_owned())) == Offered::Dropped
-                    {
+                    if tx.offer((j, sample.payload().to_bytes().into_owned())) == Offered::Dropped {
                         add(&counts[i].import_dropped);
                     }
                 })
@@ -467,4 +484,52 @@ fn report(args: &Args, directions: &[(Topic, &'static str, String)], counts: &[C
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn parse(extra: &[&str]) -> Result<Args, clap::Error> {
+        let mut v = vec!["igc-zenoh", "--scenario", "s.toml", "--run", "r1"];
+        v.extend_from_slice(extra);
+        Args::try_parse_from(v)
+    }
+
+    #[test]
+    fn flags_parse_and_bad_ones_are_named() {
+        Args::command().debug_assert();
+        let a = parse(&[
+            "--export",
+            "state,params",
+            "--import",
+            "setpoint",
+            "--listen",
+            "tcp/127.0.0.1:7447",
+        ])
+        .unwrap();
+        assert_eq!(a.export.unwrap().0, vec![Topic::State, Topic::Params]);
+        assert_eq!(a.import_.unwrap().0, vec![Topic::Setpoint]);
+        assert_eq!(a.listen, vec!["tcp/127.0.0.1:7447"]);
+        let a = parse(&["--part", "ground", "--connect", "tcp/10.0.0.1:7447"]).unwrap();
+        assert_eq!(a.part, Some(Part::Ground));
+        let e = parse(&["--export", "state,bogus"]).unwrap_err().to_string();
+        assert!(e.contains("--export") && e.contains("`bogus`"), "{e}");
+        let e = parse(&["--from-run", "a/b"]).unwrap_err().to_string();
+        assert!(e.contains("--from-run"), "{e}");
+        let e = parse(&["--queue", "0"]).unwrap_err().to_string();
+        assert!(e.contains("--queue"), "{e}");
+    }
+
+    #[test]
+    fn the_zenoh_configuration_takes_the_endpoints_and_refuses_bad_ones() {
+        let a = parse(&["--part", "vehicle", "--listen", "tcp/127.0.0.1:7447"]).unwrap();
+        let c = zenoh_config(&a).unwrap();
+        let listen = c.get_json("listen/endpoints").unwrap();
+        assert!(listen.contains("tcp/127.0.0.1:7447"), "{listen}");
+        let a = parse(&["--part", "vehicle", "--listen", "nonsense"]).unwrap();
+        let e = zenoh_config(&a).unwrap_err().to_string();
+        assert!(e.contains("--listen") && e.contains("nonsense"), "{e}");
+    }
 }

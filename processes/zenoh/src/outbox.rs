@@ -161,7 +161,10 @@ mod tests {
         assert!(dropped > 0, "the taker kept up: the test shows nothing");
         assert_eq!(got.len() as u64 + dropped, 300);
         assert!(got.windows(2).all(|w| w[0] < w[1]), "in order");
-        assert!(worst < Duration::from_millis(20), "an offer waited {worst:?}");
+        assert!(
+            worst < Duration::from_millis(20),
+            "an offer waited {worst:?}"
+        );
         assert_eq!(rx_closed_after_senders_go(), Err(Closed));
     }
 

@@ -29,10 +29,22 @@ pub const PREFIX: usize = 2;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum WireError {
     /// Fewer bytes than the two header bytes.
-    Short { len: usize },
-    Version { found: u8 },
-    Tag { found: u8, expected: u8, type_name: &'static str },
-    Length { found: usize, expected: usize, type_name: &'static str },
+    Short {
+        len: usize,
+    },
+    Version {
+        found: u8,
+    },
+    Tag {
+        found: u8,
+        expected: u8,
+        type_name: &'static str,
+    },
+    Length {
+        found: usize,
+        expected: usize,
+        type_name: &'static str,
+    },
 }
 
 impl fmt::Display for WireError {
@@ -445,8 +457,11 @@ mod tests {
         long.push(0);
         let e = decode::<StateMsg>(&long).unwrap_err();
         assert!(
-            e.to_string()
-                .contains(&format!("{} bytes, its encoding has {}", good.len() + 1, good.len())),
+            e.to_string().contains(&format!(
+                "{} bytes, its encoding has {}",
+                good.len() + 1,
+                good.len()
+            )),
             "{e}"
         );
     }

@@ -3,10 +3,8 @@
 //! drops and counts instead of blocking. Every gateway started here is stopped by its pid, also
 //! when an assertion fails (`Gateway`'s drop).
 
-use igc::msg::{
-    ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, Stamped, StateMsg,
-};
 use iceoryx2::prelude::Node;
+use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::ipc::{self, Pub, Sub, Svc};
 use igc_zenoh::wire::{self, Encoded};
 use std::path::{Path, PathBuf};
@@ -45,7 +43,12 @@ impl Gateway {
         let stderr = std::fs::File::create(out.join("stderr.txt")).unwrap();
         let sc = scenario();
         let child = Command::new(env!("CARGO_BIN_EXE_igc-zenoh"))
-            .args(["--scenario", sc.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args([
+                "--scenario",
+                sc.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -190,17 +193,27 @@ fn crosses_bit_identical<T: Encoded>(
     n: u64,
     gap: Duration,
     bits: &mut Bits,
-) {
+) -> Result<(), String> {
     let sent: Vec<T> = (0..n).map(|k| random(bits, k)).collect();
     for m in &sent {
         ipc::send(a, *m).unwrap();
         std::thread::sleep(gap);
     }
     let got = receive(b, sent.len(), Duration::from_secs(10));
-    assert_eq!(got.len(), sent.len(), "{}: samples lost", T::TYPE_NAME);
-    for (k, (s, g)) in sent.iter().zip(&got).enumerate() {
-        assert_eq!(raw(g), raw(s), "{} sample {k} differs", T::TYPE_NAME);
+    if got.len() != sent.len() {
+        return Err(format!(
+            "{}: {} of {} samples arrived",
+            T::TYPE_NAME,
+            got.len(),
+            sent.len()
+        ));
     }
+    for (k, (s, g)) in sent.iter().zip(&got).enumerate() {
+        if raw(g) != raw(s) {
+            return Err(format!("{} sample {k} differs", T::TYPE_NAME));
+        }
+    }
+    Ok(())
 }
 
 type Ends<'a> = (&'a Node<Svc>, &'a str, &'a Node<Svc>, &'a str);
@@ -246,7 +259,14 @@ fn every_sample_type_crosses_from_run_a_to_run_b_bit_identical() {
     let mut gb = Gateway::start(
         &out.join("b"),
         &[
-            "--run", &run_b, "--from-run", &run_a, "--import", all, "--connect", &listen,
+            "--run",
+            &run_b,
+            "--from-run",
+            &run_a,
+            "--import",
+            all,
+            "--connect",
+            &listen,
         ],
     );
     let node_a = ipc::node(&run_a, "test").unwrap();
@@ -262,17 +282,20 @@ fn every_sample_type_crosses_from_run_a_to_run_b_bit_identical() {
     wait_for_link(&state_a, &state_b, &mut [&mut ga, &mut gb]);
     let mut bits = Bits(0x1234_5678_9abc_def1);
     let gap = Duration::from_micros(200);
-    crosses_bit_identical(&state_a, &state_b, 2000, gap, &mut bits);
-    // The others were declared with the state's: their links are up too.
-    crosses_bit_identical(&field_a, &field_b, 50, gap, &mut bits);
-    crosses_bit_identical(&sp_a, &sp_b, 50, gap, &mut bits);
-    crosses_bit_identical(&act_a, &act_b, 50, gap, &mut bits);
-    crosses_bit_identical(&par_a, &par_b, 50, gap, &mut bits);
-    crosses_bit_identical(&req_a, &req_b, 50, gap, &mut bits);
-
-    // Nothing crossed the other way, and nothing was dropped or refused.
+    let results = [
+        crosses_bit_identical(&state_a, &state_b, 2000, gap, &mut bits),
+        // The others were declared with the state's: their links are up too.
+        crosses_bit_identical(&field_a, &field_b, 50, gap, &mut bits),
+        crosses_bit_identical(&sp_a, &sp_b, 50, gap, &mut bits),
+        crosses_bit_identical(&act_a, &act_b, 50, gap, &mut bits),
+        crosses_bit_identical(&par_a, &par_b, 50, gap, &mut bits),
+        crosses_bit_identical(&req_a, &req_b, 50, gap, &mut bits),
+    ];
     let rb = gb.stop();
     let ra = ga.stop();
+    let failed: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
+    assert!(failed.is_empty(), "{failed:?}\nA: {ra:#}\nB: {rb:#}");
+    // Nothing was dropped or refused.
     let state_out = topic_report(&ra, "state");
     let state_in = topic_report(&rb, "state");
     assert_eq!(count(state_out, "export_dropped"), 0);
@@ -298,14 +321,29 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     let mut ga = Gateway::start(
         &out.join("a"),
         &[
-            "--run", &run_a, "--export", "state", "--listen", &listen, "--queue", "4",
-            "--poll-us", "100000",
+            "--run",
+            &run_a,
+            "--export",
+            "state",
+            "--listen",
+            &listen,
+            "--queue",
+            "4",
+            "--poll-us",
+            "100000",
         ],
     );
     let mut gb = Gateway::start(
         &out.join("b"),
         &[
-            "--run", &run_b, "--from-run", &run_a, "--import", "state", "--connect", &listen,
+            "--run",
+            &run_b,
+            "--from-run",
+            &run_a,
+            "--import",
+            "state",
+            "--connect",
+            &listen,
         ],
     );
     let node_a = ipc::node(&run_a, "test").unwrap();
@@ -333,7 +371,10 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     let out_a = topic_report(&ra, "state");
     let dropped = count(out_a, "export_dropped");
     let queued = count(out_a, "queued");
-    assert!(dropped > 0, "nothing dropped: the test shows nothing ({out_a})");
+    assert!(
+        dropped > 0,
+        "nothing dropped: the test shows nothing ({out_a})"
+    );
     // Every sample (and the probes) was either queued or dropped and counted.
     let probes = queued + dropped - n;
     assert!(probes >= 1, "{out_a}");
@@ -341,14 +382,20 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     // What crossed is in order and bit-identical (probes excepted).
     let got: Vec<&StateMsg> = got.iter().filter(|m| m.header.seq != u64::MAX).collect();
     assert!(!got.is_empty());
-    assert!(got.len() < n as usize, "everything crossed: nothing was dropped");
+    assert!(
+        got.len() < n as usize,
+        "everything crossed: nothing was dropped"
+    );
     assert!(got.windows(2).all(|w| w[0].header.seq < w[1].header.seq));
     for g in &got {
         assert_eq!(raw(*g), raw(&sent[g.header.seq as usize]));
     }
     let in_b = topic_report(&rb, "state");
     assert_eq!(count(in_b, "published"), count(in_b, "received"), "{in_b}");
-    assert!(count(in_b, "received") <= count(out_a, "sent"), "{in_b} {out_a}");
+    assert!(
+        count(in_b, "received") <= count(out_a, "sent"),
+        "{in_b} {out_a}"
+    );
     // The local publisher never waited for the gateway (iceoryx2's safe overflow): 3000
     // samples in well under the gateway's 100 ms drain period.
     assert!(
