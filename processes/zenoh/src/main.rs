@@ -460,7 +460,7 @@ fn report(args: &Args, directions: &[(Topic, &'static str, String)], counts: &[C
             );
         } else {
             igc::say!(
-                "zenoh: {} <- {}: {} received, {} published, {} dropped (outbox full), {} refused (not a {} sample)",
+                "zenoh: {} <- {}: {} received, {} published, {} dropped (outbox full), {} refused (not a sample of {})",
                 r.topic,
                 r.key,
                 r.received,
