@@ -5,7 +5,8 @@
 //! Exploratory for this slice (ignored by default): it needs the other processes' binaries,
 //! built beside `igc-zenoh` (`cargo build --release --bins`), and the launcher does not yet
 //! start parts, so the test raises START and STOP itself. Run with
-//! `cargo test --release -p igc-zenoh --test split -- --ignored`.
+//! `cargo test --release -p igc-zenoh --test split -- --ignored`. The second test puts each
+//! gateway in its own network namespace, joined by a veth pair the test creates and removes.
 
 mod common;
 
@@ -82,40 +83,55 @@ impl Drop for Proc {
 #[test]
 #[ignore = "exploratory: needs every process binary built; the launcher does not start parts yet"]
 fn a_split_lockstep_set_logs_what_the_in_process_sim_logs() {
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    split_set_matches_sim("split", None, &listen);
+}
+
+#[test]
+#[ignore = "exploratory: needs every process binary built, and root for the namespaces"]
+fn a_split_lockstep_set_across_a_veth_pair_logs_what_the_in_process_sim_logs() {
     let id = std::process::id();
-    let (run_a, run_b) = (format!("zsa{id}"), format!("zsb{id}"));
-    let out = out_dir("split");
+    let ns_a = Netns::add(&format!("igcz-sa-{id}"));
+    let ns_b = Netns::add(&format!("igcz-sb-{id}"));
+    let tag = format!("s{}", id % 100_000);
+    veth_pair(&ns_a, &ns_b, &tag, "198.18.8.1/30", "198.18.8.2/30");
+    split_set_matches_sim("split-netns", Some((&ns_a, &ns_b)), "tcp/198.18.8.1:7447");
+}
+
+/// Vehicle part in run A, ground part in run B, one gateway each (in `netns`, if given: the
+/// other processes need no network), START raised by hand, the plant's STOP carried to the
+/// ground by hand; the ground recorder's log against `igc sim`'s.
+fn split_set_matches_sim(name: &str, netns: Option<(&Netns, &Netns)>, endpoint: &str) {
+    let id = std::process::id();
+    let n = name.len(); // two tests of one binary: runs apart
+    let (run_a, run_b) = (format!("zsa{id}-{n}"), format!("zsb{id}-{n}"));
+    let out = out_dir(name);
     let (out_a, out_b) = (out.join("vehicle"), out.join("ground"));
     // Plant time, s (`IGC_SPLIT_DURATION` for a longer look).
     let duration = std::env::var("IGC_SPLIT_DURATION").unwrap_or_else(|_| "2".into());
     let duration = duration.as_str();
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let mut ga = Gateway::start(
-        &out_a.join("gw"),
-        &[
-            "--run",
-            &run_a,
-            "--from-run",
-            &run_b,
-            "--part",
-            "vehicle",
-            "--listen",
-            &listen,
-        ],
-    );
-    let mut gb = Gateway::start(
-        &out_b.join("gw"),
-        &[
-            "--run",
-            &run_b,
-            "--from-run",
-            &run_a,
-            "--part",
-            "ground",
-            "--connect",
-            &listen,
-        ],
-    );
+    let a_args = [
+        "--run",
+        &run_a,
+        "--from-run",
+        &run_b,
+        "--part",
+        "vehicle",
+        "--listen",
+        endpoint,
+    ];
+    let b_args = [
+        "--run",
+        &run_b,
+        "--from-run",
+        &run_a,
+        "--part",
+        "ground",
+        "--connect",
+        endpoint,
+    ];
+    let mut ga = Gateway::start_in(netns.map(|n| n.0), &out_a.join("gw"), &a_args);
+    let mut gb = Gateway::start_in(netns.map(|n| n.1), &out_b.join("gw"), &b_args);
     let vehicle = [process::PLANT, process::INNER];
     let ground = [process::GUIDANCE, process::OUTER, process::RECORDER];
     let mut procs: Vec<Proc> = vehicle
@@ -140,7 +156,7 @@ fn a_split_lockstep_set_logs_what_the_in_process_sim_logs() {
     let started = Instant::now();
     let plant_exit = procs[0].wait(Duration::from_secs(600));
     eprintln!(
-        "split: {duration} s of plant time in {:.2} s wall (lockstep, loopback)",
+        "{name}: {duration} s of plant time in {:.2} s wall (lockstep)",
         started.elapsed().as_secs_f64()
     );
     // The plant's STOP reaches only its own run: carry it to the ground by hand.
