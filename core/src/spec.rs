@@ -184,7 +184,54 @@ pub struct HilSpec {
     /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]` (default: the
     /// scenario's `[home]`).
     pub home: Option<[f64; 3]>,
+    /// Torque mode: what `HIL_ACTUATOR_CONTROLS.controls` carry (README, "Hardware in the loop").
+    pub actuator_output: ActuatorOutput,
+    /// `px4_normalized`: PX4's `THR_MDL_FAC`, the thrust curve's quadratic share in [0, 1]:
+    /// `f / force_max = (1 - fac) u + fac u^2` for the command `u` in [0, 1].
+    pub thrust_model_factor: f64,
+    /// What the bridge does to the peer's position and velocity before publishing them.
+    pub state_filter: StateFilterKind,
+    /// `kalman`: white-jerk power spectral density of the constant-acceleration model,
+    /// (m/s^3)^2 / Hz, the same on every axis.
+    pub filter_jerk_psd: f64,
+    /// `kalman`: standard deviation of the position measurement per world axis (ENU: east,
+    /// north, up), m. Default: the quantisation of `HIL_STATE_QUATERNION` at `hil.home`, one
+    /// step over sqrt(12) (0.75 cm / 1.11 cm / 1 mm steps at PX4's home).
+    pub filter_position_std_m: Option<[f64; 3]>,
+    /// `kalman`: standard deviation of the velocity measurement, m/s (default 1 cm/s over
+    /// sqrt(12), the quantisation of `HIL_STATE_QUATERNION`).
+    pub filter_velocity_std_m_s: f64,
 }
+
+/// `hil.actuator_output`: the rotor commands of `HIL_ACTUATOR_CONTROLS`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActuatorOutput {
+    /// `controls[i] = f_i / force_max`, linear in force, in the scenario's rotor order.
+    #[default]
+    ForceLinear,
+    /// PX4's normalised motor commands in [0, 1], in PX4's motor order of the airframe, through
+    /// the inverse of the thrust curve `hil.thrust_model_factor` (PX4's `THR_MDL_FAC`).
+    Px4Normalized,
+}
+
+/// `hil.state_filter`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateFilterKind {
+    /// The peer's states as they come.
+    #[default]
+    None,
+    /// A constant-acceleration Kalman filter per world axis on position and velocity; attitude
+    /// and rates passed through.
+    Kalman,
+}
+
+/// sqrt(12): a uniform quantisation error of step `q` has the standard deviation `q / sqrt 12`.
+pub const SQRT_12: f64 = 3.464_101_615_137_754_6;
+
+/// Default `hil.filter_jerk_psd`, (m/s^3)^2 / Hz.
+pub const DEFAULT_FILTER_JERK_PSD: f64 = 0.01;
 
 impl Default for HilSpec {
     fn default() -> Self {
@@ -196,6 +243,12 @@ impl Default for HilSpec {
             give_up_ms: 2000.0,
             connect_timeout_s: 10.0,
             home: None,
+            actuator_output: ActuatorOutput::ForceLinear,
+            thrust_model_factor: 0.0,
+            state_filter: StateFilterKind::None,
+            filter_jerk_psd: DEFAULT_FILTER_JERK_PSD,
+            filter_position_std_m: None,
+            filter_velocity_std_m_s: 0.01 / SQRT_12,
         }
     }
 }

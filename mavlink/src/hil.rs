@@ -29,8 +29,10 @@
 //!
 //! # Commands (see the README section "Hardware in the loop (MAVLink)")
 //!
-//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, `controls[i] = f_i / force_max` for rotors `1..n` in
-//!   the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear in force.
+//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, by default `controls[i] = f_i / force_max` for rotors
+//!   `1..n` in the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear
+//!   in force; with `hil.actuator_output = "px4_normalized"` PX4's normalised motor commands in
+//!   PX4's motor order through the thrust curve ([`crate::px4`]).
 //! - Rate mode: `SET_ATTITUDE_TARGET` with FRD body rates and `thrust = u_T / thrust_scale`,
 //!   [`thrust_scale`] = `n force_max` with `n` rotors, else `2 m g`.
 //!
@@ -369,6 +371,16 @@ pub fn hil_actuator_controls(
     let mut controls = [0.0f32; 16];
     let n = forces.len().min(igc::rotors::MAX_ROTORS);
     controls[..n].copy_from_slice(&rotor_controls(&forces[..n], force_max));
+    hil_actuator_controls_of(time_usec, controls, lockstep)
+}
+
+/// `HIL_ACTUATOR_CONTROLS` carrying `controls` as given (see [`crate::px4::ActuatorMap`]),
+/// armed, HIL.
+pub fn hil_actuator_controls_of(
+    time_usec: u64,
+    controls: [f32; 16],
+    lockstep: bool,
+) -> mav::HIL_ACTUATOR_CONTROLS_DATA {
     mav::HIL_ACTUATOR_CONTROLS_DATA {
         time_usec,
         flags: if lockstep {

@@ -4,4 +4,6 @@
 
 pub mod hil;
 pub mod link;
+pub mod px4;
+pub mod state_filter;
 pub mod vehicle;

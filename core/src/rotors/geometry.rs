@@ -142,3 +142,19 @@ impl Geometry {
         self.rotors.len()
     }
 }
+
+/// PX4's motor order of the airframe `spec` describes: entry `j` is the stack's rotor (0-based
+/// output index, `f{i+1}`) that PX4 drives as motor `j + 1` (`CA_ROTOR{j}`). The identity for
+/// `quad_x`, `hex_x` (the presets are PX4's own order) and `rotor` tables (written in
+/// `CA_ROTORn` order); for the paper's `quad_plus` (1 front, 2 left, 3 rear, 4 right) PX4's
+/// Quadrotor + order, motor 1 right, 2 left, 3 front, 4 rear, whose spins are the same
+/// (right and left counter-clockwise, front and rear clockwise).
+pub fn px4_motor_order(spec: &RotorSpec) -> Vec<usize> {
+    let n = Geometry::from_spec(spec).count().min(MAX_ROTORS);
+    let plus = spec.rotors.is_empty() && matches!(spec.preset, None | Some(RotorPreset::QuadPlus));
+    if plus {
+        vec![3, 1, 0, 2]
+    } else {
+        (0..n).collect()
+    }
+}

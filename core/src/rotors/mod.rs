@@ -10,7 +10,7 @@ mod geometry;
 mod saturation;
 
 pub use allocation::{RotorForces, RotorModel};
-pub use geometry::{Geometry, Rotor, MAX_ROTORS};
+pub use geometry::{px4_motor_order, Geometry, Rotor, MAX_ROTORS};
 pub use saturation::{bits as saturation_bits, Allocated};
 
 #[cfg(test)]

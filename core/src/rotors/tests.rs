@@ -308,3 +308,50 @@ fn rotors_on_one_line_cannot_make_four_independent_axes() {
     });
     assert!(m.independent_axes() < 4);
 }
+
+#[test]
+fn px4_motor_order_puts_each_motor_where_px4_numbers_it() {
+    let spec = |preset: Option<RotorPreset>| RotorSpec {
+        preset,
+        arm_length: Some(L),
+        yaw_moment_per_force: Some(K),
+        force_max: 5.0,
+        ..RotorSpec::default()
+    };
+    assert_eq!(
+        px4_motor_order(&spec(Some(RotorPreset::QuadX))),
+        [0, 1, 2, 3]
+    );
+    assert_eq!(
+        px4_motor_order(&spec(Some(RotorPreset::HexX))),
+        [0, 1, 2, 3, 4, 5]
+    );
+    // The paper's + (1 front, 2 left, 3 rear, 4 right) in PX4's Quadrotor + order (1 right,
+    // 2 left, 3 front, 4 rear): checked on the geometry itself, FLU (right is -y).
+    for preset in [None, Some(RotorPreset::QuadPlus)] {
+        let s = spec(preset);
+        let order = px4_motor_order(&s);
+        let g = Geometry::from_spec(&s);
+        let at = |j: usize| g.rotors[order[j]].position_body / L;
+        assert_relative_eq!(at(0), Vector3::new(0.0, -1.0, 0.0));
+        assert_relative_eq!(at(1), Vector3::new(0.0, 1.0, 0.0));
+        assert_relative_eq!(at(2), Vector3::new(1.0, 0.0, 0.0));
+        assert_relative_eq!(at(3), Vector3::new(-1.0, 0.0, 0.0));
+        // PX4: 1 and 2 counter-clockwise (KM > 0), 3 and 4 clockwise.
+        let km: Vec<f64> = (0..4).map(|j| g.rotors[order[j]].km.signum()).collect();
+        assert_eq!(km, [1.0, 1.0, -1.0, -1.0]);
+    }
+    // Rotor tables are in CA_ROTORn order already.
+    let tables = RotorSpec {
+        rotors: (0..5)
+            .map(|i| RotorGeometrySpec {
+                position_frd: [i as f64, 1.0, 0.0],
+                axis_frd: [0.0, 0.0, -1.0],
+                km: 0.01,
+            })
+            .collect(),
+        force_max: 5.0,
+        ..RotorSpec::default()
+    };
+    assert_eq!(px4_motor_order(&tables), [0, 1, 2, 3, 4]);
+}

@@ -664,6 +664,47 @@ position = [20.0, -10.0, 5.0]
     }
 
     #[test]
+    fn px4_actuator_output_and_the_state_filter_are_read_and_bad_values_named() {
+        let sc = parse(&format!(
+            "{GOOD}\n[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.3\n\
+             state_filter = \"kalman\"\nfilter_jerk_psd = 2.5\n"
+        ))
+        .unwrap();
+        assert_eq!(sc.hil.actuator_output, ActuatorOutput::Px4Normalized);
+        assert_eq!(sc.hil.thrust_model_factor, 0.3);
+        assert_eq!(sc.hil.state_filter, StateFilterKind::Kalman);
+        assert_eq!(sc.hil.filter_jerk_psd, 2.5);
+        let d = parse(GOOD).unwrap().hil;
+        assert_eq!(d.actuator_output, ActuatorOutput::ForceLinear);
+        assert_eq!(d.state_filter, StateFilterKind::None);
+        // THR_MDL_FAC outside [0, 1], and filter noises that would make it singular.
+        for (key, v, needle) in [
+            ("thrust_model_factor", "1.5", "THR_MDL_FAC"),
+            ("thrust_model_factor", "-0.1", "THR_MDL_FAC"),
+            ("thrust_model_factor", "nan", "THR_MDL_FAC"),
+            ("filter_jerk_psd", "0", "positive"),
+            ("filter_velocity_std_m_s", "0", "1e-9"),
+            ("filter_position_std_m", "[0.01, 0.0, 0.01]", "1e-9"),
+        ] {
+            let e = expect_error(
+                "[initial]",
+                &format!("[hil]\n{key} = {v}\n\n[initial]"),
+                30,
+                needle,
+            );
+            assert_eq!(e.key.as_deref(), Some(format!("hil.{key}").as_str()), "{e}");
+        }
+        // A mode that is not one: the parse error names the line and the key.
+        let e = expect_error(
+            "[initial]",
+            "[hil]\nactuator_output = \"pwm\"\n\n[initial]",
+            30,
+            "force_linear",
+        );
+        assert_eq!(e.key.as_deref(), Some("actuator_output"), "{e}");
+    }
+
+    #[test]
     fn rates_that_give_no_step_or_absurd_ones_are_rejected() {
         // Found trying the stack: 0.001 Hz ran no step and wrote an empty log, exit 0; 1e9 Hz
         // aborted asking for 456 GB of rows.

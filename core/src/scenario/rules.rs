@@ -7,9 +7,9 @@ use crate::curve::{check_expression, Curve};
 use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
-    ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec, HilSpec, Home,
-    InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec, Vec3Spec,
-    VehicleSpec, YawSpec,
+    ActuatorOutput, ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec,
+    HilSpec, Home, InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec, ScenarioSpec,
+    ShapeSpec, Vec3Spec, VehicleSpec, YawSpec,
 };
 use crate::vehicle::{inertia_matrix, Vehicle};
 
@@ -73,6 +73,18 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     disturbances(&sc.disturbances)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
+    if let (ActuatorOutput::Px4Normalized, Some(r)) = (sc.hil.actuator_output, &sc.vehicle.rotors) {
+        if r.force_min < 0.0 {
+            return Err(Invalid::new(
+                "hil.actuator_output",
+                format!(
+                    "px4_normalized motor commands are in [0, 1]: no reverse thrust, but \
+                     vehicle.rotors.force_min = {:?} N",
+                    r.force_min
+                ),
+            ));
+        }
+    }
     home(&sc.home)?;
     failsafe(&sc.failsafe)?;
     initial(&sc.initial)?;
@@ -537,6 +549,37 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
             return Err(Invalid::new(
                 "hil.home",
                 format!("must be [lat deg in (-90, 90), lon deg in [-180, 180], alt m], got {h:?}"),
+            ));
+        }
+    }
+    let fac = hil.thrust_model_factor;
+    if !(0.0..=1.0).contains(&fac) {
+        return Err(Invalid::new(
+            "hil.thrust_model_factor",
+            format!(
+                "PX4's THR_MDL_FAC must be in [0, 1] (0 thrust linear in the command, 1 \
+                 quadratic), got {fac}"
+            ),
+        ));
+    }
+    let jerk = hil.filter_jerk_psd;
+    if !(jerk.is_finite() && jerk > 0.0 && jerk <= MAX_MAGNITUDE) {
+        return Err(Invalid::new(
+            "hil.filter_jerk_psd",
+            format!("must be positive and at most {MAX_MAGNITUDE:e}, got {jerk}"),
+        ));
+    }
+    let stds = hil.filter_position_std_m.unwrap_or([1.0; 3]);
+    for (key, v) in stds
+        .iter()
+        .map(|v| ("hil.filter_position_std_m", *v))
+        .chain([("hil.filter_velocity_std_m_s", hil.filter_velocity_std_m_s)])
+    {
+        // A zero would make the filter's innovation covariance singular.
+        if !(v.is_finite() && v >= 1e-9 && v <= MAX_MAGNITUDE) {
+            return Err(Invalid::new(
+                key,
+                format!("must be in [1e-9, {MAX_MAGNITUDE:e}] m (or m/s), got {v}"),
             ));
         }
     }

@@ -20,6 +20,7 @@ use igc::msg::{ActuatorMsg, Header, StateMsg};
 use igc::node::CommandInput;
 use igc::plant::AppliedWrench;
 use igc_mavlink::hil::{self, LinkState};
+use igc_mavlink::state_filter::StateFilter;
 use igc_runtime::executor::{Context, Pace, Source};
 use igc_runtime::ipc::{Res, WaitEnd};
 use std::time::{Duration, Instant};
@@ -51,6 +52,8 @@ pub struct Bridge {
     /// What the last command sent asks of the vehicle (it rides in the next state).
     applied: AppliedWrench,
     lost: Option<LinkLost>,
+    /// `hil.state_filter` on the peer's positions and velocities.
+    filter: StateFilter,
     /// An end without a state to fail safe on (the link lost before the first).
     failure: Option<String>,
     report: Report,
@@ -80,6 +83,7 @@ impl Bridge {
             sent_at: None,
             applied: AppliedWrench::default(),
             lost: None,
+            filter: StateFilter::new(hs, &cx.sc.hil_home()),
             failure: None,
         })
     }
@@ -118,6 +122,7 @@ impl Bridge {
         if let Some((previous, _)) = &self.current {
             st.o = hil::nearest_sign(&st.o, &previous.o);
         }
+        let st = self.filter.apply(&st);
         if let (true, Some(sent)) = (self.lockstep, self.sent_at) {
             self.report.round_trip.add(received.duration_since(sent));
         }
@@ -237,6 +242,10 @@ impl Source for Bridge {
     fn finish(&mut self, cx: &Context) -> Res<()> {
         let totals = self.link.as_mut().map(PeerLink::close).unwrap_or_default();
         self.report.link_lost = self.lost.as_ref().map(|l| l.loss.clone());
+        let (hs, home) = (&cx.sc.hil, cx.sc.hil_home());
+        self.report.state_filter = self.filter.report(hs, &home, self.dt);
+        self.report.actuator_output = hs.actuator_output;
+        self.report.thrust_model_factor = hs.thrust_model_factor;
         self.report.write(totals, &cx.args.out)?;
         match (self.failure.take(), &self.lost) {
             (Some(failure), _) => Err(failure.into()),

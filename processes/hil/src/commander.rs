@@ -6,12 +6,15 @@ use igc::plant::{Actuation, AppliedWrench};
 use igc::scenario::{InputMode, Scenario};
 use igc::vehicle::Vehicle;
 use igc_mavlink::hil::{self, LinkState, MavMessage};
+use igc_mavlink::px4::ActuatorMap;
 use igc_runtime::ipc::Res;
 use nalgebra::Vector3;
 use std::path::Path;
 
 pub struct Commander {
     vehicle: Vehicle,
+    /// Torque mode: rotor forces to controls (`hil.actuator_output`).
+    map: Option<ActuatorMap>,
     mode: InputMode,
     thrust_scale: f64,
     peer_system_id: u8,
@@ -32,7 +35,17 @@ impl Commander {
             )
             .into());
         }
+        let map = match &sc.vehicle.rotors {
+            Some(rotors) => Some(
+                ActuatorMap::new(sc.hil.actuator_output, sc.hil.thrust_model_factor, rotors)
+                    .map_err(|e| {
+                        format!("{}: `hil.thrust_model_factor`: {e}", scenario.display())
+                    })?,
+            ),
+            None => None,
+        };
         Ok(Commander {
+            map,
             thrust_scale: hil::thrust_scale(&vehicle),
             vehicle,
             mode: sc.control.mode,
@@ -67,12 +80,9 @@ impl Commander {
                 let rotors = self.vehicle.rotors.as_ref().ok_or("no rotor model")?;
                 let allocated = hil::rotor_forces(rotors, &st.o, thrust, &torque_world);
                 let (t, tau_body) = rotors.wrench(&allocated.forces);
-                let msg = hil::hil_actuator_controls(
-                    st.time_usec,
-                    &allocated.forces[..rotors.count()],
-                    rotors.force_max,
-                    self.lockstep,
-                );
+                let map = self.map.as_ref().ok_or("no actuator map")?;
+                let controls = map.controls(&allocated.forces[..rotors.count()]);
+                let msg = hil::hil_actuator_controls_of(st.time_usec, controls, self.lockstep);
                 let asked = AppliedWrench {
                     thrust: t,
                     torque_world: st.o.transform_vector(&tau_body),
@@ -158,6 +168,33 @@ mod tests {
         }
         assert!((asked.thrust - hover).abs() < 1e-6 * hover, "{asked:?}");
         assert!((asked.torque_world.z - 0.5).abs() < 1e-6, "{asked:?}");
+    }
+
+    #[test]
+    fn px4_normalized_sends_the_inverse_thrust_curve_in_px4s_order() {
+        let (mut sc, path) = scenario("paper-simulink-quad-x");
+        sc.hil.actuator_output = igc::scenario::ActuatorOutput::Px4Normalized;
+        sc.hil.thrust_model_factor = 1.0;
+        let commander = Commander::new(&sc, &path, true).unwrap();
+        let actuation = Actuation::Torque {
+            thrust: sc.vehicle.mass * 9.81,
+            torque_world: Vector3::new(0.03, -0.02, 0.01),
+        };
+        let (msg, asked) = commander.command(&actuation, &state(1000)).unwrap();
+        let MavMessage::HIL_ACTUATOR_CONTROLS(m) = msg else {
+            panic!("{msg:?}");
+        };
+        let force_max = commander.vehicle.rotors.as_ref().unwrap().force_max;
+        // quad_x is in PX4's order already; thrust quadratic in the command.
+        for j in 0..4 {
+            let u = m.controls[j] as f64;
+            let f = asked.rotor_commands[j];
+            assert!(f > 0.5 && f < force_max, "{asked:?}");
+            assert!(
+                (u * u * force_max - f).abs() <= 1e-6 * f,
+                "motor {j}: {u} against {f}"
+            );
+        }
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! What the bridge did: the link's counters on stderr and in `OUT/hil.json`.
 
 use crate::link::Totals;
+use igc::scenario::ActuatorOutput;
 use igc_mavlink::hil::{Counters, StateSource};
+use igc_mavlink::state_filter::FilterReport;
 use igc_runtime::ipc::Res;
 use serde::Serialize;
 use std::path::Path;
@@ -39,6 +41,11 @@ pub struct Report {
     pub round_trip_mean_us: f64,
     pub round_trip_max_us: f64,
     pub link_lost: Option<LinkLoss>,
+    /// Torque mode's `HIL_ACTUATOR_CONTROLS` convention and PX4's `THR_MDL_FAC`.
+    pub actuator_output: ActuatorOutput,
+    pub thrust_model_factor: f64,
+    /// `hil.state_filter`: its parameters, steady-state gains and measured latency.
+    pub state_filter: FilterReport,
     #[serde(skip)]
     pub response: Stat,
     #[serde(skip)]
