@@ -339,21 +339,54 @@ def scenario_from_dict(doc, file="<scenario>"):
     if "rotors" in veh:
         r = veh["rotors"]
         p = "vehicle.rotors."
-        # This peer models the paper's + layout only (rotors at +x, +y, -x, -y): refuse any
-        # other geometry rather than fly it with the wrong rotors.
-        if r.get("preset", "quad_plus") != "quad_plus":
-            raise ScenarioError(f"{file}: `{p}preset`: this peer models quad_plus only, got {r['preset']!r}")
-        if "rotor" in r:
-            raise ScenarioError(f"{file}: `{p}rotor`: this peer models the quad_plus preset only, not rotor tables")
         s["rotors"] = {
-            "arm_length": _num(_get(r, "arm_length", ScenarioError, p, file), p + "arm_length", file, positive=True),
-            "yaw_moment_per_force": _num(
-                _get(r, "yaw_moment_per_force", ScenarioError, p, file), p + "yaw_moment_per_force", file, positive=True
-            ),
             "force_min": _num(r.get("force_min", 0.0), p + "force_min", file),
             "force_max": _num(_get(r, "force_max", ScenarioError, p, file), p + "force_max", file, positive=True),
             "time_constant": _num(r.get("time_constant", 0.0), p + "time_constant", file, non_negative=True),
         }
+        if "rotor" in r:
+            # PX4's CA_ROTORn parameters, FRD body, in output order (core/src/spec.rs).
+            for key in ("preset", "arm_length", "yaw_moment_per_force"):
+                if key in r:
+                    raise ScenarioError(f"{file}: `{p}{key}`: not with `rotor` tables")
+            tables = r["rotor"]
+            if not isinstance(tables, list) or not 4 <= len(tables) <= MAX_ROTORS:
+                raise ScenarioError(f"{file}: `{p}rotor`: 4 to {MAX_ROTORS} tables, got {tables!r}")
+            geometry = []
+            for i, t in enumerate(tables):
+                q = f"{p}rotor[{i}]."
+                axis = _vec(t.get("axis_frd", [0.0, 0.0, -1.0]), 3, q + "axis_frd", file)
+                n = math.sqrt(sum(c * c for c in axis))
+                if not (math.isfinite(n) and n > 0):
+                    raise ScenarioError(f"{file}: `{q}axis_frd`: must be a non-zero vector, got {axis}")
+                geometry.append(
+                    (
+                        _vec(_get(t, "position_frd", ScenarioError, q, file), 3, q + "position_frd", file),
+                        tuple(c / n for c in axis),
+                        _num(_get(t, "km", ScenarioError, q, file), q + "km", file),
+                    )
+                )
+            s["rotors"]["geometry"] = geometry
+            s["rotors"]["preset"] = None
+        else:
+            preset = r.get("preset", "quad_plus")
+            if preset not in PRESETS:
+                raise ScenarioError(f"{file}: `{p}preset`: one of {', '.join(PRESETS)}, got {preset!r}")
+            s["rotors"]["preset"] = preset
+            s["rotors"]["arm_length"] = _num(_get(r, "arm_length", ScenarioError, p, file), p + "arm_length", file, positive=True)
+            s["rotors"]["yaw_moment_per_force"] = _num(
+                _get(r, "yaw_moment_per_force", ScenarioError, p, file), p + "yaw_moment_per_force", file, positive=True
+            )
+    hil = doc.get("hil", {})
+    s["actuator_output"] = hil.get("actuator_output", "force_linear")
+    if s["actuator_output"] not in ("force_linear", "px4_normalized"):
+        raise ScenarioError(
+            f"{file}: `hil.actuator_output`: must be \"force_linear\" or \"px4_normalized\", got {s['actuator_output']!r}"
+        )
+    fac = _num(hil.get("thrust_model_factor", 0.0), "hil.thrust_model_factor", file)
+    if not 0.0 <= fac <= 1.0:
+        raise ScenarioError(f"{file}: `hil.thrust_model_factor`: PX4's THR_MDL_FAC must be in [0, 1], got {fac}")
+    s["thrust_model_factor"] = fac
     for i, d in enumerate(doc.get("disturbance", [])):
         p = f"disturbance[{i}]."
         s["disturbances"].append(
@@ -368,6 +401,69 @@ def scenario_from_dict(doc, file="<scenario>"):
     if not (math.isfinite(qn) and abs(qn - 1.0) < 1e-6):
         raise ScenarioError(f"{file}: `initial.orientation`: must be a unit quaternion, norm {qn}")
     return s
+
+
+# ----------------------------------------------------------------------------------------------
+# Rotor geometry (core/src/rotors/geometry.rs, PX4's CA_ROTORn convention, FRD body)
+
+MAX_ROTORS = 8
+_C30 = math.cos(math.radians(30))
+# Each preset's rotors in output order: (px, py) per metre of arm (FRD), spin seen from above
+# ("ccw": KM = +k, "cw": KM = -k). quad_x and hex_x are PX4's own numbers and order.
+PRESETS = {
+    "quad_x": [((S2, S2), "ccw"), ((-S2, -S2), "ccw"), ((S2, -S2), "cw"), ((-S2, S2), "cw")],
+    "quad_plus": [((1.0, 0.0), "cw"), ((0.0, -1.0), "ccw"), ((-1.0, 0.0), "cw"), ((0.0, 1.0), "ccw")],
+    "hex_x": [
+        ((0.0, 1.0), "cw"), ((0.0, -1.0), "ccw"), ((_C30, -0.5), "cw"),
+        ((-_C30, 0.5), "ccw"), ((_C30, 0.5), "ccw"), ((-_C30, -0.5), "cw"),
+    ],
+}  # fmt: skip
+# PX4's Quadrotor + numbers the paper's + layout 1 right, 2 left, 3 front, 4 rear: PX4 motor j
+# is the stack's rotor PX4_ORDER_QUAD_PLUS[j] (core/src/rotors/geometry.rs, px4_motor_order).
+PX4_ORDER_QUAD_PLUS = [3, 1, 0, 2]
+
+
+def rotor_geometry(r):
+    """[(position_frd, unit axis_frd, km)] of a rotor table (a preset or explicit rotors)."""
+    if r.get("geometry") is not None:
+        return list(r["geometry"])
+    arm, k = r["arm_length"], r["yaw_moment_per_force"]
+    return [
+        ((arm * x, arm * y, 0.0), (0.0, 0.0, -1.0), k if spin == "ccw" else -k)
+        for (x, y), spin in PRESETS[r.get("preset") or "quad_plus"]
+    ]
+
+
+def px4_motor_order(r):
+    """PX4 motor j drives the stack's rotor order[j]."""
+    n = len(rotor_geometry(r))
+    if r.get("geometry") is None and (r.get("preset") or "quad_plus") == "quad_plus":
+        return list(PX4_ORDER_QUAD_PLUS)
+    return list(range(n))
+
+
+def thrust_curve(u, fac):
+    """PX4's THR_MDL_FAC thrust model: normalised thrust of a command u in [0, 1]."""
+    u = min(max(u, 0.0), 1.0)
+    return (1.0 - fac) * u + fac * u * u
+
+
+def inv4(m):
+    """Inverse of a 4x4 matrix (Gauss-Jordan with partial pivoting)."""
+    n = 4
+    a = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(m)]
+    for c in range(n):
+        piv = max(range(c, n), key=lambda r: abs(a[r][c]))
+        if abs(a[piv][c]) < 1e-300:
+            raise ScenarioError("rotor layout cannot command thrust, roll, pitch and yaw independently")
+        a[c], a[piv] = a[piv], a[c]
+        d = a[c][c]
+        a[c] = [x / d for x in a[c]]
+        for r in range(n):
+            if r != c and a[r][c] != 0.0:
+                f = a[r][c]
+                a[r] = [x - f * y for x, y in zip(a[r], a[c])]
+    return [row[n:] for row in a]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -403,12 +499,17 @@ class Quad:
         self.has_rotors = sc["rotors"] is not None
         if self.has_rotors:
             r = sc["rotors"]
-            self.l, self.k = r["arm_length"], r["yaw_moment_per_force"]
             self.fmin, self.fmax, self.tau_m = r["force_min"], r["force_max"], r["time_constant"]
         else:
-            self.l, self.k = nominal_arm, nominal_yaw
+            r = {"arm_length": nominal_arm, "yaw_moment_per_force": nominal_yaw, "preset": "quad_plus"}
             self.fmin, self.fmax, self.tau_m = -math.inf, math.inf, 0.0
             self.fmax_nominal = nominal_force_max if nominal_force_max is not None else self.m * self.g / 2
+        self.set_geometry(rotor_geometry(r))
+        # HIL_ACTUATOR_CONTROLS: control j drives rotor order[j]; PX4's convention goes through
+        # its thrust curve (THR_MDL_FAC), the default is linear in force.
+        self.px4 = self.has_rotors and sc.get("actuator_output", "force_linear") == "px4_normalized"
+        self.order = px4_motor_order(r) if self.px4 else list(range(self.n))
+        self.fac = sc.get("thrust_model_factor", 0.0)
         self.dt = 1.0 / sc["plant_hz"]
         self.substeps = sc["plant_substeps"]
         self.dist = [(a, b, enu_to_ned(f), enu_to_ned(t)) for (a, b, f, t) in sc["disturbances"]]
@@ -419,8 +520,9 @@ class Quad:
         q_enu = qnorm(sc["orientation"])
         self.q = list(q_enu_flu_to_ned_frd(q_enu))
         self.w = list(flu_to_frd(mat_t_vec(rot(q_enu), sc["omega_world"])))
-        self.f = [0.0, 0.0, 0.0, 0.0]
+        self.f = [0.0] * self.n
         self.thrust = 0.0  # last applied, for the accelerometer
+        self.lateral = (0.0, 0.0)
         self.a_v = (0.0, 0.0, 0.0)
 
     @property
@@ -444,25 +546,50 @@ class Quad:
                 mz += m[2]
         return (fx, fy, fz), (mx, my, mz)
 
+    def set_geometry(self, geometry):
+        """Rotors [(position_frd, unit axis_frd, km)]: per newton of each, the body force (FRD)
+        and the moment p x a - km a (PX4's effectiveness with CT = 1; core/src/rotors)."""
+        self.n = len(geometry)
+        self.eff = []
+        for (px, py, pz), (ax, ay, az), km in geometry:
+            mx = py * az - pz * ay - km * ax
+            my = pz * ax - px * az - km * ay
+            mz = px * ay - py * ax - km * az
+            self.eff.append((ax, ay, az, mx, my, mz))
+        self.tilted = any(e[0] != 0.0 or e[1] != 0.0 for e in self.eff)
+        # The mixer: pseudo-inverse A^T (A A^T)^-1 of A = [thrust along -z; tau_frd] (4 x n).
+        a = [[-e[2] for e in self.eff]] + [[e[3 + i] for e in self.eff] for i in range(3)]
+        aat = [[sum(x * y for x, y in zip(a[i], a[j])) for j in range(4)] for i in range(4)]
+        inv = inv4(aat)
+        self.mixer = [[sum(a[k][i] * inv[k][j] for k in range(4)) for j in range(4)] for i in range(self.n)]
+
     def mix(self, T, tx, ty, tz):
-        """Rotor forces for a thrust and FRD torque (inverse of the layout), before limits."""
-        l2, k4 = 2 * self.l, 4 * self.k
-        # FLU torques: tau_y_flu = -ty, tau_z_flu = -tz
-        return [
-            T / 4 + ty / l2 - tz / k4,
-            T / 4 + tx / l2 + tz / k4,
-            T / 4 - ty / l2 - tz / k4,
-            T / 4 - tx / l2 + tz / k4,
-        ]
+        """Rotor forces for a thrust and FRD torque (the layout's pseudo-inverse), before limits."""
+        w = (T, tx, ty, tz)
+        return [sum(m * x for m, x in zip(row, w)) for row in self.mixer]
 
     def wrench(self, f):
-        f1, f2, f3, f4 = f
-        return (
-            f1 + f2 + f3 + f4,
-            self.l * (f2 - f4),
-            self.l * (f1 - f3),
-            -self.k * (f1 - f2 + f3 - f4),
-        )
+        """(T along -z_FRD, tau_frd x, y, z, and with tilted rotors the body force x, y FRD)."""
+        T = tx = ty = tz = fx = fy = 0.0
+        for (ax, ay, az, mx, my, mz), fi in zip(self.eff, f):
+            T -= az * fi
+            tx += mx * fi
+            ty += my * fi
+            tz += mz * fi
+            fx += ax * fi
+            fy += ay * fi
+        if self.tilted:
+            return (T, tx, ty, tz, fx, fy)
+        return (T, tx, ty, tz)
+
+    def forces_of_controls(self, u):
+        """Rotor forces (N, output order) of HIL_ACTUATOR_CONTROLS controls."""
+        s = self.force_scale
+        f = [0.0] * self.n
+        for j, i in enumerate(self.order):
+            x = u[j] if j < len(u) else 0.0
+            f[i] = thrust_curve(x, self.fac) * s if self.px4 else x * s
+        return f
 
     def rate_torque(self, w_cmd):
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.J
@@ -485,14 +612,13 @@ class Quad:
         f_cmd = None
         if cmd is None:
             if self.has_rotors or self.mode == "torque":
-                f_cmd = [0.0, 0.0, 0.0, 0.0]
+                f_cmd = [0.0] * self.n
             else:
                 wrench_fixed = (0.0, 0.0, 0.0, 0.0)
         elif cmd[0] == "torque":
-            s = self.force_scale
-            f_cmd = [u * s for u in cmd[1]]
+            f_cmd = self.forces_of_controls(cmd[1])
         else:
-            T = cmd[1] * (4 * self.fmax if self.has_rotors else 2 * self.m * self.g)
+            T = cmd[1] * (self.n * self.fmax if self.has_rotors else 2 * self.m * self.g)
             tx, ty, tz = self.rate_torque(cmd[2])
             if self.has_rotors:
                 f_cmd = self.mix(T, tx, ty, tz)
@@ -521,6 +647,7 @@ class Quad:
                 w0 = wh = w1 = self.wrench(self.f)
             self._rk4(h, w0, wh, w1, F, M)
             self.thrust = w1[0]
+            self.lateral = (w1[4], w1[5]) if len(w1) > 4 else (0.0, 0.0)
         self.k_step += 1
 
     def _rk4(self, h, w0, wh, w1, F, M):
@@ -556,7 +683,7 @@ class Quad:
         self.w = x[10:13]
 
     def _deriv(self, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, wrench, F, M):
-        T, tx, ty, tz = wrench
+        T, tx, ty, tz = wrench[:4]
         m = self.m
         # Third column of R (body z in NED) and R^T M.
         r00 = 1 - 2 * (qy * qy + qz * qz)
@@ -571,6 +698,11 @@ class Quad:
         ax = (-T * r02 + F[0]) / m
         ay = (-T * r12 + F[1]) / m
         az = self.g + (-T * r22 + F[2]) / m
+        if len(wrench) > 4:  # tilted rotors: a body force across z_FRD too
+            bx, by = wrench[4], wrench[5]
+            ax += (r00 * bx + r01 * by) / m
+            ay += (r10 * bx + r11 * by) / m
+            az += (r20 * bx + r21 * by) / m
         mx, my, mz = M
         tx += r00 * mx + r10 * my + r20 * mz
         ty += r01 * mx + r11 * my + r21 * mz
@@ -600,7 +732,8 @@ class Quad:
     def specific_force_body(self):
         """(thrust + A_v) / m in FRD: what an accelerometer measures, m/s^2."""
         fb = mat_t_vec(rot(self.q), self.a_v)
-        return (fb[0] / self.m, fb[1] / self.m, (fb[2] - self.thrust) / self.m)
+        lx, ly = self.lateral
+        return ((fb[0] + lx) / self.m, (fb[1] + ly) / self.m, (fb[2] - self.thrust) / self.m)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -675,6 +808,16 @@ class Peer:
             "late_steps": 0,
             "max_lateness_ms": 0.0,
         }
+        # --truth FILE: the model's own position (ENU, m) every --truth-every states, as
+        # `igc field --points` reads it (x,y,z,t), to measure the true |D| behind a filter.
+        self.truth = None
+        self.truth_every = max(1, getattr(args, "truth_every", 10))
+        if getattr(args, "truth", None):
+            try:
+                self.truth = open(args.truth, "w")
+            except OSError as e:
+                raise ScenarioError(f"{args.truth}: cannot write: {e.strerror}")
+            self.truth.write("x,y,z,t\n")
         self.cmd = None
         self.last_state_frames = b""
         self.last_state_time = None
@@ -756,6 +899,9 @@ class Peer:
         if not all(abs(c) < 1e30 for c in (*md.p, *md.v, *md.q, *md.w)):  # float32 range, NaN
             raise ModelDiverged(f"model state not finite (or past float32) at plant time {md.t:.6g} s (last command {self.cmd})")
         t_us = time_usec(k, self.dt)
+        if self.truth is not None and k % self.truth_every == 0:
+            n, e, d = md.p
+            self.truth.write(f"{e!r},{n!r},{-d!r},{t_us * 1e-6!r}\n")
         frames = b"".join(self._pack(m) for m in self.state_msgs(t_us))
         self.out += frames
         self.last_state_frames = frames
@@ -859,7 +1005,7 @@ class Peer:
             if self.mode != "torque":
                 st["ignored"]["wrong_mode"] += 1
                 return None
-            u = list(msg.controls[0:4])
+            u = list(msg.controls[0 : self.model.n])
             if not all(math.isfinite(x) for x in u):
                 st["ignored"]["invalid"] += 1
                 return None
@@ -1053,6 +1199,8 @@ def run(args, listener=None, out=sys.stdout):
         peer.serve(conn)
     finally:
         conn.close()
+    if peer.truth is not None:
+        peer.truth.close()
     s = peer.summary()
     if args.inject_faults:
         print("mavsim: injected " + json.dumps(peer.injected), file=out, flush=True)
@@ -1213,6 +1361,57 @@ def test_tilted_thrust_and_rotor_layout():
         _close(frd_to_flu(md.w), [x * 0.1 / J for x in tau_flu], 1e-12, f"rotor layout, forces {f}")
         T, tx, ty, tz = md.wrench(f)
         _close(md.wrench(md.mix(T, tx, ty, tz)), (T, tx, ty, tz), 1e-12, "mixer inverts the layout")
+
+
+def test_x_layouts_hexacopter_and_px4_commands():
+    # Each preset's rotor 1 alone, hand-computed from PX4's convention (FRD, tau = p x a - KM a):
+    # quad_x 1 front right CCW: (T, roll, pitch, yaw) = (1, -l/sqrt2, l/sqrt2, +k);
+    # hex_x 1 right CW: (1, -l, 0, -k); quad_plus 1 front CW: (1, 0, l, -k).
+    l, k = 0.17, 0.016
+    for preset, want in (
+        ("quad_x", (1.0, -l * S2, l * S2, k)),
+        ("hex_x", (1.0, -l, 0.0, -k)),
+        ("quad_plus", (1.0, 0.0, l, -k)),
+    ):
+        r = {"preset": preset, "arm_length": l, "yaw_moment_per_force": k, "force_min": 0.0, "force_max": 5.0, "time_constant": 0.0}
+        md = Quad(_scenario(rotors=r))
+        f = [0.0] * md.n
+        f[0] = 1.0
+        _close(md.wrench(f), want, 1e-15, f"{preset}: rotor 1")
+        w = (7.0, 0.05, -0.03, 0.01)
+        _close(md.wrench(md.mix(*w)), w, 1e-12, f"{preset}: the mixer inverts the layout")
+    # Explicit rotor tables (a tilted one pushes sideways) read as the stack reads them.
+    doc = tomllib.loads(
+        "duration = 1.0\n[vehicle]\nmass = 1.0\ninertia = [0.01, 0.01, 0.02]\n[vehicle.rotors]\nforce_max = 6.0\n"
+        + "".join(
+            f"[[vehicle.rotors.rotor]]\nposition_frd = [{x}, {y}, 0.0]\naxis_frd = [{ax}, 0.0, -1.0]\nkm = {km}\n"
+            for x, y, ax, km in ((0.2, 0.2, 0.0, 0.02), (-0.2, -0.2, 0.0, 0.02), (0.2, -0.2, 0.0, -0.02), (-0.2, 0.2, 0.1, -0.02))
+        )
+        + "[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 1.0\n[initial]\nposition = [0, 0, 0]\n"
+    )
+    md = Quad(scenario_from_dict(doc))
+    # Rotor 4 at (-0.2, 0.2, 0) along (0.1, 0, -1)/n, KM -0.02: p x a = (-0.2, -0.2, -0.02)/n,
+    # -KM a = (0.002, 0, -0.02)/n.
+    a = 1 / math.sqrt(1.01)
+    want = (a, -0.198 * a, -0.2 * a, -0.04 * a, 0.1 * a, 0.0)
+    _close(md.wrench([0, 0, 0, 1.0]), want, 1e-12, "tilted rotor table")
+    # PX4's convention: fac = 1 is quadratic, control j drives PX4 motor j.
+    _close(md.forces_of_controls([0.5, 1.0, 0.0, 2.0]), [1.5, 6.0, 0.0, 6.0], 1e-12, "px4_normalized, fac 1, clamped")
+    # The paper's + in PX4's Quadrotor + order (1 right, 2 left, 3 front, 4 rear), fac 0.
+    sc = _scenario(rotors={"arm_length": l, "yaw_moment_per_force": k, "force_min": 0.0, "force_max": 4.0, "time_constant": 0.0})
+    sc.update(actuator_output="px4_normalized", thrust_model_factor=0.0)
+    md = Quad(sc)
+    _close(md.forces_of_controls([0.25, 0.5, 0.75, 1.0]), [3.0, 2.0, 4.0, 1.0], 1e-12, "quad_plus in PX4's order")
+    sc.update(actuator_output="force_linear")
+    _close(Quad(sc).forces_of_controls([0.25, 0.5, 0.75, 1.0]), [1.0, 2.0, 3.0, 4.0], 1e-12, "force_linear")
+    doc["hil"]["thrust_model_factor"] = 1.5
+    try:
+        scenario_from_dict(doc, "x.toml")
+    except ScenarioError as e:
+        if "hil.thrust_model_factor" not in str(e) or "x.toml" not in str(e):
+            raise AssertionError(f"bad THR_MDL_FAC error: {e}")
+    else:
+        raise AssertionError("THR_MDL_FAC 1.5 accepted")
 
 
 def test_world_torque_changes_world_momentum():
@@ -1497,6 +1696,7 @@ def self_test():
         test_torque_free_conservation,
         test_rate_mode_and_disturbances,
         test_tilted_thrust_and_rotor_layout,
+        test_x_layouts_hexacopter_and_px4_commands,
         test_world_torque_changes_world_momentum,
         test_frames,
         test_protocol_lockstep_with_faults,
@@ -1544,6 +1744,8 @@ def main(argv=None):
     ap.add_argument("--nominal-force-max", type=float, help="ideal actuator: N per unit command (default m g / 2)")
     ap.add_argument("--nominal-arm-length", type=float, default=1.0, help="ideal actuator: l, m")
     ap.add_argument("--nominal-yaw-moment", type=float, default=1.0, help="ideal actuator: k, m")
+    ap.add_argument("--truth", metavar="FILE", help="write the model's ENU position (x,y,z,t) to FILE")
+    ap.add_argument("--truth-every", type=int, default=10, metavar="N", help="every N states (default 10)")
     ap.add_argument("--self-test", action="store_true", help="test the model and protocol, no bridge")
     args = ap.parse_args(argv)
     if args.self_test:
