@@ -54,7 +54,7 @@ Torque mode, HIL_ACTUATOR_CONTROLS: controls[0..4] = u_1..u_4, f_i = u_i * force
 [force_min, force_max], then the first-order motor lag `time_constant` (tau_m) if non-zero, solved
 exactly inside the step: f(s) = c + (f0 - c) exp(-s / tau_m) at each RK4 stage time s. (The
 stack's plant applies the end-of-step lagged force over the whole step instead: a lead of at most
-one step.) Without `[vehicle.rotors]` (the paper's ideal actuator) this peer uses a NOMINAL rotor
+one step; `--lag-model held` does as the stack does, to compare flights bit for bit.) Without `[vehicle.rotors]` (the paper's ideal actuator) this peer uses a NOMINAL rotor
 model, no limits and no lag: force_max = m g / 2 (hover at u_i = 0.5, as rate mode's 2 m g
 full-scale thrust), arm_length = 1 m, yaw_moment_per_force = 1 m. Options --nominal-force-max,
 --nominal-arm-length, --nominal-yaw-moment change it (the bridge must use the same numbers).
@@ -521,6 +521,7 @@ class Quad:
         self.q = list(q_enu_flu_to_ned_frd(q_enu))
         self.w = list(flu_to_frd(mat_t_vec(rot(q_enu), sc["omega_world"])))
         self.f = [0.0] * self.n
+        self.lag_held = False
         self.thrust = 0.0  # last applied, for the accelerometer
         self.lateral = (0.0, 0.0)
         self.a_v = (0.0, 0.0, 0.0)
@@ -634,6 +635,12 @@ class Quad:
         for _ in range(n):
             if wrench_fixed is not None:
                 w0 = wh = w1 = wrench_fixed
+            elif self.tau_m > 0 and self.lag_held:
+                # --lag-model held: the stack's discretisation (core/src/plant.rs), the lag's
+                # end-of-step force held over the whole step.
+                a = 1.0 - math.exp(-h / self.tau_m)
+                self.f = [x + a * (c - x) for x, c in zip(self.f, f_cmd)]
+                w0 = wh = w1 = self.wrench(self.f)
             elif self.tau_m > 0:
                 f0 = self.f
                 e_half = math.exp(-h / 2 / self.tau_m)
@@ -767,6 +774,7 @@ class Peer:
             nominal_arm=args.nominal_arm_length,
             nominal_yaw=args.nominal_yaw_moment,
         )
+        self.model.lag_held = getattr(args, "lag_model", "exact") == "held"
         self.mode = sc["mode"]
         self.dt = self.model.dt
         self.dt_us = max(1, time_usec(1, self.dt))
@@ -1744,6 +1752,10 @@ def main(argv=None):
     ap.add_argument("--nominal-force-max", type=float, help="ideal actuator: N per unit command (default m g / 2)")
     ap.add_argument("--nominal-arm-length", type=float, default=1.0, help="ideal actuator: l, m")
     ap.add_argument("--nominal-yaw-moment", type=float, default=1.0, help="ideal actuator: k, m")
+    ap.add_argument(
+        "--lag-model", choices=["exact", "held"], default="exact",
+        help="motor lag: exact inside the step (default) or the stack's end-of-step force held over the step",
+    )  # fmt: skip
     ap.add_argument("--truth", metavar="FILE", help="write the model's ENU position (x,y,z,t) to FILE")
     ap.add_argument("--truth-every", type=int, default=10, metavar="N", help="every N states (default 10)")
     ap.add_argument("--self-test", action="store_true", help="test the model and protocol, no bridge")

@@ -201,6 +201,13 @@ pub struct HilSpec {
     /// `kalman`: standard deviation of the velocity measurement, m/s (default 1 cm/s over
     /// sqrt(12), the quantisation of `HIL_STATE_QUATERNION`).
     pub filter_velocity_std_m_s: f64,
+    /// `kalman`: also measure the acceleration, from `HIL_STATE_QUATERNION`'s accelerometer
+    /// (`xacc..zacc`, specific force, rotated to the world with the attitude, plus gravity).
+    /// Only for a peer that fills those fields.
+    pub filter_accelerometer: bool,
+    /// `kalman` with the accelerometer: standard deviation of the acceleration measurement,
+    /// m/s^2 (default 1 mG over sqrt 12, the message's quantisation).
+    pub filter_accel_std_m_s2: f64,
 }
 
 /// `hil.actuator_output`: the rotor commands of `HIL_ACTUATOR_CONTROLS`.
@@ -249,6 +256,8 @@ impl Default for HilSpec {
             filter_jerk_psd: DEFAULT_FILTER_JERK_PSD,
             filter_position_std_m: None,
             filter_velocity_std_m_s: 0.01 / SQRT_12,
+            filter_accelerometer: false,
+            filter_accel_std_m_s2: 9.80665e-3 / SQRT_12,
         }
     }
 }

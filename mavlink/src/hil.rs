@@ -184,7 +184,14 @@ pub struct LinkState {
     pub o: UnitQuaternion<f64>,
     /// rad/s, world
     pub omega_world: Vector3<f64>,
+    /// What an accelerometer measures (thrust and every other non-gravitational force over
+    /// the mass), FLU body, m/s^2: `HIL_STATE_QUATERNION`'s `xacc..zacc` (1 mG steps); `None`
+    /// from `ODOMETRY`, which carries none.
+    pub specific_force_body: Option<Vector3<f64>>,
 }
+
+/// m/s^2 per G: the unit of `HIL_STATE_QUATERNION`'s `xacc..zacc` (mG).
+pub const G0: f64 = 9.80665;
 
 impl LinkState {
     /// Plant time, s.
@@ -261,6 +268,7 @@ pub fn state_from_odometry(m: &mav::ODOMETRY_DATA) -> Result<LinkState, Reject> 
         v,
         o,
         omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+        specific_force_body: None,
     })
 }
 
@@ -281,6 +289,9 @@ pub fn state_from_hil_state_quaternion(
         v: enu_from_ned(&v_ned),
         o,
         omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+        specific_force_body: Some(flu_from_frd(
+            &(Vector3::new(m.xacc as f64, m.yacc as f64, m.zacc as f64) * (G0 * 1e-3)),
+        )),
     })
 }
 

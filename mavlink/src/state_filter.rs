@@ -40,6 +40,8 @@ pub struct AxisKalman {
     pub jerk_psd: f64,
     /// Measurement covariance of `[p, v]`.
     pub r: Matrix2<f64>,
+    /// Variance of an acceleration measurement, (m/s^2)^2.
+    pub r_accel: f64,
     /// The last update's gain.
     pub gain: Matrix3x2<f64>,
     started: bool,
@@ -70,27 +72,53 @@ impl AxisKalman {
             p: Matrix3::zeros(),
             jerk_psd,
             r: Matrix2::new(sigma_p * sigma_p, 0.0, 0.0, sigma_v * sigma_v),
+            r_accel: INITIAL_ACCEL_VAR,
             gain: Matrix3x2::zeros(),
             started: false,
         }
     }
 
+    /// With an acceleration measurement of standard deviation `sigma_a`, m/s^2.
+    pub fn with_accel(mut self, sigma_a: f64) -> AxisKalman {
+        self.r_accel = sigma_a * sigma_a;
+        self
+    }
+
     /// Takes the measurement `(pos, vel)` `h` seconds after the previous one; the estimate.
     pub fn step(&mut self, h: f64, pos: f64, vel: f64) -> (f64, f64) {
+        self.step_with(h, pos, vel, None)
+    }
+
+    /// As [`AxisKalman::step`], with an acceleration measurement `acc` (m/s^2) when there is
+    /// one: then `z = [p, v, a]`, `H = I`.
+    pub fn step_with(&mut self, h: f64, pos: f64, vel: f64, acc: Option<f64>) -> (f64, f64) {
         if !self.started {
             self.started = true;
-            self.x = Vector3::new(pos, vel, 0.0);
-            self.p = Matrix3::from_diagonal(&Vector3::new(
-                self.r[(0, 0)],
-                self.r[(1, 1)],
-                INITIAL_ACCEL_VAR,
-            ));
+            let (a0, var_a0) = match acc {
+                Some(a) => (a, self.r_accel),
+                None => (0.0, INITIAL_ACCEL_VAR),
+            };
+            self.x = Vector3::new(pos, vel, a0);
+            self.p = Matrix3::from_diagonal(&Vector3::new(self.r[(0, 0)], self.r[(1, 1)], var_a0));
             return (pos, vel);
         }
         if h > 0.0 {
             let (f, q) = transition(h, self.jerk_psd);
             self.x = f * self.x;
             self.p = f * self.p * f.transpose() + q;
+        }
+        if let Some(acc) = acc {
+            let r3 =
+                Matrix3::from_diagonal(&Vector3::new(self.r[(0, 0)], self.r[(1, 1)], self.r_accel));
+            let Some(s_inv) = (self.p + r3).try_inverse() else {
+                return (self.x[0], self.x[1]);
+            };
+            let k = self.p * s_inv;
+            self.x += k * (Vector3::new(pos, vel, acc) - self.x);
+            let i_k = Matrix3::identity() - k;
+            self.p = i_k * self.p * i_k.transpose() + k * r3 * k.transpose();
+            self.gain = k.fixed_view::<3, 2>(0, 0).into_owned();
+            return (self.x[0], self.x[1]);
         }
         let hm = h_matrix();
         let s = hm * self.p * hm.transpose() + self.r;
@@ -129,6 +157,8 @@ pub struct Latency {
 pub struct StateFilter {
     axes: Option<[AxisKalman; 3]>,
     last_time_usec: Option<u64>,
+    /// Gravity for the accelerometer (ENU, m/s^2), when it is used.
+    gravity: Option<Vector3<f64>>,
 }
 
 /// What the bridge reports of its filter (`hil.json`).
@@ -138,6 +168,8 @@ pub struct FilterReport {
     pub jerk_psd: f64,
     pub position_std_m: [f64; 3],
     pub velocity_std_m_s: f64,
+    /// The accelerometer measured too, with this standard deviation, m/s^2 (`None`: not used).
+    pub accel_std_m_s2: Option<f64>,
     /// Steady-state gains at the plant period, per axis `[[Kp_p, Kp_v], [Kv_p, Kv_v],
     /// [Ka_p, Ka_v]]` (rows: p, v, a; columns: position and velocity innovation).
     pub steady_gain: Vec<[[f64; 2]; 3]>,
@@ -153,8 +185,9 @@ pub fn quantisation_std(home: &Home) -> [f64; 3] {
 }
 
 impl StateFilter {
-    /// The filter `hil` asks for, states about `home`.
-    pub fn new(hil: &HilSpec, home: &Home) -> StateFilter {
+    /// The filter `hil` asks for, states about `home`, gravity `g` (m/s^2, for the
+    /// accelerometer).
+    pub fn new(hil: &HilSpec, home: &Home, g: f64) -> StateFilter {
         let axes = match hil.state_filter {
             StateFilterKind::None => None,
             StateFilterKind::Kalman => {
@@ -162,12 +195,17 @@ impl StateFilter {
                     .filter_position_std_m
                     .unwrap_or_else(|| quantisation_std(home));
                 let sv = hil.filter_velocity_std_m_s;
-                Some(sp.map(|s| AxisKalman::new(hil.filter_jerk_psd, s, sv)))
+                Some(sp.map(|s| {
+                    AxisKalman::new(hil.filter_jerk_psd, s, sv)
+                        .with_accel(hil.filter_accel_std_m_s2)
+                }))
             }
         };
+        let accel = axes.is_some() && hil.filter_accelerometer;
         StateFilter {
             axes,
             last_time_usec: None,
+            gravity: accel.then(|| Vector3::new(0.0, 0.0, -g)),
         }
     }
 
@@ -185,9 +223,14 @@ impl StateFilter {
             None => 0.0,
         };
         self.last_time_usec = Some(st.time_usec);
+        // World acceleration = attitude * specific force + gravity.
+        let accel = match (self.gravity, st.specific_force_body) {
+            (Some(g), Some(f)) => Some(st.o.transform_vector(&f) + g),
+            _ => None,
+        };
         let mut out = *st;
         for (k, axis) in axes.iter_mut().enumerate() {
-            let (p, v) = axis.step(h, st.p[k], st.v[k]);
+            let (p, v) = axis.step_with(h, st.p[k], st.v[k], accel.map(|a| a[k]));
             out.p[k] = p;
             out.v[k] = v;
         }
@@ -207,7 +250,7 @@ impl StateFilter {
                 ..FilterReport::default()
             };
         };
-        let fresh = StateFilter::new(hil, home);
+        let fresh = StateFilter::new(hil, home, 9.81);
         let fresh_axes = fresh.axes.unwrap_or_else(|| axes.clone());
         let steady_gain = fresh_axes
             .iter()
@@ -225,6 +268,7 @@ impl StateFilter {
             jerk_psd: hil.filter_jerk_psd,
             position_std_m: [0, 1, 2].map(|k| axes[k].r[(0, 0)].sqrt()),
             velocity_std_m_s: axes[0].r[(1, 1)].sqrt(),
+            accel_std_m_s2: self.gravity.map(|_| axes[0].r_accel.sqrt()),
             steady_gain,
             // The north axis: the coarsest quantisation, the slowest filter.
             latency: Some(latency(&fresh_axes[1], h)),
@@ -449,23 +493,59 @@ mod tests {
     }
 
     #[test]
+    fn the_accelerometer_removes_the_lag_of_a_manoeuvre() {
+        // A jerk of 100 m/s^3 for 0.1 s (a 10 m/s^2 change, a vehicle tilting hard), measured
+        // with HIL_STATE_QUATERNION's steps: without the accelerometer the slow model lags in
+        // velocity by centimetres per second, with it by millimetres per second.
+        let steps = (0.0111, 0.01, 9.80665e-3);
+        let truth = |t: f64| {
+            let j = 100.0;
+            let tt = t.clamp(0.0, 0.1);
+            let a = j * tt;
+            let v = 0.5 * j * tt * tt + a * (t - tt);
+            let p =
+                j * tt.powi(3) / 6.0 + 0.5 * j * tt * tt * (t - tt) + 0.5 * a * (t - tt).powi(2);
+            (p, v, a)
+        };
+        let q = |x: f64, s: f64| (x / s).round() * s;
+        let worst = |accel: bool| {
+            let mut f = axis(DEFAULT_FILTER_JERK_PSD).with_accel(steps.2 / SQRT_12);
+            let mut worst: f64 = 0.0;
+            for i in -2000..500 {
+                let t = i as f64 * H;
+                let (p, v, a) = truth(t);
+                let acc = accel.then(|| q(a, steps.2));
+                let (_, ve) = f.step_with(H, q(p, steps.0), q(v, steps.1), acc);
+                if t >= 0.0 {
+                    worst = worst.max((ve - v).abs());
+                }
+            }
+            worst
+        };
+        let (without, with) = (worst(false), worst(true));
+        assert!(without > 0.02, "{without}");
+        assert!(with < 0.006, "{with}");
+    }
+
+    #[test]
     fn no_filter_passes_states_through_and_attitude_is_never_touched() {
         let hil = HilSpec::default();
         let home = Home::default();
-        let mut none = StateFilter::new(&hil, &home);
+        let mut none = StateFilter::new(&hil, &home, 9.81);
         let st = LinkState {
             time_usec: 5,
             p: Vector3::new(1.0, 2.0, 3.0),
             v: Vector3::new(0.1, 0.2, 0.3),
             o: nalgebra::UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
             omega_world: Vector3::new(0.5, 0.6, 0.7),
+            specific_force_body: None,
         };
         assert_eq!(none.apply(&st), st);
         let kalman = HilSpec {
             state_filter: StateFilterKind::Kalman,
             ..HilSpec::default()
         };
-        let mut k = StateFilter::new(&kalman, &home);
+        let mut k = StateFilter::new(&kalman, &home, 9.81);
         assert!(k.is_on());
         k.apply(&st);
         let next = LinkState {

@@ -125,11 +125,16 @@ impl Drop for Py {
 
 /// The peer on a free port with `extra` options.
 fn peer(scenario_name: &str, out: &Path, extra: &[&str]) -> (Py, u16) {
+    peer_at(&scenario(scenario_name), out, extra)
+}
+
+/// The peer of the scenario file `sc` on a free port with `extra` options.
+fn peer_at(sc: &Path, out: &Path, extra: &[&str]) -> (Py, u16) {
     let port = free_port(false);
     let mut args = vec![
         root().join("tests/mavsim.py").display().to_string(),
         "--scenario".into(),
-        scenario(scenario_name).display().to_string(),
+        sc.display().to_string(),
         "--port".into(),
         port.to_string(),
     ];
@@ -142,10 +147,15 @@ fn peer(scenario_name: &str, out: &Path, extra: &[&str]) -> (Py, u16) {
 
 /// Flies `name` through the bridge against the peer; returns the launcher's exit code.
 fn fly(name: &str, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i32, Launch, Py) {
-    let (mut sim, port) = peer(name, out, peer_extra);
+    fly_at(&scenario(name), out, peer_extra, launch_extra)
+}
+
+/// Flies the scenario file `sc` through the bridge against the peer.
+fn fly_at(sc: &Path, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i32, Launch, Py) {
+    let (mut sim, port) = peer_at(sc, out, peer_extra);
     let link = format!("tcpout:127.0.0.1:{port}");
     let mut args = vec![
-        scenario(name).display().to_string(),
+        sc.display().to_string(),
         "--plant".into(),
         "hil".into(),
         "--link".into(),
@@ -162,10 +172,14 @@ fn fly(name: &str, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i
 }
 
 fn sim_summary(name: &str, out: &Path, extra: &[&str]) -> Value {
+    sim_summary_at(&scenario(name), out, extra)
+}
+
+fn sim_summary_at(sc: &Path, out: &Path, extra: &[&str]) -> Value {
     let status = Command::new(igc())
         .args([
             "sim",
-            scenario(name).to_str().unwrap(),
+            sc.to_str().unwrap(),
             "--no-plots",
             "--quiet",
             "--out",
@@ -227,20 +241,16 @@ fn max_position_difference(a: &Path, b: &Path) -> f64 {
     worst
 }
 
-#[test]
-fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
-    let _guard = serial();
-    let out = out_dir("hil-simulink");
-    let (code, launch, _peer) = fly("paper-simulink-hil", &out, &["--clock", "lockstep"], &[]);
-    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
-    let s = json(&out.join("summary.json"));
-    let reference = sim_summary("paper-simulink-hil", &out.join("sim"), &[]);
-    for (w, r) in s["windows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(reference["windows"].as_array().unwrap())
-    {
+/// The bridged flight (`summary`, `out/log.csv`) against the in-process one (`reference`,
+/// `out/sim/log.csv`): the core issue's figures in every window
+/// (core/tests/paper_experiments.rs), `max |D|` within 1e-4 m of the in-process flight's (what
+/// float32 states explain), and every logged position within 2 cm of it.
+fn assert_flies_as_in_process(summary: &Value, reference: &Value, out: &Path) {
+    let windows = summary["windows"].as_array().unwrap();
+    let reference = reference["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), reference.len());
+    assert!(!windows.is_empty());
+    for (w, r) in windows.iter().zip(reference) {
         // The core issue's figures (core/tests/paper_experiments.rs)...
         assert!(f(&w["max_dist"]) <= 1e-3, "{w}");
         assert!(f(&w["max_speed_error"]) <= 0.01, "{w}");
@@ -252,10 +262,213 @@ fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
             "{w} against {r}"
         );
     }
-    let after = &s["windows"][1];
-    assert!(f(&after["z_vi_error"]) <= 0.05, "{after}");
     let d = max_position_difference(&out.join("log.csv"), &out.join("sim/log.csv"));
     assert!(d <= 2e-2, "bridged flight {d} m from the in-process one");
+}
+
+/// `name`'s file with `extra` TOML appended (a `[hil]` table), written into `out`.
+fn scenario_with(name: &str, out: &Path, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(scenario(name)).unwrap();
+    assert!(!text.contains("[hil]"), "{name} has a [hil] table already");
+    let path = out.join(format!("{name}.toml"));
+    std::fs::create_dir_all(out).unwrap();
+    std::fs::write(&path, format!("{text}\n{extra}")).unwrap();
+    path
+}
+
+/// A realistic airframe in PX4's motor-command convention through the bridge, lockstep,
+/// against the peer (which reads the same geometry and convention from the file and inverts
+/// PX4's thrust curve on its side): the flight is the in-process one.
+fn px4_normalized_flight(name: &str, duration: &str) {
+    let _guard = serial();
+    let out = out_dir(&format!("hil-px4-{name}"));
+    let sc = scenario_with(
+        name,
+        &out,
+        "[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.6\n",
+    );
+    let t = Instant::now();
+    let (code, launch, peer) = fly_at(
+        &sc,
+        &out,
+        &[
+            "--clock",
+            "lockstep",
+            "--state",
+            "odometry",
+            "--duration",
+            duration,
+        ],
+        &["--duration", duration],
+    );
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    eprintln!(
+        "{name}: bridged flight of {duration} s in {:?}",
+        t.elapsed()
+    );
+    let s = json(&out.join("summary.json"));
+    let reference = sim_summary_at(&sc, &out.join("sim"), &["--duration", duration]);
+    assert_flies_as_in_process(&s, &reference, &out);
+    let hil = json(&out.join("hil.json"));
+    assert_eq!(hil["actuator_output"], "px4_normalized", "{hil}");
+    assert_eq!(hil["ignored"].as_u64(), Some(0), "{hil}");
+    let summary = peer.json_line("mavsim: summary ");
+    assert_eq!(summary["ignored_commands"].as_u64(), Some(0), "{summary}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn px4_normalized_quad_x_through_the_bridge_flies_as_in_process() {
+    px4_normalized_flight("paper-simulink-quad-x", "50");
+}
+
+#[test]
+fn px4_normalized_hexacopter_through_the_bridge_flies_as_in_process() {
+    px4_normalized_flight("hex-x", "30");
+}
+
+/// Figures of a `HIL_STATE_QUATERNION` flight over the window `[t0, t1)`: the largest `|D|`
+/// the stack saw (the log's `dist`, of the state it was given), the largest true `|D|` (the
+/// peer's own positions through `igc field`), and the rotor commands' standard deviation
+/// (the largest over rotors) around their slow trend, a centred moving average over 1 s
+/// (101 rows): the trend is the hover force following the curve's accelerations, what is
+/// left the chatter.
+fn quantised_flight_figures(out: &Path, sc: &Path, t0: f64, t1: f64) -> (f64, f64, f64) {
+    let (h, rows) = log(&out.join("log.csv"));
+    let dist = col(&h, "dist");
+    let in_window = |t: f64| t >= t0 - 1e-9 && t < t1 - 1e-9;
+    let seen = rows
+        .iter()
+        .filter(|r| in_window(r[0]))
+        .map(|r| r[dist])
+        .fold(0.0, f64::max);
+    let fields = Command::new(igc())
+        .args(["field", sc.to_str().unwrap(), "--points"])
+        .arg(out.join("truth.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        fields.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fields.stderr)
+    );
+    // x,y,z,t,Fx,Fy,Fz,dist,...
+    let truth = String::from_utf8(fields.stdout)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (v.len() >= 8 && in_window(v[3])).then(|| v[7])
+        })
+        .fold(0.0, f64::max);
+    let mut worst_std: f64 = 0.0;
+    let mut rotor = 1;
+    while let Some(c) = h.iter().position(|x| *x == format!("f{rotor}")) {
+        let f_all: Vec<(f64, f64)> = rows.iter().map(|r| (r[0], r[c])).collect();
+        let half = 50;
+        let mut residuals = Vec::new();
+        for i in half..f_all.len().saturating_sub(half) {
+            if !in_window(f_all[i].0) {
+                continue;
+            }
+            let trend: f64 =
+                f_all[i - half..=i + half].iter().map(|x| x.1).sum::<f64>() / (2 * half + 1) as f64;
+            residuals.push(f_all[i].1 - trend);
+        }
+        assert!(
+            residuals.len() > 100,
+            "rotor {rotor}: {} rows",
+            residuals.len()
+        );
+        let n = residuals.len() as f64;
+        let mean = residuals.iter().sum::<f64>() / n;
+        let var = residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+        worst_std = worst_std.max(var.sqrt());
+        rotor += 1;
+    }
+    assert!(rotor >= 5, "no rotor columns");
+    (seen, truth, worst_std)
+}
+
+/// `paper-simulink-quad-x` on `HIL_STATE_QUATERNION` (1e-7 deg positions, cm/s velocities),
+/// PX4's motor commands, 50 s, lockstep; `filter` the `hil.state_filter`. The figures of the
+/// window 40-50 s (before the push at 50 s).
+fn quantised_flight(filter: &str) -> (f64, f64, f64, Value) {
+    let _guard = serial();
+    let out = out_dir(&format!("hil-hsq-{filter}"));
+    let sc = scenario_with(
+        "paper-simulink-quad-x",
+        &out,
+        &format!(
+            "[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.6\n\
+             state_source = \"hil_state_quaternion\"\nstate_filter = \"{filter}\"\n\
+             filter_accelerometer = true\n"
+        ),
+    );
+    let truth = out.join("truth.csv");
+    let (code, launch, _peer) = fly_at(
+        &sc,
+        &out,
+        &[
+            "--clock",
+            "lockstep",
+            "--state",
+            "hil_state_quaternion",
+            "--truth",
+            truth.to_str().unwrap(),
+            "--duration",
+            "50",
+        ],
+        &["--duration", "50"],
+    );
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let (seen, true_dist, std) = quantised_flight_figures(&out, &sc, 40.0, 50.0);
+    let hil = json(&out.join("hil.json"));
+    eprintln!(
+        "HIL_STATE_QUATERNION, state_filter = {filter}, 40-50 s: max |D| {:.2} mm as seen, \
+         {:.2} mm true; rotor command std {:.3} N; filter {}",
+        seen * 1e3,
+        true_dist * 1e3,
+        std,
+        hil["state_filter"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    (seen, true_dist, std, hil)
+}
+
+#[test]
+fn hil_state_quaternion_with_the_kalman_filter_tracks_within_5_mm_without_chatter() {
+    let (seen, true_dist, std, hil) = quantised_flight("kalman");
+    assert!(true_dist <= 5e-3, "true |D| {true_dist} m");
+    assert!(seen <= 5e-3, "|D| as seen {seen} m");
+    assert!(std <= 0.1, "rotor command std {std} N");
+    let filter = &hil["state_filter"];
+    assert_eq!(filter["kind"], "kalman", "{hil}");
+    let latency = &filter["latency"];
+    assert!(f(&latency["ramp_lag_ms"]).abs() < 1e-3, "{latency}");
+    assert!(f(&latency["delay_1_hz_ms"]).is_finite(), "{latency}");
+}
+
+#[test]
+fn hil_state_quaternion_without_a_filter_chatters() {
+    // Why the filter exists: the same flight on the quantised states as they come.
+    let (seen, true_dist, std, hil) = quantised_flight("none");
+    assert_eq!(hil["state_filter"]["kind"], "none", "{hil}");
+    assert!(std > 0.3, "rotor command std {std} N: expected chatter");
+    assert!(seen.max(true_dist) > 5e-3, "|D| {seen} / {true_dist} m");
+}
+
+#[test]
+fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
+    let _guard = serial();
+    let out = out_dir("hil-simulink");
+    let (code, launch, _peer) = fly("paper-simulink-hil", &out, &["--clock", "lockstep"], &[]);
+    assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
+    let s = json(&out.join("summary.json"));
+    let reference = sim_summary("paper-simulink-hil", &out.join("sim"), &[]);
+    assert_flies_as_in_process(&s, &reference, out);
+    let after = &s["windows"][1];
+    assert!(f(&after["z_vi_error"]) <= 0.05, "{after}");
     let hil = json(&out.join("hil.json"));
     assert_eq!(hil["counters"]["states"].as_u64(), Some(100_001), "{hil}");
     assert_eq!(hil["commands_sent"].as_u64(), Some(100_000), "{hil}");

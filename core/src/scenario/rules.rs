@@ -573,13 +573,16 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
     for (key, v) in stds
         .iter()
         .map(|v| ("hil.filter_position_std_m", *v))
-        .chain([("hil.filter_velocity_std_m_s", hil.filter_velocity_std_m_s)])
+        .chain([
+            ("hil.filter_velocity_std_m_s", hil.filter_velocity_std_m_s),
+            ("hil.filter_accel_std_m_s2", hil.filter_accel_std_m_s2),
+        ])
     {
         // A zero would make the filter's innovation covariance singular.
         if !(v.is_finite() && v >= 1e-9 && v <= MAX_MAGNITUDE) {
             return Err(Invalid::new(
                 key,
-                format!("must be in [1e-9, {MAX_MAGNITUDE:e}] m (or m/s), got {v}"),
+                format!("must be in [1e-9, {MAX_MAGNITUDE:e}] (m, m/s, m/s^2), got {v}"),
             ));
         }
     }

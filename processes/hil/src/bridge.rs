@@ -83,7 +83,7 @@ impl Bridge {
             sent_at: None,
             applied: AppliedWrench::default(),
             lost: None,
-            filter: StateFilter::new(hs, &cx.sc.hil_home()),
+            filter: StateFilter::new(hs, &cx.sc.hil_home(), cx.sc.vehicle.g),
             failure: None,
         })
     }

@@ -133,6 +133,7 @@ mod tests {
             v: Vector3::zeros(),
             o: UnitQuaternion::identity(),
             omega_world: Vector3::zeros(),
+            specific_force_body: None,
         }
     }
 
