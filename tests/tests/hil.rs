@@ -244,8 +244,10 @@ fn max_position_difference(a: &Path, b: &Path) -> f64 {
 /// The bridged flight (`summary`, `out/log.csv`) against the in-process one (`reference`,
 /// `out/sim/log.csv`): the core issue's figures in every window
 /// (core/tests/paper_experiments.rs), `max |D|` within 1e-4 m of the in-process flight's (what
-/// float32 states explain), and every logged position within 2 cm of it.
-fn assert_flies_as_in_process(summary: &Value, reference: &Value, out: &Path) {
+/// float32 states explain), and every logged position within `max_position_m` of it. The
+/// integral states are judged against Theorems 1-2 where the in-process flight meets them (a
+/// run cut before its disturbance has no scale to judge a zero prediction on).
+fn assert_flies_as_in_process(summary: &Value, reference: &Value, out: &Path, max_position_m: f64) {
     let windows = summary["windows"].as_array().unwrap();
     let reference = reference["windows"].as_array().unwrap();
     assert_eq!(windows.len(), reference.len());
@@ -254,8 +256,11 @@ fn assert_flies_as_in_process(summary: &Value, reference: &Value, out: &Path) {
         // The core issue's figures (core/tests/paper_experiments.rs)...
         assert!(f(&w["max_dist"]) <= 1e-3, "{w}");
         assert!(f(&w["max_speed_error"]) <= 0.01, "{w}");
-        assert!(f(&w["z_vi_settled_error"]) <= 0.05, "{w}");
-        assert!(f(&w["z_wi_settled_error"]) <= 0.05, "{w}");
+        for key in ["z_vi_settled_error", "z_wi_settled_error"] {
+            if f(&r[key]) <= 0.05 {
+                assert!(f(&w[key]) <= 0.05, "{key}: {w} against {r}");
+            }
+        }
         // ... and the in-process flight, within what float32 states explain.
         assert!(
             (f(&w["max_dist"]) - f(&r["max_dist"])).abs() <= 1e-4,
@@ -263,7 +268,10 @@ fn assert_flies_as_in_process(summary: &Value, reference: &Value, out: &Path) {
         );
     }
     let d = max_position_difference(&out.join("log.csv"), &out.join("sim/log.csv"));
-    assert!(d <= 2e-2, "bridged flight {d} m from the in-process one");
+    assert!(
+        d <= max_position_m,
+        "bridged flight {d} m from the in-process one"
+    );
 }
 
 /// `name`'s file with `extra` TOML appended (a `[hil]` table), written into `out`.
@@ -298,6 +306,8 @@ fn px4_normalized_flight(name: &str, duration: &str) {
             "odometry",
             "--duration",
             duration,
+            "--lag-model",
+            "held",
         ],
         &["--duration", duration],
     );
@@ -308,7 +318,10 @@ fn px4_normalized_flight(name: &str, duration: &str) {
     );
     let s = json(&out.join("summary.json"));
     let reference = sim_summary_at(&sc, &out.join("sim"), &["--duration", duration]);
-    assert_flies_as_in_process(&s, &reference, &out);
+    // The peer's motor lag discretised as the stack's plant does it (`--lag-model held`), so
+    // what is left is float32 on the link: 1.2e-4 m at most over 50 s of paper-simulink-quad-x
+    // (with the exact lag inside the step the flights part by up to 1.8 cm along the curve).
+    assert_flies_as_in_process(&s, &reference, &out, 1e-3);
     let hil = json(&out.join("hil.json"));
     assert_eq!(hil["actuator_output"], "px4_normalized", "{hil}");
     assert_eq!(hil["ignored"].as_u64(), Some(0), "{hil}");
@@ -466,7 +479,7 @@ fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
     assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
     let s = json(&out.join("summary.json"));
     let reference = sim_summary("paper-simulink-hil", &out.join("sim"), &[]);
-    assert_flies_as_in_process(&s, &reference, out);
+    assert_flies_as_in_process(&s, &reference, out, 2e-2);
     let after = &s["windows"][1];
     assert!(f(&after["z_vi_error"]) <= 0.05, "{after}");
     let hil = json(&out.join("hil.json"));
