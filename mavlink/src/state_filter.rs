@@ -170,9 +170,9 @@ pub struct FilterReport {
     pub velocity_std_m_s: f64,
     /// The accelerometer measured too, with this standard deviation, m/s^2 (`None`: not used).
     pub accel_std_m_s2: Option<f64>,
-    /// Steady-state gains at the plant period, per axis `[[Kp_p, Kp_v], [Kv_p, Kv_v],
-    /// [Ka_p, Ka_v]]` (rows: p, v, a; columns: position and velocity innovation).
-    pub steady_gain: Vec<[[f64; 2]; 3]>,
+    /// Steady-state gains at the plant period, per ENU axis, rows p, v, a; columns the
+    /// position, velocity and acceleration innovations (the last 0 without the accelerometer).
+    pub steady_gain: Vec<[[f64; 3]; 3]>,
     pub latency: Option<Latency>,
 }
 
@@ -252,15 +252,12 @@ impl StateFilter {
         };
         let fresh = StateFilter::new(hil, home, 9.81);
         let fresh_axes = fresh.axes.unwrap_or_else(|| axes.clone());
+        let accel = self.gravity.is_some();
         let steady_gain = fresh_axes
             .iter()
             .map(|a| {
-                let k = steady_gain(a, h);
-                [
-                    [k[(0, 0)], k[(0, 1)]],
-                    [k[(1, 0)], k[(1, 1)]],
-                    [k[(2, 0)], k[(2, 1)]],
-                ]
+                let k = steady_gain_of(a, h, accel);
+                [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]])
             })
             .collect();
         FilterReport {
@@ -271,68 +268,103 @@ impl StateFilter {
             accel_std_m_s2: self.gravity.map(|_| axes[0].r_accel.sqrt()),
             steady_gain,
             // The north axis: the coarsest quantisation, the slowest filter.
-            latency: Some(latency(&fresh_axes[1], h)),
+            latency: Some(latency_of(&fresh_axes[1], h, accel)),
         }
     }
 }
 
-/// The gain `axis` settles to at the step `h` (run on noiseless zero measurements).
+/// The gain `axis` settles to at the step `h` (run on noiseless zero measurements), position
+/// and velocity measured.
 pub fn steady_gain(axis: &AxisKalman, h: f64) -> Matrix3x2<f64> {
-    let mut a = AxisKalman::new(axis.jerk_psd, axis.r[(0, 0)].sqrt(), axis.r[(1, 1)].sqrt());
-    let mut previous = Matrix3x2::zeros();
+    steady_gain_of(axis, h, false)
+        .fixed_view::<3, 2>(0, 0)
+        .into_owned()
+}
+
+/// A fresh filter of `axis`'s parameters.
+fn fresh(axis: &AxisKalman) -> AxisKalman {
+    AxisKalman::new(axis.jerk_psd, axis.r[(0, 0)].sqrt(), axis.r[(1, 1)].sqrt())
+        .with_accel(axis.r_accel.sqrt())
+}
+
+/// The gain `axis` settles to, `[p, v, a]` innovations (the last column 0 unless `accel`).
+pub fn steady_gain_of(axis: &AxisKalman, h: f64, accel: bool) -> Matrix3<f64> {
+    let mut a = fresh(axis);
+    let mut k = Matrix3::zeros();
+    let mut previous = Matrix3::zeros();
     for i in 0..1_000_000 {
-        a.step(h, 0.0, 0.0);
-        if i > 10 && (a.gain - previous).abs().max() <= 1e-14 * a.gain.abs().max() {
+        let p_pred = {
+            let (f, q) = transition(h, a.jerk_psd);
+            f * a.p * f.transpose() + q
+        };
+        a.step_with(h, 0.0, 0.0, accel.then_some(0.0));
+        k = if accel {
+            let r3 = Matrix3::from_diagonal(&Vector3::new(a.r[(0, 0)], a.r[(1, 1)], a.r_accel));
+            p_pred * (p_pred + r3).try_inverse().unwrap_or_default()
+        } else {
+            let mut k3 = Matrix3::zeros();
+            k3.fixed_view_mut::<3, 2>(0, 0).copy_from(&a.gain);
+            k3
+        };
+        if i > 10 && (k - previous).abs().max() <= 1e-14 * k.abs().max() {
             break;
         }
-        previous = a.gain;
+        previous = k;
     }
-    a.gain
+    k
 }
 
-/// Runs a settled copy of `axis` on the truth `p(t), v(t)` (no noise) for `seconds` after a
-/// settling time, with the step `h`; the errors `estimate - truth` of position, with time.
+/// Runs a settled copy of `axis` on the truth `p(t), v(t), a(t)` (no noise; the acceleration
+/// measured when `accel`) for `seconds` after a settling time, with the step `h`; the errors
+/// `estimate - truth` of position, with time.
 fn run(
     axis: &AxisKalman,
     h: f64,
+    accel: bool,
     seconds: f64,
-    truth: impl Fn(f64) -> (f64, f64),
+    truth: impl Fn(f64) -> (f64, f64, f64),
 ) -> Vec<(f64, f64)> {
-    let mut a = AxisKalman::new(axis.jerk_psd, axis.r[(0, 0)].sqrt(), axis.r[(1, 1)].sqrt());
+    let mut a = fresh(axis);
     // Settle the covariance at rest at the truth's start (a filter long at rest).
-    let (p0, _) = truth(0.0);
+    let (p0, _, _) = truth(0.0);
     let settle = (10.0 / h) as usize;
     for _ in 0..settle {
-        a.step(h, p0, 0.0);
+        a.step_with(h, p0, 0.0, accel.then_some(0.0));
     }
     let n = (seconds / h).round() as usize;
     (1..=n)
         .map(|i| {
             let t = i as f64 * h;
-            let (p, v) = truth(t);
-            let (pe, _) = a.step(h, p, v);
+            let (p, v, acc) = truth(t);
+            let (pe, _) = a.step_with(h, p, v, accel.then_some(acc));
             (t, pe - p)
         })
         .collect()
 }
 
-/// The latency of `axis`'s filter at the step `h`.
+/// The latency of `axis`'s filter at the step `h`, position and velocity measured.
 pub fn latency(axis: &AxisKalman, h: f64) -> Latency {
+    latency_of(axis, h, false)
+}
+
+/// The latency of `axis`'s filter at the step `h`, the acceleration measured too if `accel`.
+pub fn latency_of(axis: &AxisKalman, h: f64, accel: bool) -> Latency {
     // Ramp: 1 m/s from t = 0; the lag is the error after 20 s, over the velocity.
-    let ramp = run(axis, h, 20.0, |t| (t, 1.0));
+    let ramp = run(axis, h, accel, 20.0, |t| (t, 1.0, 0.0));
     let ramp_lag_ms = -ramp.last().map(|e| e.1).unwrap_or(0.0) * 1e3;
     let delay = |hz: f64| {
         let w = 2.0 * std::f64::consts::PI * hz;
         let periods = (hz * 20.0).ceil().max(4.0);
         let seconds = periods / hz + 5.0;
         // p = sin(w t): fit the estimate a sin + b cos over whole periods after 5 s.
-        let mut f = AxisKalman::new(axis.jerk_psd, axis.r[(0, 0)].sqrt(), axis.r[(1, 1)].sqrt());
+        let mut f = fresh(axis);
         let n = (seconds / h).round() as usize;
         let (mut ss, mut sc) = (0.0, 0.0);
         let start = ((seconds - periods / hz) / h).round() as usize;
         for i in 0..=n {
             let t = i as f64 * h;
-            let (pe, _) = f.step(h, (w * t).sin(), w * (w * t).cos());
+            let acc = accel.then(|| -w * w * (w * t).sin());
+            let (pe, _) = f.step_with(h, (w * t).sin(), w * (w * t).cos(), acc);
             if i > start {
                 ss += pe * (w * t).sin();
                 sc += pe * (w * t).cos();
@@ -343,7 +375,7 @@ pub fn latency(axis: &AxisKalman, h: f64) -> Latency {
         phi / w * 1e3
     };
     // Acceleration step: 1 m/s^2 from rest at t = 0.
-    let step = run(axis, h, 5.0, |t| (0.5 * t * t, t));
+    let step = run(axis, h, accel, 5.0, |t| (0.5 * t * t, t, 1.0));
     let peak = step.iter().map(|e| e.1.abs()).fold(0.0, f64::max);
     let settle = step
         .iter()
@@ -561,6 +593,22 @@ mod tests {
         let report = k.report(&kalman, &home, H);
         assert_eq!(report.kind, "kalman");
         assert_eq!(report.steady_gain.len(), 3);
+        assert!(report.accel_std_m_s2.is_none());
+        assert!(report
+            .steady_gain
+            .iter()
+            .all(|k| k.iter().all(|r| r[2] == 0.0)));
+        let with_accel = HilSpec {
+            filter_accelerometer: true,
+            ..kalman.clone()
+        };
+        let a = StateFilter::new(&with_accel, &home, 9.81).report(&with_accel, &home, H);
+        assert!(a.accel_std_m_s2.is_some());
+        // The acceleration innovation moves the acceleration estimate most.
+        assert!(a.steady_gain.iter().all(|k| k[2][2] > 0.1), "{a:?}");
+        let l = a.latency.unwrap();
+        assert!(l.ramp_lag_ms.abs() < 1e-3, "{l:?}");
+        assert!(l.accel_step_peak_error_mm < 1e-3, "{l:?}");
         // PX4's home: 0.75 cm east, 1.11 cm north, 1 mm up, over sqrt 12.
         let s = quantisation_std(&home);
         assert!((s[0] - 0.00754 / SQRT_12).abs() < 2e-5, "{s:?}");
