@@ -5,7 +5,8 @@ real vehicle), built on pymavlink, with its own quadrotor model.
     python3 tests/mavsim.py --scenario FILE [--port 4560] [--host 127.0.0.1]
         [--clock lockstep|realtime] [--state odometry|hil_state_quaternion|both]
         [--stop-answering-at T] [--inject-faults] [--seed N] [--duration S]
-        [--system-id 1] [--accept-timeout S]
+        [--system-id 1] [--accept-timeout S] [--lag-model exact|held]
+        [--truth FILE [--truth-every N]]
     python3 tests/mavsim.py --self-test
 
 It LISTENS on TCP (as PX4's simulators do), prints `mavsim: listening on HOST:PORT` (flushed) when
@@ -45,22 +46,34 @@ the actuator torque is fixed in the body (as in core/src/plant.rs).
 
 Actuation
 ---------
-Rotor layout of the paper (core/src/vehicle.rs), in FLU: rotor 1 on +x, 2 on +y, 3 on -x, 4 on
--y, arm l; yaw moment per force k. In FLU: T = f1+f2+f3+f4, tau_x = l (f2 - f4),
-tau_y = l (f3 - f1), tau_z = k (f1 - f2 + f3 - f4); so in FRD:
-    tau_frd = (l (f2 - f4), l (f1 - f3), -k (f1 - f2 + f3 - f4)).
+Rotor geometry read from the scenario as the stack reads it (core/src/rotors/geometry.rs): a
+preset (`quad_plus`, the default: the paper's 1 +x, 2 +y, 3 -x, 4 -y in FLU; `quad_x`, PX4's
+1 front right, 2 rear left, 3 front left, 4 rear right; `hex_x`, PX4's 1 right, 2 left, 3 front
+left, 4 rear right, 5 front right, 6 rear left) with `arm_length` l and `yaw_moment_per_force` k,
+or `[[vehicle.rotors.rotor]]` tables in PX4's CA_ROTORn convention (position_frd, axis_frd, km).
+Per newton of rotor i along its unit axis a_i at p_i (FRD), the body gets the force a_i and the
+moment p_i x a_i - km_i a_i (PX4's effectiveness with CT = 1; km > 0 counter-clockwise). For the
+paper's layout in FRD: tau_frd = (l (f2 - f4), l (f1 - f3), -k (f1 - f2 + f3 - f4)). Rotors with
+tilted axes also push the body sideways. The mixer (rate mode) is the pseudo-inverse of the 4 x n
+matrix [thrust along -z; tau_frd].
 
-Torque mode, HIL_ACTUATOR_CONTROLS: controls[0..4] = u_1..u_4, f_i = u_i * force_max, clamped to
+Torque mode, HIL_ACTUATOR_CONTROLS: `hil.actuator_output` of the scenario says what the controls
+are. `force_linear` (default): controls[i] = u_i for rotor i in output order, f_i = u_i *
+force_max. `px4_normalized`: controls[j] is PX4's motor j + 1 (the output order for quad_x,
+hex_x and rotor tables; for quad_plus PX4's Quadrotor + order 1 right, 2 left, 3 front, 4 rear),
+u_j in [0, 1], and its force is PX4's thrust model f = force_max ((1 - fac) u + fac u^2),
+fac = `hil.thrust_model_factor` (THR_MDL_FAC). Forces are clamped to
 [force_min, force_max], then the first-order motor lag `time_constant` (tau_m) if non-zero, solved
 exactly inside the step: f(s) = c + (f0 - c) exp(-s / tau_m) at each RK4 stage time s. (The
 stack's plant applies the end-of-step lagged force over the whole step instead: a lead of at most
-one step; `--lag-model held` does as the stack does, to compare flights bit for bit.) Without `[vehicle.rotors]` (the paper's ideal actuator) this peer uses a NOMINAL rotor
+one step; `--lag-model held` does as the stack does, so that a flight can be compared with the
+stack's in-process one to float32.) Without `[vehicle.rotors]` (the paper's ideal actuator) this peer uses a NOMINAL rotor
 model, no limits and no lag: force_max = m g / 2 (hover at u_i = 0.5, as rate mode's 2 m g
 full-scale thrust), arm_length = 1 m, yaw_moment_per_force = 1 m. Options --nominal-force-max,
 --nominal-arm-length, --nominal-yaw-moment change it (the bridge must use the same numbers).
 
 Rate mode, SET_ATTITUDE_TARGET (type_mask 128: attitude ignored): body_roll/pitch/yaw_rate in
-rad/s FRD, thrust normalised: T = thrust * 4 * force_max with rotors, else thrust * 2 m g. The
+rad/s FRD, thrust normalised: T = thrust * n * force_max with n rotors, else thrust * 2 m g. The
 vehicle's own rate loop is the stack's model (core/src/plant.rs): at the start of each step it
 asks for the feedback-linearised torque
     tau_b = J (omega_cmd - omega_b) / rate_time_constant + omega_b x J omega_b
@@ -100,6 +113,10 @@ State out, every state (--state both: ODOMETRY then HIL_STATE_QUATERNION):
       (1e-7 deg is 1.11 cm north, 0.75 cm east); vx/vy/vz NED cm/s (round), ind/true_airspeed
       |v| cm/s, xacc/yacc/zacc = the specific force (what an accelerometer measures) in the body
       FRD frame in mG, 1 mG = 9.80665e-3 m/s^2 (hover: zacc = -1000 * g / 9.80665).
+
+--truth FILE: the model's own position, world ENU (the stack's frame), m, as `x,y,z,t` rows
+(a header, then every --truth-every states, default 10: the stack's log rows), for `igc field
+--points FILE` to give the true |D| of a flight whose states the bridge filtered.
 
 --stop-answering-at T: from plant time T on nothing more is sent (no states, no heartbeats), the
 connection stays open until the bridge disconnects or 10 s (wall) pass; exit 0.
