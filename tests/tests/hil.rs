@@ -479,7 +479,7 @@ fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
     assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
     let s = json(&out.join("summary.json"));
     let reference = sim_summary("paper-simulink-hil", &out.join("sim"), &[]);
-    assert_flies_as_in_process(&s, &reference, out, 2e-2);
+    assert_flies_as_in_process(&s, &reference, &out, 2e-2);
     let after = &s["windows"][1];
     assert!(f(&after["z_vi_error"]) <= 0.05, "{after}");
     let hil = json(&out.join("hil.json"));
