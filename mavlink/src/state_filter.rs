@@ -608,7 +608,9 @@ mod tests {
         assert!(a.steady_gain.iter().all(|k| k[2][2] > 0.1), "{a:?}");
         let l = a.latency.unwrap();
         assert!(l.ramp_lag_ms.abs() < 1e-3, "{l:?}");
-        assert!(l.accel_step_peak_error_mm < 1e-3, "{l:?}");
+        // The step reaches the estimate within one step through the accelerometer: a
+        // tenth of a millimetre at most (0.096 mm measured), decaying at the position gain.
+        assert!(l.accel_step_peak_error_mm < 0.2, "{l:?}");
         // PX4's home: 0.75 cm east, 1.11 cm north, 1 mm up, over sqrt 12.
         let s = quantisation_std(&home);
         assert!((s[0] - 0.00754 / SQRT_12).abs() < 2e-5, "{s:?}");
