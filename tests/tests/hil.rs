@@ -123,11 +123,6 @@ impl Drop for Py {
     }
 }
 
-/// The peer on a free port with `extra` options.
-fn peer(scenario_name: &str, out: &Path, extra: &[&str]) -> (Py, u16) {
-    peer_at(&scenario(scenario_name), out, extra)
-}
-
 /// The peer of the scenario file `sc` on a free port with `extra` options.
 fn peer_at(sc: &Path, out: &Path, extra: &[&str]) -> (Py, u16) {
     let port = free_port(false);
@@ -457,6 +452,14 @@ fn hil_state_quaternion_with_the_kalman_filter_tracks_within_5_mm_without_chatte
     assert!(std <= 0.1, "rotor command std {std} N");
     let filter = &hil["state_filter"];
     assert_eq!(filter["kind"], "kalman", "{hil}");
+    assert!(
+        f(&filter["accel_std_m_s2"]) > 0.0,
+        "the accelerometer: {hil}"
+    );
+    // Per ENU axis, rows p, v, a, columns the p, v, a innovations.
+    let gains = filter["steady_gain"].as_array().unwrap();
+    assert_eq!(gains.len(), 3, "{hil}");
+    assert!(gains.iter().all(|k| f(&k[2][2]) > 0.1), "{hil}");
     let latency = &filter["latency"];
     assert!(f(&latency["ramp_lag_ms"]).abs() < 1e-3, "{latency}");
     assert!(f(&latency["delay_1_hz_ms"]).is_finite(), "{latency}");
