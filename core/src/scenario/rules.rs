@@ -579,7 +579,7 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
         ])
     {
         // A zero would make the filter's innovation covariance singular.
-        if !(v.is_finite() && v >= 1e-9 && v <= MAX_MAGNITUDE) {
+        if !(1e-9..=MAX_MAGNITUDE).contains(&v) {
             return Err(Invalid::new(
                 key,
                 format!("must be in [1e-9, {MAX_MAGNITUDE:e}] (m, m/s, m/s^2), got {v}"),
