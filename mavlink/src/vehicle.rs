@@ -1344,10 +1344,14 @@ mod tests {
     fn sys_status_health_follows_the_failsafe_bits() {
         use mav::MavSysStatusSensor as B;
         let s = sys_status(&flying(0));
+        // Everything present healthy, and the absent geofence too (not breached).
         assert_eq!(
             s.onboard_control_sensors_health,
-            s.onboard_control_sensors_present
+            s.onboard_control_sensors_present | B::MAV_SYS_STATUS_GEOFENCE
         );
+        assert!(!s
+            .onboard_control_sensors_present
+            .contains(B::MAV_SYS_STATUS_GEOFENCE));
         assert_eq!(
             s.onboard_control_sensors_enabled,
             s.onboard_control_sensors_present
