@@ -251,10 +251,13 @@ pub mod source {
     pub const SCRIPT: u8 = 0;
     /// A ground station's `PARAM_SET`.
     pub const GROUND_STATION: u8 = 1;
+    /// A restarted plant's slot: the scenario's own values again, revision 0 ([`super::Tuning::restart`]).
+    pub const RESTART: u8 = 2;
 
     pub fn name(source: u8) -> &'static str {
         match source {
             SCRIPT => "script",
+            RESTART => "restart",
             _ => "ground-station",
         }
     }
@@ -298,6 +301,15 @@ impl Tuning {
             requests: Vec::new(),
             made: 0,
         }
+    }
+
+    /// A restarted plant's slot starts again from the scenario's values (revision 0; a changed
+    /// set lived in the process that died): the message that tells every node so, to publish
+    /// before the first state. A node takes a lower revision than its own as this new start.
+    pub fn restart(&mut self, t: f64) -> ParamsMsg {
+        let mut m = self.message(t, COUNT as u8, f64::NAN, source::RESTART, 0);
+        m.status = status::APPLIED;
+        m
     }
 
     /// The revision in force (0: the scenario's own values).
@@ -400,7 +412,7 @@ pub fn csv_line(m: &ParamsMsg) -> String {
     };
     num(m.header.t, &mut line);
     line.push_str(&format!("{},", m.rev));
-    line.push_str(Param::from_index(m.param).map_or("?", Param::name));
+    line.push_str(Param::from_index(m.param).map_or("*", Param::name));
     line.push(',');
     num(m.requested, &mut line);
     num(m.previous, &mut line);
@@ -432,9 +444,13 @@ impl Retuner {
         }
     }
 
-    /// A set as it arrives (the newest revision wins).
+    /// A set as it arrives (the newest revision wins; a restart message starts the count again).
     pub fn take(&mut self, m: &ParamsMsg) {
-        if self.newest.is_none_or(|n| m.rev >= n.rev) {
+        if m.source == source::RESTART {
+            self.newest = Some(*m);
+            // Applied again at the next state, though its revision may equal ours.
+            self.applied = u32::MAX;
+        } else if self.newest.is_none_or(|n| m.rev >= n.rev) {
             self.newest = Some(*m);
         }
     }
@@ -442,7 +458,7 @@ impl Retuner {
     /// The scenario to retune to before stepping on a state of revision `state_rev`, once.
     pub fn due(&mut self, state_rev: u32) -> Option<Scenario> {
         let m = self.newest?;
-        if m.rev == self.applied || m.rev > state_rev {
+        if m.rev == self.applied || (self.applied != u32::MAX && m.rev > state_rev) {
             return None;
         }
         self.applied = m.rev;
@@ -550,6 +566,29 @@ mod tests {
         assert_eq!(tuned.gains.k_v, 2.5);
         assert_eq!(tuned.gains.k_p, sc.gains.k_p);
         assert!(node.due(1).is_none(), "once");
+    }
+
+    #[test]
+    fn a_restarted_plant_brings_every_node_back_to_the_scenarios_values() {
+        let sc = scenario();
+        let mut tuning = Tuning::new(&sc);
+        tuning.request(request(Param::KV, 2.5, 1));
+        let mut node = Retuner::new(&sc);
+        for m in tuning.due(1.0) {
+            node.take(&m);
+        }
+        assert_eq!(node.due(1).unwrap().gains.k_v, 2.5);
+        // The plant's slot restarts: revision 0 again, announced before its first state.
+        let mut again = Tuning::new(&sc);
+        node.take(&again.restart(0.0));
+        assert_eq!(node.due(0).unwrap().gains.k_v, sc.gains.k_v);
+        // And its next change (revision 1, lower than the node's old 1? equal) is taken.
+        again.request(request(Param::KO, 50.0, 2));
+        for m in again.due(0.5) {
+            node.take(&m);
+        }
+        let tuned = node.due(1).unwrap();
+        assert_eq!((tuned.gains.k_o, tuned.gains.k_v), (50.0, sc.gains.k_v));
     }
 
     #[test]
