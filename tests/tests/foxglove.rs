@@ -385,10 +385,21 @@ fn a_live_view_serves_the_runs_channels_and_a_stalled_client_disturbs_nothing() 
 
     // The stalled client held nobody up.
     assert_eq!(rec["rows_lost"].as_u64(), Some(0), "{rec}");
-    // One row without its actuator command is what a real-time run without any live view
-    // makes too (measured: 800 rows, 1 partial, the actuator's): the plant ends the run before
-    // the last command arrives.
-    assert!(rec["partial_rows"].as_u64().unwrap() <= 1, "{rec}");
+    // Rows without their actuator command only where a real-time run without any live view
+    // has them too: at the start (the states before the first setpoint get no command; more of
+    // them on a loaded machine) and at the end (the plant ends the run before the last command
+    // arrives). None in the flight, where the stalled client was connected.
+    let last_state = rec["topics"]["igc/state"]["last"].as_u64().unwrap();
+    for gap in rec["topics"]["igc/actuator"]["uncovered_source"]
+        .as_array()
+        .unwrap()
+    {
+        let (from, to) = (gap[0].as_u64().unwrap(), gap[1].as_u64().unwrap());
+        assert!(
+            from == 0 || to + 1 >= last_state,
+            "states {from}..={to} without a command mid-flight: {rec}"
+        );
+    }
     assert_eq!(
         rec["partial_rows"], rec["partial_rows_by_topic"]["actuator"],
         "{rec}"
