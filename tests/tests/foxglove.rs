@@ -415,7 +415,13 @@ fn a_live_view_serves_the_runs_channels_and_a_stalled_client_disturbs_nothing() 
             // A VM stall of 20-200 ms trips the inner loop's state watchdog with or without
             // any observer (tests/tests/observers.rs measures that baseline).
             let vm_stall = p == "inner" && e["cause"] == "state-stale" && length <= 0.2;
-            assert!(vm_stall, "{p}: {e}");
+            // The first outer tick's field, computed cold, can miss the outer loop's half-period
+            // wait: one tick of field-stale at t = 0, before any client matters.
+            let cold_start = p == "outer"
+                && e["cause"] == "field-stale"
+                && e["t_start"].as_f64() == Some(0.0)
+                && length <= 0.02;
+            assert!(vm_stall || cold_start, "{p}: {e}");
         }
     }
     let live = &rec["live"];
