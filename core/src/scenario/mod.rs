@@ -524,6 +524,46 @@ position = [20.0, -10.0, 5.0]
     }
 
     #[test]
+    fn a_param_script_is_checked_in_time_order_and_errors_name_the_table_and_line() {
+        let with = |t: &str| format!("{GOOD}\n{t}");
+        let change = |at: &str, name: &str, value: &str| {
+            format!("[[param]]\nat = {at}\nname = \"{name}\"\nvalue = {value}\n")
+        };
+        let sc = parse(&with(&change("1.0", "k_v", "5.0"))).unwrap();
+        assert_eq!(sc.params.len(), 1);
+        for (tables, key, says) in [
+            (
+                change("1.0", "kv", "5.0"),
+                "param[0].name",
+                "no parameter `kv`",
+            ),
+            (
+                change("1.0", "v_r", "-1.0"),
+                "param[0].value",
+                "must be positive",
+            ),
+            (change("-1.0", "k_v", "5.0"), "param[0].at", "non-negative"),
+            (change("nan", "k_v", "5.0"), "param[0].at", "finite"),
+            // Each is fine alone; in time order the second breaks lambda < d_in < d_in0.
+            (
+                change("2.0", "d_in", "1.1") + &change("1.0", "d_in0", "1.0"),
+                "param[0].value",
+                "lambda < d_in < d_in0",
+            ),
+        ] {
+            let e = parse(&with(&tables)).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
+            assert!(e.message.contains(says), "{e}");
+            assert!(e.line.is_some(), "{e}");
+        }
+        let e = parse(&with(
+            "[[param]]\nat = 1.0\nname = \"k_v\"\nvalue = 5.0\nwhen = 2\n",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("when"), "{e}");
+    }
+
+    #[test]
     fn unknown_key_is_rejected_with_its_line() {
         expect_error("mass = 0.7", "mass = 0.7\nmas = 1.0", 6, "mas");
     }
