@@ -57,6 +57,13 @@ pub fn write_stderr(text: &str) {
 /// Helpers shared by the unit tests of this crate and the layers above it.
 #[doc(hidden)]
 pub mod testing {
+    /// A scenario the project ships (`scenarios/NAME.toml`, beside the workspace's crates).
+    pub fn shipped(name: &str) -> crate::scenario::Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../scenarios/{name}.toml"));
+        crate::scenario::Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
+    }
+
     /// Deterministic pseudo-random numbers in `[-1, 1)` (xorshift; no dependency for tests).
     pub fn uniform() -> impl FnMut() -> f64 {
         let mut state = 0x2545_f491_4f6c_dd1d_u64;

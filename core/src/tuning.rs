@@ -476,9 +476,7 @@ mod tests {
     use super::*;
 
     fn scenario() -> Scenario {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios/paper-simulink.toml");
-        Scenario::from_file(&path).unwrap()
+        crate::testing::shipped("paper-simulink")
     }
 
     fn request(p: Param, value: f64, id: u32) -> ParamRequestMsg {

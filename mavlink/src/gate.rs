@@ -368,11 +368,9 @@ mod tests {
     use crate::signing::Key;
     use crate::vehicle::{Counters, Endpoint, FrameReader, Now};
     use igc::scenario::Scenario;
-    use std::path::Path;
 
     fn scenario() -> Scenario {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        Scenario::from_file(&root.join("scenarios/paper-simulink.toml")).unwrap()
+        igc::testing::shipped("paper-simulink")
     }
 
     fn addr(port: u16) -> Option<SocketAddr> {

@@ -1260,11 +1260,9 @@ impl Endpoint {
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
-    use std::path::Path;
 
     fn scenario() -> Scenario {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        Scenario::from_file(&root.join("scenarios/paper-simulink.toml")).unwrap()
+        igc::testing::shipped("paper-simulink")
     }
 
     fn header(sys: u8, comp: u8) -> MavHeader {

@@ -168,11 +168,21 @@ fn access_problem() -> Option<String> {
 /// before the next), and the plant paces the run to the recorder's heartbeat so that the
 /// recorder loses nothing (see `executor`).
 pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
+    topic_keeping(node, run, topic, 0)
+}
+
+/// [`topic`] that keeps its newest `history` samples for a subscriber that joins later.
+fn topic_keeping<T: msg::Wire>(
+    node: &Node<Svc>,
+    run: &str,
+    topic: &str,
+    history: usize,
+) -> Res<Topic<T>> {
     let name = service_name(run, topic)?;
     node.service_builder(&name)
         .publish_subscribe::<Wire<T>>()
         .enable_safe_overflow(true)
-        .history_size(0)
+        .history_size(history)
         .subscriber_max_buffer_size(QUEUE_DEPTH)
         .subscriber_max_borrowed_samples(4)
         .max_publishers(2)
@@ -187,29 +197,13 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
 /// subscriber that joins later (a restarted node, the recorder, `igc-gcs`), and any process may
 /// publish (only the plant's slot does).
 pub fn params_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamsMsg>> {
-    kept_topic(node, run, msg::service::PARAMS)
+    topic_keeping(node, run, msg::service::PARAMS, 1)
 }
 
 /// A ground station's parameter requests (`igc/params/request`), to the plant's slot (none
 /// kept: a restarted plant must not apply an old request again).
 pub fn param_request_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamRequestMsg>> {
     topic(node, run, msg::service::PARAM_REQUEST)
-}
-
-fn kept_topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topic<T>> {
-    let name = service_name(run, topic)?;
-    node.service_builder(&name)
-        .publish_subscribe::<Wire<T>>()
-        .enable_safe_overflow(true)
-        .history_size(1)
-        .subscriber_max_buffer_size(QUEUE_DEPTH)
-        .subscriber_max_borrowed_samples(4)
-        .max_publishers(2)
-        .max_subscribers(8)
-        .max_nodes(12)
-        .open_or_create()
-        .context(format!("opening the service {name}"))
-        .map_err(with_access_hint)
 }
 
 /// A publisher: it never blocks (see [`topic`]).

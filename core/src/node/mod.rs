@@ -89,9 +89,7 @@ mod tests {
     use crate::scenario::Scenario;
 
     fn scenario() -> Scenario {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios/paper-simulink.toml");
-        Scenario::from_file(&path).unwrap()
+        crate::testing::shipped("paper-simulink")
     }
 
     #[test]
