@@ -29,8 +29,10 @@
 //!
 //! # Commands (see the README section "Hardware in the loop (MAVLink)")
 //!
-//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, `controls[i] = f_i / force_max` for rotors `1..n` in
-//!   the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear in force.
+//! - Torque mode: `HIL_ACTUATOR_CONTROLS`, by default `controls[i] = f_i / force_max` for rotors
+//!   `1..n` in the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear
+//!   in force; with `hil.actuator_output = "px4_normalized"` PX4's normalised motor commands in
+//!   PX4's motor order through the thrust curve ([`crate::px4`]).
 //! - Rate mode: `SET_ATTITUDE_TARGET` with FRD body rates and `thrust = u_T / thrust_scale`,
 //!   [`thrust_scale`] = `n force_max` with `n` rotors, else `2 m g`.
 //!
@@ -182,7 +184,14 @@ pub struct LinkState {
     pub o: UnitQuaternion<f64>,
     /// rad/s, world
     pub omega_world: Vector3<f64>,
+    /// What an accelerometer measures (thrust and every other non-gravitational force over
+    /// the mass), FLU body, m/s^2: `HIL_STATE_QUATERNION`'s `xacc..zacc` (1 mG steps); `None`
+    /// from `ODOMETRY`, which carries none.
+    pub specific_force_body: Option<Vector3<f64>>,
 }
+
+/// m/s^2 per G: the unit of `HIL_STATE_QUATERNION`'s `xacc..zacc` (mG).
+pub const G0: f64 = 9.80665;
 
 impl LinkState {
     /// Plant time, s.
@@ -259,6 +268,7 @@ pub fn state_from_odometry(m: &mav::ODOMETRY_DATA) -> Result<LinkState, Reject> 
         v,
         o,
         omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+        specific_force_body: None,
     })
 }
 
@@ -279,6 +289,9 @@ pub fn state_from_hil_state_quaternion(
         v: enu_from_ned(&v_ned),
         o,
         omega_world: omega_world_from_rates_frd(&o, &v3(m.rollspeed, m.pitchspeed, m.yawspeed)),
+        specific_force_body: Some(flu_from_frd(
+            &(Vector3::new(m.xacc as f64, m.yacc as f64, m.zacc as f64) * (G0 * 1e-3)),
+        )),
     })
 }
 
@@ -369,6 +382,16 @@ pub fn hil_actuator_controls(
     let mut controls = [0.0f32; 16];
     let n = forces.len().min(igc::rotors::MAX_ROTORS);
     controls[..n].copy_from_slice(&rotor_controls(&forces[..n], force_max));
+    hil_actuator_controls_of(time_usec, controls, lockstep)
+}
+
+/// `HIL_ACTUATOR_CONTROLS` carrying `controls` as given (see [`crate::px4::ActuatorMap`]),
+/// armed, HIL.
+pub fn hil_actuator_controls_of(
+    time_usec: u64,
+    controls: [f32; 16],
+    lockstep: bool,
+) -> mav::HIL_ACTUATOR_CONTROLS_DATA {
     mav::HIL_ACTUATOR_CONTROLS_DATA {
         time_usec,
         flags: if lockstep {

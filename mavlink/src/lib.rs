@@ -5,5 +5,7 @@
 pub mod gate;
 pub mod hil;
 pub mod link;
+pub mod px4;
 pub mod signing;
+pub mod state_filter;
 pub mod vehicle;

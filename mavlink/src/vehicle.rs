@@ -1260,11 +1260,9 @@ impl Endpoint {
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
-    use std::path::Path;
 
     fn scenario() -> Scenario {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        Scenario::from_file(&root.join("scenarios/paper-simulink.toml")).unwrap()
+        igc::testing::shipped("paper-simulink")
     }
 
     fn header(sys: u8, comp: u8) -> MavHeader {
@@ -1344,10 +1342,14 @@ mod tests {
     fn sys_status_health_follows_the_failsafe_bits() {
         use mav::MavSysStatusSensor as B;
         let s = sys_status(&flying(0));
+        // Everything present healthy, and the absent geofence too (not breached).
         assert_eq!(
             s.onboard_control_sensors_health,
-            s.onboard_control_sensors_present
+            s.onboard_control_sensors_present | B::MAV_SYS_STATUS_GEOFENCE
         );
+        assert!(!s
+            .onboard_control_sensors_present
+            .contains(B::MAV_SYS_STATUS_GEOFENCE));
         assert_eq!(
             s.onboard_control_sensors_enabled,
             s.onboard_control_sensors_present

@@ -524,6 +524,46 @@ position = [20.0, -10.0, 5.0]
     }
 
     #[test]
+    fn a_param_script_is_checked_in_time_order_and_errors_name_the_table_and_line() {
+        let with = |t: &str| format!("{GOOD}\n{t}");
+        let change = |at: &str, name: &str, value: &str| {
+            format!("[[param]]\nat = {at}\nname = \"{name}\"\nvalue = {value}\n")
+        };
+        let sc = parse(&with(&change("1.0", "k_v", "5.0"))).unwrap();
+        assert_eq!(sc.params.len(), 1);
+        for (tables, key, says) in [
+            (
+                change("1.0", "kv", "5.0"),
+                "param[0].name",
+                "no parameter `kv`",
+            ),
+            (
+                change("1.0", "v_r", "-1.0"),
+                "param[0].value",
+                "must be positive",
+            ),
+            (change("-1.0", "k_v", "5.0"), "param[0].at", "non-negative"),
+            (change("nan", "k_v", "5.0"), "param[0].at", "finite"),
+            // Each is fine alone; in time order the second breaks lambda < d_in < d_in0.
+            (
+                change("2.0", "d_in", "1.1") + &change("1.0", "d_in0", "1.0"),
+                "param[0].value",
+                "lambda < d_in < d_in0",
+            ),
+        ] {
+            let e = parse(&with(&tables)).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
+            assert!(e.message.contains(says), "{e}");
+            assert!(e.line.is_some(), "{e}");
+        }
+        let e = parse(&with(
+            "[[param]]\nat = 1.0\nname = \"k_v\"\nvalue = 5.0\nwhen = 2\n",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("when"), "{e}");
+    }
+
+    #[test]
     fn unknown_key_is_rejected_with_its_line() {
         expect_error("mass = 0.7", "mass = 0.7\nmas = 1.0", 6, "mas");
     }
@@ -751,6 +791,47 @@ position = [20.0, -10.0, 5.0]
              \n[failsafe]\nlockstep_wait_ms = 1\nhang_ms = 100\n"
         );
         parse(&ok).unwrap();
+    }
+
+    #[test]
+    fn px4_actuator_output_and_the_state_filter_are_read_and_bad_values_named() {
+        let sc = parse(&format!(
+            "{GOOD}\n[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.3\n\
+             state_filter = \"kalman\"\nfilter_jerk_psd = 2.5\n"
+        ))
+        .unwrap();
+        assert_eq!(sc.hil.actuator_output, ActuatorOutput::Px4Normalized);
+        assert_eq!(sc.hil.thrust_model_factor, 0.3);
+        assert_eq!(sc.hil.state_filter, StateFilterKind::Kalman);
+        assert_eq!(sc.hil.filter_jerk_psd, 2.5);
+        let d = parse(GOOD).unwrap().hil;
+        assert_eq!(d.actuator_output, ActuatorOutput::ForceLinear);
+        assert_eq!(d.state_filter, StateFilterKind::None);
+        // THR_MDL_FAC outside [0, 1], and filter noises that would make it singular.
+        for (key, v, needle) in [
+            ("thrust_model_factor", "1.5", "THR_MDL_FAC"),
+            ("thrust_model_factor", "-0.1", "THR_MDL_FAC"),
+            ("thrust_model_factor", "nan", "THR_MDL_FAC"),
+            ("filter_jerk_psd", "0", "positive"),
+            ("filter_velocity_std_m_s", "0", "1e-9"),
+            ("filter_position_std_m", "[0.01, 0.0, 0.01]", "1e-9"),
+        ] {
+            let e = expect_error(
+                "[initial]",
+                &format!("[hil]\n{key} = {v}\n\n[initial]"),
+                30,
+                needle,
+            );
+            assert_eq!(e.key.as_deref(), Some(format!("hil.{key}").as_str()), "{e}");
+        }
+        // A mode that is not one: the parse error names the line and the key.
+        let e = expect_error(
+            "[initial]",
+            "[hil]\nactuator_output = \"pwm\"\n\n[initial]",
+            30,
+            "force_linear",
+        );
+        assert_eq!(e.key.as_deref(), Some("actuator_output"), "{e}");
     }
 
     #[test]
