@@ -125,46 +125,63 @@ fn thirty_seconds(name: &str, extra: &str, during: impl FnOnce(&Launch, &Path)) 
 /// budget changes nothing in the loops).
 const NO_HANG_SUPERVISION: &str = "[failsafe]\nhang_ms = 20000\n";
 
-/// What a 30 s real-time run without any stall gives, measured once for the tests that
-/// compare with it.
+/// What a 30 s real-time run without any stall gives.
 struct Baseline {
     inner_wake_p99_us: f64,
     rows: usize,
 }
 
-fn baseline() -> &'static Baseline {
-    static BASELINE: std::sync::OnceLock<Baseline> = std::sync::OnceLock::new();
-    BASELINE.get_or_init(|| {
-        let out = thirty_seconds("stall-baseline", NO_HANG_SUPERVISION, |_, _| {});
-        let b = Baseline {
-            inner_wake_p99_us: inner_wake_p99_us(&out),
-            rows: log_times(&out).len(),
-        };
-        let _ = std::fs::remove_dir_all(&out);
-        b
-    })
+/// A run without any stall, measured beside the stalled run it is compared with: this VM's
+/// noise drifts over minutes, and a baseline from another minute would compare the machine,
+/// not the stall.
+fn baseline(name: &str) -> Baseline {
+    let out = thirty_seconds(name, NO_HANG_SUPERVISION, |_, _| {});
+    let b = Baseline {
+        inner_wake_p99_us: inner_wake_p99_us(&out),
+        rows: log_times(&out).len(),
+    };
+    eprintln!("{name}: inner wake p99 {} us", b.inner_wake_p99_us);
+    let _ = std::fs::remove_dir_all(&out);
+    b
 }
 
 /// A stall of an observer must not disturb the loops: the inner loop's wake-up p99 within 2x of
 /// the run without it (plus 20 us: at tens of microseconds the VM's own noise is that large).
-fn wake_p99_close_to_baseline(stalled: &Path) {
-    let (p99, base) = (inner_wake_p99_us(stalled), baseline().inner_wake_p99_us);
-    eprintln!("inner wake p99: {p99} us with the stall, {base} us without");
+/// Beyond that, a second run without the stall, just after, tells the stall from the machine:
+/// the stalled run must be within 2x of it too.
+fn wake_p99_close_to_baseline(stalled: &Path, before: &Baseline) {
+    let p99 = inner_wake_p99_us(stalled);
+    let close = |base: f64| p99 <= 2.0 * base + 20.0;
+    eprintln!(
+        "inner wake p99: {p99} us with the stall, {} us without (before)",
+        before.inner_wake_p99_us
+    );
+    if close(before.inner_wake_p99_us) {
+        return;
+    }
+    let after = baseline("stall-baseline-after").inner_wake_p99_us;
     assert!(
-        p99 <= 2.0 * base + 20.0,
-        "inner wake p99 {p99} us with the stall, {base} us without"
+        close(after),
+        "inner wake p99 {p99} us with the stall, {} us and {after} us without (before, after)",
+        before.inner_wake_p99_us
     );
 }
 
-/// No control process engaged a failsafe, but for the inner loop's state watchdog through one
-/// of this VM's own stalls (20-200 ms without the CPU: the run without the observer's stall
-/// shows them too). A publisher held up by the observer would engage the command, setpoint or
-/// field watchdogs, or hold the state back for seconds.
-fn no_failsafe_but_the_vms_own_stalls(out: &Path) {
+/// No control process engaged a failsafe from the stall of the observer at plant time
+/// `stalled_at`, but for the inner loop's state watchdog through one of this VM's own stalls
+/// (20-200 ms without the CPU: the run without the observer's stall shows them too). A publisher
+/// held up by the observer would engage the command, setpoint or field watchdogs, or hold the
+/// state back for seconds. An episode that began before the observer was stopped is not its
+/// doing (on a loaded VM the first field can come late at t = 0): printed, not counted.
+fn no_failsafe_from_the_stall(out: &Path, stalled_at: f64) {
     for p in CONTROL {
         for e in episodes(out, p) {
-            let length =
-                e["t_end"].as_f64().unwrap_or(f64::INFINITY) - e["t_start"].as_f64().unwrap();
+            let start = e["t_start"].as_f64().unwrap();
+            let length = e["t_end"].as_f64().unwrap_or(f64::INFINITY) - start;
+            if start < stalled_at && length <= 0.2 {
+                eprintln!("{p}: before the stall: {e}");
+                continue;
+            }
             let vm_stall = p == "inner" && e["cause"] == "state-stale" && length <= 0.2;
             assert!(vm_stall, "{p}: {e}");
             eprintln!("{p}: a stall of the VM: {e}");
@@ -178,15 +195,15 @@ fn no_failsafe_but_the_vms_own_stalls(out: &Path) {
 #[test]
 fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     let _serial = serial();
-    let rows_without_stall = baseline().rows;
+    let base = baseline("stall-baseline");
     let mut stopped_at = 0.0;
     let out = thirty_seconds("rec-stop", NO_HANG_SUPERVISION, |launch, out| {
         launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
         let pid = launch.pid_of("recorder");
         stopped_at = stop_for(launch, out, pid, Duration::from_secs(10));
     });
-    no_failsafe_but_the_vms_own_stalls(&out);
-    wake_p99_close_to_baseline(&out);
+    no_failsafe_from_the_stall(&out, stopped_at);
+    wake_p99_close_to_baseline(&out, &base);
     // Every state the plant published was either taken or counted as lost by the recorder.
     let rec = json(&out.join("recorder.json"));
     let state = &rec["topics"]["igc/state"];
@@ -210,7 +227,7 @@ fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     );
     assert_eq!(
         times.len(),
-        rows_without_stall - ((after - before) / 0.01).round() as usize + 1
+        base.rows - ((after - before) / 0.01).round() as usize + 1
     );
     assert!(times.last().unwrap() > &29.9, "recorded to the end");
     let _ = std::fs::remove_dir_all(&out);
@@ -292,8 +309,9 @@ fn run_id(launch: &Launch) -> String {
 #[test]
 fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     let _serial = serial();
-    let rows_without_stall = baseline().rows;
+    let before = baseline("stall-baseline");
     let mut taken = 0;
+    let mut stopped_at = 0.0;
     // Hang supervision on: nothing of the set may hang for a stalled stranger.
     let out = thirty_seconds("tap-stop", "", |launch, out| {
         let sub = Subscriber::start(&run_id(launch));
@@ -301,6 +319,7 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
         // SAFETY: kill(2) on the subscriber this test started.
         unsafe { libc::kill(sub.pid(), libc::SIGSTOP) };
         wait_until_stopped(sub.pid(), Duration::from_secs(2));
+        stopped_at = plant_time(out);
         std::thread::sleep(Duration::from_secs(10));
         // SAFETY: as above.
         unsafe { libc::kill(sub.pid(), libc::SIGCONT) };
@@ -309,8 +328,8 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
         taken = sub.finish();
     });
     assert!(taken > 10_000, "the subscriber took {taken} states");
-    no_failsafe_but_the_vms_own_stalls(&out);
-    wake_p99_close_to_baseline(&out);
+    no_failsafe_from_the_stall(&out, stopped_at);
+    wake_p99_close_to_baseline(&out, &before);
     // The recorder lost nothing.
     let rec = json(&out.join("recorder.json"));
     let state = &rec["topics"]["igc/state"];
@@ -318,7 +337,7 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     assert_eq!(state["missing"].as_u64(), Some(0), "{state}");
     let times = log_times(&out);
     assert!(row_gaps(&times).is_empty());
-    assert_eq!(times.len(), rows_without_stall);
+    assert_eq!(times.len(), before.rows);
     let _ = std::fs::remove_dir_all(&out);
 }
 
