@@ -49,6 +49,10 @@ pub mod wake {
     pub const ACTUATOR: EventId = EventId::new(5);
     pub const START: EventId = EventId::new(8);
     pub const STOP: EventId = EventId::new(9);
+    /// Split set, launcher to its gateway: every local port is connected.
+    pub const READY: EventId = EventId::new(10);
+    /// Split set, gateway to its launcher: the other part is ready too; START may go.
+    pub const LINK_UP: EventId = EventId::new(11);
 }
 
 /// The processes of the set, by their node and wake-service names.
@@ -70,6 +74,13 @@ pub mod topology {
         (FIELD, &[OUTER, RECORDER]),
         (SETPOINT, &[INNER, RECORDER]),
         (ACTUATOR, &[PLANT, RECORDER]),
+    ];
+    /// The one process that publishes each topic.
+    pub const PUBLISHER: [(&str, &str); 4] = [
+        (STATE, PLANT),
+        (FIELD, GUIDANCE),
+        (SETPOINT, OUTER),
+        (ACTUATOR, INNER),
     ];
 }
 

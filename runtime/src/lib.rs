@@ -7,5 +7,6 @@ pub mod error;
 pub mod executor;
 pub mod heartbeat;
 pub mod ipc;
+pub mod part;
 pub mod signals;
 pub mod timing;

@@ -5,9 +5,11 @@
 //!
 //! - [`wire`]: the documented, versioned encoding of each sample type;
 //! - [`topics`]: which topics exist, their keys, and which a part exports and imports;
+//! - [`link`]: the liveliness of the two parts, their readiness, and the end of the run;
 //! - [`outbox`]: the bounded hand-over between the iceoryx2 side and the Zenoh side, which
 //!   drops and counts rather than blocks.
 
+pub mod link;
 pub mod outbox;
 pub mod topics;
 pub mod wire;

@@ -30,11 +30,12 @@ use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, S
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
 use igc_zenoh::outbox::{self, Offered};
-use igc_zenoh::topics::{self, Part, Topic};
+use igc_zenoh::link;
+use igc_zenoh::topics::{self, Part, Routes, Topic};
 use igc_zenoh::wire::{self, Encoded};
 use serde::Serialize;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 use zenoh::Wait;
@@ -65,6 +66,11 @@ struct Args {
     /// Samples each outbox holds before it drops (each way).
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     queue: u32,
+    /// Started by `igc launch --part` as one part of a split set: hold the imports until START,
+    /// tell the launcher when the other part is ready too, and carry the end of the run both
+    /// ways (see `link`).
+    #[arg(long, requires = "part")]
+    launched: bool,
     /// How often the exported topics are drained, us.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
@@ -83,7 +89,9 @@ fn parse_run(s: &str) -> Result<String, String> {
 }
 
 /// The process name: node `igc-<run>-zenoh`, wake service `wake/zenoh`.
-const ZENOH: &str = "zenoh";
+const ZENOH: &str = igc_runtime::part::GATEWAY;
+/// The launcher's wake service (`wake/launch`): told when the other part is ready.
+const LAUNCH: &str = "launch";
 
 fn main() -> ExitCode {
     igc_runtime::args::run_process(ZENOH, run)
@@ -131,7 +139,8 @@ struct TopicReport {
 
 /// One exported topic: its local subscriber.
 trait Export {
-    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<u64>;
+    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts)
+        -> Res<Option<(u64, f64)>>;
 }
 
 struct ExportPort<T: Encoded> {
@@ -141,11 +150,15 @@ struct ExportPort<T: Encoded> {
 }
 
 impl<T: Encoded> Export for ExportPort<T> {
-    /// Everything queued since the last drain, in order; returns the last state seq seen.
-    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<u64> {
-        let mut last = igc_runtime::heartbeat::NO_PROGRESS;
+    /// Everything queued since the last drain, in order; the last sample's (seq, t).
+    fn drain(
+        &mut self,
+        out: &outbox::Sender<(usize, Vec<u8>)>,
+        counts: &Counts,
+    ) -> Res<Option<(u64, f64)>> {
+        let mut last = None;
         while let Some(m) = ipc::next(&self.sub)? {
-            last = m.header().seq;
+            last = Some((m.header().seq, m.header().t));
             match out.offer((self.index, wire::encode(&m))) {
                 Offered::Queued => add(&counts.queued),
                 Offered::Dropped => add(&counts.export_dropped),
@@ -160,7 +173,13 @@ impl<T: Encoded> Export for ExportPort<T> {
 trait Import {
     /// Publishes the sample in `bytes`; `Ok(None)` when they are not one (counted by the
     /// caller); the wake-ups it owes otherwise.
-    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Vec<Wake>, wire::WireError>>;
+    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Delivered, wire::WireError>>;
+}
+
+/// An imported sample published: its (seq, t) and the wake-ups it owes.
+struct Delivered {
+    seq_t: (u64, f64),
+    wakes: Vec<Wake>,
 }
 
 type Wake = (&'static str, iceoryx2::prelude::EventId);
@@ -171,16 +190,20 @@ struct ImportPort<T: Encoded> {
 }
 
 impl<T: Encoded> Import for ImportPort<T> {
-    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Vec<Wake>, wire::WireError>> {
+    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Delivered, wire::WireError>> {
         let m: T = match wire::decode(bytes) {
             Ok(m) => m,
             Err(e) => return Ok(Err(e)),
         };
         // As it was: the sample is forwarded bit for bit (its stamps are the sender's clock).
         ipc::send(&self.publisher, m)?;
-        Ok(Ok(match self.topic {
-            Topic::State => topics::wakes_for_state(m.header().seq, divider),
-            t => topics::consumer_of(t).into_iter().collect(),
+        let h = m.header();
+        Ok(Ok(Delivered {
+            seq_t: (h.seq, h.t),
+            wakes: match self.topic {
+                Topic::State => topics::wakes_for_state(h.seq, divider),
+                t => topics::consumer_of(t).into_iter().collect(),
+            },
         }))
     }
 }
@@ -295,25 +318,28 @@ fn run() -> Res<()> {
     }
     let counts: Arc<Vec<Counts>> = Arc::new(directions.iter().map(|_| Counts::default()).collect());
 
-    // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread.
+    // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread; the last
+    // publisher ends the run on the other part (`link::stop_key`), after every sample before it.
     let mut export_ports = Vec::new();
     let mut publishers = Vec::new();
+    let declare = |key: String| {
+        session
+            .declare_publisher(key.clone())
+            // Block: only this gateway's sender thread waits for a congested link, and
+            // the outbox in front of it drops and counts; zenoh's own `Drop` would lose
+            // samples uncounted whenever its transmit task is late by a millisecond.
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .priority(zenoh::qos::Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| format!("declaring the Zenoh publisher {key}: {e}"))
+    };
     for (i, &t) in exports.iter().enumerate() {
         export_ports.push(export_port(&node, &run, t, i)?);
-        let key = topics::key(&run, t);
-        publishers.push(
-            session
-                .declare_publisher(key.clone())
-                // Block: only this gateway's sender thread waits for a congested link, and
-                // the outbox in front of it drops and counts; zenoh's own `Drop` would lose
-                // samples uncounted whenever its transmit task is late by a millisecond.
-                .congestion_control(zenoh::qos::CongestionControl::Block)
-                .priority(zenoh::qos::Priority::RealTime)
-                .express(true)
-                .wait()
-                .map_err(|e| format!("declaring the Zenoh publisher {key}: {e}"))?,
-        );
+        publishers.push(declare(topics::key(&run, t))?);
     }
+    let stop_index = publishers.len();
+    publishers.push(declare(link::stop_key(&run))?);
     let (to_zenoh, from_local) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
     let sender = {
         let counts = counts.clone();
@@ -323,9 +349,12 @@ fn run() -> Res<()> {
                 // Ends when the main loop drops its end of the outbox.
                 while let Ok(item) = from_local.take(Duration::from_millis(100)) {
                     if let Some((i, bytes)) = item {
-                        match publishers[i].put(bytes).wait() {
-                            Ok(()) => add(&counts[i].sent),
-                            Err(_) => add(&counts[i].send_errors),
+                        let put = publishers[i].put(bytes).wait();
+                        if let Some(c) = counts.get(i) {
+                            match put {
+                                Ok(()) => add(&c.sent),
+                                Err(_) => add(&c.send_errors),
+                            }
                         }
                     }
                 }
@@ -357,6 +386,27 @@ fn run() -> Res<()> {
         );
     }
     drop(to_local);
+    // The other part ended the run: set after every sample it sent before (one Zenoh channel,
+    // in order), so what is in the import outbox then is the whole rest of the run.
+    let stopped_remotely = Arc::new(AtomicBool::new(false));
+    let _stop_sub = {
+        let flag = stopped_remotely.clone();
+        let key = link::stop_key(&from_run);
+        session
+            .declare_subscriber(key.clone())
+            .callback(move |_| flag.store(true, Ordering::Release))
+            .wait()
+            .map_err(|e| format!("declaring the Zenoh subscriber {key}: {e}"))?
+    };
+    let mut link = match (args.launched, args.part) {
+        (true, Some(part)) => Some(link::Link::open(
+            &session,
+            &run,
+            part.name(),
+            part.other().name(),
+        )?),
+        _ => None,
+    };
 
     let mut wake_targets: Vec<&'static str> = Vec::new();
     for &t in &imports {
@@ -370,6 +420,9 @@ fn run() -> Res<()> {
             }
         }
     }
+    if link.is_some() {
+        wake_targets.push(LAUNCH);
+    }
     let waker = Waker::new(&node, &run, &wake_targets)?;
     let inbox = ipc::Inbox::new(&node, &run, ZENOH)?;
     let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, &run, ZENOH)?;
@@ -382,54 +435,186 @@ fn run() -> Res<()> {
     );
 
     let poll = Duration::from_micros(args.poll_us);
-    let result = (|| -> Res<()> {
+    let other = args.part.map_or("other", |p| p.other().name());
+    let mut stats = LinkStats::default();
+    // The newest state seen either way: (seq, plant time).
+    let mut newest: Option<(u64, f64)> = None;
+    let result = (|| -> Res<End> {
+        // Standalone, the imports go out at once; launched, from START on (the local
+        // subscribers are all connected by then, and the other part started too).
+        let mut started = link.is_none();
+        let mut ready = false;
+        let mut link_up_said = false;
+        let mut present = false;
+        let mut lost_at: Option<(std::time::Instant, f64)> = None;
         loop {
-            // Imports: publish each one as it comes; wait at most one poll for the first.
-            let mut next = from_zenoh.take(poll).unwrap_or(None);
-            while let Some((j, bytes)) = next {
-                let i = exports.len() + j;
-                match import_ports[j].deliver(&bytes, schedule.divider)? {
-                    Ok(wakes) => {
-                        add(&counts[i].published);
-                        for (p, e) in wakes {
-                            waker.wake(p, e)?;
+            // Read before the imports are drained: whatever came before the stop is in the
+            // outbox already and goes out first.
+            let stop_seen = stopped_remotely.load(Ordering::Acquire);
+            let woken = if started {
+                // Imports: publish each one as it comes; wait at most one poll for the first.
+                let mut next = from_zenoh.take(poll).unwrap_or(None);
+                while let Some((j, bytes)) = next {
+                    let i = exports.len() + j;
+                    match import_ports[j].deliver(&bytes, schedule.divider)? {
+                        Ok(d) => {
+                            add(&counts[i].published);
+                            if imports[j] == Topic::State {
+                                newest = Some(d.seq_t);
+                            }
+                            for (p, e) in d.wakes {
+                                waker.wake(p, e)?;
+                            }
+                        }
+                        Err(e) => {
+                            if counts[i].refused.fetch_add(1, Ordering::Relaxed) == 0 {
+                                igc::say!("zenoh: {}: refused: {e}", directions[i].2);
+                            }
                         }
                     }
-                    Err(e) => {
-                        if counts[i].refused.fetch_add(1, Ordering::Relaxed) == 0 {
-                            igc::say!("zenoh: {}: refused: {e}", directions[i].2);
-                        }
-                    }
+                    next = from_zenoh.try_take();
                 }
-                next = from_zenoh.try_take();
-            }
+                inbox.wait(Duration::ZERO)?
+            } else {
+                inbox.wait(poll)?
+            };
             for (i, port) in export_ports.iter_mut().enumerate() {
                 let last = port.drain(&to_zenoh, &counts[i])?;
-                if exports[i] == Topic::State && last != igc_runtime::heartbeat::NO_PROGRESS {
-                    beats.progress(last, f64::NAN)?;
+                if exports[i] == Topic::State {
+                    if let Some(seq_t) = last {
+                        newest = Some(seq_t);
+                    }
                 }
+            }
+            if let Some((seq, t)) = newest {
+                beats.progress(seq, t)?;
             }
             beats.beat()?;
             if inbox.terminated() {
-                return Ok(());
+                return Ok(End::Terminated);
             }
-            if inbox.wait(Duration::ZERO)?.has(ipc::wake::STOP) {
-                return Ok(());
+            if woken.has(ipc::wake::STOP) {
+                return Ok(End::StoppedHere);
             }
+            if stop_seen {
+                return Ok(End::StoppedThere);
+            }
+            let Some(link) = link.as_mut() else { continue };
+            let peer = link.peer.clone();
+            if woken.has(ipc::wake::READY) && !ready {
+                link.declare_ready(&session)?;
+                ready = true;
+            }
+            if woken.has(ipc::wake::START) {
+                started = true;
+            }
+            if !link_up_said {
+                if let Some(other_run) = peer.other_run().filter(|_| !peer.present()) {
+                    return Err(format!(
+                        "the {other} part at [{}] is of run {other_run}, not {run}: give both \
+                         parts the same --run-id",
+                        args.listen.iter().chain(&args.connect).cloned().collect::<Vec<_>>().join(", ")
+                    )
+                    .into());
+                }
+                if ready && peer.ready() {
+                    waker.wake(LAUNCH, ipc::wake::LINK_UP)?;
+                    link_up_said = true;
+                    present = true;
+                }
+                continue;
+            }
+            let t = newest.map_or(0.0, |(_, t)| t);
+            match (present, peer.present()) {
+                (true, false) => {
+                    igc::say!("zenoh: link to the {other} part lost at plant time {t:.3} s");
+                    lost_at = Some((std::time::Instant::now(), t));
+                    present = false;
+                }
+                (false, true) => {
+                    if let Some((at, t_lost)) = lost_at.take() {
+                        let outage = at.elapsed().as_secs_f64();
+                        stats.outage_s += outage;
+                        stats.longest_outage_s = stats.longest_outage_s.max(outage);
+                        igc::say!(
+                            "zenoh: link to the {other} part regained at plant time {t:.3} s, after {outage:.3} s (lost at {t_lost:.3} s)"
+                        );
+                    }
+                    present = true;
+                }
+                _ => {}
+            }
+            stats.lost = peer.lost();
         }
     })();
+    // Ending the run here: the other part learns it after every sample sent before.
+    if matches!(result, Ok(End::StoppedHere | End::Terminated)) {
+        let _ = flush_and_stop(&mut export_ports, &to_zenoh, &counts, stop_index);
+    }
     drop(to_zenoh);
     let publishers = sender
         .join()
         .map_err(|_| "the gateway's Zenoh sender panicked")?;
     drop(subscribers);
     drop(publishers);
+    drop(link);
     let _ = session.close().wait();
-    result?;
-    report(&args, &directions, &counts)
+    let end = result?;
+    if end == End::StoppedThere {
+        igc::say!("zenoh: the {other} part ended the run");
+    }
+    report(&args, &directions, &counts, &stats, newest)
 }
 
-fn report(args: &Args, directions: &[(Topic, &'static str, String)], counts: &[Counts]) -> Res<()> {
+/// How the gateway's loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// STOP from this part (its launcher, at the end of the run or on Ctrl-C).
+    StoppedHere,
+    /// The other part's gateway put the stop key.
+    StoppedThere,
+    /// SIGTERM / SIGINT.
+    Terminated,
+}
+
+/// Outages of the link to the other part, for `zenoh.json`.
+#[derive(Debug, Default, Serialize)]
+struct LinkStats {
+    /// Times the other part's gateway went away.
+    lost: u64,
+    /// Total and longest time without it, s.
+    outage_s: f64,
+    longest_outage_s: f64,
+}
+
+/// The last samples of the exported topics, then the stop key, queued for the sender thread
+/// (the stop waits for room: it must not be the sample that is dropped).
+fn flush_and_stop(
+    export_ports: &mut [Box<dyn Export>],
+    to_zenoh: &outbox::Sender<(usize, Vec<u8>)>,
+    counts: &[Counts],
+    stop_index: usize,
+) -> Res<()> {
+    for (i, port) in export_ports.iter_mut().enumerate() {
+        port.drain(to_zenoh, &counts[i])?;
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(1);
+    while to_zenoh.offer((stop_index, Vec::new())) == Offered::Dropped {
+        if std::time::Instant::now() > deadline {
+            return Err("the stop could not be queued within 1 s".into());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+fn report(
+    args: &Args,
+    directions: &[(Topic, &'static str, String)],
+    counts: &[Counts],
+    link: &LinkStats,
+    newest: Option<(u64, f64)>,
+) -> Res<()> {
     let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
     let topics: Vec<TopicReport> = directions
         .iter()
@@ -480,6 +665,9 @@ fn report(args: &Args, directions: &[(Topic, &'static str, String)], counts: &[C
         "connect": args.connect,
         "queue": args.queue,
         "topics": topics,
+        "link": link,
+        // The newest state that crossed, either way: how far the run got on this part.
+        "newest_state": newest.map(|(seq, t)| serde_json::json!({"seq": seq, "t": t})),
     });
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .map_err(|e| format!("{}: {e}", path.display()))?;

@@ -81,19 +81,18 @@ pub fn parse_list(s: &str) -> Result<Vec<Topic>, String> {
     Ok(v)
 }
 
-/// One part of a split set, by where its processes run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Part {
-    /// Plant (or HIL bridge) and inner loop: the flight computer.
-    Vehicle,
-    /// Guidance, outer loop, recorder and telemetry: a companion or ground computer.
-    Ground,
+pub use igc_runtime::part::Part;
+
+/// Which way each topic goes for a part.
+pub trait Routes {
+    fn exports(self) -> Vec<Topic>;
+    fn imports(self) -> Vec<Topic>;
 }
 
-impl Part {
+impl Routes for Part {
     /// What this part's gateway sends to the other part: what its own processes publish and
     /// the other part's processes read.
-    pub fn exports(self) -> Vec<Topic> {
+    fn exports(self) -> Vec<Topic> {
         match self {
             // Guidance, outer and recorder read states; the recorder reads commands and params.
             Part::Vehicle => vec![Topic::State, Topic::Actuator, Topic::Params],
@@ -104,15 +103,8 @@ impl Part {
     }
 
     /// What it receives: what the other part exports.
-    pub fn imports(self) -> Vec<Topic> {
+    fn imports(self) -> Vec<Topic> {
         self.other().exports()
-    }
-
-    pub fn other(self) -> Part {
-        match self {
-            Part::Vehicle => Part::Ground,
-            Part::Ground => Part::Vehicle,
-        }
     }
 }
 

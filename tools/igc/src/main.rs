@@ -93,6 +93,18 @@ enum Command {
         /// 127.0.0.1:8765 (port 0: a free one, which the recorder prints).
         #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "HOST:PORT")]
         foxglove: Option<String>,
+        /// One part of a set split across two hosts: `vehicle` (plant or bridge, inner loop)
+        /// or `ground` (guidance, outer loop, recorder, telemetry), each with its Zenoh gateway;
+        /// needs --zenoh and the same --run-id on both parts.
+        #[arg(long, value_enum, requires = "zenoh")]
+        part: Option<igc_runtime::part::Part>,
+        /// With --part: the Zenoh endpoint of the link, e.g. tcp/10.0.0.2:7447. The vehicle
+        /// part listens there (only there), the ground part connects to it.
+        #[arg(long, requires = "part", value_name = "ENDPOINT")]
+        zenoh: Option<String>,
+        /// With --part: seconds to wait for the other part before giving up (1 to 3600).
+        #[arg(long, default_value_t = 60.0, requires = "part", value_parser = parse_part_wait)]
+        part_wait: f64,
     },
     /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
     RtBench {
@@ -161,6 +173,9 @@ fn main() {
             link,
             telemetry,
             foxglove,
+            part,
+            zenoh,
+            part_wait,
         } => match load(&scenario, duration).and_then(|_| {
             launch::run(launch::LaunchArgs {
                 scenario,
@@ -176,6 +191,11 @@ fn main() {
                 link,
                 telemetry,
                 foxglove,
+                split: part.zip(zenoh).map(|(part, endpoint)| launch::Split {
+                    part,
+                    endpoint,
+                    wait: std::time::Duration::from_secs_f64(part_wait),
+                }),
             })
         }) {
             Ok(code) => std::process::exit(code),
@@ -191,6 +211,15 @@ fn main() {
     if let Err(e) = result {
         igc::say!("igc: {e}");
         std::process::exit(1);
+    }
+}
+
+fn parse_part_wait(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    if (1.0..=3600.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} s is outside 1 to 3600 s"))
     }
 }
 

@@ -183,6 +183,7 @@ fn condition(
         link: None,
         telemetry: None,
         foxglove: None,
+        split: None,
     })?;
     let ct_out = ct.wait_with_output()?;
     let budget_us = igc::scenario::Scenario::from_file(scenario)?

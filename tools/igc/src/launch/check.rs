@@ -1,7 +1,8 @@
 //! The launch's arguments, checked once before anything starts (each error names its flag, so
 //! that five processes do not each print their own), and the default run id.
 
-use super::{LaunchArgs, PlantKind};
+use super::{LaunchArgs, PlantKind, Split};
+use igc_runtime::part::Part;
 use igc_runtime::args::{check_duration, check_input_timeout, check_run_id};
 use igc_runtime::ipc::Res;
 use std::net::ToSocketAddrs;
@@ -29,7 +30,66 @@ pub fn arguments(a: &LaunchArgs) -> Res<()> {
     if let Some(l) = &a.link {
         link(l).map_err(|why| format!("--link {l}: {why}"))?;
     }
+    if let Some(s) = &a.split {
+        split(a, s)?;
+    }
     Ok(())
+}
+
+/// One part of a split set: the flags that belong to the other part refused by name, the run
+/// id both parts share, and an endpoint Zenoh can take (`tcp/HOST:PORT`).
+fn split(a: &LaunchArgs, s: &Split) -> Res<()> {
+    let part = s.part;
+    if a.run_id.is_none() {
+        return Err(format!(
+            "--part {part}: the two parts of a split set share one run id: give the same \
+             --run-id ID to both"
+        )
+        .into());
+    }
+    let on_ground = |flag: &str| -> Res<()> {
+        match part {
+            Part::Ground => Ok(()),
+            Part::Vehicle => Err(format!(
+                "{flag} belongs to the ground part (the recorder and telemetry run there), not \
+                 --part vehicle"
+            )
+            .into()),
+        }
+    };
+    if a.telemetry.is_some() {
+        on_ground("--telemetry")?;
+    }
+    if a.foxglove.is_some() {
+        on_ground("--foxglove")?;
+    }
+    if a.plant == PlantKind::Hil && part != Part::Vehicle {
+        return Err("--plant hil belongs to the vehicle part, not --part ground".into());
+    }
+    for (name, _) in &a.pins {
+        if !part.processes().contains(&name.as_str()) {
+            return Err(format!(
+                "--pin {name}=...: {name} runs in the other part, not --part {part}"
+            )
+            .into());
+        }
+    }
+    zenoh_endpoint(&s.endpoint).map_err(|why| format!("--zenoh {}: {why}", s.endpoint).into())
+}
+
+/// `tcp/HOST:PORT` with an address that resolves (the only transport the gateway is built
+/// with).
+fn zenoh_endpoint(spec: &str) -> Result<(), String> {
+    let rest = spec.strip_prefix("tcp/").ok_or_else(|| {
+        "expected tcp/HOST:PORT (the gateway speaks Zenoh over TCP only)".to_string()
+    })?;
+    let mut addrs = rest
+        .to_socket_addrs()
+        .map_err(|e| format!("`{rest}` is not a HOST:PORT address: {e}"))?;
+    addrs
+        .next()
+        .map(drop)
+        .ok_or_else(|| format!("`{rest}` resolves to no address"))
 }
 
 /// A MAVLink link as `igc_mavlink::link::open` takes it, checked without opening it (that would

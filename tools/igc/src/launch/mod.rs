@@ -20,6 +20,7 @@ use igc::scenario::Scenario;
 use igc_mavlink::signing;
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{self, process, wake, Res};
+use igc_runtime::part::{Part, GATEWAY};
 use interrupt::Interrupt;
 use outdir::OutDir;
 use ports::Ports;
@@ -49,6 +50,18 @@ pub struct LaunchArgs {
     pub telemetry: Option<String>,
     /// The recorder's live view at this `HOST:PORT` (`igc-recorder --foxglove`); off when `None`.
     pub foxglove: Option<String>,
+    /// One part of a split set (`--part`, `--zenoh`); the whole set on this host when `None`.
+    pub split: Option<Split>,
+}
+
+/// One part of a set split across two hosts, joined by a Zenoh gateway on each.
+#[derive(Debug, Clone)]
+pub struct Split {
+    pub part: Part,
+    /// The link's Zenoh endpoint: the vehicle's gateway listens on it, the ground's connects.
+    pub endpoint: String,
+    /// How long to wait for the other part before the start.
+    pub wait: Duration,
 }
 
 /// The binary in the plant slot.
@@ -88,7 +101,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
     let interrupt = Interrupt::install()?;
-    let ports = Ports::open(&run)?;
+    let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a))?;
     // Only once the run id is this launch's: a refused launch removes nothing.
     out.claim(&run)?;
     let scenario_copy = out.keep_scenario(&text)?;
@@ -99,7 +112,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         clock_name(a.clock),
         set.pids()
     );
-    if let Some(code) = start(&mut set, &ports, &interrupt)? {
+    if let Some(code) = start(&mut set, &ports, &interrupt, a.split.as_ref(), &run)? {
         return Ok(code);
     }
     let shm = report::shared_memory_since(launched_at);
@@ -118,7 +131,13 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     }
     // What ran, from the log: an interrupted or cut-short run ends before the scenario does.
     let log = report::read_log(&a.out);
-    let simulated = report::simulated(&log, &a.out);
+    let simulated = match &a.split {
+        Some(Split {
+            part: Part::Vehicle,
+            ..
+        }) => report::gateway_time(&a.out),
+        _ => report::simulated(&log, &a.out),
+    };
     report::processes(simulated, wall, set.all_procs());
     report::shared_memory(shm);
     report_results(&a, &sc, &log, wall, &mut failures);
@@ -144,19 +163,46 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     Ok(sc)
 }
 
-/// The processes to start, in order: the five, and telemetry when asked for.
-fn names(a: &LaunchArgs) -> Vec<&'static str> {
-    let mut names = process::ALL.to_vec();
+/// The processes to start, in order: the five (or a part's own and its gateway), and telemetry
+/// when asked for.
+pub fn names(a: &LaunchArgs) -> Vec<&'static str> {
+    let mut names = match &a.split {
+        None => process::ALL.to_vec(),
+        Some(s) => {
+            let mut v = s.part.processes().to_vec();
+            v.push(GATEWAY);
+            v
+        }
+    };
     if a.telemetry.is_some() {
         names.push(GCS);
     }
     names
 }
 
-/// Every port connected, then START: no sample is lost at the start. `Some(code)`: the set
-/// was stopped before (interrupted).
-fn start(set: &mut Set, ports: &Ports, interrupt: &Interrupt) -> Res<Option<i32>> {
-    let connected_after = match set.await_ports(ports, interrupt) {
+/// Every port connected (in a part: the other part's too, as its gateway tells), then START:
+/// no sample is lost at the start. `Some(code)`: the set was stopped before (interrupted).
+fn start(
+    set: &mut Set,
+    ports: &Ports,
+    interrupt: &Interrupt,
+    split: Option<&Split>,
+    run: &str,
+) -> Res<Option<i32>> {
+    let awaited = set.await_ports(ports, interrupt).and_then(|t| match split {
+        None => Ok(t),
+        Some(s) => {
+            igc::say!(
+                "launch: the {} part is connected; waiting for the {} part of run {run} at {} (up to {:.0} s)",
+                s.part,
+                s.part.other(),
+                s.endpoint,
+                s.wait.as_secs_f64()
+            );
+            set.await_other_part(ports, interrupt, s, run).map(|u| t + u)
+        }
+    });
+    let connected_after = match awaited {
         Ok(t) => t,
         Err(early) => {
             set.stop(&ports.waker);

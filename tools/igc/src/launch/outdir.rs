@@ -42,6 +42,8 @@ pub fn launch_outputs() -> Vec<String> {
         "summary.json",
         "latency.json",
         "hil.json",
+        "zenoh.json",
+        "gcs.json",
         SCENARIO,
         "states.png",
         "errors.png",

@@ -9,7 +9,8 @@ use iceoryx2::service::port_factory::event::PortFactory as EventService;
 use igc::msg::{self, service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc_runtime::error::Context;
 use igc_runtime::heartbeat::Watch;
-use igc_runtime::ipc::{self, process, topology, Res, Topic, Waker};
+use igc_runtime::ipc::{self, process, topology, Inbox, Res, Topic, Waker};
+use igc_runtime::part::{Part, GATEWAY};
 
 /// The launcher's node name within its run.
 const LAUNCH: &str = "launch";
@@ -17,7 +18,7 @@ const LAUNCH: &str = "launch";
 /// Every node a run's processes make (`igc-<run>-<name>`): the five, the launcher, telemetry,
 /// and the bridge's reader thread (`processes/hil/src/link.rs`). The leftovers check matches
 /// names exactly: a prefix would take run `a-b`'s nodes for run `a`'s.
-const RUN_NODES: [&str; 8] = [
+const RUN_NODES: [&str; 9] = [
     process::PLANT,
     process::GUIDANCE,
     process::OUTER,
@@ -26,10 +27,15 @@ const RUN_NODES: [&str; 8] = [
     LAUNCH,
     super::GCS,
     "plant-link",
+    GATEWAY,
 ];
 
 pub struct Ports {
     run: String,
+    /// The part of a split set this launch runs (`None`: the whole set).
+    part: Option<Part>,
+    /// Split set: the gateway says here when the other part is ready (`wake::LINK_UP`).
+    pub inbox: Option<Inbox>,
     // Fields drop in this order: every port before the node that made it.
     pub waker: Waker,
     wake_services: Vec<iceoryx2::service::port_factory::event::PortFactory<ipc::Svc>>,
@@ -46,18 +52,27 @@ impl Ports {
     /// Opens the launcher's node before any child, so that it sees every port they open.
     /// What a set killed with `kill -9` left behind (this run id's or another's) goes first.
     /// Fails at once, naming the other launch, if the run id is in use.
-    pub fn open(run: &str) -> Res<Ports> {
+    /// `part`: one part of a split set, whose `members` are its processes and its gateway.
+    pub fn open(run: &str, part: Option<Part>, members: &[&'static str]) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
         let node = ipc::node(run, LAUNCH)?;
         let claim = claim_run(&node, run)?;
-        let wake_services = process::ALL
+        // Those that listen for START and STOP (telemetry is not woken: nothing waits for it).
+        let woken: Vec<&'static str> = members.iter().copied().filter(|&p| p != super::GCS).collect();
+        let wake_services = woken
             .iter()
             .map(|p| ipc::wake_service(&node, run, p))
             .collect::<Result<_, _>>()?;
+        let inbox = match part {
+            Some(_) => Some(Inbox::new(&node, run, LAUNCH)?),
+            None => None,
+        };
         Ok(Ports {
             run: run.to_string(),
-            waker: Waker::new(&node, run, &process::ALL)?,
+            part,
+            inbox,
+            waker: Waker::new(&node, run, &woken)?,
             wake_services,
             state: ipc::topic(&node, run, service::STATE)?,
             field: ipc::topic(&node, run, service::FIELD)?,
@@ -70,14 +85,19 @@ impl Ports {
 
     /// Every publisher, subscriber and wake-up listener of the set is there.
     pub fn connected(&self) -> bool {
-        topic_connected(&self.state, service::STATE)
-            && topic_connected(&self.field, service::FIELD)
-            && topic_connected(&self.setpoint, service::SETPOINT)
-            && topic_connected(&self.actuator, service::ACTUATOR)
+        topic_connected(&self.state, service::STATE, self.part)
+            && topic_connected(&self.field, service::FIELD, self.part)
+            && topic_connected(&self.setpoint, service::SETPOINT, self.part)
+            && topic_connected(&self.actuator, service::ACTUATOR, self.part)
             && self
                 .wake_services
                 .iter()
                 .all(|w| w.dynamic_config().number_of_listeners() >= 1)
+    }
+
+    /// The part of a split set this launch runs (`None`: the whole set).
+    pub fn part(&self) -> Option<Part> {
+        self.part
     }
 
     /// A watch on the heartbeats of `process`, opened before the process starts.
@@ -128,13 +148,37 @@ fn in_use(own: &Node<ipc::Svc>, run: &str) -> String {
     )
 }
 
-fn topic_connected<T: msg::Wire>(topic: &Topic<T>, name: &str) -> bool {
-    let subscribers = topology::SUBSCRIBERS
+fn topic_connected<T: msg::Wire>(topic: &Topic<T>, name: &str, part: Option<Part>) -> bool {
+    let Some((publishers, subscribers)) = required(name, part) else {
+        return true;
+    };
+    let dc = topic.dynamic_config();
+    dc.number_of_publishers() >= publishers && dc.number_of_subscribers() >= subscribers
+}
+
+/// The publishers and subscribers of topic `name` a launch waits for; `None`: the topic has no
+/// end in this part. In a part, the gateway stands in for the other part's processes: it
+/// subscribes to a local topic that the other part reads, and publishes one that the other
+/// part writes and this one reads.
+fn required(name: &str, part: Option<Part>) -> Option<(usize, usize)> {
+    let consumers = topology::SUBSCRIBERS
         .iter()
         .find(|(t, _)| *t == name)
-        .map_or(0, |(_, s)| s.len());
-    let dc = topic.dynamic_config();
-    dc.number_of_publishers() >= 1 && dc.number_of_subscribers() >= subscribers
+        .map_or(&[][..], |(_, s)| *s);
+    let Some(part) = part else {
+        return Some((1, consumers.len()));
+    };
+    let here = |p: &str| part.processes().contains(&p);
+    let producer_here = topology::PUBLISHER
+        .iter()
+        .any(|(t, p)| *t == name && here(p));
+    let local = consumers.iter().filter(|p| here(p)).count();
+    let remote = consumers.len() - local;
+    match (producer_here, local) {
+        (true, _) => Some((1, local + usize::from(remote > 0))),
+        (false, 0) => None,
+        (false, _) => Some((1, local)),
+    }
 }
 
 /// iceoryx2's dead-node cleanup: the resources of every dead node are removed, so publishers
@@ -182,4 +226,28 @@ pub fn leftovers(run: &str) -> Res<Vec<String>> {
     })
     .context("listing the iceoryx2 services")?;
     Ok(left)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use igc::msg::service::*;
+
+    #[test]
+    fn a_part_waits_for_its_own_ends_and_the_gateway_in_place_of_the_other_part() {
+        // The whole set: every subscriber of the topology.
+        assert_eq!(required(STATE, None), Some((1, 4)));
+        // Vehicle: the plant's states go to the inner loop and the gateway; setpoints come
+        // from the gateway to the inner loop; fields never reach it.
+        assert_eq!(required(STATE, Some(Part::Vehicle)), Some((1, 2)));
+        assert_eq!(required(SETPOINT, Some(Part::Vehicle)), Some((1, 1)));
+        assert_eq!(required(ACTUATOR, Some(Part::Vehicle)), Some((1, 2)));
+        assert_eq!(required(FIELD, Some(Part::Vehicle)), None);
+        // Ground: states from the gateway to guidance, outer and recorder; fields stay; the
+        // outer loop's setpoints go to the recorder and the gateway.
+        assert_eq!(required(STATE, Some(Part::Ground)), Some((1, 3)));
+        assert_eq!(required(FIELD, Some(Part::Ground)), Some((1, 2)));
+        assert_eq!(required(SETPOINT, Some(Part::Ground)), Some((1, 2)));
+        assert_eq!(required(ACTUATOR, Some(Part::Ground)), Some((1, 1)));
+    }
 }

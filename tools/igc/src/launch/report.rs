@@ -95,6 +95,13 @@ pub fn simulated(log: &Log, out: &Path) -> Option<f64> {
     }
 }
 
+/// The plant time a part's gateway saw the run reach (`zenoh.json`), s: on the vehicle part
+/// of a split set, which keeps no log (the recorder is on the ground).
+pub fn gateway_time(out: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(out.join("zenoh.json")).ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["newest_state"]["t"].as_f64()
+}
+
 /// Why a run that was not interrupted ended short of its duration, if it did: `simulated`
 /// (s, `None`: nothing recorded) against the plant time of its final state.
 pub fn early_end(simulated: Option<f64>, sc: &Scenario) -> Option<String> {

@@ -6,6 +6,8 @@ use super::hang::Beats;
 use super::interrupt::{Interrupt, Signal};
 use super::ports::Ports;
 use super::spawn::Spawner;
+use super::Split;
+use igc_runtime::part::GATEWAY;
 use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, wake, Res, Waker};
 use std::process::Child;
@@ -134,6 +136,53 @@ impl Set {
             std::thread::sleep(Duration::from_millis(5));
         }
         Ok(t.elapsed())
+    }
+
+    /// Split set: tells the gateway that this part is connected, and waits until it says that
+    /// the other part is too; the time that took.
+    pub fn await_other_part(
+        &mut self,
+        ports: &Ports,
+        interrupt: &Interrupt,
+        split: &Split,
+        run: &str,
+    ) -> Result<Duration, Early> {
+        let failed = |why: String| Early::Failed(why.into());
+        let inbox = ports.inbox.as_ref().ok_or_else(|| failed("no inbox".into()))?;
+        ports
+            .waker
+            .wake(GATEWAY, wake::READY)
+            .map_err(Early::Failed)?;
+        let t = Instant::now();
+        loop {
+            let woken = inbox.wait(Duration::from_millis(5)).map_err(Early::Failed)?;
+            if woken.has(wake::LINK_UP) {
+                return Ok(t.elapsed());
+            }
+            self.reap();
+            if let Some(signal) = interrupt.received() {
+                return Err(Early::Interrupted(signal));
+            }
+            if let Some(p) = self.slots.iter().map(|s| &s.proc).find(|p| !p.running()) {
+                return Err(failed(format!(
+                    "{} (pid {}) failed before the start: {}",
+                    p.name,
+                    p.pid(),
+                    p.describe_status()
+                )));
+            }
+            if t.elapsed() > split.wait {
+                let other = split.part.other();
+                return Err(failed(format!(
+                    "the {other} part of run {run} did not appear at {} within {:.0} s: start it \
+                     with `igc launch SCENARIO --part {other} --zenoh {} --run-id {run}` (or \
+                     give --part-wait more time)",
+                    split.endpoint,
+                    split.wait.as_secs_f64(),
+                    split.endpoint
+                )));
+            }
+        }
     }
 
     /// The first-beat budget of every process runs from START.

@@ -5,6 +5,7 @@
 use super::{LaunchArgs, PlantKind, GCS};
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{process, Res};
+use igc_runtime::part::{Part, GATEWAY};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 
@@ -83,6 +84,18 @@ impl<'a> Spawner<'a> {
         }
         if let (Some(addr), process::RECORDER) = (&a.foxglove, name) {
             cmd.arg("--foxglove").arg(addr);
+        }
+        if let (Some(split), GATEWAY) = (&a.split, name) {
+            // The vehicle listens on the link's endpoint, only there; the ground connects.
+            let side = match split.part {
+                Part::Vehicle => "--listen",
+                Part::Ground => "--connect",
+            };
+            cmd.arg("--part")
+                .arg(split.part.name())
+                .arg("--launched")
+                .arg(side)
+                .arg(&split.endpoint);
         }
         cmd.arg("--scenario")
             .arg(self.scenario)

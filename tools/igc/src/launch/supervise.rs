@@ -10,6 +10,7 @@ use super::report::StatusLine;
 use super::set::Set;
 use super::spawn::Spawner;
 use super::GCS;
+use igc_runtime::part::{Part, GATEWAY};
 use igc::scenario::{ExitPolicy, Scenario};
 use igc_runtime::ipc::{self, process, wake, Res};
 use std::ops::ControlFlow;
@@ -48,6 +49,9 @@ pub struct Supervisor<'a> {
     pub failures: Vec<String>,
     /// When the plant ended the run (it exited cleanly, having sent STOP).
     run_over: Option<Instant>,
+    /// The process whose clean exit ends the run: the plant, or on the ground part of a split
+    /// set its gateway (which exits when the vehicle part ends the run).
+    ender: &'static str,
     last_stop: Instant,
     started: Instant,
     status: StatusLine,
@@ -72,6 +76,10 @@ impl<'a> Supervisor<'a> {
             budgets: Budgets::new(sc.failsafe.hang()),
             failures: Vec::new(),
             run_over: None,
+            ender: match ports.part() {
+                Some(Part::Ground) => GATEWAY,
+                _ => process::PLANT,
+            },
             last_stop: Instant::now(),
             started: Instant::now(),
             status: StatusLine::new(),
@@ -138,6 +146,7 @@ impl<'a> Supervisor<'a> {
     /// Names each child that died (or exited cleanly before the end of the run), removes its
     /// iceoryx2 resources, applies the policy.
     fn deaths(&mut self) -> ControlFlow<()> {
+        let ender = self.ender;
         for i in 0..self.set.slots.len() {
             let run_over = self.run_over.is_some();
             let slot = &mut self.set.slots[i];
@@ -149,8 +158,7 @@ impl<'a> Supervisor<'a> {
             }
             let how = if status.success() {
                 let since = slot.proc.reaped_at.map_or(Duration::ZERO, |t| t.elapsed());
-                if run_over || slot.proc.name == process::PLANT || since < CLEAN_EXIT_BEFORE_THE_END
-                {
+                if run_over || slot.proc.name == ender || since < CLEAN_EXIT_BEFORE_THE_END {
                     continue;
                 }
                 "exited with code 0 before the end of the run".to_string()
@@ -276,15 +284,22 @@ impl<'a> Supervisor<'a> {
     /// process restarted since has not seen that STOP, so it is raised again every 100 ms (a
     /// process just started may not be listening yet) until the set has exited.
     fn end_of_run(&mut self) {
-        let plant_done =
-            self.set.slots.iter().any(|s| {
-                s.proc.name == process::PLANT && s.proc.status.is_some_and(|st| st.success())
-            });
-        if !plant_done {
+        let ender = self.ender;
+        let done = self
+            .set
+            .slots
+            .iter()
+            .any(|s| s.proc.name == ender && s.proc.status.is_some_and(|st| st.success()));
+        if !done {
             return;
         }
         if self.run_over.is_none() {
             self.run_over = Some(Instant::now());
+            // A part's gateway carries the end to the other part; on the ground, the gateway
+            // ended the run and the others hear it from here.
+            if self.ports.part().is_some() {
+                let _ = self.ports.waker.wake_all(wake::STOP);
+            }
         }
         self.set.slots.iter_mut().for_each(|s| s.restart_at = None);
         if !self.set.gone.is_empty() && self.last_stop.elapsed() >= STOP_AGAIN_EVERY {
@@ -362,8 +377,9 @@ fn decide(
     if name == GCS || run_over {
         return Action::Nothing;
     }
-    // The plant is the flight: a new one would start another.
-    if policy != ExitPolicy::Restart || name == process::PLANT {
+    // The plant is the flight: a new one would start another. A part's gateway is the link:
+    // a new one would have to be announced to the other part anew.
+    if policy != ExitPolicy::Restart || name == process::PLANT || name == GATEWAY {
         return Action::Stop;
     }
     if restarts >= restart_limit {
