@@ -163,7 +163,10 @@ mod tests {
 
     #[test]
     fn the_run_is_read_from_a_part_key_and_nothing_else() {
-        assert_eq!(run_of("igc/r1-x/part/vehicle", "vehicle").as_deref(), Some("r1-x"));
+        assert_eq!(
+            run_of("igc/r1-x/part/vehicle", "vehicle").as_deref(),
+            Some("r1-x")
+        );
         assert_eq!(run_of("igc/r1/part/ground", "vehicle"), None);
         assert_eq!(run_of("igc/r1/ready/vehicle", "vehicle"), None);
         assert_eq!(run_of("igc//part/vehicle", "vehicle"), None);

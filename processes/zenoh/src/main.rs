@@ -29,8 +29,8 @@ use iceoryx2::prelude::Node;
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
-use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::link;
+use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::topics::{self, Part, Routes, Topic};
 use igc_zenoh::wire::{self, Encoded};
 use serde::Serialize;
@@ -137,36 +137,75 @@ struct TopicReport {
     refused: u64,
 }
 
-/// One exported topic: its local subscriber.
+/// One exported topic: its local subscriber, and what was taken from it and not yet sent.
 trait Export {
-    fn drain(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts)
-        -> Res<Option<(u64, f64)>>;
+    /// Takes everything queued since the last time (encoded, kept in order); the last
+    /// sample's (seq, t).
+    fn take(&mut self) -> Res<Option<(u64, f64)>>;
+    /// Hands what was taken to the sender thread.
+    fn send(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<()>;
 }
 
 struct ExportPort<T: Encoded> {
     /// Index of the topic's Zenoh publisher.
     index: usize,
     sub: Sub<T>,
+    taken: Vec<Vec<u8>>,
 }
 
 impl<T: Encoded> Export for ExportPort<T> {
-    /// Everything queued since the last drain, in order; the last sample's (seq, t).
-    fn drain(
-        &mut self,
-        out: &outbox::Sender<(usize, Vec<u8>)>,
-        counts: &Counts,
-    ) -> Res<Option<(u64, f64)>> {
+    fn take(&mut self) -> Res<Option<(u64, f64)>> {
         let mut last = None;
         while let Some(m) = ipc::next(&self.sub)? {
             last = Some((m.header().seq, m.header().t));
-            match out.offer((self.index, wire::encode(&m))) {
+            self.taken.push(wire::encode(&m));
+        }
+        Ok(last)
+    }
+
+    fn send(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<()> {
+        for bytes in self.taken.drain(..) {
+            match out.offer((self.index, bytes)) {
                 Offered::Queued => add(&counts.queued),
                 Offered::Dropped => add(&counts.export_dropped),
                 Offered::Closed => return Err("the gateway's Zenoh sender has ended".into()),
             }
         }
-        Ok(last)
+        Ok(())
     }
+}
+
+/// Takes and sends what every exported topic has, the parameters between the taking and the
+/// sending of the others: the plant publishes a new set before the first state that carries
+/// its revision, so a set published before any state taken here is sent before that state
+/// (Zenoh keeps the order), and on the other part a node has it by the state it applies from.
+/// The newest state taken: (seq, t).
+fn export_all(
+    ports: &mut [Box<dyn Export>],
+    topics: &[Topic],
+    out: &outbox::Sender<(usize, Vec<u8>)>,
+    counts: &[Counts],
+) -> Res<Option<(u64, f64)>> {
+    let mut newest = None;
+    for (i, port) in ports.iter_mut().enumerate() {
+        if topics[i] != Topic::Params {
+            let last = port.take()?;
+            if topics[i] == Topic::State {
+                newest = last;
+            }
+        }
+    }
+    for pass in [true, false] {
+        for (i, port) in ports.iter_mut().enumerate() {
+            if (topics[i] == Topic::Params) == pass {
+                if pass {
+                    port.take()?;
+                }
+                port.send(out, &counts[i])?;
+            }
+        }
+    }
+    Ok(newest)
 }
 
 /// One imported topic: its local publisher.
@@ -213,6 +252,7 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<B
         Ok(Box::new(ExportPort {
             index,
             sub: ipc::subscriber(t)?,
+            taken: Vec::new(),
         }))
     }
     let s = topic.service();
@@ -478,13 +518,8 @@ fn run() -> Res<()> {
             } else {
                 inbox.wait(poll)?
             };
-            for (i, port) in export_ports.iter_mut().enumerate() {
-                let last = port.drain(&to_zenoh, &counts[i])?;
-                if exports[i] == Topic::State {
-                    if let Some(seq_t) = last {
-                        newest = Some(seq_t);
-                    }
-                }
+            if let Some(seq_t) = export_all(&mut export_ports, &exports, &to_zenoh, &counts)? {
+                newest = Some(seq_t);
             }
             if let Some((seq, t)) = newest {
                 beats.progress(seq, t)?;
@@ -513,7 +548,12 @@ fn run() -> Res<()> {
                     return Err(format!(
                         "the {other} part at [{}] is of run {other_run}, not {run}: give both \
                          parts the same --run-id",
-                        args.listen.iter().chain(&args.connect).cloned().collect::<Vec<_>>().join(", ")
+                        args.listen
+                            .iter()
+                            .chain(&args.connect)
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     )
                     .into());
                 }
@@ -549,7 +589,7 @@ fn run() -> Res<()> {
     })();
     // Ending the run here: the other part learns it after every sample sent before.
     if matches!(result, Ok(End::StoppedHere | End::Terminated)) {
-        let _ = flush_and_stop(&mut export_ports, &to_zenoh, &counts, stop_index);
+        let _ = flush_and_stop(&mut export_ports, &exports, &to_zenoh, &counts, stop_index);
     }
     drop(to_zenoh);
     let publishers = sender
@@ -591,13 +631,12 @@ struct LinkStats {
 /// (the stop waits for room: it must not be the sample that is dropped).
 fn flush_and_stop(
     export_ports: &mut [Box<dyn Export>],
+    exports: &[Topic],
     to_zenoh: &outbox::Sender<(usize, Vec<u8>)>,
     counts: &[Counts],
     stop_index: usize,
 ) -> Res<()> {
-    for (i, port) in export_ports.iter_mut().enumerate() {
-        port.drain(to_zenoh, &counts[i])?;
-    }
+    export_all(export_ports, exports, to_zenoh, counts)?;
     let deadline = std::time::Instant::now() + Duration::from_secs(1);
     while to_zenoh.offer((stop_index, Vec::new())) == Offered::Dropped {
         if std::time::Instant::now() > deadline {

@@ -1,17 +1,21 @@
-//! The process set split in two runs joined only by two gateways (loopback TCP), in lockstep:
-//! vehicle (plant, inner) in run A, ground (guidance, outer, recorder) in run B. The recorder's
-//! log on the ground must equal `igc sim`'s bit for bit.
+//! The process set split across two "hosts" by the launcher: `igc launch --part vehicle` and
+//! `igc launch --part ground`, each with its own gateway, joined only by Zenoh.
 //!
-//! Exploratory for this slice (ignored by default): it needs the other processes' binaries,
-//! built beside `igc-zenoh` (`cargo build --release --bins`), and the launcher does not yet
-//! start parts, so the test raises START and STOP itself. Run with
-//! `cargo test --release -p igc-zenoh --test split -- --ignored`. The second test puts each
-//! gateway in its own network namespace, joined by a veth pair the test creates and removes.
+//! Each part runs as a host of its own would: in its own mount namespace with a private
+//! `/dev/shm` and `/tmp/iceoryx2` (so the two parts share no iceoryx2 resource and use the same
+//! run id, as on two machines), and, where a test says so, in its own network namespace joined
+//! to the other by a veth pair the test creates and removes. The namespaces are entered between
+//! fork and exec, so the pid the test holds is the launcher's; every launcher is stopped by pid
+//! when its guard drops, also when an assertion fails.
+//!
+//! Needs every binary of the workspace (`cargo build --release --workspace --bins`, which the
+//! README's test command runs first) and root (namespaces, mounts).
 
 mod common;
 
 use common::*;
-use igc_runtime::ipc::{self, process, wake, Waker};
+use std::ffi::CString;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -21,183 +25,306 @@ fn bin(name: &str) -> PathBuf {
     let p = dir.join(name);
     assert!(
         p.exists(),
-        "{} is missing: build the workspace's binaries first (cargo build --release --bins)",
+        "{} is missing: build the workspace's binaries first (cargo build --release --workspace --bins)",
         p.display()
     );
     p
 }
 
-/// A process of the set, stopped by pid when dropped.
-struct Proc {
-    name: &'static str,
-    child: Child,
+/// One part's launcher, as a host of its own (see the file's comment).
+struct Host {
+    child: Option<Child>,
     out: PathBuf,
 }
 
-impl Proc {
-    fn start(name: &'static str, run: &str, out: &Path, duration: &str) -> Proc {
+/// What `pre_exec` needs, made before the fork (nothing may allocate after it).
+struct Isolation {
+    netns: Option<std::fs::File>,
+    shm: CString,
+    iox: CString,
+    tmpfs: CString,
+    root: CString,
+}
+
+impl Isolation {
+    /// In the child: own mounts (private), tmpfs on iceoryx2's two directories, and the
+    /// network namespace if given.
+    fn enter(&self) -> std::io::Result<()> {
+        let err = std::io::Error::last_os_error;
+        // SAFETY: unshare, mount, mkdir and setns are async-signal-safe system calls, on
+        // strings and a descriptor made before the fork.
+        unsafe {
+            if libc::unshare(libc::CLONE_NEWNS) != 0 {
+                return Err(err());
+            }
+            let rec_private = libc::MS_REC | libc::MS_PRIVATE;
+            if libc::mount(
+                std::ptr::null(),
+                self.root.as_ptr(),
+                std::ptr::null(),
+                rec_private,
+                std::ptr::null(),
+            ) != 0
+            {
+                return Err(err());
+            }
+            for dir in [&self.shm, &self.iox] {
+                libc::mkdir(dir.as_ptr(), 0o1777);
+                if libc::mount(
+                    self.tmpfs.as_ptr(),
+                    dir.as_ptr(),
+                    self.tmpfs.as_ptr(),
+                    0,
+                    std::ptr::null(),
+                ) != 0
+                {
+                    return Err(err());
+                }
+            }
+            if let Some(f) = &self.netns {
+                use std::os::fd::AsRawFd;
+                if libc::setns(f.as_raw_fd(), libc::CLONE_NEWNET) != 0 {
+                    return Err(err());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Host {
+    /// `igc launch SCENARIO ARGS...` into `out`, on a host of its own (in `netns` if given).
+    fn launch(netns: Option<&Netns>, scenario: &Path, out: &Path, args: &[&str]) -> Host {
         std::fs::create_dir_all(out).unwrap();
-        let stderr = std::fs::File::create(out.join(format!("{name}.stderr"))).unwrap();
-        let sc = scenario();
-        let child = Command::new(bin(&format!("igc-{name}")))
-            .args(["--scenario", sc.to_str().unwrap(), "--run", run])
-            .args(["--clock", "lockstep", "--duration", duration])
-            .arg("--out")
+        let log = std::fs::File::create(out.with_extension("stderr")).unwrap();
+        let iso = Isolation {
+            netns: netns.map(|n| std::fs::File::open(n.path()).unwrap()),
+            shm: CString::new("/dev/shm").unwrap(),
+            iox: CString::new("/tmp/iceoryx2").unwrap(),
+            tmpfs: CString::new("tmpfs").unwrap(),
+            root: CString::new("/").unwrap(),
+        };
+        let mut cmd = Command::new(bin("igc"));
+        cmd.arg("launch")
+            .arg(scenario)
+            .args(["--no-plots", "--out"])
             .arg(out)
+            .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(stderr)
-            .spawn()
-            .unwrap();
-        Proc {
-            name,
-            child,
+            .stderr(log);
+        // SAFETY: `enter` makes only async-signal-safe system calls (see there).
+        unsafe { cmd.pre_exec(move || iso.enter()) };
+        Host {
+            child: Some(cmd.spawn().expect("igc launch starts")),
             out: out.to_path_buf(),
         }
     }
 
     fn stderr(&self) -> String {
-        std::fs::read_to_string(self.out.join(format!("{}.stderr", self.name))).unwrap_or_default()
+        std::fs::read_to_string(self.out.with_extension("stderr")).unwrap_or_default()
     }
 
-    fn wait(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+    /// Its exit code, waiting up to `timeout` (then stopped, and the test fails).
+    fn wait(&mut self, timeout: Duration) -> i32 {
         let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                return Some(s);
+        loop {
+            let child = self.child.as_mut().unwrap();
+            if let Some(s) = child.try_wait().unwrap() {
+                self.child = None;
+                return s.code().unwrap_or(-1);
             }
-            std::thread::sleep(Duration::from_millis(10));
+            if Instant::now() > deadline {
+                terminate(child);
+                self.child = None;
+                panic!(
+                    "the launcher did not end within {timeout:?}:\n{}",
+                    self.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
         }
-        None
     }
 }
 
-impl Drop for Proc {
+impl Drop for Host {
     fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            terminate(&mut self.child);
+        if let Some(mut c) = self.child.take() {
+            terminate(&mut c);
         }
     }
 }
 
-#[test]
-#[ignore = "exploratory: needs every process binary built; the launcher does not start parts yet"]
-fn a_split_lockstep_set_logs_what_the_in_process_sim_logs() {
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    split_set_matches_sim("split", None, &listen);
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
 }
 
-#[test]
-#[ignore = "exploratory: needs every process binary built, and root for the namespaces"]
-fn a_split_lockstep_set_across_a_veth_pair_logs_what_the_in_process_sim_logs() {
-    let id = std::process::id();
-    let ns_a = Netns::add(&format!("igcz-sa-{id}"));
-    let ns_b = Netns::add(&format!("igcz-sb-{id}"));
-    let tag = format!("s{}", id % 100_000);
-    veth_pair(&ns_a, &ns_b, &tag, "198.18.8.1/30", "198.18.8.2/30");
-    split_set_matches_sim("split-netns", Some((&ns_a, &ns_b)), "tcp/198.18.8.1:7447");
-}
-
-/// Vehicle part in run A, ground part in run B, one gateway each (in `netns`, if given: the
-/// other processes need no network), START raised by hand, the plant's STOP carried to the
-/// ground by hand; the ground recorder's log against `igc sim`'s.
-fn split_set_matches_sim(name: &str, netns: Option<(&Netns, &Netns)>, endpoint: &str) {
-    let id = std::process::id();
-    let n = name.len(); // two tests of one binary: runs apart
-    let (run_a, run_b) = (format!("zsa{id}-{n}"), format!("zsb{id}-{n}"));
-    let out = out_dir(name);
-    let (out_a, out_b) = (out.join("vehicle"), out.join("ground"));
-    // Plant time, s (`IGC_SPLIT_DURATION` for a longer look).
-    let duration = std::env::var("IGC_SPLIT_DURATION").unwrap_or_else(|_| "2".into());
-    let duration = duration.as_str();
-    let a_args = [
-        "--run",
-        &run_a,
-        "--from-run",
-        &run_b,
-        "--part",
-        "vehicle",
-        "--listen",
-        endpoint,
-    ];
-    let b_args = [
-        "--run",
-        &run_b,
-        "--from-run",
-        &run_a,
-        "--part",
-        "ground",
-        "--connect",
-        endpoint,
-    ];
-    let mut ga = Gateway::start_in(netns.map(|n| n.0), &out_a.join("gw"), &a_args);
-    let mut gb = Gateway::start_in(netns.map(|n| n.1), &out_b.join("gw"), &b_args);
-    let vehicle = [process::PLANT, process::INNER];
-    let ground = [process::GUIDANCE, process::OUTER, process::RECORDER];
-    let mut procs: Vec<Proc> = vehicle
-        .iter()
-        .map(|p| Proc::start(p, &run_a, &out_a, duration))
-        .chain(
-            ground
-                .iter()
-                .map(|p| Proc::start(p, &run_b, &out_b, duration)),
-        )
-        .collect();
-    // No launcher: give the ports and the link a moment, then START both parts.
-    std::thread::sleep(Duration::from_secs(2));
-    ga.assert_alive();
-    gb.assert_alive();
-    let node = ipc::node(&run_a, "test").unwrap();
-    let node_b = ipc::node(&run_b, "test").unwrap();
-    let wake_a = Waker::new(&node, &run_a, &vehicle).unwrap();
-    let wake_b = Waker::new(&node_b, &run_b, &ground).unwrap();
-    wake_b.wake_all(wake::START).unwrap();
-    wake_a.wake_all(wake::START).unwrap();
-    let started = Instant::now();
-    let plant_exit = procs[0].wait(Duration::from_secs(600));
-    eprintln!(
-        "{name}: {duration} s of plant time in {:.2} s wall (lockstep)",
-        started.elapsed().as_secs_f64()
-    );
-    // The plant's STOP reaches only its own run: carry it to the ground by hand.
-    std::thread::sleep(Duration::from_millis(500));
-    wake_b.wake_all(wake::STOP).unwrap();
-    let exits: Vec<_> = procs
-        .iter_mut()
-        .map(|p| (p.name, p.wait(Duration::from_secs(10))))
-        .collect();
-    let diag = || {
-        procs
-            .iter()
-            .map(|p| format!("--- {}:\n{}", p.name, p.stderr()))
-            .collect::<Vec<_>>()
-            .join("\n")
-            + &format!("\n--- gw A:\n{}\n--- gw B:\n{}", ga.stderr(), gb.stderr())
-    };
-    assert!(
-        plant_exit.is_some_and(|s| s.success()),
-        "plant: {plant_exit:?}\n{}",
-        diag()
-    );
-    for (name, e) in &exits {
-        assert!(e.is_some_and(|s| s.success()), "{name}: {e:?}\n{}", diag());
-    }
-    let sim = out.join("sim");
+fn sim(out: &Path, scenario: &Path, duration: &str) -> PathBuf {
+    let dir = out.join("sim");
     let status = Command::new(bin("igc"))
-        .args(["sim", scenario().to_str().unwrap(), "--no-plots", "--quiet"])
+        .args(["sim", scenario.to_str().unwrap(), "--no-plots", "--quiet"])
         .args(["--duration", duration, "--out"])
-        .arg(&sim)
+        .arg(&dir)
         .stdout(Stdio::null())
         .status()
         .unwrap();
     assert!(status.success());
-    let expected = std::fs::read(sim.join("log.csv")).unwrap();
-    let got = std::fs::read(out_b.join("log.csv")).unwrap();
-    assert!(got.len() > 1000, "{}", diag());
+    dir
+}
+
+/// Two network namespaces joined by a veth pair; the vehicle's end is `198.18.<net>.1`.
+fn two_hosts(net: u8) -> (Netns, Netns, String) {
+    let id = std::process::id();
+    let vehicle = Netns::add(&format!("igcz-v{net}-{id}"));
+    let ground = Netns::add(&format!("igcz-g{net}-{id}"));
+    let tag = format!("{net}{}", id % 10_000);
+    veth_pair(
+        &vehicle,
+        &ground,
+        &tag,
+        &format!("198.18.{net}.1/30"),
+        &format!("198.18.{net}.2/30"),
+    );
+    (vehicle, ground, format!("tcp/198.18.{net}.1:7447"))
+}
+
+#[test]
+fn a_set_split_across_two_hosts_in_lockstep_logs_what_igc_sim_logs() {
+    let (ns_v, ns_g, endpoint) = two_hosts(9);
+    let out = out_dir("split-lockstep");
+    let run = format!("split{}", std::process::id());
+    // With its first scripted parameter change at 20 s: the parameters cross too.
+    let sc = scenario().with_file_name("paper-simulink-retuned.toml");
+    let duration = "22";
+    let common = [
+        "--duration",
+        duration,
+        "--zenoh",
+        &endpoint,
+        "--run-id",
+        &run,
+    ];
+    let args = |part: &'static str| {
+        let mut v = vec!["--part", part];
+        v.extend_from_slice(&common);
+        v
+    };
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
+    let (v, g) = (
+        vehicle.wait(Duration::from_secs(120)),
+        ground.wait(Duration::from_secs(120)),
+    );
+    let both = || {
+        format!(
+            "--- vehicle:\n{}\n--- ground:\n{}",
+            vehicle.stderr(),
+            ground.stderr()
+        )
+    };
+    assert_eq!((v, g), (0, 0), "{}", both());
+    let text = both();
     assert!(
-        got == expected,
-        "the split set's log.csv differs from the in-process sim's ({} vs {} bytes)",
-        got.len(),
-        expected.len()
+        text.contains("zenoh: the vehicle part ended the run"),
+        "{text}"
+    );
+    for bad in ["FAILED", "died", "hung", "panicked"] {
+        assert!(!text.contains(bad), "`{bad}`: {text}");
+    }
+    // The ground's recorder logged what the in-process simulation logs, bit for bit.
+    let sim = sim(&out, &sc, duration);
+    for file in ["log.csv", "params.csv"] {
+        let expected = std::fs::read_to_string(sim.join(file)).unwrap();
+        let got = std::fs::read_to_string(out.join("ground").join(file)).unwrap();
+        assert!(expected.lines().count() > 1, "{file} has no rows");
+        assert!(
+            got == expected,
+            "{file} of the split set differs from igc sim's ({} vs {} bytes)",
+            got.len(),
+            expected.len()
+        );
+    }
+    // Every state crossed once, nothing was dropped either way.
+    let gv = json(&out.join("vehicle/zenoh.json"));
+    let gg = json(&out.join("ground/zenoh.json"));
+    assert_eq!(count(topic_report(&gv, "state"), "sent"), 22_001, "{gv}");
+    assert_eq!(
+        count(topic_report(&gg, "state"), "published"),
+        22_001,
+        "{gg}"
+    );
+    assert_eq!(count(topic_report(&gg, "params"), "published"), 1, "{gg}");
+    for (g, t) in [(&gv, "actuator"), (&gg, "setpoint")] {
+        let r = topic_report(g, t);
+        assert_eq!(count(r, "export_dropped"), 0, "{r}");
+    }
+    assert_eq!(gv["newest_state"]["seq"], 22_000, "{gv}");
+    assert!(text.contains("launch: 22.0 s simulated"), "{text}");
+}
+
+#[test]
+fn a_part_whose_other_part_never_appears_fails_before_the_start_naming_it() {
+    let out = out_dir("split-alone");
+    let run = format!("alone{}", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let t = Instant::now();
+    let mut vehicle = Host::launch(
+        None,
+        &scenario(),
+        &out.join("vehicle"),
+        &[
+            "--part",
+            "vehicle",
+            "--zenoh",
+            &endpoint,
+            "--run-id",
+            &run,
+            "--part-wait",
+            "3",
+        ],
+    );
+    assert_eq!(vehicle.wait(Duration::from_secs(60)), 1);
+    let text = vehicle.stderr();
+    assert!(
+        text.contains(&format!(
+            "the ground part of run {run} did not appear at {endpoint} within 3 s"
+        )) && text.contains("--part ground"),
+        "{text}"
+    );
+    assert!(!text.contains("panicked"), "{text}");
+    assert!(t.elapsed() < Duration::from_secs(30), "{:?}", t.elapsed());
+}
+
+#[test]
+fn a_part_of_another_run_is_refused_and_named() {
+    let out = out_dir("split-other-run");
+    let id = std::process::id();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (run_v, run_g) = (format!("runv{id}"), format!("rung{id}"));
+    let part = |part: &'static str, run: &str| {
+        [
+            "--part",
+            part,
+            "--zenoh",
+            &endpoint,
+            "--run-id",
+            run,
+            "--part-wait",
+            "20",
+        ]
+        .map(String::from)
+    };
+    let v_args = part("vehicle", &run_v);
+    let g_args = part("ground", &run_g);
+    let v_args: Vec<&str> = v_args.iter().map(String::as_str).collect();
+    let g_args: Vec<&str> = g_args.iter().map(String::as_str).collect();
+    let _vehicle = Host::launch(None, &scenario(), &out.join("vehicle"), &v_args);
+    let mut ground = Host::launch(None, &scenario(), &out.join("ground"), &g_args);
+    assert_eq!(ground.wait(Duration::from_secs(60)), 1);
+    let text = ground.stderr();
+    assert!(
+        text.contains(&format!("is of run {run_v}, not {run_g}")) && text.contains("--run-id"),
+        "{text}"
     );
 }

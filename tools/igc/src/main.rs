@@ -215,7 +215,9 @@ fn main() {
 }
 
 fn parse_part_wait(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of seconds"))?;
     if (1.0..=3600.0).contains(&v) {
         Ok(v)
     } else {

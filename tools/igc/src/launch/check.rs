@@ -2,9 +2,9 @@
 //! that five processes do not each print their own), and the default run id.
 
 use super::{LaunchArgs, PlantKind, Split};
-use igc_runtime::part::Part;
 use igc_runtime::args::{check_duration, check_input_timeout, check_run_id};
 use igc_runtime::ipc::Res;
+use igc_runtime::part::Part;
 use std::net::ToSocketAddrs;
 use std::path::Path;
 

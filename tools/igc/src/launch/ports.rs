@@ -59,7 +59,11 @@ impl Ports {
         let node = ipc::node(run, LAUNCH)?;
         let claim = claim_run(&node, run)?;
         // Those that listen for START and STOP (telemetry is not woken: nothing waits for it).
-        let woken: Vec<&'static str> = members.iter().copied().filter(|&p| p != super::GCS).collect();
+        let woken: Vec<&'static str> = members
+            .iter()
+            .copied()
+            .filter(|&p| p != super::GCS)
+            .collect();
         let wake_services = woken
             .iter()
             .map(|p| ipc::wake_service(&node, run, p))

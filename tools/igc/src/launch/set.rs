@@ -7,9 +7,9 @@ use super::interrupt::{Interrupt, Signal};
 use super::ports::Ports;
 use super::spawn::Spawner;
 use super::Split;
-use igc_runtime::part::GATEWAY;
 use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, wake, Res, Waker};
+use igc_runtime::part::GATEWAY;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -148,14 +148,19 @@ impl Set {
         run: &str,
     ) -> Result<Duration, Early> {
         let failed = |why: String| Early::Failed(why.into());
-        let inbox = ports.inbox.as_ref().ok_or_else(|| failed("no inbox".into()))?;
+        let inbox = ports
+            .inbox
+            .as_ref()
+            .ok_or_else(|| failed("no inbox".into()))?;
         ports
             .waker
             .wake(GATEWAY, wake::READY)
             .map_err(Early::Failed)?;
         let t = Instant::now();
         loop {
-            let woken = inbox.wait(Duration::from_millis(5)).map_err(Early::Failed)?;
+            let woken = inbox
+                .wait(Duration::from_millis(5))
+                .map_err(Early::Failed)?;
             if woken.has(wake::LINK_UP) {
                 return Ok(t.elapsed());
             }
