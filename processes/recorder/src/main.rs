@@ -535,7 +535,7 @@ fn say_losses(taker: &Taker, clock: Clock) {
                 _ => String::new(),
             };
             igc::say!(
-                "recorder: {topic}: {} samples lost from its queue (overwritten while it was behind){span}",
+                "recorder: {topic}: {} samples lost (gaps in the sequence: overwritten in its queue while it was behind, or, across a split set's link, never delivered){span}",
                 c.lost
             );
         }

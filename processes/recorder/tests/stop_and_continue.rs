@@ -254,7 +254,10 @@ fn a_recorder_stopped_for_10000_states_carries_on_and_counts_exactly_what_it_los
     assert_eq!(report["rows_lost_intervals"][0]["to"], 6900);
     assert_eq!(report["partial_rows"].as_u64(), Some(0));
     assert_eq!(report["rows"].as_u64(), Some(1200 - 591));
-    assert!(text.contains("samples lost from its queue"), "{text}");
+    assert!(
+        text.contains("samples lost (gaps in the sequence"),
+        "{text}"
+    );
 
     // The log: one header, whole lines, rows in order, each once, each the right state.
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();

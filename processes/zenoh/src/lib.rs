@@ -13,3 +13,16 @@ pub mod link;
 pub mod outbox;
 pub mod topics;
 pub mod wire;
+
+/// A Zenoh error as a sentence: its message without the source location Zenoh appends
+/// (`... at /path/to/zenoh/src/file.rs:86.`).
+pub fn in_words(e: &dyn std::fmt::Display) -> String {
+    let text = e.to_string();
+    let text = match text.find(" at /") {
+        Some(i) => &text[..i],
+        None => &text,
+    };
+    text.trim_end_matches('.')
+        .replace("Str(\"", "")
+        .replace("\")", "")
+}

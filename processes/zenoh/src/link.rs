@@ -80,10 +80,12 @@ impl Link {
         let peer = Arc::new(Peer::default());
         let liveliness = session.liveliness();
         let declare = |key: String| {
-            liveliness
-                .declare_token(key.clone())
-                .wait()
-                .map_err(|e| format!("declaring the liveliness token {key}: {e}"))
+            liveliness.declare_token(key.clone()).wait().map_err(|e| {
+                format!(
+                    "declaring the liveliness token {key}: {}",
+                    crate::in_words(&e)
+                )
+            })
         };
         let present = declare(part_key(run, part))?;
         let mut watch = Vec::new();
@@ -113,7 +115,7 @@ impl Link {
                         }
                     })
                     .wait()
-                    .map_err(|e| format!("watching {key}: {e}"))?,
+                    .map_err(|e| format!("watching {key}: {}", crate::in_words(&e)))?,
             );
         }
         {
@@ -128,7 +130,7 @@ impl Link {
                             .store(s.kind() == SampleKind::Put, Ordering::Release);
                     })
                     .wait()
-                    .map_err(|e| format!("watching {key}: {e}"))?,
+                    .map_err(|e| format!("watching {key}: {}", crate::in_words(&e)))?,
             );
         }
         Ok(Link {
@@ -150,7 +152,12 @@ impl Link {
                     .liveliness()
                     .declare_token(key.clone())
                     .wait()
-                    .map_err(|e| format!("declaring the liveliness token {key}: {e}"))?,
+                    .map_err(|e| {
+                        format!(
+                            "declaring the liveliness token {key}: {}",
+                            crate::in_words(&e)
+                        )
+                    })?,
             );
         }
         Ok(())

@@ -29,10 +29,10 @@ use iceoryx2::prelude::Node;
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
-use igc_zenoh::link;
 use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::topics::{self, Part, Routes, Topic};
 use igc_zenoh::wire::{self, Encoded};
+use igc_zenoh::{in_words, link};
 use serde::Serialize;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -71,6 +71,10 @@ struct Args {
     /// ways (see `link`).
     #[arg(long, requires = "part")]
     launched: bool,
+    /// The link counts as lost after this long without a word from the other side, ms (Zenoh's
+    /// lease; keep-alives go every quarter of it). Zenoh's own default is 10 s.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(200..=60_000))]
+    lease_ms: u64,
     /// How often the exported topics are drained, us.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
@@ -293,11 +297,35 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, key: &str, value: &str, flag: &str| -> Res<()> {
         c.insert_json5(key, value)
-            .map_err(|e| format!("{flag} {value}: {e}").into())
+            .map_err(|e| format!("{flag} {value}: {}", in_words(&e)).into())
     };
     set(&mut c, "mode", "\"peer\"", "mode")?;
     set(&mut c, "scouting/multicast/enabled", "false", "scouting")?;
     set(&mut c, "scouting/gossip/enabled", "false", "scouting")?;
+    set(
+        &mut c,
+        "transport/link/tx/lease",
+        &args.lease_ms.to_string(),
+        "--lease-ms",
+    )?;
+    // A link that takes nothing for a lease is closed from this side too (Zenoh's default
+    // would hold a blocked sender 5 s before it gives the link up and lets it be made again).
+    set(
+        &mut c,
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        &(args.lease_ms * 1000).to_string(),
+        "--lease-ms",
+    )?;
+    // A lost link is tried again soon, and then at least every lease.
+    set(
+        &mut c,
+        "connect/retry",
+        &format!(
+            "{{period_init_ms: 100, period_max_ms: {}, period_increase_factor: 2}}",
+            args.lease_ms
+        ),
+        "--lease-ms",
+    )?;
     set(
         &mut c,
         "listen/endpoints",
@@ -346,7 +374,7 @@ fn run() -> Res<()> {
 
     let session = zenoh::open(zenoh_config(&args)?)
         .wait()
-        .map_err(|e| format!("opening the Zenoh session: {e}"))?;
+        .map_err(|e| format!("opening the Zenoh session: {}", in_words(&e)))?;
 
     // One counter set per topic, exports first, then imports.
     let mut directions: Vec<(Topic, &'static str, String)> = Vec::new();
@@ -372,7 +400,7 @@ fn run() -> Res<()> {
             .priority(zenoh::qos::Priority::RealTime)
             .express(true)
             .wait()
-            .map_err(|e| format!("declaring the Zenoh publisher {key}: {e}"))
+            .map_err(|e| format!("declaring the Zenoh publisher {key}: {}", in_words(&e)))
     };
     for (i, &t) in exports.iter().enumerate() {
         export_ports.push(export_port(&node, &run, t, i)?);
@@ -422,7 +450,7 @@ fn run() -> Res<()> {
                     }
                 })
                 .wait()
-                .map_err(|e| format!("declaring the Zenoh subscriber {key}: {e}"))?,
+                .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?,
         );
     }
     drop(to_local);
@@ -436,7 +464,7 @@ fn run() -> Res<()> {
             .declare_subscriber(key.clone())
             .callback(move |_| flag.store(true, Ordering::Release))
             .wait()
-            .map_err(|e| format!("declaring the Zenoh subscriber {key}: {e}"))?
+            .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?
     };
     let mut link = match (args.launched, args.part) {
         (true, Some(part)) => Some(link::Link::open(
@@ -565,7 +593,9 @@ fn run() -> Res<()> {
                 continue;
             }
             let t = newest.map_or(0.0, |(_, t)| t);
-            match (present, peer.present()) {
+            // The other part going at the end of the run is no loss of the link.
+            let ending = stopped_remotely.load(Ordering::Acquire);
+            match (present, peer.present() || ending) {
                 (true, false) => {
                     igc::say!("zenoh: link to the {other} part lost at plant time {t:.3} s");
                     lost_at = Some((std::time::Instant::now(), t));
@@ -747,6 +777,17 @@ mod tests {
         assert!(e.contains("--from-run"), "{e}");
         let e = parse(&["--queue", "0"]).unwrap_err().to_string();
         assert!(e.contains("--queue"), "{e}");
+    }
+
+    #[test]
+    fn zenoh_errors_are_said_without_their_source_location() {
+        let e =
+            "Str(\"unknown key\") at /root/.cargo/registry/src/zenoh-1.10.2/src/api/config.rs:86.";
+        assert_eq!(in_words(&e), "unknown key");
+        assert_eq!(
+            in_words(&"Can not create a new TCP listener"),
+            "Can not create a new TCP listener"
+        );
     }
 
     #[test]

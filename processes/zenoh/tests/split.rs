@@ -328,3 +328,93 @@ fn a_part_of_another_run_is_refused_and_named() {
         "{text}"
     );
 }
+
+/// The plant time of the newest row the ground's recorder has written (`status.json`), s.
+fn ground_time(out: &Path) -> f64 {
+    std::fs::read_to_string(out.join("status.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["t"].as_f64())
+        .unwrap_or(0.0)
+}
+
+#[test]
+fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
+    let (ns_v, ns_g, endpoint) = two_hosts(10);
+    let out = out_dir("split-link-loss");
+    let run = format!("loss{}", std::process::id());
+    let args = |part: &'static str| {
+        vec![
+            "--part",
+            part,
+            "--clock",
+            "realtime",
+            "--duration",
+            "9",
+            "--zenoh",
+            endpoint.as_str(),
+            "--run-id",
+            run.as_str(),
+        ]
+    };
+    let sc = scenario();
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while ground_time(&out.join("ground")) < 2.5 {
+        assert!(Instant::now() < deadline, "{}", ground.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The vehicle's end of the only cable goes down for 1.5 s (longer than a lease, 1 s).
+    let veth = format!("iza10{}", std::process::id() % 10_000);
+    ns_v.exec(&["link", "set", &veth, "down"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    ns_v.exec(&["link", "set", &veth, "up"]);
+    let (v, g) = (
+        vehicle.wait(Duration::from_secs(60)),
+        ground.wait(Duration::from_secs(60)),
+    );
+    let (tv, tg) = (vehicle.stderr(), ground.stderr());
+    let both = format!("--- vehicle:\n{tv}\n--- ground:\n{tg}");
+    assert_eq!((v, g), (0, 0), "{both}");
+    for (text, other) in [(&tv, "ground"), (&tg, "vehicle")] {
+        for what in ["lost", "regained"] {
+            let line = format!("zenoh: link to the {other} part {what} at plant time");
+            assert!(text.contains(&line), "no `{line}`:\n{both}");
+        }
+    }
+    assert!(
+        !both.contains("FAILED") && !both.contains("panicked"),
+        "{both}"
+    );
+    // The vehicle's inner loop held without setpoints and took them again: one failsafe
+    // stretch (stale setpoints, then the descent), which began after 2.5 s and ended.
+    let inner = json(&out.join("vehicle/failsafe/inner.json"));
+    let episodes = inner["episodes"].as_array().unwrap();
+    assert!(!episodes.is_empty(), "{inner}");
+    for e in episodes {
+        assert!(
+            e["cause"].as_str().unwrap().starts_with("setpoint-stale"),
+            "{inner}"
+        );
+        assert!(e["t_start"].as_f64().unwrap() > 2.5, "{inner}");
+        assert!(e["t_end"].as_f64().is_some_and(|t| t < 8.9), "{inner}");
+    }
+    // No control loop was held up: every state the plant made was taken by the vehicle's
+    // gateway, sent or dropped and counted; the ground recorded up to the end.
+    let gv = json(&out.join("vehicle/zenoh.json"));
+    let state = topic_report(&gv, "state");
+    assert_eq!(
+        count(state, "queued") + count(state, "export_dropped"),
+        9_001,
+        "{gv}"
+    );
+    assert!(count(&gv["link"], "lost") >= 1, "{gv}");
+    let rec = json(&out.join("ground/recorder.json"));
+    let s = &rec["topics"]["igc/state"];
+    assert!(
+        count(s, "lost") > 0 && count(s, "count") + count(s, "lost") == 9_001,
+        "{s}"
+    );
+    assert!(ground_time(&out.join("ground")) > 8.9, "{tg}");
+}

@@ -109,8 +109,11 @@ impl<'a> Supervisor<'a> {
             if self.late_after_the_end() {
                 return End::Failed;
             }
-            let wall = self.started.elapsed().as_secs_f64();
-            self.status.tick(self.out, self.sc, wall);
+            // The status line reads the recorder's progress: on the ground part only.
+            if self.ports.part() != Some(Part::Vehicle) {
+                let wall = self.started.elapsed().as_secs_f64();
+                self.status.tick(self.out, self.sc, wall);
+            }
             std::thread::sleep(self.next_poll());
         }
     }
