@@ -48,7 +48,10 @@ impl Taker {
         if self.checks[STATE].see(taken(&h, publisher)).new_incarnation {
             self.joiner.join(true, out)?;
             self.joiner.new_state_incarnation(&s);
-            igc::say!("recorder: the plant restarted (state seq {})", h.seq);
+            igc::say!(
+                "recorder: a new publisher of states from state seq {} (a restarted plant, or the gateway of a part that joined)",
+                h.seq
+            );
         }
         self.checks[STATE].see_failsafe(s.failsafe);
         self.failsafe_now[0] = s.failsafe;

@@ -509,8 +509,9 @@ fn run() -> Res<()> {
     let mut newest: Option<(u64, f64)> = None;
     let result = (|| -> Res<End> {
         // Standalone, the imports go out at once; launched, from START on (the local
-        // subscribers are all connected by then, and the other part started too).
-        let mut started = link.is_none();
+        // subscribers are all connected by then, and the other part started too); joining a
+        // running set, at once too.
+        let mut started = link.is_none() || args.common.join;
         let mut ready = false;
         let mut link_up_said = false;
         let mut present = false;
@@ -585,10 +586,13 @@ fn run() -> Res<()> {
                     )
                     .into());
                 }
-                if ready && peer.ready() {
+                if ready && peer.ready() || args.common.join && peer.present() {
                     waker.wake(LAUNCH, ipc::wake::LINK_UP)?;
                     link_up_said = true;
                     present = true;
+                    if args.common.join {
+                        igc::say!("zenoh: joined the running {other} part");
+                    }
                 }
                 continue;
             }
@@ -600,6 +604,21 @@ fn run() -> Res<()> {
                     igc::say!("zenoh: link to the {other} part lost at plant time {t:.3} s");
                     lost_at = Some((std::time::Instant::now(), t));
                     present = false;
+                }
+                (false, false) if args.part == Some(Part::Ground) => {
+                    // The ground has nothing to do without the vehicle: after the budget of
+                    // any input it gives up (the vehicle flies on, failing safe, and a ground
+                    // part can join it again with `igc launch --part ground --join`).
+                    let budget = args.common.input_timeout();
+                    if lost_at.is_some_and(|(at, _)| at.elapsed() > budget) {
+                        return Err(format!(
+                            "the vehicle part has been gone for {:.1} s (--input-timeout): the \
+                             ground part ends; start it again with --join to rejoin a vehicle \
+                             still flying",
+                            budget.as_secs_f64()
+                        )
+                        .into());
+                    }
                 }
                 (false, true) => {
                     if let Some((at, t_lost)) = lost_at.take() {
@@ -617,8 +636,10 @@ fn run() -> Res<()> {
             stats.lost = peer.lost();
         }
     })();
-    // Ending the run here: the other part learns it after every sample sent before.
-    if matches!(result, Ok(End::StoppedHere | End::Terminated)) {
+    // Ending the run here (the launcher's STOP): the other part learns it after every sample
+    // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
+    // part sees the link lost, and fails safe.
+    if matches!(result, Ok(End::StoppedHere)) {
         let _ = flush_and_stop(&mut export_ports, &exports, &to_zenoh, &counts, stop_index);
     }
     drop(to_zenoh);

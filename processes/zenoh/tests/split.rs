@@ -20,6 +20,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// One split set at a time: the real-time ones measure the flight, and two sets on two cores
+/// would disturb each other.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn bin(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_BIN_EXE_igc-zenoh")).parent().unwrap();
     let p = dir.join(name);
@@ -191,6 +198,7 @@ fn two_hosts(net: u8) -> (Netns, Netns, String) {
 
 #[test]
 fn a_set_split_across_two_hosts_in_lockstep_logs_what_igc_sim_logs() {
+    let _serial = serial();
     let (ns_v, ns_g, endpoint) = two_hosts(9);
     let out = out_dir("split-lockstep");
     let run = format!("split{}", std::process::id());
@@ -265,6 +273,7 @@ fn a_set_split_across_two_hosts_in_lockstep_logs_what_igc_sim_logs() {
 
 #[test]
 fn a_part_whose_other_part_never_appears_fails_before_the_start_naming_it() {
+    let _serial = serial();
     let out = out_dir("split-alone");
     let run = format!("alone{}", std::process::id());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -298,6 +307,7 @@ fn a_part_whose_other_part_never_appears_fails_before_the_start_naming_it() {
 
 #[test]
 fn a_part_of_another_run_is_refused_and_named() {
+    let _serial = serial();
     let out = out_dir("split-other-run");
     let id = std::process::id();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -340,6 +350,7 @@ fn ground_time(out: &Path) -> f64 {
 
 #[test]
 fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
+    let _serial = serial();
     let (ns_v, ns_g, endpoint) = two_hosts(10);
     let out = out_dir("split-link-loss");
     let run = format!("loss{}", std::process::id());
@@ -417,4 +428,130 @@ fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
         "{s}"
     );
     assert!(ground_time(&out.join("ground")) > 8.9, "{tg}");
+}
+
+/// The pids a launcher named on its first line (`launch: run ..., processes a=1 b=2`).
+fn children_of(stderr: &str) -> Vec<i32> {
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("launch: run "))
+        .unwrap_or_else(|| panic!("no first line: {stderr}"));
+    line.split("processes ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .filter_map(|kv| kv.split_once('=').and_then(|(_, p)| p.parse().ok()))
+        .collect()
+}
+
+/// Waits until `pids` are gone (a launcher's children, stopped by their parent-death signal);
+/// kills by pid those that are not after 5 s.
+fn wait_gone(pids: &[i32]) {
+    let alive = |p: i32| Path::new(&format!("/proc/{p}")).exists();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while pids.iter().any(|&p| alive(p)) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for &p in pids.iter().filter(|&&p| alive(p)) {
+        // SAFETY: kill(2) on a pid this test's launcher started; it outlived its parent.
+        unsafe { libc::kill(p, libc::SIGKILL) };
+    }
+}
+
+#[test]
+fn a_killed_ground_part_engages_the_vehicles_failsafe_and_a_joined_one_resumes_the_flight() {
+    let _serial = serial();
+    let (ns_v, ns_g, endpoint) = two_hosts(11);
+    let out = out_dir("split-rejoin");
+    let run = format!("rejoin{}", std::process::id());
+    let args = |part: &'static str| {
+        vec![
+            "--part",
+            part,
+            "--clock",
+            "realtime",
+            "--duration",
+            "12",
+            "--zenoh",
+            endpoint.as_str(),
+            "--run-id",
+            run.as_str(),
+        ]
+    };
+    let sc = scenario();
+    let ground_out = out.join("ground");
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &ground_out, &args("ground"));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while ground_time(&ground_out) < 3.0 {
+        assert!(Instant::now() < deadline, "{}", ground.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The ground part killed mid-flight: its launcher by SIGKILL (its processes follow, by
+    // their parent-death signal: nothing says goodbye to the vehicle).
+    let first = ground.stderr();
+    let pid = ground.child.as_ref().unwrap().id() as i32;
+    // SAFETY: kill(2) on the launcher this test started and has not reaped.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    assert_eq!(ground.wait(Duration::from_secs(10)), -1);
+    wait_gone(&children_of(&first));
+    std::thread::sleep(Duration::from_millis(1000));
+    let mut joined_args = args("ground");
+    joined_args.push("--join");
+    let mut joined = Host::launch(Some(&ns_g), &sc, &ground_out, &joined_args);
+    let (v, g) = (
+        vehicle.wait(Duration::from_secs(60)),
+        joined.wait(Duration::from_secs(60)),
+    );
+    let (tv, tj) = (vehicle.stderr(), joined.stderr());
+    let all = format!("--- vehicle:\n{tv}\n--- ground (joined):\n{tj}");
+    assert_eq!((v, g), (0, 0), "{all}");
+    assert!(
+        tv.contains("zenoh: link to the ground part lost at plant time"),
+        "{all}"
+    );
+    assert!(
+        tv.contains("zenoh: link to the ground part regained"),
+        "{all}"
+    );
+    assert!(
+        tj.contains("zenoh: joined the running vehicle part"),
+        "{all}"
+    );
+    assert!(
+        tj.contains("zenoh: the vehicle part ended the run"),
+        "{all}"
+    );
+    // The log has the rows before the kill and after the join, one hole between.
+    let text = std::fs::read_to_string(ground_out.join("log.csv")).unwrap();
+    let times: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let hole = times
+        .windows(2)
+        .find(|w| w[1] - w[0] > 0.5)
+        .unwrap_or_else(|| panic!("no hole in the ground's log: {all}"));
+    let (last_before, first_after) = (hole[0], hole[1]);
+    assert!(
+        last_before > 2.9 && *times.last().unwrap() > 11.9,
+        "{hole:?} {all}"
+    );
+    // The vehicle's inner loop engaged the setpoint failsafe within its budget (50 ms) of the
+    // last setpoint it could have had (the ground's last row: the recorder may miss the last
+    // one or two: 100 ms of slack), and cleared it once the joined ground sent again.
+    let inner = json(&out.join("vehicle/failsafe/inner.json"));
+    let episodes = inner["episodes"].as_array().unwrap();
+    let first_episode = episodes.first().unwrap_or_else(|| panic!("{inner}"));
+    let t_start = first_episode["t_start"].as_f64().unwrap();
+    assert!(
+        t_start > last_before && t_start <= last_before + 0.05 + 0.1,
+        "engaged at {t_start} s, the last setpoint logged at {last_before} s: {inner}"
+    );
+    let t_end = episodes.last().unwrap()["t_end"].as_f64();
+    assert!(
+        t_end.is_some_and(|t| t >= first_after - 0.5 && t < 11.9),
+        "cleared at {t_end:?}, rows again from {first_after} s: {inner}"
+    );
 }

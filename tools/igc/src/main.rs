@@ -105,6 +105,10 @@ enum Command {
         /// With --part: seconds to wait for the other part before giving up (1 to 3600).
         #[arg(long, default_value_t = 60.0, requires = "part", value_parser = parse_part_wait)]
         part_wait: f64,
+        /// With --part ground: join the running vehicle part of --run-id again (after the ground
+        /// part was lost): no start handshake, the recorder appends to the log in --out.
+        #[arg(long, requires = "part")]
+        join: bool,
     },
     /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
     RtBench {
@@ -176,6 +180,7 @@ fn main() {
             part,
             zenoh,
             part_wait,
+            join,
         } => match load(&scenario, duration).and_then(|_| {
             launch::run(launch::LaunchArgs {
                 scenario,
@@ -195,6 +200,7 @@ fn main() {
                     part,
                     endpoint,
                     wait: std::time::Duration::from_secs_f64(part_wait),
+                    join,
                 }),
             })
         }) {

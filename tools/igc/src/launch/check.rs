@@ -74,6 +74,9 @@ fn split(a: &LaunchArgs, s: &Split) -> Res<()> {
             .into());
         }
     }
+    if s.join && part != Part::Ground {
+        return Err("--join rejoins a ground part to a running vehicle part: it needs --part ground (the vehicle part is the flight: a new one would start another)".into());
+    }
     zenoh_endpoint(&s.endpoint).map_err(|why| format!("--zenoh {}: {why}", s.endpoint).into())
 }
 

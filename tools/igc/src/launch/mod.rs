@@ -62,6 +62,16 @@ pub struct Split {
     pub endpoint: String,
     /// How long to wait for the other part before the start.
     pub wait: Duration,
+    /// Join the running other part again (a ground part after its loss): no start handshake,
+    /// the outputs in `--out` of the same run kept and appended to.
+    pub join: bool,
+}
+
+impl LaunchArgs {
+    /// A ground part joining a running vehicle part.
+    pub fn joins(&self) -> bool {
+        self.split.as_ref().is_some_and(|s| s.join)
+    }
 }
 
 /// The binary in the plant slot.
@@ -103,7 +113,11 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let interrupt = Interrupt::install()?;
     let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a))?;
     // Only once the run id is this launch's: a refused launch removes nothing.
-    out.claim(&run)?;
+    if a.joins() {
+        out.rejoin(&run)?;
+    } else {
+        out.claim(&run)?;
+    }
     let scenario_copy = out.keep_scenario(&text)?;
     let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref())?;
     let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
@@ -191,6 +205,8 @@ fn start(
 ) -> Res<Option<i32>> {
     let awaited = set.await_ports(ports, interrupt).and_then(|t| match split {
         None => Ok(t),
+        // Its processes do not wait for START: the other part is running.
+        Some(s) if s.join => Ok(t),
         Some(s) => {
             igc::say!(
                 "launch: the {} part is connected; waiting for the {} part of run {run} at {} (up to {:.0} s)",

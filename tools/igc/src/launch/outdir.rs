@@ -89,6 +89,8 @@ pub struct OutDir {
     lock: File,
     /// The previous run's outputs that are there now, relative to `dir`.
     previous: Vec<String>,
+    /// The previous run's id (`run.json`).
+    previous_run: Option<String>,
     outputs: Vec<String>,
 }
 
@@ -118,14 +120,14 @@ impl OutDir {
             }
             why
         };
-        let previous = read_run_file(&mut lock)
-            .map_err(|e| {
-                refuse(format!(
-                    "{}: not an igc run file ({e}): move it away or choose another --out",
-                    path.display()
-                ))
-            })?
-            .map_or_else(Vec::new, |r| r.outputs);
+        let previous_file = read_run_file(&mut lock).map_err(|e| {
+            refuse(format!(
+                "{}: not an igc run file ({e}): move it away or choose another --out",
+                path.display()
+            ))
+        })?;
+        let previous_run = previous_file.as_ref().map(|r| r.run.clone());
+        let previous = previous_file.map_or_else(Vec::new, |r| r.outputs);
         // A previous run's names, only as far as they are outputs of a launch: a damaged or
         // foreign list never removes anything else.
         // Over every output an igc run writes, not only this run's: `igc sim` into a launch's
@@ -155,6 +157,7 @@ impl OutDir {
             dir: dir.to_path_buf(),
             lock,
             previous,
+            previous_run,
             outputs,
         })
     }
@@ -194,6 +197,28 @@ impl OutDir {
         };
         write(&mut self.lock).map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(())
+    }
+
+    /// Joins run `run` again (a ground part rejoining its vehicle part): the directory must
+    /// hold that run's outputs, which are kept (the recorder appends to them).
+    pub fn rejoin(&mut self, run: &str) -> Res<()> {
+        match &self.previous_run {
+            Some(r) if r == run => {
+                // Nothing is removed: the previous run's outputs are this run's.
+                self.previous.clear();
+                self.claim_as("igc launch --join", run)
+            }
+            Some(r) => Err(format!(
+                "--join: {} holds run {r}, not {run}: give the --out of the part that is rejoined",
+                self.dir.display()
+            )
+            .into()),
+            None => Err(format!(
+                "--join: {} holds no run to join ({RUN_FILE} missing): give the --out of the part that is rejoined",
+                self.dir.display()
+            )
+            .into()),
+        }
     }
 
     /// Writes the run's copy of its scenario; its path.

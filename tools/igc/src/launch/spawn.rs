@@ -113,7 +113,7 @@ impl<'a> Spawner<'a> {
         if a.rt && a.clock == Clock::Realtime {
             cmd.arg("--rt-priority").arg(rt_priority(name).to_string());
         }
-        if join {
+        if join || a.joins() {
             cmd.arg("--join");
         }
         cmd
