@@ -6,11 +6,13 @@
 //! - [`wire`]: the documented, versioned encoding of each sample type;
 //! - [`topics`]: which topics exist, their keys, and which a part exports and imports;
 //! - [`link`]: the liveliness of the two parts, their readiness, and the end of the run;
+//! - [`tls`]: the link's mutual TLS, from certificate files;
 //! - [`outbox`]: the bounded hand-over between the iceoryx2 side and the Zenoh side, which
 //!   drops and counts rather than blocks.
 
 pub mod link;
 pub mod outbox;
+pub mod tls;
 pub mod topics;
 pub mod wire;
 

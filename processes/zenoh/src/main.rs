@@ -30,10 +30,12 @@ use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, S
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
 use igc_zenoh::outbox::{self, Offered};
+use igc_zenoh::tls::{self, Tls};
 use igc_zenoh::topics::{self, Part, Routes, Topic};
 use igc_zenoh::wire::{self, Encoded};
 use igc_zenoh::{in_words, link};
 use serde::Serialize;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -71,6 +73,16 @@ struct Args {
     /// ways (see `link`).
     #[arg(long, requires = "part")]
     launched: bool,
+    /// Mutual TLS on the link: the CA that signed both parts' certificates (PEM); with
+    /// --tls-cert and --tls-key, and tls/ endpoints.
+    #[arg(long, requires_all = ["tls_cert", "tls_key"])]
+    tls_ca: Option<PathBuf>,
+    /// This part's certificate (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    tls_cert: Option<PathBuf>,
+    /// This part's private key (PEM, `chmod 600`).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    tls_key: Option<PathBuf>,
     /// The link counts as lost after this long without a word from the other side, ms (Zenoh's
     /// lease; keep-alives go every quarter of it). Zenoh's own default is 10 s.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(200..=60_000))]
@@ -326,6 +338,22 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
         ),
         "--lease-ms",
     )?;
+    let tls = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
+        (Some(ca), Some(cert), Some(key)) => Some(Tls {
+            ca: ca.clone(),
+            cert: cert.clone(),
+            key: key.clone(),
+        }),
+        _ => None,
+    };
+    tls::check_endpoints(&args.listen, tls.is_some(), "--listen")?;
+    tls::check_endpoints(&args.connect, tls.is_some(), "--connect")?;
+    if let Some(tls) = &tls {
+        tls.check()?;
+        for (key, value) in tls.settings() {
+            set(&mut c, key, &value, "--tls-ca/--tls-cert/--tls-key")?;
+        }
+    }
     set(
         &mut c,
         "listen/endpoints",

@@ -555,3 +555,265 @@ fn a_killed_ground_part_engages_the_vehicles_failsafe_and_a_joined_one_resumes_t
         "cleared at {t_end:?}, rows again from {first_after} s: {inner}"
     );
 }
+
+/// Runs `openssl ARGS` in `dir`, failing the test with its error.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap_or_else(|e| panic!("openssl: {e}"));
+    assert!(
+        out.status.success(),
+        "openssl {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A CA in `dir` (`ca.pem`, `ca.key`) and, for each `(name, ip)`, a directory `dir/name` as
+/// `igc launch --tls` takes it: `ca.pem`, `cert.pem` (signed by the CA, for `ip`), `key.pem`.
+fn certificates(dir: &Path, ca_name: &str, parts: &[(&str, &str)]) {
+    std::fs::create_dir_all(dir).unwrap();
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    let mut ca = vec![
+        "req", "-x509", "-days", "2", "-keyout", "ca.key", "-out", "ca.pem",
+    ];
+    ca.extend_from_slice(&ec);
+    let subject = format!("/CN={ca_name}");
+    ca.extend_from_slice(&["-subj", &subject]);
+    openssl(dir, &ca);
+    for (name, ip) in parts {
+        let d = dir.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let ext = d.join("ext.cnf");
+        std::fs::write(
+            &ext,
+            format!("subjectAltName=IP:{ip}\nextendedKeyUsage=serverAuth,clientAuth\n"),
+        )
+        .unwrap();
+        let (key, csr, cert) = (
+            format!("{name}/key.pem"),
+            format!("{name}/req.csr"),
+            format!("{name}/cert.pem"),
+        );
+        let subject = format!("/CN={name}");
+        let mut req = vec!["req", "-keyout", &key, "-out", &csr, "-subj", &subject];
+        req.extend_from_slice(&ec);
+        openssl(dir, &req);
+        let ext_file = format!("{name}/ext.cnf");
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-in",
+                &csr,
+                "-CA",
+                "ca.pem",
+                "-CAkey",
+                "ca.key",
+                "-CAcreateserial",
+                "-days",
+                "2",
+                "-out",
+                &cert,
+                "-extfile",
+                &ext_file,
+            ],
+        );
+        std::fs::copy(dir.join("ca.pem"), d.join("ca.pem")).unwrap();
+        std::fs::set_permissions(
+            d.join("key.pem"),
+            std::os::unix::fs::PermissionsExt::from_mode(0o600),
+        )
+        .unwrap();
+    }
+}
+
+/// An intruder: a gateway outside both parts (in the root iceoryx2 world, in the ground's
+/// network namespace, so it reaches the vehicle's endpoint) under local run id `local`, that
+/// exports setpoints (to `igc/<local>/setpoint`) and imports the states of run `run`, with
+/// `tls` files or none (`tcp/` to the TLS port).
+fn intruder(
+    ns: &Netns,
+    out: &Path,
+    (local, run): (&str, &str),
+    endpoint: &str,
+    tls: Option<&Path>,
+) -> Gateway {
+    let mut args = vec![
+        "--run".to_string(),
+        local.to_string(),
+        "--from-run".to_string(),
+        run.to_string(),
+        "--export".into(),
+        "setpoint".into(),
+        "--import".into(),
+        "state".into(),
+    ];
+    match tls {
+        Some(dir) => {
+            args.extend(["--connect".into(), endpoint.to_string()]);
+            for (flag, f) in [
+                ("--tls-ca", "ca.pem"),
+                ("--tls-cert", "cert.pem"),
+                ("--tls-key", "key.pem"),
+            ] {
+                args.extend([flag.to_string(), dir.join(f).display().to_string()]);
+            }
+        }
+        None => args.extend(["--connect".into(), endpoint.replace("tls/", "tcp/")]),
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    Gateway::start_in(Some(ns), out, &args)
+}
+
+#[test]
+fn with_tls_a_third_process_without_the_runs_certificate_gets_no_sample_and_sends_none() {
+    use igc::msg::{SetpointMsg, StateMsg};
+    use igc_runtime::ipc;
+    let (ns_v, ns_g, tcp_endpoint) = two_hosts(12);
+    let endpoint = tcp_endpoint.replace("tcp/", "tls/");
+    let vehicle_ip = "198.18.12.1";
+    let out = out_dir("split-tls");
+    let run = format!("tls{}", std::process::id());
+    // The run's CA signed both parts; another CA signed the intruder's certificate.
+    let pki = out.join("pki");
+    certificates(
+        &pki,
+        "igc-run-ca",
+        &[("vehicle", vehicle_ip), ("ground", "198.18.12.2")],
+    );
+    certificates(
+        &pki.join("other"),
+        "another-ca",
+        &[("intruder", "198.18.12.2")],
+    );
+    // The intruders first, so that they try through the whole flight; and the test's own ends
+    // of run `run` in the root iceoryx2 world, which only the intruders reach.
+    let node = ipc::node(&run, "test").unwrap();
+    let feed = ipc::publisher(
+        &ipc::topic::<SetpointMsg>(&node, &run, igc::msg::service::SETPOINT).unwrap(),
+    )
+    .unwrap();
+    let spy =
+        ipc::subscriber(&ipc::topic::<StateMsg>(&node, &run, igc::msg::service::STATE).unwrap())
+            .unwrap();
+    let other_ca = pki.join("other/intruder");
+    // The one with a certificate of another CA poses as the run itself (its setpoints go to
+    // the run's key); the one without any certificate only tries to read the run's states.
+    let mut with_wrong_cert = intruder(
+        &ns_g,
+        &out.join("intruder-cert"),
+        (&run, &run),
+        &endpoint,
+        Some(&other_ca),
+    );
+    let plain = format!("{run}plain");
+    let mut without_cert = intruder(
+        &ns_g,
+        &out.join("intruder-plain"),
+        (&plain, &run),
+        &endpoint,
+        None,
+    );
+    let sc = scenario();
+    let args = |part: &'static str, dir: &Path| {
+        [
+            "--part",
+            part,
+            "--duration",
+            "10",
+            "--zenoh",
+            endpoint.as_str(),
+            "--run-id",
+            run.as_str(),
+            "--tls",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([dir.display().to_string()])
+        .collect::<Vec<String>>()
+    };
+    let (va, ga) = (
+        args("vehicle", &pki.join("vehicle")),
+        args("ground", &pki.join("ground")),
+    );
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &strs(&va));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &strs(&ga));
+    // While they fly: the vehicle listens on its one endpoint only, and the intruders feed
+    // setpoints that must never reach it.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut listening = String::new();
+    let mut fed = 0u64;
+    while ground_time(&out.join("ground")) < 5.0 {
+        assert!(Instant::now() < deadline, "{}", ground.stderr());
+        let mut sp = SetpointMsg::default();
+        sp.header.seq = fed;
+        ipc::send(&feed, sp).unwrap();
+        fed += 1;
+        if listening.is_empty() && ground_time(&out.join("ground")) > 1.0 {
+            listening = ip_output(&["netns", "exec", &ns_v.name, "ss", "-Hltn"]);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (v, g) = (
+        vehicle.wait(Duration::from_secs(60)),
+        ground.wait(Duration::from_secs(60)),
+    );
+    let both = format!(
+        "--- vehicle:\n{}\n--- ground:\n{}",
+        vehicle.stderr(),
+        ground.stderr()
+    );
+    assert_eq!((v, g), (0, 0), "{both}");
+    let sockets: Vec<&str> = listening.lines().collect();
+    assert!(
+        sockets.len() == 1 && sockets[0].contains(&format!("{vehicle_ip}:7447")),
+        "the vehicle listens only on its endpoint: {listening}"
+    );
+    // The set flew as if alone: its log is igc sim's, bit for bit (one foreign setpoint would
+    // change it), and the vehicle took exactly the setpoints the ground sent.
+    let sim = sim(&out, &sc, "10");
+    let expected = std::fs::read_to_string(sim.join("log.csv")).unwrap();
+    let got = std::fs::read_to_string(out.join("ground/log.csv")).unwrap();
+    assert!(
+        got == expected,
+        "the TLS set's log differs from igc sim's: {both}"
+    );
+    let gv = json(&out.join("vehicle/zenoh.json"));
+    let gg = json(&out.join("ground/zenoh.json"));
+    assert_eq!(
+        count(topic_report(&gv, "setpoint"), "received"),
+        count(topic_report(&gg, "setpoint"), "sent"),
+        "{gv}\n{gg}"
+    );
+    // The intruders fed hundreds of setpoints and got no state.
+    assert!(fed > 100, "{fed}");
+    assert!(
+        ipc::next(&spy).unwrap().is_none(),
+        "a state reached the intruders"
+    );
+    for g in [&mut with_wrong_cert, &mut without_cert] {
+        g.assert_alive();
+    }
+    for (name, g) in [
+        ("wrong certificate", with_wrong_cert),
+        ("no certificate", without_cert),
+    ] {
+        let report = g.stop();
+        let state = topic_report(&report, "state");
+        assert_eq!(count(state, "received"), 0, "{name}: {report}");
+    }
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}

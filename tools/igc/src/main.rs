@@ -105,6 +105,11 @@ enum Command {
         /// With --part: seconds to wait for the other part before giving up (1 to 3600).
         #[arg(long, default_value_t = 60.0, requires = "part", value_parser = parse_part_wait)]
         part_wait: f64,
+        /// With --part: mutual TLS on the link, from DIR/ca.pem (the CA that signed both parts'
+        /// certificates), DIR/cert.pem and DIR/key.pem (this part's; `chmod 600`); the
+        /// endpoint is then tls/HOST:PORT.
+        #[arg(long, requires = "part", value_name = "DIR")]
+        tls: Option<PathBuf>,
         /// With --part ground: join the running vehicle part of --run-id again (after the ground
         /// part was lost): no start handshake, the recorder appends to the log in --out.
         #[arg(long, requires = "part")]
@@ -181,6 +186,7 @@ fn main() {
             zenoh,
             part_wait,
             join,
+            tls,
         } => match load(&scenario, duration).and_then(|_| {
             launch::run(launch::LaunchArgs {
                 scenario,
@@ -201,6 +207,7 @@ fn main() {
                     endpoint,
                     wait: std::time::Duration::from_secs_f64(part_wait),
                     join,
+                    tls,
                 }),
             })
         }) {

@@ -77,15 +77,33 @@ fn split(a: &LaunchArgs, s: &Split) -> Res<()> {
     if s.join && part != Part::Ground {
         return Err("--join rejoins a ground part to a running vehicle part: it needs --part ground (the vehicle part is the flight: a new one would start another)".into());
     }
-    zenoh_endpoint(&s.endpoint).map_err(|why| format!("--zenoh {}: {why}", s.endpoint).into())
+    if let Some(dir) = &s.tls {
+        for f in ["ca.pem", "cert.pem", "key.pem"] {
+            let path = dir.join(f);
+            if !path.is_file() {
+                return Err(format!(
+                    "--tls {}: no {f} there (the CA, this part's certificate and its key)",
+                    dir.display()
+                )
+                .into());
+            }
+        }
+    }
+    zenoh_endpoint(&s.endpoint, s.tls.is_some())
+        .map_err(|why| format!("--zenoh {}: {why}", s.endpoint).into())
 }
 
-/// `tcp/HOST:PORT` with an address that resolves (the only transport the gateway is built
-/// with).
-fn zenoh_endpoint(spec: &str) -> Result<(), String> {
-    let rest = spec.strip_prefix("tcp/").ok_or_else(|| {
-        "expected tcp/HOST:PORT (the gateway speaks Zenoh over TCP only)".to_string()
-    })?;
+/// `tcp/HOST:PORT`, or with TLS `tls/HOST:PORT`, with an address that resolves.
+fn zenoh_endpoint(spec: &str, tls: bool) -> Result<(), String> {
+    let (scheme, rest) = spec
+        .split_once('/')
+        .ok_or("expected tcp/HOST:PORT (or tls/HOST:PORT with --tls)")?;
+    match (scheme, tls) {
+        ("tcp", false) | ("tls", true) => {}
+        ("tcp", true) => return Err("with --tls the link speaks tls/HOST:PORT".into()),
+        ("tls", false) => return Err("a tls/ endpoint needs --tls DIR (the certificates)".into()),
+        _ => return Err("expected tcp/HOST:PORT (or tls/HOST:PORT with --tls)".into()),
+    }
     let mut addrs = rest
         .to_socket_addrs()
         .map_err(|e| format!("`{rest}` is not a HOST:PORT address: {e}"))?;

@@ -65,6 +65,8 @@ pub struct Split {
     /// Join the running other part again (a ground part after its loss): no start handshake,
     /// the outputs in `--out` of the same run kept and appended to.
     pub join: bool,
+    /// Mutual TLS: the directory with `ca.pem`, `cert.pem` and `key.pem`.
+    pub tls: Option<PathBuf>,
 }
 
 impl LaunchArgs {

@@ -96,6 +96,15 @@ impl<'a> Spawner<'a> {
                 .arg("--launched")
                 .arg(side)
                 .arg(&split.endpoint);
+            if let Some(dir) = &split.tls {
+                let abs = std::path::absolute(dir).unwrap_or_else(|_| dir.clone());
+                cmd.arg("--tls-ca")
+                    .arg(abs.join("ca.pem"))
+                    .arg("--tls-cert")
+                    .arg(abs.join("cert.pem"))
+                    .arg("--tls-key")
+                    .arg(abs.join("key.pem"));
+            }
         }
         cmd.arg("--scenario")
             .arg(self.scenario)
