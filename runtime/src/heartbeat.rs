@@ -21,6 +21,8 @@ pub struct Beat {
     pub header: Header,
     /// The process id of the sender.
     pub pid: u32,
+    /// Explicit, zero: every byte of a beat is defined (it may cross a split set's link).
+    pub _pad: [u8; 4],
 }
 
 impl Stamped for Beat {
@@ -42,7 +44,8 @@ pub const BEAT_EVERY_NS: u64 = 10_000_000;
 /// Plant step value of a beat before the process handled any state.
 pub const NO_PROGRESS: u64 = u64::MAX;
 
-fn topic(
+/// The heartbeat service of `process` (a split set's gateway publishes a remote recorder's).
+pub fn topic(
     node: &Node<Svc>,
     run: &str,
     process: &str,
@@ -114,6 +117,7 @@ impl Heartbeat {
                 source_stamp_ns: 0,
             },
             pid: self.pid,
+            _pad: [0; 4],
         };
         ipc::send(&self.publisher, beat)
     }

@@ -3,7 +3,11 @@
 //! - `igc/<run>/part/<part>`: this part's gateway is up (declared at its start, gone with its
 //!   session: Zenoh undeclares it when the session closes or the transport to it is lost);
 //! - `igc/<run>/ready/<part>`: every local port of the part is connected (declared when the
-//!   launcher says so, `wake::READY`).
+//!   launcher says so, `wake::READY`);
+//! - `igc/<run>/started/ground`: the ground part has started (its processes wait for states).
+//!   The ground starts first, as soon as both parts are ready; the vehicle starts its clock
+//!   once the ground has, so that its first state finds the outer loop waiting for it and the
+//!   first setpoint comes within the inner loop's budget.
 //!
 //! The gateway watches the other part's two tokens of its own run, and the `part` tokens of
 //! every run, so that a peer of another run is named rather than waited for.
@@ -19,6 +23,10 @@ pub fn part_key(run: &str, part: &str) -> String {
 
 pub fn ready_key(run: &str, part: &str) -> String {
     format!("igc/{run}/ready/{part}")
+}
+
+pub fn started_key(run: &str) -> String {
+    format!("igc/{run}/started/ground")
 }
 
 /// The key that ends the run on both parts: put by the gateway whose part ended it.
@@ -40,6 +48,8 @@ pub struct Peer {
     ready: AtomicBool,
     /// Times the other part's gateway went away (its token deleted).
     lost: AtomicU64,
+    /// The ground part has started (seen by the vehicle's gateway).
+    ground_started: AtomicBool,
     /// A gateway of the other part seen for another run (the first one).
     other_run: Mutex<Option<String>>,
 }
@@ -50,6 +60,9 @@ impl Peer {
     }
     pub fn ready(&self) -> bool {
         self.ready.load(Ordering::Acquire)
+    }
+    pub fn ground_started(&self) -> bool {
+        self.ground_started.load(Ordering::Acquire)
     }
     pub fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
@@ -64,6 +77,7 @@ pub struct Link {
     pub peer: Arc<Peer>,
     _present: zenoh::liveliness::LivelinessToken,
     ready: Option<zenoh::liveliness::LivelinessToken>,
+    started: Option<zenoh::liveliness::LivelinessToken>,
     _watch: Vec<zenoh::pubsub::Subscriber<()>>,
     run: String,
     part: &'static str,
@@ -133,14 +147,51 @@ impl Link {
                     .map_err(|e| format!("watching {key}: {}", crate::in_words(&e)))?,
             );
         }
+        if other == "ground" {
+            let peer = peer.clone();
+            let key = started_key(run);
+            watch.push(
+                liveliness
+                    .declare_subscriber(key.clone())
+                    .history(true)
+                    .callback(move |s| {
+                        if s.kind() == SampleKind::Put {
+                            peer.ground_started.store(true, Ordering::Release);
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| format!("watching {key}: {}", crate::in_words(&e)))?,
+            );
+        }
         Ok(Link {
             peer,
             _present: present,
             ready: None,
+            started: None,
             _watch: watch,
             run: run.to_string(),
             part,
         })
+    }
+
+    /// Says that the ground part has started (once; the ground's gateway only).
+    pub fn declare_started(&mut self, session: &zenoh::Session) -> Result<(), String> {
+        if self.started.is_none() {
+            let key = started_key(&self.run);
+            self.started = Some(
+                session
+                    .liveliness()
+                    .declare_token(key.clone())
+                    .wait()
+                    .map_err(|e| {
+                        format!(
+                            "declaring the liveliness token {key}: {}",
+                            crate::in_words(&e)
+                        )
+                    })?,
+            );
+        }
+        Ok(())
     }
 
     /// Says that every local port of this part is connected (once).

@@ -28,6 +28,8 @@ use clap::Parser;
 use iceoryx2::prelude::Node;
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::ProcessArgs;
+use igc_runtime::heartbeat::{self, Beat};
+use igc_runtime::ipc::process;
 use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
 use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::tls::{self, Tls};
@@ -84,9 +86,11 @@ struct Args {
     #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
     tls_key: Option<PathBuf>,
     /// The link counts as lost after this long without a word from the other side, ms (Zenoh's
-    /// lease; keep-alives go every quarter of it). Zenoh's own default is 10 s.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(200..=60_000))]
-    lease_ms: u64,
+    /// lease; keep-alives go every quarter of it). Default: 1000 in real time, where the loss
+    /// must be named within a second; 10000 (Zenoh's own) in lockstep, where a stall of the
+    /// machine is no loss.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(200..=60_000))]
+    lease_ms: Option<u64>,
     /// How often the exported topics are drained, us.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
@@ -281,6 +285,20 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<B
         Topic::ParamRequest => {
             port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index)
         }
+        Topic::RecorderBeat => {
+            // The newest beat is all there is to forward (the service keeps one per reader).
+            let t = heartbeat::topic(node, run, process::RECORDER)?;
+            let sub = t
+                .subscriber_builder()
+                .buffer_size(1)
+                .create()
+                .map_err(|e| format!("watching the recorder's heartbeats: {e:?}"))?;
+            Ok(Box::new(ExportPort::<Beat> {
+                index,
+                sub,
+                taken: Vec::new(),
+            }))
+        }
     }
 }
 
@@ -301,12 +319,19 @@ fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>
         Topic::ParamRequest => {
             port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic)
         }
+        Topic::RecorderBeat => {
+            port::<Beat>(&heartbeat::topic(node, run, process::RECORDER)?, topic)
+        }
     }
 }
 
 /// The Zenoh configuration: peer mode, no multicast scouting, only the given endpoints.
 fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     let mut c = zenoh::Config::default();
+    let lease_ms = args.lease_ms.unwrap_or(match args.common.clock {
+        igc_runtime::args::Clock::Realtime => 1000,
+        igc_runtime::args::Clock::Lockstep => 10_000,
+    });
     let set = |c: &mut zenoh::Config, key: &str, value: &str, flag: &str| -> Res<()> {
         c.insert_json5(key, value)
             .map_err(|e| format!("{flag} {value}: {}", in_words(&e)).into())
@@ -317,7 +342,7 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     set(
         &mut c,
         "transport/link/tx/lease",
-        &args.lease_ms.to_string(),
+        &lease_ms.to_string(),
         "--lease-ms",
     )?;
     // A link that takes nothing for a lease is closed from this side too (Zenoh's default
@@ -325,7 +350,7 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     set(
         &mut c,
         "transport/link/tx/queue/congestion_control/block/wait_before_close",
-        &(args.lease_ms * 1000).to_string(),
+        &(lease_ms * 1000).to_string(),
         "--lease-ms",
     )?;
     // A lost link is tried again soon, and then at least every lease.
@@ -334,7 +359,7 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
         "connect/retry",
         &format!(
             "{{period_init_ms: 100, period_max_ms: {}, period_increase_factor: 2}}",
-            args.lease_ms
+            lease_ms
         ),
         "--lease-ms",
     )?;
@@ -548,7 +573,7 @@ fn run() -> Res<()> {
             // Read before the imports are drained: whatever came before the stop is in the
             // outbox already and goes out first.
             let stop_seen = stopped_remotely.load(Ordering::Acquire);
-            let woken = if started {
+            let woken = if started && !imports.is_empty() {
                 // Imports: publish each one as it comes; wait at most one poll for the first.
                 let mut next = from_zenoh.take(poll).unwrap_or(None);
                 while let Some((j, bytes)) = next {
@@ -599,6 +624,9 @@ fn run() -> Res<()> {
             }
             if woken.has(ipc::wake::START) {
                 started = true;
+                if args.part == Some(Part::Ground) {
+                    link.declare_started(&session)?;
+                }
             }
             if !link_up_said {
                 if let Some(other_run) = peer.other_run().filter(|_| !peer.present()) {
@@ -614,7 +642,12 @@ fn run() -> Res<()> {
                     )
                     .into());
                 }
-                if ready && peer.ready() || args.common.join && peer.present() {
+                // The ground starts as soon as both are ready, the vehicle once the ground has.
+                let other_ready = match args.part {
+                    Some(Part::Vehicle) => peer.ready() && peer.ground_started(),
+                    _ => peer.ready(),
+                };
+                if ready && other_ready || args.common.join && peer.present() {
                     waker.wake(LAUNCH, ipc::wake::LINK_UP)?;
                     link_up_said = true;
                     present = true;

@@ -14,16 +14,20 @@ pub enum Topic {
     Actuator,
     Params,
     ParamRequest,
+    /// The recorder's heartbeats (`igc/<run>/heartbeat/recorder`): in lockstep the plant
+    /// paces itself to the recorder's progress, which crosses the link to it.
+    RecorderBeat,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 6] = [
+    pub const ALL: [Topic; 7] = [
         Topic::State,
         Topic::Field,
         Topic::Setpoint,
         Topic::Actuator,
         Topic::Params,
         Topic::ParamRequest,
+        Topic::RecorderBeat,
     ];
 
     /// The name in flags and keys (`params/request` for the requests).
@@ -40,6 +44,7 @@ impl Topic {
             Topic::Actuator => service::ACTUATOR,
             Topic::Params => service::PARAMS,
             Topic::ParamRequest => service::PARAM_REQUEST,
+            Topic::RecorderBeat => "igc/heartbeat/recorder",
         }
     }
 
@@ -98,7 +103,8 @@ impl Routes for Part {
             Part::Vehicle => vec![Topic::State, Topic::Actuator, Topic::Params],
             // The inner loop reads setpoints; the plant's slot reads parameter requests.
             // (`field` stays on the ground: only the outer loop and the recorder read it.)
-            Part::Ground => vec![Topic::Setpoint, Topic::ParamRequest],
+            // The recorder's progress, which the plant paces itself to in lockstep.
+            Part::Ground => vec![Topic::Setpoint, Topic::ParamRequest, Topic::RecorderBeat],
         }
     }
 
@@ -120,7 +126,7 @@ pub fn consumer_of(topic: Topic) -> Option<(&'static str, EventId)> {
         Topic::Setpoint => (process::INNER, wake::SETPOINT),
         Topic::Actuator => (process::PLANT, wake::ACTUATOR),
         // Read by polling (the plant's slot drains requests each step, observers each drain).
-        Topic::Params | Topic::ParamRequest => return None,
+        Topic::Params | Topic::ParamRequest | Topic::RecorderBeat => return None,
     };
     Some((p, e))
 }

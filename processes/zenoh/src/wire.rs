@@ -6,7 +6,7 @@
 //! | byte | what |
 //! | --- | --- |
 //! | 0 | [`FORMAT_VERSION`] (1): the layout of everything below |
-//! | 1 | type tag ([`Encoded::TAG`]: 1 state, 2 field, 3 setpoint, 4 actuator, 5 params, 6 params/request) |
+//! | 1 | type tag ([`Encoded::TAG`]: 1 state, 2 field, 3 setpoint, 4 actuator, 5 params, 6 params/request, 7 heartbeat) |
 //! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad2`) is not sent and reads as zero |
 //!
 //! So a body has a fixed length per type ([`Encoded::LEN`]), and a sample of another length,
@@ -17,6 +17,7 @@
 use igc::msg::{
     ActuatorMsg, FieldMsg, Header, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg, Wire,
 };
+use igc_runtime::heartbeat::Beat;
 use std::fmt;
 
 /// The layout of the bytes after the two header bytes.
@@ -90,6 +91,7 @@ pub fn tag_name(tag: u8) -> &'static str {
         ActuatorMsg::TAG => "actuator",
         ParamsMsg::TAG => "params",
         ParamRequestMsg::TAG => "params/request",
+        Beat::TAG => "heartbeat",
         _ => "unknown",
     }
 }
@@ -326,6 +328,8 @@ fields!(ParamRequestMsg, tag 6, {
     value,
 });
 
+fields!(Beat, tag 7, { header, pid });
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -396,6 +400,7 @@ mod tests {
             m._pad2 = [0; 4];
         });
         round_trip::<ParamRequestMsg>(3, |m| m._pad = [0; 3]);
+        round_trip::<Beat>(4, |m| m._pad = [0; 4]);
     }
 
     #[test]
@@ -476,6 +481,7 @@ mod tests {
         assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v2");
         assert_eq!(ParamsMsg::TYPE_NAME, "igc::ParamsMsg.v1");
         assert_eq!(ParamRequestMsg::TYPE_NAME, "igc::ParamRequestMsg.v1");
+        assert_eq!(Beat::TYPE_NAME, "igc::Beat.v1");
         let tags = [1, 2, 3, 4, 5, 6].map(tag_name);
         assert!(!tags.contains(&"unknown"));
         assert_eq!(tag_name(0), "unknown");
