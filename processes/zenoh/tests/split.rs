@@ -815,3 +815,51 @@ fn with_tls_a_third_process_without_the_runs_certificate_gets_no_sample_and_send
 fn strs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
+
+#[test]
+fn a_real_time_flight_split_across_two_hosts_meets_the_core_tracking_figures() {
+    let _serial = serial();
+    let (ns_v, ns_g, endpoint) = two_hosts(13);
+    let out = out_dir("split-realtime");
+    let run = format!("rt{}", std::process::id());
+    // The whole paper-simulink flight (100 s): its judged windows are the 10 s before the
+    // disturbance at 50 s and before the end.
+    let args = |part: &'static str| {
+        vec![
+            "--part",
+            part,
+            "--clock",
+            "realtime",
+            "--zenoh",
+            endpoint.as_str(),
+            "--run-id",
+            run.as_str(),
+        ]
+    };
+    let sc = scenario();
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
+    let (v, g) = (
+        vehicle.wait(Duration::from_secs(200)),
+        ground.wait(Duration::from_secs(200)),
+    );
+    let both = format!(
+        "--- vehicle:\n{}\n--- ground:\n{}",
+        vehicle.stderr(),
+        ground.stderr()
+    );
+    assert_eq!((v, g), (0, 0), "{both}");
+    // The figures the in-process experiment is held to (core/tests/paper_experiments.rs), with
+    // the outer loop on the other host: |D| within a millimetre, the speed within 1 % of v_r,
+    // the integral states within 5 % of Theorems 1-2.
+    let summary = json(&out.join("ground/summary.json"));
+    let windows = summary["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 2, "{summary}");
+    for w in windows {
+        let get = |k: &str| w[k].as_f64().unwrap_or_else(|| panic!("no {k} in {w}"));
+        assert!(get("max_dist") <= 1e-3, "{w}\n{both}");
+        assert!(get("max_speed_error") <= 0.01, "{w}\n{both}");
+        assert!(get("z_vi_settled_error") <= 0.05, "{w}");
+        assert!(get("z_wi_settled_error") <= 0.05, "{w}");
+    }
+}
