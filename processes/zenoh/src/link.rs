@@ -93,15 +93,7 @@ impl Link {
     ) -> Result<Link, String> {
         let peer = Arc::new(Peer::default());
         let liveliness = session.liveliness();
-        let declare = |key: String| {
-            liveliness.declare_token(key.clone()).wait().map_err(|e| {
-                format!(
-                    "declaring the liveliness token {key}: {}",
-                    crate::in_words(&e)
-                )
-            })
-        };
-        let present = declare(part_key(run, part))?;
+        let present = token(session, part_key(run, part))?;
         let mut watch = Vec::new();
         {
             let (peer, own_run) = (peer.clone(), run.to_string());
@@ -177,19 +169,7 @@ impl Link {
     /// Says that the ground part has started (once; the ground's gateway only).
     pub fn declare_started(&mut self, session: &zenoh::Session) -> Result<(), String> {
         if self.started.is_none() {
-            let key = started_key(&self.run);
-            self.started = Some(
-                session
-                    .liveliness()
-                    .declare_token(key.clone())
-                    .wait()
-                    .map_err(|e| {
-                        format!(
-                            "declaring the liveliness token {key}: {}",
-                            crate::in_words(&e)
-                        )
-                    })?,
-            );
+            self.started = Some(token(session, started_key(&self.run))?);
         }
         Ok(())
     }
@@ -197,22 +177,27 @@ impl Link {
     /// Says that every local port of this part is connected (once).
     pub fn declare_ready(&mut self, session: &zenoh::Session) -> Result<(), String> {
         if self.ready.is_none() {
-            let key = ready_key(&self.run, self.part);
-            self.ready = Some(
-                session
-                    .liveliness()
-                    .declare_token(key.clone())
-                    .wait()
-                    .map_err(|e| {
-                        format!(
-                            "declaring the liveliness token {key}: {}",
-                            crate::in_words(&e)
-                        )
-                    })?,
-            );
+            self.ready = Some(token(session, ready_key(&self.run, self.part))?);
         }
         Ok(())
     }
+}
+
+/// A liveliness token on `key`, alive until dropped (or the session goes).
+fn token(
+    session: &zenoh::Session,
+    key: String,
+) -> Result<zenoh::liveliness::LivelinessToken, String> {
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .wait()
+        .map_err(|e| {
+            format!(
+                "declaring the liveliness token {key}: {}",
+                crate::in_words(&e)
+            )
+        })
 }
 
 #[cfg(test)]

@@ -425,6 +425,9 @@ fn run() -> Res<()> {
     let from_run = args.from_run.clone().unwrap_or_else(|| run.clone());
     let node = ipc::node(&run, ZENOH)?;
 
+    // Before Zenoh starts its threads, which inherit it: in real time the link is part of the
+    // control path (`--rt-priority`, set by the launcher).
+    args.common.enter_realtime(ZENOH);
     let session = zenoh::open(zenoh_config(&args)?)
         .wait()
         .map_err(|e| format!("opening the Zenoh session: {}", in_words(&e)))?;

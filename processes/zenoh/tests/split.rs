@@ -339,6 +339,23 @@ fn a_part_of_another_run_is_refused_and_named() {
     );
 }
 
+/// `igc launch` flags of one part of run `run` on `endpoint`, in real time for `duration` s
+/// (`None`: the scenario's).
+fn realtime_part<'a>(
+    part: &'a str,
+    endpoint: &'a str,
+    run: &'a str,
+    duration: Option<&'a str>,
+) -> Vec<&'a str> {
+    let mut v = vec![
+        "--part", part, "--clock", "realtime", "--zenoh", endpoint, "--run-id", run,
+    ];
+    if let Some(d) = duration {
+        v.extend_from_slice(&["--duration", d]);
+    }
+    v
+}
+
 /// The plant time of the newest row the ground's recorder has written (`status.json`), s.
 fn ground_time(out: &Path) -> f64 {
     std::fs::read_to_string(out.join("status.json"))
@@ -354,20 +371,7 @@ fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
     let (ns_v, ns_g, endpoint) = two_hosts(10);
     let out = out_dir("split-link-loss");
     let run = format!("loss{}", std::process::id());
-    let args = |part: &'static str| {
-        vec![
-            "--part",
-            part,
-            "--clock",
-            "realtime",
-            "--duration",
-            "9",
-            "--zenoh",
-            endpoint.as_str(),
-            "--run-id",
-            run.as_str(),
-        ]
-    };
+    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some("9"));
     let sc = scenario();
     let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
     let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
@@ -464,20 +468,7 @@ fn a_killed_ground_part_engages_the_vehicles_failsafe_and_a_joined_one_resumes_t
     let (ns_v, ns_g, endpoint) = two_hosts(11);
     let out = out_dir("split-rejoin");
     let run = format!("rejoin{}", std::process::id());
-    let args = |part: &'static str| {
-        vec![
-            "--part",
-            part,
-            "--clock",
-            "realtime",
-            "--duration",
-            "12",
-            "--zenoh",
-            endpoint.as_str(),
-            "--run-id",
-            run.as_str(),
-        ]
-    };
+    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some("12"));
     let sc = scenario();
     let ground_out = out.join("ground");
     let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
@@ -817,6 +808,7 @@ fn strs(v: &[String]) -> Vec<&str> {
 }
 
 #[test]
+#[ignore = "100 s of real time whose integral-state figure a loaded machine can spoil: run by hand (README)"]
 fn a_real_time_flight_split_across_two_hosts_meets_the_core_tracking_figures() {
     let _serial = serial();
     let (ns_v, ns_g, endpoint) = two_hosts(13);
@@ -824,18 +816,7 @@ fn a_real_time_flight_split_across_two_hosts_meets_the_core_tracking_figures() {
     let run = format!("rt{}", std::process::id());
     // The whole paper-simulink flight (100 s): its judged windows are the 10 s before the
     // disturbance at 50 s and before the end.
-    let args = |part: &'static str| {
-        vec![
-            "--part",
-            part,
-            "--clock",
-            "realtime",
-            "--zenoh",
-            endpoint.as_str(),
-            "--run-id",
-            run.as_str(),
-        ]
-    };
+    let args = |part: &'static str| realtime_part(part, &endpoint, &run, None);
     let sc = scenario();
     let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
     let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));

@@ -151,14 +151,17 @@ fn clock_arg(c: Clock) -> &'static str {
     }
 }
 
-/// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, guidance;
-/// the recorder is not real-time.
+/// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, a split
+/// set's gateway, guidance; the recorder is not real-time.
 fn rt_priority(name: &str) -> u8 {
     match name {
         process::INNER => 80,
         process::PLANT => 70,
         process::OUTER => 60,
         process::GUIDANCE => 50,
+        // A split set's link is on the control path (states out, setpoints in): below the
+        // outer loop, whose setpoint it then carries, above guidance.
+        GATEWAY => 55,
         _ => 0,
     }
 }
