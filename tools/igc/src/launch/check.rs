@@ -104,13 +104,15 @@ fn zenoh_endpoint(spec: &str, tls: bool) -> Result<(), String> {
         ("tls", false) => return Err("a tls/ endpoint needs --tls DIR (the certificates)".into()),
         _ => return Err("expected tcp/HOST:PORT (or tls/HOST:PORT with --tls)".into()),
     }
-    let mut addrs = rest
-        .to_socket_addrs()
-        .map_err(|e| format!("`{rest}` is not a HOST:PORT address: {e}"))?;
-    addrs
+    resolve(rest).map(drop)
+}
+
+/// `HOST:PORT` resolved to its first address.
+fn resolve(addr: &str) -> Result<std::net::SocketAddr, String> {
+    addr.to_socket_addrs()
+        .map_err(|e| format!("`{addr}` is not a HOST:PORT address: {e}"))?
         .next()
-        .map(drop)
-        .ok_or_else(|| format!("`{rest}` resolves to no address"))
+        .ok_or_else(|| format!("`{addr}` resolves to no address"))
 }
 
 /// A MAVLink link as `igc_mavlink::link::open` takes it, checked without opening it (that would
@@ -121,15 +123,7 @@ fn link(spec: &str) -> Result<(), String> {
          serial:DEVICE:BAUD",
     )?;
     match kind {
-        "tcpout" | "tcpin" | "udpin" | "udpout" => {
-            let mut addrs = rest
-                .to_socket_addrs()
-                .map_err(|e| format!("`{rest}` is not a HOST:PORT address: {e}"))?;
-            addrs
-                .next()
-                .map(drop)
-                .ok_or_else(|| format!("`{rest}` resolves to no address"))
-        }
+        "tcpout" | "tcpin" | "udpin" | "udpout" => resolve(rest).map(drop),
         "serial" => {
             let (device, baud) = rest.rsplit_once(':').ok_or("expected serial:DEVICE:BAUD")?;
             baud.parse::<u32>()
@@ -149,11 +143,7 @@ fn link(spec: &str) -> Result<(), String> {
 /// at once; the recorder binds it again at its start). A port in use stops the launch before
 /// any process starts, so a user who asked for a live view never gets a flight without one.
 fn live_view(spec: &str) -> Result<(), String> {
-    let addr = spec
-        .to_socket_addrs()
-        .map_err(|e| format!("`{spec}` is not a HOST:PORT address: {e}"))?
-        .next()
-        .ok_or_else(|| format!("`{spec}` resolves to no address"))?;
+    let addr = resolve(spec)?;
     std::net::TcpListener::bind(addr)
         .map(drop)
         .map_err(|e| format!("cannot listen on {addr}: {e}"))
