@@ -7,9 +7,13 @@
 //! - [`topics`]: which topics exist, their keys, and which a part exports and imports;
 //! - [`link`]: the liveliness of the two parts, their readiness, and the end of the run;
 //! - [`tls`]: the link's mutual TLS, from certificate files;
+//! - [`export`]: the export side, on its own thread, woken by the local producers;
+//! - [`counts`]: the per-topic counters of `zenoh.json`;
 //! - [`outbox`]: the bounded hand-over between the iceoryx2 side and the Zenoh side, which
 //!   drops and counts rather than blocks.
 
+pub mod counts;
+pub mod export;
 pub mod link;
 pub mod outbox;
 pub mod tls;

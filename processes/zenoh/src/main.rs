@@ -21,8 +21,8 @@
 //! its own wake service (`wake/zenoh`: STOP ends it), and SIGTERM/SIGINT. At the end its
 //! counters go to stderr and to `OUT/zenoh.json`.
 //!
-//! This slice polls the exported subscribers every `--poll-us` (the producers do not wake a
-//! gateway yet), and waits for imports in between, so an import is published at once.
+//! Exports run on a thread of their own (`export`), woken by the local producers as the
+//! other part's consumers would be; imports are published by the main thread as each comes.
 
 use clap::Parser;
 use iceoryx2::prelude::Node;
@@ -30,7 +30,9 @@ use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, S
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::heartbeat::{self, Beat};
 use igc_runtime::ipc::process;
-use igc_runtime::ipc::{self, Pub, Res, Sub, Svc, Waker};
+use igc_runtime::ipc::{self, Pub, Res, Svc, Waker};
+use igc_zenoh::counts::{add, get, Counts};
+use igc_zenoh::export::{self, Exporter};
 use igc_zenoh::outbox::{self, Offered};
 use igc_zenoh::tls::{self, Tls};
 use igc_zenoh::topics::{self, Part, Routes, Topic};
@@ -39,7 +41,7 @@ use igc_zenoh::{in_words, link};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 use zenoh::Wait;
@@ -91,8 +93,10 @@ struct Args {
     /// machine is no loss.
     #[arg(long, value_parser = clap::value_parser!(u64).range(200..=60_000))]
     lease_ms: Option<u64>,
-    /// How often the exported topics are drained, us.
-    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=100_000))]
+    /// The longest time an exported sample waits for the gateway when its producer wakes no one
+    /// on the other part (states between outer ticks, commands, parameters), us; also how often
+    /// the gateway looks at its own wake-ups and the link without an import.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
 }
 
@@ -117,31 +121,6 @@ fn main() -> ExitCode {
     igc_runtime::args::run_process(ZENOH, run)
 }
 
-/// Counters of one topic, shared with Zenoh's threads.
-#[derive(Debug, Default)]
-struct Counts {
-    /// Export: taken from iceoryx2 and queued for Zenoh.
-    queued: AtomicU64,
-    /// Export: dropped, the outbox to Zenoh being full.
-    export_dropped: AtomicU64,
-    /// Export: put on Zenoh.
-    sent: AtomicU64,
-    /// Export: Zenoh refused the put.
-    send_errors: AtomicU64,
-    /// Import: received from Zenoh.
-    received: AtomicU64,
-    /// Import: dropped, the outbox from Zenoh being full.
-    import_dropped: AtomicU64,
-    /// Import: published into the run.
-    published: AtomicU64,
-    /// Import: not a sample of the topic's type (wire version, tag or length).
-    refused: AtomicU64,
-}
-
-fn add(c: &AtomicU64) {
-    c.fetch_add(1, Ordering::Relaxed);
-}
-
 #[derive(Debug, Serialize)]
 struct TopicReport {
     topic: &'static str,
@@ -155,77 +134,6 @@ struct TopicReport {
     import_dropped: u64,
     published: u64,
     refused: u64,
-}
-
-/// One exported topic: its local subscriber, and what was taken from it and not yet sent.
-trait Export {
-    /// Takes everything queued since the last time (encoded, kept in order); the last
-    /// sample's (seq, t).
-    fn take(&mut self) -> Res<Option<(u64, f64)>>;
-    /// Hands what was taken to the sender thread.
-    fn send(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<()>;
-}
-
-struct ExportPort<T: Encoded> {
-    /// Index of the topic's Zenoh publisher.
-    index: usize,
-    sub: Sub<T>,
-    taken: Vec<Vec<u8>>,
-}
-
-impl<T: Encoded> Export for ExportPort<T> {
-    fn take(&mut self) -> Res<Option<(u64, f64)>> {
-        let mut last = None;
-        while let Some(m) = ipc::next(&self.sub)? {
-            last = Some((m.header().seq, m.header().t));
-            self.taken.push(wire::encode(&m));
-        }
-        Ok(last)
-    }
-
-    fn send(&mut self, out: &outbox::Sender<(usize, Vec<u8>)>, counts: &Counts) -> Res<()> {
-        for bytes in self.taken.drain(..) {
-            match out.offer((self.index, bytes)) {
-                Offered::Queued => add(&counts.queued),
-                Offered::Dropped => add(&counts.export_dropped),
-                Offered::Closed => return Err("the gateway's Zenoh sender has ended".into()),
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Takes and sends what every exported topic has, the parameters between the taking and the
-/// sending of the others: the plant publishes a new set before the first state that carries
-/// its revision, so a set published before any state taken here is sent before that state
-/// (Zenoh keeps the order), and on the other part a node has it by the state it applies from.
-/// The newest state taken: (seq, t).
-fn export_all(
-    ports: &mut [Box<dyn Export>],
-    topics: &[Topic],
-    out: &outbox::Sender<(usize, Vec<u8>)>,
-    counts: &[Counts],
-) -> Res<Option<(u64, f64)>> {
-    let mut newest = None;
-    for (i, port) in ports.iter_mut().enumerate() {
-        if topics[i] != Topic::Params {
-            let last = port.take()?;
-            if topics[i] == Topic::State {
-                newest = last;
-            }
-        }
-    }
-    for pass in [true, false] {
-        for (i, port) in ports.iter_mut().enumerate() {
-            if (topics[i] == Topic::Params) == pass {
-                if pass {
-                    port.take()?;
-                }
-                port.send(out, &counts[i])?;
-            }
-        }
-    }
-    Ok(newest)
 }
 
 /// One imported topic: its local publisher.
@@ -267,41 +175,6 @@ impl<T: Encoded> Import for ImportPort<T> {
     }
 }
 
-fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<Box<dyn Export>> {
-    fn port<T: Encoded>(t: &ipc::Topic<T>, index: usize) -> Res<Box<dyn Export>> {
-        Ok(Box::new(ExportPort {
-            index,
-            sub: ipc::subscriber(t)?,
-            taken: Vec::new(),
-        }))
-    }
-    let s = topic.service();
-    match topic {
-        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, index),
-        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, index),
-        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, index),
-        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, index),
-        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, index),
-        Topic::ParamRequest => {
-            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index)
-        }
-        Topic::RecorderBeat => {
-            // The newest beat is all there is to forward (the service keeps one per reader).
-            let t = heartbeat::topic(node, run, process::RECORDER)?;
-            let sub = t
-                .subscriber_builder()
-                .buffer_size(1)
-                .create()
-                .map_err(|e| format!("watching the recorder's heartbeats: {e:?}"))?;
-            Ok(Box::new(ExportPort::<Beat> {
-                index,
-                sub,
-                taken: Vec::new(),
-            }))
-        }
-    }
-}
-
 fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>> {
     fn port<T: Encoded>(t: &ipc::Topic<T>, topic: Topic) -> Res<Box<dyn Import>> {
         Ok(Box::new(ImportPort {
@@ -339,6 +212,17 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     set(&mut c, "mode", "\"peer\"", "mode")?;
     set(&mut c, "scouting/multicast/enabled", "false", "scouting")?;
     set(&mut c, "scouting/gossip/enabled", "false", "scouting")?;
+    // Zenoh's low-latency transport: a put is written to the link by the thread that puts it
+    // (the default queues it for Zenoh's transmit task, one more thread to wake on the way).
+    // It needs Zenoh's QoS off: the gateway's two parts exchange one stream each way, in
+    // order, and mark nothing with a priority that would need to overtake.
+    set(&mut c, "transport/unicast/lowlatency", "true", "lowlatency")?;
+    set(
+        &mut c,
+        "transport/unicast/qos/enabled",
+        "false",
+        "lowlatency",
+    )?;
     set(
         &mut c,
         "transport/link/tx/lease",
@@ -444,7 +328,6 @@ fn run() -> Res<()> {
 
     // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread; the last
     // publisher ends the run on the other part (`link::stop_key`), after every sample before it.
-    let mut export_ports = Vec::new();
     let mut publishers = Vec::new();
     let declare = |key: String| {
         session
@@ -458,8 +341,7 @@ fn run() -> Res<()> {
             .wait()
             .map_err(|e| format!("declaring the Zenoh publisher {key}: {}", in_words(&e)))
     };
-    for (i, &t) in exports.iter().enumerate() {
-        export_ports.push(export_port(&node, &run, t, i)?);
+    for &t in &exports {
         publishers.push(declare(topics::key(&run, t))?);
     }
     let stop_index = publishers.len();
@@ -485,6 +367,19 @@ fn run() -> Res<()> {
                 publishers
             })?
     };
+
+    let poll = Duration::from_micros(args.poll_us);
+    let exporter = Exporter::start(
+        export::Plan {
+            run: run.clone(),
+            topics: exports.clone(),
+            stand_ins: topics::stand_ins(args.part, &exports),
+            poll,
+            stop_index,
+        },
+        to_zenoh,
+        counts.clone(),
+    )?;
 
     // Import: Zenoh subscribers hand the bytes over; the iceoryx2 publishers are here.
     let (to_local, from_zenoh) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
@@ -558,7 +453,6 @@ fn run() -> Res<()> {
         args.connect.join(", "),
     );
 
-    let poll = Duration::from_micros(args.poll_us);
     let other = args.part.map_or("other", |p| p.other().name());
     let mut stats = LinkStats::default();
     // The newest state seen either way: (seq, plant time).
@@ -603,8 +497,11 @@ fn run() -> Res<()> {
             } else {
                 inbox.wait(poll)?
             };
-            if let Some(seq_t) = export_all(&mut export_ports, &exports, &to_zenoh, &counts)? {
+            if let Some(seq_t) = exporter.newest() {
                 newest = Some(seq_t);
+            }
+            if exporter.has_ended() {
+                return Ok(End::ExportEnded);
             }
             if let Some((seq, t)) = newest {
                 beats.progress(seq, t)?;
@@ -703,10 +600,7 @@ fn run() -> Res<()> {
     // Ending the run here (the launcher's STOP): the other part learns it after every sample
     // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
     // part sees the link lost, and fails safe.
-    if matches!(result, Ok(End::StoppedHere)) {
-        let _ = flush_and_stop(&mut export_ports, &exports, &to_zenoh, &counts, stop_index);
-    }
-    drop(to_zenoh);
+    let exported = exporter.finish(matches!(result, Ok(End::StoppedHere)));
     let publishers = sender
         .join()
         .map_err(|_| "the gateway's Zenoh sender panicked")?;
@@ -715,6 +609,7 @@ fn run() -> Res<()> {
     drop(link);
     let _ = session.close().wait();
     let end = result?;
+    exported?;
     if end == End::StoppedThere {
         igc::say!("zenoh: the {other} part ended the run");
     }
@@ -730,6 +625,8 @@ enum End {
     StoppedThere,
     /// SIGTERM / SIGINT.
     Terminated,
+    /// The export thread ended by itself (its error is the gateway's).
+    ExportEnded,
 }
 
 /// Outages of the link to the other part, for `zenoh.json`.
@@ -742,26 +639,6 @@ struct LinkStats {
     longest_outage_s: f64,
 }
 
-/// The last samples of the exported topics, then the stop key, queued for the sender thread
-/// (the stop waits for room: it must not be the sample that is dropped).
-fn flush_and_stop(
-    export_ports: &mut [Box<dyn Export>],
-    exports: &[Topic],
-    to_zenoh: &outbox::Sender<(usize, Vec<u8>)>,
-    counts: &[Counts],
-    stop_index: usize,
-) -> Res<()> {
-    export_all(export_ports, exports, to_zenoh, counts)?;
-    let deadline = std::time::Instant::now() + Duration::from_secs(1);
-    while to_zenoh.offer((stop_index, Vec::new())) == Offered::Dropped {
-        if std::time::Instant::now() > deadline {
-            return Err("the stop could not be queued within 1 s".into());
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    Ok(())
-}
-
 fn report(
     args: &Args,
     directions: &[(Topic, &'static str, String)],
@@ -769,7 +646,6 @@ fn report(
     link: &LinkStats,
     newest: Option<(u64, f64)>,
 ) -> Res<()> {
-    let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
     let topics: Vec<TopicReport> = directions
         .iter()
         .zip(counts)

@@ -114,6 +114,40 @@ impl Routes for Part {
     }
 }
 
+/// The processes a producer of `topic` wakes when it publishes a sample (`runtime/src/executor`):
+/// the plant wakes the inner loop at every state and the outer loop (with guidance) at every
+/// outer tick; the outer loop wakes the inner one with each setpoint. Topics read by polling wake
+/// no one.
+pub fn woken_by(topic: Topic) -> &'static [&'static str] {
+    use igc_runtime::ipc::process;
+    match topic {
+        Topic::State => &[process::INNER, process::OUTER],
+        Topic::Field => &[process::OUTER],
+        Topic::Setpoint => &[process::INNER],
+        Topic::Actuator => &[process::PLANT],
+        Topic::Params | Topic::ParamRequest | Topic::RecorderBeat => &[],
+    }
+}
+
+/// The wake-up services the gateway listens on for its exports: those of the processes its
+/// exported topics' producers wake that do not run on this part (`part`: `None`, any of them).
+/// Such a wake-up tells the gateway that a sample is ready as it would have told the consumer:
+/// on the vehicle, the plant's outer tick (the state the outer loop computes from); on the
+/// ground, the outer loop's setpoint. Samples that wake no absent process (the states between
+/// ticks, the commands, the parameters) go at the gateway's next poll.
+pub fn stand_ins(part: Option<Part>, exports: &[Topic]) -> Vec<&'static str> {
+    let mut v: Vec<&'static str> = Vec::new();
+    for &t in exports {
+        for &p in woken_by(t) {
+            let here = part.is_some_and(|part| part.processes().contains(&p));
+            if !here && !v.contains(&p) {
+                v.push(p);
+            }
+        }
+    }
+    v
+}
+
 /// The local processes woken when an imported sample of `topic` is published into the run, and
 /// with which event: those the producer would have woken had it been on this host
 /// (`runtime/src/executor`). States also raise the outer tick on every `divider`-th state
@@ -145,6 +179,17 @@ pub fn wakes_for_state(seq: u64, divider: u64) -> Vec<(&'static str, EventId)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_part_stands_in_for_the_absent_consumer_of_what_it_exports() {
+        use igc_runtime::ipc::process::{INNER, OUTER};
+        let v = Part::Vehicle;
+        assert_eq!(stand_ins(Some(v), &v.exports()), vec![OUTER]);
+        let g = Part::Ground;
+        assert_eq!(stand_ins(Some(g), &g.exports()), vec![INNER]);
+        assert_eq!(stand_ins(None, &[Topic::State]), vec![INNER, OUTER]);
+        assert!(stand_ins(None, &[Topic::Params, Topic::RecorderBeat]).is_empty());
+    }
 
     #[test]
     fn topic_names_are_the_service_names_and_parse_back() {

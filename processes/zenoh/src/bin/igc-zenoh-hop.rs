@@ -5,7 +5,9 @@
 //!   deadlines, `header.seq` = 0..N-1, `header.stamp_ns` = `CLOCK_MONOTONIC` just before the
 //!   send. With `--through B` it first sends probes (seq `u64::MAX`) until one arrives on
 //!   `igc/B/state`: whatever joins A to B (two gateways and their Zenoh link) is up before the
-//!   first counted sample.
+//!   first counted sample. Each sample then wakes the outer loop's wake-up service, as the
+//!   plant's state of an outer tick does (`--no-wake`: none, as a state between ticks): a
+//!   gateway standing in for the outer loop sends it at once.
 //! - `sub --run B --count N --warmup W` takes the states on `igc/B/state` and records
 //!   `CLOCK_MONOTONIC` now minus the sample's stamp for seq W..N-1. Both ends run on one machine
 //!   (network namespaces do not change `CLOCK_MONOTONIC`), so that is the one-way latency.
@@ -19,7 +21,7 @@ use clap::{Args, Parser, Subcommand};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::PortFactory;
 use igc::msg::{service, StateMsg};
-use igc_runtime::ipc::{self, Res};
+use igc_runtime::ipc::{self, process, wake, Res, Waker};
 use igc_runtime::{signals, timing};
 use serde::Serialize;
 use std::io::Write;
@@ -54,6 +56,9 @@ struct PubArgs {
     /// Probe first until a sample arrives on this run's `state` (the link to it is up).
     #[arg(long, value_parser = parse_run)]
     through: Option<String>,
+    /// Wake no one after a sample (a gateway takes it at its next poll).
+    #[arg(long)]
+    no_wake: bool,
     /// How long to wait for a subscriber, and for a probe to come through, s.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=600))]
     wait_s: u64,
@@ -162,6 +167,7 @@ fn publish(a: &PubArgs) -> Res<PubReport> {
     let node = ipc::node(&a.run, "hop-pub")?;
     let topic = ipc::topic::<StateMsg>(&node, &a.run, service::STATE)?;
     let publisher = ipc::publisher(&topic)?;
+    let waker = Waker::new(&node, &a.run, &[process::OUTER])?;
     let wait = Duration::from_secs(a.wait_s);
     if !ipc::wait_until(wait, || topic.dynamic_config().number_of_subscribers() >= 1)? {
         return Err(format!("no subscriber on igc/{}/state within {} s", a.run, a.wait_s).into());
@@ -181,6 +187,9 @@ fn publish(a: &PubArgs) -> Res<PubReport> {
         timing::sleep_until(deadline);
         late_max_ns = late_max_ns.max(ipc::monotonic_ns().saturating_sub(deadline));
         stamp_and_send(&publisher, state(seq, (seq * period_ns) as f64 * 1e-9))?;
+        if !a.no_wake {
+            waker.wake(process::OUTER, wake::OUTER_TICK)?;
+        }
         sent += 1;
         deadline += period_ns;
     }

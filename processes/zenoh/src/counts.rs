@@ -1,0 +1,32 @@
+//! The gateway's counters of one topic, shared by its threads and written to `zenoh.json`.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Counters of one topic, shared with Zenoh's threads.
+#[derive(Debug, Default)]
+pub struct Counts {
+    /// Export: taken from iceoryx2 and queued for Zenoh.
+    pub queued: AtomicU64,
+    /// Export: dropped, the outbox to Zenoh being full.
+    pub export_dropped: AtomicU64,
+    /// Export: put on Zenoh.
+    pub sent: AtomicU64,
+    /// Export: Zenoh refused the put.
+    pub send_errors: AtomicU64,
+    /// Import: received from Zenoh.
+    pub received: AtomicU64,
+    /// Import: dropped, the outbox from Zenoh being full.
+    pub import_dropped: AtomicU64,
+    /// Import: published into the run.
+    pub published: AtomicU64,
+    /// Import: not a sample of the topic's type (wire version, tag or length).
+    pub refused: AtomicU64,
+}
+
+pub fn add(c: &AtomicU64) {
+    c.fetch_add(1, Ordering::Relaxed);
+}
+
+pub fn get(c: &AtomicU64) -> u64 {
+    c.load(Ordering::Relaxed)
+}

@@ -1,0 +1,335 @@
+//! The export side of the gateway, on a thread of its own: it sleeps until a local producer
+//! wakes a process that runs on the other part (the gateway listens on that process's wake-up
+//! service in its stead, `topics::stand_ins`), or at most one poll; then it takes what every
+//! exported topic has and hands it, encoded, to the sender thread. So the samples the other
+//! part computes from (the state of an outer tick, a setpoint) leave as soon as they are
+//! published, and the others (states between ticks, commands, parameters, for the recorder) at
+//! the next poll.
+
+use crate::counts::{add, Counts};
+use crate::outbox::{self, Offered};
+use crate::topics::Topic;
+use crate::wire::{self, Encoded};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{CallbackProgression, Node, SignalHandlingMode, WaitSetBuilder};
+use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
+use igc_runtime::heartbeat::{self, Beat};
+use igc_runtime::ipc::{self, process, Res, Sub, Svc};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// What the sender thread takes: the index of the Zenoh publisher, and the encoded sample.
+pub type Outgoing = (usize, Vec<u8>);
+
+/// One exported topic: its local subscriber, and what was taken from it and not yet sent.
+trait Export {
+    /// Takes everything queued since the last time (encoded, kept in order); the last
+    /// sample's (seq, t).
+    fn take(&mut self) -> Res<Option<(u64, f64)>>;
+    /// Hands what was taken to the sender thread.
+    fn send(&mut self, out: &outbox::Sender<Outgoing>, counts: &Counts) -> Res<()>;
+}
+
+struct ExportPort<T: Encoded> {
+    /// Index of the topic's Zenoh publisher.
+    index: usize,
+    sub: Sub<T>,
+    taken: Vec<Vec<u8>>,
+}
+
+impl<T: Encoded> Export for ExportPort<T> {
+    fn take(&mut self) -> Res<Option<(u64, f64)>> {
+        let mut last = None;
+        while let Some(m) = ipc::next(&self.sub)? {
+            last = Some((m.header().seq, m.header().t));
+            self.taken.push(wire::encode(&m));
+        }
+        Ok(last)
+    }
+
+    fn send(&mut self, out: &outbox::Sender<Outgoing>, counts: &Counts) -> Res<()> {
+        for bytes in self.taken.drain(..) {
+            match out.offer((self.index, bytes)) {
+                Offered::Queued => add(&counts.queued),
+                Offered::Dropped => add(&counts.export_dropped),
+                Offered::Closed => return Err("the gateway's Zenoh sender has ended".into()),
+            }
+        }
+        Ok(())
+    }
+}
+
+fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<Box<dyn Export>> {
+    fn port<T: Encoded>(t: &ipc::Topic<T>, index: usize) -> Res<Box<dyn Export>> {
+        Ok(Box::new(ExportPort {
+            index,
+            sub: ipc::subscriber(t)?,
+            taken: Vec::new(),
+        }))
+    }
+    let s = topic.service();
+    match topic {
+        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, index),
+        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, index),
+        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, index),
+        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, index),
+        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, index),
+        Topic::ParamRequest => {
+            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index)
+        }
+        Topic::RecorderBeat => {
+            // The newest beat is all there is to forward (the service keeps one per reader).
+            let t = heartbeat::topic(node, run, process::RECORDER)?;
+            let sub = t
+                .subscriber_builder()
+                .buffer_size(1)
+                .create()
+                .map_err(|e| format!("watching the recorder's heartbeats: {e:?}"))?;
+            Ok(Box::new(ExportPort::<Beat> {
+                index,
+                sub,
+                taken: Vec::new(),
+            }))
+        }
+    }
+}
+
+/// The exported topics' ports, in the order of `topics`.
+struct Ports {
+    ports: Vec<Box<dyn Export>>,
+    topics: Vec<Topic>,
+    out: outbox::Sender<Outgoing>,
+    counts: Arc<Vec<Counts>>,
+}
+
+impl Ports {
+    /// Takes and sends what every exported topic has, the parameters between the taking and
+    /// the sending of the others: the plant publishes a new set before the first state that
+    /// carries its revision, so a set published before any state taken here is sent before
+    /// that state (Zenoh keeps the order), and on the other part a node has it by the state it
+    /// applies from. The newest state taken: (seq, t).
+    fn export_all(&mut self) -> Res<Option<(u64, f64)>> {
+        let mut newest = None;
+        for (port, &topic) in self.ports.iter_mut().zip(&self.topics) {
+            if topic != Topic::Params {
+                let last = port.take()?;
+                if topic == Topic::State {
+                    newest = last;
+                }
+            }
+        }
+        for pass in [true, false] {
+            for (i, (port, &topic)) in self.ports.iter_mut().zip(&self.topics).enumerate() {
+                if (topic == Topic::Params) == pass {
+                    if pass {
+                        port.take()?;
+                    }
+                    port.send(&self.out, &self.counts[i])?;
+                }
+            }
+        }
+        Ok(newest)
+    }
+
+    /// The last samples, then the stop key (which waits for room: it must not be the sample
+    /// that is dropped).
+    fn flush_and_stop(&mut self, stop_index: usize) -> Res<Option<(u64, f64)>> {
+        let newest = self.export_all()?;
+        let deadline = std::time::Instant::now() + Duration::from_secs(1);
+        while self.out.offer((stop_index, Vec::new())) == Offered::Dropped {
+            if std::time::Instant::now() > deadline {
+                return Err("the stop could not be queued within 1 s".into());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(newest)
+    }
+}
+
+/// What the exporter is to do next (`Exporter::finish` sets it).
+const RUNNING: u8 = 0;
+const END_WITH_STOP: u8 = 1;
+const END: u8 = 2;
+
+/// The newest state taken for export, for the gateway's heartbeat and report.
+#[derive(Debug, Default)]
+struct Newest {
+    seen: AtomicBool,
+    seq: AtomicU64,
+    t_bits: AtomicU64,
+}
+
+impl Newest {
+    fn set(&self, (seq, t): (u64, f64)) {
+        self.seq.store(seq, Ordering::Relaxed);
+        self.t_bits.store(t.to_bits(), Ordering::Relaxed);
+        self.seen.store(true, Ordering::Release);
+    }
+
+    fn get(&self) -> Option<(u64, f64)> {
+        self.seen.load(Ordering::Acquire).then(|| {
+            (
+                self.seq.load(Ordering::Relaxed),
+                f64::from_bits(self.t_bits.load(Ordering::Relaxed)),
+            )
+        })
+    }
+}
+
+/// What the exporter thread is given.
+pub struct Plan {
+    pub run: String,
+    /// The exported topics; topic `i` goes to the sender's publisher `i`.
+    pub topics: Vec<Topic>,
+    /// The processes whose wake-up services it listens on (`topics::stand_ins`).
+    pub stand_ins: Vec<&'static str>,
+    /// The longest wait between two takes.
+    pub poll: Duration,
+    /// The sender's publisher of the stop key.
+    pub stop_index: usize,
+}
+
+/// The export thread, running.
+pub struct Exporter {
+    thread: Option<JoinHandle<Result<(), String>>>,
+    finish: Arc<AtomicU8>,
+    newest: Arc<Newest>,
+}
+
+impl Exporter {
+    /// Starts the thread and waits until its ports are open (their errors are this call's).
+    pub fn start(
+        plan: Plan,
+        out: outbox::Sender<Outgoing>,
+        counts: Arc<Vec<Counts>>,
+    ) -> Res<Exporter> {
+        let finish = Arc::new(AtomicU8::new(RUNNING));
+        let newest = Arc::new(Newest::default());
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+        let thread = {
+            let (finish, newest) = (finish.clone(), newest.clone());
+            std::thread::Builder::new()
+                .name("zenoh-export".into())
+                .spawn(move || {
+                    export_loop(plan, out, counts, &finish, &newest, &ready_tx)
+                        .map_err(|e| e.to_string())
+                })?
+        };
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Exporter {
+                thread: Some(thread),
+                finish,
+                newest,
+            }),
+            Ok(Err(e)) => Err(e.into()),
+            // The thread ended before it said: its error is its result.
+            Err(_) => Err(match thread.join() {
+                Ok(Err(e)) => e,
+                _ => "the gateway's export thread ended at its start".into(),
+            }
+            .into()),
+        }
+    }
+
+    /// The newest state taken so far: (seq, t).
+    pub fn newest(&self) -> Option<(u64, f64)> {
+        self.newest.get()
+    }
+
+    /// The thread has ended (only an error ends it before `finish`).
+    pub fn has_ended(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
+    }
+
+    /// Ends the thread: with `stop`, after the last samples and the stop key are queued.
+    pub fn finish(mut self, stop: bool) -> Res<()> {
+        self.finish
+            .store(if stop { END_WITH_STOP } else { END }, Ordering::Release);
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => Err(e.into()),
+            Some(Err(_)) => Err("the gateway's export thread panicked".into()),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Drop for Exporter {
+    fn drop(&mut self) {
+        self.finish.store(END, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn export_loop(
+    plan: Plan,
+    out: outbox::Sender<Outgoing>,
+    counts: Arc<Vec<Counts>>,
+    finish: &AtomicU8,
+    newest: &Newest,
+    ready: &std::sync::mpsc::SyncSender<Result<(), String>>,
+) -> Res<()> {
+    // The ports are this thread's (iceoryx2's are not sent between threads).
+    let node = ipc::node(&plan.run, igc_runtime::part::GATEWAY)?;
+    let mut ports = Ports {
+        ports: plan
+            .topics
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| export_port(&node, &plan.run, t, i))
+            .collect::<Res<_>>()?,
+        topics: plan.topics.clone(),
+        out,
+        counts,
+    };
+    let listeners: Vec<Listener<Svc>> = plan
+        .stand_ins
+        .iter()
+        .map(|&p| {
+            ipc::wake_service(&node, &plan.run, p)?
+                .listener_builder()
+                .create()
+                .map_err(|e| format!("listening on the wake-up service of {p}: {e:?}").into())
+        })
+        .collect::<Res<_>>()?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("creating the export thread's wait set: {e:?}"))?;
+    let _guards = listeners
+        .iter()
+        .map(|l| waitset.attach_notification(l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| format!("waiting on the wake-up services: {e:?}"))?;
+    let _ = ready.send(Ok(()));
+    loop {
+        match finish.load(Ordering::Acquire) {
+            RUNNING => {}
+            END_WITH_STOP => {
+                if let Some(s) = ports.flush_and_stop(plan.stop_index)? {
+                    newest.set(s);
+                }
+                return Ok(());
+            }
+            _ => return Ok(()),
+        }
+        if listeners.is_empty() {
+            std::thread::sleep(plan.poll);
+        } else {
+            waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, plan.poll)
+                .map_err(|e| format!("waiting for the exported topics: {e:?}"))?;
+            // The wake-ups are consumed: the wait set would report them again.
+            for l in &listeners {
+                l.try_wait(|_| {})
+                    .map_err(|e| format!("taking the wake-ups: {e:?}"))?;
+            }
+        }
+        if let Some(s) = ports.export_all()? {
+            newest.set(s);
+        }
+    }
+}
