@@ -6,6 +6,7 @@
 //! - [`wire`]: the documented, versioned encoding of each sample type;
 //! - [`topics`]: which topics exist, their keys, and which a part exports and imports;
 //! - [`link`]: the liveliness of the two parts, their readiness, and the end of the run;
+//! - [`session`]: the Zenoh session's settings;
 //! - [`tls`]: the link's mutual TLS, from certificate files;
 //! - [`export`]: the export side, on its own thread, woken by the local producers;
 //! - [`counts`]: the per-topic counters of `zenoh.json`;
@@ -16,6 +17,7 @@ pub mod counts;
 pub mod export;
 pub mod link;
 pub mod outbox;
+pub mod session;
 pub mod tls;
 pub mod topics;
 pub mod wire;

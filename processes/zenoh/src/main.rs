@@ -34,7 +34,8 @@ use igc_runtime::ipc::{self, Pub, Res, Svc, Waker};
 use igc_zenoh::counts::{add, get, Counts};
 use igc_zenoh::export::{self, Exporter};
 use igc_zenoh::outbox::{self, Offered};
-use igc_zenoh::tls::{self, Tls};
+use igc_zenoh::session;
+use igc_zenoh::tls::Tls;
 use igc_zenoh::topics::{self, Part, Routes, Topic};
 use igc_zenoh::wire::{self, Encoded};
 use igc_zenoh::{in_words, link};
@@ -200,53 +201,10 @@ fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>
 
 /// The Zenoh configuration: peer mode, no multicast scouting, only the given endpoints.
 fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
-    let mut c = zenoh::Config::default();
     let lease_ms = args.lease_ms.unwrap_or(match args.common.clock {
         igc_runtime::args::Clock::Realtime => 1000,
         igc_runtime::args::Clock::Lockstep => 10_000,
     });
-    let set = |c: &mut zenoh::Config, key: &str, value: &str, flag: &str| -> Res<()> {
-        c.insert_json5(key, value)
-            .map_err(|e| format!("{flag} {value}: {}", in_words(&e)).into())
-    };
-    set(&mut c, "mode", "\"peer\"", "mode")?;
-    set(&mut c, "scouting/multicast/enabled", "false", "scouting")?;
-    set(&mut c, "scouting/gossip/enabled", "false", "scouting")?;
-    // Zenoh's low-latency transport: a put is written to the link by the thread that puts it
-    // (the default queues it for Zenoh's transmit task, one more thread to wake on the way).
-    // It needs Zenoh's QoS off: the gateway's two parts exchange one stream each way, in
-    // order, and mark nothing with a priority that would need to overtake.
-    set(&mut c, "transport/unicast/lowlatency", "true", "lowlatency")?;
-    set(
-        &mut c,
-        "transport/unicast/qos/enabled",
-        "false",
-        "lowlatency",
-    )?;
-    set(
-        &mut c,
-        "transport/link/tx/lease",
-        &lease_ms.to_string(),
-        "--lease-ms",
-    )?;
-    // A link that takes nothing for a lease is closed from this side too (Zenoh's default
-    // would hold a blocked sender 5 s before it gives the link up and lets it be made again).
-    set(
-        &mut c,
-        "transport/link/tx/queue/congestion_control/block/wait_before_close",
-        &(lease_ms * 1000).to_string(),
-        "--lease-ms",
-    )?;
-    // A lost link is tried again soon, and then at least every lease.
-    set(
-        &mut c,
-        "connect/retry",
-        &format!(
-            "{{period_init_ms: 100, period_max_ms: {}, period_increase_factor: 2}}",
-            lease_ms
-        ),
-        "--lease-ms",
-    )?;
     let tls = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
         (Some(ca), Some(cert), Some(key)) => Some(Tls {
             ca: ca.clone(),
@@ -255,27 +213,12 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
         }),
         _ => None,
     };
-    tls::check_endpoints(&args.listen, tls.is_some(), "--listen")?;
-    tls::check_endpoints(&args.connect, tls.is_some(), "--connect")?;
-    if let Some(tls) = &tls {
-        tls.check()?;
-        for (key, value) in tls.settings() {
-            set(&mut c, key, &value, "--tls-ca/--tls-cert/--tls-key")?;
-        }
-    }
-    set(
-        &mut c,
-        "listen/endpoints",
-        &serde_json::to_string(&args.listen)?,
-        "--listen",
-    )?;
-    set(
-        &mut c,
-        "connect/endpoints",
-        &serde_json::to_string(&args.connect)?,
-        "--connect",
-    )?;
-    Ok(c)
+    session::config(&session::Settings {
+        listen: args.listen.clone(),
+        connect: args.connect.clone(),
+        lease_ms,
+        tls,
+    })
 }
 
 fn run() -> Res<()> {

@@ -824,7 +824,6 @@ fn strs(v: &[String]) -> Vec<&str> {
 }
 
 #[test]
-#[ignore = "100 s of real time whose integral-state figure a loaded machine can spoil: run by hand (README)"]
 fn a_real_time_flight_split_across_two_hosts_meets_the_core_tracking_figures() {
     let _serial = serial();
     let (ns_v, ns_g, endpoint) = two_hosts(13);

@@ -12,6 +12,11 @@
 //!   `CLOCK_MONOTONIC` now minus the sample's stamp for seq W..N-1. Both ends run on one machine
 //!   (network namespaces do not change `CLOCK_MONOTONIC`), so that is the one-way latency.
 //!
+//! - `zpub --listen EP` / `zsub --connect EP`: the same states over Zenoh alone, with the
+//!   gateway's session settings (`igc_zenoh::session`) and wire encoding, no iceoryx2 on either
+//!   side: the subscriber times each sample in Zenoh's callback, as the gateway takes it. What
+//!   the gateways add to Zenoh is the difference with the hop across them.
+//!
 //! Each end prints one JSON line on stdout at its end (the subscriber prints `ready` first, once
 //! it is subscribed). Neither runs at a real-time priority: the subscriber looks at its queue,
 //! sleeps `--idle-us` when it is empty, and looks again, so its figures include up to one such
@@ -27,6 +32,7 @@ use serde::Serialize;
 use std::io::Write;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use zenoh::Wait;
 
 #[derive(Debug, Parser)]
 #[command(about = "One hop of `state`: a paced publisher and a timing subscriber")]
@@ -41,6 +47,39 @@ enum Mode {
     Pub(PubArgs),
     /// Receive states on `igc/<run>/state` and print their one-way latency.
     Sub(SubArgs),
+    /// Put `--count` stamped states on Zenoh alone, once a subscriber matches.
+    Zpub(ZpubArgs),
+    /// Take them from Zenoh alone and print their one-way latency.
+    Zsub(ZsubArgs),
+}
+
+/// The Zenoh key of the Zenoh-alone hop.
+const ZENOH_KEY: &str = "igc/zenoh-hop/state";
+
+#[derive(Debug, Args)]
+struct ZpubArgs {
+    /// Zenoh endpoint to listen on (the subscriber connects).
+    #[arg(long)]
+    listen: String,
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=1_000_000))]
+    period_us: u64,
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    count: u64,
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=600))]
+    wait_s: u64,
+}
+
+#[derive(Debug, Args)]
+struct ZsubArgs {
+    /// Zenoh endpoint to connect to (the publisher's).
+    #[arg(long)]
+    connect: String,
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    count: u64,
+    #[arg(long, default_value_t = 0)]
+    warmup: u64,
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    first_wait_s: u64,
 }
 
 #[derive(Debug, Args)]
@@ -103,6 +142,8 @@ fn main() -> ExitCode {
     igc_runtime::args::run_process("igc-zenoh-hop", || match &cli.mode {
         Mode::Pub(a) => publish(a).and_then(|r| say_json(&r)),
         Mode::Sub(a) => subscribe(a).and_then(|r| say_json(&r)),
+        Mode::Zpub(a) => zenoh_publish(a).and_then(|r| say_json(&r)),
+        Mode::Zsub(a) => zenoh_subscribe(a).and_then(|r| say_json(&r)),
     })
 }
 
@@ -372,6 +413,123 @@ fn subscribe(a: &SubArgs) -> Res<SubReport> {
         }
     }
     Ok(tally.report(a))
+}
+
+fn zenoh_session(listen: &[String], connect: &[String]) -> Res<zenoh::Session> {
+    let settings = igc_zenoh::session::Settings {
+        listen: listen.to_vec(),
+        connect: connect.to_vec(),
+        // As a gateway in real time.
+        lease_ms: 1000,
+        tls: None,
+    };
+    zenoh::open(igc_zenoh::session::config(&settings)?)
+        .wait()
+        .map_err(|e| format!("opening the Zenoh session: {}", igc_zenoh::in_words(&e)).into())
+}
+
+fn zenoh_publish(a: &ZpubArgs) -> Res<PubReport> {
+    let session = zenoh_session(std::slice::from_ref(&a.listen), &[])?;
+    // As the gateway declares its publishers.
+    let publisher = session
+        .declare_publisher(ZENOH_KEY)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| format!("declaring {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)))?;
+    let matched = || {
+        publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching())
+    };
+    if !ipc::wait_until(Duration::from_secs(a.wait_s), matched)? {
+        return Err(format!("no Zenoh subscriber on {ZENOH_KEY} within {} s", a.wait_s).into());
+    }
+    std::thread::sleep(PROBE_SETTLE);
+    let period_ns = a.period_us * 1000;
+    let mut deadline = ipc::monotonic_ns() + SETTLE_NS;
+    let mut late_max_ns = 0;
+    let mut sent = 0;
+    for seq in 0..a.count {
+        if signals::received().is_some() {
+            return Err(format!("terminated after {sent} of {} samples", a.count).into());
+        }
+        timing::sleep_until(deadline);
+        late_max_ns = late_max_ns.max(ipc::monotonic_ns().saturating_sub(deadline));
+        let mut s = state(seq, (seq * period_ns) as f64 * 1e-9);
+        s.header.stamp_ns = ipc::monotonic_ns();
+        publisher
+            .put(igc_zenoh::wire::encode(&s))
+            .wait()
+            .map_err(|e| format!("putting on {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)))?;
+        sent += 1;
+        deadline += period_ns;
+    }
+    // The subscriber has them all before the session goes.
+    std::thread::sleep(Duration::from_millis(500));
+    Ok(PubReport {
+        run: "zenoh".into(),
+        period_us: a.period_us,
+        sent,
+        probes: 0,
+        late_max_us: late_max_ns as f64 / 1000.0,
+        peak_rss_kib: peak_rss_kib(),
+    })
+}
+
+fn zenoh_subscribe(a: &ZsubArgs) -> Res<SubReport> {
+    let sub_args = SubArgs {
+        run: "zenoh".into(),
+        count: a.count,
+        warmup: a.warmup,
+        idle_us: 0,
+        first_wait_s: a.first_wait_s,
+    };
+    let tally = std::sync::Arc::new(std::sync::Mutex::new(Tally::new(&sub_args)?));
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let session = zenoh_session(&[], std::slice::from_ref(&a.connect))?;
+    let _subscriber = {
+        let (tally, done) = (tally.clone(), done.clone());
+        session
+            .declare_subscriber(ZENOH_KEY)
+            .callback(move |sample| {
+                let now = ipc::monotonic_ns();
+                let bytes = sample.payload().to_bytes();
+                if let Ok(s) = igc_zenoh::wire::decode::<StateMsg>(&bytes) {
+                    if let Ok(mut t) = tally.lock() {
+                        if t.take(&s, now) {
+                            done.store(true, std::sync::atomic::Ordering::Release);
+                        }
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| format!("subscribing to {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)))?
+    };
+    say_line("ready")?;
+    let start = Instant::now();
+    let mut last = (0, Instant::now());
+    while !done.load(std::sync::atomic::Ordering::Acquire) && signals::received().is_none() {
+        std::thread::sleep(Duration::from_millis(50));
+        let taken = tally.lock().map_or(0, |t| t.latency_ns.len() + t.probes);
+        if taken != last.0 {
+            last = (taken, Instant::now());
+        } else if taken > 0 && last.1.elapsed() > QUIET_END {
+            break;
+        } else if taken == 0 && start.elapsed() > Duration::from_secs(a.first_wait_s) {
+            return Err(format!(
+                "no sample on {ZENOH_KEY} within {} s (--first-wait-s)",
+                a.first_wait_s
+            )
+            .into());
+        }
+    }
+    let report = tally
+        .lock()
+        .map_err(|_| "the subscriber's tally was poisoned")?
+        .report(&sub_args);
+    Ok(report)
 }
 
 #[cfg(test)]
