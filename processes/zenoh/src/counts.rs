@@ -5,10 +5,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// Counters of one topic, shared with Zenoh's threads.
 #[derive(Debug, Default)]
 pub struct Counts {
-    /// Export: taken from iceoryx2 and queued for Zenoh.
-    pub queued: AtomicU64,
-    /// Export: dropped, the outbox to Zenoh being full.
-    pub export_dropped: AtomicU64,
+    /// Export: taken from iceoryx2.
+    pub taken: AtomicU64,
+    /// Export: published locally but never taken, lost from the gateway's iceoryx2 queue while
+    /// Zenoh held the export thread (gaps in the sequence numbers of a topic whose producer
+    /// numbers each sample: state, field, setpoint, actuator).
+    pub export_lost: AtomicU64,
     /// Export: put on Zenoh.
     pub sent: AtomicU64,
     /// Export: Zenoh refused the put.

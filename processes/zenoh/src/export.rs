@@ -1,13 +1,17 @@
 //! The export side of the gateway, on a thread of its own: it sleeps until a local producer
 //! wakes a process that runs on the other part (the gateway listens on that process's wake-up
 //! service in its stead, `topics::stand_ins`), or at most one poll; then it takes what every
-//! exported topic has and hands it, encoded, to the sender thread. So the samples the other
-//! part computes from (the state of an outer tick, a setpoint) leave as soon as they are
-//! published, and the others (states between ticks, commands, parameters, for the recorder) at
-//! the next poll.
+//! exported topic has and puts it, encoded, on Zenoh. So the samples the other part computes
+//! from (the state of an outer tick, a setpoint) leave as soon as they are published, and the
+//! others (states between ticks, commands, parameters, for the recorder) at the next poll.
+//!
+//! A congested link holds this thread in its put (Zenoh's low-latency transport writes to the
+//! socket from the putting thread) and nothing else: the producers never wait for a
+//! subscriber, what they publish meanwhile waits in this thread's iceoryx2 queue
+//! (`ipc::QUEUE_DEPTH`, seconds of states), and what that queue loses is counted from the
+//! sequence numbers. Zenoh closes a link that takes nothing for a lease, which ends the hold.
 
 use crate::counts::{add, Counts};
-use crate::outbox::{self, Offered};
 use crate::topics::Topic;
 use crate::wire::{self, Encoded};
 use iceoryx2::port::listener::Listener;
@@ -19,65 +23,92 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+use zenoh::Wait;
 
-/// What the sender thread takes: the index of the Zenoh publisher, and the encoded sample.
-pub type Outgoing = (usize, Vec<u8>);
+/// The Zenoh publishers of the exported topics, in their order, then the stop key's.
+pub type Publishers = Vec<zenoh::pubsub::Publisher<'static>>;
 
 /// One exported topic: its local subscriber, and what was taken from it and not yet sent.
 trait Export {
     /// Takes everything queued since the last time (encoded, kept in order); the last
     /// sample's (seq, t).
     fn take(&mut self) -> Res<Option<(u64, f64)>>;
-    /// Hands what was taken to the sender thread.
-    fn send(&mut self, out: &outbox::Sender<Outgoing>, counts: &Counts) -> Res<()>;
+    /// Puts what was taken on the topic's Zenoh publisher.
+    fn send(&mut self, publisher: &zenoh::pubsub::Publisher<'static>, counts: &Counts);
 }
 
 struct ExportPort<T: Encoded> {
-    /// Index of the topic's Zenoh publisher.
-    index: usize,
     sub: Sub<T>,
     taken: Vec<Vec<u8>>,
+    /// The producer numbers each sample (`header.seq`): a gap is a sample lost before it was
+    /// taken. The newest seq taken.
+    numbered: bool,
+    last_seq: Option<u64>,
+    /// Lost since the last `send`.
+    lost: u64,
+}
+
+impl<T: Encoded> ExportPort<T> {
+    fn new(sub: Sub<T>, numbered: bool) -> Box<dyn Export> {
+        Box::new(ExportPort {
+            sub,
+            taken: Vec::new(),
+            numbered,
+            last_seq: None,
+            lost: 0,
+        })
+    }
 }
 
 impl<T: Encoded> Export for ExportPort<T> {
     fn take(&mut self) -> Res<Option<(u64, f64)>> {
         let mut last = None;
         while let Some(m) = ipc::next(&self.sub)? {
-            last = Some((m.header().seq, m.header().t));
+            let seq = m.header().seq;
+            if self.numbered {
+                // A restarted producer numbers from 0 again: no loss.
+                if let Some(prev) = self.last_seq.filter(|&p| seq > p) {
+                    self.lost += seq - prev - 1;
+                }
+                self.last_seq = Some(seq);
+            }
+            last = Some((seq, m.header().t));
             self.taken.push(wire::encode(&m));
         }
         Ok(last)
     }
 
-    fn send(&mut self, out: &outbox::Sender<Outgoing>, counts: &Counts) -> Res<()> {
+    fn send(&mut self, publisher: &zenoh::pubsub::Publisher<'static>, counts: &Counts) {
+        counts
+            .export_lost
+            .fetch_add(std::mem::take(&mut self.lost), Ordering::Relaxed);
         for bytes in self.taken.drain(..) {
-            match out.offer((self.index, bytes)) {
-                Offered::Queued => add(&counts.queued),
-                Offered::Dropped => add(&counts.export_dropped),
-                Offered::Closed => return Err("the gateway's Zenoh sender has ended".into()),
+            add(&counts.taken);
+            match publisher.put(bytes).wait() {
+                Ok(()) => add(&counts.sent),
+                Err(_) => add(&counts.send_errors),
             }
         }
-        Ok(())
     }
 }
 
-fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<Box<dyn Export>> {
-    fn port<T: Encoded>(t: &ipc::Topic<T>, index: usize) -> Res<Box<dyn Export>> {
-        Ok(Box::new(ExportPort {
-            index,
-            sub: ipc::subscriber(t)?,
-            taken: Vec::new(),
-        }))
+fn export_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Export>> {
+    fn port<T: Encoded>(t: &ipc::Topic<T>, topic: Topic) -> Res<Box<dyn Export>> {
+        let numbered = matches!(
+            topic,
+            Topic::State | Topic::Field | Topic::Setpoint | Topic::Actuator
+        );
+        Ok(ExportPort::new(ipc::subscriber(t)?, numbered))
     }
     let s = topic.service();
     match topic {
-        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, index),
-        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, index),
-        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, index),
-        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, index),
-        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, index),
+        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, topic),
+        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, topic),
+        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, topic),
+        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, topic),
+        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, topic),
         Topic::ParamRequest => {
-            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, index)
+            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic)
         }
         Topic::RecorderBeat => {
             // The newest beat is all there is to forward (the service keeps one per reader).
@@ -87,11 +118,7 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<B
                 .buffer_size(1)
                 .create()
                 .map_err(|e| format!("watching the recorder's heartbeats: {e:?}"))?;
-            Ok(Box::new(ExportPort::<Beat> {
-                index,
-                sub,
-                taken: Vec::new(),
-            }))
+            Ok(ExportPort::<Beat>::new(sub, false))
         }
     }
 }
@@ -100,7 +127,7 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic, index: usize) -> Res<B
 struct Ports {
     ports: Vec<Box<dyn Export>>,
     topics: Vec<Topic>,
-    out: outbox::Sender<Outgoing>,
+    publishers: Publishers,
     counts: Arc<Vec<Counts>>,
 }
 
@@ -126,24 +153,23 @@ impl Ports {
                     if pass {
                         port.take()?;
                     }
-                    port.send(&self.out, &self.counts[i])?;
+                    port.send(&self.publishers[i], &self.counts[i]);
                 }
             }
         }
         Ok(newest)
     }
 
-    /// The last samples, then the stop key (which waits for room: it must not be the sample
-    /// that is dropped).
-    fn flush_and_stop(&mut self, stop_index: usize) -> Res<Option<(u64, f64)>> {
+    /// The last samples, then the stop key.
+    fn flush_and_stop(&mut self) -> Res<Option<(u64, f64)>> {
         let newest = self.export_all()?;
-        let deadline = std::time::Instant::now() + Duration::from_secs(1);
-        while self.out.offer((stop_index, Vec::new())) == Offered::Dropped {
-            if std::time::Instant::now() > deadline {
-                return Err("the stop could not be queued within 1 s".into());
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        let stop = self
+            .publishers
+            .last()
+            .ok_or("no publisher of the stop key")?;
+        stop.put(Vec::<u8>::new())
+            .wait()
+            .map_err(|e| format!("putting the end of the run: {}", crate::in_words(&e)))?;
         Ok(newest)
     }
 }
@@ -187,8 +213,6 @@ pub struct Plan {
     pub stand_ins: Vec<&'static str>,
     /// The longest wait between two takes.
     pub poll: Duration,
-    /// The sender's publisher of the stop key.
-    pub stop_index: usize,
 }
 
 /// The export thread, running.
@@ -200,11 +224,12 @@ pub struct Exporter {
 
 impl Exporter {
     /// Starts the thread and waits until its ports are open (their errors are this call's).
-    pub fn start(
-        plan: Plan,
-        out: outbox::Sender<Outgoing>,
-        counts: Arc<Vec<Counts>>,
-    ) -> Res<Exporter> {
+    pub fn start(plan: Plan, publishers: Publishers, counts: Arc<Vec<Counts>>) -> Res<Exporter> {
+        if publishers.len() != plan.topics.len() + 1 {
+            return Err(
+                "the export thread needs one publisher per topic and the stop key's".into(),
+            );
+        }
         let finish = Arc::new(AtomicU8::new(RUNNING));
         let newest = Arc::new(Newest::default());
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
@@ -213,7 +238,7 @@ impl Exporter {
             std::thread::Builder::new()
                 .name("zenoh-export".into())
                 .spawn(move || {
-                    export_loop(plan, out, counts, &finish, &newest, &ready_tx)
+                    export_loop(plan, publishers, counts, &finish, &newest, &ready_tx)
                         .map_err(|e| e.to_string())
                 })?
         };
@@ -266,7 +291,7 @@ impl Drop for Exporter {
 
 fn export_loop(
     plan: Plan,
-    out: outbox::Sender<Outgoing>,
+    publishers: Publishers,
     counts: Arc<Vec<Counts>>,
     finish: &AtomicU8,
     newest: &Newest,
@@ -278,11 +303,10 @@ fn export_loop(
         ports: plan
             .topics
             .iter()
-            .enumerate()
-            .map(|(i, &t)| export_port(&node, &plan.run, t, i))
+            .map(|&t| export_port(&node, &plan.run, t))
             .collect::<Res<_>>()?,
         topics: plan.topics.clone(),
-        out,
+        publishers,
         counts,
     };
     let listeners: Vec<Listener<Svc>> = plan
@@ -309,7 +333,7 @@ fn export_loop(
         match finish.load(Ordering::Acquire) {
             RUNNING => {}
             END_WITH_STOP => {
-                if let Some(s) = ports.flush_and_stop(plan.stop_index)? {
+                if let Some(s) = ports.flush_and_stop()? {
                     newest.set(s);
                 }
                 return Ok(());

@@ -8,11 +8,13 @@
 //!   producer would have woken them on this host (`topics::consumer_of`).
 //!
 //! `--part vehicle|ground` chooses the topics (`topics::Part`); `--export` and `--import`
-//! override them. The two sides of the gateway are joined by bounded outboxes (`--queue`
-//! samples each way): a Zenoh link that cannot keep up loses samples, counted per topic, and
-//! never holds up the iceoryx2 side; a flood from Zenoh never holds up Zenoh's threads. Zenoh
-//! itself is reliable and blocking (only the gateway's sender thread waits), so every loss is
-//! one the gateway counts.
+//! override them. Exports run on a thread of their own (`export`), woken by the local producers
+//! as the other part's consumers would be, and put each sample on Zenoh at once; a link that
+//! cannot keep up holds that thread only (never a producer: iceoryx2 publishers do not wait),
+//! and what its queue loses meanwhile is counted per topic. Imports are handed from Zenoh's
+//! threads to the main thread through a bounded outbox (`--queue`) that drops and counts, so a
+//! flood from Zenoh never holds up Zenoh's threads. Zenoh itself is reliable and blocking, so
+//! every loss is one the gateway counts.
 //!
 //! Zenoh runs in peer mode, without multicast scouting: the gateway listens only on
 //! `--listen` endpoints (none by default) and connects only to `--connect` ones.
@@ -20,9 +22,6 @@
 //! Like every process: `--scenario` and `--run`, a heartbeat (`igc/<run>/heartbeat/zenoh`),
 //! its own wake service (`wake/zenoh`: STOP ends it), and SIGTERM/SIGINT. At the end its
 //! counters go to stderr and to `OUT/zenoh.json`.
-//!
-//! Exports run on a thread of their own (`export`), woken by the local producers as the
-//! other part's consumers would be; imports are published by the main thread as each comes.
 
 use clap::Parser;
 use iceoryx2::prelude::Node;
@@ -70,7 +69,7 @@ struct Args {
     /// Zenoh endpoint to connect to; repeatable.
     #[arg(long)]
     connect: Vec<String>,
-    /// Samples each outbox holds before it drops (each way).
+    /// Imported samples the outbox from Zenoh holds before it drops.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     queue: u32,
     /// Started by `igc launch --part` as one part of a split set: hold the imports until START,
@@ -127,8 +126,8 @@ struct TopicReport {
     topic: &'static str,
     direction: &'static str,
     key: String,
-    queued: u64,
-    export_dropped: u64,
+    taken: u64,
+    export_lost: u64,
     sent: u64,
     send_errors: u64,
     received: u64,
@@ -269,48 +268,25 @@ fn run() -> Res<()> {
     }
     let counts: Arc<Vec<Counts>> = Arc::new(directions.iter().map(|_| Counts::default()).collect());
 
-    // Export: iceoryx2 subscribers here, Zenoh publishers on the sender thread; the last
-    // publisher ends the run on the other part (`link::stop_key`), after every sample before it.
-    let mut publishers = Vec::new();
+    // Export: the export thread takes from iceoryx2 and puts on Zenoh; its last publisher
+    // ends the run on the other part (`link::stop_key`), after every sample before it.
     let declare = |key: String| {
         session
             .declare_publisher(key.clone())
-            // Block: only this gateway's sender thread waits for a congested link, and
-            // the outbox in front of it drops and counts; zenoh's own `Drop` would lose
-            // samples uncounted whenever its transmit task is late by a millisecond.
+            // Block: only the gateway's export thread waits for a congested link (the
+            // producers never wait for it, and what they publish meanwhile waits in its
+            // iceoryx2 queue, or is lost from it and counted); zenoh's own `Drop` would lose
+            // samples uncounted.
             .congestion_control(zenoh::qos::CongestionControl::Block)
-            .priority(zenoh::qos::Priority::RealTime)
             .express(true)
             .wait()
-            .map_err(|e| format!("declaring the Zenoh publisher {key}: {}", in_words(&e)))
+            .map_err(|e| format!("declaring the Zenoh publisher {key}: {}", in_words(&e)).into())
     };
-    for &t in &exports {
-        publishers.push(declare(topics::key(&run, t))?);
-    }
-    let stop_index = publishers.len();
+    let mut publishers = exports
+        .iter()
+        .map(|&t| declare(topics::key(&run, t)))
+        .collect::<Res<Vec<_>>>()?;
     publishers.push(declare(link::stop_key(&run))?);
-    let (to_zenoh, from_local) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
-    let sender = {
-        let counts = counts.clone();
-        std::thread::Builder::new()
-            .name("zenoh-send".into())
-            .spawn(move || {
-                // Ends when the main loop drops its end of the outbox.
-                while let Ok(item) = from_local.take(Duration::from_millis(100)) {
-                    if let Some((i, bytes)) = item {
-                        let put = publishers[i].put(bytes).wait();
-                        if let Some(c) = counts.get(i) {
-                            match put {
-                                Ok(()) => add(&c.sent),
-                                Err(_) => add(&c.send_errors),
-                            }
-                        }
-                    }
-                }
-                publishers
-            })?
-    };
-
     let poll = Duration::from_micros(args.poll_us);
     let exporter = Exporter::start(
         export::Plan {
@@ -318,9 +294,8 @@ fn run() -> Res<()> {
             topics: exports.clone(),
             stand_ins: topics::stand_ins(args.part, &exports),
             poll,
-            stop_index,
         },
-        to_zenoh,
+        publishers,
         counts.clone(),
     )?;
 
@@ -544,11 +519,7 @@ fn run() -> Res<()> {
     // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
     // part sees the link lost, and fails safe.
     let exported = exporter.finish(matches!(result, Ok(End::StoppedHere)));
-    let publishers = sender
-        .join()
-        .map_err(|_| "the gateway's Zenoh sender panicked")?;
     drop(subscribers);
-    drop(publishers);
     drop(link);
     let _ = session.close().wait();
     let end = result?;
@@ -596,8 +567,8 @@ fn report(
             topic: t.name(),
             direction: dir,
             key: key.clone(),
-            queued: get(&c.queued),
-            export_dropped: get(&c.export_dropped),
+            taken: get(&c.taken),
+            export_lost: get(&c.export_lost),
             sent: get(&c.sent),
             send_errors: get(&c.send_errors),
             received: get(&c.received),
@@ -609,11 +580,11 @@ fn report(
     for r in &topics {
         if r.direction == "export" {
             igc::say!(
-                "zenoh: {} -> {}: {} sent, {} dropped (outbox full), {} refused by zenoh",
+                "zenoh: {} -> {}: {} sent, {} lost before they were taken (gaps in the sequence), {} refused by zenoh",
                 r.topic,
                 r.key,
                 r.sent,
-                r.export_dropped,
+                r.export_lost,
                 r.send_errors
             );
         } else {

@@ -1,6 +1,6 @@
 //! Two gateways on one host over loopback TCP, two run ids: samples published on run A reach
-//! run B through `igc/A/<topic>`, bit-identical and in order; a gateway that cannot keep up
-//! drops and counts instead of blocking. Every gateway started here is stopped by its pid, also
+//! run B through `igc/A/<topic>`, bit-identical and in order; a gateway that falls behind
+//! loses samples and counts them, and never holds up the publisher. Every gateway started here is stopped by its pid, also
 //! when an assertion fails (`Gateway`'s drop).
 
 mod common;
@@ -64,7 +64,7 @@ fn every_sample_type_crosses_from_run_a_to_run_b_bit_identical() {
     // Nothing was dropped or refused.
     let state_out = topic_report(&ra, "state");
     let state_in = topic_report(&rb, "state");
-    assert_eq!(count(state_out, "export_dropped"), 0);
+    assert_eq!(count(state_out, "export_lost"), 0);
     assert_eq!(count(state_in, "import_dropped"), 0);
     assert_eq!(count(state_in, "refused"), 0);
     assert!(count(state_out, "sent") >= 2001, "{state_out}");
@@ -76,14 +76,14 @@ fn every_sample_type_crosses_from_run_a_to_run_b_bit_identical() {
 }
 
 #[test]
-fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
+fn a_gateway_that_falls_behind_loses_and_counts_instead_of_blocking() {
     let id = std::process::id();
     let (run_a, run_b) = (format!("zda{id}"), format!("zdb{id}"));
     let out = out_dir("drops");
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
-    // A drains its iceoryx2 queue only every 100 ms, into an outbox of 4: each drain offers a
-    // burst far faster than Zenoh takes it.
+    // A takes from its iceoryx2 queue only every 100 ms (nothing wakes it here): a burst of
+    // three queues' worth between two takes overflows the queue, which loses its oldest.
     let mut ga = Gateway::start(
         &out.join("a"),
         &[
@@ -93,8 +93,6 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
             "state",
             "--listen",
             &listen,
-            "--queue",
-            "4",
             "--poll-us",
             "100000",
         ],
@@ -121,10 +119,14 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     wait_for_link(&state_a, &state_b, &mut [&mut ga, &mut gb]);
 
     let mut bits = Bits(0xfeed_beef_0bad_cafe);
-    let n = 3000u64;
+    let n = 3 * ipc::QUEUE_DEPTH as u64;
     let sent: Vec<StateMsg> = (0..n).map(|k| random(&mut bits, k)).collect();
+    // The first sample alone, taken before the burst: the gaps are counted from it (the
+    // probes before it carry no sequence number of the run's).
+    ipc::send(&state_a, sent[0]).unwrap();
+    std::thread::sleep(Duration::from_millis(250));
     let start = Instant::now();
-    for m in &sent {
+    for m in &sent[1..] {
         ipc::send(&state_a, *m).unwrap();
     }
     let publish_time = start.elapsed();
@@ -135,16 +137,13 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     let ra = ga.stop();
     let rb = gb.stop();
     let out_a = topic_report(&ra, "state");
-    let dropped = count(out_a, "export_dropped");
-    let queued = count(out_a, "queued");
-    assert!(
-        dropped > 0,
-        "nothing dropped: the test shows nothing ({out_a})"
-    );
-    // Every sample (and the probes) was either queued or dropped and counted.
-    let probes = queued + dropped - n;
+    let lost = count(out_a, "export_lost");
+    let taken = count(out_a, "taken");
+    assert!(lost > 0, "nothing lost: the test shows nothing ({out_a})");
+    // Every sample (and the probes) was either taken, or lost and counted.
+    let probes = taken + lost - n;
     assert!(probes >= 1, "{out_a}");
-    assert_eq!(count(out_a, "sent"), queued, "{out_a}");
+    assert_eq!(count(out_a, "sent"), taken, "{out_a}");
     // What crossed is in order and bit-identical (probes excepted).
     let got: Vec<&StateMsg> = got.iter().filter(|m| m.header.seq != u64::MAX).collect();
     assert!(!got.is_empty());
@@ -156,14 +155,20 @@ fn a_gateway_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
     for g in &got {
         assert_eq!(raw(*g), raw(&sent[g.header.seq as usize]));
     }
+    // B took the burst from Zenoh faster than it published it: what its outbox could not hold
+    // was dropped and counted.
     let in_b = topic_report(&rb, "state");
-    assert_eq!(count(in_b, "published"), count(in_b, "received"), "{in_b}");
+    assert_eq!(
+        count(in_b, "published") + count(in_b, "import_dropped"),
+        count(in_b, "received"),
+        "{in_b}"
+    );
     assert!(
         count(in_b, "received") <= count(out_a, "sent"),
         "{in_b} {out_a}"
     );
-    // The local publisher never waited for the gateway (iceoryx2's safe overflow): 3000
-    // samples in well under the gateway's 100 ms drain period.
+    // The local publisher never waited for the gateway (iceoryx2's safe overflow): the burst
+    // took well under the gateway's 100 ms between takes.
     assert!(
         publish_time < Duration::from_millis(100),
         "publishing took {publish_time:?}"

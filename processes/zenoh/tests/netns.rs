@@ -80,6 +80,6 @@ fn samples_cross_a_veth_pair_between_two_namespaces_bit_identical() {
     let failed: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
     assert!(failed.is_empty(), "{failed:?}\nA: {ra:#}\nB: {rb:#}");
     assert_eq!(count(topic_report(&rb, "state"), "import_dropped"), 0);
-    assert_eq!(count(topic_report(&ra, "state"), "export_dropped"), 0);
+    assert_eq!(count(topic_report(&ra, "state"), "export_lost"), 0);
     assert_eq!(rb["connect"][0], endpoint);
 }

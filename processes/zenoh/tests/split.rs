@@ -265,7 +265,7 @@ fn a_set_split_across_two_hosts_in_lockstep_logs_what_igc_sim_logs() {
     assert_eq!(count(topic_report(&gg, "params"), "published"), 1, "{gg}");
     for (g, t) in [(&gv, "actuator"), (&gg, "setpoint")] {
         let r = topic_report(g, t);
-        assert_eq!(count(r, "export_dropped"), 0, "{r}");
+        assert_eq!(count(r, "export_lost"), 0, "{r}");
     }
     assert_eq!(gv["newest_state"]["seq"], 22_000, "{gv}");
     assert!(text.contains("launch: 22.0 s simulated"), "{text}");
@@ -436,7 +436,7 @@ fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
     let gv = json(&out.join("vehicle/zenoh.json"));
     let state = topic_report(&gv, "state");
     assert_eq!(
-        count(state, "queued") + count(state, "export_dropped"),
+        count(state, "taken") + count(state, "export_lost"),
         9_001,
         "{gv}"
     );
