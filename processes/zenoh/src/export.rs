@@ -49,7 +49,7 @@ struct ExportPort<T: Encoded> {
 }
 
 impl<T: Encoded> ExportPort<T> {
-    fn new(sub: Sub<T>, numbered: bool) -> Box<dyn Export> {
+    fn boxed(sub: Sub<T>, numbered: bool) -> Box<dyn Export> {
         Box::new(ExportPort {
             sub,
             taken: Vec::new(),
@@ -98,7 +98,7 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Export>
             topic,
             Topic::State | Topic::Field | Topic::Setpoint | Topic::Actuator
         );
-        Ok(ExportPort::new(ipc::subscriber(t)?, numbered))
+        Ok(ExportPort::boxed(ipc::subscriber(t)?, numbered))
     }
     let s = topic.service();
     match topic {
@@ -118,7 +118,7 @@ fn export_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Export>
                 .buffer_size(1)
                 .create()
                 .map_err(|e| format!("watching the recorder's heartbeats: {e:?}"))?;
-            Ok(ExportPort::<Beat>::new(sub, false))
+            Ok(ExportPort::<Beat>::boxed(sub, false))
         }
     }
 }
