@@ -45,12 +45,11 @@ pub const BEAT_EVERY_NS: u64 = 10_000_000;
 pub const NO_PROGRESS: u64 = u64::MAX;
 
 /// The heartbeat service of `process` (a split set's gateway publishes a remote recorder's).
-pub fn topic(
-    node: &Node<Svc>,
+pub fn topic<S: iceoryx2::service::Service>(
+    node: &Node<S>,
     run: &str,
     process: &str,
-) -> Res<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, ipc::Wire<Beat>, ()>>
-{
+) -> Res<ipc::TopicOf<S, Beat>> {
     let name = ipc::service_name(run, &format!("heartbeat/{process}"))?;
     node.service_builder(&name)
         .publish_subscribe::<ipc::Wire<Beat>>()

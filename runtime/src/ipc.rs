@@ -20,8 +20,14 @@ use igc::msg;
 use std::time::{Duration, Instant};
 
 pub type Svc = ipc::Service;
+/// The same services with ports that may be shared between threads (the gateway publishes
+/// from Zenoh's threads); the shared memory is the same as [`Svc`]'s, so its ports and
+/// [`Svc`]'s talk to each other.
+pub type SharedSvc = ipc_threadsafe::Service;
 pub use crate::error::Res;
 pub type Topic<T> = publish_subscribe::PortFactory<Svc, Wire<T>, ()>;
+/// [`Topic`] for any service type.
+pub type TopicOf<S, T> = publish_subscribe::PortFactory<S, Wire<T>, ()>;
 pub type Pub<T> = Publisher<Svc, Wire<T>, ()>;
 pub type Sub<T> = Subscriber<Svc, Wire<T>, ()>;
 
@@ -111,6 +117,11 @@ pub fn service_name(run: &str, topic: &str) -> Res<ServiceName> {
 /// own dead-node cleanup), so a process restarted after `kill -9` needs no manual cleanup.
 /// iceoryx2 leaves SIGINT/SIGTERM alone: each process handles them itself ([`crate::signals`]).
 pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
+    node_of::<Svc>(run, process)
+}
+
+/// [`node`] for any service type.
+pub fn node_of<S: iceoryx2::service::Service>(run: &str, process: &str) -> Res<Node<S>> {
     let name = node_name(run, process);
     let valid = NodeName::new(&name).map_err(|_| {
         format!(
@@ -123,7 +134,7 @@ pub fn node(run: &str, process: &str) -> Res<Node<Svc>> {
     NodeBuilder::new()
         .name(&valid)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
+        .create::<S>()
         .context(format!("creating the iceoryx2 node {name}"))
         .map_err(with_access_hint)
 }
@@ -182,13 +193,22 @@ pub fn topic<T: msg::Wire>(node: &Node<Svc>, run: &str, topic: &str) -> Res<Topi
     topic_keeping(node, run, topic, 0)
 }
 
+/// [`topic`] for any service type.
+pub fn topic_of<S: iceoryx2::service::Service, T: msg::Wire>(
+    node: &Node<S>,
+    run: &str,
+    topic: &str,
+) -> Res<TopicOf<S, T>> {
+    topic_keeping(node, run, topic, 0)
+}
+
 /// [`topic`] that keeps its newest `history` samples for a subscriber that joins later.
-fn topic_keeping<T: msg::Wire>(
-    node: &Node<Svc>,
+fn topic_keeping<S: iceoryx2::service::Service, T: msg::Wire>(
+    node: &Node<S>,
     run: &str,
     topic: &str,
     history: usize,
-) -> Res<Topic<T>> {
+) -> Res<TopicOf<S, T>> {
     let name = service_name(run, topic)?;
     node.service_builder(&name)
         .publish_subscribe::<Wire<T>>()
@@ -207,18 +227,26 @@ fn topic_keeping<T: msg::Wire>(
 /// The live parameters (`igc/params`): [`topic`]'s QoS, but the newest sample is kept for a
 /// subscriber that joins later (a restarted node, the recorder, `igc-gcs`), and any process may
 /// publish (only the plant's slot does).
-pub fn params_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamsMsg>> {
+pub fn params_topic<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    run: &str,
+) -> Res<TopicOf<S, msg::ParamsMsg>> {
     topic_keeping(node, run, msg::service::PARAMS, 1)
 }
 
 /// A ground station's parameter requests (`igc/params/request`), to the plant's slot (none
 /// kept: a restarted plant must not apply an old request again).
-pub fn param_request_topic(node: &Node<Svc>, run: &str) -> Res<Topic<msg::ParamRequestMsg>> {
-    topic(node, run, msg::service::PARAM_REQUEST)
+pub fn param_request_topic<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    run: &str,
+) -> Res<TopicOf<S, msg::ParamRequestMsg>> {
+    topic_keeping(node, run, msg::service::PARAM_REQUEST, 0)
 }
 
 /// A publisher: it never blocks (see [`topic`]).
-pub fn publisher<T: msg::Wire>(topic: &Topic<T>) -> Res<Pub<T>> {
+pub fn publisher<S: iceoryx2::service::Service, T: msg::Wire>(
+    topic: &TopicOf<S, T>,
+) -> Res<Publisher<S, Wire<T>, ()>> {
     topic
         .publisher_builder()
         .max_loaned_samples(2)
@@ -235,7 +263,10 @@ pub fn subscriber<T: msg::Wire>(topic: &Topic<T>) -> Res<Sub<T>> {
 }
 
 /// Publishes one sample (written in place in shared memory).
-pub fn send<T: msg::Wire>(publisher: &Pub<T>, value: T) -> Res<()> {
+pub fn send<S: iceoryx2::service::Service, T: msg::Wire>(
+    publisher: &Publisher<S, Wire<T>, ()>,
+    value: T,
+) -> Res<()> {
     let sample = publisher
         .loan_uninit()
         .context("publishing a sample: no shared memory to write it in")?;
@@ -280,7 +311,11 @@ pub fn next<T: msg::Wire>(sub: &Sub<T>) -> Res<Option<T>> {
 }
 
 /// The wake service of a process.
-pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::PortFactory<Svc>> {
+pub fn wake_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    run: &str,
+    process: &str,
+) -> Res<event::PortFactory<S>> {
     let name = service_name(run, &format!("wake/{process}"))?;
     node.service_builder(&name)
         .event()
@@ -293,12 +328,12 @@ pub fn wake_service(node: &Node<Svc>, run: &str, process: &str) -> Res<event::Po
 }
 
 /// Notifiers on other processes' wake services.
-pub struct Waker {
-    targets: Vec<(&'static str, Notifier<Svc>)>,
+pub struct Waker<S: iceoryx2::service::Service = Svc> {
+    targets: Vec<(&'static str, Notifier<S>)>,
 }
 
-impl Waker {
-    pub fn new(node: &Node<Svc>, run: &str, targets: &[&'static str]) -> Res<Waker> {
+impl<S: iceoryx2::service::Service> Waker<S> {
+    pub fn new(node: &Node<S>, run: &str, targets: &[&'static str]) -> Res<Waker<S>> {
         let mut v = Vec::new();
         for &t in targets {
             let notifier = wake_service(node, run, t)?

@@ -1,6 +1,7 @@
 //! The gateway's counters of one topic, shared by its threads and written to `zenoh.json`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 /// Counters of one topic, shared with Zenoh's threads.
 #[derive(Debug, Default)]
@@ -17,7 +18,7 @@ pub struct Counts {
     pub send_errors: AtomicU64,
     /// Import: received from Zenoh.
     pub received: AtomicU64,
-    /// Import: dropped, the outbox from Zenoh being full.
+    /// Import: dropped, more than `--queue` having come before the start.
     pub import_dropped: AtomicU64,
     /// Import: published into the run.
     pub published: AtomicU64,
@@ -31,4 +32,22 @@ pub fn add(c: &AtomicU64) {
 
 pub fn get(c: &AtomicU64) -> u64 {
     c.load(Ordering::Relaxed)
+}
+
+/// The newest state that crossed (taken for export, or published from an import), for the
+/// gateway's heartbeat and report.
+#[derive(Debug, Default)]
+pub struct Newest(Mutex<Option<(u64, f64)>>);
+
+impl Newest {
+    pub fn set(&self, seq_t: (u64, f64)) {
+        if let Ok(mut n) = self.0.lock() {
+            *n = Some(seq_t);
+        }
+    }
+
+    /// (seq, t).
+    pub fn get(&self) -> Option<(u64, f64)> {
+        self.0.lock().ok().and_then(|n| *n)
+    }
 }

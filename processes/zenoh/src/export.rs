@@ -11,7 +11,7 @@
 //! (`ipc::QUEUE_DEPTH`, seconds of states), and what that queue loses is counted from the
 //! sequence numbers. Zenoh closes a link that takes nothing for a lease, which ends the hold.
 
-use crate::counts::{add, Counts};
+use crate::counts::{add, Counts, Newest};
 use crate::topics::Topic;
 use crate::wire::{self, Encoded};
 use iceoryx2::port::listener::Listener;
@@ -19,7 +19,7 @@ use iceoryx2::prelude::{CallbackProgression, Node, SignalHandlingMode, WaitSetBu
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::heartbeat::{self, Beat};
 use igc_runtime::ipc::{self, process, Res, Sub, Svc};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -178,31 +178,6 @@ impl Ports {
 const RUNNING: u8 = 0;
 const END_WITH_STOP: u8 = 1;
 const END: u8 = 2;
-
-/// The newest state taken for export, for the gateway's heartbeat and report.
-#[derive(Debug, Default)]
-struct Newest {
-    seen: AtomicBool,
-    seq: AtomicU64,
-    t_bits: AtomicU64,
-}
-
-impl Newest {
-    fn set(&self, (seq, t): (u64, f64)) {
-        self.seq.store(seq, Ordering::Relaxed);
-        self.t_bits.store(t.to_bits(), Ordering::Relaxed);
-        self.seen.store(true, Ordering::Release);
-    }
-
-    fn get(&self) -> Option<(u64, f64)> {
-        self.seen.load(Ordering::Acquire).then(|| {
-            (
-                self.seq.load(Ordering::Relaxed),
-                f64::from_bits(self.t_bits.load(Ordering::Relaxed)),
-            )
-        })
-    }
-}
 
 /// What the exporter thread is given.
 pub struct Plan {

@@ -9,14 +9,13 @@
 //! - [`session`]: the Zenoh session's settings;
 //! - [`tls`]: the link's mutual TLS, from certificate files;
 //! - [`export`]: the export side, on its own thread, woken by the local producers;
+//! - [`import`]: the import side, published from Zenoh's callbacks;
 //! - [`counts`]: the per-topic counters of `zenoh.json`;
-//! - [`outbox`]: the bounded hand-over between the iceoryx2 side and the Zenoh side, which
-//!   drops and counts rather than blocks.
 
 pub mod counts;
 pub mod export;
+pub mod import;
 pub mod link;
-pub mod outbox;
 pub mod session;
 pub mod tls;
 pub mod topics;

@@ -11,10 +11,11 @@
 //! override them. Exports run on a thread of their own (`export`), woken by the local producers
 //! as the other part's consumers would be, and put each sample on Zenoh at once; a link that
 //! cannot keep up holds that thread only (never a producer: iceoryx2 publishers do not wait),
-//! and what its queue loses meanwhile is counted per topic. Imports are handed from Zenoh's
-//! threads to the main thread through a bounded outbox (`--queue`) that drops and counts, so a
-//! flood from Zenoh never holds up Zenoh's threads. Zenoh itself is reliable and blocking, so
-//! every loss is one the gateway counts.
+//! and what its queue loses meanwhile is counted per topic. Imports are published into the run
+//! by Zenoh's own thread as each comes (`import`; iceoryx2 publishers never wait, so neither
+//! does Zenoh's thread), held until the start when launched (`--queue` at most, then dropped
+//! and counted). Zenoh itself is reliable and blocking, so every loss is one the gateway
+//! counts.
 //!
 //! Zenoh runs in peer mode, without multicast scouting: the gateway listens only on
 //! `--listen` endpoints (none by default) and connects only to `--connect` ones.
@@ -24,19 +25,14 @@
 //! counters go to stderr and to `OUT/zenoh.json`.
 
 use clap::Parser;
-use iceoryx2::prelude::Node;
-use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::ProcessArgs;
-use igc_runtime::heartbeat::{self, Beat};
-use igc_runtime::ipc::process;
-use igc_runtime::ipc::{self, Pub, Res, Svc, Waker};
-use igc_zenoh::counts::{add, get, Counts};
+use igc_runtime::ipc::{self, Res, Waker};
+use igc_zenoh::counts::{get, Counts};
 use igc_zenoh::export::{self, Exporter};
-use igc_zenoh::outbox::{self, Offered};
+use igc_zenoh::import::{self, Importer};
 use igc_zenoh::session;
 use igc_zenoh::tls::Tls;
 use igc_zenoh::topics::{self, Part, Routes, Topic};
-use igc_zenoh::wire::{self, Encoded};
 use igc_zenoh::{in_words, link};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -69,7 +65,7 @@ struct Args {
     /// Zenoh endpoint to connect to; repeatable.
     #[arg(long)]
     connect: Vec<String>,
-    /// Imported samples the outbox from Zenoh holds before it drops.
+    /// Imported samples held before the start (launched), at most; more are dropped.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     queue: u32,
     /// Started by `igc launch --part` as one part of a split set: hold the imports until START,
@@ -134,68 +130,6 @@ struct TopicReport {
     import_dropped: u64,
     published: u64,
     refused: u64,
-}
-
-/// One imported topic: its local publisher.
-trait Import {
-    /// Publishes the sample in `bytes`; `Ok(None)` when they are not one (counted by the
-    /// caller); the wake-ups it owes otherwise.
-    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Delivered, wire::WireError>>;
-}
-
-/// An imported sample published: its (seq, t) and the wake-ups it owes.
-struct Delivered {
-    seq_t: (u64, f64),
-    wakes: Vec<Wake>,
-}
-
-type Wake = (&'static str, iceoryx2::prelude::EventId);
-
-struct ImportPort<T: Encoded> {
-    topic: Topic,
-    publisher: Pub<T>,
-}
-
-impl<T: Encoded> Import for ImportPort<T> {
-    fn deliver(&mut self, bytes: &[u8], divider: u64) -> Res<Result<Delivered, wire::WireError>> {
-        let m: T = match wire::decode(bytes) {
-            Ok(m) => m,
-            Err(e) => return Ok(Err(e)),
-        };
-        // As it was: the sample is forwarded bit for bit (its stamps are the sender's clock).
-        ipc::send(&self.publisher, m)?;
-        let h = m.header();
-        Ok(Ok(Delivered {
-            seq_t: (h.seq, h.t),
-            wakes: match self.topic {
-                Topic::State => topics::wakes_for_state(h.seq, divider),
-                t => topics::consumer_of(t).into_iter().collect(),
-            },
-        }))
-    }
-}
-
-fn import_port(node: &Node<Svc>, run: &str, topic: Topic) -> Res<Box<dyn Import>> {
-    fn port<T: Encoded>(t: &ipc::Topic<T>, topic: Topic) -> Res<Box<dyn Import>> {
-        Ok(Box::new(ImportPort {
-            topic,
-            publisher: ipc::publisher(t)?,
-        }))
-    }
-    let s = topic.service();
-    match topic {
-        Topic::State => port(&ipc::topic::<StateMsg>(node, run, s)?, topic),
-        Topic::Field => port(&ipc::topic::<FieldMsg>(node, run, s)?, topic),
-        Topic::Setpoint => port(&ipc::topic::<SetpointMsg>(node, run, s)?, topic),
-        Topic::Actuator => port(&ipc::topic::<ActuatorMsg>(node, run, s)?, topic),
-        Topic::Params => port::<ParamsMsg>(&ipc::params_topic(node, run)?, topic),
-        Topic::ParamRequest => {
-            port::<ParamRequestMsg>(&ipc::param_request_topic(node, run)?, topic)
-        }
-        Topic::RecorderBeat => {
-            port::<Beat>(&heartbeat::topic(node, run, process::RECORDER)?, topic)
-        }
-    }
 }
 
 /// The Zenoh configuration: peer mode, no multicast scouting, only the given endpoints.
@@ -299,32 +233,32 @@ fn run() -> Res<()> {
         counts.clone(),
     )?;
 
-    // Import: Zenoh subscribers hand the bytes over; the iceoryx2 publishers are here.
-    let (to_local, from_zenoh) = outbox::bounded::<(usize, Vec<u8>)>(args.queue as usize);
-    let mut import_ports = Vec::new();
+    // Import: Zenoh's callbacks publish into the run (`import`).
+    let importer = Importer::new(
+        import::Plan {
+            run: run.clone(),
+            topics: imports.clone(),
+            keys: imports.iter().map(|&t| topics::key(&from_run, t)).collect(),
+            first_count: exports.len(),
+            divider: schedule.divider,
+            hold_max: args.queue as usize,
+        },
+        counts.clone(),
+    )?;
     let mut subscribers = Vec::new();
     for (j, &t) in imports.iter().enumerate() {
-        let i = exports.len() + j;
-        import_ports.push(import_port(&node, &run, t)?);
         let key = topics::key(&from_run, t);
-        let tx = to_local.clone();
-        let counts = counts.clone();
+        let importer = importer.clone();
         subscribers.push(
             session
                 .declare_subscriber(key.clone())
-                .callback(move |sample| {
-                    add(&counts[i].received);
-                    if tx.offer((j, sample.payload().to_bytes().into_owned())) == Offered::Dropped {
-                        add(&counts[i].import_dropped);
-                    }
-                })
+                .callback(move |sample| importer.offer(j, &sample.payload().to_bytes()))
                 .wait()
                 .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?,
         );
     }
-    drop(to_local);
-    // The other part ended the run: set after every sample it sent before (one Zenoh channel,
-    // in order), so what is in the import outbox then is the whole rest of the run.
+    // The other part ended the run: set after every sample it sent before was published (one
+    // Zenoh channel, in order, each published in its callback).
     let stopped_remotely = Arc::new(AtomicBool::new(false));
     let _stop_sub = {
         let flag = stopped_remotely.clone();
@@ -345,22 +279,7 @@ fn run() -> Res<()> {
         _ => None,
     };
 
-    let mut wake_targets: Vec<&'static str> = Vec::new();
-    for &t in &imports {
-        let wakes = match t {
-            Topic::State => topics::wakes_for_state(0, 1),
-            t => topics::consumer_of(t).into_iter().collect(),
-        };
-        for (p, _) in wakes {
-            if !wake_targets.contains(&p) {
-                wake_targets.push(p);
-            }
-        }
-    }
-    if link.is_some() {
-        wake_targets.push(LAUNCH);
-    }
-    let waker = Waker::new(&node, &run, &wake_targets)?;
+    let waker = Waker::new(&node, &run, if link.is_some() { &[LAUNCH] } else { &[] })?;
     let inbox = ipc::Inbox::new(&node, &run, ZENOH)?;
     let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, &run, ZENOH)?;
     igc::say!(
@@ -379,47 +298,25 @@ fn run() -> Res<()> {
         // Standalone, the imports go out at once; launched, from START on (the local
         // subscribers are all connected by then, and the other part started too); joining a
         // running set, at once too.
-        let mut started = link.is_none() || args.common.join;
+        if link.is_none() || args.common.join {
+            importer.start();
+        }
         let mut ready = false;
         let mut link_up_said = false;
         let mut present = false;
         let mut lost_at: Option<(std::time::Instant, f64)> = None;
         loop {
-            // Read before the imports are drained: whatever came before the stop is in the
-            // outbox already and goes out first.
+            // Every sample that came before the stop was published in its callback, before it.
             let stop_seen = stopped_remotely.load(Ordering::Acquire);
-            let woken = if started && !imports.is_empty() {
-                // Imports: publish each one as it comes; wait at most one poll for the first.
-                let mut next = from_zenoh.take(poll).unwrap_or(None);
-                while let Some((j, bytes)) = next {
-                    let i = exports.len() + j;
-                    match import_ports[j].deliver(&bytes, schedule.divider)? {
-                        Ok(d) => {
-                            add(&counts[i].published);
-                            if imports[j] == Topic::State {
-                                newest = Some(d.seq_t);
-                            }
-                            for (p, e) in d.wakes {
-                                waker.wake(p, e)?;
-                            }
-                        }
-                        Err(e) => {
-                            if counts[i].refused.fetch_add(1, Ordering::Relaxed) == 0 {
-                                igc::say!("zenoh: {}: refused: {e}", directions[i].2);
-                            }
-                        }
-                    }
-                    next = from_zenoh.try_take();
-                }
-                inbox.wait(Duration::ZERO)?
-            } else {
-                inbox.wait(poll)?
-            };
-            if let Some(seq_t) = exporter.newest() {
+            let woken = inbox.wait(poll)?;
+            if let Some(seq_t) = exporter.newest().or(importer.newest()) {
                 newest = Some(seq_t);
             }
             if exporter.has_ended() {
                 return Ok(End::ExportEnded);
+            }
+            if let Some(why) = importer.failure() {
+                return Err(why.into());
             }
             if let Some((seq, t)) = newest {
                 beats.progress(seq, t)?;
@@ -441,7 +338,7 @@ fn run() -> Res<()> {
                 ready = true;
             }
             if woken.has(ipc::wake::START) {
-                started = true;
+                importer.start();
                 if args.part == Some(Part::Ground) {
                     link.declare_started(&session)?;
                 }
@@ -589,7 +486,7 @@ fn report(
             );
         } else {
             igc::say!(
-                "zenoh: {} <- {}: {} received, {} published, {} dropped (outbox full), {} refused (not a sample of {})",
+                "zenoh: {} <- {}: {} received, {} published, {} dropped (more than --queue before the start), {} refused (not a sample of {})",
                 r.topic,
                 r.key,
                 r.received,

@@ -155,8 +155,7 @@ fn a_gateway_that_falls_behind_loses_and_counts_instead_of_blocking() {
     for g in &got {
         assert_eq!(raw(*g), raw(&sent[g.header.seq as usize]));
     }
-    // B took the burst from Zenoh faster than it published it: what its outbox could not hold
-    // was dropped and counted.
+    // B published all it received (or dropped and counted it).
     let in_b = topic_report(&rb, "state");
     assert_eq!(
         count(in_b, "published") + count(in_b, "import_dropped"),
