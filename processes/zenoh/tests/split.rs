@@ -853,6 +853,13 @@ fn a_real_time_flight_split_across_two_hosts_meets_the_core_tracking_figures() {
     assert_eq!(windows.len(), 2, "{summary}");
     for w in windows {
         let get = |k: &str| w[k].as_f64().unwrap_or_else(|| panic!("no {k} in {w}"));
+        eprintln!(
+            "judged window: max |D| {:.2e} m, speed error {:.2e}, z_vI {:.2e}, z_wI {:.2e}",
+            get("max_dist"),
+            get("max_speed_error"),
+            get("z_vi_settled_error"),
+            get("z_wi_settled_error")
+        );
         assert!(get("max_dist") <= 1e-3, "{w}\n{both}");
         assert!(get("max_speed_error") <= 0.01, "{w}\n{both}");
         assert!(get("z_vi_settled_error") <= 0.05, "{w}");
