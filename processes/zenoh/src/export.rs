@@ -182,7 +182,7 @@ const END: u8 = 2;
 /// What the exporter thread is given.
 pub struct Plan {
     pub run: String,
-    /// The exported topics; topic `i` goes to the sender's publisher `i`.
+    /// The exported topics; topic `i` goes to publisher `i`.
     pub topics: Vec<Topic>,
     /// The processes whose wake-up services it listens on (`topics::stand_ins`).
     pub stand_ins: Vec<&'static str>,
@@ -243,7 +243,7 @@ impl Exporter {
         self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
 
-    /// Ends the thread: with `stop`, after the last samples and the stop key are queued.
+    /// Ends the thread: with `stop`, after the last samples and the stop key are put.
     pub fn finish(mut self, stop: bool) -> Res<()> {
         self.finish
             .store(if stop { END_WITH_STOP } else { END }, Ordering::Release);

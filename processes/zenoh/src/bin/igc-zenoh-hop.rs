@@ -217,26 +217,41 @@ fn publish(a: &PubArgs) -> Res<PubReport> {
         Some(b) => probe_through(&node, &publisher, &a.run, b, wait)?,
         None => 0,
     };
-    let period_ns = a.period_us * 1000;
-    let mut deadline = ipc::monotonic_ns() + SETTLE_NS;
-    let mut late_max_ns = 0;
-    let mut sent = 0;
-    for seq in 0..a.count {
-        if signals::received().is_some() {
-            return Err(format!("terminated after {sent} of {} samples", a.count).into());
-        }
-        timing::sleep_until(deadline);
-        late_max_ns = late_max_ns.max(ipc::monotonic_ns().saturating_sub(deadline));
-        stamp_and_send(&publisher, state(seq, (seq * period_ns) as f64 * 1e-9))?;
+    paced(&a.run, a.count, a.period_us, probes, |s| {
+        stamp_and_send(&publisher, s)?;
         if !a.no_wake {
             waker.wake(process::OUTER, wake::OUTER_TICK)?;
         }
+        Ok(())
+    })
+}
+
+/// Hands `count` states (seq 0..count-1) to `send`, one every `period_us` on absolute
+/// deadlines, and reports it.
+fn paced(
+    run: &str,
+    count: u64,
+    period_us: u64,
+    probes: u64,
+    mut send: impl FnMut(StateMsg) -> Res<()>,
+) -> Res<PubReport> {
+    let period_ns = period_us * 1000;
+    let mut deadline = ipc::monotonic_ns() + SETTLE_NS;
+    let mut late_max_ns = 0;
+    let mut sent = 0;
+    for seq in 0..count {
+        if signals::received().is_some() {
+            return Err(format!("terminated after {sent} of {count} samples").into());
+        }
+        timing::sleep_until(deadline);
+        late_max_ns = late_max_ns.max(ipc::monotonic_ns().saturating_sub(deadline));
+        send(state(seq, (seq * period_ns) as f64 * 1e-9))?;
         sent += 1;
         deadline += period_ns;
     }
     Ok(PubReport {
-        run: a.run.clone(),
-        period_us: a.period_us,
+        run: run.to_string(),
+        period_us,
         sent,
         probes,
         late_max_us: late_max_ns as f64 / 1000.0,
@@ -447,35 +462,16 @@ fn zenoh_publish(a: &ZpubArgs) -> Res<PubReport> {
         return Err(format!("no Zenoh subscriber on {ZENOH_KEY} within {} s", a.wait_s).into());
     }
     std::thread::sleep(PROBE_SETTLE);
-    let period_ns = a.period_us * 1000;
-    let mut deadline = ipc::monotonic_ns() + SETTLE_NS;
-    let mut late_max_ns = 0;
-    let mut sent = 0;
-    for seq in 0..a.count {
-        if signals::received().is_some() {
-            return Err(format!("terminated after {sent} of {} samples", a.count).into());
-        }
-        timing::sleep_until(deadline);
-        late_max_ns = late_max_ns.max(ipc::monotonic_ns().saturating_sub(deadline));
-        let mut s = state(seq, (seq * period_ns) as f64 * 1e-9);
+    let report = paced("zenoh", a.count, a.period_us, 0, |mut s| {
         s.header.stamp_ns = ipc::monotonic_ns();
         publisher
             .put(igc_zenoh::wire::encode(&s))
             .wait()
-            .map_err(|e| format!("putting on {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)))?;
-        sent += 1;
-        deadline += period_ns;
-    }
+            .map_err(|e| format!("putting on {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)).into())
+    })?;
     // The subscriber has them all before the session goes.
     std::thread::sleep(Duration::from_millis(500));
-    Ok(PubReport {
-        run: "zenoh".into(),
-        period_us: a.period_us,
-        sent,
-        probes: 0,
-        late_max_us: late_max_ns as f64 / 1000.0,
-        peak_rss_kib: peak_rss_kib(),
-    })
+    Ok(report)
 }
 
 fn zenoh_subscribe(a: &ZsubArgs) -> Res<SubReport> {
