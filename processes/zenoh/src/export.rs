@@ -5,11 +5,12 @@
 //! from (the state of an outer tick, a setpoint) leave as soon as they are published, and the
 //! others (states between ticks, commands, parameters, for the recorder) at the next poll.
 //!
-//! A congested link holds this thread in its put (Zenoh's low-latency transport writes to the
-//! socket from the putting thread) and nothing else: the producers never wait for a
-//! subscriber, what they publish meanwhile waits in this thread's iceoryx2 queue
-//! (`ipc::QUEUE_DEPTH`, seconds of states), and what that queue loses is counted from the
-//! sequence numbers. Zenoh closes a link that takes nothing for a lease, which ends the hold.
+//! A congested link holds this thread in its put (Zenoh's transmit queue is full) and nothing
+//! else: the producers never wait for a subscriber, what they publish meanwhile waits in this
+//! thread's iceoryx2 queue (`ipc::QUEUE_DEPTH`, seconds of states), and what that queue loses
+//! is counted from the sequence numbers. Zenoh closes a link whose queue stays full for a
+//! lease (`session`), which ends the hold; puts while there is no link reach no one (they are
+//! counted `sent`: Zenoh does not tell).
 
 use crate::counts::{add, Counts, Newest};
 use crate::topics::Topic;
@@ -66,9 +67,10 @@ impl<T: Encoded> Export for ExportPort<T> {
         while let Some(m) = ipc::next(&self.sub)? {
             let seq = m.header().seq;
             if self.numbered {
-                // A restarted producer numbers from 0 again: no loss.
-                if let Some(prev) = self.last_seq.filter(|&p| seq > p) {
-                    self.lost += seq - prev - 1;
+                // A restarted producer numbers from 0 again, and a jump beyond any queue's
+                // worth of a run is another stream (a probe): no loss.
+                if let Some(prev) = self.last_seq.filter(|&p| seq > p && seq - p < 1 << 32) {
+                    self.lost = self.lost.saturating_add(seq - prev - 1);
                 }
                 self.last_seq = Some(seq);
             }

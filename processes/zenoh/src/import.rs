@@ -72,6 +72,8 @@ pub struct Plan {
     pub first_count: usize,
     /// One outer tick every `divider` states (the wake-ups of an imported state).
     pub divider: u64,
+    /// The processes of this part (`None`: any): only those are woken.
+    pub here: Option<&'static [&'static str]>,
     /// Samples held before the start, at most.
     pub hold_max: usize,
 }
@@ -107,7 +109,8 @@ impl Importer {
         let mut targets: Vec<&'static str> = Vec::new();
         for &t in &plan.topics {
             for (p, _) in wakes(t, 0, 1) {
-                if !targets.contains(&p) {
+                let here = plan.here.is_none_or(|h| h.contains(&p));
+                if here && !targets.contains(&p) {
                     targets.push(p);
                 }
             }
@@ -133,6 +136,10 @@ impl Importer {
         let c = &self.counts[self.plan.first_count + j];
         add(&c.received);
         let Ok(mut inner) = self.inner.lock() else {
+            self.fail(format!(
+                "an imported {}: the import side failed before",
+                self.plan.topics[j]
+            ));
             return;
         };
         if !inner.started {
@@ -157,6 +164,21 @@ impl Importer {
         }
     }
 
+    /// What is still held when the run ends without a start: dropped, and counted.
+    pub fn discard_held(&self) {
+        if let Ok(mut inner) = self.inner.lock() {
+            for (j, _) in inner.held.drain(..) {
+                add(&self.counts[self.plan.first_count + j].import_dropped);
+            }
+        }
+    }
+
+    fn fail(&self, why: String) {
+        if let Ok(mut f) = self.failure.lock() {
+            f.get_or_insert(why);
+        }
+    }
+
     /// The newest state published: (seq, t).
     pub fn newest(&self) -> Option<(u64, f64)> {
         self.newest.get()
@@ -176,6 +198,7 @@ impl Importer {
                 if topic == Topic::State {
                     self.newest.set((seq, t));
                 }
+                // The waker has only this part's processes: a wake-up of another is no one's.
                 for (p, e) in wakes(topic, seq, self.plan.divider) {
                     inner.waker.wake(p, e)?;
                 }
@@ -189,9 +212,7 @@ impl Importer {
             }
         });
         if let Err(e) = result {
-            if let Ok(mut f) = self.failure.lock() {
-                f.get_or_insert_with(|| format!("publishing an imported {topic}: {e}"));
-            }
+            self.fail(format!("publishing an imported {topic}: {e}"));
         }
     }
 }

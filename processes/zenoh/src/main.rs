@@ -91,7 +91,7 @@ struct Args {
     lease_ms: Option<u64>,
     /// The longest time an exported sample waits for the gateway when its producer wakes no one
     /// on the other part (states between outer ticks, commands, parameters), us; also how often
-    /// the gateway looks at its own wake-ups and the link without an import.
+    /// the gateway looks at the link (its own wake-ups wake it at once).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=100_000))]
     poll_us: u64,
 }
@@ -209,9 +209,10 @@ fn run() -> Res<()> {
             .declare_publisher(key.clone())
             // Block: only the gateway's export thread waits for a congested link (the
             // producers never wait for it, and what they publish meanwhile waits in its
-            // iceoryx2 queue, or is lost from it and counted); zenoh's own `Drop` would lose
-            // samples uncounted.
+            // iceoryx2 queue, or is lost from it and counted), and a link blocked for a lease
+            // is closed (`session`); zenoh's own `Drop` would lose samples uncounted.
             .congestion_control(zenoh::qos::CongestionControl::Block)
+            .priority(zenoh::qos::Priority::RealTime)
             .express(true)
             .wait()
             .map_err(|e| format!("declaring the Zenoh publisher {key}: {}", in_words(&e)).into())
@@ -241,6 +242,7 @@ fn run() -> Res<()> {
             keys: imports.iter().map(|&t| topics::key(&from_run, t)).collect(),
             first_count: exports.len(),
             divider: schedule.divider,
+            here: args.part.map(Part::processes),
             hold_max: args.queue as usize,
         },
         counts.clone(),
@@ -416,6 +418,10 @@ fn run() -> Res<()> {
     // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
     // part sees the link lost, and fails safe.
     let exported = exporter.finish(matches!(result, Ok(End::StoppedHere)));
+    importer.discard_held();
+    if let (Err(_), Err(e)) = (&result, &exported) {
+        igc::say!("zenoh: the export thread failed too: {e}");
+    }
     drop(subscribers);
     drop(link);
     let _ = session.close().wait();

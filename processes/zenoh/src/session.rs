@@ -1,6 +1,6 @@
 //! The Zenoh session of a gateway (and of the benchmark that measures Zenoh alone with the
 //! same settings): peer mode, no multicast or gossip scouting, only the given endpoints,
-//! Zenoh's low-latency transport, the lease of the link, and mutual TLS when asked for.
+//! the lease of the link (a blocked link closed after it), and mutual TLS when asked for.
 
 use crate::in_words;
 use crate::tls::{self, Tls};
@@ -27,17 +27,13 @@ pub fn config(s: &Settings) -> Res<zenoh::Config> {
     set(&mut c, "mode", "\"peer\"", "mode")?;
     set(&mut c, "scouting/multicast/enabled", "false", "scouting")?;
     set(&mut c, "scouting/gossip/enabled", "false", "scouting")?;
-    // Zenoh's low-latency transport: a put is written to the link by the thread that puts it
-    // (the default queues it for Zenoh's transmit task: one more thread to wake on the way,
-    // about 20 us at the median over the test's veth pair). It needs Zenoh's QoS off: the
-    // two parts exchange one stream each way, in order, and nothing must overtake.
-    set(&mut c, "transport/unicast/lowlatency", "true", "lowlatency")?;
-    set(
-        &mut c,
-        "transport/unicast/qos/enabled",
-        "false",
-        "lowlatency",
-    )?;
+    // Zenoh's default transport, not its low-latency one: that one writes a put to the socket
+    // from the putting thread with no time limit, under the link's lock, so a cable down long
+    // enough to fill the socket's buffer holds the lock until TCP gives up, and Zenoh can
+    // neither close the link nor tell its loss meanwhile (a vehicle's gateway named an 8 s
+    // outage only once the cable was back). The default queues the put for Zenoh's transmit
+    // task (about 20 us more at the median over the test's veth pair) and closes a blocked
+    // link after `wait_before_close`, below.
     let lease = s.lease_ms.to_string();
     set(&mut c, "transport/link/tx/lease", &lease, "--lease-ms")?;
     // A link that takes nothing for a lease is closed from this side too (Zenoh's default

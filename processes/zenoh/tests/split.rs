@@ -819,6 +819,57 @@ fn with_tls_a_third_process_without_the_runs_certificate_gets_no_sample_and_send
     }
 }
 
+/// The plant time of the first `zenoh: link to the <other> part lost at plant time T s` line.
+fn lost_at(stderr: &str, other: &str) -> Option<f64> {
+    let head = format!("zenoh: link to the {other} part lost at plant time ");
+    stderr
+        .lines()
+        .find_map(|l| l.strip_prefix(&head))
+        .and_then(|rest| rest.trim_end_matches(" s").parse().ok())
+}
+
+#[test]
+fn a_long_outage_is_named_by_the_vehicle_within_two_leases_while_it_lasts() {
+    // Down for 6 s: far longer than the vehicle's socket buffer holds of its states and
+    // commands. A transport that writes under the link's lock without a time limit (Zenoh's
+    // low-latency one) named such an outage only once the cable was back; the gateway's own
+    // closes a blocked link after a lease, so the loss is named while the cable is still down.
+    let _serial = serial();
+    let (ns_v, ns_g, endpoint) = two_hosts(14);
+    let out = out_dir("split-long-outage");
+    let run = format!("long{}", std::process::id());
+    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some("10"));
+    let sc = scenario();
+    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while ground_time(&out.join("ground")) < 2.5 {
+        assert!(Instant::now() < deadline, "{}", ground.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let t_down = ground_time(&out.join("ground"));
+    let veth = format!("iza14{}", std::process::id() % 10_000);
+    ns_v.exec(&["link", "set", &veth, "down"]);
+    std::thread::sleep(Duration::from_secs(6));
+    ns_v.exec(&["link", "set", &veth, "up"]);
+    let v = vehicle.wait(Duration::from_secs(60));
+    // The ground gives up after --input-timeout (5 s) without the vehicle: its exit is not
+    // what is judged here.
+    ground.wait(Duration::from_secs(60));
+    let (tv, tg) = (vehicle.stderr(), ground.stderr());
+    let both = format!("--- vehicle:\n{tv}\n--- ground:\n{tg}");
+    assert_eq!(v, 0, "{both}");
+    // The lease is 1 s in real time, and a blocked link is closed after another.
+    let named = lost_at(&tv, "ground").unwrap_or_else(|| panic!("no loss named:\n{both}"));
+    eprintln!("cable down at plant time {t_down:.3} s, the vehicle named the loss at {named:.3} s");
+    assert!(
+        named > t_down && named < t_down + 2.5,
+        "down at {t_down:.3} s, named at {named:.3} s (the cable was down for 6 s):\n{both}"
+    );
+    let gv = json(&out.join("vehicle/zenoh.json"));
+    assert!(count(&gv["link"], "lost") >= 1, "{gv}");
+}
+
 fn strs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }

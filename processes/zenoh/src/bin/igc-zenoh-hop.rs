@@ -449,6 +449,7 @@ fn zenoh_publish(a: &ZpubArgs) -> Res<PubReport> {
     let publisher = session
         .declare_publisher(ZENOH_KEY)
         .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::RealTime)
         .express(true)
         .wait()
         .map_err(|e| format!("declaring {ZENOH_KEY}: {}", igc_zenoh::in_words(&e)))?;
