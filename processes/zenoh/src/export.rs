@@ -209,7 +209,7 @@ impl Exporter {
         }
         let finish = Arc::new(AtomicU8::new(RUNNING));
         let newest = Arc::new(Newest::default());
-        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<()>(1);
         let thread = {
             let (finish, newest) = (finish.clone(), newest.clone());
             std::thread::Builder::new()
@@ -220,12 +220,11 @@ impl Exporter {
                 })?
         };
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Exporter {
+            Ok(()) => Ok(Exporter {
                 thread: Some(thread),
                 finish,
                 newest,
             }),
-            Ok(Err(e)) => Err(e.into()),
             // The thread ended before it said: its error is its result.
             Err(_) => Err(match thread.join() {
                 Ok(Err(e)) => e,
@@ -272,7 +271,7 @@ fn export_loop(
     counts: Arc<Vec<Counts>>,
     finish: &AtomicU8,
     newest: &Newest,
-    ready: &std::sync::mpsc::SyncSender<Result<(), String>>,
+    ready: &std::sync::mpsc::SyncSender<()>,
 ) -> Res<()> {
     // The ports are this thread's (iceoryx2's are not sent between threads).
     let node = ipc::node(&plan.run, igc_runtime::part::GATEWAY)?;
@@ -305,7 +304,7 @@ fn export_loop(
         .map(|l| waitset.attach_notification(l))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| format!("waiting on the wake-up services: {e:?}"))?;
-    let _ = ready.send(Ok(()));
+    let _ = ready.send(());
     loop {
         match finish.load(Ordering::Acquire) {
             RUNNING => {}

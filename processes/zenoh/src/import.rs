@@ -12,7 +12,7 @@ use crate::counts::{add, Counts, Newest};
 use crate::topics::{self, Topic};
 use crate::wire::{self, Encoded};
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::{EventId, Node};
+use iceoryx2::prelude::Node;
 use igc::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use igc_runtime::heartbeat::{self, Beat};
 use igc_runtime::ipc::{self, process, Res, SharedSvc, Waker, Wire};
@@ -108,7 +108,7 @@ impl Importer {
             .collect::<Res<Vec<_>>>()?;
         let mut targets: Vec<&'static str> = Vec::new();
         for &t in &plan.topics {
-            for (p, _) in wakes(t, 0, 1) {
+            for (p, _) in topics::wakes(t, 0, 1) {
                 let here = plan.here.is_none_or(|h| h.contains(&p));
                 if here && !targets.contains(&p) {
                     targets.push(p);
@@ -199,7 +199,7 @@ impl Importer {
                     self.newest.set((seq, t));
                 }
                 // The waker has only this part's processes: a wake-up of another is no one's.
-                for (p, e) in wakes(topic, seq, self.plan.divider) {
+                for (p, e) in topics::wakes(topic, seq, self.plan.divider) {
                     inner.waker.wake(p, e)?;
                 }
                 Ok(())
@@ -214,14 +214,5 @@ impl Importer {
         if let Err(e) = result {
             self.fail(format!("publishing an imported {topic}: {e}"));
         }
-    }
-}
-
-/// The wake-ups an imported sample of `topic` owes (seq `seq`): those its producer would have
-/// raised on this host.
-fn wakes(topic: Topic, seq: u64, divider: u64) -> Vec<(&'static str, EventId)> {
-    match topic {
-        Topic::State => topics::wakes_for_state(seq, divider),
-        t => topics::consumer_of(t).into_iter().collect(),
     }
 }

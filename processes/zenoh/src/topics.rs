@@ -151,7 +151,7 @@ pub fn stand_ins(part: Option<Part>, exports: &[Topic]) -> Vec<&'static str> {
 /// The local processes woken when an imported sample of `topic` is published into the run, and
 /// with which event: those the producer would have woken had it been on this host
 /// (`runtime/src/executor`). States also raise the outer tick on every `divider`-th state
-/// (see [`wakes_for_state`]).
+/// (see [`wakes`]).
 pub fn consumer_of(topic: Topic) -> Option<(&'static str, EventId)> {
     use igc_runtime::ipc::{process, wake};
     let (p, e) = match topic {
@@ -165,15 +165,23 @@ pub fn consumer_of(topic: Topic) -> Option<(&'static str, EventId)> {
     Some((p, e))
 }
 
-/// The wake-ups of an imported state of sequence number `seq`, as the plant raises them.
-pub fn wakes_for_state(seq: u64, divider: u64) -> Vec<(&'static str, EventId)> {
+/// The wake-ups an imported sample of `topic` (sequence number `seq`) owes: its consumer's,
+/// and for a state on every `divider`-th one the outer tick, as the plant raises it (without
+/// allocating: this runs for every imported sample).
+pub fn wakes(
+    topic: Topic,
+    seq: u64,
+    divider: u64,
+) -> impl Iterator<Item = (&'static str, EventId)> {
     use igc_runtime::ipc::{process, wake};
-    let mut v = vec![(process::INNER, wake::STATE)];
-    if divider > 0 && seq.is_multiple_of(divider) {
-        v.push((process::GUIDANCE, wake::OUTER_TICK));
-        v.push((process::OUTER, wake::OUTER_TICK));
-    }
-    v
+    let tick = topic == Topic::State && divider > 0 && seq.is_multiple_of(divider);
+    let ticks = [
+        (process::GUIDANCE, wake::OUTER_TICK),
+        (process::OUTER, wake::OUTER_TICK),
+    ];
+    consumer_of(topic)
+        .into_iter()
+        .chain(ticks.into_iter().filter(move |_| tick))
 }
 
 #[cfg(test)]
@@ -225,8 +233,8 @@ mod tests {
 
     #[test]
     fn a_state_wakes_the_inner_loop_and_on_a_tick_guidance_and_outer() {
-        assert_eq!(wakes_for_state(3, 10).len(), 1);
-        let w = wakes_for_state(20, 10);
+        assert_eq!(wakes(Topic::State, 3, 10).count(), 1);
+        let w: Vec<_> = wakes(Topic::State, 20, 10).collect();
         assert_eq!(w.len(), 3);
         assert!(w.iter().any(|(p, _)| *p == "guidance"));
     }

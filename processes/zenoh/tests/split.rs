@@ -381,26 +381,56 @@ fn ground_time(out: &Path) -> f64 {
         .unwrap_or(0.0)
 }
 
-#[test]
-fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
-    let _serial = serial();
-    let (ns_v, ns_g, endpoint) = two_hosts(10);
-    let out = out_dir("split-link-loss");
-    let run = format!("loss{}", std::process::id());
-    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some("9"));
+/// A real-time flight split across two hosts (net `net`) whose vehicle's end of the only cable
+/// goes down for `down` once the ground has recorded 2.5 s, and comes up again.
+struct CutFlight {
+    out: PathBuf,
+    vehicle: Host,
+    ground: Host,
+    /// The ground's plant time when the cable went down, s.
+    t_down: f64,
+    /// Kept until the parts are stopped (their drop removes them).
+    _hosts: (Netns, Netns),
+}
+
+fn flight_with_a_cable_cut(net: u8, name: &str, duration: &str, down: Duration) -> CutFlight {
+    let (ns_v, ns_g, endpoint) = two_hosts(net);
+    let out = out_dir(name);
+    let run = format!("cut{net}x{}", std::process::id());
+    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some(duration));
     let sc = scenario();
-    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
-    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
+    let vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
+    let ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
     let deadline = Instant::now() + Duration::from_secs(60);
     while ground_time(&out.join("ground")) < 2.5 {
         assert!(Instant::now() < deadline, "{}", ground.stderr());
         std::thread::sleep(Duration::from_millis(20));
     }
-    // The vehicle's end of the only cable goes down for 1.5 s (longer than a lease, 1 s).
-    let veth = format!("iza10{}", std::process::id() % 10_000);
+    let t_down = ground_time(&out.join("ground"));
+    let veth = format!("iza{net}{}", std::process::id() % 10_000);
     ns_v.exec(&["link", "set", &veth, "down"]);
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(down);
     ns_v.exec(&["link", "set", &veth, "up"]);
+    CutFlight {
+        out,
+        vehicle,
+        ground,
+        t_down,
+        _hosts: (ns_v, ns_g),
+    }
+}
+
+#[test]
+fn a_lost_link_engages_the_vehicles_setpoint_failsafe_and_both_parts_recover() {
+    let _serial = serial();
+    // The cable down for 1.5 s (longer than a lease, 1 s).
+    let cut = flight_with_a_cable_cut(10, "split-link-loss", "9", Duration::from_millis(1500));
+    let CutFlight {
+        out,
+        mut vehicle,
+        mut ground,
+        ..
+    } = cut;
     let (v, g) = (
         vehicle.wait(Duration::from_secs(60)),
         ground.wait(Duration::from_secs(60)),
@@ -835,23 +865,14 @@ fn a_long_outage_is_named_by_the_vehicle_within_two_leases_while_it_lasts() {
     // low-latency one) named such an outage only once the cable was back; the gateway's own
     // closes a blocked link after a lease, so the loss is named while the cable is still down.
     let _serial = serial();
-    let (ns_v, ns_g, endpoint) = two_hosts(14);
-    let out = out_dir("split-long-outage");
-    let run = format!("long{}", std::process::id());
-    let args = |part: &'static str| realtime_part(part, &endpoint, &run, Some("10"));
-    let sc = scenario();
-    let mut vehicle = Host::launch(Some(&ns_v), &sc, &out.join("vehicle"), &args("vehicle"));
-    let mut ground = Host::launch(Some(&ns_g), &sc, &out.join("ground"), &args("ground"));
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while ground_time(&out.join("ground")) < 2.5 {
-        assert!(Instant::now() < deadline, "{}", ground.stderr());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let t_down = ground_time(&out.join("ground"));
-    let veth = format!("iza14{}", std::process::id() % 10_000);
-    ns_v.exec(&["link", "set", &veth, "down"]);
-    std::thread::sleep(Duration::from_secs(6));
-    ns_v.exec(&["link", "set", &veth, "up"]);
+    let cut = flight_with_a_cable_cut(14, "split-long-outage", "10", Duration::from_secs(6));
+    let CutFlight {
+        out,
+        mut vehicle,
+        mut ground,
+        t_down,
+        ..
+    } = cut;
     let v = vehicle.wait(Duration::from_secs(60));
     // The ground gives up after --input-timeout (5 s) without the vehicle: its exit is not
     // what is judged here.
