@@ -325,6 +325,135 @@ fn field_points_that_are_not_points_are_errors_naming_file_and_line() {
 }
 
 #[test]
+fn field_at_a_time_the_curve_is_undefined_is_refused_naming_the_curve_and_the_time() {
+    // Found trying the stack: `x = "2*sin(0.5*t)/(t-5)"` at t = 5 printed F = 0,0,0 and
+    // dist = inf, exit 0 (the file's curve is checked at t = 0 only).
+    let dir = out_dir("cli-field-undefined");
+    let sc = variant(
+        &dir,
+        "undefined",
+        "x = \"2*sin(0.5*t) + 0.05*(10*cos(s))^2\"",
+        "x = \"2*sin(0.5*t)/(t-5)\"",
+    );
+    let points = dir.join("points.csv");
+    std::fs::write(&points, "x,y,z,t\n20,-10,5,0\n20,-10,5,5\n").unwrap();
+    let r = quick(&["field", s(&sc), "--points", s(&points)]);
+    r.assert_refused(
+        1,
+        &[
+            &format!("{}:3: no field at t = 5 s", points.display()),
+            "curve x = `2*sin(0.5*t)/(t-5)`",
+        ],
+    );
+    assert!(!r.stdout.contains("inf"), "{}", r.stdout);
+    // Defined at other times: the same curve answers there.
+    std::fs::write(&points, "20,-10,5,0\n20,-10,5,4.5\n").unwrap();
+    let r = quick(&["field", s(&sc), "--points", s(&points)]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert_eq!(r.stdout.lines().count(), 3, "{}", r.stdout);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The 1-based line of the first line of `path` that is `line`.
+fn line_in(path: &Path, line: &str) -> usize {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .rposition(|l| l == line)
+        .unwrap_or_else(|| panic!("{line} not in {}", path.display()))
+        + 1
+}
+
+#[test]
+fn a_scripted_change_that_is_wrong_is_named_by_its_entry_key_file_and_line() {
+    // Found trying the stack: `lambda = 0.9` was reported as `field.d_in`, `value = "6"` as
+    // `value`, and a change after the end of the run was accepted.
+    let dir = out_dir("cli-param");
+    let change = |at: &str, name: &str, value: &str| {
+        format!("[[param]]\nat = {at}\nname = \"{name}\"\nvalue = {value}\n")
+    };
+    let cases = [
+        (
+            "lambda",
+            change("5.0", "lambda", "0.9"),
+            "value = 0.9",
+            "`param[0].value`: `lambda` = 0.9 at 5 s: lambda < d_in < d_in0",
+        ),
+        (
+            "string",
+            change("5.0", "k_v", "\"6\""),
+            "value = \"6\"",
+            "`param[0].value`: ",
+        ),
+        (
+            "late",
+            change("5.0", "k_v", "6.0") + &change("150.0", "k_v", "7.0"),
+            "at = 150.0",
+            "`param[1].at`: 150 s is after the end of the run (`duration` = 100 s)",
+        ),
+    ];
+    for (name, tables, line, words) in cases {
+        let sc = variant(&dir, name, "", &tables);
+        let at = format!("{}:{}: {words}", sc.display(), line_in(&sc, line));
+        let r = quick(&[
+            "sim",
+            s(&sc),
+            "--out",
+            s(&dir.join("run")),
+            "--duration",
+            "0.1",
+        ]);
+        r.assert_refused(1, &[&at]);
+        assert!(!r.stderr.contains("field.d_in"), "{}", r.stderr);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn hop_bench_is_bounded_and_every_benchmark_output_is_checked_before_it_runs() {
+    // Found trying the stack: `hop-bench --samples 18446744073709551615` ran until killed, and
+    // `--json` into a missing directory failed after the whole benchmark.
+    let dir = out_dir("cli-bench-out");
+    let sc = scenario("paper-simulink");
+    for (flag, v) in [
+        ("--samples", "18446744073709551615"),
+        ("--samples", "1000001"),
+        ("--samples", "0"),
+        ("--warmup", "18446744073709551615"),
+    ] {
+        let r = quick(&["hop-bench", flag, v]);
+        r.assert_refused(1, &[&format!("{flag}: must be a whole number from")]);
+        assert!(r.took < Duration::from_secs(5), "{:?}", r.took);
+    }
+    let missing = dir.join("no-such-dir").join("hops.json");
+    let shown = format!("--json {}: the directory", missing.display());
+    let r = quick(&["hop-bench", "--samples", "1", "--json", s(&missing)]);
+    r.assert_refused(1, &[&shown, "does not exist"]);
+    assert!(
+        !r.stderr.contains("hop-bench [1/"),
+        "refused before any row:\n{}",
+        r.stderr
+    );
+    let r = quick(&["bench", s(&sc), "--json", s(&missing)]);
+    r.assert_refused(1, &[&shown, "does not exist"]);
+    assert!(
+        r.took < Duration::from_secs(5),
+        "before the benchmark: {:?}",
+        r.took
+    );
+    let file = dir.join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let r = quick(&["rt-bench", s(&sc), "--out", s(&file.join("bench"))]);
+    r.assert_refused(
+        1,
+        &[&format!(
+            "--out {}: cannot create",
+            file.join("bench").display()
+        )],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn an_absurd_description_is_refused() {
     // Found trying the stack: a 10 KB description made the figures take 17 s (100 KB: over
     // 100 s). Long ones are refused; the title is cut to the figure (plots.rs tests it).
@@ -378,9 +507,15 @@ fn an_output_that_cannot_be_written_names_the_file() {
         .unwrap();
     let took = started.elapsed();
     let stderr = String::from_utf8_lossy(&done.stderr);
-    if done.status.code() == Some(97) {
-        eprintln!("skipped the full disk: no tmpfs in a mount namespace here ({stderr})");
-    } else {
+    // The test command runs as root with util-linux (tools/test installs it): the tmpfs is
+    // there, and its absence is a broken precondition, not a pass.
+    assert_ne!(
+        done.status.code(),
+        Some(97),
+        "this test needs a tmpfs in a mount namespace (`unshare --mount`, as root, util-linux): \
+         {stderr}"
+    );
+    {
         let log = mnt.join("run/log.csv");
         assert_eq!(done.status.code(), Some(1), "{stderr}");
         assert!(

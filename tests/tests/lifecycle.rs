@@ -196,10 +196,12 @@ fn default_run_ids_differ_between_launches_with_the_same_pid() {
             .unwrap();
         let code = wait_or_kill(&mut child, Duration::from_secs(60));
         let text = std::fs::read_to_string(&stderr).unwrap();
-        if code != 0 && text.contains("unshare:") {
-            eprintln!("skipped: no pid namespace here ({text})");
-            return;
-        }
+        // The test command runs as root with util-linux (tools/test installs it): a pid
+        // namespace is there, and its absence is a broken precondition, not a pass.
+        assert!(
+            !(code != 0 && text.contains("unshare:")),
+            "this test needs a pid namespace (`unshare --pid`, as root, util-linux): {text}"
+        );
         assert_eq!(code, 0, "launch {n}:\n{text}");
         assert_fresh_2_s_log(&out, &text);
         let id = run_id(&text);
@@ -545,8 +547,10 @@ fn a_full_disk_stops_the_run_with_whole_lines_and_the_file_named() {
     if code == 97 || !dir.join("code").exists() {
         let mut why = String::new();
         let _ = std::io::Read::read_to_string(&mut full.shell.stderr.take().unwrap(), &mut why);
-        eprintln!("skipped: no tmpfs in a mount namespace here ({why})");
-        return;
+        panic!(
+            "this test needs a tmpfs in a mount namespace (`unshare --mount`, as root, \
+             util-linux): exit {code}: {why}"
+        );
     }
     let launch_code = std::fs::read_to_string(dir.join("code")).unwrap();
     let text = std::fs::read_to_string(dir.join("launch.stderr")).unwrap();
@@ -690,15 +694,31 @@ fn another_user_than_iceoryx2s_directorys_owner_is_told_why_and_what_to_do() {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
     let _serial = serial();
     let root_dir = Path::new("/tmp/iceoryx2");
-    let Ok(meta) = std::fs::metadata(root_dir) else {
-        eprintln!("skipped: no iceoryx2 directory yet");
-        return;
-    };
     // SAFETY: getuid(2) cannot fail.
-    if unsafe { libc::getuid() } != 0 || meta.uid() != 0 || meta.mode() & 0o002 != 0 {
-        eprintln!("skipped: needs root and iceoryx2's directory closed to others");
-        return;
+    let uid = unsafe { libc::getuid() };
+    assert_eq!(
+        uid, 0,
+        "this test needs root (the test command runs as root): it runs a set as root, then \
+         one as nobody"
+    );
+    // Root's set makes the directory, as iceoryx2 does on a fresh machine.
+    if !root_dir.exists() {
+        let made = out_dir("iceoryx2-dir");
+        let mut l = Launch::start(&[&simulink(), "--duration", "0.1", "--no-plots"], &made);
+        assert_eq!(l.wait(Duration::from_secs(60)), 0, "{}", l.stderr_text());
+        drop(l);
+        let _ = std::fs::remove_dir_all(&made);
     }
+    let meta = std::fs::metadata(root_dir)
+        .unwrap_or_else(|e| panic!("{}: not made by a set run as root: {e}", root_dir.display()));
+    assert!(
+        meta.uid() == 0 && meta.mode() & 0o002 == 0,
+        "{} must be root's and closed to others, as iceoryx2 makes it (uid {}, mode {:o}): \
+         something on this machine changed it",
+        root_dir.display(),
+        meta.uid(),
+        meta.mode() & 0o7777
+    );
     let out = out_dir("nobody");
     std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o777)).unwrap();
     let stderr = out.join("launch.stderr");

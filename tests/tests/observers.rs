@@ -1,5 +1,7 @@
 //! Processes that stall without dying, and interrupts: the recorder or a foreign subscriber
-//! stopped (SIGSTOP) for 10 s in real time holds nobody up; the inner loop stopped for 100 ms
+//! stopped (SIGSTOP) for 10 s in real time holds nobody up, with the shipped hang budget (the
+//! recorder is named hung, counted and left running); the recorder stopped in lockstep holds the
+//! run up no longer than the hang budget; the inner loop stopped for 100 ms
 //! carries on through the plant's command watchdog; a stopped guidance is named as hung and
 //! restarted; Ctrl-C at any moment of a lockstep run is an interrupt, never a failure. Needs the
 //! release binaries: `cargo build --release --bins`.
@@ -95,14 +97,23 @@ fn row_gaps(times: &[f64]) -> Vec<(f64, f64)> {
 
 const CONTROL: [&str; 4] = ["plant", "guidance", "outer", "inner"];
 
-/// A real-time run that ends cleanly: exit 0, nothing panicked, hung or died, every process
-/// gone; its report.
-fn ended_cleanly(launch: &mut Launch, timeout: Duration) -> String {
+/// A real-time run that ends cleanly: exit 0, nothing panicked, hung or died (but for the
+/// observer `hung_observer`, which may be named hung and left running), every process gone; its
+/// report.
+fn ended_cleanly(launch: &mut Launch, timeout: Duration, hung_observer: Option<&str>) -> String {
     let code = launch.wait(timeout);
     let text = launch.stderr_text();
     assert_eq!(code, 0, "{text}");
-    for bad in ["panicked", "died", "hung", "FAILED", "left behind"] {
-        assert!(!text.contains(bad), "`{bad}`:\n{text}");
+    let left_running = |l: &str| {
+        hung_observer.is_some_and(|name| {
+            l.starts_with(&format!("launch: {name} (pid ")) && l.contains("left running")
+                || l.starts_with(&format!("launch: hang: {name} (pid "))
+        })
+    };
+    for line in text.lines().filter(|l| !left_running(l)) {
+        for bad in ["panicked", "died", "hung", "FAILED", "left behind"] {
+            assert!(!line.contains(bad), "`{bad}` in `{line}`:\n{text}");
+        }
     }
     for (name, pid) in launch.all_children() {
         assert!(!alive(pid), "{name} ({pid}) still running");
@@ -110,20 +121,39 @@ fn ended_cleanly(launch: &mut Launch, timeout: Duration) -> String {
     text
 }
 
-/// 30 s in real time, with `during` done to the running set; the output directory.
-fn thirty_seconds(name: &str, extra: &str, during: impl FnOnce(&Launch, &Path)) -> PathBuf {
+/// 30 s in real time, with `during` done to the running set (`hung_observer` as for
+/// [`ended_cleanly`]); the output directory and the launcher's report.
+fn thirty_seconds(
+    name: &str,
+    hung_observer: Option<&str>,
+    during: impl FnOnce(&Launch, &Path),
+) -> (PathBuf, String) {
     let out = out_dir(name);
-    let sc = scenario_with(&out, extra);
+    let sc = scenario_with(&out, "");
     let mut launch = realtime(&sc, "30", &out);
     during(&launch, &out);
-    ended_cleanly(&mut launch, Duration::from_secs(90));
-    out
+    let text = ended_cleanly(&mut launch, Duration::from_secs(90), hung_observer);
+    (out, text)
 }
 
-/// The recorder stopped for 10 s hangs by the launcher's measure (`failsafe.hang_ms`, 500 ms):
-/// the budget is raised where it is stopped, and in the baseline it is compared with (the
-/// budget changes nothing in the loops).
-const NO_HANG_SUPERVISION: &str = "[failsafe]\nhang_ms = 20000\n";
+/// `launch.json`'s hangs of `process`, and the hangs of every control process (none expected).
+fn launch_hangs(out: &Path, process: &str) -> Vec<Value> {
+    let account = json(&out.join("launch.json"));
+    for p in CONTROL {
+        assert_eq!(
+            account["processes"][p]["hangs"].as_u64(),
+            Some(0),
+            "{p}: {account}"
+        );
+    }
+    account["hangs"]
+        .as_array()
+        .unwrap_or_else(|| panic!("launch.json has no hangs: {account}"))
+        .iter()
+        .filter(|h| h["process"] == process)
+        .cloned()
+        .collect()
+}
 
 /// What a 30 s real-time run without any stall gives.
 struct Baseline {
@@ -135,7 +165,7 @@ struct Baseline {
 /// noise drifts over minutes, and a baseline from another minute would compare the machine,
 /// not the stall.
 fn baseline(name: &str) -> Baseline {
-    let out = thirty_seconds(name, NO_HANG_SUPERVISION, |_, _| {});
+    let (out, _) = thirty_seconds(name, None, |_, _| {});
     let b = Baseline {
         inner_wake_p99_us: inner_wake_p99_us(&out),
         rows: log_times(&out).len(),
@@ -189,19 +219,56 @@ fn no_failsafe_from_the_stall(out: &Path, stalled_at: f64) {
     }
 }
 
-/// The recorder stopped with SIGSTOP for 10 s, then continued, in a 30 s real-time run. The
-/// launcher would rightly name a recorder silent for 10 s as hung (`failsafe.hang_ms`, 500 ms
-/// by default): the budget is raised here, this test is about what the others do meanwhile.
+/// The recorder stopped with SIGSTOP for 10 s, then continued, in a 30 s real-time run with
+/// the shipped defaults (`failsafe.hang_ms` 500 ms): the launcher names it hung, counts it in
+/// `launch.json` and leaves it running; the flight goes on to the end and exits 0, and what the
+/// recorder missed is counted (`recorder.json`) and placed (`launch.json`'s plant times).
 #[test]
 fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     let _serial = serial();
     let base = baseline("stall-baseline");
     let mut stopped_at = 0.0;
-    let out = thirty_seconds("rec-stop", NO_HANG_SUPERVISION, |launch, out| {
+    let mut pid = 0;
+    let (out, text) = thirty_seconds("rec-stop", Some("recorder"), |launch, out| {
         launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
-        let pid = launch.pid_of("recorder");
+        pid = launch.pid_of("recorder");
         stopped_at = stop_for(launch, out, pid, Duration::from_secs(10));
     });
+    // Named, left running, and named again when it beat again: one incarnation throughout.
+    assert!(
+        text.contains(&format!(
+            "launch: recorder (pid {pid}) hung: no progress for"
+        )),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("launch: recorder (pid {pid}) beats again after")),
+        "{text}"
+    );
+    let hangs = launch_hangs(&out, "recorder");
+    assert_eq!(hangs.len(), 1, "{hangs:?}");
+    let hang = &hangs[0];
+    assert_eq!(hang["response"], "left running", "{hang}");
+    assert_eq!(hang["role"], "observer", "{hang}");
+    assert_eq!(hang["recovered"], true, "{hang}");
+    assert_eq!(hang["pid"].as_i64(), Some(pid as i64), "{hang}");
+    let silent_ms = hang["silent_ms"].as_u64().unwrap();
+    assert!(
+        (9_500..=11_500).contains(&silent_ms),
+        "a 10 s stop: silent {silent_ms} ms"
+    );
+    // The flight went on meanwhile: the plant time it reached spans the stop.
+    let (named, closed) = (
+        hang["plant_t_named"].as_f64().unwrap(),
+        hang["plant_t_closed"].as_f64().unwrap(),
+    );
+    assert!(
+        named >= stopped_at && named <= stopped_at + 1.5 && closed - named >= 8.5,
+        "the plant flew on through the stop at {stopped_at} s: {hang}"
+    );
+    let account = json(&out.join("launch.json"));
+    assert_eq!(account["processes"]["recorder"]["restarts"], 0, "{account}");
+    assert_eq!(account["end"], "finished", "{account}");
     no_failsafe_from_the_stall(&out, stopped_at);
     wake_p99_close_to_baseline(&out, &base);
     // Every state the plant published was either taken or counted as lost by the recorder.
@@ -225,11 +292,81 @@ fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
         before >= stopped_at - 0.5 && after <= stopped_at + 10.5,
         "the hole {gaps:?} is the stall at {stopped_at} s"
     );
+    // Inside the stretch the launcher names: the rows it lacks are the recorder's hang.
+    assert!(
+        before >= named - 1.0 && after <= closed + 0.5,
+        "the hole {gaps:?} within the hang's plant times {hang}"
+    );
     assert_eq!(
         times.len(),
         base.rows - ((after - before) / 0.01).round() as usize + 1
     );
     assert!(times.last().unwrap() > &29.9, "recorded to the end");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// In lockstep the plant paces the run to the recorder: a recorder stopped with SIGSTOP holds
+/// the run up for the hang budget (`failsafe.hang_ms`, the shipped 500 ms), then the run goes
+/// on without it; the launcher leaves it running; after SIGCONT it records on, the run exits 0,
+/// and what it missed is counted (taken + lost = published).
+#[test]
+fn a_recorder_stopped_in_lockstep_holds_the_run_up_only_for_the_hang_budget() {
+    let _serial = serial();
+    let out = out_dir("rec-stop-lockstep");
+    let sc = scenario_with(&out, "");
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--duration",
+            "60",
+            "--no-plots",
+        ],
+        &out,
+    );
+    launch.wait_for_plant_time(&out, 5.0, Duration::from_secs(30));
+    let pid = launch.pid_of("recorder");
+    let stopped_at = stop_for(&launch, &out, pid, Duration::from_secs(3));
+    let code = launch.wait(Duration::from_secs(60));
+    let text = launch.stderr_text();
+    assert_eq!(code, 0, "{text}");
+    assert!(
+        text.contains("plant: the recorder has been silent for"),
+        "the plant names the recorder it stops waiting for:\n{text}"
+    );
+    assert!(
+        text.contains(&format!(
+            "launch: recorder (pid {pid}) hung: no progress for"
+        )),
+        "{text}"
+    );
+    for bad in ["panicked", "died", "FAILED"] {
+        assert!(!text.contains(bad), "`{bad}`:\n{text}");
+    }
+    let hangs = launch_hangs(&out, "recorder");
+    assert_eq!(hangs.len(), 1, "{hangs:?}");
+    assert_eq!(hangs[0]["response"], "left running", "{hangs:?}");
+    // The run did not wait out the stop: the plant went on past where the recorder stopped.
+    let named = hangs[0]["plant_t_named"].as_f64().unwrap();
+    let closed = hangs[0]["plant_t_closed"].as_f64().unwrap();
+    assert!(
+        named >= stopped_at && closed > named + 1.0,
+        "stopped at {stopped_at} s: {hangs:?}"
+    );
+    let rec = json(&out.join("recorder.json"));
+    let state = &rec["topics"]["igc/state"];
+    let (count, lost) = (state["count"].as_u64(), state["lost"].as_u64());
+    let (Some(count), Some(lost)) = (count, lost) else {
+        panic!("recorder.json igc/state has no count or lost: {state}");
+    };
+    assert_eq!(count + lost, 60_001, "{state}");
+    assert!(lost > 0, "the run went on without it: {state}");
+    let times = log_times(&out);
+    assert!(times.last().unwrap() > &59.9, "recorded to the end");
+    for (name, pid) in launch.all_children() {
+        assert!(!alive(pid), "{name} ({pid}) still running");
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -313,7 +450,7 @@ fn a_foreign_subscriber_stopped_for_10_s_holds_nobody_up() {
     let mut taken = 0;
     let mut stopped_at = 0.0;
     // Hang supervision on: nothing of the set may hang for a stalled stranger.
-    let out = thirty_seconds("tap-stop", "", |launch, out| {
+    let (out, _) = thirty_seconds("tap-stop", None, |launch, out| {
         let sub = Subscriber::start(&run_id(launch));
         launch.wait_for_plant_time(out, 5.0, Duration::from_secs(30));
         // SAFETY: kill(2) on the subscriber this test started.
@@ -350,7 +487,7 @@ fn an_inner_loop_stopped_for_100_ms_carries_on_through_the_plants_command_watchd
     launch.wait_for_plant_time(&out, 2.0, Duration::from_secs(30));
     let pid = launch.pid_of("inner");
     let stopped_at = stop_for(&launch, &out, pid, Duration::from_millis(100));
-    ended_cleanly(&mut launch, Duration::from_secs(30));
+    ended_cleanly(&mut launch, Duration::from_secs(30), None);
     // Idle motors while it was stopped, and commands again after.
     let stale = episodes_of(&out, "plant", "command-stale");
     assert!(!stale.is_empty(), "plant: {:?}", episodes(&out, "plant"));

@@ -148,28 +148,48 @@ impl Curve {
         Ok(curve)
     }
 
-    fn check_at_start(&self) -> Result<(), String> {
-        let t = 0.0;
-        let mut max_tangent = 0.0_f64;
-        let mut lo = Vector3::repeat(f64::INFINITY);
-        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-        for i in 0..=self.samples {
-            let s = if i == self.samples {
+    /// The global search's sample points, and `s_max`.
+    fn probe_points(&self) -> impl Iterator<Item = f64> + '_ {
+        (0..=self.samples).map(|i| {
+            if i == self.samples {
                 self.s_max
             } else {
                 self.sample_s(i)
-            };
+            }
+        })
+    }
+
+    /// Where the curve is undefined at time `t` (s): the first component, sample point and
+    /// derivative that is not finite, as `curve x = `...`: its value is NaN at s = .., t = ..`;
+    /// `None` when `r` and every derivative are finite on every sample point. The file is
+    /// checked at `t = 0` only (an expression's later times are the run's): a caller evaluating
+    /// at another time checks it there.
+    pub fn undefined_at(&self, t: f64) -> Option<String> {
+        for s in self.probe_points() {
             for (name, c) in ["x", "y", "z"].iter().zip(&self.comps) {
                 let what = ["its value", "d/ds", "d2/ds2", "d/dt", "d2/dsdt"];
                 for (what, v) in what.iter().zip(c.eval_each(s, t)) {
                     if !v.is_finite() {
-                        return Err(format!(
+                        return Some(format!(
                             "curve {name} = `{}`: {what} is {v} at s = {s}, t = {t}",
                             c.text
                         ));
                     }
                 }
             }
+        }
+        None
+    }
+
+    fn check_at_start(&self) -> Result<(), String> {
+        let t = 0.0;
+        if let Some(why) = self.undefined_at(t) {
+            return Err(why);
+        }
+        let mut max_tangent = 0.0_f64;
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for s in self.probe_points() {
             let p = self.eval(s, t);
             max_tangent = max_tangent.max(p.dr_ds.norm());
             lo = lo.inf(&p.r);
@@ -305,6 +325,25 @@ mod tests {
             true,
         ))
         .unwrap()
+    }
+
+    #[test]
+    fn a_curve_undefined_later_is_named_at_that_time_only() {
+        let c = Curve::from_spec(&spec(
+            "2*sin(0.5*t)/(t-5)",
+            "10*cos(s)",
+            "10*sin(s)",
+            0.0,
+            TAU,
+            true,
+        ))
+        .unwrap();
+        assert_eq!(c.undefined_at(0.0), None);
+        assert_eq!(c.undefined_at(4.9), None);
+        let why = c.undefined_at(5.0).expect("0/0 at t = 5");
+        assert!(why.starts_with("curve x = `2*sin(0.5*t)/(t-5)`: "), "{why}");
+        assert!(why.contains("t = 5"), "{why}");
+        assert_eq!(paper().undefined_at(5.0), None);
     }
 
     pub(super) fn ros() -> Curve {

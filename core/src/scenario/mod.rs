@@ -181,7 +181,7 @@ impl Scenario {
             ScenarioError {
                 file: path.to_path_buf(),
                 line,
-                key: line.and_then(|l| key_on_line(text, l)),
+                key: line.and_then(|l| dotted_key_on_line(text, l)),
                 message: e.message().trim().to_string(),
             }
         })?;
@@ -281,6 +281,16 @@ impl Scenario {
                     format!("must be non-negative and finite, got {}", c.at),
                 ));
             }
+            // A change after the end would never be in force: a typo in `at` or `duration`.
+            if c.at > self.duration {
+                return Err(Invalid::new(
+                    format!("param[{i}].at"),
+                    format!(
+                        "{} s is after the end of the run (`duration` = {} s): the change would never be in force",
+                        c.at, self.duration
+                    ),
+                ));
+            }
             let Some(p) = crate::tuning::Param::from_name(&c.name) else {
                 let names: Vec<&str> = crate::tuning::Param::ALL.iter().map(|p| p.name()).collect();
                 return Err(Invalid::new(
@@ -298,12 +308,19 @@ impl Scenario {
                 ),
                 crate::tuning::Refused::Invalid(inv) => Invalid::new(
                     format!("param[{i}].value"),
-                    format!("as `{}`: {}", inv.key, inv.message),
+                    refused_value_message(&c.name, c.value, c.at, &inv),
                 ),
             })?;
         }
         Ok(())
     }
+}
+
+/// Why scripted `name = value` at `at` s is refused, named by the parameter it sets: a rule
+/// between parameters (`lambda < d_in < d_in0`) is kept under one of their keys, which need
+/// not be the one this change sets.
+fn refused_value_message(name: &str, value: f64, at: f64, inv: &Invalid) -> String {
+    format!("`{name}` = {value} at {at} s: {}", inv.message)
 }
 
 /// 1-based line of a byte offset.
@@ -317,6 +334,48 @@ fn key_on_line(text: &str, line: usize) -> Option<String> {
     let (key, _) = l.split_once('=')?;
     let key = key.trim();
     (!key.is_empty() && !key.starts_with('#') && !key.contains('{')).then(|| key.to_string())
+}
+
+/// The key set on a line as its dotted path from the file's top, for parse errors: `value` in
+/// the second `[[param]]` is `param[1].value`, `mass` under `[vehicle]` is `vehicle.mass`.
+fn dotted_key_on_line(text: &str, line: usize) -> Option<String> {
+    let key = key_on_line(text, line)?;
+    let lines: Vec<&str> = text.lines().take(line).collect();
+    let header_at = lines.iter().rposition(|l| l.trim_start().starts_with('['));
+    let Some(h) = header_at else {
+        return Some(key);
+    };
+    let header = table_header(lines[h]);
+    let table = match header {
+        Some(TableHeader::Table(name)) => name.to_string(),
+        Some(TableHeader::Array(name)) => {
+            let index = lines[..h]
+                .iter()
+                .filter(|l| table_header(l) == Some(TableHeader::Array(name)))
+                .count();
+            format!("{name}[{index}]")
+        }
+        None => return Some(key),
+    };
+    Some(format!("{table}.{key}"))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TableHeader<'a> {
+    /// `[name]`
+    Table(&'a str),
+    /// `[[name]]`
+    Array(&'a str),
+}
+
+/// The table a header line opens (a comment after it aside).
+fn table_header(line: &str) -> Option<TableHeader<'_>> {
+    let l = line.split('#').next()?.trim();
+    if let Some(name) = l.strip_prefix("[[").and_then(|r| r.strip_suffix("]]")) {
+        return Some(TableHeader::Array(name.trim()));
+    }
+    let name = l.strip_prefix('[')?.strip_suffix(']')?;
+    Some(TableHeader::Table(name.trim()))
 }
 
 /// Line where a dotted key (`vehicle.mass`, `obstacle[2].radius`) is set, found through the
@@ -561,6 +620,52 @@ position = [20.0, -10.0, 5.0]
         ))
         .unwrap_err();
         assert!(e.to_string().contains("when"), "{e}");
+    }
+
+    /// The three: a rule between parameters is named by the parameter set, a value of
+    /// the wrong type by its `param[N]` path, a change after the end is refused.
+    #[test]
+    fn a_param_script_error_names_the_entry_and_the_parameter_it_sets() {
+        let with = |t: &str| format!("{GOOD}\n{t}");
+        let change = |at: &str, name: &str, value: &str| {
+            format!("[[param]]\nat = {at}\nname = \"{name}\"\nvalue = {value}\n")
+        };
+        let base_lines = with("").lines().count();
+        // lambda past d_in: the rule is kept under `field.d_in`, the wrong key is `lambda`.
+        let e = parse(&with(&change("5.0", "lambda", "0.9"))).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("param[0].value"), "{e}");
+        assert!(e.message.starts_with("`lambda` = 0.9 at 5 s: "), "{e}");
+        assert!(e.message.contains("lambda < d_in < d_in0"), "{e}");
+        assert!(!e.to_string().contains("field.d_in"), "{e}");
+        assert_eq!(e.line, Some(base_lines + 4), "{e}");
+        // A string where a number belongs, in the second entry.
+        let two = change("1.0", "k_v", "5.0") + &change("2.0", "k_v", "\"6\"");
+        let e = parse(&with(&two)).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("param[1].value"), "{e}");
+        assert_eq!(e.line, Some(base_lines + 8), "{e}");
+        // After the end of the run (duration 10 s): never in force.
+        let e = parse(&with(&change("10.5", "k_v", "5.0"))).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("param[0].at"), "{e}");
+        assert!(e.message.contains("after the end of the run"), "{e}");
+        assert_eq!(e.line, Some(base_lines + 2), "{e}");
+        // At the end is still in the run.
+        parse(&with(&change("10.0", "k_v", "5.0"))).unwrap();
+    }
+
+    #[test]
+    fn a_parse_error_names_its_key_by_the_table_it_is_in() {
+        let e = parse(&GOOD.replacen("mass = 0.7", "mass = \"heavy\"", 1)).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("vehicle.mass"), "{e}");
+        assert_eq!(e.line, Some(5), "{e}");
+        assert_eq!(
+            table_header("[[obstacle]] # one"),
+            Some(TableHeader::Array("obstacle"))
+        );
+        assert_eq!(
+            table_header(" [vehicle.rotors]"),
+            Some(TableHeader::Table("vehicle.rotors"))
+        );
+        assert_eq!(table_header("x = [1, 2]"), None);
     }
 
     #[test]
@@ -831,7 +936,7 @@ position = [20.0, -10.0, 5.0]
             30,
             "force_linear",
         );
-        assert_eq!(e.key.as_deref(), Some("actuator_output"), "{e}");
+        assert_eq!(e.key.as_deref(), Some("hil.actuator_output"), "{e}");
     }
 
     #[test]

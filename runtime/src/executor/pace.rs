@@ -1,7 +1,10 @@
 //! Lockstep pacing to the recorder: the plant publishes a state only while it is no more than
 //! [`RECORDER_LAG`] states ahead of the newest one the recorder has taken (the recorder's queues
-//! hold 4096): the recorder loses nothing, and a stalled recorder slows the run instead of
-//! stopping it. Real time never paces: there the recorder is an observer that loses samples.
+//! hold 4096): the recorder loses nothing, and a slow recorder slows the run instead of
+//! stopping it. A recorder that stops beating for the hang budget (`failsafe.hang_ms`: it is
+//! stopped, not slow) is an observer that hung: the run goes on without it, and what it misses
+//! it counts from the sequence numbers (`recorder.json`); it paces the run again from its next
+//! beat. Real time never paces: there the recorder is an observer that loses samples.
 
 use super::context::Context;
 use crate::heartbeat::{Watch, NO_PROGRESS};
@@ -23,6 +26,11 @@ pub struct RecorderPace {
     took_any: bool,
     /// No recorder beat within [`FIRST_BEAT_WAIT`]: nothing to pace to.
     absent: bool,
+    /// A recorder silent this long holds the run up no longer (`failsafe.hang_ms`), ns.
+    hang_ns: u64,
+    /// The run went on without the recorder, silent since its beat with this count: it paces
+    /// the run again from its next beat.
+    gave_up_at_beat: Option<u64>,
 }
 
 impl RecorderPace {
@@ -31,15 +39,22 @@ impl RecorderPace {
             watch: Watch::new(&cx.node, &cx.args.run, RECORDER)?,
             took_any: false,
             absent: false,
+            hang_ns: cx.sc.failsafe.hang().as_nanos() as u64,
+            gave_up_at_beat: None,
         })
     }
 
     /// True when state `k` may be published now, given the recorder's newest beat (`None`: it
     /// has not beaten yet).
     fn may_publish(&mut self, k: u64) -> Res<bool> {
-        let progress = self.watch.newest()?.map(|b| b.header.source_seq);
+        let newest = self.watch.newest()?;
+        let still_silent = newest.is_some_and(|b| Some(b.header.seq) == self.gave_up_at_beat);
+        if !still_silent {
+            self.gave_up_at_beat = None;
+        }
+        let progress = newest.map(|b| b.header.source_seq);
         Ok(match progress {
-            _ if self.absent => true,
+            _ if self.absent || still_silent => true,
             // At the start the recorder's queue fills from state 0: it may hold the first
             // `RECORDER_LAG` states before the recorder takes any.
             None => k <= RECORDER_LAG,
@@ -66,6 +81,17 @@ impl RecorderPace {
                 self.absent = true;
                 igc::say!("plant: no heartbeat from the recorder; the run goes on unpaced");
                 return Ok(true);
+            }
+            if let Some(beat) = self.watch.newest()? {
+                let silent_ns = crate::ipc::monotonic_ns().saturating_sub(beat.header.stamp_ns);
+                if silent_ns > self.hang_ns {
+                    self.gave_up_at_beat = Some(beat.header.seq);
+                    igc::say!(
+                        "plant: the recorder has been silent for {} ms (failsafe.hang_ms) at state {k}: the run goes on without it, and it counts what it misses",
+                        silent_ns / 1_000_000
+                    );
+                    return Ok(true);
+                }
             }
             if !named && since.elapsed() > Duration::from_millis(500) {
                 named = true;

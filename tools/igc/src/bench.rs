@@ -76,6 +76,9 @@ pub fn run(
         )
         .into());
     }
+    if let Some(p) = json {
+        crate::writable::check_file("--json", p)?;
+    }
     let sc = Scenario::from_file(path)?;
     // Step timings along a run, each call of the bare law timed on its own (the nodes add
     // their checks around these; the whole runs below include them).

@@ -8,6 +8,7 @@ mod bench;
 mod launch;
 mod plots;
 mod rtbench;
+mod writable;
 
 use clap::{Parser, Subcommand};
 use igc::field::VectorField;
@@ -545,6 +546,8 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
         .map_err(|e| csv_error(points, &e))?;
     let mut text = String::from("x,y,z,t,Fx,Fy,Fz,dist,mode,obs_dist\n");
     let mut n = 0usize;
+    // The file's curve is checked at t = 0 only: each time asked for is checked here.
+    let mut defined_at: Option<f64> = None;
     for (i, record) in reader.records().enumerate() {
         let record = record.map_err(|e| csv_error(points, &e))?;
         let line = record.position().map_or(i as u64 + 1, |p| p.line());
@@ -553,7 +556,26 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
         else {
             continue;
         };
+        if defined_at != Some(t) {
+            if let Some(why) = sc.curve.built().undefined_at(t) {
+                return Err(format!(
+                    "{file}:{line}: no field at t = {t} s: the scenario's curve is undefined \
+                     there ({why}; {})",
+                    path.display()
+                )
+                .into());
+            }
+            defined_at = Some(t);
+        }
         let e = vf.eval(&Vector3::new(x, y, z), t);
+        if !e.curve.d.norm().is_finite() {
+            return Err(format!(
+                "{file}:{line}: no field at ({x}, {y}, {z}) m, t = {t} s: the distance to the \
+                 curve is {} there",
+                e.curve.d.norm()
+            )
+            .into());
+        }
         let obs = e.obstacle.map_or(f64::INFINITY, |o| o.distance);
         if !e.f.iter().all(|v| v.is_finite()) {
             return Err(format!(

@@ -280,8 +280,8 @@ pub fn run(
     out: &Path,
     idle_only: bool,
 ) -> Result<(), Box<dyn Error>> {
+    crate::writable::check_dir_for("--out", out, "bench.json")?;
     ensure_tools()?;
-    std::fs::create_dir_all(out)?;
     let mut report = serde_json::Map::new();
     let conditions: &[(&str, bool)] = if idle_only {
         &[("idle", false)]

@@ -1,6 +1,9 @@
 //! Hang supervision: a process that stops beating (`igc_runtime::heartbeat`) is named like one
 //! that dies. Every process beats at least every 10 ms while it runs, also while it only waits
-//! for an input, so silence means it is stuck (a deadlock, an endless loop, SIGSTOP).
+//! for an input, so silence means it is stuck (a deadlock, an endless loop, SIGSTOP, a write
+//! blocked on a slow disk). What is done about it depends on the process's role
+//! ([`super::set::Role`]): a control process is killed and the policy applied; an observer or a
+//! link is left running, and each stretch of its silence is an [`Episode`] of the report.
 
 use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::Res;
@@ -88,6 +91,8 @@ pub struct Beats {
     pid: u32,
     started_ns: u64,
     last_beat_ns: Option<u64>,
+    /// The plant time of the newest beat (what the process last handled), s; NaN before any.
+    last_plant_t: f64,
 }
 
 impl Beats {
@@ -98,7 +103,18 @@ impl Beats {
             pid,
             started_ns,
             last_beat_ns: None,
+            last_plant_t: f64::NAN,
         }
+    }
+
+    /// Where its current silence began: its newest beat, or its start before the first.
+    pub fn silent_from_ns(&self) -> u64 {
+        self.last_beat_ns.unwrap_or(self.started_ns)
+    }
+
+    /// The plant time it last reported handled, s (none before it handled a state).
+    pub fn plant_time(&self) -> Option<f64> {
+        self.last_plant_t.is_finite().then_some(self.last_plant_t)
     }
 
     /// The first-beat budget runs from here (START for the first incarnations).
@@ -111,15 +127,105 @@ impl Beats {
             if beat.pid == self.pid {
                 let stamp = beat.header.stamp_ns;
                 self.last_beat_ns = Some(self.last_beat_ns.map_or(stamp, |t| t.max(stamp)));
+                self.last_plant_t = beat.header.t;
             }
         }
         Ok(verdict(now_ns, self.started_ns, self.last_beat_ns, budgets))
     }
 }
 
+/// What the launcher did about a hang.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Response {
+    /// Killed, and `on_process_exit` applied (a control process).
+    Killed,
+    /// Left running: an observer's or a link's silence stops nothing.
+    LeftRunning,
+}
+
+impl Response {
+    pub fn name(self) -> &'static str {
+        match self {
+            Response::Killed => "killed",
+            Response::LeftRunning => "left running",
+        }
+    }
+}
+
+/// One stretch of a process's silence past its budget.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    pub process: &'static str,
+    pub pid: u32,
+    pub response: Response,
+    /// Its last beat before the silence (or its start), `CLOCK_MONOTONIC` ns.
+    pub silent_from_ns: u64,
+    /// Its first beat after the silence; `None` while it lasts, and when it never beat again
+    /// (killed, or still silent when the run ended).
+    pub beat_again_ns: Option<u64>,
+    /// When the launcher stopped watching it silent (its beat again, its kill, the end), ns.
+    pub closed_ns: Option<u64>,
+    /// The plant time the plant had reached when the silence was named and when it ended, s
+    /// (what the flight did meanwhile: for the recorder, the stretch it may have lost).
+    pub plant_t_named: Option<f64>,
+    pub plant_t_closed: Option<f64>,
+}
+
+impl Episode {
+    /// The silence is over at `now_ns`: it beat again at `beat_ns`, or never (`None`).
+    pub fn close(&mut self, now_ns: u64, beat_ns: Option<u64>, plant_t: Option<f64>) {
+        if self.closed_ns.is_none() {
+            self.closed_ns = Some(now_ns);
+            self.beat_again_ns = beat_ns;
+            self.plant_t_closed = plant_t;
+        }
+    }
+
+    /// How long it was silent, ms: to its next beat, else to when it was closed (or `now_ns`).
+    pub fn silent_ms(&self, now_ns: u64) -> u64 {
+        let end = self.beat_again_ns.or(self.closed_ns).unwrap_or(now_ns);
+        end.saturating_sub(self.silent_from_ns) / 1_000_000
+    }
+
+    pub fn recovered(&self) -> bool {
+        self.beat_again_ns.is_some()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_episode_lasts_from_the_last_beat_to_the_next_or_to_its_close() {
+        let mut e = Episode {
+            process: "recorder",
+            pid: 7,
+            response: Response::LeftRunning,
+            silent_from_ns: 1_000 * MS,
+            beat_again_ns: None,
+            closed_ns: None,
+            plant_t_named: Some(6.0),
+            plant_t_closed: None,
+        };
+        assert_eq!(e.silent_ms(1_600 * MS), 600);
+        assert!(!e.recovered());
+        e.close(11_020 * MS, Some(11_000 * MS), Some(16.0));
+        assert_eq!(e.silent_ms(99_999 * MS), 10_000);
+        assert!(e.recovered());
+        // Closed once: a later close changes nothing.
+        e.close(12_000 * MS, None, Some(17.0));
+        assert_eq!(e.plant_t_closed, Some(16.0));
+        // Never beat again: silent until it was closed (the end of the run, or its kill).
+        let mut never = Episode {
+            beat_again_ns: None,
+            closed_ns: None,
+            ..e.clone()
+        };
+        never.close(5_000 * MS, None, None);
+        assert_eq!(never.silent_ms(99_999 * MS), 4_000);
+        assert!(!never.recovered());
+    }
 
     const MS: u64 = 1_000_000;
 

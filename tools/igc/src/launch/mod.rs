@@ -5,6 +5,7 @@
 //! nothing of the run is left in iceoryx2, and writes the summary and figures from the
 //! recorder's log.
 
+mod account;
 mod check;
 mod child;
 mod hang;
@@ -135,7 +136,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let started = Instant::now();
     let mut supervisor = Supervisor::new(set, &spawner, &ports, &sc, &a.out, &interrupt);
     let end = supervisor.supervise();
-    let (set, mut failures) = supervisor.finish(end);
+    let (set, mut failures, hangs) = supervisor.finish(end);
     let wall = started.elapsed().as_secs_f64();
     drop(ports);
     let leftovers = ports::leftovers(&run)?;
@@ -159,6 +160,21 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     report_results(&a, &sc, &log, wall, &mut failures);
     if !matches!(end, End::Interrupted(_)) {
         failures.extend(report::early_end(simulated, &sc));
+    }
+    for line in account::hang_lines(&hangs) {
+        igc::say!("{line}");
+    }
+    let launch_account = account::to_json(
+        &run,
+        clock_name(a.clock),
+        end,
+        sc.failsafe.hang_ms,
+        &set,
+        &hangs,
+        &failures,
+    );
+    if let Err(e) = account::write(&a.out, &launch_account) {
+        failures.push(e);
     }
     for f in &failures {
         igc::say!("launch: FAILED: {f}");

@@ -44,6 +44,8 @@ pub fn launch_outputs() -> Vec<String> {
         "hil.json",
         "zenoh.json",
         "gcs.json",
+        "launch.json",
+        "launch.tmp",
         SCENARIO,
         "states.png",
         "errors.png",

@@ -6,12 +6,50 @@ use super::hang::Beats;
 use super::interrupt::{Interrupt, Signal};
 use super::ports::Ports;
 use super::spawn::Spawner;
-use super::Split;
+use super::{Split, GCS};
 use igc_runtime::heartbeat::Watch;
-use igc_runtime::ipc::{self, wake, Res, Waker};
+use igc_runtime::ipc::{self, process, wake, Res, Waker};
 use igc_runtime::part::GATEWAY;
 use std::process::Child;
 use std::time::{Duration, Instant};
+
+/// What a process is to the flight, for hang supervision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The control path: the plant (or the bridge), guidance, the outer and the inner loop. A
+    /// hang is a failure of the flight: killed, and `on_process_exit` applied.
+    Control,
+    /// Watches the flight and holds no loop up: the recorder (with its live view) and igc-gcs.
+    /// Its hang is named and counted, never acted on: it is left running, the flight goes on.
+    Observer,
+    /// A part's Zenoh gateway: the link to the other part. The other part's silence is the
+    /// control processes' failsafe (their input watchdogs), not the launcher's: a hung gateway
+    /// is left running like an observer, so that the vehicle part flies on its failsafes.
+    Link,
+}
+
+impl Role {
+    pub fn of(name: &str) -> Role {
+        match name {
+            process::RECORDER | GCS => Role::Observer,
+            GATEWAY => Role::Link,
+            _ => Role::Control,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Control => "control",
+            Role::Observer => "observer",
+            Role::Link => "link",
+        }
+    }
+
+    /// A hang of this role is killed (and the policy applied), or left running.
+    pub fn kill_when_hung(self) -> bool {
+        self == Role::Control
+    }
+}
 
 /// One process of the set.
 pub struct Slot {
@@ -23,6 +61,9 @@ pub struct Slot {
     pub restarts: u32,
     /// When it is due to be started again.
     pub restart_at: Option<Instant>,
+    /// The supervisor's episode of this incarnation's ongoing silence (an observer's, left
+    /// running), by index.
+    pub silent: Option<usize>,
 }
 
 impl Slot {
@@ -34,6 +75,7 @@ impl Slot {
             handled: false,
             restarts: 0,
             restart_at: None,
+            silent: None,
         }
     }
 
@@ -93,6 +135,16 @@ impl Set {
             .map(|s| format!("{}={}", s.proc.name, s.proc.pid()))
             .collect();
         pids.join(" ")
+    }
+
+    /// The plant time the plant last reported handled, s (none before its first state, and on
+    /// a part without the plant).
+    pub fn plant_time(&self) -> Option<f64> {
+        self.slots
+            .iter()
+            .find(|s| s.proc.name == process::PLANT)
+            .and_then(|s| s.beats.as_ref())
+            .and_then(Beats::plant_time)
     }
 
     /// Every incarnation, in the order they started.
@@ -216,6 +268,30 @@ impl Set {
                 self.running().for_each(Proc::kill);
             }
             std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_control_path_is_killed_when_it_hangs() {
+        for name in [
+            process::PLANT,
+            process::GUIDANCE,
+            process::OUTER,
+            process::INNER,
+        ] {
+            assert_eq!(Role::of(name), Role::Control, "{name}");
+            assert!(Role::of(name).kill_when_hung(), "{name}");
+        }
+        assert_eq!(Role::of(process::RECORDER), Role::Observer);
+        assert_eq!(Role::of(GCS), Role::Observer);
+        assert_eq!(Role::of(GATEWAY), Role::Link);
+        for name in [process::RECORDER, GCS, GATEWAY] {
+            assert!(!Role::of(name).kill_when_hung(), "{name}");
         }
     }
 }

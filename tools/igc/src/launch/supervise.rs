@@ -3,11 +3,11 @@
 //! run; Ctrl-C and SIGTERM.
 
 use super::child::{self, Ending};
-use super::hang::Budgets;
+use super::hang::{Budgets, Episode, Response};
 use super::interrupt::{Interrupt, Signal};
 use super::ports::{self, Ports};
 use super::report::StatusLine;
-use super::set::Set;
+use super::set::{Role, Set};
 use super::spawn::Spawner;
 use super::GCS;
 use igc::scenario::{ExitPolicy, Scenario};
@@ -47,6 +47,8 @@ pub struct Supervisor<'a> {
     interrupt: &'a Interrupt,
     budgets: Budgets,
     pub failures: Vec<String>,
+    /// Every hang named, in order (a control process's and an observer's).
+    pub hangs: Vec<Episode>,
     /// When the plant ended the run (it exited cleanly, having sent STOP).
     run_over: Option<Instant>,
     /// The process whose clean exit ends the run: the plant, or on the ground part of a split
@@ -75,6 +77,7 @@ impl<'a> Supervisor<'a> {
             interrupt,
             budgets: Budgets::new(sc.failsafe.hang()),
             failures: Vec::new(),
+            hangs: Vec::new(),
             run_over: None,
             ender: match ports.part() {
                 Some(Part::Ground) => GATEWAY,
@@ -119,9 +122,23 @@ impl<'a> Supervisor<'a> {
     }
 
     /// Stops what still runs, closes the heartbeat watches, and judges every exit; the
-    /// failures.
-    pub fn finish(mut self, end: End) -> (Set, Vec<String>) {
+    /// failures and the hangs.
+    pub fn finish(mut self, end: End) -> (Set, Vec<String>, Vec<Episode>) {
         self.status.end();
+        // An observer still silent when hangs were last watched: it beat again since (after
+        // the end of the run) or never did.
+        let (now_ns, plant_t) = (ipc::monotonic_ns(), self.set.plant_time());
+        for slot in &mut self.set.slots {
+            let Some(e) = slot.silent.take() else {
+                continue;
+            };
+            let episode = &mut self.hangs[e];
+            let beat_ns = slot.beats.as_mut().and_then(|b| {
+                b.verdict(now_ns, self.budgets).ok()?;
+                Some(b.silent_from_ns()).filter(|&t| t > episode.silent_from_ns)
+            });
+            episode.close(now_ns, beat_ns, plant_t);
+        }
         self.set.stop(&self.ports.waker);
         // The watches hold the launcher's node and the heartbeat services open.
         self.set.slots.iter_mut().for_each(|s| s.beats = None);
@@ -137,7 +154,7 @@ impl<'a> Supervisor<'a> {
                 self.failures.push(why);
             }
         }
-        (self.set, self.failures)
+        (self.set, self.failures, self.hangs)
     }
 
     /// A line of its own, after the status line.
@@ -169,6 +186,11 @@ impl<'a> Supervisor<'a> {
                 child::describe(&status)
             };
             slot.handled = true;
+            if let Some(e) = slot.silent.take() {
+                let plant_t = self.set.plant_time();
+                self.hangs[e].close(ipc::monotonic_ns(), None, plant_t);
+            }
+            let slot = &mut self.set.slots[i];
             // Publishers stop waiting on its queues, and a restart opens clean services.
             ports::remove_dead_nodes();
             let (name, pid) = (slot.proc.name, slot.proc.pid());
@@ -178,23 +200,26 @@ impl<'a> Supervisor<'a> {
         ControlFlow::Continue(())
     }
 
-    /// Names each child whose heartbeats stopped, kills it (by pid), removes its iceoryx2
-    /// resources as for a death, applies the policy. Not once the run is over: the processes
-    /// then close their files and exit, and `EXIT_AFTER_THE_END` bounds that.
+    /// Names each child whose heartbeats stopped. A control process is killed (by pid), its
+    /// iceoryx2 resources removed as for a death, and the policy applied; an observer or a link
+    /// is left running: named once per silence, and named again when it beats again. Once the
+    /// run is over no new hang is named (the processes then close their files and exit, and
+    /// `EXIT_AFTER_THE_END` bounds that), but an observer's silence still ends at its next beat.
     fn hangs(&mut self) -> ControlFlow<()> {
-        if self.run_over.is_some() {
-            return ControlFlow::Continue(());
-        }
+        let run_over = self.run_over.is_some();
         let now_ns = ipc::monotonic_ns();
         for i in 0..self.set.slots.len() {
+            // Read before this slot's beats: the plant's own slot comes first.
+            let plant_t = self.set.plant_time();
             let slot = &mut self.set.slots[i];
-            if !slot.proc.running() || slot.handled {
+            if !slot.proc.running() || slot.handled || (run_over && slot.silent.is_none()) {
                 continue;
             }
             let Some(beats) = slot.beats.as_mut() else {
                 continue;
             };
             let (name, pid) = (slot.proc.name, slot.proc.pid());
+            let silent_from_ns = beats.silent_from_ns();
             let what = match beats.verdict(now_ns, self.budgets) {
                 Ok(verdict) => verdict.hang_description(),
                 Err(e) => {
@@ -205,13 +230,56 @@ impl<'a> Supervisor<'a> {
                     continue;
                 }
             };
-            let Some(what) = what else { continue };
-            slot.handled = true;
-            self.say(&format!("launch: {name} (pid {pid}) hung: {what}"));
-            // A stuck process holds its ports and serves nobody: it goes, stopped or not.
-            self.set.slots[i].proc.kill();
-            ports::remove_dead_nodes();
-            self.apply_policy(i, format!("{name} (pid {pid}) hung: {what}"))?;
+            let beat_ns = slot.beats.as_ref().map(|b| b.silent_from_ns());
+            match (what, slot.silent) {
+                (None, None) | (Some(_), Some(_)) => continue,
+                (None, Some(e)) => {
+                    slot.silent = None;
+                    let episode = &mut self.hangs[e];
+                    episode.close(now_ns, beat_ns, plant_t);
+                    let ms = episode.silent_ms(now_ns);
+                    self.say(&format!(
+                        "launch: {name} (pid {pid}) beats again after {ms} ms of silence"
+                    ));
+                    continue;
+                }
+                (Some(what), None) => {
+                    let role = Role::of(name);
+                    let response = if role.kill_when_hung() {
+                        Response::Killed
+                    } else {
+                        Response::LeftRunning
+                    };
+                    self.hangs.push(Episode {
+                        process: name,
+                        pid,
+                        response,
+                        silent_from_ns,
+                        beat_again_ns: None,
+                        closed_ns: None,
+                        plant_t_named: plant_t,
+                        plant_t_closed: None,
+                    });
+                    if response == Response::LeftRunning {
+                        slot.silent = Some(self.hangs.len() - 1);
+                        let role = role.name();
+                        self.say(&format!(
+                            "launch: {name} (pid {pid}) hung: {what}; {role}: left running, the flight goes on"
+                        ));
+                        continue;
+                    }
+                    slot.handled = true;
+                    self.say(&format!("launch: {name} (pid {pid}) hung: {what}"));
+                    // A stuck process holds its ports and serves nobody: it goes, stopped or not.
+                    self.set.slots[i].proc.kill();
+                    let plant_t = self.set.plant_time();
+                    if let Some(e) = self.hangs.last_mut() {
+                        e.close(ipc::monotonic_ns(), None, plant_t);
+                    }
+                    ports::remove_dead_nodes();
+                    self.apply_policy(i, format!("{name} (pid {pid}) hung: {what}"))?;
+                }
+            }
         }
         ControlFlow::Continue(())
     }

@@ -96,15 +96,33 @@ fn cases(periods_us: &[u64], cpus: usize) -> Vec<Case> {
     v
 }
 
+/// The most samples (and warm-up samples) a row takes, as `igc bench`'s `--samples`: a row at
+/// 1 ms then lasts under 17 minutes.
+pub const MAX_SAMPLES: u64 = crate::bench::MAX_SAMPLES as u64;
+
 fn check(a: &HopArgs) -> Res<()> {
-    if a.samples == 0 {
-        return Err("--samples: must be at least 1, got 0".into());
+    if !(1..=MAX_SAMPLES).contains(&a.samples) {
+        return Err(format!(
+            "--samples: must be a whole number from 1 to {MAX_SAMPLES}, got {}",
+            a.samples
+        )
+        .into());
+    }
+    if a.warmup > MAX_SAMPLES {
+        return Err(format!(
+            "--warmup: must be a whole number from 0 to {MAX_SAMPLES}, got {}",
+            a.warmup
+        )
+        .into());
     }
     if a.period_us.is_empty() {
         return Err("--period-us: give at least one period".into());
     }
     if let Some(p) = a.period_us.iter().find(|&&p| p == 0 || p > 1_000_000) {
         return Err(format!("--period-us: must be 1 to 1000000 us, got {p}").into());
+    }
+    if let Some(path) = &a.json {
+        crate::writable::check_file("--json", path)?;
     }
     Ok(())
 }
@@ -137,7 +155,7 @@ pub fn run(a: &HopArgs) -> Res<()> {
     print!("{}", hop_table::text(&rows, a.samples, a.warmup));
     if let Some(path) = &a.json {
         std::fs::write(path, serde_json::to_string_pretty(&rows)? + "\n")
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|e| format!("--json {}: {e}", path.display()))?;
     }
     Ok(())
 }
