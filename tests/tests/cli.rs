@@ -354,11 +354,13 @@ fn field_at_a_time_the_curve_is_undefined_is_refused_naming_the_curve_and_the_ti
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The 1-based line of the first line of `path` that is `line`.
+/// The 1-based line of the last line of `path` that is `line`.
 fn line_in(path: &Path, line: &str) -> usize {
     let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .rposition(|l| l == line)
+    let lines: Vec<&str> = text.lines().collect();
+    lines
+        .iter()
+        .rposition(|l| *l == line)
         .unwrap_or_else(|| panic!("{line} not in {}", path.display()))
         + 1
 }
