@@ -370,6 +370,58 @@ fn a_recorder_stopped_in_lockstep_holds_the_run_up_only_for_the_hang_budget() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The ground-station endpoint is an observer too: `igc-gcs` stopped for 2 s in real time is
+/// named hung, counted and left running (the same incarnation carries on), and the run exits 0.
+#[test]
+fn a_ground_station_endpoint_stopped_for_2_s_is_named_counted_and_left_running() {
+    let _serial = serial();
+    let out = out_dir("gcs-stop");
+    let sc = scenario_with(&out, "");
+    // Somewhere for the telemetry to go (never read: the kernel drops what overflows).
+    let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let to = format!("udpout:{}", station.local_addr().unwrap());
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "6",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    launch.wait_for_plant_time(&out, 1.0, Duration::from_secs(30));
+    let pid = launch.pid_of("gcs");
+    stop_for(&launch, &out, pid, Duration::from_secs(2));
+    let text = ended_cleanly(&mut launch, Duration::from_secs(60), Some("gcs"));
+    assert!(
+        text.contains(&format!("launch: gcs (pid {pid}) hung: no progress for")),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("launch: gcs (pid {pid}) beats again after")),
+        "{text}"
+    );
+    let hangs = launch_hangs(&out, "gcs");
+    assert_eq!(hangs.len(), 1, "{hangs:?}");
+    assert_eq!(hangs[0]["response"], "left running", "{hangs:?}");
+    assert_eq!(hangs[0]["recovered"], true, "{hangs:?}");
+    let account = json(&out.join("launch.json"));
+    assert_eq!(
+        account["processes"]["gcs"]["pids"],
+        serde_json::json!([pid]),
+        "{account}"
+    );
+    assert_eq!(account["processes"]["recorder"]["hangs"], 0, "{account}");
+    let times = log_times(&out);
+    assert!(row_gaps(&times).is_empty(), "the recorder lost nothing");
+    assert!(times.last().unwrap() > &5.99, "to the end");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// A subscriber from outside the set, stopped by pid on drop.
 struct Subscriber {
     child: Child,
