@@ -13,6 +13,8 @@ pub struct GuidanceNode {
     schedule: Schedule,
     faults: FaultLog,
     seq: u64,
+    /// An undefined curve was named (once: its field is then not published at each tick).
+    undefined_curve_named: bool,
 }
 
 impl GuidanceNode {
@@ -22,7 +24,27 @@ impl GuidanceNode {
             schedule: Schedule::of(sc),
             faults: FaultLog::new("guidance"),
             seq: 0,
+            undefined_curve_named: false,
         }
+    }
+
+    /// Names the first time the scenario's curve is undefined (the file is checked at t = 0
+    /// only), so that a field not published reads as the curve's, not as a fault of the node.
+    fn name_an_undefined_curve(&mut self, t: f64) {
+        if self.undefined_curve_named {
+            return;
+        }
+        if let Some(why) = self.law.field.curve.undefined_at(t) {
+            self.undefined_curve_named = true;
+            crate::say!(
+                "guidance: no field at t = {t:.3} s: the scenario's curve is undefined there ({why})"
+            );
+        }
+    }
+
+    /// Whether an undefined curve was named.
+    pub fn named_an_undefined_curve(&self) -> bool {
+        self.undefined_curve_named
     }
 }
 
@@ -63,6 +85,7 @@ impl Node for GuidanceNode {
         if !check::field(&msg) {
             // The field itself is not finite here: publish nothing rather than a NaN.
             self.faults.reject("field (own output)", x.t);
+            self.name_an_undefined_curve(x.t);
             return None;
         }
         self.seq += 1;
@@ -75,5 +98,40 @@ impl Node for GuidanceNode {
 
     fn fault_log(&self) -> &FaultLog {
         &self.faults
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::PlantNode;
+
+    /// A curve that the file's check at t = 0 lets through and that is undefined at t = 5 s:
+    /// no field is published there, the rejection is counted, and the curve is named.
+    #[test]
+    fn a_curve_undefined_mid_flight_is_named_and_no_field_is_published() {
+        let path = std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-simulink.toml"
+        ));
+        let text = std::fs::read_to_string(path).unwrap().replacen(
+            "x = \"2*sin(0.5*t) + 0.05*(10*cos(s))^2\"",
+            "x = \"2*sin(0.5*t)/(t-5)\"",
+            1,
+        );
+        let sc = Scenario::from_str_at(&text, path).unwrap();
+        let mut guidance = GuidanceNode::new(&sc);
+        let mut state = PlantNode::new(&sc).state();
+        assert!(guidance.step(&state).is_some(), "defined at t = 0");
+        state.header.t = 5.0;
+        assert!(
+            guidance.step(&state).is_none(),
+            "nothing to follow at t = 5"
+        );
+        assert_eq!(
+            guidance.fault_log().rejected.get("field (own output)"),
+            Some(&1)
+        );
+        assert!(guidance.named_an_undefined_curve());
     }
 }
