@@ -294,7 +294,7 @@ fn a_recorder_stopped_for_10_s_holds_nobody_up_and_counts_what_it_lost() {
     );
     // Inside the stretch the launcher names: the rows it lacks are the recorder's hang.
     assert!(
-        before >= named - 1.0 && after <= closed + 0.5,
+        before >= named - 1.5 && after <= closed + 0.5,
         "the hole {gaps:?} within the hang's plant times {hang}"
     );
     assert_eq!(

@@ -329,5 +329,17 @@ mod tests {
         assert!(e.contains("--period-us") && e.contains("got 0"), "{e}");
         a.period_us = vec![200];
         assert!(check(&a).is_ok());
+        // Bounded as `igc bench --samples`: u64::MAX would run until killed.
+        a.samples = u64::MAX;
+        let e = check(&a).unwrap_err().to_string();
+        assert!(e.contains("--samples") && e.contains("1000000"), "{e}");
+        a.samples = MAX_SAMPLES;
+        a.warmup = MAX_SAMPLES + 1;
+        assert!(check(&a).unwrap_err().to_string().contains("--warmup"));
+        a.warmup = 0;
+        // The output is checked before the first row, not written after the last.
+        a.json = Some(PathBuf::from("/no/such/directory/hops.json"));
+        let e = check(&a).unwrap_err().to_string();
+        assert!(e.contains("--json") && e.contains("does not exist"), "{e}");
     }
 }
