@@ -1,6 +1,7 @@
-//! The set while it runs: a process that dies or hangs is named and the scenario's
-//! `failsafe.on_process_exit` applied (stop the set, or restart it with `--join`); the end of the
-//! run; Ctrl-C and SIGTERM.
+//! The set while it runs: a process that dies, or a control process that hangs, is named and
+//! the scenario's `failsafe.on_process_exit` applied (stop the set, or restart it with
+//! `--join`); an observer or a link that hangs is named, counted and left running; the end of
+//! the run; Ctrl-C and SIGTERM.
 
 use super::child::{self, Ending};
 use super::hang::{Budgets, Episode, Response};
