@@ -267,19 +267,23 @@ impl FaultScript {
             .reduce(f64::max)
     }
 
-    /// Will the sample of `topic` computed from the state at plant time `t` never reach its
-    /// consumer? It is dropped, or its producer is frozen or never got that state. In lockstep a
-    /// consumer does not wait for such a sample: the script is known to both sides. (A delayed
-    /// sample does come: the consumer waits for it, then holds it.)
-    pub fn withheld(&self, topic: Topic, t: f64) -> bool {
-        let dropped = |topic| self.delivery(topic, t, Some(t)) == Delivery::Drop;
+    /// Will the producer of `topic` publish nothing computed from the state at plant time `t`?
+    /// It is frozen, or that state never reached it (dropped; `dt`, the plant period, gives the
+    /// time of the state before it, for a corrupt fault on states). In lockstep a consumer does
+    /// not wait for such a sample: the script is known to both sides. It does wait for every
+    /// other one, also one that its own inlet then drops, corrupts or holds: the inlet decides
+    /// on a sample that came, so the consumer takes it at the same state as `sim` does, and no
+    /// process runs ahead of the ones still computing from its states.
+    pub fn unpublished(&self, topic: Topic, t: f64, dt: f64) -> bool {
         let producer = match topic {
-            Topic::State => return dropped(Topic::State),
+            Topic::State => return false, // the plant publishes every state
             Topic::Field => NodeKind::Guidance,
             Topic::Setpoint => NodeKind::Outer,
             Topic::Actuator => NodeKind::Inner,
         };
-        dropped(topic) || dropped(Topic::State) || self.frozen(producer, t)
+        let previous_state_t = (t > TIME_EPS).then(|| t - dt);
+        let state_lost = self.delivery(Topic::State, t, previous_state_t) == Delivery::Drop;
+        state_lost || self.frozen(producer, t)
     }
 }
 
@@ -307,8 +311,8 @@ mod tests {
         assert_eq!(s.delivery(Topic::Field, 1.99, None), Delivery::Drop);
         assert_eq!(s.delivery(Topic::Field, 2.0, None), Delivery::Deliver);
         assert_eq!(s.delivery(Topic::Setpoint, 1.5, None), Delivery::Deliver);
-        assert!(s.withheld(Topic::Field, 1.5));
-        assert!(!s.withheld(Topic::Field, 2.5));
+        // A dropped sample is still published: its consumer waits for it, then drops it.
+        assert!(!s.unpublished(Topic::Field, 1.5, 0.001));
     }
 
     #[test]
@@ -346,8 +350,14 @@ mod tests {
         assert!(s.frozen(NodeKind::Outer, 1.0));
         assert!(!s.frozen(NodeKind::Inner, 1.0));
         assert!(!s.frozen(NodeKind::Outer, 2.0));
-        assert!(s.withheld(Topic::Setpoint, 1.2), "its producer is frozen");
-        assert!(!s.withheld(Topic::Field, 1.5), "a delayed sample comes");
+        assert!(
+            s.unpublished(Topic::Setpoint, 1.2, 0.001),
+            "its producer is frozen"
+        );
+        assert!(
+            !s.unpublished(Topic::Field, 1.5, 0.001),
+            "a delayed sample comes"
+        );
         assert_eq!(s.frozen_until(NodeKind::Outer, 1.2), Some(2.0));
     }
 

@@ -41,8 +41,8 @@ impl<T: Wire + igc::msg::Corruptible> Input<T> {
     /// Takes what has come; true once a sample computed from state `k` or later was among it.
     fn drain_up_to(&mut self, k: u64) -> Res<bool> {
         // A sample for state `k` may already be in the inlet: taken early, while the node
-        // handled an earlier state (its producer ran ahead: a plant not waiting for withheld
-        // commands), and held there until its time.
+        // handled an earlier state (it ran behind its producer: one not waiting for a frozen
+        // node's output), and held there until its time.
         if self.newest_source.is_some_and(|s| s >= k) {
             return Ok(true);
         }
@@ -154,7 +154,8 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             node.retune(&tuned);
         }
         if let Some(input) = input.as_mut() {
-            let owed = node.owed_input(&state) && !cx.script.withheld(input.topic, t);
+            let owed =
+                node.owed_input(&state) && !cx.script.unpublished(input.topic, t, cx.schedule.dt);
             let wait = if lockstep && owed && producer.alive {
                 producer.wait
             } else if lockstep && owed {

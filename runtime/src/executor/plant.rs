@@ -229,7 +229,7 @@ impl Driver {
     /// without it, goes on at real-time pace so that it can rejoin. False when the run was
     /// stopped meanwhile.
     fn await_owed_command(&mut self, cx: &mut Context, k: u64, t: f64) -> Res<bool> {
-        let owed = !cx.script.withheld(Topic::Actuator, t);
+        let owed = !cx.script.unpublished(Topic::Actuator, t, cx.schedule.dt);
         // Without the inner loop, one period for each command: real-time pace, and lockstep
         // again as soon as a command is on time.
         let wait = match (owed, self.commander.alive) {
