@@ -285,6 +285,27 @@ impl FaultScript {
         let state_lost = self.delivery(Topic::State, t, previous_state_t) == Delivery::Drop;
         state_lost || self.frozen(producer, t)
     }
+
+    /// Lockstep: is the plant held at the state at plant time `t` (an outer `tick` or not) until
+    /// the sample of `topic` computed from it is published? The plant waits for the command,
+    /// the inner loop on a tick for the setpoint, the outer loop for the field: a chain of
+    /// waits that the script breaks where a node is frozen or a state is dropped or corrupted
+    /// (an invalid state is answered at once). Where it is broken the producer may fall behind
+    /// the plant, so an observer cannot take "later states came" as "this sample is lost".
+    /// False where unsure.
+    pub fn paces(&self, topic: Topic, t: f64, dt: f64, tick: bool) -> bool {
+        let previous_state_t = (t > TIME_EPS).then(|| t - dt);
+        let state_ok = self.delivery(Topic::State, t, previous_state_t) == Delivery::Deliver;
+        let steps = |node| state_ok && !self.frozen(node, t);
+        let actuator = steps(NodeKind::Inner);
+        let setpoint = tick && actuator && steps(NodeKind::Outer);
+        match topic {
+            Topic::State => true,
+            Topic::Actuator => actuator,
+            Topic::Setpoint => setpoint,
+            Topic::Field => setpoint && steps(NodeKind::Guidance),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -359,6 +380,55 @@ mod tests {
             "a delayed sample comes"
         );
         assert_eq!(s.frozen_until(NodeKind::Outer, 1.2), Some(2.0));
+    }
+
+    #[test]
+    fn a_corrupt_sample_inside_a_drop_is_delivered_and_waited_for() {
+        // As the script of issue 20 item 9 orders it: the corrupt fault first.
+        let corrupt = FaultSpec {
+            kind: FaultKind::Corrupt,
+            topic: Some(Topic::Actuator),
+            node: None,
+            t_start: 5.0,
+            t_end: None,
+            delay: None,
+            value: Some(f64::INFINITY),
+        };
+        let mut drop = spec(FaultKind::Drop);
+        (drop.topic, drop.t_start, drop.t_end) = (Some(Topic::Actuator), 4.0, Some(9.0));
+        let s = FaultScript::new(&[corrupt, drop]);
+        assert_eq!(
+            s.delivery(Topic::Actuator, 6.0, Some(2.999)),
+            Delivery::Corrupt(f64::INFINITY)
+        );
+        assert!(!s.unpublished(Topic::Actuator, 6.0, 0.001));
+        assert!(s.paces(Topic::Actuator, 6.0, 0.001, false));
+    }
+
+    #[test]
+    fn a_corrupted_or_dropped_state_or_a_frozen_node_unpaces_what_follows_it() {
+        let mut corrupt = spec(FaultKind::Corrupt);
+        (corrupt.topic, corrupt.t_start, corrupt.t_end) = (Some(Topic::State), 1.2, None);
+        corrupt.value = Some(f64::NAN);
+        let mut drop = spec(FaultKind::Drop);
+        drop.topic = Some(Topic::State);
+        let mut freeze = spec(FaultKind::Freeze);
+        (freeze.topic, freeze.node, freeze.t_start, freeze.t_end) =
+            (None, Some(NodeKind::Outer), 3.0, Some(4.0));
+        let s = FaultScript::new(&[corrupt, drop, freeze]);
+        let dt = 0.001;
+        // The corrupted state (listed first) reaches the nodes: the inner loop answers it.
+        assert!(!s.unpublished(Topic::Actuator, 1.2, dt));
+        assert!(s.unpublished(Topic::Actuator, 1.201, dt), "dropped");
+        for topic in [Topic::Field, Topic::Setpoint, Topic::Actuator] {
+            assert!(!s.paces(topic, 1.2, dt, true), "{topic:?}");
+            assert!(!s.paces(topic, 1.5, dt, true), "{topic:?}");
+            assert!(s.paces(topic, 2.5, dt, true), "{topic:?}");
+        }
+        assert!(!s.paces(Topic::Setpoint, 2.501, dt, false), "not a tick");
+        assert!(s.paces(Topic::Actuator, 3.5, dt, true));
+        assert!(!s.paces(Topic::Setpoint, 3.5, dt, true), "outer frozen");
+        assert!(!s.paces(Topic::Field, 3.5, dt, true), "no one waits for it");
     }
 
     #[test]

@@ -11,7 +11,10 @@
 //! In lockstep a missing sample is waited for only while it can still come: once the topic has
 //! a newer sample (one publisher per topic, delivered in order) or states beyond `k + bound`
 //! arrived, or at the stop, the row takes the newest sample at or before the wanted one instead
-//! (as real time does) and counts as degraded.
+//! (as real time does) and counts as degraded. States beyond `k + bound` count only where the
+//! chain held the plant for that topic (`FaultScript::paces`): behind a node the scenario's
+//! script freezes, its producers are not waited for and may fall behind the plant, late but
+//! not lost, and the row waits for them as `sim` has them.
 //!
 //! Like a flight data recorder, the log has a row for every logging instant whose state `k` and
 //! next state `k + 1` reached the recorder, t = 0 included. A topic with no sample to show (none
@@ -20,6 +23,7 @@
 //! whose state or next state never reached the recorder cannot be made: it is counted in
 //! `rows_lost`, with its interval.
 
+use igc::fault::{FaultScript, Topic};
 use igc::log::LogRow;
 use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc_runtime::args::{Clock, Schedule};
@@ -233,8 +237,11 @@ fn row_of(
 pub struct Joiner {
     clock: Clock,
     schedule: Schedule,
-    /// States beyond `k + bound` mean row `k`'s missing samples will not come.
+    /// States beyond `k + bound` mean row `k`'s missing samples will not come (where the
+    /// chain held the plant for them: `script`).
     bound: u64,
+    /// The scenario's scripted faults.
+    script: FaultScript,
     states: BTreeMap<u64, StateMsg>,
     fields: Track<FieldMsg>,
     setpoints: Track<SetpointMsg>,
@@ -256,6 +263,7 @@ impl Joiner {
             clock,
             schedule,
             bound: 2 * schedule.divider.max(1),
+            script: FaultScript::default(),
             states: BTreeMap::new(),
             fields: Track::new(),
             setpoints: Track::new(),
@@ -266,6 +274,31 @@ impl Joiner {
             layout: igc::log::Layout::default(),
             made: Vec::new(),
         }
+    }
+
+    /// The scenario's scripted faults (none by default).
+    pub fn with_script(mut self, script: FaultScript) -> Joiner {
+        self.script = script;
+        self
+    }
+
+    /// Lockstep: can `topic`'s sample computed from state `want` (row `k`'s) no longer come?
+    /// At the stop, or once states beyond `k + bound` came while the chain held the plant for
+    /// that topic at some state from `want` on: its producer was waited for then, so it gave
+    /// up on `want` (it died or was declared lost).
+    fn gone(&self, topic: Topic, want: u64, k: u64, newest: u64, stop: bool) -> bool {
+        if stop {
+            return true;
+        }
+        if newest <= k + self.bound {
+            return false;
+        }
+        let (dt, schedule) = (self.schedule.dt, &self.schedule);
+        self.script.is_empty()
+            || (want..newest - self.bound).any(|j| {
+                self.script
+                    .paces(topic, j as f64 * dt, dt, schedule.is_tick(j))
+            })
     }
 
     /// The plant restarted (its `seq` went back): rows start again from its new states.
@@ -353,7 +386,7 @@ impl Joiner {
                 };
                 if next_seq == k + 1 {
                     let newest = *self.states.keys().next_back().unwrap_or(&k);
-                    match self.make_row(k, base, stop || newest > k + self.bound)? {
+                    match self.make_row(k, base, newest, stop)? {
                         Some(row) => {
                             row.write_line(&self.layout, &mut self.line_buf, out);
                             self.made.push(row);
@@ -376,21 +409,23 @@ impl Joiner {
         }
     }
 
-    /// Row `k`, or `None`: wait (lockstep: a sample may still come).
-    fn make_row(&mut self, k: u64, base: u64, gone: bool) -> Res<Option<LogRow>> {
+    /// Row `k`, or `None`: wait (lockstep: a sample may still come). `newest`: the newest state
+    /// here; `stop`: no more samples will come.
+    fn make_row(&mut self, k: u64, base: u64, newest: u64, stop: bool) -> Res<Option<LogRow>> {
         let (f, s, a) = match self.clock {
             Clock::Lockstep => {
+                let gone = |topic, want| self.gone(topic, want, k, newest, stop);
                 let (Ok(f), Ok(s), Ok(a)) = (
-                    self.fields.lockstep(base, gone),
-                    self.setpoints.lockstep(base, gone),
-                    self.actuators.lockstep(k, gone),
+                    self.fields.lockstep(base, gone(Topic::Field, base)),
+                    self.setpoints.lockstep(base, gone(Topic::Setpoint, base)),
+                    self.actuators.lockstep(k, gone(Topic::Actuator, k)),
                 ) else {
                     return Ok(None);
                 };
                 (f, s, a)
             }
             // A sample computed from a state at or before `k` may still be on its way.
-            Clock::Realtime if !gone => return Ok(None),
+            Clock::Realtime if !(stop || newest > k + self.bound) => return Ok(None),
             Clock::Realtime => (
                 self.fields.realtime(k),
                 self.setpoints.realtime(k),
@@ -628,6 +663,66 @@ mod tests {
             assert_eq!(j.counts.partial_rows_by_topic.actuator, 1);
             assert_eq!((j.counts.rows_lost, j.counts.degraded_rows), (0, 0));
         }
+    }
+
+    /// Lockstep with the outer loop frozen over states 100-399 (plant time 0.1-0.4 s): guidance
+    /// is waited for by no one and falls 300 states behind the plant, its fields late, not
+    /// lost; each row has the field it was computed from, as `sim` has it.
+    fn behind_a_frozen_outer_loop(script: bool) -> (Joiner, Vec<LogRow>) {
+        let freeze = igc::fault::FaultSpec {
+            kind: igc::fault::FaultKind::Freeze,
+            topic: None,
+            node: Some(igc::fault::NodeKind::Outer),
+            t_start: 0.1,
+            t_end: Some(0.4),
+            delay: None,
+            value: None,
+        };
+        let mut j = Joiner::new(Clock::Lockstep, schedule());
+        if script {
+            j = j.with_script(FaultScript::new(&[freeze]));
+        }
+        let mut out = String::new();
+        for k in 0..=450 {
+            j.state(state(k));
+            if k == 400 {
+                for base in (100..=400).step_by(10) {
+                    j.field(field(base), false);
+                }
+            } else if k % 10 == 0 && !(100..400).contains(&k) {
+                j.field(field(k), false);
+            }
+            if k % 10 == 0 && !(100..400).contains(&k) {
+                j.setpoint(setpoint(k), false);
+            }
+            j.actuator(actuator(k), false);
+            j.join(false, &mut out).unwrap();
+        }
+        (j, rows(&out))
+    }
+
+    #[test]
+    fn behind_a_frozen_node_a_late_sample_is_waited_for_not_taken_as_lost() {
+        let (j, r) = behind_a_frozen_outer_loop(true);
+        assert_eq!(r.len(), 45, "rows 0-440");
+        for row in &r {
+            let base = (row.p[0] / 10.0).floor() * 10.0;
+            assert_eq!(row.field[0], base, "row {}: its own field", row.p[0]);
+            let frozen = (100.0..400.0).contains(&row.p[0]);
+            let sp = if frozen { 90.0 } else { base };
+            assert_eq!(
+                row.z_p[0], sp,
+                "row {}: the setpoint before the freeze",
+                row.p[0]
+            );
+        }
+        assert_eq!(
+            j.counts.degraded_rows, 30,
+            "the setpoints of the frozen outer loop"
+        );
+        // Without the script the late fields are taken as lost.
+        let (_, r) = behind_a_frozen_outer_loop(false);
+        assert_eq!(r[15].field[0], 90.0, "row 150: an older field");
     }
 
     #[test]

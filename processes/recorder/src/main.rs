@@ -672,7 +672,8 @@ fn run() -> Res<()> {
         report_path,
     };
 
-    let mut joiner = Joiner::new(a.clock, schedule);
+    let mut joiner =
+        Joiner::new(a.clock, schedule).with_script(igc::fault::FaultScript::new(&sc.faults));
     joiner.layout = layout;
     joiner.counts = report.rows.clone();
     let mut taker = Taker::new(checks, joiner);
