@@ -49,6 +49,16 @@ fn read(path: &Path) -> Vec<u8> {
 
 /// Runs the scenario both ways and compares; returns the output directory of the set.
 fn same_in_process_and_in_lockstep(name: &str, faults: &[String]) -> PathBuf {
+    same_in_process_and_in_lockstep_launches(name, faults, 1)
+}
+
+/// Runs the scenario in-process once and `launches` times in lockstep (`set`, `set-2`, ...),
+/// each launch compared with the in-process run; returns the output directory.
+fn same_in_process_and_in_lockstep_launches(
+    name: &str,
+    faults: &[String],
+    launches: usize,
+) -> PathBuf {
     let out = out_dir(&format!("scripted-{name}"));
     let sc = with_faults(&out, faults);
     let sim_out = out.join("sim");
@@ -62,8 +72,24 @@ fn same_in_process_and_in_lockstep(name: &str, faults: &[String]) -> PathBuf {
         .status()
         .unwrap();
     assert!(sim.success(), "igc sim {}", sc.display());
-    let set_out = out.join("set");
-    std::fs::create_dir_all(&set_out).unwrap();
+    for launch in 1..=launches {
+        let set = match launch {
+            1 => "set".to_string(),
+            n => format!("set-{n}"),
+        };
+        same_as_sim_in_lockstep(
+            &format!("{name}, launch {launch}"),
+            &sc,
+            &sim_out,
+            &out.join(set),
+        );
+    }
+    out
+}
+
+/// One lockstep launch of `sc` into `set_out`, compared with `igc sim`'s output in `sim_out`.
+fn same_as_sim_in_lockstep(name: &str, sc: &Path, sim_out: &Path, set_out: &Path) {
+    std::fs::create_dir_all(set_out).unwrap();
     let mut launch = Launch::start(
         &[
             sc.to_str().unwrap(),
@@ -73,7 +99,7 @@ fn same_in_process_and_in_lockstep(name: &str, faults: &[String]) -> PathBuf {
             DURATION,
             "--no-plots",
         ],
-        &set_out,
+        set_out,
     );
     let code = launch.wait(Duration::from_secs(120));
     let text = launch.stderr_text();
@@ -99,8 +125,29 @@ fn same_in_process_and_in_lockstep(name: &str, faults: &[String]) -> PathBuf {
         read(&set_out.join("log.csv")),
     );
     assert!(a.len() > 1000, "{name}: a short log");
-    assert!(a == b, "{name}: log.csv differs from igc sim's");
-    out
+    assert!(
+        a == b,
+        "{name}: log.csv differs from igc sim's{}",
+        first_difference(&a, &b)
+    );
+}
+
+/// Where two logs first differ: the line of each.
+fn first_difference(a: &[u8], b: &[u8]) -> String {
+    let (a, b) = (String::from_utf8_lossy(a), String::from_utf8_lossy(b));
+    match a
+        .lines()
+        .zip(b.lines())
+        .enumerate()
+        .find(|(_, (x, y))| x != y)
+    {
+        Some((n, (x, y))) => format!(" at line {}:\nigc sim:  {x}\nlockstep: {y}", n + 1),
+        None => format!(
+            " in length ({} and {} lines)",
+            a.lines().count(),
+            b.lines().count()
+        ),
+    }
 }
 
 /// The causes of `node`'s episodes, in order.
@@ -187,5 +234,61 @@ fn corrupted_samples_and_frozen_loops_fail_safe_alike_in_process_and_in_lockstep
     }
     assert!(causes(&out, "inner").contains(&"setpoint-stale".to_string()));
     assert!(causes(&out, "plant").contains(&"command-stale".to_string()));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Faults that overlap, four launches each against one `igc sim`: a command corrupted inside
+/// an interval that drops the commands, just as a frozen inner loop comes back (the corruption,
+/// listed first, wins: the plant rejects it at 6.00 s). The plant did not wait for a command
+/// the drop covered, took the corrupted one at whatever later state it had reached, and the
+/// `invalid-input` bit of `log.csv` moved (6.20 s, 7.04 s, or no logged row) from launch to
+/// launch.
+#[test]
+fn a_corrupted_command_inside_a_drop_behind_a_frozen_inner_loop_is_taken_as_in_process() {
+    let _serial = serial();
+    let out = same_in_process_and_in_lockstep_launches(
+        "corrupt-in-drop",
+        &[
+            freeze_fault("inner", (3.0, 6.0)),
+            corrupt_fault("actuator", 5.0, "inf"),
+            drop_fault("actuator", (4.0, 9.0)),
+        ],
+        4,
+    );
+    assert_eq!(rejected(&out, "plant", "actuator"), 1);
+    let log = std::fs::read_to_string(out.join("set/log.csv")).unwrap();
+    let mut lines = log.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name| header.iter().position(|c| *c == name).unwrap();
+    let (t, failsafe) = (column("t"), column("failsafe"));
+    let flagged: Vec<String> = lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|row| row[failsafe].parse::<u8>().unwrap() & 32 != 0)
+        .map(|row| format!("{:.2}", row[t].parse::<f64>().unwrap()))
+        .collect();
+    assert_eq!(flagged, ["6.00"], "invalid-input on the row of 6.00 s only");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The same class on the other topics, two launches: a setpoint corrupted inside a drop of the
+/// setpoints while the outer loop is frozen (guidance, which no one waits for then, falls
+/// behind the plant: its fields are late, not lost), and a state corrupted inside a drop of
+/// the states.
+#[test]
+fn corrupted_samples_inside_drops_and_a_long_outer_freeze_are_taken_as_in_process() {
+    let _serial = serial();
+    let out = same_in_process_and_in_lockstep_launches(
+        "corrupt-in-drop-outer",
+        &[
+            freeze_fault("outer", (2.0, 5.0)),
+            corrupt_fault("setpoint", 3.0, "inf"),
+            drop_fault("setpoint", (2.5, 6.0)),
+            corrupt_fault("state", 7.2, "nan"),
+            drop_fault("state", (7.0, 7.5)),
+        ],
+        2,
+    );
+    assert_eq!(rejected(&out, "inner", "setpoint"), 1);
+    assert_eq!(rejected(&out, "inner", "state"), 1);
     let _ = std::fs::remove_dir_all(&out);
 }
