@@ -2,7 +2,7 @@
 //! runs, over an interval of plant time. The in-process simulation and the process set apply the
 //! same script at the same place (the receiving side of a topic, the stepping of a node), so a
 //! lockstep run and `igc sim` see the same faults at the same plant times and engage the same
-//! failsafes.
+//! failsafes. Where two faults on one topic apply to a sample, the first listed decides.
 //!
 //! ```toml
 //! [[fault]]
