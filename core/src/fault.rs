@@ -281,7 +281,7 @@ impl FaultScript {
             Topic::Setpoint => NodeKind::Outer,
             Topic::Actuator => NodeKind::Inner,
         };
-        let previous_state_t = (t > TIME_EPS).then(|| t - dt);
+        let previous_state_t = (t > TIME_EPS).then_some(t - dt);
         let state_lost = self.delivery(Topic::State, t, previous_state_t) == Delivery::Drop;
         state_lost || self.frozen(producer, t)
     }
@@ -294,7 +294,7 @@ impl FaultScript {
     /// the plant, so an observer cannot take "later states came" as "this sample is lost".
     /// False where unsure.
     pub fn paces(&self, topic: Topic, t: f64, dt: f64, tick: bool) -> bool {
-        let previous_state_t = (t > TIME_EPS).then(|| t - dt);
+        let previous_state_t = (t > TIME_EPS).then_some(t - dt);
         let state_ok = self.delivery(Topic::State, t, previous_state_t) == Delivery::Deliver;
         let steps = |node| state_ok && !self.frozen(node, t);
         let actuator = steps(NodeKind::Inner);
