@@ -2,7 +2,7 @@
 //! runs, over an interval of plant time. The in-process simulation and the process set apply the
 //! same script at the same place (the receiving side of a topic, the stepping of a node), so a
 //! lockstep run and `igc sim` see the same faults at the same plant times and engage the same
-//! failsafes.
+//! failsafes. Where two faults on one topic apply to a sample, the first listed decides.
 //!
 //! ```toml
 //! [[fault]]
@@ -267,19 +267,44 @@ impl FaultScript {
             .reduce(f64::max)
     }
 
-    /// Will the sample of `topic` computed from the state at plant time `t` never reach its
-    /// consumer? It is dropped, or its producer is frozen or never got that state. In lockstep a
-    /// consumer does not wait for such a sample: the script is known to both sides. (A delayed
-    /// sample does come: the consumer waits for it, then holds it.)
-    pub fn withheld(&self, topic: Topic, t: f64) -> bool {
-        let dropped = |topic| self.delivery(topic, t, Some(t)) == Delivery::Drop;
+    /// Will the producer of `topic` publish nothing computed from the state at plant time `t`?
+    /// It is frozen, or that state never reached it (dropped; `dt`, the plant period, gives the
+    /// time of the state before it, for a corrupt fault on states). In lockstep a consumer does
+    /// not wait for such a sample: the script is known to both sides. It does wait for every
+    /// other one, also one that its own inlet then drops, corrupts or holds: the inlet decides
+    /// on a sample that came, so the consumer takes it at the same state as `sim` does, and no
+    /// process runs ahead of the ones still computing from its states.
+    pub fn unpublished(&self, topic: Topic, t: f64, dt: f64) -> bool {
         let producer = match topic {
-            Topic::State => return dropped(Topic::State),
+            Topic::State => return false, // the plant publishes every state
             Topic::Field => NodeKind::Guidance,
             Topic::Setpoint => NodeKind::Outer,
             Topic::Actuator => NodeKind::Inner,
         };
-        dropped(topic) || dropped(Topic::State) || self.frozen(producer, t)
+        let previous_state_t = (t > TIME_EPS).then_some(t - dt);
+        let state_lost = self.delivery(Topic::State, t, previous_state_t) == Delivery::Drop;
+        state_lost || self.frozen(producer, t)
+    }
+
+    /// Lockstep: is the plant held at the state at plant time `t` (an outer `tick` or not) until
+    /// the sample of `topic` computed from it is published? The plant waits for the command,
+    /// the inner loop on a tick for the setpoint, the outer loop for the field: a chain of
+    /// waits that the script breaks where a node is frozen or a state is dropped or corrupted
+    /// (an invalid state is answered at once). Where it is broken the producer may fall behind
+    /// the plant, so an observer cannot take "later states came" as "this sample is lost".
+    /// False where unsure.
+    pub fn paces(&self, topic: Topic, t: f64, dt: f64, tick: bool) -> bool {
+        let previous_state_t = (t > TIME_EPS).then_some(t - dt);
+        let state_ok = self.delivery(Topic::State, t, previous_state_t) == Delivery::Deliver;
+        let steps = |node| state_ok && !self.frozen(node, t);
+        let actuator = steps(NodeKind::Inner);
+        let setpoint = tick && actuator && steps(NodeKind::Outer);
+        match topic {
+            Topic::State => true,
+            Topic::Actuator => actuator,
+            Topic::Setpoint => setpoint,
+            Topic::Field => setpoint && steps(NodeKind::Guidance),
+        }
     }
 }
 
@@ -307,8 +332,8 @@ mod tests {
         assert_eq!(s.delivery(Topic::Field, 1.99, None), Delivery::Drop);
         assert_eq!(s.delivery(Topic::Field, 2.0, None), Delivery::Deliver);
         assert_eq!(s.delivery(Topic::Setpoint, 1.5, None), Delivery::Deliver);
-        assert!(s.withheld(Topic::Field, 1.5));
-        assert!(!s.withheld(Topic::Field, 2.5));
+        // A dropped sample is still published: its consumer waits for it, then drops it.
+        assert!(!s.unpublished(Topic::Field, 1.5, 0.001));
     }
 
     #[test]
@@ -346,9 +371,64 @@ mod tests {
         assert!(s.frozen(NodeKind::Outer, 1.0));
         assert!(!s.frozen(NodeKind::Inner, 1.0));
         assert!(!s.frozen(NodeKind::Outer, 2.0));
-        assert!(s.withheld(Topic::Setpoint, 1.2), "its producer is frozen");
-        assert!(!s.withheld(Topic::Field, 1.5), "a delayed sample comes");
+        assert!(
+            s.unpublished(Topic::Setpoint, 1.2, 0.001),
+            "its producer is frozen"
+        );
+        assert!(
+            !s.unpublished(Topic::Field, 1.5, 0.001),
+            "a delayed sample comes"
+        );
         assert_eq!(s.frozen_until(NodeKind::Outer, 1.2), Some(2.0));
+    }
+
+    #[test]
+    fn a_corrupt_sample_inside_a_drop_is_delivered_and_waited_for() {
+        // As the script of issue 20 item 9 orders it: the corrupt fault first.
+        let corrupt = FaultSpec {
+            kind: FaultKind::Corrupt,
+            topic: Some(Topic::Actuator),
+            node: None,
+            t_start: 5.0,
+            t_end: None,
+            delay: None,
+            value: Some(f64::INFINITY),
+        };
+        let mut drop = spec(FaultKind::Drop);
+        (drop.topic, drop.t_start, drop.t_end) = (Some(Topic::Actuator), 4.0, Some(9.0));
+        let s = FaultScript::new(&[corrupt, drop]);
+        assert_eq!(
+            s.delivery(Topic::Actuator, 6.0, Some(2.999)),
+            Delivery::Corrupt(f64::INFINITY)
+        );
+        assert!(!s.unpublished(Topic::Actuator, 6.0, 0.001));
+        assert!(s.paces(Topic::Actuator, 6.0, 0.001, false));
+    }
+
+    #[test]
+    fn a_corrupted_or_dropped_state_or_a_frozen_node_unpaces_what_follows_it() {
+        let mut corrupt = spec(FaultKind::Corrupt);
+        (corrupt.topic, corrupt.t_start, corrupt.t_end) = (Some(Topic::State), 1.2, None);
+        corrupt.value = Some(f64::NAN);
+        let mut drop = spec(FaultKind::Drop);
+        drop.topic = Some(Topic::State);
+        let mut freeze = spec(FaultKind::Freeze);
+        (freeze.topic, freeze.node, freeze.t_start, freeze.t_end) =
+            (None, Some(NodeKind::Outer), 3.0, Some(4.0));
+        let s = FaultScript::new(&[corrupt, drop, freeze]);
+        let dt = 0.001;
+        // The corrupted state (listed first) reaches the nodes: the inner loop answers it.
+        assert!(!s.unpublished(Topic::Actuator, 1.2, dt));
+        assert!(s.unpublished(Topic::Actuator, 1.201, dt), "dropped");
+        for topic in [Topic::Field, Topic::Setpoint, Topic::Actuator] {
+            assert!(!s.paces(topic, 1.2, dt, true), "{topic:?}");
+            assert!(!s.paces(topic, 1.5, dt, true), "{topic:?}");
+            assert!(s.paces(topic, 2.5, dt, true), "{topic:?}");
+        }
+        assert!(!s.paces(Topic::Setpoint, 2.501, dt, false), "not a tick");
+        assert!(s.paces(Topic::Actuator, 3.5, dt, true));
+        assert!(!s.paces(Topic::Setpoint, 3.5, dt, true), "outer frozen");
+        assert!(!s.paces(Topic::Field, 3.5, dt, true), "no one waits for it");
     }
 
     #[test]
