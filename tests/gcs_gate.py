@@ -23,6 +23,16 @@ it), from the ground station's socket and ids:
 - `reader` (250/190, no key, another socket) reads k_v, and counts the vehicle's heartbeats
   it can decode without the key; `intruder` (250/190, unsigned) sends PARAM_SET.
 
+With `--attack stitch` (signing off) instead: `forger` (the ground station's ids, another
+socket) sends a PARAM_SET k_v cut before its last byte (its checksum's high byte chosen as
+0xFD, the first byte of any MAVLink 2 frame); then `gcs` sends its heartbeat (which must
+bind its address: it must not complete the forger's frame) and PARAM_SET k_v 8.
+
+With `--attack borrow --key FILE`: `gcs` sends its signed heartbeat; then twice an
+`intruder` (250/190, no key, another socket) sends a frame flagged signed without its 13
+signature bytes, and `gcs` a signed PARAM_SET right after it (k_v 8, then 7): both must be
+applied and answered.
+
 For each step it records the answers: the PARAM_VALUE of k_v, the COMMAND_ACK result, and the
 STATUSTEXTs in between. It also checks every frame the vehicle sent: signed or not, and (with
 the key) whether pymavlink accepts its signature. Prints one line `gate: {...}` (JSON), exits
@@ -40,6 +50,7 @@ import socket  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
+from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 ARM = mav.MAV_CMD_COMPONENT_ARM_DISARM
@@ -240,12 +251,67 @@ def signed_run(vehicle, sysid, key):
     return out
 
 
+def cut_param_set(sysid, value):
+    """A PARAM_SET k_v from 255/190 (sequence 0) at a value near `value` whose frame ends in
+    0xFD, without that last byte; and the value."""
+    while True:
+        m = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        frame = m.param_set_encode(sysid, 1, b"k_v", value, mav.MAV_PARAM_TYPE_REAL32).pack(m)
+        if frame[-1] == 0xFD:
+            return frame[:-1], value
+        value += 0.001
+
+
+def flagged_signed_heartbeat(sender):
+    """A heartbeat of `sender` with the signed flag set, its checksum fixed, no signature."""
+    frame = bytearray(heartbeat(sender).pack(sender.mav))
+    frame[2] |= 1
+    crc = mavutil.x25crc(bytes(frame[1:-2]))
+    crc.accumulate(bytes([mav.MAVLink_heartbeat_message.crc_extra]))
+    frame[-2:] = crc.crc.to_bytes(2, "little")
+    return bytes(frame)
+
+
+def stitch_run(vehicle, sysid):
+    v = vehicle.addr
+    out = {}
+    forger = Sender(v, 255, 190)
+    cut, value = cut_param_set(sysid, 3.0)
+    forger.sock.sendto(cut, v)
+    out["forged_value"] = value
+    time.sleep(0.05)
+    gcs = Sender(v, 255, 190)
+    gcs.send(heartbeat(gcs))
+    out["gcs_address"] = "%s:%d" % gcs.sock.getsockname()
+    # The forged value must not come back (nothing in force changed).
+    found, got = vehicle.answers(
+        lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "k_v", timeout=1.0
+    )
+    out["after_forgery"] = record(found, got, "param")
+    out["gcs_set"] = step(vehicle, gcs, param_set(gcs, sysid, APPLIED_K_V), "param", sysid)
+    return out
+
+
+def borrow_run(vehicle, sysid, key):
+    v = vehicle.addr
+    out = {}
+    gcs = Sender(v, 255, 190, key=key, link_id=1)
+    gcs.send(heartbeat(gcs))
+    time.sleep(0.2)
+    intruder = Sender(v, 250, 190)
+    for name, value in (("first", APPLIED_K_V), ("second", APPLIED_K_V - 1.0)):
+        intruder.sock.sendto(flagged_signed_heartbeat(intruder), v)
+        out[name] = step(vehicle, gcs, param_set(gcs, sysid, value), "param", sysid)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--key", default=None)
     ap.add_argument("--system-id", type=int, default=1)
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--attack", choices=["stitch", "borrow"], default=None)
     args = ap.parse_args(argv)
     try:
         key = None if args.key is None else key_of(args.key)
@@ -257,7 +323,11 @@ def main(argv=None):
     if not vehicle.wait_heartbeat(args.seconds):
         print("gate: error: no heartbeat from the vehicle", flush=True)
         return 2
-    if key is None:
+    if args.attack == "stitch":
+        out = stitch_run(vehicle, args.system_id)
+    elif args.attack == "borrow":
+        out = borrow_run(vehicle, args.system_id, key)
+    elif key is None:
         out = unsigned_run(vehicle, args.system_id)
     else:
         out = signed_run(vehicle, args.system_id, key)

@@ -827,3 +827,363 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
     }
     out
 }
+
+// ---- gcs_input: the ground-station endpoint (frame reader, budgets, gate, signing, answers) ---
+
+use igc_mavlink::frame::{Framing, LinkCounters};
+use igc_mavlink::gate::GcsConfig;
+use igc_mavlink::inbound::{answer_len, Admission, Inbound, Limits};
+use igc_mavlink::signing::{Key, Signing};
+use igc_mavlink::vehicle::{Answer, Endpoint, Now};
+use mavlink::dialects::common as mav;
+use std::net::SocketAddr;
+
+/// The scenario the endpoint flies (read once: the fuzzer runs the target millions of times).
+fn gcs_scenario() -> &'static igc::scenario::Scenario {
+    static SCENARIO: std::sync::OnceLock<igc::scenario::Scenario> = std::sync::OnceLock::new();
+    SCENARIO.get_or_init(|| {
+        igc::scenario::Scenario::from_str_at(SEEDS[0], Path::new("paper-simulink.toml"))
+            .unwrap_or_else(|e| panic!("{e}"))
+    })
+}
+
+/// What one `gcs_input` run saw, for the regression tests.
+#[derive(Debug)]
+pub struct GcsOutcome {
+    pub link: LinkCounters,
+    pub datagrams: usize,
+    pub answers: usize,
+    /// Changes sent on to the plant's slot.
+    pub changes: usize,
+}
+
+/// The senders of the fuzzed link: 0 is the ground station (255/190, the only one with the
+/// key); 1 another system; 2 the ground station's ids from another address; 3 any ids.
+const SENDERS: usize = 4;
+
+fn sender_address(i: usize) -> SocketAddr {
+    SocketAddr::from(([127, 0, 0, 1], 14_550 + i as u16))
+}
+
+const PARAM_NAMES: &[&str] = &[
+    "k_v",
+    "v_r",
+    "lambda",
+    "d_in",
+    "psi_d",
+    "",
+    "nope",
+    "k_g_obstacle",
+];
+
+const COMMANDS: &[u32] = &[512, 520, 410, 400, 176, 246, 511, 45_000, 0];
+
+/// One message a sender might send (its fields from the fuzzer's bytes).
+#[allow(deprecated)] // MISSION_REQUEST, as ground stations still send it
+fn gcs_message(b: &mut Bytes) -> MavMessage {
+    let target_system = if b.byte() < 240 { 1 } else { b.byte() };
+    let target_component = if b.byte() < 240 { 1 } else { b.byte() };
+    match b.byte() % 10 {
+        0 | 1 => MavMessage::PARAM_SET(mav::PARAM_SET_DATA {
+            param_value: b.pick(F32S),
+            target_system,
+            target_component,
+            param_id: b.pick(PARAM_NAMES).into(),
+            param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+        2 => MavMessage::PARAM_REQUEST_LIST(mav::PARAM_REQUEST_LIST_DATA {
+            target_system,
+            target_component,
+        }),
+        3 => MavMessage::PARAM_REQUEST_READ(mav::PARAM_REQUEST_READ_DATA {
+            param_index: b.u16() as i16 % 24,
+            target_system,
+            target_component,
+            param_id: b.pick(PARAM_NAMES).into(),
+        }),
+        4 => MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA {
+            mavtype: mav::MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        }),
+        5 => {
+            let id = b.pick(COMMANDS);
+            let mut m = MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+                target_system,
+                target_component,
+                param1: b.pick(F32S),
+                ..Default::default()
+            });
+            if let MavMessage::COMMAND_LONG(c) = &mut m {
+                if let Some(cmd) = num_traits_from_u32(id) {
+                    c.command = cmd;
+                }
+            }
+            m
+        }
+        6 => MavMessage::MISSION_COUNT(mav::MISSION_COUNT_DATA {
+            count: b.u16(),
+            target_system,
+            target_component,
+            ..Default::default()
+        }),
+        7 => MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+            tc1: 0,
+            ts1: b.u16() as i64,
+            target_system,
+            target_component,
+        }),
+        8 => MavMessage::FILE_TRANSFER_PROTOCOL(mav::FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system,
+            target_component,
+            payload: {
+                let mut p = [0u8; 251];
+                for x in p.iter_mut().take(16) {
+                    *x = b.byte();
+                }
+                p
+            },
+        }),
+        _ => MavMessage::MISSION_REQUEST(mav::MISSION_REQUEST_DATA {
+            seq: b.u16(),
+            target_system,
+            target_component,
+            ..Default::default()
+        }),
+    }
+}
+
+/// A `MavCmd` the dialect knows, by id.
+fn num_traits_from_u32(id: u32) -> Option<mav::MavCmd> {
+    let mut payload = [0u8; 33];
+    payload[28..30].copy_from_slice(&(id as u16).to_le_bytes());
+    match MavMessage::parse(mavlink::MavlinkVersion::V2, 76, &payload) {
+        Ok(MavMessage::COMMAND_LONG(c)) => Some(c.command),
+        _ => None,
+    }
+}
+
+/// Sets the signed flag of a MAVLink 2 frame and fixes its checksum (no signature appended).
+fn flag_signed(frame: &mut [u8]) {
+    if frame.len() > 2 && frame[0] == STX_V2 {
+        frame[2] |= 1;
+        fix_crc(frame);
+    }
+}
+
+/// One datagram of the fuzzed link: its sender, its bytes, ms since the previous one.
+type Datagram = (usize, Vec<u8>, u8);
+
+/// Decodes the fuzzer's bytes into datagrams, and the frames signed with the key.
+///
+/// Each datagram starts with a sender byte and a gap byte (ms since the previous one). Raw
+/// mode: then a length byte and that many bytes. Recipe mode: an opcode and a message
+/// ([`gcs_message`]) framed with the sender's ids, signed with the key (the ground station
+/// only), with a wrong key or not at all, then cut, flagged signed without a signature,
+/// doubled, bit-flipped, replaced by the ground station's last frame (a replay) or left alone.
+fn gcs_datagrams(b: &mut Bytes, raw: bool, key: &Key) -> (Vec<Datagram>, Vec<Vec<u8>>) {
+    let mut out = Vec::new();
+    let mut signed_with_key = Vec::new();
+    let mut own = Signing::new(key.clone(), 1);
+    let mut wrong = Signing::new(Key::from_passphrase("guess"), 1);
+    let mut seq = 0u8;
+    let mut ts = 500_000_000_000u64;
+    for _ in 0..96 {
+        if b.is_empty() {
+            break;
+        }
+        let sender = b.byte() as usize % SENDERS;
+        let gap_ms = b.byte();
+        if raw {
+            let n = b.byte() as usize;
+            out.push((
+                sender,
+                (0..n).map(|_| b.byte()).collect::<Vec<u8>>(),
+                gap_ms,
+            ));
+            continue;
+        }
+        let op = b.byte();
+        let system = match sender {
+            0 | 2 => 255,
+            1 => 250,
+            _ => b.byte(),
+        };
+        let m = gcs_message(b);
+        seq = seq.wrapping_add(1);
+        let mut frame = hil::encode(system, 190, seq, &m);
+        ts += 1 + u64::from(b.byte());
+        match (op >> 4) % 4 {
+            1 if sender == 0 => {
+                own.sign(&mut frame, MavMessage::extra_crc(m.message_id()), ts);
+                signed_with_key.push(frame.clone());
+            }
+            2 => wrong.sign(&mut frame, MavMessage::extra_crc(m.message_id()), ts),
+            _ => {}
+        }
+        match op % 8 {
+            // Cut before its end (a frame the next datagram must not complete).
+            0 => {
+                let at = b.u16() as usize % frame.len().max(1);
+                frame.truncate(at);
+            }
+            // Flagged signed, without the 13 signature bytes.
+            1 => flag_signed(&mut frame),
+            // Two frames in one datagram (the second from the same sender).
+            2 => {
+                let second = hil::encode(system, 190, seq, &gcs_message(b));
+                frame.extend(second);
+            }
+            // A bit flipped on the way.
+            3 if !frame.is_empty() => {
+                let i = b.u16() as usize % frame.len();
+                frame[i] ^= 1 << (b.byte() % 8);
+            }
+            // The ground station's last signed frame again (a replay), from this sender.
+            4 => {
+                if let Some((_, last, _)) = out.iter().rev().find(|(s, _, _)| *s == 0) {
+                    frame = last.clone();
+                }
+            }
+            _ => {}
+        }
+        out.push((sender, frame, gap_ms));
+    }
+    (out, signed_with_key)
+}
+
+/// Target `gcs_input`. The first byte: signing on (bit 0), raw datagrams or a recipe (bit 1,
+/// [`gcs_datagrams`]), UDP datagrams or a TCP stream (bit 2; a stream has one peer and no
+/// addresses). Every datagram goes through what `igc-gcs` does with it: the reader thread's
+/// [`Admission`] (UDP), then [`Inbound::on_bytes`], then the paced parameter lists.
+///
+/// Checked: no panic; every byte counted (`bytes = frame_bytes + garbage_bytes +
+/// unfinished_bytes +` what a stream holds); on UDP a change reaches the plant's slot only in
+/// a datagram from the address the gate has bound (with signing on, in a recipe, only in a
+/// frame signed with the key, which only the ground station holds); the gate's counters add up; every answer encodes, and all
+/// answers together stay within the answer budgets for the time that passed.
+pub fn gcs_input(data: &[u8]) -> GcsOutcome {
+    let mut b = Bytes { data };
+    let mode = b.byte();
+    let signing_on = mode & 1 != 0;
+    let raw = mode & 2 == 0;
+    let framing = if mode & 4 == 0 {
+        Framing::Datagrams
+    } else {
+        Framing::Stream
+    };
+    let key = Key::from_passphrase("correct horse battery staple");
+    let (datagrams, signed_with_key) = gcs_datagrams(&mut b, raw, &key);
+    let sc = gcs_scenario();
+    let mut endpoint = Endpoint::new(sc);
+    let limits = Limits::default();
+    let gcs = GcsConfig {
+        system_id: 255,
+        component_id: None,
+    };
+    let mut inbound = Inbound::new(gcs, sc.hil.system_id, framing, limits, signing_on);
+    let mut admission = Admission::new(limits, 0);
+    let mut vehicle_signing = signing_on.then(|| Signing::new(key.clone(), 0));
+    let mut now_ns = 0i64;
+    let mut pushed = 0u64;
+    let (mut answers, mut answer_bytes, mut changes) = (0usize, 0usize, 0usize);
+    let count = |a: &[Answer], answers: &mut usize, bytes: &mut usize| {
+        for x in a {
+            if let Answer::Message(m) = x {
+                let _ = hil::encode(1, 1, 0, m);
+            }
+            *bytes += answer_len(x, signing_on);
+        }
+        *answers += a.len();
+    };
+    for (sender, bytes, gap_ms) in &datagrams {
+        now_ns += i64::from(*gap_ms) * 1_000_000;
+        let from = (framing == Framing::Datagrams).then(|| sender_address(*sender));
+        if let Some(addr) = from {
+            if !admission.admit(addr, bytes.len(), inbound.ground_station_address(), now_ns) {
+                continue;
+            }
+        }
+        pushed += bytes.len() as u64;
+        let now = Now {
+            clock_ns: now_ns,
+            ..Now::default()
+        };
+        let before = endpoint.outbox.len();
+        let a = inbound.on_bytes(
+            bytes,
+            from,
+            &mut endpoint,
+            vehicle_signing.as_mut(),
+            500_000_000_000 + (now_ns / 10_000) as u64,
+            &now,
+        );
+        count(&a, &mut answers, &mut answer_bytes);
+        if endpoint.outbox.len() > before {
+            if let Some(addr) = from {
+                assert_eq!(
+                    inbound.gate.bound(),
+                    Some(Some(addr)),
+                    "a change from {addr}, not the bound address"
+                );
+                // Only the ground station holds the key: a change passes in a frame it signed
+                // (its own datagram, or another sender's replay of it that came first).
+                if signing_on && !raw {
+                    let carries = |f: &Vec<u8>| bytes.windows(f.len()).any(|w| w == f.as_slice());
+                    assert!(
+                        signed_with_key.iter().any(carries),
+                        "a change without a frame signed with the key, from sender {sender}"
+                    );
+                }
+            }
+            changes += endpoint.outbox.len() - before;
+        }
+        endpoint.outbox.clear();
+        let paced = inbound.paced(&endpoint, now_ns);
+        count(&paced, &mut answers, &mut answer_bytes);
+        let _ = endpoint.expire(&now);
+    }
+    // The rest of the parameter lists.
+    for _ in 0..64 {
+        if inbound.lists_in_progress() == 0 {
+            break;
+        }
+        now_ns += 10_000_000;
+        let paced = inbound.paced(&endpoint, now_ns);
+        count(&paced, &mut answers, &mut answer_bytes);
+    }
+    let link = inbound.reader.counters;
+    assert_eq!(link.bytes, pushed, "{link:?}");
+    assert_eq!(
+        link.bytes,
+        link.frame_bytes
+            + link.garbage_bytes
+            + link.unfinished_bytes
+            + inbound.reader.buffered() as u64,
+        "{link:?}"
+    );
+    if framing == Framing::Stream {
+        assert_eq!(link.unfinished_frames, 0, "{link:?}");
+    }
+    let g = inbound.gate.counters;
+    assert_eq!(g.changes, g.authorised + g.refused(), "{g:?}");
+    let l = inbound.counters;
+    assert!(
+        l.dropped_changes + l.dropped_lists + l.dropped_reads <= link.frames,
+        "{l:?} {link:?}"
+    );
+    // The ground station's own budget and everyone else's, for the time that passed.
+    let t_s = now_ns as f64 * 1e-9;
+    let budget = |r: igc_mavlink::inbound::Rate| r.burst + r.per_s * t_s;
+    let bound = budget(limits.answer_bytes) + budget(limits.others_answer_bytes);
+    assert!(
+        answer_bytes as f64 <= bound + 1.0,
+        "{answer_bytes} answer bytes in {t_s} s, budget {bound}"
+    );
+    GcsOutcome {
+        link,
+        datagrams: datagrams.len(),
+        answers,
+        changes,
+    }
+}

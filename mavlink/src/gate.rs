@@ -18,8 +18,9 @@
 //! ([`refusal`]), and counted per reason ([`GateCounters`]). A command id the dialect does not
 //! know cannot be applied by the endpoint; it passes, and is answered `UNSUPPORTED` as before.
 
+use crate::frame::Frame;
 use crate::signing::{Check, Signing};
-use crate::vehicle::{param_name, Answer, Frame, Incoming, MavMessage, Params, COMPONENT};
+use crate::vehicle::{param_name, Answer, Incoming, MavMessage, Params, COMPONENT};
 use mavlink::dialects::common as mav;
 use mavlink::{MavHeader, Message};
 use serde::Serialize;
@@ -364,9 +365,10 @@ impl Gate {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frame::{FrameReader, Framing};
     use crate::hil;
     use crate::signing::Key;
-    use crate::vehicle::{Counters, Endpoint, FrameReader, Now};
+    use crate::vehicle::{Endpoint, Now};
     use igc::scenario::Scenario;
 
     fn scenario() -> Scenario {
@@ -402,9 +404,9 @@ mod tests {
         if let Some((s, ts)) = signing {
             s.sign(&mut bytes, MavMessage::extra_crc(m.message_id()), ts);
         }
-        let mut c = Counters::default();
-        let mut f = FrameReader::new().push_frames(&bytes, &mut c);
-        assert_eq!(f.len(), 1, "{c:?}");
+        let mut r = FrameReader::new(Framing::Datagrams);
+        let mut f = r.push_frames(&bytes);
+        assert_eq!(f.len(), 1, "{:?}", r.counters);
         f.remove(0)
     }
 

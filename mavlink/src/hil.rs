@@ -40,15 +40,18 @@
 //!
 //! ```text
 //! pub fn LinkDecoder::new(config: FilterConfig) -> LinkDecoder
+//! pub fn LinkDecoder::with_framing(config: FilterConfig, framing: Framing) -> LinkDecoder
 //! pub fn LinkDecoder::push(&mut self, bytes: &[u8]) -> Vec<Accepted>
 //! pub fn LinkDecoder::counters(&self) -> &Counters
 //! ```
 //!
-//! `push` takes raw link bytes in chunks of any size (a TCP read, a UDP datagram, one byte),
-//! frames MAVLink 2, and returns the states (and heartbeats) that pass the filter; everything
+//! `push` takes raw link bytes: on a stream in chunks of any size (a TCP read, one byte), on
+//! UDP one datagram at a time, each parsed on its own ([`crate::frame`], the crate's one
+//! frame scanner); it frames MAVLink 2, and returns the states (and heartbeats) that pass the filter; everything
 //! else is counted in [`Counters`], never an error and never a panic, whatever the bytes.
 //! A fuzz target is one line: `LinkDecoder::new(FilterConfig::default()).push(data);`.
 
+use crate::frame::{Framing, Piece, Scanner, STX_V2};
 use igc::plant::PlantState;
 use igc::rotors::{Allocated, RotorForces};
 pub use igc::scenario::{Home, StateSource};
@@ -618,92 +621,26 @@ pub enum Accepted {
     Heartbeat,
 }
 
-const STX_V1: u8 = 0xFE;
-const STX_V2: u8 = 0xFD;
-const IFLAG_SIGNED: u8 = 0x01;
-const SIGNATURE_LEN: usize = 13;
-
-enum Candidate {
-    NeedMore,
-    Bad,
-    V1(usize),
-    V2(usize),
-}
-
-fn extra_crc(id: u32) -> Option<u8> {
-    MavMessage::default_message_from_id(id).map(|_| MavMessage::extra_crc(id))
-}
-
-fn checksum_ok(body: &[u8], id: u32, crc: [u8; 2]) -> bool {
-    extra_crc(id).is_some_and(|e| mavlink::calculate_crc(body, e) == u16::from_le_bytes(crc))
-}
-
-/// Classifies the bytes at a start-of-frame marker.
-fn candidate(b: &[u8]) -> Candidate {
-    match b.first() {
-        Some(&STX_V2) => {
-            if b.len() < 3 {
-                return Candidate::NeedMore;
-            }
-            let flags = b[2];
-            if flags & !IFLAG_SIGNED != 0 {
-                return Candidate::Bad;
-            }
-            let n = b[1] as usize;
-            let total = 12
-                + n
-                + if flags & IFLAG_SIGNED != 0 {
-                    SIGNATURE_LEN
-                } else {
-                    0
-                };
-            if b.len() < total {
-                return Candidate::NeedMore;
-            }
-            let id = u32::from_le_bytes([b[7], b[8], b[9], 0]);
-            if checksum_ok(&b[1..10 + n], id, [b[10 + n], b[11 + n]]) {
-                Candidate::V2(total)
-            } else {
-                Candidate::Bad
-            }
-        }
-        Some(&STX_V1) => {
-            if b.len() < 2 {
-                return Candidate::NeedMore;
-            }
-            let n = b[1] as usize;
-            let total = 8 + n;
-            if b.len() < total {
-                return Candidate::NeedMore;
-            }
-            if checksum_ok(&b[1..6 + n], b[5] as u32, [b[6 + n], b[7 + n]]) {
-                Candidate::V1(total)
-            } else {
-                Candidate::Bad
-            }
-        }
-        _ => Candidate::Bad,
-    }
-}
-
-fn is_marker(b: u8) -> bool {
-    b == STX_V1 || b == STX_V2
-}
-
 /// The input filter: MAVLink 2 framing, system id, values, time order (see the module docs).
 #[derive(Debug, Clone)]
 pub struct LinkDecoder {
     config: FilterConfig,
-    buf: Vec<u8>,
+    scanner: Scanner,
     last_time_usec: Option<u64>,
     counters: Counters,
 }
 
 impl LinkDecoder {
+    /// The filter of a byte stream (TCP, serial).
     pub fn new(config: FilterConfig) -> LinkDecoder {
+        LinkDecoder::with_framing(config, Framing::Stream)
+    }
+
+    /// The filter of a link of this framing: a UDP link's datagrams are parsed each on its own.
+    pub fn with_framing(config: FilterConfig, framing: Framing) -> LinkDecoder {
         LinkDecoder {
             config,
-            buf: Vec::with_capacity(1024),
+            scanner: Scanner::new(framing),
             last_time_usec: None,
             counters: Counters::default(),
         }
@@ -713,58 +650,34 @@ impl LinkDecoder {
         &self.counters
     }
 
-    /// Feeds link bytes; returns what passed the filter, in order. An incomplete frame at the
-    /// end waits for the next call, unless a complete valid frame after it shows that it will
-    /// never complete (a truncated frame): then it is rejected at once, so a lockstep peer
-    /// waiting for an answer to that next frame is not kept waiting.
+    /// Reads the link as `framing` from now on (the link is known once open); a stream's
+    /// unfinished frame is dropped.
+    pub fn set_framing(&mut self, framing: Framing) {
+        self.scanner = Scanner::new(framing);
+    }
+
+    /// Feeds link bytes (a datagram, with [`Framing::Datagrams`]); returns what passed the
+    /// filter, in order. On a stream an incomplete frame at the end waits for the next call,
+    /// unless a complete valid frame after it shows that it will never complete (a truncated
+    /// frame): then it is rejected at once, so a lockstep peer waiting for an answer to that
+    /// next frame is not kept waiting. A datagram's unfinished frame is rejected at its end.
     pub fn push(&mut self, bytes: &[u8]) -> Vec<Accepted> {
         let mut out = Vec::new();
         self.counters.bytes += bytes.len() as u64;
-        self.buf.extend_from_slice(bytes);
-        let mut pos = 0;
-        while pos < self.buf.len() {
-            let Some(skip) = self.buf[pos..].iter().position(|&b| is_marker(b)) else {
-                self.counters.garbage_bytes += (self.buf.len() - pos) as u64;
-                pos = self.buf.len();
-                break;
-            };
-            self.counters.garbage_bytes += skip as u64;
-            pos += skip;
-            match candidate(&self.buf[pos..]) {
-                Candidate::NeedMore => {
-                    let later = (pos + 1..self.buf.len()).find(|&j| {
-                        is_marker(self.buf[j])
-                            && matches!(
-                                candidate(&self.buf[j..]),
-                                Candidate::V1(_) | Candidate::V2(_)
-                            )
-                    });
-                    match later {
-                        Some(j) => {
-                            self.counters.bad_frames += 1;
-                            self.counters.garbage_bytes += (j - pos) as u64;
-                            pos = j;
-                        }
-                        None => break,
-                    }
-                }
-                Candidate::Bad => {
-                    self.counters.bad_frames += 1;
-                    self.counters.garbage_bytes += 1;
-                    pos += 1;
-                }
-                Candidate::V1(n) => {
-                    self.counters.mavlink1 += 1;
-                    pos += n;
-                }
-                Candidate::V2(n) => {
-                    let frame: Vec<u8> = self.buf[pos..pos + n].to_vec();
-                    self.frame(&frame, &mut out);
-                    pos += n;
-                }
+        let mut frames = Vec::new();
+        let c = &mut self.counters;
+        self.scanner.push(bytes, &mut |piece| match piece {
+            Piece::Noise(n) => c.garbage_bytes += n as u64,
+            Piece::Broken(n) | Piece::Unfinished(n) => {
+                c.bad_frames += 1;
+                c.garbage_bytes += n as u64;
             }
+            Piece::Frame(f) if f[0] == STX_V2 => frames.push(f.to_vec()),
+            Piece::Frame(_) => c.mavlink1 += 1,
+        });
+        for f in frames {
+            self.frame(&f, &mut out);
         }
-        self.buf.drain(..pos);
         out
     }
 
@@ -1263,7 +1176,7 @@ mod tests {
                 chunk.extend(&good[a.min(good.len())..]);
             }
             total += times(&d.push(&chunk)).len();
-            assert!(d.buf.len() <= 600, "{}", d.buf.len());
+            assert!(d.scanner.buffered() <= 600, "{}", d.scanner.buffered());
         }
         assert_eq!(d.counters().states as usize, total);
         assert!(d.counters().bad_frames > 0);

@@ -2,8 +2,10 @@
 //! turns a peer's byte stream into checked states, the messages the bridge and telemetry send,
 //! and the transports (tcp, udp, serial).
 
+pub mod frame;
 pub mod gate;
 pub mod hil;
+pub mod inbound;
 pub mod link;
 pub mod px4;
 pub mod signing;

@@ -10,6 +10,7 @@
 //! The bridge reads bytes itself (rather than through the crate's connections) so that its
 //! filter ([`crate::hil::LinkDecoder`]) sees, and counts, every broken frame.
 
+use crate::frame::Framing;
 use std::io::{self, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs, UdpSocket};
 use std::sync::{Arc, Mutex};
@@ -42,6 +43,8 @@ pub struct Link {
     pub writer: Box<dyn LinkWrite>,
     /// The connection string it was opened with.
     pub name: String,
+    /// Datagrams (UDP: each read is one, parsed on its own) or a byte stream.
+    pub framing: Framing,
 }
 
 fn timed_out(e: &io::Error) -> bool {
@@ -309,6 +312,11 @@ pub fn open_unless(
         reader,
         writer,
         name: spec.to_string(),
+        framing: if kind.starts_with("udp") {
+            Framing::Datagrams
+        } else {
+            Framing::Stream
+        },
     })
 }
 

@@ -1,5 +1,5 @@
 //! MAVLink 2 message signing (<https://mavlink.io/en/guide/message_signing.html>) over raw
-//! frames, as [`crate::vehicle::FrameReader`] cuts them and `igc-gcs` writes them.
+//! frames, as [`crate::frame::FrameReader`] cuts them and `igc-gcs` writes them.
 //!
 //! A signed frame sets bit 0 of the incompatibility flags and carries 13 more bytes after the
 //! checksum: the link id, a 48-bit timestamp (10 us units since 2015-01-01 00:00:00 UTC) and
@@ -416,9 +416,9 @@ mod tests {
             let ts = signature_fields(&f).unwrap().timestamp;
             assert!(ts > last && ts >= now, "{ts} after {last} at {now}");
             last = ts;
-            let mut c = crate::vehicle::Counters::default();
-            let got = crate::vehicle::FrameReader::new().push(&f, &mut c);
-            assert_eq!((got.len(), c.garbage_bytes), (1, 0));
+            let mut r = crate::frame::FrameReader::new(crate::frame::Framing::Datagrams);
+            let got = r.push(&f);
+            assert_eq!((got.len(), r.counters.garbage_bytes), (1, 0));
             assert_eq!(Signing::new(key(), 9).check(&f, now), Check::Valid);
         }
     }

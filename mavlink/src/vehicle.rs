@@ -65,7 +65,7 @@ use igc::plant::PlantState;
 use igc::scenario::Scenario;
 use igc::tuning::{self, Param, ParamSet};
 use mavlink::dialects::common as mav;
-use mavlink::{MavHeader, MavlinkVersion, Message};
+use mavlink::{MavHeader, Message};
 use serde::Serialize;
 
 pub use mav::MavMessage;
@@ -571,12 +571,6 @@ pub fn ftp_answer(request: &[u8; 251]) -> [u8; 251] {
 /// What the endpoint saw and did, for the exit report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
-    /// Valid frames received (MAVLink 1 and 2).
-    pub frames: u64,
-    /// Bytes outside valid frames (noise, frames of unknown ids, bad checksums).
-    pub garbage_bytes: u64,
-    /// Checksum right, payload not decodable (an enum value the dialect does not know).
-    pub unparseable: u64,
     /// Requests for this vehicle, and the requests among them that were answered.
     pub requests: u64,
     pub answered: u64,
@@ -611,166 +605,6 @@ pub enum Incoming {
     },
 }
 
-/// MAVLink 1 and 2 framing of a byte stream (a UDP datagram, TCP reads, serial), for any
-/// sender; signed MAVLink 2 frames are read, and their bytes kept ([`Frame`]) for
-/// [`crate::gate`], which checks the signature of what would change the vehicle. Bounded:
-/// bytes that cannot start a frame are dropped at once.
-#[derive(Debug, Default)]
-pub struct FrameReader {
-    buf: Vec<u8>,
-}
-
-/// One frame as it arrived: what it says, and its bytes (a signature is checked on these).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    pub incoming: Incoming,
-    pub bytes: Vec<u8>,
-}
-
-const STX_V1: u8 = 0xFE;
-const STX_V2: u8 = 0xFD;
-
-fn extra_crc(id: u32) -> Option<u8> {
-    MavMessage::default_message_from_id(id).map(|_| MavMessage::extra_crc(id))
-}
-
-impl FrameReader {
-    pub fn new() -> FrameReader {
-        FrameReader::default()
-    }
-
-    /// Feeds bytes; returns the frames completed by them, in order. An incomplete frame waits
-    /// for more bytes unless a complete valid frame follows it (then it was noise, or cut).
-    pub fn push(&mut self, bytes: &[u8], counters: &mut Counters) -> Vec<Incoming> {
-        self.push_frames(bytes, counters)
-            .into_iter()
-            .map(|f| f.incoming)
-            .collect()
-    }
-
-    /// [`FrameReader::push`], each message with its frame's bytes.
-    pub fn push_frames(&mut self, bytes: &[u8], counters: &mut Counters) -> Vec<Frame> {
-        self.buf.extend_from_slice(bytes);
-        let mut out = Vec::new();
-        let mut pos = 0;
-        while pos < self.buf.len() {
-            match candidate(&self.buf[pos..]) {
-                Candidate::Bad => {
-                    counters.garbage_bytes += 1;
-                    pos += 1;
-                }
-                Candidate::NeedMore => {
-                    let later = (pos + 1..self.buf.len())
-                        .any(|j| matches!(candidate(&self.buf[j..]), Candidate::Frame(_)));
-                    if !later {
-                        break;
-                    }
-                    counters.garbage_bytes += 1;
-                    pos += 1;
-                }
-                Candidate::Frame(total) => {
-                    let b = &self.buf[pos..pos + total];
-                    counters.frames += 1;
-                    if let Some(incoming) = decode(b, counters) {
-                        out.push(Frame {
-                            incoming,
-                            bytes: b.to_vec(),
-                        });
-                    }
-                    pos += total;
-                }
-            }
-        }
-        self.buf.drain(..pos);
-        out
-    }
-}
-
-enum Candidate {
-    NeedMore,
-    Bad,
-    /// A complete frame with a good checksum, this many bytes long.
-    Frame(usize),
-}
-
-fn candidate(b: &[u8]) -> Candidate {
-    let v2 = match b.first() {
-        Some(&STX_V2) => true,
-        Some(&STX_V1) => false,
-        _ => return Candidate::Bad,
-    };
-    if b.len() < 3 {
-        return Candidate::NeedMore;
-    }
-    if v2 && b[2] & !1 != 0 {
-        return Candidate::Bad; // unknown incompatibility flags
-    }
-    let header_len = if v2 { 10 } else { 6 };
-    let n = b[1] as usize;
-    let signed = v2 && b[2] & 1 != 0;
-    let total = header_len + n + 2 + if signed { 13 } else { 0 };
-    if b.len() < total {
-        return Candidate::NeedMore;
-    }
-    let id = if v2 {
-        u32::from_le_bytes([b[7], b[8], b[9], 0])
-    } else {
-        b[5] as u32
-    };
-    let crc_ok = extra_crc(id).is_some_and(|e| {
-        let crc = mavlink::calculate_crc(&b[1..header_len + n], e);
-        crc == u16::from_le_bytes([b[header_len + n], b[header_len + n + 1]])
-    });
-    if crc_ok {
-        Candidate::Frame(total)
-    } else {
-        Candidate::Bad
-    }
-}
-
-/// One frame with a good checksum.
-fn decode(b: &[u8], counters: &mut Counters) -> Option<Incoming> {
-    let v2 = b[0] == STX_V2;
-    let header_len = if v2 { 10 } else { 6 };
-    let n = b[1] as usize;
-    let (seq, sys, comp, id) = if v2 {
-        (b[4], b[5], b[6], u32::from_le_bytes([b[7], b[8], b[9], 0]))
-    } else {
-        (b[2], b[3], b[4], b[5] as u32)
-    };
-    let header = MavHeader {
-        system_id: sys.into(),
-        component_id: comp,
-        sequence: seq,
-    };
-    let version = if v2 {
-        MavlinkVersion::V2
-    } else {
-        MavlinkVersion::V1
-    };
-    let payload = &b[header_len..header_len + n];
-    match MavMessage::parse(version, id, payload) {
-        Ok(m) => Some(Incoming::Message(header, m)),
-        Err(_) if id == 75 || id == 76 => {
-            // Both keep the command at bytes 28..30 and the targets at 30 and 31; MAVLink 2
-            // drops trailing zero bytes, restored here.
-            let mut p = [0u8; 35];
-            let k = payload.len().min(35);
-            p[..k].copy_from_slice(&payload[..k]);
-            Some(Incoming::UnknownCommand {
-                header,
-                command: u16::from_le_bytes([p[28], p[29]]),
-                target_system: p[30],
-                target_component: p[31],
-            })
-        }
-        Err(_) => {
-            counters.unparseable += 1;
-            None
-        }
-    }
-}
-
 /// A MAVLink 2 `COMMAND_ACK` frame for a command id the dialect does not know (the typed
 /// message cannot carry it): `result` UNSUPPORTED, addressed to the sender.
 pub fn command_ack_frame(system_id: u8, sequence: u8, command: u16, to: &MavHeader) -> Vec<u8> {
@@ -792,7 +626,7 @@ pub fn command_ack_frame(system_id: u8, sequence: u8, command: u16, to: &MavHead
         payload.pop();
     }
     let mut f = vec![
-        STX_V2,
+        crate::frame::STX_V2,
         payload.len() as u8,
         0,
         0,
@@ -845,7 +679,8 @@ pub struct Now<'a> {
     pub clock_ns: i64,
 }
 
-fn time_ms(t: f64) -> u32 {
+/// `time_boot_ms` of a plant time `t`, s.
+pub fn time_ms(t: f64) -> u32 {
     (t * 1e3).round().clamp(0.0, u32::MAX as f64) as u32
 }
 
@@ -1259,6 +1094,7 @@ impl Endpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frame::{FrameReader, Framing};
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn scenario() -> Scenario {
@@ -1526,8 +1362,7 @@ mod tests {
         f.extend(&payload);
         let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(76));
         f.extend(crc.to_le_bytes());
-        let mut c = Counters::default();
-        let got = FrameReader::new().push(&f, &mut c);
+        let got = FrameReader::new(Framing::Datagrams).push(&f);
         assert_eq!(got.len(), 1, "{got:?}");
         let mut e = endpoint();
         let a = e.handle(&got[0], &Now::default());
@@ -1538,8 +1373,9 @@ mod tests {
         // The raw ACK is a valid COMMAND_ACK frame: the reader takes it apart again. Its
         // command id is unknown too, so check the bytes.
         let frame = command_ack_frame(1, 3, 45000, to);
-        let mut c = Counters::default();
-        let back = FrameReader::new().push(&frame, &mut c);
+        let mut reader = FrameReader::new(Framing::Datagrams);
+        let back = reader.push(&frame);
+        let c = reader.counters;
         assert_eq!((c.frames, c.garbage_bytes), (1, 0), "{back:?}");
         assert_eq!(u16::from_le_bytes([frame[10], frame[11]]), 45000);
         assert_eq!(frame[12], mav::MavResult::MAV_RESULT_UNSUPPORTED as u8);
@@ -1698,26 +1534,6 @@ mod tests {
         req[3] = 200;
         assert_eq!(ftp_answer(&req)[12], ftp::ERR_UNKNOWN_COMMAND);
         assert_eq!(e.counters.requests, e.counters.answered);
-    }
-
-    #[test]
-    fn the_frame_reader_takes_v1_v2_any_chunking_and_skips_noise() {
-        let hb = MavMessage::HEARTBEAT(heartbeat(&Observed::default()));
-        let mut bytes = vec![1, 2, 0xFD, 3];
-        bytes.extend(hil::encode(255, 190, 0, &hb));
-        let mut v1 = Vec::new();
-        mavlink::write_v1_msg(&mut v1, header(255, 190), &hb).unwrap();
-        bytes.extend(v1);
-        for chunk in [1, 5, 1000] {
-            let mut r = FrameReader::new();
-            let mut c = Counters::default();
-            let mut got = Vec::new();
-            for b in bytes.chunks(chunk) {
-                got.extend(r.push(b, &mut c));
-            }
-            assert_eq!(got.len(), 2, "chunk {chunk}");
-            assert_eq!(c.garbage_bytes, 4);
-        }
     }
 
     #[test]

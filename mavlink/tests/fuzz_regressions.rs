@@ -158,3 +158,36 @@ fn shipped_scenarios_simulate_in_the_check() {
         );
     }
 }
+
+#[test]
+fn ground_station_inputs_never_panic() {
+    let n = replay("gcs_input", checks::gcs_input);
+    assert!(n >= 8, "only {n} kept inputs for `gcs_input`");
+}
+
+fn gcs_seed(name: &str) -> checks::GcsOutcome {
+    checks::gcs_input(&std::fs::read(fuzz_dir().join("seeds/gcs_input").join(name)).unwrap())
+}
+
+/// Issue 20, items 1 and 2, at the endpoint's input: another sender's cut frame is never
+/// completed by the ground station's next datagram, nor lent its signature.
+#[test]
+fn forged_frames_of_other_senders_are_dropped_and_the_ground_stations_frames_read_whole() {
+    // A PARAM_SET cut before its checksum's last byte (0xFD, the heartbeat's first byte), from
+    // another address, then the ground station's heartbeat: nothing changed, the cut frame
+    // counted, the heartbeat read (it binds the station).
+    let o = gcs_seed("stitched-param-set");
+    assert_eq!(o.changes, 0, "{o:?}");
+    assert_eq!((o.link.unfinished_frames, o.link.frames), (1, 1), "{o:?}");
+    // Signing on: a frame flagged signed without its signature, then the ground station's
+    // signed heartbeat and signed PARAM_SET: the set goes on to the plant.
+    let o = gcs_seed("unsigned-signature-borrow");
+    assert_eq!(o.changes, 1, "{o:?}");
+    assert_eq!((o.link.unfinished_frames, o.link.frames), (2, 2), "{o:?}");
+    // Floods: a sender's 80 parameter lists bring back a bounded stream; the station's 30 sets
+    // among 90 from three senders pass within its budget, nobody else's.
+    let o = gcs_seed("list-flood");
+    assert!(o.answers < 200, "{o:?}");
+    let o = gcs_seed("set-flood");
+    assert!(o.changes >= 1 && o.changes <= 30, "{o:?}");
+}

@@ -970,7 +970,7 @@ fn ground_station_clients_get_an_answer_to_every_request() {
 /// One realtime flight with `tests/gcs_gate.py` as the ground stations: its `gate:` report and
 /// the telemetry's `gcs.json`. With `key`, the key file (mode 0600) is named in a copy of the
 /// scenario (`[gcs] signing_key`, relative to the copy's folder).
-fn gate_flight(name: &str, key: Option<&str>) -> (Value, Value, String) {
+fn gate_flight(name: &str, key: Option<&str>, attack: Option<&str>) -> (Value, Value, String) {
     use std::os::unix::fs::PermissionsExt;
     let out = out_dir(name);
     let port = free_port(true);
@@ -991,6 +991,9 @@ fn gate_flight(name: &str, key: Option<&str>) -> (Value, Value, String) {
         sc = dir.join("signed.toml");
         std::fs::write(&sc, format!("{text}\n[gcs]\nsigning_key = \"gcs.key\"\n")).unwrap();
         py_args.extend(["--key".into(), key_file.display().to_string()]);
+    }
+    if let Some(a) = attack {
+        py_args.extend(["--attack".into(), a.into()]);
     }
     let mut gate = Py::start(&py_args, &out, "gcs-gate", "ready");
     let to = format!("udpout:127.0.0.1:{port}");
@@ -1056,7 +1059,7 @@ fn refused_for(step: &Value, reason: &str) -> bool {
 #[test]
 fn only_the_ground_station_changes_the_vehicle_on_an_unsigned_link() {
     let _guard = serial();
-    let (r, gcs, changes) = gate_flight("gcs-gate-unsigned", None);
+    let (r, gcs, changes) = gate_flight("gcs-gate-unsigned", None, None);
     only_the_authorised_change_is_in_the_log(&changes);
     let k_v = k_v_of_the_scenario();
     // Another system id: the unchanged value and the reason; the command DENIED (2).
@@ -1096,7 +1099,11 @@ fn only_the_ground_station_changes_the_vehicle_on_an_unsigned_link() {
 #[test]
 fn with_signing_only_fresh_signed_changes_pass_and_readers_still_read() {
     let _guard = serial();
-    let (r, gcs, changes) = gate_flight("gcs-gate-signed", Some("correct horse battery staple"));
+    let (r, gcs, changes) = gate_flight(
+        "gcs-gate-signed",
+        Some("correct horse battery staple"),
+        None,
+    );
     only_the_authorised_change_is_in_the_log(&changes);
     let k_v = k_v_of_the_scenario();
     // Before the signed change the scenario's value is in force, after it the new one.
@@ -1137,6 +1144,71 @@ fn with_signing_only_fresh_signed_changes_pass_and_readers_still_read() {
     assert_eq!(v["signed"].as_u64(), Some(frames), "{r}");
     assert_eq!(v["keyed_good"].as_u64(), Some(frames), "{r}");
     assert_eq!(v["keyed_rejected"], 0, "{r}");
+}
+
+/// The `ground-station,applied` rows of `params.csv`: `(name, value)`.
+fn applied_changes(changes: &str) -> Vec<(String, String)> {
+    changes
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[5] == "ground-station" && f[6] == "applied")
+        .map(|f| (f[2].to_string(), f[3].to_string()))
+        .collect()
+}
+
+/// Issue 20, item 1: a PARAM_SET with the ground station's ids cut before its last byte (the
+/// checksum's high byte 0xFD) from another address, then the ground station's first heartbeat.
+/// Every datagram is parsed on its own, so the heartbeat does not complete the forged frame:
+/// nothing is applied, the cut frame is counted, and the heartbeat binds the ground station,
+/// whose own change then passes.
+#[test]
+fn a_frame_cut_by_one_sender_is_never_completed_by_the_next_senders_datagram() {
+    let _guard = serial();
+    let (r, gcs, changes) = gate_flight("gcs-stitch", None, Some("stitch"));
+    assert!(
+        r["after_forgery"]["param_value"].is_null(),
+        "the forged value came back: {r}"
+    );
+    assert_eq!(r["gcs_set"]["param_value"].as_f64(), Some(8.0), "{r}");
+    assert_eq!(
+        applied_changes(&changes),
+        vec![("k_v".to_string(), "8".to_string())],
+        "{changes}"
+    );
+    assert_eq!(gcs["gcs"]["bound_address"], r["gcs_address"], "{gcs} {r}");
+    let link = &gcs["link"];
+    assert!(link["unfinished_frames"].as_u64() >= Some(1), "{gcs}");
+    assert_eq!(gcs["gate"]["authorised"].as_u64(), Some(1), "{gcs}");
+}
+
+/// Issue 20, item 2: with signing on, a frame flagged signed without its 13 signature bytes
+/// from a sender without the key, then the ground station's signed PARAM_SET, twice: both
+/// sets are applied and answered (the bogus frame never takes its signature from them).
+#[test]
+fn a_frame_flagged_signed_without_its_signature_costs_the_ground_station_nothing() {
+    let _guard = serial();
+    let (r, gcs, changes) = gate_flight(
+        "gcs-borrow",
+        Some("correct horse battery staple"),
+        Some("borrow"),
+    );
+    assert_eq!(r["first"]["param_value"].as_f64(), Some(8.0), "{r}");
+    assert_eq!(r["second"]["param_value"].as_f64(), Some(7.0), "{r}");
+    assert_eq!(
+        applied_changes(&changes),
+        vec![
+            ("k_v".to_string(), "8".to_string()),
+            ("k_v".to_string(), "7".to_string())
+        ],
+        "{changes}"
+    );
+    let g = &gcs["gate"];
+    assert_eq!(g["authorised"].as_u64(), Some(2), "{gcs}");
+    assert!(
+        gcs["link"]["unfinished_frames"].as_u64() >= Some(2),
+        "{gcs}"
+    );
 }
 
 #[test]
@@ -1254,4 +1326,151 @@ fn mavproxy_fetches_the_parameter_list_and_shows_the_mode_name() {
         );
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The PARAM_SETs a second each phase of the flood sends (issue 20, item 3).
+const FLOOD_RATE: f64 = 30_000.0;
+
+/// One 13 s real-time flight of `paper-simulink` with `tests/gcs_flood.py` at `rate` (0: the
+/// same flight without a flood): the output directory and the flooder's report.
+fn flood_flight(name: &str, rate: f64) -> (PathBuf, Value) {
+    let out = out_dir(name);
+    let port = free_port(true);
+    let mut flooder = Py::start(
+        &[
+            root().join("tests/gcs_flood.py").display().to_string(),
+            "--port".into(),
+            port.to_string(),
+            "--rate".into(),
+            rate.to_string(),
+            "--seconds".into(),
+            "5".into(),
+        ],
+        &out,
+        "gcs-flood",
+        "ready",
+    );
+    let to = format!("udpout:127.0.0.1:{port}");
+    let sc = scenario("paper-simulink");
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "13",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = flooder.wait(Duration::from_secs(40));
+    assert_eq!(
+        code,
+        Some(0),
+        "flooder failed:\n{}\n{}\n{}",
+        flooder.stdout_text(),
+        flooder.stderr_text(),
+        launch.stderr_text()
+    );
+    let report = flooder.json_line("flood: ");
+    let code = launch.wait(Duration::from_secs(60));
+    let err = launch.stderr_text();
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("gcs: limits: "), "{err}");
+    (out, report)
+}
+
+/// `p99_us` of `process`'s wake-ups (`OUT/latency.json`).
+fn wake_p99_us(out: &Path, process: &str) -> f64 {
+    let lat = json(&out.join("latency.json"));
+    lat[process]["wake"]["p99_us"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no {process}.wake.p99_us in {lat}"))
+}
+
+/// No control process engaged a failsafe, but at the start (the first field can come late on a
+/// loaded VM, before any flood: the vehicle's first heartbeat starts it) or for the inner
+/// loop's state watchdog through one of this VM's own stalls (at most 0.2 s, as
+/// `tests/tests/observers.rs` allows: the runs without a flood show them too).
+fn no_control_failsafe(out: &Path) {
+    for p in ["plant", "guidance", "outer", "inner"] {
+        let f = json(&out.join("failsafe").join(format!("{p}.json")));
+        for e in f["episodes"].as_array().unwrap() {
+            let start = e["t_start"].as_f64().unwrap();
+            let length = e["t_end"].as_f64().unwrap_or(f64::INFINITY) - start;
+            let at_start = start == 0.0 && length <= 0.2;
+            let vm_stall = at_start || p == "inner" && e["cause"] == "state-stale" && length <= 0.2;
+            assert!(vm_stall, "{p}: {e}");
+            eprintln!("{p}: at the start or a stall of the VM: {e}");
+        }
+    }
+}
+
+/// Issue 20, item 3: 30 000 PARAM_SETs a second for 5 s from another system's address, then 5 s
+/// from the ground station's own address. The reader drops what is over a sender's budget
+/// before parsing it, the rest is held to the sender's budget of changes, so only a handful a
+/// second reach the plant; the plant's and the inner loop's wake-up p99 stay within 2x of the
+/// same flight without the flood (plus 20 us of this VM's noise; measured beside it, once more
+/// when beyond), and no control failsafe engages.
+#[test]
+fn a_parameter_flood_from_any_sender_moves_no_control_loop() {
+    let _guard = serial();
+    let (base_out, _) = flood_flight("gcs-flood-base", 0.0);
+    let base = [
+        wake_p99_us(&base_out, "plant"),
+        wake_p99_us(&base_out, "inner"),
+    ];
+    let (out, report) = flood_flight("gcs-flood", FLOOD_RATE);
+    eprintln!("flood: {report}");
+    for phase in ["unauthorised", "authorised"] {
+        let rate = report[phase]["rate"].as_f64().unwrap();
+        assert!(
+            rate >= 0.95 * FLOOD_RATE,
+            "the flooder reached {rate:.0}/s {phase}: {report}"
+        );
+    }
+    let flooded = [wake_p99_us(&out, "plant"), wake_p99_us(&out, "inner")];
+    let close = |base: [f64; 2]| (0..2).all(|i| flooded[i] <= 2.0 * base[i] + 20.0);
+    eprintln!("wake p99 (plant, inner): {flooded:?} us with the flood, {base:?} us without");
+    if !close(base) {
+        let (again, _) = flood_flight("gcs-flood-base-after", 0.0);
+        let after = [wake_p99_us(&again, "plant"), wake_p99_us(&again, "inner")];
+        eprintln!("without the flood, after: {after:?} us");
+        assert!(
+            close(after),
+            "wake p99 (plant, inner) {flooded:?} us with the flood, {base:?} and {after:?} us without"
+        );
+        let _ = std::fs::remove_dir_all(&again);
+    }
+    no_control_failsafe(&out);
+    // The flood was dropped, and counted: before parsing, or over the senders' change budget.
+    let gcs = json(&out.join("gcs.json"));
+    let lim = &gcs["limits"];
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k}: {gcs}"));
+    let adm = &lim["admission"];
+    let dropped_early = n(adm, "dropped_sender_budget")
+        + n(adm, "dropped_others_budget")
+        + n(adm, "dropped_queue_full");
+    let sent: u64 = ["unauthorised", "authorised"]
+        .iter()
+        .map(|p| report[*p]["sent"].as_u64().unwrap())
+        .sum();
+    let dropped_changes = n(&lim["dropped"], "dropped_changes");
+    assert!(
+        dropped_early + dropped_changes >= sent * 9 / 10,
+        "{dropped_early} dropped before parsing and {dropped_changes} over budget of {sent}: {gcs}"
+    );
+    // What reached the plant: the ground station's, within its budget (50 at once, 10/s).
+    let changes = std::fs::read_to_string(out.join("params.csv")).unwrap();
+    let applied = applied_changes(&changes).len();
+    assert!(
+        (1..=50 + 10 * 13).contains(&applied),
+        "{applied} applied: {gcs}"
+    );
+    assert_eq!(n(&gcs["gate"], "refused_address"), 0, "{gcs}");
+    assert_eq!(gcs["gcs"]["bound_address"], report["station"], "{gcs}");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&base_out);
 }

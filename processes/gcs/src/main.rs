@@ -32,10 +32,11 @@
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
-use igc_mavlink::gate::{Gate, GcsConfig, Verdict};
+use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
+use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits};
 use igc_mavlink::signing::{self, Key, Signing};
-use igc_mavlink::vehicle::{self, Answer, Endpoint, FrameReader, Now, Observed};
+use igc_mavlink::vehicle::{self, time_ms, Answer, Endpoint, Now, Observed};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Res};
 use mavlink::Message;
@@ -45,7 +46,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Parser)]
@@ -94,9 +95,9 @@ fn main() -> ExitCode {
     igc_runtime::args::run_process("gcs", run)
 }
 
-fn time_ms(t: f64) -> u32 {
-    (t * 1e3).round().clamp(0.0, u32::MAX as f64) as u32
-}
+/// Datagrams (or stream reads) the reader thread may hold for the main loop: a flood waits in
+/// the socket's buffer or is dropped there, never in this process's memory.
+const QUEUE: usize = 256;
 
 fn run() -> Res<()> {
     let args = Args::parse();
@@ -133,21 +134,43 @@ fn run() -> Res<()> {
     let link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
     let mut writer = link.writer;
     // The link's reader blocks up to `READ_SLICE`: it runs on its own thread and hands the
-    // bytes over, so the drain below never waits for a ground station.
+    // bytes over, so the drain below never waits for a ground station. UDP datagrams over
+    // their sender's budget are dropped there, before they cost any parsing
+    // (`igc_mavlink::inbound`); a stream's reads wait for room (TCP holds its peer back).
     let stop = Arc::new(AtomicBool::new(false));
-    let (bytes_tx, bytes_rx) = mpsc::channel::<(Vec<u8>, Option<SocketAddr>)>();
+    let limits = Limits::default();
+    let started = Instant::now();
+    let clock_ns = move || started.elapsed().as_nanos().min(i64::MAX as u128) as i64;
+    let ground_station: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
+    let (bytes_tx, bytes_rx) = mpsc::sync_channel::<(Vec<u8>, Option<SocketAddr>)>(QUEUE);
+    let framing = link.framing;
     let reader = {
         let stop = stop.clone();
+        let ground_station = ground_station.clone();
         let mut r = link.reader;
-        std::thread::Builder::new()
-            .name("gcs-link".into())
-            .spawn(move || {
+        std::thread::Builder::new().name("gcs-link".into()).spawn(
+            move || -> AdmissionCounters {
+                let mut admission = Admission::new(limits, clock_ns());
                 let mut buf = vec![0u8; 65536];
                 while !stop.load(Ordering::Relaxed) {
                     match r.read_from(&mut buf) {
                         Ok(Some((0, _))) => break, // TCP peer closed
-                        Ok(Some((n, from))) => {
-                            if bytes_tx.send((buf[..n].to_vec(), from)).is_err() {
+                        Ok(Some((n, Some(from)))) => {
+                            let gs = *ground_station.lock().unwrap_or_else(|e| e.into_inner());
+                            if !admission.admit(from, n, gs, clock_ns()) {
+                                continue;
+                            }
+                            match bytes_tx.try_send((buf[..n].to_vec(), Some(from))) {
+                                Ok(()) => {}
+                                Err(mpsc::TrySendError::Full(_)) => {
+                                    admission.counters.dropped_queue_full += 1;
+                                    admission.counters.dropped_bytes += n as u64;
+                                }
+                                Err(mpsc::TrySendError::Disconnected(_)) => break,
+                            }
+                        }
+                        Ok(Some((n, None))) => {
+                            if bytes_tx.send((buf[..n].to_vec(), None)).is_err() {
                                 break;
                             }
                         }
@@ -158,14 +181,15 @@ fn run() -> Res<()> {
                         }
                     }
                 }
-            })?
+                admission.counters
+            },
+        )?
     };
     let system_id = sc.hil.system_id;
     let home = sc.home;
     let thrust_scale = hil::thrust_scale(&igc::vehicle::Vehicle::from_spec(&sc.vehicle));
     let mut endpoint = Endpoint::new(&sc);
-    let mut gate = Gate::new(gcs, system_id);
-    let mut frames = FrameReader::new();
+    let mut inbound = Inbound::new(gcs, system_id, framing, limits, key_path.is_some());
     let mut sequence = 0u8;
     let mut send = |answer: &Answer| -> Res<()> {
         let (mut bytes, crc_extra) = match answer {
@@ -186,7 +210,6 @@ fn run() -> Res<()> {
         Ok(())
     };
     let msg = |m: MavMessage| Answer::Message(m);
-    let started = Instant::now();
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let mut next_send = Instant::now();
     let mut next_heartbeat = Instant::now();
@@ -236,29 +259,25 @@ fn run() -> Res<()> {
             let now = Now {
                 observed,
                 state: x.as_ref(),
-                clock_ns: started.elapsed().as_nanos().min(i64::MAX as u128) as i64,
+                clock_ns: clock_ns(),
             };
             while let Ok((bytes, from)) = bytes_rx.try_recv() {
-                for frame in frames.push_frames(&bytes, &mut endpoint.counters) {
-                    let verdict = gate.check(
-                        &frame,
-                        from,
-                        signing.borrow_mut().as_mut(),
-                        signing::timestamp_now(),
-                    );
-                    let answers = match verdict {
-                        // Refused: the endpoint never sees it, so nothing changes.
-                        Verdict::Refused(why) => {
-                            gate.refusal(&frame.incoming, why, &endpoint.params)
-                        }
-                        Verdict::Open | Verdict::Authorised => {
-                            endpoint.handle(&frame.incoming, &now)
-                        }
-                    };
-                    for answer in answers {
-                        send(&answer)?;
-                    }
+                let answers = inbound.on_bytes(
+                    &bytes,
+                    from,
+                    &mut endpoint,
+                    signing.borrow_mut().as_mut(),
+                    signing::timestamp_now(),
+                    &now,
+                );
+                for answer in answers {
+                    send(&answer)?;
                 }
+            }
+            *ground_station.lock().unwrap_or_else(|e| e.into_inner()) =
+                inbound.ground_station_address();
+            for answer in inbound.paced(&endpoint, clock_ns()) {
+                send(&answer)?;
             }
             for r in endpoint.outbox.drain(..) {
                 ipc::send(&requests, r)?;
@@ -347,14 +366,30 @@ fn run() -> Res<()> {
         }
     })();
     stop.store(true, Ordering::Relaxed);
-    let _ = reader.join();
+    drop(bytes_rx); // a stream's reader waiting for room ends
+    let admitted = reader.join().unwrap_or_default();
     result?;
-    report(&args, &endpoint, &gate, key_path.is_some(), sent)
+    report(
+        &args,
+        &endpoint,
+        &inbound,
+        &admitted,
+        key_path.is_some(),
+        sent,
+    )
 }
 
 /// The exit report: on stderr, and in `OUT/gcs.json`.
-fn report(args: &Args, endpoint: &Endpoint, gate: &Gate, signed: bool, sent: u64) -> Res<()> {
+fn report(
+    args: &Args,
+    endpoint: &Endpoint,
+    inbound: &Inbound,
+    admitted: &AdmissionCounters,
+    signed: bool,
+    sent: u64,
+) -> Res<()> {
     let c = &endpoint.counters;
+    let link = &inbound.reader.counters;
     igc::say!(
         "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets applied, {} refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
         args.to,
@@ -367,9 +402,37 @@ fn report(args: &Args, endpoint: &Endpoint, gate: &Gate, signed: bool, sent: u64
         c.mission_requests,
         c.ftp_requests,
         c.timesyncs,
-        c.frames,
+        link.frames,
         c.not_for_us
     );
+    igc::say!(
+        "gcs: link: {} bytes in {} datagrams, {} frames, {} garbage bytes ({} broken frames), {} unfinished frames dropped ({} bytes), {} unparseable",
+        link.bytes,
+        link.datagrams,
+        link.frames,
+        link.garbage_bytes,
+        link.broken_frames,
+        link.unfinished_frames,
+        link.unfinished_bytes,
+        link.unparseable
+    );
+    let l = &inbound.counters;
+    igc::say!(
+        "gcs: limits: dropped {} datagrams before parsing (sender budget {}, all others' budget {}, queue full {}; {} bytes), {} changes, {} parameter lists, {} requests, {} answers ({} bytes) over their budgets; {} lists started over, {} list values sent",
+        admitted.dropped_sender_budget + admitted.dropped_others_budget + admitted.dropped_queue_full,
+        admitted.dropped_sender_budget,
+        admitted.dropped_others_budget,
+        admitted.dropped_queue_full,
+        admitted.dropped_bytes,
+        l.dropped_changes,
+        l.dropped_lists,
+        l.dropped_reads,
+        l.dropped_answers,
+        l.dropped_answer_bytes,
+        l.lists_restarted,
+        l.list_values_sent
+    );
+    let gate = &inbound.gate;
     let g = &gate.counters;
     let component = gate
         .config
@@ -400,6 +463,11 @@ fn report(args: &Args, endpoint: &Endpoint, gate: &Gate, signed: bool, sent: u64
         "to": args.to,
         "telemetry_samples": sent,
         "endpoint": c,
+        "link": link,
+        "limits": {
+            "admission": admitted,
+            "dropped": l,
+        },
         "gcs": {
             "system_id": gate.config.system_id,
             "component_id": gate.config.component_id,

@@ -187,7 +187,9 @@ impl Reading {
                 }
             };
         lock(&self.outbox).writer = Some(link.writer);
-        let mut buf = vec![0u8; 4096];
+        // A UDP link's datagrams are parsed each on its own (a frame never spans two).
+        self.decoder.set_framing(link.framing);
+        let mut buf = vec![0u8; 65536];
         let mut next_heartbeat = Instant::now();
         while !self.stop.load(Ordering::Relaxed) {
             if Instant::now() >= next_heartbeat {
