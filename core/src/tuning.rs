@@ -269,6 +269,14 @@ pub mod status {
     pub const REFUSED: u8 = 1;
 }
 
+/// Requests the plant's slot takes per state. The bound that makes every change accountable:
+/// a state announces at most this many requests' changes (plus the scenario's own script, a
+/// fixed list), so the changes published between two states are bounded, and every queue of
+/// `igc/params` ([`crate::msg::ParamsMsg`]; the recorder's, `igc-gcs`'s) outlasts a stall as
+/// long as its queue of states does. A ground station's burst waits in the request queue
+/// (`igc-gcs` keeps at most `MAX_PENDING_SETS` in it), one change per state at 1 kHz.
+pub const REQUESTS_PER_STATE: usize = 1;
+
 /// The plant slot's side: the set in force and the changes still to come.
 #[derive(Debug, Clone)]
 pub struct Tuning {
@@ -278,7 +286,8 @@ pub struct Tuning {
     /// Scripted changes by time (stable: file order among equal times).
     script: Vec<(f64, Param, f64)>,
     next_scripted: usize,
-    requests: Vec<ParamRequestMsg>,
+    /// Requests not yet taken (at most [`REQUESTS_PER_STATE`] are taken per state).
+    requests: std::collections::VecDeque<ParamRequestMsg>,
     /// Messages made so far (each one's `header.seq`).
     made: u64,
 }
@@ -298,7 +307,7 @@ impl Tuning {
             rev: 0,
             script,
             next_scripted: 0,
-            requests: Vec::new(),
+            requests: std::collections::VecDeque::new(),
             made: 0,
         }
     }
@@ -321,13 +330,21 @@ impl Tuning {
         &self.set
     }
 
-    /// A ground station's request, to apply before the next state.
+    /// A ground station's request, to apply before a coming state: the next one unless
+    /// [`REQUESTS_PER_STATE`] requests came before it.
     pub fn request(&mut self, r: ParamRequestMsg) {
-        self.requests.push(r);
+        self.requests.push_back(r);
     }
 
-    /// Before the state at plant time `t`: every change due, scripted ones first, each as the
-    /// message to publish (a refused request too: `status::REFUSED`, the set unchanged).
+    /// Requests waiting for a state (the plant's slot takes more from its queue only below
+    /// [`REQUESTS_PER_STATE`], so that the rest wait in the request service's queue).
+    pub fn waiting(&self) -> usize {
+        self.requests.len()
+    }
+
+    /// Before the state at plant time `t`: every scripted change due, then at most
+    /// [`REQUESTS_PER_STATE`] requests in their order, each as the message to publish (a refused
+    /// request too: `status::REFUSED`, the set unchanged).
     pub fn due(&mut self, t: f64) -> Vec<ParamsMsg> {
         let mut out = Vec::new();
         while let Some(&(at, p, v)) = self.script.get(self.next_scripted) {
@@ -337,7 +354,10 @@ impl Tuning {
             self.next_scripted += 1;
             out.push(self.apply(t, p, v, source::SCRIPT, 0));
         }
-        for r in std::mem::take(&mut self.requests) {
+        for _ in 0..REQUESTS_PER_STATE {
+            let Some(r) = self.requests.pop_front() else {
+                break;
+            };
             match Param::from_index(r.param) {
                 Some(p) => out.push(self.apply(t, p, r.value, source::GROUND_STATION, r.id)),
                 None => out.push(self.message(t, r.param, f64::NAN, source::GROUND_STATION, r.id)),
@@ -399,11 +419,13 @@ fn param_value(set: &ParamSet, param: u8) -> f64 {
 
 /// The header of `params.csv` (one row per change, written by `igc sim` and the recorder
 /// byte for byte alike), `\n` included.
-pub const CSV_HEADER: &str = "t,rev,name,value,previous,source,status,request_id\n";
+pub const CSV_HEADER: &str = "t,rev,name,value,previous,source,status,request_id,seq\n";
 
 /// One row of `params.csv`: the plant time from which the change is in force (the state it
 /// came with), the revision, the parameter, the value asked for, the one before, who asked,
-/// `applied` or `refused` (the set unchanged), the ground station's request id (0 scripted).
+/// `applied` or `refused` (the set unchanged), the ground station's request id (0 scripted),
+/// and the message's number (`header.seq`: 0, 1, 2, ... over every change, applied or
+/// refused; a gap is a change the writer never got).
 pub fn csv_line(m: &ParamsMsg) -> String {
     let mut line = String::new();
     let num = |x: f64, line: &mut String| {
@@ -423,7 +445,7 @@ pub fn csv_line(m: &ParamsMsg) -> String {
     } else {
         "refused"
     });
-    line.push_str(&format!(",{}\n", m.request_id));
+    line.push_str(&format!(",{},{}\n", m.request_id, m.header.seq));
     line
 }
 
@@ -537,18 +559,45 @@ mod tests {
         assert!(tuning.due(0.6).is_empty(), "once");
         tuning.request(request(Param::VR, -1.0, 7));
         tuning.request(request(Param::KO, 9.0, 8));
+        // One request per state: the second waits for the next.
         let m = tuning.due(0.7);
-        assert_eq!(m.len(), 2);
+        assert_eq!(m.len(), REQUESTS_PER_STATE);
         assert_eq!(
             (m[0].status, m[0].rev, m[0].request_id),
             (status::REFUSED, 1, 7)
         );
         assert_eq!(m[0].requested, -1.0);
+        assert_eq!(tuning.waiting(), 1);
+        let m = tuning.due(0.701);
         assert_eq!(
-            (m[1].status, m[1].rev, m[1].request_id),
+            (m[0].status, m[0].rev, m[0].request_id),
             (status::APPLIED, 2, 8)
         );
         assert_eq!(tuning.set().get(Param::KO), Some(9.0));
+        assert!(tuning.due(0.702).is_empty());
+    }
+
+    #[test]
+    fn a_burst_of_requests_is_taken_one_per_state_in_order_and_numbered_without_gaps() {
+        let sc = scenario();
+        let mut tuning = Tuning::new(&sc);
+        for id in 1..=50 {
+            tuning.request(request(Param::KV, 1.0 + id as f64, id));
+        }
+        let mut made = Vec::new();
+        for k in 0..60 {
+            let m = tuning.due(k as f64 * 1e-3);
+            assert!(m.len() <= REQUESTS_PER_STATE, "state {k}: {}", m.len());
+            made.extend(m);
+        }
+        assert_eq!(made.len(), 50);
+        for (i, m) in made.iter().enumerate() {
+            assert_eq!(
+                (m.header.seq, m.rev, m.request_id),
+                (i as u64, i as u32 + 1, i as u32 + 1)
+            );
+            assert!(csv_line(m).ends_with(&format!(",{},{i}\n", i + 1)));
+        }
     }
 
     #[test]

@@ -206,7 +206,9 @@ impl Gate {
     fn ids_of(incoming: &Incoming) -> (u8, u8) {
         let h: &MavHeader = match incoming {
             Incoming::Message(h, _) => h,
-            Incoming::UnknownCommand { header, .. } => header,
+            Incoming::UnknownCommand { header, .. } | Incoming::UnknownParamType { header, .. } => {
+                header
+            }
         };
         (h.system_id as u8, h.component_id)
     }
@@ -333,6 +335,18 @@ impl Gate {
                     .collect();
                 out.push(text(&format!("set {name}")));
                 out
+            }
+            MavMessage::PARAM_EXT_SET(p) => {
+                let id: [u8; 16] = p.param_id.into();
+                vec![
+                    Answer::Message(MavMessage::PARAM_EXT_ACK(mav::PARAM_EXT_ACK_DATA {
+                        param_id: p.param_id,
+                        param_type: p.param_type,
+                        param_result: mav::ParamAck::PARAM_ACK_FAILED,
+                        ..Default::default()
+                    })),
+                    text(&format!("set {}", param_name(&id))),
+                ]
             }
             MavMessage::COMMAND_LONG(c) => {
                 vec![

@@ -8,4 +8,5 @@ pub mod link;
 pub mod px4;
 pub mod signing;
 pub mod state_filter;
+pub mod text;
 pub mod vehicle;

@@ -59,6 +59,7 @@
 //! - `TIMESYNC` requests (`tc1 = 0`): answered with this process's clock (ns since it started).
 
 use crate::hil::{self, geodetic, ned_from_enu, q_ned_frd, rates_frd, Home};
+use crate::text;
 use igc::failsafe;
 use igc::msg::{ParamRequestMsg, ParamsMsg};
 use igc::plant::PlantState;
@@ -488,8 +489,16 @@ impl Params {
     }
 }
 
-/// How long a `PARAM_SET` waits for the plant's slot to put it in force, ns (wall).
+/// How long a `PARAM_SET` waits for the plant's slot to put it in force, ns (wall). The slot
+/// takes one request per state (`tuning::REQUESTS_PER_STATE`), so with at most
+/// [`MAX_PENDING_SETS`] on their way a set is in force within 64 ms of a 1 kHz flight: a set
+/// still waiting after this long waits for a plant that stalled or ended.
 pub const PARAM_SET_TIMEOUT_NS: i64 = 2_000_000_000;
+
+/// `PARAM_SET`s on their way to the plant's slot at once. A set beyond them is refused at once
+/// (the unchanged value and `busy`), so the request queue (`ipc::QUEUE_DEPTH`) never
+/// overflows and every set the plant takes comes back while this endpoint waits for it.
+pub const MAX_PENDING_SETS: usize = 64;
 
 /// A `PARAM_SET` sent on to the plant's slot, not yet in force.
 #[derive(Debug, Clone, Copy)]
@@ -498,15 +507,74 @@ struct PendingSet {
     param: Param,
     value: f32,
     asked_ns: i64,
+    /// The same set asked again while it was on its way (answered with it).
+    retries: u64,
 }
 
-/// A refusal as a ground station shows it: the rule, and its key when the rule is on another
-/// key than the parameter's (a `STATUSTEXT` holds 50 characters: the rule comes first).
-fn reason_text(r: &tuning::Refused) -> String {
-    match r {
-        tuning::Refused::Invalid(inv) => inv.message.clone(),
+/// A refusal as a ground station shows it: `{name} refused: {rule}` in at most 50 ASCII bytes
+/// with every number in `%g` notation, in fewer words when the rule is long; the value asked
+/// for is never cut ([`crate::text::fit`]).
+fn refusal_text(name: &str, value: f64, r: &tuning::Refused) -> String {
+    let rule = match r {
+        tuning::Refused::Invalid(inv) => text::numbers_g(&inv.message),
         other => other.to_string(),
+    };
+    text::fit(
+        &[format!("{name} refused: {rule}")],
+        &format!("{name} {} refused", text::g(value)),
+    )
+}
+
+/// `PARAM_VALUE`'s type names (`MAV_PARAM_TYPE`), `type N` for a number it does not define.
+fn param_type_name(t: u8) -> String {
+    match t {
+        1 => "UINT8".into(),
+        2 => "INT8".into(),
+        3 => "UINT16".into(),
+        4 => "INT16".into(),
+        5 => "UINT32".into(),
+        6 => "INT32".into(),
+        7 => "UINT64".into(),
+        8 => "INT64".into(),
+        9 => "REAL32".into(),
+        10 => "REAL64".into(),
+        n => format!("type {n}"),
     }
+}
+
+/// A set whose type is not the parameter's (PX4 refuses it: every parameter here is REAL32).
+fn type_mismatch_text(name: &str, param_type: u8) -> String {
+    let t = param_type_name(param_type);
+    text::fit(
+        &[
+            format!("{name} refused: {t} sent, it is REAL32"),
+            format!("{name}: {t} refused, it is REAL32"),
+        ],
+        &format!("{name}: {t} refused"),
+    )
+}
+
+/// The announcement of a change in force: old and new value, the plant time from which, who
+/// asked; fewer words when the name is long.
+fn change_text(name: &str, m: &ParamsMsg) -> String {
+    let (old, new, t) = (text::g(m.previous), text::g(m.requested), m.header.t);
+    let who = tuning::source::name(m.source);
+    text::fit(
+        &[
+            format!("param {name}: {old} -> {new} in force from t = {t:.3} s ({who})"),
+            format!("{name}: {old} -> {new} from t = {t:.3} s ({who})"),
+            format!("{name}: {old} -> {new} from t={t:.3}s"),
+            format!("{name}: {old} -> {new}"),
+        ],
+        &format!("{name} = {new}"),
+    )
+}
+
+/// A float as `PARAM_EXT_VALUE` carries it: its bytes (little endian) first.
+fn ext_bytes(v: f32) -> [u8; 128] {
+    let mut b = [0u8; 128];
+    b[..4].copy_from_slice(&v.to_le_bytes());
+    b
 }
 
 /// The name in a `param_id` (NUL-terminated unless 16 characters long).
@@ -568,6 +636,45 @@ pub fn ftp_answer(request: &[u8; 251]) -> [u8; 251] {
     out
 }
 
+/// Messages the endpoint sent, by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Sent {
+    pub total: u64,
+    pub param_value: u64,
+    pub param_ext_value: u64,
+    pub param_ext_ack: u64,
+    pub statustext: u64,
+    pub command_ack: u64,
+    pub mission: u64,
+    pub ftp: u64,
+    pub timesync: u64,
+    /// Messages a command asked for (`REQUEST_MESSAGE` and the like).
+    pub requested_message: u64,
+}
+
+impl Sent {
+    fn count(&mut self, answers: &[Answer]) {
+        for a in answers {
+            self.total += 1;
+            let kind = match a {
+                Answer::UnsupportedCommand { .. } => &mut self.command_ack,
+                Answer::Message(m) => match m {
+                    MavMessage::PARAM_VALUE(_) => &mut self.param_value,
+                    MavMessage::PARAM_EXT_VALUE(_) => &mut self.param_ext_value,
+                    MavMessage::PARAM_EXT_ACK(_) => &mut self.param_ext_ack,
+                    MavMessage::STATUSTEXT(_) => &mut self.statustext,
+                    MavMessage::COMMAND_ACK(_) => &mut self.command_ack,
+                    MavMessage::MISSION_ACK(_) | MavMessage::MISSION_COUNT(_) => &mut self.mission,
+                    MavMessage::FILE_TRANSFER_PROTOCOL(_) => &mut self.ftp,
+                    MavMessage::TIMESYNC(_) => &mut self.timesync,
+                    _ => &mut self.requested_message,
+                },
+            };
+            *kind += 1;
+        }
+    }
+}
+
 /// What the endpoint saw and did, for the exit report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
@@ -577,17 +684,39 @@ pub struct Counters {
     pub garbage_bytes: u64,
     /// Checksum right, payload not decodable (an enum value the dialect does not know).
     pub unparseable: u64,
-    /// Requests for this vehicle, and the requests among them that were answered.
+    /// Requests for this vehicle, and the requests among them that got an answer (at once,
+    /// or a `PARAM_SET`'s when its change came back, its answer was found lost, or its wait
+    /// ran out); a set still on its way at the end is neither.
     pub requests: u64,
     pub answered: u64,
+    /// What was sent in answer to requests, by kind.
+    pub answers: Sent,
+    /// What was sent for changes no request here asked for (a script's: PX4 announces every
+    /// change), by kind.
+    pub announcements: Sent,
     /// Addressed to another system or component.
     pub not_for_us: u64,
     pub commands: u64,
     pub commands_accepted: u64,
     pub param_reads: u64,
-    /// `PARAM_SET`s put in force, and refused (a rule, or not taken in time).
+    /// `PARAM_SET`s in force (also one asking for the value in force), and refused (a rule,
+    /// the type, the plant's slot).
     pub param_sets: u64,
     pub param_sets_refused: u64,
+    /// Refused at once: [`MAX_PENDING_SETS`] sets were on their way.
+    pub param_sets_busy: u64,
+    /// Not back within [`PARAM_SET_TIMEOUT_NS`]: answered with the value in force then (a
+    /// later change is announced when it comes).
+    pub param_sets_timed_out: u64,
+    /// Their change came and went unseen (a gap in `igc/params`): answered with the value in
+    /// force once a later set of ours came back.
+    pub param_sets_answer_lost: u64,
+    /// `PARAM_EXT_REQUEST_LIST`, `PARAM_EXT_REQUEST_READ`, `PARAM_EXT_SET` (each answered:
+    /// values, or `PARAM_EXT_ACK` `VALUE_UNSUPPORTED` for a set).
+    pub param_ext_requests: u64,
+    /// Changes received from `igc/params`, and those never received (gaps in their numbers).
+    pub param_changes_seen: u64,
+    pub param_changes_lost: u64,
     pub mission_requests: u64,
     pub ftp_requests: u64,
     pub timesyncs: u64,
@@ -602,6 +731,16 @@ pub struct Counters {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {
     Message(MavHeader, MavMessage),
+    /// `PARAM_SET` (23) or `PARAM_EXT_SET` (323) whose `param_type` the dialect does not
+    /// define (0, or past the last): refused, never silence.
+    UnknownParamType {
+        header: MavHeader,
+        ext: bool,
+        target_system: u8,
+        target_component: u8,
+        param_id: [u8; 16],
+        param_type: u8,
+    },
     /// `COMMAND_LONG` (76) or `COMMAND_INT` (75) whose command or frame is not in the dialect.
     UnknownCommand {
         header: MavHeader,
@@ -764,10 +903,32 @@ fn decode(b: &[u8], counters: &mut Counters) -> Option<Incoming> {
                 target_component: p[31],
             })
         }
+        Err(_) if id == 23 || id == 323 => Some(unknown_param_type(header, id == 323, payload)),
         Err(_) => {
             counters.unparseable += 1;
             None
         }
+    }
+}
+
+/// A set of a type the dialect does not define, from its payload (MAVLink 2 drops trailing
+/// zero bytes: restored here). `PARAM_SET`: value f32, targets at 4 and 5, `param_id` at
+/// 6..22, `param_type` at 22; `PARAM_EXT_SET`: targets at 0 and 1, `param_id` at 2..18,
+/// `param_type` at 146.
+fn unknown_param_type(header: MavHeader, ext: bool, payload: &[u8]) -> Incoming {
+    let mut p = [0u8; 147];
+    let k = payload.len().min(147);
+    p[..k].copy_from_slice(&payload[..k]);
+    let (targets, id_at, type_at) = if ext { (0, 2, 146) } else { (4, 6, 22) };
+    let mut param_id = [0u8; 16];
+    param_id.copy_from_slice(&p[id_at..id_at + 16]);
+    Incoming::UnknownParamType {
+        header,
+        ext,
+        target_system: p[targets],
+        target_component: p[targets + 1],
+        param_id,
+        param_type: p[type_at],
     }
 }
 
@@ -831,8 +992,16 @@ pub struct Endpoint {
     /// The scenario as flown, and with the parameters in force (what a change is checked on).
     base: Scenario,
     tuned: Scenario,
+    /// Sent on, in the order sent (the plant's slot takes them in that order).
     pending: Vec<PendingSet>,
+    /// Timed out, already answered: a change that still comes is announced, not answered.
+    late: Vec<PendingSet>,
+    /// Answers to sets whose changes went unseen, made while taking a later change.
+    lost_answers: Vec<Answer>,
     next_id: u32,
+    /// The number (`header.seq`) the next change on `igc/params` should have (the service
+    /// keeps its history for a late subscriber: the first is 0).
+    next_change_seq: u64,
 }
 
 /// What the answers to state-based requests are made of.
@@ -860,7 +1029,10 @@ impl Endpoint {
             base: sc.clone(),
             tuned: sc.clone(),
             pending: Vec::new(),
+            late: Vec::new(),
+            lost_answers: Vec::new(),
             next_id: 1,
+            next_change_seq: 0,
         }
     }
 
@@ -871,21 +1043,22 @@ impl Endpoint {
             .map(|v| Answer::Message(MavMessage::PARAM_VALUE(v)))
     }
 
-    /// `PARAM_SET`: refused at once by the scenario's rules, or sent on to the plant's slot
-    /// (answered by [`Endpoint::on_params`]).
+    /// `PARAM_SET`: refused at once (a type other than REAL32, as PX4 refuses a type that is
+    /// not the parameter's; the scenario's rules; [`MAX_PENDING_SETS`] on their way), or sent
+    /// on to the plant's slot (answered by [`Endpoint::on_params`]).
     fn param_set(&mut self, m: &mav::PARAM_SET_DATA, now: &Now) -> Vec<Answer> {
         use mav::MavSeverity as S;
         let name = param_name(&m.param_id);
-        let Some(param) = self
-            .params
-            .index_of(&name)
-            .and_then(|_| Param::from_name(&name))
-        else {
+        let Some(param) = self.known_param(&name) else {
             return vec![Self::statustext(
                 S::MAV_SEVERITY_WARNING,
                 &format!("unknown param {name}"),
             )];
         };
+        if m.param_type != mav::MavParamType::MAV_PARAM_TYPE_REAL32 {
+            // An INT32 travels byte-wise in the float (6 reads as 8.4e-45): never applied.
+            return self.refuse_set(param, &type_mismatch_text(&name, m.param_type as u8));
+        }
         let current = self
             .params
             .value(self.params.index_of_param(param).unwrap_or(0));
@@ -894,30 +1067,35 @@ impl Endpoint {
             self.counters.param_sets += 1;
             return self.param_value(param).into_iter().collect();
         }
-        if self
+        if let Some(p) = self
             .pending
-            .iter()
-            .any(|p| p.param == param && p.value == m.param_value)
+            .iter_mut()
+            .find(|p| p.param == param && p.value == m.param_value)
         {
-            // A retry while the change is on its way: its answer is coming.
-            self.counters.answered += 1;
+            // A retry while the change is on its way: answered with it.
+            p.retries += 1;
             return Vec::new();
         }
-        if let Err(reason) = self.tuned.with_param(param, m.param_value as f64) {
-            self.counters.param_sets_refused += 1;
-            let mut out: Vec<Answer> = self.param_value(param).into_iter().collect();
-            out.push(Self::statustext(
-                S::MAV_SEVERITY_WARNING,
-                &format!("{name} refused: {}", reason_text(&reason)),
-            ));
-            return out;
+        let value = m.param_value as f64;
+        if let Err(reason) = self.tuned.with_param(param, value) {
+            return self.refuse_set(param, &refusal_text(&name, value, &reason));
+        }
+        if self.pending.len() >= MAX_PENDING_SETS {
+            self.counters.param_sets_busy += 1;
+            let busy = text::fit(
+                &[format!(
+                    "{name} refused: busy, {MAX_PENDING_SETS} sets pending"
+                )],
+                &format!("{name}: busy"),
+            );
+            return self.refuse_set(param, &busy);
         }
         let id = self.next_id;
         self.next_id = self.next_id.wrapping_add(1).max(1);
         self.outbox.push(ParamRequestMsg {
             id,
             param: param as u8,
-            value: m.param_value as f64,
+            value,
             ..ParamRequestMsg::default()
         });
         self.pending.push(PendingSet {
@@ -925,22 +1103,48 @@ impl Endpoint {
             param,
             value: m.param_value,
             asked_ns: now.clock_ns,
+            retries: 0,
         });
-        // Answered when in force; counted as answered then.
-        self.counters.answered += 1;
         Vec::new()
+    }
+
+    /// The parameter `name` when this vehicle has it.
+    fn known_param(&self, name: &str) -> Option<Param> {
+        self.params
+            .index_of(name)
+            .and_then(|_| Param::from_name(name))
+    }
+
+    /// A set refused at once: the unchanged value and why.
+    fn refuse_set(&mut self, param: Param, why: &str) -> Vec<Answer> {
+        self.counters.param_sets_refused += 1;
+        let mut out: Vec<Answer> = self.param_value(param).into_iter().collect();
+        out.push(Self::statustext(
+            mav::MavSeverity::MAV_SEVERITY_WARNING,
+            why,
+        ));
+        out
+    }
+
+    /// Counts a deferred answer to `p` (and to its retries) and what it sends.
+    fn answered_later(&mut self, p: &PendingSet, answers: &[Answer]) {
+        self.counters.answered += 1 + p.retries;
+        self.counters.answers.count(answers);
     }
 
     /// A change published by the plant's slot (any source): the parameters now in force, and
     /// the answers: the new `PARAM_VALUE` (to every ground station, as PX4 announces a change),
-    /// or for a refused request of ours the unchanged value and the reason.
+    /// or for a refused request of ours the unchanged value and the reason. Sets of ours sent
+    /// before it whose changes never came (a gap in `igc/params`: the slot takes them in
+    /// order) are answered with the value in force now.
     pub fn on_params(&mut self, m: &ParamsMsg) -> Vec<Answer> {
         use mav::MavSeverity as S;
-        let ours = self
-            .pending
-            .iter()
-            .position(|p| p.id == m.request_id && m.request_id != 0);
-        let pending = ours.map(|i| self.pending.remove(i));
+        let seq = m.header.seq;
+        if seq > self.next_change_seq && m.source != tuning::source::RESTART {
+            self.counters.param_changes_lost += seq - self.next_change_seq;
+        }
+        self.next_change_seq = seq + 1;
+        self.counters.param_changes_seen += 1;
         let set = ParamSet {
             values: m.values,
             present: m.present,
@@ -949,41 +1153,75 @@ impl Endpoint {
             self.tuned = tuned;
             self.params = Params::from_set(&set);
         }
-        let Some(param) = Param::from_index(m.param) else {
-            return Vec::new();
-        };
-        let mut out: Vec<Answer> = self.param_value(param).into_iter().collect();
-        if m.status == tuning::status::APPLIED {
-            if pending.is_some() {
-                self.counters.param_sets += 1;
+        let ours = self
+            .pending
+            .iter()
+            .position(|p| p.id == m.request_id && m.request_id != 0);
+        let pending = ours.map(|i| {
+            for lost in self.pending.drain(..i).collect::<Vec<_>>() {
+                self.counters.param_sets_answer_lost += 1;
+                let name = lost.param.name();
+                let mut out: Vec<Answer> = self.param_value(lost.param).into_iter().collect();
+                out.push(Self::statustext(
+                    S::MAV_SEVERITY_WARNING,
+                    &text::fit(
+                        &[format!("{name}: answer lost; this is the value in force")],
+                        &format!("{name}: answer lost"),
+                    ),
+                ));
+                self.answered_later(&lost, &out);
+                self.lost_answers.extend(out);
             }
-            out.push(Self::statustext(
+            self.pending.remove(0)
+        });
+        let late = match pending {
+            None if m.request_id != 0 => self
+                .late
+                .iter()
+                .position(|p| p.id == m.request_id)
+                .map(|i| self.late.remove(i)),
+            _ => None,
+        };
+        let mut out = std::mem::take(&mut self.lost_answers);
+        let Some(param) = Param::from_index(m.param) else {
+            return out;
+        };
+        let mut answer: Vec<Answer> = self.param_value(param).into_iter().collect();
+        let applied = m.status == tuning::status::APPLIED;
+        if applied {
+            answer.push(Self::statustext(
                 S::MAV_SEVERITY_INFO,
-                &format!(
-                    "param {}: {} -> {} in force from t = {:.3} s ({})",
-                    param.name(),
-                    m.previous,
-                    m.requested,
-                    m.header.t,
-                    tuning::source::name(m.source)
-                ),
+                &change_text(param.name(), m),
             ));
-        } else if pending.is_some() {
-            self.counters.param_sets_refused += 1;
+        } else if pending.is_some() || late.is_some() {
             let why = match self.tuned.with_param(param, m.requested) {
-                Err(reason) => reason_text(&reason),
-                Ok(_) => "the plant's slot refused it".to_string(),
+                Err(reason) => refusal_text(param.name(), m.requested, &reason),
+                Ok(_) => format!("{} refused by the plant's slot", param.name()),
             };
-            out.push(Self::statustext(
-                S::MAV_SEVERITY_WARNING,
-                &format!("{} refused: {why}", param.name()),
-            ));
+            answer.push(Self::statustext(S::MAV_SEVERITY_WARNING, &why));
         }
+        if let Some(p) = pending.or(late) {
+            if applied {
+                self.counters.param_sets += 1;
+            } else {
+                self.counters.param_sets_refused += 1;
+            }
+            if pending.is_some() {
+                self.answered_later(&p, &answer);
+            } else {
+                // Answered when its wait ran out: this is news for every station.
+                self.counters.announcements.count(&answer);
+            }
+        } else {
+            self.counters.announcements.count(&answer);
+        }
+        out.extend(answer);
         out
     }
 
-    /// Sets the plant's slot has not put in force within [`PARAM_SET_TIMEOUT_NS`]: refused,
-    /// with the unchanged value.
+    /// Sets the plant's slot has not put in force within [`PARAM_SET_TIMEOUT_NS`]: answered
+    /// with the value in force (unchanged so far) and why; a change that still comes is
+    /// announced as any change is.
     pub fn expire(&mut self, now: &Now) -> Vec<Answer> {
         let (late, waiting): (Vec<PendingSet>, Vec<PendingSet>) = self
             .pending
@@ -992,18 +1230,97 @@ impl Endpoint {
         self.pending = waiting;
         let mut out = Vec::new();
         for p in late {
-            self.counters.param_sets_refused += 1;
-            out.extend(self.param_value(p.param));
-            out.push(Self::statustext(
+            self.counters.param_sets_timed_out += 1;
+            let name = p.param.name();
+            let secs = PARAM_SET_TIMEOUT_NS / 1_000_000_000;
+            let mut answer: Vec<Answer> = self.param_value(p.param).into_iter().collect();
+            answer.push(Self::statustext(
                 mav::MavSeverity::MAV_SEVERITY_WARNING,
-                &format!(
-                    "{} refused: not taken by the plant in {} s",
-                    p.param.name(),
-                    PARAM_SET_TIMEOUT_NS / 1_000_000_000
+                &text::fit(
+                    &[
+                        format!(
+                            "{name} {}: not in force after {secs} s",
+                            text::g(p.value as f64)
+                        ),
+                        format!("{name}: not in force after {secs} s"),
+                    ],
+                    &format!("{name}: timed out"),
                 ),
             ));
+            self.answered_later(&p, &answer);
+            out.extend(answer);
+            if self.late.len() >= MAX_PENDING_SETS {
+                self.late.remove(0);
+            }
+            self.late.push(p);
         }
         out
+    }
+
+    /// `PARAM_EXT_VALUE` of the parameter at `index` (REAL32: the float's bytes, little
+    /// endian, at the start of `param_value`, as the extended protocol carries numbers).
+    fn param_ext_value(&self, index: usize) -> Option<Answer> {
+        let v = self.params.value(index)?;
+        Some(Answer::Message(MavMessage::PARAM_EXT_VALUE(
+            mav::PARAM_EXT_VALUE_DATA {
+                param_count: v.param_count,
+                param_index: v.param_index,
+                param_id: v.param_id,
+                param_value: ext_bytes(v.param_value).into(),
+                param_type: mav::MavParamExtType::MAV_PARAM_EXT_TYPE_REAL32,
+            },
+        )))
+    }
+
+    /// `PARAM_EXT_SET` is refused (`PARAM_EXT_ACK` `VALUE_UNSUPPORTED`, the value in force):
+    /// changes go through `PARAM_SET`, whose answers follow the plant's slot. An unknown
+    /// name: `FAILED`.
+    fn param_ext_refused(&mut self, param_id: &[u8; 16], why: &str) -> Vec<Answer> {
+        use mav::ParamAck as A;
+        self.counters.param_sets_refused += 1;
+        let name = param_name(param_id);
+        let known = self.known_param(&name).and_then(|p| {
+            let i = self.params.index_of_param(p)?;
+            self.params.value(i)
+        });
+        let (value, result) = match &known {
+            Some(v) => (ext_bytes(v.param_value), A::PARAM_ACK_VALUE_UNSUPPORTED),
+            None => ([0u8; 128], A::PARAM_ACK_FAILED),
+        };
+        let text = match &known {
+            Some(_) => text::fit(
+                &[format!("{name} refused: {why}, use PARAM_SET")],
+                &format!("{name}: use PARAM_SET"),
+            ),
+            None => format!("unknown param {name}"),
+        };
+        vec![
+            Answer::Message(MavMessage::PARAM_EXT_ACK(mav::PARAM_EXT_ACK_DATA {
+                param_id: (*param_id).into(),
+                param_value: value.into(),
+                param_type: mav::MavParamExtType::MAV_PARAM_EXT_TYPE_REAL32,
+                param_result: result,
+            })),
+            Self::statustext(mav::MavSeverity::MAV_SEVERITY_WARNING, &text),
+        ]
+    }
+
+    /// A set of a `param_type` the dialect does not define: refused, with an answer.
+    fn unknown_param_type(&mut self, ext: bool, param_id: &[u8; 16], t: u8) -> Vec<Answer> {
+        let name = param_name(param_id);
+        if ext {
+            return self.param_ext_refused(param_id, &param_type_name(t));
+        }
+        match self.known_param(&name) {
+            Some(param) => self.refuse_set(param, &type_mismatch_text(&name, t)),
+            None => {
+                self.counters.param_sets_refused += 1;
+                vec![Self::statustext(
+                    mav::MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("unknown param {name}"),
+                )]
+            }
+        }
     }
 
     fn for_us(&self, system: u8, component: u8) -> bool {
@@ -1108,12 +1425,33 @@ impl Endpoint {
                     return Vec::new();
                 }
                 self.counters.requests += 1;
-                self.counters.answered += 1;
                 self.counters.commands += 1;
-                return vec![Answer::UnsupportedCommand {
+                let out = vec![Answer::UnsupportedCommand {
                     command: *command,
                     to: *header,
                 }];
+                self.count_answered(&out);
+                return out;
+            }
+            Incoming::UnknownParamType {
+                ext,
+                target_system,
+                target_component,
+                param_id,
+                param_type,
+                ..
+            } => {
+                if !self.for_us(*target_system, *target_component) {
+                    self.counters.not_for_us += 1;
+                    return Vec::new();
+                }
+                self.counters.requests += 1;
+                if *ext {
+                    self.counters.param_ext_requests += 1;
+                }
+                let out = self.unknown_param_type(*ext, param_id, *param_type);
+                self.count_answered(&out);
+                return out;
             }
             Incoming::Message(h, m) => (h, m),
         };
@@ -1123,6 +1461,9 @@ impl Endpoint {
             MavMessage::PARAM_REQUEST_LIST(m) => Some((m.target_system, m.target_component)),
             MavMessage::PARAM_REQUEST_READ(m) => Some((m.target_system, m.target_component)),
             MavMessage::PARAM_SET(m) => Some((m.target_system, m.target_component)),
+            MavMessage::PARAM_EXT_REQUEST_LIST(m) => Some((m.target_system, m.target_component)),
+            MavMessage::PARAM_EXT_REQUEST_READ(m) => Some((m.target_system, m.target_component)),
+            MavMessage::PARAM_EXT_SET(m) => Some((m.target_system, m.target_component)),
             MavMessage::MISSION_REQUEST_LIST(m) => Some((m.target_system, m.target_component)),
             MavMessage::MISSION_COUNT(m) => Some((m.target_system, m.target_component)),
             MavMessage::MISSION_CLEAR_ALL(m) => Some((m.target_system, m.target_component)),
@@ -1142,10 +1483,16 @@ impl Endpoint {
         }
         self.counters.requests += 1;
         let out = self.answer(from, msg, now);
+        self.count_answered(&out);
+        out
+    }
+
+    /// A request answered at once (nothing yet for a set on its way: [`Endpoint::on_params`]).
+    fn count_answered(&mut self, out: &[Answer]) {
         if !out.is_empty() {
             self.counters.answered += 1;
+            self.counters.answers.count(out);
         }
-        out
     }
 
     #[allow(deprecated)] // MISSION_REQUEST
@@ -1191,6 +1538,37 @@ impl Endpoint {
                 }
             }
             MavMessage::PARAM_SET(m) => self.param_set(m, now),
+            MavMessage::PARAM_EXT_REQUEST_LIST(_) => {
+                self.counters.param_ext_requests += 1;
+                (0..self.params.len())
+                    .filter_map(|i| self.param_ext_value(i))
+                    .collect()
+            }
+            MavMessage::PARAM_EXT_REQUEST_READ(m) => {
+                self.counters.param_ext_requests += 1;
+                let name = param_name(&m.param_id);
+                let index = if m.param_index >= 0 {
+                    Some(m.param_index as usize).filter(|&i| i < self.params.len())
+                } else {
+                    self.params.index_of(&name)
+                };
+                match index.and_then(|i| self.param_ext_value(i)) {
+                    Some(v) => vec![v],
+                    None if m.param_index >= 0 => vec![Self::statustext(
+                        S::MAV_SEVERITY_WARNING,
+                        &format!("param index {} out of range", m.param_index),
+                    )],
+                    None => vec![Self::statustext(
+                        S::MAV_SEVERITY_WARNING,
+                        &format!("unknown param {name}"),
+                    )],
+                }
+            }
+            MavMessage::PARAM_EXT_SET(m) => {
+                self.counters.param_ext_requests += 1;
+                let id: [u8; 16] = m.param_id.into();
+                self.param_ext_refused(&id, "PARAM_EXT_SET")
+            }
             MavMessage::MISSION_REQUEST_LIST(m) => {
                 self.counters.mission_requests += 1;
                 vec![Answer::Message(MavMessage::MISSION_COUNT(
@@ -1622,7 +2000,7 @@ mod tests {
             ("k_v".to_string(), 4.5)
         );
         assert_eq!(e.counters.param_sets, 1);
-        // A set never taken (the flight is over): refused after the timeout.
+        // A set never taken (the flight is over): after the timeout, the value in force.
         e.outbox.clear();
         assert!(e.handle(&set("k_o", 50.0), &now).is_empty());
         let later = Now {
@@ -1631,7 +2009,347 @@ mod tests {
         };
         let a = e.expire(&later);
         assert_eq!(value(&a), ("k_o".to_string(), scenario().gains.k_o as f32));
+        assert_eq!(
+            (
+                e.counters.param_sets_refused,
+                e.counters.param_sets_timed_out
+            ),
+            (1, 1)
+        );
+        // Every request was answered, and each answer counted as sent.
+        assert_eq!(e.counters.requests, e.counters.answered, "{:?}", e.counters);
+    }
+
+    fn set_typed(name: &str, value: f32, t: mav::MavParamType) -> Incoming {
+        Incoming::Message(
+            header(255, 190),
+            MavMessage::PARAM_SET(mav::PARAM_SET_DATA {
+                param_value: value,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: t,
+            }),
+        )
+    }
+
+    fn texts(a: &[Answer]) -> Vec<String> {
+        msgs(a)
+            .into_iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => {
+                    let b = t.text.to_vec();
+                    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                    Some(String::from_utf8(b[..end].to_vec()).expect("ASCII"))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A MAVLink 2 frame of message `id` with `payload`, from 255/190.
+    fn frame(id: u32, payload: &[u8]) -> Vec<u8> {
+        let mut p = payload.to_vec();
+        while p.len() > 1 && p.last() == Some(&0) {
+            p.pop();
+        }
+        let i = id.to_le_bytes();
+        let mut f = vec![0xFD, p.len() as u8, 0, 0, 9, 255, 190, i[0], i[1], i[2]];
+        f.extend(&p);
+        let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(id));
+        f.extend(crc.to_le_bytes());
+        f
+    }
+
+    #[test]
+    fn a_set_of_another_type_is_refused_as_px4_refuses_it_and_never_silently() {
+        use mav::MavParamType as T;
+        let mut e = endpoint();
+        let now = Now::default();
+        let k_v = scenario().gains.k_v as f32;
+        // How ground stations send an integer: 6 byte-wise in the float (8.4e-45 as a float).
+        let six = f32::from_bits(6);
+        let a = e.handle(&set_typed("k_v", six, T::MAV_PARAM_TYPE_INT32), &now);
+        match msgs(&a)[0] {
+            MavMessage::PARAM_VALUE(v) => {
+                assert_eq!(v.param_value, k_v, "unchanged");
+                assert_eq!(v.param_type, T::MAV_PARAM_TYPE_REAL32);
+            }
+            m => panic!("{m:?}"),
+        }
+        assert_eq!(
+            texts(&a),
+            vec!["k_v refused: INT32 sent, it is REAL32".to_string()]
+        );
+        assert!(e.outbox.is_empty(), "never sent to the plant");
+        // Type 0 (not in the dialect): the frame reader hands it over, refused by name.
+        let mut payload = [0u8; 23];
+        payload[..4].copy_from_slice(&6f32.to_le_bytes());
+        payload[4] = 1;
+        payload[5] = 1;
+        payload[6..9].copy_from_slice(b"k_v");
+        payload[22] = 0;
+        let mut c = Counters::default();
+        let got = FrameReader::new().push(&frame(23, &payload), &mut c);
+        assert_eq!((got.len(), c.unparseable), (1, 0), "{got:?}");
+        let a = e.handle(&got[0], &now);
+        assert!(matches!(msgs(&a)[0], MavMessage::PARAM_VALUE(v) if v.param_value == k_v));
+        assert_eq!(
+            texts(&a),
+            vec!["k_v refused: type 0 sent, it is REAL32".to_string()]
+        );
+        // A long name and the longest type name still fit, whole.
+        let t = type_mismatch_text("jacobian_step_t", 10);
+        assert!(t.len() <= 50 && t.contains("REAL64"), "{t}");
         assert_eq!(e.counters.param_sets_refused, 2);
+        assert_eq!(
+            (e.counters.requests, e.counters.answered),
+            (2, 2),
+            "{:?}",
+            e.counters
+        );
+        assert!(e.outbox.is_empty());
+    }
+
+    #[test]
+    fn extended_parameter_requests_are_answered_and_sets_refused_with_an_ack() {
+        let mut e = endpoint();
+        let now = Now::default();
+        let from = header(255, 190);
+        let list = Incoming::Message(
+            from,
+            MavMessage::PARAM_EXT_REQUEST_LIST(mav::PARAM_EXT_REQUEST_LIST_DATA {
+                target_system: 1,
+                target_component: 1,
+            }),
+        );
+        let a = e.handle(&list, &now);
+        assert_eq!(a.len(), e.params.len());
+        let read = Incoming::Message(
+            from,
+            MavMessage::PARAM_EXT_REQUEST_READ(mav::PARAM_EXT_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: "k_v".into(),
+            }),
+        );
+        let a = e.handle(&read, &now);
+        match msgs(&a)[0] {
+            MavMessage::PARAM_EXT_VALUE(v) => {
+                let b = v.param_value.to_vec();
+                let value = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                assert_eq!(value, scenario().gains.k_v as f32);
+                assert_eq!(
+                    v.param_type,
+                    mav::MavParamExtType::MAV_PARAM_EXT_TYPE_REAL32
+                );
+            }
+            m => panic!("{m:?}"),
+        }
+        let mut value = [0u8; 128];
+        value[..4].copy_from_slice(&3.0f32.to_le_bytes());
+        let set = Incoming::Message(
+            from,
+            MavMessage::PARAM_EXT_SET(mav::PARAM_EXT_SET_DATA {
+                target_system: 1,
+                target_component: 1,
+                param_id: "k_v".into(),
+                param_value: value.into(),
+                param_type: mav::MavParamExtType::MAV_PARAM_EXT_TYPE_REAL32,
+            }),
+        );
+        let a = e.handle(&set, &now);
+        match msgs(&a)[0] {
+            MavMessage::PARAM_EXT_ACK(ack) => {
+                assert_eq!(ack.param_result, mav::ParamAck::PARAM_ACK_VALUE_UNSUPPORTED);
+                let b = ack.param_value.to_vec();
+                let v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                assert_eq!(v, scenario().gains.k_v as f32, "the value in force");
+            }
+            m => panic!("{m:?}"),
+        }
+        assert!(e.outbox.is_empty());
+        // PARAM_EXT_SET of a type not in the dialect, and of an unknown name: acked too.
+        let mut payload = [0u8; 147];
+        payload[0] = 1;
+        payload[1] = 1;
+        payload[2..5].copy_from_slice(b"k_v");
+        let mut c = Counters::default();
+        let got = FrameReader::new().push(&frame(323, &payload), &mut c);
+        assert_eq!(got.len(), 1, "{c:?}");
+        let a = e.handle(&got[0], &now);
+        assert!(matches!(msgs(&a)[0], MavMessage::PARAM_EXT_ACK(k)
+            if k.param_result == mav::ParamAck::PARAM_ACK_VALUE_UNSUPPORTED));
+        payload[2..5].copy_from_slice(b"nop");
+        let got = FrameReader::new().push(&frame(323, &payload), &mut c);
+        let a = e.handle(&got[0], &now);
+        assert!(matches!(msgs(&a)[0], MavMessage::PARAM_EXT_ACK(k)
+            if k.param_result == mav::ParamAck::PARAM_ACK_FAILED));
+        assert_eq!(e.counters.param_ext_requests, 5);
+        assert_eq!((e.counters.requests, e.counters.answered), (5, 5));
+        assert_eq!(e.counters.answers.param_ext_ack, 3);
+    }
+
+    /// Values a ground station might send that the rules refuse (and a few they take).
+    const PROBES: [f64; 16] = [
+        -1.0,
+        0.0,
+        -0.0,
+        1e-30,
+        -1e-30,
+        1e30,
+        -1e30,
+        95.0,
+        90.0,
+        1e7,
+        2e6,
+        1.5,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f32::MAX as f64,
+    ];
+
+    #[test]
+    fn every_refusal_of_the_rules_fits_a_statustext_in_ascii_with_its_value_whole() {
+        let mut scenarios = vec![scenario()];
+        // The two optional parameters: a finite max_thrust and a fixed yaw.
+        let mut sc = scenario();
+        sc.control.max_thrust = 30.0;
+        sc.control.yaw = igc::scenario::YawSpec::Fixed { psi_d: 0.5 };
+        scenarios.push(sc);
+        let mut seen = 0;
+        for sc in &scenarios {
+            for p in Param::ALL {
+                for v in PROBES {
+                    let v = v as f32 as f64; // what a PARAM_SET carries
+                    let Err(reason) = sc.with_param(p, v) else {
+                        continue;
+                    };
+                    seen += 1;
+                    let t = refusal_text(p.name(), v, &reason);
+                    assert!(t.len() <= 50, "{} bytes: {t}", t.len());
+                    assert!(t.is_ascii(), "{t}");
+                    assert!(t.starts_with(p.name()), "{t}");
+                    if let tuning::Refused::Invalid(inv) = &reason {
+                        // The value is in the rule's message: it is in the text, whole.
+                        if inv.message.contains(&format!("{v:?}")) || inv.message.contains("got") {
+                            assert!(t.contains(&text::g(v)), "{} not in {t}", text::g(v));
+                        }
+                    }
+                    assert!(!t.contains("0.0000"), "fixed notation: {t}");
+                }
+            }
+        }
+        assert!(seen > 100, "{seen} refusals");
+        // The announcement of a change, a long name with extreme values.
+        let mut m = ParamsMsg::default();
+        m.param = Param::JacobianStepT as u8;
+        m.previous = 0.00001;
+        m.requested = 1e-30;
+        m.header.t = 12345.678;
+        let t = change_text("jacobian_step_t", &m);
+        assert!(t.len() <= 50 && t.is_ascii(), "{t}");
+        assert!(t.contains("1e-05 -> 1e-30"), "{t}");
+    }
+
+    #[test]
+    fn counters_count_requests_answers_and_messages_sent() {
+        let sc = scenario();
+        let mut e = endpoint();
+        let now = Now::default();
+        let mut sent = 0u64;
+        let mut count = |a: &[Answer]| sent += a.len() as u64;
+        // A set, its retry while on its way, a set refused at once.
+        count(&e.handle(
+            &set_typed("k_v", 4.0, mav::MavParamType::MAV_PARAM_TYPE_REAL32),
+            &now,
+        ));
+        count(&e.handle(
+            &set_typed("k_v", 4.0, mav::MavParamType::MAV_PARAM_TYPE_REAL32),
+            &now,
+        ));
+        count(&e.handle(
+            &set_typed("v_r", -1.0, mav::MavParamType::MAV_PARAM_TYPE_REAL32),
+            &now,
+        ));
+        assert_eq!(
+            (e.counters.requests, e.counters.answered),
+            (3, 1),
+            "two wait"
+        );
+        let mut tuning = igc::tuning::Tuning::new(&sc);
+        for r in e.outbox.drain(..) {
+            tuning.request(r);
+        }
+        for m in tuning.due(1.0) {
+            count(&e.on_params(&m));
+        }
+        // The set and its retry are answered by the one change.
+        assert_eq!((e.counters.requests, e.counters.answered), (3, 3));
+        assert_eq!(e.counters.answers.total, sent);
+        assert_eq!(e.counters.answers.param_value, 2);
+        assert_eq!(e.counters.answers.statustext, 2);
+        // A scripted change is announced, not an answer.
+        let mut script = sc.clone();
+        script.params = vec![igc::tuning::ParamChangeSpec {
+            at: 0.0,
+            name: "k_o".into(),
+            value: 40.0,
+        }];
+        let mut scripted = igc::tuning::Tuning::new(&script);
+        let m = scripted.due(0.0);
+        let mut changed = m[0];
+        changed.header.seq = 1; // after the one change above
+        let a = e.on_params(&changed);
+        assert_eq!((e.counters.announcements.total, a.len() as u64), (2, 2));
+        assert_eq!(e.counters.answers.total, sent);
+        assert_eq!(e.counters.param_changes_lost, 0);
+    }
+
+    #[test]
+    fn sets_beyond_the_bound_are_refused_busy_and_a_lost_answer_is_answered_with_the_value_in_force(
+    ) {
+        let sc = scenario();
+        let mut e = endpoint();
+        let now = Now::default();
+        let real = mav::MavParamType::MAV_PARAM_TYPE_REAL32;
+        for i in 0..MAX_PENDING_SETS {
+            assert!(e
+                .handle(&set_typed("k_v", 20.0 + i as f32, real), &now)
+                .is_empty());
+        }
+        let a = e.handle(&set_typed("k_v", 1000.0, real), &now);
+        assert!(texts(&a)[0].contains("busy"), "{:?}", texts(&a));
+        assert_eq!(e.counters.param_sets_busy, 1);
+        let mut tuning = igc::tuning::Tuning::new(&sc);
+        for r in e.outbox.drain(..) {
+            tuning.request(r);
+        }
+        let changes: Vec<ParamsMsg> = (0..MAX_PENDING_SETS)
+            .flat_map(|k| tuning.due(k as f64 * 1e-3))
+            .collect();
+        assert_eq!(changes.len(), MAX_PENDING_SETS);
+        // The first two never reach this endpoint: answered when the third comes.
+        let a = e.on_params(&changes[2]);
+        assert_eq!(e.counters.param_changes_lost, 2);
+        assert_eq!(e.counters.param_sets_answer_lost, 2);
+        let values: Vec<f32> = msgs(&a)
+            .into_iter()
+            .filter_map(|m| match m {
+                MavMessage::PARAM_VALUE(v) => Some(v.param_value),
+                _ => None,
+            })
+            .collect();
+        // Every PARAM_VALUE is the value in force: the third set's.
+        assert_eq!(values, vec![22.0, 22.0, 22.0]);
+        for m in &changes[3..] {
+            e.on_params(m);
+        }
+        assert_eq!(e.counters.requests, MAX_PENDING_SETS as u64 + 1);
+        assert_eq!(e.counters.answered, e.counters.requests);
+        assert_eq!(e.counters.param_sets, MAX_PENDING_SETS as u64 - 2);
     }
 
     #[test]

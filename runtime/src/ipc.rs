@@ -224,14 +224,22 @@ fn topic_keeping<S: iceoryx2::service::Service, T: msg::Wire>(
         .map_err(with_access_hint)
 }
 
-/// The live parameters (`igc/params`): [`topic`]'s QoS, but the newest sample is kept for a
-/// subscriber that joins later (a restarted node, the recorder, `igc-gcs`), and any process may
-/// publish (only the plant's slot does).
+/// Changes `igc/params` keeps for a subscriber that joins later: as many as a queue holds.
+/// The plant's slot publishes at most `igc::tuning::REQUESTS_PER_STATE` requested changes per
+/// state (plus the scenario's script), so a recorder restarted within [`QUEUE_DEPTH`] states
+/// (4 s at 1 kHz) is handed every change it missed; it drops those its `params.csv` already
+/// has (by the message number) and counts any gap in `recorder.json`.
+pub const PARAMS_HISTORY: usize = QUEUE_DEPTH;
+
+/// The live parameters (`igc/params`): [`topic`]'s QoS, but the newest [`PARAMS_HISTORY`]
+/// samples are kept for a subscriber that joins later (a restarted node takes the newest set
+/// from them, a restarted recorder the changes it missed), and any process may publish (only
+/// the plant's slot does).
 pub fn params_topic<S: iceoryx2::service::Service>(
     node: &Node<S>,
     run: &str,
 ) -> Res<TopicOf<S, msg::ParamsMsg>> {
-    topic_keeping(node, run, msg::service::PARAMS, 1)
+    topic_keeping(node, run, msg::service::PARAMS, PARAMS_HISTORY)
 }
 
 /// A ground station's parameter requests (`igc/params/request`), to the plant's slot (none

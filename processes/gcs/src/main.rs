@@ -356,17 +356,24 @@ fn run() -> Res<()> {
 fn report(args: &Args, endpoint: &Endpoint, gate: &Gate, signed: bool, sent: u64) -> Res<()> {
     let c = &endpoint.counters;
     igc::say!(
-        "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered ({} commands, {} parameter reads, {} parameter sets applied, {} refused, {} mission, {} FTP, {} time sync); {} frames, {} not for this vehicle",
+        "gcs: {sent} telemetry samples sent to {}; {} requests from ground stations, {} answered with {} messages ({} commands, {} parameter reads, {} parameter sets in force, {} refused ({} busy), {} timed out, {} answers lost, {} extended-parameter requests, {} mission, {} FTP, {} time sync); {} parameter changes seen, {} missed; {} frames, {} not for this vehicle",
         args.to,
         c.requests,
         c.answered,
+        c.answers.total,
         c.commands,
         c.param_reads,
         c.param_sets,
         c.param_sets_refused,
+        c.param_sets_busy,
+        c.param_sets_timed_out,
+        c.param_sets_answer_lost,
+        c.param_ext_requests,
         c.mission_requests,
         c.ftp_requests,
         c.timesyncs,
+        c.param_changes_seen,
+        c.param_changes_lost,
         c.frames,
         c.not_for_us
     );

@@ -321,6 +321,10 @@ struct Report {
     #[serde(default)]
     plant_time_epoch_ns: u64,
     topics: BTreeMap<String, SeqCheck>,
+    /// The live parameter changes: rows of `params.csv`, and the changes and revisions it lacks
+    /// (`complete` is false while one is missing).
+    #[serde(default)]
+    params: params::ParamAccount,
     /// What went to the live view (`--foxglove`), this recorder's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     live: Option<LiveReport>,
@@ -435,6 +439,7 @@ fn flush(
     files: &mut Files,
     taker: &mut Taker,
     report: &mut Report,
+    params: &params::ParamAccount,
     bound: u64,
     stop: bool,
 ) -> Res<()> {
@@ -455,7 +460,9 @@ fn flush(
     }
     report.rows = taker.joiner.counts.clone();
     report.live = files.mcap.live.as_ref().map(Live::report);
-    report.complete = stop;
+    report.params = params.clone();
+    // Stopped normally, and no parameter change missing from `params.csv`.
+    report.complete = stop && params.whole();
     report.topics = TOPICS
         .iter()
         .zip(taker.checks.iter())
@@ -561,6 +568,41 @@ fn say_losses(taker: &Taker, clock: Clock) {
         igc::say!(
             "recorder: {} rows joined with an older sample (theirs never came)",
             r.degraded_rows
+        );
+    }
+}
+
+/// Parameter changes `params.csv` lacks, on stderr at the end (also in `recorder.json`).
+fn say_param_losses(p: &params::ParamAccount) {
+    let ranges = |r: &[[u64; 2]]| {
+        r.iter()
+            .map(|[a, b]| {
+                if a == b {
+                    a.to_string()
+                } else {
+                    format!("{a}-{b}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if p.lost > 0 {
+        igc::say!(
+            "recorder: params: {} changes never received (numbers {}): params.csv and /params lack them",
+            p.lost,
+            ranges(&p.lost_seq)
+        );
+    }
+    if p.revisions_lost > 0 {
+        let revs: Vec<[u64; 2]> = p
+            .lost_revisions
+            .iter()
+            .map(|[a, b]| [*a as u64, *b as u64])
+            .collect();
+        igc::say!(
+            "recorder: params: {} applied revisions missing ({})",
+            p.revisions_lost,
+            ranges(&revs)
         );
     }
 }
@@ -680,7 +722,14 @@ fn run() -> Res<()> {
 
     // At once: the report names this run before any row reaches the log, so a recorder
     // restarted after a kill appends instead of starting afresh.
-    flush(&mut files, &mut taker, &mut report, bound, false)?;
+    flush(
+        &mut files,
+        &mut taker,
+        &mut report,
+        &params.account,
+        bound,
+        false,
+    )?;
     let mut last_flush = Instant::now();
     let mut heartbeat_failed = false;
     // A drain that left samples queued: the next one comes at once.
@@ -693,11 +742,21 @@ fn run() -> Res<()> {
         for m in params.drain()? {
             files.mcap.write_param(&m)?;
         }
+        if let Some(s) = taker.last_state {
+            params.state_in_force(s.param_rev);
+        }
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
         files.mcap.scene_rows(&mut taker.joiner.made)?;
         if stop || last_flush.elapsed() >= flush_every {
-            flush(&mut files, &mut taker, &mut report, bound, stop)?;
+            flush(
+                &mut files,
+                &mut taker,
+                &mut report,
+                &params.account,
+                bound,
+                stop,
+            )?;
             last_flush = Instant::now();
             write_status(&a.out, &taker)?;
         }
@@ -710,5 +769,6 @@ fn run() -> Res<()> {
         live.stop();
     }
     say_losses(&taker, a.clock);
+    say_param_losses(&params.account);
     Ok(())
 }

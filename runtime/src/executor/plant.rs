@@ -71,7 +71,13 @@ impl Params {
     /// Before `state` is published: the changes due published, and `state` stamped with the
     /// revision in force.
     fn stamp(&mut self, state: &mut StateMsg) -> Res<()> {
-        while let Some(r) = ipc::next(&self.requests)? {
+        // At most REQUESTS_PER_STATE per state: the rest wait in the request queue (its
+        // publisher, `igc-gcs`, keeps fewer in it than it holds), so a burst costs the loop one
+        // change per state and the changes published per state are bounded.
+        while self.tuning.waiting() < igc::tuning::REQUESTS_PER_STATE {
+            let Some(r) = ipc::next(&self.requests)? else {
+                break;
+            };
             self.tuning.request(r);
         }
         for mut m in self.tuning.due(state.header.t) {
