@@ -1255,3 +1255,206 @@ fn mavproxy_fetches_the_parameter_list_and_shows_the_mode_name() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The rows of `params.csv` as (seq, rev, value, status, request_id).
+fn param_rows(text: &str) -> Vec<(u64, u32, f64, String, u64)> {
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,rev,name,value,previous,source,status,request_id,seq")
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[8].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[3].parse().unwrap(),
+                f[6].to_string(),
+                f[7].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// `tests/read_mcap.py` on one file: its channels.
+fn mcap_channels(path: &Path) -> Value {
+    let out = Command::new("python3")
+        .arg(root().join("tests/read_mcap.py"))
+        .arg(path)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_force() {
+    let _guard = serial();
+    let out = out_dir("gcs-burst");
+    let port = free_port(true);
+    let mut burst = Py::start(
+        &[
+            root().join("tests/gcs_burst.py").display().to_string(),
+            "--port".into(),
+            port.to_string(),
+            "--sets".into(),
+            "2000".into(),
+            "--seconds".into(),
+            "15".into(),
+        ],
+        &out,
+        "gcs-burst",
+        "ready",
+    );
+    let to = format!("udpout:127.0.0.1:{port}");
+    let sc = scenario("paper-simulink");
+    let mut launch = Launch::start(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "12",
+            "--telemetry",
+            &to,
+            "--no-plots",
+        ],
+        &out,
+    );
+    let code = burst.wait(Duration::from_secs(40));
+    assert_eq!(
+        code,
+        Some(0),
+        "the ground station failed:\n{}\n{}\n{}",
+        burst.stdout_text(),
+        burst.stderr_text(),
+        launch.stderr_text()
+    );
+    let r = burst.json_line("burst: ");
+    let code = launch.wait(Duration::from_secs(40));
+    let err = launch.stderr_text();
+    assert_eq!(code, 0, "{err}");
+    // The window's sets were all answered: the burst's too (applied or refused busy).
+    assert_eq!(r["window_answers"], r["window_sets"], "{err}");
+    assert_eq!(r["window_sets"], 2000);
+
+    // params.csv: every change numbered without a gap, every applied revision once, in order.
+    let csv = std::fs::read_to_string(out.join("params.csv")).unwrap();
+    let rows = param_rows(&csv);
+    for (i, row) in rows.iter().enumerate() {
+        assert_eq!(row.0, i as u64, "seq of row {}: {row:?}", i + 2);
+    }
+    let applied: Vec<&(u64, u32, f64, String, u64)> =
+        rows.iter().filter(|r| r.3 == "applied").collect();
+    for (i, row) in applied.iter().enumerate() {
+        assert_eq!(
+            row.1,
+            i as u32 + 1,
+            "revision of an applied change: {row:?}"
+        );
+    }
+    assert!(applied.len() > 2000, "{} applied", applied.len());
+    let rec = json(&out.join("recorder.json"));
+    let p = &rec["params"];
+    assert_eq!(p["changes"].as_u64(), Some(rows.len() as u64), "{p}");
+    assert_eq!(
+        (p["lost"].as_u64(), p["revisions_lost"].as_u64()),
+        (Some(0), Some(0)),
+        "{p}"
+    );
+    assert_eq!(rec["complete"], true, "{rec}");
+    // /params in run.mcap: the same changes, numbered the same.
+    let m = mcap_channels(&out.join("run.mcap"));
+    let ch = &m["/params"];
+    assert_eq!(ch["count"].as_u64(), Some(rows.len() as u64), "{m}");
+    assert_eq!(
+        (ch["first"].as_u64(), ch["last"].as_u64()),
+        (Some(0), Some(rows.len() as u64 - 1)),
+        "{m}"
+    );
+
+    // Every PARAM_VALUE the station got is a value in force, in the order they were in force
+    // (the values are all different: each names its revision); every applied one was told.
+    // Compared as float32, what PARAM_VALUE carries (serde_json's float parsing may be an ulp
+    // off in f64).
+    let k_v0 = k_v_of_the_scenario() as f32;
+    let mut in_force: Vec<f32> = vec![k_v0];
+    in_force.extend(applied.iter().map(|r| r.2 as f32));
+    let rev_of = |v: f32| in_force.iter().position(|&x| x == v);
+    let values: Vec<f32> = r["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    let mut newest = 0;
+    for v in &values {
+        let rev = rev_of(*v).unwrap_or_else(|| panic!("k_v = {v} was never in force"));
+        assert!(
+            rev >= newest,
+            "k_v = {v} (revision {rev}) told after revision {newest}"
+        );
+        newest = rev;
+    }
+    for (rev, v) in in_force.iter().enumerate().skip(1) {
+        assert!(values.contains(v), "revision {rev} (k_v = {v}) never told");
+    }
+    let texts: Vec<&str> = r["texts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert!(
+        !texts
+            .iter()
+            .any(|t| t.contains("not in force after") || t.contains("lost")),
+        "{texts:?}"
+    );
+    for t in &texts {
+        assert!(t.len() <= 50 && t.is_ascii(), "{t:?}");
+    }
+
+    // gcs.json counts what happened: every request answered; what it says it sent is what the
+    // station received.
+    let gcs = json(&out.join("gcs.json"));
+    let c = &gcs["endpoint"];
+    assert_eq!(c["requests"], c["answered"], "{c}");
+    assert_eq!(c["param_sets"].as_u64(), Some(applied.len() as u64), "{c}");
+    let busy = texts.iter().filter(|t| t.contains("busy")).count() as u64;
+    assert_eq!(c["param_sets_busy"].as_u64(), Some(busy), "{c}");
+    assert_eq!(
+        c["requests"].as_u64(),
+        Some(applied.len() as u64 + busy),
+        "every set was applied or refused busy: {c}"
+    );
+    for zero in [
+        "param_sets_timed_out",
+        "param_sets_answer_lost",
+        "param_changes_lost",
+    ] {
+        assert_eq!(c[zero], 0, "{zero}: {c}");
+    }
+    assert_eq!(
+        c["param_changes_seen"].as_u64(),
+        Some(rows.len() as u64),
+        "{c}"
+    );
+    assert_eq!(
+        c["answers"]["param_value"].as_u64(),
+        Some(values.len() as u64),
+        "{c}"
+    );
+    assert_eq!(
+        c["answers"]["statustext"].as_u64(),
+        Some(texts.len() as u64),
+        "{c}"
+    );
+    assert_eq!(c["announcements"]["total"], 0, "{c}");
+    let _ = std::fs::remove_dir_all(&out);
+}

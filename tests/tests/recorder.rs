@@ -339,3 +339,116 @@ fn with_the_outer_loop_killed_the_recorder_keeps_making_rows() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Every `/params` message over the recording's MCAP files: their numbers (`sequence`).
+fn mcap_param_count(out: &Path, rec: &Value) -> u64 {
+    rec["mcap_files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let p = out.join(f.as_str().unwrap());
+            let m = read_mcap(&p, false).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            m["/params"]["count"].as_u64().unwrap_or(0)
+        })
+        .sum()
+}
+
+#[test]
+fn a_restarted_recorder_gets_the_parameter_changes_made_while_it_was_down() {
+    let _serial = serial();
+    let out = out_dir("rec-params");
+    // A change every 0.1 s from 1 s to 4.9 s; the recorder killed at 2 s and back about
+    // 0.7 s later (a restart delay, then its start): several changes are made meanwhile.
+    let mut text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
+    text.push_str(
+        "\n[failsafe]\non_process_exit = \"restart\"\nrestart_delay_ms = 700\nhang_ms = 3000\n",
+    );
+    for i in 0..40 {
+        text.push_str(&format!(
+            "\n[[param]]\nat = {}\nname = \"k_v\"\nvalue = {}\n",
+            1.0 + 0.1 * i as f64,
+            9.0 + 0.01 * i as f64
+        ));
+    }
+    let sc = out.join("changes.toml");
+    std::fs::write(&sc, &text).unwrap();
+    let mut launch = Proc::launch(
+        &[
+            sc.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--no-rt",
+            "--duration",
+            "5.5",
+            "--no-plots",
+        ],
+        &out,
+    );
+    launch.wait_for_text("starting the clock", Duration::from_secs(30));
+    let t0 = Instant::now();
+    while plant_time(&out) < 2.0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "{}",
+            launch.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let killed_at = plant_time(&out);
+    let recorder = launch.pid_of("recorder");
+    // SAFETY: the pid of the recorder this test started (through the launcher).
+    unsafe { libc::kill(recorder, libc::SIGKILL) };
+    let code = launch.wait(Duration::from_secs(60));
+    let err = launch.stderr_text();
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("launch: restarted recorder"), "{err}");
+
+    // Every change, once, in order: the same bytes as `igc sim` writes.
+    let sim = out.join("sim");
+    let status = Command::new(bin("igc"))
+        .args([
+            "sim",
+            sc.to_str().unwrap(),
+            "--duration",
+            "5.5",
+            "--no-plots",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&sim)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let got = std::fs::read_to_string(out.join("params.csv")).unwrap();
+    let want = std::fs::read_to_string(sim.join("params.csv")).unwrap();
+    assert_eq!(got, want, "params.csv differs from igc sim's");
+    assert_eq!(got.lines().count(), 41);
+    // Some of them were made while the recorder was down.
+    let down: Vec<f64> = got
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .filter(|&t: &f64| t > killed_at + 0.1 && t < killed_at + 0.6)
+        .collect();
+    assert!(
+        !down.is_empty(),
+        "no change between {killed_at} s and 0.6 s later"
+    );
+    let rec = json(&out.join("recorder.json"));
+    assert_eq!(rec["recorder_starts"], 2, "{rec}");
+    let p = &rec["params"];
+    assert_eq!(
+        (p["changes"].as_u64(), p["lost"].as_u64()),
+        (Some(40), Some(0)),
+        "{p}"
+    );
+    assert_eq!(p["revisions_lost"], 0, "{p}");
+    // The history handed the restarted recorder what the dead one had written too: dropped.
+    assert!(p["duplicates_dropped"].as_u64().unwrap() > 0, "{p}");
+    assert_eq!(rec["complete"], true, "{rec}");
+    // /params over both MCAP files: each change once.
+    assert_eq!(mcap_param_count(&out, &rec), 40, "{rec}");
+    let _ = std::fs::remove_dir_all(&out);
+}

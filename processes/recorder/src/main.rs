@@ -675,7 +675,15 @@ fn run() -> Res<()> {
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;
-    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted)?;
+    // A dead recorder's MCAP file (closed by `carry_on`) ends at its last flush: the changes
+    // after it go into the next file, from the service's history.
+    let mcap_params_next = if restarted {
+        let files: Vec<PathBuf> = report.mcap_files.iter().map(|f| a.out.join(f)).collect();
+        params::next_seq_in_mcap(&files, PARAMS_TOPIC)
+    } else {
+        0
+    };
+    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted, mcap_params_next)?;
     let mut checks: [SeqCheck; 4] = Default::default();
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();

@@ -141,12 +141,43 @@ pub struct ParamLog {
     file: std::fs::File,
     path: PathBuf,
     pub account: ParamAccount,
+    /// The number after the newest change the MCAP files hold on `/params` (a dead recorder's
+    /// file ends at its last flush, which may be before its last `params.csv` row).
+    mcap_next_seq: u64,
+}
+
+/// The number after the newest change on `topic` in the MCAP files `paths` (the newest file
+/// that has one decides; an unreadable file counts as none).
+pub fn next_seq_in_mcap(paths: &[PathBuf], topic: &str) -> u64 {
+    for p in paths.iter().rev() {
+        let Ok(bytes) = std::fs::read(p) else {
+            continue;
+        };
+        let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+            continue;
+        };
+        let newest = stream
+            .map_while(Result::ok)
+            .filter(|m| m.channel.topic == topic)
+            .map(|m| m.sequence as u64 + 1)
+            .max();
+        if let Some(next) = newest {
+            return next;
+        }
+    }
+    0
 }
 
 impl ParamLog {
     /// Creates `params.csv`, or appends to it after a restart (`append`), its accounting read
     /// from the rows it has.
-    pub fn open(node: &Node<Svc>, run: &str, out: &Path, append: bool) -> Res<ParamLog> {
+    pub fn open(
+        node: &Node<Svc>,
+        run: &str,
+        out: &Path,
+        append: bool,
+        mcap_next_seq: u64,
+    ) -> Res<ParamLog> {
         let path = out.join("params.csv");
         let existing = if append {
             std::fs::read_to_string(&path).ok()
@@ -179,23 +210,26 @@ impl ParamLog {
             file,
             path,
             account,
+            mcap_next_seq,
         })
     }
 
-    /// Writes what has come (what the file has already is dropped); returns the changes taken
-    /// (for the MCAP file).
+    /// Writes what has come (what the file has already is dropped); returns the changes the
+    /// MCAP files do not have yet.
     pub fn drain(&mut self) -> Res<Vec<ParamsMsg>> {
-        let mut taken = Vec::new();
+        let mut for_mcap = Vec::new();
         while let Some(m) = ipc::next(&self.sub)? {
-            if !self.account.take(&m) {
-                continue;
+            if m.header.seq >= self.mcap_next_seq || m.source == source::RESTART {
+                self.mcap_next_seq = m.header.seq + 1;
+                for_mcap.push(m);
             }
-            self.file
-                .write_all(igc::tuning::csv_line(&m).as_bytes())
-                .map_err(|e| format!("{}: {e}", self.path.display()))?;
-            taken.push(m);
+            if self.account.take(&m) {
+                self.file
+                    .write_all(igc::tuning::csv_line(&m).as_bytes())
+                    .map_err(|e| format!("{}: {e}", self.path.display()))?;
+            }
         }
-        Ok(taken)
+        Ok(for_mcap)
     }
 
     /// The newest state taken carries revision `rev`: its change was published before it, so
