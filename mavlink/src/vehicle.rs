@@ -2244,10 +2244,12 @@ mod tests {
         }
         assert!(seen > 100, "{seen} refusals");
         // The announcement of a change, a long name with extreme values.
-        let mut m = ParamsMsg::default();
-        m.param = Param::JacobianStepT as u8;
-        m.previous = 0.00001;
-        m.requested = 1e-30;
+        let mut m = ParamsMsg {
+            param: Param::JacobianStepT as u8,
+            previous: 0.00001,
+            requested: 1e-30,
+            ..Default::default()
+        };
         m.header.t = 12345.678;
         let t = change_text("jacobian_step_t", &m);
         assert!(t.len() <= 50 && t.is_ascii(), "{t}");
