@@ -46,9 +46,16 @@
 //!   naming the rule; an accepted one goes to the plant's slot ([`Endpoint::outbox`]), and the
 //!   `PARAM_VALUE` with the new value follows when the change is in force
 //!   ([`Endpoint::on_params`]), with a `STATUSTEXT` giving the plant time it is in force from.
-//!   Any change (a scenario's script too) is announced with a `PARAM_VALUE`, as PX4 does. A set
-//!   the plant's slot does not take within [`PARAM_SET_TIMEOUT_NS`] (the flight is over) is
-//!   refused. Unknown names and indices: a `STATUSTEXT`, no `PARAM_VALUE`.
+//!   Any change (a scenario's script too) is announced with a `PARAM_VALUE`, as PX4 does. At
+//!   most [`MAX_PENDING_SETS`] sets are on their way; one beyond is refused at once (`busy`). A
+//!   set not back within [`PARAM_SET_TIMEOUT_NS`] (the flight is over) is answered with the
+//!   value in force; one whose change went unseen (a gap in `igc/params`) likewise, once a
+//!   later one comes back. A `param_type` other than REAL32 (every parameter here is one) is
+//!   refused as PX4 refuses a type mismatch, also a type the dialect does not define
+//!   ([`Incoming::UnknownParamType`]). `PARAM_EXT_REQUEST_LIST` / `_READ` answer
+//!   `PARAM_EXT_VALUE`; `PARAM_EXT_SET` is refused with `PARAM_EXT_ACK` `VALUE_UNSUPPORTED`.
+//!   Unknown names and indices: a `STATUSTEXT`, no `PARAM_VALUE`. Every `STATUSTEXT` fits its
+//!   50 bytes in ASCII, numbers in `%g` notation ([`crate::text`]).
 //! - Missions (any `mission_type`): `MISSION_REQUEST_LIST` answers `MISSION_COUNT` 0;
 //!   `MISSION_COUNT` (an upload) `MISSION_ACK` `DENIED`; `MISSION_CLEAR_ALL` `MISSION_ACK`
 //!   `ACCEPTED` (there is nothing to clear); `MISSION_REQUEST(_INT)` `MISSION_ACK`
@@ -1200,20 +1207,17 @@ impl Endpoint {
             };
             answer.push(Self::statustext(S::MAV_SEVERITY_WARNING, &why));
         }
-        if let Some(p) = pending.or(late) {
-            if applied {
-                self.counters.param_sets += 1;
-            } else {
-                self.counters.param_sets_refused += 1;
-            }
-            if pending.is_some() {
+        match pending {
+            Some(p) => {
+                if applied {
+                    self.counters.param_sets += 1;
+                } else {
+                    self.counters.param_sets_refused += 1;
+                }
                 self.answered_later(&p, &answer);
-            } else {
-                // Answered when its wait ran out: this is news for every station.
-                self.counters.announcements.count(&answer);
             }
-        } else {
-            self.counters.announcements.count(&answer);
+            // Not asked here, or answered (timed out) before it came: news for every station.
+            None => self.counters.announcements.count(&answer),
         }
         out.extend(answer);
         out
