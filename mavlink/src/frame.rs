@@ -309,7 +309,29 @@ fn decode(b: &[u8]) -> Option<Incoming> {
                 target_component: p[31],
             })
         }
+        Err(_) if id == 23 || id == 323 => Some(unknown_param_type(header, id == 323, payload)),
         Err(_) => None,
+    }
+}
+
+/// A set of a type the dialect does not define, from its payload (MAVLink 2 drops trailing
+/// zero bytes: restored here). `PARAM_SET`: value f32, targets at 4 and 5, `param_id` at
+/// 6..22, `param_type` at 22; `PARAM_EXT_SET`: targets at 0 and 1, `param_id` at 2..18,
+/// `param_type` at 146.
+fn unknown_param_type(header: MavHeader, ext: bool, payload: &[u8]) -> Incoming {
+    let mut p = [0u8; 147];
+    let k = payload.len().min(147);
+    p[..k].copy_from_slice(&payload[..k]);
+    let (targets, id_at, type_at) = if ext { (0, 2, 146) } else { (4, 6, 22) };
+    let mut param_id = [0u8; 16];
+    param_id.copy_from_slice(&p[id_at..id_at + 16]);
+    Incoming::UnknownParamType {
+        header,
+        ext,
+        target_system: p[targets],
+        target_component: p[targets + 1],
+        param_id,
+        param_type: p[type_at],
     }
 }
 

@@ -307,7 +307,7 @@ pub fn cost_of(incoming: &Incoming) -> Cost {
         return Cost::Change;
     }
     let Incoming::Message(_, m) = incoming else {
-        return Cost::Read; // a command the dialect does not know: answered UNSUPPORTED
+        return Cost::Read; // a command or parameter type the dialect does not know: refused
     };
     match m {
         MavMessage::PARAM_REQUEST_LIST(_) | MavMessage::PARAM_EXT_REQUEST_LIST(_) => Cost::List,
@@ -381,7 +381,9 @@ pub struct Inbound {
 fn sender_of(incoming: &Incoming) -> u8 {
     match incoming {
         Incoming::Message(h, _) => h.system_id as u8,
-        Incoming::UnknownCommand { header, .. } => header.system_id as u8,
+        Incoming::UnknownCommand { header, .. } | Incoming::UnknownParamType { header, .. } => {
+            header.system_id as u8
+        }
     }
 }
 

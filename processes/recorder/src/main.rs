@@ -321,6 +321,10 @@ struct Report {
     #[serde(default)]
     plant_time_epoch_ns: u64,
     topics: BTreeMap<String, SeqCheck>,
+    /// The live parameter changes: rows of `params.csv`, and the changes and revisions it lacks
+    /// (`complete` is false while one is missing).
+    #[serde(default)]
+    params: params::ParamAccount,
     /// What went to the live view (`--foxglove`), this recorder's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     live: Option<LiveReport>,
@@ -435,6 +439,7 @@ fn flush(
     files: &mut Files,
     taker: &mut Taker,
     report: &mut Report,
+    params: &params::ParamAccount,
     bound: u64,
     stop: bool,
 ) -> Res<()> {
@@ -455,7 +460,9 @@ fn flush(
     }
     report.rows = taker.joiner.counts.clone();
     report.live = files.mcap.live.as_ref().map(Live::report);
-    report.complete = stop;
+    report.params = params.clone();
+    // Stopped normally, and no parameter change missing from `params.csv`.
+    report.complete = stop && params.whole();
     report.topics = TOPICS
         .iter()
         .zip(taker.checks.iter())
@@ -565,6 +572,41 @@ fn say_losses(taker: &Taker, clock: Clock) {
     }
 }
 
+/// Parameter changes `params.csv` lacks, on stderr at the end (also in `recorder.json`).
+fn say_param_losses(p: &params::ParamAccount) {
+    let ranges = |r: &[[u64; 2]]| {
+        r.iter()
+            .map(|[a, b]| {
+                if a == b {
+                    a.to_string()
+                } else {
+                    format!("{a}-{b}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if p.lost > 0 {
+        igc::say!(
+            "recorder: params: {} changes never received (numbers {}): params.csv and /params lack them",
+            p.lost,
+            ranges(&p.lost_seq)
+        );
+    }
+    if p.revisions_lost > 0 {
+        let revs: Vec<[u64; 2]> = p
+            .lost_revisions
+            .iter()
+            .map(|[a, b]| [*a as u64, *b as u64])
+            .collect();
+        igc::say!(
+            "recorder: params: {} applied revisions missing ({})",
+            p.revisions_lost,
+            ranges(&revs)
+        );
+    }
+}
+
 /// Beats with the newest state taken, the final progress at once at the stop. A beat that
 /// cannot be sent is said once: the recording does not depend on it.
 fn send_beat(heartbeat: &mut Heartbeat, taker: &Taker, stop: bool, failed: &mut bool) {
@@ -633,7 +675,15 @@ fn run() -> Res<()> {
     };
     report.flush_ms = args.flush_ms;
     let restarted = report.recorder_starts > 1;
-    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted)?;
+    // A dead recorder's MCAP file (closed by `carry_on`) ends at its last flush: the changes
+    // after it go into the next file, from the service's history.
+    let mcap_params_next = if restarted {
+        let files: Vec<PathBuf> = report.mcap_files.iter().map(|f| a.out.join(f)).collect();
+        params::next_seq_in_mcap(&files, PARAMS_TOPIC)
+    } else {
+        0
+    };
+    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted, mcap_params_next)?;
     let mut checks: [SeqCheck; 4] = Default::default();
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
@@ -681,7 +731,14 @@ fn run() -> Res<()> {
 
     // At once: the report names this run before any row reaches the log, so a recorder
     // restarted after a kill appends instead of starting afresh.
-    flush(&mut files, &mut taker, &mut report, bound, false)?;
+    flush(
+        &mut files,
+        &mut taker,
+        &mut report,
+        &params.account,
+        bound,
+        false,
+    )?;
     let mut last_flush = Instant::now();
     let mut heartbeat_failed = false;
     // A drain that left samples queued: the next one comes at once.
@@ -694,11 +751,21 @@ fn run() -> Res<()> {
         for m in params.drain()? {
             files.mcap.write_param(&m)?;
         }
+        if let Some(s) = taker.last_state {
+            params.state_in_force(s.param_rev);
+        }
         send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
         taker.joiner.join(stop, &mut files.csv.pending)?;
         files.mcap.scene_rows(&mut taker.joiner.made)?;
         if stop || last_flush.elapsed() >= flush_every {
-            flush(&mut files, &mut taker, &mut report, bound, stop)?;
+            flush(
+                &mut files,
+                &mut taker,
+                &mut report,
+                &params.account,
+                bound,
+                stop,
+            )?;
             last_flush = Instant::now();
             write_status(&a.out, &taker)?;
         }
@@ -711,5 +778,6 @@ fn run() -> Res<()> {
         live.stop();
     }
     say_losses(&taker, a.clock);
+    say_param_losses(&params.account);
     Ok(())
 }
