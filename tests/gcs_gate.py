@@ -28,6 +28,13 @@ socket) sends a PARAM_SET k_v cut before its last byte (its checksum's high byte
 0xFD, the first byte of any MAVLink 2 frame); then `gcs` sends its heartbeat (which must
 bind its address: it must not complete the forger's frame) and PARAM_SET k_v 8.
 
+With `--attack types` (signing off): `gcs` sends its heartbeat, then sets as ground stations
+send them that the vehicle must refuse with an answer or announce in full: k_v as INT32 6
+(byte-wise in the float field), k_v of type 0 (not in the dialect), `jacobian_step_t` 1e-30
+(applied: its announcement must carry the value), `v_r` -1 (refused: the text must carry the
+value); then `PARAM_EXT_REQUEST_READ` and `PARAM_EXT_SET` of k_v. Each step records the
+PARAM_VALUE (or PARAM_EXT_VALUE / PARAM_EXT_ACK) that answered and every STATUSTEXT.
+
 With `--attack borrow --key FILE`: `gcs` sends its signed heartbeat; then twice an
 `intruder` (250/190, no key, another socket) sends a frame flagged signed without its 13
 signature bytes, and `gcs` a signed PARAM_SET right after it (k_v 8, then 7): both must be
@@ -47,6 +54,7 @@ import argparse  # noqa: E402
 import hashlib  # noqa: E402
 import json  # noqa: E402
 import socket  # noqa: E402
+import struct  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -305,13 +313,56 @@ def borrow_run(vehicle, sysid, key):
     return out
 
 
+def types_run(vehicle, sysid):
+    v = vehicle.addr
+    out = {}
+    gcs = Sender(v, 255, 190)
+    gcs.send(heartbeat(gcs))
+    time.sleep(0.2)
+
+    def texts(got):
+        return [m.text for m in got if m.get_type() == "STATUSTEXT"]
+
+    def param_step(name, param_id, value, param_type):
+        gcs.send(gcs.mav.param_set_encode(sysid, 1, param_id.encode(), value, param_type))
+        found, got = vehicle.answers(
+            lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == param_id
+        )
+        out[name] = {
+            "param_value": None if found is None else found.param_value,
+            "param_type": None if found is None else found.param_type,
+            "texts": texts(got),
+        }
+
+    int32_six = struct.unpack("<f", struct.pack("<i", 6))[0]
+    param_step("int32", "k_v", int32_six, mav.MAV_PARAM_TYPE_INT32)
+    param_step("type0", "k_v", 6.0, 0)
+    param_step("tiny", "jacobian_step_t", 1e-30, mav.MAV_PARAM_TYPE_REAL32)
+    param_step("negative", "v_r", -1.0, mav.MAV_PARAM_TYPE_REAL32)
+    gcs.send(gcs.mav.param_ext_request_read_encode(sysid, 1, b"k_v", -1))
+    found, got = vehicle.answers(
+        lambda m: m.get_type() == "PARAM_EXT_VALUE" and m.param_id == "k_v"
+    )
+    out["ext_read"] = {"param_type": None if found is None else found.param_type}
+    value = struct.pack("<f", 6.0).ljust(128, b"\0")
+    gcs.send(
+        gcs.mav.param_ext_set_encode(sysid, 1, b"k_v", value, mav.MAV_PARAM_EXT_TYPE_REAL32)
+    )
+    found, got = vehicle.answers(lambda m: m.get_type() == "PARAM_EXT_ACK")
+    out["ext_set"] = {
+        "param_result": None if found is None else found.param_result,
+        "texts": texts(got),
+    }
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--key", default=None)
     ap.add_argument("--system-id", type=int, default=1)
     ap.add_argument("--seconds", type=float, default=30.0)
-    ap.add_argument("--attack", choices=["stitch", "borrow"], default=None)
+    ap.add_argument("--attack", choices=["stitch", "borrow", "types"], default=None)
     args = ap.parse_args(argv)
     try:
         key = None if args.key is None else key_of(args.key)
@@ -325,6 +376,8 @@ def main(argv=None):
         return 2
     if args.attack == "stitch":
         out = stitch_run(vehicle, args.system_id)
+    elif args.attack == "types":
+        out = types_run(vehicle, args.system_id)
     elif args.attack == "borrow":
         out = borrow_run(vehicle, args.system_id, key)
     elif key is None:

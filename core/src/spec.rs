@@ -195,6 +195,13 @@ pub struct GcsSpec {
     pub component_id: Option<u8>,
     /// The signing key file (relative to the scenario file's folder); absent: no signing.
     pub signing_key: Option<std::path::PathBuf>,
+    /// Changes (PARAM_SET, commands that act) a sender may make per second, and at once: the
+    /// rest are dropped and counted. Each change costs the plant's slot work in its step.
+    pub changes_per_s: f64,
+    pub changes_burst: f64,
+    /// Datagrams per second (and at once) `igc-gcs` takes from one address; the rest are
+    /// dropped before they are parsed, and counted.
+    pub datagrams_per_s: f64,
 }
 
 impl Default for GcsSpec {
@@ -203,6 +210,9 @@ impl Default for GcsSpec {
             system_id: 255,
             component_id: None,
             signing_key: None,
+            changes_per_s: 5.0,
+            changes_burst: 20.0,
+            datagrams_per_s: 500.0,
         }
     }
 }

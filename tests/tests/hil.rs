@@ -1211,6 +1211,60 @@ fn a_frame_flagged_signed_without_its_signature_costs_the_ground_station_nothing
     );
 }
 
+/// Issue 20, items 6 and 7, as a ground station sends them (pymavlink): a byte-wise INT32 set of
+/// a REAL32 parameter and a set of type 0 are refused with the unchanged value and a text
+/// naming why (PX4's rule); a value of 1e-30 is announced in %g notation and a refused -1 keeps
+/// its value in the text, every text ASCII within STATUSTEXT's 50 bytes; `PARAM_EXT_*` are
+/// answered. Only the valid change reaches `params.csv`.
+#[test]
+fn parameter_types_are_honoured_and_every_text_carries_its_value() {
+    let _guard = serial();
+    let (r, gcs, changes) = gate_flight("gcs-types", None, Some("types"));
+    let k_v0 = k_v_of_the_scenario();
+    let texts = |step: &str| -> Vec<String> {
+        r[step]["texts"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{step}: {r}"))
+            .iter()
+            .map(|t| t.as_str().unwrap().to_string())
+            .collect()
+    };
+    for step in ["int32", "type0"] {
+        assert_eq!(r[step]["param_value"].as_f64(), Some(k_v0), "{step}: {r}");
+        assert!(
+            texts(step).iter().any(|t| t.starts_with("k_v refused")),
+            "{step}: {r}"
+        );
+    }
+    assert!(texts("int32").iter().any(|t| t.contains("INT32")), "{r}");
+    let tiny = r["tiny"]["param_value"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{r}"));
+    assert!((tiny / 1e-30 - 1.0).abs() < 1e-6, "{r}");
+    assert!(texts("tiny").iter().any(|t| t.contains("1e-30")), "{r}");
+    assert!(
+        texts("negative")
+            .iter()
+            .any(|t| t.starts_with("v_r refused") && t.contains("-1")),
+        "{r}"
+    );
+    for step in ["int32", "type0", "tiny", "negative", "ext_set"] {
+        for t in texts(step) {
+            assert!(t.len() <= 50 && t.is_ascii(), "{step}: {t:?}");
+        }
+    }
+    // MAV_PARAM_EXT_TYPE_REAL32 = 9; PARAM_ACK_VALUE_UNSUPPORTED = 1.
+    assert_eq!(r["ext_read"]["param_type"].as_u64(), Some(9), "{r}");
+    assert_eq!(r["ext_set"]["param_result"].as_u64(), Some(1), "{r}");
+    let applied = applied_changes(&changes);
+    assert_eq!(applied.len(), 1, "{changes}");
+    assert_eq!(applied[0].0, "jacobian_step_t", "{changes}");
+    assert!(
+        gcs["endpoint"]["param_ext_requests"].as_u64() >= Some(2),
+        "{gcs}"
+    );
+}
+
 #[test]
 fn a_signing_key_others_can_read_is_refused_by_name_and_mode() {
     use std::os::unix::fs::PermissionsExt;
@@ -1462,11 +1516,12 @@ fn a_parameter_flood_from_any_sender_moves_no_control_loop() {
         dropped_early + dropped_changes >= sent * 9 / 10,
         "{dropped_early} dropped before parsing and {dropped_changes} over budget of {sent}: {gcs}"
     );
-    // What reached the plant: the ground station's, within its budget (50 at once, 10/s).
+    // What reached the plant: the ground station's, within its budget (the defaults of
+    // `[gcs]`: 20 at once, 5 a second, over the 13 s flight).
     let changes = std::fs::read_to_string(out.join("params.csv")).unwrap();
     let applied = applied_changes(&changes).len();
     assert!(
-        (1..=50 + 10 * 13).contains(&applied),
+        (1..=20 + 5 * 13).contains(&applied),
         "{applied} applied: {gcs}"
     );
     assert_eq!(n(&gcs["gate"], "refused_address"), 0, "{gcs}");
@@ -1511,10 +1566,20 @@ fn mcap_channels(path: &Path) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// Issue 20, items 4 and 8: thousands of changes from the authorised ground station, its budgets
+/// raised in `[gcs]` so that the plant, the recorder and `igc-gcs` carry them all (with the
+/// default budget of 5 a second the flood test above shows the drops): every applied revision
+/// is in `params.csv` and `/params`, every answer is a value in force, the counters count what
+/// happened.
 #[test]
 fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_force() {
     let _guard = serial();
     let out = out_dir("gcs-burst");
+    let sc = scenario_with(
+        "paper-simulink",
+        &out,
+        "[gcs]\nchanges_per_s = 1e6\nchanges_burst = 1e6\ndatagrams_per_s = 1e6\n",
+    );
     let port = free_port(true);
     let mut burst = Py::start(
         &[
@@ -1531,7 +1596,6 @@ fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_fo
         "ready",
     );
     let to = format!("udpout:127.0.0.1:{port}");
-    let sc = scenario("paper-simulink");
     let mut launch = Launch::start(
         &[
             sc.to_str().unwrap(),

@@ -535,6 +535,29 @@ position = [20.0, -10.0, 5.0]
             .unwrap_err()
             .to_string();
         assert!(e.contains("`gcs.signing_key`"), "{e}");
+        let sc = parse(&with(
+            "[gcs]\nchanges_per_s = 50\nchanges_burst = 100\ndatagrams_per_s = 2000",
+        ))
+        .unwrap();
+        assert_eq!(
+            (
+                sc.gcs.changes_per_s,
+                sc.gcs.changes_burst,
+                sc.gcs.datagrams_per_s
+            ),
+            (50.0, 100.0, 2000.0)
+        );
+        for (bad, key) in [
+            ("changes_per_s = 0", "gcs.changes_per_s"),
+            ("changes_per_s = nan", "gcs.changes_per_s"),
+            ("changes_burst = 0.5", "gcs.changes_burst"),
+            ("datagrams_per_s = 1e300", "gcs.datagrams_per_s"),
+        ] {
+            let e = parse(&with(&format!("[gcs]\n{bad}")))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("`{key}`")), "{bad}: {e}");
+        }
         let e = parse(&with("[gcs]\nsystem = 1")).unwrap_err().to_string();
         assert!(e.contains("unknown field `system`"), "{e}");
         let e = parse(&with("[gcs]\ncomponent_id = 256"))

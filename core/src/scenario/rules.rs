@@ -554,6 +554,17 @@ fn gcs(gcs: &GcsSpec) -> Result<(), Invalid> {
             "is empty (leave it out for no signing)",
         ));
     }
+    // At most a million a second: far beyond what one socket delivers, and a token bucket of
+    // that size stays exact in f64.
+    positive_at_most("gcs.changes_per_s", gcs.changes_per_s, 1e6)?;
+    positive_at_most("gcs.changes_burst", gcs.changes_burst, 1e6)?;
+    positive_at_most("gcs.datagrams_per_s", gcs.datagrams_per_s, 1e6)?;
+    if gcs.changes_burst < 1.0 {
+        return Err(Invalid::new(
+            "gcs.changes_burst",
+            format!("must be at least 1 (one change), got {}", gcs.changes_burst),
+        ));
+    }
     Ok(())
 }
 

@@ -34,7 +34,7 @@ use iceoryx2::prelude::PortFactory;
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
-use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits};
+use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits, Rate};
 use igc_mavlink::signing::{self, Key, Signing};
 use igc_mavlink::vehicle::{self, time_ms, Answer, Endpoint, Now, Observed};
 use igc_runtime::args::ProcessArgs;
@@ -138,7 +138,18 @@ fn run() -> Res<()> {
     // their sender's budget are dropped there, before they cost any parsing
     // (`igc_mavlink::inbound`); a stream's reads wait for room (TCP holds its peer back).
     let stop = Arc::new(AtomicBool::new(false));
-    let limits = Limits::default();
+    // The ground station's budgets are the scenario's (`[gcs]`); the rest are the defaults.
+    let limits = Limits {
+        changes: Rate {
+            per_s: sc.gcs.changes_per_s,
+            burst: sc.gcs.changes_burst,
+        },
+        datagrams: Rate {
+            per_s: sc.gcs.datagrams_per_s,
+            burst: sc.gcs.datagrams_per_s,
+        },
+        ..Limits::default()
+    };
     let started = Instant::now();
     let clock_ns = move || started.elapsed().as_nanos().min(i64::MAX as u128) as i64;
     let ground_station: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
