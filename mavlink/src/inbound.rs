@@ -23,7 +23,7 @@ use crate::frame::SIGNATURE_LEN;
 use crate::frame::{Frame, FrameReader, Framing};
 use crate::gate::{change_of, Gate, GcsConfig, Verdict};
 use crate::signing::Signing;
-use crate::vehicle::{Answer, Endpoint, Incoming, MavMessage, Now};
+use crate::vehicle::{Answer, Endpoint, Incoming, MavMessage, Now, Sent};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::hash::Hash;
@@ -283,6 +283,8 @@ pub struct LimitCounters {
     /// station, and their bytes.
     pub dropped_answers: u64,
     pub dropped_answer_bytes: u64,
+    /// Those answers by kind: the endpoint's `answers` less these is what went on the link.
+    pub withheld: Sent,
     /// Frames of senders beyond [`Limits::max_senders`] (on the shared budget).
     pub shared_budget_frames: u64,
 }
@@ -547,6 +549,7 @@ impl Inbound {
         } else {
             self.counters.dropped_answers += 1;
             self.counters.dropped_answer_bytes += len as u64;
+            self.counters.withheld.count(std::slice::from_ref(answer));
         }
         ok
     }

@@ -643,7 +643,8 @@ pub fn ftp_answer(request: &[u8; 251]) -> [u8; 251] {
     out
 }
 
-/// Messages the endpoint sent, by kind.
+/// Messages the endpoint sent, by kind (what a budget of `igc-gcs` then withheld is counted in
+/// `inbound::LimitCounters::withheld`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Sent {
     pub total: u64,
@@ -660,7 +661,8 @@ pub struct Sent {
 }
 
 impl Sent {
-    fn count(&mut self, answers: &[Answer]) {
+    /// Counts `answers` by kind.
+    pub fn count(&mut self, answers: &[Answer]) {
         for a in answers {
             self.total += 1;
             let kind = match a {

@@ -1703,17 +1703,24 @@ fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_fo
         assert!(t.len() <= 50 && t.is_ascii(), "{t:?}");
     }
 
-    // gcs.json counts what happened: every request answered; what it says it sent is what the
+    // gcs.json counts what happened: every request answered; what it says it sent, less what
+    // the answer budget withheld (the burst's busy refusals, answered at once), is what the
     // station received.
     let gcs = json(&out.join("gcs.json"));
     let c = &gcs["endpoint"];
+    let withheld = &gcs["limits"]["dropped"]["withheld"];
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k}: {gcs}"));
     assert_eq!(c["requests"], c["answered"], "{c}");
     assert_eq!(c["param_sets"].as_u64(), Some(applied.len() as u64), "{c}");
     let busy = texts.iter().filter(|t| t.contains("busy")).count() as u64;
-    assert_eq!(c["param_sets_busy"].as_u64(), Some(busy), "{c}");
     assert_eq!(
-        c["requests"].as_u64(),
-        Some(applied.len() as u64 + busy),
+        n(c, "param_sets_busy"),
+        busy + n(withheld, "statustext"),
+        "{gcs}"
+    );
+    assert_eq!(
+        n(c, "requests"),
+        applied.len() as u64 + n(c, "param_sets_busy"),
         "every set was applied or refused busy: {c}"
     );
     for zero in [
@@ -1728,16 +1735,13 @@ fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_fo
         Some(rows.len() as u64),
         "{c}"
     );
-    assert_eq!(
-        c["answers"]["param_value"].as_u64(),
-        Some(values.len() as u64),
-        "{c}"
-    );
-    assert_eq!(
-        c["answers"]["statustext"].as_u64(),
-        Some(texts.len() as u64),
-        "{c}"
-    );
+    for (kind, received) in [("param_value", values.len()), ("statustext", texts.len())] {
+        assert_eq!(
+            n(&c["answers"], kind) - n(withheld, kind),
+            received as u64,
+            "{kind}: {gcs}"
+        );
+    }
     assert_eq!(c["announcements"]["total"], 0, "{c}");
     let _ = std::fs::remove_dir_all(&out);
 }
