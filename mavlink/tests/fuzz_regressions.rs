@@ -75,7 +75,12 @@ fn mavlink_inputs_never_panic() {
 
 /// Each hand-written bad case: (file in `fuzz/seeds/scenario/`, line, key, words of the message).
 const BAD_CASES: &[(&str, Option<usize>, Option<&str>, &str)] = &[
-    ("unknown-key.toml", Some(9), Some("mas"), "unknown field"),
+    (
+        "unknown-key.toml",
+        Some(9),
+        Some("vehicle.mas"),
+        "unknown field",
+    ),
     (
         "negative-mass.toml",
         Some(8),
