@@ -291,3 +291,17 @@ pub fn wait_until_stopped(pid: i32, timeout: Duration) {
         std::thread::sleep(Duration::from_millis(1));
     }
 }
+
+/// `tests/read_mcap.py` (the `mcap` package) on one file: its channels (JSON), or its error.
+pub fn read_mcap(path: &Path, allow_truncated: bool) -> Result<Value, String> {
+    let mut cmd = Command::new("python3");
+    cmd.arg(root().join("tests/read_mcap.py")).arg(path);
+    if allow_truncated {
+        cmd.arg("--allow-truncated");
+    }
+    let out = cmd.output().expect("python3");
+    if !out.status.success() {
+        return Err(String::from_utf8_lossy(&out.stderr).into_owned());
+    }
+    Ok(serde_json::from_slice(&out.stdout).unwrap())
+}

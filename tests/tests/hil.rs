@@ -1524,6 +1524,15 @@ fn a_parameter_flood_from_any_sender_moves_no_control_loop() {
         (1..=20 + 5 * 13).contains(&applied),
         "{applied} applied: {gcs}"
     );
+    // Item 4 on the shipped budgets: every change that reached the plant is recorded.
+    let rec = json(&out.join("recorder.json"));
+    let p = &rec["params"];
+    assert_eq!(
+        (p["lost"].as_u64(), p["revisions_lost"].as_u64()),
+        (Some(0), Some(0)),
+        "{rec}"
+    );
+    assert_eq!(rec["complete"], true, "{rec}");
     assert_eq!(n(&gcs["gate"], "refused_address"), 0, "{gcs}");
     assert_eq!(gcs["gcs"]["bound_address"], report["station"], "{gcs}");
     let _ = std::fs::remove_dir_all(&out);
@@ -1549,21 +1558,6 @@ fn param_rows(text: &str) -> Vec<(u64, u32, f64, String, u64)> {
             )
         })
         .collect()
-}
-
-/// `tests/read_mcap.py` on one file: its channels.
-fn mcap_channels(path: &Path) -> Value {
-    let out = Command::new("python3")
-        .arg(root().join("tests/read_mcap.py"))
-        .arg(path)
-        .output()
-        .expect("python3");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// Issue 20, items 4 and 8: thousands of changes from the authorised ground station, its budgets
@@ -1652,7 +1646,7 @@ fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_fo
     );
     assert_eq!(rec["complete"], true, "{rec}");
     // /params in run.mcap: the same changes, numbered the same.
-    let m = mcap_channels(&out.join("run.mcap"));
+    let m = read_mcap(&out.join("run.mcap"), false).unwrap_or_else(|e| panic!("read_mcap.py: {e}"));
     let ch = &m["/params"];
     assert_eq!(ch["count"].as_u64(), Some(rows.len() as u64), "{m}");
     assert_eq!(

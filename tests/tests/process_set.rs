@@ -29,17 +29,7 @@ fn sim_log(name: &str, out: &Path, extra: &[&str]) -> Vec<u8> {
 }
 
 fn mcap_counts(path: &Path) -> Value {
-    let out = Command::new("python3")
-        .arg(root().join("tests/read_mcap.py"))
-        .arg(path)
-        .output()
-        .expect("python3");
-    assert!(
-        out.status.success(),
-        "read_mcap.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    read_mcap(path, false).unwrap_or_else(|e| panic!("read_mcap.py: {e}"))
 }
 
 fn lockstep_matches_sim(name: &str, steps: u64, divider: u64) {

@@ -121,20 +121,6 @@ impl Drop for Proc {
     }
 }
 
-/// `tests/read_mcap.py` (the `mcap` package) on one file.
-fn read_mcap(path: &Path, allow_truncated: bool) -> Result<Value, String> {
-    let mut cmd = Command::new("python3");
-    cmd.arg(root().join("tests/read_mcap.py")).arg(path);
-    if allow_truncated {
-        cmd.arg("--allow-truncated");
-    }
-    let out = cmd.output().expect("python3");
-    if !out.status.success() {
-        return Err(String::from_utf8_lossy(&out.stderr).into_owned());
-    }
-    Ok(serde_json::from_slice(&out.stdout).unwrap())
-}
-
 /// Checks `log.csv` is one header and whole lines of numbers; returns the rows' `t`.
 fn whole_csv(path: &Path) -> Vec<f64> {
     let text = std::fs::read_to_string(path).unwrap();
