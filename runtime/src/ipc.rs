@@ -59,6 +59,8 @@ pub mod wake {
     pub const READY: EventId = EventId::new(10);
     /// Split set, gateway to its launcher: the other part is ready too; START may go.
     pub const LINK_UP: EventId = EventId::new(11);
+    /// An observer's own outside source (a socket's reader thread): something came.
+    pub const OUTSIDE: EventId = EventId::new(12);
 }
 
 /// The processes of the set, by their node and wake-service names.
@@ -68,6 +70,8 @@ pub mod process {
     pub const OUTER: &str = "outer";
     pub const INNER: &str = "inner";
     pub const RECORDER: &str = "recorder";
+    /// The ground-station endpoint (`igc-gcs`): an observer, woken only by the plant's STOP.
+    pub const GCS: &str = "gcs";
     pub const ALL: [&str; 5] = [PLANT, GUIDANCE, OUTER, INNER, RECORDER];
 }
 

@@ -36,8 +36,8 @@ use iceoryx2::node::Node;
 use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc::scene::Scene;
 use igc_runtime::args::{Clock, ProcessArgs};
-use igc_runtime::heartbeat::Heartbeat;
-use igc_runtime::ipc::{self, process::*, wake, Inbox, Res, Sub, Svc, QUEUE_DEPTH};
+use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Turn};
+use igc_runtime::ipc::{self, process::RECORDER, Res, Sub, Svc, QUEUE_DEPTH};
 use join::{Joiner, RowCounts};
 use live::{ChannelSpec, Live, LiveReport};
 use seq::SeqCheck;
@@ -49,7 +49,8 @@ use std::time::{Duration, Instant};
 use take::{Taker, ACTUATOR, FIELD, SETPOINT, STATE};
 
 fn main() -> ExitCode {
-    igc_runtime::args::run_process("recorder", run)
+    let args = Args::parse();
+    igc_runtime::executor::main_with(RECORDER, args.common.clone(), |cx| run(cx, &args))
 }
 
 #[derive(Debug, Parser)]
@@ -419,12 +420,6 @@ fn take_some<T: igc::msg::Wire + igc::msg::Stamped + Serialize>(
     Ok(most)
 }
 
-/// Waits up to `timeout` for the STOP event (true); anything else wakes it too, and a signal
-/// that interrupts the wait (SIGCONT after SIGSTOP) is not an error.
-fn wait_for_stop(inbox: &Inbox, timeout: Duration) -> Res<bool> {
-    Ok(inbox.wait(timeout)?.has(wake::STOP))
-}
-
 /// The recorder's open files.
 struct Files {
     csv: CsvFile,
@@ -607,73 +602,153 @@ fn say_param_losses(p: &params::ParamAccount) {
     }
 }
 
-/// Beats with the newest state taken, the final progress at once at the stop. A beat that
-/// cannot be sent is said once: the recording does not depend on it.
-fn send_beat(heartbeat: &mut Heartbeat, taker: &Taker, stop: bool, failed: &mut bool) {
-    let beat = match taker.progress() {
-        Some((seq, t)) => heartbeat.progress(seq, t),
-        None => heartbeat.beat(),
-    }
-    .and_then(|()| match stop {
-        true => heartbeat.beat_now(ipc::monotonic_ns()),
-        false => Ok(()),
-    });
-    if let Err(e) = beat {
-        if !std::mem::replace(failed, true) {
-            igc::say!("recorder: heartbeat not sent: {e} (recording goes on)");
+/// The recorder on the observer driver: its queues, its files and its accounting.
+struct Recorder {
+    out: PathBuf,
+    clock: Clock,
+    ports: Ports,
+    params: params::ParamLog,
+    files: Files,
+    taker: Taker,
+    report: Report,
+    /// States whose derived samples may still be on their way (not judged before the stop).
+    bound: u64,
+    flush_every: Duration,
+    last_flush: Instant,
+}
+
+impl Recorder {
+    /// Takes what is queued (everything published before a stop is queued by then), joins
+    /// the rows, and flushes when one is due or at the stop. True if a queue may have more.
+    fn take(&mut self, turn: &mut Turn, stop: bool) -> Res<bool> {
+        let files = &mut self.files;
+        let backlog = self
+            .ports
+            .drain(&mut self.taker, &mut files.mcap, &mut files.csv.pending)?;
+        for m in self.params.drain()? {
+            files.mcap.write_param(&m)?;
         }
+        if let Some(s) = self.taker.last_state {
+            self.params.state_in_force(s.param_rev);
+        }
+        if let Some((seq, t)) = self.taker.progress() {
+            turn.took_state(seq, t);
+        }
+        self.taker.joiner.join(stop, &mut files.csv.pending)?;
+        files.mcap.scene_rows(&mut self.taker.joiner.made)?;
+        if stop || self.last_flush.elapsed() >= self.flush_every {
+            self.flush(stop)?;
+            write_status(&self.out, &self.taker)?;
+        }
+        Ok(backlog)
+    }
+
+    fn flush(&mut self, stop: bool) -> Res<()> {
+        let account = &self.params.account;
+        flush(
+            &mut self.files,
+            &mut self.taker,
+            &mut self.report,
+            account,
+            self.bound,
+            stop,
+        )?;
+        self.last_flush = Instant::now();
+        Ok(())
     }
 }
 
-fn run() -> Res<()> {
-    let args = Args::parse();
+impl Observer for Recorder {
+    /// It drains every few milliseconds instead of being woken per sample.
+    fn period(&self) -> Option<Duration> {
+        Some(DRAIN)
+    }
+
+    fn on_samples(&mut self, turn: &mut Turn) -> Res<Flow> {
+        Ok(match self.take(turn, false)? {
+            true => Flow::Again,
+            false => Flow::Wait,
+        })
+    }
+
+    fn on_end(&mut self, turn: &mut Turn, _end: End) -> Res<()> {
+        self.take(turn, true)?;
+        // After the last flush: the clients have had every message (or lost them to their queue).
+        if let Some(live) = &mut self.files.mcap.live {
+            live.stop();
+        }
+        say_losses(&self.taker, self.clock);
+        say_param_losses(&self.params.account);
+        Ok(())
+    }
+}
+
+fn run(cx: &mut Context, args: &Args) -> Res<()> {
     if !(1..=60_000).contains(&args.flush_ms) {
         return Err(format!("--flush-ms must be 1..=60000, got {}", args.flush_ms).into());
     }
-    let flush_every = Duration::from_millis(args.flush_ms);
-    let a = &args.common;
-    // The bytes of the scenario as flown (the run's copy), for the MCAP attachment; read
-    // before the parse so that the two are the same file.
+    let a = &cx.args;
+    // The bytes of the scenario as flown (the run's copy), for the MCAP attachment.
     let scenario_bytes =
         std::fs::read(&a.scenario).map_err(|e| format!("{}: {e}", a.scenario.display()))?;
-    let (sc, schedule) = a.load()?;
-    let layout = igc::log::Layout::of(&sc);
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    // The live view before the node: an address it cannot serve (the port in use) ends the
+    // The live view before the ports: an address it cannot serve (the port in use) ends the
     // recorder before its ports connect, so the launcher never starts the clock.
     let live = match &args.foxglove {
-        Some(spec) => {
-            let addr = live::parse_addr(spec).map_err(|why| format!("--foxglove {spec}: {why}"))?;
-            let live = Live::start(addr, &channel_specs())?;
-            igc::say!(
-                "recorder: live view on ws://{} (Foxglove: Open connection -> Foxglove WebSocket)",
-                live.addr()
-            );
-            Some(live)
-        }
+        Some(spec) => Some(start_live(spec)?),
         None => None,
     };
-    // The node first: SIGTERM is handled (flush, finish) from here on.
-    let node = ipc::node(&a.run, RECORDER)?;
-    let ports = Ports::new(&node, &a.run)?;
+    let ports = Ports::new(&cx.node, &a.run)?;
+    let mut recorder = open(cx, args, &scenario_bytes, ports, live)?;
+    // At once: the report names this run before any row reaches the log, so a recorder
+    // restarted after a kill appends instead of starting afresh.
+    recorder.flush(false)?;
+    run_observer(cx, &mut recorder)?;
+    Ok(())
+}
 
-    let inbox = Inbox::new(&node, &a.run, RECORDER)?;
-    let mut heartbeat = Heartbeat::new(&node, &a.run, RECORDER)?;
-    // SIGTERM/SIGINT handlers are installed by `run_process` before anything else: a SIGTERM
-    // from here on is a stop, not a death.
+/// The live view on `spec` (`--foxglove HOST:PORT`).
+fn start_live(spec: &str) -> Res<Live> {
+    let addr = live::parse_addr(spec).map_err(|why| format!("--foxglove {spec}: {why}"))?;
+    let live = Live::start(addr, &channel_specs())?;
+    igc::say!(
+        "recorder: live view on ws://{} (Foxglove: Open connection -> Foxglove WebSocket)",
+        live.addr()
+    );
+    Ok(live)
+}
+
+/// The report this recorder carries on (a restart by the launcher into the running set, with
+/// `recorder.json` of the same run id) or starts afresh (any other start, even with a run id
+/// used before).
+fn open_report(a: &ProcessArgs, divider: u64, flush_ms: u64) -> Report {
     let report_path = a.out.join("recorder.json");
-    let csv_path = a.out.join("log.csv");
-    // Only a restart by the launcher into the running set appends; any other start is a new
-    // recording, even with a run id used before.
     let previous = a
         .join
         .then(|| previous_report(&report_path, &a.run))
         .flatten();
     let mut report = match previous {
-        Some(r) => carry_on(r, &a.out, &csv_path),
-        None => fresh_report(&a.run, schedule.divider),
+        Some(r) => carry_on(r, &a.out, &a.out.join("log.csv")),
+        None => fresh_report(&a.run, divider),
     };
-    report.flush_ms = args.flush_ms;
+    report.flush_ms = flush_ms;
+    if report.plant_time_epoch_ns == 0 {
+        report.plant_time_epoch_ns = epoch_now_ns();
+    }
+    report
+}
+
+/// The recorder's files, its parameter log and its accounting, opened for `report`.
+fn open(
+    cx: &Context,
+    args: &Args,
+    scenario_bytes: &[u8],
+    ports: Ports,
+    live: Option<Live>,
+) -> Res<Recorder> {
+    let (a, sc, schedule) = (&cx.args, &cx.sc, cx.schedule);
+    let layout = igc::log::Layout::of(sc);
+    let mut report = open_report(a, schedule.divider, args.flush_ms);
     let restarted = report.recorder_starts > 1;
     // A dead recorder's MCAP file (closed by `carry_on`) ends at its last flush: the changes
     // after it go into the next file, from the service's history.
@@ -683,17 +758,50 @@ fn run() -> Res<()> {
     } else {
         0
     };
-    let mut params = params::ParamLog::open(&node, &a.run, &a.out, restarted, mcap_params_next)?;
+    let params = params::ParamLog::open(&cx.node, &a.run, &a.out, restarted, mcap_params_next)?;
     let mut checks: [SeqCheck; 4] = Default::default();
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
+    let csv_path = a.out.join("log.csv");
     let csv = if restarted {
         CsvFile::append(&csv_path, &layout)?
     } else {
         CsvFile::create(&csv_path, &layout)?
     };
-    let mcap_index = if restarted {
+    let mcap = open_mcap(cx, &mut report, scenario_bytes, live)?;
+    let mut joiner =
+        Joiner::new(a.clock, schedule).with_script(igc::fault::FaultScript::new(&sc.faults));
+    joiner.layout = layout;
+    joiner.counts = report.rows.clone();
+    Ok(Recorder {
+        out: a.out.clone(),
+        clock: a.clock,
+        ports,
+        params,
+        files: Files {
+            csv,
+            mcap,
+            report_path: a.out.join("recorder.json"),
+        },
+        taker: Taker::new(checks, joiner),
+        report,
+        bound: 2 * schedule.divider,
+        flush_every: Duration::from_millis(args.flush_ms),
+        last_flush: Instant::now(),
+    })
+}
+
+/// The next MCAP file of the recording (`run.mcap`, or after a restart the first unused
+/// `run.N.mcap`), named in `report`.
+fn open_mcap(
+    cx: &Context,
+    report: &mut Report,
+    scenario_bytes: &[u8],
+    live: Option<Live>,
+) -> Res<Mcap> {
+    let a = &cx.args;
+    let mcap_index = if report.recorder_starts > 1 {
         (report.mcap_files.len()..)
             .find(|&n| !a.out.join(mcap_name(n)).exists())
             .unwrap_or(report.mcap_files.len())
@@ -701,83 +809,17 @@ fn run() -> Res<()> {
         0
     };
     let name = mcap_name(mcap_index);
-    if report.plant_time_epoch_ns == 0 {
-        report.plant_time_epoch_ns = epoch_now_ns();
-    }
     let info = RunInfo {
         run: &a.run,
         clock: a.clock,
         scenario_path: &a.scenario,
-        scenario: &scenario_bytes,
-        duration: sc.duration,
+        scenario: scenario_bytes,
+        duration: cx.sc.duration,
         epoch_ns: report.plant_time_epoch_ns,
         recorder_start: report.recorder_starts,
         file_name: &name,
     };
-    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&sc), &info, live)?;
+    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&cx.sc), &info, live)?;
     report.mcap_files.push(name);
-    let mut files = Files {
-        csv,
-        mcap,
-        report_path,
-    };
-
-    let mut joiner =
-        Joiner::new(a.clock, schedule).with_script(igc::fault::FaultScript::new(&sc.faults));
-    joiner.layout = layout;
-    joiner.counts = report.rows.clone();
-    let mut taker = Taker::new(checks, joiner);
-    let bound = 2 * schedule.divider;
-
-    // At once: the report names this run before any row reaches the log, so a recorder
-    // restarted after a kill appends instead of starting afresh.
-    flush(
-        &mut files,
-        &mut taker,
-        &mut report,
-        &params.account,
-        bound,
-        false,
-    )?;
-    let mut last_flush = Instant::now();
-    let mut heartbeat_failed = false;
-    // A drain that left samples queued: the next one comes at once.
-    let mut backlog = false;
-    loop {
-        let wait = if backlog { Duration::ZERO } else { DRAIN };
-        let stop = wait_for_stop(&inbox, wait)? || inbox.terminated();
-        // With `stop`, everything published before the stop is queued: drained here.
-        backlog = ports.drain(&mut taker, &mut files.mcap, &mut files.csv.pending)?;
-        for m in params.drain()? {
-            files.mcap.write_param(&m)?;
-        }
-        if let Some(s) = taker.last_state {
-            params.state_in_force(s.param_rev);
-        }
-        send_beat(&mut heartbeat, &taker, stop, &mut heartbeat_failed);
-        taker.joiner.join(stop, &mut files.csv.pending)?;
-        files.mcap.scene_rows(&mut taker.joiner.made)?;
-        if stop || last_flush.elapsed() >= flush_every {
-            flush(
-                &mut files,
-                &mut taker,
-                &mut report,
-                &params.account,
-                bound,
-                stop,
-            )?;
-            last_flush = Instant::now();
-            write_status(&a.out, &taker)?;
-        }
-        if stop {
-            break;
-        }
-    }
-    // After the last flush: the clients have had every message (or lost them to their queue).
-    if let Some(live) = &mut files.mcap.live {
-        live.stop();
-    }
-    say_losses(&taker, a.clock);
-    say_param_losses(&params.account);
-    Ok(())
+    Ok(mcap)
 }

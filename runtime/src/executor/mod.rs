@@ -18,6 +18,7 @@
 
 mod context;
 mod node;
+mod observer;
 mod pace;
 mod plant;
 mod producer;
@@ -25,6 +26,7 @@ mod source;
 
 pub use context::{main, main_with, Context};
 pub use node::run_node;
+pub use observer::{run_observer, End, Flow, Observer, Outside, Turn};
 pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
 pub use source::{Pace, Source};
