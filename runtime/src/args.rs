@@ -6,6 +6,7 @@ use igc::scenario::Scenario;
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// How the set keeps time (`--clock`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Clock {
     /// The plant advances only when the command for the current step has arrived; bit-identical
@@ -24,6 +25,7 @@ pub struct ProcessArgs {
     /// Run id: names every service, so two runs on one machine stay apart.
     #[arg(long, value_parser = parse_run_id)]
     pub run: String,
+    /// Lockstep (bit-identical to the in-process run) or real time.
     #[arg(long, value_enum, default_value_t = Clock::Lockstep)]
     pub clock: Clock,
     /// Override the scenario's duration, s.
@@ -46,6 +48,8 @@ pub struct ProcessArgs {
 pub use igc::schedule::Schedule;
 
 impl ProcessArgs {
+    /// The scenario (with `--duration` applied) and the schedule it gives; an error names
+    /// the file and what is wrong.
     pub fn load(&self) -> Result<(Scenario, Schedule), crate::error::Error> {
         let mut sc = Scenario::from_file(&self.scenario)?;
         if let Some(d) = self.duration {
@@ -64,6 +68,7 @@ impl ProcessArgs {
         }
     }
 
+    /// `--input-timeout` as a duration.
     pub fn input_timeout(&self) -> Duration {
         // Within [MIN_INPUT_TIMEOUT_S, MAX_INPUT_TIMEOUT_S] (the parser's bounds): converts.
         Duration::from_secs_f64(
@@ -125,6 +130,7 @@ fn parse_duration(s: &str) -> Result<f64, String> {
 /// Bounds of `--input-timeout`, s: a millisecond to an hour (longer is no timeout in
 /// practice, and must still convert to a `Duration`).
 pub const MIN_INPUT_TIMEOUT_S: f64 = 0.001;
+/// The longest `--input-timeout`, s (see [`MIN_INPUT_TIMEOUT_S`]).
 pub const MAX_INPUT_TIMEOUT_S: f64 = 3600.0;
 
 /// `--input-timeout`: within [`MIN_INPUT_TIMEOUT_S`, `MAX_INPUT_TIMEOUT_S`], s.

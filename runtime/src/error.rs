@@ -12,6 +12,7 @@ pub type Res<T> = Result<T, Error>;
 
 /// Says where an error happened: `result.context("opening service igc/r1/state")?`.
 pub trait Context<T> {
+    /// The error, after `what` (the operation and the thing it failed on).
     fn context(self, what: impl fmt::Display) -> Result<T, Error>;
 }
 

@@ -18,6 +18,7 @@ use igc::msg::{self, Header, Stamped};
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Beat {
+    /// See [`Beat`]: what each field of the header carries.
     pub header: Header,
     /// The process id of the sender.
     pub pid: u32,
@@ -74,6 +75,7 @@ pub struct Heartbeat {
 }
 
 impl Heartbeat {
+    /// The heartbeat publisher of `process` in run `run`.
     pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Heartbeat> {
         let publisher = topic(node, run, process)?
             .publisher_builder()
@@ -129,6 +131,7 @@ pub struct Watch {
 }
 
 impl Watch {
+    /// Watches the heartbeats of `process` in run `run`.
     pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Watch> {
         let subscriber = topic(node, run, process)?
             .subscriber_builder()

@@ -19,16 +19,20 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 use igc::msg;
 use std::time::{Duration, Instant};
 
+/// The iceoryx2 service type of every process's ports (inter-process, single-threaded ports).
 pub type Svc = ipc::Service;
 /// The same services with ports that may be shared between threads (the gateway publishes
 /// from Zenoh's threads); the shared memory is the same as [`Svc`]'s, so its ports and
 /// [`Svc`]'s talk to each other.
 pub type SharedSvc = ipc_threadsafe::Service;
 pub use crate::error::Res;
+/// A publish-subscribe service of samples `T` ([`Svc`]).
 pub type Topic<T> = publish_subscribe::PortFactory<Svc, Wire<T>, ()>;
 /// [`Topic`] for any service type.
 pub type TopicOf<S, T> = publish_subscribe::PortFactory<S, Wire<T>, ()>;
+/// A publisher of samples `T`.
 pub type Pub<T> = Publisher<Svc, Wire<T>, ()>;
+/// A subscriber of samples `T`.
 pub type Sub<T> = Subscriber<Svc, Wire<T>, ()>;
 
 /// A sample as it lies in shared memory: the core's plain `#[repr(C)]` type under its versioned
@@ -48,12 +52,19 @@ unsafe impl<T: msg::Wire> ZeroCopySend for Wire<T> {
 /// Event ids on the wake services.
 pub mod wake {
     use iceoryx2::prelude::EventId;
+    /// A new state (plant to the inner loop).
     pub const STATE: EventId = EventId::new(1);
+    /// A state that starts an outer tick (plant to guidance and the outer loop).
     pub const OUTER_TICK: EventId = EventId::new(2);
+    /// A new field sample (guidance to the outer loop).
     pub const FIELD: EventId = EventId::new(3);
+    /// A new setpoint (outer loop to the inner loop).
     pub const SETPOINT: EventId = EventId::new(4);
+    /// A new command (inner loop to the plant's slot).
     pub const ACTUATOR: EventId = EventId::new(5);
+    /// The launcher starts the run (every process is connected).
     pub const START: EventId = EventId::new(8);
+    /// The run is over (the plant's slot after the final state, or the launcher).
     pub const STOP: EventId = EventId::new(9);
     /// Split set, launcher to its gateway: every local port is connected.
     pub const READY: EventId = EventId::new(10);
@@ -65,13 +76,19 @@ pub mod wake {
 
 /// The processes of the set, by their node and wake-service names.
 pub mod process {
+    /// The plant's slot (the simulated plant or the MAVLink bridge).
     pub const PLANT: &str = "plant";
+    /// The vector-field guidance.
     pub const GUIDANCE: &str = "guidance";
+    /// The outer (position) loop.
     pub const OUTER: &str = "outer";
+    /// The inner (attitude) loop.
     pub const INNER: &str = "inner";
+    /// The recorder (an observer).
     pub const RECORDER: &str = "recorder";
     /// The ground-station endpoint (`igc-gcs`): an observer, woken only by the plant's STOP.
     pub const GCS: &str = "gcs";
+    /// Every process a single-host set starts (telemetry aside).
     pub const ALL: [&str; 5] = [PLANT, GUIDANCE, OUTER, INNER, RECORDER];
 }
 
@@ -79,6 +96,7 @@ pub mod process {
 pub mod topology {
     use super::process::*;
     use igc::msg::service::*;
+    /// The subscribers of each topic.
     pub const SUBSCRIBERS: [(&str, &[&str]); 4] = [
         (STATE, &[GUIDANCE, OUTER, INNER, RECORDER]),
         (FIELD, &[OUTER, RECORDER]),
@@ -266,6 +284,8 @@ pub fn publisher<S: iceoryx2::service::Service, T: msg::Wire>(
         .context(format!("creating a publisher on {}", topic.name()))
 }
 
+/// A subscriber with a queue of [`QUEUE_DEPTH`] samples (it overwrites its oldest when full:
+/// see [`topic`]).
 pub fn subscriber<T: msg::Wire>(topic: &Topic<T>) -> Res<Sub<T>> {
     topic
         .subscriber_builder()
@@ -345,6 +365,7 @@ pub struct Waker<S: iceoryx2::service::Service = Svc> {
 }
 
 impl<S: iceoryx2::service::Service> Waker<S> {
+    /// Notifiers on the wake services of `targets`.
     pub fn new(node: &Node<S>, run: &str, targets: &[&'static str]) -> Res<Waker<S>> {
         let mut v = Vec::new();
         for &t in targets {
@@ -386,6 +407,7 @@ pub struct Woken {
 }
 
 impl Woken {
+    /// Whether `id` was among the wake-ups.
     pub fn has(&self, id: EventId) -> bool {
         self.ids & (1 << id.as_value()) != 0
     }
@@ -408,6 +430,7 @@ pub enum WaitEnd {
 }
 
 impl Inbox {
+    /// The listener on `process`'s own wake service.
     pub fn new(node: &Node<Svc>, run: &str, process: &str) -> Res<Inbox> {
         Ok(Inbox {
             listener: wake_service(node, run, process)?

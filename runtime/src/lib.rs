@@ -2,6 +2,8 @@
 //! ([`ipc`]), the arguments every process takes ([`args`]), real-time scheduling and latency
 //! histograms ([`timing`]).
 
+#![warn(missing_docs)]
+
 pub mod args;
 pub mod error;
 pub mod executor;

@@ -26,6 +26,7 @@ impl Part {
         }
     }
 
+    /// The part across the link.
     pub fn other(self) -> Part {
         match self {
             Part::Vehicle => Part::Ground,
@@ -33,6 +34,7 @@ impl Part {
         }
     }
 
+    /// Its name, as `--part` takes it.
     pub fn name(self) -> &'static str {
         match self {
             Part::Vehicle => "vehicle",

@@ -142,12 +142,19 @@ pub fn enter_realtime(priority: u8) -> Result<(), String> {
 /// What `latency.json` holds per process and metric.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MetricStats {
+    /// Values recorded.
     pub count: u64,
+    /// Median, us.
     pub p50_us: f64,
+    /// 90th percentile, us.
     pub p90_us: f64,
+    /// 99th percentile, us.
     pub p99_us: f64,
+    /// 99.9th percentile, us.
     pub p999_us: f64,
+    /// Largest value, us.
     pub max_us: f64,
+    /// Values over the budget.
     pub misses: u64,
     /// The budget misses are counted against, us (none for metrics without one).
     pub budget_us: Option<f64>,
@@ -170,10 +177,15 @@ pub struct Monitor {
 
 /// Metric names (a contract).
 pub mod metric {
+    /// How late a process woke: after its deadline, or after the state that triggered it.
     pub const WAKE: &str = "wake";
+    /// From the inputs in hand to the output sent.
     pub const COMPUTE: &str = "compute";
+    /// The age of the input a step used.
     pub const INPUT_AGE: &str = "input_age";
+    /// From the triggering state's publish to the output's.
     pub const RESPONSE: &str = "response";
+    /// From a state's publish to the command computed from it reaching the plant's slot.
     pub const SENSOR_TO_ACTUATOR: &str = "sensor_to_actuator";
 }
 
@@ -182,6 +194,7 @@ pub mod metric {
 pub struct MetricId(usize);
 
 impl Monitor {
+    /// No metrics yet, for `process`.
     pub fn new(process: &str) -> Monitor {
         Monitor {
             process: process.to_string(),
@@ -215,6 +228,7 @@ impl Monitor {
         }
     }
 
+    /// Each metric's figures, in the order they were added.
     pub fn stats(&self) -> Vec<(&'static str, MetricStats)> {
         self.metrics
             .iter()

@@ -510,7 +510,20 @@ impl SceneWriter {
             v_ow: row.v_ow,
         };
         self.write(writer, scratch, live, FLIGHT, ns, &flight)?;
+        self.vectors(writer, scratch, live, row)?;
+        self.moving_parts(writer, scratch, live, t)
+    }
 
+    /// The arrows of a row: to the closest point `r*`, and the field `F`.
+    fn vectors(
+        &mut self,
+        writer: &mut mcap::Writer<Spool>,
+        scratch: &mut Vec<u8>,
+        live: &mut Option<Live>,
+        row: &LogRow,
+    ) -> Res<()> {
+        let ns = plant_ns(self.epoch_ns, row.t);
+        let ts = Time::of(ns);
         let p = Vector3::from(row.p);
         let mut r_star = SceneEntity::new(ts, "r_star".into());
         r_star.arrows.extend(
@@ -526,7 +539,19 @@ impl SceneWriter {
             entities: vec![r_star, field],
         };
         self.write(writer, scratch, live, VECTORS, ns, &vectors)?;
+        Ok(())
+    }
 
+    /// The curve and the obstacles, when they are due (at once, then as often as they move).
+    fn moving_parts(
+        &mut self,
+        writer: &mut mcap::Writer<Spool>,
+        scratch: &mut Vec<u8>,
+        live: &mut Option<Live>,
+        t: f64,
+    ) -> Res<()> {
+        let ns = plant_ns(self.epoch_ns, t);
+        let ts = Time::of(ns);
         if scene::due(self.last_curve, t, self.scene.curve_moves()) {
             let mut curve = SceneEntity::new(ts, "curve".into());
             curve.lines.push(LinePrimitive {

@@ -26,10 +26,12 @@ pub struct Counts {
     pub refused: AtomicU64,
 }
 
+/// Counts one.
 pub fn add(c: &AtomicU64) {
     c.fetch_add(1, Ordering::Relaxed);
 }
 
+/// The count so far.
 pub fn get(c: &AtomicU64) -> u64 {
     c.load(Ordering::Relaxed)
 }
@@ -40,6 +42,7 @@ pub fn get(c: &AtomicU64) -> u64 {
 pub struct Newest(Mutex<Option<(u64, f64)>>);
 
 impl Newest {
+    /// The newest state: (seq, plant time).
     pub fn set(&self, seq_t: (u64, f64)) {
         if let Ok(mut n) = self.0.lock() {
             *n = Some(seq_t);

@@ -183,6 +183,7 @@ const END: u8 = 2;
 
 /// What the exporter thread is given.
 pub struct Plan {
+    /// The run whose services are exported.
     pub run: String,
     /// The exported topics; topic `i` goes to publisher `i`.
     pub topics: Vec<Topic>,

@@ -64,11 +64,13 @@ fn import_port(node: &Node<SharedSvc>, run: &str, topic: Topic) -> Res<Box<dyn I
 
 /// What the importer is given.
 pub struct Plan {
+    /// The run the imports are published into.
     pub run: String,
     /// The imported topics; topic `j` is counted in `counts[first_count + j]`.
     pub topics: Vec<Topic>,
     /// Their Zenoh keys, for messages.
     pub keys: Vec<String>,
+    /// The index in `counts` of the first imported topic (the exports come first).
     pub first_count: usize,
     /// One outer tick every `divider` states (the wake-ups of an imported state).
     pub divider: u64,
@@ -99,6 +101,7 @@ pub struct Importer {
 }
 
 impl Importer {
+    /// The local ports of `plan`'s topics and the notifiers of their consumers.
     pub fn new(plan: Plan, counts: Arc<Vec<Counts>>) -> Res<Arc<Importer>> {
         let node = ipc::node_of::<SharedSvc>(&plan.run, igc_runtime::part::GATEWAY)?;
         let ports = plan

@@ -12,6 +12,8 @@
 //! - [`import`]: the import side, published from Zenoh's callbacks;
 //! - [`counts`]: the per-topic counters of `zenoh.json`;
 
+#![warn(missing_docs)]
+
 pub mod counts;
 pub mod export;
 pub mod import;

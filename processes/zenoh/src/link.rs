@@ -17,14 +17,17 @@ use std::sync::{Arc, Mutex};
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
+/// The liveliness token of a part's gateway: it is there.
 pub fn part_key(run: &str, part: &str) -> String {
     format!("igc/{run}/part/{part}")
 }
 
+/// The liveliness token of a part whose processes are all connected.
 pub fn ready_key(run: &str, part: &str) -> String {
     format!("igc/{run}/ready/{part}")
 }
 
+/// The liveliness token of a ground part that has started (the vehicle starts after it).
 pub fn started_key(run: &str) -> String {
     format!("igc/{run}/started/ground")
 }
@@ -55,18 +58,23 @@ pub struct Peer {
 }
 
 impl Peer {
+    /// The other part's gateway is there.
     pub fn present(&self) -> bool {
         self.present.load(Ordering::Acquire)
     }
+    /// The other part is ready (every process connected).
     pub fn ready(&self) -> bool {
         self.ready.load(Ordering::Acquire)
     }
+    /// The ground part has started.
     pub fn ground_started(&self) -> bool {
         self.ground_started.load(Ordering::Acquire)
     }
+    /// Times the other part's gateway went away.
     pub fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
     }
+    /// The run of a gateway of the other part seen for another run.
     pub fn other_run(&self) -> Option<String> {
         self.other_run.lock().map_or(None, |r| r.clone())
     }
@@ -74,6 +82,7 @@ impl Peer {
 
 /// This part's tokens and its watch on the other part; dropping it undeclares everything.
 pub struct Link {
+    /// What is known of the other part.
     pub peer: Arc<Peer>,
     _present: zenoh::liveliness::LivelinessToken,
     ready: Option<zenoh::liveliness::LivelinessToken>,

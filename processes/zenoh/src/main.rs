@@ -26,7 +26,8 @@
 
 use clap::Parser;
 use igc_runtime::args::ProcessArgs;
-use igc_runtime::ipc::{self, Res, Waker};
+use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Turn};
+use igc_runtime::ipc::{self, Res, Waker, Woken};
 use igc_zenoh::counts::{get, Counts};
 use igc_zenoh::export::{self, Exporter};
 use igc_zenoh::import::{self, Importer};
@@ -39,7 +40,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 #[derive(Debug, Parser)]
@@ -114,7 +115,8 @@ const ZENOH: &str = igc_runtime::part::GATEWAY;
 const LAUNCH: &str = "launch";
 
 fn main() -> ExitCode {
-    igc_runtime::args::run_process(ZENOH, run)
+    let args = Args::parse();
+    igc_runtime::executor::main_with(ZENOH, args.common.clone(), |cx| run(cx, &args))
 }
 
 #[derive(Debug, Serialize)]
@@ -154,9 +156,8 @@ fn zenoh_config(args: &Args) -> Res<zenoh::Config> {
     })
 }
 
-fn run() -> Res<()> {
-    let args = Args::parse();
-    let (_sc, schedule) = args.common.load()?;
+/// The exported and the imported topics: the flags', or the part's.
+fn routes(args: &Args) -> Res<(Vec<Topic>, Vec<Topic>)> {
     let exports = args
         .export
         .clone()
@@ -181,29 +182,34 @@ fn run() -> Res<()> {
     if args.listen.is_empty() && args.connect.is_empty() {
         return Err("no Zenoh endpoint: give --listen ENDPOINT or --connect ENDPOINT".into());
     }
-    let run = args.common.run.clone();
-    let from_run = args.from_run.clone().unwrap_or_else(|| run.clone());
-    let node = ipc::node(&run, ZENOH)?;
+    Ok((exports, imports))
+}
 
-    // Before Zenoh starts its threads, which inherit it: in real time the link is part of the
-    // control path (`--rt-priority`, set by the launcher).
-    args.common.enter_realtime(ZENOH);
-    let session = zenoh::open(zenoh_config(&args)?)
-        .wait()
-        .map_err(|e| format!("opening the Zenoh session: {}", in_words(&e)))?;
+/// One counter set per topic, exports first, then imports: (topic, direction, key).
+fn directions(
+    run: &str,
+    from_run: &str,
+    exports: &[Topic],
+    imports: &[Topic],
+) -> Vec<(Topic, &'static str, String)> {
+    let out = exports.iter().map(|&t| (t, "export", topics::key(run, t)));
+    out.chain(
+        imports
+            .iter()
+            .map(|&t| (t, "import", topics::key(from_run, t))),
+    )
+    .collect()
+}
 
-    // One counter set per topic, exports first, then imports.
-    let mut directions: Vec<(Topic, &'static str, String)> = Vec::new();
-    for &t in &exports {
-        directions.push((t, "export", topics::key(&run, t)));
-    }
-    for &t in &imports {
-        directions.push((t, "import", topics::key(&from_run, t)));
-    }
-    let counts: Arc<Vec<Counts>> = Arc::new(directions.iter().map(|_| Counts::default()).collect());
-
-    // Export: the export thread takes from iceoryx2 and puts on Zenoh; its last publisher
-    // ends the run on the other part (`link::stop_key`), after every sample before it.
+/// The export thread: it takes from iceoryx2 and puts on Zenoh; its last publisher ends the
+/// run on the other part (`link::stop_key`), after every sample before it.
+fn start_exports(
+    session: &zenoh::Session,
+    args: &Args,
+    exports: &[Topic],
+    counts: Arc<Vec<Counts>>,
+) -> Res<Exporter> {
+    let run = &args.common.run;
     let declare = |key: String| {
         session
             .declare_publisher(key.clone())
@@ -219,37 +225,28 @@ fn run() -> Res<()> {
     };
     let mut publishers = exports
         .iter()
-        .map(|&t| declare(topics::key(&run, t)))
+        .map(|&t| declare(topics::key(run, t)))
         .collect::<Res<Vec<_>>>()?;
-    publishers.push(declare(link::stop_key(&run))?);
-    let poll = Duration::from_micros(args.poll_us);
-    let exporter = Exporter::start(
-        export::Plan {
-            run: run.clone(),
-            topics: exports.clone(),
-            stand_ins: topics::stand_ins(args.part, &exports),
-            poll,
-        },
-        publishers,
-        counts.clone(),
-    )?;
+    publishers.push(declare(link::stop_key(run))?);
+    let plan = export::Plan {
+        run: run.clone(),
+        topics: exports.to_vec(),
+        stand_ins: topics::stand_ins(args.part, exports),
+        poll: Duration::from_micros(args.poll_us),
+    };
+    Exporter::start(plan, publishers, counts)
+}
 
-    // Import: Zenoh's callbacks publish into the run (`import`).
-    let importer = Importer::new(
-        import::Plan {
-            run: run.clone(),
-            topics: imports.clone(),
-            keys: imports.iter().map(|&t| topics::key(&from_run, t)).collect(),
-            first_count: exports.len(),
-            divider: schedule.divider,
-            here: args.part.map(Part::processes),
-            hold_max: args.queue as usize,
-        },
-        counts.clone(),
-    )?;
+/// The Zenoh subscribers of the imports: Zenoh's callbacks publish into the run (`import`).
+fn subscribe_imports(
+    session: &zenoh::Session,
+    importer: &Arc<Importer>,
+    imports: &[Topic],
+    from_run: &str,
+) -> Res<Vec<zenoh::pubsub::Subscriber<()>>> {
     let mut subscribers = Vec::new();
     for (j, &t) in imports.iter().enumerate() {
-        let key = topics::key(&from_run, t);
+        let key = topics::key(from_run, t);
         let importer = importer.clone();
         subscribers.push(
             session
@@ -259,19 +256,53 @@ fn run() -> Res<()> {
                 .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?,
         );
     }
-    // The other part ended the run: set after every sample it sent before was published (one
-    // Zenoh channel, in order, each published in its callback).
+    Ok(subscribers)
+}
+
+/// The flag the other part's end sets: after every sample it sent before was published (one
+/// Zenoh channel, in order, each published in its callback).
+fn watch_remote_stop(
+    session: &zenoh::Session,
+    from_run: &str,
+    flag: Arc<AtomicBool>,
+) -> Res<zenoh::pubsub::Subscriber<()>> {
+    let key = link::stop_key(from_run);
+    Ok(session
+        .declare_subscriber(key.clone())
+        .callback(move |_| flag.store(true, Ordering::Release))
+        .wait()
+        .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?)
+}
+
+fn run(cx: &mut Context, args: &Args) -> Res<()> {
+    let (exports, imports) = routes(args)?;
+    let run = args.common.run.clone();
+    let from_run = args.from_run.clone().unwrap_or_else(|| run.clone());
+    // Before Zenoh starts its threads, which inherit it: in real time the link is part of the
+    // control path (`--rt-priority`, set by the launcher).
+    args.common.enter_realtime(ZENOH);
+    let session = zenoh::open(zenoh_config(args)?)
+        .wait()
+        .map_err(|e| format!("opening the Zenoh session: {}", in_words(&e)))?;
+    let directions = directions(&run, &from_run, &exports, &imports);
+    let counts: Arc<Vec<Counts>> = Arc::new(directions.iter().map(|_| Counts::default()).collect());
+    let exporter = start_exports(&session, args, &exports, counts.clone())?;
+    let importer = Importer::new(
+        import::Plan {
+            run: run.clone(),
+            topics: imports.clone(),
+            keys: imports.iter().map(|&t| topics::key(&from_run, t)).collect(),
+            first_count: exports.len(),
+            divider: cx.schedule.divider,
+            here: args.part.map(Part::processes),
+            hold_max: args.queue as usize,
+        },
+        counts.clone(),
+    )?;
+    let subscribers = subscribe_imports(&session, &importer, &imports, &from_run)?;
     let stopped_remotely = Arc::new(AtomicBool::new(false));
-    let _stop_sub = {
-        let flag = stopped_remotely.clone();
-        let key = link::stop_key(&from_run);
-        session
-            .declare_subscriber(key.clone())
-            .callback(move |_| flag.store(true, Ordering::Release))
-            .wait()
-            .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?
-    };
-    let mut link = match (args.launched, args.part) {
+    let _stop_sub = watch_remote_stop(&session, &from_run, stopped_remotely.clone())?;
+    let link = match (args.launched, args.part) {
         (true, Some(part)) => Some(link::Link::open(
             &session,
             &run,
@@ -280,162 +311,275 @@ fn run() -> Res<()> {
         )?),
         _ => None,
     };
+    let waker = Waker::new(&cx.node, &run, if link.is_some() { &[LAUNCH] } else { &[] })?;
+    say_routes(args, &from_run, &exports, &imports);
+    // Standalone, the imports go out at once; launched, from START on (the local subscribers
+    // are all connected by then, and the other part started too); joining a running set, at
+    // once too.
+    if link.is_none() || args.common.join {
+        importer.start();
+    }
+    let mut gateway = Gateway {
+        args,
+        session: &session,
+        exporter: &exporter,
+        importer: &importer,
+        stopped_remotely,
+        link,
+        waker,
+        stats: LinkStats::default(),
+        newest: None,
+        ready: false,
+        link_up_said: false,
+        present: false,
+        lost_at: None,
+        stopped_there: false,
+        looked: false,
+    };
+    let result = run_observer(cx, &mut gateway).map(|end| gateway.end(end));
+    let (stats, newest) = (std::mem::take(&mut gateway.stats), gateway.newest);
+    let link = gateway.link.take();
+    let end = close(result, exporter, &importer, session, (subscribers, link))?;
+    if end == GatewayEnd::StoppedThere {
+        let other = args.part.map_or("other", |p| p.other().name());
+        igc::say!("zenoh: the {other} part ended the run");
+    }
+    report(args, &directions, &counts, &stats, newest)
+}
 
-    let waker = Waker::new(&node, &run, if link.is_some() { &[LAUNCH] } else { &[] })?;
-    let inbox = ipc::Inbox::new(&node, &run, ZENOH)?;
-    let mut beats = igc_runtime::heartbeat::Heartbeat::new(&node, &run, ZENOH)?;
+/// What the gateway forwards and where, on stderr.
+fn say_routes(args: &Args, from_run: &str, exports: &[Topic], imports: &[Topic]) {
+    let run = &args.common.run;
+    let names = |v: &[Topic]| v.iter().map(|t| t.name()).collect::<Vec<_>>().join(", ");
     igc::say!(
         "zenoh: run {run}: exporting [{}] to igc/{run}/..., importing [{}] from igc/{from_run}/...; listening on [{}], connecting to [{}]",
-        exports.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "),
-        imports.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "),
+        names(exports),
+        names(imports),
         args.listen.join(", "),
         args.connect.join(", "),
     );
+}
 
-    let other = args.part.map_or("other", |p| p.other().name());
-    let mut stats = LinkStats::default();
-    // The newest state seen either way: (seq, plant time).
-    let mut newest: Option<(u64, f64)> = None;
-    let result = (|| -> Res<End> {
-        // Standalone, the imports go out at once; launched, from START on (the local
-        // subscribers are all connected by then, and the other part started too); joining a
-        // running set, at once too.
-        if link.is_none() || args.common.join {
-            importer.start();
-        }
-        let mut ready = false;
-        let mut link_up_said = false;
-        let mut present = false;
-        let mut lost_at: Option<(std::time::Instant, f64)> = None;
-        loop {
-            // Every sample that came before the stop was published in its callback, before it.
-            let stop_seen = stopped_remotely.load(Ordering::Acquire);
-            let woken = inbox.wait(poll)?;
-            if let Some(seq_t) = exporter.newest().or(importer.newest()) {
-                newest = Some(seq_t);
-            }
-            if exporter.has_ended() {
-                return Ok(End::ExportEnded);
-            }
-            if let Some(why) = importer.failure() {
-                return Err(why.into());
-            }
-            if let Some((seq, t)) = newest {
-                beats.progress(seq, t)?;
-            }
-            beats.beat()?;
-            if inbox.terminated() {
-                return Ok(End::Terminated);
-            }
-            if woken.has(ipc::wake::STOP) {
-                return Ok(End::StoppedHere);
-            }
-            if stop_seen {
-                return Ok(End::StoppedThere);
-            }
-            let Some(link) = link.as_mut() else { continue };
-            let peer = link.peer.clone();
-            if woken.has(ipc::wake::READY) && !ready {
-                link.declare_ready(&session)?;
-                ready = true;
-            }
-            if woken.has(ipc::wake::START) {
-                importer.start();
-                if args.part == Some(Part::Ground) {
-                    link.declare_started(&session)?;
-                }
-            }
-            if !link_up_said {
-                if let Some(other_run) = peer.other_run().filter(|_| !peer.present()) {
-                    return Err(format!(
-                        "the {other} part at [{}] is of run {other_run}, not {run}: give both \
-                         parts the same --run-id",
-                        args.listen
-                            .iter()
-                            .chain(&args.connect)
-                            .cloned()
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
-                    .into());
-                }
-                // The ground starts as soon as both are ready, the vehicle once the ground has.
-                let other_ready = match args.part {
-                    Some(Part::Vehicle) => peer.ready() && peer.ground_started(),
-                    _ => peer.ready(),
-                };
-                if ready && other_ready || args.common.join && peer.present() {
-                    waker.wake(LAUNCH, ipc::wake::LINK_UP)?;
-                    link_up_said = true;
-                    present = true;
-                    if args.common.join {
-                        igc::say!("zenoh: joined the running {other} part");
-                    }
-                }
-                continue;
-            }
-            let t = newest.map_or(0.0, |(_, t)| t);
-            // The other part going at the end of the run is no loss of the link.
-            let ending = stopped_remotely.load(Ordering::Acquire);
-            match (present, peer.present() || ending) {
-                (true, false) => {
-                    igc::say!("zenoh: link to the {other} part lost at plant time {t:.3} s");
-                    lost_at = Some((std::time::Instant::now(), t));
-                    present = false;
-                }
-                (false, false) if args.part == Some(Part::Ground) => {
-                    // The ground has nothing to do without the vehicle: after the budget of
-                    // any input it gives up (the vehicle flies on, failing safe, and a ground
-                    // part can join it again with `igc launch --part ground --join`).
-                    let budget = args.common.input_timeout();
-                    if lost_at.is_some_and(|(at, _)| at.elapsed() > budget) {
-                        return Err(format!(
-                            "the vehicle part has been gone for {:.1} s (--input-timeout): the \
-                             ground part ends; start it again with --join to rejoin a vehicle \
-                             still flying",
-                            budget.as_secs_f64()
-                        )
-                        .into());
-                    }
-                }
-                (false, true) => {
-                    if let Some((at, t_lost)) = lost_at.take() {
-                        let outage = at.elapsed().as_secs_f64();
-                        stats.outage_s += outage;
-                        stats.longest_outage_s = stats.longest_outage_s.max(outage);
-                        igc::say!(
-                            "zenoh: link to the {other} part regained at plant time {t:.3} s, after {outage:.3} s (lost at {t_lost:.3} s)"
-                        );
-                    }
-                    present = true;
-                }
-                _ => {}
-            }
-            stats.lost = peer.lost();
-        }
-    })();
+/// After the loop: the export thread ended, the held imports dropped, the Zenoh ports and
+/// session closed; the loop's end, or the first error.
+fn close(
+    result: Res<GatewayEnd>,
+    exporter: Exporter,
+    importer: &Importer,
+    session: zenoh::Session,
+    ports: (Vec<zenoh::pubsub::Subscriber<()>>, Option<link::Link>),
+) -> Res<GatewayEnd> {
     // Ending the run here (the launcher's STOP): the other part learns it after every sample
     // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
     // part sees the link lost, and fails safe.
-    let exported = exporter.finish(matches!(result, Ok(End::StoppedHere)));
+    let exported = exporter.finish(matches!(result, Ok(GatewayEnd::StoppedHere)));
     importer.discard_held();
     if let (Err(_), Err(e)) = (&result, &exported) {
         igc::say!("zenoh: the export thread failed too: {e}");
     }
-    drop(subscribers);
-    drop(link);
+    drop(ports);
     let _ = session.close().wait();
     let end = result?;
     exported?;
-    if end == End::StoppedThere {
-        igc::say!("zenoh: the {other} part ended the run");
+    Ok(end)
+}
+
+/// The gateway on the observer driver: it looks at the link at every wake-up and every
+/// `--poll-us`, and at the other part's end.
+struct Gateway<'a> {
+    args: &'a Args,
+    session: &'a zenoh::Session,
+    exporter: &'a Exporter,
+    importer: &'a Importer,
+    stopped_remotely: Arc<AtomicBool>,
+    link: Option<link::Link>,
+    /// The launcher's wake service (a launched gateway's).
+    waker: Waker,
+    stats: LinkStats,
+    /// The newest state seen either way: (seq, plant time).
+    newest: Option<(u64, f64)>,
+    /// This part is ready (the launcher said READY) and has said so on the link.
+    ready: bool,
+    /// The launcher has been told LINK_UP.
+    link_up_said: bool,
+    /// The other part is there (as far as the gateway knows).
+    present: bool,
+    /// When and at which plant time the link was lost.
+    lost_at: Option<(Instant, f64)>,
+    /// The other part put the stop key.
+    stopped_there: bool,
+    /// The link was looked at in this turn.
+    looked: bool,
+}
+
+impl Gateway<'_> {
+    fn other(&self) -> &'static str {
+        self.args.part.map_or("other", |p| p.other().name())
     }
-    report(&args, &directions, &counts, &stats, newest)
+
+    /// Why the loop ended, in the gateway's words.
+    fn end(&self, end: End) -> GatewayEnd {
+        match end {
+            End::Stopped => GatewayEnd::StoppedHere,
+            End::Terminated => GatewayEnd::Terminated,
+            _ if self.stopped_there => GatewayEnd::StoppedThere,
+            _ => GatewayEnd::ExportEnded,
+        }
+    }
+
+    /// A launched gateway: READY and START from the launcher, the other part's readiness,
+    /// LINK_UP, and the link's losses and returns.
+    fn look(&mut self, woken: Woken) -> Res<()> {
+        self.looked = true;
+        let Some(link) = self.link.as_mut() else {
+            return Ok(());
+        };
+        let peer = link.peer.clone();
+        if woken.has(ipc::wake::READY) && !self.ready {
+            link.declare_ready(self.session)?;
+            self.ready = true;
+        }
+        if woken.has(ipc::wake::START) {
+            self.importer.start();
+            if self.args.part == Some(Part::Ground) {
+                link.declare_started(self.session)?;
+            }
+        }
+        if !self.link_up_said {
+            return self.await_link_up(&peer);
+        }
+        self.watch_link(&peer)
+    }
+
+    /// Before the start: LINK_UP to the launcher once both parts are ready.
+    fn await_link_up(&mut self, peer: &link::Peer) -> Res<()> {
+        let (args, run) = (self.args, &self.args.common.run);
+        if let Some(other_run) = peer.other_run().filter(|_| !peer.present()) {
+            return Err(format!(
+                "the {} part at [{}] is of run {other_run}, not {run}: give both parts the \
+                 same --run-id",
+                self.other(),
+                args.listen
+                    .iter()
+                    .chain(&args.connect)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+            .into());
+        }
+        // The ground starts as soon as both are ready, the vehicle once the ground has.
+        let other_ready = match args.part {
+            Some(Part::Vehicle) => peer.ready() && peer.ground_started(),
+            _ => peer.ready(),
+        };
+        if self.ready && other_ready || args.common.join && peer.present() {
+            self.waker.wake(LAUNCH, ipc::wake::LINK_UP)?;
+            self.link_up_said = true;
+            self.present = true;
+            if args.common.join {
+                igc::say!("zenoh: joined the running {} part", self.other());
+            }
+        }
+        Ok(())
+    }
+
+    /// After the start: the link's losses and returns said and counted; a ground part gives up
+    /// after the input budget without the vehicle.
+    fn watch_link(&mut self, peer: &link::Peer) -> Res<()> {
+        let t = self.newest.map_or(0.0, |(_, t)| t);
+        let other = self.other();
+        // The other part going at the end of the run is no loss of the link.
+        let ending = self.stopped_remotely.load(Ordering::Acquire);
+        match (self.present, peer.present() || ending) {
+            (true, false) => {
+                igc::say!("zenoh: link to the {other} part lost at plant time {t:.3} s");
+                self.lost_at = Some((Instant::now(), t));
+                self.present = false;
+            }
+            (false, false) if self.args.part == Some(Part::Ground) => {
+                // The ground has nothing to do without the vehicle: after the budget of any
+                // input it gives up (the vehicle flies on, failing safe, and a ground part can
+                // join it again with `igc launch --part ground --join`).
+                let budget = self.args.common.input_timeout();
+                if self.lost_at.is_some_and(|(at, _)| at.elapsed() > budget) {
+                    return Err(format!(
+                        "the vehicle part has been gone for {:.1} s (--input-timeout): the \
+                         ground part ends; start it again with --join to rejoin a vehicle \
+                         still flying",
+                        budget.as_secs_f64()
+                    )
+                    .into());
+                }
+            }
+            (false, true) => {
+                if let Some((at, t_lost)) = self.lost_at.take() {
+                    let outage = at.elapsed().as_secs_f64();
+                    self.stats.outage_s += outage;
+                    self.stats.longest_outage_s = self.stats.longest_outage_s.max(outage);
+                    igc::say!(
+                        "zenoh: link to the {other} part regained at plant time {t:.3} s, after {outage:.3} s (lost at {t_lost:.3} s)"
+                    );
+                }
+                self.present = true;
+            }
+            _ => {}
+        }
+        self.stats.lost = peer.lost();
+        Ok(())
+    }
+}
+
+impl Observer for Gateway<'_> {
+    /// The link's liveliness is no wake-up: it is looked at every `--poll-us`.
+    fn period(&self) -> Option<Duration> {
+        Some(Duration::from_micros(self.args.poll_us))
+    }
+
+    /// The gateway's inputs are the export thread's and Zenoh's callbacks': how far they got,
+    /// whether they failed, and the other part's end.
+    fn on_samples(&mut self, turn: &mut Turn) -> Res<Flow> {
+        self.looked = false;
+        if let Some(seq_t) = self.exporter.newest().or(self.importer.newest()) {
+            self.newest = Some(seq_t);
+        }
+        if let Some((seq, t)) = self.newest {
+            turn.took_state(seq, t);
+        }
+        if self.exporter.has_ended() {
+            return Ok(Flow::End);
+        }
+        if let Some(why) = self.importer.failure() {
+            return Err(why.into());
+        }
+        // Every sample that came before the stop was published in its callback, before it.
+        if self.stopped_remotely.load(Ordering::Acquire) {
+            self.stopped_there = true;
+            return Ok(Flow::End);
+        }
+        Ok(Flow::Wait)
+    }
+
+    fn on_wake(&mut self, _turn: &mut Turn, woken: Woken) -> Res<Flow> {
+        self.look(woken)?;
+        Ok(Flow::Wait)
+    }
+
+    fn on_tick(&mut self, _turn: &mut Turn) -> Res<Flow> {
+        if !self.looked {
+            self.look(Woken::default())?;
+        }
+        Ok(Flow::Wait)
+    }
+
+    fn on_end(&mut self, _turn: &mut Turn, _end: End) -> Res<()> {
+        Ok(())
+    }
 }
 
 /// How the gateway's loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum End {
+enum GatewayEnd {
     /// STOP from this part (its launcher, at the end of the run or on Ctrl-C).
     StoppedHere,
     /// The other part's gateway put the stop key.

@@ -9,11 +9,13 @@ use igc_runtime::ipc::Res;
 /// What a session is made of.
 #[derive(Debug, Clone)]
 pub struct Settings {
-    /// Endpoints to listen on (`--listen`) and to connect to (`--connect`).
+    /// Endpoints to listen on (`--listen`).
     pub listen: Vec<String>,
+    /// Endpoints to connect to (`--connect`).
     pub connect: Vec<String>,
     /// The link counts as lost after this long without a word from the other side, ms.
     pub lease_ms: u64,
+    /// Mutual TLS on `tls/` endpoints.
     pub tls: Option<Tls>,
 }
 

@@ -6,6 +6,7 @@
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 
+/// The certificate files of mutual TLS (`--tls-ca`, `--tls-cert`, `--tls-key`).
 #[derive(Debug, Clone)]
 pub struct Tls {
     /// The CA that signed both parts' certificates (PEM).

@@ -8,11 +8,17 @@ use std::fmt;
 /// A topic of the run (a publish-subscribe service `igc/<run>/<topic>`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
+    /// The plant's states (`igc/<run>/state`).
     State,
+    /// Guidance's field samples.
     Field,
+    /// The outer loop's setpoints.
     Setpoint,
+    /// The inner loop's commands.
     Actuator,
+    /// The live parameter changes in force (`igc/<run>/params`).
     Params,
+    /// A ground station's parameter requests (`igc/<run>/params/request`).
     ParamRequest,
     /// The recorder's heartbeats (`igc/<run>/heartbeat/recorder`): in lockstep the plant
     /// paces itself to the recorder's progress, which crosses the link to it.
@@ -20,6 +26,7 @@ pub enum Topic {
 }
 
 impl Topic {
+    /// Every topic, in the order of the flags' help.
     pub const ALL: [Topic; 7] = [
         Topic::State,
         Topic::Field,
@@ -48,6 +55,7 @@ impl Topic {
         }
     }
 
+    /// The topic named `s` (as [`Topic::name`] says it); an error lists the names.
     pub fn parse(s: &str) -> Result<Topic, String> {
         Topic::ALL
             .into_iter()
@@ -90,7 +98,9 @@ pub use igc_runtime::part::Part;
 
 /// Which way each topic goes for a part.
 pub trait Routes {
+    /// The topics this part sends to the other.
     fn exports(self) -> Vec<Topic>;
+    /// The topics this part takes from the other.
     fn imports(self) -> Vec<Topic>;
 }
 

@@ -31,19 +31,30 @@ pub const PREFIX: usize = 2;
 pub enum WireError {
     /// Fewer bytes than the two header bytes.
     Short {
+        /// The bytes there were.
         len: usize,
     },
+    /// A format version this gateway does not read.
     Version {
+        /// The version found.
         found: u8,
     },
+    /// A sample of another type.
     Tag {
+        /// The tag found.
         found: u8,
+        /// The expected type's tag.
         expected: u8,
+        /// The expected type.
         type_name: &'static str,
     },
+    /// A sample of the right type but the wrong length.
     Length {
+        /// The length found, bytes.
         found: usize,
+        /// The expected type's length, bytes.
         expected: usize,
+        /// The expected type.
         type_name: &'static str,
     },
 }
@@ -102,6 +113,7 @@ pub trait Encoded: Wire + Default {
     const TAG: u8;
     /// Bytes of the whole encoding (header bytes included).
     const LEN: usize;
+    /// Appends the body (little-endian fields, in order).
     fn put(&self, w: &mut Vec<u8>);
     /// Reads the body; `r` has exactly `LEN - PREFIX` bytes (checked by [`decode`]).
     fn get(r: &mut Reader<'_>) -> Self;
@@ -117,6 +129,7 @@ pub fn encode_into<T: Encoded>(m: &T, out: &mut Vec<u8>) {
     debug_assert_eq!(out.len(), T::LEN, "{}", T::TYPE_NAME);
 }
 
+/// The encoding of `m`.
 pub fn encode<T: Encoded>(m: &T) -> Vec<u8> {
     let mut v = Vec::with_capacity(T::LEN);
     encode_into(m, &mut v);
@@ -168,8 +181,11 @@ impl Reader<'_> {
 
 /// One field's encoding.
 pub trait Field: Sized {
+    /// Its bytes.
     const LEN: usize;
+    /// Appends it, little-endian.
     fn put(&self, w: &mut Vec<u8>);
+    /// Reads it (the length was checked before).
     fn get(r: &mut Reader<'_>) -> Self;
 }
 

@@ -11,14 +11,23 @@ use igc::msg::Wire;
 use igc::scenario::Scenario;
 use std::time::{Duration, Instant};
 
+/// What every process of the set opens once (see the [module](self)).
 pub struct Context {
+    /// The process name (its node, wake service and heartbeat).
     pub name: &'static str,
+    /// Its arguments.
     pub args: ProcessArgs,
+    /// The scenario, as flown.
     pub sc: Scenario,
+    /// The schedule the scenario gives.
     pub schedule: Schedule,
+    /// The scenario's scripted faults.
     pub script: FaultScript,
+    /// Its iceoryx2 node.
     pub node: Node<Svc>,
+    /// Its wake-up listener.
     pub inbox: Inbox,
+    /// Its heartbeat.
     pub heartbeat: Heartbeat,
 }
 
@@ -54,10 +63,12 @@ pub fn main_with(
 }
 
 impl Context {
+    /// [`Context::open_with`] the command line's arguments.
     pub fn open(name: &'static str) -> Res<Context> {
         Self::open_with(name, ProcessArgs::parse())
     }
 
+    /// Loads the scenario and opens the node, the wake-up inbox and the heartbeat of `name`.
     pub fn open_with(name: &'static str, args: ProcessArgs) -> Res<Context> {
         let (sc, schedule) = args.load()?;
         let node = ipc::node(&args.run, name)?;
@@ -75,15 +86,19 @@ impl Context {
         })
     }
 
+    /// Whether the set runs in lockstep.
     pub fn lockstep(&self) -> bool {
         self.args.clock == Clock::Lockstep
     }
 
+    /// A subscriber on `topic` (an observer's input too: a full queue loses its oldest
+    /// sample, no producer waits for it).
     pub fn subscribe<T: Wire>(&self, topic: Topic) -> Res<Sub<T>> {
         let t = ipc::topic::<T>(&self.node, &self.args.run, super::service_of(topic))?;
         ipc::subscriber(&t)
     }
 
+    /// A publisher on `topic` (it never waits for a subscriber).
     pub fn publish<T: Wire>(&self, topic: Topic) -> Res<Pub<T>> {
         let t = ipc::topic::<T>(&self.node, &self.args.run, super::service_of(topic))?;
         ipc::publisher(&t)

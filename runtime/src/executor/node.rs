@@ -3,7 +3,7 @@
 use super::context::Context;
 use super::producer::Producer;
 use crate::ipc::{self, process, wake, Pub, Res, Sub, WaitEnd, Waker};
-use crate::timing::{self, metric, Monitor};
+use crate::timing::{self, metric, MetricId, Monitor};
 use igc::fault::{NodeKind, Topic};
 use igc::msg::{ParamsMsg, Stamped, StateMsg, Wire};
 use igc::node::{Inlet, Node};
@@ -61,162 +61,248 @@ impl<T: Wire + igc::msg::Corruptible> Input<T> {
 /// Runs `node` until the end of the run, STOP or a signal; writes its failsafe report and, in
 /// real time, its latency histograms.
 pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
-    // Before the states: a state's parameters have always come by the time it is seen.
-    let params: Sub<ParamsMsg> = ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
-    let mut retuner = Retuner::new(&cx.sc);
-    let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
-    let mut input = match N::INPUT {
-        Some(topic) => Some(Input {
-            sub: cx.subscribe::<N::Input>(topic)?,
-            inlet: Inlet::new(topic, &cx.script),
-            topic,
-            newest_source: None,
-        }),
-        None => None,
-    };
-    let output: Pub<N::Output> = cx.publish(N::OUTPUT)?;
-    let (consumer, event) = consumer_of(N::OUTPUT);
-    let waker = Waker::new(&cx.node, &cx.args.run, &[consumer])?;
-    let mut state_inlet = Inlet::new(Topic::State, &cx.script);
-    let mut producer = Producer::new(
-        cx.name,
-        N::INPUT.map_or("input", Topic::name),
-        stage(N::KIND).wait(&cx.sc.failsafe),
-        !cx.args.join,
-    );
-    let response_budget = match N::KIND {
-        NodeKind::Inner => Some(cx.sc.deadlines.inner_ns()),
-        NodeKind::Outer => Some(cx.sc.deadlines.outer_ns()),
-        NodeKind::Guidance => None,
-    };
-    let mut monitor = Monitor::new(cx.name);
-    let m_wake = monitor.metric(metric::WAKE, None);
-    let m_compute = monitor.metric(metric::COMPUTE, None);
-    // The age of the input used: the newest one taken, or for guidance its state.
-    let m_input_age = monitor.metric(metric::INPUT_AGE, None);
-    let m_response = monitor.metric(metric::RESPONSE, response_budget);
+    let mut driver = NodeDriver::open(cx, &node)?;
     if !cx.start()? {
         return finish(cx, &node, None);
     }
-    let lockstep = cx.lockstep();
-    let steps = cx.schedule.steps;
-    let starved_after = match (lockstep, node.starved_after()) {
-        (false, Some(s)) => Duration::from_secs_f64(s),
-        _ => Duration::MAX,
-    };
-    let period_ns = match N::KIND {
-        NodeKind::Inner => cx.schedule.dt,
-        _ => cx.schedule.dt_outer(),
-    } * 1e9;
-    let mut input_stamp = 0u64;
-    // Real time: the end of the freeze already slept through.
-    let mut slept_through: Option<f64> = None;
-    loop {
-        // The next state that triggers a step (every one is seen: the fault script counts them).
-        let got = cx.wait_for(starved_after, || {
-            while let Some(s) = ipc::next(&states)? {
-                if let Some(s) = state_inlet.pass(s) {
-                    if s.header.seq >= steps || node.triggered_by(s.header.seq) {
-                        return Ok(Some(s));
-                    }
-                }
+    driver.run(cx, &mut node)?;
+    finish(cx, &node, (!driver.lockstep).then_some(&driver.monitor))
+}
+
+/// The real-time histograms of a node.
+struct Metrics {
+    wake: MetricId,
+    compute: MetricId,
+    /// The age of the input used: the newest one taken, or for guidance its state.
+    input_age: MetricId,
+    response: MetricId,
+}
+
+/// A node's ports and its view of its producer.
+struct NodeDriver<N: Node> {
+    params: Sub<ParamsMsg>,
+    retuner: Retuner,
+    states: Sub<StateMsg>,
+    input: Option<Input<N::Input>>,
+    output: Pub<N::Output>,
+    consumer: &'static str,
+    event: iceoryx2::prelude::EventId,
+    waker: Waker,
+    state_inlet: Inlet<StateMsg>,
+    producer: Producer,
+    monitor: Monitor,
+    metrics: Metrics,
+    lockstep: bool,
+    /// Real time: how long without a triggering state before the node is starved.
+    starved_after: Duration,
+    period_ns: f64,
+    /// `stamp_ns` of the newest input taken.
+    input_stamp: u64,
+    /// Real time: the end of the freeze already slept through.
+    slept_through: Option<f64>,
+}
+
+impl<N: Node> NodeDriver<N> {
+    fn open(cx: &Context, node: &N) -> Res<Self> {
+        // Before the states: a state's parameters have always come by the time it is seen.
+        let params: Sub<ParamsMsg> =
+            ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
+        let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
+        let input = match N::INPUT {
+            Some(topic) => Some(Input {
+                sub: cx.subscribe::<N::Input>(topic)?,
+                inlet: Inlet::new(topic, &cx.script),
+                topic,
+                newest_source: None,
+            }),
+            None => None,
+        };
+        let output: Pub<N::Output> = cx.publish(N::OUTPUT)?;
+        let (consumer, event) = consumer_of(N::OUTPUT);
+        let response_budget = match N::KIND {
+            NodeKind::Inner => Some(cx.sc.deadlines.inner_ns()),
+            NodeKind::Outer => Some(cx.sc.deadlines.outer_ns()),
+            NodeKind::Guidance => None,
+        };
+        let mut monitor = Monitor::new(cx.name);
+        let metrics = Metrics {
+            wake: monitor.metric(metric::WAKE, None),
+            compute: monitor.metric(metric::COMPUTE, None),
+            input_age: monitor.metric(metric::INPUT_AGE, None),
+            response: monitor.metric(metric::RESPONSE, response_budget),
+        };
+        let lockstep = cx.lockstep();
+        Ok(NodeDriver {
+            params,
+            retuner: Retuner::new(&cx.sc),
+            states,
+            input,
+            output,
+            consumer,
+            event,
+            waker: Waker::new(&cx.node, &cx.args.run, &[consumer])?,
+            state_inlet: Inlet::new(Topic::State, &cx.script),
+            producer: Producer::new(
+                cx.name,
+                N::INPUT.map_or("input", Topic::name),
+                stage(N::KIND).wait(&cx.sc.failsafe),
+                !cx.args.join,
+            ),
+            monitor,
+            metrics,
+            lockstep,
+            starved_after: match (lockstep, node.starved_after()) {
+                (false, Some(s)) => Duration::from_secs_f64(s),
+                _ => Duration::MAX,
+            },
+            period_ns: match N::KIND {
+                NodeKind::Inner => cx.schedule.dt,
+                _ => cx.schedule.dt_outer(),
+            } * 1e9,
+            input_stamp: 0,
+            slept_through: None,
+        })
+    }
+
+    /// Until the final state, STOP or a signal.
+    fn run(&mut self, cx: &mut Context, node: &mut N) -> Res<()> {
+        let (lockstep, steps) = (self.lockstep, cx.schedule.steps);
+        while let Some(state) = self.next_state(cx, node)? {
+            let (k, t) = (state.header.seq, state.header.t);
+            if k >= steps {
+                break; // the final state: nothing is computed from it
             }
-            Ok(None)
-        })?;
-        let state = match got {
-            Ok(s) => s,
-            Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-            Err(WaitEnd::TimedOut) => {
-                if let Some(out) = node.starved() {
-                    publish(&output, &waker, consumer, event, out)?;
+            let woke = ipc::monotonic_ns();
+            if let Some(until) = cx.script.frozen_until(N::KIND, t) {
+                if !lockstep && self.slept_through != Some(until) {
+                    // A real hang: no beat, no output, for as long as the freeze lasts (once:
+                    // the states queued meanwhile fall in the same freeze).
+                    timing::sleep_until(woke + ((until - t) * 1e9) as u64);
+                    self.slept_through = Some(until);
                 }
                 continue;
             }
-        };
-        let (k, t) = (state.header.seq, state.header.t);
-        if k >= steps {
-            break; // the final state: nothing is computed from it
-        }
-        let woke = ipc::monotonic_ns();
-        if let Some(until) = cx.script.frozen_until(N::KIND, t) {
-            if !lockstep && slept_through != Some(until) {
-                // A real hang: no beat, no output, for as long as the freeze lasts (once: the
-                // states queued meanwhile fall in the same freeze).
-                timing::sleep_until(woke + ((until - t) * 1e9) as u64);
-                slept_through = Some(until);
+            while let Some(m) = ipc::next(&self.params)? {
+                self.retuner.take(&m);
             }
-            continue;
-        }
-        while let Some(m) = ipc::next(&params)? {
-            retuner.take(&m);
-        }
-        if let Some(tuned) = retuner.due(state.param_rev) {
-            node.retune(&tuned);
-        }
-        if let Some(input) = input.as_mut() {
-            let owed =
-                node.owed_input(&state) && !cx.script.unpublished(input.topic, t, cx.schedule.dt);
-            let wait = if lockstep && owed && producer.alive {
-                producer.wait
-            } else if lockstep && owed {
-                // Without the producer, one period for each owed sample: real-time pace, and
-                // lockstep again as soon as a sample is on time.
-                Duration::from_nanos(period_ns as u64)
-            } else if !lockstep && owed {
-                Duration::from_secs_f64(node.realtime_input_wait())
-            } else {
-                Duration::ZERO
+            if let Some(tuned) = self.retuner.due(state.param_rev) {
+                node.retune(&tuned);
+            }
+            if !self.take_input(cx, node, &state)? {
+                break;
+            }
+            let ready = ipc::monotonic_ns();
+            let published = match node.step(&state) {
+                Some(out) => self.publish(out).map(|()| true)?,
+                None => false,
             };
-            let reached = if wait.is_zero() {
-                input.drain_up_to(k)?
-            } else {
-                match cx.wait_for(wait, || Ok(input.drain_up_to(k)?.then_some(())))? {
-                    Ok(()) => true,
-                    Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
-                    Err(WaitEnd::TimedOut) => {
-                        if lockstep && producer.alive {
-                            producer.lost(k);
+            cx.heartbeat.progress(k, t)?;
+            let owed_waited = self.input.is_some() && node.owed_input(&state);
+            if lockstep && !self.producer.alive && !owed_waited && !self.states.has_samples()? {
+                // Without the producer: real-time pace once caught up, so a failsafe lasts in
+                // plant time about as long as the outage does on the wall clock.
+                timing::sleep_until(ipc::monotonic_ns() + self.period_ns as u64);
+            }
+            if !lockstep && published {
+                self.record(&state, woke, ready);
+            }
+        }
+        Ok(())
+    }
+
+    /// The next state that triggers a step (every one is seen: the fault script counts them);
+    /// a starved node's output meanwhile. `None` on STOP or a signal.
+    fn next_state(&mut self, cx: &mut Context, node: &mut N) -> Res<Option<StateMsg>> {
+        let steps = cx.schedule.steps;
+        loop {
+            let (states, inlet) = (&self.states, &mut self.state_inlet);
+            let got = cx.wait_for(self.starved_after, || {
+                while let Some(s) = ipc::next(states)? {
+                    if let Some(s) = inlet.pass(s) {
+                        if s.header.seq >= steps || node.triggered_by(s.header.seq) {
+                            return Ok(Some(s));
                         }
-                        false
                     }
                 }
-            };
-            if lockstep && reached && owed {
-                producer.back(k);
+                Ok(None)
+            })?;
+            match got {
+                Ok(s) => return Ok(Some(s)),
+                Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(None),
+                Err(WaitEnd::TimedOut) => {
+                    if let Some(out) = node.starved() {
+                        self.publish(out)?;
+                    }
+                }
             }
-            while let Some(sample) = input.inlet.pop(t) {
-                input_stamp = sample.header().stamp_ns;
-                node.take(&sample);
-            }
-        }
-        let ready = ipc::monotonic_ns();
-        let published = match node.step(&state) {
-            Some(out) => publish(&output, &waker, consumer, event, out).map(|()| true)?,
-            None => false,
-        };
-        cx.heartbeat.progress(k, t)?;
-        let owed_waited = input.is_some() && node.owed_input(&state);
-        if lockstep && !producer.alive && !owed_waited && !states.has_samples()? {
-            // Without the producer: real-time pace once caught up, so a failsafe lasts in plant
-            // time about as long as the outage does on the wall clock.
-            timing::sleep_until(ipc::monotonic_ns() + period_ns as u64);
-        }
-        if !lockstep && published {
-            let sent = ipc::monotonic_ns();
-            monitor.record(m_wake, woke.saturating_sub(state.header.stamp_ns));
-            monitor.record(m_compute, sent.saturating_sub(ready));
-            let used = if N::INPUT.is_some() {
-                input_stamp
-            } else {
-                state.header.stamp_ns
-            };
-            if used > 0 {
-                monitor.record(m_input_age, ready.saturating_sub(used));
-            }
-            monitor.record(m_response, sent.saturating_sub(state.header.stamp_ns));
         }
     }
-    finish(cx, &node, (!lockstep).then_some(&monitor))
+
+    /// Takes the node's input for `state`: waits for the sample owed (lockstep: while its
+    /// producer answers; real time: the node's own wait), then hands the node what is due.
+    /// False on STOP or a signal.
+    fn take_input(&mut self, cx: &mut Context, node: &mut N, state: &StateMsg) -> Res<bool> {
+        let Some(input) = self.input.as_mut() else {
+            return Ok(true);
+        };
+        let (k, t) = (state.header.seq, state.header.t);
+        let (lockstep, producer) = (self.lockstep, &mut self.producer);
+        let owed = node.owed_input(state) && !cx.script.unpublished(input.topic, t, cx.schedule.dt);
+        let wait = if lockstep && owed && producer.alive {
+            producer.wait
+        } else if lockstep && owed {
+            // Without the producer, one period for each owed sample: real-time pace, and
+            // lockstep again as soon as a sample is on time.
+            Duration::from_nanos(self.period_ns as u64)
+        } else if !lockstep && owed {
+            Duration::from_secs_f64(node.realtime_input_wait())
+        } else {
+            Duration::ZERO
+        };
+        let reached = if wait.is_zero() {
+            input.drain_up_to(k)?
+        } else {
+            match cx.wait_for(wait, || Ok(input.drain_up_to(k)?.then_some(())))? {
+                Ok(()) => true,
+                Err(WaitEnd::Stopped | WaitEnd::Terminated) => return Ok(false),
+                Err(WaitEnd::TimedOut) => {
+                    if lockstep && producer.alive {
+                        producer.lost(k);
+                    }
+                    false
+                }
+            }
+        };
+        if lockstep && reached && owed {
+            producer.back(k);
+        }
+        while let Some(sample) = input.inlet.pop(t) {
+            self.input_stamp = sample.header().stamp_ns;
+            node.take(&sample);
+        }
+        Ok(true)
+    }
+
+    /// Real time: the latencies of a step that published.
+    fn record(&mut self, state: &StateMsg, woke: u64, ready: u64) {
+        let (monitor, m) = (&mut self.monitor, &self.metrics);
+        let sent = ipc::monotonic_ns();
+        monitor.record(m.wake, woke.saturating_sub(state.header.stamp_ns));
+        monitor.record(m.compute, sent.saturating_sub(ready));
+        let used = if N::INPUT.is_some() {
+            self.input_stamp
+        } else {
+            state.header.stamp_ns
+        };
+        if used > 0 {
+            monitor.record(m.input_age, ready.saturating_sub(used));
+        }
+        monitor.record(m.response, sent.saturating_sub(state.header.stamp_ns));
+    }
+
+    fn publish(&self, out: N::Output) -> Res<()> {
+        publish(&self.output, &self.waker, self.consumer, self.event, out)
+    }
 }
 
 fn publish<T: Wire>(

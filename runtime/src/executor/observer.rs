@@ -70,9 +70,7 @@ pub struct Turn {
 impl Turn {
     /// The observer took state `seq` (plant time `t`): its heartbeats carry it from now on.
     pub fn took_state(&mut self, seq: u64, t: f64) {
-        if self.newest.is_none_or(|(s, _)| seq >= s) {
-            self.newest = Some((seq, t));
-        }
+        self.newest = Some((seq, t));
     }
 
     /// The newest state taken so far: (sequence number, plant time).

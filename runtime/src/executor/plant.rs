@@ -128,6 +128,9 @@ struct Driver {
     dt_ns: u64,
 }
 
+/// Runs `source` in the plant's slot until the final state, its own end, STOP or a signal;
+/// then STOP to every other process, its failsafe report and, in real time, its latency
+/// histograms.
 pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
     let mut driver = Driver::open(cx, source.pace())?;
     if cx.start()? {
