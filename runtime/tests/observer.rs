@@ -56,7 +56,10 @@ impl Observer for Probe {
 }
 
 fn context(name: &'static str, run: &str) -> Context {
-    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-simulink.toml");
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/paper-simulink.toml"
+    );
     let out = std::env::temp_dir().join(format!("igc-observer-test-{run}"));
     let args = ProcessArgs::try_parse_from([
         "observer-test",
@@ -97,12 +100,19 @@ fn an_outside_source_wakes_it_at_once_and_stop_from_another_process_ends_it() {
     helper.join().unwrap();
 
     assert_eq!(end, End::Stopped);
-    assert_eq!(probe.ended, vec![End::Stopped], "on_end once, with the reason");
+    assert_eq!(
+        probe.ended,
+        vec![End::Stopped],
+        "on_end once, with the reason"
+    );
     assert_eq!(probe.outside, 1, "one outside wake-up, seen once");
     let sent = woke_at.lock().unwrap().unwrap();
     let latency = probe.outside_at.unwrap().duration_since(sent);
     // At once: well under the period it would otherwise wait for.
-    assert!(latency < PERIOD / 2, "outside wake-up seen after {latency:?}");
+    assert!(
+        latency < PERIOD / 2,
+        "outside wake-up seen after {latency:?}"
+    );
     // About one tick per period over the run (~300 ms), none lost, no burst.
     let expected = ran.as_secs_f64() / PERIOD.as_secs_f64();
     assert!(

@@ -32,18 +32,18 @@
 //! the end of the run, or when it takes the final state.
 
 use clap::Parser;
+use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc::msg::{ParamRequestMsg, ParamsMsg};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
 use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits, Rate};
-use igc_mavlink::signing::{self, Key, Signing};
 use igc_mavlink::link::{LinkRead, LinkWrite};
+use igc_mavlink::signing::{self, Key, Signing};
 use igc_mavlink::vehicle::{self, time_ms, Answer, Endpoint, Now, Observed};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Outside, Turn};
 use igc_runtime::ipc::{self, process::GCS, wake, Pub, Res, Sub, Woken};
-use igc::fault::Topic;
-use igc::msg::{ParamRequestMsg, ParamsMsg};
 use mavlink::Message;
 use nalgebra::Vector3;
 use std::net::SocketAddr;
@@ -525,7 +525,9 @@ impl Gcs {
         s.message(MavMessage::EXTENDED_SYS_STATE(vehicle::extended_sys_state(
             &observed,
         )))?;
-        s.message(MavMessage::HOME_POSITION(vehicle::home_position(&self.home)))?;
+        s.message(MavMessage::HOME_POSITION(vehicle::home_position(
+            &self.home,
+        )))?;
         s.message(MavMessage::GPS_GLOBAL_ORIGIN(vehicle::gps_global_origin(
             &self.home,
         )))?;
@@ -546,7 +548,11 @@ impl Gcs {
         if self.next_send < now_wall {
             self.next_send = now_wall + self.period; // after a stall: no burst
         }
-        let Some(s) = self.seen.state.filter(|s| Some(s.header.seq) != self.sent_seq) else {
+        let Some(s) = self
+            .seen
+            .state
+            .filter(|s| Some(s.header.seq) != self.sent_seq)
+        else {
             return Ok(());
         };
         self.sent_seq = Some(s.header.seq);

@@ -819,7 +819,12 @@ fn open_mcap(
         recorder_start: report.recorder_starts,
         file_name: &name,
     };
-    let mcap = Mcap::create(&a.out.join(&name), Scene::from_scenario(&cx.sc), &info, live)?;
+    let mcap = Mcap::create(
+        &a.out.join(&name),
+        Scene::from_scenario(&cx.sc),
+        &info,
+        live,
+    )?;
     report.mcap_files.push(name);
     Ok(mcap)
 }

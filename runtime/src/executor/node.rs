@@ -105,8 +105,7 @@ struct NodeDriver<N: Node> {
 impl<N: Node> NodeDriver<N> {
     fn open(cx: &Context, node: &N) -> Res<Self> {
         // Before the states: a state's parameters have always come by the time it is seen.
-        let params: Sub<ParamsMsg> =
-            ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
+        let params: Sub<ParamsMsg> = ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
         let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
         let input = match N::INPUT {
             Some(topic) => Some(Input {

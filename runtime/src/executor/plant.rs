@@ -163,7 +163,11 @@ impl Driver {
                 inlet: Inlet::new(Topic::Actuator, &cx.script),
                 newest_stamp_ns: None,
             },
-            waker: Waker::new(&cx.node, &cx.args.run, &[GUIDANCE, OUTER, INNER, RECORDER, GCS])?,
+            waker: Waker::new(
+                &cx.node,
+                &cx.args.run,
+                &[GUIDANCE, OUTER, INNER, RECORDER, GCS],
+            )?,
             recorder: RecorderPace::new(cx)?,
             commander: Producer::new(
                 cx.name,
