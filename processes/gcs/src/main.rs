@@ -121,7 +121,7 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
     let link = igc_mavlink::link::open(&args.to, Duration::from_secs(10))?;
     let limits = limits(sc);
     let started = Instant::now();
-    let mut reader = Reader::spawn(link.reader, limits, started, Arc::new(Outside::new(cx)?))?;
+    let (reader, bytes) = Reader::spawn(link.reader, limits, started, Arc::new(Outside::new(cx)?))?;
     let wiring = Wiring {
         sender: Sender {
             writer: link.writer,
@@ -129,7 +129,7 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
             system_id: sc.hil.system_id,
             sequence: 0,
         },
-        bytes: reader.inbox(),
+        bytes,
         framing: link.framing,
         limits,
         started,
@@ -198,16 +198,16 @@ struct Bytes {
 struct Reader {
     thread: std::thread::JoinHandle<AdmissionCounters>,
     stop: Arc<AtomicBool>,
-    bytes: Option<Bytes>,
 }
 
 impl Reader {
+    /// Starts the thread; the endpoint's side of what it hands over.
     fn spawn(
         mut r: Box<dyn LinkRead>,
         limits: Limits,
         started: Instant,
         outside: Arc<Outside>,
-    ) -> Res<Reader> {
+    ) -> Res<(Reader, Bytes)> {
         let stop = Arc::new(AtomicBool::new(false));
         let ground_station: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
         let pending = Arc::new(AtomicBool::new(false));
@@ -221,20 +221,12 @@ impl Reader {
         let thread = std::thread::Builder::new()
             .name("gcs-link".into())
             .spawn(move || read_link(&mut *r, limits, started, &stop_r, &gs, &handover))?;
-        Ok(Reader {
-            thread,
-            stop,
-            bytes: Some(Bytes {
-                rx: Some(rx),
-                ground_station,
-                pending,
-            }),
-        })
-    }
-
-    /// The endpoint's side (once).
-    fn inbox(&mut self) -> Bytes {
-        self.bytes.take().expect("the reader's inbox is taken once")
+        let bytes = Bytes {
+            rx: Some(rx),
+            ground_station,
+            pending,
+        };
+        Ok((Reader { thread, stop }, bytes))
     }
 
     /// Ends the thread (`rx` dropped: a stream's reader waiting for room ends); its admission
