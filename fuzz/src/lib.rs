@@ -596,6 +596,7 @@ pub fn mutated_scenario(data: &[u8]) -> Option<String> {
 
 // ---- mavlink_input: the bridge's link decoder -------------------------------------------------
 
+use igc_mavlink::frame::{self, STX_V2};
 use igc_mavlink::hil::{
     self, Accepted, Counters, FilterConfig, LinkDecoder, MavMessage, StateSource,
 };
@@ -659,8 +660,6 @@ pub fn mavlink_input(data: &[u8]) -> Counters {
     c
 }
 
-const STX_V2: u8 = 0xFD;
-
 /// Ids of the messages the filter reads, and a few it does not.
 const MESSAGE_IDS: &[u32] = &[
     331, 115, 0, 30, 31, 32, 33, 93, 105, 107, 113, 24, 74, 12915,
@@ -683,20 +682,6 @@ const F32S: &[f32] = &[
     0.9,
     1.1,
 ];
-
-/// Fixes the checksum of a MAVLink 2 frame after an edit (when the frame is complete).
-fn fix_crc(frame: &mut [u8]) {
-    if frame.len() < 12 || frame[0] != STX_V2 {
-        return;
-    }
-    let n = frame[1] as usize;
-    if frame.len() < 12 + n {
-        return;
-    }
-    let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
-    let crc = mavlink::calculate_crc(&frame[1..10 + n], MavMessage::extra_crc(id));
-    frame[10 + n..12 + n].copy_from_slice(&crc.to_le_bytes());
-}
 
 /// A plant state from the fuzzer's bytes: mostly plausible, sometimes extreme.
 fn link_state(b: &mut Bytes) -> igc::plant::PlantState {
@@ -757,7 +742,7 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
             _ => None,
         };
         let mut frame = match (message, op % 9) {
-            (Some(m), _) => hil::encode(system, hil::PEER_COMPONENT, seq, &m),
+            (Some(m), _) => frame::encode(system, hil::PEER_COMPONENT, seq, &m),
             // A frame with any payload, its checksum right: reaches the payload decoder.
             (None, 5) => {
                 let id = if b.byte() < 200 {
@@ -770,7 +755,7 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
                 f.extend_from_slice(&id.to_le_bytes()[..3]);
                 f.extend((0..n).map(|_| b.byte()));
                 f.extend([0, 0]);
-                fix_crc(&mut f);
+                frame::write_checksum(&mut f);
                 f
             }
             // The previous frame again (a duplicate on the link).
@@ -802,7 +787,7 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
                         let x = b.pick(F32S).to_le_bytes();
                         frame[at..at + 4].copy_from_slice(&x);
                     }
-                    fix_crc(&mut frame);
+                    frame::write_checksum(&mut frame);
                 }
                 // A bit flipped on the wire.
                 6 => frame[i] ^= 1 << (b.byte() % 8),
@@ -811,12 +796,12 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
                 // A header byte changed (length, flags, system, id), checksum fixed.
                 8 if frame.len() > 10 => {
                     frame[1 + i % 9] = b.byte();
-                    fix_crc(&mut frame);
+                    frame::write_checksum(&mut frame);
                 }
                 // Signed flag set (13 more bytes expected).
                 9 if frame.len() > 2 && frame[0] == STX_V2 => {
                     frame[2] |= 1;
-                    fix_crc(&mut frame);
+                    frame::write_checksum(&mut frame);
                     frame.extend((0..13).map(|_| b.byte()));
                 }
                 _ => {}
@@ -830,11 +815,11 @@ fn mavlink_stream(b: &mut Bytes) -> Vec<u8> {
 
 // ---- gcs_input: the ground-station endpoint (frame reader, budgets, gate, signing, answers) ---
 
+use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_mavlink::frame::{Framing, LinkCounters};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::inbound::{answer_len, Admission, Inbound, Limits};
 use igc_mavlink::signing::{Key, Signing};
-use igc_mavlink::vehicle::{Answer, Endpoint, Now};
 use mavlink::dialects::common as mav;
 use std::net::SocketAddr;
 
@@ -967,7 +952,7 @@ fn num_traits_from_u32(id: u32) -> Option<mav::MavCmd> {
 fn flag_signed(frame: &mut [u8]) {
     if frame.len() > 2 && frame[0] == STX_V2 {
         frame[2] |= 1;
-        fix_crc(frame);
+        frame::write_checksum(frame);
     }
 }
 
@@ -1011,14 +996,14 @@ fn gcs_datagrams(b: &mut Bytes, raw: bool, key: &Key) -> (Vec<Datagram>, Vec<Vec
         };
         let m = gcs_message(b);
         seq = seq.wrapping_add(1);
-        let mut frame = hil::encode(system, 190, seq, &m);
+        let mut frame = frame::encode(system, 190, seq, &m);
         ts += 1 + u64::from(b.byte());
         match (op >> 4) % 4 {
             1 if sender == 0 => {
-                own.sign(&mut frame, MavMessage::extra_crc(m.message_id()), ts);
+                own.sign(&mut frame, ts);
                 signed_with_key.push(frame.clone());
             }
-            2 => wrong.sign(&mut frame, MavMessage::extra_crc(m.message_id()), ts),
+            2 => wrong.sign(&mut frame, ts),
             _ => {}
         }
         match op % 8 {
@@ -1031,7 +1016,7 @@ fn gcs_datagrams(b: &mut Bytes, raw: bool, key: &Key) -> (Vec<Datagram>, Vec<Vec
             1 => flag_signed(&mut frame),
             // Two frames in one datagram (the second from the same sender).
             2 => {
-                let second = hil::encode(system, 190, seq, &gcs_message(b));
+                let second = frame::encode(system, 190, seq, &gcs_message(b));
                 frame.extend(second);
             }
             // A bit flipped on the way.
@@ -1090,7 +1075,7 @@ pub fn gcs_input(data: &[u8]) -> GcsOutcome {
     let count = |a: &[Answer], answers: &mut usize, bytes: &mut usize| {
         for x in a {
             if let Answer::Message(m) = x {
-                let _ = hil::encode(1, 1, 0, m);
+                let _ = frame::encode(1, 1, 0, m);
             }
             *bytes += answer_len(x, signing_on);
         }

@@ -1,6 +1,7 @@
-//! MAVLink framing of link bytes: the one frame scanner of the crate, used by the bridge's input
-//! filter ([`crate::hil::LinkDecoder`]) and by the ground-station endpoint's reader
-//! ([`FrameReader`], `igc-gcs`).
+//! MAVLink framing of link bytes, both ways: the one frame scanner and checksum of the crate,
+//! used by the bridge's input filter ([`crate::hil::LinkDecoder`]) and by the ground-station
+//! endpoint's reader ([`FrameReader`], `igc-gcs`); and the frames written ([`encode`],
+//! [`command_ack_frame`], [`write_checksum`], which [`crate::signing`] signs with).
 //!
 //! - UDP ([`Framing::Datagrams`]): each datagram is parsed on its own. A frame never spans
 //!   datagrams: the bytes of a frame a datagram leaves unfinished are counted and dropped, so
@@ -13,14 +14,21 @@
 //! flag says signed): [`crate::signing`] checks the frame's own bytes. Bytes that cannot start a
 //! frame are dropped at once, so a stream's buffer holds less than one frame between pushes.
 
-use crate::vehicle::{Incoming, MavMessage};
+use mav::MavMessage;
+use mavlink::dialects::common as mav;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use serde::Serialize;
 
+/// The first byte of a MAVLink 1 frame.
 pub const STX_V1: u8 = 0xFE;
+/// The first byte of a MAVLink 2 frame.
 pub const STX_V2: u8 = 0xFD;
 /// MAVLink 2 incompatibility flag: the frame is signed.
 pub const IFLAG_SIGNED: u8 = 0x01;
+/// The header of a MAVLink 2 frame, bytes (marker, length, flags, sequence, system, component,
+/// message id): the payload follows, then the checksum.
+pub const HEADER_LEN_V2: usize = 10;
+/// The signature block of a signed MAVLink 2 frame, bytes (after the checksum).
 pub const SIGNATURE_LEN: usize = 13;
 
 /// How a link delivers its bytes.
@@ -75,7 +83,7 @@ fn candidate(b: &[u8]) -> Candidate {
     if v2 && b[2] & !IFLAG_SIGNED != 0 {
         return Candidate::Bad; // unknown incompatibility flags
     }
-    let header_len = if v2 { 10 } else { 6 };
+    let header_len = if v2 { HEADER_LEN_V2 } else { 6 };
     let n = b[1] as usize;
     let signed = v2 && b[2] & IFLAG_SIGNED != 0;
     let total = header_len + n + 2 + if signed { SIGNATURE_LEN } else { 0 };
@@ -273,10 +281,123 @@ impl FrameReader {
     }
 }
 
-/// One frame with a good checksum (from [`scan`]); `None` when its payload does not decode.
-fn decode(b: &[u8]) -> Option<Incoming> {
+/// One frame that arrived: its header and message, or (a command the dialect cannot decode)
+/// its id and the raw payload.
+// Almost every value is the large variant: boxing it would only add an allocation.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum Incoming {
+    /// A message of the dialect, with its sender.
+    Message(MavHeader, MavMessage),
+    /// `PARAM_SET` (23) or `PARAM_EXT_SET` (323) whose `param_type` the dialect does not
+    /// define (0, or past the last): refused, never silence.
+    UnknownParamType {
+        /// The sender.
+        header: MavHeader,
+        /// `PARAM_EXT_SET` (else `PARAM_SET`).
+        ext: bool,
+        /// The system the set is for.
+        target_system: u8,
+        /// The component the set is for.
+        target_component: u8,
+        /// The parameter's name, NUL-padded.
+        param_id: [u8; 16],
+        /// The type as sent.
+        param_type: u8,
+    },
+    /// `COMMAND_LONG` (76) or `COMMAND_INT` (75) whose command or frame is not in the dialect.
+    UnknownCommand {
+        /// The sender.
+        header: MavHeader,
+        /// The command id as sent.
+        command: u16,
+        /// The system the command is for.
+        target_system: u8,
+        /// The component the command is for.
+        target_component: u8,
+    },
+}
+
+/// A MAVLink 2 frame of `message` from `system_id`/`component_id` with sequence `sequence`.
+pub fn encode(system_id: u8, component_id: u8, sequence: u8, message: &MavMessage) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64);
+    let header = MavHeader {
+        system_id: system_id.into(),
+        component_id,
+        sequence,
+    };
+    // Writing to a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(&mut out, header, message);
+    out
+}
+
+/// A MAVLink 2 `COMMAND_ACK` frame for a command id the dialect does not know (the typed
+/// message cannot carry it): `result` UNSUPPORTED, addressed to the sender `to`.
+pub fn command_ack_frame(
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    command: u16,
+    to: &MavHeader,
+) -> Vec<u8> {
+    let c = command.to_le_bytes();
+    // command u16, result u8, progress u8, result_param2 i32, target_system, target_component.
+    let mut payload = vec![
+        c[0],
+        c[1],
+        mav::MavResult::MAV_RESULT_UNSUPPORTED as u8,
+        0,
+        0,
+        0,
+        0,
+        0,
+        to.system_id as u8,
+        to.component_id,
+    ];
+    while payload.len() > 1 && payload.last() == Some(&0) {
+        payload.pop();
+    }
+    let mut f = vec![
+        STX_V2,
+        payload.len() as u8,
+        0,
+        0,
+        sequence,
+        system_id,
+        component_id,
+        77, // COMMAND_ACK
+        0,
+        0,
+    ];
+    f.extend(&payload);
+    f.extend([0, 0]);
+    write_checksum(&mut f);
+    f
+}
+
+/// Writes the checksum of a MAVLink 2 frame in place (after its header or payload was made or
+/// changed), with the `crc_extra` of its message id (the dialect's; 0 for an id it does not
+/// know). A frame too short to hold its header, payload and checksum is left as it is; bytes
+/// after the checksum (a signature) are left too.
+pub fn write_checksum(frame: &mut [u8]) {
+    if frame.len() < HEADER_LEN_V2 + 2 || frame[0] != STX_V2 {
+        return;
+    }
+    let n = frame[1] as usize;
+    let end = HEADER_LEN_V2 + n;
+    if frame.len() < end + 2 {
+        return;
+    }
+    let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+    let crc = mavlink::calculate_crc(&frame[1..end], MavMessage::extra_crc(id));
+    frame[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// What one frame with a good checksum (a [`Piece::Frame`]) says; `None` when its payload
+/// does not decode.
+pub fn decode(b: &[u8]) -> Option<Incoming> {
     let v2 = b[0] == STX_V2;
-    let header_len = if v2 { 10 } else { 6 };
+    let header_len = if v2 { HEADER_LEN_V2 } else { 6 };
     let n = b[1] as usize;
     let (seq, sys, comp, id) = if v2 {
         (b[4], b[5], b[6], u32::from_le_bytes([b[7], b[8], b[9], 0]))
@@ -338,8 +459,7 @@ fn unknown_param_type(header: MavHeader, ext: bool, payload: &[u8]) -> Incoming 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hil;
-    use crate::vehicle::{heartbeat, Observed};
+    use crate::endpoint::modes::{heartbeat, Observed};
 
     fn hb() -> MavMessage {
         MavMessage::HEARTBEAT(heartbeat(&Observed::default()))
@@ -356,7 +476,7 @@ mod tests {
     #[test]
     fn a_stream_is_read_as_v1_and_v2_in_any_chunking_and_noise_is_skipped() {
         let mut bytes = vec![1, 2, 0xFD, 3];
-        bytes.extend(hil::encode(255, 190, 0, &hb()));
+        bytes.extend(encode(255, 190, 0, &hb()));
         let mut v1 = Vec::new();
         mavlink::write_v1_msg(&mut v1, header(255, 190), &hb()).unwrap();
         bytes.extend(v1);
@@ -388,9 +508,9 @@ mod tests {
             param_id: "k_v".into(),
             param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
         });
-        let whole = hil::encode(255, 190, 0, &set);
+        let whole = encode(255, 190, 0, &set);
         let cut = &whole[..whole.len() - 1];
-        let beat = hil::encode(255, 190, 1, &hb());
+        let beat = encode(255, 190, 1, &hb());
         let mut r = FrameReader::new(Framing::Datagrams);
         assert!(r.push(cut).is_empty());
         let got = r.push(&beat);
@@ -419,13 +539,11 @@ mod tests {
     fn a_signature_is_never_taken_from_the_next_datagram() {
         let flagged_signed = |mut f: Vec<u8>| {
             f[2] |= IFLAG_SIGNED;
-            let n = f[1] as usize;
-            let crc = mavlink::calculate_crc(&f[1..10 + n], MavMessage::extra_crc(0));
-            f[10 + n..12 + n].copy_from_slice(&crc.to_le_bytes());
+            write_checksum(&mut f);
             f
         };
-        let bogus = flagged_signed(hil::encode(7, 7, 0, &hb()));
-        let mut signed = flagged_signed(hil::encode(255, 190, 0, &hb()));
+        let bogus = flagged_signed(encode(7, 7, 0, &hb()));
+        let mut signed = flagged_signed(encode(255, 190, 0, &hb()));
         signed.extend([0x5A; SIGNATURE_LEN]);
         let mut r = FrameReader::new(Framing::Datagrams);
         assert!(r.push_frames(&bogus).is_empty());

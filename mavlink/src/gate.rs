@@ -1,5 +1,5 @@
 //! Who may change the vehicle: the authorisation gate `igc-gcs` puts in front of
-//! [`crate::vehicle::Endpoint::handle`] (README, "Who may change the vehicle").
+//! [`crate::endpoint::Endpoint::handle`] (README, "Who may change the vehicle").
 //!
 //! Reads stay open to every sender: parameter lists and reads, `REQUEST_MESSAGE` and the other
 //! request commands, mission lists, FTP (there are no files; every write is refused by the
@@ -18,10 +18,13 @@
 //! ([`refusal`]), and counted per reason ([`GateCounters`]). A command id the dialect does not
 //! know cannot be applied by the endpoint; it passes, and is answered `UNSUPPORTED` as before.
 
+use crate::endpoint::params::{param_name, Params};
+use crate::endpoint::{Answer, COMPONENT};
 use crate::frame::Frame;
+use crate::frame::Incoming;
 use crate::signing::{Check, Signing};
-use crate::vehicle::{param_name, Answer, Incoming, MavMessage, Params, COMPONENT};
 use mavlink::dialects::common as mav;
+use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, Message};
 use serde::Serialize;
 use std::net::SocketAddr;
@@ -379,10 +382,9 @@ impl Gate {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::endpoint::{Endpoint, Now};
     use crate::frame::{FrameReader, Framing};
-    use crate::hil;
     use crate::signing::Key;
-    use crate::vehicle::{Endpoint, Now};
     use igc::scenario::Scenario;
 
     fn scenario() -> Scenario {
@@ -414,9 +416,9 @@ mod tests {
 
     /// The frame `sys/comp` sends, signed with `signing` at `ts` when given.
     fn frame(sys: u8, comp: u8, m: &MavMessage, signing: Option<(&mut Signing, u64)>) -> Frame {
-        let mut bytes = hil::encode(sys, comp, 0, m);
+        let mut bytes = crate::frame::encode(sys, comp, 0, m);
         if let Some((s, ts)) = signing {
-            s.sign(&mut bytes, MavMessage::extra_crc(m.message_id()), ts);
+            s.sign(&mut bytes, ts);
         }
         let mut r = FrameReader::new(Framing::Datagrams);
         let mut f = r.push_frames(&bytes);

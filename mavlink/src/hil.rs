@@ -51,13 +51,12 @@
 //! else is counted in [`Counters`], never an error and never a panic, whatever the bytes.
 //! A fuzz target is one line: `LinkDecoder::new(FilterConfig::default()).push(data);`.
 
-use crate::frame::{Framing, Piece, Scanner, STX_V2};
+use crate::frame::{self, Framing, Incoming, Piece, Scanner, STX_V2};
 use igc::plant::PlantState;
 use igc::rotors::{Allocated, RotorForces};
 pub use igc::scenario::{Home, StateSource};
 use igc::vehicle::{RotorModel, Vehicle};
 use mavlink::dialects::common as mav;
-use mavlink::{MavHeader, MavlinkVersion, Message};
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -323,7 +322,8 @@ pub fn odometry(x: &PlantState, time_usec: u64) -> mav::ODOMETRY_DATA {
     }
 }
 
-fn cm_per_s(v: f64) -> i16 {
+/// A speed, m/s, in cm/s as MAVLink's `i16` fields carry it (rounded, clamped).
+pub(crate) fn cm_per_s(v: f64) -> i16 {
     (v * 100.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16
 }
 
@@ -440,7 +440,7 @@ pub fn set_attitude_target(
     }
 }
 
-/// `HEARTBEAT` of the bridge (a HIL quadrotor) or the ground-station telemetry.
+/// `HEARTBEAT` of the bridge (a HIL quadrotor).
 pub fn heartbeat(armed: bool) -> mav::HEARTBEAT_DATA {
     let mut mode = mav::MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED;
     if armed {
@@ -454,98 +454,6 @@ pub fn heartbeat(armed: bool) -> mav::HEARTBEAT_DATA {
         system_status: mav::MavState::MAV_STATE_ACTIVE,
         mavlink_version: 3,
     }
-}
-
-/// Telemetry: `ATTITUDE_QUATERNION` of a state.
-pub fn attitude_quaternion(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_QUATERNION_DATA {
-    let q = wxyz_f32(&q_ned_frd(&x.o));
-    let w = rates_frd(&x.o, &x.omega_world);
-    mav::ATTITUDE_QUATERNION_DATA {
-        time_boot_ms,
-        q1: q[0],
-        q2: q[1],
-        q3: q[2],
-        q4: q[3],
-        rollspeed: w.x as f32,
-        pitchspeed: w.y as f32,
-        yawspeed: w.z as f32,
-        ..Default::default()
-    }
-}
-
-/// Telemetry: `LOCAL_POSITION_NED` of a state.
-pub fn local_position_ned(time_boot_ms: u32, x: &PlantState) -> mav::LOCAL_POSITION_NED_DATA {
-    let p = ned_from_enu(&x.p);
-    let v = ned_from_enu(&x.v);
-    mav::LOCAL_POSITION_NED_DATA {
-        time_boot_ms,
-        x: p.x as f32,
-        y: p.y as f32,
-        z: p.z as f32,
-        vx: v.x as f32,
-        vy: v.y as f32,
-        vz: v.z as f32,
-    }
-}
-
-/// Telemetry: `POSITION_TARGET_LOCAL_NED` with the field's closest point `r*` as the position
-/// target and the field `F` as the velocity target (accelerations and yaw ignored).
-pub fn position_target_local_ned(
-    time_boot_ms: u32,
-    r_star: &Vector3<f64>,
-    field: &Vector3<f64>,
-) -> mav::POSITION_TARGET_LOCAL_NED_DATA {
-    use mav::PositionTargetTypemask as M;
-    let p = ned_from_enu(r_star);
-    let v = ned_from_enu(field);
-    mav::POSITION_TARGET_LOCAL_NED_DATA {
-        time_boot_ms,
-        x: p.x as f32,
-        y: p.y as f32,
-        z: p.z as f32,
-        vx: v.x as f32,
-        vy: v.y as f32,
-        vz: v.z as f32,
-        type_mask: M::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
-        coordinate_frame: mav::MavFrame::MAV_FRAME_LOCAL_NED,
-        ..Default::default()
-    }
-}
-
-/// Telemetry: `ATTITUDE_TARGET` with the desired attitude `o_d` (body rates ignored) and the
-/// normalised thrust (see [`thrust_scale`]).
-pub fn attitude_target(
-    time_boot_ms: u32,
-    o_d: &UnitQuaternion<f64>,
-    thrust_normalised: f64,
-) -> mav::ATTITUDE_TARGET_DATA {
-    use mav::AttitudeTargetTypemask as M;
-    mav::ATTITUDE_TARGET_DATA {
-        time_boot_ms,
-        q: wxyz_f32(&q_ned_frd(o_d)),
-        thrust: thrust_normalised as f32,
-        type_mask: M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-            | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-            | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
-        ..Default::default()
-    }
-}
-
-/// A MAVLink 2 frame of `message` from `system_id`/`component_id` with sequence `sequence`.
-pub fn encode(system_id: u8, component_id: u8, sequence: u8, message: &MavMessage) -> Vec<u8> {
-    let mut out = Vec::with_capacity(64);
-    let header = MavHeader {
-        system_id: system_id.into(),
-        component_id,
-        sequence,
-    };
-    // Writing to a Vec cannot fail.
-    let _ = mavlink::write_v2_msg(&mut out, header, message);
-    out
 }
 
 /// What the filter accepts.
@@ -689,34 +597,34 @@ impl LinkDecoder {
             c.wrong_system += 1;
             return;
         }
-        let n = f[1] as usize;
-        let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
-        let state = match MavMessage::parse(MavlinkVersion::V2, id, &f[10..10 + n]) {
-            Err(_) => {
-                c.unparseable += 1;
-                return;
-            }
-            Ok(MavMessage::HEARTBEAT(_)) => {
+        let state = match frame::decode(f) {
+            Some(Incoming::Message(_, MavMessage::HEARTBEAT(_))) => {
                 c.heartbeats += 1;
                 out.push(Accepted::Heartbeat);
                 return;
             }
-            Ok(MavMessage::ODOMETRY(m)) => {
+            Some(Incoming::Message(_, MavMessage::ODOMETRY(m))) => {
                 if self.config.source != StateSource::Odometry {
                     c.other_source += 1;
                     return;
                 }
                 state_from_odometry(&m)
             }
-            Ok(MavMessage::HIL_STATE_QUATERNION(m)) => {
+            Some(Incoming::Message(_, MavMessage::HIL_STATE_QUATERNION(m))) => {
                 if self.config.source != StateSource::HilStateQuaternion {
                     c.other_source += 1;
                     return;
                 }
                 state_from_hil_state_quaternion(&m, &self.config.home)
             }
-            Ok(_) => {
+            Some(Incoming::Message(..)) => {
                 c.other_messages += 1;
+                return;
+            }
+            // Not decodable as the dialect's message (what the ground-station endpoint reads
+            // of such a command or set the bridge has no use for).
+            Some(_) | None => {
+                c.unparseable += 1;
                 return;
             }
         };
@@ -737,6 +645,7 @@ impl LinkDecoder {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+    use mavlink::MavHeader;
     use std::f64::consts::{FRAC_PI_2, PI};
 
     fn random_unit(r: &mut impl FnMut() -> f64) -> UnitQuaternion<f64> {
@@ -1024,7 +933,7 @@ mod tests {
     // ---- the input filter ----
 
     fn frame(sys: u8, seq: u8, m: MavMessage) -> Vec<u8> {
-        encode(sys, PEER_COMPONENT, seq, &m)
+        frame::encode(sys, PEER_COMPONENT, seq, &m)
     }
 
     fn odo(time_usec: u64) -> MavMessage {
@@ -1124,9 +1033,7 @@ mod tests {
         // A heartbeat whose `type` byte is not a MAV_TYPE, with a correct checksum.
         let mut bad_enum = frame(1, 0, MavMessage::HEARTBEAT(heartbeat(true)));
         bad_enum[10 + 4] = 250;
-        let n = bad_enum[1] as usize;
-        let crc = mavlink::calculate_crc(&bad_enum[1..10 + n], MavMessage::extra_crc(0));
-        bad_enum[10 + n..12 + n].copy_from_slice(&crc.to_le_bytes());
+        frame::write_checksum(&mut bad_enum);
         let mut d = LinkDecoder::new(FilterConfig::default());
         let mut bytes = v1;
         bytes.extend(bad_enum);

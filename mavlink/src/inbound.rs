@@ -19,11 +19,13 @@
 //! no more than one. All of it is pure (time is passed in) and counted ([`LimitCounters`],
 //! [`AdmissionCounters`]; `gcs.json` `limits`).
 
+use crate::endpoint::{Answer, Endpoint, Now, Sent};
+use crate::frame::Incoming;
 use crate::frame::SIGNATURE_LEN;
 use crate::frame::{Frame, FrameReader, Framing};
 use crate::gate::{change_of, Gate, GcsConfig, Verdict};
 use crate::signing::Signing;
-use crate::vehicle::{Answer, Endpoint, Incoming, MavMessage, Now, Sent};
+use mavlink::dialects::common::MavMessage;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::hash::Hash;
@@ -392,7 +394,7 @@ fn sender_of(incoming: &Incoming) -> u8 {
 /// The bytes an answer takes on the link (header, payload, checksum; signature when signed).
 pub fn answer_len(answer: &Answer, signed: bool) -> usize {
     let frame = match answer {
-        Answer::Message(m) => crate::hil::encode(0, 0, 0, m).len(),
+        Answer::Message(m) => crate::frame::encode(0, 0, 0, m).len(),
         // COMMAND_ACK: header 10, payload at most 10, checksum 2.
         Answer::UnsupportedCommand { .. } => 22,
     };
@@ -609,7 +611,6 @@ impl Inbound {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hil;
     use mavlink::dialects::common as mav;
 
     fn addr(port: u16) -> Option<SocketAddr> {
@@ -642,7 +643,7 @@ mod tests {
         ns: i64,
     ) -> Vec<Answer> {
         i.on_bytes(
-            &hil::encode(sys, 190, 0, m),
+            &crate::frame::encode(sys, 190, 0, m),
             addr(from),
             e,
             None,

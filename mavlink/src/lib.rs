@@ -2,6 +2,7 @@
 //! turns a peer's byte stream into checked states, the messages the bridge and telemetry send,
 //! and the transports (tcp, udp, serial).
 
+pub mod endpoint;
 pub mod frame;
 pub mod gate;
 pub mod hil;
@@ -11,4 +12,3 @@ pub mod px4;
 pub mod signing;
 pub mod state_filter;
 pub mod text;
-pub mod vehicle;

@@ -26,6 +26,7 @@
 //!   (`mavproxy_signing.py`, `passphrase_to_key`), so the same passphrase on both ends is the
 //!   same key.
 
+use crate::frame::{write_checksum, HEADER_LEN_V2, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2};
 use mavlink::{consts, MAVLinkV2MessageRaw};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -39,10 +40,6 @@ pub const EPOCH_2015_S: u64 = 1_420_070_400;
 pub const ONE_MINUTE: u64 = 6_000_000;
 /// The largest 48-bit timestamp.
 pub const MAX_TIMESTAMP: u64 = (1 << 48) - 1;
-
-const STX_V2: u8 = 0xFD;
-const HEADER_V2: usize = 10;
-const SIGNATURE_LEN: usize = consts::v2::SIGNATURE_SIZE;
 
 /// A 32-byte secret key. `Debug` does not show it.
 #[derive(Clone, PartialEq, Eq)]
@@ -147,10 +144,10 @@ fn payload_len(frame: &[u8]) -> usize {
 
 /// The signature block of `frame`, when it is a complete signed MAVLink 2 frame.
 pub fn signature_fields(frame: &[u8]) -> Option<SignatureFields> {
-    if frame.len() < HEADER_V2 || frame[0] != STX_V2 || frame[2] & 1 == 0 {
+    if frame.len() < HEADER_LEN_V2 || frame[0] != STX_V2 || frame[2] & IFLAG_SIGNED == 0 {
         return None;
     }
-    let at = HEADER_V2 + payload_len(frame) + 2;
+    let at = HEADER_LEN_V2 + payload_len(frame) + 2;
     let s = frame.get(at..at + SIGNATURE_LEN)?;
     let mut ts = [0u8; 8];
     ts[..6].copy_from_slice(&s[1..7]);
@@ -222,14 +219,14 @@ impl Signing {
     }
 
     /// Signs an unsigned MAVLink 2 frame in place: sets the flag, recomputes the checksum
-    /// (it covers the flags) with the message's `crc_extra`, appends the signature block. The
-    /// timestamp is the vehicle's at `now`, at least 1 above the last one signed.
-    pub fn sign(&mut self, frame: &mut Vec<u8>, crc_extra: u8, now: u64) {
+    /// (it covers the flags; [`write_checksum`]), appends the signature block. The timestamp
+    /// is the vehicle's at `now`, at least 1 above the last one signed.
+    pub fn sign(&mut self, frame: &mut Vec<u8>, now: u64) {
         let n = payload_len(frame);
-        frame.truncate(HEADER_V2 + n);
-        frame[2] |= 1;
-        let crc = mavlink::calculate_crc(&frame[1..HEADER_V2 + n], crc_extra);
-        frame.extend(crc.to_le_bytes());
+        frame.truncate(HEADER_LEN_V2 + n);
+        frame[2] |= IFLAG_SIGNED;
+        frame.extend([0, 0]);
+        write_checksum(frame);
         let ts = now.max(self.timestamp.saturating_add(1)).min(MAX_TIMESTAMP);
         self.timestamp = ts;
         frame.push(self.link_id);
@@ -266,9 +263,7 @@ impl Signing {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hil;
     use mavlink::dialects::common as mav;
-    use mavlink::Message;
 
     /// pymavlink 2.4.50 (`tests/requirements.txt`), an independent implementation:
     ///
@@ -306,7 +301,7 @@ mod tests {
             param_id: "k_v".into(),
             param_type: mav::MavParamType::MAV_PARAM_TYPE_REAL32,
         });
-        hil::encode(255, 190, 42, &m)
+        crate::frame::encode(255, 190, 42, &m)
     }
 
     #[test]
@@ -318,7 +313,7 @@ mod tests {
         // Our own signing of the same unsigned frame, same link id and timestamp: same bytes.
         let mut s = Signing::new(key(), 7);
         let mut mine = param_set(2.5);
-        s.sign(&mut mine, mav::MavMessage::extra_crc(23), 0x12_3456_789A);
+        s.sign(&mut mine, 0x12_3456_789A);
         assert_eq!(mine, want);
         let mut v = Signing::new(key(), 0);
         assert_eq!(v.check(&want, 0x12_3456_789A), Check::Valid);
@@ -361,7 +356,7 @@ mod tests {
         let mut frame = |ts: u64| {
             let mut f = param_set(1.0);
             gcs.timestamp = 0; // sign with exactly `ts`
-            gcs.sign(&mut f, mav::MavMessage::extra_crc(23), ts);
+            gcs.sign(&mut f, ts);
             f
         };
         let first = frame(now - 10);
@@ -377,28 +372,20 @@ mod tests {
         );
         let mut late = param_set(1.0);
         let mut gcs2 = Signing::new(key(), 4); // another link id: another stream
-        gcs2.sign(
-            &mut late,
-            mav::MavMessage::extra_crc(23),
-            now - ONE_MINUTE - 1,
-        );
+        gcs2.sign(&mut late, now - ONE_MINUTE - 1);
         assert_eq!(vehicle.check(&late, now), Check::TooOld);
         let mut ok = param_set(1.0);
         let mut gcs3 = Signing::new(key(), 5);
-        gcs3.sign(&mut ok, mav::MavMessage::extra_crc(23), now - ONE_MINUTE);
+        gcs3.sign(&mut ok, now - ONE_MINUTE);
         assert_eq!(vehicle.check(&ok, now), Check::Valid);
         // An accepted timestamp ahead of the clock moves the vehicle's timestamp.
         let mut ahead = param_set(1.0);
         let mut gcs4 = Signing::new(key(), 6);
-        gcs4.sign(
-            &mut ahead,
-            mav::MavMessage::extra_crc(23),
-            now + 5 * ONE_MINUTE,
-        );
+        gcs4.sign(&mut ahead, now + 5 * ONE_MINUTE);
         assert_eq!(vehicle.check(&ahead, now), Check::Valid);
         assert_eq!(vehicle.timestamp(now), now + 5 * ONE_MINUTE);
         let mut out = param_set(1.0);
-        vehicle.sign(&mut out, mav::MavMessage::extra_crc(23), now);
+        vehicle.sign(&mut out, now);
         assert_eq!(
             signature_fields(&out).unwrap().timestamp,
             now + 5 * ONE_MINUTE + 1
@@ -411,8 +398,8 @@ mod tests {
         let hb = mav::MavMessage::HEARTBEAT(Default::default());
         let mut last = 0;
         for now in [100, 100, 100, 50, 200] {
-            let mut f = hil::encode(1, 1, 0, &hb);
-            s.sign(&mut f, mav::MavMessage::extra_crc(0), now);
+            let mut f = crate::frame::encode(1, 1, 0, &hb);
+            s.sign(&mut f, now);
             let ts = signature_fields(&f).unwrap().timestamp;
             assert!(ts > last && ts >= now, "{ts} after {last} at {now}");
             last = ts;

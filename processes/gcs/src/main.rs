@@ -11,7 +11,7 @@
 //!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
 //!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
 //! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
-//!   `igc_mavlink::vehicle`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
+//!   `igc_mavlink::endpoint`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
 //!   (`igc/params/request`), and its `PARAM_VALUE` follows once the change is in force
 //!   (`igc/params`, `igc::tuning`). All of it
 //!   sits behind the gate that lets only the configured ground station change
@@ -32,14 +32,15 @@
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
 use igc::msg::{service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc_mavlink::endpoint::modes::{self, Observed};
+use igc_mavlink::endpoint::telemetry::{self, time_ms};
+use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
 use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits, Rate};
 use igc_mavlink::signing::{self, Key, Signing};
-use igc_mavlink::vehicle::{self, time_ms, Answer, Endpoint, Now, Observed};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::ipc::{self, Res};
-use mavlink::Message;
 use nalgebra::Vector3;
 use std::cell::RefCell;
 use std::net::SocketAddr;
@@ -203,18 +204,9 @@ fn run() -> Res<()> {
     let mut inbound = Inbound::new(gcs, system_id, framing, limits, key_path.is_some());
     let mut sequence = 0u8;
     let mut send = |answer: &Answer| -> Res<()> {
-        let (mut bytes, crc_extra) = match answer {
-            Answer::Message(msg) => (
-                hil::encode(system_id, vehicle::COMPONENT, sequence, msg),
-                MavMessage::extra_crc(msg.message_id()),
-            ),
-            Answer::UnsupportedCommand { command, to } => (
-                vehicle::command_ack_frame(system_id, sequence, *command, to),
-                MavMessage::extra_crc(77), // COMMAND_ACK
-            ),
-        };
+        let mut bytes = answer.frame(system_id, sequence);
         if let Some(s) = signing.borrow_mut().as_mut() {
-            s.sign(&mut bytes, crc_extra, signing::timestamp_now());
+            s.sign(&mut bytes, signing::timestamp_now());
         }
         sequence = sequence.wrapping_add(1);
         writer.write(&bytes)?;
@@ -301,26 +293,28 @@ fn run() -> Res<()> {
             for answer in endpoint.expire(&now) {
                 send(&answer)?;
             }
-            let mode = vehicle::flight_mode(&observed);
+            let mode = modes::flight_mode(&observed);
             if reported.is_none_or(|(o, name)| o != observed || name != mode.name) {
-                send(&msg(vehicle::status_text(&observed)))?;
+                send(&msg(modes::status_text(&observed)))?;
                 reported = Some((observed, mode.name));
                 next_heartbeat = Instant::now(); // the new mode at once
             }
             let now_wall = Instant::now();
             if now_wall >= next_heartbeat {
-                send(&msg(MavMessage::HEARTBEAT(vehicle::heartbeat(&observed))))?;
-                send(&msg(MavMessage::SYS_STATUS(vehicle::sys_status(&observed))))?;
+                send(&msg(MavMessage::HEARTBEAT(modes::heartbeat(&observed))))?;
+                send(&msg(MavMessage::SYS_STATUS(telemetry::sys_status(
+                    &observed,
+                ))))?;
                 send(&msg(MavMessage::EXTENDED_SYS_STATE(
-                    vehicle::extended_sys_state(&observed),
+                    telemetry::extended_sys_state(&observed),
                 )))?;
-                send(&msg(MavMessage::HOME_POSITION(vehicle::home_position(
+                send(&msg(MavMessage::HOME_POSITION(telemetry::home_position(
                     &home,
                 ))))?;
                 send(&msg(MavMessage::GPS_GLOBAL_ORIGIN(
-                    vehicle::gps_global_origin(&home),
+                    telemetry::gps_global_origin(&home),
                 )))?;
-                for v in vehicle::named_values(now_ms, &observed) {
+                for v in modes::named_values(now_ms, &observed) {
                     send(&msg(MavMessage::NAMED_VALUE_INT(v)))?;
                 }
                 next_heartbeat = now_wall + Duration::from_secs(1);
@@ -335,18 +329,18 @@ fn run() -> Res<()> {
                     let x = s.state();
                     let ms = time_ms(x.t);
                     send(&msg(MavMessage::ATTITUDE_QUATERNION(
-                        hil::attitude_quaternion(ms, &x),
+                        telemetry::attitude_quaternion(ms, &x),
                     )))?;
-                    send(&msg(MavMessage::ATTITUDE(vehicle::attitude(ms, &x))))?;
+                    send(&msg(MavMessage::ATTITUDE(telemetry::attitude(ms, &x))))?;
                     send(&msg(MavMessage::LOCAL_POSITION_NED(
-                        hil::local_position_ned(ms, &x),
+                        telemetry::local_position_ned(ms, &x),
                     )))?;
                     send(&msg(MavMessage::GLOBAL_POSITION_INT(
-                        vehicle::global_position_int(ms, &x, &home),
+                        telemetry::global_position_int(ms, &x, &home),
                     )))?;
                     if let Some(f) = &field {
                         send(&msg(MavMessage::POSITION_TARGET_LOCAL_NED(
-                            hil::position_target_local_ned(
+                            telemetry::position_target_local_ned(
                                 time_ms(f.header.t),
                                 &Vector3::from(f.r_star),
                                 &Vector3::from(f.f),
@@ -355,11 +349,13 @@ fn run() -> Res<()> {
                     }
                     if let Some(sp) = &setpoint {
                         let o_d = sp.setpoint().o_d;
-                        send(&msg(MavMessage::ATTITUDE_TARGET(hil::attitude_target(
-                            time_ms(sp.header.t),
-                            &o_d,
-                            sp.thrust / thrust_scale,
-                        ))))?;
+                        send(&msg(MavMessage::ATTITUDE_TARGET(
+                            telemetry::attitude_target(
+                                time_ms(sp.header.t),
+                                &o_d,
+                                sp.thrust / thrust_scale,
+                            ),
+                        )))?;
                     }
                     sent += 1;
                 }

@@ -7,6 +7,7 @@
 //! does meanwhile.
 
 use igc::scenario::HilSpec;
+use igc_mavlink::frame;
 use igc_mavlink::hil::{
     self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage,
 };
@@ -46,7 +47,7 @@ impl Outbox {
             .writer
             .as_mut()
             .ok_or(std::io::ErrorKind::NotConnected)?;
-        let bytes = hil::encode(self.system_id, hil::BRIDGE_COMPONENT, self.sequence, msg);
+        let bytes = frame::encode(self.system_id, hil::BRIDGE_COMPONENT, self.sequence, msg);
         self.sequence = self.sequence.wrapping_add(1);
         writer.write(&bytes)?;
         self.sent += 1;
