@@ -132,9 +132,9 @@ pub struct EndpointCounters {
     pub param_sets: u64,
     /// See `param_sets`.
     pub param_sets_refused: u64,
-    /// Refused at once: [`MAX_PENDING_SETS`] sets were on their way.
+    /// Refused at once: [`params::MAX_PENDING_SETS`] sets were on their way.
     pub param_sets_busy: u64,
-    /// Not back within [`PARAM_SET_TIMEOUT_NS`]: answered with the value in force then (a
+    /// Not back within [`params::PARAM_SET_TIMEOUT_NS`]: answered with the value in force then (a
     /// later change is announced when it comes).
     pub param_sets_timed_out: u64,
     /// Their change came and went unseen (a gap in `igc/params`): answered with the value in

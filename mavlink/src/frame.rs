@@ -153,6 +153,7 @@ pub struct Scanner {
 }
 
 impl Scanner {
+    /// The scanner of a link that delivers its bytes as `framing`.
     pub fn new(framing: Framing) -> Scanner {
         Scanner {
             framing,
@@ -160,6 +161,7 @@ impl Scanner {
         }
     }
 
+    /// How its link delivers bytes.
     pub fn framing(&self) -> Framing {
         self.framing
     }
@@ -193,17 +195,21 @@ impl Scanner {
 pub struct LinkCounters {
     /// Bytes read, and datagrams (UDP).
     pub bytes: u64,
+    /// Datagrams read (UDP; 0 on a stream).
     pub datagrams: u64,
     /// Valid frames (MAVLink 1 and 2, checksum right), and their bytes.
     pub frames: u64,
+    /// Bytes of the valid frames.
     pub frame_bytes: u64,
     /// Bytes outside valid frames: noise, and broken frame candidates (bad checksum, unknown
     /// id or flags, cut short).
     pub garbage_bytes: u64,
+    /// Broken frame candidates.
     pub broken_frames: u64,
     /// Frames their datagram left unfinished, and their bytes: dropped (a frame never spans
     /// datagrams).
     pub unfinished_frames: u64,
+    /// Bytes of the unfinished frames.
     pub unfinished_bytes: u64,
     /// Checksum right, payload not decodable (an enum value the dialect does not know).
     pub unparseable: u64,
@@ -212,7 +218,9 @@ pub struct LinkCounters {
 /// One frame as it arrived: what it says, and its bytes (a signature is checked on these).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
+    /// What the frame says.
     pub incoming: Incoming,
+    /// The frame's bytes, signature included.
     pub bytes: Vec<u8>,
 }
 
@@ -222,10 +230,12 @@ pub struct Frame {
 #[derive(Debug, Clone)]
 pub struct FrameReader {
     scanner: Scanner,
+    /// What it read.
     pub counters: LinkCounters,
 }
 
 impl FrameReader {
+    /// The reader of a link that delivers its bytes as `framing`.
     pub fn new(framing: Framing) -> FrameReader {
         FrameReader {
             scanner: Scanner::new(framing),
@@ -391,6 +401,15 @@ pub fn write_checksum(frame: &mut [u8]) {
     let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
     let crc = mavlink::calculate_crc(&frame[1..end], MavMessage::extra_crc(id));
     frame[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// The sender's system id of a frame from [`scan`] (MAVLink 1 or 2).
+pub fn system_id(b: &[u8]) -> u8 {
+    if b[0] == STX_V2 {
+        b[5]
+    } else {
+        b[3]
+    }
 }
 
 /// What one frame with a good checksum (a [`Piece::Frame`]) says; `None` when its payload

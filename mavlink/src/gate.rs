@@ -15,7 +15,7 @@
 //!    address; a TCP or serial link has one peer and no address.
 //!
 //! Everything else is refused: not applied, answered with the protocol's refusal
-//! ([`refusal`]), and counted per reason ([`GateCounters`]). A command id the dialect does not
+//! ([`Gate::refusal`]), and counted per reason ([`GateCounters`]). A command id the dialect does not
 //! know cannot be applied by the endpoint; it passes, and is answered `UNSUPPORTED` as before.
 
 use crate::endpoint::params::{param_name, Params};
@@ -32,6 +32,7 @@ use std::net::SocketAddr;
 /// The ground station allowed to change the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct GcsConfig {
+    /// Its system id.
     pub system_id: u8,
     /// `None`: any component of that system.
     pub component_id: Option<u8>,
@@ -78,7 +79,7 @@ pub enum Verdict {
     Open,
     /// A change from the ground station: goes on to the endpoint.
     Authorised,
-    /// A change refused: answered with [`refusal`], never given to the endpoint.
+    /// A change refused: answered with [`Gate::refusal`], never given to the endpoint.
     Refused(Refusal),
 }
 
@@ -87,21 +88,32 @@ pub enum Verdict {
 pub struct GateCounters {
     /// Messages for this vehicle that would change it.
     pub changes: u64,
+    /// Changes authorised (from the ground station, signed when signing is on).
     pub authorised: u64,
+    /// Changes refused: from another system id.
     pub refused_system: u64,
+    /// Refused: from another component id.
     pub refused_component: u64,
+    /// Refused: not signed while signing is on.
     pub refused_unsigned: u64,
+    /// Refused: signed with another key, or altered.
     pub refused_bad_signature: u64,
+    /// Refused: a signature timestamp not above its stream's last.
     pub refused_replayed: u64,
+    /// Refused: a new stream more than a minute behind the vehicle's timestamp.
     pub refused_too_old: u64,
+    /// Refused: from another address than the one the ground station is bound to.
     pub refused_address: u64,
     /// With signing on, frames of any kind by their signature.
     pub signed_valid: u64,
+    /// With signing on: frames whose signature is not valid.
     pub signed_invalid: u64,
+    /// With signing on: frames not signed.
     pub unsigned_frames: u64,
 }
 
 impl GateCounters {
+    /// Changes refused, for any reason.
     pub fn refused(&self) -> u64 {
         self.refused_system
             + self.refused_component
@@ -116,12 +128,14 @@ impl GateCounters {
 /// The gate: the configured ground station, the address it is bound to, the counters.
 #[derive(Debug, Clone)]
 pub struct Gate {
+    /// The ground station allowed to change the vehicle.
     pub config: GcsConfig,
     /// This vehicle's system id (what a change must be addressed to, or 0).
     pub vehicle_system_id: u8,
     /// `Some(address)` once the ground station has been heard (`Some(None)` on a link
     /// without addresses).
     bound: Option<Option<SocketAddr>>,
+    /// What it saw.
     pub counters: GateCounters,
 }
 
@@ -147,7 +161,7 @@ fn is_request(cmd: mav::MavCmd) -> bool {
 
 /// When `incoming` would change the vehicle: its target `(system, component)`. Changes are
 /// `PARAM_SET` and `PARAM_EXT_SET`, every `COMMAND_LONG` / `COMMAND_INT` but the requests
-/// ([`is_request`]), `SET_MODE`, mission uploads and edits (`MISSION_COUNT`,
+/// (`is_request`), `SET_MODE`, mission uploads and edits (`MISSION_COUNT`,
 /// `MISSION_WRITE_PARTIAL_LIST`, `MISSION_ITEM(_INT)`, `MISSION_CLEAR_ALL`,
 /// `MISSION_SET_CURRENT`), setpoints and overrides (`SET_POSITION_TARGET_*`,
 /// `SET_ATTITUDE_TARGET`, `SET_ACTUATOR_CONTROL_TARGET`, `MANUAL_CONTROL`,
@@ -192,6 +206,7 @@ pub fn change_of(incoming: &Incoming) -> Option<(u8, u8)> {
 }
 
 impl Gate {
+    /// The gate of `config`'s ground station for the vehicle `vehicle_system_id`, bound to no address yet.
     pub fn new(config: GcsConfig, vehicle_system_id: u8) -> Gate {
         Gate {
             config,
@@ -299,35 +314,9 @@ impl Gate {
             return Vec::new();
         };
         let reason = why.text(&self.config);
-        let text = |what: &str| {
-            let t: String = format!("{what} refused: {reason}")
-                .chars()
-                .take(50)
-                .collect();
-            Answer::Message(MavMessage::STATUSTEXT(mav::STATUSTEXT_DATA {
-                severity: mav::MavSeverity::MAV_SEVERITY_WARNING,
-                text: t.as_str().into(),
-                ..Default::default()
-            }))
-        };
-        let ack = |command| {
-            Answer::Message(MavMessage::COMMAND_ACK(mav::COMMAND_ACK_DATA {
-                command,
-                result: mav::MavResult::MAV_RESULT_DENIED,
-                target_system: from.system_id as u8,
-                target_component: from.component_id,
-                ..Default::default()
-            }))
-        };
-        let mission = |mission_type| {
-            Answer::Message(MavMessage::MISSION_ACK(mav::MISSION_ACK_DATA {
-                target_system: from.system_id as u8,
-                target_component: from.component_id,
-                mavtype: mav::MavMissionResult::MAV_MISSION_DENIED,
-                mission_type,
-                ..Default::default()
-            }))
-        };
+        let text = |what: &str| refused_text(what, &reason);
+        let ack = |command| denied_ack(command, from);
+        let mission = |mission_type| mission_denied(mission_type, from);
         match m {
             MavMessage::PARAM_SET(p) => {
                 let name = param_name(&p.param_id);
@@ -377,6 +366,41 @@ impl Gate {
             _ => Vec::new(),
         }
     }
+}
+
+/// The `STATUSTEXT` of a refused change: `{what} refused: {reason}`, cut to its 50 bytes.
+fn refused_text(what: &str, reason: &str) -> Answer {
+    let t: String = format!("{what} refused: {reason}")
+        .chars()
+        .take(50)
+        .collect();
+    Answer::Message(MavMessage::STATUSTEXT(mav::STATUSTEXT_DATA {
+        severity: mav::MavSeverity::MAV_SEVERITY_WARNING,
+        text: t.as_str().into(),
+        ..Default::default()
+    }))
+}
+
+/// `COMMAND_ACK` `DENIED` of `command`, to its sender.
+fn denied_ack(command: mav::MavCmd, from: &MavHeader) -> Answer {
+    Answer::Message(MavMessage::COMMAND_ACK(mav::COMMAND_ACK_DATA {
+        command,
+        result: mav::MavResult::MAV_RESULT_DENIED,
+        target_system: from.system_id as u8,
+        target_component: from.component_id,
+        ..Default::default()
+    }))
+}
+
+/// `MISSION_ACK` `DENIED` of a mission edit, to its sender.
+fn mission_denied(mission_type: mav::MavMissionType, from: &MavHeader) -> Answer {
+    Answer::Message(MavMessage::MISSION_ACK(mav::MISSION_ACK_DATA {
+        target_system: from.system_id as u8,
+        target_component: from.component_id,
+        mavtype: mav::MavMissionResult::MAV_MISSION_DENIED,
+        mission_type,
+        ..Default::default()
+    }))
 }
 
 #[cfg(test)]

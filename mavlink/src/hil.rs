@@ -65,8 +65,9 @@ pub use mav::MavMessage;
 /// Earth radius of the flat-earth conversion, m (WGS84's semi-major axis; the test peer's).
 pub const EARTH_RADIUS_M: f64 = 6_378_137.0;
 
-/// Component id of the bridge (an autopilot) and of the simulator peer (the protocol's).
+/// Component id of the bridge (an autopilot).
 pub const BRIDGE_COMPONENT: u8 = 1;
+/// Component id of the simulator peer (the protocol's).
 pub const PEER_COMPONENT: u8 = 51;
 
 /// `ned` of an ENU vector (and `enu` of a NED one: the map is its own inverse).
@@ -461,7 +462,9 @@ pub fn heartbeat(armed: bool) -> mav::HEARTBEAT_DATA {
 pub struct FilterConfig {
     /// Messages from any other system id are ignored (and counted).
     pub peer_system_id: u8,
+    /// The state message in use (`hil.state`).
     pub source: StateSource,
+    /// The home that `HIL_STATE_QUATERNION` positions are about.
     pub home: Home,
 }
 
@@ -504,6 +507,7 @@ pub struct Counters {
     pub other_source: u64,
     /// Other messages from the peer (not needed, not an error).
     pub other_messages: u64,
+    /// Heartbeats of the peer.
     pub heartbeats: u64,
     /// States accepted.
     pub states: u64,
@@ -525,7 +529,9 @@ impl Counters {
 /// What the filter lets through.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Accepted {
+    /// A state that passed the filter.
     State(LinkState),
+    /// A heartbeat of the peer.
     Heartbeat,
 }
 
@@ -554,6 +560,7 @@ impl LinkDecoder {
         }
     }
 
+    /// What it saw, by kind.
     pub fn counters(&self) -> &Counters {
         &self.counters
     }
@@ -593,7 +600,7 @@ impl LinkDecoder {
     fn frame(&mut self, f: &[u8], out: &mut Vec<Accepted>) {
         let c = &mut self.counters;
         c.frames += 1;
-        if f[5] != self.config.peer_system_id {
+        if frame::system_id(f) != self.config.peer_system_id {
             c.wrong_system += 1;
             return;
         }

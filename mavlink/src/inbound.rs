@@ -34,7 +34,9 @@ use std::net::SocketAddr;
 /// A token bucket's rate: `per_s` tokens a second, at most `burst` saved up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rate {
+    /// Tokens a second.
     pub per_s: f64,
+    /// Tokens saved up at most (and at first).
     pub burst: f64,
 }
 
@@ -46,6 +48,7 @@ pub struct Bucket {
 }
 
 impl Bucket {
+    /// A bucket holding `rate.burst` tokens at `now_ns`.
     pub fn full(rate: Rate, now_ns: i64) -> Bucket {
         Bucket {
             tokens: rate.burst,
@@ -84,9 +87,11 @@ impl Bucket {
 pub struct Limits {
     /// Datagrams and bytes per source address (the reader drops the rest before parsing).
     pub datagrams: Rate,
+    /// Bytes per source address.
     pub bytes: Rate,
     /// Datagrams and bytes of all addresses but the ground station's, together.
     pub others_datagrams: Rate,
+    /// Bytes of all addresses but the ground station's, together.
     pub others_bytes: Rate,
     /// Per sender (address, system id): messages that would change the vehicle.
     pub changes: Rate,
@@ -96,6 +101,7 @@ pub struct Limits {
     pub reads: Rate,
     /// Bytes of answers per sender, and to all senders but the ground station together.
     pub answer_bytes: Rate,
+    /// Bytes of answers to all senders but the ground station, together.
     pub others_answer_bytes: Rate,
     /// `PARAM_VALUE`s of a parameter list sent per second.
     pub list_values_per_s: f64,
@@ -170,6 +176,7 @@ impl<K: Hash + Eq, V: Seen> Senders<K, V> {
 /// What the reader dropped before parsing (`gcs.json` `limits.admission`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct AdmissionCounters {
+    /// Datagrams the reader took from the link.
     pub datagrams: u64,
     /// Over their address's budget.
     pub dropped_sender_budget: u64,
@@ -177,6 +184,7 @@ pub struct AdmissionCounters {
     pub dropped_others_budget: u64,
     /// The queue to the main loop was full.
     pub dropped_queue_full: u64,
+    /// The bytes of the dropped datagrams.
     pub dropped_bytes: u64,
 }
 
@@ -221,10 +229,12 @@ pub struct Admission {
     limits: Limits,
     per_address: Senders<SocketAddr, AddressBudget>,
     others: AddressBudget,
+    /// What it dropped.
     pub counters: AdmissionCounters,
 }
 
 impl Admission {
+    /// The admission of `limits` at `now_ns`, every bucket full.
     pub fn new(limits: Limits, now_ns: i64) -> Admission {
         let shared = AddressBudget::new(limits.datagrams, limits.bytes, now_ns);
         Admission {
@@ -275,7 +285,9 @@ pub struct LimitCounters {
     /// Messages dropped unanswered, over their sender's budget: changes, parameter lists, other
     /// requests.
     pub dropped_changes: u64,
+    /// Parameter lists dropped unanswered.
     pub dropped_lists: u64,
+    /// Other requests dropped unanswered.
     pub dropped_reads: u64,
     /// A parameter list asked for again before it was all sent: started over.
     pub lists_restarted: u64,
@@ -284,6 +296,7 @@ pub struct LimitCounters {
     /// Answers not sent, over the answer budget of their sender or of all but the ground
     /// station, and their bytes.
     pub dropped_answers: u64,
+    /// The bytes of those answers.
     pub dropped_answer_bytes: u64,
     /// Those answers by kind: the endpoint's `answers` less these is what went on the link.
     pub withheld: Sent,
@@ -371,9 +384,13 @@ struct ListStream {
 /// budgets, gate, endpoint (the module docs).
 #[derive(Debug, Clone)]
 pub struct Inbound {
+    /// The link's frames.
     pub reader: FrameReader,
+    /// Who may change the vehicle.
     pub gate: Gate,
+    /// The budgets.
     pub limits: Limits,
+    /// What the budgets dropped.
     pub counters: LimitCounters,
     senders: Senders<SenderKey, SenderBudget>,
     others_answer_bytes: Bucket,
@@ -402,6 +419,7 @@ pub fn answer_len(answer: &Answer, signed: bool) -> usize {
 }
 
 impl Inbound {
+    /// The inbound side of a link of `framing` for the vehicle `vehicle_system_id`, `gcs` its ground station; `signed`: signing is on (answers are longer).
     pub fn new(
         gcs: GcsConfig,
         vehicle_system_id: u8,

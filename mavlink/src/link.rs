@@ -35,11 +35,15 @@ pub trait LinkRead: Send {
 
 /// The sending half.
 pub trait LinkWrite: Send {
+    /// Sends `bytes` (one datagram on UDP).
     fn write(&mut self, bytes: &[u8]) -> io::Result<()>;
 }
 
+/// An open link: its two halves, its name and how it delivers bytes.
 pub struct Link {
+    /// The receiving half (a thread of its own reads it).
     pub reader: Box<dyn LinkRead>,
+    /// The sending half.
     pub writer: Box<dyn LinkWrite>,
     /// The connection string it was opened with.
     pub name: String,
@@ -213,95 +217,18 @@ pub fn open_unless(
     connect_timeout: Duration,
     stop: impl Fn() -> bool,
 ) -> Result<Link, String> {
-    let err = |what: &str, e: io::Error| format!("link `{spec}`: {what}: {e}");
-    let never = |why: String, start: Instant| {
-        format!(
-            "link `{spec}` never connected: {why} in {:.1} s (connect timeout {:.1} s)",
-            start.elapsed().as_secs_f64(),
-            connect_timeout.as_secs_f64()
-        )
-    };
     let (kind, rest) = spec.split_once(':').ok_or_else(|| {
         format!("link `{spec}`: expected tcpout:, tcpin:, udpin:, udpout: or serial:")
     })?;
-    let (reader, writer): (Box<dyn LinkRead>, Box<dyn LinkWrite>) = match kind {
-        "tcpout" => {
-            let addr = resolve(rest).map_err(|e| err("bad address", e))?;
-            let start = Instant::now();
-            let stream = loop {
-                match TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
-                    Ok(s) => break s,
-                    Err(e) if start.elapsed() >= connect_timeout || stop() => {
-                        return Err(never(
-                            format!("nothing accepted a connection to {addr} (last attempt: {e})"),
-                            start,
-                        ))
-                    }
-                    Err(_) => std::thread::sleep(Duration::from_millis(100)),
-                }
-            };
-            tcp_halves(stream).map_err(|e| err("socket", e))?
-        }
-        "tcpin" => {
-            let listener = TcpListener::bind(rest).map_err(|e| err("cannot listen", e))?;
-            listener
-                .set_nonblocking(true)
-                .map_err(|e| err("socket", e))?;
-            let start = Instant::now();
-            let stream = loop {
-                match listener.accept() {
-                    Ok((s, _)) => break s,
-                    Err(e) if timed_out(&e) && start.elapsed() < connect_timeout && !stop() => {
-                        std::thread::sleep(Duration::from_millis(20))
-                    }
-                    Err(e) if timed_out(&e) => {
-                        return Err(never(format!("nobody connected to {rest}"), start))
-                    }
-                    Err(e) => return Err(err("no connection", e)),
-                }
-            };
-            stream
-                .set_nonblocking(false)
-                .map_err(|e| err("socket", e))?;
-            tcp_halves(stream).map_err(|e| err("socket", e))?
-        }
-        "udpin" | "udpout" => {
-            let addr = resolve(rest).map_err(|e| err("bad address", e))?;
-            let socket = if kind == "udpin" {
-                UdpSocket::bind(addr).map_err(|e| err("cannot bind", e))?
-            } else {
-                let any = if addr.is_ipv4() {
-                    "0.0.0.0:0"
-                } else {
-                    "[::]:0"
-                };
-                UdpSocket::bind(any).map_err(|e| err("cannot bind", e))?
-            };
-            socket
-                .set_read_timeout(Some(READ_SLICE))
-                .map_err(|e| err("socket", e))?;
-            let peer = Arc::new(Mutex::new((kind == "udpout").then_some(addr)));
-            let writer = UdpWrite {
-                socket: socket.try_clone().map_err(|e| err("socket", e))?,
-                peer: peer.clone(),
-            };
-            let reader = UdpRead {
-                socket,
-                peer: (kind == "udpin").then_some(peer),
-            };
-            (Box::new(reader), Box::new(writer))
-        }
-        "serial" => {
-            let (path, baud) = rest
-                .rsplit_once(':')
-                .ok_or_else(|| format!("link `{spec}`: expected serial:DEVICE:BAUD"))?;
-            let baud: u32 = baud
-                .parse()
-                .map_err(|_| format!("link `{spec}`: baud rate `{baud}` is not a number"))?;
-            let file = open_serial(path, baud).map_err(|e| err("cannot open", e))?;
-            let w = file.try_clone().map_err(|e| err("serial", e))?;
-            (Box::new(SerialRead(file)), Box::new(SerialWrite(w)))
-        }
+    let at = Opening {
+        spec,
+        connect_timeout,
+    };
+    let (reader, writer) = match kind {
+        "tcpout" => at.tcp_out(rest, stop)?,
+        "tcpin" => at.tcp_in(rest, stop)?,
+        "udpin" | "udpout" => at.udp(rest, kind == "udpin")?,
+        "serial" => at.serial(rest)?,
         other => {
             return Err(format!(
                 "link `{spec}`: unknown kind `{other}` (tcpout, tcpin, udpin, udpout, serial)"
@@ -318,6 +245,115 @@ pub fn open_unless(
             Framing::Stream
         },
     })
+}
+
+/// A link being opened: its connection string (what every error names) and connect timeout.
+struct Opening<'a> {
+    spec: &'a str,
+    connect_timeout: Duration,
+}
+
+impl Opening<'_> {
+    fn err(&self, what: &str, e: io::Error) -> String {
+        format!("link `{}`: {what}: {e}", self.spec)
+    }
+
+    fn never(&self, why: String, start: Instant) -> String {
+        format!(
+            "link `{}` never connected: {why} in {:.1} s (connect timeout {:.1} s)",
+            self.spec,
+            start.elapsed().as_secs_f64(),
+            self.connect_timeout.as_secs_f64()
+        )
+    }
+
+    /// `tcpout:HOST:PORT`: connects, retrying until the connect timeout or `stop()`.
+    fn tcp_out(&self, rest: &str, stop: impl Fn() -> bool) -> Result<Halves, String> {
+        let addr = resolve(rest).map_err(|e| self.err("bad address", e))?;
+        let start = Instant::now();
+        let stream = loop {
+            match TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
+                Ok(s) => break s,
+                Err(e) if start.elapsed() >= self.connect_timeout || stop() => {
+                    return Err(self.never(
+                        format!("nothing accepted a connection to {addr} (last attempt: {e})"),
+                        start,
+                    ))
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            }
+        };
+        tcp_halves(stream).map_err(|e| self.err("socket", e))
+    }
+
+    /// `tcpin:ADDR:PORT`: listens and takes the first connection, until the connect timeout
+    /// or `stop()`.
+    fn tcp_in(&self, rest: &str, stop: impl Fn() -> bool) -> Result<Halves, String> {
+        let listener = TcpListener::bind(rest).map_err(|e| self.err("cannot listen", e))?;
+        listener
+            .set_nonblocking(true)
+            .map_err(|e| self.err("socket", e))?;
+        let start = Instant::now();
+        let stream = loop {
+            match listener.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if timed_out(&e) && start.elapsed() < self.connect_timeout && !stop() => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                Err(e) if timed_out(&e) => {
+                    return Err(self.never(format!("nobody connected to {rest}"), start))
+                }
+                Err(e) => return Err(self.err("no connection", e)),
+            }
+        };
+        stream
+            .set_nonblocking(false)
+            .map_err(|e| self.err("socket", e))?;
+        tcp_halves(stream).map_err(|e| self.err("socket", e))
+    }
+
+    /// `udpin:ADDR:PORT` (bound there; answers go to the last sender) or `udpout:HOST:PORT`
+    /// (sends there from any port).
+    fn udp(&self, rest: &str, inbound: bool) -> Result<Halves, String> {
+        let addr = resolve(rest).map_err(|e| self.err("bad address", e))?;
+        let socket = if inbound {
+            UdpSocket::bind(addr).map_err(|e| self.err("cannot bind", e))?
+        } else {
+            let any = if addr.is_ipv4() {
+                "0.0.0.0:0"
+            } else {
+                "[::]:0"
+            };
+            UdpSocket::bind(any).map_err(|e| self.err("cannot bind", e))?
+        };
+        socket
+            .set_read_timeout(Some(READ_SLICE))
+            .map_err(|e| self.err("socket", e))?;
+        let peer = Arc::new(Mutex::new((!inbound).then_some(addr)));
+        let writer = UdpWrite {
+            socket: socket.try_clone().map_err(|e| self.err("socket", e))?,
+            peer: peer.clone(),
+        };
+        let reader = UdpRead {
+            socket,
+            peer: inbound.then_some(peer),
+        };
+        Ok((Box::new(reader), Box::new(writer)))
+    }
+
+    /// `serial:DEVICE:BAUD`.
+    fn serial(&self, rest: &str) -> Result<Halves, String> {
+        let spec = self.spec;
+        let (path, baud) = rest
+            .rsplit_once(':')
+            .ok_or_else(|| format!("link `{spec}`: expected serial:DEVICE:BAUD"))?;
+        let baud: u32 = baud
+            .parse()
+            .map_err(|_| format!("link `{spec}`: baud rate `{baud}` is not a number"))?;
+        let file = open_serial(path, baud).map_err(|e| self.err("cannot open", e))?;
+        let w = file.try_clone().map_err(|e| self.err("serial", e))?;
+        Ok((Box::new(SerialRead(file)), Box::new(SerialWrite(w))))
+    }
 }
 
 type Halves = (Box<dyn LinkRead>, Box<dyn LinkWrite>);

@@ -33,6 +33,7 @@ impl ThrustCurve {
         }
     }
 
+    /// `THR_MDL_FAC`, in [0, 1].
     pub fn factor(&self) -> f64 {
         self.factor
     }
@@ -61,7 +62,9 @@ impl ThrustCurve {
 /// Rotor forces to `HIL_ACTUATOR_CONTROLS.controls` and back, for one airframe and mode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActuatorMap {
+    /// How rotor forces become commands.
     pub output: ActuatorOutput,
+    /// PX4's thrust curve (`THR_MDL_FAC`).
     pub curve: ThrustCurve,
     /// N per rotor at full command.
     pub force_max: f64,

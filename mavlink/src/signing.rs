@@ -52,6 +52,7 @@ impl std::fmt::Debug for Key {
 }
 
 impl Key {
+    /// The key of these 32 bytes.
     pub fn from_bytes(bytes: [u8; 32]) -> Key {
         Key(bytes)
     }
@@ -133,8 +134,11 @@ pub fn timestamp_now() -> u64 {
 /// The signature block of a signed MAVLink 2 frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SignatureFields {
+    /// The link id of the sender.
     pub link_id: u8,
+    /// The signing timestamp (10 us units since 2015-01-01 UTC).
     pub timestamp: u64,
+    /// The first 6 bytes of the SHA-256 hash.
     pub value: [u8; 6],
 }
 
@@ -204,6 +208,7 @@ pub struct Signing {
 }
 
 impl Signing {
+    /// The signing of one link with `key`, signing as `link_id`, no stream seen yet.
     pub fn new(key: Key, link_id: u8) -> Signing {
         Signing {
             key,

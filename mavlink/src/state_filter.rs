@@ -17,7 +17,7 @@
 //!
 //! The model tracks a constant acceleration without a steady-state error, so a ramp or a
 //! parabola is followed without lag once the filter has settled; what it costs is a delay on a
-//! change of acceleration, measured by [`StateFilter::latency`] and reported in `hil.json`.
+//! change of acceleration, measured by [`latency`] and reported in `hil.json`.
 
 use crate::hil::LinkState;
 #[cfg(test)]
@@ -66,6 +66,9 @@ pub fn transition(h: f64, jerk_psd: f64) -> (Matrix3<f64>, Matrix3<f64>) {
 }
 
 impl AxisKalman {
+    /// One axis: white-jerk spectral density `jerk_psd`, position and velocity measurement
+    /// standard deviations `sigma_p` (m) and `sigma_v` (m/s); it starts at the first
+    /// measurement.
     pub fn new(jerk_psd: f64, sigma_p: f64, sigma_v: f64) -> AxisKalman {
         AxisKalman {
             x: Vector3::zeros(),
@@ -144,11 +147,14 @@ pub struct Latency {
     /// Group (phase) delay of the steady-state filter's position on a sinusoid, ms, at 0.1, 1
     /// and 5 Hz: phase lag / angular frequency, fitted over whole periods after settling.
     pub delay_0_1_hz_ms: f64,
+    /// At 1 Hz.
     pub delay_1_hz_ms: f64,
+    /// At 5 Hz.
     pub delay_5_hz_ms: f64,
     /// After a step of acceleration (1 m/s^2 from rest), the largest position error, mm, and
     /// when the error first falls back below 10 % of it, ms.
     pub accel_step_peak_error_mm: f64,
+    /// See `accel_step_peak_error_mm`.
     pub accel_step_settle_ms: f64,
 }
 
@@ -164,15 +170,20 @@ pub struct StateFilter {
 /// What the bridge reports of its filter (`hil.json`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FilterReport {
+    /// `none` or `kalman` (`hil.state_filter`).
     pub kind: String,
+    /// `hil.filter_jerk_psd`, m^2/s^5.
     pub jerk_psd: f64,
+    /// Position standard deviations, ENU, m.
     pub position_std_m: [f64; 3],
+    /// Velocity standard deviation, m/s.
     pub velocity_std_m_s: f64,
     /// The accelerometer measured too, with this standard deviation, m/s^2 (`None`: not used).
     pub accel_std_m_s2: Option<f64>,
     /// Steady-state gains at the plant period, per ENU axis, rows p, v, a; columns the
     /// position, velocity and acceleration innovations (the last 0 without the accelerometer).
     pub steady_gain: Vec<[[f64; 3]; 3]>,
+    /// The steady-state filter's delays (`None`: no filter).
     pub latency: Option<Latency>,
 }
 
@@ -209,6 +220,7 @@ impl StateFilter {
         }
     }
 
+    /// A filter is in use (`hil.state_filter = "kalman"`).
     pub fn is_on(&self) -> bool {
         self.axes.is_some()
     }

@@ -95,7 +95,7 @@ const SHORTER: [(&str, &str); 11] = [
 ];
 
 /// The first of `texts` (in ASCII) that fits [`STATUSTEXT_BYTES`]; else the last, said in
-/// fewer words ([`SHORTER`]) until it fits; else `fallback` (which the caller keeps short).
+/// fewer words (`SHORTER`) until it fits; else `fallback` (which the caller keeps short).
 pub fn fit(texts: &[String], fallback: &str) -> String {
     let texts: Vec<String> = texts.iter().map(|t| ascii(t)).collect();
     if let Some(t) = texts.iter().find(|t| t.len() <= STATUSTEXT_BYTES) {

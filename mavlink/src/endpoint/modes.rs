@@ -28,14 +28,21 @@ use mavlink::dialects::common as mav;
 
 /// PX4's main modes (`px4_custom_mode.h`).
 pub mod px4 {
+    /// Main mode ACRO.
     pub const MAIN_ACRO: u8 = 5;
+    /// Main mode AUTO (sub modes below).
     pub const MAIN_AUTO: u8 = 4;
+    /// Main mode OFFBOARD.
     pub const MAIN_OFFBOARD: u8 = 6;
+    /// Main mode STABILIZED.
     pub const MAIN_STABILIZED: u8 = 7;
+    /// Main mode TERMINATION.
     pub const MAIN_TERMINATION: u8 = 10;
     /// PX4's AUTO sub-modes.
     pub const AUTO_READY: u8 = 1;
+    /// AUTO sub mode LOITER (Hold).
     pub const AUTO_LOITER: u8 = 3;
+    /// AUTO sub mode LAND.
     pub const AUTO_LAND: u8 = 6;
 
     /// `custom_mode` of a main and sub mode (PX4's union: reserved u16, main u8, sub u8).
@@ -59,8 +66,11 @@ pub struct Observed {
 /// The heartbeat's view of [`Observed`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlightMode {
+    /// `HEARTBEAT.base_mode`.
     pub base_mode: mav::MavModeFlag,
+    /// `HEARTBEAT.custom_mode` (PX4's layout: [`px4::custom_mode`]).
     pub custom_mode: u32,
+    /// `HEARTBEAT.system_status`.
     pub system_status: mav::MavState,
     /// The mode as MAVProxy names it.
     pub name: &'static str,

@@ -109,20 +109,24 @@ pub struct Params {
 }
 
 impl Params {
+    /// The parameters of the scenario as flown.
     pub fn from_scenario(sc: &Scenario) -> Params {
         Params::from_set(&ParamSet::of(sc))
     }
 
+    /// The parameters of a running set.
     pub fn from_set(set: &ParamSet) -> Params {
         Params {
             entries: set.iter().map(|(p, v)| (p, v as f32)).collect(),
         }
     }
 
+    /// How many there are (`param_count`).
     pub fn len(&self) -> usize {
         self.entries.len()
     }
 
+    /// No parameters at all.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
     }
@@ -132,6 +136,7 @@ impl Params {
         self.entries.iter().map(|(p, v)| (p.name(), *v))
     }
 
+    /// The index of the parameter `name`.
     pub fn index_of(&self, name: &str) -> Option<usize> {
         self.entries.iter().position(|(p, _)| p.name() == name)
     }
@@ -370,20 +375,7 @@ impl Endpoint {
             .iter()
             .position(|p| p.id == m.request_id && m.request_id != 0);
         let pending = ours.map(|i| {
-            for lost in self.pending.drain(..i).collect::<Vec<_>>() {
-                self.counters.param_sets_answer_lost += 1;
-                let name = lost.param.name();
-                let mut out: Vec<Answer> = self.param_value(lost.param).into_iter().collect();
-                out.push(Self::statustext(
-                    S::MAV_SEVERITY_WARNING,
-                    &text::fit(
-                        &[format!("{name}: answer lost; this is the value in force")],
-                        &format!("{name}: answer lost"),
-                    ),
-                ));
-                self.answered_later(&lost, &out);
-                self.lost_answers.extend(out);
-            }
+            self.answer_lost(i);
             self.pending.remove(0)
         });
         let late = match pending {
@@ -426,6 +418,26 @@ impl Endpoint {
         }
         out.extend(answer);
         out
+    }
+
+    /// The first `n` sets on their way, sent before the one whose change just came: their
+    /// changes went unseen (the slot takes sets in order), so they are answered with the
+    /// value in force (kept in `lost_answers` for the change's answers).
+    fn answer_lost(&mut self, n: usize) {
+        for lost in self.pending.drain(..n).collect::<Vec<_>>() {
+            self.counters.param_sets_answer_lost += 1;
+            let name = lost.param.name();
+            let mut out: Vec<Answer> = self.param_value(lost.param).into_iter().collect();
+            out.push(Self::statustext(
+                mav::MavSeverity::MAV_SEVERITY_WARNING,
+                &text::fit(
+                    &[format!("{name}: answer lost; this is the value in force")],
+                    &format!("{name}: answer lost"),
+                ),
+            ));
+            self.answered_later(&lost, &out);
+            self.lost_answers.extend(out);
+        }
     }
 
     /// Sets the plant's slot has not put in force within [`PARAM_SET_TIMEOUT_NS`]: answered
