@@ -11,7 +11,7 @@
 //!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
 //!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
 //! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
-//!   `igc_mavlink::vehicle`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
+//!   `igc_mavlink::endpoint`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
 //!   (`igc/params/request`), and its `PARAM_VALUE` follows once the change is in force
 //!   (`igc/params`, `igc::tuning`). All of it
 //!   sits behind the gate that lets only the configured ground station change
@@ -40,11 +40,12 @@ use igc_mavlink::hil::{self, MavMessage};
 use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits, Rate};
 use igc_mavlink::link::{LinkRead, LinkWrite};
 use igc_mavlink::signing::{self, Key, Signing};
-use igc_mavlink::vehicle::{self, time_ms, Answer, Endpoint, Now, Observed};
+use igc_mavlink::endpoint::modes::{self, Observed};
+use igc_mavlink::endpoint::telemetry::{self, time_ms};
+use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Outside, Turn};
 use igc_runtime::ipc::{self, process::GCS, wake, Pub, Res, Sub, Woken};
-use mavlink::Message;
 use nalgebra::Vector3;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -309,18 +310,9 @@ struct Sender {
 
 impl Sender {
     fn send(&mut self, answer: &Answer) -> Res<()> {
-        let (mut bytes, crc_extra) = match answer {
-            Answer::Message(msg) => (
-                hil::encode(self.system_id, vehicle::COMPONENT, self.sequence, msg),
-                MavMessage::extra_crc(msg.message_id()),
-            ),
-            Answer::UnsupportedCommand { command, to } => (
-                vehicle::command_ack_frame(self.system_id, self.sequence, *command, to),
-                MavMessage::extra_crc(77), // COMMAND_ACK
-            ),
-        };
+        let mut bytes = answer.frame(self.system_id, self.sequence);
         if let Some(s) = self.signing.as_mut() {
-            s.sign(&mut bytes, crc_extra, signing::timestamp_now());
+            s.sign(&mut bytes, signing::timestamp_now());
         }
         self.sequence = self.sequence.wrapping_add(1);
         self.writer.write(&bytes)?;
@@ -497,12 +489,12 @@ impl Gcs {
     /// change) the heartbeat and status messages.
     fn status(&mut self) -> Res<()> {
         let observed = self.seen.observed();
-        let mode = vehicle::flight_mode(&observed);
+        let mode = modes::flight_mode(&observed);
         if self
             .reported
             .is_none_or(|(o, name)| o != observed || name != mode.name)
         {
-            self.sender.message(vehicle::status_text(&observed))?;
+            self.sender.message(modes::status_text(&observed))?;
             self.reported = Some((observed, mode.name));
             self.next_heartbeat = Instant::now(); // the new mode at once
         }
@@ -512,18 +504,18 @@ impl Gcs {
         }
         let now_ms = self.seen.state.map_or(0, |s| time_ms(s.state().t));
         let s = &mut self.sender;
-        s.message(MavMessage::HEARTBEAT(vehicle::heartbeat(&observed)))?;
-        s.message(MavMessage::SYS_STATUS(vehicle::sys_status(&observed)))?;
-        s.message(MavMessage::EXTENDED_SYS_STATE(vehicle::extended_sys_state(
+        s.message(MavMessage::HEARTBEAT(modes::heartbeat(&observed)))?;
+        s.message(MavMessage::SYS_STATUS(telemetry::sys_status(&observed)))?;
+        s.message(MavMessage::EXTENDED_SYS_STATE(telemetry::extended_sys_state(
             &observed,
         )))?;
-        s.message(MavMessage::HOME_POSITION(vehicle::home_position(
+        s.message(MavMessage::HOME_POSITION(telemetry::home_position(
             &self.home,
         )))?;
-        s.message(MavMessage::GPS_GLOBAL_ORIGIN(vehicle::gps_global_origin(
+        s.message(MavMessage::GPS_GLOBAL_ORIGIN(telemetry::gps_global_origin(
             &self.home,
         )))?;
-        for v in vehicle::named_values(now_ms, &observed) {
+        for v in modes::named_values(now_ms, &observed) {
             s.message(MavMessage::NAMED_VALUE_INT(v))?;
         }
         self.next_heartbeat = now_wall + Duration::from_secs(1);
@@ -551,19 +543,19 @@ impl Gcs {
         let x = s.state();
         let ms = time_ms(x.t);
         let (home, out) = (&self.home, &mut self.sender);
-        out.message(MavMessage::ATTITUDE_QUATERNION(hil::attitude_quaternion(
+        out.message(MavMessage::ATTITUDE_QUATERNION(telemetry::attitude_quaternion(
             ms, &x,
         )))?;
-        out.message(MavMessage::ATTITUDE(vehicle::attitude(ms, &x)))?;
-        out.message(MavMessage::LOCAL_POSITION_NED(hil::local_position_ned(
+        out.message(MavMessage::ATTITUDE(telemetry::attitude(ms, &x)))?;
+        out.message(MavMessage::LOCAL_POSITION_NED(telemetry::local_position_ned(
             ms, &x,
         )))?;
         out.message(MavMessage::GLOBAL_POSITION_INT(
-            vehicle::global_position_int(ms, &x, home),
+            telemetry::global_position_int(ms, &x, home),
         ))?;
         if let Some(f) = &self.seen.field {
             out.message(MavMessage::POSITION_TARGET_LOCAL_NED(
-                hil::position_target_local_ned(
+                telemetry::position_target_local_ned(
                     time_ms(f.header.t),
                     &Vector3::from(f.r_star),
                     &Vector3::from(f.f),
@@ -571,7 +563,7 @@ impl Gcs {
             ))?;
         }
         if let Some(sp) = &self.seen.setpoint {
-            out.message(MavMessage::ATTITUDE_TARGET(hil::attitude_target(
+            out.message(MavMessage::ATTITUDE_TARGET(telemetry::attitude_target(
                 time_ms(sp.header.t),
                 &sp.setpoint().o_d,
                 sp.thrust / self.thrust_scale,
