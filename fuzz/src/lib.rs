@@ -11,6 +11,7 @@
 //! curve compiled and obstacle shapes built) must make an [`igc::sim::Simulation`] that steps,
 //! and the field is evaluated at a few hostile points (on obstacle centres, on the curve, far
 //! away). Nothing may panic.
+#![warn(missing_docs)]
 
 use igc::scenario::{Scenario, ScenarioError};
 use igc::sim::Simulation;
@@ -850,8 +851,11 @@ fn gcs_scenario() -> &'static igc::scenario::Scenario {
 /// What one `gcs_input` run saw, for the regression tests.
 #[derive(Debug)]
 pub struct GcsOutcome {
+    /// The frame reader's byte and frame counters (what `gcs.json` reports as `link`).
     pub link: LinkCounters,
+    /// Datagrams (or stream chunks) the input decoded into, each sent to the reader.
     pub datagrams: usize,
+    /// Messages the endpoint sent in answer.
     pub answers: usize,
     /// Changes sent on to the plant's slot.
     pub changes: usize,

@@ -3,6 +3,7 @@
 //!
 //! Every process a test starts is stopped by the test, by pid, also when the test fails (the
 //! guard's `Drop`); the launcher's children also get SIGTERM if the launcher dies.
+#![warn(missing_docs)]
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -12,10 +13,13 @@ use std::time::{Duration, Instant};
 /// One process set at a time: on 2 cores, concurrent sets would measure each other.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Holds the lock of the process-set tests: one set runs at a time (drop the guard to let the
+/// next one run). A test that panicked while holding it does not block the others.
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// The workspace root (the folder of `README.md` and `scenarios/`).
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
@@ -40,14 +44,18 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// The release `igc` binary (panics, naming the build command, when it is not built).
 pub fn igc() -> PathBuf {
     bin("igc")
 }
 
+/// The shipped scenario `scenarios/NAME.toml`.
 pub fn scenario(name: &str) -> PathBuf {
     root().join(format!("scenarios/{name}.toml"))
 }
 
+/// A fresh, empty output directory for a test, under the temporary directory and named with
+/// this process's pid, so that concurrent test binaries do not share one.
 pub fn out_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("igc-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -55,6 +63,7 @@ pub fn out_dir(name: &str) -> PathBuf {
     d
 }
 
+/// Whether `pid` names a live process (a zombie is not).
 pub fn alive(pid: i32) -> bool {
     // A zombie (dead, not yet reaped: an orphan whose new parent has not waited for it yet)
     // counts as gone.
@@ -67,11 +76,14 @@ pub fn alive(pid: i32) -> bool {
 
 /// A running `igc launch`, stopped by pid on drop (SIGTERM, then SIGKILL), children included.
 pub struct Launch {
+    /// The launcher's process.
     pub child: Child,
+    /// The file the launcher's stderr goes to (`OUT/launch.stderr`).
     pub stderr: PathBuf,
 }
 
 impl Launch {
+    /// Starts `igc launch ARGS --out OUT`, its stderr to `OUT/launch.stderr`, stdout discarded.
     pub fn start(args: &[&str], out: &Path) -> Launch {
         Self::spawn(args, out, &[], false)
     }
@@ -167,6 +179,7 @@ impl Launch {
         }
     }
 
+    /// What the launcher has written to its stderr so far (empty before the file exists).
     pub fn stderr_text(&self) -> String {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
@@ -202,6 +215,8 @@ impl Launch {
         all
     }
 
+    /// Waits for the launcher to exit, within `timeout` (panics past it, with its stderr), and
+    /// returns its exit code (-1 when a signal ended it).
     pub fn wait(&mut self, timeout: Duration) -> i32 {
         let t = Instant::now();
         loop {
@@ -246,6 +261,7 @@ impl Drop for Launch {
     }
 }
 
+/// A JSON file of a run, parsed (panics, naming the file, when it cannot be read).
 pub fn json(path: &Path) -> Value {
     serde_json::from_str(
         &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),

@@ -39,7 +39,8 @@ pub struct Scene {
     pub disturbance_times: Vec<f64>,
 }
 
-type Res = Result<(), Box<dyn Error>>;
+/// What drawing a figure or a part of one returns (plotters' errors differ by backend: boxed).
+type DrawResult = Result<(), Box<dyn Error>>;
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
 const FONT: &str = "sans-serif";
@@ -105,7 +106,7 @@ pub fn write_figures(
     register_font()?;
     std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
     let data = Data::new(rows);
-    type Fig = fn(&Path, &Data, &Scene) -> Res;
+    type Fig = fn(&Path, &Data, &Scene) -> DrawResult;
     let figures: [(&str, Fig); 7] = [
         ("states.png", fig_states),
         ("errors.png", fig_errors),
@@ -319,7 +320,7 @@ fn font(size: u32) -> TextStyle<'static> {
 }
 
 /// Draws a legend into its own strip (never over the data).
-fn draw_legend(area: &Area, items: &[(String, Key)]) -> Res {
+fn draw_legend(area: &Area, items: &[(String, Key)]) -> DrawResult {
     let x0 = ipx(8);
     let mut y = ipx(30);
     for (label, key) in items {
@@ -390,7 +391,7 @@ fn fmt_lin(v: &f64) -> String {
 }
 
 /// Draws stacked time panels sharing the time axis.
-fn draw_time_figure(path: &Path, what: &str, d: &Data, s: &Scene, panels: &[Panel]) -> Res {
+fn draw_time_figure(path: &Path, what: &str, d: &Data, s: &Scene, panels: &[Panel]) -> DrawResult {
     let h = 60 + (PANEL_H * panels.len() as u32).max(SINGLE_H);
     render(path, (WIDTH, h), |root| {
         let body = titled(root, &s.title, what)?;
@@ -410,7 +411,7 @@ fn draw_time_panel(
     p: &Panel,
     s: &Scene,
     last: bool,
-) -> Res {
+) -> DrawResult {
     let (w, _) = area.dim_in_pixel();
     let (chart_area, legend_area) = area.split_horizontally(w - px(LEGEND_W));
 
@@ -534,7 +535,7 @@ fn draw_series<Y>(
     p: &Panel,
     d: &DrawSpec,
     y_fmt: &dyn Fn(&f64) -> String,
-) -> Res
+) -> DrawResult
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
@@ -604,7 +605,7 @@ fn wide_line<CT>(
     chart: &mut ChartContext<BitMapBackend, CT>,
     pts: &[CT::From],
     style: ShapeStyle,
-) -> Res
+) -> DrawResult
 where
     CT: CoordTranslate,
     CT::From: Clone + 'static,
@@ -635,7 +636,7 @@ where
 }
 
 /// Draws a `size` figure at `SS` times the size, averages it down and writes the PNG.
-fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Res) -> Res {
+fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> DrawResult {
     let (w, h) = (size.0 as usize, size.1 as usize);
     let (bw, bh) = (w * SS as usize, h * SS as usize);
     let mut big = vec![255u8; bw * bh * 3];
@@ -737,7 +738,7 @@ fn one_line(text: &str) -> String {
 
 /// Fig. 2: position, velocity, orientation (roll, pitch, yaw and their desired values) and
 /// angular velocity over time.
-fn fig_states(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_states(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let axes = ["x", "y", "z"];
     let vec_panel = |caption: &str, sym: &str, unit: &str, f: &dyn Fn(&LogRow) -> [f64; 3]| Panel {
         caption: caption.into(),
@@ -787,7 +788,7 @@ fn fig_states(path: &Path, d: &Data, s: &Scene) -> Res {
 }
 
 /// Fig. 3: error norms (log scale) and the integral states.
-fn fig_errors(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_errors(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let norms = Panel {
         caption: "Error norms".into(),
         y_desc: "norm".into(),
@@ -821,7 +822,7 @@ fn fig_errors(path: &Path, d: &Data, s: &Scene) -> Res {
 }
 
 /// Fig. 4: thrust, torques and (with a rotor model) rotor forces.
-fn fig_controls(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_controls(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let axes = ["x", "y", "z"];
     let mut panels = vec![
         Panel {
@@ -872,7 +873,7 @@ fn fig_controls(path: &Path, d: &Data, s: &Scene) -> Res {
 }
 
 /// Fig. 6: `|D|` and `|D_o|` with `D_in0` and `lambda`, field mode shaded.
-fn fig_distances(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_distances(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let mut hlines = Vec::new();
     if let Some(v) = s.d_in0 {
         hlines.push(HLine {
@@ -940,7 +941,7 @@ fn fig_distances(path: &Path, d: &Data, s: &Scene) -> Res {
 }
 
 /// Speed `|v|` against `v_r` (and `|F|`).
-fn fig_speed(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_speed(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let speed = d.col(|r| {
         if r.speed.is_finite() {
             r.speed
@@ -969,7 +970,7 @@ fn fig_speed(path: &Path, d: &Data, s: &Scene) -> Res {
 }
 
 /// The Lyapunov functions of the two halves (log scale).
-fn fig_lyapunov(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_lyapunov(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let panel = Panel {
         caption: "V_p,v (position, velocity) and V_o,ω (orientation, angular velocity)".into(),
         y_desc: "V".into(),
@@ -1014,7 +1015,7 @@ fn bounds(p: &Paths) -> [(f64, f64); 3] {
     out
 }
 
-fn fig_trajectory(path: &Path, d: &Data, s: &Scene) -> Res {
+fn fig_trajectory(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let traj: Vec<[f64; 3]> = d.rows.iter().map(|r| r.p).collect();
     let paths = Paths {
         traj: thin(&traj, PATH_POINTS, finite3),
@@ -1032,7 +1033,7 @@ fn fig_trajectory(path: &Path, d: &Data, s: &Scene) -> Res {
     render(path, (WIDTH, 1150), |root| draw_trajectory(root, &paths, s))
 }
 
-fn draw_trajectory(root: &Area, paths: &Paths, s: &Scene) -> Res {
+fn draw_trajectory(root: &Area, paths: &Paths, s: &Scene) -> DrawResult {
     let body = titled(root, &s.title, "trajectory")?;
     let (bw, _) = body.dim_in_pixel();
     let (plots, legend) = body.split_horizontally(bw - px(LEGEND_W));
@@ -1069,7 +1070,7 @@ fn draw_paths<CT>(
     chart: &mut ChartContext<BitMapBackend, CT>,
     p: &Paths,
     pr: impl Fn(&[f64; 3]) -> CT::From,
-) -> Res
+) -> DrawResult
 where
     CT: CoordTranslate,
     CT::From: Clone + 'static,
@@ -1101,7 +1102,7 @@ fn draw_projection(
     i: usize,
     j: usize,
     name: &str,
-) -> Res {
+) -> DrawResult {
     let (ylab, xlab, margin, caption) = (px(70), px(50), px(12), px(34));
     let (w, h) = area.dim_in_pixel();
     let pw = w.saturating_sub(ylab + 2 * margin).max(10) as f64;
@@ -1147,7 +1148,7 @@ fn inner_label(axis: &str, v: f64, center: f64, half: f64) -> String {
 }
 
 /// A 3D view, z up, equal scales on the three axes.
-fn draw_3d(area: &Area, p: &Paths, b: [(f64, f64); 3]) -> Res {
+fn draw_3d(area: &Area, p: &Paths, b: [(f64, f64); 3]) -> DrawResult {
     let r = b.iter().map(|a| a.1).fold(0.0, f64::max) * 1.05;
     let rng = |k: usize| (b[k].0 - r)..(b[k].0 + r);
     // plotters' 3D y axis is the vertical one: world (x, y, z) -> chart (x, z, y).
@@ -1212,7 +1213,7 @@ pub fn percentile_plot(
         return Err(format!("{}: nothing to plot", path.display()));
     }
     let x_max = pts.iter().flatten().map(|p| p.0).fold(10.0, f64::max);
-    let draw = |root: &Area| -> Res {
+    let draw = |root: &Area| -> DrawResult {
         let (plot, legend) = root.split_horizontally(px(980));
         let mut chart = ChartBuilder::on(&plot)
             .caption(title, font(20))
