@@ -36,7 +36,7 @@ use iceoryx2::node::Node;
 use igc::msg::{service, ActuatorMsg, FieldMsg, Header, SetpointMsg, StateMsg};
 use igc::scene::Scene;
 use igc_runtime::args::{Clock, ProcessArgs};
-use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Turn};
+use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Opening, Turn};
 use igc_runtime::ipc::{self, process::RECORDER, Res, Sub, Svc, QUEUE_DEPTH};
 use join::{Joiner, RowCounts};
 use live::{ChannelSpec, Live, LiveReport};
@@ -50,7 +50,12 @@ use take::{Taker, ACTUATOR, FIELD, SETPOINT, STATE};
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    igc_runtime::executor::main_with(RECORDER, args.common.clone(), |cx| run(cx, &args))
+    igc_runtime::executor::observe(
+        RECORDER,
+        args.common.clone(),
+        |o| open_ports(o, &args),
+        |cx, opened| run(cx, &args, opened),
+    )
 }
 
 #[derive(Debug, Parser)]
@@ -683,12 +688,19 @@ impl Observer for Recorder {
     }
 }
 
-fn run(cx: &mut Context, args: &Args) -> Res<()> {
+/// What is opened before the recorder's wake-up listener: its queues, and the live view.
+struct Opened {
+    ports: Ports,
+    live: Option<Live>,
+    /// The bytes of the scenario as flown (the run's copy), for the MCAP attachment.
+    scenario_bytes: Vec<u8>,
+}
+
+fn open_ports(o: Opening<'_>, args: &Args) -> Res<Opened> {
     if !(1..=60_000).contains(&args.flush_ms) {
         return Err(format!("--flush-ms must be 1..=60000, got {}", args.flush_ms).into());
     }
-    let a = &cx.args;
-    // The bytes of the scenario as flown (the run's copy), for the MCAP attachment.
+    let a = o.args;
     let scenario_bytes =
         std::fs::read(&a.scenario).map_err(|e| format!("{}: {e}", a.scenario.display()))?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
@@ -698,7 +710,19 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
         Some(spec) => Some(start_live(spec)?),
         None => None,
     };
-    let ports = Ports::new(&cx.node, &a.run)?;
+    Ok(Opened {
+        ports: Ports::new(o.node, &a.run)?,
+        live,
+        scenario_bytes,
+    })
+}
+
+fn run(cx: &mut Context, args: &Args, opened: Opened) -> Res<()> {
+    let Opened {
+        ports,
+        live,
+        scenario_bytes,
+    } = opened;
     let mut recorder = open(cx, args, &scenario_bytes, ports, live)?;
     // At once: the report names this run before any row reaches the log, so a recorder
     // restarted after a kill appends instead of starting afresh.

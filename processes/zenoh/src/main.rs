@@ -26,7 +26,7 @@
 
 use clap::Parser;
 use igc_runtime::args::ProcessArgs;
-use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Turn};
+use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Opening, Turn};
 use igc_runtime::ipc::{self, Res, Waker, Woken};
 use igc_zenoh::counts::{get, Counts};
 use igc_zenoh::export::{self, Exporter};
@@ -116,7 +116,12 @@ const LAUNCH: &str = "launch";
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    igc_runtime::executor::main_with(ZENOH, args.common.clone(), |cx| run(cx, &args))
+    igc_runtime::executor::observe(
+        ZENOH,
+        args.common.clone(),
+        |o| open_gateway(o, &args),
+        |cx, opened| run(cx, &args, opened),
+    )
 }
 
 #[derive(Debug, Serialize)]
@@ -274,7 +279,7 @@ fn watch_remote_stop(
         .map_err(|e| format!("declaring the Zenoh subscriber {key}: {}", in_words(&e)))?)
 }
 
-fn run(cx: &mut Context, args: &Args) -> Res<()> {
+fn open_gateway(o: Opening<'_>, args: &Args) -> Res<Opened> {
     let (exports, imports) = routes(args)?;
     let run = args.common.run.clone();
     let from_run = args.from_run.clone().unwrap_or_else(|| run.clone());
@@ -293,7 +298,7 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
             topics: imports.clone(),
             keys: imports.iter().map(|&t| topics::key(&from_run, t)).collect(),
             first_count: exports.len(),
-            divider: cx.schedule.divider,
+            divider: o.schedule.divider,
             here: args.part.map(Part::processes),
             hold_max: args.queue as usize,
         },
@@ -301,7 +306,7 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
     )?;
     let subscribers = subscribe_imports(&session, &importer, &imports, &from_run)?;
     let stopped_remotely = Arc::new(AtomicBool::new(false));
-    let _stop_sub = watch_remote_stop(&session, &from_run, stopped_remotely.clone())?;
+    let stop_sub = watch_remote_stop(&session, &from_run, stopped_remotely.clone())?;
     let link = match (args.launched, args.part) {
         (true, Some(part)) => Some(link::Link::open(
             &session,
@@ -311,7 +316,59 @@ fn run(cx: &mut Context, args: &Args) -> Res<()> {
         )?),
         _ => None,
     };
-    let waker = Waker::new(&cx.node, &run, if link.is_some() { &[LAUNCH] } else { &[] })?;
+    Ok(Opened {
+        session,
+        exports,
+        imports,
+        from_run,
+        directions,
+        counts,
+        exporter,
+        importer,
+        subscribers,
+        stop_sub,
+        stopped_remotely,
+        link,
+    })
+}
+
+/// What the gateway opens before its wake-up listener (the launcher counts it connected once
+/// that is there): the Zenoh session, the export thread, the imports, and the link.
+struct Opened {
+    session: zenoh::Session,
+    exports: Vec<Topic>,
+    imports: Vec<Topic>,
+    /// The run whose keys are imported.
+    from_run: String,
+    /// (topic, direction, key) of each counter set.
+    directions: Vec<(Topic, &'static str, String)>,
+    counts: Arc<Vec<Counts>>,
+    exporter: Exporter,
+    importer: Arc<Importer>,
+    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// The other part's end.
+    stop_sub: zenoh::pubsub::Subscriber<()>,
+    stopped_remotely: Arc<AtomicBool>,
+    link: Option<link::Link>,
+}
+
+fn run(cx: &mut Context, args: &Args, opened: Opened) -> Res<()> {
+    let Opened {
+        session,
+        exports,
+        imports,
+        from_run,
+        directions,
+        counts,
+        exporter,
+        importer,
+        subscribers,
+        stop_sub: _stop_sub,
+        stopped_remotely,
+        link,
+    } = opened;
+    let run = &args.common.run;
+    let waker = Waker::new(&cx.node, run, if link.is_some() { &[LAUNCH] } else { &[] })?;
     say_routes(args, &from_run, &exports, &imports);
     // Standalone, the imports go out at once; launched, from START on (the local subscribers
     // are all connected by then, and the other part started too); joining a running set, at

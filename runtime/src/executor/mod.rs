@@ -26,7 +26,7 @@ mod source;
 
 pub use context::{main, main_with, Context};
 pub use node::run_node;
-pub use observer::{run_observer, End, Flow, Observer, Outside, Turn};
+pub use observer::{observe, run_observer, End, Flow, Observer, Opening, Outside, Turn};
 pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
 pub use source::{Pace, Source};

@@ -19,12 +19,72 @@
 //! never spins: with nothing queued it blocks until the next wake-up, tick or beat.
 
 use super::context::Context;
+use crate::args::{ProcessArgs, Schedule};
 use crate::error::Context as _;
-use crate::heartbeat::BEAT_EVERY_NS;
-use crate::ipc::{self, wake, Res, SharedSvc, Woken};
+use crate::heartbeat::{Heartbeat, BEAT_EVERY_NS};
+use crate::ipc::{self, wake, Inbox, Res, SharedSvc, Svc, Woken};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::Node;
+use igc::fault::FaultScript;
+use igc::scenario::Scenario;
 use std::time::{Duration, Instant};
+
+/// What an observer's `ports` are opened with: its node, arguments, scenario and schedule.
+pub struct Opening<'a> {
+    /// The process's iceoryx2 node.
+    pub node: &'a Node<Svc>,
+    /// Its arguments.
+    pub args: &'a ProcessArgs,
+    /// The scenario, as flown.
+    pub sc: &'a Scenario,
+    /// The schedule the scenario gives.
+    pub schedule: Schedule,
+}
+
+/// The `main` of an observer: [`super::main_with`], but `ports` (its inputs and outputs, and
+/// whatever must fail before they connect) are opened on the node before the wake-up listener
+/// and the heartbeat, because the launcher counts a process connected once its listener is
+/// there (another observer's subscribers must not stand in for this one's). `body` gets the
+/// context and what `ports` opened.
+pub fn observe<P>(
+    name: &'static str,
+    args: ProcessArgs,
+    ports: impl FnOnce(Opening<'_>) -> Res<P>,
+    body: impl FnOnce(&mut Context, P) -> Res<()>,
+) -> std::process::ExitCode {
+    ipc::init_logging();
+    let run = || -> Res<()> {
+        crate::signals::install()?;
+        let (sc, schedule) = args.load()?;
+        let node = ipc::node(&args.run, name)?;
+        let opened = ports(Opening {
+            node: &node,
+            args: &args,
+            sc: &sc,
+            schedule,
+        })?;
+        let inbox = Inbox::new(&node, &args.run, name)?;
+        let heartbeat = Heartbeat::new(&node, &args.run, name)?;
+        let mut cx = Context {
+            name,
+            script: FaultScript::new(&sc.faults),
+            args,
+            sc,
+            schedule,
+            node,
+            inbox,
+            heartbeat,
+        };
+        body(&mut cx, opened)
+    };
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            igc::say!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
 
 /// What an observer asks of the driver after a callback.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
