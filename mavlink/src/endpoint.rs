@@ -568,6 +568,49 @@ mod tests {
         }
     }
 
+    /// What `igc-gcs` writes: a message's frame is the `mavlink` crate's own MAVLink 2
+    /// encoding; the raw ACK's frame reads back as one valid frame; both, signed, keep their
+    /// header and payload and check with the key.
+    #[test]
+    fn an_answers_frame_is_the_dialects_encoding_and_signs_to_a_valid_frame() {
+        use crate::signing::{Check, Key, Signing};
+        let msg = MavMessage::HEARTBEAT(modes::heartbeat(&Observed::default()));
+        let mut want = Vec::new();
+        let h = MavHeader {
+            system_id: 7,
+            component_id: COMPONENT,
+            sequence: 9,
+        };
+        mavlink::write_v2_msg(&mut want, h, &msg).unwrap();
+        let answers = [
+            Answer::Message(msg),
+            Answer::UnsupportedCommand {
+                command: 45000,
+                to: header(255, 190),
+            },
+        ];
+        assert_eq!(answers[0].frame(7, 9), want);
+        let key = Key::from_passphrase("igc");
+        for a in &answers {
+            let plain = a.frame(7, 9);
+            let mut reader = FrameReader::new(Framing::Datagrams);
+            reader.push(&plain);
+            assert_eq!(
+                (reader.counters.frames, reader.counters.garbage_bytes),
+                (1, 0)
+            );
+            let mut signed = plain.clone();
+            Signing::new(key.clone(), 0).sign(&mut signed, 1_000);
+            let n = frame::HEADER_LEN_V2 + plain[1] as usize;
+            assert_eq!((&signed[3..n], signed.len()), (&plain[3..n], n + 2 + 13));
+            let mut reader = FrameReader::new(Framing::Datagrams);
+            reader.push(&signed);
+            assert_eq!(reader.counters.frames, 1, "{a:?}");
+            let check = Signing::new(key.clone(), 1).check(&signed, 1_000);
+            assert_eq!(check, Check::Valid, "{a:?}");
+        }
+    }
+
     #[test]
     #[allow(deprecated)] // the superseded requests ground stations still send
     fn every_command_is_acked_and_requested_messages_follow_the_ack() {
