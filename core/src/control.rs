@@ -21,7 +21,7 @@
 use crate::field::FieldSample;
 use crate::plant::{Actuation, PlantState};
 use crate::quat::{advance, left_jacobian_inv, omega_body_from_world, rotation_error, shortest};
-use crate::scenario::{InputMode, Scenario, YawSpec};
+use crate::spec::{ControlSpec, FieldSpec, GainsSpec, InputMode, VehicleSpec, YawSpec};
 use crate::vehicle::Vehicle;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
@@ -37,28 +37,115 @@ pub mod flags {
     pub const FIELD_RATE_BOUNDED: u8 = 8;
 }
 
-/// Gains of steps 1-2.
+/// Gains of steps 1-2 (`[gains]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OuterGains {
-    pub k_p: f64,
-    pub k_vi: f64,
-    pub k_v: f64,
+    k_p: f64,
+    k_vi: f64,
+    k_v: f64,
+}
+
+impl OuterGains {
+    /// `k_p`: position error gain, 1/s^2 (with `V_p`).
+    pub fn k_p(&self) -> f64 {
+        self.k_p
+    }
+    /// `k_vI`: velocity integral gain, 1/s^2.
+    pub fn k_vi(&self) -> f64 {
+        self.k_vi
+    }
+    /// `k_v`: velocity error gain, 1/s.
+    pub fn k_v(&self) -> f64 {
+        self.k_v
+    }
+}
+
+/// What steps 1-2 are built and retuned from: the gains, the airframe's mass and gravity, and
+/// the limits of `[control]` and `[field]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OuterParams {
+    gains: OuterGains,
+    mass: f64,
+    g: f64,
+    yaw: YawSpec,
+    max_tilt: f64,
+    min_accel: f64,
+    max_thrust: f64,
+    max_field_rate: f64,
+}
+
+impl OuterParams {
+    /// The outer loop's parameters from the file's tables (checked: `crate::scenario`).
+    pub fn from_specs(
+        gains: &GainsSpec,
+        vehicle: &VehicleSpec,
+        control: &ControlSpec,
+        field: &FieldSpec,
+    ) -> OuterParams {
+        OuterParams {
+            gains: OuterGains {
+                k_p: gains.k_p,
+                k_vi: gains.k_vi,
+                k_v: gains.k_v,
+            },
+            mass: vehicle.mass,
+            g: vehicle.g,
+            yaw: control.yaw.clone(),
+            max_tilt: control.max_tilt_deg.to_radians(),
+            min_accel: control.min_accel,
+            max_thrust: control.max_thrust,
+            max_field_rate: field.max_field_rate,
+        }
+    }
+
+    /// The gains `k_p`, `k_vI`, `k_v`.
+    pub fn gains(&self) -> &OuterGains {
+        &self.gains
+    }
+    /// Vehicle mass, kg.
+    pub fn mass(&self) -> f64 {
+        self.mass
+    }
+    /// Gravity, m/s^2 (world `-z`).
+    pub fn g(&self) -> f64 {
+        self.g
+    }
+    /// Where the heading comes from.
+    pub fn yaw(&self) -> &YawSpec {
+        &self.yaw
+    }
+    /// Largest tilt of the thrust axis from vertical, rad.
+    pub fn max_tilt(&self) -> f64 {
+        self.max_tilt
+    }
+    /// Below this `|a|` (m/s^2) the thrust direction is held.
+    pub fn min_accel(&self) -> f64 {
+        self.min_accel
+    }
+    /// Largest collective thrust, N (`inf`: unlimited).
+    pub fn max_thrust(&self) -> f64 {
+        self.max_thrust
+    }
+    /// Bound on `|F_dot|`, m/s^2.
+    pub fn max_field_rate(&self) -> f64 {
+        self.max_field_rate
+    }
 }
 
 /// Steps 1-2: from the state and the field to thrust and desired attitude.
 #[derive(Debug, Clone)]
 pub struct OuterLoop {
-    pub gains: OuterGains,
-    pub mass: f64,
-    pub g: f64,
-    pub yaw: YawSpec,
+    gains: OuterGains,
+    mass: f64,
+    g: f64,
+    yaw: YawSpec,
     /// rad
-    pub max_tilt: f64,
-    pub min_accel: f64,
-    pub max_thrust: f64,
-    pub max_field_rate: f64,
+    max_tilt: f64,
+    min_accel: f64,
+    max_thrust: f64,
+    max_field_rate: f64,
     /// `z_vI`, m.
-    pub z_vi: Vector3<f64>,
+    z_vi: Vector3<f64>,
     last_dir: Vector3<f64>,
     last: Option<(UnitQuaternion<f64>, Vector3<f64>)>,
 }
@@ -86,36 +173,52 @@ pub struct Setpoint {
 }
 
 impl OuterLoop {
-    pub fn from_scenario(sc: &Scenario) -> OuterLoop {
+    /// The outer loop at rest (no integral, vertical thrust axis, no previous attitude).
+    pub fn new(params: OuterParams) -> OuterLoop {
+        let OuterParams {
+            gains,
+            mass,
+            g,
+            yaw,
+            max_tilt,
+            min_accel,
+            max_thrust,
+            max_field_rate,
+        } = params;
         OuterLoop {
-            gains: OuterGains {
-                k_p: sc.gains.k_p,
-                k_vi: sc.gains.k_vi,
-                k_v: sc.gains.k_v,
-            },
-            mass: sc.vehicle.mass,
-            g: sc.vehicle.g,
-            yaw: sc.control.yaw.clone(),
-            max_tilt: sc.control.max_tilt_deg.to_radians(),
-            min_accel: sc.control.min_accel,
-            max_thrust: sc.control.max_thrust,
-            max_field_rate: sc.field.max_field_rate,
+            gains,
+            mass,
+            g,
+            yaw,
+            max_tilt,
+            min_accel,
+            max_thrust,
+            max_field_rate,
             z_vi: Vector3::zeros(),
             last_dir: Vector3::z(),
             last: None,
         }
     }
 
-    /// Takes a retuned scenario's gains and limits (`crate::tuning`), keeping `z_vI` and the
-    /// last thrust direction.
-    pub fn retune(&mut self, sc: &Scenario) {
-        let fresh = OuterLoop::from_scenario(sc);
-        self.gains = fresh.gains;
-        self.yaw = fresh.yaw;
-        self.max_tilt = fresh.max_tilt;
-        self.min_accel = fresh.min_accel;
-        self.max_thrust = fresh.max_thrust;
-        self.max_field_rate = fresh.max_field_rate;
+    /// Takes retuned gains and limits (`crate::tuning`), keeping `z_vI` and the last thrust
+    /// direction.
+    pub fn retune(&mut self, params: OuterParams) {
+        self.gains = params.gains;
+        self.yaw = params.yaw;
+        self.max_tilt = params.max_tilt;
+        self.min_accel = params.min_accel;
+        self.max_thrust = params.max_thrust;
+        self.max_field_rate = params.max_field_rate;
+    }
+
+    /// The gains in force.
+    pub fn gains(&self) -> &OuterGains {
+        &self.gains
+    }
+
+    /// The velocity integral `z_vI`, m.
+    pub fn z_vi(&self) -> Vector3<f64> {
+        self.z_vi
     }
 
     /// `V_{p,v} = k_p V_p + 1/2 k_vI |z_vI|^2 + 1/2 |z_v|^2`.
@@ -230,22 +333,77 @@ impl OuterLoop {
     }
 }
 
-/// Gains of steps 3-4.
+/// Gains of steps 3-4 (`[gains]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct InnerGains {
-    pub k_o: f64,
-    pub k_wi: f64,
-    pub k_w: f64,
+    k_o: f64,
+    k_wi: f64,
+    k_w: f64,
+}
+
+impl InnerGains {
+    /// `k_o`: attitude error gain, 1/s.
+    pub fn k_o(&self) -> f64 {
+        self.k_o
+    }
+    /// `k_wI`: angular rate integral gain, 1/s^2.
+    pub fn k_wi(&self) -> f64 {
+        self.k_wi
+    }
+    /// `k_w`: angular rate error gain, 1/s.
+    pub fn k_w(&self) -> f64 {
+        self.k_w
+    }
+}
+
+/// What steps 3-4 are built and retuned from: the gains, the input mode and the airframe.
+#[derive(Debug, Clone)]
+pub struct InnerParams {
+    gains: InnerGains,
+    mode: InputMode,
+    vehicle: Vehicle,
+}
+
+impl InnerParams {
+    /// The inner loop's parameters from the file's tables (checked: `crate::scenario`).
+    pub fn from_specs(
+        gains: &GainsSpec,
+        control: &ControlSpec,
+        vehicle: &VehicleSpec,
+    ) -> InnerParams {
+        InnerParams {
+            gains: InnerGains {
+                k_o: gains.k_o,
+                k_wi: gains.k_wi,
+                k_w: gains.k_w,
+            },
+            mode: control.mode,
+            vehicle: Vehicle::from_spec(vehicle),
+        }
+    }
+
+    /// The gains `k_o`, `k_wI`, `k_w`.
+    pub fn gains(&self) -> &InnerGains {
+        &self.gains
+    }
+    /// Torque or body-rate commands.
+    pub fn mode(&self) -> InputMode {
+        self.mode
+    }
+    /// The airframe (mass, inertia, rotors).
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
 }
 
 /// Steps 3-4 (torque mode) or step 3 (rate mode).
 #[derive(Debug, Clone)]
 pub struct InnerLoop {
-    pub gains: InnerGains,
-    pub mode: InputMode,
-    pub vehicle: Vehicle,
+    gains: InnerGains,
+    mode: InputMode,
+    vehicle: Vehicle,
     /// `z_wI`, rad.
-    pub z_wi: Vector3<f64>,
+    z_wi: Vector3<f64>,
 }
 
 /// What the inner loop commands, with its errors for logs.
@@ -264,22 +422,39 @@ pub struct InnerOutput {
 }
 
 impl InnerLoop {
-    pub fn from_scenario(sc: &Scenario) -> InnerLoop {
+    /// The inner loop at rest (no integral).
+    pub fn new(params: InnerParams) -> InnerLoop {
         InnerLoop {
-            gains: InnerGains {
-                k_o: sc.gains.k_o,
-                k_wi: sc.gains.k_wi,
-                k_w: sc.gains.k_w,
-            },
-            mode: sc.control.mode,
-            vehicle: Vehicle::from_spec(&sc.vehicle),
+            gains: params.gains,
+            mode: params.mode,
+            vehicle: params.vehicle,
             z_wi: Vector3::zeros(),
         }
     }
 
-    /// Takes a retuned scenario's gains (`crate::tuning`), keeping `z_wI`.
-    pub fn retune(&mut self, sc: &Scenario) {
-        self.gains = InnerLoop::from_scenario(sc).gains;
+    /// Takes retuned gains (`crate::tuning`), keeping `z_wI`.
+    pub fn retune(&mut self, params: InnerParams) {
+        self.gains = params.gains;
+    }
+
+    /// The gains in force.
+    pub fn gains(&self) -> &InnerGains {
+        &self.gains
+    }
+
+    /// Torque or body-rate commands.
+    pub fn mode(&self) -> InputMode {
+        self.mode
+    }
+
+    /// The airframe it controls.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// The angular rate integral `z_wI`, rad.
+    pub fn z_wi(&self) -> Vector3<f64> {
+        self.z_wi
     }
 
     /// `V_{o,w} = k_o V_o + 1/2 k_wI |z_wI|^2 + 1/2 |z_w|^2`.
@@ -513,7 +688,7 @@ mod tests {
         let mut last = f64::INFINITY;
         let mut first = None;
         for _ in 0..3000 {
-            let out = inner.step(&plant.state, &sp, 1e-3);
+            let out = inner.step(plant.state(), &sp, 1e-3);
             assert!(
                 out.v_ow <= last * (1.0 + 1e-9),
                 "V_ow rose from {last} to {}",

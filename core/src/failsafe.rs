@@ -7,7 +7,7 @@
 use crate::control::{InnerOutput, OuterLoop, Setpoint};
 use crate::field::{FieldSample, Mode};
 use crate::plant::{Actuation, PlantState};
-use crate::scenario::{InputMode, Scenario};
+use crate::spec::{ControlSpec, FailsafeSpec, InputMode, VehicleSpec};
 use crate::vehicle::Vehicle;
 use nalgebra::{Matrix3, Vector3};
 
@@ -127,6 +127,65 @@ pub fn as_output(actuation: Actuation) -> InnerOutput {
     }
 }
 
+/// What the watchdogs are built from: the budgets of `[failsafe]` (s), the hold and descent,
+/// the airframe's hover thrust and the input mode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FailsafeParams {
+    setpoint_budget: f64,
+    field_budget: f64,
+    command_budget: f64,
+    hold: f64,
+    descent_speed: f64,
+    mass: f64,
+    g: f64,
+    mode: InputMode,
+}
+
+impl FailsafeParams {
+    /// The watchdogs' parameters from the file's tables (checked: `crate::scenario`).
+    pub fn from_specs(
+        failsafe: &FailsafeSpec,
+        vehicle: &VehicleSpec,
+        control: &ControlSpec,
+    ) -> FailsafeParams {
+        FailsafeParams {
+            setpoint_budget: failsafe.setpoint_budget(),
+            field_budget: failsafe.field_budget(),
+            command_budget: failsafe.command_budget(),
+            hold: failsafe.hold_s,
+            descent_speed: failsafe.descent_speed,
+            mass: vehicle.mass,
+            g: vehicle.g,
+            mode: control.mode,
+        }
+    }
+
+    /// Age past which a setpoint is stale, s.
+    pub fn setpoint_budget(&self) -> f64 {
+        self.setpoint_budget
+    }
+    /// Age past which a field sample is stale, s.
+    pub fn field_budget(&self) -> f64 {
+        self.field_budget
+    }
+    /// Age past which an actuator command is stale, s.
+    pub fn command_budget(&self) -> f64 {
+        self.command_budget
+    }
+    /// How long the level hold lasts before the descent, s.
+    pub fn hold(&self) -> f64 {
+        self.hold
+    }
+    /// Speed of the controlled descent, m/s (down).
+    pub fn descent_speed(&self) -> f64 {
+        self.descent_speed
+    }
+    /// Torque or body-rate commands.
+    pub fn mode(&self) -> InputMode {
+        self.mode
+    }
+}
+
 /// Inner-loop watchdog on the setpoint: within budget the latest setpoint is used; past it a
 /// level attitude (current heading) at hover thrust for `hold_s`, then a controlled descent at
 /// `descent_speed`. Ages are plant time, so lockstep and real time behave alike.
@@ -142,13 +201,14 @@ pub struct SetpointGuard {
 }
 
 impl SetpointGuard {
-    pub fn new(sc: &Scenario) -> Self {
+    /// The watchdog, not engaged.
+    pub fn new(params: &FailsafeParams) -> Self {
         Self {
-            budget: sc.failsafe.setpoint_budget(),
-            hold: sc.failsafe.hold_s,
-            descent_speed: sc.failsafe.descent_speed,
-            mass: sc.vehicle.mass,
-            g: sc.vehicle.g,
+            budget: params.setpoint_budget,
+            hold: params.hold,
+            descent_speed: params.descent_speed,
+            mass: params.mass,
+            g: params.g,
             engaged_at: None,
         }
     }
@@ -204,9 +264,10 @@ pub struct FieldGuard {
 const HOVER_GAIN: f64 = 1.0;
 
 impl FieldGuard {
-    pub fn new(sc: &Scenario) -> Self {
+    /// The watchdog, not engaged.
+    pub fn new(params: &FailsafeParams) -> Self {
         Self {
-            budget: sc.failsafe.field_budget(),
+            budget: params.field_budget,
             hold_at: None,
         }
     }
@@ -249,10 +310,11 @@ pub struct CommandGuard {
 }
 
 impl CommandGuard {
-    pub fn new(sc: &Scenario) -> Self {
+    /// The watchdog.
+    pub fn new(params: &FailsafeParams) -> Self {
         Self {
-            budget: sc.failsafe.command_budget(),
-            mode: sc.control.mode,
+            budget: params.command_budget,
+            mode: params.mode,
         }
     }
 
@@ -370,6 +432,7 @@ impl FaultLog {
 mod tests {
     use super::*;
     use crate::control::InnerLoop;
+    use crate::scenario::Scenario;
 
     fn scenario(name: &str) -> Scenario {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -385,12 +448,12 @@ mod tests {
     #[test]
     fn setpoint_guard_passes_fresh_setpoints_then_holds_level_then_descends() {
         let sc = scenario("paper-simulink");
-        let mut plant = crate::sim::plant(&sc);
+        let mut plant = crate::plant::Plant::from_scenario(&sc);
         let mut inner = InnerLoop::from_scenario(&sc);
-        let mut guard = SetpointGuard::new(&sc);
+        let mut guard = SetpointGuard::new(&FailsafeParams::from_scenario(&sc));
         let dt = 1.0 / sc.rates.plant_hz;
         // A fresh setpoint passes unchanged.
-        let x0 = plant.state;
+        let x0 = *plant.state();
         let (tilted, _) = guard.setpoint(&x0, None);
         let fresh = Setpoint {
             t: x0.t,
@@ -401,8 +464,8 @@ mod tests {
         // Stale from t = 0 on: level hold for hold_s, then the descent.
         let mut codes = Vec::new();
         let mut vz_level = None;
-        while plant.state.t < sc.failsafe.hold_s + 8.0 {
-            let x = plant.state;
+        while plant.state().t < sc.failsafe.hold_s + 8.0 {
+            let x = *plant.state();
             let (sp, code) = guard.setpoint(&x, Some(&fresh));
             codes.push((x.t, code));
             let out = inner.step(&x, &sp, dt);
@@ -434,7 +497,7 @@ mod tests {
             };
             assert_eq!(code, want, "at t = {t}");
         }
-        let x = plant.state;
+        let x = *plant.state();
         assert!(
             (x.v.z + sc.failsafe.descent_speed).abs() < 0.01,
             "descends at the set speed: vz {}",
@@ -447,16 +510,16 @@ mod tests {
     fn field_guard_hovers_at_the_last_position_against_a_constant_disturbance() {
         let mut sc = scenario("paper-simulink");
         sc.disturbances[0].t_start = 0.0;
-        let mut plant = crate::sim::plant(&sc);
+        let mut plant = crate::plant::Plant::from_scenario(&sc);
         let mut outer = OuterLoop::from_scenario(&sc);
         let mut inner = InnerLoop::from_scenario(&sc);
-        let mut guard = FieldGuard::new(&sc);
+        let mut guard = FieldGuard::new(&FailsafeParams::from_scenario(&sc));
         let dt = 1.0 / sc.rates.plant_hz;
         let divider = sc.rates.outer_divider();
-        let p_hold = plant.state.p;
+        let p_hold = plant.state().p;
         let mut sp = None;
         for k in 0..(40.0 / dt) as u64 {
-            let x = plant.state;
+            let x = *plant.state();
             if k % divider == 0 {
                 let (field, code) = guard.field(&x, None);
                 assert_eq!(code, FIELD_STALE);
@@ -466,7 +529,7 @@ mod tests {
             let out = inner.step(&x, sp.as_ref().unwrap(), dt);
             plant.step(&out.actuation, dt);
         }
-        let x = plant.state;
+        let x = *plant.state();
         assert!((x.p - p_hold).norm() < 0.01, "{:?}", x.p - p_hold);
         assert!(x.v.norm() < 0.01, "{:?}", x.v);
     }
@@ -495,7 +558,7 @@ mod tests {
     #[test]
     fn command_guard_idles_the_motors_past_its_budget() {
         let sc = scenario("paper-obstacles");
-        let guard = CommandGuard::new(&sc);
+        let guard = CommandGuard::new(&FailsafeParams::from_scenario(&sc));
         let cmd = safe_command(sc.control.mode, &Vehicle::from_spec(&sc.vehicle));
         let b = sc.failsafe.command_budget();
         assert_eq!(guard.command(1.0 + 0.5 * b, Some((1.0, cmd))), (cmd, 0));

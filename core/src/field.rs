@@ -22,7 +22,7 @@
 
 use crate::curve::{ClosestPointTracker, Curve, CurvePoint};
 use crate::obstacle::{NearestObstacle, ObstacleSet};
-use crate::scenario::Scenario;
+use crate::spec::{FieldSpec, GainsSpec};
 use nalgebra::{Matrix3, Vector3};
 use std::f64::consts::FRAC_2_PI;
 
@@ -53,22 +53,72 @@ impl Mode {
 /// Smallest tangential speed fraction kept along the committed way around an obstacle.
 pub const MIN_TANGENT: f64 = 0.2;
 
-/// Field parameters (the paper's names).
+/// Field parameters (the paper's names): what the field is built and retuned from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldParams {
     /// m/s
-    pub v_r: f64,
+    v_r: f64,
     /// 1/m
-    pub k_g: f64,
+    k_g: f64,
     /// 1/m
-    pub k_g_obstacle: f64,
+    k_g_obstacle: f64,
     /// m
-    pub lambda: f64,
-    pub d_in: f64,
-    pub d_in0: f64,
+    lambda: f64,
+    d_in: f64,
+    d_in0: f64,
     /// Finite-difference steps, m and s.
-    pub step_p: f64,
-    pub step_t: f64,
+    step_p: f64,
+    step_t: f64,
+}
+
+impl FieldParams {
+    /// The field's parameters from the file's `[gains]` and `[field]` (checked:
+    /// `crate::scenario`; also a retuned pair: `crate::tuning`).
+    pub fn from_specs(gains: &GainsSpec, field: &FieldSpec) -> FieldParams {
+        FieldParams {
+            v_r: gains.v_r,
+            k_g: gains.k_g,
+            k_g_obstacle: field.k_g_obstacle.unwrap_or(gains.k_g),
+            lambda: field.lambda,
+            d_in: field.d_in,
+            d_in0: field.d_in0,
+            step_p: field.jacobian_step_p,
+            step_t: field.jacobian_step_t,
+        }
+    }
+
+    /// `v_r`: the speed the field asks for, m/s.
+    pub fn v_r(&self) -> f64 {
+        self.v_r
+    }
+    /// `k_g`: the curve field's convergence gain, 1/m.
+    pub fn k_g(&self) -> f64 {
+        self.k_g
+    }
+    /// The obstacle field's convergence gain, 1/m (`k_g` unless set).
+    pub fn k_g_obstacle(&self) -> f64 {
+        self.k_g_obstacle
+    }
+    /// `lambda`: the distance kept from an obstacle's surface, m.
+    pub fn lambda(&self) -> f64 {
+        self.lambda
+    }
+    /// `d_in`: inside this distance to an obstacle (m) an approach is avoided.
+    pub fn d_in(&self) -> f64 {
+        self.d_in
+    }
+    /// `d_in0`: beyond this distance to an obstacle (m) the curve field alone applies.
+    pub fn d_in0(&self) -> f64 {
+        self.d_in0
+    }
+    /// Position step of the finite differences of `dF/dp`, m.
+    pub fn step_p(&self) -> f64 {
+        self.step_p
+    }
+    /// Time step of the finite difference of `dF/dt`, s.
+    pub fn step_t(&self) -> f64 {
+        self.step_t
+    }
 }
 
 /// The way around the current obstacle, fixed for one avoidance episode.
@@ -131,9 +181,9 @@ pub struct FieldSample {
 /// Curve, obstacles and parameters: the pure part of the field.
 #[derive(Debug, Clone)]
 pub struct VectorField {
-    pub curve: Curve,
-    pub obstacles: ObstacleSet,
-    pub params: FieldParams,
+    curve: Curve,
+    obstacles: ObstacleSet,
+    params: FieldParams,
 }
 
 fn unit_or_zero(v: &Vector3<f64>) -> Vector3<f64> {
@@ -159,31 +209,34 @@ fn eta(s: &Vector3<f64>, t: &Vector3<f64>, v_r: f64) -> Option<f64> {
     (disc >= 0.0).then(|| -st + disc.sqrt())
 }
 
-impl FieldParams {
-    /// The field's parameters of a checked scenario (also a retuned one: `crate::tuning`).
-    pub fn of(sc: &Scenario) -> FieldParams {
-        FieldParams {
-            v_r: sc.gains.v_r,
-            k_g: sc.gains.k_g,
-            k_g_obstacle: sc.field.k_g_obstacle.unwrap_or(sc.gains.k_g),
-            lambda: sc.field.lambda,
-            d_in: sc.field.d_in,
-            d_in0: sc.field.d_in0,
-            step_p: sc.field.jacobian_step_p,
-            step_t: sc.field.jacobian_step_t,
+impl VectorField {
+    /// The field of a curve and obstacles with its parameters.
+    pub fn new(curve: Curve, obstacles: ObstacleSet, params: FieldParams) -> VectorField {
+        VectorField {
+            curve,
+            obstacles,
+            params,
         }
     }
-}
 
-impl VectorField {
-    /// The field of a checked scenario, from the curve and obstacles it built (the scenario
-    /// reported their errors, so this cannot fail).
-    pub fn from_scenario(sc: &Scenario) -> VectorField {
-        VectorField {
-            curve: sc.curve.built().clone(),
-            obstacles: sc.obstacles.built().clone(),
-            params: FieldParams::of(sc),
-        }
+    /// The curve followed.
+    pub fn curve(&self) -> &Curve {
+        &self.curve
+    }
+
+    /// The obstacles avoided.
+    pub fn obstacles(&self) -> &ObstacleSet {
+        &self.obstacles
+    }
+
+    /// The parameters in force.
+    pub fn params(&self) -> &FieldParams {
+        &self.params
+    }
+
+    /// Takes retuned parameters (`crate::tuning`); curve and obstacles stay.
+    pub fn retune(&mut self, params: FieldParams) {
+        self.params = params;
     }
 
     /// The curve field `Phi` (eqs. 11-15) at `p`, given the closest point.
@@ -391,7 +444,7 @@ impl VectorField {
 /// The guidance step: field, derivatives and the state that makes them cheap and decisive.
 #[derive(Debug, Clone)]
 pub struct Guidance {
-    pub field: VectorField,
+    field: VectorField,
     tracker: ClosestPointTracker,
     circulation: Option<Circulation>,
     psi_field: f64,
@@ -407,8 +460,20 @@ impl Guidance {
         }
     }
 
+    /// The way around the current obstacle, if avoiding one.
     pub fn circulation(&self) -> Option<&Circulation> {
         self.circulation.as_ref()
+    }
+
+    /// The field it steps.
+    pub fn field(&self) -> &VectorField {
+        &self.field
+    }
+
+    /// Takes retuned field parameters (`crate::tuning`), keeping the tracker and the
+    /// circulation.
+    pub fn retune(&mut self, params: FieldParams) {
+        self.field.retune(params);
     }
 
     /// One guidance step at the vehicle position `p` and plant time `t`.

@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod msg;
 pub mod node;
 pub mod obstacle;
+pub mod param;
 pub mod plant;
 pub mod quat;
 pub mod rotors;

@@ -7,6 +7,8 @@
 //! allocator gave up to the rotor limits) for any vehicle with a rotor model. A scenario
 //! without a rotor model logs exactly the columns it logged before rotor geometries existed.
 
+use crate::msg::ParamsMsg;
+use crate::param::{source, status, Param};
 use crate::rotors::{RotorForces, MAX_ROTORS};
 
 /// One logged instant. Vectors are world frame unless named `_body`.
@@ -209,7 +211,7 @@ impl Layout {
     }
 
     /// The columns of a scenario's vehicle.
-    pub fn of(sc: &crate::scenario::Scenario) -> Layout {
+    pub fn from_scenario(sc: &crate::scenario::Scenario) -> Layout {
         Layout::for_rotors(sc.vehicle.built().rotors.as_ref().map(|r| r.count()))
     }
 
@@ -448,6 +450,38 @@ pub fn read_csv_from<R: std::io::Read>(r: R) -> Result<Vec<LogRow>, String> {
         rows.push(row);
     }
     Ok(rows)
+}
+
+/// The header of `params.csv` (one row per change, written by `igc sim` and the recorder
+/// byte for byte alike), `\n` included.
+pub const PARAMS_CSV_HEADER: &str = "t,rev,name,value,previous,source,status,request_id,seq\n";
+
+/// One row of `params.csv`: the plant time from which the change is in force (the state it
+/// came with), the revision, the parameter, the value asked for, the one before, who asked,
+/// `applied` or `refused` (the set unchanged), the ground station's request id (0 scripted),
+/// and the message's number (`header.seq`: 0, 1, 2, ... over every change, applied or
+/// refused; a gap is a change the writer never got).
+pub fn params_csv_line(m: &ParamsMsg) -> String {
+    let mut line = String::new();
+    let num = |x: f64, line: &mut String| {
+        format_f64(x, line);
+        line.push(',');
+    };
+    num(m.header.t, &mut line);
+    line.push_str(&format!("{},", m.rev));
+    line.push_str(Param::from_index(m.param).map_or("*", Param::name));
+    line.push(',');
+    num(m.requested, &mut line);
+    num(m.previous, &mut line);
+    line.push_str(source::name(m.source));
+    line.push(',');
+    line.push_str(if m.status == status::APPLIED {
+        "applied"
+    } else {
+        "refused"
+    });
+    line.push_str(&format!(",{},{}\n", m.request_id, m.header.seq));
+    line
 }
 
 #[cfg(test)]

@@ -185,7 +185,7 @@ pub struct ParamsMsg {
     /// The value asked for (applied: the value now in force).
     pub requested: f64,
     /// Every parameter's value in force, by index.
-    pub values: [f64; crate::tuning::COUNT],
+    pub values: [f64; crate::param::COUNT],
 }
 
 impl Default for ParamsMsg {
@@ -202,7 +202,7 @@ impl Default for ParamsMsg {
             _pad2: [0; 4],
             previous: 0.0,
             requested: 0.0,
-            values: [0.0; crate::tuning::COUNT],
+            values: [0.0; crate::param::COUNT],
         }
     }
 }

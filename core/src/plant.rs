@@ -101,11 +101,11 @@ impl Disturbances {
 /// The plant: vehicle, disturbances, state; `step` advances by `dt`.
 #[derive(Debug, Clone)]
 pub struct Plant {
-    pub vehicle: Vehicle,
-    pub disturbances: Disturbances,
-    pub state: PlantState,
+    vehicle: Vehicle,
+    disturbances: Disturbances,
+    state: PlantState,
     /// RK4 sub-steps per `step`.
-    pub substeps: u32,
+    substeps: u32,
 }
 
 /// Time derivative of `(p, v, o, omega)`.
@@ -137,6 +137,26 @@ impl Rigid {
 }
 
 impl Plant {
+    /// The state now.
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// The airframe simulated.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// The external forces and torques applied.
+    pub fn disturbances(&self) -> &Disturbances {
+        &self.disturbances
+    }
+
+    /// RK4 sub-steps per [`Plant::step`].
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
     pub fn new(
         vehicle: Vehicle,
         disturbances: Disturbances,

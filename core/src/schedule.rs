@@ -15,7 +15,7 @@ pub struct Schedule {
 }
 
 impl Schedule {
-    pub fn of(sc: &Scenario) -> Schedule {
+    pub fn from_scenario(sc: &Scenario) -> Schedule {
         Schedule {
             dt: 1.0 / sc.rates.plant_hz,
             divider: sc.rates.outer_divider(),

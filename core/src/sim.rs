@@ -14,36 +14,12 @@ use crate::field::FieldSample;
 use crate::log::LogRow;
 use crate::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
 use crate::node::{GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
-use crate::plant::{AppliedWrench, Disturbances, Plant, PlantState};
+use crate::plant::{AppliedWrench, PlantState};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 use crate::tuning::{Retuner, Tuning};
 use crate::vehicle::Vehicle;
-use nalgebra::{UnitQuaternion, Vector3, Vector4};
-
-/// Initial plant state of a scenario.
-pub fn initial_state(sc: &Scenario) -> PlantState {
-    let i = &sc.initial;
-    let [w, x, y, z] = i.orientation;
-    PlantState {
-        t: 0.0,
-        p: i.position.into(),
-        v: i.velocity.into(),
-        o: UnitQuaternion::from_quaternion(Vector4::new(x, y, z, w).into()),
-        omega_world: i.omega_world.into(),
-        rotor_forces: [0.0; crate::rotors::MAX_ROTORS],
-    }
-}
-
-/// The plant of a scenario.
-pub fn plant(sc: &Scenario) -> Plant {
-    Plant::new(
-        Vehicle::from_spec(&sc.vehicle),
-        Disturbances::from_specs(&sc.disturbances),
-        initial_state(sc),
-        sc.rates.plant_substeps,
-    )
-}
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// The log row of one state with what was computed from it.
 pub fn log_row(
@@ -165,15 +141,15 @@ fn run_node<N: Node>(
 
 impl Simulation {
     pub fn from_scenario(sc: &Scenario) -> Simulation {
-        let schedule = Schedule::of(sc);
+        let schedule = Schedule::from_scenario(sc);
         let script = FaultScript::new(&sc.faults);
-        let mut plant = PlantNode::new(sc);
+        let mut plant = PlantNode::from_scenario(sc);
         let state = plant.state();
         let mut sim = Simulation {
             plant,
-            guidance: GuidanceNode::new(sc),
-            outer: OuterNode::new(sc),
-            inner: InnerNode::new(sc),
+            guidance: GuidanceNode::from_scenario(sc),
+            outer: OuterNode::from_scenario(sc),
+            inner: InnerNode::from_scenario(sc),
             schedule,
             dt: schedule.dt,
             divider: schedule.divider,
@@ -181,8 +157,12 @@ impl Simulation {
             steps: schedule.steps,
             inlets: Inlets::new(&script),
             script,
-            tuning: Tuning::new(sc),
-            retuners: [Retuner::new(sc), Retuner::new(sc), Retuner::new(sc)],
+            tuning: Tuning::from_scenario(sc),
+            retuners: [
+                Retuner::from_scenario(sc),
+                Retuner::from_scenario(sc),
+                Retuner::from_scenario(sc),
+            ],
             param_changes: Vec::new(),
             state,
             field: None,
@@ -223,7 +203,7 @@ impl Simulation {
 
     /// The plant state now.
     pub fn plant_state(&self) -> PlantState {
-        self.plant.model.state
+        *self.plant.model().state()
     }
 
     /// The failsafe episodes and rejections of each node (as the processes write them).
@@ -328,7 +308,7 @@ impl Simulation {
     /// Whether the plant state is no longer finite (gains or a vehicle the law cannot fly: the
     /// state grows to infinity, then NaN, and every row after it is NaN).
     pub fn diverged(&self) -> Option<Diverged> {
-        let x = &self.plant.model.state;
+        let x = &self.plant.model().state();
         let finite = x.p.iter().all(|v| v.is_finite())
             && x.v.iter().all(|v| v.is_finite())
             && x.o.coords.iter().all(|v| v.is_finite())

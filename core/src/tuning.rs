@@ -13,261 +13,10 @@
 //! say, a change may not set.
 
 use crate::msg::{Header, ParamRequestMsg, ParamsMsg};
-use crate::scenario::{Invalid, Scenario, YawSpec};
+pub use crate::param::{source, status, Param, ParamSet, COUNT};
+pub use crate::scenario::Refused;
+use crate::scenario::Scenario;
 pub use crate::spec::ParamChangeSpec;
-
-/// A parameter that can be changed while the set flies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Param {
-    VR,
-    KG,
-    KP,
-    KVi,
-    KV,
-    KO,
-    KWi,
-    KW,
-    Lambda,
-    DIn,
-    DIn0,
-    KGObstacle,
-    MaxFieldRate,
-    JacobianStepP,
-    JacobianStepT,
-    MaxTiltDeg,
-    MinAccel,
-    MaxThrust,
-    PsiD,
-}
-
-/// How many [`Param`]s there are.
-pub const COUNT: usize = 19;
-
-impl Param {
-    /// Every parameter, in index order (the order of `PARAM_VALUE.param_index` when present).
-    pub const ALL: [Param; COUNT] = [
-        Param::VR,
-        Param::KG,
-        Param::KP,
-        Param::KVi,
-        Param::KV,
-        Param::KO,
-        Param::KWi,
-        Param::KW,
-        Param::Lambda,
-        Param::DIn,
-        Param::DIn0,
-        Param::KGObstacle,
-        Param::MaxFieldRate,
-        Param::JacobianStepP,
-        Param::JacobianStepT,
-        Param::MaxTiltDeg,
-        Param::MinAccel,
-        Param::MaxThrust,
-        Param::PsiD,
-    ];
-
-    /// The name a ground station shows (at most 16 characters, MAVLink's `param_id`).
-    pub fn name(self) -> &'static str {
-        self.key().rsplit('.').next().unwrap_or("")
-    }
-
-    /// The scenario key it sets (`gains.k_v`).
-    pub fn key(self) -> &'static str {
-        match self {
-            Param::VR => "gains.v_r",
-            Param::KG => "gains.k_g",
-            Param::KP => "gains.k_p",
-            Param::KVi => "gains.k_vi",
-            Param::KV => "gains.k_v",
-            Param::KO => "gains.k_o",
-            Param::KWi => "gains.k_wi",
-            Param::KW => "gains.k_w",
-            Param::Lambda => "field.lambda",
-            Param::DIn => "field.d_in",
-            Param::DIn0 => "field.d_in0",
-            Param::KGObstacle => "field.k_g_obstacle",
-            Param::MaxFieldRate => "field.max_field_rate",
-            Param::JacobianStepP => "field.jacobian_step_p",
-            Param::JacobianStepT => "field.jacobian_step_t",
-            Param::MaxTiltDeg => "control.max_tilt_deg",
-            Param::MinAccel => "control.min_accel",
-            Param::MaxThrust => "control.max_thrust",
-            Param::PsiD => "control.yaw.psi_d",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Param> {
-        Param::ALL.into_iter().find(|p| p.name() == name)
-    }
-
-    pub fn from_index(i: u8) -> Option<Param> {
-        Param::ALL.get(i as usize).copied()
-    }
-
-    /// Its value in `sc`; `None` when the scenario does not have it (`max_thrust` unlimited,
-    /// `psi_d` with the yaw from the field).
-    pub fn get(self, sc: &Scenario) -> Option<f64> {
-        let (g, f, c) = (&sc.gains, &sc.field, &sc.control);
-        Some(match self {
-            Param::VR => g.v_r,
-            Param::KG => g.k_g,
-            Param::KP => g.k_p,
-            Param::KVi => g.k_vi,
-            Param::KV => g.k_v,
-            Param::KO => g.k_o,
-            Param::KWi => g.k_wi,
-            Param::KW => g.k_w,
-            Param::Lambda => f.lambda,
-            Param::DIn => f.d_in,
-            Param::DIn0 => f.d_in0,
-            // The value in use: `k_g` unless set.
-            Param::KGObstacle => f.k_g_obstacle.unwrap_or(g.k_g),
-            Param::MaxFieldRate => f.max_field_rate,
-            Param::JacobianStepP => f.jacobian_step_p,
-            Param::JacobianStepT => f.jacobian_step_t,
-            Param::MaxTiltDeg => c.max_tilt_deg,
-            Param::MinAccel => c.min_accel,
-            Param::MaxThrust if c.max_thrust.is_finite() => c.max_thrust,
-            Param::MaxThrust => return None,
-            Param::PsiD => match c.yaw {
-                YawSpec::Fixed { psi_d } => psi_d,
-                YawSpec::Field => return None,
-            },
-        })
-    }
-
-    /// Writes `value` into `sc` (unchecked: [`Scenario::with_param`] checks).
-    fn set(self, sc: &mut Scenario, value: f64) {
-        let (g, f, c) = (&mut sc.gains, &mut sc.field, &mut sc.control);
-        match self {
-            Param::VR => g.v_r = value,
-            Param::KG => g.k_g = value,
-            Param::KP => g.k_p = value,
-            Param::KVi => g.k_vi = value,
-            Param::KV => g.k_v = value,
-            Param::KO => g.k_o = value,
-            Param::KWi => g.k_wi = value,
-            Param::KW => g.k_w = value,
-            Param::Lambda => f.lambda = value,
-            Param::DIn => f.d_in = value,
-            Param::DIn0 => f.d_in0 = value,
-            Param::KGObstacle => f.k_g_obstacle = Some(value),
-            Param::MaxFieldRate => f.max_field_rate = value,
-            Param::JacobianStepP => f.jacobian_step_p = value,
-            Param::JacobianStepT => f.jacobian_step_t = value,
-            Param::MaxTiltDeg => c.max_tilt_deg = value,
-            Param::MinAccel => c.min_accel = value,
-            Param::MaxThrust => c.max_thrust = value,
-            Param::PsiD => c.yaw = YawSpec::Fixed { psi_d: value },
-        }
-    }
-}
-
-/// The values in force, one per parameter the scenario has.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ParamSet {
-    /// Indexed by `Param as usize`; meaningful where `present` has the bit.
-    pub values: [f64; COUNT],
-    /// Bit `i`: the scenario has `Param::ALL[i]`.
-    pub present: u32,
-}
-
-impl ParamSet {
-    pub fn of(sc: &Scenario) -> ParamSet {
-        let mut set = ParamSet {
-            values: [0.0; COUNT],
-            present: 0,
-        };
-        for p in Param::ALL {
-            if let Some(v) = p.get(sc) {
-                set.values[p as usize] = v;
-                set.present |= 1 << p as u32;
-            }
-        }
-        set
-    }
-
-    pub fn get(&self, p: Param) -> Option<f64> {
-        (self.present & (1 << p as u32) != 0).then(|| self.values[p as usize])
-    }
-
-    /// The present parameters and their values, in index order.
-    pub fn iter(&self) -> impl Iterator<Item = (Param, f64)> + '_ {
-        Param::ALL
-            .into_iter()
-            .filter_map(|p| self.get(p).map(|v| (p, v)))
-    }
-}
-
-/// Why a change was not made.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Refused {
-    /// No such parameter (or the scenario does not have it).
-    Unknown(String),
-    /// The value breaks a rule of the scenario: the key and the rule.
-    Invalid(Invalid),
-}
-
-impl std::fmt::Display for Refused {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Refused::Unknown(name) => write!(f, "`{name}`: no such parameter in this scenario"),
-            Refused::Invalid(inv) => write!(f, "{inv}"),
-        }
-    }
-}
-
-impl Scenario {
-    /// The scenario with `set`'s values, checked by the rules of the file's `[gains]`, `[field]`
-    /// and `[control]`.
-    pub fn tuned(&self, set: &ParamSet) -> Result<Scenario, Invalid> {
-        let mut sc = self.clone();
-        for (p, v) in set.iter() {
-            if p.get(self).is_some() {
-                p.set(&mut sc, v);
-            }
-        }
-        sc.check_tunable()?;
-        Ok(sc)
-    }
-
-    /// The scenario with `param` set to `value`, checked by the same rules as a file.
-    pub fn with_param(&self, param: Param, value: f64) -> Result<Scenario, Refused> {
-        if param.get(self).is_none() {
-            return Err(Refused::Unknown(param.name().to_string()));
-        }
-        let mut sc = self.clone();
-        param.set(&mut sc, value);
-        sc.check_tunable().map_err(Refused::Invalid)?;
-        Ok(sc)
-    }
-}
-
-/// Where a change came from (`ParamsMsg::source`, the `source` column of `params.csv`).
-pub mod source {
-    /// The scenario's `[[param]]` script.
-    pub const SCRIPT: u8 = 0;
-    /// A ground station's `PARAM_SET`.
-    pub const GROUND_STATION: u8 = 1;
-    /// A restarted plant's slot: the scenario's own values again, revision 0 ([`super::Tuning::restart`]).
-    pub const RESTART: u8 = 2;
-
-    pub fn name(source: u8) -> &'static str {
-        match source {
-            SCRIPT => "script",
-            RESTART => "restart",
-            _ => "ground-station",
-        }
-    }
-}
-
-/// `ParamsMsg::status`: the request was applied, or refused (the set is unchanged).
-pub mod status {
-    pub const APPLIED: u8 = 0;
-    pub const REFUSED: u8 = 1;
-}
 
 /// Requests the plant's slot takes per state. The bound that makes every change accountable:
 /// a state announces at most this many requests' changes (plus the scenario's own script, a
@@ -294,7 +43,7 @@ pub struct Tuning {
 
 impl Tuning {
     /// The scenario's script was checked with it (`[[param]]`), so it applies in order.
-    pub fn new(sc: &Scenario) -> Tuning {
+    pub fn from_scenario(sc: &Scenario) -> Tuning {
         let mut script: Vec<(f64, Param, f64)> = sc
             .params
             .iter()
@@ -303,7 +52,7 @@ impl Tuning {
         script.sort_by(|a, b| a.0.total_cmp(&b.0));
         Tuning {
             sc: sc.clone(),
-            set: ParamSet::of(sc),
+            set: ParamSet::from_scenario(sc),
             rev: 0,
             script,
             next_scripted: 0,
@@ -371,7 +120,7 @@ impl Tuning {
         match self.sc.with_param(p, value) {
             Ok(sc) => {
                 self.sc = sc;
-                self.set = ParamSet::of(&self.sc);
+                self.set = ParamSet::from_scenario(&self.sc);
                 self.rev += 1;
                 self.message(t, p as u8, previous, source, id)
             }
@@ -417,38 +166,6 @@ fn param_value(set: &ParamSet, param: u8) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// The header of `params.csv` (one row per change, written by `igc sim` and the recorder
-/// byte for byte alike), `\n` included.
-pub const CSV_HEADER: &str = "t,rev,name,value,previous,source,status,request_id,seq\n";
-
-/// One row of `params.csv`: the plant time from which the change is in force (the state it
-/// came with), the revision, the parameter, the value asked for, the one before, who asked,
-/// `applied` or `refused` (the set unchanged), the ground station's request id (0 scripted),
-/// and the message's number (`header.seq`: 0, 1, 2, ... over every change, applied or
-/// refused; a gap is a change the writer never got).
-pub fn csv_line(m: &ParamsMsg) -> String {
-    let mut line = String::new();
-    let num = |x: f64, line: &mut String| {
-        crate::log::format_f64(x, line);
-        line.push(',');
-    };
-    num(m.header.t, &mut line);
-    line.push_str(&format!("{},", m.rev));
-    line.push_str(Param::from_index(m.param).map_or("*", Param::name));
-    line.push(',');
-    num(m.requested, &mut line);
-    num(m.previous, &mut line);
-    line.push_str(source::name(m.source));
-    line.push(',');
-    line.push_str(if m.status == status::APPLIED {
-        "applied"
-    } else {
-        "refused"
-    });
-    line.push_str(&format!(",{},{}\n", m.request_id, m.header.seq));
-    line
-}
-
 /// A node's side: the newest set received, applied when a state says it is in force.
 #[derive(Debug, Clone)]
 pub struct Retuner {
@@ -458,7 +175,7 @@ pub struct Retuner {
 }
 
 impl Retuner {
-    pub fn new(sc: &Scenario) -> Retuner {
+    pub fn from_scenario(sc: &Scenario) -> Retuner {
         Retuner {
             base: sc.clone(),
             applied: 0,
@@ -496,6 +213,7 @@ impl Retuner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::spec::YawSpec;
 
     fn scenario() -> Scenario {
         crate::testing::shipped("paper-simulink")
@@ -535,7 +253,7 @@ mod tests {
         assert!(e.to_string().contains("lambda < d_in < d_in0"), "{e}");
         let ok = sc.with_param(Param::KV, 3.5).unwrap();
         assert_eq!(ok.gains.k_v, 3.5);
-        assert_eq!(ParamSet::of(&ok).get(Param::KV), Some(3.5));
+        assert_eq!(ParamSet::from_scenario(&ok).get(Param::KV), Some(3.5));
     }
 
     #[test]
@@ -546,7 +264,7 @@ mod tests {
             name: "k_v".into(),
             value: 2.0,
         }];
-        let mut tuning = Tuning::new(&sc);
+        let mut tuning = Tuning::from_scenario(&sc);
         assert!(tuning.due(0.499).is_empty());
         let m = tuning.due(0.5);
         assert_eq!(m.len(), 1);
@@ -580,7 +298,7 @@ mod tests {
     #[test]
     fn a_burst_of_requests_is_taken_one_per_state_in_order_and_numbered_without_gaps() {
         let sc = scenario();
-        let mut tuning = Tuning::new(&sc);
+        let mut tuning = Tuning::from_scenario(&sc);
         for id in 1..=50 {
             tuning.request(request(Param::KV, 1.0 + id as f64, id));
         }
@@ -596,17 +314,17 @@ mod tests {
                 (m.header.seq, m.rev, m.request_id),
                 (i as u64, i as u32 + 1, i as u32 + 1)
             );
-            assert!(csv_line(m).ends_with(&format!(",{},{i}\n", i + 1)));
+            assert!(crate::log::params_csv_line(m).ends_with(&format!(",{},{i}\n", i + 1)));
         }
     }
 
     #[test]
     fn a_node_retunes_at_the_state_that_carries_the_revision() {
         let sc = scenario();
-        let mut tuning = Tuning::new(&sc);
+        let mut tuning = Tuning::from_scenario(&sc);
         tuning.request(request(Param::KV, 2.5, 1));
         let m = tuning.due(1.0);
-        let mut node = Retuner::new(&sc);
+        let mut node = Retuner::from_scenario(&sc);
         node.take(&m[0]);
         assert!(node.due(0).is_none(), "a state of the old revision");
         let tuned = node.due(1).unwrap();
@@ -618,15 +336,15 @@ mod tests {
     #[test]
     fn a_restarted_plant_brings_every_node_back_to_the_scenarios_values() {
         let sc = scenario();
-        let mut tuning = Tuning::new(&sc);
+        let mut tuning = Tuning::from_scenario(&sc);
         tuning.request(request(Param::KV, 2.5, 1));
-        let mut node = Retuner::new(&sc);
+        let mut node = Retuner::from_scenario(&sc);
         for m in tuning.due(1.0) {
             node.take(&m);
         }
         assert_eq!(node.due(1).unwrap().gains.k_v, 2.5);
         // The plant's slot restarts: revision 0 again, announced before its first state.
-        let mut again = Tuning::new(&sc);
+        let mut again = Tuning::from_scenario(&sc);
         node.take(&again.restart(0.0));
         assert_eq!(node.due(0).unwrap().gains.k_v, sc.gains.k_v);
         // And its next change (revision 1, lower than the node's old 1? equal) is taken.
@@ -643,7 +361,7 @@ mod tests {
         let mut sc = scenario();
         sc.control.yaw = YawSpec::Field;
         sc.control.max_thrust = f64::INFINITY;
-        let set = ParamSet::of(&sc);
+        let set = ParamSet::from_scenario(&sc);
         assert_eq!(set.get(Param::PsiD), None);
         assert_eq!(set.get(Param::MaxThrust), None);
         assert!(matches!(

@@ -125,8 +125,13 @@ fn a_hexacopter_x_flies_the_curve_through_its_six_rotors() {
     let (sc, rows, s) = run("hex-x");
     let rotors = sc.vehicle.built().rotors.clone().expect("a rotor model");
     assert_eq!(rotors.count(), 6);
-    assert_eq!(igc::log::Layout::of(&sc).header().last(), Some(&"sat"));
-    assert!(igc::log::Layout::of(&sc).header().contains(&"f6"));
+    assert_eq!(
+        igc::log::Layout::from_scenario(&sc).header().last(),
+        Some(&"sat")
+    );
+    assert!(igc::log::Layout::from_scenario(&sc)
+        .header()
+        .contains(&"f6"));
     // It stays on the curve it starts on, and tracks it in every window.
     let worst = rows.iter().map(|r| r.dist).fold(0.0, f64::max);
     assert!(worst < 0.05, "|D| reached {worst} m");

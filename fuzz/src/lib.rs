@@ -115,14 +115,14 @@ fn exercise(sc: &Scenario) -> Outcome {
         sim.step();
         n += 1;
     }
-    let field = &sim.guidance.law.field;
+    let field = sim.guidance.law().field();
     let mut points: Vec<(igc::Vector3<f64>, f64)> = sc
         .obstacles
         .iter()
         .take(8)
         .map(|o| (o.position.into(), 0.0))
         .collect();
-    let on_curve = field.curve.position(sc.curve.s_min, 0.0);
+    let on_curve = field.curve().position(sc.curve.s_min, 0.0);
     points.push((on_curve, 0.0));
     points.push((igc::Vector3::new(1e6, -1e6, 1e6), 1e3));
     points.push((sc.initial.position.into(), sc.duration));

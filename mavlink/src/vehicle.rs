@@ -453,7 +453,7 @@ pub struct Params {
 
 impl Params {
     pub fn from_scenario(sc: &Scenario) -> Params {
-        Params::from_set(&ParamSet::of(sc))
+        Params::from_set(&ParamSet::from_scenario(sc))
     }
 
     pub fn from_set(set: &ParamSet) -> Params {
@@ -1810,7 +1810,7 @@ mod tests {
         assert!(e.handle(&set("k_v", 4.5), &now).is_empty(), "a retry waits");
         assert_eq!(e.outbox.len(), 1, "and is not sent twice");
         assert_eq!(value(&e.handle(&read("k_v", -1), &now)), expect, "not yet");
-        let mut tuning = igc::tuning::Tuning::new(&scenario());
+        let mut tuning = igc::tuning::Tuning::from_scenario(&scenario());
         tuning.request(r);
         let m = tuning.due(3.25);
         let a = e.on_params(&m[0]);
@@ -2101,7 +2101,7 @@ mod tests {
             (3, 1),
             "two wait"
         );
-        let mut tuning = igc::tuning::Tuning::new(&sc);
+        let mut tuning = igc::tuning::Tuning::from_scenario(&sc);
         for r in e.outbox.drain(..) {
             tuning.request(r);
         }
@@ -2120,7 +2120,7 @@ mod tests {
             name: "k_o".into(),
             value: 40.0,
         }];
-        let mut scripted = igc::tuning::Tuning::new(&script);
+        let mut scripted = igc::tuning::Tuning::from_scenario(&script);
         let m = scripted.due(0.0);
         let mut changed = m[0];
         changed.header.seq = 1; // after the one change above
@@ -2145,7 +2145,7 @@ mod tests {
         let a = e.handle(&set_typed("k_v", 1000.0, real), &now);
         assert!(texts(&a)[0].contains("busy"), "{:?}", texts(&a));
         assert_eq!(e.counters.param_sets_busy, 1);
-        let mut tuning = igc::tuning::Tuning::new(&sc);
+        let mut tuning = igc::tuning::Tuning::from_scenario(&sc);
         for r in e.outbox.drain(..) {
             tuning.request(r);
         }

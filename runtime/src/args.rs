@@ -51,7 +51,7 @@ impl ProcessArgs {
         if let Some(d) = self.duration {
             sc.duration = check_duration(d)?;
         }
-        let schedule = Schedule::of(&sc);
+        let schedule = Schedule::from_scenario(&sc);
         Ok((sc, schedule))
     }
 

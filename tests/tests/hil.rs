@@ -1346,7 +1346,7 @@ fn mavproxy_fetches_the_parameter_list_and_shows_the_mode_name() {
         &out,
     );
     let expected: Vec<(&str, f32)> =
-        igc::tuning::ParamSet::of(&igc::scenario::Scenario::from_file(&sc).unwrap())
+        igc::tuning::ParamSet::from_scenario(&igc::scenario::Scenario::from_file(&sc).unwrap())
             .iter()
             .map(|(p, v)| (p.name(), v as f32))
             .collect();

@@ -110,7 +110,7 @@ fn lockstep_hex_x_is_bit_identical_to_the_in_process_sim() {
     let _serial = serial();
     lockstep_matches_sim("hex-x", 60_000, 10);
     let sc = igc::scenario::Scenario::from_file(&scenario("hex-x")).unwrap();
-    let header = igc::log::Layout::of(&sc).header();
+    let header = igc::log::Layout::from_scenario(&sc).header();
     assert_eq!(&header[header.len() - 3..], &["f5", "f6", "sat"]);
 }
 

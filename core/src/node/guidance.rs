@@ -9,7 +9,7 @@ use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 
 pub struct GuidanceNode {
-    pub law: Guidance,
+    law: Guidance,
     schedule: Schedule,
     faults: FaultLog,
     seq: u64,
@@ -18,10 +18,15 @@ pub struct GuidanceNode {
 }
 
 impl GuidanceNode {
-    pub fn new(sc: &Scenario) -> GuidanceNode {
+    /// The law it steps.
+    pub fn law(&self) -> &Guidance {
+        &self.law
+    }
+
+    pub fn from_scenario(sc: &Scenario) -> GuidanceNode {
         GuidanceNode {
             law: Guidance::new(VectorField::from_scenario(sc)),
-            schedule: Schedule::of(sc),
+            schedule: Schedule::from_scenario(sc),
             faults: FaultLog::new("guidance"),
             seq: 0,
             undefined_curve_named: false,
@@ -34,7 +39,7 @@ impl GuidanceNode {
         if self.undefined_curve_named {
             return;
         }
-        if let Some(why) = self.law.field.curve.undefined_at(t) {
+        if let Some(why) = self.law.field().curve().undefined_at(t) {
             self.undefined_curve_named = true;
             crate::say!(
                 "guidance: no field at t = {t:.3} s: the scenario's curve is undefined there ({why})"
@@ -93,7 +98,8 @@ impl Node for GuidanceNode {
     }
 
     fn retune(&mut self, sc: &Scenario) {
-        self.law.field.params = crate::field::FieldParams::of(sc);
+        self.law
+            .retune(crate::field::FieldParams::from_scenario(sc));
     }
 
     fn fault_log(&self) -> &FaultLog {
@@ -120,8 +126,8 @@ mod tests {
             1,
         );
         let sc = Scenario::from_str_at(&text, path).unwrap();
-        let mut guidance = GuidanceNode::new(&sc);
-        let mut state = PlantNode::new(&sc).state();
+        let mut guidance = GuidanceNode::from_scenario(&sc);
+        let mut state = PlantNode::from_scenario(&sc).state();
         assert!(guidance.step(&state).is_some(), "defined at t = 0");
         state.header.t = 5.0;
         assert!(

@@ -3,10 +3,10 @@
 //! Without a usable state it sends the safe command (the last command, held open loop).
 
 use super::Node;
-use crate::control::{InnerLoop, InnerOutput, Setpoint};
+use crate::control::{InnerLoop, InnerOutput, InnerParams, Setpoint};
 use crate::failsafe::{
-    actuation_is_valid, as_output, command_without_state, safe_command, FaultLog, SetpointGuard,
-    INVALID_INPUT, STATE_STALE,
+    actuation_is_valid, as_output, command_without_state, safe_command, FailsafeParams, FaultLog,
+    SetpointGuard, INVALID_INPUT, STATE_STALE,
 };
 use crate::fault::{NodeKind, Topic};
 use crate::msg::{check, ActuatorMsg, Header, SetpointMsg, StateMsg};
@@ -15,7 +15,7 @@ use crate::schedule::Schedule;
 use crate::vehicle::Vehicle;
 
 pub struct InnerNode {
-    pub law: InnerLoop,
+    law: InnerLoop,
     guard: SetpointGuard,
     schedule: Schedule,
     vehicle: Vehicle,
@@ -34,11 +34,16 @@ pub struct InnerNode {
 }
 
 impl InnerNode {
-    pub fn new(sc: &Scenario) -> InnerNode {
+    /// The law it steps.
+    pub fn law(&self) -> &InnerLoop {
+        &self.law
+    }
+
+    pub fn from_scenario(sc: &Scenario) -> InnerNode {
         InnerNode {
             law: InnerLoop::from_scenario(sc),
-            guard: SetpointGuard::new(sc),
-            schedule: Schedule::of(sc),
+            guard: SetpointGuard::new(&FailsafeParams::from_scenario(sc)),
+            schedule: Schedule::from_scenario(sc),
             vehicle: Vehicle::from_spec(&sc.vehicle),
             mode: sc.control.mode,
             faults: FaultLog::new("inner"),
@@ -134,7 +139,7 @@ impl Node for InnerNode {
     }
 
     fn retune(&mut self, sc: &Scenario) {
-        self.law.retune(sc);
+        self.law.retune(InnerParams::from_scenario(sc));
     }
 
     fn fault_log(&self) -> &FaultLog {

@@ -95,8 +95,11 @@ mod tests {
     #[test]
     fn the_chain_of_nodes_answers_one_state_and_the_plant_steps_with_it() {
         let sc = scenario();
-        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc));
-        let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
+        let (mut plant, mut guidance) = (
+            PlantNode::from_scenario(&sc),
+            GuidanceNode::from_scenario(&sc),
+        );
+        let (mut outer, mut inner) = (OuterNode::from_scenario(&sc), InnerNode::from_scenario(&sc));
         let s0 = plant.state();
         assert_eq!((s0.header.seq, s0.failsafe), (0, 0));
         assert!(
@@ -120,7 +123,7 @@ mod tests {
     #[test]
     fn an_invalid_input_is_rejected_counted_and_flagged_once() {
         let sc = scenario();
-        let mut plant = PlantNode::new(&sc);
+        let mut plant = PlantNode::from_scenario(&sc);
         let s0 = plant.state();
         let mut bad = ActuatorMsg {
             thrust: f64::NAN,
@@ -138,8 +141,11 @@ mod tests {
     #[test]
     fn commands_that_stop_idle_the_motors_and_a_missing_state_holds_the_last_command() {
         let sc = scenario();
-        let (mut plant, mut guidance) = (PlantNode::new(&sc), GuidanceNode::new(&sc));
-        let (mut outer, mut inner) = (OuterNode::new(&sc), InnerNode::new(&sc));
+        let (mut plant, mut guidance) = (
+            PlantNode::from_scenario(&sc),
+            GuidanceNode::from_scenario(&sc),
+        );
+        let (mut outer, mut inner) = (OuterNode::from_scenario(&sc), InnerNode::from_scenario(&sc));
         let s0 = plant.state();
         outer.take(&guidance.step(&s0).unwrap());
         inner.take(&outer.step(&s0).unwrap());

@@ -2,8 +2,8 @@
 //! field computed from it, behind the field watchdog ([`FieldGuard`]).
 
 use super::Node;
-use crate::control::{OuterLoop, Setpoint};
-use crate::failsafe::{FaultLog, FieldGuard, INVALID_INPUT};
+use crate::control::{OuterLoop, OuterParams, Setpoint};
+use crate::failsafe::{FailsafeParams, FaultLog, FieldGuard, INVALID_INPUT};
 use crate::fault::{NodeKind, Topic};
 use crate::field::FieldSample;
 use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};
@@ -11,7 +11,7 @@ use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 
 pub struct OuterNode {
-    pub law: OuterLoop,
+    law: OuterLoop,
     guard: FieldGuard,
     schedule: Schedule,
     faults: FaultLog,
@@ -25,11 +25,16 @@ pub struct OuterNode {
 }
 
 impl OuterNode {
-    pub fn new(sc: &Scenario) -> OuterNode {
+    /// The law it steps.
+    pub fn law(&self) -> &OuterLoop {
+        &self.law
+    }
+
+    pub fn from_scenario(sc: &Scenario) -> OuterNode {
         OuterNode {
             law: OuterLoop::from_scenario(sc),
-            guard: FieldGuard::new(sc),
-            schedule: Schedule::of(sc),
+            guard: FieldGuard::new(&FailsafeParams::from_scenario(sc)),
+            schedule: Schedule::from_scenario(sc),
             faults: FaultLog::new("outer"),
             field: None,
             last: None,
@@ -116,7 +121,7 @@ impl Node for OuterNode {
     }
 
     fn retune(&mut self, sc: &Scenario) {
-        self.law.retune(sc);
+        self.law.retune(OuterParams::from_scenario(sc));
     }
 
     fn fault_log(&self) -> &FaultLog {

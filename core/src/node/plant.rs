@@ -2,7 +2,7 @@
 //! ([`CommandGuard`]). The source of the chain: it publishes state `k`, takes the commands that
 //! come, and steps to `k + 1` with the newest valid one.
 
-use crate::failsafe::{CommandGuard, FaultLog, INVALID_INPUT};
+use crate::failsafe::{CommandGuard, FailsafeParams, FaultLog, INVALID_INPUT};
 use crate::msg::{check, ActuatorMsg, Header, StateMsg};
 use crate::plant::{Actuation, AppliedWrench, Plant};
 use crate::scenario::Scenario;
@@ -23,9 +23,9 @@ pub struct CommandInput {
 }
 
 impl CommandInput {
-    pub fn new(sc: &Scenario) -> CommandInput {
+    pub fn from_scenario(sc: &Scenario) -> CommandInput {
         CommandInput {
-            guard: CommandGuard::new(sc),
+            guard: CommandGuard::new(&FailsafeParams::from_scenario(sc)),
             faults: FaultLog::new("plant"),
             latest: None,
             rejected: false,
@@ -79,7 +79,7 @@ impl CommandInput {
 }
 
 pub struct PlantNode {
-    pub model: Plant,
+    model: Plant,
     commands: CommandInput,
     schedule: Schedule,
     /// What the last step applied (it rides in the next state).
@@ -89,11 +89,16 @@ pub struct PlantNode {
 }
 
 impl PlantNode {
-    pub fn new(sc: &Scenario) -> PlantNode {
+    /// The simulated vehicle it steps.
+    pub fn model(&self) -> &Plant {
+        &self.model
+    }
+
+    pub fn from_scenario(sc: &Scenario) -> PlantNode {
         PlantNode {
-            model: crate::sim::plant(sc),
-            commands: CommandInput::new(sc),
-            schedule: Schedule::of(sc),
+            model: Plant::from_scenario(sc),
+            commands: CommandInput::from_scenario(sc),
+            schedule: Schedule::from_scenario(sc),
             applied: AppliedWrench::default(),
             k: 0,
         }
@@ -101,7 +106,7 @@ impl PlantNode {
 
     /// State `k`, to publish (`stamp_ns` is the publisher's to set).
     pub fn state(&mut self) -> StateMsg {
-        let x = self.model.state;
+        let x = self.model.state();
         let header = Header {
             t: x.t,
             seq: self.k,
@@ -109,7 +114,7 @@ impl PlantNode {
             source_seq: self.k,
             source_stamp_ns: 0,
         };
-        StateMsg::new(header, &x, &self.applied, self.commands.state_code())
+        StateMsg::new(header, x, &self.applied, self.commands.state_code())
     }
 
     /// Takes a command when it passes the input checks; counts and flags it otherwise.
@@ -119,7 +124,7 @@ impl PlantNode {
 
     /// Steps `k -> k + 1` with the newest command the guard lets through.
     pub fn step(&mut self) {
-        let (command, _) = self.commands.command(self.model.state.t);
+        let (command, _) = self.commands.command(self.model.state().t);
         self.applied = self.model.step(&command, self.schedule.dt);
         self.k += 1;
     }
@@ -157,7 +162,7 @@ mod tests {
     fn a_command_its_consumer_cannot_use_is_flagged_once_and_the_last_valid_one_holds() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         let sc = Scenario::from_file(&dir.join("../scenarios/paper-simulink.toml")).unwrap();
-        let mut commands = CommandInput::new(&sc);
+        let mut commands = CommandInput::from_scenario(&sc);
         assert!(commands.take(&command(0.0, 7.0)));
         commands.reject(0.001);
         assert!(!commands.take(&command(0.001, f64::NAN)));

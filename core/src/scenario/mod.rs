@@ -18,7 +18,11 @@ use crate::curve::Curve;
 use crate::obstacle::ObstacleSet;
 use crate::vehicle::Vehicle;
 
+mod live;
+mod project;
 mod rules;
+
+pub use live::Refused;
 
 pub use crate::spec::*;
 pub use rules::{
@@ -62,7 +66,7 @@ pub struct Scenario {
     pub failsafe: FailsafeSpec,
     /// Scripted faults (`[[fault]]`), honoured alike by `igc sim` and the process set.
     pub faults: Vec<crate::fault::FaultSpec>,
-    /// Scripted parameter changes (`[[param]]`, [`crate::tuning`]), checked in order.
+    /// Scripted parameter changes (`[[param]]`, [`crate::param`]), checked in order.
     pub params: Vec<ParamChangeSpec>,
 }
 
@@ -291,22 +295,22 @@ impl Scenario {
                     ),
                 ));
             }
-            let Some(p) = crate::tuning::Param::from_name(&c.name) else {
-                let names: Vec<&str> = crate::tuning::Param::ALL.iter().map(|p| p.name()).collect();
+            let Some(p) = crate::param::Param::from_name(&c.name) else {
+                let names: Vec<&str> = crate::param::Param::ALL.iter().map(|p| p.name()).collect();
                 return Err(Invalid::new(
                     format!("param[{i}].name"),
                     format!("no parameter `{}`; one of {}", c.name, names.join(", ")),
                 ));
             };
             sc = sc.with_param(p, c.value).map_err(|e| match e {
-                crate::tuning::Refused::Unknown(_) => Invalid::new(
+                Refused::Unknown(_) => Invalid::new(
                     format!("param[{i}].name"),
                     format!(
                         "this scenario has no `{}` (see its [control] table)",
                         c.name
                     ),
                 ),
-                crate::tuning::Refused::Invalid(inv) => Invalid::new(
+                Refused::Invalid(inv) => Invalid::new(
                     format!("param[{i}].value"),
                     refused_value_message(&c.name, c.value, c.at, &inv),
                 ),
@@ -987,7 +991,7 @@ position = [20.0, -10.0, 5.0]
         assert!(sc.set_duration(1e7 * 1e3).is_err());
         assert_eq!(sc.duration, 10.0, "a refused duration changes nothing");
         sc.set_duration(0.001).unwrap();
-        assert_eq!(crate::schedule::Schedule::of(&sc).steps, 1);
+        assert_eq!(crate::schedule::Schedule::from_scenario(&sc).steps, 1);
     }
 
     #[test]

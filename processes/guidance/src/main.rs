@@ -7,7 +7,7 @@ use igc_runtime::executor;
 
 fn main() -> std::process::ExitCode {
     executor::main("guidance", |cx| {
-        let guidance = GuidanceNode::new(&cx.sc);
+        let guidance = GuidanceNode::from_scenario(&cx.sc);
         executor::run_node(cx, guidance)
     })
 }

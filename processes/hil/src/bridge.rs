@@ -68,7 +68,7 @@ impl Bridge {
             report: Report::new(link, hs.state_source),
             spec: link.to_string(),
             link: None,
-            commands: CommandInput::new(&cx.sc),
+            commands: CommandInput::from_scenario(&cx.sc),
             commander,
             lockstep: cx.lockstep(),
             dt: cx.schedule.dt,

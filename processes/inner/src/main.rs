@@ -8,7 +8,7 @@ use igc_runtime::executor;
 
 fn main() -> std::process::ExitCode {
     executor::main("inner", |cx| {
-        let inner = InnerNode::new(&cx.sc);
+        let inner = InnerNode::from_scenario(&cx.sc);
         executor::run_node(cx, inner)
     })
 }

@@ -8,7 +8,7 @@ use igc_runtime::executor;
 
 fn main() -> std::process::ExitCode {
     executor::main("outer", |cx| {
-        let outer = OuterNode::new(&cx.sc);
+        let outer = OuterNode::from_scenario(&cx.sc);
         executor::run_node(cx, outer)
     })
 }

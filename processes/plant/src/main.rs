@@ -8,7 +8,7 @@ use igc_runtime::executor;
 
 fn main() -> std::process::ExitCode {
     executor::main("plant", |cx| {
-        let plant = PlantNode::new(&cx.sc);
+        let plant = PlantNode::from_scenario(&cx.sc);
         executor::run_plant(cx, plant)
     })
 }

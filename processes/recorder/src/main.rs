@@ -637,7 +637,7 @@ fn run() -> Res<()> {
     let scenario_bytes =
         std::fs::read(&a.scenario).map_err(|e| format!("{}: {e}", a.scenario.display()))?;
     let (sc, schedule) = a.load()?;
-    let layout = igc::log::Layout::of(&sc);
+    let layout = igc::log::Layout::from_scenario(&sc);
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The live view before the node: an address it cannot serve (the port in use) ends the
     // recorder before its ports connect, so the launcher never starts the clock.

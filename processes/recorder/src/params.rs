@@ -186,7 +186,7 @@ impl ParamLog {
         };
         let named = |e: std::io::Error| format!("{}: {e}", path.display());
         let (file, account) = match existing {
-            Some(text) if text.starts_with(igc::tuning::CSV_HEADER) => {
+            Some(text) if text.starts_with(igc::log::PARAMS_CSV_HEADER) => {
                 let mut f = std::fs::OpenOptions::new()
                     .append(true)
                     .open(&path)
@@ -199,7 +199,7 @@ impl ParamLog {
             }
             _ => {
                 let mut f = std::fs::File::create(&path).map_err(named)?;
-                f.write_all(igc::tuning::CSV_HEADER.as_bytes())
+                f.write_all(igc::log::PARAMS_CSV_HEADER.as_bytes())
                     .map_err(named)?;
                 (f, ParamAccount::default())
             }
@@ -225,7 +225,7 @@ impl ParamLog {
             }
             if self.account.take(&m) {
                 self.file
-                    .write_all(igc::tuning::csv_line(&m).as_bytes())
+                    .write_all(igc::log::params_csv_line(&m).as_bytes())
                     .map_err(|e| format!("{}: {e}", self.path.display()))?;
             }
         }
@@ -287,9 +287,9 @@ mod tests {
 
     #[test]
     fn a_restarted_recorder_reads_its_accounting_from_the_file() {
-        let mut text = igc::tuning::CSV_HEADER.to_string();
+        let mut text = igc::log::PARAMS_CSV_HEADER.to_string();
         for m in [change(0, 1, true), change(1, 1, false), change(3, 2, true)] {
-            text.push_str(&igc::tuning::csv_line(&m));
+            text.push_str(&igc::log::params_csv_line(&m));
         }
         text.push_str("0.5,3,k_v"); // cut by a kill
         let a = account_of(&text);

@@ -63,7 +63,7 @@ impl<T: Wire + igc::msg::Corruptible> Input<T> {
 pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
     // Before the states: a state's parameters have always come by the time it is seen.
     let params: Sub<ParamsMsg> = ipc::subscriber(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
-    let mut retuner = Retuner::new(&cx.sc);
+    let mut retuner = Retuner::from_scenario(&cx.sc);
     let states: Sub<StateMsg> = cx.subscribe(Topic::State)?;
     let mut input = match N::INPUT {
         Some(topic) => Some(Input {

@@ -55,7 +55,7 @@ impl Params {
     fn open(cx: &Context) -> Res<Params> {
         let publisher = ipc::publisher(&ipc::params_topic(&cx.node, &cx.args.run)?)?;
         let requests = ipc::subscriber(&ipc::param_request_topic(&cx.node, &cx.args.run)?)?;
-        let mut tuning = Tuning::new(&cx.sc);
+        let mut tuning = Tuning::from_scenario(&cx.sc);
         if cx.args.join {
             // Restarted: the set changed before lived in the process that died. Every node
             // goes back to the scenario's values with the first state (and counts from 0).

@@ -82,8 +82,8 @@ pub fn run(
     let sc = Scenario::from_file(path)?;
     // Step timings along a run, each call of the bare law timed on its own (the nodes add
     // their checks around these; the whole runs below include them).
-    let schedule = igc::schedule::Schedule::of(&sc);
-    let mut plant = igc::sim::plant(&sc);
+    let schedule = igc::schedule::Schedule::from_scenario(&sc);
+    let mut plant = igc::plant::Plant::from_scenario(&sc);
     let mut guidance = Guidance::new(VectorField::from_scenario(&sc));
     let mut outer = OuterLoop::from_scenario(&sc);
     let mut inner = InnerLoop::from_scenario(&sc);
@@ -93,7 +93,7 @@ pub fn run(
     let mut sp = None;
     let mut k = 0u64;
     while (outer_ns.len() < samples || inner_ns.len() < samples) && k < schedule.steps {
-        let x = plant.state;
+        let x = *plant.state();
         if schedule.is_tick(k) {
             let t0 = Instant::now();
             let f = guidance.step(&x.p, x.t);

@@ -292,7 +292,7 @@ const MAX_ROW_BYTES: u64 = 1 << 30;
 
 /// Refuses a run whose rows would not fit in [`MAX_ROW_BYTES`], saying why and what fits.
 fn check_rows_fit(sc: &Scenario) -> Result<u64, String> {
-    let schedule = igc::schedule::Schedule::of(sc);
+    let schedule = igc::schedule::Schedule::from_scenario(sc);
     let rows = schedule.steps / schedule.log_every + 1;
     let row_bytes = std::mem::size_of::<igc::log::LogRow>() as u64;
     let max_rows = MAX_ROW_BYTES / row_bytes;
@@ -365,11 +365,11 @@ impl LogFile {
     }
 }
 
-/// `OUT/params.csv`, as the recorder writes it (`igc::tuning::csv_line`).
+/// `OUT/params.csv`, as the recorder writes it (`igc::log::params_csv_line`).
 fn write_param_changes(out: &Path, changes: &[igc::msg::ParamsMsg]) -> Result<(), Box<dyn Error>> {
-    let mut text = String::from(igc::tuning::CSV_HEADER);
+    let mut text = String::from(igc::log::PARAMS_CSV_HEADER);
     for m in changes {
-        text.push_str(&igc::tuning::csv_line(m));
+        text.push_str(&igc::log::params_csv_line(m));
     }
     let path = out.join("params.csv");
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()).into())
@@ -392,7 +392,7 @@ fn sim(
     // `run.mcap` too) removed, someone else's files refused.
     let mut dir = launch::outdir::OutDir::lock(out, launch::outdir::sim_outputs(), "")?;
     dir.claim_as("igc sim", &name)?;
-    let mut log = LogFile::create(out.join("log.csv"), igc::log::Layout::of(&sc))?;
+    let mut log = LogFile::create(out.join("log.csv"), igc::log::Layout::from_scenario(&sc))?;
     let mut sim = Simulation::from_scenario(&sc);
     // Rows go to the file as they are made; the summary and the figures need them all after.
     let mut rows = Vec::with_capacity(rows_due as usize);
@@ -612,16 +612,16 @@ fn scene(sc: &Scenario, name: &str) -> Result<plots::Scene, Box<dyn Error>> {
     let curve_polylines = times
         .iter()
         .map(|&t| {
-            vf.curve
+            vf.curve()
                 .polyline(t, 400)
                 .iter()
                 .map(|p| [p.x, p.y, p.z])
                 .collect()
         })
         .collect();
-    let obstacles = (0..vf.obstacles.len())
+    let obstacles = (0..vf.obstacles().len())
         .map(|i| {
-            vf.obstacles
+            vf.obstacles()
                 .get(i)
                 .surface_points(0.0, 400)
                 .iter()
@@ -629,7 +629,7 @@ fn scene(sc: &Scenario, name: &str) -> Result<plots::Scene, Box<dyn Error>> {
                 .collect()
         })
         .collect();
-    let has_obstacles = !vf.obstacles.is_empty();
+    let has_obstacles = !vf.obstacles().is_empty();
     Ok(plots::Scene {
         title: format!("{name}: {}", sc.description),
         curve_polylines,

@@ -105,7 +105,7 @@ pub fn gateway_time(out: &Path) -> Option<f64> {
 /// Why a run that was not interrupted ended short of its duration, if it did: `simulated`
 /// (s, `None`: nothing recorded) against the plant time of its final state.
 pub fn early_end(simulated: Option<f64>, sc: &Scenario) -> Option<String> {
-    let s = Schedule::of(sc);
+    let s = Schedule::from_scenario(sc);
     let end = s.steps as f64 * s.dt;
     match simulated {
         // Half a plant step of slack for the rounding of times.
