@@ -157,6 +157,7 @@ pub struct Setpoint {
     pub t: f64,
     /// N
     pub thrust: f64,
+    /// Desired attitude `o_d` (eqs. 36-39), body to world.
     pub o_d: UnitQuaternion<f64>,
     /// World frame, rad/s.
     pub omega_d: Vector3<f64>,
@@ -164,11 +165,15 @@ pub struct Setpoint {
     pub omega_d_dot: Vector3<f64>,
     /// `a` of eq. 28, m/s^2.
     pub a: Vector3<f64>,
+    /// `z_p = D`, position error, m, world.
     pub z_p: Vector3<f64>,
+    /// `z_v = v - F`, velocity error, m/s, world.
     pub z_v: Vector3<f64>,
+    /// `z_vI` before this step's update, m, world.
     pub z_vi: Vector3<f64>,
     /// `V_{p,v}`.
     pub v_pv: f64,
+    /// [`flags`] raised by this step.
     pub flags: u8,
 }
 
@@ -409,11 +414,15 @@ pub struct InnerLoop {
 /// What the inner loop commands, with its errors for logs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InnerOutput {
+    /// The command for the plant.
     pub actuation: Actuation,
     /// `u_tau` (torque mode; zeros in rate mode), world, N m.
     pub torque_world: Vector3<f64>,
+    /// `z_o`, attitude error (rotation vector), rad, world.
     pub z_o: Vector3<f64>,
+    /// `z_w = omega - phi`, angular rate error, rad/s, world (zeros in rate mode).
     pub z_w: Vector3<f64>,
+    /// `z_wI` before this step's update, rad, world (zeros in rate mode).
     pub z_wi: Vector3<f64>,
     /// `phi` of eq. 41, world, rad/s.
     pub phi: Vector3<f64>,

@@ -349,8 +349,11 @@ pub fn actuation_is_valid(a: &Actuation) -> bool {
 /// One engagement of a failsafe: which code, from when to when (plant time, s).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Episode {
+    /// The failsafe code (bits) in force.
     pub code: u8,
+    /// Its bits' names (`setpoint-stale+descent`).
     pub cause: String,
+    /// Plant time it engaged, s.
     pub t_start: f64,
     /// `None` while still active.
     pub t_end: Option<f64>,
@@ -362,13 +365,16 @@ pub struct Episode {
 pub struct FaultLog {
     #[serde(skip)]
     process: &'static str,
+    /// Each engagement, in order.
     pub episodes: Vec<Episode>,
+    /// Rejected input samples, by topic.
     pub rejected: std::collections::BTreeMap<&'static str, u64>,
     #[serde(skip)]
     code: u8,
 }
 
 impl FaultLog {
+    /// An empty log of the process `process` (its name in messages and files).
     pub fn new(process: &'static str) -> Self {
         Self {
             process,

@@ -37,13 +37,18 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Topic {
+    /// `igc/state`.
     State,
+    /// `igc/field`.
     Field,
+    /// `igc/setpoint`.
     Setpoint,
+    /// `igc/actuator`.
     Actuator,
 }
 
 impl Topic {
+    /// The topic's name in scenario files and reports.
     pub fn name(self) -> &'static str {
         match self {
             Topic::State => "state",
@@ -58,12 +63,16 @@ impl Topic {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NodeKind {
+    /// The guidance process.
     Guidance,
+    /// The outer loop.
     Outer,
+    /// The inner loop.
     Inner,
 }
 
 impl NodeKind {
+    /// The node's name in scenario files and reports.
     pub fn name(self) -> &'static str {
         match self {
             NodeKind::Guidance => "guidance",
@@ -73,12 +82,17 @@ impl NodeKind {
     }
 }
 
+/// What a `[[fault]]` does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
+    /// Consumers of `topic` lose its samples.
     Drop,
+    /// Consumers of `topic` get its samples late.
     Delay,
+    /// Consumers of `topic` get spoiled samples (`value`).
     Corrupt,
+    /// The node `node` stops (no beat, no output).
     Freeze,
 }
 
@@ -86,6 +100,7 @@ pub enum FaultKind {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultSpec {
+    /// What the fault does.
     pub kind: FaultKind,
     /// drop, delay, corrupt: the topic whose consumers are affected.
     #[serde(default)]
@@ -217,12 +232,14 @@ pub struct FaultScript {
 const TIME_EPS: f64 = 1e-9;
 
 impl FaultScript {
+    /// The script of a scenario's `[[fault]]` tables.
     pub fn new(faults: &[FaultSpec]) -> FaultScript {
         FaultScript {
             faults: faults.to_vec(),
         }
     }
 
+    /// No fault scripted.
     pub fn is_empty(&self) -> bool {
         self.faults.is_empty()
     }

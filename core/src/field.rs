@@ -40,6 +40,7 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// The mode of a wire byte (`FieldMsg::mode`); `None` past `Avoid`.
     pub fn from_u8(x: u8) -> Option<Mode> {
         match x {
             0 => Some(Mode::Follow),
@@ -124,6 +125,7 @@ impl FieldParams {
 /// The way around the current obstacle, fixed for one avoidance episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Circulation {
+    /// Index of the obstacle in the set.
     pub obstacle: usize,
     /// Unit axis `c`: the vehicle goes around along `c x n`.
     pub axis: Vector3<f64>,
@@ -132,21 +134,30 @@ pub struct Circulation {
 /// The curve part of a field evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CurveFieldEval {
+    /// `Phi`, the curve field, m/s.
     pub phi: Vector3<f64>,
+    /// The closest curve point used.
     pub closest: CurvePoint,
     /// `D = p - r*`.
     pub d: Vector3<f64>,
+    /// `eta` of eq. 14 (0 when the curve is too fast).
     pub eta: f64,
+    /// `G = 2/pi atan(k_g |D|)` of eq. 12.
     pub g: f64,
+    /// `|Phi_T| > v_r`: the curve outruns the vehicle.
     pub too_fast: bool,
 }
 
 /// One full evaluation of eq. 8.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FieldEval {
+    /// `F`, m/s.
     pub f: Vector3<f64>,
+    /// The case of eq. 8 that gave it.
     pub mode: Mode,
+    /// The curve part.
     pub curve: CurveFieldEval,
+    /// The nearest obstacle, if any.
     pub obstacle: Option<NearestObstacle>,
     /// The way around used (committed, or chosen fresh by [`VectorField::eval`]).
     pub circulation: Option<Circulation>,
@@ -167,7 +178,9 @@ pub struct FieldSample {
     pub d: Vector3<f64>,
     /// `r*`, m.
     pub r_star: Vector3<f64>,
+    /// `s*`, the curve parameter of `r*`.
     pub s_star: f64,
+    /// The case of eq. 8 that gave `F`.
     pub mode: Mode,
     /// Distance to the nearest obstacle surface, m (`inf` without obstacles).
     pub obs_dist: f64,
@@ -175,6 +188,7 @@ pub struct FieldSample {
     pub psi_field: f64,
     /// `eta G` of eq. 23 (so `V_p_dot = -eta G |z_p|` can be checked).
     pub eta_g: f64,
+    /// `|Phi_T| > v_r`: the curve outruns the vehicle.
     pub curve_too_fast: bool,
 }
 
@@ -451,6 +465,7 @@ pub struct Guidance {
 }
 
 impl Guidance {
+    /// The guidance step of `field`, with no point tracked and no circulation.
     pub fn new(field: VectorField) -> Guidance {
         Guidance {
             field,

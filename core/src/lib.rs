@@ -10,6 +10,8 @@
 //!   paper's convention); `omega_body = o* omega_world o` is what gyros and MAVLink use.
 //! - SI units throughout unless a name says otherwise (`_deg`, `_us`).
 
+#![warn(missing_docs)]
+
 pub mod control;
 pub mod curve;
 pub mod failsafe;

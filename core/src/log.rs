@@ -46,15 +46,21 @@ pub struct LogRow {
     pub field: [f64; 3],
     /// Errors of the four steps (`z_p = D`).
     pub z_p: [f64; 3],
+    /// `z_v = v - F`, m/s.
     pub z_v: [f64; 3],
+    /// `z_vI`, m.
     pub z_vi: [f64; 3],
+    /// `z_o`, rad.
     pub z_o: [f64; 3],
+    /// `z_w`, rad/s.
     pub z_w: [f64; 3],
+    /// `z_wI`, rad.
     pub z_wi: [f64; 3],
     /// Desired orientation `[w, x, y, z]`.
     pub q_d: [f64; 4],
     /// Lyapunov functions `V_{p,v}` and `V_{o,w}`.
     pub v_pv: f64,
+    /// `V_{o,w}`.
     pub v_ow: f64,
     /// Rotor forces after mixing and saturation, N (zeros without a rotor model).
     pub rotor_forces: RotorForces,

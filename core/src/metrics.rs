@@ -10,7 +10,9 @@ use serde::Serialize;
 /// Tracking over one window `[t_start, t_end)`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Window {
+    /// Window start, s.
     pub t_start: f64,
+    /// Window end, s.
     pub t_end: f64,
     /// Largest `|D|`, m.
     pub max_dist: f64,
@@ -18,20 +20,26 @@ pub struct Window {
     pub max_speed_error: f64,
     /// `z_vI` and `z_wI` at the end of the window and what Theorems 1-2 predict there.
     pub z_vi: [f64; 3],
+    /// `z_vI*` of Theorem 1, m.
     pub z_vi_predicted: [f64; 3],
     /// `|z_vI - z_vI*| / |z_vI*|` (absolute when the prediction is zero).
     pub z_vi_error: f64,
+    /// `z_wI` at the end of the window, rad.
     pub z_wi: [f64; 3],
+    /// `z_wI*` of Theorem 2, rad.
     pub z_wi_predicted: [f64; 3],
+    /// `|z_wI - z_wI*| / |z_wI*|` (absolute when the prediction is zero).
     pub z_wi_error: f64,
     /// Where the integral states are heading: Aitken's extrapolation of the exponential
     /// approach from samples at `t_end - 10`, `t_end - 5` and `t_end` (the paper's inner gains
     /// give a ~20 s slow mode, so `z_wI` is still on its way at the end of a 50 s window).
     pub z_vi_settled: [f64; 3],
+    /// Aitken's extrapolation of `z_wI`, rad.
     pub z_wi_settled: [f64; 3],
     /// `|z_wI,settled - z_wI*| / scale`, the scale being the largest predicted `|z_wI*|` of the
     /// run (so a window predicting zero is judged on the run's own scale).
     pub z_wi_settled_error: f64,
+    /// `|z_vI,settled - z_vI*| / scale`, the scale being the largest predicted `|z_vI*|`.
     pub z_vi_settled_error: f64,
     /// `(z(t_end) - z(t_end-5)) / (z(t_end-5) - z(t_end-10))` of the slowest-settling component of
     /// `z_wI`: `exp(5 lambda)` for a mode `exp(lambda t)`.
@@ -41,8 +49,11 @@ pub struct Window {
 /// One stretch of `mode != 0`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Episode {
+    /// Plant time the episode began, s.
     pub t_start: f64,
+    /// Plant time it ended, s.
     pub t_end: f64,
+    /// `t_end - t_start`, s.
     pub duration: f64,
     /// Closest approach to an obstacle surface during the episode, m.
     pub min_obs_dist: f64,
@@ -51,19 +62,28 @@ pub struct Episode {
     pub dist_after: f64,
 }
 
+/// What `igc sim` reports of a run (`summary.json`).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Summary {
+    /// The scenario's name.
     pub scenario: String,
+    /// Simulated time, s.
     pub duration: f64,
+    /// Log rows read.
     pub rows: usize,
+    /// Tracking per window.
     pub windows: Vec<Window>,
     /// Closest approach to any obstacle surface over the run, m (`null` without obstacles).
     pub min_obs_dist: Option<f64>,
+    /// The scenario's `lambda`, m (the distance the field keeps).
     pub lambda: f64,
+    /// Every stretch of `mode != 0`.
     pub episodes: Vec<Episode>,
+    /// The longest episode, s.
     pub max_episode_duration: f64,
     /// Laps completed along the direction of travel (progress of `s*` over the range).
     pub laps: f64,
+    /// `|D|` of the last row, m.
     pub final_dist: f64,
     /// Wall time of the simulation alone, s (filled by the caller).
     pub wall_time_s: Option<f64>,
@@ -105,6 +125,7 @@ pub fn default_windows(sc: &Scenario) -> Vec<(f64, f64)> {
     ends.into_iter().map(|e| (e - 10.0, e)).collect()
 }
 
+/// The summary of a run of `sc` named `name` from its log rows, over `windows`.
 pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Summary {
     let disturbances = crate::plant::Disturbances::from_specs(&sc.disturbances);
     let v_r = sc.gains.v_r;

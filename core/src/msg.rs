@@ -14,9 +14,13 @@ use serde::Serialize;
 
 /// Service names (under the run's own iceoryx2 prefix, so runs do not see each other).
 pub mod service {
+    /// The plant's state ([`StateMsg`](super::StateMsg)), every plant step.
     pub const STATE: &str = "igc/state";
+    /// Guidance's field sample ([`FieldMsg`](super::FieldMsg)), every outer tick.
     pub const FIELD: &str = "igc/field";
+    /// The outer loop's setpoint ([`SetpointMsg`](super::SetpointMsg)), every outer tick.
     pub const SETPOINT: &str = "igc/setpoint";
+    /// The inner loop's command ([`ActuatorMsg`](super::ActuatorMsg)), every plant step.
     pub const ACTUATOR: &str = "igc/actuator";
     /// The parameter set in force, published by the plant's slot before the state it applies
     /// from (`crate::tuning`); kept for late joiners.
@@ -27,8 +31,11 @@ pub mod service {
     pub const STATE_EVENT: &str = "igc/state/event";
     /// Raised with the state that guidance and outer compute from (every `divider`-th).
     pub const OUTER_TICK_EVENT: &str = "igc/state/outer-tick";
+    /// Raised with each field sample.
     pub const FIELD_EVENT: &str = "igc/field/event";
+    /// Raised with each setpoint.
     pub const SETPOINT_EVENT: &str = "igc/setpoint/event";
+    /// Raised with each actuator command.
     pub const ACTUATOR_EVENT: &str = "igc/actuator/event";
     /// Raised by the launcher when every port is connected: the clock may start.
     pub const START_EVENT: &str = "igc/start";
@@ -56,6 +63,7 @@ pub struct Header {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct StateMsg {
+    /// Time, sequence and source of this sample.
     pub header: Header,
     /// m, world
     pub p: [f64; 3],
@@ -69,13 +77,16 @@ pub struct StateMsg {
     pub rotor_forces: RotorForces,
     /// Over the previous step: thrust (N), world torque (N m), rotor commands (N).
     pub applied_thrust: f64,
+    /// World torque applied over the previous step, N m.
     pub applied_torque_world: [f64; 3],
+    /// Rotor force commands over the previous step, N, in the rotor model's order.
     pub applied_rotor_commands: RotorForces,
     /// Failsafe code of the plant or bridge ([`crate::failsafe`]; 0 none).
     pub failsafe: u8,
     /// Over the previous step: what the allocator gave up to the rotor limits
     /// ([`crate::rotors::saturation_bits`]; 0 none).
     pub applied_saturation: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 2],
     /// The revision of the live parameters in force from this state (`crate::tuning`; 0 the
@@ -87,6 +98,7 @@ pub struct StateMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct FieldMsg {
+    /// Time, sequence and source of this sample.
     pub header: Header,
     /// m/s
     pub f: [f64; 3],
@@ -96,14 +108,21 @@ pub struct FieldMsg {
     pub df_dt: [f64; 3],
     /// `D = p - r*`, m
     pub d: [f64; 3],
+    /// `r*`, the closest curve point, m, world
     pub r_star: [f64; 3],
+    /// `s*`, the curve parameter of `r*`
     pub s_star: f64,
+    /// Distance to the nearest obstacle surface, m (`inf` without obstacles)
     pub obs_dist: f64,
+    /// `psi_d = atan2(F_y, F_x)`, rad (held when `F` is vertical)
     pub psi_field: f64,
+    /// `eta G` of eq. 23
     pub eta_g: f64,
     /// 0 follow, 1 blend, 2 avoid
     pub mode: u8,
+    /// 1 when the curve outruns `v_r` (the field is then `v_r` along `Phi_T`)
     pub curve_too_fast: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 6],
 }
@@ -112,6 +131,7 @@ pub struct FieldMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct SetpointMsg {
+    /// Time, sequence and source of this sample.
     pub header: Header,
     /// N
     pub thrust: f64,
@@ -123,13 +143,19 @@ pub struct SetpointMsg {
     pub omega_d_dot: [f64; 3],
     /// m/s^2
     pub a: [f64; 3],
+    /// `z_p = D`, position error, m, world
     pub z_p: [f64; 3],
+    /// `z_v = v - F`, velocity error, m/s, world
     pub z_v: [f64; 3],
+    /// `z_vI`, the velocity integral, m, world
     pub z_vi: [f64; 3],
+    /// `V_{p,v}`, the outer Lyapunov function
     pub v_pv: f64,
+    /// [`crate::control::flags`] raised by this step
     pub flags: u8,
     /// Failsafe code of the outer loop ([`crate::failsafe`]; 0 none).
     pub failsafe: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 6],
 }
@@ -138,11 +164,13 @@ pub struct SetpointMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct ActuatorMsg {
+    /// Time, sequence and source of this sample.
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
     pub mode: u8,
     /// Failsafe code of the inner loop ([`crate::failsafe`]; 0 none).
     pub failsafe: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 6],
     /// N
@@ -151,10 +179,15 @@ pub struct ActuatorMsg {
     pub torque_world: [f64; 3],
     /// Body-rate command, rad/s (rate mode)
     pub omega_body: [f64; 3],
+    /// `z_o`, attitude error (rotation vector), rad, world
     pub z_o: [f64; 3],
+    /// `z_w = omega - phi`, angular rate error, rad/s, world (torque mode)
     pub z_w: [f64; 3],
+    /// `z_wI`, the angular rate integral, rad, world (torque mode)
     pub z_wi: [f64; 3],
+    /// `phi` of eq. 41, rad/s, world
     pub phi: [f64; 3],
+    /// `V_{o,w}`, the inner Lyapunov function
     pub v_ow: f64,
 }
 
@@ -163,6 +196,7 @@ pub struct ActuatorMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ParamsMsg {
+    /// Time and sequence of this change (`seq` counts every change, applied or refused).
     pub header: Header,
     /// The revision in force (the states from `header.t` on carry it as `param_rev`).
     pub rev: u32,
@@ -174,10 +208,12 @@ pub struct ParamsMsg {
     pub source: u8,
     /// `crate::tuning::status`: applied, or refused (the set is unchanged).
     pub status: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 5],
     /// Bit `i`: the scenario has parameter `i`.
     pub present: u32,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad2: [u8; 4],
     /// The parameter's value before the change.
@@ -211,19 +247,24 @@ impl Default for ParamsMsg {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct ParamRequestMsg {
+    /// Time and sequence of the request.
     pub header: Header,
     /// Chosen by the sender; the answering [`ParamsMsg`] carries it.
     pub id: u32,
     /// `crate::tuning::Param` index.
     pub param: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 3],
+    /// The value asked for (in the parameter's own unit).
     pub value: f64,
 }
 
 /// Every sample type: its header.
 pub trait Stamped {
+    /// The sample's header.
     fn header(&self) -> &Header;
+    /// The sample's header, to stamp.
     fn header_mut(&mut self) -> &mut Header;
 }
 
@@ -267,6 +308,7 @@ fn unit_from_wxyz(q: &[f64; 4]) -> UnitQuaternion<f64> {
 }
 
 impl StateMsg {
+    /// The state `x` with what the plant applied over the step to it, and the plant's failsafe code.
     pub fn new(header: Header, x: &PlantState, applied: &AppliedWrench, failsafe: u8) -> Self {
         StateMsg {
             header,
@@ -285,6 +327,7 @@ impl StateMsg {
         }
     }
 
+    /// The plant state it carries.
     pub fn state(&self) -> PlantState {
         PlantState {
             t: self.header.t,
@@ -296,6 +339,7 @@ impl StateMsg {
         }
     }
 
+    /// What the plant applied over the step that led to this state.
     pub fn applied(&self) -> AppliedWrench {
         AppliedWrench {
             thrust: self.applied_thrust,
@@ -307,6 +351,7 @@ impl StateMsg {
 }
 
 impl FieldMsg {
+    /// The sample `s` as sent.
     pub fn new(header: Header, s: &FieldSample) -> Self {
         let mut df_dp = [0.0; 9];
         df_dp.copy_from_slice(s.df_dp.as_slice());
@@ -347,6 +392,7 @@ impl FieldMsg {
 }
 
 impl SetpointMsg {
+    /// The setpoint `s` as sent, with the outer loop's failsafe code.
     pub fn new(header: Header, s: &Setpoint, failsafe: u8) -> Self {
         SetpointMsg {
             header,
@@ -365,6 +411,7 @@ impl SetpointMsg {
         }
     }
 
+    /// The setpoint it carries.
     pub fn setpoint(&self) -> Setpoint {
         Setpoint {
             t: self.header.t,
@@ -383,6 +430,7 @@ impl SetpointMsg {
 }
 
 impl ActuatorMsg {
+    /// The command `out` as sent, with the inner loop's failsafe code.
     pub fn new(header: Header, out: &InnerOutput, failsafe: u8) -> Self {
         let (mode, thrust, omega_body) = match out.actuation {
             Actuation::Torque { thrust, .. } => (0, thrust, Vector3::zeros()),
@@ -429,7 +477,7 @@ impl ActuatorMsg {
     }
 }
 
-/// Input checks: a sample with a non-finite or absurd value (see [`failsafe::ABSURD`]), or a
+/// Input checks: a sample with a non-finite or absurd value (see [`crate::failsafe::ABSURD`]), or a
 /// quaternion that is not unit, is rejected by its consumer and treated as missing.
 pub mod check {
     use super::*;
@@ -440,6 +488,7 @@ pub mod check {
             && (q.iter().map(|c| c * c).sum::<f64>().sqrt() - 1.0).abs() < 1e-6
     }
 
+    /// A state with finite, sane values and a unit quaternion.
     pub fn state(m: &StateMsg) -> bool {
         m.header.t.is_finite()
             && all_finite_within(&m.p, ABSURD)
@@ -448,6 +497,7 @@ pub mod check {
             && unit(&m.q)
     }
 
+    /// A field sample with finite, sane values and a known mode.
     pub fn field(m: &FieldMsg) -> bool {
         m.header.t.is_finite()
             && Mode::from_u8(m.mode).is_some()
@@ -463,6 +513,7 @@ pub mod check {
             .all(|v| all_finite_within(v, ABSURD))
     }
 
+    /// A setpoint with finite, sane values and a unit attitude.
     pub fn setpoint(m: &SetpointMsg) -> bool {
         m.header.t.is_finite()
             && all_finite_within(&[m.thrust], ABSURD)
@@ -471,6 +522,7 @@ pub mod check {
             && unit(&m.o_d)
     }
 
+    /// A command with finite, sane values and a known mode.
     pub fn actuator(m: &ActuatorMsg) -> bool {
         m.header.t.is_finite()
             && m.output()
@@ -481,7 +533,9 @@ pub mod check {
 /// Samples a scripted `corrupt` fault can spoil ([`crate::fault`]): the fields a consumer acts
 /// on.
 pub trait Corruptible {
+    /// The sample's sequence number on its topic.
     fn seq(&self) -> u64;
+    /// Spoils the fields a consumer acts on with `value` (NaN, an absurd number).
     fn corrupt(&mut self, value: f64);
 }
 
@@ -530,6 +584,7 @@ impl Corruptible for ActuatorMsg {
 /// pointers). The name is versioned: ports whose types differ must not connect, so a change of
 /// layout bumps it.
 pub trait Wire: Copy + Stamped + std::fmt::Debug + 'static {
+    /// The payload's versioned name (iceoryx2 connects only equal names).
     const TYPE_NAME: &'static str;
 }
 

@@ -84,20 +84,28 @@ impl NearestObstacle {
 /// An obstacle's shape in its own frame, m (see [`Obstacle::outline`]).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outline {
+    /// A sphere about the origin.
     Ball {
+        /// m
         radius: f64,
     },
+    /// A box centred on the origin.
     Cuboid {
+        /// Half side lengths along the local axes, m.
         half_extents: Vector3<f64>,
     },
     /// Axis along local z: a cylinder of `2 half_height` between two half-balls.
     Capsule {
+        /// Half length of the axis segment, m.
         half_height: f64,
+        /// m
         radius: f64,
     },
     /// Axis along local z, `2 half_height` long.
     Cylinder {
+        /// Half height, m.
         half_height: f64,
+        /// m
         radius: f64,
     },
     /// Triangles, each three corners.
@@ -716,10 +724,12 @@ impl ObstacleSet {
         Ok(ObstacleSet::new(obstacles))
     }
 
+    /// No obstacle.
     pub fn is_empty(&self) -> bool {
         self.obstacles.is_empty()
     }
 
+    /// How many obstacles.
     pub fn len(&self) -> usize {
         self.obstacles.len()
     }

@@ -7,24 +7,43 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u8)]
 pub enum Param {
+    /// `gains.v_r`, the field's speed, m/s.
     VR,
+    /// `gains.k_g`, the curve field's convergence gain, 1/m.
     KG,
+    /// `gains.k_p`, position gain.
     KP,
+    /// `gains.k_vi`, velocity integral gain.
     KVi,
+    /// `gains.k_v`, velocity gain.
     KV,
+    /// `gains.k_o`, attitude gain.
     KO,
+    /// `gains.k_wi`, angular rate integral gain.
     KWi,
+    /// `gains.k_w`, angular rate gain.
     KW,
+    /// `field.lambda`, the distance kept from obstacles, m.
     Lambda,
+    /// `field.d_in`, the inner switching distance, m.
     DIn,
+    /// `field.d_in0`, the outer switching distance, m.
     DIn0,
+    /// `field.k_g_obstacle`, the obstacle field's gain, 1/m.
     KGObstacle,
+    /// `field.max_field_rate`, the bound on `|F_dot|`, m/s^2.
     MaxFieldRate,
+    /// `field.jacobian_step_p`, the finite-difference step in position, m.
     JacobianStepP,
+    /// `field.jacobian_step_t`, the finite-difference step in time, s.
     JacobianStepT,
+    /// `control.max_tilt_deg`, the largest tilt commanded, deg.
     MaxTiltDeg,
+    /// `control.min_accel`, below which the thrust direction is held, m/s^2.
     MinAccel,
+    /// `control.max_thrust`, the largest thrust, N.
     MaxThrust,
+    /// `control.yaw.psi_d`, the fixed heading, rad.
     PsiD,
 }
 
@@ -85,10 +104,12 @@ impl Param {
         }
     }
 
+    /// The parameter a ground station names `name`.
     pub fn from_name(name: &str) -> Option<Param> {
         Param::ALL.into_iter().find(|p| p.name() == name)
     }
 
+    /// The parameter of index `i` (`PARAM_VALUE.param_index`, `ParamsMsg::param`).
     pub fn from_index(i: u8) -> Option<Param> {
         Param::ALL.get(i as usize).copied()
     }
@@ -116,6 +137,7 @@ impl ParamSet {
         self.present |= 1 << p as u32;
     }
 
+    /// The value of `p`, if present.
     pub fn get(&self, p: Param) -> Option<f64> {
         (self.present & (1 << p as u32) != 0).then(|| self.values[p as usize])
     }
@@ -137,6 +159,7 @@ pub mod source {
     /// A restarted plant's slot: the scenario's own values again, revision 0 ([`crate::tuning::Tuning::restart`]).
     pub const RESTART: u8 = 2;
 
+    /// The name of a source code (`params.csv`'s `source` column).
     pub fn name(source: u8) -> &'static str {
         match source {
             SCRIPT => "script",
@@ -148,6 +171,8 @@ pub mod source {
 
 /// `ParamsMsg::status`: the request was applied, or refused (the set is unchanged).
 pub mod status {
+    /// The change is in force.
     pub const APPLIED: u8 = 0;
+    /// The change was refused; the set is unchanged.
     pub const REFUSED: u8 = 1;
 }

@@ -39,17 +39,22 @@ pub struct PlantState {
 pub enum Actuation {
     /// Steps 1-4: total thrust (N) and torque `u_tau` (world frame, N m).
     Torque {
+        /// N
         thrust: f64,
+        /// N m, world
         torque_world: Vector3<f64>,
     },
     /// Steps 1-3: total thrust (N) and body-rate command (rad/s, body frame).
     Rate {
+        /// N
         thrust: f64,
+        /// rad/s, body
         omega_body: Vector3<f64>,
     },
 }
 
 impl Actuation {
+    /// The collective thrust, N.
     pub fn thrust(&self) -> f64 {
         match self {
             Actuation::Torque { thrust, .. } | Actuation::Rate { thrust, .. } => *thrust,
@@ -77,6 +82,7 @@ pub struct Disturbances {
 }
 
 impl Disturbances {
+    /// The disturbances of a scenario's `[[disturbance]]` tables.
     pub fn from_specs(specs: &[DisturbanceSpec]) -> Self {
         Disturbances {
             windows: specs
@@ -157,6 +163,7 @@ impl Plant {
         self.substeps
     }
 
+    /// The plant of `vehicle` under `disturbances` at `state`, integrating each step in `substeps` RK4 sub-steps.
     pub fn new(
         vehicle: Vehicle,
         disturbances: Disturbances,

@@ -36,23 +36,34 @@ pub struct Pose {
 /// One solid piece of an obstacle at a time, placed in the world.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Piece<'a> {
+    /// A sphere.
     Sphere {
+        /// Where it is.
         pose: Pose,
+        /// m
         radius: f64,
     },
+    /// A box.
     Cuboid {
+        /// Where it is.
         pose: Pose,
+        /// Half side lengths along the local axes, m.
         half_extents: Vector3<f64>,
     },
     /// Axis along the pose's local z.
     Cylinder {
+        /// Where it is.
         pose: Pose,
+        /// m
         half_height: f64,
+        /// m
         radius: f64,
     },
     /// Triangles (three corners each) in the frame of `pose`.
     Triangles {
+        /// The frame of the corners.
         pose: Pose,
+        /// Corners in the frame of `pose`, m.
         triangles: &'a [[Vector3<f64>; 3]],
     },
 }
@@ -60,8 +71,11 @@ pub enum Piece<'a> {
 /// An arrow from `tail`: `orientation` maps local `+x` onto the vector, `length` is its norm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Arrow {
+    /// Start, m, world.
     pub tail: Vector3<f64>,
+    /// Maps local `+x` onto the vector.
     pub orientation: UnitQuaternion<f64>,
+    /// The vector's norm (its unit: the vector's).
     pub length: f64,
 }
 
@@ -104,6 +118,7 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The scene of a curve and obstacles.
     pub fn new(curve: Curve, obstacles: ObstacleSet) -> Scene {
         let outlines = (0..obstacles.len())
             .map(|i| obstacles.get(i).outline())
@@ -120,6 +135,7 @@ impl Scene {
         Scene::new(sc.curve.built().clone(), sc.obstacles.built().clone())
     }
 
+    /// Whether the curve moves with time.
     pub fn curve_moves(&self) -> bool {
         self.curve.is_moving()
     }
@@ -130,6 +146,7 @@ impl Scene {
         self.curve.polyline(t, CURVE_POINTS)
     }
 
+    /// How many obstacles.
     pub fn obstacle_count(&self) -> usize {
         self.outlines.len()
     }

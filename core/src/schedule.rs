@@ -11,10 +11,12 @@ pub struct Schedule {
     pub divider: u64,
     /// Plant steps in the run (states `0..=steps` are published).
     pub steps: u64,
+    /// A log row every this many plant steps.
     pub log_every: u64,
 }
 
 impl Schedule {
+    /// The schedule of `sc`'s `[rates]` and `duration`.
     pub fn from_scenario(sc: &Scenario) -> Schedule {
         Schedule {
             dt: 1.0 / sc.rates.plant_hz,

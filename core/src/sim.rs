@@ -65,15 +65,21 @@ pub fn log_row(
 /// in-process in the lockstep order, with the scenario's scripted faults applied where the
 /// process set applies them (each consumer's inlet, each node's step).
 pub struct Simulation {
+    /// The plant node.
     pub plant: PlantNode,
+    /// The guidance node.
     pub guidance: GuidanceNode,
+    /// The outer loop node.
     pub outer: OuterNode,
+    /// The inner loop node.
     pub inner: InnerNode,
+    /// Rates and length of the run.
     pub schedule: Schedule,
     /// Plant period, s.
     pub dt: f64,
     /// Plant steps per outer step.
     pub divider: u64,
+    /// A log row every this many plant steps.
     pub log_every: u64,
     /// Plant steps in the run.
     pub steps: u64,
@@ -140,6 +146,7 @@ fn run_node<N: Node>(
 }
 
 impl Simulation {
+    /// The closed loop of `sc` at its initial state.
     pub fn from_scenario(sc: &Scenario) -> Simulation {
         let schedule = Schedule::from_scenario(sc);
         let script = FaultScript::new(&sc.faults);
@@ -197,6 +204,7 @@ impl Simulation {
         self.plant.next_seq()
     }
 
+    /// Whether every plant step of the run was taken.
     pub fn done(&self) -> bool {
         self.plant.done()
     }
@@ -329,6 +337,7 @@ pub struct Diverged {
     pub t: f64,
     /// Its position, m, and velocity, m/s.
     pub p: [f64; 3],
+    /// m/s
     pub v: [f64; 3],
 }
 

@@ -21,13 +21,19 @@ pub struct ScenarioSpec {
     pub description: String,
     /// Simulated time to run, s.
     pub duration: f64,
+    /// `[vehicle]`: the airframe.
     pub vehicle: VehicleSpec,
+    /// `[curve]`: the curve to follow.
     pub curve: CurveSpec,
+    /// `[field]`: the vector field's obstacle parameters and limits.
     #[serde(default)]
     pub field: FieldSpec,
+    /// `[gains]`: the field's and the controller's gains.
     pub gains: GainsSpec,
+    /// `[control]`: input mode, heading and the outer loop's limits.
     #[serde(default)]
     pub control: ControlSpec,
+    /// `[rates]`: the loop rates and the log's decimation.
     #[serde(default)]
     pub rates: RatesSpec,
     /// The MAVLink bridge (`igc-hil`) and its link.
@@ -39,13 +45,18 @@ pub struct ScenarioSpec {
     /// The ground station allowed to change the vehicle through `igc-gcs`.
     #[serde(default)]
     pub gcs: GcsSpec,
+    /// `[[obstacle]]` tables, in file order.
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<ObstacleSpec>,
+    /// `[[disturbance]]` tables: external force and torque over time.
     #[serde(default, rename = "disturbance")]
     pub disturbances: Vec<DisturbanceSpec>,
+    /// `[initial]`: the plant's state at t = 0.
     pub initial: InitialSpec,
+    /// `[deadlines]`: the real-time loops' deadline budgets.
     #[serde(default)]
     pub deadlines: DeadlineSpec,
+    /// `[failsafe]`: watchdog budgets, hold and descent, process supervision.
     #[serde(default)]
     pub failsafe: FailsafeSpec,
     /// Scripted faults, honoured alike by `igc sim` and the process set.
@@ -65,6 +76,7 @@ pub struct ParamChangeSpec {
     pub at: f64,
     /// The parameter's name (`k_v`, `lambda`, ...: the names ground stations see).
     pub name: String,
+    /// The value it takes (in the parameter's own unit).
     pub value: f64,
 }
 
@@ -101,10 +113,13 @@ pub struct FailsafeSpec {
     pub hang_ms: f64,
 }
 
+/// What the launcher does when a process of the set exits early.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum ExitPolicy {
+    /// Stop the whole set.
     Stop,
+    /// Start the process again (at most `restart_limit` times).
     Restart,
 }
 
@@ -127,15 +142,19 @@ impl Default for FailsafeSpec {
 }
 
 impl FailsafeSpec {
+    /// `setpoint_budget_ms` in s.
     pub fn setpoint_budget(&self) -> f64 {
         self.setpoint_budget_ms * 1e-3
     }
+    /// `field_budget_ms` in s.
     pub fn field_budget(&self) -> f64 {
         self.field_budget_ms * 1e-3
     }
+    /// `command_budget_ms` in s.
     pub fn command_budget(&self) -> f64 {
         self.command_budget_ms * 1e-3
     }
+    /// `state_budget_ms` as a duration.
     pub fn state_budget(&self) -> std::time::Duration {
         std::time::Duration::from_secs_f64(self.state_budget_ms * 1e-3)
     }
@@ -174,9 +193,11 @@ impl Default for DeadlineSpec {
 }
 
 impl DeadlineSpec {
+    /// `inner_us` in ns.
     pub fn inner_ns(&self) -> u64 {
         (self.inner_us * 1e3) as u64
     }
+    /// `outer_ms` in ns.
     pub fn outer_ns(&self) -> u64 {
         (self.outer_ms * 1e6) as u64
     }
@@ -198,6 +219,7 @@ pub struct GcsSpec {
     /// Changes (PARAM_SET, commands that act) a sender may make per second, and at once: the
     /// rest are dropped and counted. Each change costs the plant's slot work in its step.
     pub changes_per_s: f64,
+    /// The burst of changes a sender may make at once (the bucket of `changes_per_s`).
     pub changes_burst: f64,
     /// Datagrams per second (and at once) `igc-gcs` takes from one address; the rest are
     /// dropped before they are parsed, and counted.
@@ -315,6 +337,7 @@ impl Default for HilSpec {
     }
 }
 
+/// `[vehicle]`: mass, inertia, gravity and the rotor model.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleSpec {
@@ -366,6 +389,7 @@ pub struct RotorSpec {
     /// Per-rotor force limits, N.
     #[serde(default)]
     pub force_min: f64,
+    /// Per-rotor force limit, N (upper).
     pub force_max: f64,
     /// First-order motor lag, s (0: none).
     #[serde(default)]
@@ -409,15 +433,19 @@ fn default_axis_frd() -> Vec3Spec {
     [0.0, 0.0, -1.0]
 }
 
+/// `[curve]`: `r(s, t)` as expressions, its parameter range and direction of travel.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CurveSpec {
     /// Components of `r(s, t)` as expressions in `s` and `t`, m.
     pub x: String,
+    /// `y` component of `r(s, t)`, m.
     pub y: String,
+    /// `z` component of `r(s, t)`, m.
     pub z: String,
     /// Parameter range `[s_min, s_max]`.
     pub s_min: f64,
+    /// Upper end of the parameter range.
     pub s_max: f64,
     /// Closed curves wrap `s` around the range; open ones end at its ends.
     #[serde(default = "default_true")]
@@ -437,14 +465,18 @@ fn default_samples() -> usize {
     128
 }
 
+/// The direction of travel along the curve: increasing or decreasing `s`.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
+    /// Along increasing `s` (`H` positive).
     #[default]
     Increasing,
+    /// Along decreasing `s` (`H` negative).
     Decreasing,
 }
 
+/// `[field]`: the obstacle field's distances and gain, the finite-difference steps, the bound on `|F_dot|`.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct FieldSpec {
@@ -463,6 +495,7 @@ pub struct FieldSpec {
     /// Finite-difference steps of the field's Jacobian, m and s.
     #[serde(default = "default_fd_step")]
     pub jacobian_step_p: f64,
+    /// Time step of the field's finite difference in t, s.
     #[serde(default = "default_fd_step")]
     pub jacobian_step_t: f64,
     /// Bound on `|F_dot|`, m/s^2: the switch is discontinuous, its derivative is not a number.
@@ -524,6 +557,7 @@ pub struct GainsSpec {
     pub k_w: f64,
 }
 
+/// What the inner loop commands.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum InputMode {
@@ -534,11 +568,13 @@ pub enum InputMode {
     Rate,
 }
 
+/// `[control.yaw]`: where the desired heading comes from.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, tag = "mode", rename_all = "snake_case")]
 pub enum YawSpec {
     /// Constant heading `psi_d`, rad.
     Fixed {
+        /// rad
         #[serde(default)]
         psi_d: f64,
     },
@@ -552,11 +588,14 @@ impl Default for YawSpec {
     }
 }
 
+/// `[control]`: the inner loop's input mode, the heading and the outer loop's limits.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ControlSpec {
+    /// Torque (steps 1-4) or body-rate (steps 1-3) commands.
     #[serde(default)]
     pub mode: InputMode,
+    /// The desired heading.
     #[serde(default)]
     pub yaw: YawSpec,
     /// Largest tilt of the thrust axis from vertical the outer loop commands, deg.
@@ -597,8 +636,10 @@ impl Default for ControlSpec {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RatesSpec {
+    /// Plant (and inner loop) rate, Hz.
     #[serde(default = "default_plant_hz")]
     pub plant_hz: f64,
+    /// Outer loop and guidance rate, Hz (divides `plant_hz`).
     #[serde(default = "default_outer_hz")]
     pub outer_hz: f64,
     /// RK4 sub-steps per plant step.
@@ -640,6 +681,7 @@ impl RatesSpec {
     }
 }
 
+/// `[[obstacle]]`: a shape, its pose at t = 0 and its constant motion.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
@@ -662,34 +704,51 @@ pub struct ObstacleSpec {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ShapeSpec {
+    /// A sphere about the origin.
     Ball {
+        /// m
         radius: f64,
     },
+    /// A box centred on the origin.
     Cuboid {
+        /// Half side lengths along the local axes, m.
         half_extents: Vec3Spec,
     },
+    /// A capsule along the local z axis.
     Capsule {
+        /// Half length of the axis segment, m.
         half_height: f64,
+        /// m
         radius: f64,
     },
+    /// A cylinder along the local z axis.
     Cylinder {
+        /// Half height, m.
         half_height: f64,
+        /// m
         radius: f64,
     },
+    /// The convex hull of points.
     ConvexHull {
+        /// Local positions, m.
         points: Vec<Vec3Spec>,
     },
+    /// A triangle mesh.
     TriMesh {
+        /// Local positions, m.
         vertices: Vec<Vec3Spec>,
+        /// Vertex indices of each triangle.
         triangles: Vec<[u32; 3]>,
     },
 }
 
+/// `[[disturbance]]`: a constant world force and torque over a time interval.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DisturbanceSpec {
     /// Active over `[t_start, t_end)`, s.
     pub t_start: f64,
+    /// End of the interval, s (default: never).
     #[serde(default = "default_inf")]
     pub t_end: f64,
     /// Force `A_v`, world frame, N.
@@ -700,6 +759,7 @@ pub struct DisturbanceSpec {
     pub torque: Vec3Spec,
 }
 
+/// `[initial]`: the plant's state at t = 0.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct InitialSpec {
@@ -728,6 +788,7 @@ fn default_identity() -> [f64; 4] {
 pub struct Home {
     /// deg, WGS84 latitude, in (-90, 90)
     pub lat_deg: f64,
+    /// deg, WGS84 longitude
     pub lon_deg: f64,
     /// m above mean sea level
     pub alt_m: f64,
@@ -748,7 +809,9 @@ impl Default for Home {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StateSource {
+    /// `ODOMETRY` (the default).
     #[default]
     Odometry,
+    /// `HIL_STATE_QUATERNION`.
     HilStateQuaternion,
 }

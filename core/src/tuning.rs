@@ -75,6 +75,7 @@ impl Tuning {
         self.rev
     }
 
+    /// The set in force.
     pub fn set(&self) -> &ParamSet {
         &self.set
     }
@@ -175,6 +176,7 @@ pub struct Retuner {
 }
 
 impl Retuner {
+    /// A node's side for `sc`: the scenario's own values in force.
     pub fn from_scenario(sc: &Scenario) -> Retuner {
         Retuner {
             base: sc.clone(),

@@ -21,13 +21,16 @@ pub struct Vehicle {
     pub g: f64,
     /// Body-frame inertia `J_B`, kg m^2.
     pub inertia_body: Matrix3<f64>,
+    /// Its inverse, 1/(kg m^2).
     pub inertia_body_inv: Matrix3<f64>,
+    /// The rotors, when the vehicle has them (else thrust and torque act directly).
     pub rotors: Option<RotorModel>,
     /// Rate mode: time constant of the vehicle's own body-rate loop, s.
     pub rate_time_constant: f64,
 }
 
 impl Vehicle {
+    /// The airframe of `[vehicle]` (checked: `crate::scenario`).
     pub fn from_spec(spec: &VehicleSpec) -> Vehicle {
         let inertia_body = inertia_matrix(spec.inertia, spec.inertia_products);
         Vehicle {

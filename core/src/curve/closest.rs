@@ -406,6 +406,7 @@ struct MotionBound {
 }
 
 impl ClosestPointTracker {
+    /// A tracker with no point yet (the first search is global).
     pub fn new() -> Self {
         Self::default()
     }

@@ -45,6 +45,7 @@ use expr::{Component, Plan, DS, DSS, DST, DT, R};
 /// The curve and its derivatives at one (s, t).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CurvePoint {
+    /// The curve parameter `s`.
     pub s: f64,
     /// m
     pub r: Vector3<f64>,
@@ -237,6 +238,7 @@ impl Curve {
         self.sign
     }
 
+    /// Whether `s` wraps around its range.
     pub fn is_closed(&self) -> bool {
         self.closed
     }

@@ -8,6 +8,7 @@ use crate::msg::{check, FieldMsg, Header, StateMsg};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 
+/// Guidance as a node: the field's step on each outer tick's state.
 pub struct GuidanceNode {
     law: Guidance,
     schedule: Schedule,
@@ -23,6 +24,7 @@ impl GuidanceNode {
         &self.law
     }
 
+    /// The guidance node of `sc`.
     pub fn from_scenario(sc: &Scenario) -> GuidanceNode {
         GuidanceNode {
             law: Guidance::new(VectorField::from_scenario(sc)),

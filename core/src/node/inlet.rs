@@ -18,6 +18,7 @@ pub struct Inlet<T> {
 }
 
 impl<T: Stamped + Corruptible + Copy> Inlet<T> {
+    /// The inlet of one consumer of `topic` under the scripted faults.
     pub fn new(topic: Topic, script: &FaultScript) -> Inlet<T> {
         Inlet {
             topic,

@@ -14,6 +14,7 @@ use crate::scenario::{InputMode, Scenario};
 use crate::schedule::Schedule;
 use crate::vehicle::Vehicle;
 
+/// The inner loop as a node: steps 3-4 on every state and the latest setpoint.
 pub struct InnerNode {
     law: InnerLoop,
     guard: SetpointGuard,
@@ -39,6 +40,7 @@ impl InnerNode {
         &self.law
     }
 
+    /// The inner loop node of `sc`.
     pub fn from_scenario(sc: &Scenario) -> InnerNode {
         InnerNode {
             law: InnerLoop::from_scenario(sc),

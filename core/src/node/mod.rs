@@ -30,9 +30,11 @@ pub trait Node {
     type Input: Wire + Corruptible;
     /// The topic it publishes.
     type Output: Wire + Corruptible;
+    /// Which node it is (what a `freeze` fault names).
     const KIND: NodeKind;
     /// `Some(topic of Input)`, or `None` when the node reads nothing but states.
     const INPUT: Option<Topic>;
+    /// The topic of `Output`.
     const OUTPUT: Topic;
 
     /// Does state `seq` trigger a step? (guidance and outer: outer ticks only.)

@@ -10,6 +10,7 @@ use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
 
+/// The outer loop as a node: steps 1-2 on each outer tick's state and the latest field.
 pub struct OuterNode {
     law: OuterLoop,
     guard: FieldGuard,
@@ -30,6 +31,7 @@ impl OuterNode {
         &self.law
     }
 
+    /// The outer loop node of `sc`.
     pub fn from_scenario(sc: &Scenario) -> OuterNode {
         OuterNode {
             law: OuterLoop::from_scenario(sc),

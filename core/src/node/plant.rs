@@ -23,6 +23,7 @@ pub struct CommandInput {
 }
 
 impl CommandInput {
+    /// The command input of `sc`'s plant: no command yet.
     pub fn from_scenario(sc: &Scenario) -> CommandInput {
         CommandInput {
             guard: CommandGuard::new(&FailsafeParams::from_scenario(sc)),
@@ -68,6 +69,7 @@ impl CommandInput {
         code
     }
 
+    /// The failsafe episodes and rejections so far.
     pub fn fault_log(&self) -> &FaultLog {
         &self.faults
     }
@@ -78,6 +80,7 @@ impl CommandInput {
     }
 }
 
+/// The plant as a node: the source of states.
 pub struct PlantNode {
     model: Plant,
     commands: CommandInput,
@@ -94,6 +97,7 @@ impl PlantNode {
         &self.model
     }
 
+    /// The plant node of `sc`, at its initial state.
     pub fn from_scenario(sc: &Scenario) -> PlantNode {
         PlantNode {
             model: Plant::from_scenario(sc),
@@ -139,6 +143,7 @@ impl PlantNode {
         self.k >= self.schedule.steps
     }
 
+    /// The failsafe episodes and rejections so far.
     pub fn fault_log(&self) -> &FaultLog {
         self.commands.fault_log()
     }

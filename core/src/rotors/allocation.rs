@@ -11,6 +11,7 @@ pub type RotorForces = [f64; MAX_ROTORS];
 /// Rotor geometry, allocation and mixer, force limits and motor lag of one vehicle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RotorModel {
+    /// Where the rotors are and which way they spin.
     pub geometry: Geometry,
     /// `[u_T, tau_x, tau_y, tau_z]_body = allocation * f` (FLU body; `u_T` along `k_B`).
     /// Columns past the rotor count are zero.
@@ -23,6 +24,7 @@ pub struct RotorModel {
     lateral: Option<SMatrix<f64, 2, MAX_ROTORS>>,
     /// Per-rotor force limits, N.
     pub force_min: f64,
+    /// Per-rotor force limit, N (upper).
     pub force_max: f64,
     /// Motor lag, s (0: none).
     pub time_constant: f64,

@@ -93,6 +93,7 @@ fn preset_layout(preset: RotorPreset) -> &'static [([f64; 2], Spin)] {
 /// The rotors of a vehicle, in output order (`f1` is the first).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Geometry {
+    /// The rotors, in output order.
     pub rotors: Vec<Rotor>,
 }
 

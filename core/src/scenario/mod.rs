@@ -45,11 +45,17 @@ pub struct Scenario {
     pub description: String,
     /// Simulated time to run, s.
     pub duration: f64,
+    /// `[vehicle]`, with the airframe built from it.
     pub vehicle: Built<VehicleSpec, Vehicle>,
+    /// `[curve]`, with the compiled curve.
     pub curve: Built<CurveSpec, Curve>,
+    /// `[field]`.
     pub field: FieldSpec,
+    /// `[gains]`.
     pub gains: GainsSpec,
+    /// `[control]`.
     pub control: ControlSpec,
+    /// `[rates]`.
     pub rates: RatesSpec,
     /// The MAVLink bridge (`igc-hil`) and its link.
     pub hil: HilSpec,
@@ -61,8 +67,11 @@ pub struct Scenario {
     pub obstacles: Built<Vec<ObstacleSpec>, ObstacleSet>,
     /// `[[disturbance]]` tables.
     pub disturbances: Vec<DisturbanceSpec>,
+    /// `[initial]`.
     pub initial: InitialSpec,
+    /// `[deadlines]`.
     pub deadlines: DeadlineSpec,
+    /// `[failsafe]`.
     pub failsafe: FailsafeSpec,
     /// Scripted faults (`[[fault]]`), honoured alike by `igc sim` and the process set.
     pub faults: Vec<crate::fault::FaultSpec>,
@@ -121,11 +130,13 @@ impl<'a, S, T> IntoIterator for &'a Built<Vec<S>, T> {
 /// What is wrong with a scenario, and where.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioError {
+    /// The scenario file.
     pub file: PathBuf,
     /// 1-based line, when known.
     pub line: Option<usize>,
     /// Dotted key path, e.g. `vehicle.mass` or `obstacle[2].radius`.
     pub key: Option<String>,
+    /// What is wrong.
     pub message: String,
 }
 
@@ -153,7 +164,9 @@ impl fmt::Display for Invalid {
 /// A value that breaks a rule, before the file and line are attached.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
+    /// The dotted key (`vehicle.mass`, `obstacle[2].radius`).
     pub key: String,
+    /// What is wrong with its value.
     pub message: String,
 }
 

@@ -37,6 +37,7 @@ pub const MAX_GAIN: f64 = 1e6;
 /// Plant rates, Hz: below the floor a plant step is longer than any of the loops it feeds
 /// waits for it; above the ceiling a second of flight is over 100 000 steps.
 pub const MIN_PLANT_HZ: f64 = 1.0;
+/// Plant rate ceiling, Hz (see [`MIN_PLANT_HZ`]).
 pub const MAX_PLANT_HZ: f64 = 1e5;
 /// Most plant steps in a run (`duration * plant_hz`): 116 days at 1 kHz.
 pub const MAX_PLANT_STEPS: f64 = 1e10;
