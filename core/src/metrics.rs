@@ -127,14 +127,42 @@ pub fn default_windows(sc: &Scenario) -> Vec<(f64, f64)> {
 
 /// The summary of a run of `sc` named `name` from its log rows, over `windows`.
 pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Summary {
+    let windows = window_stats(sc, rows, windows);
+    let min_obs = rows
+        .iter()
+        .map(|r| r.obs_dist)
+        .filter(|d| d.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    let episodes = avoidance_episodes(rows);
+    let (progress, period, sign) = curve_progress(sc, rows);
+    Summary {
+        scenario: name.to_string(),
+        duration: sc.duration,
+        rows: rows.len(),
+        windows,
+        min_obs_dist: min_obs.is_finite().then_some(min_obs),
+        lambda: sc.field.lambda,
+        max_episode_duration: episodes.iter().map(|e| e.duration).fold(0.0, f64::max),
+        episodes,
+        laps: sign * progress / period,
+        final_dist: rows.last().map_or(f64::NAN, |r| r.dist),
+        wall_time_s: None,
+    }
+}
+
+/// The row nearest plant time `t` (a default row when there is none).
+fn row_at(rows: &[LogRow], t: f64) -> LogRow {
+    rows.iter()
+        .min_by(|x, y| (x.t - t).abs().total_cmp(&(y.t - t).abs()))
+        .copied()
+        .unwrap_or_default()
+}
+
+/// Tracking and the integral states against Theorems 1-2 over each window.
+fn window_stats(sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Vec<Window> {
     let disturbances = crate::plant::Disturbances::from_specs(&sc.disturbances);
     let v_r = sc.gains.v_r;
-    let at = |t: f64| {
-        rows.iter()
-            .min_by(|x, y| (x.t - t).abs().total_cmp(&(y.t - t).abs()))
-            .copied()
-            .unwrap_or_default()
-    };
+    let at = |t: f64| row_at(rows, t);
     // The run's scale for z_wI: the largest equilibrium it predicts.
     let zwi_scale = windows
         .iter()
@@ -147,7 +175,7 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
             (v.norm(), w_.norm())
         })
         .fold((0.0f64, 0.0f64), |m, x| (m.0.max(x.0), m.1.max(x.1)));
-    let windows = windows
+    windows
         .iter()
         .filter_map(|&(a, b)| {
             let inside: Vec<&LogRow> = rows.iter().filter(|r| r.t >= a && r.t < b).collect();
@@ -194,14 +222,12 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                 z_wi_decay_ratio: decay,
             })
         })
-        .collect();
+        .collect()
+}
 
-    let min_obs = rows
-        .iter()
-        .map(|r| r.obs_dist)
-        .filter(|d| d.is_finite())
-        .fold(f64::INFINITY, f64::min);
-
+/// Every stretch of `mode != 0`, with its closest approach and how close to the curve the
+/// vehicle came before the next.
+fn avoidance_episodes(rows: &[LogRow]) -> Vec<Episode> {
     // Episodes of mode != 0.
     let mut spans: Vec<(usize, usize)> = Vec::new();
     let mut start = None;
@@ -218,7 +244,7 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
     if let Some(s) = start {
         spans.push((s, rows.len()));
     }
-    let episodes: Vec<Episode> = spans
+    spans
         .iter()
         .enumerate()
         .map(|(k, &(s, e))| {
@@ -238,8 +264,12 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                     .fold(f64::INFINITY, f64::min),
             }
         })
-        .collect();
+        .collect()
+}
 
+/// Progress of `s*` along the direction of travel over the run (unwrapped on a closed curve),
+/// the parameter range and the direction's sign.
+fn curve_progress(sc: &Scenario, rows: &[LogRow]) -> (f64, f64, f64) {
     // Laps: unwrap s* and measure progress along the direction of travel.
     let period = sc.curve.s_max - sc.curve.s_min;
     let sign = match sc.curve.direction {
@@ -254,17 +284,5 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
         }
         progress += ds;
     }
-    Summary {
-        scenario: name.to_string(),
-        duration: sc.duration,
-        rows: rows.len(),
-        windows,
-        min_obs_dist: min_obs.is_finite().then_some(min_obs),
-        lambda: sc.field.lambda,
-        max_episode_duration: episodes.iter().map(|e| e.duration).fold(0.0, f64::max),
-        episodes,
-        laps: sign * progress / period,
-        final_dist: rows.last().map_or(f64::NAN, |r| r.dist),
-        wall_time_s: None,
-    }
+    (progress, period, sign)
 }

@@ -137,35 +137,39 @@ impl Geometry {
                     along_all(active, w)
                 }
             }
-            Geometry::Mesh { mesh, .. } => match proj.location {
-                Some((tri, location)) => {
-                    let triangle = mesh.triangle(tri);
-                    let corners = [triangle.a, triangle.b, triangle.c];
-                    match location {
-                        TrianglePointLocation::OnFace(..) => match triangle.normal() {
-                            Some(n) => w - n * n.dot(w),
-                            None => Vector::ZERO,
-                        },
-                        TrianglePointLocation::OnEdge(i, _) => {
-                            // Parry's edge numbering: 0 = ab, 1 = bc, 2 = ac.
-                            let (from, to) = match i {
-                                0 => (0, 1),
-                                1 => (1, 2),
-                                _ => (0, 2),
-                            };
-                            match (corners[to] - corners[from]).try_normalize() {
-                                Some(e) => e * e.dot(w),
-                                None => Vector::ZERO,
-                            }
-                        }
-                        TrianglePointLocation::OnVertex(_) | TrianglePointLocation::OnSolid => {
-                            Vector::ZERO
-                        }
+            Geometry::Mesh { mesh, .. } => slide_on_mesh(mesh, proj, w),
+        }
+    }
+}
+
+/// [`Geometry::slide`] on a triangle mesh: along the face, the edge or not at all (a vertex),
+/// as parry located the nearest point.
+fn slide_on_mesh(mesh: &parry3d_f64::shape::TriMesh, proj: &LocalProjection, w: Vector) -> Vector {
+    match proj.location {
+        Some((tri, location)) => {
+            let triangle = mesh.triangle(tri);
+            let corners = [triangle.a, triangle.b, triangle.c];
+            match location {
+                TrianglePointLocation::OnFace(..) => match triangle.normal() {
+                    Some(n) => w - n * n.dot(w),
+                    None => Vector::ZERO,
+                },
+                TrianglePointLocation::OnEdge(i, _) => {
+                    // Parry's edge numbering: 0 = ab, 1 = bc, 2 = ac.
+                    let (from, to) = match i {
+                        0 => (0, 1),
+                        1 => (1, 2),
+                        _ => (0, 2),
+                    };
+                    match (corners[to] - corners[from]).try_normalize() {
+                        Some(e) => e * e.dot(w),
+                        None => Vector::ZERO,
                     }
                 }
-                None => Vector::ZERO,
-            },
+                TrianglePointLocation::OnVertex(_) | TrianglePointLocation::OnSolid => Vector::ZERO,
+            }
         }
+        None => Vector::ZERO,
     }
 }
 
