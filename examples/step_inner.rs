@@ -6,7 +6,8 @@
 
 use igc::control::{InnerLoop, Setpoint};
 use igc::scenario::Scenario;
-use igc::sim;
+use igc::plant::{Disturbances, Plant, PlantState};
+use igc::vehicle::Vehicle;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 use std::process::ExitCode;
@@ -24,12 +25,19 @@ fn main() -> ExitCode {
         }
     };
     let mut inner = InnerLoop::from_scenario(&scenario);
-    let mut plant = sim::plant(&scenario);
-    // At rest, rolled 20 degrees about the world x axis.
-    plant.state.o = UnitQuaternion::from_euler_angles(20f64.to_radians(), 0.0, 0.0);
-    plant.state.v = Vector3::zeros();
-    plant.state.omega_world = Vector3::zeros();
-    let hover_n = plant.vehicle.mass * plant.vehicle.g;
+    // At rest, rolled 20 degrees about the world x axis, with the scenario's airframe and
+    // disturbances.
+    let mut initial = PlantState::from_scenario(&scenario);
+    initial.o = UnitQuaternion::from_euler_angles(20f64.to_radians(), 0.0, 0.0);
+    initial.v = Vector3::zeros();
+    initial.omega_world = Vector3::zeros();
+    let mut plant = Plant::new(
+        Vehicle::from_spec(&scenario.vehicle),
+        Disturbances::from_specs(&scenario.disturbances),
+        initial,
+        scenario.rates.plant_substeps,
+    );
+    let hover_n = plant.vehicle().mass * plant.vehicle().g;
     // What the outer loop would hand over: level attitude, hover thrust, no rotation asked.
     let mut level = Setpoint {
         t: 0.0,
@@ -37,7 +45,7 @@ fn main() -> ExitCode {
         o_d: UnitQuaternion::identity(),
         omega_d: Vector3::zeros(),
         omega_d_dot: Vector3::zeros(),
-        a: Vector3::new(0.0, 0.0, plant.vehicle.g),
+        a: Vector3::new(0.0, 0.0, plant.vehicle().g),
         z_p: Vector3::zeros(),
         z_v: Vector3::zeros(),
         z_vi: Vector3::zeros(),
@@ -47,7 +55,7 @@ fn main() -> ExitCode {
     let dt_s = 1.0 / scenario.rates.plant_hz;
     let mut tilt_deg = f64::NAN;
     for k in 0..=1000 {
-        let state = plant.state;
+        let state = *plant.state();
         tilt_deg = state.o.angle().to_degrees();
         level.t = state.t; // a fresh setpoint: nothing to extrapolate
         let out = inner.step(&state, &level, dt_s);

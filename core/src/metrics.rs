@@ -10,7 +10,9 @@ use serde::Serialize;
 /// Tracking over one window `[t_start, t_end)`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Window {
+    /// Window start, s.
     pub t_start: f64,
+    /// Window end, s.
     pub t_end: f64,
     /// Largest `|D|`, m.
     pub max_dist: f64,
@@ -18,20 +20,26 @@ pub struct Window {
     pub max_speed_error: f64,
     /// `z_vI` and `z_wI` at the end of the window and what Theorems 1-2 predict there.
     pub z_vi: [f64; 3],
+    /// `z_vI*` of Theorem 1, m.
     pub z_vi_predicted: [f64; 3],
     /// `|z_vI - z_vI*| / |z_vI*|` (absolute when the prediction is zero).
     pub z_vi_error: f64,
+    /// `z_wI` at the end of the window, rad.
     pub z_wi: [f64; 3],
+    /// `z_wI*` of Theorem 2, rad.
     pub z_wi_predicted: [f64; 3],
+    /// `|z_wI - z_wI*| / |z_wI*|` (absolute when the prediction is zero).
     pub z_wi_error: f64,
     /// Where the integral states are heading: Aitken's extrapolation of the exponential
     /// approach from samples at `t_end - 10`, `t_end - 5` and `t_end` (the paper's inner gains
     /// give a ~20 s slow mode, so `z_wI` is still on its way at the end of a 50 s window).
     pub z_vi_settled: [f64; 3],
+    /// Aitken's extrapolation of `z_wI`, rad.
     pub z_wi_settled: [f64; 3],
     /// `|z_wI,settled - z_wI*| / scale`, the scale being the largest predicted `|z_wI*|` of the
     /// run (so a window predicting zero is judged on the run's own scale).
     pub z_wi_settled_error: f64,
+    /// `|z_vI,settled - z_vI*| / scale`, the scale being the largest predicted `|z_vI*|`.
     pub z_vi_settled_error: f64,
     /// `(z(t_end) - z(t_end-5)) / (z(t_end-5) - z(t_end-10))` of the slowest-settling component of
     /// `z_wI`: `exp(5 lambda)` for a mode `exp(lambda t)`.
@@ -41,8 +49,11 @@ pub struct Window {
 /// One stretch of `mode != 0`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Episode {
+    /// Plant time the episode began, s.
     pub t_start: f64,
+    /// Plant time it ended, s.
     pub t_end: f64,
+    /// `t_end - t_start`, s.
     pub duration: f64,
     /// Closest approach to an obstacle surface during the episode, m.
     pub min_obs_dist: f64,
@@ -51,19 +62,28 @@ pub struct Episode {
     pub dist_after: f64,
 }
 
+/// What `igc sim` reports of a run (`summary.json`).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Summary {
+    /// The scenario's name.
     pub scenario: String,
+    /// Simulated time, s.
     pub duration: f64,
+    /// Log rows read.
     pub rows: usize,
+    /// Tracking per window.
     pub windows: Vec<Window>,
     /// Closest approach to any obstacle surface over the run, m (`null` without obstacles).
     pub min_obs_dist: Option<f64>,
+    /// The scenario's `lambda`, m (the distance the field keeps).
     pub lambda: f64,
+    /// Every stretch of `mode != 0`.
     pub episodes: Vec<Episode>,
+    /// The longest episode, s.
     pub max_episode_duration: f64,
     /// Laps completed along the direction of travel (progress of `s*` over the range).
     pub laps: f64,
+    /// `|D|` of the last row, m.
     pub final_dist: f64,
     /// Wall time of the simulation alone, s (filled by the caller).
     pub wall_time_s: Option<f64>,
@@ -105,15 +125,44 @@ pub fn default_windows(sc: &Scenario) -> Vec<(f64, f64)> {
     ends.into_iter().map(|e| (e - 10.0, e)).collect()
 }
 
+/// The summary of a run of `sc` named `name` from its log rows, over `windows`.
 pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Summary {
+    let windows = window_stats(sc, rows, windows);
+    let min_obs = rows
+        .iter()
+        .map(|r| r.obs_dist)
+        .filter(|d| d.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    let episodes = avoidance_episodes(rows);
+    let (progress, period, sign) = curve_progress(sc, rows);
+    Summary {
+        scenario: name.to_string(),
+        duration: sc.duration,
+        rows: rows.len(),
+        windows,
+        min_obs_dist: min_obs.is_finite().then_some(min_obs),
+        lambda: sc.field.lambda,
+        max_episode_duration: episodes.iter().map(|e| e.duration).fold(0.0, f64::max),
+        episodes,
+        laps: sign * progress / period,
+        final_dist: rows.last().map_or(f64::NAN, |r| r.dist),
+        wall_time_s: None,
+    }
+}
+
+/// The row nearest plant time `t` (a default row when there is none).
+fn row_at(rows: &[LogRow], t: f64) -> LogRow {
+    rows.iter()
+        .min_by(|x, y| (x.t - t).abs().total_cmp(&(y.t - t).abs()))
+        .copied()
+        .unwrap_or_default()
+}
+
+/// Tracking and the integral states against Theorems 1-2 over each window.
+fn window_stats(sc: &Scenario, rows: &[LogRow], windows: &[(f64, f64)]) -> Vec<Window> {
     let disturbances = crate::plant::Disturbances::from_specs(&sc.disturbances);
     let v_r = sc.gains.v_r;
-    let at = |t: f64| {
-        rows.iter()
-            .min_by(|x, y| (x.t - t).abs().total_cmp(&(y.t - t).abs()))
-            .copied()
-            .unwrap_or_default()
-    };
+    let at = |t: f64| row_at(rows, t);
     // The run's scale for z_wI: the largest equilibrium it predicts.
     let zwi_scale = windows
         .iter()
@@ -126,7 +175,7 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
             (v.norm(), w_.norm())
         })
         .fold((0.0f64, 0.0f64), |m, x| (m.0.max(x.0), m.1.max(x.1)));
-    let windows = windows
+    windows
         .iter()
         .filter_map(|&(a, b)| {
             let inside: Vec<&LogRow> = rows.iter().filter(|r| r.t >= a && r.t < b).collect();
@@ -173,14 +222,12 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                 z_wi_decay_ratio: decay,
             })
         })
-        .collect();
+        .collect()
+}
 
-    let min_obs = rows
-        .iter()
-        .map(|r| r.obs_dist)
-        .filter(|d| d.is_finite())
-        .fold(f64::INFINITY, f64::min);
-
+/// Every stretch of `mode != 0`, with its closest approach and how close to the curve the
+/// vehicle came before the next.
+fn avoidance_episodes(rows: &[LogRow]) -> Vec<Episode> {
     // Episodes of mode != 0.
     let mut spans: Vec<(usize, usize)> = Vec::new();
     let mut start = None;
@@ -197,7 +244,7 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
     if let Some(s) = start {
         spans.push((s, rows.len()));
     }
-    let episodes: Vec<Episode> = spans
+    spans
         .iter()
         .enumerate()
         .map(|(k, &(s, e))| {
@@ -217,8 +264,12 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
                     .fold(f64::INFINITY, f64::min),
             }
         })
-        .collect();
+        .collect()
+}
 
+/// Progress of `s*` along the direction of travel over the run (unwrapped on a closed curve),
+/// the parameter range and the direction's sign.
+fn curve_progress(sc: &Scenario, rows: &[LogRow]) -> (f64, f64, f64) {
     // Laps: unwrap s* and measure progress along the direction of travel.
     let period = sc.curve.s_max - sc.curve.s_min;
     let sign = match sc.curve.direction {
@@ -233,17 +284,5 @@ pub fn summarize(name: &str, sc: &Scenario, rows: &[LogRow], windows: &[(f64, f6
         }
         progress += ds;
     }
-    Summary {
-        scenario: name.to_string(),
-        duration: sc.duration,
-        rows: rows.len(),
-        windows,
-        min_obs_dist: min_obs.is_finite().then_some(min_obs),
-        lambda: sc.field.lambda,
-        max_episode_duration: episodes.iter().map(|e| e.duration).fold(0.0, f64::max),
-        episodes,
-        laps: sign * progress / period,
-        final_dist: rows.last().map_or(f64::NAN, |r| r.dist),
-        wall_time_s: None,
-    }
+    (progress, period, sign)
 }

@@ -11,11 +11,13 @@ pub struct Schedule {
     pub divider: u64,
     /// Plant steps in the run (states `0..=steps` are published).
     pub steps: u64,
+    /// A log row every this many plant steps.
     pub log_every: u64,
 }
 
 impl Schedule {
-    pub fn of(sc: &Scenario) -> Schedule {
+    /// The schedule of `sc`'s `[rates]` and `duration`.
+    pub fn from_scenario(sc: &Scenario) -> Schedule {
         Schedule {
             dt: 1.0 / sc.rates.plant_hz,
             divider: sc.rates.outer_divider(),

@@ -18,7 +18,11 @@ use crate::curve::Curve;
 use crate::obstacle::ObstacleSet;
 use crate::vehicle::Vehicle;
 
+mod live;
+mod project;
 mod rules;
+
+pub use live::Refused;
 
 pub use crate::spec::*;
 pub use rules::{
@@ -41,11 +45,17 @@ pub struct Scenario {
     pub description: String,
     /// Simulated time to run, s.
     pub duration: f64,
+    /// `[vehicle]`, with the airframe built from it.
     pub vehicle: Built<VehicleSpec, Vehicle>,
+    /// `[curve]`, with the compiled curve.
     pub curve: Built<CurveSpec, Curve>,
+    /// `[field]`.
     pub field: FieldSpec,
+    /// `[gains]`.
     pub gains: GainsSpec,
+    /// `[control]`.
     pub control: ControlSpec,
+    /// `[rates]`.
     pub rates: RatesSpec,
     /// The MAVLink bridge (`igc-hil`) and its link.
     pub hil: HilSpec,
@@ -57,12 +67,15 @@ pub struct Scenario {
     pub obstacles: Built<Vec<ObstacleSpec>, ObstacleSet>,
     /// `[[disturbance]]` tables.
     pub disturbances: Vec<DisturbanceSpec>,
+    /// `[initial]`.
     pub initial: InitialSpec,
+    /// `[deadlines]`.
     pub deadlines: DeadlineSpec,
+    /// `[failsafe]`.
     pub failsafe: FailsafeSpec,
     /// Scripted faults (`[[fault]]`), honoured alike by `igc sim` and the process set.
     pub faults: Vec<crate::fault::FaultSpec>,
-    /// Scripted parameter changes (`[[param]]`, [`crate::tuning`]), checked in order.
+    /// Scripted parameter changes (`[[param]]`, [`crate::param`]), checked in order.
     pub params: Vec<ParamChangeSpec>,
 }
 
@@ -117,11 +130,13 @@ impl<'a, S, T> IntoIterator for &'a Built<Vec<S>, T> {
 /// What is wrong with a scenario, and where.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioError {
+    /// The scenario file.
     pub file: PathBuf,
     /// 1-based line, when known.
     pub line: Option<usize>,
     /// Dotted key path, e.g. `vehicle.mass` or `obstacle[2].radius`.
     pub key: Option<String>,
+    /// What is wrong.
     pub message: String,
 }
 
@@ -149,7 +164,9 @@ impl fmt::Display for Invalid {
 /// A value that breaks a rule, before the file and line are attached.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
+    /// The dotted key (`vehicle.mass`, `obstacle[2].radius`).
     pub key: String,
+    /// What is wrong with its value.
     pub message: String,
 }
 
@@ -291,22 +308,22 @@ impl Scenario {
                     ),
                 ));
             }
-            let Some(p) = crate::tuning::Param::from_name(&c.name) else {
-                let names: Vec<&str> = crate::tuning::Param::ALL.iter().map(|p| p.name()).collect();
+            let Some(p) = crate::param::Param::from_name(&c.name) else {
+                let names: Vec<&str> = crate::param::Param::ALL.iter().map(|p| p.name()).collect();
                 return Err(Invalid::new(
                     format!("param[{i}].name"),
                     format!("no parameter `{}`; one of {}", c.name, names.join(", ")),
                 ));
             };
             sc = sc.with_param(p, c.value).map_err(|e| match e {
-                crate::tuning::Refused::Unknown(_) => Invalid::new(
+                Refused::Unknown(_) => Invalid::new(
                     format!("param[{i}].name"),
                     format!(
                         "this scenario has no `{}` (see its [control] table)",
                         c.name
                     ),
                 ),
-                crate::tuning::Refused::Invalid(inv) => Invalid::new(
+                Refused::Invalid(inv) => Invalid::new(
                     format!("param[{i}].value"),
                     refused_value_message(&c.name, c.value, c.at, &inv),
                 ),
@@ -987,7 +1004,7 @@ position = [20.0, -10.0, 5.0]
         assert!(sc.set_duration(1e7 * 1e3).is_err());
         assert_eq!(sc.duration, 10.0, "a refused duration changes nothing");
         sc.set_duration(0.001).unwrap();
-        assert_eq!(crate::schedule::Schedule::of(&sc).steps, 1);
+        assert_eq!(crate::schedule::Schedule::from_scenario(&sc).steps, 1);
     }
 
     #[test]

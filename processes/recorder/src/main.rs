@@ -771,7 +771,7 @@ fn open(
     live: Option<Live>,
 ) -> Res<Recorder> {
     let (a, sc, schedule) = (&cx.args, &cx.sc, cx.schedule);
-    let layout = igc::log::Layout::of(sc);
+    let layout = igc::log::Layout::from_scenario(sc);
     let mut report = open_report(a, schedule.divider, args.flush_ms);
     let restarted = report.recorder_starts > 1;
     // A dead recorder's MCAP file (closed by `carry_on`) ends at its last flush: the changes

@@ -133,7 +133,7 @@ impl<N: Node> NodeDriver<N> {
         let lockstep = cx.lockstep();
         Ok(NodeDriver {
             params,
-            retuner: Retuner::new(&cx.sc),
+            retuner: Retuner::from_scenario(&cx.sc),
             states,
             input,
             output,
