@@ -227,6 +227,11 @@ impl FaultScript {
         self.faults.is_empty()
     }
 
+    /// Whether any fault acts on the samples of `topic` (if not, every one is delivered as it is).
+    pub fn touches(&self, topic: Topic) -> bool {
+        self.faults.iter().any(|f| f.topic == Some(topic))
+    }
+
     /// What happens to the sample of `topic` valid at plant time `t`. `previous_t` is the time
     /// of the topic's sample before it (none for the first): a corrupt fault hits the first
     /// sample at or after its start.

@@ -20,7 +20,7 @@
 //! - `dF/dp` and `dF/dt` are central finite differences of the branch of eq. 8 active at the
 //!   sample (same mode, same obstacle, same circulation), so they stay bounded across the switch.
 
-use crate::curve::{ClosestPointTracker, Curve, CurvePoint};
+use crate::curve::{ClosestPointTracker, Curve, CurveAt, CurvePoint};
 use crate::obstacle::{NearestObstacle, ObstacleSet};
 use crate::scenario::Scenario;
 use nalgebra::{Matrix3, Vector3};
@@ -372,18 +372,25 @@ impl VectorField {
         let ht = self.params.step_t;
         let forced = Some((center.mode, center.obstacle.map(|o| o.index)));
         let s0 = center.curve.closest.s;
-        let at = |q: &Vector3<f64>, tq: f64| {
-            let closest = self.curve.refine(q, tq, s0);
+        // The six searches at `t` share the curve fixed at `t` (`Curve::at_time`): the same
+        // bits as six `Curve::refine` calls, for less than half the tape evaluations.
+        let at = |c: &mut CurveAt<'_>, q: &Vector3<f64>, tq: f64| {
+            let closest = c.refine(q, s0);
             self.eval_with(q, tq, closest, circulation, forced).f
         };
         let mut jac = Matrix3::zeros();
-        for i in 0..3 {
-            let mut dp = Vector3::zeros();
-            dp[i] = hp;
-            let col = (at(&(p + dp), t) - at(&(p - dp), t)) / (2.0 * hp);
-            jac.set_column(i, &col);
-        }
-        let df_dt = (at(p, t + ht) - at(p, t - ht)) / (2.0 * ht);
+        self.curve.at_time(t, |c| {
+            for i in 0..3 {
+                let mut dp = Vector3::zeros();
+                dp[i] = hp;
+                let col = (at(c, &(p + dp), t) - at(c, &(p - dp), t)) / (2.0 * hp);
+                jac.set_column(i, &col);
+            }
+        });
+        let (t_plus, t_minus) = (t + ht, t - ht);
+        let f_plus = self.curve.at_time(t_plus, |c| at(c, p, t_plus));
+        let f_minus = self.curve.at_time(t_minus, |c| at(c, p, t_minus));
+        let df_dt = (f_plus - f_minus) / (2.0 * ht);
         (jac, df_dt)
     }
 }

@@ -258,8 +258,7 @@ impl Plant {
             Some(lateral) => thrust * k_b + o.transform_vector(lateral) + a_v,
         };
         let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
-        let jw = veh.inertia_world(&o);
-        let jw_inv = veh.inertia_world_inv(&o);
+        let (jw, jw_inv) = veh.inertia_world_and_inv(&o);
         let torque_world = o.transform_vector(torque_body);
         let w_dot = jw_inv * (torque_world - x.w.cross(&(jw * x.w)) + a_omega);
         Deriv {

@@ -145,7 +145,7 @@ fn run_node<N: Node>(
     node: &mut N,
     script: &FaultScript,
     retuner: &mut Retuner,
-    state: Option<StateMsg>,
+    state: Option<&StateMsg>,
     input: Option<&mut Inlet<N::Input>>,
 ) -> Option<N::Output> {
     let state = state.filter(|s| node.triggered_by(s.header.seq))?;
@@ -160,7 +160,7 @@ fn run_node<N: Node>(
             node.take(&sample);
         }
     }
-    node.step(&state)
+    node.step(state)
 }
 
 impl Simulation {
@@ -241,15 +241,15 @@ impl Simulation {
         let s = self.state;
         let k = s.header.seq;
         let inl = &mut self.inlets;
-        let for_guidance = inl.guidance_state.pass(s);
-        let for_outer = inl.outer_state.pass(s);
-        let for_inner = inl.inner_state.pass(s);
+        let for_guidance = inl.guidance_state.pass_ref(&s);
+        let for_outer = inl.outer_state.pass_ref(&s);
+        let for_inner = inl.inner_state.pass_ref(&s);
         let [r_guidance, r_outer, r_inner] = &mut self.retuners;
         if let Some(f) = run_node(
             &mut self.guidance,
             &self.script,
             r_guidance,
-            for_guidance,
+            for_guidance.as_deref(),
             None,
         ) {
             self.field = Some(f);
@@ -259,7 +259,7 @@ impl Simulation {
             &mut self.outer,
             &self.script,
             r_outer,
-            for_outer,
+            for_outer.as_deref(),
             Some(&mut inl.field),
         ) {
             self.setpoint = Some(sp);
@@ -269,7 +269,7 @@ impl Simulation {
             &mut self.inner,
             &self.script,
             r_inner,
-            for_inner,
+            for_inner.as_deref(),
             Some(&mut inl.setpoint),
         );
         if let Some(a) = inner {

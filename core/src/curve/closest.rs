@@ -7,6 +7,7 @@
 
 use nalgebra::Vector3;
 
+use super::expr::PlanAt;
 use super::{Curve, CurvePoint};
 
 /// Sampled local minima that `closest_global` refines.
@@ -94,49 +95,23 @@ impl Curve {
     /// converges to machine precision in two to four evaluations. Non-finite `s0` starts at
     /// `s_min`.
     pub fn refine(&self, p: &Vector3<f64>, t: f64, s0: f64) -> CurvePoint {
-        let s0 = if s0.is_finite() { s0 } else { self.s_min };
-        let mut s = self.wrap(s0);
-        let mut l = self.local(s, t);
-        let (mut f, mut g, mut h) = l.fgh(p);
-        let max_step = REFINE_MAX_STEP * (self.s_max - self.s_min);
-        for _ in 0..REFINE_MAX_ITER {
-            if g == 0.0 || !g.is_finite() {
-                break;
-            }
-            let mut step = if h > 0.0 {
-                -g / h
-            } else {
-                -g.signum() * max_step
-            };
-            step = step.clamp(-max_step, max_step);
-            let tol = self.s_tol(s);
-            let noise = {
-                let d = (l.r - p).norm();
-                8.0 * f64::EPSILON * d * (d + l.r.norm() + p.norm())
-            };
-            let mut accepted = false;
-            for _ in 0..REFINE_MAX_HALVINGS {
-                if step.abs() <= tol {
-                    break;
-                }
-                let s_try = self.wrap(s + step);
-                if s_try == s {
-                    break;
-                }
-                let l_try = self.local(s_try, t);
-                let (f_try, g_try, h_try) = l_try.fgh(p);
-                if f_try < f || (f_try <= f + noise && g_try.abs() < g.abs()) {
-                    (s, l, f, g, h) = (s_try, l_try, f_try, g_try, h_try);
-                    accepted = true;
-                    break;
-                }
-                step *= 0.5;
-            }
-            if !accepted {
-                break;
-            }
-        }
-        self.complete(s, t, &l)
+        self.at_time(t, |c| c.refine(p, s0))
+    }
+
+    /// Runs `f` with the curve fixed at time `t` ([`CurveAt`]): the parts of its tapes that
+    /// depend on `t` only are evaluated once for every search `f` makes at `t`.
+    #[inline]
+    pub fn at_time<R>(&self, t: f64, f: impl FnOnce(&mut CurveAt<'_>) -> R) -> R {
+        self.local.at_time(&self.comps, t, |local| {
+            self.feed_forward.at_time(&self.comps, t, |feed_forward| {
+                f(&mut CurveAt {
+                    curve: self,
+                    local,
+                    feed_forward,
+                    start: None,
+                })
+            })
+        })
     }
 
     #[inline]
@@ -321,6 +296,105 @@ impl Curve {
     }
 }
 
+/// A curve fixed at one time ([`Curve::at_time`]): the local search at that time, with the
+/// parts of the tapes that depend on `t` only evaluated once, and the evaluation at the start
+/// of the last search kept (the Jacobian's six searches all start from the same `s`). The same bits as
+/// [`Curve::refine`] at `(p, t, s0)`.
+pub struct CurveAt<'a> {
+    curve: &'a Curve,
+    local: PlanAt<'a>,
+    feed_forward: PlanAt<'a>,
+    /// The start of the last search: `(s, local there)`.
+    start: Option<(f64, Local)>,
+}
+
+impl CurveAt<'_> {
+    /// [`Curve::refine`] at this time.
+    pub fn refine(&mut self, p: &Vector3<f64>, s0: f64) -> CurvePoint {
+        let curve = self.curve;
+        let s0 = if s0.is_finite() { s0 } else { curve.s_min };
+        let mut s = curve.wrap(s0);
+        let mut l = self.start_at(s);
+        let (mut f, mut g, mut h) = l.fgh(p);
+        let max_step = REFINE_MAX_STEP * (curve.s_max - curve.s_min);
+        for _ in 0..REFINE_MAX_ITER {
+            if g == 0.0 || !g.is_finite() {
+                break;
+            }
+            let mut step = if h > 0.0 {
+                -g / h
+            } else {
+                -g.signum() * max_step
+            };
+            step = step.clamp(-max_step, max_step);
+            let tol = curve.s_tol(s);
+            let noise = {
+                let d = (l.r - p).norm();
+                8.0 * f64::EPSILON * d * (d + l.r.norm() + p.norm())
+            };
+            let mut accepted = false;
+            for _ in 0..REFINE_MAX_HALVINGS {
+                if step.abs() <= tol {
+                    break;
+                }
+                let s_try = curve.wrap(s + step);
+                if s_try == s {
+                    break;
+                }
+                let l_try = self.local(s_try);
+                let (f_try, g_try, h_try) = l_try.fgh(p);
+                if f_try < f || (f_try <= f + noise && g_try.abs() < g.abs()) {
+                    (s, l, f, g, h) = (s_try, l_try, f_try, g_try, h_try);
+                    accepted = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        self.complete(s, &l)
+    }
+
+    /// The search's start: evaluated once for every search from the same `s`.
+    #[inline]
+    fn start_at(&mut self, s: f64) -> Local {
+        match self.start {
+            Some((at, l)) if at.to_bits() == s.to_bits() => l,
+            _ => {
+                let l = self.local(s);
+                self.start = Some((s, l));
+                l
+            }
+        }
+    }
+
+    #[inline]
+    fn local(&mut self, s: f64) -> Local {
+        let v: [f64; 9] = self.local.run(s);
+        Local {
+            r: Vector3::new(v[0], v[1], v[2]),
+            r1: Vector3::new(v[3], v[4], v[5]),
+            r2: Vector3::new(v[6], v[7], v[8]),
+        }
+    }
+
+    /// `CurvePoint` from a `Local` already evaluated at `s` (as `Curve::complete`).
+    #[inline]
+    fn complete(&mut self, s: f64, l: &Local) -> CurvePoint {
+        let v: [f64; 6] = self.feed_forward.run(s);
+        CurvePoint {
+            s,
+            r: l.r,
+            dr_ds: l.r1,
+            d2r_ds2: l.r2,
+            dr_dt: Vector3::new(v[0], v[1], v[2]),
+            d2r_dsdt: Vector3::new(v[3], v[4], v[5]),
+        }
+    }
+}
+
 // ---- tracker -----------------------------------------------------------------------------------
 
 /// Cheap global closest point along a tracked trajectory (the outer loop calls it at 100 Hz).
@@ -473,21 +547,26 @@ impl ClosestPointTracker {
         // 3. The zone, sampled now, has one sampled local minimum, next to the local result.
         let mut now = [(0usize, f64::NAN); TRACK_MAX_ZONE + 2];
         let mut m = 0;
-        let mut push = |i: usize| {
-            now[m] = (i, (curve.position(curve.sample_s(i), t) - p).norm_squared());
-            m += 1;
-        };
         let before = curve.prev(first).filter(|&i| !in_zone(i));
         let after = curve
             .next(last)
             .filter(|&i| !in_zone(i) && Some(i) != before);
-        before.into_iter().for_each(&mut push);
-        let mut i = first;
-        for _ in 0..len {
-            push(i);
-            i = curve.next(i).unwrap_or(i);
-        }
-        after.into_iter().for_each(&mut push);
+        // Positions at one `t`: the position tape fixed at `t` (the same bits as
+        // `Curve::position`).
+        curve.pos.at_time(&curve.comps, t, |mut pos| {
+            let mut push = |i: usize| {
+                let r = Vector3::from(pos.run::<3>(curve.sample_s(i)));
+                now[m] = (i, (r - p).norm_squared());
+                m += 1;
+            };
+            before.into_iter().for_each(&mut push);
+            let mut i = first;
+            for _ in 0..len {
+                push(i);
+                i = curve.next(i).unwrap_or(i);
+            }
+            after.into_iter().for_each(&mut push);
+        });
         let now = &now[..m];
         let value = |i: usize| now.iter().find(|x| x.0 == i).map(|x| x.1);
         let mut minima = now.iter().filter(|&&(i, v)| {

@@ -994,6 +994,32 @@ pub(super) struct Plan {
     outs: Vec<Out>,
     /// The nodes that depend on `s`: all a scan along `s` at fixed `t` re-evaluates.
     along_s: Vec<u32>,
+    /// The others: evaluated once for a fixed `t` ([`Plan::at_time`]).
+    fixed_s: Vec<u32>,
+}
+
+/// A plan fixed at one time `t`: the nodes that do not depend on `s` hold their values at `t`,
+/// so each [`PlanAt::run`] evaluates only the nodes that depend on `s`. The same operations on
+/// the same operands as [`Plan::run`] at `(s, t)`: the same bits.
+pub(super) struct PlanAt<'a> {
+    plan: &'a Plan,
+    comps: &'a [Component; 3],
+    t: f64,
+    v: &'a mut [f64],
+}
+
+impl PlanAt<'_> {
+    /// The plan's outputs at `(s, t)`.
+    #[inline]
+    pub(super) fn run<const K: usize>(&mut self, s: f64) -> [f64; K] {
+        let (nodes, t) = (&self.plan.nodes, self.t);
+        for &k in &self.plan.along_s {
+            self.v[k as usize] = eval_node(nodes[k as usize], s, t, self.v);
+        }
+        let mut out = [0.0; K];
+        self.plan.outputs(self.comps, s, t, self.v, &mut out);
+        out
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -1041,11 +1067,38 @@ impl Plan {
         let along_s = (0..nodes.len() as u32)
             .filter(|&i| depends[i as usize])
             .collect();
+        let fixed_s = (0..nodes.len() as u32)
+            .filter(|&i| !depends[i as usize])
+            .collect();
         Plan {
             nodes,
             outs,
             along_s,
+            fixed_s,
         }
+    }
+
+    /// Runs `f` with the plan fixed at `t` ([`PlanAt`]): its nodes that do not depend on `s`
+    /// evaluated once.
+    #[inline]
+    pub(super) fn at_time<R>(
+        &self,
+        comps: &[Component; 3],
+        t: f64,
+        f: impl FnOnce(PlanAt<'_>) -> R,
+    ) -> R {
+        with_buffer(self.nodes.len(), |v| {
+            for &k in &self.fixed_s {
+                // These never read `s`.
+                v[k as usize] = eval_node(self.nodes[k as usize], f64::NAN, t, v);
+            }
+            f(PlanAt {
+                plan: self,
+                comps,
+                t,
+                v,
+            })
+        })
     }
 
     /// Runs the plan at `(s, t)`: its merged tape, then any output that is not part of it

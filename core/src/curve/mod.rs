@@ -38,7 +38,7 @@ use crate::spec::{CurveSpec, Direction};
 mod closest;
 mod expr;
 
-pub use closest::ClosestPointTracker;
+pub use closest::{ClosestPointTracker, CurveAt};
 pub use expr::check_expression;
 use expr::{Component, Plan, DS, DSS, DST, DT, R};
 

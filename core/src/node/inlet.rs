@@ -3,6 +3,7 @@
 
 use crate::fault::{Delivery, FaultScript, Topic};
 use crate::msg::{Corruptible, Stamped};
+use std::borrow::Cow;
 use std::collections::VecDeque;
 
 /// The receiving end of one topic for one consumer.
@@ -15,6 +16,8 @@ pub struct Inlet<T> {
     previous_t: Option<f64>,
     /// Samples received, in order, with the plant time from which the consumer may use them.
     queue: VecDeque<(f64, T)>,
+    /// No fault of the script acts on `topic`: every sample is delivered as it is.
+    untouched: bool,
 }
 
 impl<T: Stamped + Corruptible + Copy> Inlet<T> {
@@ -24,6 +27,7 @@ impl<T: Stamped + Corruptible + Copy> Inlet<T> {
             script: script.clone(),
             previous_t: None,
             queue: VecDeque::new(),
+            untouched: !script.touches(topic),
         }
     }
 
@@ -64,5 +68,16 @@ impl<T: Stamped + Corruptible + Copy> Inlet<T> {
         let t = sample.header().t;
         self.push(sample);
         self.pop(t)
+    }
+
+    /// [`Inlet::pass`] without a copy where it would hand the sample on untouched: no fault
+    /// acts on the topic and nothing is held (then `pass` queues it and pops it at once).
+    pub fn pass_ref<'a>(&mut self, sample: &'a T) -> Option<Cow<'a, T>> {
+        let t = sample.header().t;
+        if self.untouched && self.queue.is_empty() && t <= t + 1e-9 {
+            self.previous_t = Some(t);
+            return Some(Cow::Borrowed(sample));
+        }
+        self.pass(*sample).map(Cow::Owned)
     }
 }

@@ -1,6 +1,7 @@
 //! What every process opens once: arguments, scenario, schedule, fault script, iceoryx2 node,
 //! wake-up inbox, heartbeat; and the waits, which beat while they block.
 
+use super::spin::{Awaited, SpinPolicy};
 use crate::args::{Clock, ProcessArgs, Schedule};
 use crate::heartbeat::Heartbeat;
 use crate::ipc::{self, Inbox, Pub, Res, Sub, Svc, WaitEnd, WAIT_SLICE};
@@ -20,6 +21,8 @@ pub struct Context {
     pub node: Node<Svc>,
     pub inbox: Inbox,
     pub heartbeat: Heartbeat,
+    /// Which lockstep waits spin before they block (`super::spin`); set at the start.
+    pub spin: SpinPolicy,
 }
 
 /// The `main` of every process: signal handlers and iceoryx2 logging set up, the context
@@ -72,6 +75,7 @@ impl Context {
             node,
             inbox,
             heartbeat,
+            spin: SpinPolicy::never(),
         })
     }
 
@@ -132,6 +136,8 @@ impl Context {
             }
         }
         self.args.enter_realtime(self.name);
+        // After START: the launcher has pinned the process by now.
+        self.spin = SpinPolicy::now(self.lockstep());
         Ok(true)
     }
 
@@ -163,6 +169,22 @@ impl Context {
                 });
             }
         }
+    }
+
+    /// [`Context::wait_for`] after a spin on `ready` as the spin policy allows for `what`
+    /// (lockstep only; see `super::spin`).
+    pub fn wait_spinning<T>(
+        &mut self,
+        what: Awaited,
+        budget: Duration,
+        mut ready: impl FnMut() -> Res<Option<T>>,
+    ) -> Res<Result<T, WaitEnd>> {
+        let spin = self.spin.budget(what).min(budget);
+        let inbox = &self.inbox;
+        if let Some(v) = self.spin.spin(spin, &mut ready, || inbox.terminated())? {
+            return Ok(Ok(v));
+        }
+        self.wait_for(budget, ready)
     }
 
     /// Real time: has the run been ended (a signal, or STOP)? Does not block.

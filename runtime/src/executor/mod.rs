@@ -22,12 +22,14 @@ mod pace;
 mod plant;
 mod producer;
 mod source;
+mod spin;
 
 pub use context::{main, main_with, Context};
 pub use node::run_node;
 pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
 pub use source::{Pace, Source};
+pub use spin::{cores_now, Awaited, SpinPolicy};
 
 use igc::fault::Topic;
 use igc::msg::service;

@@ -2,6 +2,7 @@
 
 use super::context::Context;
 use super::producer::Producer;
+use super::spin::Awaited;
 use crate::ipc::{self, process, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, Monitor};
 use igc::fault::{NodeKind, Topic};
@@ -25,6 +26,23 @@ fn stage(kind: NodeKind) -> LockstepStage {
     match kind {
         NodeKind::Guidance | NodeKind::Outer => LockstepStage::Outer,
         NodeKind::Inner => LockstepStage::Inner,
+    }
+}
+
+/// What a lockstep node waits for between its steps (`super::spin`).
+fn awaited_state(kind: NodeKind) -> Awaited {
+    match kind {
+        NodeKind::Inner => Awaited::NextState,
+        NodeKind::Guidance | NodeKind::Outer => Awaited::TickState,
+    }
+}
+
+/// What a lockstep node is owed before it steps (guidance: nothing).
+fn awaited_input(kind: NodeKind) -> Option<Awaited> {
+    match kind {
+        NodeKind::Inner => Some(Awaited::Setpoint),
+        NodeKind::Outer => Some(Awaited::Field),
+        NodeKind::Guidance => None,
     }
 }
 
@@ -113,7 +131,7 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
     let mut slept_through: Option<f64> = None;
     loop {
         // The next state that triggers a step (every one is seen: the fault script counts them).
-        let got = cx.wait_for(starved_after, || {
+        let got = cx.wait_spinning(awaited_state(N::KIND), starved_after, || {
             while let Some(s) = ipc::next(&states)? {
                 if let Some(s) = state_inlet.pass(s) {
                     if s.header.seq >= steps || node.triggered_by(s.header.seq) {
@@ -170,7 +188,14 @@ pub fn run_node<N: Node>(cx: &mut Context, mut node: N) -> Res<()> {
             let reached = if wait.is_zero() {
                 input.drain_up_to(k)?
             } else {
-                match cx.wait_for(wait, || Ok(input.drain_up_to(k)?.then_some(())))? {
+                let ready = || Ok(input.drain_up_to(k)?.then_some(()));
+                let got = match awaited_input(N::KIND) {
+                    Some(what) if lockstep && owed && producer.alive => {
+                        cx.wait_spinning(what, wait, ready)?
+                    }
+                    _ => cx.wait_for(wait, ready)?,
+                };
+                match got {
                     Ok(()) => true,
                     Err(WaitEnd::Stopped | WaitEnd::Terminated) => break,
                     Err(WaitEnd::TimedOut) => {

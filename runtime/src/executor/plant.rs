@@ -6,6 +6,7 @@ use super::context::Context;
 use super::pace::RecorderPace;
 use super::producer::Producer;
 use super::source::{Pace, Source};
+use super::spin::Awaited;
 use crate::error::Context as _;
 use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, MetricId, Monitor};
@@ -244,7 +245,14 @@ impl Driver {
             (false, true) => Duration::ZERO,
         };
         let commands = &mut self.commands;
-        match cx.wait_for(wait, || Ok(commands.drain_up_to(k, |_| {})?.then_some(())))? {
+        let ready = || Ok(commands.drain_up_to(k, |_| {})?.then_some(()));
+        let got = if owed && self.commander.alive {
+            let tick = cx.schedule.is_tick(k);
+            cx.wait_spinning(Awaited::Command { tick }, wait, ready)?
+        } else {
+            cx.wait_for(wait, ready)?
+        };
+        match got {
             Ok(()) if owed => self.commander.back(k),
             Ok(()) => {}
             Err(WaitEnd::TimedOut) if owed && self.commander.alive => self.commander.lost(k),

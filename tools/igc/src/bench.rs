@@ -53,6 +53,103 @@ struct Report {
     run_wall_s_median: f64,
     real_time_factor: f64,
     peak_rss_kib: Option<u64>,
+    /// `--lockstep`: the set's wall time, runs alternated with the in-process ones.
+    lockstep: Option<Lockstep>,
+    /// The checkout the binary was run from (`git describe`), if known.
+    commit: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct Lockstep {
+    runs: usize,
+    /// `igc launch SCENARIO --no-plots` (lockstep), start to exit, s.
+    wall_s_median: f64,
+    wall_s_min: f64,
+    /// The same count of in-process runs, each timed just before a lockstep run, s.
+    in_process_wall_s_median: f64,
+    /// Lockstep wall over in-process wall (medians).
+    ratio: f64,
+}
+
+/// `git describe --always --dirty` of the checkout this binary lives in.
+fn commit() -> Option<String> {
+    let exe = std::env::current_exe().ok()?;
+    let out = std::process::Command::new("git")
+        .arg("-C")
+        .arg(exe.parent()?)
+        .args(["describe", "--always", "--dirty", "--abbrev=7"])
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    let text = String::from_utf8(out.stdout).ok()?;
+    (out.status.success() && !text.trim().is_empty()).then(|| text.trim().to_string())
+}
+
+/// One in-process run of `sc`, s.
+fn in_process_wall(sc: &Scenario, path: &Path) -> Result<f64, Box<dyn Error>> {
+    let mut s = Simulation::from_scenario(sc);
+    let t0 = Instant::now();
+    let mut last = 0.0;
+    s.run_checked(|row| last = row.dist)
+        .map_err(|d| format!("{}: {d}", path.display()))?;
+    let wall = t0.elapsed().as_secs_f64();
+    black_box(last);
+    Ok(wall)
+}
+
+/// One lockstep run of the set (`igc launch SCENARIO --no-plots`, this binary), s.
+fn lockstep_wall(path: &Path, out: &Path) -> Result<f64, Box<dyn Error>> {
+    let exe = std::env::current_exe()?;
+    let t0 = Instant::now();
+    let done = std::process::Command::new(exe)
+        .arg("launch")
+        .arg(path)
+        .args(["--no-plots", "--out"])
+        .arg(out)
+        .output()
+        .map_err(|e| format!("--lockstep: cannot start `igc launch`: {e}"))?;
+    let wall = t0.elapsed().as_secs_f64();
+    if !done.status.success() {
+        let err = String::from_utf8_lossy(&done.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(5).collect();
+        return Err(format!(
+            "--lockstep: `igc launch {} --no-plots` failed ({}): {}",
+            path.display(),
+            done.status,
+            tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+        )
+        .into());
+    }
+    Ok(wall)
+}
+
+/// `runs` in-process runs and `runs` lockstep runs, alternated.
+fn lockstep_against_in_process(
+    sc: &Scenario,
+    path: &Path,
+    runs: usize,
+) -> Result<Lockstep, Box<dyn Error>> {
+    let dir = std::env::temp_dir().join(format!("igc-bench-{}", std::process::id()));
+    let (mut inproc, mut set) = (Vec::new(), Vec::new());
+    let result = (|| -> Result<(), Box<dyn Error>> {
+        for i in 0..runs {
+            inproc.push(in_process_wall(sc, path)?);
+            set.push(lockstep_wall(path, &dir.join(format!("run-{i}")))?);
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result?;
+    inproc.sort_by(f64::total_cmp);
+    set.sort_by(f64::total_cmp);
+    let (a, b) = (inproc[runs / 2], set[runs / 2]);
+    Ok(Lockstep {
+        runs,
+        wall_s_median: b,
+        wall_s_min: set[0],
+        in_process_wall_s_median: a,
+        ratio: b / a,
+    })
 }
 
 /// Peak resident set size of this process (`VmHWM`), KiB.
@@ -68,6 +165,7 @@ pub fn run(
     path: &Path,
     samples: usize,
     runs: usize,
+    lockstep: bool,
     json: Option<&Path>,
 ) -> Result<(), Box<dyn Error>> {
     if !(1..=MAX_SAMPLES).contains(&samples) || !(1..=MAX_RUNS).contains(&runs) {
@@ -111,15 +209,14 @@ pub fn run(
     // Whole runs, no logging.
     let mut walls = Vec::new();
     for _ in 0..runs {
-        let mut s = Simulation::from_scenario(&sc);
-        let t0 = Instant::now();
-        let mut last = 0.0;
-        s.run_checked(|row| last = row.dist)
-            .map_err(|d| format!("{}: {d}", path.display()))?;
-        walls.push(t0.elapsed().as_secs_f64());
-        black_box(last);
+        walls.push(in_process_wall(&sc, path)?);
     }
     walls.sort_by(f64::total_cmp);
+    let lockstep = if lockstep {
+        Some(lockstep_against_in_process(&sc, path, runs)?)
+    } else {
+        None
+    };
     let report = Report {
         scenario: path.display().to_string(),
         outer_step_with_field: stats(outer_ns),
@@ -129,10 +226,16 @@ pub fn run(
         run_wall_s_median: walls[walls.len() / 2],
         real_time_factor: sc.duration / walls[walls.len() / 2],
         peak_rss_kib: peak_rss_kib(),
+        lockstep,
+        commit: commit(),
     };
     let o = &report.outer_step_with_field;
     let i = &report.inner_step;
-    let mut text = format!("scenario {}\n", report.scenario);
+    let mut text = format!(
+        "scenario {} (commit {})\n",
+        report.scenario,
+        report.commit.as_deref().unwrap_or("unknown")
+    );
     text += &format!(
         "{:<34} {:>9} {:>9} {:>9} {:>9} {:>8}\n",
         "", "median", "p90", "p99", "max", "samples"
@@ -153,6 +256,13 @@ pub fn run(
         report.run_wall_s_min,
         report.real_time_factor
     );
+    if let Some(l) = &report.lockstep {
+        text += &format!(
+            "lockstep set (igc launch --no-plots): {:.3} s (median of {}, min {:.3} s) against \
+             in-process {:.3} s (median of the {} runs alternated with them): {:.1}x\n",
+            l.wall_s_median, l.runs, l.wall_s_min, l.in_process_wall_s_median, l.runs, l.ratio
+        );
+    }
     if let Some(kib) = report.peak_rss_kib {
         text += &format!("peak RSS: {:.1} MiB\n", kib as f64 / 1024.0);
     }

@@ -2,7 +2,8 @@
 //!
 //! - `igc sim SCENARIO --out DIR`: closed loop in-process; writes `log.csv`, `summary.json`, PNGs.
 //! - `igc field SCENARIO --points FILE.csv`: the field at given `x,y,z,t` rows, as CSV.
-//! - `igc bench SCENARIO`: step timings and the wall time of a whole run.
+//! - `igc bench SCENARIO`: step timings and the wall time of a whole run (`--lockstep`: beside
+//!   the lockstep set's).
 
 mod bench;
 mod launch;
@@ -144,6 +145,10 @@ enum Command {
         /// Whole runs to time (1 to 1000).
         #[arg(long, default_value_t = 5, value_parser = parse_count::<{ bench::MAX_RUNS }>)]
         runs: usize,
+        /// Also time the lockstep set (`igc launch SCENARIO --no-plots`) `--runs` times,
+        /// alternated with as many in-process runs, and print their ratio.
+        #[arg(long)]
+        lockstep: bool,
         /// Write the figures as JSON here too.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -219,8 +224,9 @@ fn main() {
             scenario,
             samples,
             runs,
+            lockstep,
             json,
-        } => bench::run(&scenario, samples, runs, json.as_deref()),
+        } => bench::run(&scenario, samples, runs, lockstep, json.as_deref()),
     };
     if let Err(e) = result {
         igc::say!("igc: {e}");

@@ -37,7 +37,7 @@ pub struct LaunchArgs {
     pub duration: Option<f64>,
     pub out: PathBuf,
     pub run_id: Option<String>,
-    /// `process=cpu` pins; default in lockstep: control processes on cpu 0, recorder on cpu 1.
+    /// `process=cpu` pins; default in lockstep: none (the spinning hops need two cores).
     pub pins: Vec<(String, usize)>,
     pub input_timeout: f64,
     pub plots: bool,

@@ -172,9 +172,10 @@ fn default_pin(clock: Clock, name: &str) -> Option<usize> {
         return None;
     }
     match clock {
-        // Lockstep partners alternate strictly: one core saves the cross-core wake-up (~45 us
-        // here against ~7 us on one core). The recorder drains on the other core.
-        Clock::Lockstep => Some(if name == process::RECORDER { 1 } else { 0 }),
+        // Lockstep partners alternate strictly and, given two cores, spin on each other's
+        // samples instead of waking each other (`igc_runtime::executor::SpinPolicy`, which
+        // reads the cores from each process's affinity mask): none is pinned to one core.
+        Clock::Lockstep => None,
         // Real time: plant and inner share a core, guidance and outer the other.
         Clock::Realtime => Some(match name {
             process::PLANT | process::INNER => 0,
