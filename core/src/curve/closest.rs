@@ -692,6 +692,32 @@ mod tests {
         d.min(TAU - d)
     }
 
+    /// The Jacobian's searches at one time, sharing their start: each the same bits as the
+    /// search alone, and as the full evaluation at its result.
+    #[test]
+    fn searches_sharing_the_curve_at_one_time_give_the_bits_of_each_alone() {
+        for c in [paper(), ros(), circle()] {
+            for (t, s0) in [(0.0, 0.3), (7.31, 2.0), (55.5, 6.1)] {
+                let centre = c.position(s0, t) + Vector3::new(0.4, -0.3, 0.2);
+                let h = 1e-5;
+                let points: Vec<Vector3<f64>> = (0..3)
+                    .flat_map(|i| {
+                        let mut d = Vector3::zeros();
+                        d[i] = h;
+                        [centre + d, centre - d]
+                    })
+                    .collect();
+                let shared: Vec<CurvePoint> =
+                    c.at_time(t, |at| points.iter().map(|p| at.refine(p, s0)).collect());
+                for (p, cp) in points.iter().zip(&shared) {
+                    let alone = c.at_time(t, |at| at.refine(p, s0));
+                    assert_eq!(*cp, alone, "{p} at t = {t}");
+                    assert_eq!(*cp, c.eval(cp.s, t), "{p} at t = {t}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn closest_point_on_circle_matches_radial_projection() {
         let c = circle();

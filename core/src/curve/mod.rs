@@ -327,6 +327,25 @@ mod tests {
         .unwrap()
     }
 
+    /// A plan fixed at one time gives the bits of the plan run at `(s, t)`.
+    #[test]
+    fn a_plan_fixed_at_one_time_gives_the_bits_of_the_plan_run_alone() {
+        for c in [paper(), ros(), circle()] {
+            for t in [0.0, 0.137, 3.3, 71.0] {
+                let along: Vec<f64> = (0..50).map(|k| -1.0 + 0.17 * k as f64).collect();
+                for plan in [&c.pos, &c.local, &c.feed_forward, &c.full] {
+                    plan.at_time(&c.comps, t, |mut at| {
+                        for &s in &along {
+                            let fixed: [f64; 15] = at.run(s);
+                            let alone: [f64; 15] = plan.run(&c.comps, s, t);
+                            assert_eq!(fixed.map(f64::to_bits), alone.map(f64::to_bits));
+                        }
+                    });
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_curve_undefined_later_is_named_at_that_time_only() {
         let c = Curve::from_spec(&spec(

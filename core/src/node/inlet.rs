@@ -81,3 +81,48 @@ impl<T: Stamped + Corruptible + Copy> Inlet<T> {
         self.pass(*sample).map(Cow::Owned)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fault::{FaultKind, FaultSpec};
+    use crate::msg::StateMsg;
+
+    /// `pass_ref` hands on what `pass` hands on, with and without faults on the topic.
+    #[test]
+    fn pass_ref_gives_what_pass_gives() {
+        let corrupt = FaultSpec {
+            kind: FaultKind::Corrupt,
+            topic: Some(Topic::State),
+            node: None,
+            t_start: 0.005,
+            t_end: None,
+            delay: None,
+            value: Some(f64::NAN),
+        };
+        let drop_field = FaultSpec {
+            kind: FaultKind::Drop,
+            topic: Some(Topic::Field),
+            t_start: 0.0,
+            t_end: Some(1.0),
+            value: None,
+            ..corrupt.clone()
+        };
+        for faults in [vec![], vec![corrupt], vec![drop_field]] {
+            let script = FaultScript::new(&faults);
+            let (mut a, mut b) = (
+                Inlet::new(Topic::State, &script),
+                Inlet::new(Topic::State, &script),
+            );
+            for k in 0..10u64 {
+                let mut s = StateMsg::default();
+                s.header.seq = k;
+                s.header.t = k as f64 * 1e-3;
+                s.p = [k as f64, 1.0, 2.0];
+                let by_value = a.pass(s).map(|x| format!("{x:?}"));
+                let by_ref = b.pass_ref(&s).map(|x| format!("{:?}", *x));
+                assert_eq!(by_value, by_ref, "state {k} with {faults:?}");
+            }
+        }
+    }
+}

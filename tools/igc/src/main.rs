@@ -72,6 +72,10 @@ enum Command {
         /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
         #[arg(long, value_parser = parse_pin)]
         pin: Vec<(String, usize)>,
+        /// No default pins (lockstep: control processes on cpu 0, recorder on cpu 1): with two
+        /// cores or more the lockstep hops then spin instead of waking each other.
+        #[arg(long)]
+        no_pin: bool,
         /// Seconds a process waits for an input before it gives up (at most 3600).
         #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
         input_timeout: f64,
@@ -181,6 +185,7 @@ fn main() {
             out,
             run_id,
             pin,
+            no_pin,
             input_timeout,
             no_plots,
             no_rt,
@@ -201,6 +206,7 @@ fn main() {
                 out,
                 run_id,
                 pins: pin,
+                no_pin,
                 input_timeout,
                 plots: !no_plots,
                 rt: !no_rt,

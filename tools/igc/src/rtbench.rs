@@ -176,6 +176,7 @@ fn condition(
         out: dir.clone(),
         run_id: None,
         pins: Vec::new(),
+        no_pin: false,
         input_timeout: 5.0,
         plots: false,
         rt: true,

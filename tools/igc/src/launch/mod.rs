@@ -37,8 +37,11 @@ pub struct LaunchArgs {
     pub duration: Option<f64>,
     pub out: PathBuf,
     pub run_id: Option<String>,
-    /// `process=cpu` pins; default in lockstep: none (the spinning hops need two cores).
+    /// `process=cpu` pins; default in lockstep: control processes on cpu 0, recorder on cpu 1.
     pub pins: Vec<(String, usize)>,
+    /// No default pins: every process may run on every cpu of the launcher's mask (lockstep
+    /// hops then spin where two cores allow it, `igc_runtime::executor::SpinPolicy`).
+    pub no_pin: bool,
     pub input_timeout: f64,
     pub plots: bool,
     /// Real time: run the loops at SCHED_FIFO priorities.

@@ -135,7 +135,7 @@ impl<'a> Spawner<'a> {
             .iter()
             .find(|(p, _)| p == name)
             .map(|(_, c)| *c)
-            .or_else(|| default_pin(self.args.clock, name));
+            .or_else(|| (!self.args.no_pin).then(|| default_pin(self.args.clock, name))?);
         if let Some(cpu) = cpu {
             if let Err(e) = igc_runtime::timing::pin_to_cpu(pid as i32, cpu) {
                 igc::say!("launch: cannot pin {name} to cpu {cpu}: {e}");
@@ -172,10 +172,10 @@ fn default_pin(clock: Clock, name: &str) -> Option<usize> {
         return None;
     }
     match clock {
-        // Lockstep partners alternate strictly and, given two cores, spin on each other's
-        // samples instead of waking each other (`igc_runtime::executor::SpinPolicy`, which
-        // reads the cores from each process's affinity mask): none is pinned to one core.
-        Clock::Lockstep => None,
+        // Lockstep partners alternate strictly: one core saves the cross-core wake-up (~45 us
+        // here against ~7 us on one core). The recorder drains on the other core. (With
+        // `--no-pin` they may spin on each other's samples instead: `docs/performance.md`.)
+        Clock::Lockstep => Some(if name == process::RECORDER { 1 } else { 0 }),
         // Real time: plant and inner share a core, guidance and outer the other.
         Clock::Realtime => Some(match name {
             process::PLANT | process::INNER => 0,
