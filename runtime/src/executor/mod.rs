@@ -23,6 +23,7 @@ mod pace;
 mod plant;
 mod producer;
 mod source;
+mod spin;
 
 pub use context::{main, main_with, Context};
 pub use node::run_node;
@@ -30,6 +31,7 @@ pub use observer::{observe, run_observer, End, Flow, Observer, Opening, Outside,
 pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
 pub use source::{Pace, Source};
+pub use spin::{cores_now, Awaited, SpinPolicy};
 
 use igc::fault::Topic;
 use igc::msg::service;

@@ -2,7 +2,8 @@
 //!
 //! - `igc sim SCENARIO --out DIR`: closed loop in-process; writes `log.csv`, `summary.json`, PNGs.
 //! - `igc field SCENARIO --points FILE.csv`: the field at given `x,y,z,t` rows, as CSV.
-//! - `igc bench SCENARIO`: step timings and the wall time of a whole run.
+//! - `igc bench SCENARIO`: step timings and the wall time of a whole run (`--lockstep`: beside
+//!   the lockstep set's).
 
 mod bench;
 mod launch;
@@ -71,6 +72,10 @@ enum Command {
         /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
         #[arg(long, value_parser = parse_pin)]
         pin: Vec<(String, usize)>,
+        /// No default pins (lockstep: control processes on cpu 0, recorder on cpu 1): with two
+        /// cores or more the lockstep hops then spin instead of waking each other.
+        #[arg(long)]
+        no_pin: bool,
         /// Seconds a process waits for an input before it gives up (at most 3600).
         #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
         input_timeout: f64,
@@ -144,6 +149,10 @@ enum Command {
         /// Whole runs to time (1 to 1000).
         #[arg(long, default_value_t = 5, value_parser = parse_count::<{ bench::MAX_RUNS }>)]
         runs: usize,
+        /// Also time the lockstep set (`igc launch SCENARIO --no-plots`) `--runs` times,
+        /// alternated with as many in-process runs, and print their ratio.
+        #[arg(long)]
+        lockstep: bool,
         /// Write the figures as JSON here too.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -176,6 +185,7 @@ fn main() {
             out,
             run_id,
             pin,
+            no_pin,
             input_timeout,
             no_plots,
             no_rt,
@@ -196,6 +206,7 @@ fn main() {
                 out,
                 run_id,
                 pins: pin,
+                no_pin,
                 input_timeout,
                 plots: !no_plots,
                 rt: !no_rt,
@@ -219,8 +230,9 @@ fn main() {
             scenario,
             samples,
             runs,
+            lockstep,
             json,
-        } => bench::run(&scenario, samples, runs, json.as_deref()),
+        } => bench::run(&scenario, samples, runs, lockstep, json.as_deref()),
     };
     if let Err(e) = result {
         igc::say!("igc: {e}");
