@@ -5,8 +5,8 @@
 //! `cargo run --release -p igc-examples --example step_inner`
 
 use igc::control::{InnerLoop, Setpoint};
-use igc::scenario::Scenario;
 use igc::plant::{Disturbances, Plant, PlantState};
+use igc::scenario::Scenario;
 use igc::vehicle::Vehicle;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;

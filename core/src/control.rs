@@ -1,7 +1,7 @@
 //! The backstepping controller with integral action, split as the stack runs it:
 //! [`OuterLoop`] (steps 1-2, eqs. 22-39, 100 Hz) and [`InnerLoop`] (steps 3-4, eqs. 40-47, 1 kHz).
 //!
-//! Choices the paper leaves open (see `docs/equations.md`), made here:
+//! Choices the paper leaves open (see `docs/src/equations.md`), made here:
 //! - Eq. 28 uses `F_dot = (dF/dp) v + dF/dt` (the printed `+F` lost its dot), bounded in norm by
 //!   `max_field_rate` because the switch of eq. 8 is discontinuous.
 //! - Thrust direction: `a_hat = a/|a|`, tilted back to `max_tilt_deg` from vertical when `a`

@@ -5,7 +5,7 @@
 //! the way around the current obstacle (see [`Circulation`]) and returns a [`FieldSample`]
 //! with `F`, `dF/dp` and `dF/dt`.
 //!
-//! Departures from the printed equations (the reasons: `docs/equations.md`):
+//! Departures from the printed equations (the reasons: `docs/src/equations.md`):
 //! - `Phi_T = Pi_T dr/dt(s*, t)` (eq. 13 with `dD/dt` written out).
 //! - When `|Phi_T| > v_r` the curve outruns the vehicle: `eta` would be complex; the field is
 //!   then `v_r Phi_T / |Phi_T|` and the sample is flagged `curve_too_fast`.
@@ -758,7 +758,7 @@ mod tests {
         assert_eq!(vf.mode_at(&toward, None), Mode::Follow);
     }
 
-    /// The head-on case of eq. 19 (`docs/equations.md`): an obstacle centred on a straight path.
+    /// The head-on case of eq. 19 (`docs/src/equations.md`): an obstacle centred on a straight path.
     /// The kinematic vehicle `p_dot = F` must go around and carry on, not stall.
     #[test]
     fn head_on_obstacle_is_passed_without_stalling() {

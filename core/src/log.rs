@@ -1,4 +1,4 @@
-//! One row of `log.csv` (the column contract of `docs/contracts.md`, plus extra columns for
+//! One row of `log.csv` (the column contract of `docs/src/contracts.md`, plus extra columns for
 //! the figures). Written by the in-process `sim` and by the recorder, so both logs compare
 //! byte for byte.
 //!
@@ -83,7 +83,7 @@ type Accessor = fn(&mut LogRow) -> Slot<'_>;
 /// The single table that defines the column order, the names and where each value lives: the
 /// writer, the reader and [`CSV_HEADER`] are all derived from it, so they cannot drift apart.
 const COLUMNS: [(&str, Accessor); NCOLS] = [
-    // --- contract columns (docs/contracts.md), this exact order ---
+    // --- contract columns (docs/src/contracts.md), this exact order ---
     ("t", |r| Slot::F(&mut r.t)),
     ("px", |r| Slot::F(&mut r.p[0])),
     ("py", |r| Slot::F(&mut r.p[1])),
@@ -159,7 +159,7 @@ pub const N_ALWAYS: usize = 58;
 
 const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1);
 
-/// Number of leading columns that are the `log.csv` contract of `docs/contracts.md`.
+/// Number of leading columns that are the `log.csv` contract of `docs/src/contracts.md`.
 pub const N_CONTRACT: usize = 22;
 
 /// Contract columns that a log must have to be read back. `failsafe` is a contract column that

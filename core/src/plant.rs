@@ -1,7 +1,7 @@
 //! The quadcopter model of eqs. 3-6, integrated with fixed-step RK4.
 //!
 //! Eq. 6 is used with the world-frame inertia `J_w(o) = R J_B R^T`, which makes it Euler's
-//! equation exactly for any `J_B` (see `docs/equations.md`): `J_w omega_dot = tau - omega x J_w omega + A_omega`.
+//! equation exactly for any `J_B` (see `docs/src/equations.md`): `J_w omega_dot = tau - omega x J_w omega + A_omega`.
 //!
 //! Actuation, in order: the command (thrust + world torque, or thrust + body-rate command) is
 //! turned into a body wrench, mixed into rotor forces and saturated when the vehicle has a rotor

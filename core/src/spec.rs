@@ -203,7 +203,7 @@ impl DeadlineSpec {
     }
 }
 
-/// Who may change the vehicle through `igc-gcs` (README, "Who may change the vehicle"): the
+/// Who may change the vehicle through `igc-gcs` (docs/src/ground-stations.md, "Who may change the vehicle"): the
 /// ground station's ids, and the key when MAVLink 2 signing is on. The defaults admit
 /// QGroundControl (255/190) and MAVProxy (255/230); MAVSDK's default ground station is
 /// 245/190.
@@ -239,7 +239,7 @@ impl Default for GcsSpec {
     }
 }
 
-/// The MAVLink bridge, `igc-hil` (README, "Hardware in the loop (MAVLink)").
+/// The MAVLink bridge, `igc-hil` (docs/src/hil.md).
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct HilSpec {
@@ -259,7 +259,7 @@ pub struct HilSpec {
     /// Home of `HIL_STATE_QUATERNION`'s lat/lon/alt: `[lat deg, lon deg, alt m]` (default: the
     /// scenario's `[home]`).
     pub home: Option<[f64; 3]>,
-    /// Torque mode: what `HIL_ACTUATOR_CONTROLS.controls` carry (README, "Hardware in the loop").
+    /// Torque mode: what `HIL_ACTUATOR_CONTROLS.controls` carry (docs/src/hil.md).
     pub actuator_output: ActuatorOutput,
     /// `px4_normalized`: PX4's `THR_MDL_FAC`, the thrust curve's quadratic share in [0, 1]:
     /// `f / force_max = (1 - fac) u + fac u^2` for the command `u` in [0, 1].

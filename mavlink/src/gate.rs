@@ -1,5 +1,5 @@
 //! Who may change the vehicle: the authorisation gate `igc-gcs` puts in front of
-//! [`crate::endpoint::Endpoint::handle`] (README, "Who may change the vehicle").
+//! [`crate::endpoint::Endpoint::handle`] (docs/src/ground-stations.md, "Who may change the vehicle").
 //!
 //! Reads stay open to every sender: parameter lists and reads, `REQUEST_MESSAGE` and the other
 //! request commands, mission lists, FTP (there are no files; every write is refused by the

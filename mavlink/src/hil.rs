@@ -27,7 +27,7 @@
 //!   velocity 1 cm/s; rounding halves these. The flat-earth error itself is below 1 mm within
 //!   1 km of home (it grows with the square of the distance).
 //!
-//! # Commands (see the README section "Hardware in the loop (MAVLink)")
+//! # Commands (see docs/src/hil.md)
 //!
 //! - Torque mode: `HIL_ACTUATOR_CONTROLS`, by default `controls[i] = f_i / force_max` for rotors
 //!   `1..n` in the scenario's output order (forces from [`RotorModel::mix_saturated`]), linear

@@ -148,7 +148,7 @@ pub fn node_of<S: iceoryx2::service::Service>(run: &str, process: &str) -> Res<N
     let valid = NodeName::new(&name).map_err(|_| {
         format!(
             "run id {run:?}: not usable in an iceoryx2 node name ({})",
-            crate::args::check_run_id(run)
+            crate::run_id::check_run_id(run)
                 .err()
                 .unwrap_or_else(|| "too long".into())
         )

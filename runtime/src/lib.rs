@@ -10,5 +10,6 @@ pub mod executor;
 pub mod heartbeat;
 pub mod ipc;
 pub mod part;
+pub mod run_id;
 pub mod signals;
 pub mod timing;

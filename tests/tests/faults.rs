@@ -25,7 +25,7 @@ const DIVIDER: u64 = 10;
 /// pace while a producer is lost). In real time 300 ms outlast them already (20 and 50 ms), and
 /// the shorter outage lets a shorter flight converge again. The hang budget is 3 s: after a
 /// restart into a running lockstep set the plant has been seen without a beat for just over
-/// 500 ms (a known stall, under investigation; README "Known failures").
+/// 500 ms (a stall after a restart into a running set, not yet explained).
 fn restart_scenario(base: &str, clock: &str, out: &Path) -> PathBuf {
     let text = std::fs::read_to_string(scenario(base)).unwrap();
     let delay_ms = if clock == "lockstep" { 1000 } else { 300 };

@@ -29,6 +29,8 @@ const CRATE_SOURCES: &[&str] = &[
     "processes/gcs/src",
     "processes/zenoh/src",
     "tests/src",
+    // Its crate roots sit at the package root (lib.rs, and one file per example).
+    "examples",
 ];
 
 const ROOT: &str = "(root)";
@@ -671,10 +673,9 @@ fn the_igc_tool_has_no_import_circle() {
 
 #[test]
 fn processes_and_tests_have_no_import_circle() {
-    for src in CRATE_SOURCES
-        .iter()
-        .filter(|s| s.starts_with("processes/") || s.starts_with("tests/"))
-    {
+    for src in CRATE_SOURCES.iter().filter(|s| {
+        s.starts_with("processes/") || s.starts_with("tests/") || s.starts_with("examples")
+    }) {
         assert_no_circle(src);
     }
 }
@@ -697,7 +698,7 @@ fn every_workspace_crate_is_read() {
     {
         let src = format!("{member}/src");
         assert!(
-            CRATE_SOURCES.contains(&src.as_str()),
+            CRATE_SOURCES.contains(&src.as_str()) || CRATE_SOURCES.contains(&member),
             "workspace member {member} is not in CRATE_SOURCES"
         );
     }

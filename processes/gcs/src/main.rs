@@ -35,14 +35,14 @@ use clap::Parser;
 use igc::fault::Topic;
 use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::msg::{ParamRequestMsg, ParamsMsg};
+use igc_mavlink::endpoint::modes::{self, Observed};
+use igc_mavlink::endpoint::telemetry::{self, time_ms};
+use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
 use igc_mavlink::inbound::{Admission, AdmissionCounters, Inbound, Limits, Rate};
 use igc_mavlink::link::{LinkRead, LinkWrite};
 use igc_mavlink::signing::{self, Key, Signing};
-use igc_mavlink::endpoint::modes::{self, Observed};
-use igc_mavlink::endpoint::telemetry::{self, time_ms};
-use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Outside, Turn};
 use igc_runtime::ipc::{self, process::GCS, wake, Pub, Res, Sub, Woken};
@@ -506,9 +506,9 @@ impl Gcs {
         let s = &mut self.sender;
         s.message(MavMessage::HEARTBEAT(modes::heartbeat(&observed)))?;
         s.message(MavMessage::SYS_STATUS(telemetry::sys_status(&observed)))?;
-        s.message(MavMessage::EXTENDED_SYS_STATE(telemetry::extended_sys_state(
-            &observed,
-        )))?;
+        s.message(MavMessage::EXTENDED_SYS_STATE(
+            telemetry::extended_sys_state(&observed),
+        ))?;
         s.message(MavMessage::HOME_POSITION(telemetry::home_position(
             &self.home,
         )))?;
@@ -543,13 +543,13 @@ impl Gcs {
         let x = s.state();
         let ms = time_ms(x.t);
         let (home, out) = (&self.home, &mut self.sender);
-        out.message(MavMessage::ATTITUDE_QUATERNION(telemetry::attitude_quaternion(
-            ms, &x,
-        )))?;
+        out.message(MavMessage::ATTITUDE_QUATERNION(
+            telemetry::attitude_quaternion(ms, &x),
+        ))?;
         out.message(MavMessage::ATTITUDE(telemetry::attitude(ms, &x)))?;
-        out.message(MavMessage::LOCAL_POSITION_NED(telemetry::local_position_ned(
-            ms, &x,
-        )))?;
+        out.message(MavMessage::LOCAL_POSITION_NED(
+            telemetry::local_position_ned(ms, &x),
+        ))?;
         out.message(MavMessage::GLOBAL_POSITION_INT(
             telemetry::global_position_int(ms, &x, home),
         ))?;

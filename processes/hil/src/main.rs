@@ -3,7 +3,7 @@
 //! from a simulator or a vehicle over a MAVLink 2 link, publishes it as `state`, and sends the
 //! guarded actuator command back (`HIL_ACTUATOR_CONTROLS` in torque mode, `SET_ATTITUDE_TARGET`
 //! in rate mode). Conversions and the input filter are `igc_mavlink::hil`; the protocol is in
-//! the README ("Hardware in the loop").
+//! docs/src/hil.md.
 //!
 //! - `bridge`: the executor's source (states from the peer, commands to it).
 //! - `link`: the transport, the input filter's reader thread, heartbeats to the peer.

@@ -74,6 +74,7 @@ pub fn observe<P>(
             node,
             inbox,
             heartbeat,
+            spin: super::spin::SpinPolicy::never(),
         };
         body(&mut cx, opened)
     };

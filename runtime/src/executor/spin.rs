@@ -30,9 +30,12 @@ pub const BLOCKED_WAITS: u32 = 1000;
 /// What a lockstep consumer waits for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Awaited {
-    /// The plant: the command computed from state `k` (`tick`: an outer tick, when guidance
-    /// and the outer loop compute before the inner loop).
-    Command { tick: bool },
+    /// The plant: the command computed from state `k`.
+    Command {
+        /// State `k` is an outer tick: guidance and the outer loop compute before the inner
+        /// loop.
+        tick: bool,
+    },
     /// The inner loop: the next state.
     NextState,
     /// The inner loop: its tick's setpoint.

@@ -266,7 +266,7 @@ pub fn run(
     if let Some(kib) = report.peak_rss_kib {
         text += &format!("peak RSS: {:.1} MiB\n", kib as f64 / 1024.0);
     }
-    crate::write_stdout(&text)?;
+    crate::writable::write_stdout(&text)?;
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
             .map_err(|e| format!("--json {}: {e}", p.display()))?;

@@ -10,6 +10,7 @@ mod launch;
 mod plots;
 mod rtbench;
 mod writable;
+use writable::write_stdout;
 
 use clap::{Parser, Subcommand};
 use igc::field::VectorField;
@@ -19,7 +20,6 @@ use igc::scenario::Scenario;
 use igc::sim::Simulation;
 use nalgebra::Vector3;
 use std::error::Error;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -463,23 +463,13 @@ fn sim(
     )
     .map_err(|e| format!("{}: {e}", summary_path.display()))?;
     if plots {
-        let scene = scene(&sc, &name)?;
+        let scene = plots::scene(&sc, &name)?;
         let files = plots::write_figures(out, &rows, &scene)?;
         if progress {
             igc::say!("figures: {}", files.len());
         }
     }
     write_stdout(&(serde_json::to_string_pretty(&summary)? + "\n"))
-}
-
-/// Writes `text` to stdout; a closed or full stdout is an error that says so (`println!` would
-/// panic).
-fn write_stdout(text: &str) -> Result<(), Box<dyn Error>> {
-    let mut stdout = std::io::stdout().lock();
-    stdout
-        .write_all(text.as_bytes())
-        .and_then(|()| stdout.flush())
-        .map_err(|e| format!("writing to stdout: {e}").into())
 }
 
 /// Largest coordinate or time `igc field` evaluates at, m and s: past it `|D|^2` and the like
@@ -615,40 +605,4 @@ fn field(path: &Path, points: &Path) -> Result<(), Box<dyn Error>> {
         return Err(format!("{file}: no points (rows x,y,z,t)").into());
     }
     write_stdout(&text)
-}
-
-/// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.
-fn scene(sc: &Scenario, name: &str) -> Result<plots::Scene, Box<dyn Error>> {
-    let vf = VectorField::from_scenario(sc);
-    let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
-    let curve_polylines = times
-        .iter()
-        .map(|&t| {
-            vf.curve()
-                .polyline(t, 400)
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect()
-        })
-        .collect();
-    let obstacles = (0..vf.obstacles().len())
-        .map(|i| {
-            vf.obstacles()
-                .get(i)
-                .surface_points(0.0, 400)
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect()
-        })
-        .collect();
-    let has_obstacles = !vf.obstacles().is_empty();
-    Ok(plots::Scene {
-        title: format!("{name}: {}", sc.description),
-        curve_polylines,
-        obstacles,
-        d_in0: has_obstacles.then_some(sc.field.d_in0),
-        lambda: has_obstacles.then_some(sc.field.lambda),
-        v_r: sc.gains.v_r,
-        disturbance_times: sc.disturbances.iter().map(|d| d.t_start).collect(),
-    })
 }

@@ -13,7 +13,9 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
+use igc::field::VectorField;
 use igc::log::LogRow;
+use igc::scenario::Scenario;
 use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::{CoordTranslate, Shift};
@@ -1354,4 +1356,40 @@ mod tests {
         fig_trajectory(&dir.join("t.png"), &empty, &s).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
+}
+
+/// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.
+pub fn scene(sc: &Scenario, name: &str) -> Result<Scene, Box<dyn Error>> {
+    let vf = VectorField::from_scenario(sc);
+    let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
+    let curve_polylines = times
+        .iter()
+        .map(|&t| {
+            vf.curve()
+                .polyline(t, 400)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
+        .collect();
+    let obstacles = (0..vf.obstacles().len())
+        .map(|i| {
+            vf.obstacles()
+                .get(i)
+                .surface_points(0.0, 400)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
+        .collect();
+    let has_obstacles = !vf.obstacles().is_empty();
+    Ok(Scene {
+        title: format!("{name}: {}", sc.description),
+        curve_polylines,
+        obstacles,
+        d_in0: has_obstacles.then_some(sc.field.d_in0),
+        lambda: has_obstacles.then_some(sc.field.lambda),
+        v_r: sc.gains.v_r,
+        disturbance_times: sc.disturbances.iter().map(|d| d.t_start).collect(),
+    })
 }

@@ -2,6 +2,7 @@
 //! must not fail at its end because its `--json` or `--out` cannot be written.
 
 use std::fs::OpenOptions;
+use std::io::Write;
 use std::path::Path;
 
 /// Whether `path` can be written, checked by opening it for writing (without truncating it):
@@ -45,6 +46,16 @@ pub fn check_dir_for(flag: &str, dir: &Path, file: &str) -> Result<(), String> {
     std::fs::create_dir_all(dir)
         .map_err(|e| format!("{flag} {}: cannot create the directory: {e}", dir.display()))?;
     check_file(flag, &dir.join(file))
+}
+
+/// Writes `text` to stdout; a closed or full stdout is an error that says so (`println!` would
+/// panic).
+pub fn write_stdout(text: &str) -> Result<(), Box<dyn std::error::Error>> {
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+        .map_err(|e| format!("writing to stdout: {e}").into())
 }
 
 #[cfg(test)]

@@ -230,7 +230,7 @@ pub fn results(
         return Err(format!("cannot write {}: {e}", path.display()));
     }
     if plots {
-        let scene = crate::scene(sc, &name).map_err(|e| format!("figures: {e}"))?;
+        let scene = crate::plots::scene(sc, &name).map_err(|e| format!("figures: {e}"))?;
         crate::plots::write_figures(out, rows, &scene)
             .map_err(|e| format!("figures in {}: {e}", out.display()))?;
     }
