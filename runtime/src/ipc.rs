@@ -116,7 +116,7 @@ pub mod topology {
 /// few milliseconds, loses nothing to a stall of the machine.
 pub const QUEUE_DEPTH: usize = 4096;
 
-/// Longest single block in [`Inbox::wait_for`] before the input is re-checked.
+/// Longest single block in [`crate::executor::Context::wait_for`] before the input is re-checked.
 pub const WAIT_SLICE: Duration = Duration::from_millis(1);
 
 /// iceoryx2's own log: errors only, unless `IOX2_LOG_LEVEL` says otherwise.

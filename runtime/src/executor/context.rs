@@ -12,7 +12,7 @@ use igc::msg::Wire;
 use igc::scenario::Scenario;
 use std::time::{Duration, Instant};
 
-/// What every process of the set opens once (see the [module](self)).
+/// What every process of the set opens once (see this file's module docs).
 pub struct Context {
     /// The process name (its node, wake service and heartbeat).
     pub name: &'static str,

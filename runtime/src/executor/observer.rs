@@ -140,7 +140,7 @@ impl Turn {
     }
 }
 
-/// A process that watches the run: see the [module](self).
+/// A process that watches the run: see this file's module docs.
 pub trait Observer {
     /// A turn at least this often (wall time), with [`Observer::on_tick`]; `None`: turns only
     /// on wake-ups (and the beats).
@@ -176,7 +176,7 @@ pub trait Observer {
 /// launcher sees an idle observer alive.
 const IDLE_WAIT: Duration = Duration::from_nanos(BEAT_EVERY_NS);
 
-/// Runs `observer` until the end of the run (see the [module](self)); returns why it ended.
+/// Runs `observer` until the end of the run (see this file's module docs); returns why it ended.
 pub fn run_observer<O: Observer>(cx: &mut Context, observer: &mut O) -> Res<End> {
     let mut turn = Turn::default();
     let mut beats = Beats::default();
