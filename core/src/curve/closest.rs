@@ -524,19 +524,7 @@ impl ClosestPointTracker {
             .into_iter()
             .flatten()
             .find(|&i| possible(i))?;
-        let (mut first, mut last, mut len) = (seed, seed, 1);
-        while len < n {
-            match curve.prev(first) {
-                Some(i) if possible(i) => (first, len) = (i, len + 1),
-                _ => break,
-            }
-        }
-        while len < n {
-            match curve.next(last) {
-                Some(i) if possible(i) => (last, len) = (i, len + 1),
-                _ => break,
-            }
-        }
+        let (first, last, len) = zone_around(curve, seed, possible);
         if len > TRACK_MAX_ZONE {
             return None;
         }
@@ -581,12 +569,7 @@ impl ClosestPointTracker {
         if minima.next().is_some() {
             return None;
         }
-        let gap = (local.s - curve.sample_s(k)).abs();
-        let gap = if curve.closed {
-            gap.min(curve.s_max - curve.s_min - gap)
-        } else {
-            gap
-        };
+        let gap = sample_gap(curve, local.s, k);
         if gap.is_nan() || gap > curve.spacing * (1.0 + 1e-9) {
             return None;
         }
@@ -679,6 +662,41 @@ impl ClosestPointTracker {
         };
         self.motion = Some(m);
         m
+    }
+}
+
+/// The run of samples `possible` holds for around `seed`: `(first, last, len)`, at most the
+/// curve's samples long (a closed curve wraps).
+fn zone_around(
+    curve: &Curve,
+    seed: usize,
+    possible: impl Fn(usize) -> bool,
+) -> (usize, usize, usize) {
+    let n = curve.samples;
+    let (mut first, mut last, mut len) = (seed, seed, 1);
+    while len < n {
+        match curve.prev(first) {
+            Some(i) if possible(i) => (first, len) = (i, len + 1),
+            _ => break,
+        }
+    }
+    while len < n {
+        match curve.next(last) {
+            Some(i) if possible(i) => (last, len) = (i, len + 1),
+            _ => break,
+        }
+    }
+    (first, last, len)
+}
+
+/// How far `s` lies from sample `k` along the curve's parameter (the short way round on a
+/// closed curve).
+fn sample_gap(curve: &Curve, s: f64, k: usize) -> f64 {
+    let gap = (s - curve.sample_s(k)).abs();
+    if curve.closed {
+        gap.min(curve.s_max - curve.s_min - gap)
+    } else {
+        gap
     }
 }
 

@@ -161,30 +161,15 @@ pub fn peak_rss_kib() -> Option<u64> {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
-pub fn run(
-    path: &Path,
-    samples: usize,
-    runs: usize,
-    lockstep: bool,
-    json: Option<&Path>,
-) -> Result<(), Box<dyn Error>> {
-    if !(1..=MAX_SAMPLES).contains(&samples) || !(1..=MAX_RUNS).contains(&runs) {
-        return Err(format!(
-            "--samples must be 1..={MAX_SAMPLES} and --runs 1..={MAX_RUNS}, got {samples} and {runs}"
-        )
-        .into());
-    }
-    if let Some(p) = json {
-        crate::writable::check_file("--json", p)?;
-    }
-    let sc = Scenario::from_file(path)?;
-    // Step timings along a run, each call of the bare law timed on its own (the nodes add
-    // their checks around these; the whole runs below include them).
-    let schedule = igc::schedule::Schedule::from_scenario(&sc);
-    let mut plant = igc::plant::Plant::from_scenario(&sc);
-    let mut guidance = Guidance::new(VectorField::from_scenario(&sc));
-    let mut outer = OuterLoop::from_scenario(&sc);
-    let mut inner = InnerLoop::from_scenario(&sc);
+/// Step timings along a run, each call of the bare law timed on its own (the nodes add their
+/// checks around these; the whole runs include them): outer steps (field + steps 1-2) and
+/// inner steps, ns.
+fn step_timings(sc: &Scenario, samples: usize) -> Result<(Vec<u64>, Vec<u64>), Box<dyn Error>> {
+    let schedule = igc::schedule::Schedule::from_scenario(sc);
+    let mut plant = igc::plant::Plant::from_scenario(sc);
+    let mut guidance = Guidance::new(VectorField::from_scenario(sc));
+    let mut outer = OuterLoop::from_scenario(sc);
+    let mut inner = InnerLoop::from_scenario(sc);
     let (dt, dt_outer) = (schedule.dt, schedule.dt_outer());
     let mut outer_ns = Vec::with_capacity(samples);
     let mut inner_ns = Vec::with_capacity(samples);
@@ -206,29 +191,11 @@ pub fn run(
         plant.step(&out.actuation, dt);
         k += 1;
     }
-    // Whole runs, no logging.
-    let mut walls = Vec::new();
-    for _ in 0..runs {
-        walls.push(in_process_wall(&sc, path)?);
-    }
-    walls.sort_by(f64::total_cmp);
-    let lockstep = if lockstep {
-        Some(lockstep_against_in_process(&sc, path, runs)?)
-    } else {
-        None
-    };
-    let report = Report {
-        scenario: path.display().to_string(),
-        outer_step_with_field: stats(outer_ns),
-        inner_step: stats(inner_ns),
-        run_simulated_s: sc.duration,
-        run_wall_s_min: walls[0],
-        run_wall_s_median: walls[walls.len() / 2],
-        real_time_factor: sc.duration / walls[walls.len() / 2],
-        peak_rss_kib: peak_rss_kib(),
-        lockstep,
-        commit: commit(),
-    };
+    Ok((outer_ns, inner_ns))
+}
+
+/// What `igc bench` prints.
+fn report_text(report: &Report, runs: usize) -> String {
     let o = &report.outer_step_with_field;
     let i = &report.inner_step;
     let mut text = format!(
@@ -252,7 +219,7 @@ pub fn run(
         "whole run: {:.0} s simulated in {:.3} s (median of {}, min {:.3} s): {:.0}x real time\n",
         report.run_simulated_s,
         report.run_wall_s_median,
-        walls.len(),
+        runs,
         report.run_wall_s_min,
         report.real_time_factor
     );
@@ -266,7 +233,51 @@ pub fn run(
     if let Some(kib) = report.peak_rss_kib {
         text += &format!("peak RSS: {:.1} MiB\n", kib as f64 / 1024.0);
     }
-    crate::writable::write_stdout(&text)?;
+    text
+}
+
+pub fn run(
+    path: &Path,
+    samples: usize,
+    runs: usize,
+    lockstep: bool,
+    json: Option<&Path>,
+) -> Result<(), Box<dyn Error>> {
+    if !(1..=MAX_SAMPLES).contains(&samples) || !(1..=MAX_RUNS).contains(&runs) {
+        return Err(format!(
+            "--samples must be 1..={MAX_SAMPLES} and --runs 1..={MAX_RUNS}, got {samples} and {runs}"
+        )
+        .into());
+    }
+    if let Some(p) = json {
+        crate::writable::check_file("--json", p)?;
+    }
+    let sc = Scenario::from_file(path)?;
+    let (outer_ns, inner_ns) = step_timings(&sc, samples)?;
+    // Whole runs, no logging.
+    let mut walls = Vec::new();
+    for _ in 0..runs {
+        walls.push(in_process_wall(&sc, path)?);
+    }
+    walls.sort_by(f64::total_cmp);
+    let lockstep = if lockstep {
+        Some(lockstep_against_in_process(&sc, path, runs)?)
+    } else {
+        None
+    };
+    let report = Report {
+        scenario: path.display().to_string(),
+        outer_step_with_field: stats(outer_ns),
+        inner_step: stats(inner_ns),
+        run_simulated_s: sc.duration,
+        run_wall_s_min: walls[0],
+        run_wall_s_median: walls[walls.len() / 2],
+        real_time_factor: sc.duration / walls[walls.len() / 2],
+        peak_rss_kib: peak_rss_kib(),
+        lockstep,
+        commit: commit(),
+    };
+    crate::writable::write_stdout(&report_text(&report, walls.len()))?;
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
             .map_err(|e| format!("--json {}: {e}", p.display()))?;

@@ -448,20 +448,11 @@ fn sim(
     }
     log.flush()?;
     write_param_changes(out, &sim.param_changes)?;
-    // The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).
-    for faults in sim.fault_logs() {
-        faults
-            .write(out)
-            .map_err(|e| format!("{}: {e}", out.join("failsafe").display()))?;
-    }
+    write_fault_logs(out, &sim)?;
     let mut summary = summarize(&name, &sc, &rows, &default_windows(&sc));
     summary.wall_time_s = Some(wall);
-    let summary_path = out.join("summary.json");
-    std::fs::write(
-        &summary_path,
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )
-    .map_err(|e| format!("{}: {e}", summary_path.display()))?;
+    let summary_json = serde_json::to_string_pretty(&summary)? + "\n";
+    write_file(&out.join("summary.json"), &summary_json)?;
     if plots {
         let scene = plots::scene(&sc, &name)?;
         let files = plots::write_figures(out, &rows, &scene)?;
@@ -469,7 +460,22 @@ fn sim(
             igc::say!("figures: {}", files.len());
         }
     }
-    write_stdout(&(serde_json::to_string_pretty(&summary)? + "\n"))
+    write_stdout(&summary_json)
+}
+
+/// The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).
+fn write_fault_logs(out: &Path, sim: &Simulation) -> Result<(), Box<dyn Error>> {
+    for faults in sim.fault_logs() {
+        faults
+            .write(out)
+            .map_err(|e| format!("{}: {e}", out.join("failsafe").display()))?;
+    }
+    Ok(())
+}
+
+/// `text` written to `path`; an error names the file.
+fn write_file(path: &Path, text: &str) -> Result<(), Box<dyn Error>> {
+    std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()).into())
 }
 
 /// Largest coordinate or time `igc field` evaluates at, m and s: past it `|D|^2` and the like

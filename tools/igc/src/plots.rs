@@ -424,11 +424,47 @@ fn draw_time_panel(
         .map(|l| decimate(ts, &l.ys, BUCKETS))
         .collect();
     let hl: Vec<&HLine> = p.hlines.iter().filter(|h| h.y.is_finite()).collect();
-    let all = pts
+    let (lo, hi, caption) = y_range(p, &mut pts, &hl);
+
+    let mut b = ChartBuilder::on(&chart_area);
+    b.margin_left(px(10))
+        .margin_right(px(20))
+        .margin_top(px(6))
+        .margin_bottom(px(4))
+        .caption(&caption, font(CAPTION_SIZE))
+        .x_label_area_size(px(if last { 48 } else { 28 }))
+        .y_label_area_size(px(78));
+    let t = t_range.0..t_range.1;
+    let draw = DrawSpec {
+        pts: &pts,
+        hl: &hl,
+        lo,
+        hi,
+        last,
+        markers: &s.disturbance_times,
+    };
+    if p.log_y {
+        let mut chart = b.build_cartesian_2d(t, (lo..hi).log_scale())?;
+        draw_series(&mut chart, p, &draw, &fmt_sci)?;
+    } else {
+        let mut chart = b.build_cartesian_2d(t, lo..hi)?;
+        draw_series(&mut chart, p, &draw, &fmt_lin)?;
+    }
+
+    let items = legend_items(p, &pts, &hl, s, t_range);
+    draw_legend(&legend_area, &items)
+}
+
+/// The y range a panel shows, and its caption: log axes clamp what lies below the shown decades
+/// (and say so in the caption), linear axes pad the data's range.
+fn y_range(p: &Panel, pts: &mut [Vec<(f64, f64)>], hl: &[&HLine]) -> (f64, f64, String) {
+    let flat: Vec<f64> = pts
         .iter()
         .flatten()
         .map(|q| q.1)
-        .chain(hl.iter().map(|h| h.y));
+        .chain(hl.iter().map(|h| h.y))
+        .collect();
+    let all = flat.iter().copied();
     let mut caption = p.caption.clone();
     let (lo, hi) = if p.log_y {
         let hi = all.clone().filter(|v| *v > 0.0).fold(f64::NAN, f64::max);
@@ -468,36 +504,22 @@ fn draw_time_panel(
         }
     };
 
-    let mut b = ChartBuilder::on(&chart_area);
-    b.margin_left(px(10))
-        .margin_right(px(20))
-        .margin_top(px(6))
-        .margin_bottom(px(4))
-        .caption(&caption, font(CAPTION_SIZE))
-        .x_label_area_size(px(if last { 48 } else { 28 }))
-        .y_label_area_size(px(78));
-    let t = t_range.0..t_range.1;
-    let draw = DrawSpec {
-        pts: &pts,
-        hl: &hl,
-        lo,
-        hi,
-        last,
-        markers: &s.disturbance_times,
-    };
-    if p.log_y {
-        let mut chart = b.build_cartesian_2d(t, (lo..hi).log_scale())?;
-        draw_series(&mut chart, p, &draw, &fmt_sci)?;
-    } else {
-        let mut chart = b.build_cartesian_2d(t, lo..hi)?;
-        draw_series(&mut chart, p, &draw, &fmt_lin)?;
-    }
+    (lo, hi, caption)
+}
 
-    // Legend.
+/// The legend of a panel: its lines with data, its reference lines and bands, the disturbance
+/// marker when one is in view, and its notes.
+fn legend_items(
+    p: &Panel,
+    pts: &[Vec<(f64, f64)>],
+    hl: &[&HLine],
+    s: &Scene,
+    t_range: (f64, f64),
+) -> Vec<(String, Key)> {
     let mut items: Vec<(String, Key)> = p
         .lines
         .iter()
-        .zip(&pts)
+        .zip(pts)
         .filter(|(_, q)| !q.is_empty())
         .map(|(l, _)| (l.label.clone(), Key::Line(l.color, l.dashed)))
         .collect();
@@ -516,11 +538,11 @@ fn draw_time_panel(
     {
         items.push(("disturbance".into(), Key::Thin(GRAY)));
     }
-    if p.lines.iter().zip(&pts).all(|(_, q)| q.is_empty()) {
+    if p.lines.iter().zip(pts).all(|(_, q)| q.is_empty()) {
         items.push(("(no data)".into(), Key::Thin(WHITE)));
     }
     items.extend(p.notes.iter().map(|n| (n.clone(), Key::Thin(WHITE))));
-    draw_legend(&legend_area, &items)
+    items
 }
 
 struct DrawSpec<'a> {
@@ -1245,6 +1267,42 @@ pub fn percentile_plot(
     render(path, (1300, 700), draw).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.
+pub fn scene(sc: &Scenario, name: &str) -> Result<Scene, Box<dyn Error>> {
+    let vf = VectorField::from_scenario(sc);
+    let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
+    let curve_polylines = times
+        .iter()
+        .map(|&t| {
+            vf.curve()
+                .polyline(t, 400)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
+        .collect();
+    let obstacles = (0..vf.obstacles().len())
+        .map(|i| {
+            vf.obstacles()
+                .get(i)
+                .surface_points(0.0, 400)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect()
+        })
+        .collect();
+    let has_obstacles = !vf.obstacles().is_empty();
+    Ok(Scene {
+        title: format!("{name}: {}", sc.description),
+        curve_polylines,
+        obstacles,
+        d_in0: has_obstacles.then_some(sc.field.d_in0),
+        lambda: has_obstacles.then_some(sc.field.lambda),
+        v_r: sc.gains.v_r,
+        disturbance_times: sc.disturbances.iter().map(|d| d.t_start).collect(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1356,40 +1414,4 @@ mod tests {
         fig_trajectory(&dir.join("t.png"), &empty, &s).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
-}
-
-/// What the figures draw besides the log: the curve at a few times, obstacle surfaces, markers.
-pub fn scene(sc: &Scenario, name: &str) -> Result<Scene, Box<dyn Error>> {
-    let vf = VectorField::from_scenario(sc);
-    let times = [0.0, sc.duration / 3.0, 2.0 * sc.duration / 3.0];
-    let curve_polylines = times
-        .iter()
-        .map(|&t| {
-            vf.curve()
-                .polyline(t, 400)
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect()
-        })
-        .collect();
-    let obstacles = (0..vf.obstacles().len())
-        .map(|i| {
-            vf.obstacles()
-                .get(i)
-                .surface_points(0.0, 400)
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect()
-        })
-        .collect();
-    let has_obstacles = !vf.obstacles().is_empty();
-    Ok(Scene {
-        title: format!("{name}: {}", sc.description),
-        curve_polylines,
-        obstacles,
-        d_in0: has_obstacles.then_some(sc.field.d_in0),
-        lambda: has_obstacles.then_some(sc.field.lambda),
-        v_r: sc.gains.v_r,
-        disturbance_times: sc.disturbances.iter().map(|d| d.t_start).collect(),
-    })
 }

@@ -145,6 +145,19 @@ impl Drop for Load {
     }
 }
 
+/// stress-ng on both cores at 60 %, for as long as a condition of `duration` s can take.
+fn start_load(duration: u64) -> Result<Load, Box<dyn Error>> {
+    // The timeout is only a backstop (it is stopped by pid): the set, then the hops.
+    Ok(Load(
+        Command::new("stress-ng")
+            .args(["--cpu", "2", "--cpu-load", "60", "--timeout"])
+            .arg(format!("{}s", 2 * duration + 600))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()?,
+    ))
+}
+
 fn condition(
     name: &str,
     scenario: &Path,
@@ -154,15 +167,7 @@ fn condition(
 ) -> Result<(Value, Vec<hop_table::HopRow>), Box<dyn Error>> {
     let dir = out.join(name);
     let stress = if load {
-        // The timeout is only a backstop (it is stopped by pid): the set, then the hops.
-        Some(Load(
-            Command::new("stress-ng")
-                .args(["--cpu", "2", "--cpu-load", "60", "--timeout"])
-                .arg(format!("{}s", 2 * duration + 600))
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()?,
-        ))
+        Some(start_load(duration)?)
     } else {
         None
     };

@@ -101,18 +101,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
-    // The key file is named relative to the scenario given, and the processes read a copy of
-    // it elsewhere: resolved and checked here, before anything starts, and handed to igc-gcs.
-    let signing_key = match (
-        &a.telemetry,
-        signing::key_file(&a.scenario, sc.gcs.signing_key.as_deref()),
-    ) {
-        (Some(_), Some(path)) => {
-            signing::Key::from_file(&path)?;
-            Some(std::path::absolute(&path)?)
-        }
-        _ => None,
-    };
+    let signing_key = signing_key(&a, &sc)?;
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
@@ -142,13 +131,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let (set, mut failures, hangs) = supervisor.finish(end);
     let wall = started.elapsed().as_secs_f64();
     drop(ports);
-    let leftovers = ports::leftovers(&run)?;
-    if !leftovers.is_empty() {
-        let left = leftovers.join(", ");
-        failures.push(format!(
-            "iceoryx2 resources of run {run} left behind: {left}"
-        ));
-    }
+    failures.extend(left_behind(&run)?);
     // What ran, from the log: an interrupted or cut-short run ends before the scenario does.
     let log = report::read_log(&a.out);
     let simulated = match &a.split {
@@ -187,6 +170,33 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         _ if failures.is_empty() => 0,
         _ => 1,
     })
+}
+
+/// The ground station's signing key file, resolved and checked before anything starts: it is
+/// named relative to the scenario given, and the processes read a copy of the scenario
+/// elsewhere (handed to igc-gcs). `None` without `--telemetry` or without a key.
+fn signing_key(a: &LaunchArgs, sc: &Scenario) -> Res<Option<std::path::PathBuf>> {
+    Ok(
+        match (
+            &a.telemetry,
+            signing::key_file(&a.scenario, sc.gcs.signing_key.as_deref()),
+        ) {
+            (Some(_), Some(path)) => {
+                signing::Key::from_file(&path)?;
+                Some(std::path::absolute(&path)?)
+            }
+            _ => None,
+        },
+    )
+}
+
+/// The failure to report when iceoryx2 resources of `run` outlive the set.
+fn left_behind(run: &str) -> Res<Option<String>> {
+    let leftovers = ports::leftovers(run)?;
+    Ok((!leftovers.is_empty()).then(|| {
+        let left = leftovers.join(", ");
+        format!("iceoryx2 resources of run {run} left behind: {left}")
+    }))
 }
 
 /// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
