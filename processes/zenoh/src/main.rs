@@ -629,7 +629,14 @@ impl Observer for Gateway<'_> {
         Ok(Flow::Wait)
     }
 
-    fn on_end(&mut self, _turn: &mut Turn, _end: End) -> Res<()> {
+    /// How far the run got: a STOP ends the loop before its turn takes the newest state.
+    fn on_end(&mut self, turn: &mut Turn, _end: End) -> Res<()> {
+        if let Some(seq_t) = self.exporter.newest().or(self.importer.newest()) {
+            self.newest = Some(seq_t);
+        }
+        if let Some((seq, t)) = self.newest {
+            turn.took_state(seq, t);
+        }
         Ok(())
     }
 }
