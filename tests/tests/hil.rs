@@ -897,9 +897,11 @@ fn ground_station_clients_get_an_answer_to_every_request() {
     let after = set["after_answer_t"]
         .as_f64()
         .expect("telemetry after the answer");
-    // Telemetry times are whole ms.
+    // Telemetry times are whole ms, and telemetry shows only log rows: the first state sent
+    // after the answer may be the log row just before the change came into force.
+    let log_row = 0.010; // the default rates: a row every 10 plant steps of 1 ms
     assert!(
-        sent <= in_force_from && in_force_from <= after + 1e-3,
+        sent <= in_force_from && in_force_from <= after + log_row + 1e-3,
         "in force from {in_force_from} s; sent at {sent} s, answered by {after} s: {set}"
     );
     // A value the scenario's rules refuse: refused, the reason told, nothing changed.
