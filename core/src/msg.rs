@@ -7,8 +7,10 @@
 
 use crate::control::{InnerOutput, Setpoint};
 use crate::field::{FieldSample, Mode};
+use crate::param::ParamSet;
 use crate::plant::{Actuation, AppliedWrench, PlantState};
 use crate::rotors::RotorForces;
+use crate::tuning::{Change, Request};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -477,6 +479,74 @@ impl ActuatorMsg {
     }
 }
 
+impl From<&Change> for ParamsMsg {
+    /// The change as the plant's slot publishes it (`header.seq` its number; the slot stamps
+    /// the rest of the header).
+    fn from(c: &Change) -> Self {
+        ParamsMsg {
+            header: Header {
+                t: c.t,
+                seq: c.seq,
+                ..Header::default()
+            },
+            rev: c.rev,
+            request_id: c.request_id,
+            param: c.param,
+            source: c.source,
+            status: c.status,
+            _pad: [0; 5],
+            present: c.set.present,
+            _pad2: [0; 4],
+            previous: c.previous,
+            requested: c.requested,
+            values: c.set.values,
+        }
+    }
+}
+
+impl ParamsMsg {
+    /// The change it carries.
+    pub fn change(&self) -> Change {
+        Change {
+            t: self.header.t,
+            seq: self.header.seq,
+            rev: self.rev,
+            request_id: self.request_id,
+            param: self.param,
+            source: self.source,
+            status: self.status,
+            previous: self.previous,
+            requested: self.requested,
+            set: ParamSet {
+                values: self.values,
+                present: self.present,
+            },
+        }
+    }
+}
+
+impl ParamRequestMsg {
+    /// The request `r` as sent.
+    pub fn new(header: Header, r: &Request) -> Self {
+        ParamRequestMsg {
+            header,
+            id: r.id,
+            param: r.param,
+            _pad: [0; 3],
+            value: r.value,
+        }
+    }
+
+    /// The request it carries.
+    pub fn request(&self) -> Request {
+        Request {
+            id: self.id,
+            param: self.param,
+            value: self.value,
+        }
+    }
+}
+
 /// Input checks: a sample with a non-finite or absurd value (see [`crate::failsafe::ABSURD`]), or a
 /// quaternion that is not unit, is rejected by its consumer and treated as missing.
 pub mod check {
@@ -651,5 +721,56 @@ mod tests {
         assert!(!check::field(&field), "an unknown mode");
         act.mode = 9;
         assert!(!check::actuator(&act), "an unknown mode");
+    }
+
+    #[test]
+    fn a_change_and_a_request_cross_the_wire_unchanged() {
+        use crate::param::Param;
+        use crate::tuning::Tuning;
+        let mut tuning = Tuning::from_scenario(&crate::testing::shipped("paper-simulink"));
+        tuning.request(Request {
+            id: 7,
+            param: Param::KV as u8,
+            value: 2.5,
+        });
+        tuning.request(Request {
+            id: 8,
+            param: Param::VR as u8,
+            value: -1.0,
+        });
+        let sent = ParamRequestMsg::new(
+            Header::default(),
+            &Request {
+                id: 9,
+                param: 200,
+                value: 1.0,
+            },
+        );
+        assert_eq!(
+            sent.request(),
+            Request {
+                id: 9,
+                param: 200,
+                value: 1.0
+            }
+        );
+        tuning.request(sent.request());
+        let mut changes = vec![tuning.restart(0.0)];
+        for k in 0..3 {
+            changes.extend(tuning.due(k as f64 * 1e-3));
+        }
+        assert_eq!(changes.len(), 4, "the restart and one change per state");
+        for (i, c) in changes.iter().enumerate() {
+            let m = ParamsMsg::from(c);
+            // NaN fields (a restart's `previous`) compare by bits.
+            assert_eq!(format!("{:?}", m.change()), format!("{c:?}"));
+            assert_eq!((m.header.t, m.header.seq), (c.t, i as u64));
+            assert_eq!((m.values, m.present), (c.set.values, c.set.present));
+            // params.csv numbers the rows by the change's own count.
+            assert!(crate::log::params_csv_line(&m).ends_with(&format!(",{i}\n")));
+        }
+        assert_eq!(changes[1].set.get(Param::KV), Some(2.5));
+        assert_eq!(changes[2].status, crate::param::status::REFUSED);
+        assert_eq!(changes[3].param, 200);
     }
 }

@@ -183,11 +183,11 @@ impl Simulation {
     /// A state as the plant's slot publishes it: the parameter changes due before it handed to
     /// every node, then the state with the revision in force.
     fn stamp(&mut self, mut state: StateMsg) -> StateMsg {
-        for m in self.tuning.due(state.header.t) {
+        for change in self.tuning.due(state.header.t) {
             for r in &mut self.retuners {
-                r.take(&m);
+                r.take(&change);
             }
-            self.param_changes.push(m);
+            self.param_changes.push(ParamsMsg::from(&change));
         }
         state.param_rev = self.tuning.rev();
         state
@@ -196,7 +196,7 @@ impl Simulation {
     /// A ground station's request (as `igc-gcs` sends it to the plant's slot): applied before
     /// the next state.
     pub fn request_param(&mut self, r: ParamRequestMsg) {
-        self.tuning.request(r);
+        self.tuning.request(r.request());
     }
 
     /// Plant steps done so far.

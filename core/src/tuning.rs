@@ -3,16 +3,19 @@
 //!
 //! The rule: a change is in force from a state. The plant's slot owns the [`Tuning`]: before it
 //! publishes state `k` it takes the changes due (a scenario's `[[param]]` script at its plant
-//! time, a ground station's request at once), publishes each as a [`ParamsMsg`] carrying the
-//! whole set in force, then publishes state `k` with `param_rev` = the newest revision. Every
+//! time, a ground station's [`Request`] at once), publishes each [`Change`] (as a
+//! `crate::msg::ParamsMsg`, carrying the whole set in force), then publishes state `k` with
+//! `param_rev` = the newest revision. Every
 //! node retunes ([`Retuner`]) when it takes a state whose `param_rev` is newer than its own, from
 //! the newest set it received; so every node, and `igc sim`, changes at the same state, and a
 //! lockstep run with changes is bit-identical to `igc sim`.
 //!
 //! A value is checked by the scenario's own rules ([`Scenario::with_param`]): what a file may not
 //! say, a change may not set.
+//!
+//! Tuning speaks its own plain types ([`Change`], [`Request`]); `crate::msg` converts them to and
+//! from the wire samples, so this module knows nothing of iceoryx2's layouts.
 
-use crate::msg::{Header, ParamRequestMsg, ParamsMsg};
 pub use crate::param::{source, status, Param, ParamSet, COUNT};
 pub use crate::scenario::Refused;
 use crate::scenario::Scenario;
@@ -21,10 +24,46 @@ pub use crate::spec::ParamChangeSpec;
 /// Requests the plant's slot takes per state. The bound that makes every change accountable:
 /// a state announces at most this many requests' changes (plus the scenario's own script, a
 /// fixed list), so the changes published between two states are bounded, and every queue of
-/// `igc/params` ([`crate::msg::ParamsMsg`]; the recorder's, `igc-gcs`'s) outlasts a stall as
+/// `igc/params` (`crate::msg::ParamsMsg`; the recorder's, `igc-gcs`'s) outlasts a stall as
 /// long as its queue of states does. A ground station's burst waits in the request queue
 /// (`igc-gcs` keeps at most `MAX_PENDING_SETS` in it), one change per state at 1 kHz.
 pub const REQUESTS_PER_STATE: usize = 1;
+
+/// One change the plant's slot made, or refused, and the set in force after it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Change {
+    /// Plant time of the state it is in force from, s.
+    pub t: f64,
+    /// Its number among the changes this slot made (applied or refused): 0, 1, 2, ...
+    pub seq: u64,
+    /// The revision in force (the states from `t` on carry it as `param_rev`).
+    pub rev: u32,
+    /// The ground station's request this answers (0 for a scripted change).
+    pub request_id: u32,
+    /// [`Param`] index of the parameter changed (or asked for; [`COUNT`] for a restart).
+    pub param: u8,
+    /// [`source`]: the script, a ground station, or a restart.
+    pub source: u8,
+    /// [`status`]: applied, or refused (the set is unchanged).
+    pub status: u8,
+    /// The parameter's value before the change.
+    pub previous: f64,
+    /// The value asked for (applied: the value now in force).
+    pub requested: f64,
+    /// Every parameter's value in force.
+    pub set: ParamSet,
+}
+
+/// What a ground station asks the plant's slot: one parameter to a value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Request {
+    /// Chosen by the asker; the answering [`Change`] carries it as `request_id`.
+    pub id: u32,
+    /// [`Param`] index (an unknown index is refused).
+    pub param: u8,
+    /// The value asked for, in the parameter's own unit.
+    pub value: f64,
+}
 
 /// The plant slot's side: the set in force and the changes still to come.
 #[derive(Debug, Clone)]
@@ -36,8 +75,8 @@ pub struct Tuning {
     script: Vec<(f64, Param, f64)>,
     next_scripted: usize,
     /// Requests not yet taken (at most [`REQUESTS_PER_STATE`] are taken per state).
-    requests: std::collections::VecDeque<ParamRequestMsg>,
-    /// Messages made so far (each one's `header.seq`).
+    requests: std::collections::VecDeque<Request>,
+    /// Changes made so far (each one's `seq`).
     made: u64,
 }
 
@@ -62,12 +101,12 @@ impl Tuning {
     }
 
     /// A restarted plant's slot starts again from the scenario's values (revision 0; a changed
-    /// set lived in the process that died): the message that tells every node so, to publish
+    /// set lived in the process that died): the change that tells every node so, to publish
     /// before the first state. A node takes a lower revision than its own as this new start.
-    pub fn restart(&mut self, t: f64) -> ParamsMsg {
-        let mut m = self.message(t, COUNT as u8, f64::NAN, source::RESTART, 0);
-        m.status = status::APPLIED;
-        m
+    pub fn restart(&mut self, t: f64) -> Change {
+        let mut c = self.change(t, COUNT as u8, f64::NAN, source::RESTART, 0);
+        c.status = status::APPLIED;
+        c
     }
 
     /// The revision in force (0: the scenario's own values).
@@ -82,7 +121,7 @@ impl Tuning {
 
     /// A ground station's request, to apply before a coming state: the next one unless
     /// [`REQUESTS_PER_STATE`] requests came before it.
-    pub fn request(&mut self, r: ParamRequestMsg) {
+    pub fn request(&mut self, r: Request) {
         self.requests.push_back(r);
     }
 
@@ -93,9 +132,9 @@ impl Tuning {
     }
 
     /// Before the state at plant time `t`: every scripted change due, then at most
-    /// [`REQUESTS_PER_STATE`] requests in their order, each as the message to publish (a refused
+    /// [`REQUESTS_PER_STATE`] requests in their order, each as the change to publish (a refused
     /// request too: `status::REFUSED`, the set unchanged).
-    pub fn due(&mut self, t: f64) -> Vec<ParamsMsg> {
+    pub fn due(&mut self, t: f64) -> Vec<Change> {
         let mut out = Vec::new();
         while let Some(&(at, p, v)) = self.script.get(self.next_scripted) {
             if at > t {
@@ -110,38 +149,35 @@ impl Tuning {
             };
             match Param::from_index(r.param) {
                 Some(p) => out.push(self.apply(t, p, r.value, source::GROUND_STATION, r.id)),
-                None => out.push(self.message(t, r.param, f64::NAN, source::GROUND_STATION, r.id)),
+                None => out.push(self.change(t, r.param, f64::NAN, source::GROUND_STATION, r.id)),
             }
         }
         out
     }
 
-    fn apply(&mut self, t: f64, p: Param, value: f64, source: u8, id: u32) -> ParamsMsg {
+    fn apply(&mut self, t: f64, p: Param, value: f64, source: u8, id: u32) -> Change {
         let previous = self.set.get(p).unwrap_or(f64::NAN);
         match self.sc.with_param(p, value) {
             Ok(sc) => {
                 self.sc = sc;
                 self.set = ParamSet::from_scenario(&self.sc);
                 self.rev += 1;
-                self.message(t, p as u8, previous, source, id)
+                self.change(t, p as u8, previous, source, id)
             }
             Err(_) => {
-                let mut m = self.message(t, p as u8, previous, source, id);
-                m.status = status::REFUSED;
-                m.requested = value;
-                m
+                let mut c = self.change(t, p as u8, previous, source, id);
+                c.status = status::REFUSED;
+                c.requested = value;
+                c
             }
         }
     }
 
-    fn message(&mut self, t: f64, param: u8, previous: f64, source: u8, id: u32) -> ParamsMsg {
+    fn change(&mut self, t: f64, param: u8, previous: f64, source: u8, id: u32) -> Change {
         self.made += 1;
-        ParamsMsg {
-            header: Header {
-                t,
-                seq: self.made - 1,
-                ..Header::default()
-            },
+        Change {
+            t,
+            seq: self.made - 1,
             rev: self.rev,
             request_id: id,
             param,
@@ -151,12 +187,9 @@ impl Tuning {
             } else {
                 status::APPLIED
             },
-            _pad: [0; 5],
-            present: self.set.present,
-            _pad2: [0; 4],
             previous,
             requested: param_value(&self.set, param),
-            values: self.set.values,
+            set: self.set,
         }
     }
 }
@@ -172,7 +205,7 @@ fn param_value(set: &ParamSet, param: u8) -> f64 {
 pub struct Retuner {
     base: Scenario,
     applied: u32,
-    newest: Option<ParamsMsg>,
+    newest: Option<Change>,
 }
 
 impl Retuner {
@@ -186,7 +219,7 @@ impl Retuner {
     }
 
     /// A set as it arrives (the newest revision wins; a restart message starts the count again).
-    pub fn take(&mut self, m: &ParamsMsg) {
+    pub fn take(&mut self, m: &Change) {
         if m.source == source::RESTART {
             self.newest = Some(*m);
             // Applied again at the next state, though its revision may equal ours.
@@ -203,12 +236,8 @@ impl Retuner {
             return None;
         }
         self.applied = m.rev;
-        let set = ParamSet {
-            values: m.values,
-            present: m.present,
-        };
         // The plant's slot checked it; a set that fails here changes nothing.
-        self.base.tuned(&set).ok()
+        self.base.tuned(&m.set).ok()
     }
 }
 
@@ -221,12 +250,11 @@ mod tests {
         crate::testing::shipped("paper-simulink")
     }
 
-    fn request(p: Param, value: f64, id: u32) -> ParamRequestMsg {
-        ParamRequestMsg {
+    fn request(p: Param, value: f64, id: u32) -> Request {
+        Request {
             id,
             param: p as u8,
             value,
-            ..ParamRequestMsg::default()
         }
     }
 
@@ -274,7 +302,7 @@ mod tests {
             (m[0].rev, m[0].status, m[0].source),
             (1, status::APPLIED, 0)
         );
-        assert_eq!(m[0].values[Param::KV as usize], 2.0);
+        assert_eq!(m[0].set.get(Param::KV), Some(2.0));
         assert_eq!(m[0].previous, sc.gains.k_v);
         assert!(tuning.due(0.6).is_empty(), "once");
         tuning.request(request(Param::VR, -1.0, 7));
@@ -313,10 +341,9 @@ mod tests {
         assert_eq!(made.len(), 50);
         for (i, m) in made.iter().enumerate() {
             assert_eq!(
-                (m.header.seq, m.rev, m.request_id),
+                (m.seq, m.rev, m.request_id),
                 (i as u64, i as u32 + 1, i as u32 + 1)
             );
-            assert!(crate::log::params_csv_line(m).ends_with(&format!(",{},{i}\n", i + 1)));
         }
     }
 

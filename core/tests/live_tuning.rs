@@ -4,7 +4,7 @@
 mod common;
 
 use igc::log::LogRow;
-use igc::msg::ParamRequestMsg;
+use igc::msg::{Header, ParamRequestMsg};
 use igc::scenario::Scenario;
 use igc::sim::Simulation;
 use igc::tuning::{status, Param};
@@ -59,11 +59,13 @@ fn a_request_applies_at_the_next_state_and_a_refused_one_changes_nothing() {
     let (sc, _, _) = common::run("paper-simulink");
     let mut sc = unchanged(&sc);
     sc.duration = 4.0;
-    let request = |param: Param, value: f64, id: u32| ParamRequestMsg {
-        id,
-        param: param as u8,
-        value,
-        ..ParamRequestMsg::default()
+    let request = |param: Param, value: f64, id: u32| {
+        let r = igc::tuning::Request {
+            id,
+            param: param as u8,
+            value,
+        };
+        ParamRequestMsg::new(Header::default(), &r)
     };
     // A refused request at 1 s: the flight is the unchanged one.
     let mut asked = false;

@@ -388,12 +388,7 @@ fn crate_files(root: &Path) -> Vec<SourceFile> {
 /// The module graph of the crate whose root file is `root`.
 fn crate_graph(root: &Path) -> Graph {
     let files = crate_files(root);
-    let root_text = drop_test_items(&strip(&std::fs::read_to_string(root).unwrap())).0;
-    let (root_mods, root_inline) = mod_items(&root_text);
-    let top_mods: BTreeSet<String> = root_mods
-        .into_iter()
-        .chain(root_inline.iter().map(|m| m.0.clone()))
-        .collect();
+    let top_mods = top_modules(root);
     let mut graph = Graph::new();
     for file in &files {
         let text = std::fs::read_to_string(&file.path).unwrap();
@@ -649,6 +644,121 @@ fn assert_no_circle(src: &str) {
         "import circles between top-level modules:\n{}",
         found.join("\n")
     );
+}
+
+/// The core's floors, bottom first: a module imports only from its own floor or one below, so
+/// the layers the book describes stay the code's (e.g. `tuning` speaks plain changes, and only
+/// `msg`, a floor up, knows the wire samples they become).
+const CORE_FLOORS: &[(&str, &[&str])] = &[
+    (
+        "leaves",
+        &["fault", "quat", "spec", "rotors", "vehicle", "param"],
+    ),
+    (
+        "laws",
+        &["curve", "obstacle", "plant", "field", "control", "failsafe"],
+    ),
+    ("scenario", &["scenario", "schedule", "scene", "testing"]),
+    ("tuning", &["tuning"]),
+    ("wire samples", &["msg"]),
+    ("nodes and runs", &["node", "sim", "log", "metrics", ROOT]),
+];
+
+/// The top-level modules the crate root `root` declares (files and inline ones).
+fn top_modules(root: &Path) -> BTreeSet<String> {
+    let root_text = drop_test_items(&strip(&std::fs::read_to_string(root).unwrap())).0;
+    let (files, inline) = mod_items(&root_text);
+    files
+        .into_iter()
+        .chain(inline.into_iter().map(|m| m.0))
+        .collect()
+}
+
+/// What breaks `floors` in the crate rooted at `root`: each module on no floor, and each import
+/// that reaches up a floor, with where it is written.
+fn floor_violations(root: &Path, floors: &[(&str, &[&str])]) -> Vec<String> {
+    let floor_of = |m: &str| floors.iter().position(|(_, ms)| ms.contains(&m));
+    // Workspace-relative paths (a scratch crate's relative to its root).
+    let (workspace, scratch) = (workspace_root(), root.parent().unwrap());
+    let shown = |f: &Path| {
+        let relative = f
+            .strip_prefix(&workspace)
+            .or_else(|_| f.strip_prefix(scratch));
+        relative.unwrap_or(f).display().to_string()
+    };
+    let mut found: Vec<String> = top_modules(root)
+        .into_iter()
+        .filter(|m| floor_of(m).is_none())
+        .map(|m| format!("module `{m}` is on no floor: add it to one"))
+        .collect();
+    for (from, edges) in &crate_graph(root) {
+        let Some(here) = floor_of(from) else { continue };
+        for e in edges {
+            match floor_of(&e.to) {
+                Some(there) if there > here => found.push(format!(
+                    "{from} ({}) imports {} ({}, a floor up) at {}:{}",
+                    floors[here].0,
+                    e.to,
+                    floors[there].0,
+                    shown(&e.file),
+                    e.line
+                )),
+                _ => {}
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn core_modules_import_only_their_floor_and_below() {
+    let root = workspace_root().join("core/src/lib.rs");
+    let found = floor_violations(&root, CORE_FLOORS);
+    assert!(
+        found.is_empty(),
+        "core/src/lib.rs breaks CORE_FLOORS (tests/tests/layers.rs):\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn an_import_up_a_floor_and_a_module_on_none_are_named() {
+    let root = scratch_crate(
+        "floors",
+        &[
+            (
+                "lib.rs",
+                "pub mod low;
+pub mod high;
+pub mod stray;
+",
+            ),
+            (
+                "low.rs",
+                "pub fn f() {}
+fn g() { crate::high::h() }
+",
+            ),
+            (
+                "high.rs",
+                "use crate::low::f;
+pub fn h() {}
+",
+            ),
+            ("stray.rs", ""),
+        ],
+    );
+    let floors: &[(&str, &[&str])] = &[("bottom", &["low"]), ("top", &["high"])];
+    let found = floor_violations(&root, floors);
+    assert_eq!(
+        found,
+        [
+            "module `stray` is on no floor: add it to one",
+            "low (bottom) imports high (top, a floor up) at low.rs:2",
+        ],
+        "{found:?}"
+    );
+    std::fs::remove_dir_all(root.parent().unwrap()).unwrap();
 }
 
 #[test]

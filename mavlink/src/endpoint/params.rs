@@ -643,9 +643,9 @@ mod tests {
         assert_eq!(e.outbox.len(), 1, "and is not sent twice");
         assert_eq!(value(&e.handle(&read("k_v", -1), &now)), expect, "not yet");
         let mut tuning = igc::tuning::Tuning::from_scenario(&scenario());
-        tuning.request(r);
+        tuning.request(r.request());
         let m = tuning.due(3.25);
-        let a = e.on_params(&m[0]);
+        let a = e.on_params(&ParamsMsg::from(&m[0]));
         assert_eq!(value(&a), ("k_v".to_string(), 4.5));
         assert_eq!(
             value(&e.handle(&read("k_v", -1), &now)),
@@ -907,10 +907,10 @@ mod tests {
         );
         let mut tuning = igc::tuning::Tuning::from_scenario(&sc);
         for r in e.outbox.drain(..) {
-            tuning.request(r);
+            tuning.request(r.request());
         }
         for m in tuning.due(1.0) {
-            count(&e.on_params(&m));
+            count(&e.on_params(&ParamsMsg::from(&m)));
         }
         // The set and its retry are answered by the one change.
         assert_eq!((e.counters.requests, e.counters.answered), (3, 3));
@@ -926,7 +926,7 @@ mod tests {
         }];
         let mut scripted = igc::tuning::Tuning::from_scenario(&script);
         let m = scripted.due(0.0);
-        let mut changed = m[0];
+        let mut changed = ParamsMsg::from(&m[0]);
         changed.header.seq = 1; // after the one change above
         let a = e.on_params(&changed);
         assert_eq!((e.counters.announcements.total, a.len() as u64), (2, 2));
@@ -951,10 +951,11 @@ mod tests {
         assert_eq!(e.counters.param_sets_busy, 1);
         let mut tuning = igc::tuning::Tuning::from_scenario(&sc);
         for r in e.outbox.drain(..) {
-            tuning.request(r);
+            tuning.request(r.request());
         }
         let changes: Vec<ParamsMsg> = (0..MAX_PENDING_SETS)
             .flat_map(|k| tuning.due(k as f64 * 1e-3))
+            .map(|c| ParamsMsg::from(&c))
             .collect();
         assert_eq!(changes.len(), MAX_PENDING_SETS);
         // The first two never reach this endpoint: answered when the third comes.

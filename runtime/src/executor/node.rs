@@ -200,7 +200,7 @@ impl<N: Node> NodeDriver<N> {
                 continue;
             }
             while let Some(m) = ipc::next(&self.params)? {
-                self.retuner.take(&m);
+                self.retuner.take(&m.change());
             }
             if let Some(tuned) = self.retuner.due(state.param_rev) {
                 node.retune(&tuned);

@@ -60,7 +60,7 @@ impl Params {
         if cx.args.join {
             // Restarted: the set changed before lived in the process that died. Every node
             // goes back to the scenario's values with the first state (and counts from 0).
-            ipc::send(&publisher, tuning.restart(0.0))?;
+            ipc::send(&publisher, ParamsMsg::from(&tuning.restart(0.0)))?;
         }
         Ok(Params {
             publisher,
@@ -79,9 +79,10 @@ impl Params {
             let Some(r) = ipc::next(&self.requests)? else {
                 break;
             };
-            self.tuning.request(r);
+            self.tuning.request(r.request());
         }
-        for mut m in self.tuning.due(state.header.t) {
+        for change in self.tuning.due(state.header.t) {
+            let mut m = ParamsMsg::from(&change);
             m.header.stamp_ns = ipc::monotonic_ns();
             m.header.source_seq = state.header.seq;
             ipc::send(&self.publisher, m)?;
