@@ -1,11 +1,14 @@
 //! The observer driver (`executor::run_observer`) on a real iceoryx2 node: an outside source
 //! wakes it at once, its tick comes at its period, STOP from another process's notifier ends
-//! it, and with nothing to do it blocks instead of spinning.
+//! it, and with nothing to do it blocks instead of spinning; what was published before the
+//! STOP is taken by a last turn before its end.
 
 use clap::Parser;
+use igc::fault::Topic;
+use igc::msg::StateMsg;
 use igc_runtime::args::ProcessArgs;
 use igc_runtime::executor::{run_observer, Context, End, Flow, Observer, Outside, Turn};
-use igc_runtime::ipc::{self, wake, Res, Waker, Woken};
+use igc_runtime::ipc::{self, wake, Res, Sub, Waker, Woken};
 use std::time::{Duration, Instant};
 
 const PERIOD: Duration = Duration::from_millis(20);
@@ -149,4 +152,63 @@ fn its_own_end_comes_after_the_callbacks_and_beats_carry_its_progress() {
     // The final beat carries the newest state it took (its last turn).
     let beat = watch.newest().unwrap().expect("a beat");
     assert_eq!(beat.header.source_seq, u64::from(probe.turns));
+}
+
+/// Takes states from its subscription; `on_end` notes how many it had by then.
+struct Taker {
+    states: Sub<StateMsg>,
+    taken: Vec<u64>,
+    taken_at_end: Option<usize>,
+}
+
+impl Observer for Taker {
+    fn on_samples(&mut self, turn: &mut Turn) -> Res<Flow> {
+        while let Some(s) = ipc::next(&self.states)? {
+            self.taken.push(s.header.seq);
+            turn.took_state(s.header.seq, s.header.t);
+        }
+        Ok(Flow::Wait)
+    }
+
+    fn on_end(&mut self, _turn: &mut Turn, _end: End) -> Res<()> {
+        self.taken_at_end = Some(self.taken.len());
+        Ok(())
+    }
+}
+
+#[test]
+fn samples_published_before_a_stop_are_taken_by_a_last_turn_before_the_end() {
+    ipc::init_logging();
+    let run = format!("obs{}c", std::process::id());
+    let mut cx = context("taker", &run);
+    let mut taker = Taker {
+        states: cx.subscribe(Topic::State).unwrap(),
+        taken: Vec::new(),
+        taken_at_end: None,
+    };
+    let node = ipc::node(&run, "watcher").unwrap();
+    let mut watch = igc_runtime::heartbeat::Watch::new(&node, &run, "taker").unwrap();
+    // Another process publishes five states and stops the run, all before the observer's first
+    // wait: the STOP is the first thing it sees, so only a last turn can take the states.
+    let producer = context("producer", &run);
+    let states = producer.publish::<StateMsg>(Topic::State).unwrap();
+    for seq in 0..5 {
+        let mut s = StateMsg::default();
+        s.header.seq = seq;
+        s.header.t = seq as f64 * 1e-3;
+        ipc::send(&states, s).unwrap();
+    }
+    let waker = Waker::new(&producer.node, &run, &["taker"]).unwrap();
+    waker.wake("taker", wake::STOP).unwrap();
+    let end = run_observer(&mut cx, &mut taker).unwrap();
+    assert_eq!(end, End::Stopped);
+    assert_eq!(
+        taker.taken,
+        [0, 1, 2, 3, 4],
+        "every state published before the STOP"
+    );
+    assert_eq!(taker.taken_at_end, Some(5), "taken before on_end");
+    // The final beat carries the newest of them.
+    let beat = watch.newest().unwrap().expect("a beat");
+    assert_eq!(beat.header.source_seq, 4);
 }

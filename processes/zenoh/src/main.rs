@@ -629,14 +629,8 @@ impl Observer for Gateway<'_> {
         Ok(Flow::Wait)
     }
 
-    /// How far the run got: a STOP ends the loop before its turn takes the newest state.
-    fn on_end(&mut self, turn: &mut Turn, _end: End) -> Res<()> {
-        if let Some(seq_t) = self.exporter.newest().or(self.importer.newest()) {
-            self.newest = Some(seq_t);
-        }
-        if let Some((seq, t)) = self.newest {
-            turn.took_state(seq, t);
-        }
+    /// How far the run got was taken by the driver's last `on_samples` turn.
+    fn on_end(&mut self, _turn: &mut Turn, _end: End) -> Res<()> {
         Ok(())
     }
 }

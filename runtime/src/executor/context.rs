@@ -1,6 +1,7 @@
 //! What every process opens once: arguments, scenario, schedule, fault script, iceoryx2 node,
 //! wake-up inbox, heartbeat; and the waits, which beat while they block.
 
+use super::observer::Opening;
 use super::spin::{Awaited, SpinPolicy};
 use crate::args::{Clock, ProcessArgs, Schedule};
 use crate::heartbeat::Heartbeat;
@@ -50,11 +51,19 @@ pub fn main_with(
     args: ProcessArgs,
     body: impl FnOnce(&mut Context) -> Res<()>,
 ) -> std::process::ExitCode {
+    run_main(name, || {
+        let mut cx = Context::open_with(name, args)?;
+        body(&mut cx)
+    })
+}
+
+/// A process's `main` around `body` (which opens its context): iceoryx2 logging and the signal
+/// handlers set up first; an error printed as `name: error` with a failing exit code.
+pub(super) fn run_main(name: &str, body: impl FnOnce() -> Res<()>) -> std::process::ExitCode {
     ipc::init_logging();
     let run = || -> Res<()> {
         crate::signals::install()?;
-        let mut cx = Context::open_with(name, args)?;
-        body(&mut cx)
+        body()
     };
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -73,11 +82,27 @@ impl Context {
 
     /// Loads the scenario and opens the node, the wake-up inbox and the heartbeat of `name`.
     pub fn open_with(name: &'static str, args: ProcessArgs) -> Res<Context> {
+        Ok(Self::open_ports_first(name, args, |_| Ok(()))?.0)
+    }
+
+    /// [`Context::open_with`], with `ports` opened on the node before the wake-up inbox and the
+    /// heartbeat (see [`super::observe`]); the context and what `ports` opened.
+    pub(super) fn open_ports_first<P>(
+        name: &'static str,
+        args: ProcessArgs,
+        ports: impl FnOnce(Opening<'_>) -> Res<P>,
+    ) -> Res<(Context, P)> {
         let (sc, schedule) = args.load()?;
         let node = ipc::node(&args.run, name)?;
+        let opened = ports(Opening {
+            node: &node,
+            args: &args,
+            sc: &sc,
+            schedule,
+        })?;
         let inbox = Inbox::new(&node, &args.run, name)?;
         let heartbeat = Heartbeat::new(&node, &args.run, name)?;
-        Ok(Context {
+        let cx = Context {
             name,
             script: FaultScript::new(&sc.faults),
             args,
@@ -87,7 +112,8 @@ impl Context {
             inbox,
             heartbeat,
             spin: SpinPolicy::never(),
-        })
+        };
+        Ok((cx, opened))
     }
 
     /// Whether the set runs in lockstep.

@@ -7,7 +7,9 @@
 //! that wake it through an [`Outside`] handle. [`run_observer`] then blocks on the process's
 //! wake-up listener, never in a sleep, and calls it back:
 //!
-//! - [`Observer::on_samples`] on every turn, to take what has come on its inputs;
+//! - [`Observer::on_samples`] on every turn, to take what has come on its inputs, and once more
+//!   when STOP or a signal ends the run (that wake-up ends the loop before its turn), so that
+//!   what was published before the end is taken before [`Observer::on_end`];
 //! - [`Observer::on_wake`] when a wake-up other than STOP came (an [`Outside`] one, START);
 //! - [`Observer::on_tick`] every [`Observer::period`], if it has one;
 //! - [`Observer::on_end`] once, at the end of the run.
@@ -21,11 +23,10 @@
 use super::context::Context;
 use crate::args::{ProcessArgs, Schedule};
 use crate::error::Context as _;
-use crate::heartbeat::{Heartbeat, BEAT_EVERY_NS};
-use crate::ipc::{self, wake, Inbox, Res, SharedSvc, Svc, Woken};
+use crate::heartbeat::BEAT_EVERY_NS;
+use crate::ipc::{self, wake, Res, SharedSvc, Svc, Woken};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::Node;
-use igc::fault::FaultScript;
 use igc::scenario::Scenario;
 use std::time::{Duration, Instant};
 
@@ -52,39 +53,10 @@ pub fn observe<P>(
     ports: impl FnOnce(Opening<'_>) -> Res<P>,
     body: impl FnOnce(&mut Context, P) -> Res<()>,
 ) -> std::process::ExitCode {
-    ipc::init_logging();
-    let run = || -> Res<()> {
-        crate::signals::install()?;
-        let (sc, schedule) = args.load()?;
-        let node = ipc::node(&args.run, name)?;
-        let opened = ports(Opening {
-            node: &node,
-            args: &args,
-            sc: &sc,
-            schedule,
-        })?;
-        let inbox = Inbox::new(&node, &args.run, name)?;
-        let heartbeat = Heartbeat::new(&node, &args.run, name)?;
-        let mut cx = Context {
-            name,
-            script: FaultScript::new(&sc.faults),
-            args,
-            sc,
-            schedule,
-            node,
-            inbox,
-            heartbeat,
-            spin: super::spin::SpinPolicy::never(),
-        };
+    super::context::run_main(name, || {
+        let (mut cx, opened) = Context::open_ports_first(name, args, ports)?;
         body(&mut cx, opened)
-    };
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            igc::say!("{name}: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    })
 }
 
 /// What an observer asks of the driver after a callback.
@@ -167,8 +139,9 @@ pub trait Observer {
         Ok(Flow::Wait)
     }
 
-    /// The end of the run: the last samples taken (everything published before a STOP is
-    /// queued by then), the files finished. An error fails the process.
+    /// The end of the run, after a last [`Observer::on_samples`] turn (everything published
+    /// before a STOP is queued by then, so that turn took it): the files finished. An error
+    /// fails the process.
     fn on_end(&mut self, turn: &mut Turn, end: End) -> Res<()>;
 }
 
@@ -216,6 +189,11 @@ pub fn run_observer<O: Observer>(cx: &mut Context, observer: &mut O) -> Res<End>
             break End::Observer;
         }
     };
+    if matches!(end, End::Stopped | End::Terminated) {
+        // The wake-up that ended the loop came before this turn's look at the inputs. Its
+        // `Flow` is moot: the run is over either way.
+        observer.on_samples(&mut turn)?;
+    }
     observer.on_end(&mut turn, end)?;
     beats.beat(cx, &turn, true);
     Ok(end)
