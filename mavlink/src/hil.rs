@@ -299,28 +299,33 @@ pub fn state_from_hil_state_quaternion(
 }
 
 /// `ODOMETRY` of a state, as the protocol's peer sends it (velocity in the FRD body frame).
-pub fn odometry(x: &PlantState, time_usec: u64) -> mav::ODOMETRY_DATA {
-    let p = ned_from_enu(&x.p);
-    let v = frd_from_flu(&x.o.inverse_transform_vector(&x.v));
-    let w = rates_frd(&x.o, &x.omega_world);
+pub fn odometry(state: &PlantState, time_usec: u64) -> mav::ODOMETRY_DATA {
+    let [x, y, z] = f32s(&ned_from_enu(&state.p));
+    let [vx, vy, vz] = f32s(&frd_from_flu(&state.o.inverse_transform_vector(&state.v)));
+    let [rollspeed, pitchspeed, yawspeed] = f32s(&rates_frd(&state.o, &state.omega_world));
     mav::ODOMETRY_DATA {
         time_usec,
-        x: p.x as f32,
-        y: p.y as f32,
-        z: p.z as f32,
-        q: wxyz_f32(&q_ned_frd(&x.o)),
-        vx: v.x as f32,
-        vy: v.y as f32,
-        vz: v.z as f32,
-        rollspeed: w.x as f32,
-        pitchspeed: w.y as f32,
-        yawspeed: w.z as f32,
+        x,
+        y,
+        z,
+        q: wxyz_f32(&q_ned_frd(&state.o)),
+        vx,
+        vy,
+        vz,
+        rollspeed,
+        pitchspeed,
+        yawspeed,
         pose_covariance: [f32::NAN; 21],
         velocity_covariance: [f32::NAN; 21],
         frame_id: mav::MavFrame::MAV_FRAME_LOCAL_NED,
         child_frame_id: mav::MavFrame::MAV_FRAME_BODY_FRD,
         ..Default::default()
     }
+}
+
+/// A vector as MAVLink's `f32` fields carry it.
+pub(crate) fn f32s(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
 }
 
 /// A speed, m/s, in cm/s as MAVLink's `i16` fields carry it (rounded, clamped).

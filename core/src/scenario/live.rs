@@ -4,61 +4,74 @@
 use super::{Invalid, Scenario, YawSpec};
 use crate::param::{Param, ParamSet};
 
+/// The live parameters that are plain numbers of the file, each with its place in a
+/// [`Scenario`]: one table, read by [`number`] and written by [`number_mut`].
+macro_rules! numbers {
+    ($($param:ident => $part:ident . $key:ident),* $(,)?) => {
+        /// The plain number `param` is in `sc`; `None` for a parameter that is not one.
+        fn number(param: Param, sc: &Scenario) -> Option<f64> {
+            match param {
+                $(Param::$param => Some(sc.$part.$key),)*
+                _ => None,
+            }
+        }
+
+        /// Where the plain number `param` is in `sc`; `None` for a parameter that is not one.
+        fn number_mut(param: Param, sc: &mut Scenario) -> Option<&mut f64> {
+            match param {
+                $(Param::$param => Some(&mut sc.$part.$key),)*
+                _ => None,
+            }
+        }
+    };
+}
+
+numbers! {
+    VR => gains.v_r,
+    KG => gains.k_g,
+    KP => gains.k_p,
+    KVi => gains.k_vi,
+    KV => gains.k_v,
+    KO => gains.k_o,
+    KWi => gains.k_wi,
+    KW => gains.k_w,
+    Lambda => field.lambda,
+    DIn => field.d_in,
+    DIn0 => field.d_in0,
+    MaxFieldRate => field.max_field_rate,
+    JacobianStepP => field.jacobian_step_p,
+    JacobianStepT => field.jacobian_step_t,
+    MaxTiltDeg => control.max_tilt_deg,
+    MinAccel => control.min_accel,
+    MaxThrust => control.max_thrust,
+}
+
 /// The value of `param` in `sc`; `None` when the scenario does not have it (`max_thrust`
 /// unlimited, `psi_d` with the yaw from the field).
 fn value_of(param: Param, sc: &Scenario) -> Option<f64> {
-    let (g, f, c) = (&sc.gains, &sc.field, &sc.control);
-    Some(match param {
-        Param::VR => g.v_r,
-        Param::KG => g.k_g,
-        Param::KP => g.k_p,
-        Param::KVi => g.k_vi,
-        Param::KV => g.k_v,
-        Param::KO => g.k_o,
-        Param::KWi => g.k_wi,
-        Param::KW => g.k_w,
-        Param::Lambda => f.lambda,
-        Param::DIn => f.d_in,
-        Param::DIn0 => f.d_in0,
+    let c = &sc.control;
+    match param {
         // The value in use: `k_g` unless set.
-        Param::KGObstacle => f.k_g_obstacle.unwrap_or(g.k_g),
-        Param::MaxFieldRate => f.max_field_rate,
-        Param::JacobianStepP => f.jacobian_step_p,
-        Param::JacobianStepT => f.jacobian_step_t,
-        Param::MaxTiltDeg => c.max_tilt_deg,
-        Param::MinAccel => c.min_accel,
-        Param::MaxThrust if c.max_thrust.is_finite() => c.max_thrust,
-        Param::MaxThrust => return None,
+        Param::KGObstacle => Some(sc.field.k_g_obstacle.unwrap_or(sc.gains.k_g)),
+        Param::MaxThrust => c.max_thrust.is_finite().then_some(c.max_thrust),
         Param::PsiD => match c.yaw {
-            YawSpec::Fixed { psi_d } => psi_d,
-            YawSpec::Field => return None,
+            YawSpec::Fixed { psi_d } => Some(psi_d),
+            YawSpec::Field => None,
         },
-    })
+        _ => number(param, sc),
+    }
 }
 
 /// Writes `value` into `sc` (unchecked: [`Scenario::with_param`] checks).
 fn write(param: Param, sc: &mut Scenario, value: f64) {
-    let (g, f, c) = (&mut sc.gains, &mut sc.field, &mut sc.control);
     match param {
-        Param::VR => g.v_r = value,
-        Param::KG => g.k_g = value,
-        Param::KP => g.k_p = value,
-        Param::KVi => g.k_vi = value,
-        Param::KV => g.k_v = value,
-        Param::KO => g.k_o = value,
-        Param::KWi => g.k_wi = value,
-        Param::KW => g.k_w = value,
-        Param::Lambda => f.lambda = value,
-        Param::DIn => f.d_in = value,
-        Param::DIn0 => f.d_in0 = value,
-        Param::KGObstacle => f.k_g_obstacle = Some(value),
-        Param::MaxFieldRate => f.max_field_rate = value,
-        Param::JacobianStepP => f.jacobian_step_p = value,
-        Param::JacobianStepT => f.jacobian_step_t = value,
-        Param::MaxTiltDeg => c.max_tilt_deg = value,
-        Param::MinAccel => c.min_accel = value,
-        Param::MaxThrust => c.max_thrust = value,
-        Param::PsiD => c.yaw = YawSpec::Fixed { psi_d: value },
+        Param::KGObstacle => sc.field.k_g_obstacle = Some(value),
+        Param::PsiD => sc.control.yaw = YawSpec::Fixed { psi_d: value },
+        _ => {
+            if let Some(number) = number_mut(param, sc) {
+                *number = value;
+            }
+        }
     }
 }
 
@@ -123,5 +136,23 @@ impl ParamSet {
             }
         }
         set
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_parameter_reads_back_what_is_written() {
+        // A parameter missing from both the table and the special cases would read `None`.
+        let mut sc = crate::testing::shipped("paper-simulink");
+        for (i, p) in Param::ALL.into_iter().enumerate() {
+            let value = 0.5 + i as f64;
+            write(p, &mut sc, value);
+            assert_eq!(value_of(p, &sc), Some(value), "{}", p.name());
+        }
+        let set = ParamSet::from_scenario(&sc);
+        assert_eq!(set.iter().count(), Param::ALL.len());
     }
 }

@@ -217,21 +217,25 @@ pub fn named_values(time_boot_ms: u32, o: &Observed) -> [mav::NAMED_VALUE_INT_DA
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn flying(failsafe: u8) -> Observed {
+impl Observed {
+    /// A flight in guidance's follow mode with the failsafe `failsafe` (the tests' view).
+    pub(crate) fn flying(failsafe: u8) -> Observed {
         Observed {
             have_state: true,
             field_mode: Some(0),
             failsafe,
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
 
     #[test]
     fn each_failsafe_bit_has_its_px4_mode_and_the_most_severe_wins() {
         use failsafe::*;
-        let name = |c: u8| flight_mode(&flying(c)).name;
+        let name = |c: u8| flight_mode(&Observed::flying(c)).name;
         assert_eq!(flight_mode(&Observed::default()).name, "READY");
         assert_eq!(name(0), "OFFBOARD");
         assert_eq!(name(INVALID_INPUT), "OFFBOARD");
@@ -241,21 +245,21 @@ mod tests {
         assert_eq!(name(STATE_STALE | SETPOINT_STALE), "ACRO");
         assert_eq!(name(COMMAND_STALE | STATE_STALE), "TERMINATION");
         assert_eq!(name(LINK_LOST), "TERMINATION");
-        let m = flight_mode(&flying(FIELD_STALE));
+        let m = flight_mode(&Observed::flying(FIELD_STALE));
         // PX4's layout: main mode in byte 2, sub mode in byte 3, the low 16 bits zero.
         assert_eq!(m.custom_mode, 4 << 16 | 3 << 24);
         assert_eq!(m.system_status, mav::MavState::MAV_STATE_CRITICAL);
-        assert_eq!(flight_mode(&flying(0)).custom_mode, 6 << 16);
+        assert_eq!(flight_mode(&Observed::flying(0)).custom_mode, 6 << 16);
         assert_eq!(
-            flight_mode(&flying(0)).system_status,
+            flight_mode(&Observed::flying(0)).system_status,
             mav::MavState::MAV_STATE_ACTIVE
         );
         assert_eq!(
-            flight_mode(&flying(INVALID_INPUT)).system_status,
+            flight_mode(&Observed::flying(INVALID_INPUT)).system_status,
             mav::MavState::MAV_STATE_CRITICAL
         );
         for c in 0..=127u8 {
-            let m = flight_mode(&flying(c));
+            let m = flight_mode(&Observed::flying(c));
             assert_eq!(m.custom_mode & 0xFFFF, 0);
             assert!(m
                 .base_mode
@@ -264,7 +268,7 @@ mod tests {
                 .base_mode
                 .contains(mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
         }
-        let hb = heartbeat(&flying(0));
+        let hb = heartbeat(&Observed::flying(0));
         assert_eq!(hb.autopilot, mav::MavAutopilot::MAV_AUTOPILOT_PX4);
         assert!(!flight_mode(&Observed::default())
             .base_mode
@@ -273,7 +277,7 @@ mod tests {
 
     #[test]
     fn the_status_line_names_guidance_and_failsafes() {
-        let mut o = flying(0);
+        let mut o = Observed::flying(0);
         assert_eq!(describe(&o), "igc: following");
         o.field_mode = Some(2);
         o.failsafe = failsafe::FIELD_STALE | failsafe::INVALID_INPUT;

@@ -5,7 +5,7 @@
 
 use super::modes::{heartbeat, Observed};
 use super::{Endpoint, Now};
-use crate::hil::{cm_per_s, geodetic, ned_from_enu, q_ned_frd, rates_frd, wxyz_f32, Home};
+use crate::hil::{cm_per_s, f32s, geodetic, ned_from_enu, q_ned_frd, rates_frd, wxyz_f32, Home};
 use igc::failsafe;
 use igc::plant::PlantState;
 use mav::MavMessage;
@@ -59,32 +59,32 @@ impl Endpoint {
 /// `ATTITUDE_QUATERNION` of a state.
 pub fn attitude_quaternion(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_QUATERNION_DATA {
     let q = wxyz_f32(&q_ned_frd(&x.o));
-    let w = rates_frd(&x.o, &x.omega_world);
+    let [rollspeed, pitchspeed, yawspeed] = f32s(&rates_frd(&x.o, &x.omega_world));
     mav::ATTITUDE_QUATERNION_DATA {
         time_boot_ms,
         q1: q[0],
         q2: q[1],
         q3: q[2],
         q4: q[3],
-        rollspeed: w.x as f32,
-        pitchspeed: w.y as f32,
-        yawspeed: w.z as f32,
+        rollspeed,
+        pitchspeed,
+        yawspeed,
         ..Default::default()
     }
 }
 
 /// `LOCAL_POSITION_NED` of a state.
-pub fn local_position_ned(time_boot_ms: u32, x: &PlantState) -> mav::LOCAL_POSITION_NED_DATA {
-    let p = ned_from_enu(&x.p);
-    let v = ned_from_enu(&x.v);
+pub fn local_position_ned(time_boot_ms: u32, state: &PlantState) -> mav::LOCAL_POSITION_NED_DATA {
+    let [x, y, z] = f32s(&ned_from_enu(&state.p));
+    let [vx, vy, vz] = f32s(&ned_from_enu(&state.v));
     mav::LOCAL_POSITION_NED_DATA {
         time_boot_ms,
-        x: p.x as f32,
-        y: p.y as f32,
-        z: p.z as f32,
-        vx: v.x as f32,
-        vy: v.y as f32,
-        vz: v.z as f32,
+        x,
+        y,
+        z,
+        vx,
+        vy,
+        vz,
     }
 }
 
@@ -96,16 +96,16 @@ pub fn position_target_local_ned(
     field: &Vector3<f64>,
 ) -> mav::POSITION_TARGET_LOCAL_NED_DATA {
     use mav::PositionTargetTypemask as M;
-    let p = ned_from_enu(r_star);
-    let v = ned_from_enu(field);
+    let [x, y, z] = f32s(&ned_from_enu(r_star));
+    let [vx, vy, vz] = f32s(&ned_from_enu(field));
     mav::POSITION_TARGET_LOCAL_NED_DATA {
         time_boot_ms,
-        x: p.x as f32,
-        y: p.y as f32,
-        z: p.z as f32,
-        vx: v.x as f32,
-        vy: v.y as f32,
-        vz: v.z as f32,
+        x,
+        y,
+        z,
+        vx,
+        vy,
+        vz,
         type_mask: M::POSITION_TARGET_TYPEMASK_AX_IGNORE
             | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
             | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
@@ -138,15 +138,15 @@ pub fn attitude_target(
 /// `ATTITUDE`: roll, pitch, yaw (rad, FRD body to NED, Z-Y-X) and FRD body rates.
 pub fn attitude(time_boot_ms: u32, x: &PlantState) -> mav::ATTITUDE_DATA {
     let (roll, pitch, yaw) = q_ned_frd(&x.o).euler_angles();
-    let w = rates_frd(&x.o, &x.omega_world);
+    let [rollspeed, pitchspeed, yawspeed] = f32s(&rates_frd(&x.o, &x.omega_world));
     mav::ATTITUDE_DATA {
         time_boot_ms,
         roll: roll as f32,
         pitch: pitch as f32,
         yaw: yaw as f32,
-        rollspeed: w.x as f32,
-        pitchspeed: w.y as f32,
-        yawspeed: w.z as f32,
+        rollspeed,
+        pitchspeed,
+        yawspeed,
     }
 }
 
@@ -314,18 +314,10 @@ mod tests {
     use super::*;
     use crate::hil;
 
-    fn flying(failsafe: u8) -> Observed {
-        Observed {
-            have_state: true,
-            field_mode: Some(0),
-            failsafe,
-        }
-    }
-
     #[test]
     fn sys_status_health_follows_the_failsafe_bits() {
         use mav::MavSysStatusSensor as B;
-        let s = sys_status(&flying(0));
+        let s = sys_status(&Observed::flying(0));
         // Everything present healthy, and the absent geofence too (not breached).
         assert_eq!(
             s.onboard_control_sensors_health,
@@ -338,16 +330,17 @@ mod tests {
             s.onboard_control_sensors_enabled,
             s.onboard_control_sensors_present
         );
-        let s = sys_status(&flying(failsafe::STATE_STALE));
+        let s = sys_status(&Observed::flying(failsafe::STATE_STALE));
         let h = s.onboard_control_sensors_health;
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_GPS));
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION));
         assert!(h.contains(B::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS));
         assert!(!h.contains(B::MAV_SYS_STATUS_PREARM_CHECK));
-        let h = sys_status(&flying(failsafe::COMMAND_STALE)).onboard_control_sensors_health;
+        let h =
+            sys_status(&Observed::flying(failsafe::COMMAND_STALE)).onboard_control_sensors_health;
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS));
         assert!(h.contains(B::MAV_SYS_STATUS_SENSOR_GPS));
-        let h = sys_status(&flying(failsafe::FIELD_STALE)).onboard_control_sensors_health;
+        let h = sys_status(&Observed::flying(failsafe::FIELD_STALE)).onboard_control_sensors_health;
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL));
         assert!(h.contains(B::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL));
         let h = sys_status(&Observed::default()).onboard_control_sensors_health;
