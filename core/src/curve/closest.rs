@@ -190,17 +190,19 @@ impl Curve {
     }
 
     /// `r` at every sample: the parts of the position tape that do not depend on `s` are
-    /// evaluated once.
+    /// evaluated once, and those that depend on `s` only are the samples' cached values.
     fn scan(&self, p: &Vector3<f64>, t: f64, buf: &mut Vec<Sample>) {
         buf.clear();
-        let along = (0..self.samples).map(|i| self.sample_s(i));
-        self.pos.sweep_s(&self.comps, t, along, |s, r: [f64; 3]| {
-            let r = Vector3::from(r);
-            buf.push(Sample {
-                s,
-                r,
-                d2: (r - p).norm_squared(),
-            });
+        self.pos.at_time(&self.comps, t, |mut pos| {
+            for i in 0..self.samples {
+                let s = self.sample_s(i);
+                let r = Vector3::from(pos.run_cached::<3>(&self.pos_at_samples, i, s));
+                buf.push(Sample {
+                    s,
+                    r,
+                    d2: (r - p).norm_squared(),
+                });
+            }
         });
     }
 
@@ -540,11 +542,12 @@ impl ClosestPointTracker {
         let after = curve
             .next(last)
             .filter(|&i| !in_zone(i) && Some(i) != before);
-        // Positions at one `t`: the position tape fixed at `t` (the same bits as
-        // `Curve::position`).
+        // Positions at one `t`: the position tape fixed at `t`, with the samples' cached values
+        // (the same bits as `Curve::position`).
         curve.pos.at_time(&curve.comps, t, |mut pos| {
             let mut push = |i: usize| {
-                let r = Vector3::from(pos.run::<3>(curve.sample_s(i)));
+                let r = pos.run_cached::<3>(&curve.pos_at_samples, i, curve.sample_s(i));
+                let r = Vector3::from(r);
                 now[m] = (i, (r - p).norm_squared());
                 m += 1;
             };

@@ -717,6 +717,111 @@ fn run_nodes(nodes: &[Node], s: f64, t: f64, v: &mut [f64]) {
     }
 }
 
+/// One instruction of a compiled plan: a node with its operator and constant operands resolved
+/// when the plan is built, so that evaluating it is one dispatch (a node is an operator inside
+/// a node kind, and reads a constant from the buffer). Each computes what its node does, the
+/// same operation on the same operands in the same order: the same bits.
+#[derive(Debug, Clone, Copy)]
+enum Op {
+    Num(f64),
+    S,
+    T,
+    Add(u32, u32),
+    Sub(u32, u32),
+    Mul(u32, u32),
+    Div(u32, u32),
+    /// `c + v`, `v + c`, ... for a constant `c`.
+    KAdd(f64, u32),
+    AddK(u32, f64),
+    KSub(f64, u32),
+    SubK(u32, f64),
+    KMul(f64, u32),
+    MulK(u32, f64),
+    KDiv(f64, u32),
+    DivK(u32, f64),
+    Neg(u32),
+    Sin(u32),
+    Cos(u32),
+    Un(Un, u32),
+    Bin(Bin, u32, u32),
+    Powi(i32, u32),
+}
+
+/// An [`Op`] and the buffer slot (its node's index) it writes.
+#[derive(Debug, Clone, Copy)]
+struct Instr {
+    dst: u32,
+    op: Op,
+}
+
+impl Instr {
+    /// Node `i` of `nodes` as an instruction.
+    fn compile(nodes: &[Node], i: usize) -> Instr {
+        let constant = |a: u32| match nodes[a as usize] {
+            Node::Num(c) => Some(c),
+            _ => None,
+        };
+        let op = match nodes[i] {
+            Node::Num(c) => Op::Num(c),
+            Node::S => Op::S,
+            Node::T => Op::T,
+            Node::Un(Un::Neg, a) => Op::Neg(a),
+            Node::Un(Un::Sin, a) => Op::Sin(a),
+            Node::Un(Un::Cos, a) => Op::Cos(a),
+            Node::Un(op, a) => Op::Un(op, a),
+            Node::Powi(n, a) => Op::Powi(n, a),
+            Node::Bin(op, a, b) => match (op, constant(a), constant(b)) {
+                (Bin::Add, Some(c), None) => Op::KAdd(c, b),
+                (Bin::Add, None, Some(c)) => Op::AddK(a, c),
+                (Bin::Add, _, _) => Op::Add(a, b),
+                (Bin::Sub, Some(c), None) => Op::KSub(c, b),
+                (Bin::Sub, None, Some(c)) => Op::SubK(a, c),
+                (Bin::Sub, _, _) => Op::Sub(a, b),
+                (Bin::Mul, Some(c), None) => Op::KMul(c, b),
+                (Bin::Mul, None, Some(c)) => Op::MulK(a, c),
+                (Bin::Mul, _, _) => Op::Mul(a, b),
+                (Bin::Div, Some(c), None) => Op::KDiv(c, b),
+                (Bin::Div, None, Some(c)) => Op::DivK(a, c),
+                (Bin::Div, _, _) => Op::Div(a, b),
+                _ => Op::Bin(op, a, b),
+            },
+        };
+        Instr { dst: i as u32, op }
+    }
+}
+
+/// Runs the instructions in order at `(s, t)`, each writing its slot of `v`.
+#[inline]
+fn exec(program: &[Instr], s: f64, t: f64, v: &mut [f64]) {
+    for ins in program {
+        let at = |a: u32| v[a as usize];
+        let x = match ins.op {
+            Op::Num(c) => c,
+            Op::S => s,
+            Op::T => t,
+            Op::Add(a, b) => at(a) + at(b),
+            Op::Sub(a, b) => at(a) - at(b),
+            Op::Mul(a, b) => at(a) * at(b),
+            Op::Div(a, b) => at(a) / at(b),
+            Op::KAdd(c, b) => c + at(b),
+            Op::AddK(a, c) => at(a) + c,
+            Op::KSub(c, b) => c - at(b),
+            Op::SubK(a, c) => at(a) - c,
+            Op::KMul(c, b) => c * at(b),
+            Op::MulK(a, c) => at(a) * c,
+            Op::KDiv(c, b) => c / at(b),
+            Op::DivK(a, c) => at(a) / c,
+            Op::Neg(a) => -at(a),
+            Op::Sin(a) => at(a).sin(),
+            Op::Cos(a) => at(a).cos(),
+            Op::Un(op, a) => op.apply(at(a)),
+            Op::Bin(op, a, b) => op.apply(at(a), at(b)),
+            Op::Powi(n, a) => at(a).powi(n),
+        };
+        v[ins.dst as usize] = x;
+    }
+}
+
 /// A zeroed buffer of `n` values, on the stack up to 512.
 #[inline]
 fn with_buffer<R>(n: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
@@ -992,10 +1097,26 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 pub(super) struct Plan {
     nodes: Vec<Node>,
     outs: Vec<Out>,
-    /// The nodes that depend on `s`: all a scan along `s` at fixed `t` re-evaluates.
-    along_s: Vec<u32>,
-    /// The others: evaluated once for a fixed `t` ([`Plan::at_time`]).
-    fixed_s: Vec<u32>,
+    /// The nodes that do not depend on `s`, compiled: evaluated once for a fixed `t`
+    /// ([`Plan::at_time`]).
+    fixed_s: Vec<Instr>,
+    /// The nodes that depend on `s`, compiled: all a scan along `s` at fixed `t` re-evaluates.
+    along_s: Vec<Instr>,
+    /// Of them, those that depend on `s` only (their values at given `s` can be kept,
+    /// [`SampleCache`]) ...
+    s_only: Vec<Instr>,
+    /// ... and those that depend on `s` and `t`.
+    s_and_t: Vec<Instr>,
+}
+
+/// The values of a plan's nodes that depend on `s` only, at a fixed list of `s` (a curve's
+/// samples): computed once, they are the bits each evaluation there would compute again.
+#[derive(Clone, Debug, Default)]
+pub(super) struct SampleCache {
+    /// The slots held, in the plan's buffer.
+    slots: Vec<u32>,
+    /// `slots.len()` values per point, point after point.
+    values: Vec<f64>,
 }
 
 /// A plan fixed at one time `t`: the nodes that do not depend on `s` hold their values at `t`,
@@ -1012,12 +1133,28 @@ impl PlanAt<'_> {
     /// The plan's outputs at `(s, t)`.
     #[inline]
     pub(super) fn run<const K: usize>(&mut self, s: f64) -> [f64; K] {
-        let (nodes, t) = (&self.plan.nodes, self.t);
-        for &k in &self.plan.along_s {
-            self.v[k as usize] = eval_node(nodes[k as usize], s, t, self.v);
-        }
+        exec(&self.plan.along_s, s, self.t, self.v);
         let mut out = [0.0; K];
-        self.plan.outputs(self.comps, s, t, self.v, &mut out);
+        self.plan.outputs(self.comps, s, self.t, self.v, &mut out);
+        out
+    }
+
+    /// The plan's outputs at point `i` of `cache` (made by [`Plan::sample_cache`] of this plan),
+    /// which is at `s`: the nodes that depend on `s` only are taken from it.
+    #[inline]
+    pub(super) fn run_cached<const K: usize>(
+        &mut self,
+        cache: &SampleCache,
+        i: usize,
+        s: f64,
+    ) -> [f64; K] {
+        let m = cache.slots.len();
+        for (&k, &x) in cache.slots.iter().zip(&cache.values[i * m..(i + 1) * m]) {
+            self.v[k as usize] = x;
+        }
+        exec(&self.plan.s_and_t, s, self.t, self.v);
+        let mut out = [0.0; K];
+        self.plan.outputs(self.comps, s, self.t, self.v, &mut out);
         out
     }
 }
@@ -1055,27 +1192,50 @@ impl Plan {
                 None => Out::Expr(c as u8, k as u8),
             })
             .collect();
-        let mut depends = vec![false; nodes.len()];
-        for (i, node) in nodes.iter().enumerate() {
-            depends[i] = match *node {
-                Node::S => true,
-                Node::Num(_) | Node::T => false,
+        // Which of `s` and `t` each node depends on.
+        let mut depends: Vec<(bool, bool)> = Vec::with_capacity(nodes.len());
+        for node in &nodes {
+            let d = match *node {
+                Node::S => (true, false),
+                Node::T => (false, true),
+                Node::Num(_) => (false, false),
                 Node::Un(_, a) | Node::Powi(_, a) => depends[a as usize],
-                Node::Bin(_, a, b) => depends[a as usize] || depends[b as usize],
+                Node::Bin(_, a, b) => {
+                    let (da, db) = (depends[a as usize], depends[b as usize]);
+                    (da.0 || db.0, da.1 || db.1)
+                }
             };
+            depends.push(d);
         }
-        let along_s = (0..nodes.len() as u32)
-            .filter(|&i| depends[i as usize])
-            .collect();
-        let fixed_s = (0..nodes.len() as u32)
-            .filter(|&i| !depends[i as usize])
-            .collect();
+        let program = |keep: &dyn Fn((bool, bool)) -> bool| -> Vec<Instr> {
+            (0..nodes.len())
+                .filter(|&i| keep(depends[i]))
+                .map(|i| Instr::compile(&nodes, i))
+                .collect()
+        };
         Plan {
+            fixed_s: program(&|(on_s, _)| !on_s),
+            along_s: program(&|(on_s, _)| on_s),
+            s_only: program(&|(on_s, on_t)| on_s && !on_t),
+            s_and_t: program(&|(on_s, on_t)| on_s && on_t),
             nodes,
             outs,
-            along_s,
-            fixed_s,
         }
+    }
+
+    /// The values of the nodes that depend on `s` only at each point of `along`.
+    pub(super) fn sample_cache(&self, along: impl Iterator<Item = f64>) -> SampleCache {
+        let slots: Vec<u32> = self.s_only.iter().map(|ins| ins.dst).collect();
+        let mut values = Vec::new();
+        with_buffer(self.nodes.len(), |v| {
+            // The nodes they read that do not depend on `s` are constants: any `t` gives them.
+            exec(&self.fixed_s, f64::NAN, 0.0, v);
+            for s in along {
+                exec(&self.s_only, s, f64::NAN, v);
+                values.extend(slots.iter().map(|&k| v[k as usize]));
+            }
+        });
+        SampleCache { slots, values }
     }
 
     /// Runs `f` with the plan fixed at `t` ([`PlanAt`]): its nodes that do not depend on `s`
@@ -1088,10 +1248,8 @@ impl Plan {
         f: impl FnOnce(PlanAt<'_>) -> R,
     ) -> R {
         with_buffer(self.nodes.len(), |v| {
-            for &k in &self.fixed_s {
-                // These never read `s`.
-                v[k as usize] = eval_node(self.nodes[k as usize], f64::NAN, t, v);
-            }
+            // These never read `s`.
+            exec(&self.fixed_s, f64::NAN, t, v);
             f(PlanAt {
                 plan: self,
                 comps,
@@ -1106,35 +1264,25 @@ impl Plan {
     #[inline]
     pub(super) fn run<const K: usize>(&self, comps: &[Component; 3], s: f64, t: f64) -> [f64; K] {
         let mut out = [0.0; K];
-        with_values(&self.nodes, s, t, |v| {
+        with_buffer(self.nodes.len(), |v| {
+            // Each node reads earlier nodes only, and those that do not depend on `s` read none
+            // that do: both orders give every node the same operands.
+            exec(&self.fixed_s, s, t, v);
+            exec(&self.along_s, s, t, v);
             self.outputs(comps, s, t, v, &mut out)
         });
         out
     }
 
-    /// Runs the plan at each `s` of `along` in turn, at fixed `t`, and hands `s` and the outputs
-    /// to `f`: after the first point only the nodes that depend on `s` are evaluated again.
-    pub(super) fn sweep_s<const K: usize>(
-        &self,
-        comps: &[Component; 3],
-        t: f64,
-        along: impl Iterator<Item = f64>,
-        mut f: impl FnMut(f64, [f64; K]),
-    ) {
-        with_buffer(self.nodes.len(), |v| {
-            for (i, s) in along.enumerate() {
-                if i == 0 {
-                    run_nodes(&self.nodes, s, t, v);
-                } else {
-                    for &k in &self.along_s {
-                        v[k as usize] = eval_node(self.nodes[k as usize], s, t, v);
-                    }
-                }
-                let mut out = [0.0; K];
-                self.outputs(comps, s, t, v, &mut out);
-                f(s, out);
-            }
+    /// [`Plan::run`] by the nodes interpreted one by one, in order: the reference the compiled
+    /// programs are checked against.
+    #[cfg(test)]
+    fn run_interpreted<const K: usize>(&self, comps: &[Component; 3], s: f64, t: f64) -> [f64; K] {
+        let mut out = [0.0; K];
+        with_values(&self.nodes, s, t, |v| {
+            self.outputs(comps, s, t, v, &mut out)
         });
+        out
     }
 
     /// The outputs from the tape's values `v` at `(s, t)`.
@@ -1291,6 +1439,62 @@ mod tests {
             .filter(|n| matches!(n, Node::Un(Un::Sin | Un::Cos, _)))
             .count();
         assert!(trig <= 4, "{:?}", c.full.nodes);
+    }
+
+    /// Every plan of curves using every kind of instruction (constants left and right of each
+    /// operator, a fallback function, `powi`), compiled, gives the bits of its nodes interpreted
+    /// one by one, alone, fixed at a time and from the samples' cache.
+    #[test]
+    fn compiled_plans_and_cached_samples_give_the_bits_of_the_interpreted_nodes() {
+        let mixed = Curve::from_spec(&spec(
+            "2/(1 + s^2) - 3 - s/4 + (2 - s)*t + atan2(s, 2) + abs(s - t) + s^3 + 1/(t + 9)",
+            "exp(-s)*sin(t) + 3 - t/2 + cos(s*t) + s*s/(t + 5) + t - s",
+            "sqrt(3 + s) + max(s, t) - 2*-s + tanh(s)^2*t + 0.5*cos(0.5*s)",
+            -2.0,
+            3.0,
+            false,
+        ))
+        .unwrap();
+        let same = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+        };
+        for c in [paper(), ros(), mixed] {
+            let kinds = c.full.along_s.iter().chain(&c.full.fixed_s);
+            let konst = kinds.filter(|i| {
+                matches!(
+                    i.op,
+                    Op::KAdd(..)
+                        | Op::AddK(..)
+                        | Op::KSub(..)
+                        | Op::SubK(..)
+                        | Op::KMul(..)
+                        | Op::MulK(..)
+                        | Op::KDiv(..)
+                        | Op::DivK(..)
+                )
+            });
+            assert!(konst.count() >= 3);
+            let samples: Vec<f64> = (0..c.samples).map(|i| c.sample_s(i)).collect();
+            for t in [0.0, 0.137, 3.3, -71.0] {
+                for plan in [&c.pos, &c.local, &c.feed_forward, &c.full] {
+                    let cache = plan.sample_cache(samples.iter().copied());
+                    plan.at_time(&c.comps, t, |mut at| {
+                        for (i, &s) in samples.iter().enumerate() {
+                            let want: [f64; 15] = plan.run_interpreted(&c.comps, s, t);
+                            let alone: [f64; 15] = plan.run(&c.comps, s, t);
+                            // Cached first: the buffer still holds the last point's values.
+                            let cached: [f64; 15] = at.run_cached(&cache, i, s);
+                            let fixed: [f64; 15] = at.run(s);
+                            for got in [alone, fixed, cached] {
+                                assert!(same(&got, &want), "s={s} t={t}: {got:?} vs {want:?}");
+                            }
+                        }
+                    });
+                }
+            }
+        }
     }
 
     #[test]

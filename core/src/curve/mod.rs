@@ -40,7 +40,7 @@ mod expr;
 
 pub use closest::{ClosestPointTracker, CurveAt};
 pub use expr::check_expression;
-use expr::{Component, Plan, DS, DSS, DST, DT, R};
+use expr::{Component, Plan, SampleCache, DS, DSS, DST, DT, R};
 
 /// The curve and its derivatives at one (s, t).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +65,8 @@ pub struct Curve {
     comps: [Component; 3],
     /// `r`.
     pos: Plan,
+    /// `pos`'s nodes that depend on `s` only, at each sample of the global search.
+    pos_at_samples: SampleCache,
     /// `r`, `dr/ds`, `d2r/ds2`.
     local: Plan,
     /// `dr/dt`, `d2r/dsdt`.
@@ -127,9 +129,10 @@ impl Curve {
         };
         let moving = comps.iter().any(Component::moves);
         let motion_varies_along = comps.iter().any(Component::motion_varies_along_s);
-        let curve = Curve {
+        let mut curve = Curve {
             motion_varies_along,
             pos: Plan::new(&comps, &each(&[R])),
+            pos_at_samples: SampleCache::default(),
             local: Plan::new(&comps, &each(&[R, DS, DSS])),
             feed_forward: Plan::new(&comps, &each(&[DT, DST])),
             full: Plan::new(&comps, &each(&[R, DS, DSS, DT, DST])),
@@ -145,6 +148,9 @@ impl Curve {
             spacing: len / segments as f64,
             moving,
         };
+        curve.pos_at_samples = curve
+            .pos
+            .sample_cache((0..curve.samples).map(|i| curve.sample_s(i)));
         curve.check_at_start()?;
         Ok(curve)
     }
