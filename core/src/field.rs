@@ -439,14 +439,16 @@ impl VectorField {
         let ht = self.params.step_t;
         let forced = Some((center.mode, center.obstacle.map(|o| o.index)));
         let s0 = center.curve.closest.s;
-        // The six searches at `t` share the curve fixed at `t` (`Curve::at_time`): the same
-        // bits as six `Curve::refine` calls, for less than half the tape evaluations.
+        // The six searches at `t` share the curve fixed at `t` (`Curve::at_time`) and start
+        // where the centre's search ended (`center` was evaluated at `t`): the same bits as six
+        // `Curve::refine` calls, for less than half the tape evaluations.
         let at = |c: &mut CurveAt<'_>, q: &Vector3<f64>, tq: f64| {
             let closest = c.refine(q, s0);
             self.eval_with(q, tq, closest, circulation, forced).f
         };
         let mut jac = Matrix3::zeros();
         self.curve.at_time(t, |c| {
+            c.start_from(&center.curve.closest);
             for i in 0..3 {
                 let mut dp = Vector3::zeros();
                 dp[i] = hp;

@@ -359,6 +359,20 @@ impl CurveAt<'_> {
         self.complete(s, &l)
     }
 
+    /// Takes `at`, a point of this curve at this time (the result of a search at it, whose
+    /// `r`, `dr/ds` and `d2r/ds2` are the local tape's at `at.s`), as the start of the next
+    /// searches from `at.s`: they then do not evaluate it again, for the same bits.
+    pub fn start_from(&mut self, at: &CurvePoint) {
+        self.start = Some((
+            at.s,
+            Local {
+                r: at.r,
+                r1: at.dr_ds,
+                r2: at.d2r_ds2,
+            },
+        ));
+    }
+
     /// The search's start: evaluated once for every search from the same `s`.
     #[inline]
     fn start_at(&mut self, s: f64) -> Local {
@@ -735,6 +749,28 @@ mod tests {
                     let alone = c.at_time(t, |at| at.refine(p, s0));
                     assert_eq!(*cp, alone, "{p} at t = {t}");
                     assert_eq!(*cp, c.eval(cp.s, t), "{p} at t = {t}");
+                }
+            }
+        }
+    }
+
+    /// Searches started from an earlier search's result at the same time
+    /// (`CurveAt::start_from`, as the Jacobian's start from the centre's) give the bits of
+    /// searches that evaluate their start.
+    #[test]
+    fn searches_started_from_a_search_result_give_the_bits_of_searches_that_evaluate_it() {
+        for c in [paper(), ros(), circle()] {
+            for (t, s0) in [(0.0, 0.3), (7.31, 2.0), (55.5, 6.1)] {
+                let centre = c.position(s0, t) + Vector3::new(0.4, -0.3, 0.2);
+                for found in [c.closest_global(&centre, t), c.refine(&centre, t, s0 + 0.2)] {
+                    for d in [[1e-5, 0.0, 0.0], [0.0, -1e-5, 0.0], [0.0, 0.0, 1e-5]] {
+                        let p = centre + Vector3::from(d);
+                        let seeded = c.at_time(t, |at| {
+                            at.start_from(&found);
+                            at.refine(&p, found.s)
+                        });
+                        assert_eq!(seeded, c.refine(&p, t, found.s), "{p} at t = {t}");
+                    }
                 }
             }
         }

@@ -790,35 +790,99 @@ impl Instr {
     }
 }
 
-/// Runs the instructions in order at `(s, t)`, each writing its slot of `v`.
+/// A plan's buffer of values, one slot per node.
+trait Slots {
+    fn get(&self, i: u32) -> f64;
+    fn set(&mut self, i: u32, x: f64);
+}
+
+/// A stack buffer: `N` is a power of two at least the plan's node count, so reducing a slot
+/// modulo `N` changes no slot and lets the compiler drop the bounds checks.
+impl<const N: usize> Slots for [f64; N] {
+    #[inline(always)]
+    fn get(&self, i: u32) -> f64 {
+        self[i as usize % N]
+    }
+    #[inline(always)]
+    fn set(&mut self, i: u32, x: f64) {
+        self[i as usize % N] = x;
+    }
+}
+
+/// A heap buffer (plans of over 512 nodes).
+impl Slots for [f64] {
+    #[inline(always)]
+    fn get(&self, i: u32) -> f64 {
+        self[i as usize]
+    }
+    #[inline(always)]
+    fn set(&mut self, i: u32, x: f64) {
+        self[i as usize] = x;
+    }
+}
+
+/// Runs the instructions in order at `(s, t)`, each writing its slot of `v` (a buffer of
+/// [`with_slots`]).
 #[inline]
 fn exec(program: &[Instr], s: f64, t: f64, v: &mut [f64]) {
+    macro_rules! on_stack {
+        ($($n:literal),*) => {$(
+            if let Ok(a) = <&mut [f64; $n]>::try_from(&mut *v) {
+                return exec_on(program, s, t, a);
+            }
+        )*};
+    }
+    on_stack!(16, 32, 64, 128, 512);
+    exec_on(program, s, t, v)
+}
+
+#[inline(always)]
+fn exec_on<V: Slots + ?Sized>(program: &[Instr], s: f64, t: f64, v: &mut V) {
     for ins in program {
-        let at = |a: u32| v[a as usize];
         let x = match ins.op {
             Op::Num(c) => c,
             Op::S => s,
             Op::T => t,
-            Op::Add(a, b) => at(a) + at(b),
-            Op::Sub(a, b) => at(a) - at(b),
-            Op::Mul(a, b) => at(a) * at(b),
-            Op::Div(a, b) => at(a) / at(b),
-            Op::KAdd(c, b) => c + at(b),
-            Op::AddK(a, c) => at(a) + c,
-            Op::KSub(c, b) => c - at(b),
-            Op::SubK(a, c) => at(a) - c,
-            Op::KMul(c, b) => c * at(b),
-            Op::MulK(a, c) => at(a) * c,
-            Op::KDiv(c, b) => c / at(b),
-            Op::DivK(a, c) => at(a) / c,
-            Op::Neg(a) => -at(a),
-            Op::Sin(a) => at(a).sin(),
-            Op::Cos(a) => at(a).cos(),
-            Op::Un(op, a) => op.apply(at(a)),
-            Op::Bin(op, a, b) => op.apply(at(a), at(b)),
-            Op::Powi(n, a) => at(a).powi(n),
+            Op::Add(a, b) => v.get(a) + v.get(b),
+            Op::Sub(a, b) => v.get(a) - v.get(b),
+            Op::Mul(a, b) => v.get(a) * v.get(b),
+            Op::Div(a, b) => v.get(a) / v.get(b),
+            Op::KAdd(c, b) => c + v.get(b),
+            Op::AddK(a, c) => v.get(a) + c,
+            Op::KSub(c, b) => c - v.get(b),
+            Op::SubK(a, c) => v.get(a) - c,
+            Op::KMul(c, b) => c * v.get(b),
+            Op::MulK(a, c) => v.get(a) * c,
+            Op::KDiv(c, b) => c / v.get(b),
+            Op::DivK(a, c) => v.get(a) / c,
+            Op::Neg(a) => -v.get(a),
+            Op::Sin(a) => v.get(a).sin(),
+            Op::Cos(a) => v.get(a).cos(),
+            Op::Un(op, a) => op.apply(v.get(a)),
+            Op::Bin(op, a, b) => op.apply(v.get(a), v.get(b)),
+            Op::Powi(n, a) => v.get(a).powi(n),
         };
-        v[ins.dst as usize] = x;
+        v.set(ins.dst, x);
+    }
+}
+
+/// A zeroed buffer for a plan of `n` nodes: on the stack up to 512, a power of two long
+/// (what [`exec`] runs without bounds checks), else on the heap.
+#[inline]
+fn with_slots<R>(n: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
+    macro_rules! on_stack {
+        ($n:expr) => {{
+            let mut v = [0.0; $n];
+            f(&mut v[..])
+        }};
+    }
+    match n {
+        0..=16 => on_stack!(16),
+        17..=32 => on_stack!(32),
+        33..=64 => on_stack!(64),
+        65..=128 => on_stack!(128),
+        129..=512 => on_stack!(512),
+        _ => f(&mut vec![0.0; n]),
     }
 }
 
@@ -1227,7 +1291,7 @@ impl Plan {
     pub(super) fn sample_cache(&self, along: impl Iterator<Item = f64>) -> SampleCache {
         let slots: Vec<u32> = self.s_only.iter().map(|ins| ins.dst).collect();
         let mut values = Vec::new();
-        with_buffer(self.nodes.len(), |v| {
+        with_slots(self.nodes.len(), |v| {
             // The nodes they read that do not depend on `s` are constants: any `t` gives them.
             exec(&self.fixed_s, f64::NAN, 0.0, v);
             for s in along {
@@ -1247,7 +1311,7 @@ impl Plan {
         t: f64,
         f: impl FnOnce(PlanAt<'_>) -> R,
     ) -> R {
-        with_buffer(self.nodes.len(), |v| {
+        with_slots(self.nodes.len(), |v| {
             // These never read `s`.
             exec(&self.fixed_s, f64::NAN, t, v);
             f(PlanAt {
@@ -1264,7 +1328,7 @@ impl Plan {
     #[inline]
     pub(super) fn run<const K: usize>(&self, comps: &[Component; 3], s: f64, t: f64) -> [f64; K] {
         let mut out = [0.0; K];
-        with_buffer(self.nodes.len(), |v| {
+        with_slots(self.nodes.len(), |v| {
             // Each node reads earlier nodes only, and those that do not depend on `s` read none
             // that do: both orders give every node the same operands.
             exec(&self.fixed_s, s, t, v);
