@@ -33,6 +33,7 @@ pub mod sim;
 pub mod spec;
 pub mod tuning;
 pub mod vehicle;
+pub mod wind;
 
 pub use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 

@@ -14,6 +14,7 @@ use crate::quat::{omega_world_from_body, quaternion_rate};
 use crate::rotors::{RotorForces, MAX_ROTORS};
 use crate::spec::DisturbanceSpec;
 use crate::vehicle::Vehicle;
+use crate::wind::Wind;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// The vehicle's state. Vectors are world frame.
@@ -75,10 +76,13 @@ pub struct AppliedWrench {
     pub saturation: u8,
 }
 
-/// Sum of the disturbances active at `t` (constant over their windows): `(A_v, A_omega)`.
+/// Sum of the disturbances active at `t`: `(A_v, A_omega)`, each a step (constant over its
+/// window) or a sinusoid.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Disturbances {
     windows: Vec<(f64, f64, Vector3<f64>, Vector3<f64>)>,
+    /// Per window: `Some((angular frequency rad/s, phase rad))` for a sinusoid.
+    sines: Vec<Option<(f64, f64)>>,
 }
 
 impl Disturbances {
@@ -89,6 +93,13 @@ impl Disturbances {
                 .iter()
                 .map(|d| (d.t_start, d.t_end, d.force.into(), d.torque.into()))
                 .collect(),
+            sines: specs
+                .iter()
+                .map(|d| {
+                    d.sine
+                        .map(|s| (2.0 * std::f64::consts::PI * s.frequency_hz, s.phase))
+                })
+                .collect(),
         }
     }
 
@@ -96,11 +107,59 @@ impl Disturbances {
     pub fn at(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
         self.windows
             .iter()
-            .filter(|(a, b, _, _)| t >= *a && t < *b)
+            .zip(&self.sines)
+            .filter(|((a, b, _, _), _)| t >= *a && t < *b)
             .fold(
                 (Vector3::zeros(), Vector3::zeros()),
-                |(f, m), (_, _, df, dm)| (f + df, m + dm),
+                |(f, m), ((a, _, df, dm), sine)| match sine {
+                    None => (f + df, m + dm),
+                    Some((w, phase)) => {
+                        let s = (w * (t - a) + phase).sin();
+                        (f + df * s, m + dm * s)
+                    }
+                },
             )
+    }
+}
+
+/// The air the vehicle flies through: its drag and the wind, when the plant has either.
+#[derive(Debug, Clone)]
+pub struct Air {
+    /// Linear drag per body axis (FLU), N/(m/s).
+    drag_body: Vector3<f64>,
+    wind: Option<Wind>,
+    /// The wind over the current step, world, m/s (held through the RK4 stages).
+    wind_now: Vector3<f64>,
+}
+
+impl Air {
+    /// Drag `drag_body` (N/(m/s) per body axis) in `wind` (still air without one).
+    pub fn new(drag_body: Vector3<f64>, wind: Option<Wind>) -> Air {
+        let wind_now = wind.as_ref().map_or(Vector3::zeros(), Wind::velocity);
+        Air {
+            drag_body,
+            wind,
+            wind_now,
+        }
+    }
+
+    /// The wind over the current step, world frame, m/s.
+    pub fn wind_velocity(&self) -> Vector3<f64> {
+        self.wind_now
+    }
+
+    /// The drag at attitude `o` and world velocity `v`: `-R diag(d) R^T (v - wind)`, N, world.
+    fn force(&self, o: &UnitQuaternion<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        let air_body = o.inverse_transform_vector(&(v - self.wind_now));
+        o.transform_vector(&(-self.drag_body.component_mul(&air_body)))
+    }
+
+    /// The gusts one step on (outside the RK4 stages: they see a held wind).
+    fn advance(&mut self) {
+        if let Some(w) = &mut self.wind {
+            w.advance();
+            self.wind_now = w.velocity();
+        }
     }
 }
 
@@ -109,6 +168,8 @@ impl Disturbances {
 pub struct Plant {
     vehicle: Vehicle,
     disturbances: Disturbances,
+    /// Drag and wind; none: the paper's model, in a vacuum as it were.
+    air: Option<Air>,
     state: PlantState,
     /// RK4 sub-steps per `step`.
     substeps: u32,
@@ -173,8 +234,33 @@ impl Plant {
         Plant {
             vehicle,
             disturbances,
+            air: None,
             state: initial,
             substeps: substeps.max(1),
+        }
+    }
+
+    /// The plant flying through `air` (drag and wind).
+    pub fn with_air(mut self, air: Air) -> Self {
+        self.air = Some(air);
+        self
+    }
+
+    /// Its drag and wind, when it has them.
+    pub fn air(&self) -> Option<&Air> {
+        self.air.as_ref()
+    }
+
+    /// `force` plus the drag in the air the plant flies through (`force` itself without).
+    fn with_drag(
+        &self,
+        force: Vector3<f64>,
+        o: &UnitQuaternion<f64>,
+        v: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        match &self.air {
+            None => force,
+            Some(air) => force + air.force(o, v),
         }
     }
 
@@ -263,6 +349,9 @@ impl Plant {
         self.state.o = UnitQuaternion::new_unchecked(x.o);
         self.state.omega_world = x.w;
         self.state.t += dt;
+        if let Some(air) = &mut self.air {
+            air.advance();
+        }
         applied
     }
 
@@ -284,6 +373,7 @@ impl Plant {
             None => thrust * k_b + a_v,
             Some(lateral) => thrust * k_b + o.transform_vector(lateral) + a_v,
         };
+        let force = self.with_drag(force, &o, &x.v);
         let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
         let (jw, jw_inv) = veh.inertia_world_and_inv(&o);
         let torque_world = o.transform_vector(torque_body);
@@ -383,6 +473,7 @@ mod tests {
             t_end: f64::INFINITY,
             force: [7.0, 0.0, 0.0],
             torque: [0.0; 3],
+            sine: None,
         }]);
         let mut plant = Plant::new(vehicle([0.01; 3]), d, at_rest(), 1);
         let cmd = Actuation::Torque {

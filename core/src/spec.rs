@@ -23,6 +23,13 @@ pub struct ScenarioSpec {
     pub duration: f64,
     /// `[vehicle]`: the airframe.
     pub vehicle: VehicleSpec,
+    /// `[plant]`: the simulated vehicle where it differs from `[vehicle]` (model mismatch), and
+    /// its drag. Absent: the plant flies `[vehicle]`, without drag.
+    #[serde(default)]
+    pub plant: PlantSpec,
+    /// `[wind]`: mean wind and Dryden turbulence. Absent: still air.
+    #[serde(default)]
+    pub wind: Option<WindSpec>,
     /// `[curve]`: the curve to follow.
     pub curve: CurveSpec,
     /// `[field]`: the vector field's obstacle parameters and limits.
@@ -742,7 +749,8 @@ pub enum ShapeSpec {
     },
 }
 
-/// `[[disturbance]]`: a constant world force and torque over a time interval.
+/// `[[disturbance]]`: a world force and torque over a time interval: a step (constant from
+/// `t_start` to `t_end`), or with `sine`, a sinusoid whose amplitudes are `force` and `torque`.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DisturbanceSpec {
@@ -757,6 +765,127 @@ pub struct DisturbanceSpec {
     /// Torque `A_omega`, world frame, N m.
     #[serde(default)]
     pub torque: Vec3Spec,
+    /// `sine = { frequency_hz, phase }`: `force` and `torque` times
+    /// `sin(2 pi frequency_hz (t - t_start) + phase)`. Absent: a step (constant over the window).
+    #[serde(default)]
+    pub sine: Option<SineSpec>,
+}
+
+/// `disturbance.sine`: the shape of a sinusoidal disturbance.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SineSpec {
+    /// Hz
+    pub frequency_hz: f64,
+    /// Phase at `t_start`, rad.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+/// `[plant]`: the simulated vehicle's own values where they differ from the controller's
+/// belief, `[vehicle]` (model mismatch). Every key defaults to `[vehicle]`'s (`g` is shared);
+/// `drag` is the plant's alone.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// kg (default `vehicle.mass`).
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// Body-frame inertia diagonal, kg m^2 (default `vehicle.inertia`).
+    #[serde(default)]
+    pub inertia: Option<Vec3Spec>,
+    /// Body-frame products of inertia `[Jxy, Jxz, Jyz]`, kg m^2 (default
+    /// `vehicle.inertia_products`).
+    #[serde(default)]
+    pub inertia_products: Option<Vec3Spec>,
+    /// Rate mode: the vehicle's own body-rate loop's time constant, s (default
+    /// `vehicle.rate_time_constant`).
+    #[serde(default)]
+    pub rate_time_constant: Option<f64>,
+    /// `[plant.rotors]`: every `[vehicle.rotors]` key, each defaulting to `[vehicle.rotors]`'s.
+    #[serde(default)]
+    pub rotors: Option<PlantRotorSpec>,
+    /// Linear aerodynamic drag per body axis (FLU), N/(m/s), on the air-relative velocity.
+    /// Default none: the paper's model (eqs. 3-6) has no drag.
+    #[serde(default)]
+    pub drag: Vec3Spec,
+}
+
+/// `[plant.rotors]`: [`RotorSpec`]'s keys, each optional (default: `[vehicle.rotors]`'s). The
+/// geometry comes whole from one side: `[[plant.rotors.rotor]]` tables replace the vehicle's
+/// geometry, and a preset's keys (`preset`, `arm_length`, `yaw_moment_per_force`) replace the
+/// vehicle's rotor tables.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PlantRotorSpec {
+    /// A preset layout.
+    #[serde(default)]
+    pub preset: Option<RotorPreset>,
+    /// Presets: arm length, m.
+    #[serde(default)]
+    pub arm_length: Option<f64>,
+    /// Presets: `|KM|`, m.
+    #[serde(default)]
+    pub yaw_moment_per_force: Option<f64>,
+    /// Explicit rotors, in output order.
+    #[serde(default, rename = "rotor")]
+    pub rotors: Vec<RotorGeometrySpec>,
+    /// Per-rotor force limit, N (lower).
+    #[serde(default)]
+    pub force_min: Option<f64>,
+    /// Per-rotor force limit, N (upper).
+    #[serde(default)]
+    pub force_max: Option<f64>,
+    /// First-order motor lag, s.
+    #[serde(default)]
+    pub time_constant: Option<f64>,
+}
+
+/// `[wind]`: a mean wind plus Dryden turbulence (MIL-F-8785C, low altitude), seeded. The wind
+/// acts on the vehicle through `plant.drag`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WindSpec {
+    /// Mean wind, world frame (ENU), m/s.
+    #[serde(default)]
+    pub mean: Vec3Spec,
+    /// Turbulence intensity by the standard's preset (from the wind at 20 ft: light 15 kt,
+    /// moderate 30 kt, severe 45 kt); `none` by default.
+    #[serde(default)]
+    pub turbulence: TurbulenceLevel,
+    /// Explicit intensities `[sigma_u, sigma_v, sigma_w]` (longitudinal, lateral, vertical),
+    /// m/s, instead of `turbulence`.
+    #[serde(default)]
+    pub sigma: Option<Vec3Spec>,
+    /// Scale lengths `[L_u, L_v, L_w]`, m (default: the standard's, from `altitude`).
+    #[serde(default)]
+    pub scale_length: Option<Vec3Spec>,
+    /// Height above ground of the scale lengths and preset intensities, m (default: the
+    /// initial position's `z`, kept within the standard's 10 to 1000 ft).
+    #[serde(default)]
+    pub altitude: Option<f64>,
+    /// Speed at which the frozen turbulence passes the vehicle, m/s (default: the mean wind's
+    /// speed, at least 1 m/s).
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// Seed of the gusts' white noise.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// `wind.turbulence`: the standard's intensity presets.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TurbulenceLevel {
+    /// No turbulence (or `sigma` gives it).
+    #[default]
+    None,
+    /// Wind at 20 ft of 15 kt.
+    Light,
+    /// Wind at 20 ft of 30 kt.
+    Moderate,
+    /// Wind at 20 ft of 45 kt.
+    Severe,
 }
 
 /// `[initial]`: the plant's state at t = 0.

@@ -45,8 +45,12 @@ pub struct Scenario {
     pub description: String,
     /// Simulated time to run, s.
     pub duration: f64,
-    /// `[vehicle]`, with the airframe built from it.
+    /// `[vehicle]`, with the airframe built from it: the controller's belief.
     pub vehicle: Built<VehicleSpec, Vehicle>,
+    /// `[plant]`, with the plant's airframe built from it over `[vehicle]` (the truth).
+    pub plant: Built<PlantSpec, Vehicle>,
+    /// `[wind]`, when the file has one.
+    pub wind: Option<WindSpec>,
     /// `[curve]`, with the compiled curve.
     pub curve: Built<CurveSpec, Curve>,
     /// `[field]`.
@@ -239,6 +243,8 @@ impl Scenario {
             description,
             duration,
             vehicle,
+            plant,
+            wind,
             curve,
             field,
             gains,
@@ -259,6 +265,8 @@ impl Scenario {
             description,
             duration,
             vehicle: Built::new(vehicle, parts.vehicle),
+            plant: Built::new(plant, parts.plant),
+            wind,
             curve: Built::new(curve, parts.curve),
             field,
             gains,

@@ -6,8 +6,8 @@ use super::Scenario;
 use crate::control::{InnerLoop, InnerParams, OuterLoop, OuterParams};
 use crate::failsafe::FailsafeParams;
 use crate::field::{FieldParams, VectorField};
-use crate::plant::{Disturbances, Plant, PlantState};
-use crate::vehicle::Vehicle;
+use crate::plant::{Air, Disturbances, Plant, PlantState};
+use crate::wind::{Wind, WindParams};
 use nalgebra::{UnitQuaternion, Vector4};
 
 impl OuterParams {
@@ -81,13 +81,40 @@ impl PlantState {
 }
 
 impl Plant {
-    /// The simulated vehicle of `sc`: its airframe, disturbances and initial state.
+    /// The simulated vehicle of `sc`: its airframe (`[plant]` over `[vehicle]`), disturbances,
+    /// drag and wind, and initial state.
     pub fn from_scenario(sc: &Scenario) -> Plant {
-        Plant::new(
-            Vehicle::from_spec(&sc.vehicle),
+        let plant = Plant::new(
+            sc.plant.built().clone(),
             Disturbances::from_specs(&sc.disturbances),
             PlantState::from_scenario(sc),
             sc.rates.plant_substeps,
-        )
+        );
+        match Air::from_scenario(sc) {
+            Some(air) => plant.with_air(air),
+            None => plant,
+        }
+    }
+}
+
+impl WindParams {
+    /// The wind of `sc`'s `[wind]`, with its defaults taken (the altitude from `[initial]`).
+    pub fn from_scenario(sc: &Scenario) -> Option<WindParams> {
+        let w = sc.wind.as_ref()?;
+        Some(WindParams::from_spec(w, sc.initial.position[2]))
+    }
+}
+
+impl Air {
+    /// The drag and wind of `sc`; none without drag (the wind acts only through it: the
+    /// scenario's rules refuse a wind without drag), so the paper's model stays as it is.
+    pub fn from_scenario(sc: &Scenario) -> Option<Air> {
+        let drag = nalgebra::Vector3::from(sc.plant.drag);
+        if drag == nalgebra::Vector3::zeros() {
+            return None;
+        }
+        let dt = crate::schedule::Schedule::from_scenario(sc).dt;
+        let wind = WindParams::from_scenario(sc).map(|p| Wind::new(&p, dt));
+        Some(Air::new(drag, wind))
     }
 }

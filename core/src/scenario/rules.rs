@@ -8,8 +8,8 @@ use crate::obstacle::{Obstacle, ObstacleSet};
 use crate::rotors::{RotorModel, MAX_ROTORS};
 use crate::spec::{
     ActuatorOutput, ControlSpec, CurveSpec, DisturbanceSpec, FailsafeSpec, FieldSpec, GainsSpec,
-    GcsSpec, HilSpec, Home, InitialSpec, InputMode, ObstacleSpec, RatesSpec, RotorSpec,
-    ScenarioSpec, ShapeSpec, Vec3Spec, VehicleSpec, YawSpec,
+    GcsSpec, HilSpec, Home, InitialSpec, InputMode, ObstacleSpec, PlantRotorSpec, PlantSpec,
+    RatesSpec, RotorSpec, ScenarioSpec, ShapeSpec, TurbulenceLevel, Vec3Spec, VehicleSpec, YawSpec,
 };
 use crate::vehicle::{inertia_matrix, Vehicle};
 
@@ -51,6 +51,8 @@ pub(super) struct Parts {
     pub curve: Curve,
     pub obstacles: ObstacleSet,
     pub vehicle: Vehicle,
+    /// The plant's airframe (`[plant]` over `[vehicle]`).
+    pub plant: Vehicle,
 }
 
 /// Checks every rule; the first one broken is the error. Builds the curve, the obstacles and
@@ -59,6 +61,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     description(&sc.description)?;
     positive("duration", sc.duration)?;
     let vehicle = vehicle(&sc.vehicle)?;
+    let plant = plant(sc)?;
     let curve = curve(&sc.curve)?;
     tunable(&sc.field, &sc.gains, &sc.control)?;
     rates(&sc.rates)?;
@@ -69,7 +72,8 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
             .and_then(|()| fault_interval(f))
             .map_err(|(key, message)| Invalid::new(format!("fault[{i}].{key}"), message))?;
     }
-    disturbances(&sc.disturbances)?;
+    disturbances(&sc.disturbances, &sc.rates)?;
+    wind(sc)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
     gcs(&sc.gcs)?;
@@ -92,6 +96,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
         curve,
         obstacles,
         vehicle,
+        plant,
     })
 }
 
@@ -197,55 +202,62 @@ fn finite3(key: &str, v: &Vec3Spec) -> Result<(), Invalid> {
 }
 
 fn vehicle(veh: &VehicleSpec) -> Result<Vehicle, Invalid> {
-    positive("vehicle.mass", veh.mass)?;
+    airframe("vehicle", veh)
+}
+
+/// An airframe under `[vehicle]`'s rules, its keys named under `table` (`vehicle`, `plant`).
+fn airframe(table: &str, veh: &VehicleSpec) -> Result<Vehicle, Invalid> {
+    let key = |name: &str| format!("{table}.{name}");
+    positive(&key("mass"), veh.mass)?;
     positive("vehicle.g", veh.g)?;
-    positive("vehicle.rate_time_constant", veh.rate_time_constant)?;
-    finite3("vehicle.inertia", &veh.inertia)?;
-    finite3("vehicle.inertia_products", &veh.inertia_products)?;
+    positive(&key("rate_time_constant"), veh.rate_time_constant)?;
+    finite3(&key("inertia"), &veh.inertia)?;
+    finite3(&key("inertia_products"), &veh.inertia_products)?;
     if inertia_matrix(veh.inertia, veh.inertia_products)
         .cholesky()
         .is_none()
     {
         return Err(Invalid::new(
-            "vehicle.inertia",
+            key("inertia"),
             "inertia is not positive definite",
         ));
     }
     if let Some(r) = &veh.rotors {
-        rotors(r)?;
+        rotors(&key("rotors"), r)?;
     }
     Ok(Vehicle::from_spec(veh))
 }
 
-/// `[vehicle.rotors]`: a preset with its arm and moment, or explicit rotors (not both); the
-/// limits and the lag; and a geometry that commands thrust, roll, pitch and yaw independently.
-fn rotors(r: &RotorSpec) -> Result<(), Invalid> {
+/// `[vehicle.rotors]` (or `[plant.rotors]`, `table`): a preset with its arm and moment, or
+/// explicit rotors (not both); the limits and the lag; and a geometry that commands thrust,
+/// roll, pitch and yaw independently.
+fn rotors(table: &str, r: &RotorSpec) -> Result<(), Invalid> {
+    let key = |name: &str| format!("{table}.{name}");
     if r.rotors.is_empty() {
-        for (key, value) in [
-            ("vehicle.rotors.arm_length", r.arm_length),
-            (
-                "vehicle.rotors.yaw_moment_per_force",
-                r.yaw_moment_per_force,
-            ),
+        for (name, value) in [
+            ("arm_length", r.arm_length),
+            ("yaw_moment_per_force", r.yaw_moment_per_force),
         ] {
             let v = value.ok_or_else(|| {
                 Invalid::new(
-                    key,
-                    "missing: a preset (`quad_plus` when `preset` is absent) needs `arm_length` \
-                     and `yaw_moment_per_force`; or give [[vehicle.rotors.rotor]] tables",
+                    key(name),
+                    format!(
+                        "missing: a preset (`quad_plus` when `preset` is absent) needs \
+                         `arm_length` and `yaw_moment_per_force`; or give [[{table}.rotor]] tables"
+                    ),
                 )
             })?;
-            positive(key, v)?;
+            positive(&key(name), v)?;
         }
     } else {
-        rotor_tables(r)?;
+        rotor_tables(table, r)?;
     }
-    non_negative("vehicle.rotors.time_constant", r.time_constant)?;
-    finite("vehicle.rotors.force_min", r.force_min)?;
-    finite("vehicle.rotors.force_max", r.force_max)?;
+    non_negative(&key("time_constant"), r.time_constant)?;
+    finite(&key("force_min"), r.force_min)?;
+    finite(&key("force_max"), r.force_max)?;
     if r.force_min >= r.force_max {
         return Err(Invalid::new(
-            "vehicle.rotors.force_max",
+            key("force_max"),
             format!(
                 "force_min < force_max violated: {} >= {}",
                 r.force_min, r.force_max
@@ -256,9 +268,9 @@ fn rotors(r: &RotorSpec) -> Result<(), Invalid> {
     if axes < 4 {
         return Err(Invalid::new(
             if r.rotors.is_empty() {
-                "vehicle.rotors"
+                table.to_string()
             } else {
-                "vehicle.rotors.rotor"
+                key("rotor")
             },
             format!(
                 "these rotors cannot command thrust, roll, pitch and yaw independently (the \
@@ -270,27 +282,26 @@ fn rotors(r: &RotorSpec) -> Result<(), Invalid> {
     Ok(())
 }
 
-/// `[[vehicle.rotors.rotor]]` tables: 4 to [`MAX_ROTORS`] of them, instead of a preset, each
-/// with a finite position and km and a non-zero finite axis.
-fn rotor_tables(r: &RotorSpec) -> Result<(), Invalid> {
-    for (key, given) in [
-        ("vehicle.rotors.preset", r.preset.is_some()),
-        ("vehicle.rotors.arm_length", r.arm_length.is_some()),
-        (
-            "vehicle.rotors.yaw_moment_per_force",
-            r.yaw_moment_per_force.is_some(),
-        ),
+/// `[[vehicle.rotors.rotor]]` tables (under `table`): 4 to [`MAX_ROTORS`] of them, instead of a
+/// preset, each with a finite position and km and a non-zero finite axis.
+fn rotor_tables(table: &str, r: &RotorSpec) -> Result<(), Invalid> {
+    for (name, given) in [
+        ("preset", r.preset.is_some()),
+        ("arm_length", r.arm_length.is_some()),
+        ("yaw_moment_per_force", r.yaw_moment_per_force.is_some()),
     ] {
         if given {
             return Err(Invalid::new(
-                key,
-                "not with [[vehicle.rotors.rotor]] tables, which give each rotor's position and km",
+                format!("{table}.{name}"),
+                format!(
+                    "not with [[{table}.rotor]] tables, which give each rotor's position and km"
+                ),
             ));
         }
     }
     if !(4..=MAX_ROTORS).contains(&r.rotors.len()) {
         return Err(Invalid::new(
-            "vehicle.rotors.rotor",
+            format!("{table}.rotor"),
             format!(
                 "{} rotor tables: 4 to {MAX_ROTORS} are supported",
                 r.rotors.len()
@@ -298,7 +309,7 @@ fn rotor_tables(r: &RotorSpec) -> Result<(), Invalid> {
         ));
     }
     for (i, rotor) in r.rotors.iter().enumerate() {
-        let key = |name: &str| format!("vehicle.rotors.rotor[{i}].{name}");
+        let key = |name: &str| format!("{table}.rotor[{i}].{name}");
         finite3(&key("position_frd"), &rotor.position_frd)?;
         finite3(&key("axis_frd"), &rotor.axis_frd)?;
         let norm = rotor.axis_frd.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -309,6 +320,162 @@ fn rotor_tables(r: &RotorSpec) -> Result<(), Invalid> {
             ));
         }
         finite(&key("km"), rotor.km)?;
+    }
+    Ok(())
+}
+
+/// `[plant]` over `[vehicle]`, key by key: the plant's airframe spec.
+pub(crate) fn plant_vehicle(
+    plant: &PlantSpec,
+    belief: &VehicleSpec,
+) -> Result<VehicleSpec, Invalid> {
+    let rotors = match (&plant.rotors, &belief.rotors) {
+        (None, r) => r.clone(),
+        (Some(p), r) => Some(plant_rotors(p, r.as_ref())?),
+    };
+    Ok(VehicleSpec {
+        mass: plant.mass.unwrap_or(belief.mass),
+        inertia: plant.inertia.unwrap_or(belief.inertia),
+        inertia_products: plant.inertia_products.unwrap_or(belief.inertia_products),
+        g: belief.g,
+        rotors,
+        rate_time_constant: plant
+            .rate_time_constant
+            .unwrap_or(belief.rate_time_constant),
+    })
+}
+
+/// `[plant.rotors]` over `[vehicle.rotors]` (if any): limits and lag key by key, the geometry
+/// whole from the side that gives one (rotor tables, or a preset's keys).
+fn plant_rotors(p: &PlantRotorSpec, belief: Option<&RotorSpec>) -> Result<RotorSpec, Invalid> {
+    let base = belief.cloned().unwrap_or_default();
+    let preset_given =
+        p.preset.is_some() || p.arm_length.is_some() || p.yaw_moment_per_force.is_some();
+    let (preset, arm_length, yaw_moment_per_force, rotors) = if !p.rotors.is_empty() {
+        (
+            p.preset,
+            p.arm_length,
+            p.yaw_moment_per_force,
+            p.rotors.clone(),
+        )
+    } else if preset_given {
+        let from_tables = !base.rotors.is_empty();
+        let inherit = |v: Option<f64>, b: Option<f64>| v.or(if from_tables { None } else { b });
+        (
+            p.preset.or(if from_tables { None } else { base.preset }),
+            inherit(p.arm_length, base.arm_length),
+            inherit(p.yaw_moment_per_force, base.yaw_moment_per_force),
+            Vec::new(),
+        )
+    } else {
+        (
+            base.preset,
+            base.arm_length,
+            base.yaw_moment_per_force,
+            base.rotors.clone(),
+        )
+    };
+    let force_max = match (p.force_max, belief) {
+        (Some(f), _) => f,
+        (None, Some(b)) => b.force_max,
+        (None, None) => {
+            return Err(Invalid::new(
+                "plant.rotors.force_max",
+                "missing: [vehicle] has no rotors to take it from",
+            ))
+        }
+    };
+    Ok(RotorSpec {
+        preset,
+        arm_length,
+        yaw_moment_per_force,
+        rotors,
+        force_min: p.force_min.unwrap_or(base.force_min),
+        force_max,
+        time_constant: p.time_constant.unwrap_or(base.time_constant),
+    })
+}
+
+/// `[plant]`: the plant's airframe under `[vehicle]`'s rules (keys named `plant.*`), and a drag
+/// that is finite and non-negative.
+fn plant(sc: &ScenarioSpec) -> Result<Vehicle, Invalid> {
+    let spec = plant_vehicle(&sc.plant, &sc.vehicle)?;
+    let built = airframe("plant", &spec)?;
+    if sc
+        .plant
+        .drag
+        .iter()
+        .any(|d| !(d.is_finite() && *d >= 0.0 && *d <= MAX_MAGNITUDE))
+    {
+        return Err(Invalid::new(
+            "plant.drag",
+            format!(
+                "must be non-negative and finite per axis, N/(m/s), got {:?}",
+                sc.plant.drag
+            ),
+        ));
+    }
+    Ok(built)
+}
+
+/// `[wind]`: finite mean, non-negative intensities (a preset or `sigma`, not both), positive
+/// scale lengths and speed, an altitude in the low-altitude model's range; and a drag for it to
+/// act through.
+fn wind(sc: &ScenarioSpec) -> Result<(), Invalid> {
+    let Some(w) = &sc.wind else {
+        return Ok(());
+    };
+    finite3("wind.mean", &w.mean)?;
+    if let Some(sigma) = &w.sigma {
+        if w.turbulence != TurbulenceLevel::None {
+            return Err(Invalid::new(
+                "wind.sigma",
+                "not with `turbulence`: give the intensities one way",
+            ));
+        }
+        for s in sigma {
+            non_negative("wind.sigma", *s).map_err(|_| {
+                Invalid::new(
+                    "wind.sigma",
+                    format!("must be non-negative and finite, m/s, got {sigma:?}"),
+                )
+            })?;
+        }
+    }
+    if let Some(l) = &w.scale_length {
+        for v in l {
+            positive("wind.scale_length", *v).map_err(|_| {
+                Invalid::new(
+                    "wind.scale_length",
+                    format!("must be positive and finite, m, got {l:?}"),
+                )
+            })?;
+        }
+    }
+    if let Some(h) = w.altitude {
+        let (lo, hi) = crate::wind::LOW_ALTITUDE_M;
+        if !(lo..=hi).contains(&h) {
+            return Err(Invalid::new(
+                "wind.altitude",
+                format!(
+                    "must be within the low-altitude model's {lo:.3} to {hi:.1} m (10 to 1000 \
+                     ft), got {h:?}"
+                ),
+            ));
+        }
+    }
+    if let Some(v) = w.speed {
+        positive("wind.speed", v)?;
+    }
+    let blows = w.mean.iter().any(|v| *v != 0.0)
+        || w.turbulence != TurbulenceLevel::None
+        || w.sigma.is_some_and(|s| s.iter().any(|v| *v > 0.0));
+    if blows && sc.plant.drag.iter().all(|d| *d == 0.0) {
+        return Err(Invalid::new(
+            "plant.drag",
+            "the wind acts on the vehicle only through its drag, which is zero: set \
+             `plant.drag` (N/(m/s) per body axis)",
+        ));
     }
     Ok(())
 }
@@ -521,7 +688,7 @@ fn shape(i: usize, shape: &ShapeSpec) -> Result<(), Invalid> {
     Ok(())
 }
 
-fn disturbances(specs: &[DisturbanceSpec]) -> Result<(), Invalid> {
+fn disturbances(specs: &[DisturbanceSpec], rates: &RatesSpec) -> Result<(), Invalid> {
     for (i, d) in specs.iter().enumerate() {
         let k = |name: &str| format!("disturbance[{i}].{name}");
         finite(&k("t_start"), d.t_start)?;
@@ -534,6 +701,21 @@ fn disturbances(specs: &[DisturbanceSpec]) -> Result<(), Invalid> {
         }
         finite3(&k("force"), &d.force)?;
         finite3(&k("torque"), &d.torque)?;
+        if let Some(sine) = &d.sine {
+            // The plant holds a disturbance over each step: past half its rate a sine aliases.
+            let nyquist = 0.5 * rates.plant_hz;
+            positive_at_most(&k("sine.frequency_hz"), sine.frequency_hz, nyquist).map_err(|e| {
+                Invalid::new(
+                    e.key,
+                    format!(
+                        "{} (at most half of rates.plant_hz = {:?} Hz: the plant holds \
+                             the disturbance over each step)",
+                        e.message, rates.plant_hz
+                    ),
+                )
+            })?;
+            finite(&k("sine.phase"), sine.phase)?;
+        }
     }
     Ok(())
 }
