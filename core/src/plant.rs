@@ -486,6 +486,79 @@ mod tests {
         assert_relative_eq!(plant.state.v.x, 10.0 * 1.0, epsilon = 1e-9);
     }
 
+    #[test]
+    fn a_sine_disturbance_is_its_amplitude_times_the_sine_over_its_window() {
+        let d = Disturbances::from_specs(&[
+            DisturbanceSpec {
+                t_start: 1.0,
+                t_end: 3.0,
+                force: [2.0, 0.0, -4.0],
+                torque: [0.0, 1.0, 0.0],
+                sine: Some(crate::spec::SineSpec {
+                    frequency_hz: 0.5,
+                    phase: 0.25,
+                }),
+            },
+            DisturbanceSpec {
+                t_start: 0.0,
+                t_end: f64::INFINITY,
+                force: [1.0, 0.0, 0.0],
+                torque: [0.0; 3],
+                sine: None,
+            },
+        ]);
+        assert_eq!(d.at(0.5), (Vector3::new(1.0, 0.0, 0.0), Vector3::zeros()));
+        let s = (std::f64::consts::PI * 0.7 + 0.25).sin();
+        let (f, m) = d.at(1.7);
+        assert_relative_eq!(
+            f,
+            Vector3::new(1.0 + 2.0 * s, 0.0, -4.0 * s),
+            epsilon = 1e-15
+        );
+        assert_relative_eq!(m, Vector3::new(0.0, s, 0.0), epsilon = 1e-15);
+        assert_eq!(d.at(3.0).0, Vector3::new(1.0, 0.0, 0.0), "ended");
+    }
+
+    /// A hovering body with linear drag `d` in a steady wind `w` is carried along at
+    /// `w (1 - e^(-d t / m))` on the drag's axes (the closed form, within RK4's error), and
+    /// the drag is taken on the body's axes: a yawed body with drag only on its own `x` axis
+    /// drifts along that axis's world direction.
+    #[test]
+    fn drag_in_a_steady_wind_carries_the_body_along_on_its_own_axes() {
+        let params = crate::wind::WindParams {
+            mean: Vector3::new(3.0, -1.0, 0.0),
+            sigma: [0.0; 3],
+            scale_length: [1.0; 3],
+            speed: 1.0,
+            seed: 0,
+        };
+        let dt = 1e-3;
+        let wind = || Some(crate::wind::Wind::new(&params, dt));
+        let hover = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), at_rest(), 1)
+            .with_air(Air::new(Vector3::new(0.35, 0.35, 0.35), wind()));
+        for _ in 0..2000 {
+            plant.step(&hover, dt);
+        }
+        let expected = params.mean * (1.0 - (-0.35 * 2.0 / 0.7f64).exp());
+        assert_relative_eq!(plant.state.v, expected, epsilon = 1e-9);
+        assert_eq!(plant.air().unwrap().wind_velocity(), params.mean);
+        // Yawed 90 degrees: body x is world y. Drag only along body x: the wind's world y part
+        // carries it, its x part does not.
+        let mut s = at_rest();
+        s.o = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), s, 1)
+            .with_air(Air::new(Vector3::new(0.35, 0.0, 0.0), wind()));
+        for _ in 0..2000 {
+            plant.step(&hover, dt);
+        }
+        assert_relative_eq!(plant.state.v.x, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(plant.state.v.y, expected.y, epsilon = 1e-9);
+    }
+
     fn with_rotors(rotors: crate::spec::RotorSpec) -> Vehicle {
         Vehicle::from_spec(&VehicleSpec {
             mass: 0.7,

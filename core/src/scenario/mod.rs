@@ -1191,6 +1191,151 @@ position = [20.0, -10.0, 5.0]
         );
     }
 
+    /// `tables` after `GOOD`: the error names `key` at line `rel` of `tables` (1-based).
+    fn appended_error(tables: &str, rel: usize, key: &str, needle: &str) {
+        let e = parse(&format!("{GOOD}{tables}")).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.key.as_deref(), Some(key), "{shown}");
+        assert_eq!(e.line, Some(GOOD.lines().count() + rel), "{shown}");
+        assert!(shown.starts_with("test.toml:"), "{shown}");
+        assert!(shown.contains(needle), "{shown} should mention {needle}");
+    }
+
+    #[test]
+    fn the_plant_defaults_to_the_vehicle_key_by_key() {
+        let sc = parse(GOOD).unwrap();
+        assert_eq!(sc.plant.built(), sc.vehicle.built());
+        assert!(sc.wind.is_none());
+        let sc = parse(&format!(
+            "{GOOD}[plant]\nmass = 0.9\ndrag = [0.1, 0.1, 0.05]\n"
+        ))
+        .unwrap();
+        assert_eq!((sc.plant.built().mass, sc.vehicle.built().mass), (0.9, 0.7));
+        assert_eq!(
+            sc.plant.built().inertia_body,
+            sc.vehicle.built().inertia_body
+        );
+        assert_eq!(sc.plant.drag, [0.1, 0.1, 0.05]);
+        // Rotors: the limits and the lag key by key, the geometry from the vehicle.
+        let text = format!(
+            "{}[plant.rotors]\nforce_max = 4.0\ntime_constant = 0.05\n",
+            with_rotors(
+                "[vehicle.rotors]\npreset = \"quad_x\"\narm_length = 0.25\n\
+                 yaw_moment_per_force = 0.016\nforce_min = 0.5\nforce_max = 6.0\n"
+            )
+        );
+        let sc = parse(&text).unwrap_or_else(|e| panic!("{e}"));
+        let (p, v) = (
+            sc.plant.built().rotors.as_ref().unwrap(),
+            sc.vehicle.built().rotors.as_ref().unwrap(),
+        );
+        assert_eq!(
+            (p.force_min, p.force_max, p.time_constant),
+            (0.5, 4.0, 0.05)
+        );
+        assert_eq!((v.force_max, v.time_constant), (6.0, 0.0));
+        assert_eq!(p.allocation, v.allocation);
+        // A longer arm: the preset and its moment stay the vehicle's.
+        let sc = parse(&text.replace("force_max = 4.0", "arm_length = 0.3")).unwrap();
+        let p = sc.plant.built().rotors.as_ref().unwrap();
+        assert_ne!(p.allocation, v.allocation);
+        assert_eq!(p.geometry.count(), 4);
+    }
+
+    #[test]
+    fn plant_wind_and_sine_errors_name_the_file_the_line_and_the_key() {
+        appended_error("[plant]\nmass = -1.0\n", 2, "plant.mass", "positive");
+        appended_error(
+            "[plant]\ninertia = [1.0, 1.0, -1.0]\n",
+            2,
+            "plant.inertia",
+            "positive definite",
+        );
+        // Gravity is shared: `plant.g` is no key.
+        appended_error("[plant]\ng = 9.0\n", 2, "plant.g", "unknown field");
+        appended_error(
+            "[plant]\ndrag = [0.1, -0.1, 0.0]\n",
+            2,
+            "plant.drag",
+            "non-negative",
+        );
+        // Rotors on a plant whose vehicle has none: the limits must be given.
+        appended_error(
+            "[plant.rotors]\narm_length = 0.2\nyaw_moment_per_force = 0.016\n",
+            1,
+            "plant.rotors.force_max",
+            "no rotors",
+        );
+        appended_error(
+            "[plant.rotors]\narm_length = 0.2\nyaw_moment_per_force = 0.016\n\
+             force_min = 2.0\nforce_max = 1.0\n",
+            5,
+            "plant.rotors.force_max",
+            "force_min < force_max",
+        );
+        // A wind without drag would do nothing.
+        appended_error("[wind]\nmean = [3.0, 0.0, 0.0]\n", 1, "wind", "plant.drag");
+        let drag = "[plant]\ndrag = [0.1, 0.1, 0.1]\n";
+        appended_error(
+            &format!("{drag}[wind]\nturbulence = \"light\"\nsigma = [1.0, 1.0, 1.0]\n"),
+            5,
+            "wind.sigma",
+            "not with",
+        );
+        appended_error(
+            &format!("{drag}[wind]\nsigma = [1.0, -1.0, 1.0]\n"),
+            4,
+            "wind.sigma",
+            "non-negative",
+        );
+        appended_error(
+            &format!("{drag}[wind]\nturbulence = \"gale\"\n"),
+            4,
+            "wind.turbulence",
+            "moderate",
+        );
+        appended_error(
+            &format!("{drag}[wind]\nturbulence = \"light\"\naltitude = 1.0\n"),
+            5,
+            "wind.altitude",
+            "1000 ft",
+        );
+        appended_error(
+            &format!("{drag}[wind]\nscale_length = [1.0, 0.0, 1.0]\n"),
+            4,
+            "wind.scale_length",
+            "positive",
+        );
+        appended_error(
+            "[[disturbance]]\nt_start = 1.0\ntorque = [0.0, 1.0, 0.0]\n\
+             sine = { frequency_hz = 600.0 }\n",
+            4,
+            "disturbance[0].sine.frequency_hz",
+            "half of rates.plant_hz",
+        );
+        appended_error(
+            "[[disturbance]]\nt_start = 1.0\nsine = { frequency_hz = 1.0, phase = inf }\n",
+            3,
+            "disturbance[0].sine.phase",
+            "finite",
+        );
+        appended_error(
+            "[[disturbance]]\nt_start = 1.0\nsine = { frequency = 1.0 }\n",
+            3,
+            "disturbance[0].sine",
+            "unknown field",
+        );
+        // The good ones parse.
+        let sc = parse(&format!(
+            "{GOOD}{drag}[wind]\nmean = [2.0, 0.0, 0.0]\nturbulence = \"severe\"\nseed = 4\n\
+             [[disturbance]]\nt_start = 1.0\ntorque = [0.0, 1.0, 0.0]\n\
+             sine = {{ frequency_hz = 2.0, phase = 0.5 }}\n"
+        ))
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(sc.wind.as_ref().unwrap().seed, 4);
+        assert_eq!(sc.disturbances[0].sine.unwrap().frequency_hz, 2.0);
+    }
+
     #[test]
     fn missing_file_is_a_clear_error() {
         let e = Scenario::from_file(Path::new("/nonexistent/x.toml")).unwrap_err();

@@ -472,9 +472,9 @@ fn wind(sc: &ScenarioSpec) -> Result<(), Invalid> {
         || w.sigma.is_some_and(|s| s.iter().any(|v| *v > 0.0));
     if blows && sc.plant.drag.iter().all(|d| *d == 0.0) {
         return Err(Invalid::new(
-            "plant.drag",
-            "the wind acts on the vehicle only through its drag, which is zero: set \
-             `plant.drag` (N/(m/s) per body axis)",
+            "wind",
+            "blows, but `plant.drag` is zero and the wind acts on the vehicle only through \
+             its drag: set `plant.drag` (N/(m/s) per body axis)",
         ));
     }
     Ok(())
