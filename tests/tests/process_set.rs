@@ -123,6 +123,15 @@ fn lockstep_with_scripted_parameter_changes_is_bit_identical_to_the_in_process_s
     lockstep_matches_sim("paper-simulink-retuned", 60_000, 10);
 }
 
+/// Model mismatch (`[plant]`), Dryden gusts through the drag and a sine torque: the plant
+/// process flies its own vehicle in the same seeded wind, so the set still logs what `igc sim`
+/// logs, bit for bit.
+#[test]
+fn lockstep_with_mismatch_gusts_and_a_sine_torque_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("paper-simulink-gusts", 100_000, 10);
+}
+
 /// The changes of a retuned run are in `run.mcap` too (`/params`, at the plant time they are
 /// in force from), as `params.csv` has them.
 #[test]
