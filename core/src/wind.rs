@@ -152,6 +152,10 @@ struct SecondOrder {
     x: Vector2<f64>,
 }
 
+/// Past this many time constants per step the filter's state forgets itself within a step (to
+/// `e^-40`), and the quadrature would need more pieces than it is worth.
+const WHITE_AT_STEPS: f64 = 40.0;
+
 /// Nodes and weights of 5-point Gauss-Legendre quadrature on [-1, 1].
 const GAUSS_5: [(f64, f64); 5] = [
     (0.0, 0.568_888_888_888_888_9),
@@ -167,6 +171,19 @@ impl SecondOrder {
         let q = sigma * sigma * t;
         // e^(A tau) B = e^(-tau/T) [tau, 1 - tau/T] (a double pole at -1/T).
         let response = |tau: f64| (-tau / t).exp() * Vector2::new(tau, 1.0 - tau / t);
+        // The stationary covariance: diag(q T^3 / 4, q T / 4).
+        let stationary = Vector2::new(q * t.powi(3) / 4.0, q * t / 4.0);
+        let output = Vector2::new(1.0, 3f64.sqrt() * t) / (t * t);
+        let x = stationary.map(f64::sqrt).component_mul(&Vector2::from(n0));
+        if dt > WHITE_AT_STEPS * t {
+            // Uncorrelated from one step to the next (to e^-40): fresh stationary draws.
+            return SecondOrder {
+                transition: Matrix2::zeros(),
+                noise_factor: Matrix2::from_diagonal(&stationary.map(f64::sqrt)),
+                output,
+                x,
+            };
+        }
         let a_shift = Matrix2::new(1.0 / t, 1.0, -1.0 / (t * t), -1.0 / t);
         let transition = (-dt / t).exp() * (Matrix2::identity() + a_shift * dt);
         // Q = q * integral over [0, dt] of r r^T: Gauss-Legendre on pieces short enough
@@ -185,15 +202,10 @@ impl SecondOrder {
         let l11 = cov[(0, 0)].sqrt();
         let l21 = if l11 > 0.0 { cov[(1, 0)] / l11 } else { 0.0 };
         let l22 = (cov[(1, 1)] - l21 * l21).max(0.0).sqrt();
-        // The stationary covariance: diag(q T^3 / 4, q T / 4).
-        let x = Vector2::new(
-            (q * t.powi(3) / 4.0).sqrt() * n0[0],
-            (q * t / 4.0).sqrt() * n0[1],
-        );
         SecondOrder {
             transition,
             noise_factor: Matrix2::new(l11, 0.0, l21, l22),
-            output: Vector2::new(1.0, 3f64.sqrt() * t) / (t * t),
+            output,
             x,
         }
     }
@@ -455,6 +467,31 @@ mod tests {
         }
         assert_eq!(a.velocity(), b.velocity());
         assert_ne!(a.velocity(), c.velocity());
+    }
+
+    /// A scale length far below the step's (a sweep's corner): built at once, white at the
+    /// step, with the variance sigma^2.
+    #[test]
+    fn a_scale_length_far_below_a_step_gives_white_gusts_of_the_same_variance() {
+        let params = WindParams {
+            mean: Vector3::zeros(),
+            sigma: [2.0, 2.0, 2.0],
+            scale_length: [1e-9; 3],
+            speed: 1e3,
+            seed: 1,
+        };
+        let mut wind = Wind::new(&params, 1e-3);
+        let n = 20_000;
+        let mut sums = [0.0; 3];
+        for _ in 0..n {
+            wind.advance();
+            for (s, g) in sums.iter_mut().zip(wind.gust()) {
+                *s += g * g / n as f64;
+            }
+        }
+        for s in sums {
+            assert!((s / 4.0 - 1.0).abs() < 0.05, "variance {s}");
+        }
     }
 
     #[test]
