@@ -286,3 +286,91 @@ fn curve_progress(sc: &Scenario, rows: &[LogRow]) -> (f64, f64, f64) {
     }
     (progress, period, sign)
 }
+
+/// A sweep's figures of one flight (`igc sweep`), computed as its log rows stream by, so that
+/// no flight's rows are held.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightFigures {
+    /// Largest `|D|` per window `[t_start, t_end)`, m (`None` when no row fell in it).
+    pub max_dist: Vec<Option<f64>>,
+    /// Plant time from which `|D|` stayed at or below the capture distance to the end of the
+    /// run, s (`None`: not captured by the last row).
+    pub capture_time: Option<f64>,
+    /// Closest approach to any obstacle surface, m (`None` without obstacles).
+    pub min_clearance: Option<f64>,
+    /// Time the allocator spent at a rotor limit (`saturation != 0`), s: each saturated row
+    /// counts until the next row.
+    pub saturation_time: f64,
+    /// Stretches of rows with `failsafe != 0`.
+    pub failsafe_episodes: u32,
+    /// Log rows seen.
+    pub rows: u64,
+}
+
+/// Accumulates [`FlightFigures`] one log row at a time.
+#[derive(Debug, Clone)]
+pub struct FlightMetrics {
+    windows: Vec<(f64, f64)>,
+    capture_dist: f64,
+    figures: FlightFigures,
+    /// The previous row's time and whether it was saturated.
+    last: Option<(f64, bool)>,
+    in_failsafe: bool,
+}
+
+impl FlightMetrics {
+    /// Figures over `windows` (s), capture within `capture_dist` (m) of the curve.
+    pub fn new(windows: &[(f64, f64)], capture_dist: f64) -> FlightMetrics {
+        FlightMetrics {
+            windows: windows.to_vec(),
+            capture_dist,
+            figures: FlightFigures {
+                max_dist: vec![None; windows.len()],
+                capture_time: None,
+                min_clearance: None,
+                saturation_time: 0.0,
+                failsafe_episodes: 0,
+                rows: 0,
+            },
+            last: None,
+            in_failsafe: false,
+        }
+    }
+
+    /// Takes the next log row (rows in time order).
+    pub fn push(&mut self, row: &LogRow) {
+        let f = &mut self.figures;
+        for (m, &(a, b)) in f.max_dist.iter_mut().zip(&self.windows) {
+            if row.t >= a && row.t < b {
+                *m = Some(m.map_or(row.dist, |x: f64| x.max(row.dist)));
+            }
+        }
+        // A NaN distance is never within the capture distance.
+        if row.dist <= self.capture_dist {
+            f.capture_time.get_or_insert(row.t);
+        } else {
+            f.capture_time = None;
+        }
+        if row.obs_dist.is_finite() {
+            f.min_clearance = Some(
+                f.min_clearance
+                    .map_or(row.obs_dist, |c| c.min(row.obs_dist)),
+            );
+        }
+        if let Some((t_prev, true)) = self.last {
+            f.saturation_time += row.t - t_prev;
+        }
+        self.last = Some((row.t, row.saturation != 0));
+        let failsafe = row.failsafe != 0;
+        if failsafe && !self.in_failsafe {
+            f.failsafe_episodes += 1;
+        }
+        self.in_failsafe = failsafe;
+        f.rows += 1;
+    }
+
+    /// The figures of the rows taken.
+    pub fn finish(self) -> FlightFigures {
+        self.figures
+    }
+}

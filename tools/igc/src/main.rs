@@ -4,11 +4,14 @@
 //! - `igc field SCENARIO --points FILE.csv`: the field at given `x,y,z,t` rows, as CSV.
 //! - `igc bench SCENARIO`: step timings and the wall time of a whole run (`--lockstep`: beside
 //!   the lockstep set's).
+//! - `igc sweep SWEEP.toml --out DIR`: many flights with scenario keys varied, in-process on
+//!   every core (`sweep/`); `igc sweep merge DIR...` joins `--shard K/N` runs.
 
 mod bench;
 mod launch;
 mod plots;
 mod rtbench;
+mod sweep;
 mod writable;
 use writable::write_stdout;
 
@@ -140,6 +143,9 @@ enum Command {
     /// One side of `igc hop-bench`, as its own process (spawned by it).
     #[command(hide = true)]
     HopPeer(rtbench::peer::PeerArgs),
+    /// Fly many flights of a scenario with keys varied (grids, seeded random draws) on every
+    /// core: DIR/flights.csv (a row per flight), DIR/sweep.json, DIR/replay/, figures.
+    Sweep(sweep::SweepArgs),
     /// Time one outer step (field + Jacobian + steps 1-2), one inner step, and a whole run.
     Bench {
         scenario: PathBuf,
@@ -233,6 +239,10 @@ fn main() {
             lockstep,
             json,
         } => bench::run(&scenario, samples, runs, lockstep, json.as_deref()),
+        Command::Sweep(args) => match sweep::main(args) {
+            Ok(code) => std::process::exit(code),
+            Err(e) => Err(e.into()),
+        },
     };
     if let Err(e) = result {
         igc::say!("igc: {e}");
