@@ -214,9 +214,11 @@ impl Aggregates {
             .y_desc("success rate")
             .label_style((FONT, 15))
             .draw()?;
-        chart.draw_series(points.iter().map(|&(x, _, lo, hi, _)| {
-            ErrorBar::new_vertical(x, lo, (lo + hi) / 2.0, hi, BLUE.filled(), 10)
-        }))?;
+        chart.draw_series(
+            points
+                .iter()
+                .map(|&(x, p, lo, hi, _)| ErrorBar::new_vertical(x, lo, p, hi, BLUE.filled(), 10)),
+        )?;
         chart.draw_series(LineSeries::new(
             points.iter().map(|p| (p.0, p.1)),
             BLUE.stroke_width(2),
@@ -245,9 +247,14 @@ impl Aggregates {
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d(0..nx, 0..ny)?;
-        let xl = |k: &usize| self.binnings[0].x(*k).1;
-        let yl = |k: &usize| self.binnings[1].x(*k).1;
+            .build_cartesian_2d((0..nx).into_segmented(), (0..ny).into_segmented())?;
+        // Each cell's label at its centre, none at its edges.
+        let label = |b: &Binning, v: &SegmentValue<usize>| match v {
+            SegmentValue::CenterOf(k) if *k < b.len() => b.x(*k).1,
+            _ => String::new(),
+        };
+        let xl = |v: &SegmentValue<usize>| label(&self.binnings[0], v);
+        let yl = |v: &SegmentValue<usize>| label(&self.binnings[1], v);
         chart
             .configure_mesh()
             .disable_mesh()
@@ -269,13 +276,12 @@ impl Aggregates {
                     } else {
                         // Red (none succeeded) to green (all did).
                         let p = t.ok as f64 / t.n as f64;
-                        RGBColor(
-                            (214.0 * (1.0 - p) + 44.0 * p) as u8,
-                            (39.0 * (1.0 - p) + 160.0 * p) as u8,
-                            (40.0 * (1.0 - p) + 44.0 * p) as u8,
-                        )
+                        let mix = |a: f64, b: f64| (a * (1.0 - p) + b * p) as u8;
+                        RGBColor(mix(214.0, 44.0), mix(39.0, 160.0), mix(40.0, 44.0))
                     };
-                    Rectangle::new([(i, j), (i + 1, j + 1)], color.filled())
+                    let (a, b) = (SegmentValue::Exact(i), SegmentValue::Exact(j));
+                    let (c, d) = (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1));
+                    Rectangle::new([(a, b), (c, d)], color.filled())
                 }),
         )?;
         root.present()?;

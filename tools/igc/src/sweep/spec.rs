@@ -149,15 +149,42 @@ pub struct Sweep {
     pub flights: u64,
 }
 
-/// `file:line: \`key\`: message`.
+/// `file:line: \`key\`: message`, the line being the one in `span` that sets the key's last
+/// part (`grid[0].values` is found at `values = ...`), else the span's first.
 fn at(
     file: &Path,
     text: &str,
-    span_start: usize,
+    span: std::ops::Range<usize>,
     key: &str,
     message: impl std::fmt::Display,
 ) -> String {
-    let line = text[..span_start.min(text.len())].matches('\n').count() + 1;
+    let start = span.start.min(text.len());
+    let end = if span.end > start {
+        span.end.min(text.len())
+    } else {
+        text.len()
+    };
+    let leaf = key.rsplit('.').next().unwrap_or(key);
+    let leaf = leaf.split('[').next().unwrap_or(leaf);
+    let sets_leaf = |l: &str| {
+        let l = l.trim_start().trim_start_matches('"');
+        l.strip_prefix(leaf).is_some_and(|r| {
+            r.trim_start()
+                .trim_start_matches('"')
+                .trim_start()
+                .starts_with('=')
+        })
+    };
+    let mut offset = start;
+    let mut found = start;
+    for l in text[start..end].split_inclusive('\n') {
+        if sets_leaf(l) {
+            found = offset;
+            break;
+        }
+        offset += l.len();
+    }
+    let line = text[..found].matches('\n').count() + 1;
     format!("{}:{line}: `{key}`: {message}", file.display())
 }
 
