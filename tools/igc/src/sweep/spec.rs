@@ -228,7 +228,7 @@ impl Sweep {
         scenario_text: Option<String>,
     ) -> Result<Sweep, String> {
         let err = |span: std::ops::Range<usize>, key: &str, m: String| {
-            at(file, &text, span.start, key, m)
+            at(file, &text, span, key, m)
         };
         let scenario_file = file
             .parent()
