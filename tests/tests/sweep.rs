@@ -255,7 +255,16 @@ fn a_replayed_worst_flight_gives_its_rows_metrics_exactly() {
     // flight, 3 inputs, then the figures, success, error.
     let cells: Vec<&str> = row.split(',').collect();
     assert_eq!(cells[4..10], replayed[..], "flight {flight}: {row}");
-    assert_eq!(cells[3 + 1], cell(worst["max_dist"].as_f64()).as_str());
+    // The worst flight's listed |D| is its row's largest (to JSON's parsing, not exact).
+    let row_max = cells[4..6]
+        .iter()
+        .map(|c| c.parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    let listed = worst["max_dist"].as_f64().unwrap();
+    assert!(
+        (listed - row_max).abs() <= 1e-12 * row_max,
+        "{listed} vs {row}"
+    );
 }
 
 /// `igc sweep FILE` of a bad file: its stderr (it must fail, not panic).

@@ -78,7 +78,13 @@ fn check_parts(dirs: &[PathBuf]) -> Result<(Sweep, Vec<Part>), String> {
 }
 
 /// Joins the shards in `dirs` into `out`.
-pub fn merge(dirs: &[PathBuf], out: &Path, worst: usize, plots: bool) -> Result<(), String> {
+pub fn merge(
+    dirs: &[PathBuf],
+    out: &Path,
+    worst: usize,
+    plots: bool,
+    say: bool,
+) -> Result<(), String> {
     let (sweep, parts) = check_parts(dirs)?;
     if parts.iter().any(|p| p.dir == out) {
         return Err(format!("--out {}: is one of the shards", out.display()));
@@ -145,7 +151,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, worst: usize, plots: bool) -> Result<
     record["merged_from"] = json!(parts.iter().map(|p| &p.dir).collect::<Vec<_>>());
     // The shards' summed wall time: what the flights cost, wherever they flew.
     record["wall_time_s"] = json!(parts.iter().map(|p| p.wall_s).sum::<f64>());
-    finish(&sweep, out, worst, plots, &mut record, true)?;
+    finish(&sweep, out, worst, plots, &mut record, say)?;
     record["complete"] = json!(true);
     write_json(&out.join("sweep.json"), &record)
 }

@@ -49,6 +49,9 @@ enum SweepCommand {
         /// Skip the PNG figures.
         #[arg(long)]
         no_plots: bool,
+        /// No summary lines.
+        #[arg(long)]
+        quiet: bool,
     },
 }
 
@@ -85,9 +88,10 @@ pub fn main(args: SweepArgs) -> Result<i32, String> {
                 out,
                 worst,
                 no_plots,
+                quiet,
             }),
             _,
-        ) => merge::merge(&dirs, &out, worst, !no_plots).map(|()| 0),
+        ) => merge::merge(&dirs, &out, worst, !no_plots, !quiet).map(|()| 0),
         (None, Some(file)) => run_sweep(&file, &args.run),
         (None, None) => Err("igc sweep: give a sweep file (SWEEP.toml) or `merge DIR...`".into()),
     }

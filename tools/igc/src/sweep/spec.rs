@@ -150,7 +150,8 @@ pub struct Sweep {
 }
 
 /// `file:line: \`key\`: message`, the line being the one in `span` that sets the key's last
-/// part (`grid[0].values` is found at `values = ...`), else the span's first.
+/// part (`grid[0].values` is found at `values = ...`) in the table the span starts, else the
+/// span's first.
 fn at(
     file: &Path,
     text: &str,
@@ -159,11 +160,6 @@ fn at(
     message: impl std::fmt::Display,
 ) -> String {
     let start = span.start.min(text.len());
-    let end = if span.end > start {
-        span.end.min(text.len())
-    } else {
-        text.len()
-    };
     let leaf = key.rsplit('.').next().unwrap_or(key);
     let leaf = leaf.split('[').next().unwrap_or(leaf);
     let sets_leaf = |l: &str| {
@@ -177,7 +173,11 @@ fn at(
     };
     let mut offset = start;
     let mut found = start;
-    for l in text[start..end].split_inclusive('\n') {
+    // toml's span of a table is its header: the keys are on the lines up to the next header.
+    for (k, l) in text[start..].split_inclusive('\n').enumerate() {
+        if k > 0 && l.trim_start().starts_with('[') {
+            break;
+        }
         if sets_leaf(l) {
             found = offset;
             break;
@@ -227,9 +227,8 @@ impl Sweep {
         raw: SweepFile,
         scenario_text: Option<String>,
     ) -> Result<Sweep, String> {
-        let err = |span: std::ops::Range<usize>, key: &str, m: String| {
-            at(file, &text, span, key, m)
-        };
+        let err =
+            |span: std::ops::Range<usize>, key: &str, m: String| at(file, &text, span, key, m);
         let scenario_file = file
             .parent()
             .unwrap_or(Path::new(""))
