@@ -12,6 +12,9 @@ use plotters::prelude::*;
 use std::error::Error;
 use std::path::Path;
 
+/// What drawing a figure returns (plotters' errors differ by backend: boxed).
+type DrawResult = Result<(), Box<dyn Error>>;
+
 const FONT: &str = "sans-serif";
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const WIDTH: u32 = 1000;
@@ -166,7 +169,7 @@ impl Aggregates {
     pub fn draw(&self, out: &Path) -> Result<Vec<String>, String> {
         register_font()?;
         let mut files = Vec::new();
-        let mut draw = |name: String, f: &dyn Fn(&Path) -> Result<(), Box<dyn Error>>| {
+        let mut draw = |name: String, f: &dyn Fn(&Path) -> DrawResult| {
             let path = out.join(&name);
             f(&path).map_err(|e| format!("{}: {e}", path.display()))?;
             files.push(name);
@@ -183,7 +186,7 @@ impl Aggregates {
         Ok(files)
     }
 
-    fn success_figure(&self, path: &Path, d: usize) -> Result<(), Box<dyn Error>> {
+    fn success_figure(&self, path: &Path, d: usize) -> DrawResult {
         let b = &self.binnings[d];
         let points: Vec<(f64, f64, f64, f64, u64)> = (0..b.len())
             .filter(|&k| self.per_dim[d][k].n > 0)
@@ -232,7 +235,7 @@ impl Aggregates {
         Ok(())
     }
 
-    fn heat_figure(&self, path: &Path) -> Result<(), Box<dyn Error>> {
+    fn heat_figure(&self, path: &Path) -> DrawResult {
         let (nx, ny) = (self.binnings[0].len(), self.binnings[1].len());
         let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE)?;
@@ -288,7 +291,7 @@ impl Aggregates {
         Ok(())
     }
 
-    fn dist_figure(&self, path: &Path) -> Result<(), Box<dyn Error>> {
+    fn dist_figure(&self, path: &Path) -> DrawResult {
         let width = 1.0 / DIST_BINS_PER_DECADE;
         let used: Vec<usize> = (0..self.dist_hist.len())
             .filter(|&k| self.dist_hist[k] > 0)

@@ -39,6 +39,19 @@ pub struct Worst {
     pub replay: String,
 }
 
+/// A flight ranked among the worst.
+#[derive(Debug, Clone)]
+pub struct Ranked {
+    /// Its index in the sweep.
+    pub flight: u64,
+    /// Its largest `|D|` over the windows, m.
+    pub max_dist: Option<f64>,
+    /// Whether it kept the rule.
+    pub success: bool,
+    /// Its error, if any.
+    pub error: String,
+}
+
 /// A row as the report needs it.
 pub struct RowView {
     /// The flight's index.
@@ -56,7 +69,7 @@ pub fn read_rows(
     out: &Path,
     worst: usize,
     mut each: impl FnMut(&RowView),
-) -> Result<(Counts, Vec<(u64, Option<f64>, bool, String)>), String> {
+) -> Result<(Counts, Vec<Ranked>), String> {
     let path = out.join("flights.csv");
     let name = path.display();
     let mut reader = csv::Reader::from_path(&path).map_err(|e| format!("{name}: {e}"))?;
@@ -66,7 +79,7 @@ pub fn read_rows(
         .collect();
     let success_col = columns.len() - 2;
     let mut counts = Counts::default();
-    let mut kept: Vec<(u64, Option<f64>, bool, String)> = Vec::new();
+    let mut kept: Vec<Ranked> = Vec::new();
     for rec in reader.records() {
         let rec = rec.map_err(|e| format!("{name}: {e}"))?;
         let bad = |what: &str| {
@@ -100,11 +113,18 @@ pub fn read_rows(
             max_dist,
             success,
         });
-        kept.push((flight, max_dist, success, error));
+        kept.push(Ranked {
+            flight,
+            max_dist,
+            success,
+            error,
+        });
         // Worst first: no distance (an error) ranks above any distance.
         kept.sort_by(|a, b| {
             let key = |d: Option<f64>| d.unwrap_or(f64::INFINITY);
-            key(b.1).total_cmp(&key(a.1)).then(a.0.cmp(&b.0))
+            key(b.max_dist)
+                .total_cmp(&key(a.max_dist))
+                .then(a.flight.cmp(&b.flight))
         });
         kept.truncate(worst);
     }
@@ -112,17 +132,14 @@ pub fn read_rows(
 }
 
 /// Writes `out/replay/flight-N.toml` for each of `worst` and says how to replay it.
-pub fn write_replays(
-    sweep: &Sweep,
-    out: &Path,
-    worst: &[(u64, Option<f64>, bool, String)],
-) -> Result<Vec<Worst>, String> {
+pub fn write_replays(sweep: &Sweep, out: &Path, worst: &[Ranked]) -> Result<Vec<Worst>, String> {
     let dir = out.join("replay");
     if !worst.is_empty() {
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
     let mut listed = Vec::new();
-    for (flight, max_dist, success, error) in worst {
+    for r in worst {
+        let flight = &r.flight;
         let inputs = sweep.inputs(*flight);
         let doc = sweep.document(&inputs)?;
         let path = dir.join(format!("flight-{flight}.toml"));
@@ -145,9 +162,9 @@ pub fn write_replays(
         std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
         listed.push(Worst {
             flight: *flight,
-            max_dist: *max_dist,
-            success: *success,
-            error: error.clone(),
+            max_dist: r.max_dist,
+            success: r.success,
+            error: r.error.clone(),
             scenario: path,
             replay,
         });
