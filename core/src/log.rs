@@ -216,9 +216,10 @@ impl Layout {
         }
     }
 
-    /// The columns of a scenario's vehicle.
+    /// The columns of a scenario's simulated vehicle (its rotors are the plant's: `[plant]`
+    /// over `[vehicle]`).
     pub fn from_scenario(sc: &crate::scenario::Scenario) -> Layout {
-        Layout::for_rotors(sc.vehicle.built().rotors.as_ref().map(|r| r.count()))
+        Layout::for_rotors(sc.plant.built().rotors.as_ref().map(|r| r.count()))
     }
 
     /// Indices into [`COLUMNS`] of the columns written, in order.

@@ -242,3 +242,27 @@ fn the_gusts_scenario_flies_its_curve_with_mismatch_wind_and_a_sine_torque() {
     let d = max_dist(&rows, 10.0, 50.0).max(max_dist(&rows, 70.0, 100.0));
     assert!(d < 0.02, "|D| {d} m");
 }
+
+/// Rotors the controller does not know of: an ideal actuator believed, a quad X flown. The log
+/// has the plant's rotor columns, and they carry its rotor forces.
+#[test]
+fn a_plant_with_rotors_the_controller_does_not_know_of_logs_its_rotors() {
+    let text = shipped_text("paper-simulink").replacen("duration = 100.0", "duration = 1.0", 1);
+    let sc = parse(&format!(
+        "{text}\n[plant.rotors]\npreset = \"quad_x\"\narm_length = 0.17\n\
+         yaw_moment_per_force = 0.016\nforce_max = 5.0\n"
+    ));
+    assert!(sc.vehicle.built().rotors.is_none());
+    let header = Layout::from_scenario(&sc).header();
+    assert_eq!(
+        &header[header.len() - 5..],
+        &["f1", "f2", "f3", "f4", "sat"]
+    );
+    let last = *fly(&sc).last().unwrap();
+    let total: f64 = last.rotor_forces[..4].iter().sum();
+    assert!(
+        total > 1.0 && last.rotor_forces[4] == 0.0,
+        "{:?}",
+        last.rotor_forces
+    );
+}

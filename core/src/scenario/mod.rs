@@ -1,4 +1,5 @@
-//! Scenario files (TOML): vehicle, curve, obstacles, gains, rates, disturbances, initial state.
+//! Scenario files (TOML): vehicle, plant, wind, curve, obstacles, gains, rates, disturbances,
+//! initial state.
 //!
 //! Parsed once: [`Scenario::from_file`] reads the file into a [`ScenarioSpec`] (the format, in
 //! [`crate::spec`]; unknown keys are rejected there), then [`Scenario::from_spec`] checks the
