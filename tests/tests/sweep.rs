@@ -107,6 +107,13 @@ fn shards_merged_equal_one_run_byte_for_byte_and_one_thread_equals_two() {
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     ok(&sweep(&args));
     assert_eq!(read(&merged.join("flights.csv")), rows, "4 shards merged");
+    let parquet = std::fs::read(whole.join("flights.parquet")).unwrap();
+    assert!(parquet.starts_with(b"PAR1") && parquet.ends_with(b"PAR1"));
+    assert_eq!(
+        std::fs::read(merged.join("flights.parquet")).unwrap(),
+        parquet,
+        "the merged Parquet file"
+    );
     let record = json(&merged.join("sweep.json"));
     assert_eq!(record["flights"]["flights"], 12);
     assert_eq!(record["complete"], true);

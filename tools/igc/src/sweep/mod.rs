@@ -1,6 +1,6 @@
 //! `igc sweep SWEEP.toml --out DIR`: many flights of one scenario with keys varied (grids and
 //! seeded random draws), all in-process on every core; one row per flight in `flights.csv`,
-//! the run in `sweep.json`, the worst flights as plain scenarios in `replay/`, and figures.
+//! (and `flights.parquet`), the run in `sweep.json`, the worst flights as plain scenarios in `replay/`, and figures.
 //! `igc sweep merge DIR... --out DIR` joins the shards of `--shard K/N` runs into the same
 //! files as one run. The book's chapter "Sweeps" has the file format and the commands.
 
@@ -9,6 +9,7 @@ mod figures;
 mod flight;
 mod keys;
 mod merge;
+mod parquet_out;
 mod record;
 mod report;
 mod run;

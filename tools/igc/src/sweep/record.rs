@@ -3,6 +3,7 @@
 
 use super::figures;
 use super::flight;
+use super::parquet_out;
 use super::report;
 use super::shard::Shard;
 use super::spec::Sweep;
@@ -63,6 +64,7 @@ pub fn finish(
     let mut agg = figures::Aggregates::new(sweep);
     let (counts, worst) = report::read_rows(sweep, out, worst, |r| agg.push(sweep, r))?;
     let listed = report::write_replays(sweep, out, &worst)?;
+    parquet_out::write(sweep, out)?;
     let files = if plots { agg.draw(out)? } else { Vec::new() };
     let wall = record["wall_time_s"].as_f64().unwrap_or(0.0);
     record["flights"] = serde_json::to_value(&counts).unwrap_or_default();
