@@ -168,8 +168,9 @@ impl Drop for Running {
 #[test]
 fn interrupted_and_resumed_equals_one_run() {
     let dir = out_dir("sweep-resume");
-    // 150 flights: long enough to be stopped part way on any machine this runs on.
-    let file = small_sweep(&dir, "s.toml", 50, "");
+    // 300 flights: long enough to be stopped part way on any machine this runs on (rows
+    // reach the file in blocks of the writer's buffer, about 50 rows, or every second).
+    let file = small_sweep(&dir, "s.toml", 100, "");
     let whole = dir.join("whole");
     ok(&sweep(&[s(&file), "--out", s(&whole)]));
     let cut = dir.join("cut");
@@ -200,7 +201,7 @@ fn interrupted_and_resumed_equals_one_run() {
     let status = run.0.wait().unwrap();
     assert_eq!(status.code(), Some(130), "exit after Ctrl-C");
     let kept = read(&csv).lines().count() - 1;
-    assert!(kept < 150, "the run finished before the interruption");
+    assert!(kept < 300, "the run finished before the interruption");
     assert_eq!(json(&cut.join("sweep.json"))["complete"], false);
     ok(&sweep(&[s(&file), "--out", s(&cut), "--resume"]));
     assert_eq!(
