@@ -107,6 +107,13 @@ fn shards_merged_equal_one_run_byte_for_byte_and_one_thread_equals_two() {
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     ok(&sweep(&args));
     assert_eq!(read(&merged.join("flights.csv")), rows, "4 shards merged");
+    let parquet = std::fs::read(whole.join("flights.parquet")).unwrap();
+    assert!(parquet.starts_with(b"PAR1") && parquet.ends_with(b"PAR1"));
+    assert_eq!(
+        std::fs::read(merged.join("flights.parquet")).unwrap(),
+        parquet,
+        "the merged Parquet file"
+    );
     let record = json(&merged.join("sweep.json"));
     assert_eq!(record["flights"]["flights"], 12);
     assert_eq!(record["complete"], true);
@@ -161,8 +168,9 @@ impl Drop for Running {
 #[test]
 fn interrupted_and_resumed_equals_one_run() {
     let dir = out_dir("sweep-resume");
-    // 150 flights: long enough to be stopped part way on any machine this runs on.
-    let file = small_sweep(&dir, "s.toml", 50, "");
+    // 300 flights: long enough to be stopped part way on any machine this runs on (rows
+    // reach the file in blocks of the writer's buffer, about 50 rows, or every second).
+    let file = small_sweep(&dir, "s.toml", 100, "");
     let whole = dir.join("whole");
     ok(&sweep(&[s(&file), "--out", s(&whole)]));
     let cut = dir.join("cut");
@@ -193,7 +201,7 @@ fn interrupted_and_resumed_equals_one_run() {
     let status = run.0.wait().unwrap();
     assert_eq!(status.code(), Some(130), "exit after Ctrl-C");
     let kept = read(&csv).lines().count() - 1;
-    assert!(kept < 150, "the run finished before the interruption");
+    assert!(kept < 300, "the run finished before the interruption");
     assert_eq!(json(&cut.join("sweep.json"))["complete"], false);
     ok(&sweep(&[s(&file), "--out", s(&cut), "--resume"]));
     assert_eq!(
