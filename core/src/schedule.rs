@@ -19,7 +19,7 @@ impl Schedule {
     /// The schedule of `sc`'s `[rates]` and `duration`.
     pub fn from_scenario(sc: &Scenario) -> Schedule {
         Schedule {
-            dt: 1.0 / sc.rates.plant_hz,
+            dt: sc.rates.plant_dt(),
             divider: sc.rates.outer_divider(),
             steps: (sc.duration * sc.rates.plant_hz).round() as u64,
             log_every: sc.rates.log_every as u64,

@@ -682,6 +682,11 @@ impl Default for RatesSpec {
 }
 
 impl RatesSpec {
+    /// Plant period, s.
+    pub fn plant_dt(&self) -> f64 {
+        1.0 / self.plant_hz
+    }
+
     /// Plant steps per outer step.
     pub fn outer_divider(&self) -> u64 {
         (self.plant_hz / self.outer_hz).round() as u64

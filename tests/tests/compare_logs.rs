@@ -55,7 +55,11 @@ fn bad_arguments_are_refused_with_what_is_wrong() {
     assert!(text(&usage).contains("Usage"), "{}", text(&usage));
     let not_igc = compare_logs(&["/nonexistent/igc".as_ref(), "/tmp".as_ref()]);
     assert_eq!(not_igc.status.code(), Some(2));
-    assert!(text(&not_igc).contains("/nonexistent/igc"), "{}", text(&not_igc));
+    assert!(
+        text(&not_igc).contains("/nonexistent/igc"),
+        "{}",
+        text(&not_igc)
+    );
     let no_base = compare_logs(&[igc().as_os_str(), "/nonexistent/base".as_ref()]);
     assert_eq!(no_base.status.code(), Some(2));
     assert!(

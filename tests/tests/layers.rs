@@ -656,7 +656,9 @@ const CORE_FLOORS: &[(&str, &[&str])] = &[
     ),
     (
         "laws",
-        &["curve", "obstacle", "plant", "field", "control", "failsafe"],
+        &[
+            "curve", "obstacle", "wind", "plant", "field", "control", "failsafe",
+        ],
     ),
     ("scenario", &["scenario", "schedule", "scene", "testing"]),
     ("tuning", &["tuning"]),

@@ -113,7 +113,7 @@ impl Air {
         if drag == nalgebra::Vector3::zeros() {
             return None;
         }
-        let dt = crate::schedule::Schedule::from_scenario(sc).dt;
+        let dt = sc.rates.plant_dt();
         let wind = WindParams::from_scenario(sc).map(|p| Wind::new(&p, dt));
         Some(Air::new(drag, wind))
     }
