@@ -61,69 +61,7 @@ enum Command {
         points: PathBuf,
     },
     /// Start the process set (plant, guidance, outer, inner, recorder) over iceoryx2.
-    Launch {
-        scenario: PathBuf,
-        #[arg(long, value_enum, default_value_t = igc_runtime::args::Clock::Lockstep)]
-        clock: igc_runtime::args::Clock,
-        #[arg(long)]
-        duration: Option<f64>,
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
-        /// Run id (default: derived from the launcher's pid).
-        #[arg(long)]
-        run_id: Option<String>,
-        /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
-        #[arg(long, value_parser = parse_pin)]
-        pin: Vec<(String, usize)>,
-        /// No default pins (lockstep: control processes on cpu 0, recorder on cpu 1): with two
-        /// cores or more the lockstep hops then spin instead of waking each other.
-        #[arg(long)]
-        no_pin: bool,
-        /// Seconds a process waits for an input before it gives up (at most 3600).
-        #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
-        input_timeout: f64,
-        #[arg(long)]
-        no_plots: bool,
-        /// Real time without SCHED_FIFO priorities.
-        #[arg(long)]
-        no_rt: bool,
-        /// The plant slot: `sim` (igc-plant) or `hil` (igc-hil, the MAVLink bridge).
-        #[arg(long, value_enum, default_value_t = launch::PlantKind::Sim)]
-        plant: launch::PlantKind,
-        /// With `--plant hil`: the MAVLink link (default tcpout:127.0.0.1:4560).
-        #[arg(long)]
-        link: Option<String>,
-        /// Ground-station telemetry (igc-gcs), off by default; ADDR defaults to
-        /// udpout:127.0.0.1:14550 (QGroundControl, MAVProxy).
-        #[arg(long, num_args = 0..=1, default_missing_value = "udpout:127.0.0.1:14550", value_name = "ADDR")]
-        telemetry: Option<String>,
-        /// Live view: the recorder serves the channels of `run.mcap` over the Foxglove
-        /// WebSocket protocol while the set flies, off by default; HOST:PORT defaults to
-        /// 127.0.0.1:8765 (port 0: a free one, which the recorder prints).
-        #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "HOST:PORT")]
-        foxglove: Option<String>,
-        /// One part of a set split across two hosts: `vehicle` (plant or bridge, inner loop)
-        /// or `ground` (guidance, outer loop, recorder, telemetry), each with its Zenoh gateway;
-        /// needs --zenoh and the same --run-id on both parts.
-        #[arg(long, value_enum, requires = "zenoh")]
-        part: Option<igc_runtime::part::Part>,
-        /// With --part: the Zenoh endpoint of the link, e.g. tcp/10.0.0.2:7447. The vehicle
-        /// part listens there (only there), the ground part connects to it.
-        #[arg(long, requires = "part", value_name = "ENDPOINT")]
-        zenoh: Option<String>,
-        /// With --part: seconds to wait for the other part before giving up (1 to 3600).
-        #[arg(long, default_value_t = 60.0, requires = "part", value_parser = parse_part_wait)]
-        part_wait: f64,
-        /// With --part: mutual TLS on the link, from DIR/ca.pem (the CA that signed both parts'
-        /// certificates), DIR/cert.pem and DIR/key.pem (this part's; `chmod 600`); the
-        /// endpoint is then tls/HOST:PORT.
-        #[arg(long, requires = "part", value_name = "DIR")]
-        tls: Option<PathBuf>,
-        /// With --part ground: join the running vehicle part of --run-id again (after the ground
-        /// part was lost): no start handshake, the recorder appends to the log in --out.
-        #[arg(long, requires = "part")]
-        join: bool,
-    },
+    Launch(LaunchCli),
     /// The set in real time against cyclictest, idle and under load, with one-hop IPC baselines.
     RtBench {
         #[arg(default_value = "scenarios/paper-simulink.toml")]
@@ -165,6 +103,105 @@ enum Command {
     },
 }
 
+/// `igc launch`'s flags.
+#[derive(clap::Args)]
+pub struct LaunchCli {
+    pub scenario: PathBuf,
+    #[arg(long, value_enum, default_value_t = igc_runtime::args::Clock::Lockstep)]
+    pub clock: igc_runtime::args::Clock,
+    #[arg(long)]
+    pub duration: Option<f64>,
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// Run id (default: derived from the launcher's pid).
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Pin a process to a cpu, e.g. `--pin plant=0 --pin recorder=1`.
+    #[arg(long, value_parser = parse_pin)]
+    pub pin: Vec<(String, usize)>,
+    /// No default pins (lockstep: control processes on cpu 0, recorder on cpu 1): with two
+    /// cores or more the lockstep hops then spin instead of waking each other.
+    #[arg(long)]
+    pub no_pin: bool,
+    /// Seconds a process waits for an input before it gives up (at most 3600).
+    #[arg(long, default_value_t = 5.0, value_parser = parse_input_timeout)]
+    pub input_timeout: f64,
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Real time without SCHED_FIFO priorities.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// The plant slot: `sim` (igc-plant) or `hil` (igc-hil, the MAVLink bridge).
+    #[arg(long, value_enum, default_value_t = launch::PlantKind::Sim)]
+    pub plant: launch::PlantKind,
+    /// With `--plant hil`: the MAVLink link (default tcpout:127.0.0.1:4560).
+    #[arg(long)]
+    pub link: Option<String>,
+    /// Ground-station telemetry (igc-gcs), off by default; ADDR defaults to
+    /// udpout:127.0.0.1:14550 (QGroundControl, MAVProxy).
+    #[arg(long, num_args = 0..=1, default_missing_value = "udpout:127.0.0.1:14550", value_name = "ADDR")]
+    pub telemetry: Option<String>,
+    /// Live view: the recorder serves the channels of `run.mcap` over the Foxglove
+    /// WebSocket protocol while the set flies, off by default; HOST:PORT defaults to
+    /// 127.0.0.1:8765 (port 0: a free one, which the recorder prints).
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "HOST:PORT")]
+    pub foxglove: Option<String>,
+    /// One part of a set split across two hosts: `vehicle` (plant or bridge, inner loop)
+    /// or `ground` (guidance, outer loop, recorder, telemetry), each with its Zenoh gateway;
+    /// needs --zenoh and the same --run-id on both parts.
+    #[arg(long, value_enum, requires = "zenoh")]
+    pub part: Option<igc_runtime::part::Part>,
+    /// With --part: the Zenoh endpoint of the link, e.g. tcp/10.0.0.2:7447. The vehicle
+    /// part listens there (only there), the ground part connects to it.
+    #[arg(long, requires = "part", value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
+    /// With --part: seconds to wait for the other part before giving up (1 to 3600).
+    #[arg(long, default_value_t = 60.0, requires = "part", value_parser = parse_part_wait)]
+    pub part_wait: f64,
+    /// With --part: mutual TLS on the link, from DIR/ca.pem (the CA that signed both parts'
+    /// certificates), DIR/cert.pem and DIR/key.pem (this part's; `chmod 600`); the
+    /// endpoint is then tls/HOST:PORT.
+    #[arg(long, requires = "part", value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// With --part ground: join the running vehicle part of --run-id again (after the ground
+    /// part was lost): no start handshake, the recorder appends to the log in --out.
+    #[arg(long, requires = "part")]
+    pub join: bool,
+}
+
+impl LaunchCli {
+    /// Checks the scenario, then runs the set; the launcher's exit code.
+    fn run(self) -> Result<i32, Box<dyn std::error::Error>> {
+        load(&self.scenario, self.duration)?;
+        launch::run(launch::LaunchArgs {
+            scenario: self.scenario,
+            clock: self.clock,
+            duration: self.duration,
+            out: self.out,
+            run_id: self.run_id,
+            pins: self.pin,
+            no_pin: self.no_pin,
+            input_timeout: self.input_timeout,
+            plots: !self.no_plots,
+            rt: !self.no_rt,
+            plant: self.plant,
+            link: self.link,
+            telemetry: self.telemetry,
+            foxglove: self.foxglove,
+            split: self
+                .part
+                .zip(self.zenoh)
+                .map(|(part, endpoint)| launch::Split {
+                    part,
+                    endpoint,
+                    wait: std::time::Duration::from_secs_f64(self.part_wait),
+                    join: self.join,
+                    tls: self.tls,
+                }),
+        })
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -184,51 +221,7 @@ fn main() {
         } => rtbench::run(&scenario, duration, &out, idle_only),
         Command::HopBench(args) => rtbench::hop::run(&args),
         Command::HopPeer(args) => rtbench::peer::run(&args),
-        Command::Launch {
-            scenario,
-            clock,
-            duration,
-            out,
-            run_id,
-            pin,
-            no_pin,
-            input_timeout,
-            no_plots,
-            no_rt,
-            plant,
-            link,
-            telemetry,
-            foxglove,
-            part,
-            zenoh,
-            part_wait,
-            join,
-            tls,
-        } => match load(&scenario, duration).and_then(|_| {
-            launch::run(launch::LaunchArgs {
-                scenario,
-                clock,
-                duration,
-                out,
-                run_id,
-                pins: pin,
-                no_pin,
-                input_timeout,
-                plots: !no_plots,
-                rt: !no_rt,
-                plant,
-                link,
-                telemetry,
-                foxglove,
-                split: part.zip(zenoh).map(|(part, endpoint)| launch::Split {
-                    part,
-                    endpoint,
-                    wait: std::time::Duration::from_secs_f64(part_wait),
-                    join,
-                    tls,
-                }),
-            })
-        }) {
+        Command::Launch(args) => match args.run() {
             Ok(code) => std::process::exit(code),
             Err(e) => Err(e),
         },

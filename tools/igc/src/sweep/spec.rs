@@ -227,99 +227,14 @@ impl Sweep {
         raw: SweepFile,
         scenario_text: Option<String>,
     ) -> Result<Sweep, String> {
-        let err =
-            |span: std::ops::Range<usize>, key: &str, m: String| at(file, &text, span, key, m);
-        let scenario_file = file
-            .parent()
-            .unwrap_or(Path::new(""))
-            .join(raw.scenario.get_ref());
-        // The base must load on its own: its errors are the scenario file's.
-        let scenario_text = match scenario_text {
-            Some(t) => t,
-            None => std::fs::read_to_string(&scenario_file).map_err(|e| {
-                err(
-                    raw.scenario.span(),
-                    "scenario",
-                    format!("{}: cannot read: {e}", scenario_file.display()),
-                )
-            })?,
-        };
-        Scenario::from_str_at(&scenario_text, &scenario_file).map_err(|e| e.to_string())?;
-        let mut base = Value::Table(
-            scenario_text
-                .parse::<toml::Table>()
-                .map_err(|e| format!("{}: {}", scenario_file.display(), e.message()))?,
-        );
-        if let Some(set) = &raw.set {
-            let mut leaves = Vec::new();
-            flatten("", set.get_ref(), &mut leaves);
-            for (key, value) in leaves {
-                let path =
-                    KeyPath::parse(&key).map_err(|m| err(set.span(), &format!("set.{key}"), m))?;
-                path.set(&mut base, value)
-                    .map_err(|m| err(set.span(), &format!("set.{key}"), m))?;
-            }
-            let fixed = load(&base).map_err(|m| err(set.span(), "set", m))?;
-            drop(fixed);
-        }
-        let mut dims = Vec::new();
-        for (i, g) in raw.grid.iter().enumerate() {
-            let name = format!("grid[{i}]");
-            let d = grid_dimension(g.get_ref(), &base)
-                .map_err(|(k, m)| err(g.span(), &format!("{name}.{k}"), m))?;
-            dims.push((g.span(), name, d));
-        }
-        for (i, r) in raw.random.iter().enumerate() {
-            let name = format!("random[{i}]");
-            let d = random_dimension(r.get_ref(), &base)
-                .map_err(|(k, m)| err(r.span(), &format!("{name}.{k}"), m))?;
-            dims.push((r.span(), name, d));
-        }
-        for (j, (span, name, d)) in dims.iter().enumerate() {
-            if let Some((_, other, _)) = dims[..j].iter().find(|(_, _, e)| e.key.overlaps(&d.key)) {
-                return Err(err(
-                    span.clone(),
-                    &format!("{name}.key"),
-                    format!(
-                        "{:?} is also varied by {other}: one key, one dimension",
-                        d.key.as_str()
-                    ),
-                ));
-            }
-            check_key_exists(d, &base).map_err(|m| err(span.clone(), &format!("{name}.key"), m))?;
-        }
-        let n_random = raw.random.len();
-        let draws = match &raw.draws {
-            None => 1,
-            Some(d) if *d.get_ref() == 0 => {
-                return Err(err(d.span(), "draws", "must be at least 1".into()))
-            }
-            Some(d) if *d.get_ref() > 1 && n_random == 0 => {
-                return Err(err(
-                    d.span(),
-                    "draws",
-                    format!("{} draws without a [[random]] dimension would fly every grid point {} times alike", d.get_ref(), d.get_ref()),
-                ))
-            }
-            Some(d) => *d.get_ref(),
-        };
-        let grid_points = dims.iter().try_fold(1u64, |n, (_, _, d)| match &d.values {
-            Values::Grid(v) => n.checked_mul(v.len() as u64),
-            Values::Random(_) => Some(n),
-        });
-        let flights = grid_points
-            .and_then(|g| g.checked_mul(draws))
-            .filter(|n| *n <= MAX_FLIGHTS)
-            .ok_or_else(|| {
-                format!(
-                    "{}: the grid's product times `draws` is more than {MAX_FLIGHTS} flights",
-                    file.display()
-                )
-            })?;
+        let (scenario_file, scenario_text, base) = base_of(file, &text, &raw, scenario_text)?;
+        let dims = dimensions(file, &text, &raw, &base)?;
+        let draws = draws_of(file, &text, &raw)?;
+        let flights = flights_of(file, &dims, draws)?;
         let base_sc = load(&base).map_err(|m| format!("{}: {m}", scenario_file.display()))?;
         let (windows, capture_dist) = metrics(&raw.metrics, &base_sc).map_err(|(k, m)| {
             let span = raw.metrics.as_ref().map_or(0..0, |m| m.span());
-            err(span, &format!("metrics.{k}"), m)
+            at(file, &text, span, &format!("metrics.{k}"), m)
         })?;
         Ok(Sweep {
             file: file.to_path_buf(),
@@ -329,7 +244,7 @@ impl Sweep {
             base,
             seed: raw.seed,
             draws,
-            dims: dims.into_iter().map(|(_, _, d)| d).collect(),
+            dims,
             windows,
             capture_dist,
             success: raw.success,
@@ -394,6 +309,126 @@ fn apply(d: &Dimension, base: &Value, doc: &mut Value, value: Value) -> Result<(
         }
     };
     d.key.set(doc, value)
+}
+
+/// The base scenario's file, text and document with the sweep's `[set]` applied; the base must
+/// load on its own (its errors are the scenario file's), and with `[set]` too.
+fn base_of(
+    file: &Path,
+    text: &str,
+    raw: &SweepFile,
+    scenario_text: Option<String>,
+) -> Result<(PathBuf, String, Value), String> {
+    let err = |span: std::ops::Range<usize>, key: &str, m: String| at(file, text, span, key, m);
+    let scenario_file = file
+        .parent()
+        .unwrap_or(Path::new(""))
+        .join(raw.scenario.get_ref());
+    let scenario_text = match scenario_text {
+        Some(t) => t,
+        None => std::fs::read_to_string(&scenario_file).map_err(|e| {
+            err(
+                raw.scenario.span(),
+                "scenario",
+                format!("{}: cannot read: {e}", scenario_file.display()),
+            )
+        })?,
+    };
+    Scenario::from_str_at(&scenario_text, &scenario_file).map_err(|e| e.to_string())?;
+    let mut base = Value::Table(
+        scenario_text
+            .parse::<toml::Table>()
+            .map_err(|e| format!("{}: {}", scenario_file.display(), e.message()))?,
+    );
+    if let Some(set) = &raw.set {
+        let mut leaves = Vec::new();
+        flatten("", set.get_ref(), &mut leaves);
+        for (key, value) in leaves {
+            let path =
+                KeyPath::parse(&key).map_err(|m| err(set.span(), &format!("set.{key}"), m))?;
+            path.set(&mut base, value)
+                .map_err(|m| err(set.span(), &format!("set.{key}"), m))?;
+        }
+        load(&base).map_err(|m| err(set.span(), "set", m))?;
+    }
+    Ok((scenario_file, scenario_text, base))
+}
+
+/// The grid's and the draws' dimensions, in that order, each on a key of the base that no
+/// other dimension varies.
+fn dimensions(
+    file: &Path,
+    text: &str,
+    raw: &SweepFile,
+    base: &Value,
+) -> Result<Vec<Dimension>, String> {
+    let err = |span: std::ops::Range<usize>, key: &str, m: String| at(file, text, span, key, m);
+    let mut dims = Vec::new();
+    for (i, g) in raw.grid.iter().enumerate() {
+        let name = format!("grid[{i}]");
+        let d = grid_dimension(g.get_ref(), base)
+            .map_err(|(k, m)| err(g.span(), &format!("{name}.{k}"), m))?;
+        dims.push((g.span(), name, d));
+    }
+    for (i, r) in raw.random.iter().enumerate() {
+        let name = format!("random[{i}]");
+        let d = random_dimension(r.get_ref(), base)
+            .map_err(|(k, m)| err(r.span(), &format!("{name}.{k}"), m))?;
+        dims.push((r.span(), name, d));
+    }
+    for (j, (span, name, d)) in dims.iter().enumerate() {
+        if let Some((_, other, _)) = dims[..j].iter().find(|(_, _, e)| e.key.overlaps(&d.key)) {
+            return Err(err(
+                span.clone(),
+                &format!("{name}.key"),
+                format!(
+                    "{:?} is also varied by {other}: one key, one dimension",
+                    d.key.as_str()
+                ),
+            ));
+        }
+        check_key_exists(d, base).map_err(|m| err(span.clone(), &format!("{name}.key"), m))?;
+    }
+    Ok(dims.into_iter().map(|(_, _, d)| d).collect())
+}
+
+/// `draws`: 1 when absent; more than one only with a `[[random]]` dimension.
+fn draws_of(file: &Path, text: &str, raw: &SweepFile) -> Result<u64, String> {
+    match &raw.draws {
+        None => Ok(1),
+        Some(d) if *d.get_ref() == 0 => {
+            Err(at(file, text, d.span(), "draws", "must be at least 1"))
+        }
+        Some(d) if *d.get_ref() > 1 && raw.random.is_empty() => Err(at(
+            file,
+            text,
+            d.span(),
+            "draws",
+            format!(
+                "{} draws without a [[random]] dimension would fly every grid point {} times alike",
+                d.get_ref(),
+                d.get_ref()
+            ),
+        )),
+        Some(d) => Ok(*d.get_ref()),
+    }
+}
+
+/// The grid's product times `draws`, at most [`MAX_FLIGHTS`].
+fn flights_of(file: &Path, dims: &[Dimension], draws: u64) -> Result<u64, String> {
+    let grid_points = dims.iter().try_fold(1u64, |n, d| match &d.values {
+        Values::Grid(v) => n.checked_mul(v.len() as u64),
+        Values::Random(_) => Some(n),
+    });
+    grid_points
+        .and_then(|g| g.checked_mul(draws))
+        .filter(|n| *n <= MAX_FLIGHTS)
+        .ok_or_else(|| {
+            format!(
+                "{}: the grid's product times `draws` is more than {MAX_FLIGHTS} flights",
+                file.display()
+            )
+        })
 }
 
 /// A scenario document parsed into a checked scenario; the error says which key is wrong.
