@@ -135,15 +135,7 @@ impl OuterParams {
 /// Steps 1-2: from the state and the field to thrust and desired attitude.
 #[derive(Debug, Clone)]
 pub struct OuterLoop {
-    gains: OuterGains,
-    mass: f64,
-    g: f64,
-    yaw: YawSpec,
-    /// rad
-    max_tilt: f64,
-    min_accel: f64,
-    max_thrust: f64,
-    max_field_rate: f64,
+    params: OuterParams,
     /// `z_vI`, m.
     z_vi: Vector3<f64>,
     last_dir: Vector3<f64>,
@@ -180,25 +172,8 @@ pub struct Setpoint {
 impl OuterLoop {
     /// The outer loop at rest (no integral, vertical thrust axis, no previous attitude).
     pub fn new(params: OuterParams) -> OuterLoop {
-        let OuterParams {
-            gains,
-            mass,
-            g,
-            yaw,
-            max_tilt,
-            min_accel,
-            max_thrust,
-            max_field_rate,
-        } = params;
         OuterLoop {
-            gains,
-            mass,
-            g,
-            yaw,
-            max_tilt,
-            min_accel,
-            max_thrust,
-            max_field_rate,
+            params,
             z_vi: Vector3::zeros(),
             last_dir: Vector3::z(),
             last: None,
@@ -208,17 +183,14 @@ impl OuterLoop {
     /// Takes retuned gains and limits (`crate::tuning`), keeping `z_vI` and the last thrust
     /// direction.
     pub fn retune(&mut self, params: OuterParams) {
-        self.gains = params.gains;
-        self.yaw = params.yaw;
-        self.max_tilt = params.max_tilt;
-        self.min_accel = params.min_accel;
-        self.max_thrust = params.max_thrust;
-        self.max_field_rate = params.max_field_rate;
+        // Mass and gravity are the airframe's, not tunable.
+        let (mass, g) = (self.params.mass, self.params.g);
+        self.params = OuterParams { mass, g, ..params };
     }
 
     /// The gains in force.
     pub fn gains(&self) -> &OuterGains {
-        &self.gains
+        &self.params.gains
     }
 
     /// The velocity integral `z_vI`, m.
@@ -228,21 +200,21 @@ impl OuterLoop {
 
     /// `V_{p,v} = k_p V_p + 1/2 k_vI |z_vI|^2 + 1/2 |z_v|^2`.
     pub fn lyapunov(&self, z_p: &Vector3<f64>, z_v: &Vector3<f64>, z_vi: &Vector3<f64>) -> f64 {
-        0.5 * (self.gains.k_p * z_p.norm_squared()
-            + self.gains.k_vi * z_vi.norm_squared()
+        0.5 * (self.params.gains.k_p * z_p.norm_squared()
+            + self.params.gains.k_vi * z_vi.norm_squared()
             + z_v.norm_squared())
     }
 
     /// Thrust axis from `a` with the tilt limit and the hold below `min_accel`.
     fn thrust_direction(&mut self, a: &Vector3<f64>, flags: &mut u8) -> Vector3<f64> {
         let n = a.norm();
-        if n.is_nan() || n < self.min_accel {
+        if n.is_nan() || n < self.params.min_accel {
             *flags |= flags::DIRECTION_HELD;
             return self.last_dir;
         }
         let mut dir = a / n;
         let tilt = dir.z.clamp(-1.0, 1.0).acos();
-        if tilt > self.max_tilt {
+        if tilt > self.params.max_tilt {
             *flags |= flags::TILT_LIMITED;
             let horizontal = dir.xy();
             let h = if horizontal.norm() > 1e-9 {
@@ -256,7 +228,7 @@ impl OuterLoop {
                     nalgebra::Vector2::x()
                 }
             };
-            let (s, c) = self.max_tilt.sin_cos();
+            let (s, c) = self.params.max_tilt.sin_cos();
             dir = Vector3::new(h.x * s, h.y * s, c);
         }
         self.last_dir = dir;
@@ -289,27 +261,30 @@ impl OuterLoop {
         let z_v = x.v - field.f;
         let mut f_dot = field.df_dp * x.v + field.df_dt;
         let rate = f_dot.norm();
-        if rate > self.max_field_rate {
-            f_dot *= self.max_field_rate / rate;
+        if rate > self.params.max_field_rate {
+            f_dot *= self.params.max_field_rate / rate;
             fl |= flags::FIELD_RATE_BOUNDED;
         }
         let z_vi = self.z_vi;
-        let g = &self.gains;
-        let a = Vector3::new(0.0, 0.0, self.g) + f_dot - g.k_v * z_v - g.k_vi * z_vi - g.k_p * z_p;
+        let g = &self.params.gains;
+        let a = Vector3::new(0.0, 0.0, self.params.g) + f_dot
+            - g.k_v * z_v
+            - g.k_vi * z_vi
+            - g.k_p * z_p;
         let v_pv = self.lyapunov(&z_p, &z_v, &z_vi);
         // Integral state z_vI = int z_v dt (forward Euler, at the outer rate).
         self.z_vi += z_v * dt;
         let k_b = x.o.transform_vector(&Vector3::z());
-        let mut thrust = self.mass * a.dot(&k_b);
-        if thrust.is_nan() || thrust < 0.0 || thrust > self.max_thrust {
-            thrust = thrust.clamp(0.0, self.max_thrust);
+        let mut thrust = self.params.mass * a.dot(&k_b);
+        if thrust.is_nan() || thrust < 0.0 || thrust > self.params.max_thrust {
+            thrust = thrust.clamp(0.0, self.params.max_thrust);
             if thrust.is_nan() {
                 thrust = 0.0;
             }
             fl |= flags::THRUST_CLAMPED;
         }
         let dir = self.thrust_direction(&a, &mut fl);
-        let psi_d = match self.yaw {
+        let psi_d = match self.params.yaw {
             YawSpec::Fixed { psi_d } => psi_d,
             YawSpec::Field => field.psi_field,
         };
@@ -404,9 +379,7 @@ impl InnerParams {
 /// Steps 3-4 (torque mode) or step 3 (rate mode).
 #[derive(Debug, Clone)]
 pub struct InnerLoop {
-    gains: InnerGains,
-    mode: InputMode,
-    vehicle: Vehicle,
+    params: InnerParams,
     /// `z_wI`, rad.
     z_wi: Vector3<f64>,
 }
@@ -434,31 +407,29 @@ impl InnerLoop {
     /// The inner loop at rest (no integral).
     pub fn new(params: InnerParams) -> InnerLoop {
         InnerLoop {
-            gains: params.gains,
-            mode: params.mode,
-            vehicle: params.vehicle,
+            params,
             z_wi: Vector3::zeros(),
         }
     }
 
     /// Takes retuned gains (`crate::tuning`), keeping `z_wI`.
     pub fn retune(&mut self, params: InnerParams) {
-        self.gains = params.gains;
+        self.params.gains = params.gains;
     }
 
     /// The gains in force.
     pub fn gains(&self) -> &InnerGains {
-        &self.gains
+        &self.params.gains
     }
 
     /// Torque or body-rate commands.
     pub fn mode(&self) -> InputMode {
-        self.mode
+        self.params.mode
     }
 
     /// The airframe it controls.
     pub fn vehicle(&self) -> &Vehicle {
-        &self.vehicle
+        &self.params.vehicle
     }
 
     /// The angular rate integral `z_wI`, rad.
@@ -468,8 +439,8 @@ impl InnerLoop {
 
     /// `V_{o,w} = k_o V_o + 1/2 k_wI |z_wI|^2 + 1/2 |z_w|^2`.
     pub fn lyapunov(&self, z_o: &Vector3<f64>, z_w: &Vector3<f64>, z_wi: &Vector3<f64>) -> f64 {
-        0.5 * (self.gains.k_o * z_o.norm_squared()
-            + self.gains.k_wi * z_wi.norm_squared()
+        0.5 * (self.params.gains.k_o * z_o.norm_squared()
+            + self.params.gains.k_wi * z_wi.norm_squared()
             + z_w.norm_squared())
     }
 
@@ -479,9 +450,9 @@ impl InnerLoop {
         let o_ref = advance(&sp.o_d, &sp.omega_d, tau);
         let omega_ref = sp.omega_d + sp.omega_d_dot * tau;
         let z_o = rotation_error(&x.o, &o_ref);
-        let k_o = self.gains.k_o;
+        let k_o = self.params.gains.k_o;
         let phi = omega_ref - k_o * z_o;
-        match self.mode {
+        match self.params.mode {
             InputMode::Rate => InnerOutput {
                 actuation: Actuation::Rate {
                     thrust: sp.thrust,
@@ -501,9 +472,9 @@ impl InnerLoop {
                 let z_o_dot = left_jacobian_inv(&z_o) * (w - e.transform_vector(&omega_ref));
                 let phi_dot = sp.omega_d_dot - k_o * z_o_dot;
                 let z_wi = self.z_wi;
-                let g = &self.gains;
+                let g = &self.params.gains;
                 let u_aux = phi_dot - g.k_w * z_w - g.k_wi * z_wi - k_o * z_o;
-                let jw: Matrix3<f64> = self.vehicle.inertia_world(&x.o);
+                let jw: Matrix3<f64> = self.params.vehicle.inertia_world(&x.o);
                 let torque = jw * u_aux + w.cross(&(jw * w));
                 let v_ow = self.lyapunov(&z_o, &z_w, &z_wi);
                 self.z_wi += z_w * dt;
@@ -533,7 +504,7 @@ mod tests {
     use approx::assert_relative_eq;
 
     fn outer() -> OuterLoop {
-        OuterLoop {
+        OuterLoop::new(OuterParams {
             gains: OuterGains {
                 k_p: 0.1,
                 k_vi: 2.0,
@@ -546,10 +517,7 @@ mod tests {
             min_accel: 0.5,
             max_thrust: f64::INFINITY,
             max_field_rate: 1e9,
-            z_vi: Vector3::zeros(),
-            last_dir: Vector3::z(),
-            last: None,
-        }
+        })
     }
 
     fn level(v: Vector3<f64>) -> PlantState {
@@ -668,7 +636,7 @@ mod tests {
             rate_time_constant: 0.02,
         };
         let vehicle = Vehicle::from_spec(&spec);
-        let mut inner = InnerLoop {
+        let mut inner = InnerLoop::new(InnerParams {
             gains: InnerGains {
                 k_o: 10.0,
                 k_wi: 1.0,
@@ -676,8 +644,7 @@ mod tests {
             },
             mode: InputMode::Torque,
             vehicle: vehicle.clone(),
-            z_wi: Vector3::zeros(),
-        };
+        });
         let mut x0 = level(Vector3::zeros());
         x0.o = UnitQuaternion::from_euler_angles(0.5, -0.3, 0.4);
         let mut plant = Plant::new(vehicle, Disturbances::default(), x0, 1);

@@ -43,6 +43,21 @@ struct Local {
 }
 
 impl Local {
+    /// The curve point at `s` from this and the feed-forward tape's values there
+    /// (`dr/dt`, then `d2r/dsdt`).
+    #[inline]
+    fn point(&self, s: f64, feed_forward: [f64; 6]) -> CurvePoint {
+        let v = feed_forward;
+        CurvePoint {
+            s,
+            r: self.r,
+            dr_ds: self.r1,
+            d2r_ds2: self.r2,
+            dr_dt: Vector3::new(v[0], v[1], v[2]),
+            d2r_dsdt: Vector3::new(v[3], v[4], v[5]),
+        }
+    }
+
     /// `f = |r - p|^2 / 2`, `g = df/ds = (r - p).r'` and `h = dg/ds = |r'|^2 + (r - p).r''`.
     #[inline]
     fn fgh(&self, p: &Vector3<f64>) -> (f64, f64, f64) {
@@ -127,15 +142,7 @@ impl Curve {
     /// A `CurvePoint` from a `Local` already evaluated at `(s, t)`.
     #[inline]
     fn complete(&self, s: f64, t: f64, l: &Local) -> CurvePoint {
-        let v: [f64; 6] = self.run(&self.feed_forward, s, t);
-        CurvePoint {
-            s,
-            r: l.r,
-            dr_ds: l.r1,
-            d2r_ds2: l.r2,
-            dr_dt: Vector3::new(v[0], v[1], v[2]),
-            d2r_dsdt: Vector3::new(v[3], v[4], v[5]),
-        }
+        l.point(s, self.run(&self.feed_forward, s, t))
     }
 
     /// Closed: into `[s_min, s_max)`. Open: clamped to `[s_min, s_max]`. NaN stays NaN.
@@ -399,15 +406,7 @@ impl CurveAt<'_> {
     /// `CurvePoint` from a `Local` already evaluated at `s` (as `Curve::complete`).
     #[inline]
     fn complete(&mut self, s: f64, l: &Local) -> CurvePoint {
-        let v: [f64; 6] = self.feed_forward.run(s);
-        CurvePoint {
-            s,
-            r: l.r,
-            dr_ds: l.r1,
-            d2r_ds2: l.r2,
-            dr_dt: Vector3::new(v[0], v[1], v[2]),
-            d2r_dsdt: Vector3::new(v[3], v[4], v[5]),
-        }
+        l.point(s, self.feed_forward.run(s))
     }
 }
 

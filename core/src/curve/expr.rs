@@ -886,23 +886,10 @@ fn with_slots<R>(n: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
     }
 }
 
-/// A zeroed buffer of `n` values, on the stack up to 512.
+/// A zeroed buffer of `n` values, on the stack up to 512 ([`with_slots`]' buffer, cut to `n`).
 #[inline]
 fn with_buffer<R>(n: usize, f: impl FnOnce(&mut [f64]) -> R) -> R {
-    macro_rules! on_stack {
-        ($n:expr) => {{
-            let mut v = [0.0; $n];
-            f(&mut v[..n])
-        }};
-    }
-    match n {
-        0..=16 => on_stack!(16),
-        17..=32 => on_stack!(32),
-        33..=64 => on_stack!(64),
-        65..=128 => on_stack!(128),
-        129..=512 => on_stack!(512),
-        _ => f(&mut vec![0.0; n]),
-    }
+    with_slots(n, |v| f(&mut v[..n]))
 }
 
 /// Runs a tape and hands its values to `f`.

@@ -45,7 +45,7 @@ pub struct Scene {
 type DrawResult = Result<(), Box<dyn Error>>;
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const TITLE_SIZE: u32 = 26;
 const CAPTION_SIZE: u32 = 19;
 const LABEL_SIZE: u32 = 17;
@@ -90,7 +90,7 @@ const GOLD: RGBColor = RGBColor(222, 170, 0);
 const XYZ: [RGBColor; 3] = [BLUE, ORANGE, GREEN];
 
 /// Registers the embedded font once; plotters looks fonts up by family name.
-fn register_font() -> Result<(), String> {
+pub(crate) fn register_font() -> Result<(), String> {
     static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     DONE.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())

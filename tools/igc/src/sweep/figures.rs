@@ -8,6 +8,7 @@ use super::draws::Distribution;
 use super::keys::cell;
 use super::report::RowView;
 use super::spec::{Sweep, Values};
+use crate::plots::{register_font, FONT};
 use plotters::prelude::*;
 use std::error::Error;
 use std::path::Path;
@@ -15,7 +16,6 @@ use std::path::Path;
 /// What drawing a figure returns (plotters' errors differ by backend: boxed).
 type DrawResult = Result<(), Box<dyn Error>>;
 
-const FONT: &str = "sans-serif";
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const WIDTH: u32 = 1000;
 const HEIGHT: u32 = 600;
@@ -374,14 +374,4 @@ fn file_name(column: &str) -> String {
         .collect::<String>()
         .trim_matches('-')
         .to_string()
-}
-
-/// Registers the embedded font once (plotters looks fonts up by family name).
-fn register_font() -> Result<(), String> {
-    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
-            .map_err(|_| "the embedded DejaVu Sans font did not load".to_string())
-    })
-    .clone()
 }
