@@ -371,6 +371,9 @@ pub struct FaultLog {
     pub rejected: std::collections::BTreeMap<&'static str, u64>,
     #[serde(skip)]
     code: u8,
+    /// Record without printing (a sweep flies thousands of flights; its rows count them).
+    #[serde(skip)]
+    quiet: bool,
 }
 
 impl FaultLog {
@@ -380,6 +383,11 @@ impl FaultLog {
             process,
             ..Default::default()
         }
+    }
+
+    /// Records without printing from now on: the episodes and counts are kept as before.
+    pub fn set_quiet(&mut self) {
+        self.quiet = true;
     }
 
     /// The code now in force.
@@ -395,7 +403,8 @@ impl FaultLog {
         if let Some(open) = self.episodes.last_mut().filter(|e| e.t_end.is_none()) {
             open.t_end = Some(t);
         }
-        if code == 0 {
+        if self.quiet {
+        } else if code == 0 {
             crate::say!("{}: failsafe cleared at t = {t:.3} s", self.process);
         } else {
             crate::say!(
@@ -417,7 +426,7 @@ impl FaultLog {
     pub fn reject(&mut self, topic: &'static str, t: f64) {
         let n = self.rejected.entry(topic).or_insert(0);
         *n += 1;
-        if *n == 1 {
+        if *n == 1 && !self.quiet {
             crate::say!(
                 "{}: rejected an invalid {topic} sample at t = {t:.3} s (non-finite or out of range)",
                 self.process

@@ -180,6 +180,16 @@ impl Simulation {
         sim
     }
 
+    /// Keeps the failsafe transitions off stderr (they are still recorded in each node's
+    /// [`FaultLog`]): a sweep flies thousands of flights and counts them in its rows.
+    pub fn quiet(mut self) -> Simulation {
+        self.plant.fault_log_mut().set_quiet();
+        self.guidance.fault_log_mut().set_quiet();
+        self.outer.fault_log_mut().set_quiet();
+        self.inner.fault_log_mut().set_quiet();
+        self
+    }
+
     /// A state as the plant's slot publishes it: the parameter changes due before it handed to
     /// every node, then the state with the revision in force.
     fn stamp(&mut self, mut state: StateMsg) -> StateMsg {

@@ -153,6 +153,34 @@ fn an_invalid_draw_is_a_row_with_its_error_not_a_crash() {
     assert_eq!(record["flights"]["flights"], 6, "{record}");
 }
 
+#[test]
+fn failsafes_of_the_flights_are_counted_in_rows_not_printed() {
+    // A plant a tenth as inert as believed: the inner loop's first commands are out of range
+    // (an invalid-input failsafe at 5 ms) and the flight diverges at the disturbance.
+    let dir = out_dir("sweep-quiet");
+    let file = dir.join("s.toml");
+    let text = format!(
+        "scenario = \"{}\"\nseed = 1\ndraws = 1\n[set]\nduration = 51.0\n\
+         \"plant.inertia\" = [0.12416, 0.12416, 0.12416]\n[[grid]]\nkey = \"gains.k_v\"\n\
+         values = [10.0, 12.0]\n[metrics]\nwindows = [[40.0, 50.0]]\n",
+        scenario("paper-simulink").display()
+    );
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let o = sweep(&[s(&file), "--out", s(&out)]);
+    ok(&o);
+    let rows = read(&out.join("flights.csv"));
+    let episodes: Vec<u64> = rows
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    assert!(episodes.iter().all(|&n| n > 0), "{rows}");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("failsafe"), "{stderr}");
+    assert!(!stderr.contains("rejected"), "{stderr}");
+}
+
 /// A running `igc sweep`, killed by its pid when dropped (also when the test fails).
 struct Running(Child);
 

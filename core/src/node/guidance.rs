@@ -107,6 +107,10 @@ impl Node for GuidanceNode {
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }
+
+    fn fault_log_mut(&mut self) -> &mut FaultLog {
+        &mut self.faults
+    }
 }
 
 #[cfg(test)]

@@ -147,4 +147,8 @@ impl Node for InnerNode {
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }
+
+    fn fault_log_mut(&mut self) -> &mut FaultLog {
+        &mut self.faults
+    }
 }

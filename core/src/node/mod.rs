@@ -71,6 +71,9 @@ pub trait Node {
 
     /// The failsafe episodes and rejections so far.
     fn fault_log(&self) -> &FaultLog;
+
+    /// The same, to make it quiet ([`FaultLog::set_quiet`]).
+    fn fault_log_mut(&mut self) -> &mut FaultLog;
 }
 
 /// Which topic a node kind publishes (who is owed what in lockstep).

@@ -129,4 +129,8 @@ impl Node for OuterNode {
     fn fault_log(&self) -> &FaultLog {
         &self.faults
     }
+
+    fn fault_log_mut(&mut self) -> &mut FaultLog {
+        &mut self.faults
+    }
 }

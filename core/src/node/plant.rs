@@ -147,6 +147,11 @@ impl PlantNode {
     pub fn fault_log(&self) -> &FaultLog {
         self.commands.fault_log()
     }
+
+    /// The same, to make it quiet ([`FaultLog::set_quiet`]).
+    pub fn fault_log_mut(&mut self) -> &mut FaultLog {
+        self.commands.fault_log_mut()
+    }
 }
 
 #[cfg(test)]

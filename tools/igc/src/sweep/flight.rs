@@ -26,7 +26,7 @@ pub fn fly(sweep: &Sweep, i: u64) -> (Vec<toml::Value>, Outcome) {
         },
         Ok(sc) => {
             let mut metrics = FlightMetrics::new(&sweep.windows, sweep.capture_dist);
-            let mut sim = Simulation::from_scenario(&sc);
+            let mut sim = Simulation::from_scenario(&sc).quiet();
             let flown = sim.run_checked(|row| metrics.push(row));
             Outcome {
                 figures: Some(metrics.finish()),
