@@ -5,7 +5,7 @@
 
 use igc::log::{format_f64, LogRow};
 use igc::metrics::FlightMetrics;
-use igc_integration_tests::{igc, json, out_dir, scenario};
+use igc_integration_tests::{igc, json, out_dir, root, scenario};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -179,6 +179,32 @@ fn failsafes_of_the_flights_are_counted_in_rows_not_printed() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!stderr.contains("failsafe"), "{stderr}");
     assert!(!stderr.contains("rejected"), "{stderr}");
+}
+
+#[test]
+fn every_shipped_study_loads_and_its_first_flight_flies() {
+    // The studies themselves take minutes (docs: "Robustness"); here each file is checked and
+    // its flight 0 flown (`--shard 1/N` with N beyond the flight count keeps flight 0 only).
+    let dir = out_dir("sweep-studies");
+    let mut studies: Vec<PathBuf> = std::fs::read_dir(root().join("studies"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    studies.sort();
+    assert!(studies.len() >= 6, "{studies:?}");
+    for study in &studies {
+        let out = dir.join(study.file_stem().unwrap());
+        let o = sweep(&[s(study), "--out", s(&out), "--shard", "1/1000000"]);
+        assert!(o.status.success(), "{}: {o:?}", study.display());
+        let rows = read(&out.join("flights.csv"));
+        assert_eq!(rows.lines().count(), 2, "{}: {rows}", study.display());
+        assert!(
+            !rows.contains("invalid scenario"),
+            "{}: flight 0 is not a valid scenario: {rows}",
+            study.display()
+        );
+    }
 }
 
 /// A running `igc sweep`, killed by its pid when dropped (also when the test fails).
