@@ -10,6 +10,7 @@ use super::report::RowView;
 use super::spec::{Sweep, Values};
 use crate::plots::{register_font, FONT};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::error::Error;
 use std::path::Path;
 
@@ -285,6 +286,20 @@ impl Aggregates {
                     let (a, b) = (SegmentValue::Exact(i), SegmentValue::Exact(j));
                     let (c, d) = (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1));
                     Rectangle::new([(a, b), (c, d)], color.filled())
+                }),
+        )?;
+        // Each cell's count, `succeeded/flown`, so that a reader need not guess the colour.
+        let centred = TextStyle::from((FONT, 13).into_font())
+            .color(&WHITE)
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        chart.draw_series(
+            (0..nx)
+                .flat_map(|i| (0..ny).map(move |j| (i, j)))
+                .filter(|&(i, j)| self.heat[i * ny + j].n > 0)
+                .map(|(i, j)| {
+                    let t = self.heat[i * ny + j];
+                    let at = (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j));
+                    Text::new(format!("{}/{}", t.ok, t.n), at, centred.clone())
                 }),
         )?;
         root.present()?;
