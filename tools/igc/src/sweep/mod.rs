@@ -42,24 +42,31 @@ enum SweepCommand {
         /// The shards' output directories, all N of them.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        #[arg(long, default_value = "out/sweep")]
-        out: PathBuf,
-        /// Flights listed as the worst (each with a replay scenario).
-        #[arg(long, default_value_t = 10)]
-        worst: usize,
-        /// Skip the PNG figures.
-        #[arg(long)]
-        no_plots: bool,
-        /// No summary lines.
-        #[arg(long)]
-        quiet: bool,
+        #[command(flatten)]
+        output: Output,
     },
+}
+
+/// What a run and a merge write, and how loudly.
+#[derive(Args)]
+struct Output {
+    #[arg(long, default_value = "out/sweep")]
+    out: PathBuf,
+    /// Flights listed as the worst (each with a replay scenario).
+    #[arg(long, default_value_t = 10)]
+    worst: usize,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    no_plots: bool,
+    /// No progress or summary lines.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args)]
 struct RunArgs {
-    #[arg(long, default_value = "out/sweep")]
-    out: PathBuf,
+    #[command(flatten)]
+    output: Output,
     /// Worker threads (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -69,30 +76,14 @@ struct RunArgs {
     /// Go on from the rows already in DIR/flights.csv (after Ctrl-C or a lost job).
     #[arg(long)]
     resume: bool,
-    /// Flights listed as the worst (each with a replay scenario).
-    #[arg(long, default_value_t = 10)]
-    worst: usize,
-    /// Skip the PNG figures.
-    #[arg(long)]
-    no_plots: bool,
-    /// No progress line.
-    #[arg(long)]
-    quiet: bool,
 }
 
 /// Runs `igc sweep`; the exit code (130 when interrupted).
 pub fn main(args: SweepArgs) -> Result<i32, String> {
     match (args.command, args.sweep) {
-        (
-            Some(SweepCommand::Merge {
-                dirs,
-                out,
-                worst,
-                no_plots,
-                quiet,
-            }),
-            _,
-        ) => merge::merge(&dirs, &out, worst, !no_plots, !quiet).map(|()| 0),
+        (Some(SweepCommand::Merge { dirs, output: o }), _) => {
+            merge::merge(&dirs, &o.out, o.worst, !o.no_plots, !o.quiet).map(|()| 0)
+        }
         (None, Some(file)) => run_sweep(&file, &args.run),
         (None, None) => Err("igc sweep: give a sweep file (SWEEP.toml) or `merge DIR...`".into()),
     }
@@ -123,14 +114,14 @@ fn run_sweep(file: &Path, a: &RunArgs) -> Result<i32, String> {
     let sweep = Sweep::from_file(file)?;
     let shard = a.shard.unwrap_or(Shard::WHOLE);
     let threads = threads(a.threads)?;
-    create_out(&a.out)?;
-    let csv_path = run::flights_csv(&a.out);
-    let json_path = a.out.join("sweep.json");
+    create_out(&a.output.out)?;
+    let csv_path = run::flights_csv(&a.output.out);
+    let json_path = a.output.out.join("sweep.json");
     let (start, wall_before) = if a.resume {
         let before = read_json(&json_path)?;
         check_same_run(&before, &sweep, shard, &json_path)?;
         let wall = before["wall_time_s"].as_f64().unwrap_or(0.0);
-        (run::rows_done(&sweep, shard, &a.out)?, wall)
+        (run::rows_done(&sweep, shard, &a.output.out)?, wall)
     } else if csv_path.exists() {
         return Err(format!(
             "{}: exists: give --resume to go on from its rows, or another --out",
@@ -140,7 +131,7 @@ fn run_sweep(file: &Path, a: &RunArgs) -> Result<i32, String> {
         (0, 0.0)
     };
     let len = shard.len(sweep.flights);
-    if !a.quiet {
+    if !a.output.quiet {
         igc::say!(
             "sweep {}: {} flights ({} in shard {}/{}), {} done, {threads} threads",
             file.display(),
@@ -155,7 +146,14 @@ fn run_sweep(file: &Path, a: &RunArgs) -> Result<i32, String> {
     record["complete"] = json!(false);
     record["wall_time_s"] = json!(wall_before);
     write_json(&json_path, &record)?;
-    let flown = run::fly_all(&sweep, shard, &a.out, start, threads, !a.quiet)?;
+    let flown = run::fly_all(
+        &sweep,
+        shard,
+        &a.output.out,
+        start,
+        threads,
+        !a.output.quiet,
+    )?;
     let wall = wall_before + flown.wall_s;
     record["wall_time_s"] = json!(wall);
     record["this_run"] = json!({
@@ -175,7 +173,14 @@ fn run_sweep(file: &Path, a: &RunArgs) -> Result<i32, String> {
         );
         return Ok(130);
     }
-    finish(&sweep, &a.out, a.worst, !a.no_plots, &mut record, !a.quiet)?;
+    finish(
+        &sweep,
+        &a.output.out,
+        a.output.worst,
+        !a.output.no_plots,
+        &mut record,
+        !a.output.quiet,
+    )?;
     record["complete"] = json!(true);
     write_json(&json_path, &record)?;
     Ok(0)
