@@ -26,9 +26,12 @@ pub const COMMAND_STALE: u8 = 1 << 4;
 pub const INVALID_INPUT: u8 = 1 << 5;
 /// Bridge: the MAVLink link was silent for longer than its budget.
 pub const LINK_LOST: u8 = 1 << 6;
+/// Estimator: a source rejected too long, or the estimate diverged (`crate::estimator`); the
+/// loops fly on the estimate as it is (nothing better is known), and the run reports it.
+pub const ESTIMATOR_UNHEALTHY: u8 = 1 << 7;
 
 /// Names of the bits, in bit order, for reports and the status line.
-pub const NAMES: [&str; 7] = [
+pub const NAMES: [&str; 8] = [
     "setpoint-stale",
     "descent",
     "state-stale",
@@ -36,6 +39,7 @@ pub const NAMES: [&str; 7] = [
     "command-stale",
     "invalid-input",
     "link-lost",
+    "estimator-unhealthy",
 ];
 
 /// `"setpoint-stale+descent"`, or `"none"`.

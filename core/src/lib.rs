@@ -14,6 +14,7 @@
 
 pub mod control;
 pub mod curve;
+pub mod estimator;
 pub mod failsafe;
 pub mod fault;
 pub mod field;
@@ -29,6 +30,7 @@ pub mod rotors;
 pub mod scenario;
 pub mod scene;
 pub mod schedule;
+pub mod sensors;
 pub mod sim;
 pub mod spec;
 pub mod tuning;

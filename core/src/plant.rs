@@ -173,6 +173,16 @@ pub struct Plant {
     state: PlantState,
     /// RK4 sub-steps per `step`.
     substeps: u32,
+    /// The body wrench of the last step (what [`Plant::acceleration`] evaluates under).
+    held: HeldWrench,
+}
+
+/// A body wrench held over a step.
+#[derive(Debug, Clone, Copy, Default)]
+struct HeldWrench {
+    thrust: f64,
+    lateral_body: Option<Vector3<f64>>,
+    torque_body: Vector3<f64>,
 }
 
 /// Time derivative of `(p, v, o, omega)`.
@@ -237,6 +247,7 @@ impl Plant {
             air: None,
             state: initial,
             substeps: substeps.max(1),
+            held: HeldWrench::default(),
         }
     }
 
@@ -312,6 +323,11 @@ impl Plant {
             rotor_commands,
             saturation,
         };
+        self.held = HeldWrench {
+            thrust,
+            lateral_body,
+            torque_body,
+        };
         let (a_v, a_omega) = self.disturbances.at(self.state.t);
         let h = dt / self.substeps as f64;
         let mut x = Rigid {
@@ -353,6 +369,30 @@ impl Plant {
             air.advance();
         }
         applied
+    }
+
+    /// The acceleration now, world, m/s^2: the model's own derivative (eqs. 3-6) at the state,
+    /// under the wrench of the last step and the disturbances now (an accelerometer's truth:
+    /// its specific force is `R^T (a + g k)`). Zero wrench before the first step.
+    pub fn acceleration(&self) -> Vector3<f64> {
+        let s = &self.state;
+        let x = Rigid {
+            p: s.p,
+            v: s.v,
+            o: *s.o.quaternion(),
+            w: s.omega_world,
+        };
+        let (a_v, a_omega) = self.disturbances.at(s.t);
+        let held = &self.held;
+        self.derivative(
+            &x,
+            held.thrust,
+            held.lateral_body.as_ref(),
+            &held.torque_body,
+            &a_v,
+            &a_omega,
+        )
+        .v
     }
 
     /// Eqs. 3-6 with the body wrench held fixed in the body; `lateral_body` is the force across

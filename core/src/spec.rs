@@ -30,6 +30,9 @@ pub struct ScenarioSpec {
     /// `[wind]`: mean wind and Dryden turbulence. Absent: still air.
     #[serde(default)]
     pub wind: Option<WindSpec>,
+    /// `[sensors]`: the plant's sensors; present, the loops fly the estimator's estimate.
+    #[serde(default)]
+    pub sensors: Option<SensorsSpec>,
     /// `[curve]`: the curve to follow.
     pub curve: CurveSpec,
     /// `[field]`: the vector field's obstacle parameters and limits.
@@ -948,4 +951,173 @@ pub enum StateSource {
     Odometry,
     /// `HIL_STATE_QUATERNION`.
     HilStateQuaternion,
+}
+
+/// `[sensors]`: the sensors the stack's own plant carries (docs/src/estimator.md). Present, the
+/// loops fly the estimator's estimate instead of the truth; absent, they fly the truth as before.
+/// Each sensor is a table with a `preset` (a real part's datasheet figures) and per-field
+/// overrides; a sensor without a table is not fitted (the IMU always is).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsSpec {
+    /// Seed of every sensor's noise and biases.
+    #[serde(default)]
+    pub seed: u64,
+    /// `[sensors.imu]`: gyro and accelerometer (default: the ICM-42688-P preset).
+    #[serde(default)]
+    pub imu: ImuSpec,
+    /// `[sensors.gnss]`: GNSS position and velocity.
+    #[serde(default)]
+    pub gnss: Option<GnssSpec>,
+    /// `[sensors.mocap]`: motion capture (position and attitude), the indoor alternative.
+    #[serde(default)]
+    pub mocap: Option<MocapSpec>,
+    /// `[sensors.baro]`: barometric altitude.
+    #[serde(default)]
+    pub baro: Option<BaroSpec>,
+    /// `[sensors.mag]`: magnetometer.
+    #[serde(default)]
+    pub mag: Option<MagSpec>,
+}
+
+/// `sensors.imu.preset`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImuPreset {
+    /// TDK InvenSense ICM-42688-P (Pixhawk 6C/6X class).
+    #[default]
+    #[serde(rename = "icm-42688-p")]
+    Icm42688p,
+    /// Bosch BMI088 (Pixhawk 4/6X class).
+    Bmi088,
+    /// No noise, no bias.
+    Ideal,
+}
+
+/// `[sensors.imu]`: a preset and overrides.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ImuSpec {
+    /// The part whose figures are the defaults.
+    #[serde(default)]
+    pub preset: ImuPreset,
+    /// Sample rate, Hz (at most the plant's).
+    pub rate_hz: Option<f64>,
+    /// Gyro white noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_density: Option<f64>,
+    /// Gyro turn-on bias, 1-sigma per axis, rad/s.
+    pub gyro_bias_sigma: Option<f64>,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_random_walk: Option<f64>,
+    /// Accelerometer white noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_density: Option<f64>,
+    /// Accelerometer turn-on bias, 1-sigma per axis, m/s^2.
+    pub accel_bias_sigma: Option<f64>,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_random_walk: Option<f64>,
+}
+
+/// `sensors.gnss.preset`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum GnssPreset {
+    /// u-blox NEO-M9N, standard (metre-level) GNSS.
+    #[serde(rename = "neo-m9n")]
+    NeoM9n,
+    /// u-blox ZED-F9P with RTK corrections (centimetre-level).
+    #[serde(rename = "zed-f9p-rtk")]
+    ZedF9pRtk,
+    /// No noise, no delay, at 10 Hz.
+    Ideal,
+}
+
+/// `[sensors.gnss]`: a preset and overrides.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GnssSpec {
+    /// The part whose figures are the defaults.
+    pub preset: GnssPreset,
+    /// Fix rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// Time from the measurement to its arrival, s.
+    pub delay_s: Option<f64>,
+    /// Horizontal position noise, 1-sigma per axis, m.
+    pub horizontal_sigma: Option<f64>,
+    /// Vertical position noise, 1-sigma, m.
+    pub vertical_sigma: Option<f64>,
+    /// Velocity noise, 1-sigma per axis, m/s.
+    pub velocity_sigma: Option<f64>,
+}
+
+/// `sensors.mocap.preset`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MocapPreset {
+    /// A Vicon / OptiTrack class lab system (millimetre-level).
+    Vicon,
+    /// No noise, no delay, at 100 Hz.
+    Ideal,
+}
+
+/// `[sensors.mocap]`: a preset and overrides.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MocapSpec {
+    /// The system whose figures are the defaults.
+    pub preset: MocapPreset,
+    /// Frame rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// Latency, s.
+    pub delay_s: Option<f64>,
+    /// Position noise, 1-sigma per axis, m.
+    pub position_sigma: Option<f64>,
+    /// Attitude noise, 1-sigma per axis, rad.
+    pub attitude_sigma: Option<f64>,
+}
+
+/// `sensors.baro.preset`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum BaroPreset {
+    /// TE MS5611 (Pixhawk's barometer).
+    Ms5611,
+    /// No noise.
+    Ideal,
+}
+
+/// `[sensors.baro]`: a preset and overrides.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BaroSpec {
+    /// The part whose figures are the defaults.
+    pub preset: BaroPreset,
+    /// Sample rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// Altitude noise, 1-sigma, m.
+    pub sigma: Option<f64>,
+}
+
+/// `sensors.mag.preset`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MagPreset {
+    /// iSentek IST8310 (Pixhawk's and most GNSS masts' compass).
+    Ist8310,
+    /// No noise.
+    Ideal,
+}
+
+/// `[sensors.mag]`: a preset and overrides.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MagSpec {
+    /// The part whose figures are the defaults.
+    pub preset: MagPreset,
+    /// Sample rate, Hz.
+    pub rate_hz: Option<f64>,
+    /// Noise, 1-sigma per axis, gauss.
+    pub sigma: Option<f64>,
+    /// The earth's field in the world frame (ENU), gauss (default: 0.5 G, 60 degrees down,
+    /// pointing north).
+    pub field_world: Option<Vec3Spec>,
 }

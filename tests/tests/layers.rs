@@ -657,7 +657,8 @@ const CORE_FLOORS: &[(&str, &[&str])] = &[
     (
         "laws",
         &[
-            "curve", "obstacle", "wind", "plant", "field", "control", "failsafe",
+            "curve", "obstacle", "wind", "plant", "field", "control", "failsafe", "sensors",
+            "estimator",
         ],
     ),
     ("scenario", &["scenario", "schedule", "scene", "testing"]),

@@ -52,6 +52,8 @@ pub struct Scenario {
     pub plant: Built<PlantSpec, Vehicle>,
     /// `[wind]`, when the file has one.
     pub wind: Option<WindSpec>,
+    /// `[sensors]`, when the file has one.
+    pub sensors: Option<crate::spec::SensorsSpec>,
     /// `[curve]`, with the compiled curve.
     pub curve: Built<CurveSpec, Curve>,
     /// `[field]`.
@@ -246,6 +248,7 @@ impl Scenario {
             vehicle,
             plant,
             wind,
+            sensors,
             curve,
             field,
             gains,
@@ -268,6 +271,7 @@ impl Scenario {
             vehicle: Built::new(vehicle, parts.vehicle),
             plant: Built::new(plant, parts.plant),
             wind,
+            sensors,
             curve: Built::new(curve, parts.curve),
             field,
             gains,
