@@ -1360,4 +1360,42 @@ position = [20.0, -10.0, 5.0]
         }
         assert!(n >= 2);
     }
+
+    #[test]
+    fn sensor_errors_name_the_file_the_line_and_the_key() {
+        let gnss = "[sensors.gnss]\npreset = \"neo-m9n\"\n";
+        appended_error(
+            &format!("{gnss}delay_s = 0.8\n"),
+            3,
+            "sensors.gnss.delay_s",
+            "at most",
+        );
+        appended_error(
+            &format!("[sensors.imu]\nrate_hz = 5000.0\n{gnss}"),
+            2,
+            "sensors.imu.rate_hz",
+            "at most",
+        );
+        appended_error(
+            "[sensors.gnss]\npreset = \"neo-m8\"\n",
+            2,
+            "sensors.gnss.preset",
+            "unknown variant",
+        );
+        appended_error("[sensors]\nseed = 1\n", 1, "sensors", "position source");
+        let sc = parse(&format!(
+            "{GOOD}[sensors]\nseed = 2\n[sensors.gnss]\npreset = \"zed-f9p-rtk\"\nrate_hz = 5.0\n"
+        ))
+        .unwrap();
+        let p = crate::sensors::SensorParams::from_spec(sc.sensors.as_ref().unwrap());
+        assert_eq!(p.seed, 2);
+        assert_eq!(p.gnss.unwrap().rate_hz, 5.0, "the override");
+        assert_eq!(
+            p.gnss.unwrap().horizontal_sigma,
+            crate::sensors::GnssParams::ZED_F9P_RTK.horizontal_sigma,
+            "the preset"
+        );
+        assert_eq!(p.imu, crate::sensors::ImuParams::ICM_42688_P);
+        assert!(parse(GOOD).unwrap().sensors.is_none());
+    }
 }

@@ -74,6 +74,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     }
     disturbances(&sc.disturbances, &sc.rates)?;
     wind(sc)?;
+    sensors(sc)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
     gcs(&sc.gcs)?;
@@ -979,6 +980,69 @@ fn initial(init: &InitialSpec) -> Result<(), Invalid> {
         return Err(Invalid::new(
             "initial.orientation",
             format!("must be a unit quaternion [w, x, y, z], norm is {qn}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The longest sensor delay, s: the estimator keeps this much history to fuse a late
+/// measurement at its time (`crate::estimator`).
+pub const MAX_SENSOR_DELAY_S: f64 = 0.5;
+
+/// `[sensors]`: every rate positive and at most the plant's (a sensor samples on plant steps),
+/// delays within the estimator's history, noises non-negative, a magnetic field that is not zero.
+fn sensors(sc: &ScenarioSpec) -> Result<(), Invalid> {
+    let Some(spec) = &sc.sensors else {
+        return Ok(());
+    };
+    let p = crate::sensors::SensorParams::from_spec(spec);
+    let plant_hz = sc.rates.plant_hz;
+    let i = &p.imu;
+    positive_at_most("sensors.imu.rate_hz", i.rate_hz, plant_hz)?;
+    for (key, v) in [
+        ("gyro_noise_density", i.gyro_noise_density),
+        ("gyro_bias_sigma", i.gyro_bias_sigma),
+        ("gyro_bias_random_walk", i.gyro_bias_random_walk),
+        ("accel_noise_density", i.accel_noise_density),
+        ("accel_bias_sigma", i.accel_bias_sigma),
+        ("accel_bias_random_walk", i.accel_bias_random_walk),
+    ] {
+        non_negative(&format!("sensors.imu.{key}"), v)?;
+    }
+    if let Some(g) = &p.gnss {
+        positive_at_most("sensors.gnss.rate_hz", g.rate_hz, plant_hz)?;
+        non_negative_at_most("sensors.gnss.delay_s", g.delay_s, MAX_SENSOR_DELAY_S)?;
+        non_negative("sensors.gnss.horizontal_sigma", g.horizontal_sigma)?;
+        non_negative("sensors.gnss.vertical_sigma", g.vertical_sigma)?;
+        non_negative("sensors.gnss.velocity_sigma", g.velocity_sigma)?;
+    }
+    if let Some(m) = &p.mocap {
+        positive_at_most("sensors.mocap.rate_hz", m.rate_hz, plant_hz)?;
+        non_negative_at_most("sensors.mocap.delay_s", m.delay_s, MAX_SENSOR_DELAY_S)?;
+        non_negative("sensors.mocap.position_sigma", m.position_sigma)?;
+        non_negative("sensors.mocap.attitude_sigma", m.attitude_sigma)?;
+    }
+    if let Some(b) = &p.baro {
+        positive_at_most("sensors.baro.rate_hz", b.rate_hz, plant_hz)?;
+        non_negative("sensors.baro.sigma", b.sigma)?;
+    }
+    if let Some(m) = &p.mag {
+        positive_at_most("sensors.mag.rate_hz", m.rate_hz, plant_hz)?;
+        non_negative("sensors.mag.sigma", m.sigma)?;
+        let field: Vec3Spec = m.field_world.into();
+        finite3("sensors.mag.field_world", &field)?;
+        if m.field_world.norm() == 0.0 {
+            return Err(Invalid::new(
+                "sensors.mag.field_world",
+                "must not be zero: a magnetometer needs a field to point along",
+            ));
+        }
+    }
+    if p.gnss.is_none() && p.mocap.is_none() {
+        return Err(Invalid::new(
+            "sensors",
+            "needs a position source: a [sensors.gnss] or a [sensors.mocap] table (an IMU \
+             alone drifts without bound)",
         ));
     }
     Ok(())
