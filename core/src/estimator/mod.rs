@@ -200,11 +200,67 @@ impl Health {
     }
 }
 
-/// The filter before one IMU step, and that step's sample.
+/// A measurement as the filter fuses it (kept in the history, to fuse again when the filter
+/// goes back for a late one).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Obs {
+    /// World position, m, and its noise.
+    Position(Vector3<f64>, Matrix3<f64>),
+    /// World velocity, m/s, and its noise.
+    Velocity(Vector3<f64>, Matrix3<f64>),
+    /// Position and attitude, with 1-sigmas (m, rad) per axis.
+    Pose(Vector3<f64>, UnitQuaternion<f64>, f64, f64),
+    /// Altitude, m, and its 1-sigma.
+    Altitude(f64, f64),
+    /// The field in the body frame, its 1-sigma and the world field, gauss.
+    Field(Vector3<f64>, f64, Vector3<f64>),
+}
+
+impl Obs {
+    /// Fuses it into `f` (gated).
+    fn fuse(&self, f: &mut Filter) -> Verdict {
+        match *self {
+            Obs::Position(p, r) => f.update(&(p - f.x.p), &picks(eskf::P), &r),
+            Obs::Velocity(v, r) => f.update(&(v - f.x.v), &picks(eskf::V), &r),
+            Obs::Pose(p, o, sp, sa) => {
+                let mut r = SMatrix::<f64, 6, 6>::zeros();
+                r.fixed_view_mut::<3, 3>(0, 0).copy_from(&isotropic(sp));
+                r.fixed_view_mut::<3, 3>(3, 3).copy_from(&isotropic(sa));
+                let mut h = SMatrix::<f64, 6, { eskf::N }>::zeros();
+                h.fixed_view_mut::<3, 3>(0, eskf::P)
+                    .copy_from(&Matrix3::identity());
+                h.fixed_view_mut::<3, 3>(3, eskf::THETA)
+                    .copy_from(&Matrix3::identity());
+                let mut y = SVector::<f64, 6>::zeros();
+                y.fixed_rows_mut::<3>(0).copy_from(&(p - f.x.p));
+                y.fixed_rows_mut::<3>(3)
+                    .copy_from(&(f.x.o.inverse() * o).scaled_axis());
+                f.update(&y, &h, &r)
+            }
+            Obs::Altitude(z, sigma) => {
+                let mut h = SMatrix::<f64, 1, { eskf::N }>::zeros();
+                h[(0, eskf::P + 2)] = 1.0;
+                let r = SMatrix::<f64, 1, 1>::new(sigma * sigma);
+                f.update(&Vector1::new(z - f.x.p.z), &h, &r)
+            }
+            Obs::Field(field_body, sigma, field_world) => {
+                let predicted = f.x.o.inverse_transform_vector(&field_world);
+                let mut h = SMatrix::<f64, 3, { eskf::N }>::zeros();
+                h.fixed_view_mut::<3, 3>(0, eskf::THETA)
+                    .copy_from(&skew(&predicted));
+                f.update(&(field_body - predicted), &h, &isotropic(sigma))
+            }
+        }
+    }
+}
+
+/// The filter before one IMU step (with the measurements fused since the step before), that
+/// step's sample, and those measurements.
 #[derive(Debug, Clone)]
 struct Snapshot {
     before: Filter,
     imu: ImuSample,
+    fused: Vec<Obs>,
 }
 
 /// The estimator.
@@ -213,6 +269,8 @@ pub struct Estimator {
     params: EstimatorParams,
     filter: Filter,
     history: VecDeque<Snapshot>,
+    /// Measurements fused since the last IMU step.
+    fused_now: Vec<Obs>,
     last_gyro: Vector3<f64>,
     counts: [SourceCount; 7],
 }
@@ -237,6 +295,7 @@ impl Estimator {
             params,
             filter: Filter { x: initial, cov },
             history: VecDeque::new(),
+            fused_now: Vec::new(),
             last_gyro: Vector3::zeros(),
             counts: [SourceCount::default(); 7],
         }
@@ -296,28 +355,32 @@ impl Estimator {
 
     /// Propagates the estimate over one IMU period with `imu`.
     pub fn predict(&mut self, imu: &ImuSample) {
-        self.history.push_back(Snapshot {
-            before: self.filter.clone(),
-            imu: *imu,
-        });
+        let fused = std::mem::take(&mut self.fused_now);
+        self.record_and_propagate(imu, fused);
         let keep = (self.params.history_s / self.params.imu_period).ceil() as usize + 1;
         while self.history.len() > keep {
             self.history.pop_front();
         }
-        self.propagate(imu);
     }
 
-    fn propagate(&mut self, imu: &ImuSample) {
+    fn record_and_propagate(&mut self, imu: &ImuSample, fused: Vec<Obs>) {
+        if self.params.delay_compensation {
+            self.history.push_back(Snapshot {
+                before: self.filter.clone(),
+                imu: *imu,
+                fused,
+            });
+        }
         let p = &self.params;
         self.filter
             .predict(&imu.gyro_body, &imu.accel_body, p.imu_period, p.g, &p.process);
         self.last_gyro = imu.gyro_body;
     }
 
-    /// Runs `update` on the filter as it was at measurement time `t` and propagates the result
-    /// to now; on the filter now when `t` is now, older than the history, or without delay
-    /// compensation.
-    fn at_time(&mut self, t: f64, update: impl FnOnce(&mut Filter) -> Verdict) -> Verdict {
+    /// Fuses `obs` of measurement time `t` into the filter as it was then and propagates the
+    /// result to now, fusing again what was fused since; into the filter now when `t` is now,
+    /// older than the history, or without delay compensation.
+    fn at_time(&mut self, t: f64, obs: Obs) -> Verdict {
         let tolerance = 1e-9;
         let past = self.params.delay_compensation && t < self.filter.x.t - tolerance;
         let index = past
@@ -328,15 +391,28 @@ impl Estimator {
             })
             .flatten();
         let Some(i) = index else {
-            return update(&mut self.filter);
+            let verdict = obs.fuse(&mut self.filter);
+            if verdict.fused() {
+                self.fused_now.push(obs);
+            }
+            return verdict;
         };
         let mut then = self.history[i].before.clone();
-        let verdict = update(&mut then);
+        let verdict = obs.fuse(&mut then);
         if verdict.fused() {
-            let replay: Vec<ImuSample> = self.history.drain(i..).map(|s| s.imu).collect();
+            let mut replay: Vec<Snapshot> = self.history.drain(i..).collect();
+            replay[0].fused.push(obs);
             self.filter = then;
-            for imu in &replay {
-                self.predict(imu);
+            for (j, step) in replay.into_iter().enumerate() {
+                if j > 0 {
+                    for o in &step.fused {
+                        o.fuse(&mut self.filter);
+                    }
+                }
+                self.record_and_propagate(&step.imu, step.fused);
+            }
+            for o in &self.fused_now {
+                o.fuse(&mut self.filter);
             }
         }
         verdict
@@ -375,7 +451,7 @@ impl Estimator {
             self.reset_position(source, p, r);
             return Verdict::Fused(0.0);
         }
-        let v = self.at_time(t, |f| f.update(&(p - f.x.p), &picks(eskf::P), &r));
+        let v = self.at_time(t, Obs::Position(*p, r));
         self.tally(source, t, v)
     }
 
@@ -385,6 +461,7 @@ impl Estimator {
         self.filter.x.p = *p;
         self.filter.reset_block(eskf::P, r.diagonal().max());
         self.history.clear();
+        self.fused_now.clear();
         let c = &mut self.counts[source.index()];
         c.resets += 1;
         c.rejecting_since = None;
@@ -392,7 +469,7 @@ impl Estimator {
 
     /// A velocity measurement of time `t` with noise `r`.
     fn velocity(&mut self, source: Source, t: f64, v: &Vector3<f64>, r: Matrix3<f64>) -> Verdict {
-        let verdict = self.at_time(t, |f| f.update(&(v - f.x.v), &picks(eskf::V), &r));
+        let verdict = self.at_time(t, Obs::Velocity(*v, r));
         self.tally(source, t, verdict)
     }
 
@@ -444,21 +521,7 @@ impl Estimator {
             self.reset_position(source, &s.p, isotropic(sp));
             return Verdict::Fused(0.0);
         }
-        let mut r = SMatrix::<f64, 6, 6>::zeros();
-        r.fixed_view_mut::<3, 3>(0, 0).copy_from(&isotropic(sp));
-        r.fixed_view_mut::<3, 3>(3, 3).copy_from(&isotropic(sa));
-        let mut h = SMatrix::<f64, 6, { eskf::N }>::zeros();
-        h.fixed_view_mut::<3, 3>(0, eskf::P)
-            .copy_from(&Matrix3::identity());
-        h.fixed_view_mut::<3, 3>(3, eskf::THETA)
-            .copy_from(&Matrix3::identity());
-        let verdict = self.at_time(s.t, |f| {
-            let mut y = SVector::<f64, 6>::zeros();
-            y.fixed_rows_mut::<3>(0).copy_from(&(s.p - f.x.p));
-            y.fixed_rows_mut::<3>(3)
-                .copy_from(&(f.x.o.inverse() * s.o).scaled_axis());
-            f.update(&y, &h, &r)
-        });
+        let verdict = self.at_time(s.t, Obs::Pose(s.p, s.o, sp, sa));
         self.tally(source, s.t, verdict)
     }
 
@@ -468,12 +531,7 @@ impl Estimator {
             return Verdict::Rejected(f64::NAN);
         };
         let sigma = self.floor(sigma);
-        let r = SMatrix::<f64, 1, 1>::new(sigma * sigma);
-        let mut h = SMatrix::<f64, 1, { eskf::N }>::zeros();
-        h[(0, eskf::P + 2)] = 1.0;
-        let verdict = self.at_time(s.t, |f| {
-            f.update(&Vector1::new(s.altitude - f.x.p.z), &h, &r)
-        });
+        let verdict = self.at_time(s.t, Obs::Altitude(s.altitude, sigma));
         self.tally(Source::Baro, s.t, verdict)
     }
 
@@ -482,15 +540,8 @@ impl Estimator {
         let Some((sigma, field_world)) = self.params.mag else {
             return Verdict::Rejected(f64::NAN);
         };
-        let r = isotropic(self.floor(sigma));
-        let verdict = self.at_time(s.t, |f| {
-            let predicted = f.x.o.inverse_transform_vector(&field_world);
-            let mut h = SMatrix::<f64, 3, { eskf::N }>::zeros();
-            h.fixed_view_mut::<3, 3>(0, eskf::THETA)
-                .copy_from(&skew(&predicted));
-            let y: SVector<f64, 3> = s.field_body - predicted;
-            f.update(&y, &h, &r)
-        });
+        let sigma = self.floor(sigma);
+        let verdict = self.at_time(s.t, Obs::Field(s.field_body, sigma, field_world));
         self.tally(Source::Mag, s.t, verdict)
     }
 }
