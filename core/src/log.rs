@@ -66,6 +66,12 @@ pub struct LogRow {
     pub rotor_forces: RotorForces,
     /// What the allocator gave up to the rotor limits ([`crate::rotors::saturation_bits`]).
     pub saturation: u8,
+    /// The estimator's position, m (logged with `[sensors]` only; the truth is `p`).
+    pub est_p: [f64; 3],
+    /// The estimator's velocity, m/s.
+    pub est_v: [f64; 3],
+    /// The estimator's orientation `[w, x, y, z]`, body to world.
+    pub est_q: [f64; 4],
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -149,15 +155,29 @@ const COLUMNS: [(&str, Accessor); NCOLS] = [
     ("f7", |r| Slot::F(&mut r.rotor_forces[6])),
     ("f8", |r| Slot::F(&mut r.rotor_forces[7])),
     ("sat", |r| Slot::U(&mut r.saturation)),
+    // --- the estimate, with `[sensors]` ---
+    ("est_px", |r| Slot::F(&mut r.est_p[0])),
+    ("est_py", |r| Slot::F(&mut r.est_p[1])),
+    ("est_pz", |r| Slot::F(&mut r.est_p[2])),
+    ("est_vx", |r| Slot::F(&mut r.est_v[0])),
+    ("est_vy", |r| Slot::F(&mut r.est_v[1])),
+    ("est_vz", |r| Slot::F(&mut r.est_v[2])),
+    ("est_qw", |r| Slot::F(&mut r.est_q[0])),
+    ("est_qx", |r| Slot::F(&mut r.est_q[1])),
+    ("est_qy", |r| Slot::F(&mut r.est_q[2])),
+    ("est_qz", |r| Slot::F(&mut r.est_q[3])),
 ];
 
 /// Number of columns a log may have (every column of the table).
-pub const NCOLS: usize = 63;
+pub const NCOLS: usize = 73;
 
 /// Number of columns every log has (up to `f4`).
 pub const N_ALWAYS: usize = 58;
 
-const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1);
+/// Number of estimate columns (`est_*`, with `[sensors]`).
+pub const N_ESTIMATE: usize = 10;
+
+const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1 + N_ESTIMATE);
 
 /// Number of leading columns that are the `log.csv` contract of `docs/src/contracts.md`.
 pub const N_CONTRACT: usize = 22;
@@ -192,6 +212,8 @@ pub struct Layout {
     rotor_columns: usize,
     /// The `sat` column.
     saturation: bool,
+    /// The `est_*` columns (a scenario with `[sensors]`).
+    estimate: bool,
 }
 
 impl Default for Layout {
@@ -200,6 +222,7 @@ impl Default for Layout {
         Layout {
             rotor_columns: 4,
             saturation: false,
+            estimate: false,
         }
     }
 }
@@ -212,6 +235,7 @@ impl Layout {
             Some(n) => Layout {
                 rotor_columns: n.clamp(4, MAX_ROTORS),
                 saturation: true,
+                estimate: false,
             },
         }
     }
@@ -220,12 +244,21 @@ impl Layout {
     /// over `[vehicle]`).
     pub fn from_scenario(sc: &crate::scenario::Scenario) -> Layout {
         Layout::for_rotors(sc.plant.built().rotors.as_ref().map(|r| r.count()))
+            .with_estimate(sc.sensors.is_some())
+    }
+
+    /// The same columns, and the `est_*` ones when `estimate`.
+    pub fn with_estimate(self, estimate: bool) -> Layout {
+        Layout { estimate, ..self }
     }
 
     /// Indices into [`COLUMNS`] of the columns written, in order.
     fn indices(&self) -> impl Iterator<Item = usize> {
-        let sat = NCOLS - 1;
-        (0..N_ALWAYS - 4 + self.rotor_columns).chain(self.saturation.then_some(sat))
+        let sat = NCOLS - N_ESTIMATE - 1;
+        let estimate = if self.estimate { sat + 1..NCOLS } else { 0..0 };
+        (0..N_ALWAYS - 4 + self.rotor_columns)
+            .chain(self.saturation.then_some(sat))
+            .chain(estimate)
     }
 
     /// The header's column names.
@@ -547,7 +580,7 @@ mod tests {
 
     /// Every column of the table: the widest log.
     fn full() -> Layout {
-        Layout::for_rotors(Some(MAX_ROTORS))
+        Layout::for_rotors(Some(MAX_ROTORS)).with_estimate(true)
     }
 
     fn write_all(rows: &[LogRow]) -> Vec<u8> {

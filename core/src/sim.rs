@@ -13,7 +13,7 @@ use crate::fault::{FaultScript, Topic};
 use crate::field::FieldSample;
 use crate::log::LogRow;
 use crate::msg::{ActuatorMsg, FieldMsg, ParamRequestMsg, ParamsMsg, SetpointMsg, StateMsg};
-use crate::node::{GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
+use crate::node::{EstimatorNode, GuidanceNode, Inlet, InnerNode, Node, OuterNode, PlantNode};
 use crate::plant::{AppliedWrench, PlantState};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
@@ -58,6 +58,7 @@ pub fn log_row(
         v_ow: inner.v_ow,
         rotor_forces: applied.rotor_commands,
         saturation: applied.saturation,
+        ..LogRow::default()
     }
 }
 
@@ -73,6 +74,9 @@ pub struct Simulation {
     pub outer: OuterNode,
     /// The inner loop node.
     pub inner: InnerNode,
+    /// The sensors and the estimator between the plant and the loops (`[sensors]`); none: the
+    /// loops fly the truth.
+    pub estimator: Option<EstimatorNode>,
     /// Rates and length of the run.
     pub schedule: Schedule,
     /// Plant period, s.
@@ -157,6 +161,7 @@ impl Simulation {
             guidance: GuidanceNode::from_scenario(sc),
             outer: OuterNode::from_scenario(sc),
             inner: InnerNode::from_scenario(sc),
+            estimator: EstimatorNode::from_scenario(sc),
             schedule,
             dt: schedule.dt,
             divider: schedule.divider,
@@ -228,10 +233,11 @@ impl Simulation {
     pub fn step(&mut self) -> Option<LogRow> {
         let s = self.state;
         let k = s.header.seq;
+        let fed = self.fed(&s);
         let inl = &mut self.inlets;
-        let for_guidance = inl.guidance_state.pass_ref(&s);
-        let for_outer = inl.outer_state.pass_ref(&s);
-        let for_inner = inl.inner_state.pass_ref(&s);
+        let for_guidance = inl.guidance_state.pass_ref(&fed);
+        let for_outer = inl.outer_state.pass_ref(&fed);
+        let for_inner = inl.inner_state.pass_ref(&fed);
         let [r_guidance, r_outer, r_inner] = &mut self.retuners;
         if let Some(f) = run_node(
             &mut self.guidance,
@@ -271,13 +277,22 @@ impl Simulation {
         let next = self.plant.state();
         self.state = self.stamp(next);
         k.is_multiple_of(self.log_every)
-            .then(|| self.row(&s))
+            .then(|| self.row(&s, &fed))
             .flatten()
     }
 
+    /// The state the loops get for plant state `s`: the estimator's (`[sensors]`), else `s`.
+    fn fed(&mut self, s: &StateMsg) -> StateMsg {
+        match &mut self.estimator {
+            None => *s,
+            Some(e) => e.step(s, &self.plant.model().acceleration()),
+        }
+    }
+
     /// The log row of state `s` (the next state is published): the newest field, setpoint and
-    /// command published for it, as the recorder joins them.
-    fn row(&self, s: &StateMsg) -> Option<LogRow> {
+    /// command published for it, as the recorder joins them; the truth, and the estimate the
+    /// loops got (`fed`) in its own columns.
+    fn row(&self, s: &StateMsg, fed: &StateMsg) -> Option<LogRow> {
         let (f, sp, a) = (self.field?, self.setpoint?, self.actuator?);
         let next = &self.state;
         let mut row = log_row(
@@ -287,7 +302,10 @@ impl Simulation {
             &a.output()?,
             &next.applied(),
         );
-        row.failsafe = s.failsafe | next.failsafe | sp.failsafe | a.failsafe;
+        row.failsafe = s.failsafe | fed.failsafe | next.failsafe | sp.failsafe | a.failsafe;
+        if self.estimator.is_some() {
+            (row.est_p, row.est_v, row.est_q) = (fed.p, fed.v, fed.q);
+        }
         Some(row)
     }
 

@@ -117,7 +117,10 @@ impl Errors {
         rms(self.over(t0, t1).map(|r| r.2)).to_degrees()
     }
     fn yaw_max_deg(&self, t0: f64, t1: f64) -> f64 {
-        self.over(t0, t1).map(|r| r.3.abs()).fold(0.0, f64::max).to_degrees()
+        self.over(t0, t1)
+            .map(|r| r.3.abs())
+            .fold(0.0, f64::max)
+            .to_degrees()
     }
 }
 
@@ -336,8 +339,154 @@ fn without_a_magnetometer_gnss_velocity_gives_the_heading_once_moving() {
     let (errors, e, _) = run.fly();
     let at_rest = errors.yaw_max_deg(4.0, 5.0);
     let settled = errors.yaw_max_deg(40.0, 60.0);
-    println!("no magnetometer, 20 deg off: yaw error at rest {at_rest:.2} deg, 40-60 s {settled:.3} deg");
+    println!(
+        "no magnetometer, 20 deg off: yaw error at rest {at_rest:.2} deg, 40-60 s {settled:.3} deg"
+    );
     assert!(at_rest > 10.0, "not observable at rest: {at_rest}");
     assert!(settled < 2.0, "{settled}");
     assert!(e.health().healthy());
+}
+
+// ---------------------------------------------------------------------------------------------
+// `igc sim` flown from sensors: the shipped scenarios paper-simulink-quad-x-{mocap,rtk,gnss}
+// ---------------------------------------------------------------------------------------------
+
+#[allow(dead_code)]
+mod common;
+
+use igc::log::LogRow;
+use igc::scenario::Scenario;
+use igc::sim::Simulation;
+
+/// A flight's figures against the truth: the true distance to the curve (the log's `dist` is
+/// what guidance computed, from the estimate) and the estimate's errors.
+struct Flown {
+    rows: Vec<LogRow>,
+    sc: Scenario,
+}
+
+impl Flown {
+    fn of(sc: Scenario) -> Flown {
+        let mut sim = Simulation::from_scenario(&sc);
+        let mut rows = Vec::new();
+        sim.run(|r| rows.push(*r));
+        Flown { rows, sc }
+    }
+
+    fn shipped(name: &str) -> Flown {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../scenarios/{name}.toml"));
+        Flown::of(Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}")))
+    }
+
+    fn window(&self, t0: f64, t1: f64) -> impl Iterator<Item = &LogRow> {
+        self.rows.iter().filter(move |r| r.t >= t0 && r.t < t1)
+    }
+
+    /// The true max `|D|` over `[t0, t1)`, m.
+    fn true_max_dist(&self, t0: f64, t1: f64) -> f64 {
+        let curve = self.sc.curve.built();
+        self.window(t0, t1)
+            .map(|r| {
+                let p = Vector3::from(r.p);
+                (curve.closest_global(&p, r.t).r - p).norm()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// The estimate's position RMS (m) and attitude RMS (deg) over `[t0, t1)`.
+    fn estimate_rms(&self, t0: f64, t1: f64) -> (f64, f64) {
+        let q = |q: [f64; 4]| {
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+        };
+        let position = rms(self
+            .window(t0, t1)
+            .map(|r| (Vector3::from(r.est_p) - Vector3::from(r.p)).norm()));
+        let attitude = rms(self
+            .window(t0, t1)
+            .map(|r| (q(r.est_q).inverse() * q(r.q)).angle()));
+        (position, attitude.to_degrees())
+    }
+
+    fn report(&self, name: &str) -> f64 {
+        let d = self.true_max_dist(40.0, 50.0);
+        let (p, a) = self.estimate_rms(5.0, self.sc.duration);
+        let codes: u8 = self.rows.iter().fold(0, |c, r| c | r.failsafe);
+
+        println!(
+            "{name}: true max |D| 40-50 s {d:.4} m; estimate vs truth 5 s-end: position RMS \
+             {p:.4} m, attitude RMS {a:.3} deg; failsafe codes {codes:#x}"
+        );
+        assert_eq!(
+            codes, 0,
+            "{name}: no failsafe, the estimator healthy throughout"
+        );
+        d
+    }
+}
+
+/// With motion capture, and with RTK, the vehicle flies the paper's curve from its sensors within
+/// 5 cm over 40-50 s (the truth's distance, not the estimate's).
+#[test]
+fn mocap_and_rtk_fly_the_curve_within_five_centimetres() {
+    for name in ["paper-simulink-quad-x-mocap", "paper-simulink-quad-x-rtk"] {
+        let d = Flown::shipped(name).report(name);
+        assert!(d <= 0.05, "{name}: {d}");
+    }
+}
+
+/// With a standard GNSS (2.0 m CEP), the flight stays on the curve within three times the
+/// receiver's stated error once captured (20 s to the end).
+#[test]
+fn standard_gnss_flies_the_curve_within_three_times_its_error() {
+    let name = "paper-simulink-quad-x-gnss";
+    let f = Flown::shipped(name);
+    f.report(name);
+    let stated = 2.0;
+    let d = f.true_max_dist(20.0, f.sc.duration);
+    println!(
+        "{name}: true max |D| 20 s-end {d:.3} m (bound {} m)",
+        3.0 * stated
+    );
+    assert!(d <= 3.0 * stated, "{d}");
+}
+
+/// Noise-free sensors (ideal IMU and mocap, no delay) fly today's flight within 1 mm once it is
+/// on the curve: over 20-50 s (captured, before the disturbance) the true distance to the curve
+/// is today's within 1 mm (every tenth row). Along the curve the two flights drift apart by
+/// centimetres (progress along the curve is an integral no law corrects: a flight a hair faster
+/// stays ahead), so the disturbance at 50 s meets them at different points of the curve: both
+/// figures are printed, not asserted.
+#[test]
+fn noise_free_sensors_fly_todays_flight_within_a_millimetre() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let path = root.join("paper-simulink-quad-x.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let ideal =
+        format!("{text}\n[sensors.imu]\npreset = \"ideal\"\n[sensors.mocap]\npreset = \"ideal\"\n");
+    let today = Flown::of(Scenario::from_file(&path).unwrap());
+    let sensed = Flown::of(Scenario::from_str_at(&ideal, &path).unwrap());
+    sensed.report("ideal sensors");
+    assert_eq!(today.rows.len(), sensed.rows.len());
+    let curve = today.sc.curve.built();
+    let true_dist = |r: &LogRow| {
+        let p = Vector3::from(r.p);
+        (curve.closest_global(&p, r.t).r - p).norm()
+    };
+    let pairs = || today.rows.iter().zip(&sensed.rows).step_by(10);
+    let captured_pairs = || pairs().filter(|(a, _)| (20.0..50.0).contains(&a.t));
+    let dist_gap = captured_pairs()
+        .map(|(a, b)| (true_dist(a) - true_dist(b)).abs())
+        .fold(0.0, f64::max);
+    let along = pairs()
+        .map(|(a, b)| (Vector3::from(a.p) - Vector3::from(b.p)).norm())
+        .fold(0.0, f64::max);
+    let whole_gap = pairs()
+        .map(|(a, b)| (true_dist(a) - true_dist(b)).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "ideal sensors vs today's flight: max |D| difference 20-50 s {dist_gap:.2e} m (whole run \
+         {whole_gap:.2e} m), max position difference (along the curve) {along:.3} m"
+    );
+    assert!(dist_gap <= 1e-3, "{dist_gap}");
 }

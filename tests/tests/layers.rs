@@ -657,7 +657,14 @@ const CORE_FLOORS: &[(&str, &[&str])] = &[
     (
         "laws",
         &[
-            "curve", "obstacle", "wind", "plant", "field", "control", "failsafe", "sensors",
+            "curve",
+            "obstacle",
+            "wind",
+            "plant",
+            "field",
+            "control",
+            "failsafe",
+            "sensors",
             "estimator",
         ],
     ),

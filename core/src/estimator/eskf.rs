@@ -190,7 +190,10 @@ impl Filter {
         self.cov.iter().all(|v| v.is_finite())
             && x.p.iter().chain(x.v.iter()).all(|v| v.is_finite())
             && x.o.coords.iter().all(|v| v.is_finite())
-            && x.accel_bias.iter().chain(x.gyro_bias.iter()).all(|v| v.is_finite())
+            && x.accel_bias
+                .iter()
+                .chain(x.gyro_bias.iter())
+                .all(|v| v.is_finite())
     }
 }
 

@@ -106,8 +106,9 @@ pub struct EstimatorParams {
     pub reset_after_s: f64,
     /// A position 1-sigma beyond this is a diverged estimate, m.
     pub max_position_sigma: f64,
-    /// Smallest measurement 1-sigma used (noise-free sensors still get a finite weight), in the
-    /// measurement's unit.
+    /// Smallest measurement 1-sigma used, in the measurement's unit (m, rad, m/s, gauss): a
+    /// noise-free sensor still disagrees with the IMU's held samples by about a millimetre (or
+    /// milliradian) between its frames, and a filter that trusted it more would reject it.
     pub min_sigma: f64,
     /// GNSS noise believed, when fitted.
     pub gnss: Option<GnssParams>,
@@ -132,7 +133,7 @@ impl EstimatorParams {
             unhealthy_after_s: 1.0,
             reset_after_s: 5.0,
             max_position_sigma: 100.0,
-            min_sigma: 1e-4,
+            min_sigma: 1e-3,
             gnss: sensors.gnss,
             mocap: sensors.mocap,
             baro_sigma: sensors.baro.map(|b| b.sigma),
@@ -141,12 +142,18 @@ impl EstimatorParams {
     }
 }
 
+/// The smallest accelerometer noise density the filter assumes, m/s^2/sqrt(Hz) (a noise-free
+/// part's samples are still held over their period while the thrust changes).
+pub const MIN_ACCEL_NOISE_DENSITY: f64 = 1e-4;
+/// The smallest gyro noise density the filter assumes, rad/s/sqrt(Hz) (the same hold).
+pub const MIN_GYRO_NOISE_DENSITY: f64 = 1e-5;
+
 /// The filter's process noise for an IMU: its densities, with a floor so a noise-free IMU still
 /// lets measurements in.
 pub fn process_noise(imu: &ImuParams) -> ProcessNoise {
     ProcessNoise {
-        accel_noise_density: imu.accel_noise_density.max(1e-4),
-        gyro_noise_density: imu.gyro_noise_density.max(1e-5),
+        accel_noise_density: imu.accel_noise_density.max(MIN_ACCEL_NOISE_DENSITY),
+        gyro_noise_density: imu.gyro_noise_density.max(MIN_GYRO_NOISE_DENSITY),
         accel_bias_random_walk: imu.accel_bias_random_walk.max(1e-6),
         gyro_bias_random_walk: imu.gyro_bias_random_walk.max(1e-7),
     }
@@ -372,8 +379,13 @@ impl Estimator {
             });
         }
         let p = &self.params;
-        self.filter
-            .predict(&imu.gyro_body, &imu.accel_body, p.imu_period, p.g, &p.process);
+        self.filter.predict(
+            &imu.gyro_body,
+            &imu.accel_body,
+            p.imu_period,
+            p.g,
+            &p.process,
+        );
         self.last_gyro = imu.gyro_body;
     }
 

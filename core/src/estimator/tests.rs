@@ -53,7 +53,10 @@ fn prediction_at_rest_stays_at_rest() {
     let x = e.nominal();
     assert!(x.p.norm() < 1e-12 && x.v.norm() < 1e-12, "{x:?}");
     assert!((x.t - 1.0).abs() < 1e-9);
-    assert!(e.sigmas()[0].x > before.x, "uncertainty grows without measurements");
+    assert!(
+        e.sigmas()[0].x > before.x,
+        "uncertainty grows without measurements"
+    );
 }
 
 /// A measurement beyond the gate is rejected and counted; one within is fused and moves the

@@ -8,12 +8,14 @@
 //! topic ([`Node::take`]). The plant ([`PlantNode`]) is the source: it publishes a state, takes
 //! commands, and steps.
 
+mod estimator;
 mod guidance;
 mod inlet;
 mod inner;
 mod outer;
 mod plant;
 
+pub use estimator::EstimatorNode;
 pub use guidance::GuidanceNode;
 pub use inlet::Inlet;
 pub use inner::InnerNode;

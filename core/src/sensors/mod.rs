@@ -241,7 +241,9 @@ impl Sensors {
             baro: params
                 .baro
                 .map(|b| Delayed::new(b.rate_hz, 0.0, dt, seed, 3)),
-            mag: params.mag.map(|m| Delayed::new(m.rate_hz, 0.0, dt, seed, 4)),
+            mag: params
+                .mag
+                .map(|m| Delayed::new(m.rate_hz, 0.0, dt, seed, 4)),
         }
     }
 

@@ -56,13 +56,23 @@ fn gnss_arrives_late_with_its_measurement_time_and_runs_repeat() {
     let dt = 1e-3;
     let gnss = GnssParams::NEO_M9N;
     let run = |seed: u64| {
-        let mut s = Sensors::new(&SensorParams { seed, ..with(ImuParams::IDEAL, Some(gnss)) }, dt);
+        let mut s = Sensors::new(
+            &SensorParams {
+                seed,
+                ..with(ImuParams::IDEAL, Some(gnss))
+            },
+            dt,
+        );
         (0..1000u64)
             .filter_map(|k| s.step(k, &hover(k as f64 * dt)).gnss.map(|g| (k, g)))
             .collect::<Vec<_>>()
     };
     let fixes = run(3);
-    assert_eq!(fixes.len(), 9, "10 Hz over 1 s, the first 110 ms late: {fixes:?}");
+    assert_eq!(
+        fixes.len(),
+        9,
+        "10 Hz over 1 s, the first 110 ms late: {fixes:?}"
+    );
     for (k, g) in &fixes {
         assert_eq!(*k % 100, 10, "arrives 110 steps after a period starts");
         assert!((k * 1) as f64 * dt - g.t - 0.11 < 1e-9);

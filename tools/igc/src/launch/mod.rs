@@ -202,6 +202,14 @@ fn left_behind(run: &str) -> Res<Option<String>> {
 /// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
 fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     let mut sc = Scenario::from_str_at(text, &a.scenario)?;
+    if sc.sensors.is_some() {
+        return Err(format!(
+            "{}: [sensors]: the process set does not run the estimator yet (it would fly the \
+             truth, not the sensors): fly it with `igc sim`",
+            a.scenario.display()
+        )
+        .into());
+    }
     if let Some(d) = a.duration {
         sc.duration = d;
     }

@@ -1,0 +1,139 @@
+//! The estimator's slot between the plant and the loops: the plant's sensors sampled from its
+//! truth (`crate::sensors`), the error-state Kalman filter fed by them (`crate::estimator`),
+//! and the state the loops fly on made of its estimate (the inner loop's body rates are the
+//! gyro's, bias removed). An unhealthy estimate sets [`ESTIMATOR_UNHEALTHY`] in that state.
+//!
+//! It runs in-process (`crate::sim`) on every plant step, before the loops; the process set
+//! does not run it yet (`igc launch` refuses a scenario with `[sensors]`).
+
+use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, NominalState};
+use crate::failsafe::ESTIMATOR_UNHEALTHY;
+use crate::msg::StateMsg;
+use crate::scenario::Scenario;
+use crate::sensors::{ImuSample, SensorParams, Sensors, Truth};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// The sensors and the filter of one vehicle.
+#[derive(Debug, Clone)]
+pub struct EstimatorNode {
+    sensors: Sensors,
+    filter: Estimator,
+    /// The plant's gravity, m/s^2 (what the accelerometer's truth is taken against).
+    g_plant: f64,
+}
+
+impl EstimatorNode {
+    /// The estimator of `sc` (`None` without `[sensors]`), started at `[initial]` (where the
+    /// vehicle is placed) with its sensors' uncertainty.
+    pub fn from_scenario(sc: &Scenario) -> Option<EstimatorNode> {
+        let params = SensorParams::from_spec(sc.sensors.as_ref()?);
+        let dt = sc.rates.plant_dt();
+        let sensors = Sensors::new(&params, dt);
+        let g = sc.vehicle.g;
+        let filter_params = EstimatorParams::for_sensors(&params, g, sensors.imu_period());
+        let i = &sc.initial;
+        let [w, x, y, z] = i.orientation;
+        let o = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let initial = NominalState {
+            t: 0.0,
+            p: i.position.into(),
+            v: i.velocity.into(),
+            o,
+            accel_bias: Vector3::zeros(),
+            gyro_bias: Vector3::zeros(),
+        };
+        let position = params
+            .gnss
+            .map(|g| g.horizontal_sigma)
+            .or(params.mocap.map(|m| m.position_sigma))
+            .unwrap_or(1.0);
+        let sigma = InitialSigma {
+            position: position.max(1e-3),
+            velocity: 0.1,
+            tilt: 0.02,
+            yaw: 0.05,
+            accel_bias: params.imu.accel_bias_sigma.max(1e-3),
+            gyro_bias: params.imu.gyro_bias_sigma.max(1e-4),
+        };
+        Some(EstimatorNode {
+            sensors,
+            filter: Estimator::new(filter_params, initial, &sigma),
+            g_plant: sc.plant.built().g,
+        })
+    }
+
+    /// The filter.
+    pub fn estimator(&self) -> &Estimator {
+        &self.filter
+    }
+
+    /// The sensors.
+    pub fn sensors(&self) -> &Sensors {
+        &self.sensors
+    }
+
+    /// The sensors read plant state `truth` (its acceleration `acceleration_world`, m/s^2);
+    /// the filter fuses what arrived and steps with the IMU; returns the state the loops fly
+    /// on: `truth` with the estimate in place of position, velocity, attitude and rates.
+    pub fn step(&mut self, truth: &StateMsg, acceleration_world: &Vector3<f64>) -> StateMsg {
+        let x = truth.state();
+        let gravity = Vector3::new(0.0, 0.0, self.g_plant);
+        let sensed = Truth {
+            t: x.t,
+            p: x.p,
+            v: x.v,
+            o: x.o,
+            omega_body: x.o.inverse_transform_vector(&x.omega_world),
+            specific_force_body: x
+                .o
+                .inverse_transform_vector(&(acceleration_world + gravity)),
+        };
+        let r = self.sensors.step(truth.header.seq, &sensed);
+        let f = &mut self.filter;
+        if let Some(s) = &r.gnss {
+            f.fuse_gnss(s);
+        }
+        if let Some(s) = &r.mocap {
+            f.fuse_mocap(s);
+        }
+        if let Some(s) = &r.baro {
+            f.fuse_baro(s);
+        }
+        if let Some(s) = &r.mag {
+            f.fuse_mag(s);
+        }
+        let estimate = f.estimate();
+        let out = fed_state(truth, &estimate, r.imu.as_ref(), f.nominal().gyro_bias);
+        if let Some(imu) = &r.imu {
+            f.predict(imu);
+        }
+        let code = if f.health().healthy() {
+            0
+        } else {
+            ESTIMATOR_UNHEALTHY
+        };
+        StateMsg {
+            failsafe: out.failsafe | code,
+            ..out
+        }
+    }
+}
+
+/// `truth` with the estimate's position, velocity and attitude, and the rates of `imu`'s gyro
+/// less `gyro_bias` (the estimate's own without a new sample).
+fn fed_state(
+    truth: &StateMsg,
+    e: &Estimate,
+    imu: Option<&ImuSample>,
+    gyro_bias: Vector3<f64>,
+) -> StateMsg {
+    let omega_body = imu.map_or(e.omega_body, |s| s.gyro_body - gyro_bias);
+    let q = e.o.quaternion();
+    StateMsg {
+        p: e.p.into(),
+        v: e.v.into(),
+        q: [q.w, q.i, q.j, q.k],
+        omega_world: e.o.transform_vector(&omega_body).into(),
+        ..*truth
+    }
+}
