@@ -103,7 +103,7 @@ impl Filter {
         x.p += x.v * dt + a_world * (0.5 * dt * dt);
         x.v += a_world * dt;
         let turn = UnitQuaternion::from_scaled_axis(w_body * dt);
-        x.o = x.o * turn;
+        x.o *= turn;
         x.t += dt;
 
         let mut f = Covariance::identity();
@@ -162,7 +162,7 @@ impl Filter {
         let x = &mut self.x;
         x.p += dx.fixed_rows::<3>(P);
         x.v += dx.fixed_rows::<3>(V);
-        x.o = x.o * UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(THETA).into_owned());
+        x.o *= UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(THETA).into_owned());
         x.accel_bias += dx.fixed_rows::<3>(BA);
         x.gyro_bias += dx.fixed_rows::<3>(BG);
     }

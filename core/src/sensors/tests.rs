@@ -75,7 +75,7 @@ fn gnss_arrives_late_with_its_measurement_time_and_runs_repeat() {
     );
     for (k, g) in &fixes {
         assert_eq!(*k % 100, 10, "arrives 110 steps after a period starts");
-        assert!((k * 1) as f64 * dt - g.t - 0.11 < 1e-9);
+        assert!((*k as f64 * dt - g.t - 0.11).abs() < 1e-9);
     }
     assert_eq!(fixes, run(3));
     assert_ne!(fixes, run(4));
