@@ -901,3 +901,18 @@ fn random_argument_vectors_never_panic() {
     let n = fuzz_for(Duration::from_secs(secs), 0x0016_cc11_f022);
     assert!(n >= 10, "only {n} cases ran");
 }
+
+#[test]
+fn a_scenario_with_sensors_is_refused_by_launch_saying_the_set_has_no_estimator_yet() {
+    // `igc sim` flies [sensors] through the estimator; the process set does not run it, and
+    // must not fly the truth in its place without a word.
+    let dir = out_dir("cli-sensors");
+    let sc = scenario("paper-simulink-quad-x-rtk");
+    let r = quick(&["launch", s(&sc), "--out", s(&dir)]);
+    r.assert_refused(1, &["[sensors]", "does not run the estimator", s(&sc)]);
+    assert!(
+        !r.stderr.contains("launch: run"),
+        "a set was started:\n{}",
+        r.stderr
+    );
+}
