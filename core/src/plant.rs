@@ -469,6 +469,32 @@ mod tests {
         assert_relative_eq!(plant.state.t, 1.0, epsilon = 1e-12);
     }
 
+    /// The acceleration the sensors read is the model's own: none at hover thrust, `-g` in free
+    /// fall, and the step's velocity change over the step under a constant push.
+    #[test]
+    fn the_acceleration_is_the_model_derivative_under_the_last_wrench() {
+        let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), at_rest(), 1);
+        assert_eq!(
+            plant.acceleration(),
+            Vector3::new(0.0, 0.0, -9.81),
+            "no wrench yet"
+        );
+        let hover = Actuation::Torque {
+            thrust: 0.7 * 9.81,
+            torque_world: Vector3::zeros(),
+        };
+        plant.step(&hover, 1e-3);
+        assert_relative_eq!(plant.acceleration(), Vector3::zeros(), epsilon = 1e-12);
+        let climb = Actuation::Torque {
+            thrust: 0.7 * 11.81,
+            torque_world: Vector3::zeros(),
+        };
+        let v0 = plant.state.v;
+        plant.step(&climb, 1e-3);
+        assert_relative_eq!(plant.acceleration().z, 2.0, epsilon = 1e-9);
+        assert_relative_eq!((plant.state.v - v0).z / 1e-3, 2.0, epsilon = 1e-9);
+    }
+
     #[test]
     fn free_fall_matches_the_closed_form() {
         let mut plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), at_rest(), 1);
