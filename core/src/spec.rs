@@ -254,6 +254,10 @@ pub struct HilSpec {
     pub system_id: u8,
     /// The simulator's or vehicle's system id: messages from any other are ignored and counted.
     pub peer_system_id: u8,
+    /// Which peer the bridge listens to: `"configured"` (`peer_system_id`, the default) or
+    /// `"first_heard"` (the system and component of the first valid frame, as PX4 takes its
+    /// simulator's), named in `hil.json` either way.
+    pub peer_ids: PeerIds,
     /// `"odometry"` or `"hil_state_quaternion"`: the state message the bridge uses.
     pub state_source: StateSource,
     /// No state from the peer for this long (wall time) is a lost link, ms.
@@ -304,6 +308,18 @@ pub enum ActuatorOutput {
     Px4Normalized,
 }
 
+/// `hil.peer_ids`: whose messages the bridge takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PeerIds {
+    /// System `hil.peer_system_id`, any component.
+    #[default]
+    Configured,
+    /// The system and component of the first valid MAVLink 2 frame (pymavlink's peers speak
+    /// as system 255, component 0).
+    FirstHeard,
+}
+
 /// `hil.state_filter`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -327,6 +343,7 @@ impl Default for HilSpec {
         Self {
             system_id: 1,
             peer_system_id: 1,
+            peer_ids: PeerIds::Configured,
             state_source: StateSource::Odometry,
             link_timeout_ms: 500.0,
             give_up_ms: 2000.0,

@@ -654,6 +654,7 @@ pub fn mavlink_input(data: &[u8]) -> Counters {
                 last = Some(s.time_usec);
             }
             Accepted::Heartbeat => heartbeats += 1,
+            Accepted::Sensor(_) | Accepted::Gnss(_) => {}
         }
     }
     assert_eq!((c.states, c.heartbeats), (states, heartbeats), "{c:?}");

@@ -412,6 +412,15 @@ pub fn system_id(b: &[u8]) -> u8 {
     }
 }
 
+/// The sender's component id of a whole frame (v1 or v2).
+pub fn component_id(b: &[u8]) -> u8 {
+    if b[0] == STX_V2 {
+        b[6]
+    } else {
+        b[4]
+    }
+}
+
 /// What one frame with a good checksum (a [`Piece::Frame`]) says; `None` when its payload
 /// does not decode.
 pub fn decode(b: &[u8]) -> Option<Incoming> {

@@ -54,11 +54,13 @@
 use crate::frame::{self, Framing, Incoming, Piece, Scanner, STX_V2};
 use igc::plant::PlantState;
 use igc::rotors::{Allocated, RotorForces};
-pub use igc::scenario::{Home, StateSource};
+pub use igc::scenario::{Home, PeerIds, StateSource};
 use igc::vehicle::{RotorModel, Vehicle};
 use mavlink::dialects::common as mav;
+use mavlink::Message as _;
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 pub use mav::MavMessage;
 
@@ -177,8 +179,11 @@ pub fn geodetic(home: &Home, p: &Vector3<f64>) -> (i32, i32, i32) {
 /// A state received from the peer, in the stack's frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkState {
-    /// Plant time, integer microseconds (the lockstep key).
+    /// Plant time, integer microseconds: the peer's stamp less its first state's
+    /// ([`LinkDecoder`]; jMAVSim stamps with the epoch, the project's peers from 0).
     pub time_usec: u64,
+    /// The stamp as the peer sent it: the lockstep key its commands carry back.
+    pub peer_time_usec: u64,
     /// m, ENU
     pub p: Vector3<f64>,
     /// m/s, ENU
@@ -267,6 +272,7 @@ pub fn state_from_odometry(m: &mav::ODOMETRY_DATA) -> Result<LinkState, Reject> 
     };
     Ok(LinkState {
         time_usec: m.time_usec,
+        peer_time_usec: m.time_usec,
         p: enu_from_ned(&v3(m.x, m.y, m.z)),
         v,
         o,
@@ -288,6 +294,7 @@ pub fn state_from_hil_state_quaternion(
     let v_ned = Vector3::new(m.vx as f64, m.vy as f64, m.vz as f64) * 1e-2;
     Ok(LinkState {
         time_usec: m.time_usec,
+        peer_time_usec: m.time_usec,
         p: local_enu(home, m.lat, m.lon, m.alt),
         v: enu_from_ned(&v_ned),
         o,
@@ -296,6 +303,140 @@ pub fn state_from_hil_state_quaternion(
             &(Vector3::new(m.xacc as f64, m.yacc as f64, m.zacc as f64) * (G0 * 1e-3)),
         )),
     })
+}
+
+/// One `HIL_SENSOR` in the stack's frames and SI units. A sensor is `Some` only when
+/// `fields_updated` flags all of its fields (the message repeats stale values otherwise).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorSample {
+    /// Plant time, s: the stamp less the first state's, as [`LinkState::time_usec`].
+    pub t: f64,
+    /// Angular rate, FLU body, rad/s (the message's FRD `xgyro..zgyro`).
+    pub gyro_body: Option<Vector3<f64>>,
+    /// Specific force (what an accelerometer measures: at rest level, 9.8 m/s^2 up), FLU
+    /// body, m/s^2 (the message's FRD `xacc..zacc`).
+    pub accel_body: Option<Vector3<f64>>,
+    /// Magnetic field, FLU body, gauss.
+    pub mag_body_gauss: Option<Vector3<f64>>,
+    /// Absolute pressure, Pa (the message's hPa x 100).
+    pub baro_pressure_pa: Option<f64>,
+    /// Altitude from the pressure, m, as the simulator computes it (above sea level).
+    pub baro_altitude_m: Option<f64>,
+}
+
+/// One `HIL_GPS` in the stack's frames and SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnssSample {
+    /// Plant time, s (as [`SensorSample::t`]).
+    pub t: f64,
+    /// `GPS_FIX_TYPE`: 0-1 no fix, 2 2D, 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed.
+    pub fix_type: u8,
+    /// Position, m, ENU about the home (lat/lon in 1e-7 deg, altitude in mm above sea level).
+    pub position_world: Vector3<f64>,
+    /// Velocity, m/s, ENU (the message's NED `vn, ve, vd` in cm/s).
+    pub velocity_world: Vector3<f64>,
+    /// Horizontal and vertical dilution of precision (`eph`, `epv` over 100); `None` when
+    /// the message says unknown (`UINT16_MAX`).
+    pub hdop: Option<f64>,
+    /// Vertical dilution of precision, as `hdop`.
+    pub vdop: Option<f64>,
+    /// Satellites in view (255 unknown).
+    pub satellites_visible: u8,
+}
+
+/// `HIL_SENSOR`'s `fields_updated` bits of each sensor (MAVLink's `HIL_SENSOR_UPDATED_FLAGS`).
+pub mod sensor_fields {
+    /// `xacc, yacc, zacc`.
+    pub const ACCEL: u32 = 0b111;
+    /// `xgyro, ygyro, zgyro`.
+    pub const GYRO: u32 = 0b111 << 3;
+    /// `xmag, ymag, zmag`.
+    pub const MAG: u32 = 0b111 << 6;
+    /// `abs_pressure`.
+    pub const ABS_PRESSURE: u32 = 1 << 9;
+    /// `pressure_alt`.
+    pub const PRESSURE_ALT: u32 = 1 << 11;
+}
+
+/// `HIL_SENSOR` at plant time `t` (s) in the stack's frames; `Err(Invalid)` when a flagged
+/// field is not finite or absurd.
+pub fn sensor_from_hil_sensor(m: &mav::HIL_SENSOR_DATA, t: f64) -> Result<SensorSample, Reject> {
+    let flags = m.fields_updated.bits();
+    let has = |bits: u32| flags & bits == bits;
+    let body = |bits: u32, x: f32, y: f32, z: f32| -> Result<Option<Vector3<f64>>, Reject> {
+        if !has(bits) {
+            return Ok(None);
+        }
+        if !finite_within(&[x, y, z]) {
+            return Err(Reject::Invalid);
+        }
+        Ok(Some(flu_from_frd(&v3(x, y, z))))
+    };
+    let scalar = |bits: u32, v: f32, scale: f64| -> Result<Option<f64>, Reject> {
+        match (has(bits), finite_within(&[v])) {
+            (false, _) => Ok(None),
+            (true, true) => Ok(Some(v as f64 * scale)),
+            (true, false) => Err(Reject::Invalid),
+        }
+    };
+    Ok(SensorSample {
+        t,
+        gyro_body: body(sensor_fields::GYRO, m.xgyro, m.ygyro, m.zgyro)?,
+        accel_body: body(sensor_fields::ACCEL, m.xacc, m.yacc, m.zacc)?,
+        mag_body_gauss: body(sensor_fields::MAG, m.xmag, m.ymag, m.zmag)?,
+        baro_pressure_pa: scalar(sensor_fields::ABS_PRESSURE, m.abs_pressure, 100.0)?,
+        baro_altitude_m: scalar(sensor_fields::PRESSURE_ALT, m.pressure_alt, 1.0)?,
+    })
+}
+
+/// `HIL_GPS` at plant time `t` (s), positions about `home`.
+pub fn gnss_from_hil_gps(m: &mav::HIL_GPS_DATA, t: f64, home: &Home) -> GnssSample {
+    let dop = |d: u16| (d != u16::MAX).then(|| d as f64 * 1e-2);
+    let v_ned = Vector3::new(m.vn as f64, m.ve as f64, m.vd as f64) * 1e-2;
+    GnssSample {
+        t,
+        fix_type: m.fix_type,
+        position_world: local_enu(home, m.lat, m.lon, m.alt),
+        velocity_world: enu_from_ned(&v_ned),
+        hdop: dop(m.eph),
+        vdop: dop(m.epv),
+        satellites_visible: m.satellites_visible,
+    }
+}
+
+/// The id of the state message `source` reads (what the bridge asks the peer for).
+pub fn state_message_id(source: StateSource) -> u32 {
+    match source {
+        StateSource::Odometry => 331,
+        StateSource::HilStateQuaternion => 115,
+    }
+}
+
+/// The name of that message, as [`LinkDecoder::messages`] counts it.
+pub fn state_message_name(source: StateSource) -> &'static str {
+    match source {
+        StateSource::Odometry => "ODOMETRY",
+        StateSource::HilStateQuaternion => "HIL_STATE_QUATERNION",
+    }
+}
+
+/// `COMMAND_LONG` `MAV_CMD_SET_MESSAGE_INTERVAL`: message `message_id` every `interval_us`
+/// (PX4's simulator module asks its simulator for `HIL_STATE_QUATERNION` so; jMAVSim sends
+/// none until asked). Target 0 (broadcast) reaches a peer not yet heard.
+pub fn set_message_interval(
+    message_id: u32,
+    interval_us: f64,
+    target_system: u8,
+    target_component: u8,
+) -> mav::COMMAND_LONG_DATA {
+    mav::COMMAND_LONG_DATA {
+        command: mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        param1: message_id as f32,
+        param2: interval_us as f32,
+        target_system,
+        target_component,
+        ..Default::default()
+    }
 }
 
 /// `ODOMETRY` of a state, as the protocol's peer sends it (velocity in the FRD body frame).
@@ -465,8 +606,11 @@ pub fn heartbeat(armed: bool) -> mav::HEARTBEAT_DATA {
 /// What the filter accepts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterConfig {
-    /// Messages from any other system id are ignored (and counted).
+    /// With [`PeerIds::Configured`], messages from any other system id are ignored (and
+    /// counted).
     pub peer_system_id: u8,
+    /// Whose messages are taken: the configured system, or the first heard.
+    pub peer_ids: PeerIds,
     /// The state message in use (`hil.state`).
     pub source: StateSource,
     /// The home that `HIL_STATE_QUATERNION` positions are about.
@@ -477,6 +621,7 @@ impl Default for FilterConfig {
     fn default() -> Self {
         FilterConfig {
             peer_system_id: 1,
+            peer_ids: PeerIds::Configured,
             source: StateSource::Odometry,
             home: Home::default(),
         }
@@ -510,8 +655,17 @@ pub struct Counters {
     pub unsupported_frame: u64,
     /// Valid states of the source not in use (`--state both` sends both).
     pub other_source: u64,
-    /// Other messages from the peer (not needed, not an error).
+    /// Other messages from the peer (not needed, not an error; by name in
+    /// [`LinkDecoder::messages`]).
     pub other_messages: u64,
+    /// `HIL_SENSOR` and `HIL_GPS` parsed into samples.
+    pub sensor_samples: u64,
+    /// `HIL_GPS` parsed into samples.
+    pub gnss_samples: u64,
+    /// `HIL_SENSOR` with a flagged field not finite or absurd.
+    pub invalid_samples: u64,
+    /// Samples before the first state (no plant time yet): not passed on.
+    pub samples_before_first_state: u64,
     /// Heartbeats of the peer.
     pub heartbeats: u64,
     /// States accepted.
@@ -528,6 +682,7 @@ impl Counters {
             + self.invalid_values
             + self.out_of_order
             + self.unsupported_frame
+            + self.invalid_samples
     }
 }
 
@@ -538,6 +693,21 @@ pub enum Accepted {
     State(LinkState),
     /// A heartbeat of the peer.
     Heartbeat,
+    /// A `HIL_SENSOR`'s sensors.
+    Sensor(SensorSample),
+    /// A `HIL_GPS`.
+    Gnss(GnssSample),
+}
+
+/// The peer's ids: configured or first heard, with the component first heard from it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct PeerHeard {
+    /// The peer's system id.
+    pub system_id: u8,
+    /// The component first heard from it.
+    pub component_id: u8,
+    /// Configured or first heard.
+    pub ids: PeerIds,
 }
 
 /// The input filter: MAVLink 2 framing, system id, values, time order (see the module docs).
@@ -546,6 +716,11 @@ pub struct LinkDecoder {
     config: FilterConfig,
     scanner: Scanner,
     last_time_usec: Option<u64>,
+    /// The first state's stamp: plant time is the stamps less it.
+    time_base_usec: Option<u64>,
+    peer: Option<PeerHeard>,
+    /// Every message taken from the peer, by name.
+    messages: BTreeMap<&'static str, u64>,
     counters: Counters,
 }
 
@@ -561,6 +736,9 @@ impl LinkDecoder {
             config,
             scanner: Scanner::new(framing),
             last_time_usec: None,
+            time_base_usec: None,
+            peer: None,
+            messages: BTreeMap::new(),
             counters: Counters::default(),
         }
     }
@@ -568,6 +746,51 @@ impl LinkDecoder {
     /// What it saw, by kind.
     pub fn counters(&self) -> &Counters {
         &self.counters
+    }
+
+    /// Every message taken from the peer (valid, from its ids), by name.
+    pub fn messages(&self) -> &BTreeMap<&'static str, u64> {
+        &self.messages
+    }
+
+    /// The peer's ids, once heard.
+    pub fn peer(&self) -> Option<PeerHeard> {
+        self.peer
+    }
+
+    /// The peer's stamp of its first state (plant time 0), once one has come.
+    pub fn time_base_usec(&self) -> Option<u64> {
+        self.time_base_usec
+    }
+
+    /// Whether a frame from `system`/`component` is the peer's; the first heard becomes it
+    /// with [`PeerIds::FirstHeard`], and the configured system's first component is noted.
+    fn is_peer(&mut self, system: u8, component: u8) -> bool {
+        let ids = self.config.peer_ids;
+        match (self.peer, ids) {
+            (Some(p), PeerIds::FirstHeard) => (p.system_id, p.component_id) == (system, component),
+            (Some(p), PeerIds::Configured) => p.system_id == system,
+            (None, PeerIds::Configured) if system != self.config.peer_system_id => false,
+            (None, _) => {
+                self.peer = Some(PeerHeard {
+                    system_id: system,
+                    component_id: component,
+                    ids,
+                });
+                true
+            }
+        }
+    }
+
+    /// Plant time, s, of a sample stamped `time_usec`; `None` before the first state.
+    fn sample_time(&mut self, time_usec: u64) -> Option<f64> {
+        let t = self
+            .time_base_usec
+            .map(|base| (time_usec as f64 - base as f64) * 1e-6);
+        if t.is_none() {
+            self.counters.samples_before_first_state += 1;
+        }
+        t
     }
 
     /// Reads the link as `framing` from now on (the link is known once open); a stream's
@@ -603,13 +826,17 @@ impl LinkDecoder {
 
     /// One valid MAVLink 2 frame.
     fn frame(&mut self, f: &[u8], out: &mut Vec<Accepted>) {
-        let c = &mut self.counters;
-        c.frames += 1;
-        if frame::system_id(f) != self.config.peer_system_id {
-            c.wrong_system += 1;
+        self.counters.frames += 1;
+        if !self.is_peer(frame::system_id(f), frame::component_id(f)) {
+            self.counters.wrong_system += 1;
             return;
         }
-        let state = match frame::decode(f) {
+        let decoded = frame::decode(f);
+        if let Some(Incoming::Message(_, m)) = &decoded {
+            *self.messages.entry(m.message_name()).or_default() += 1;
+        }
+        let c = &mut self.counters;
+        let state = match decoded {
             Some(Incoming::Message(_, MavMessage::HEARTBEAT(_))) => {
                 c.heartbeats += 1;
                 out.push(Accepted::Heartbeat);
@@ -629,6 +856,25 @@ impl LinkDecoder {
                 }
                 state_from_hil_state_quaternion(&m, &self.config.home)
             }
+            Some(Incoming::Message(_, MavMessage::HIL_SENSOR(m))) => {
+                if let Some(t) = self.sample_time(m.time_usec) {
+                    match sensor_from_hil_sensor(&m, t) {
+                        Ok(sample) => {
+                            self.counters.sensor_samples += 1;
+                            out.push(Accepted::Sensor(sample));
+                        }
+                        Err(_) => self.counters.invalid_samples += 1,
+                    }
+                }
+                return;
+            }
+            Some(Incoming::Message(_, MavMessage::HIL_GPS(m))) => {
+                if let Some(t) = self.sample_time(m.time_usec) {
+                    self.counters.gnss_samples += 1;
+                    out.push(Accepted::Gnss(gnss_from_hil_gps(&m, t, &self.config.home)));
+                }
+                return;
+            }
             Some(Incoming::Message(..)) => {
                 c.other_messages += 1;
                 return;
@@ -643,9 +889,13 @@ impl LinkDecoder {
         match state {
             Err(Reject::Invalid) => c.invalid_values += 1,
             Err(Reject::UnsupportedFrame) => c.unsupported_frame += 1,
-            Ok(s) if self.last_time_usec.is_some_and(|t| s.time_usec <= t) => c.out_of_order += 1,
-            Ok(s) => {
-                self.last_time_usec = Some(s.time_usec);
+            Ok(s) if self.last_time_usec.is_some_and(|t| s.peer_time_usec <= t) => {
+                c.out_of_order += 1
+            }
+            Ok(mut s) => {
+                self.last_time_usec = Some(s.peer_time_usec);
+                let base = *self.time_base_usec.get_or_insert(s.peer_time_usec);
+                s.time_usec = s.peer_time_usec - base;
                 c.states += 1;
                 out.push(Accepted::State(s));
             }
@@ -967,10 +1217,220 @@ mod tests {
     fn times(acc: &[Accepted]) -> Vec<u64> {
         acc.iter()
             .filter_map(|a| match a {
-                Accepted::State(s) => Some(s.time_usec),
+                Accepted::State(s) => Some(s.peer_time_usec),
                 _ => None,
             })
             .collect()
+    }
+
+    fn hqs(time_usec: u64) -> MavMessage {
+        let mut r = igc::testing::uniform();
+        let home = Home::default();
+        MavMessage::HIL_STATE_QUATERNION(hil_state_quaternion(&state(&mut r), time_usec, &home))
+    }
+
+    fn from(system: u8, component: u8, seq: u8, m: MavMessage) -> Vec<u8> {
+        frame::encode(system, component, seq, &m)
+    }
+
+    #[test]
+    fn plant_time_is_the_stamps_less_the_first_states() {
+        // jMAVSim stamps with the epoch: 2026-12-24 in microseconds.
+        let epoch = 1_798_070_400_000_000u64;
+        let mut bytes = frame(1, 0, odo(epoch));
+        bytes.extend(frame(1, 1, odo(epoch + 4000)));
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        let got: Vec<(u64, u64)> = d
+            .push(&bytes)
+            .iter()
+            .filter_map(|a| match a {
+                Accepted::State(s) => Some((s.time_usec, s.peer_time_usec)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(got, vec![(0, epoch), (4000, epoch + 4000)]);
+        assert_eq!(d.time_base_usec(), Some(epoch));
+    }
+
+    #[test]
+    fn the_first_heard_ids_are_the_peers_and_others_are_ignored() {
+        let config = FilterConfig {
+            peer_ids: PeerIds::FirstHeard,
+            source: StateSource::HilStateQuaternion,
+            ..FilterConfig::default()
+        };
+        // pymavlink's default ids: system 255, component 0.
+        let mut bytes = from(255, 0, 0, hqs(0));
+        bytes.extend(from(1, 51, 1, hqs(1000)));
+        bytes.extend(from(255, 1, 2, hqs(2000)));
+        bytes.extend(from(255, 0, 3, hqs(3000)));
+        let mut d = LinkDecoder::new(config);
+        assert_eq!(times(&d.push(&bytes)), vec![0, 3000]);
+        assert_eq!(d.counters().wrong_system, 2);
+        let peer = d.peer().unwrap();
+        assert_eq!((peer.system_id, peer.component_id), (255, 0));
+        assert_eq!(peer.ids, PeerIds::FirstHeard);
+        // Configured: the system is the configured one; its first component is noted.
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        let mut bytes = from(255, 0, 0, odo(0));
+        bytes.extend(from(1, 51, 1, odo(1000)));
+        assert_eq!(times(&d.push(&bytes)), vec![1000]);
+        let peer = d.peer().unwrap();
+        assert_eq!((peer.system_id, peer.component_id), (1, 51));
+    }
+
+    #[test]
+    fn what_the_stack_does_not_use_is_counted_by_name_not_as_an_error() {
+        let mut bytes = frame(1, 0, odo(0));
+        let time = mav::SYSTEM_TIME_DATA {
+            time_unix_usec: 1,
+            time_boot_ms: 2,
+        };
+        bytes.extend(frame(1, 1, MavMessage::SYSTEM_TIME(time.clone())));
+        bytes.extend(frame(1, 2, MavMessage::SYSTEM_TIME(time)));
+        bytes.extend(frame(
+            1,
+            3,
+            MavMessage::HIL_GPS(mav::HIL_GPS_DATA::default()),
+        ));
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        d.push(&bytes);
+        let m = d.messages();
+        assert_eq!(m.get("SYSTEM_TIME"), Some(&2));
+        assert_eq!(m.get("HIL_GPS"), Some(&1));
+        assert_eq!(m.get("ODOMETRY"), Some(&1));
+        let c = d.counters();
+        assert_eq!((c.other_messages, c.gnss_samples, c.ignored()), (2, 1, 0));
+    }
+
+    fn hil_sensor(flags: u32) -> mav::HIL_SENSOR_DATA {
+        mav::HIL_SENSOR_DATA {
+            time_usec: 2_500_000,
+            xacc: 0.5,
+            yacc: -1.0,
+            zacc: -9.81,
+            xgyro: 0.1,
+            ygyro: 0.2,
+            zgyro: -0.3,
+            xmag: 0.21,
+            ymag: 0.01,
+            zmag: 0.42,
+            abs_pressure: 1013.25,
+            pressure_alt: 488.5,
+            fields_updated: mav::HilSensorUpdatedFlags::from_bits_truncate(flags),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn hil_sensor_is_flu_si_and_only_the_flagged_sensors() {
+        // Hand-computed: FRD (x, y, z) is FLU (x, -y, -z); a level vehicle at rest feels
+        // -9.81 m/s^2 along FRD z, i.e. +9.81 up along FLU z; 1013.25 hPa is 101325 Pa.
+        let all = sensor_fields::ACCEL
+            | sensor_fields::GYRO
+            | sensor_fields::MAG
+            | sensor_fields::ABS_PRESSURE
+            | sensor_fields::PRESSURE_ALT;
+        let s = sensor_from_hil_sensor(&hil_sensor(all), 1.5).unwrap();
+        assert_eq!(s.t, 1.5);
+        let close = |a: Vector3<f64>, b: [f64; 3]| {
+            assert_relative_eq!(a, Vector3::from(b), epsilon = 1e-6);
+        };
+        close(s.accel_body.unwrap(), [0.5, 1.0, 9.81]);
+        close(s.gyro_body.unwrap(), [0.1, -0.2, 0.3]);
+        close(s.mag_body_gauss.unwrap(), [0.21, -0.01, -0.42]);
+        assert_relative_eq!(s.baro_pressure_pa.unwrap(), 101325.0, epsilon = 1e-2);
+        assert_relative_eq!(s.baro_altitude_m.unwrap(), 488.5, epsilon = 1e-4);
+        // RotorPy's bridge flags accelerometer and gyro only (7 | 56): mag and baro are none.
+        let s = sensor_from_hil_sensor(&hil_sensor(63), 0.0).unwrap();
+        assert!(s.accel_body.is_some() && s.gyro_body.is_some());
+        assert_eq!((s.mag_body_gauss, s.baro_pressure_pa), (None, None));
+        // One axis of three flagged is not a gyro sample.
+        let s = sensor_from_hil_sensor(&hil_sensor(0b01000), 0.0).unwrap();
+        assert_eq!(s.gyro_body, None);
+        // A flagged NaN is invalid; an unflagged one is not read.
+        let mut m = hil_sensor(sensor_fields::GYRO);
+        m.xacc = f32::NAN;
+        assert!(sensor_from_hil_sensor(&m, 0.0).is_ok());
+        m.xgyro = f32::NAN;
+        assert_eq!(sensor_from_hil_sensor(&m, 0.0), Err(Reject::Invalid));
+    }
+
+    #[test]
+    fn hil_gps_is_metres_from_the_home_and_enu_velocity() {
+        let home = Home {
+            lat_deg: 40.0,
+            lon_deg: -74.3,
+            alt_m: 0.0,
+        };
+        // 1e-5 deg north is 1.1132 m (R pi / 180 1e-5); 1e-5 deg east at 40 deg is
+        // 1.1132 cos(40 deg) = 0.85276 m; 2500 mm above sea level is 2.5 m up.
+        let m = mav::HIL_GPS_DATA {
+            time_usec: 0,
+            lat: 400_000_100,
+            lon: -742_999_900,
+            alt: 2500,
+            eph: 120,
+            epv: u16::MAX,
+            vn: 150,
+            ve: -20,
+            vd: 30,
+            fix_type: 3,
+            satellites_visible: 10,
+            ..Default::default()
+        };
+        let g = gnss_from_hil_gps(&m, 0.25, &home);
+        assert_relative_eq!(g.position_world.x, 0.852_76, epsilon = 1e-5);
+        assert_relative_eq!(g.position_world.y, 1.113_19, epsilon = 1e-5);
+        assert_relative_eq!(g.position_world.z, 2.5, epsilon = 1e-12);
+        assert_relative_eq!(
+            g.velocity_world,
+            Vector3::new(-0.2, 1.5, -0.3),
+            epsilon = 1e-12
+        );
+        assert_eq!((g.hdop, g.vdop), (Some(1.2), None));
+        assert_eq!((g.t, g.fix_type, g.satellites_visible), (0.25, 3, 10));
+    }
+
+    #[test]
+    fn samples_get_the_states_time_base_and_wait_for_the_first_state() {
+        let mut early = hil_sensor(sensor_fields::GYRO);
+        early.time_usec = 900;
+        let mut late = hil_sensor(sensor_fields::GYRO);
+        late.time_usec = 1000 + 2500;
+        let mut bytes = frame(1, 0, MavMessage::HIL_SENSOR(early));
+        bytes.extend(frame(1, 1, odo(1000)));
+        bytes.extend(frame(1, 2, MavMessage::HIL_SENSOR(late)));
+        let mut d = LinkDecoder::new(FilterConfig::default());
+        let got = d.push(&bytes);
+        let t: Vec<f64> = got
+            .iter()
+            .filter_map(|a| match a {
+                Accepted::Sensor(s) => Some(s.t),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(t.len(), 1);
+        assert_relative_eq!(t[0], 0.0025, epsilon = 1e-12);
+        let c = d.counters();
+        assert_eq!((c.sensor_samples, c.samples_before_first_state), (1, 1));
+    }
+
+    #[test]
+    fn the_interval_request_is_px4s() {
+        let m = set_message_interval(
+            state_message_id(StateSource::HilStateQuaternion),
+            1000.0,
+            0,
+            0,
+        );
+        assert_eq!(m.command, mav::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL);
+        assert_eq!((m.param1, m.param2), (115.0, 1000.0));
+        assert_eq!(state_message_id(StateSource::Odometry), 331);
+        assert_eq!(
+            state_message_name(StateSource::HilStateQuaternion),
+            MavMessage::HIL_STATE_QUATERNION(Default::default()).message_name()
+        );
     }
 
     #[test]

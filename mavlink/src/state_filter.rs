@@ -578,6 +578,7 @@ mod tests {
         let mut none = StateFilter::new(&hil, &home, 9.81);
         let st = LinkState {
             time_usec: 5,
+            peer_time_usec: 5,
             p: Vector3::new(1.0, 2.0, 3.0),
             v: Vector3::new(0.1, 0.2, 0.3),
             o: nalgebra::UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
@@ -594,6 +595,7 @@ mod tests {
         k.apply(&st);
         let next = LinkState {
             time_usec: 1005,
+            peer_time_usec: 1005,
             p: Vector3::new(1.1, 2.0, 3.0),
             ..st
         };

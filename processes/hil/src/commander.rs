@@ -82,7 +82,7 @@ impl Commander {
                 let (t, tau_body) = rotors.wrench(&allocated.forces);
                 let map = self.map.as_ref().ok_or("no actuator map")?;
                 let controls = map.controls(&allocated.forces[..rotors.count()]);
-                let msg = hil::hil_actuator_controls_of(st.time_usec, controls, self.lockstep);
+                let msg = hil::hil_actuator_controls_of(st.peer_time_usec, controls, self.lockstep);
                 let asked = AppliedWrench {
                     thrust: t,
                     torque_world: st.o.transform_vector(&tau_body),
@@ -93,7 +93,7 @@ impl Commander {
             }
             (InputMode::Rate, Actuation::Rate { thrust, omega_body }) => {
                 let msg = hil::set_attitude_target(
-                    (st.time_usec / 1000) as u32,
+                    (st.peer_time_usec / 1000) as u32,
                     &omega_body,
                     thrust,
                     self.thrust_scale,
@@ -129,6 +129,7 @@ mod tests {
     fn state(time_usec: u64) -> LinkState {
         LinkState {
             time_usec,
+            peer_time_usec: time_usec,
             p: Vector3::zeros(),
             v: Vector3::zeros(),
             o: UnitQuaternion::identity(),
