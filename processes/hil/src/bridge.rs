@@ -102,7 +102,13 @@ impl Bridge {
             ),
         };
         let link = self.link.get_or_insert_with(|| {
-            PeerLink::open(&self.spec, &cx.sc.hil, cx.sc.hil_home(), &cx.args.run)
+            PeerLink::open(
+                &self.spec,
+                &cx.sc.hil,
+                cx.sc.hil_home(),
+                self.dt,
+                &cx.args.run,
+            )
         });
         let left = budget.saturating_sub(since.elapsed());
         Ok(match cx.wait_for(left, || Ok(link.poll()))? {
@@ -140,13 +146,22 @@ impl Bridge {
     }
 
     /// The link ended for `reason`: the fail-safe on the last state, or, before the first, the
-    /// end. A peer that ends the flight on its own clock has not been lost.
+    /// end. A peer that ends the link at or after the scenario's duration (on its own clock, or
+    /// once it has stepped it all) has not been lost: the run ends normally.
     fn lose(&mut self, reason: String) {
         let Some((last, received)) = self.current else {
             self.failure = Some(format!("link lost before the first state: {reason}"));
             return;
         };
         if last.t() >= self.duration - 0.5 * self.dt {
+            let end = format!(
+                "the peer ended the link ({reason}) after its state at t = {:.3} s, the \
+                 scenario's duration {:.3} s: a normal end",
+                last.t(),
+                self.duration
+            );
+            igc::say!("hil: {end}");
+            self.report.end = Some(end);
             return;
         }
         let seq = self.k - 1;
@@ -242,6 +257,12 @@ impl Source for Bridge {
     fn finish(&mut self, cx: &Context) -> Res<()> {
         let totals = self.link.as_mut().map(PeerLink::close).unwrap_or_default();
         self.report.link_lost = self.lost.as_ref().map(|l| l.loss.clone());
+        if self.report.end.is_none() && self.lost.is_none() && self.failure.is_none() {
+            let t = self.current.map_or(0.0, |(st, _)| st.t());
+            self.report.end = Some(format!(
+                "the set ended the run at its final state, t = {t:.3} s"
+            ));
+        }
         let (hs, home) = (&cx.sc.hil, cx.sc.hil_home());
         self.report.state_filter = self.filter.report(hs, &home, self.dt);
         self.report.actuator_output = hs.actuator_output;

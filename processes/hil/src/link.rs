@@ -4,15 +4,19 @@
 //! The reader thread passes every accepted state on and wakes the bridge (its own `plant` wake
 //! service, event `STATE`), so the bridge blocks in one place, the executor's wait, for states
 //! and commands alike. It also sends the bridge's HEARTBEAT at 1 Hz (wall), whatever the bridge
-//! does meanwhile.
+//! does meanwhile, and, as PX4's simulator module does, asks the peer for the state message
+//! (`MAV_CMD_SET_MESSAGE_INTERVAL`, at the plant rate) with each heartbeat until the first state
+//! has come (jMAVSim sends `HIL_STATE_QUATERNION` only when asked).
 
 use igc::scenario::HilSpec;
+use igc::scenario::PeerIds;
 use igc_mavlink::frame;
 use igc_mavlink::hil::{
-    self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage,
+    self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage, PeerHeard,
 };
 use igc_mavlink::link::LinkWrite;
 use igc_runtime::ipc::{self, process::PLANT, wake, Waker};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::sync::{Arc, Mutex};
@@ -60,27 +64,46 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 /// What the link did, for the report.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Totals {
     pub counters: Counters,
-    /// Every MAVLink message sent (commands and heartbeats).
+    /// Every MAVLink message sent (commands, heartbeats and requests).
     pub messages_sent: u64,
+    /// `MAV_CMD_SET_MESSAGE_INTERVAL` requests for the state message sent.
+    pub interval_requests: u64,
+    /// The peer's ids (configured or first heard), once heard.
+    pub peer: Option<PeerHeard>,
+    /// The peer's stamp of its first state: plant time 0.
+    pub time_base_usec: Option<u64>,
+    /// Every message taken from the peer, by name.
+    pub messages: BTreeMap<&'static str, u64>,
+}
+
+/// What the reader thread saw, handed over when it ends.
+#[derive(Debug, Clone, Default)]
+struct Seen {
+    counters: Counters,
+    interval_requests: u64,
+    peer: Option<PeerHeard>,
+    time_base_usec: Option<u64>,
+    messages: BTreeMap<&'static str, u64>,
 }
 
 pub struct PeerLink {
     events: Receiver<Event>,
     outbox: Arc<Mutex<Outbox>>,
-    counters: Arc<Mutex<Counters>>,
     stop: Arc<AtomicBool>,
-    reader: Option<JoinHandle<()>>,
+    reader: Option<JoinHandle<Seen>>,
+    /// What the reader saw, once it has ended.
+    seen: Seen,
 }
 
 impl PeerLink {
     /// Starts the reader thread of run `run`: it connects to `spec` (for up to
-    /// `hil.connect_timeout_s`), then reads. Does not block: the outcome comes as an [`Event`].
-    /// A peer that runs on its own clock starts it when connected, so the bridge connects only
-    /// once the set has started.
-    pub fn open(spec: &str, hs: &HilSpec, home: Home, run: &str) -> PeerLink {
+    /// `hil.connect_timeout_s`), then reads, asking for a state every `dt` s. Does not block:
+    /// the outcome comes as an [`Event`]. A peer that runs on its own clock starts it when
+    /// connected, so the bridge connects only once the set has started.
+    pub fn open(spec: &str, hs: &HilSpec, home: Home, dt: f64, run: &str) -> PeerLink {
         let outbox = Arc::new(Mutex::new(Outbox {
             writer: None,
             system_id: hs.system_id,
@@ -88,25 +111,36 @@ impl PeerLink {
             sent: 0,
         }));
         let stop = Arc::new(AtomicBool::new(false));
-        let counters = Arc::new(Mutex::new(Counters::default()));
         let (events_tx, events) = mpsc::channel();
+        // Broadcast until the peer is known when it is to be first heard.
+        let target = match hs.peer_ids {
+            PeerIds::Configured => hs.peer_system_id,
+            PeerIds::FirstHeard => 0,
+        };
+        let message_id = hil::state_message_id(hs.state_source);
         let reading = Reading {
             spec: spec.to_string(),
             connect_timeout: Duration::from_secs_f64(hs.connect_timeout_s),
             decoder: LinkDecoder::new(filter_of(hs, home)),
             events: events_tx,
             outbox: outbox.clone(),
-            counters: counters.clone(),
             stop: stop.clone(),
+            request: MavMessage::COMMAND_LONG(hil::set_message_interval(
+                message_id,
+                dt * 1e6,
+                target,
+                0,
+            )),
+            interval_requests: 0,
         };
         let run = run.to_string();
         let reader = std::thread::spawn(move || reading.run(&run));
         PeerLink {
             events,
             outbox,
-            counters,
             stop,
             reader: Some(reader),
+            seen: Seen::default(),
         }
     }
 
@@ -127,11 +161,16 @@ impl PeerLink {
     pub fn close(&mut self) -> Totals {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(reader) = self.reader.take() {
-            let _ = reader.join();
+            self.seen = reader.join().unwrap_or_default();
         }
+        let seen = self.seen.clone();
         Totals {
-            counters: *lock(&self.counters),
+            counters: seen.counters,
             messages_sent: lock(&self.outbox).sent,
+            interval_requests: seen.interval_requests,
+            peer: seen.peer,
+            time_base_usec: seen.time_base_usec,
+            messages: seen.messages,
         }
     }
 }
@@ -145,6 +184,7 @@ impl Drop for PeerLink {
 fn filter_of(hs: &HilSpec, home: Home) -> FilterConfig {
     FilterConfig {
         peer_system_id: hs.peer_system_id,
+        peer_ids: hs.peer_ids,
         source: hs.state_source,
         home,
     }
@@ -157,13 +197,27 @@ struct Reading {
     decoder: LinkDecoder,
     events: Sender<Event>,
     outbox: Arc<Mutex<Outbox>>,
-    counters: Arc<Mutex<Counters>>,
     stop: Arc<AtomicBool>,
+    /// `MAV_CMD_SET_MESSAGE_INTERVAL` for the state message, sent until a state has come.
+    request: MavMessage,
+    interval_requests: u64,
 }
 
 impl Reading {
-    /// Opens the waker and the link, then reads until `stop` or the end of the link.
-    fn run(mut self, run: &str) {
+    /// Opens the waker and the link, then reads until `stop` or the end of the link; what it
+    /// saw.
+    fn run(mut self, run: &str) -> Seen {
+        self.read(run);
+        Seen {
+            counters: *self.decoder.counters(),
+            interval_requests: self.interval_requests,
+            peer: self.decoder.peer(),
+            time_base_usec: self.decoder.time_base_usec(),
+            messages: self.decoder.messages().clone(),
+        }
+    }
+
+    fn read(&mut self, run: &str) {
         let opened = ipc::node(run, READER_NODE)
             .and_then(|node| Ok((Waker::new(&node, run, &[PLANT])?, node)));
         // The node lives as long as its waker.
@@ -196,6 +250,10 @@ impl Reading {
             if Instant::now() >= next_heartbeat {
                 let beat = MavMessage::HEARTBEAT(hil::heartbeat(true));
                 let _ = lock(&self.outbox).send(&beat);
+                if self.decoder.counters().states == 0 {
+                    self.interval_requests += 1;
+                    let _ = lock(&self.outbox).send(&self.request);
+                }
                 next_heartbeat += Duration::from_secs(1);
             }
             let (news, ended) = match link.reader.read(&mut buf) {
@@ -217,12 +275,13 @@ impl Reading {
     /// Filters `bytes`; true when a state was passed on.
     fn accept(&mut self, bytes: &[u8]) -> bool {
         let mut news = false;
+        // Sensor samples are parsed and counted; the set flies on states until it has an
+        // estimator to give them to.
         for a in self.decoder.push(bytes) {
             if let Accepted::State(s) = a {
                 news |= self.events.send(Event::State(s)).is_ok();
             }
         }
-        *lock(&self.counters) = *self.decoder.counters();
         news
     }
 

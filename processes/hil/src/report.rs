@@ -1,11 +1,12 @@
 //! What the bridge did: the link's counters on stderr and in `OUT/hil.json`.
 
 use crate::link::Totals;
-use igc::scenario::ActuatorOutput;
-use igc_mavlink::hil::{Counters, StateSource};
+use igc::scenario::{ActuatorOutput, PeerIds};
+use igc_mavlink::hil::{self, Counters, PeerHeard, StateSource};
 use igc_mavlink::state_filter::FilterReport;
 use igc_runtime::ipc::Res;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
@@ -34,6 +35,20 @@ pub struct Report {
     pub commands_sent: u64,
     pub messages_sent: u64,
     pub heartbeats_received: u64,
+    /// `MAV_CMD_SET_MESSAGE_INTERVAL` requests for the state message (sent until one came).
+    pub interval_requests: u64,
+    /// The peer's system and component ids, configured or first heard (`hil.peer_ids`).
+    pub peer: Option<PeerHeard>,
+    /// The peer's stamp of its first state, us: plant time is its stamps less this.
+    pub time_base_usec: Option<u64>,
+    /// Every message taken from the peer, by name.
+    pub messages_received: BTreeMap<String, u64>,
+    /// Of those, what the set does not use (all but the state message in use and
+    /// HEARTBEAT): counted, not an error. `HIL_SENSOR` and `HIL_GPS` are parsed into samples
+    /// (`counters.sensor_samples`, `counters.gnss_samples`) but not flown on yet.
+    pub unused_messages: BTreeMap<String, u64>,
+    /// How the run ended, when not by a lost link or a failure.
+    pub end: Option<String>,
     /// Lockstep: state received -> its command sent (the stack's response), mean and max, us.
     pub response_mean_us: f64,
     pub response_max_us: f64,
@@ -93,6 +108,16 @@ impl Report {
         self.ignored = c.ignored();
         self.heartbeats_received = c.heartbeats;
         self.messages_sent = totals.messages_sent;
+        self.interval_requests = totals.interval_requests;
+        self.peer = totals.peer;
+        self.time_base_usec = totals.time_base_usec;
+        let used = [hil::state_message_name(self.state_source), "HEARTBEAT"];
+        for (name, n) in &totals.messages {
+            self.messages_received.insert(name.to_string(), *n);
+            if !used.contains(name) {
+                self.unused_messages.insert(name.to_string(), *n);
+            }
+        }
         self.response_mean_us = self.response.mean_us();
         self.response_max_us = self.response.max_us;
         self.round_trip_mean_us = self.round_trip.mean_us();
@@ -114,6 +139,27 @@ impl Report {
             c.unsupported_frame,
             c.garbage_bytes
         );
+        if let Some(p) = self.peer {
+            let unused: Vec<String> = self
+                .unused_messages
+                .iter()
+                .map(|(name, n)| format!("{name} {n}"))
+                .collect();
+            igc::say!(
+                "hil: peer system {} component {} ({}); not used (counted): {}",
+                p.system_id,
+                p.component_id,
+                match p.ids {
+                    PeerIds::Configured => "configured",
+                    PeerIds::FirstHeard => "first heard",
+                },
+                if unused.is_empty() {
+                    "nothing".to_string()
+                } else {
+                    unused.join(", ")
+                }
+            );
+        }
         std::fs::create_dir_all(out)?;
         let path = out.join("hil.json");
         std::fs::write(&path, serde_json::to_string_pretty(self)? + "\n")
@@ -140,6 +186,10 @@ mod tests {
                 ..Counters::default()
             },
             messages_sent: 5,
+            messages: [("ODOMETRY", 3), ("HEARTBEAT", 1), ("SYSTEM_TIME", 2)]
+                .into_iter()
+                .collect(),
+            ..Totals::default()
         };
         report.write(totals, &out).unwrap();
         let text = std::fs::read_to_string(out.join("hil.json")).unwrap();
@@ -157,6 +207,10 @@ mod tests {
         );
         assert_eq!(v["round_trip_mean_us"], 0.0, "no samples: zero, not NaN");
         assert!(v["link_lost"].is_null());
+        assert_eq!(v["messages_received"]["ODOMETRY"], 3);
+        let unused = v["unused_messages"].as_object().unwrap();
+        assert_eq!(unused.len(), 1, "{v}");
+        assert_eq!(unused["SYSTEM_TIME"], 2);
         let _ = std::fs::remove_dir_all(&out);
     }
 }
