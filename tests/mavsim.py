@@ -6,7 +6,7 @@ real vehicle), built on pymavlink, with its own quadrotor model.
         [--clock lockstep|realtime] [--state odometry|hil_state_quaternion|both]
         [--stop-answering-at T] [--inject-faults] [--seed N] [--duration S]
         [--system-id 1] [--accept-timeout S] [--lag-model exact|held]
-        [--truth FILE [--truth-every N]]
+        [--truth FILE [--truth-every N]] [--px4-sim]
     python3 tests/mavsim.py --self-test
 
 It LISTENS on TCP (as PX4's simulators do), prints `mavsim: listening on HOST:PORT` (flushed) when
@@ -829,6 +829,7 @@ class Peer:
             "commands_with_lockstep_flag": 0,
             "heartbeats_received": 0,
             "other_received": 0,
+            "interval_requests": 0,
             "bad_data_received": 0,
             "late_steps": 0,
             "max_lateness_ms": 0.0,
@@ -837,6 +838,9 @@ class Peer:
         # `igc field --points` reads it (x,y,z,t), to measure the true |D| behind a filter.
         self.truth = None
         self.truth_every = max(1, getattr(args, "truth_every", 10))
+        # --px4-sim: stamps from the epoch, as jMAVSim's (2026-12-24 00:00 UTC).
+        self.px4_sim = getattr(args, "px4_sim", False)
+        self.epoch_us = 1_798_070_400_000_000 if self.px4_sim else 0
         if getattr(args, "truth", None):
             try:
                 self.truth = open(args.truth, "w")
@@ -867,6 +871,31 @@ class Peer:
             )
         )
         self.stats["heartbeats_sent"] += 1
+
+    def px4_extras(self, t_us):
+        """--px4-sim: what a stock simulator sends besides the state (jMAVSim: SYSTEM_TIME,
+        HIL_SENSOR with accelerometer and gyro, FRD)."""
+        md = self.model
+        sf = md.specific_force_body()
+        return [
+            mavlink2.MAVLink_system_time_message(t_us, (t_us - self.epoch_us) // 1000),
+            mavlink2.MAVLink_hil_sensor_message(
+                t_us, sf[0], sf[1], sf[2], md.w[0], md.w[1], md.w[2], 0.0, 0.0, 0.0,
+                0.0, 0.0, 0.0, 25.0, 0b111111,
+            )  # fmt: skip
+        ]
+
+    def await_interval_requests(self):
+        """--px4-sim: no state until the bridge asks for it twice (MAV_CMD_SET_MESSAGE_INTERVAL;
+        the first request is ignored, as a simulator that is not ready yet would), sensors
+        meanwhile."""
+        while self.stats["interval_requests"] < 2:
+            self.out += b"".join(self._pack(m) for m in self.px4_extras(self.epoch_us))
+            self.flush()
+            r, _, _ = select.select([self.sock], [], [], 0.1)
+            if r:
+                for msg in self.receive(block=False):
+                    self.classify(msg)
 
     def state_msgs(self, t_us, p=None, q=None):
         """The state messages of the current model state (optionally overridden fields)."""
@@ -923,11 +952,13 @@ class Peer:
         md = self.model
         if not all(abs(c) < 1e30 for c in (*md.p, *md.v, *md.q, *md.w)):  # float32 range, NaN
             raise ModelDiverged(f"model state not finite (or past float32) at plant time {md.t:.6g} s (last command {self.cmd})")
-        t_us = time_usec(k, self.dt)
+        t_us = time_usec(k, self.dt) + self.epoch_us
         if self.truth is not None and k % self.truth_every == 0:
             n, e, d = md.p
-            self.truth.write(f"{e!r},{n!r},{-d!r},{t_us * 1e-6!r}\n")
+            self.truth.write(f"{e!r},{n!r},{-d!r},{(t_us - self.epoch_us) * 1e-6!r}\n")
         frames = b"".join(self._pack(m) for m in self.state_msgs(t_us))
+        if self.px4_sim:
+            self.out += b"".join(self._pack(m) for m in self.px4_extras(t_us))
         self.out += frames
         self.last_state_frames = frames
         self.last_state_time = t_us
@@ -1049,11 +1080,14 @@ class Peer:
                 return None
             cmd = ("rate", msg.thrust, (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate))
             return cmd, ("ms", msg.time_boot_ms)
+        if t == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            st["interval_requests"] += 1
+            return None
         st["other_received"] += 1
         return None
 
     def matches(self, key):
-        t_us = time_usec(self.model.k_step, self.dt)
+        t_us = time_usec(self.model.k_step, self.dt) + self.epoch_us
         unit, value = key
         return value == (t_us if unit == "us" else t_us // 1000)
 
@@ -1088,6 +1122,8 @@ class Peer:
 
     def run_lockstep(self):
         self.heartbeat()
+        if self.px4_sim:
+            self.await_interval_requests()
         if not self.send_state():
             return
         while self.model.k_step < self.n_steps:
@@ -1775,6 +1811,12 @@ def main(argv=None):
     )  # fmt: skip
     ap.add_argument("--truth", metavar="FILE", help="write the model's ENU position (x,y,z,t) to FILE")
     ap.add_argument("--truth-every", type=int, default=10, metavar="N", help="every N states (default 10)")
+    ap.add_argument(
+        "--px4-sim",
+        action="store_true",
+        help="as PX4's stock simulators: stamps from the epoch, no state until asked twice with "
+        "MAV_CMD_SET_MESSAGE_INTERVAL, SYSTEM_TIME and HIL_SENSOR with every state (lockstep)",
+    )
     ap.add_argument("--self-test", action="store_true", help="test the model and protocol, no bridge")
     args = ap.parse_args(argv)
     if args.self_test:

@@ -1,0 +1,247 @@
+//! Simulators written elsewhere that speak PX4's simulator interface, as the stack's plant:
+//! RotorPy's PX4 bridge (`rotorpy.vehicles.px4_multirotor.PX4Multirotor`, driven by
+//! `tests/rotorpy_px4.py`) against `igc launch ... --plant hil`. Needs the release binaries and
+//! RotorPy in a venv: `python3 -m venv .venv && .venv/bin/pip install rotorpy==3.0.0
+//! pymavlink==2.4.50` at the workspace root (or `IGC_ROTORPY_PYTHON` naming a Python that has
+//! both).
+//!
+//! Every process the test starts (the launcher, the driver) is stopped by it by pid, also when
+//! it fails (the guards' `Drop`).
+
+use igc_integration_tests::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// The Python that has RotorPy (panics naming the install command when there is none).
+fn rotorpy_python() -> PathBuf {
+    let python = std::env::var_os("IGC_ROTORPY_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
+    let has = Command::new(&python)
+        .args(["-c", "import rotorpy, pymavlink"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        has,
+        "{}: no RotorPy: run `python3 -m venv .venv && .venv/bin/pip install rotorpy==3.0.0 \
+         pymavlink==2.4.50` at the workspace root, or set IGC_ROTORPY_PYTHON",
+        python.display()
+    );
+    python
+}
+
+/// The driver, stopped by pid on drop.
+struct Driver {
+    child: Child,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Driver {
+    /// Starts `tests/rotorpy_px4.py` listening on `port`; returns once it says it is starting.
+    fn start(sc: &Path, port: u16, out: &Path) -> Driver {
+        let (stdout, stderr) = (out.join("rotorpy.stdout"), out.join("rotorpy.stderr"));
+        let child = Command::new(rotorpy_python())
+            .arg(root().join("tests/rotorpy_px4.py"))
+            .arg("--scenario")
+            .arg(sc)
+            .args(["--port", &port.to_string()])
+            .arg("--truth")
+            .arg(out.join("truth.csv"))
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("the RotorPy driver");
+        let mut d = Driver {
+            child,
+            stdout,
+            stderr,
+        };
+        let t = Instant::now();
+        while !d.text(&d.stdout).contains("rotorpy_px4: starting") {
+            if let Some(s) = d.child.try_wait().unwrap() {
+                panic!("driver exited ({s}):\n{}", d.text(&d.stderr));
+            }
+            assert!(t.elapsed() < Duration::from_secs(60), "driver not starting");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        d
+    }
+
+    fn text(&self, path: &Path) -> String {
+        std::fs::read_to_string(path).unwrap_or_default()
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let t = Instant::now();
+        while t.elapsed() < timeout {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    fn summary(&self) -> Value {
+        let text = self.text(&self.stdout);
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix("rotorpy_px4: summary "))
+            .unwrap_or_else(|| panic!("no summary:\n{text}\n{}", self.text(&self.stderr)));
+        serde_json::from_str(line).unwrap()
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none()
+                && t.elapsed() < Duration::from_secs(3)
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `log.csv` columns by name, as numbers.
+fn columns(path: &Path, names: &[&str]) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let idx: Vec<usize> = names
+        .iter()
+        .map(|n| header.iter().position(|h| h == n).unwrap())
+        .collect();
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            idx.iter().map(|&i| v[i].parse().unwrap()).collect()
+        })
+        .collect()
+}
+
+/// RotorPy's PX4 bridge as it ships (its constructor's arguments chosen, its
+/// `autopilot_controller` on) flies the set in lockstep for the scenario's duration: the link
+/// comes up, RotorPy's ids (pymavlink's 255/0) are first heard and named in `hil.json`, what
+/// the stack does not use (`HIL_SENSOR`) is counted by name, and the end of the link at the
+/// duration is a normal end (exit 0 on both sides). The positions the set flew on are
+/// RotorPy's true ones within `HIL_STATE_QUATERNION`'s quantisation (RotorPy's origin is
+/// `hil.home`). How it flies is measured and printed, not asserted: RotorPy's
+/// `HIL_STATE_QUATERNION` carries FLU body rates where MAVLink says FRD, so a stack that reads
+/// the message by the spec gets the pitch and yaw rates with the wrong sign (docs/src/hil.md).
+#[test]
+fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
+    let _one = serial();
+    let out = out_dir("rotorpy-px4");
+    let sc = scenario("rotorpy-px4-quad-x");
+    let port = free_port();
+    let started = Instant::now();
+    let mut driver = Driver::start(&sc, port, &out);
+    let link = format!("tcpout:127.0.0.1:{port}");
+    let args = [
+        sc.to_str().unwrap(),
+        "--plant",
+        "hil",
+        "--link",
+        &link,
+        "--no-plots",
+    ];
+    let mut launch = Launch::start(&args, &out);
+    let code = launch.wait(Duration::from_secs(900));
+    let driver_code = driver.wait(Duration::from_secs(60));
+    let wall = started.elapsed().as_secs_f64();
+    let stderr = launch.stderr_text();
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(driver_code, Some(0), "{}", driver.text(&driver.stderr));
+
+    // 20 s at 200 Hz: states 0..=4000, a command for every one but the last.
+    let steps = 4000;
+    let summary = driver.summary();
+    assert_eq!(summary["steps"], steps + 1, "{summary}");
+    let hil = json(&out.join("hil.json"));
+    assert_eq!(hil["states_published"], steps + 1, "{hil}");
+    assert_eq!(hil["commands_sent"], steps, "{hil}");
+    assert_eq!(hil["ignored"], 0, "{hil}");
+    assert!(hil["link_lost"].is_null(), "{hil}");
+    let end = hil["end"].as_str().unwrap_or_default();
+    assert!(
+        end.contains("final state") || end.contains("a normal end"),
+        "{hil}"
+    );
+    assert_eq!(hil["peer"]["system_id"], 255, "{hil}");
+    assert_eq!(hil["peer"]["component_id"], 0, "{hil}");
+    assert_eq!(hil["peer"]["ids"], "first_heard", "{hil}");
+    assert_eq!(hil["time_base_usec"], 0, "RotorPy stamps from 0: {hil}");
+    assert!(hil["interval_requests"].as_u64() >= Some(1), "{hil}");
+    let sensors = hil["unused_messages"]["HIL_SENSOR"].as_u64().unwrap_or(0);
+    assert!(sensors >= steps, "HIL_SENSOR counted by name: {hil}");
+    assert_eq!(hil["counters"]["sensor_samples"].as_u64(), Some(sensors));
+    assert!(
+        stderr.contains("peer system 255 component 0 (first heard)"),
+        "{stderr}"
+    );
+
+    // The set flew on RotorPy's positions: the log's against its truth, state for state
+    // (log_every = 2), within half a step of 1e-7 deg (0.56 cm north, 0.43 cm east at 40 deg)
+    // and of 1 mm up.
+    let logged = columns(&out.join("log.csv"), &["t", "px", "py", "pz", "dist"]);
+    let truth = columns(&out.join("truth.csv"), &["t", "x", "y", "z"]);
+    // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 19.99 s.
+    assert_eq!(logged.len(), 2000);
+    assert!(
+        logged.last().unwrap()[0] >= 19.99 - 1e-5,
+        "{:?}",
+        logged.last()
+    );
+    let mut worst = [0.0f64; 3];
+    for row in &logged {
+        let k = (row[0] * 200.0).round() as usize;
+        let true_row = &truth[k];
+        assert!((true_row[0] - row[0]).abs() < 1e-5, "{row:?} {true_row:?}");
+        for a in 0..3 {
+            worst[a] = worst[a].max((row[1 + a] - true_row[1 + a]).abs());
+        }
+    }
+    assert!(
+        worst[0] <= 0.0044 && worst[1] <= 0.0057 && worst[2] <= 0.00051,
+        "{worst:?}"
+    );
+
+    let max_d = |t0: f64| {
+        logged
+            .iter()
+            .filter(|r| r[0] >= t0)
+            .map(|r| r[4])
+            .fold(0.0, f64::max)
+    };
+    println!(
+        "rotorpy_px4: exit 0, {} states in {wall:.1} s wall (RotorPy {:.1} s); max |D| {:.3} m \
+         over the flight, {:.3} m over 10-20 s; altitude {:.2}..{:.2} m; response max {:.0} us; \
+         positions against RotorPy's truth within {worst:?} m",
+        steps + 1,
+        summary["wall_s"].as_f64().unwrap_or(f64::NAN),
+        max_d(0.0),
+        max_d(10.0),
+        summary["z_min"].as_f64().unwrap_or(f64::NAN),
+        summary["z_max"].as_f64().unwrap_or(f64::NAN),
+        hil["response_max_us"].as_f64().unwrap_or(f64::NAN),
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
