@@ -32,7 +32,7 @@ fn rotorpy_python() -> PathBuf {
     python
 }
 
-/// The driver, stopped by pid on drop.
+/// A Python peer (RotorPy's driver, `tests/mavsim.py`), stopped by pid on drop.
 struct Driver {
     child: Child,
     stdout: PathBuf,
@@ -42,14 +42,30 @@ struct Driver {
 impl Driver {
     /// Starts `tests/rotorpy_px4.py` listening on `port`; returns once it says it is starting.
     fn start(sc: &Path, port: u16, out: &Path) -> Driver {
-        let (stdout, stderr) = (out.join("rotorpy.stdout"), out.join("rotorpy.stderr"));
-        let child = Command::new(rotorpy_python())
-            .arg(root().join("tests/rotorpy_px4.py"))
-            .arg("--scenario")
-            .arg(sc)
-            .args(["--port", &port.to_string()])
-            .arg("--truth")
-            .arg(out.join("truth.csv"))
+        let args = [
+            root().join("tests/rotorpy_px4.py").display().to_string(),
+            "--scenario".into(),
+            sc.display().to_string(),
+            "--port".into(),
+            port.to_string(),
+            "--truth".into(),
+            out.join("truth.csv").display().to_string(),
+        ];
+        Driver::spawn(
+            &rotorpy_python(),
+            &args,
+            out,
+            "rotorpy",
+            "rotorpy_px4: starting",
+        )
+    }
+
+    /// Starts `python ARGS`; returns once its stdout says `ready`.
+    fn spawn(python: &Path, args: &[String], out: &Path, name: &str, ready: &str) -> Driver {
+        let stdout = out.join(format!("{name}.stdout"));
+        let stderr = out.join(format!("{name}.stderr"));
+        let child = Command::new(python)
+            .args(args)
             .stdout(std::fs::File::create(&stdout).unwrap())
             .stderr(std::fs::File::create(&stderr).unwrap())
             .spawn()
@@ -60,7 +76,7 @@ impl Driver {
             stderr,
         };
         let t = Instant::now();
-        while !d.text(&d.stdout).contains("rotorpy_px4: starting") {
+        while !d.text(&d.stdout).contains(ready) {
             if let Some(s) = d.child.try_wait().unwrap() {
                 panic!("driver exited ({s}):\n{}", d.text(&d.stderr));
             }
@@ -86,10 +102,14 @@ impl Driver {
     }
 
     fn summary(&self) -> Value {
+        self.json_line("rotorpy_px4: summary ")
+    }
+
+    fn json_line(&self, prefix: &str) -> Value {
         let text = self.text(&self.stdout);
         let line = text
             .lines()
-            .find_map(|l| l.strip_prefix("rotorpy_px4: summary "))
+            .find_map(|l| l.strip_prefix(prefix))
             .unwrap_or_else(|| panic!("no summary:\n{text}\n{}", self.text(&self.stderr)));
         serde_json::from_str(line).unwrap()
     }
@@ -243,5 +263,93 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
         summary["z_max"].as_f64().unwrap_or(f64::NAN),
         hil["response_max_us"].as_f64().unwrap_or(f64::NAN),
     );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A peer that speaks as PX4's stock simulators do (`tests/mavsim.py --px4-sim`, as jMAVSim:
+/// stamps from the epoch, no state until asked with `MAV_CMD_SET_MESSAGE_INTERVAL`, and that
+/// only at the second request, `SYSTEM_TIME` and `HIL_SENSOR` with every state, system 255):
+/// the bridge asks until the state comes, takes the first heard ids, flies plant time from 0,
+/// counts what it does not use by name, and the run ends normally.
+#[test]
+fn a_peer_that_speaks_as_px4s_simulators_is_asked_for_its_state_and_flown_from_time_zero() {
+    let _one = serial();
+    let out = out_dir("px4-sim-protocol");
+    let base = std::fs::read_to_string(scenario("paper-simulink-hil")).unwrap();
+    let sc = out.join("px4-sim.toml");
+    let hil = "[hil]\nstate_source = \"hil_state_quaternion\"\npeer_ids = \"first_heard\"\n";
+    let base = base.replacen("duration = ", "duration = 3.0 #", 1);
+    std::fs::write(&sc, format!("{base}\n{hil}")).unwrap();
+    let port = free_port();
+    let args = [
+        root().join("tests/mavsim.py").display().to_string(),
+        "--scenario".into(),
+        sc.display().to_string(),
+        "--port".into(),
+        port.to_string(),
+        "--state".into(),
+        "hil_state_quaternion".into(),
+        "--system-id".into(),
+        "255".into(),
+        "--px4-sim".into(),
+    ];
+    let mut peer = Driver::spawn(
+        Path::new("python3"),
+        &args,
+        &out,
+        "mavsim",
+        "mavsim: listening on",
+    );
+    let link = format!("tcpout:127.0.0.1:{port}");
+    let launch_args = [
+        sc.to_str().unwrap(),
+        "--plant",
+        "hil",
+        "--link",
+        &link,
+        "--no-plots",
+    ];
+    let mut launch = Launch::start(&launch_args, &out);
+    let code = launch.wait(Duration::from_secs(300));
+    peer.wait(Duration::from_secs(30));
+    let stderr = launch.stderr_text();
+    assert_eq!(code, 0, "{stderr}");
+    let hil = json(&out.join("hil.json"));
+    // 3 s at 1 kHz.
+    assert_eq!(hil["states_published"], 3001, "{hil}");
+    assert!(
+        hil["interval_requests"].as_u64() >= Some(2),
+        "asked again: {hil}"
+    );
+    assert_eq!(hil["time_base_usec"], 1_798_070_400_000_000u64, "{hil}");
+    assert_eq!(hil["peer"]["system_id"], 255, "{hil}");
+    assert_eq!(hil["peer"]["component_id"], 51, "{hil}");
+    assert_eq!(hil["peer"]["ids"], "first_heard", "{hil}");
+    assert_eq!(hil["ignored"], 0, "{hil}");
+    let unused = &hil["unused_messages"];
+    assert!(unused["SYSTEM_TIME"].as_u64() >= Some(3001), "{hil}");
+    assert!(unused["HIL_SENSOR"].as_u64() >= Some(3001), "{hil}");
+    assert!(unused.get("HIL_STATE_QUATERNION").is_none(), "{hil}");
+    let c = &hil["counters"];
+    assert!(c["samples_before_first_state"].as_u64() >= Some(1), "{hil}");
+    assert!(c["sensor_samples"].as_u64() >= Some(3000), "{hil}");
+    let summary = peer.json_line("mavsim: summary ");
+    assert_eq!(
+        summary["interval_requests"], hil["interval_requests"],
+        "{summary}"
+    );
+    // Plant time from 0: the log starts at 0 and ends at 2.99 s, as `igc sim`'s.
+    let t = columns(&out.join("log.csv"), &["t", "dist"]);
+    assert_eq!(t[0][0], 0.0);
+    assert!((t.last().unwrap()[0] - 2.99).abs() < 1e-9, "{:?}", t.last());
+    assert!(
+        t.last().unwrap()[1] < 0.6 * t[0][1],
+        "approaching the curve on the peer's states: {:?} {:?}",
+        t[0],
+        t.last()
+    );
+    // Lockstep on the peer's own stamps: every command was for the state it had sent.
+    assert_eq!(summary["commands_used"], 3000, "{summary}");
+    assert_eq!(summary["ignored"]["wrong_time"], 0, "{summary}");
     let _ = std::fs::remove_dir_all(&out);
 }
