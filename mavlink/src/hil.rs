@@ -391,7 +391,7 @@ pub fn sensor_from_hil_sensor(m: &mav::HIL_SENSOR_DATA, t: f64) -> Result<Sensor
 
 /// `HIL_GPS` at plant time `t` (s), positions about `home`.
 pub fn gnss_from_hil_gps(m: &mav::HIL_GPS_DATA, t: f64, home: &Home) -> GnssSample {
-    let dop = |d: u16| (d != u16::MAX).then(|| d as f64 * 1e-2);
+    let dop = |d: u16| (d != u16::MAX).then_some(d as f64 * 1e-2);
     let v_ned = Vector3::new(m.vn as f64, m.ve as f64, m.vd as f64) * 1e-2;
     GnssSample {
         t,

@@ -727,6 +727,12 @@ fn free_running_over_the_link_flies_in_real_time() {
         "the peer ending the flight is not a loss:\n{err}"
     );
     let hil = json(&out.join("hil.json"));
+    let end = hil["end"].as_str().unwrap_or_default();
+    assert!(
+        end.contains("a normal end") || end.contains("final state"),
+        "{hil}"
+    );
+    assert!(hil["link_lost"].is_null(), "{hil}");
     let states = hil["states_published"].as_u64().unwrap();
     let commands = hil["commands_sent"].as_u64().unwrap();
     assert!(states >= 9_900, "{hil}");
