@@ -989,6 +989,20 @@ position = [20.0, -10.0, 5.0]
     }
 
     #[test]
+    fn the_peers_ids_are_configured_by_default_or_first_heard() {
+        assert_eq!(parse(GOOD).unwrap().hil.peer_ids, PeerIds::Configured);
+        let sc = parse(&format!("{GOOD}\n[hil]\npeer_ids = \"first_heard\"\n")).unwrap();
+        assert_eq!(sc.hil.peer_ids, PeerIds::FirstHeard);
+        let e = expect_error(
+            "[initial]",
+            "[hil]\npeer_ids = \"any\"\n\n[initial]",
+            30,
+            "first_heard",
+        );
+        assert_eq!(e.key.as_deref(), Some("hil.peer_ids"), "{e}");
+    }
+
+    #[test]
     fn rates_that_give_no_step_or_absurd_ones_are_rejected() {
         // Found trying the stack: 0.001 Hz ran no step and wrote an empty log, exit 0; 1e9 Hz
         // aborted asking for 456 GB of rows.
