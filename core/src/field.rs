@@ -416,7 +416,12 @@ impl VectorField {
 
     /// Stateless evaluation at `(p, t)`: global closest point, fresh circulation choice.
     pub fn eval(&self, p: &Vector3<f64>, t: f64) -> FieldEval {
-        let closest = self.curve.closest_global(p, t);
+        self.eval_from(p, t, self.curve.closest_global(p, t))
+    }
+
+    /// [`VectorField::eval`] with the global closest curve point already found (by
+    /// [`Curve::closest_global_each`] for many points at one time).
+    pub fn eval_from(&self, p: &Vector3<f64>, t: f64, closest: CurvePoint) -> FieldEval {
         let first = self.eval_with(p, t, closest, None, None);
         match (first.mode, first.obstacle) {
             (Mode::Follow, _) | (_, None) => first,

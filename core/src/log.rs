@@ -288,6 +288,18 @@ impl LogRow {
         Ok(())
     }
 
+    /// Calls `f` with the value of each field of `layout`, in its header's order (the integer
+    /// columns as `f64`, exactly): the numbers [`LogRow::for_each_field`] prints, unformatted.
+    pub fn for_each_value(&self, layout: &Layout, mut f: impl FnMut(f64)) {
+        let mut row = *self;
+        for k in layout.indices() {
+            match (COLUMNS[k].1)(&mut row) {
+                Slot::F(x) => f(*x),
+                Slot::U(u) => f(f64::from(*u)),
+            }
+        }
+    }
+
     /// Appends this row as one complete `log.csv` line (fields joined by `,`, then `\n`), byte
     /// for byte what [`CsvLog`] writes (no field ever needs quoting: numbers only). For writers
     /// that must never leave a partial line in the file: build whole lines, write them at once.

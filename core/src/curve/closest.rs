@@ -100,6 +100,23 @@ impl Curve {
         self.best_of_scan(p, t, &buf)
     }
 
+    /// [`Curve::closest_global`] of each of `points` at one time `t`, the same bits: the
+    /// samples `r(s_i, t)` do not depend on the point, so they are evaluated once for all.
+    pub fn closest_global_each(&self, points: &[Vector3<f64>], t: f64) -> Vec<CurvePoint> {
+        let mut samples = Vec::with_capacity(self.samples);
+        self.scan(&Vector3::zeros(), t, &mut samples);
+        let mut buf = samples.clone();
+        points
+            .iter()
+            .map(|p| {
+                for (b, x) in buf.iter_mut().zip(&samples) {
+                    b.d2 = (x.r - p).norm_squared();
+                }
+                self.best_of_scan(p, t, &buf)
+            })
+            .collect()
+    }
+
     /// Local Newton refinement of the closest point, starting at `s0`.
     ///
     /// Newton on `g(s) = (r - p).r'` with `g' = |r'|^2 + (r - p).r''`; a downhill step of 1/16 of
