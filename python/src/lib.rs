@@ -1,6 +1,6 @@
 //! `igc._igc`: igc-core from Python. The scenario ([`scenario`]), the flight and the field at
 //! arrays of points, the laws stepped by hand ([`laws`]) and the whole controller chain
-//! ([`laws::Controller`], what `igc.rotorpy` drives). Every call that runs Rust over many
+//! ([`laws::Controller`], what `igc.rotorpy` drives), and sweeps ([`sweep`]). Every call that runs Rust over many
 //! points or steps releases the GIL; arrays come in and go out as numpy arrays.
 
 use pyo3::prelude::*;
@@ -10,6 +10,7 @@ mod field;
 mod keys;
 mod laws;
 mod scenario;
+mod sweep;
 
 #[pymodule]
 fn _igc(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -24,6 +25,7 @@ fn _igc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<laws::OuterLoop>()?;
     m.add_class::<laws::InnerLoop>()?;
     m.add_class::<laws::Controller>()?;
+    m.add_function(wrap_pyfunction!(sweep::sweep_table, m)?)?;
     m.add("LOG_INTEGER_COLUMNS", scenario::INTEGER_COLUMNS.to_vec())?;
     Ok(())
 }

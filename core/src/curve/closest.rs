@@ -945,6 +945,22 @@ mod tests {
         );
     }
 
+    /// Many points at one time share the samples: each result the bits of the search alone.
+    #[test]
+    fn closest_global_each_gives_the_bits_of_closest_global() {
+        let mut u = crate::testing::uniform();
+        for c in [paper(), ros(), circle()] {
+            for t in [0.0, 7.31, 55.5] {
+                let points: Vec<Vector3<f64>> = (0..200)
+                    .map(|_| Vector3::new(15.0 * u(), 15.0 * u(), 15.0 * u()))
+                    .collect();
+                for (p, each) in points.iter().zip(c.closest_global_each(&points, t)) {
+                    assert_eq!(each, c.closest_global(p, t), "p = {p}, t = {t}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn tracker_along_trajectories_always_agrees_with_closest_global() {
         // A vehicle converging to the moving paper curve from the paper's start, steered by a

@@ -9,10 +9,9 @@
 
 mod bench;
 mod launch;
-mod plots;
 mod rtbench;
-mod sweep;
 mod writable;
+use igc_tools::{plots, sweep};
 use writable::write_stdout;
 
 use clap::{Parser, Subcommand};

@@ -6,7 +6,7 @@
 
 mod draws;
 mod figures;
-mod flight;
+pub mod flight;
 mod keys;
 mod merge;
 mod parquet_out;
@@ -14,7 +14,7 @@ mod record;
 mod report;
 mod run;
 mod shard;
-mod spec;
+pub mod spec;
 
 use clap::{Args, Subcommand};
 use record::{check_same_run, finish, read_json, run_record, write_json};
