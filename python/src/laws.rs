@@ -144,7 +144,7 @@ impl FieldSample {
         let rows: Vec<f64> = (0..3)
             .flat_map(|i| (0..3).map(move |j| m[(i, j)]))
             .collect();
-        Ok(PyArray1::from_vec(py, rows).reshape([3, 3])?)
+        PyArray1::from_vec(py, rows).reshape([3, 3])
     }
     /// `dF/dt`, m/s^2 (3,).
     #[getter]

@@ -16,6 +16,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
+/// A flight's column names, its arrays (one per column) and its wall time, s.
+type FlightColumns<'py> = (Vec<&'static str>, Vec<Bound<'py, PyAny>>, f64);
+
 /// The log columns that hold integers (`mode`, `failsafe`, `sat`): `uint8` arrays.
 pub const INTEGER_COLUMNS: [&str; 3] = ["mode", "failsafe", "sat"];
 
@@ -207,7 +210,7 @@ impl PyScenario {
         &self,
         py: Python<'py>,
         duration: Option<f64>,
-    ) -> PyResult<(Vec<&'static str>, Vec<Bound<'py, PyAny>>, f64)> {
+    ) -> PyResult<FlightColumns<'py>> {
         let mut sc = self.sc.clone();
         if let Some(d) = duration {
             sc.set_duration(d)
