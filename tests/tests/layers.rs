@@ -29,6 +29,8 @@ const CRATE_SOURCES: &[&str] = &[
     "processes/gcs/src",
     "processes/zenoh/src",
     "tests/src",
+    // The Python package's extension module (igc._igc).
+    "python/src",
     // Its crate roots sit at the package root (lib.rs, and one file per example).
     "examples",
 ];
@@ -786,7 +788,10 @@ fn the_igc_tool_has_no_import_circle() {
 #[test]
 fn processes_and_tests_have_no_import_circle() {
     for src in CRATE_SOURCES.iter().filter(|s| {
-        s.starts_with("processes/") || s.starts_with("tests/") || s.starts_with("examples")
+        s.starts_with("processes/")
+            || s.starts_with("tests/")
+            || s.starts_with("examples")
+            || s.starts_with("python/")
     }) {
         assert_no_circle(src);
     }

@@ -220,7 +220,7 @@ fn condition(
         }
     }
     let png = out.join(format!("percentiles-{name}.png"));
-    crate::plots::percentile_plot(
+    igc_tools::plots::percentile_plot(
         &png,
         &format!("latency percentiles, {name}, {duration} s"),
         &series,

@@ -230,8 +230,8 @@ pub fn results(
         return Err(format!("cannot write {}: {e}", path.display()));
     }
     if plots {
-        let scene = crate::plots::scene(sc, &name).map_err(|e| format!("figures: {e}"))?;
-        crate::plots::write_figures(out, rows, &scene)
+        let scene = igc_tools::plots::scene(sc, &name).map_err(|e| format!("figures: {e}"))?;
+        igc_tools::plots::write_figures(out, rows, &scene)
             .map_err(|e| format!("figures in {}: {e}", out.display()))?;
     }
     igc::say!(
