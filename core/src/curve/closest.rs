@@ -100,6 +100,23 @@ impl Curve {
         self.best_of_scan(p, t, &buf)
     }
 
+    /// [`Curve::closest_global`] of each of `points` at one time `t`, the same bits: the
+    /// samples `r(s_i, t)` do not depend on the point, so they are evaluated once for all.
+    pub fn closest_global_each(&self, points: &[Vector3<f64>], t: f64) -> Vec<CurvePoint> {
+        let mut samples = Vec::with_capacity(self.samples);
+        self.scan(&Vector3::zeros(), t, &mut samples);
+        let mut buf = samples.clone();
+        points
+            .iter()
+            .map(|p| {
+                for (b, x) in buf.iter_mut().zip(&samples) {
+                    b.d2 = (x.r - p).norm_squared();
+                }
+                self.best_of_scan(p, t, &buf)
+            })
+            .collect()
+    }
+
     /// Local Newton refinement of the closest point, starting at `s0`.
     ///
     /// Newton on `g(s) = (r - p).r'` with `g' = |r'|^2 + (r - p).r''`; a downhill step of 1/16 of
@@ -926,6 +943,22 @@ mod tests {
             tracked.s,
             global.s
         );
+    }
+
+    /// Many points at one time share the samples: each result the bits of the search alone.
+    #[test]
+    fn closest_global_each_gives_the_bits_of_closest_global() {
+        let mut u = crate::testing::uniform();
+        for c in [paper(), ros(), circle()] {
+            for t in [0.0, 7.31, 55.5] {
+                let points: Vec<Vector3<f64>> = (0..200)
+                    .map(|_| Vector3::new(15.0 * u(), 15.0 * u(), 15.0 * u()))
+                    .collect();
+                for (p, each) in points.iter().zip(c.closest_global_each(&points, t)) {
+                    assert_eq!(each, c.closest_global(p, t), "p = {p}, t = {t}");
+                }
+            }
+        }
     }
 
     #[test]
