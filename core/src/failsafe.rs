@@ -1,34 +1,48 @@
 //! Failsafe codes and input checks shared by every process.
 //!
-//! A code is a bit mask, so causes that are active together are all visible: the `failsafe`
-//! byte of each sample, and the `failsafe` column of `log.csv` (the OR of the latest sample of
+//! A code ([`Code`]) is a bit mask, so causes that are active together are all visible: the
+//! `failsafe` field of each sample, and the `failsafe` column of `log.csv` (the OR of the latest sample of
 //! every topic), carry it. 0 means nominal.
 
 use crate::control::{InnerOutput, OuterLoop, Setpoint};
 use crate::field::{FieldSample, Mode};
 use crate::plant::{Actuation, PlantState};
-use crate::spec::{ControlSpec, FailsafeSpec, InputMode, VehicleSpec};
+use crate::spec::{ControlSpec, FailsafeSpec, InputMode, LostFlightReaction, VehicleSpec};
 use crate::vehicle::Vehicle;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// A failsafe code: one bit per cause (16 bits: the first seven kept their values when it was
+/// widened from a byte, so logs read the same).
+pub type Code = u16;
 
 /// Inner loop: setpoint older than its budget; holds a level attitude at hover thrust.
-pub const SETPOINT_STALE: u8 = 1 << 0;
+pub const SETPOINT_STALE: Code = 1 << 0;
 /// Inner loop: the hold lasted `hold_s`; a controlled descent at `descent_speed`.
-pub const DESCENT: u8 = 1 << 1;
+pub const DESCENT: Code = 1 << 1;
 /// Inner loop: state older than its budget; publishes the safe command
 /// ([`command_without_state`]).
-pub const STATE_STALE: u8 = 1 << 2;
+pub const STATE_STALE: Code = 1 << 2;
 /// Outer loop: field older than its budget; hovers at the last position.
-pub const FIELD_STALE: u8 = 1 << 3;
+pub const FIELD_STALE: Code = 1 << 3;
 /// Plant or bridge: command older than its budget; motors to idle.
-pub const COMMAND_STALE: u8 = 1 << 4;
+pub const COMMAND_STALE: Code = 1 << 4;
 /// An input sample was rejected (non-finite or out of range) and treated as missing.
-pub const INVALID_INPUT: u8 = 1 << 5;
+pub const INVALID_INPUT: Code = 1 << 5;
 /// Bridge: the MAVLink link was silent for longer than its budget.
-pub const LINK_LOST: u8 = 1 << 6;
+pub const LINK_LOST: Code = 1 << 6;
+/// Outer loop, a lost flight: `|D|` beyond `geofence_m` for longer than `geofence_s`.
+pub const GEOFENCE: Code = 1 << 7;
+/// Outer loop, a lost flight: below `floor_m` (world z, up).
+pub const BELOW_FLOOR: Code = 1 << 8;
+/// Outer loop, a lost flight: tilt beyond `tilt_limit_deg` for longer than `limit_s`.
+pub const TILT_LIMIT: Code = 1 << 9;
+/// Outer loop, a lost flight: speed beyond `speed_limit` for longer than `limit_s`.
+pub const SPEED_LIMIT: Code = 1 << 10;
+/// Every lost-flight bit ([`LostFlightDetector`]): a run with any of them exits non-zero.
+pub const LOST_FLIGHT: Code = GEOFENCE | BELOW_FLOOR | TILT_LIMIT | SPEED_LIMIT;
 
 /// Names of the bits, in bit order, for reports and the status line.
-pub const NAMES: [&str; 7] = [
+pub const NAMES: [&str; 11] = [
     "setpoint-stale",
     "descent",
     "state-stale",
@@ -36,10 +50,14 @@ pub const NAMES: [&str; 7] = [
     "command-stale",
     "invalid-input",
     "link-lost",
+    "geofence",
+    "below-floor",
+    "tilt-limit",
+    "speed-limit",
 ];
 
 /// `"setpoint-stale+descent"`, or `"none"`.
-pub fn describe(code: u8) -> String {
+pub fn describe(code: Code) -> String {
     let names: Vec<&str> = NAMES
         .iter()
         .enumerate()
@@ -139,6 +157,26 @@ pub struct FailsafeParams {
     mass: f64,
     g: f64,
     mode: InputMode,
+    lost: LostFlightLimits,
+}
+
+/// The lost-flight limits of `[failsafe]` ([`LostFlightDetector`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LostFlightLimits {
+    /// `|D|` bound, m.
+    pub geofence_m: f64,
+    /// How long beyond it, s.
+    pub geofence_s: f64,
+    /// Lowest height, world z (up), m.
+    pub floor_m: f64,
+    /// Largest tilt, rad.
+    pub tilt_limit: f64,
+    /// Largest speed, m/s.
+    pub speed_limit: f64,
+    /// How long beyond the tilt or speed limit, s.
+    pub limit_s: f64,
+    /// What a lost flight does.
+    pub reaction: LostFlightReaction,
 }
 
 impl FailsafeParams {
@@ -157,7 +195,21 @@ impl FailsafeParams {
             mass: vehicle.mass,
             g: vehicle.g,
             mode: control.mode,
+            lost: LostFlightLimits {
+                geofence_m: failsafe.geofence_m,
+                geofence_s: failsafe.geofence_s,
+                floor_m: failsafe.floor_m,
+                tilt_limit: failsafe.tilt_limit_deg.to_radians(),
+                speed_limit: failsafe.speed_limit,
+                limit_s: failsafe.limit_s,
+                reaction: failsafe.on_lost_flight,
+            },
         }
+    }
+
+    /// The lost-flight limits and reaction.
+    pub fn lost_flight(&self) -> &LostFlightLimits {
+        &self.lost
     }
 
     /// Age past which a setpoint is stale, s.
@@ -214,7 +266,7 @@ impl SetpointGuard {
     }
 
     /// The setpoint to track at state `x`, and the failsafe code (0 when `latest` is fresh).
-    pub fn setpoint(&mut self, x: &PlantState, latest: Option<&Setpoint>) -> (Setpoint, u8) {
+    pub fn setpoint(&mut self, x: &PlantState, latest: Option<&Setpoint>) -> (Setpoint, Code) {
         if let Some(sp) = latest {
             if x.t - sp.t <= self.budget {
                 self.engaged_at = None;
@@ -273,7 +325,7 @@ impl FieldGuard {
     }
 
     /// The field to follow at state `x`, and the failsafe code.
-    pub fn field(&mut self, x: &PlantState, latest: Option<&FieldSample>) -> (FieldSample, u8) {
+    pub fn field(&mut self, x: &PlantState, latest: Option<&FieldSample>) -> (FieldSample, Code) {
         if let Some(f) = latest {
             if x.t - f.t <= self.budget {
                 self.hold_at = None;
@@ -301,6 +353,116 @@ impl FieldGuard {
     }
 }
 
+/// Tilt of attitude `o`: the angle between the body z axis and the world z axis, rad.
+pub fn tilt(o: &UnitQuaternion<f64>) -> f64 {
+    (o * Vector3::z()).z.clamp(-1.0, 1.0).acos()
+}
+
+/// Whether a condition has held for at least `persist` s at plant time `t`: `since` is when it
+/// last became true (cleared when it is false).
+pub fn held_for(since: &mut Option<f64>, holds: bool, t: f64, persist: f64) -> bool {
+    if !holds {
+        *since = None;
+        return false;
+    }
+    t - *since.get_or_insert(t) >= persist
+}
+
+/// The lost-flight bits a state raises against the limits now, given the `since` timers of the
+/// geofence, the tilt and the speed (`|D|` is the field's distance to the curve, m).
+fn lost_flight_bits(
+    lim: &LostFlightLimits,
+    since: &mut [Option<f64>; 3],
+    x: &PlantState,
+    dist: f64,
+) -> Code {
+    let [geofence, tilted, fast] = since;
+    let mut code = 0;
+    if held_for(geofence, dist > lim.geofence_m, x.t, lim.geofence_s) {
+        code |= GEOFENCE;
+    }
+    if x.p.z < lim.floor_m {
+        code |= BELOW_FLOOR;
+    }
+    if held_for(tilted, tilt(&x.o) > lim.tilt_limit, x.t, lim.limit_s) {
+        code |= TILT_LIMIT;
+    }
+    if held_for(fast, x.v.norm() > lim.speed_limit, x.t, lim.limit_s) {
+        code |= SPEED_LIMIT;
+    }
+    code
+}
+
+/// Outer-loop detector of a lost flight, as PX4's failure detector and geofence: `|D|` beyond
+/// the geofence for longer than `geofence_s`, below the floor, tilt or speed beyond their limits
+/// for longer than `limit_s`. A lost flight is not regained by itself: the bits latch, and the
+/// reaction (`on_lost_flight`) holds to the end of the run.
+#[derive(Debug, Clone)]
+pub struct LostFlightDetector {
+    limits: LostFlightLimits,
+    descent_speed: f64,
+    /// When the geofence, tilt and speed conditions began to hold (plant time, s).
+    since: [Option<f64>; 3],
+    latched: Code,
+    /// Where the flight was declared lost (the landing holds its horizontal position).
+    lost_at: Option<Vector3<f64>>,
+}
+
+impl LostFlightDetector {
+    /// The detector, nothing detected.
+    pub fn new(params: &FailsafeParams) -> Self {
+        Self {
+            limits: params.lost,
+            descent_speed: params.descent_speed,
+            since: [None; 3],
+            latched: 0,
+            lost_at: None,
+        }
+    }
+
+    /// The lost-flight code (latched) after state `x`, whose distance to the curve is `dist`, m.
+    pub fn check(&mut self, x: &PlantState, dist: f64) -> Code {
+        let code = lost_flight_bits(&self.limits, &mut self.since, x, dist);
+        if code != 0 {
+            self.lost_at.get_or_insert(x.p);
+        }
+        self.latched |= code;
+        self.latched
+    }
+
+    /// The field to follow at `x`: `field` while the flight is not lost or the reaction is
+    /// `terminate` (the inner loop cuts the motors), else the landing field.
+    pub fn react(&self, x: &PlantState, field: FieldSample) -> FieldSample {
+        match (self.lost_at, self.limits.reaction) {
+            (Some(at), LostFlightReaction::Land) => landing_field(x, &at, self.descent_speed, &field),
+            _ => field,
+        }
+    }
+}
+
+/// The land reaction's field: back to the vertical through `at` (gain [`HOVER_GAIN`]) and down
+/// at `descent_speed`; `latest` gives what the field keeps (curve point, heading).
+pub fn landing_field(
+    x: &PlantState,
+    at: &Vector3<f64>,
+    descent_speed: f64,
+    latest: &FieldSample,
+) -> FieldSample {
+    let d = Vector3::new(x.p.x - at.x, x.p.y - at.y, 0.0);
+    FieldSample {
+        t: x.t,
+        f: -HOVER_GAIN * d - descent_speed * Vector3::z(),
+        df_dp: Matrix3::from_diagonal(&Vector3::new(-HOVER_GAIN, -HOVER_GAIN, 0.0)),
+        df_dt: Vector3::zeros(),
+        d,
+        mode: Mode::Follow,
+        obs_dist: f64::INFINITY,
+        eta_g: 0.0,
+        curve_too_fast: false,
+        ..*latest
+    }
+}
+
 /// Plant (and bridge) watchdog on the actuator command: the latest command within budget,
 /// motors to idle past it.
 #[derive(Debug, Clone, Copy)]
@@ -320,7 +482,7 @@ impl CommandGuard {
 
     /// `latest`: the newest valid command and the plant time of the state it answers. Before
     /// the first command (a real-time start) the motors idle without a failsafe: nothing was lost.
-    pub fn command(&self, t: f64, latest: Option<(f64, Actuation)>) -> (Actuation, u8) {
+    pub fn command(&self, t: f64, latest: Option<(f64, Actuation)>) -> (Actuation, Code) {
         match latest {
             Some((t_cmd, a)) if t - t_cmd <= self.budget => (a, 0),
             Some(_) => (idle_command(self.mode), COMMAND_STALE),
@@ -350,13 +512,36 @@ pub fn actuation_is_valid(a: &Actuation) -> bool {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Episode {
     /// The failsafe code (bits) in force.
-    pub code: u8,
+    pub code: Code,
     /// Its bits' names (`setpoint-stale+descent`).
     pub cause: String,
     /// Plant time it engaged, s.
     pub t_start: f64,
     /// `None` while still active.
     pub t_end: Option<f64>,
+}
+
+/// The first episode of `episodes` with a lost-flight bit: which bits, and when (plant time, s).
+pub fn first_lost_flight<'a>(
+    episodes: impl IntoIterator<Item = &'a Episode>,
+) -> Option<(Code, f64)> {
+    episodes
+        .into_iter()
+        .filter(|e| e.code & LOST_FLIGHT != 0)
+        .map(|e| (e.code & LOST_FLIGHT, e.t_start))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// What a run says of a lost flight: `lost flight at t = 12.340 s: geofence (reaction: land)`.
+pub fn lost_flight_message(code: Code, t: f64, reaction: LostFlightReaction) -> String {
+    let reaction = match reaction {
+        LostFlightReaction::Land => "land",
+        LostFlightReaction::Terminate => "terminate",
+    };
+    format!(
+        "lost flight at t = {t:.3} s: {} (reaction: {reaction})",
+        describe(code)
+    )
 }
 
 /// What a process's watchdogs did: failsafe episodes and rejected inputs per topic. Printed as
@@ -370,7 +555,7 @@ pub struct FaultLog {
     /// Rejected input samples, by topic.
     pub rejected: std::collections::BTreeMap<&'static str, u64>,
     #[serde(skip)]
-    code: u8,
+    code: Code,
 }
 
 impl FaultLog {
@@ -383,12 +568,12 @@ impl FaultLog {
     }
 
     /// The code now in force.
-    pub fn code(&self) -> u8 {
+    pub fn code(&self) -> Code {
         self.code
     }
 
     /// Records the code in force at plant time `t`; prints and logs each change.
-    pub fn update(&mut self, t: f64, code: u8) {
+    pub fn update(&mut self, t: f64, code: Code) {
         if code == self.code {
             return;
         }
@@ -579,7 +764,7 @@ mod tests {
         assert_eq!(describe(0), "none");
         assert_eq!(describe(SETPOINT_STALE | DESCENT), "setpoint-stale+descent");
         assert_eq!(describe(LINK_LOST), "link-lost");
-        assert_eq!(describe(0xff).matches('+').count(), NAMES.len() - 1);
+        assert_eq!(describe(0x7ff).matches('+').count(), NAMES.len() - 1);
     }
 
     #[test]

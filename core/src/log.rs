@@ -35,7 +35,7 @@ pub struct LogRow {
     /// 0 follow, 1 blend, 2 avoid.
     pub mode: u8,
     /// 0 none; failsafe codes are documented with the watchdogs.
-    pub failsafe: u8,
+    pub failsafe: crate::failsafe::Code,
     /// Speed `|v|`, m/s.
     pub speed: f64,
     /// Closest curve point `r*`, m.
@@ -76,6 +76,8 @@ pub struct LogRow {
 enum Slot<'a> {
     F(&'a mut f64),
     U(&'a mut u8),
+    /// The failsafe code (16 bits).
+    W(&'a mut u16),
 }
 
 type Accessor = fn(&mut LogRow) -> Slot<'_>;
@@ -105,7 +107,7 @@ const COLUMNS: [(&str, Accessor); NCOLS] = [
     ("tauy", |r| Slot::F(&mut r.tau[1])),
     ("tauz", |r| Slot::F(&mut r.tau[2])),
     ("mode", |r| Slot::U(&mut r.mode)),
-    ("failsafe", |r| Slot::U(&mut r.failsafe)),
+    ("failsafe", |r| Slot::W(&mut r.failsafe)),
     // --- extra columns for the figures ---
     ("speed", |r| Slot::F(&mut r.speed)),
     ("rsx", |r| Slot::F(&mut r.r_star[0])),
@@ -282,6 +284,9 @@ impl LogRow {
                 Slot::U(u) => {
                     let _ = write!(buf, "{u}");
                 }
+                Slot::W(w) => {
+                    let _ = write!(buf, "{w}");
+                }
             }
             f(buf)?;
         }
@@ -452,6 +457,11 @@ pub fn read_csv_from<R: std::io::Read>(r: R) -> Result<Vec<LogRow>, String> {
                         .parse::<u8>()
                         .map_err(|_| bad("not an integer 0..255:"))?;
                 }
+                Slot::W(w) => {
+                    *w = text
+                        .parse::<u16>()
+                        .map_err(|_| bad("not an integer 0..65535:"))?;
+                }
             }
         }
         rows.push(row);
@@ -538,6 +548,7 @@ mod tests {
                         }
                     }
                     Slot::U(u) => *u = ((i * 37 + k) % 256) as u8,
+                    Slot::W(w) => *w = ((i * 4099 + k) % 65536) as u16,
                 }
             }
             rows.push(row);
@@ -565,6 +576,7 @@ mod tests {
             .map(|(_, acc)| match acc(&mut r) {
                 Slot::F(x) => x.to_bits(),
                 Slot::U(u) => u64::from(*u),
+                Slot::W(w) => u64::from(*w),
             })
             .collect()
     }
@@ -656,16 +668,18 @@ mod tests {
             match acc(&mut row) {
                 Slot::F(x) => *x = k as f64,
                 Slot::U(u) => *u = k as u8,
+                Slot::W(w) => *w = k as u16,
             }
         }
         for (k, (name, acc)) in COLUMNS.iter().enumerate() {
             let v = match acc(&mut row) {
                 Slot::F(x) => *x,
                 Slot::U(u) => f64::from(*u),
+                Slot::W(w) => f64::from(*w),
             };
             assert_eq!(v, k as f64, "column `{name}` shares its field");
         }
-        // And no field is left out: the f64 fields plus the three u8 fields fill the struct.
+        // And no field is left out: the f64 fields plus the three integer fields (8 bytes) fill the struct.
         assert_eq!(
             std::mem::size_of::<LogRow>(),
             (NCOLS - 3) * 8 + 8,

@@ -84,13 +84,13 @@ pub struct StateMsg {
     /// Rotor force commands over the previous step, N, in the rotor model's order.
     pub applied_rotor_commands: RotorForces,
     /// Failsafe code of the plant or bridge ([`crate::failsafe`]; 0 none).
-    pub failsafe: u8,
+    pub failsafe: crate::failsafe::Code,
     /// Over the previous step: what the allocator gave up to the rotor limits
     /// ([`crate::rotors::saturation_bits`]; 0 none).
     pub applied_saturation: u8,
     /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
-    pub _pad: [u8; 2],
+    pub _pad: [u8; 1],
     /// The revision of the live parameters in force from this state (`crate::tuning`; 0 the
     /// scenario's own).
     pub param_rev: u32,
@@ -155,11 +155,14 @@ pub struct SetpointMsg {
     pub v_pv: f64,
     /// [`crate::control::flags`] raised by this step
     pub flags: u8,
-    /// Failsafe code of the outer loop ([`crate::failsafe`]; 0 none).
-    pub failsafe: u8,
     /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
-    pub _pad: [u8; 6],
+    pub _pad0: u8,
+    /// Failsafe code of the outer loop ([`crate::failsafe`]; 0 none).
+    pub failsafe: crate::failsafe::Code,
+    /// Padding (zero) to the `#[repr(C)]` layout.
+    #[serde(skip)]
+    pub _pad: [u8; 4],
 }
 
 /// `actuator`: the inner loop's command.
@@ -170,11 +173,14 @@ pub struct ActuatorMsg {
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
     pub mode: u8,
-    /// Failsafe code of the inner loop ([`crate::failsafe`]; 0 none).
-    pub failsafe: u8,
     /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
-    pub _pad: [u8; 6],
+    pub _pad0: u8,
+    /// Failsafe code of the inner loop ([`crate::failsafe`]; 0 none).
+    pub failsafe: crate::failsafe::Code,
+    /// Padding (zero) to the `#[repr(C)]` layout.
+    #[serde(skip)]
+    pub _pad: [u8; 4],
     /// N
     pub thrust: f64,
     /// `u_tau`, world, N m (torque mode)
@@ -311,7 +317,7 @@ fn unit_from_wxyz(q: &[f64; 4]) -> UnitQuaternion<f64> {
 
 impl StateMsg {
     /// The state `x` with what the plant applied over the step to it, and the plant's failsafe code.
-    pub fn new(header: Header, x: &PlantState, applied: &AppliedWrench, failsafe: u8) -> Self {
+    pub fn new(header: Header, x: &PlantState, applied: &AppliedWrench, failsafe: crate::failsafe::Code) -> Self {
         StateMsg {
             header,
             p: x.p.into(),
@@ -324,7 +330,7 @@ impl StateMsg {
             applied_rotor_commands: applied.rotor_commands,
             failsafe,
             applied_saturation: applied.saturation,
-            _pad: [0; 2],
+            _pad: [0; 1],
             param_rev: 0,
         }
     }
@@ -395,7 +401,7 @@ impl FieldMsg {
 
 impl SetpointMsg {
     /// The setpoint `s` as sent, with the outer loop's failsafe code.
-    pub fn new(header: Header, s: &Setpoint, failsafe: u8) -> Self {
+    pub fn new(header: Header, s: &Setpoint, failsafe: crate::failsafe::Code) -> Self {
         SetpointMsg {
             header,
             thrust: s.thrust,
@@ -408,8 +414,9 @@ impl SetpointMsg {
             z_vi: s.z_vi.into(),
             v_pv: s.v_pv,
             flags: s.flags,
+            _pad0: 0,
             failsafe,
-            _pad: [0; 6],
+            _pad: [0; 4],
         }
     }
 
@@ -433,7 +440,7 @@ impl SetpointMsg {
 
 impl ActuatorMsg {
     /// The command `out` as sent, with the inner loop's failsafe code.
-    pub fn new(header: Header, out: &InnerOutput, failsafe: u8) -> Self {
+    pub fn new(header: Header, out: &InnerOutput, failsafe: crate::failsafe::Code) -> Self {
         let (mode, thrust, omega_body) = match out.actuation {
             Actuation::Torque { thrust, .. } => (0, thrust, Vector3::zeros()),
             Actuation::Rate { thrust, omega_body } => (1, thrust, omega_body),
@@ -441,8 +448,9 @@ impl ActuatorMsg {
         ActuatorMsg {
             header,
             mode,
+            _pad0: 0,
             failsafe,
-            _pad: [0; 6],
+            _pad: [0; 4],
             thrust,
             torque_world: out.torque_world.into(),
             omega_body: omega_body.into(),
@@ -662,7 +670,7 @@ impl Wire for Header {
     const TYPE_NAME: &'static str = "igc::Header.v1";
 }
 impl Wire for StateMsg {
-    const TYPE_NAME: &'static str = "igc::StateMsg.v3";
+    const TYPE_NAME: &'static str = "igc::StateMsg.v4";
 }
 impl Wire for ParamsMsg {
     const TYPE_NAME: &'static str = "igc::ParamsMsg.v1";
@@ -674,10 +682,10 @@ impl Wire for FieldMsg {
     const TYPE_NAME: &'static str = "igc::FieldMsg.v1";
 }
 impl Wire for SetpointMsg {
-    const TYPE_NAME: &'static str = "igc::SetpointMsg.v2";
+    const TYPE_NAME: &'static str = "igc::SetpointMsg.v3";
 }
 impl Wire for ActuatorMsg {
-    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v2";
+    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v3";
 }
 
 #[cfg(test)]

@@ -118,6 +118,32 @@ pub struct FailsafeSpec {
     /// A process whose heartbeat stops for this long (wall) is hung: the launcher names it and
     /// applies `on_process_exit` to it, ms.
     pub hang_ms: f64,
+    /// Lost flight (outer loop): `|D|` beyond this for longer than `geofence_s` is `geofence`, m.
+    pub geofence_m: f64,
+    /// Lost flight: how long `|D|` must stay beyond `geofence_m`, s.
+    pub geofence_s: f64,
+    /// Lost flight: below this height (world z, up) is `below-floor`, m.
+    pub floor_m: f64,
+    /// Lost flight: tilt (body z from world z) beyond this for longer than `limit_s` is
+    /// `tilt-limit`, degrees.
+    pub tilt_limit_deg: f64,
+    /// Lost flight: speed beyond this for longer than `limit_s` is `speed-limit`, m/s.
+    pub speed_limit: f64,
+    /// Lost flight: how long the tilt or speed limit must be exceeded, s.
+    pub limit_s: f64,
+    /// What a lost flight does: `land` (descend where it is at `descent_speed`) or `terminate`
+    /// (motors off).
+    pub on_lost_flight: LostFlightReaction,
+}
+
+/// The reaction to a lost flight ([`crate::failsafe::LostFlightDetector`]).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum LostFlightReaction {
+    /// Descend where it is at `descent_speed` (PX4's Land).
+    Land,
+    /// Motors off (PX4's flight termination).
+    Terminate,
 }
 
 /// What the launcher does when a process of the set exits early.
@@ -144,6 +170,16 @@ impl Default for FailsafeSpec {
             restart_limit: 3,
             restart_delay_ms: 0.0,
             hang_ms: 500.0,
+            // On by default, as a geofence is in mature autopilots; far beyond what any shipped
+            // scenario flies (|D| 15.5 m at most, z down to -10 m, tilt 115 deg for 20 ms,
+            // 6.4 m/s), so none of them fires.
+            geofence_m: 50.0,
+            geofence_s: 1.0,
+            floor_m: -50.0,
+            tilt_limit_deg: 120.0,
+            speed_limit: 20.0,
+            limit_s: 0.3,
+            on_lost_flight: LostFlightReaction::Land,
         }
     }
 }

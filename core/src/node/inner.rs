@@ -5,12 +5,12 @@
 use super::Node;
 use crate::control::{InnerLoop, InnerOutput, InnerParams, Setpoint};
 use crate::failsafe::{
-    actuation_is_valid, as_output, command_without_state, safe_command, FailsafeParams, FaultLog,
-    SetpointGuard, INVALID_INPUT, STATE_STALE,
+    actuation_is_valid, as_output, command_without_state, idle_command, safe_command, Code,
+    FailsafeParams, FaultLog, SetpointGuard, INVALID_INPUT, LOST_FLIGHT, STATE_STALE,
 };
 use crate::fault::{NodeKind, Topic};
 use crate::msg::{check, ActuatorMsg, Header, SetpointMsg, StateMsg};
-use crate::scenario::{InputMode, Scenario};
+use crate::scenario::{InputMode, LostFlightReaction, Scenario};
 use crate::schedule::Schedule;
 use crate::vehicle::Vehicle;
 
@@ -28,7 +28,11 @@ pub struct InnerNode {
     last_state: Option<StateMsg>,
     /// The last command computed from a valid state; held open loop while there is no state.
     last_out: Option<InnerOutput>,
-    pending: u8,
+    pending: Code,
+    /// The outer loop declared the flight lost (its setpoints' lost-flight bits, latched).
+    lost: Code,
+    /// The reaction is `terminate`: once lost, motors off.
+    terminate: bool,
     seq: u64,
     /// No state for this long (wall, s) sends the safe command.
     state_budget: f64,
@@ -53,12 +57,14 @@ impl InnerNode {
             last_state: None,
             last_out: None,
             pending: 0,
+            lost: 0,
+            terminate: sc.failsafe.on_lost_flight == LostFlightReaction::Terminate,
             seq: 0,
             state_budget: sc.failsafe.state_budget().as_secs_f64(),
         }
     }
 
-    fn publish(&mut self, state: &StateMsg, out: &InnerOutput, code: u8) -> ActuatorMsg {
+    fn publish(&mut self, state: &StateMsg, out: &InnerOutput, code: Code) -> ActuatorMsg {
         let header = Header {
             t: state.header.t,
             seq: self.seq,
@@ -96,6 +102,7 @@ impl Node for InnerNode {
     fn take(&mut self, sp: &SetpointMsg) {
         if check::setpoint(sp) {
             self.setpoint = Some(sp.setpoint());
+            self.lost |= sp.failsafe & LOST_FLIGHT;
         } else {
             self.faults.reject("setpoint", sp.header.t);
             self.pending |= INVALID_INPUT;
@@ -122,6 +129,11 @@ impl Node for InnerNode {
             // Never hand a non-finite command on, whatever produced it.
             out = as_output(safe_command(self.mode, &self.vehicle));
             code |= INVALID_INPUT;
+        }
+        if self.terminate && self.lost != 0 {
+            // Flight termination: the motors off, whatever the law asks.
+            out = as_output(idle_command(self.mode));
+            code |= self.lost;
         }
         self.faults.update(x.t, code);
         self.last_out = Some(out);

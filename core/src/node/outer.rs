@@ -1,9 +1,10 @@
 //! The outer loop: backstepping steps 1-2 (eqs. 22-39) on each outer tick's state and the
-//! field computed from it, behind the field watchdog ([`FieldGuard`]).
+//! field computed from it, behind the field watchdog ([`FieldGuard`]) and the lost-flight
+//! detector ([`LostFlightDetector`]: it has the field's `|D|`).
 
 use super::Node;
 use crate::control::{OuterLoop, OuterParams, Setpoint};
-use crate::failsafe::{FailsafeParams, FaultLog, FieldGuard, INVALID_INPUT};
+use crate::failsafe::{Code, FailsafeParams, FaultLog, FieldGuard, LostFlightDetector, INVALID_INPUT};
 use crate::fault::{NodeKind, Topic};
 use crate::field::FieldSample;
 use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};
@@ -14,6 +15,7 @@ use crate::schedule::Schedule;
 pub struct OuterNode {
     law: OuterLoop,
     guard: FieldGuard,
+    lost: LostFlightDetector,
     schedule: Schedule,
     faults: FaultLog,
     /// The newest valid field sample.
@@ -21,7 +23,7 @@ pub struct OuterNode {
     /// The last setpoint computed from a valid state (sent again, flagged, when nothing better).
     last: Option<Setpoint>,
     /// Failsafe bits raised by inputs since the last step.
-    pending: u8,
+    pending: Code,
     seq: u64,
 }
 
@@ -36,6 +38,7 @@ impl OuterNode {
         OuterNode {
             law: OuterLoop::from_scenario(sc),
             guard: FieldGuard::new(&FailsafeParams::from_scenario(sc)),
+            lost: LostFlightDetector::new(&FailsafeParams::from_scenario(sc)),
             schedule: Schedule::from_scenario(sc),
             faults: FaultLog::new("outer"),
             field: None,
@@ -46,9 +49,11 @@ impl OuterNode {
     }
 
     /// The setpoint for a valid state, and the failsafe bits of computing it.
-    fn compute(&mut self, state: &StateMsg) -> (Option<Setpoint>, u8) {
+    fn compute(&mut self, state: &StateMsg) -> (Option<Setpoint>, Code) {
         let x = state.state();
-        let (field, code) = self.guard.field(&x, self.field.as_ref());
+        let (field, stale) = self.guard.field(&x, self.field.as_ref());
+        let code = stale | self.lost.check(&x, field.d.norm());
+        let field = self.lost.react(&x, field);
         let sp = self.law.step(&x, &field, self.schedule.dt_outer());
         let header = Header {
             t: x.t,

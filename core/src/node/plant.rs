@@ -2,7 +2,7 @@
 //! ([`CommandGuard`]). The source of the chain: it publishes state `k`, takes the commands that
 //! come, and steps to `k + 1` with the newest valid one.
 
-use crate::failsafe::{CommandGuard, FailsafeParams, FaultLog, INVALID_INPUT};
+use crate::failsafe::{Code, CommandGuard, FailsafeParams, FaultLog, INVALID_INPUT};
 use crate::msg::{check, ActuatorMsg, Header, StateMsg};
 use crate::plant::{Actuation, AppliedWrench, Plant};
 use crate::scenario::Scenario;
@@ -55,7 +55,7 @@ impl CommandInput {
 
     /// What to apply at plant time `t`: the newest valid command the guard lets through, or
     /// idle motors; with the guard's failsafe code, logged.
-    pub fn command(&mut self, t: f64) -> (Actuation, u8) {
+    pub fn command(&mut self, t: f64) -> (Actuation, Code) {
         let (command, code) = self.guard.command(t, self.latest);
         self.faults.update(t, code);
         (command, code)
@@ -63,7 +63,7 @@ impl CommandInput {
 
     /// The failsafe code the next state carries: the code in force, and [`INVALID_INPUT`] when
     /// a command was rejected since the previous state.
-    pub fn state_code(&mut self) -> u8 {
+    pub fn state_code(&mut self) -> Code {
         let code = self.faults.code() | if self.rejected { INVALID_INPUT } else { 0 };
         self.rejected = false;
         code

@@ -930,6 +930,12 @@ fn failsafe(fs: &FailsafeSpec) -> Result<(), Invalid> {
     }
     non_negative("failsafe.hold_s", fs.hold_s)?;
     positive("failsafe.descent_speed", fs.descent_speed)?;
+    positive("failsafe.geofence_m", fs.geofence_m)?;
+    non_negative("failsafe.geofence_s", fs.geofence_s)?;
+    finite("failsafe.floor_m", fs.floor_m)?;
+    positive_at_most("failsafe.tilt_limit_deg", fs.tilt_limit_deg, 180.0)?;
+    positive("failsafe.speed_limit", fs.speed_limit)?;
+    non_negative("failsafe.limit_s", fs.limit_s)?;
     wall(
         "failsafe.state_budget_ms",
         fs.state_budget_ms,

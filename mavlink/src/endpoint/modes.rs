@@ -60,7 +60,7 @@ pub struct Observed {
     pub field_mode: Option<u8>,
     /// OR of the failsafe codes of the latest state, setpoint and actuator samples (the log's
     /// `failsafe`).
-    pub failsafe: u8,
+    pub failsafe: failsafe::Code,
 }
 
 /// The heartbeat's view of [`Observed`].
@@ -219,7 +219,7 @@ pub fn named_values(time_boot_ms: u32, o: &Observed) -> [mav::NAMED_VALUE_INT_DA
 #[cfg(test)]
 impl Observed {
     /// A flight in guidance's follow mode with the failsafe `failsafe` (the tests' view).
-    pub(crate) fn flying(failsafe: u8) -> Observed {
+    pub(crate) fn flying(failsafe: failsafe::Code) -> Observed {
         Observed {
             have_state: true,
             field_mode: Some(0),

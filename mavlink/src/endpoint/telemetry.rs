@@ -206,9 +206,11 @@ pub fn sys_status(o: &Observed) -> mav::SYS_STATUS_DATA {
     let prearm = B::MAV_SYS_STATUS_PREARM_CHECK;
     let present = state | inner | outer | motors | prearm;
     let c = o.failsafe;
-    // No geofence: reported healthy (not breached) though absent, as ArduPilot does, so that
-    // ground stations do not announce a breach.
+    // The geofence (the lost-flight detector's bound around the curve): healthy until breached.
     let mut health = present | B::MAV_SYS_STATUS_GEOFENCE;
+    if c & failsafe::GEOFENCE != 0 {
+        health.remove(B::MAV_SYS_STATUS_GEOFENCE);
+    }
     if !o.have_state
         || c & (failsafe::STATE_STALE | failsafe::LINK_LOST | failsafe::INVALID_INPUT) != 0
     {

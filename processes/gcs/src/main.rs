@@ -337,7 +337,7 @@ struct Seen {
     setpoint: Option<SetpointMsg>,
     actuator: Option<ActuatorMsg>,
     /// The newest state's failsafe code, on a log row or not.
-    state_failsafe: u8,
+    state_failsafe: igc::failsafe::Code,
 }
 
 impl Seen {

@@ -208,7 +208,7 @@ struct Flight {
     speed: f64,
     obs_dist: Option<f64>,
     mode: u8,
-    failsafe: u8,
+    failsafe: igc::failsafe::Code,
     v_pv: f64,
     v_ow: f64,
 }

@@ -304,7 +304,7 @@ struct Status {
     rows: u64,
     samples: [u64; 4],
     /// OR of the newest state, setpoint and actuator failsafe codes (the launcher's status line).
-    failsafe: u8,
+    failsafe: igc::failsafe::Code,
 }
 
 /// `recorder.json`, rewritten at every flush.

@@ -429,13 +429,13 @@ impl SeqCheck {
         seen
     }
 
-    /// Counts the bits of a sample's failsafe byte.
-    pub fn see_failsafe(&mut self, code: u8) {
+    /// Counts the bits of a sample's failsafe code.
+    pub fn see_failsafe(&mut self, code: igc::failsafe::Code) {
         if code == 0 {
             return;
         }
         if let Some(counts) = &mut self.failsafe {
-            for bit in 0..8 {
+            for bit in 0..igc::failsafe::Code::BITS as usize {
                 if code & (1 << bit) != 0 {
                     let name = igc::failsafe::NAMES
                         .get(bit)

@@ -19,7 +19,7 @@ pub struct Taker {
     pub last_state: Option<StateMsg>,
     pub last_field: Option<FieldMsg>,
     /// Newest failsafe code per topic with one: state, setpoint, actuator.
-    pub failsafe_now: [u8; 3],
+    pub failsafe_now: [igc::failsafe::Code; 3],
 }
 
 fn taken(h: &Header, publisher: Option<u128>) -> Taken {

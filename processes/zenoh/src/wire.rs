@@ -5,9 +5,9 @@
 //!
 //! | byte | what |
 //! | --- | --- |
-//! | 0 | [`FORMAT_VERSION`] (1): the layout of everything below |
+//! | 0 | [`FORMAT_VERSION`] (2; 1 had byte-wide failsafe codes): the layout of everything below |
 //! | 1 | type tag ([`Encoded::TAG`]: 1 state, 2 field, 3 setpoint, 4 actuator, 5 params, 6 params/request, 7 heartbeat) |
-//! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad2`) is not sent and reads as zero |
+//! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad0`, `_pad2`) is not sent and reads as zero |
 //!
 //! So a body has a fixed length per type ([`Encoded::LEN`]), and a sample of another length,
 //! version or tag is refused with what it was ([`WireError`]), never read partly. The core's
@@ -21,7 +21,7 @@ use igc_runtime::heartbeat::Beat;
 use std::fmt;
 
 /// The layout of the bytes after the two header bytes.
-pub const FORMAT_VERSION: u8 = 1;
+pub const FORMAT_VERSION: u8 = 2;
 
 /// Bytes before the body: format version and type tag.
 pub const PREFIX: usize = 2;
@@ -203,7 +203,7 @@ macro_rules! number {
     )*};
 }
 // `f64::to_le_bytes` is its bit pattern: NaN payloads and -0.0 survive.
-number!(u8, u32, u64, f64);
+number!(u8, u16, u32, u64, f64);
 
 impl<T: Field + Copy + Default, const N: usize> Field for [T; N] {
     const LEN: usize = N * T::LEN;
@@ -407,10 +407,16 @@ mod tests {
 
     #[test]
     fn every_sample_type_round_trips_bit_exact() {
-        round_trip::<StateMsg>(2, |m| m._pad = [0; 2]);
+        round_trip::<StateMsg>(1, |m| m._pad = [0; 1]);
         round_trip::<FieldMsg>(6, |m| m._pad = [0; 6]);
-        round_trip::<SetpointMsg>(6, |m| m._pad = [0; 6]);
-        round_trip::<ActuatorMsg>(6, |m| m._pad = [0; 6]);
+        round_trip::<SetpointMsg>(5, |m| {
+            m._pad0 = 0;
+            m._pad = [0; 4];
+        });
+        round_trip::<ActuatorMsg>(5, |m| {
+            m._pad0 = 0;
+            m._pad = [0; 4];
+        });
         round_trip::<ParamsMsg>(9, |m| {
             m._pad = [0; 5];
             m._pad2 = [0; 4];
@@ -462,10 +468,10 @@ mod tests {
     fn wrong_version_tag_or_length_is_refused_and_said() {
         let good = encode(&StateMsg::default());
         let mut v = good.clone();
-        v[0] = 2;
+        v[0] = 1;
         let e = decode::<StateMsg>(&v).unwrap_err();
-        assert_eq!(e, WireError::Version { found: 2 });
-        assert!(e.to_string().contains("version 2"), "{e}");
+        assert_eq!(e, WireError::Version { found: 1 });
+        assert!(e.to_string().contains("version 1"), "{e}");
         let e = decode::<SetpointMsg>(&good).unwrap_err();
         assert!(
             e.to_string().contains("tag 1 (state)") && e.to_string().contains("SetpointMsg"),
@@ -491,10 +497,10 @@ mod tests {
     /// `TYPE_NAME`; then this fails until the field list above and [`FORMAT_VERSION`] follow.
     #[test]
     fn the_core_layouts_are_the_ones_this_format_describes() {
-        assert_eq!(StateMsg::TYPE_NAME, "igc::StateMsg.v3");
+        assert_eq!(StateMsg::TYPE_NAME, "igc::StateMsg.v4");
         assert_eq!(FieldMsg::TYPE_NAME, "igc::FieldMsg.v1");
-        assert_eq!(SetpointMsg::TYPE_NAME, "igc::SetpointMsg.v2");
-        assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v2");
+        assert_eq!(SetpointMsg::TYPE_NAME, "igc::SetpointMsg.v3");
+        assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v3");
         assert_eq!(ParamsMsg::TYPE_NAME, "igc::ParamsMsg.v1");
         assert_eq!(ParamRequestMsg::TYPE_NAME, "igc::ParamRequestMsg.v1");
         assert_eq!(Beat::TYPE_NAME, "igc::Beat.v1");

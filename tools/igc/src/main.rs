@@ -432,8 +432,9 @@ fn sim(
                 igc::say!();
             }
             log.flush()?;
+            let lost = lost_flight(&sim, &sc).map_or(String::new(), |m| format!("{m}; then "));
             return Err(format!(
-                "{name}: {d}; {} holds the {} rows before it",
+                "{name}: {lost}{d}; {} holds the {} rows before it",
                 log.path.display(),
                 log.rows
             )
@@ -463,7 +464,18 @@ fn sim(
             igc::say!("figures: {}", files.len());
         }
     }
-    write_stdout(&summary_json)
+    write_stdout(&summary_json)?;
+    match lost_flight(&sim, &sc) {
+        Some(m) => Err(format!("{name}: {m}").into()),
+        None => Ok(()),
+    }
+}
+
+/// What the run says when the flight was lost (a lost-flight failsafe of any node).
+fn lost_flight(sim: &Simulation, sc: &igc::scenario::Scenario) -> Option<String> {
+    let episodes = sim.fault_logs().into_iter().flat_map(|f| &f.episodes);
+    igc::failsafe::first_lost_flight(episodes)
+        .map(|(code, t)| igc::failsafe::lost_flight_message(code, t, sc.failsafe.on_lost_flight))
 }
 
 /// The nodes' failsafe reports, as the processes write them (`OUT/failsafe/<node>.json`).

@@ -144,6 +144,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     report::processes(simulated, wall, set.all_procs());
     report::shared_memory(shm);
     report_results(&a, &sc, &log, wall, &mut failures);
+    failures.extend(report::lost_flight(&a.out, sc.failsafe.on_lost_flight));
     if !matches!(end, End::Interrupted(_)) {
         failures.extend(report::early_end(simulated, &sc));
     }

@@ -134,7 +134,7 @@ fn status_text(out: &Path, sc: &Scenario, wall: f64) -> String {
         _ => "?",
     };
     let failsafe = match v["failsafe"].as_u64() {
-        Some(code) if code != 0 => format!("  FAILSAFE {}", igc::failsafe::describe(code as u8)),
+        Some(code) if code != 0 => format!("  FAILSAFE {}", igc::failsafe::describe(code as igc::failsafe::Code)),
         _ => String::new(),
     };
     format!(
@@ -298,6 +298,32 @@ pub fn failsafe(out: &Path) -> Vec<String> {
         }
     }
     lines
+}
+
+/// The failure a lost flight is (`OUT/failsafe/*.json`: the first episode with a lost-flight
+/// bit), as `igc sim` says it.
+pub fn lost_flight(out: &Path, reaction: igc::scenario::LostFlightReaction) -> Option<String> {
+    let mut episodes = Vec::new();
+    for p in process::ALL {
+        let Ok(text) = std::fs::read_to_string(out.join("failsafe").join(format!("{p}.json")))
+        else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        for e in v["episodes"].as_array().into_iter().flatten() {
+            let code = e["code"].as_u64().unwrap_or(0) as igc::failsafe::Code;
+            episodes.push(igc::failsafe::Episode {
+                code,
+                cause: igc::failsafe::describe(code),
+                t_start: e["t_start"].as_f64().unwrap_or(f64::NAN),
+                t_end: e["t_end"].as_f64(),
+            });
+        }
+    }
+    igc::failsafe::first_lost_flight(&episodes)
+        .map(|(code, t)| igc::failsafe::lost_flight_message(code, t, reaction))
 }
 
 /// Merges `OUT/latency/<process>.json` into `OUT/latency.json` and formats one table.
