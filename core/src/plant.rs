@@ -173,6 +173,8 @@ pub struct Plant {
     state: PlantState,
     /// RK4 sub-steps per `step`.
     substeps: u32,
+    /// Height of a flat ground (world z), m; none: the paper's model, with no ground.
+    ground: Option<f64>,
 }
 
 /// Time derivative of `(p, v, o, omega)`.
@@ -237,7 +239,15 @@ impl Plant {
             air: None,
             state: initial,
             substeps: substeps.max(1),
+            ground: None,
         }
+    }
+
+    /// The plant over a flat ground at `height` (world z, m): it rests there ([`ground_reaction`],
+    /// [`ground_contact`]).
+    pub fn with_ground(mut self, height: f64) -> Self {
+        self.ground = Some(height);
+        self
     }
 
     /// The plant flying through `air` (drag and wind).
@@ -343,6 +353,9 @@ impl Plant {
             };
             // Keep the quaternion unit: RK4 drifts off the sphere by O(h^5) a step.
             x.o = UnitQuaternion::new_normalize(x.o).into_inner();
+            if let Some(height) = self.ground {
+                ground_contact(&mut x, height);
+            }
         }
         self.state.p = x.p;
         self.state.v = x.v;
@@ -378,13 +391,48 @@ impl Plant {
         let (jw, jw_inv) = veh.inertia_world_and_inv(&o);
         let torque_world = o.transform_vector(torque_body);
         let w_dot = jw_inv * (torque_world - x.w.cross(&(jw * x.w)) + a_omega);
-        Deriv {
+        let d = Deriv {
             p: x.v,
             v: v_dot,
             o: quaternion_rate(&x.o, &x.w),
             w: w_dot,
+        };
+        match self.ground {
+            Some(height) => ground_reaction(x, d, height),
+            None => d,
         }
     }
+}
+
+/// On the ground (at or below `height`, not rising) and pressed onto it, the ground's reaction
+/// and static friction hold the vehicle: no acceleration, no rotation (it rests on its legs).
+/// Once the forces lift it, it flies.
+fn ground_reaction(x: &Rigid, d: Deriv, height: f64) -> Deriv {
+    let resting = x.p.z <= height && x.v.z <= 0.0 && d.v.z <= 0.0;
+    if !resting {
+        return d;
+    }
+    Deriv {
+        p: Vector3::new(0.0, 0.0, x.v.z.max(0.0)),
+        v: Vector3::zeros(),
+        o: Quaternion::new(0.0, 0.0, 0.0, 0.0),
+        w: Vector3::zeros(),
+    }
+}
+
+/// No penetration: a state below the ground is put back on it, its downward velocity, its
+/// sliding (friction) and its rotation stopped, level at its heading (the legs stand it up).
+fn ground_contact(x: &mut Rigid, height: f64) {
+    if x.p.z > height || x.v.z > 0.0 {
+        return;
+    }
+    x.p.z = height;
+    x.v = Vector3::zeros();
+    x.w = Vector3::zeros();
+    let o = UnitQuaternion::new_unchecked(x.o);
+    let body_x = o * Vector3::x();
+    let heading = body_x.y.atan2(body_x.x);
+    x.o = *UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading).quaternion();
 }
 
 #[cfg(test)]
@@ -413,6 +461,57 @@ mod tests {
             omega_world: Vector3::zeros(),
             rotor_forces: [0.0; MAX_ROTORS],
         }
+    }
+
+    fn torque(thrust: f64, torque_world: Vector3<f64>) -> Actuation {
+        Actuation::Torque {
+            thrust,
+            torque_world,
+        }
+    }
+
+    #[test]
+    fn on_the_ground_it_rests_does_not_slide_or_sink_and_takes_off_above_its_weight() {
+        let push = Disturbances::from_specs(&[]);
+        let mut plant = Plant::new(vehicle([0.01; 3]), push, at_rest(), 4).with_ground(0.0);
+        // Half its weight and a torque: it stays where it is, level, at rest.
+        for _ in 0..500 {
+            plant.step(&torque(0.5 * 0.7 * 9.81, Vector3::new(0.01, 0.0, 0.0)), 0.002);
+        }
+        let x = *plant.state();
+        assert_eq!(x.p, Vector3::zeros());
+        assert_eq!(x.v, Vector3::zeros());
+        assert_eq!(x.o, UnitQuaternion::identity());
+        // Twice its weight: it climbs at g (a = 2g - g), as without a ground.
+        for _ in 0..500 {
+            plant.step(&torque(2.0 * 0.7 * 9.81, Vector3::zeros()), 0.002);
+        }
+        let x = *plant.state();
+        assert_relative_eq!(x.v.z, 9.81, epsilon = 1e-9);
+        assert_relative_eq!(x.p.z, 0.5 * 9.81, epsilon = 1e-9);
+        // Motors off: it falls back, lands, and rests on the ground, not below it.
+        for _ in 0..2000 {
+            plant.step(&torque(0.0, Vector3::zeros()), 0.002);
+        }
+        let x = *plant.state();
+        assert_eq!((x.p.z, x.v), (0.0, Vector3::zeros()));
+    }
+
+    #[test]
+    fn a_ground_that_is_never_touched_changes_nothing() {
+        let start = PlantState {
+            p: Vector3::new(0.0, 0.0, 5.0),
+            ..at_rest()
+        };
+        let fly = |ground: bool| {
+            let plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), start, 4);
+            let mut plant = if ground { plant.with_ground(0.0) } else { plant };
+            for _ in 0..1000 {
+                plant.step(&torque(0.7 * 9.81 * 1.01, Vector3::new(0.0, 0.001, 0.0)), 0.002);
+            }
+            *plant.state()
+        };
+        assert_eq!(fly(true), fly(false));
     }
 
     #[test]

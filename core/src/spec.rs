@@ -850,6 +850,11 @@ pub struct PlantSpec {
     /// Default none: the paper's model (eqs. 3-6) has no drag.
     #[serde(default)]
     pub drag: Vec3Spec,
+    /// Height of a flat ground (world z, up), m: the vehicle rests on it (no penetration,
+    /// friction so it does not slide, as jMAVSim and RotorPy have it). Default none: the paper's
+    /// model flies with no ground.
+    #[serde(default)]
+    pub ground_m: Option<f64>,
 }
 
 /// `[plant.rotors]`: [`RotorSpec`]'s keys, each optional (default: `[vehicle.rotors]`'s). The

@@ -90,8 +90,12 @@ impl Plant {
             PlantState::from_scenario(sc),
             sc.rates.plant_substeps,
         );
-        match Air::from_scenario(sc) {
+        let plant = match Air::from_scenario(sc) {
             Some(air) => plant.with_air(air),
+            None => plant,
+        };
+        match sc.plant.ground_m {
+            Some(height) => plant.with_ground(height),
             None => plant,
         }
     }

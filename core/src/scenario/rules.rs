@@ -396,8 +396,8 @@ fn plant_rotors(p: &PlantRotorSpec, belief: Option<&RotorSpec>) -> Result<RotorS
     })
 }
 
-/// `[plant]`: the plant's airframe under `[vehicle]`'s rules (keys named `plant.*`), and a drag
-/// that is finite and non-negative.
+/// `[plant]`: the plant's airframe under `[vehicle]`'s rules (keys named `plant.*`), a drag
+/// that is finite and non-negative, and a finite ground not above the start.
 fn plant(sc: &ScenarioSpec) -> Result<Vehicle, Invalid> {
     let spec = plant_vehicle(&sc.plant, &sc.vehicle)?;
     let built = airframe("plant", &spec)?;
@@ -414,6 +414,18 @@ fn plant(sc: &ScenarioSpec) -> Result<Vehicle, Invalid> {
                 sc.plant.drag
             ),
         ));
+    }
+    if let Some(height) = sc.plant.ground_m {
+        finite("plant.ground_m", height)?;
+        if sc.initial.position[2] < height {
+            return Err(Invalid::new(
+                "plant.ground_m",
+                format!(
+                    "the start (initial.position z = {}) is below the ground ({height} m)",
+                    sc.initial.position[2]
+                ),
+            ));
+        }
     }
     Ok(built)
 }
