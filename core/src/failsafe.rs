@@ -434,7 +434,9 @@ impl LostFlightDetector {
     /// `terminate` (the inner loop cuts the motors), else the landing field.
     pub fn react(&self, x: &PlantState, field: FieldSample) -> FieldSample {
         match (self.lost_at, self.limits.reaction) {
-            (Some(at), LostFlightReaction::Land) => landing_field(x, &at, self.descent_speed, &field),
+            (Some(at), LostFlightReaction::Land) => {
+                landing_field(x, &at, self.descent_speed, &field)
+            }
             _ => field,
         }
     }

@@ -317,7 +317,12 @@ fn unit_from_wxyz(q: &[f64; 4]) -> UnitQuaternion<f64> {
 
 impl StateMsg {
     /// The state `x` with what the plant applied over the step to it, and the plant's failsafe code.
-    pub fn new(header: Header, x: &PlantState, applied: &AppliedWrench, failsafe: crate::failsafe::Code) -> Self {
+    pub fn new(
+        header: Header,
+        x: &PlantState,
+        applied: &AppliedWrench,
+        failsafe: crate::failsafe::Code,
+    ) -> Self {
         StateMsg {
             header,
             p: x.p.into(),

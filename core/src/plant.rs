@@ -476,7 +476,10 @@ mod tests {
         let mut plant = Plant::new(vehicle([0.01; 3]), push, at_rest(), 4).with_ground(0.0);
         // Half its weight and a torque: it stays where it is, level, at rest.
         for _ in 0..500 {
-            plant.step(&torque(0.5 * 0.7 * 9.81, Vector3::new(0.01, 0.0, 0.0)), 0.002);
+            plant.step(
+                &torque(0.5 * 0.7 * 9.81, Vector3::new(0.01, 0.0, 0.0)),
+                0.002,
+            );
         }
         let x = *plant.state();
         assert_eq!(x.p, Vector3::zeros());
@@ -505,9 +508,16 @@ mod tests {
         };
         let fly = |ground: bool| {
             let plant = Plant::new(vehicle([0.01; 3]), Disturbances::default(), start, 4);
-            let mut plant = if ground { plant.with_ground(0.0) } else { plant };
+            let mut plant = if ground {
+                plant.with_ground(0.0)
+            } else {
+                plant
+            };
             for _ in 0..1000 {
-                plant.step(&torque(0.7 * 9.81 * 1.01, Vector3::new(0.0, 0.001, 0.0)), 0.002);
+                plant.step(
+                    &torque(0.7 * 9.81 * 1.01, Vector3::new(0.0, 0.001, 0.0)),
+                    0.002,
+                );
             }
             *plant.state()
         };

@@ -49,7 +49,12 @@ fn fly(sc: &Scenario) -> Flown {
 /// Quad X rotor tables in PX4's order with the thrust axis `az` (FRD: -1 up, +1 down).
 fn quad_x_rotors(az: f64) -> String {
     let a = 0.17 / std::f64::consts::SQRT_2;
-    let rotors = [(a, a, 0.016), (-a, -a, 0.016), (a, -a, -0.016), (-a, a, -0.016)];
+    let rotors = [
+        (a, a, 0.016),
+        (-a, -a, 0.016),
+        (a, -a, -0.016),
+        (-a, a, -0.016),
+    ];
     rotors
         .iter()
         .map(|(x, y, km)| {
@@ -66,7 +71,11 @@ const QUAD_X_PRESET: &str = "preset = \"quad_x\"                   # PX4's order
 fn the_quad_x_rotor_tables_with_thrust_up_fly_as_the_preset_and_raise_nothing() {
     // The tables of the next test, with the thrust up: the same flight as the preset's, so
     // only the axis differs there. 20 s of it.
-    let preset = scenario("paper-simulink-quad-x", &[("duration = 100.0", "duration = 20.0")], "");
+    let preset = scenario(
+        "paper-simulink-quad-x",
+        &[("duration = 100.0", "duration = 20.0")],
+        "",
+    );
     let tables = scenario(
         "paper-simulink-quad-x",
         &[("duration = 100.0", "duration = 20.0"), (QUAD_X_PRESET, "")],
@@ -94,9 +103,15 @@ fn rotors_whose_thrust_points_down_are_a_lost_flight_within_three_seconds() {
     );
     let f = fly(&sc);
     let (code, t) = f.lost.expect("a lost flight");
-    eprintln!("thrust down: {} at t = {t:.3} s", igc::failsafe::describe(code));
+    eprintln!(
+        "thrust down: {} at t = {t:.3} s",
+        igc::failsafe::describe(code)
+    );
     assert!(t <= 3.0, "declared at t = {t} s");
-    assert_ne!(code & (BELOW_FLOOR | SPEED_LIMIT | GEOFENCE | TILT_LIMIT), 0);
+    assert_ne!(
+        code & (BELOW_FLOOR | SPEED_LIMIT | GEOFENCE | TILT_LIMIT),
+        0
+    );
     // From then on every row says so.
     assert!(f
         .rows
@@ -114,7 +129,10 @@ fn k_v_of_a_million_as_a_live_change_is_a_lost_flight_within_two_seconds_of_it()
     );
     let f = fly(&sc);
     let (code, t) = f.lost.expect("a lost flight");
-    eprintln!("k_v = 1e6: {} at t = {t:.3} s", igc::failsafe::describe(code));
+    eprintln!(
+        "k_v = 1e6: {} at t = {t:.3} s",
+        igc::failsafe::describe(code)
+    );
     assert!((20.0..=22.0).contains(&t), "declared at t = {t} s");
     assert_ne!(code & LOST_FLIGHT, 0);
     // Nothing before the change.
@@ -163,7 +181,12 @@ fn terminate_cuts_the_motors_once_the_flight_is_lost() {
     let idle = 4.0 * 0.2 + 0.01;
     // The command is idle at once; the motors reach it within ten lag constants (0.2 s).
     for r in f.rows.iter().filter(|r| r.t > t + 0.2) {
-        assert!(r.u_t <= idle, "t = {}: thrust {} N after termination", r.t, r.u_t);
+        assert!(
+            r.u_t <= idle,
+            "t = {}: thrust {} N after termination",
+            r.t,
+            r.u_t
+        );
     }
     // It falls: free fall after the motors stop.
     let last = f.rows.last().unwrap();

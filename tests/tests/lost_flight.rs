@@ -29,7 +29,10 @@ fn sim(path: &Path, out: &Path, duration: &str) -> (Option<i32>, String) {
         .stdout(Stdio::null())
         .output()
         .unwrap();
-    (ran.status.code(), String::from_utf8_lossy(&ran.stderr).into())
+    (
+        ran.status.code(),
+        String::from_utf8_lossy(&ran.stderr).into(),
+    )
 }
 
 #[test]

@@ -4,7 +4,9 @@
 
 use super::Node;
 use crate::control::{OuterLoop, OuterParams, Setpoint};
-use crate::failsafe::{Code, FailsafeParams, FaultLog, FieldGuard, LostFlightDetector, INVALID_INPUT};
+use crate::failsafe::{
+    Code, FailsafeParams, FaultLog, FieldGuard, LostFlightDetector, INVALID_INPUT,
+};
 use crate::fault::{NodeKind, Topic};
 use crate::field::FieldSample;
 use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};

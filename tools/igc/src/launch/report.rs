@@ -134,7 +134,10 @@ fn status_text(out: &Path, sc: &Scenario, wall: f64) -> String {
         _ => "?",
     };
     let failsafe = match v["failsafe"].as_u64() {
-        Some(code) if code != 0 => format!("  FAILSAFE {}", igc::failsafe::describe(code as igc::failsafe::Code)),
+        Some(code) if code != 0 => format!(
+            "  FAILSAFE {}",
+            igc::failsafe::describe(code as igc::failsafe::Code)
+        ),
         _ => String::new(),
     };
     format!(
