@@ -762,6 +762,62 @@ mod tests {
     }
 
     #[test]
+    fn each_lost_flight_limit_raises_its_bit_after_its_time_and_the_bits_latch() {
+        let sc = scenario("paper-simulink-quad-x");
+        let mut lost = LostFlightDetector::new(&FailsafeParams::from_scenario(&sc));
+        let fs = &sc.failsafe;
+        let at = |t: f64, z: f64, speed: f64, tilt_deg: f64| PlantState {
+            t,
+            p: Vector3::new(0.0, 0.0, z),
+            v: Vector3::new(speed, 0.0, 0.0),
+            o: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_deg.to_radians()),
+            omega_world: Vector3::zeros(),
+            rotor_forces: [0.0; crate::rotors::MAX_ROTORS],
+        };
+        // Within every limit: nothing.
+        assert_eq!(lost.check(&at(0.0, 0.0, 6.0, 100.0), 15.0), 0);
+        // Beyond the geofence: only after geofence_s.
+        let far = fs.geofence_m + 1.0;
+        assert_eq!(lost.check(&at(1.0, 0.0, 0.0, 0.0), far), 0);
+        assert_eq!(
+            lost.check(&at(1.0 + 0.5 * fs.geofence_s, 0.0, 0.0, 0.0), far),
+            0
+        );
+        assert_eq!(
+            lost.check(&at(1.0 + fs.geofence_s, 0.0, 0.0, 0.0), far),
+            GEOFENCE
+        );
+        // Latched: back inside, still lost.
+        assert_eq!(lost.check(&at(3.0, 0.0, 0.0, 0.0), 0.0), GEOFENCE);
+        let mut lost = LostFlightDetector::new(&FailsafeParams::from_scenario(&sc));
+        assert_eq!(
+            lost.check(&at(0.0, fs.floor_m - 0.1, 0.0, 0.0), 0.0),
+            BELOW_FLOOR
+        );
+        let mut lost = LostFlightDetector::new(&FailsafeParams::from_scenario(&sc));
+        let tilted = fs.tilt_limit_deg + 1.0;
+        assert_eq!(lost.check(&at(0.0, 0.0, 0.0, tilted), 0.0), 0);
+        // A tilt that ends before limit_s is forgiven (the paper's 115 deg for 20 ms).
+        assert_eq!(lost.check(&at(0.1, 0.0, 0.0, 0.0), 0.0), 0);
+        assert_eq!(lost.check(&at(0.2, 0.0, 0.0, tilted), 0.0), 0);
+        assert_eq!(
+            lost.check(&at(0.2 + fs.limit_s, 0.0, 0.0, tilted), 0.0),
+            TILT_LIMIT
+        );
+        let mut lost = LostFlightDetector::new(&FailsafeParams::from_scenario(&sc));
+        let fast = fs.speed_limit + 1.0;
+        assert_eq!(lost.check(&at(0.0, 0.0, fast, 0.0), 0.0), 0);
+        assert_eq!(
+            lost.check(&at(fs.limit_s, 0.0, fast, 0.0), 0.0),
+            SPEED_LIMIT
+        );
+        assert_eq!(
+            describe(LOST_FLIGHT),
+            "geofence+below-floor+tilt-limit+speed-limit"
+        );
+    }
+
+    #[test]
     fn describe_names_every_bit_and_none() {
         assert_eq!(describe(0), "none");
         assert_eq!(describe(SETPOINT_STALE | DESCENT), "setpoint-stale+descent");
