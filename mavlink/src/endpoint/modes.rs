@@ -235,7 +235,7 @@ mod tests {
     #[test]
     fn each_failsafe_bit_has_its_px4_mode_and_the_most_severe_wins() {
         use failsafe::*;
-        let name = |c: u8| flight_mode(&Observed::flying(c)).name;
+        let name = |c: failsafe::Code| flight_mode(&Observed::flying(c)).name;
         assert_eq!(flight_mode(&Observed::default()).name, "READY");
         assert_eq!(name(0), "OFFBOARD");
         assert_eq!(name(INVALID_INPUT), "OFFBOARD");
@@ -258,7 +258,7 @@ mod tests {
             flight_mode(&Observed::flying(INVALID_INPUT)).system_status,
             mav::MavState::MAV_STATE_CRITICAL
         );
-        for c in 0..=127u8 {
+        for c in 0..=2047u16 {
             let m = flight_mode(&Observed::flying(c));
             assert_eq!(m.custom_mode & 0xFFFF, 0);
             assert!(m

@@ -347,6 +347,9 @@ mod tests {
         assert!(h.contains(B::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL));
         let h = sys_status(&Observed::default()).onboard_control_sensors_health;
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_GPS));
+        // A lost flight's geofence breach is the geofence unhealthy.
+        let h = sys_status(&Observed::flying(failsafe::GEOFENCE)).onboard_control_sensors_health;
+        assert!(!h.contains(B::MAV_SYS_STATUS_GEOFENCE));
     }
 
     #[test]
