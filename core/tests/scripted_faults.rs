@@ -92,7 +92,7 @@ impl Flight {
 
     /// The rows carry `bit` in their failsafe column exactly while `[t_start, t_end)` (within
     /// `edge` s of either end, where a row joins samples from both sides).
-    fn flags_exactly_during(&self, bit: u8, t_start: f64, t_end: f64, edge: f64) {
+    fn flags_exactly_during(&self, bit: igc::failsafe::Code, t_start: f64, t_end: f64, edge: f64) {
         let mut inside = 0;
         for r in &self.rows {
             let flagged = r.failsafe & bit != 0;
@@ -112,7 +112,7 @@ impl Flight {
 }
 
 /// The one episode of `node`: its code, start and end.
-fn only_episode(f: &Flight, node: &str) -> (u8, f64, f64) {
+fn only_episode(f: &Flight, node: &str) -> (igc::failsafe::Code, f64, f64) {
     let e = f.episodes(node);
     assert_eq!(e.len(), 1, "{node}: {e:?}");
     let end = e[0]

@@ -263,7 +263,7 @@ fn a_corrupted_command_inside_a_drop_behind_a_frozen_inner_loop_is_taken_as_in_p
     let (t, failsafe) = (column("t"), column("failsafe"));
     let flagged: Vec<String> = lines
         .map(|l| l.split(',').collect::<Vec<_>>())
-        .filter(|row| row[failsafe].parse::<u8>().unwrap() & 32 != 0)
+        .filter(|row| row[failsafe].parse::<u16>().unwrap() & 32 != 0)
         .map(|row| format!("{:.2}", row[t].parse::<f64>().unwrap()))
         .collect();
     assert_eq!(flagged, ["6.00"], "invalid-input on the row of 6.00 s only");

@@ -307,7 +307,7 @@ fn bad_sweep_files_name_file_line_and_key() {
     }
 }
 
-fn row(t: f64, dist: f64, saturation: u8, failsafe: u8) -> LogRow {
+fn row(t: f64, dist: f64, saturation: u8, failsafe: u16) -> LogRow {
     LogRow {
         t,
         dist,
