@@ -739,12 +739,16 @@ mod tests {
         c.see_failsafe(0);
         c.see_failsafe(SETPOINT_STALE);
         c.see_failsafe(SETPOINT_STALE | DESCENT);
-        c.see_failsafe(0x80);
+        c.see_failsafe(igc::failsafe::GEOFENCE | 0x800);
         let f = c.failsafe.as_ref().unwrap();
         assert_eq!(f["setpoint-stale"], 2);
         assert_eq!(f["descent"], 1);
         assert_eq!(f["link-lost"], 0);
-        assert_eq!(f["bit7"], 1);
+        assert_eq!(f["geofence"], 1);
+        assert_eq!(
+            f["bit11"], 1,
+            "a bit without a name is counted by its number"
+        );
     }
 
     #[test]

@@ -454,7 +454,7 @@ mod tests {
             ..Default::default()
         };
         let b = encode(&m);
-        assert_eq!(b[0..2], [1, 6]);
+        assert_eq!(b[0..2], [FORMAT_VERSION, 6]);
         assert_eq!(b[2..10], 1.5f64.to_bits().to_le_bytes());
         assert_eq!(b[10..18], [8, 7, 6, 5, 4, 3, 2, 1]);
         let body = 2 + 40; // after the header's five 8-byte fields
