@@ -397,8 +397,8 @@ fn plant_rotors(p: &PlantRotorSpec, belief: Option<&RotorSpec>) -> Result<RotorS
     })
 }
 
-/// `[plant]`: the plant's airframe under `[vehicle]`'s rules (keys named `plant.*`), and a drag
-/// that is finite and non-negative.
+/// `[plant]`: the plant's airframe under `[vehicle]`'s rules (keys named `plant.*`), a drag
+/// that is finite and non-negative, and a finite ground not above the start.
 fn plant(sc: &ScenarioSpec) -> Result<Vehicle, Invalid> {
     let spec = plant_vehicle(&sc.plant, &sc.vehicle)?;
     let built = airframe("plant", &spec)?;
@@ -415,6 +415,18 @@ fn plant(sc: &ScenarioSpec) -> Result<Vehicle, Invalid> {
                 sc.plant.drag
             ),
         ));
+    }
+    if let Some(height) = sc.plant.ground_m {
+        finite("plant.ground_m", height)?;
+        if sc.initial.position[2] < height {
+            return Err(Invalid::new(
+                "plant.ground_m",
+                format!(
+                    "the start (initial.position z = {}) is below the ground ({height} m)",
+                    sc.initial.position[2]
+                ),
+            ));
+        }
     }
     Ok(built)
 }
@@ -931,6 +943,12 @@ fn failsafe(fs: &FailsafeSpec) -> Result<(), Invalid> {
     }
     non_negative("failsafe.hold_s", fs.hold_s)?;
     positive("failsafe.descent_speed", fs.descent_speed)?;
+    positive("failsafe.geofence_m", fs.geofence_m)?;
+    non_negative("failsafe.geofence_s", fs.geofence_s)?;
+    finite("failsafe.floor_m", fs.floor_m)?;
+    positive_at_most("failsafe.tilt_limit_deg", fs.tilt_limit_deg, 180.0)?;
+    positive("failsafe.speed_limit", fs.speed_limit)?;
+    non_negative("failsafe.limit_s", fs.limit_s)?;
     wall(
         "failsafe.state_budget_ms",
         fs.state_budget_ms,

@@ -206,9 +206,11 @@ pub fn sys_status(o: &Observed) -> mav::SYS_STATUS_DATA {
     let prearm = B::MAV_SYS_STATUS_PREARM_CHECK;
     let present = state | inner | outer | motors | prearm;
     let c = o.failsafe;
-    // No geofence: reported healthy (not breached) though absent, as ArduPilot does, so that
-    // ground stations do not announce a breach.
+    // The geofence (the lost-flight detector's bound around the curve): healthy until breached.
     let mut health = present | B::MAV_SYS_STATUS_GEOFENCE;
+    if c & failsafe::GEOFENCE != 0 {
+        health.remove(B::MAV_SYS_STATUS_GEOFENCE);
+    }
     if !o.have_state
         || c & (failsafe::STATE_STALE | failsafe::LINK_LOST | failsafe::INVALID_INPUT) != 0
     {
@@ -345,6 +347,9 @@ mod tests {
         assert!(h.contains(B::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL));
         let h = sys_status(&Observed::default()).onboard_control_sensors_health;
         assert!(!h.contains(B::MAV_SYS_STATUS_SENSOR_GPS));
+        // A lost flight's geofence breach is the geofence unhealthy.
+        let h = sys_status(&Observed::flying(failsafe::GEOFENCE)).onboard_control_sensors_health;
+        assert!(!h.contains(B::MAV_SYS_STATUS_GEOFENCE));
     }
 
     #[test]

@@ -429,13 +429,13 @@ impl SeqCheck {
         seen
     }
 
-    /// Counts the bits of a sample's failsafe byte.
-    pub fn see_failsafe(&mut self, code: u8) {
+    /// Counts the bits of a sample's failsafe code.
+    pub fn see_failsafe(&mut self, code: igc::failsafe::Code) {
         if code == 0 {
             return;
         }
         if let Some(counts) = &mut self.failsafe {
-            for bit in 0..8 {
+            for bit in 0..igc::failsafe::Code::BITS as usize {
                 if code & (1 << bit) != 0 {
                     let name = igc::failsafe::NAMES
                         .get(bit)
@@ -739,12 +739,16 @@ mod tests {
         c.see_failsafe(0);
         c.see_failsafe(SETPOINT_STALE);
         c.see_failsafe(SETPOINT_STALE | DESCENT);
-        c.see_failsafe(0x80);
+        c.see_failsafe(igc::failsafe::GEOFENCE | 0x800);
         let f = c.failsafe.as_ref().unwrap();
         assert_eq!(f["setpoint-stale"], 2);
         assert_eq!(f["descent"], 1);
         assert_eq!(f["link-lost"], 0);
-        assert_eq!(f["bit7"], 1);
+        assert_eq!(f["geofence"], 1);
+        assert_eq!(
+            f["bit11"], 1,
+            "a bit without a name is counted by its number"
+        );
     }
 
     #[test]
