@@ -79,25 +79,10 @@ impl Points {
     /// on every core in contiguous chunks, run by run of equal times within a chunk: the
     /// curve's samples at a time are evaluated once for the run.
     fn with_closest(&self, curve: &Curve) -> Vec<(Vector3<f64>, f64, CurvePoint)> {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        // Below a few thousand points a thread costs more than it saves.
-        let chunk = self.len().div_ceil(threads).max(4096);
-        if chunk >= self.len() {
-            return closest_runs(curve, &self.p, &self.t);
-        }
-        let chunks: Vec<(&[[f64; 3]], &[f64])> =
-            self.p.chunks(chunk).zip(self.t.chunks(chunk)).collect();
-        let parts: Vec<Vec<(Vector3<f64>, f64, CurvePoint)>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = chunks
-                .into_iter()
-                .map(|(p, t)| scope.spawn(move || closest_runs(curve, p, t)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-                .collect()
-        });
-        parts.concat()
+        in_chunks(self.len(), |r| {
+            closest_runs(curve, &self.p[r.clone()], &self.t[r])
+        })
+        .concat()
     }
 }
 
@@ -189,37 +174,85 @@ impl Columns {
     }
 }
 
-/// The field's evaluation of each point: one [`VectorField::eval`] per point.
+/// The field's evaluation of each point: one [`VectorField::eval`] per point, the points in
+/// contiguous chunks on every core (each chunk with its own field: the same bits as one).
 pub fn field(sc: &Scenario, pts: &Points) -> Columns {
-    let vf = VectorField::from_scenario(sc);
-    let n = pts.len();
-    let (mut f, mut dist, mut r_star) = (
-        Vec::with_capacity(3 * n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(3 * n),
-    );
-    let (mut s_star, mut mode, mut obs_dist) = (
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
-    for (p, t, closest) in pts.with_closest(vf.curve()) {
-        let e = vf.eval_from(&p, t, closest);
-        f.extend_from_slice(e.f.as_slice());
-        dist.push(e.curve.d.norm());
-        r_star.extend_from_slice(e.curve.closest.r.as_slice());
-        s_star.push(e.curve.closest.s);
-        mode.push(e.mode as u8);
-        obs_dist.push(e.obstacle.map_or(f64::INFINITY, |o| o.distance));
+    let parts = in_chunks(pts.len(), |range| {
+        let vf = VectorField::from_scenario(sc);
+        let mut part = FieldPart::with_capacity(range.len());
+        for (p, t, closest) in closest_runs(vf.curve(), &pts.p[range.clone()], &pts.t[range]) {
+            let e = vf.eval_from(&p, t, closest);
+            part.f.extend_from_slice(e.f.as_slice());
+            part.dist.push(e.curve.d.norm());
+            part.r_star.extend_from_slice(e.curve.closest.r.as_slice());
+            part.s_star.push(e.curve.closest.s);
+            part.mode.push(e.mode as u8);
+            part.obs_dist
+                .push(e.obstacle.map_or(f64::INFINITY, |o| o.distance));
+        }
+        part
+    });
+    let mut all = FieldPart::with_capacity(pts.len());
+    for part in parts {
+        all.f.extend(part.f);
+        all.dist.extend(part.dist);
+        all.r_star.extend(part.r_star);
+        all.s_star.extend(part.s_star);
+        all.mode.extend(part.mode);
+        all.obs_dist.extend(part.obs_dist);
     }
     Columns(vec![
-        ("F", Column::F(f, 3)),
-        ("dist", Column::F(dist, 1)),
-        ("r_star", Column::F(r_star, 3)),
-        ("s_star", Column::F(s_star, 1)),
-        ("mode", Column::U8(mode)),
-        ("obs_dist", Column::F(obs_dist, 1)),
+        ("F", Column::F(all.f, 3)),
+        ("dist", Column::F(all.dist, 1)),
+        ("r_star", Column::F(all.r_star, 3)),
+        ("s_star", Column::F(all.s_star, 1)),
+        ("mode", Column::U8(all.mode)),
+        ("obs_dist", Column::F(all.obs_dist, 1)),
     ])
+}
+
+/// The field's columns of some points.
+struct FieldPart {
+    f: Vec<f64>,
+    dist: Vec<f64>,
+    r_star: Vec<f64>,
+    s_star: Vec<f64>,
+    mode: Vec<u8>,
+    obs_dist: Vec<f64>,
+}
+
+impl FieldPart {
+    fn with_capacity(n: usize) -> FieldPart {
+        FieldPart {
+            f: Vec::with_capacity(3 * n),
+            dist: Vec::with_capacity(n),
+            r_star: Vec::with_capacity(3 * n),
+            s_star: Vec::with_capacity(n),
+            mode: Vec::with_capacity(n),
+            obs_dist: Vec::with_capacity(n),
+        }
+    }
+}
+
+/// `work` on `0..n` cut into contiguous ranges, one thread per core (one range below a few
+/// thousand points: a thread costs more than it saves), the results in order.
+fn in_chunks<T: Send>(n: usize, work: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = n.div_ceil(threads).max(4096);
+    if chunk >= n {
+        return vec![work(0..n)];
+    }
+    let work = &work;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..n)
+            .step_by(chunk)
+            .map(|start| scope.spawn(move || work(start..(start + chunk).min(n))))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
 }
 
 /// [`field`] at one point.
