@@ -1,9 +1,9 @@
 //! Simulators written elsewhere that speak PX4's simulator interface, as the stack's plant:
 //! RotorPy's PX4 bridge (`rotorpy.vehicles.px4_multirotor.PX4Multirotor`, driven by
 //! `tests/rotorpy_px4.py`) against `igc launch ... --plant hil`. Needs the release binaries and
-//! RotorPy in a venv: `python3 -m venv .venv && .venv/bin/pip install rotorpy==3.0.0
-//! pymavlink==2.4.50` at the workspace root (or `IGC_ROTORPY_PYTHON` naming a Python that has
-//! both).
+//! RotorPy in the test command's venv, `target/py-venv` (`tools/test` makes it from
+//! `python/requirements-test.txt`), or `IGC_ROTORPY_PYTHON` naming a Python that has RotorPy
+//! and pymavlink.
 //!
 //! Every process the test starts (the launcher, the driver) is stopped by it by pid, also when
 //! it fails (the guards' `Drop`).
@@ -18,15 +18,15 @@ use std::time::{Duration, Instant};
 fn rotorpy_python() -> PathBuf {
     let python = std::env::var_os("IGC_ROTORPY_PYTHON")
         .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"));
+        .unwrap_or_else(|| target_dir().join("py-venv/bin/python"));
     let has = Command::new(&python)
         .args(["-c", "import rotorpy, pymavlink"])
         .status()
         .is_ok_and(|s| s.success());
     assert!(
         has,
-        "{}: no RotorPy: run `python3 -m venv .venv && .venv/bin/pip install rotorpy==3.0.0 \
-         pymavlink==2.4.50` at the workspace root, or set IGC_ROTORPY_PYTHON",
+        "{}: no RotorPy: run `python3 -m venv target/py-venv && target/py-venv/bin/pip install \
+         -r python/requirements-test.txt` (tools/test does), or set IGC_ROTORPY_PYTHON",
         python.display()
     );
     python
