@@ -411,7 +411,7 @@ impl Flown {
     fn report(&self, name: &str) -> f64 {
         let d = self.true_max_dist(40.0, 50.0);
         let (p, a) = self.estimate_rms(5.0, self.sc.duration);
-        let codes: u8 = self.rows.iter().fold(0, |c, r| c | r.failsafe);
+        let codes: u16 = self.rows.iter().fold(0, |c, r| c | r.failsafe);
 
         println!(
             "{name}: true max |D| 40-50 s {d:.4} m; estimate vs truth 5 s-end: position RMS \
