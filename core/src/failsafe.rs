@@ -835,7 +835,10 @@ mod tests {
         assert_eq!(describe(0), "none");
         assert_eq!(describe(SETPOINT_STALE | DESCENT), "setpoint-stale+descent");
         assert_eq!(describe(LINK_LOST), "link-lost");
-        assert_eq!(describe(0x7ff).matches('+').count(), NAMES.len() - 1);
+        assert_eq!(
+            describe((1 << NAMES.len()) - 1).matches('+').count(),
+            NAMES.len() - 1
+        );
     }
 
     #[test]
