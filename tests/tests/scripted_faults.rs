@@ -35,11 +35,15 @@ fn corrupt_fault(topic: &str, t_start: f64, value: &str) -> String {
     format!("[[fault]]\nkind = \"corrupt\"\ntopic = \"{topic}\"\nt_start = {t_start:?}\nvalue = {value}\n")
 }
 
-/// `paper-simulink` with `faults` appended, written into `out`.
+/// `paper-simulink` with `faults` appended, written into `out`. The lost-flight limits are
+/// switched off: these tests compare the watchdogs in-process and in lockstep, and a frozen
+/// inner loop lets the vehicle fall fast enough to be declared lost (tests/tests/lost_flight.rs
+/// covers that).
 fn with_faults(out: &Path, faults: &[String]) -> PathBuf {
     let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
     let path = out.join("input.toml");
-    std::fs::write(&path, format!("{text}\n{}", faults.concat())).unwrap();
+    let off = "[failsafe]\ngeofence_m = 1e9\nfloor_m = -1e9\nspeed_limit = 1e9\n";
+    std::fs::write(&path, format!("{text}\n{off}{}", faults.concat())).unwrap();
     path
 }
 
