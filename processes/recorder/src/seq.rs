@@ -739,14 +739,14 @@ mod tests {
         c.see_failsafe(0);
         c.see_failsafe(SETPOINT_STALE);
         c.see_failsafe(SETPOINT_STALE | DESCENT);
-        c.see_failsafe(igc::failsafe::GEOFENCE | 0x800);
+        c.see_failsafe(igc::failsafe::GEOFENCE | 0x1000);
         let f = c.failsafe.as_ref().unwrap();
         assert_eq!(f["setpoint-stale"], 2);
         assert_eq!(f["descent"], 1);
         assert_eq!(f["link-lost"], 0);
         assert_eq!(f["geofence"], 1);
         assert_eq!(
-            f["bit11"], 1,
+            f["bit12"], 1,
             "a bit without a name is counted by its number"
         );
     }

@@ -107,7 +107,10 @@ fn samples_that_are_not_of_the_topic_are_refused_counted_and_named() {
         bad.len() as u64
     );
     assert!(
-        stderr.contains(&format!("{key}: refused: wire format version 2")),
+        stderr.contains(&format!(
+            "{key}: refused: wire format version {}",
+            wire::FORMAT_VERSION + 1
+        )),
         "{stderr}"
     );
 }
