@@ -446,7 +446,7 @@ impl LostFlightDetector {
     }
 }
 
-/// The land reaction's field: back to the vertical through `at` (gain [`HOVER_GAIN`]) and down
+/// The land reaction's field: back to the vertical through `at` (the hover gain) and down
 /// at `descent_speed`; `latest` gives what the field keeps (curve point, heading).
 pub fn landing_field(
     x: &PlantState,

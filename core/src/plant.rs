@@ -254,8 +254,8 @@ impl Plant {
         }
     }
 
-    /// The plant over a flat ground at `height` (world z, m): it rests there ([`ground_reaction`],
-    /// [`ground_contact`]).
+    /// The plant over a flat ground at `height` (world z, m): it rests there (`ground_reaction`,
+    /// `ground_contact`).
     pub fn with_ground(mut self, height: f64) -> Self {
         self.ground = Some(height);
         self
