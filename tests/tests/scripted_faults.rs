@@ -35,15 +35,11 @@ fn corrupt_fault(topic: &str, t_start: f64, value: &str) -> String {
     format!("[[fault]]\nkind = \"corrupt\"\ntopic = \"{topic}\"\nt_start = {t_start:?}\nvalue = {value}\n")
 }
 
-/// `paper-simulink` with `faults` appended, written into `out`. The lost-flight limits are
-/// switched off: these tests compare the watchdogs in-process and in lockstep, and a frozen
-/// inner loop lets the vehicle fall fast enough to be declared lost (tests/tests/lost_flight.rs
-/// covers that).
+/// `paper-simulink` with `faults` appended, written into `out`.
 fn with_faults(out: &Path, faults: &[String]) -> PathBuf {
     let text = std::fs::read_to_string(scenario("paper-simulink")).unwrap();
     let path = out.join("input.toml");
-    let off = "[failsafe]\ngeofence_m = 1e9\nfloor_m = -1e9\nspeed_limit = 1e9\n";
-    std::fs::write(&path, format!("{text}\n{off}{}", faults.concat())).unwrap();
+    std::fs::write(&path, format!("{text}\n{}", faults.concat())).unwrap();
     path
 }
 
@@ -72,10 +68,17 @@ fn same_in_process_and_in_lockstep_launches(
         .args(["--duration", DURATION, "--no-plots", "--quiet", "--out"])
         .arg(&sim_out)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
+        .output()
         .unwrap();
-    assert!(sim.success(), "igc sim {}", sc.display());
+    // A frozen inner loop can let the vehicle fall fast enough to be declared lost (the shipped
+    // limits): `igc sim` then exits 1 naming it, and the set must do the same.
+    let sim_stderr = String::from_utf8_lossy(&sim.stderr);
+    let sim_code = sim.status.code().unwrap();
+    assert!(
+        sim_code == 0 || (sim_code == 1 && sim_stderr.contains("lost flight")),
+        "igc sim {}: {sim_stderr}",
+        sc.display()
+    );
     for launch in 1..=launches {
         let set = match launch {
             1 => "set".to_string(),
@@ -86,13 +89,14 @@ fn same_in_process_and_in_lockstep_launches(
             &sc,
             &sim_out,
             &out.join(set),
+            sim_code,
         );
     }
     out
 }
 
 /// One lockstep launch of `sc` into `set_out`, compared with `igc sim`'s output in `sim_out`.
-fn same_as_sim_in_lockstep(name: &str, sc: &Path, sim_out: &Path, set_out: &Path) {
+fn same_as_sim_in_lockstep(name: &str, sc: &Path, sim_out: &Path, set_out: &Path, sim_code: i32) {
     std::fs::create_dir_all(set_out).unwrap();
     let mut launch = Launch::start(
         &[
@@ -107,7 +111,10 @@ fn same_as_sim_in_lockstep(name: &str, sc: &Path, sim_out: &Path, set_out: &Path
     );
     let code = launch.wait(Duration::from_secs(120));
     let text = launch.stderr_text();
-    assert_eq!(code, 0, "{name}:\n{text}");
+    assert_eq!(
+        code, sim_code,
+        "{name}: the exit status of igc sim:\n{text}"
+    );
     assert!(!text.contains("panicked"), "{name}:\n{text}");
     // No producer was declared lost: the script told every consumer what not to wait for.
     assert!(
