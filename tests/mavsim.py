@@ -118,6 +118,10 @@ State out, every state (--state both: ODOMETRY then HIL_STATE_QUATERNION):
 (a header, then every --truth-every states, default 10: the stack's log rows), for `igc field
 --points FILE` to give the true |D| of a flight whose states the bridge filtered.
 
+--alt-as-ned-z-mm: HIL_STATE_QUATERNION's alt is the model's NED z in mm, as jMAVSim sends it
+(the ground reads 488 m below home, and the reading falls as the vehicle climbs): a state source
+that looks valid and is wrong, the climb away of a lost flight.
+
 --stop-answering-at T: from plant time T on nothing more is sent (no states, no heartbeats), the
 connection stays open until the bridge disconnects or 10 s (wall) pass; exit 0.
 
@@ -920,6 +924,9 @@ class Peer:
             else:
                 lat, lon, alt = geodetic(md.p)
                 q_att = [math.nan] * 4
+            if self.args.alt_as_ned_z_mm:
+                # jMAVSim's display-grade field: its NED z in mm, not the altitude above sea level.
+                alt = max(-(2**31), min(2**31 - 1, math.floor(md.p[2] * 1000.0 + 0.5)))
             v = md.v
             sf = md.specific_force_body()
             speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
@@ -1581,7 +1588,7 @@ def _args(**kw):
     a = argparse.Namespace(
         scenario=None, port=0, host="127.0.0.1", clock="lockstep", state="both", stop_answering_at=None,
         inject_faults=False, seed=1, duration=None, system_id=1, accept_timeout=10.0,
-        nominal_force_max=None, nominal_arm_length=1.0, nominal_yaw_moment=1.0,
+        nominal_force_max=None, nominal_arm_length=1.0, nominal_yaw_moment=1.0, alt_as_ned_z_mm=False,
     )  # fmt: skip
     for k, v in kw.items():
         setattr(a, k, v)
@@ -1816,6 +1823,12 @@ def main(argv=None):
         action="store_true",
         help="as PX4's stock simulators: stamps from the epoch, no state until asked twice with "
         "MAV_CMD_SET_MESSAGE_INTERVAL, SYSTEM_TIME and HIL_SENSOR with every state (lockstep)",
+    )
+    ap.add_argument(
+        "--alt-as-ned-z-mm",
+        action="store_true",
+        help="as jMAVSim: HIL_STATE_QUATERNION.alt is the NED z in mm (the ground reads 488 m "
+        "below home), not the altitude above sea level",
     )
     ap.add_argument("--self-test", action="store_true", help="test the model and protocol, no bridge")
     args = ap.parse_args(argv)

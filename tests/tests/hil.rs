@@ -476,6 +476,66 @@ fn hil_state_quaternion_without_a_filter_chatters() {
     assert!(seen.max(true_dist) > 5e-3, "|D| {seen} / {true_dist} m");
 }
 
+/// The climb away of issue 19 as jMAVSim caused it: its `HIL_STATE_QUATERNION.alt` is its NED z
+/// in mm, so the stack reads the vehicle 488 m below home and, flying on that, climbed away at
+/// full thrust (the reading falls as the vehicle climbs). A state that looks valid and is wrong:
+/// the lost-flight detector declares it at the first outer tick (below the floor, -50 m) and
+/// the run exits 1 naming it. The vehicle never climbs; but the land reaction flies on the same
+/// state, whose height now rises as the vehicle sinks, and it falls (docs/src/faults.md).
+#[test]
+fn a_state_source_that_reads_the_vehicle_488_m_low_is_a_lost_flight_at_once() {
+    let _guard = serial();
+    let out = out_dir("hil-climb-away");
+    let sc = scenario_with(
+        "paper-simulink-quad-x",
+        &out,
+        "[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.6\n\
+         state_source = \"hil_state_quaternion\"\nstate_filter = \"kalman\"\n\
+         filter_accelerometer = true\n",
+    );
+    let truth = out.join("truth.csv");
+    let peer = [
+        "--clock",
+        "lockstep",
+        "--state",
+        "hil_state_quaternion",
+        "--alt-as-ned-z-mm",
+        "--truth",
+        truth.to_str().unwrap(),
+        "--duration",
+        "8",
+    ];
+    let (code, launch, _peer) = fly_at(&sc, &out, &peer, &["--duration", "8"]);
+    let stderr = launch.stderr_text();
+    assert_eq!(code, 1, "a lost flight exits 1:\n{stderr}");
+    let said = stderr
+        .lines()
+        .find_map(|l| l.split("lost flight at t = ").nth(1))
+        .unwrap_or_else(|| panic!("no lost flight named:\n{stderr}"));
+    assert!(said.contains("below-floor (reaction: land)"), "{said}");
+    let t_declared: f64 = said.split(' ').next().unwrap().parse().unwrap();
+    assert!(t_declared <= 0.01, "declared at {t_declared} s");
+    // The truth (ENU x,y,z,t every 10 states): no climb.
+    let rows: Vec<[f64; 4]> = std::fs::read_to_string(&truth)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    let (first, last) = (rows[0], rows[rows.len() - 1]);
+    let z_top = rows.iter().map(|r| r[2]).fold(f64::MIN, f64::max);
+    eprintln!(
+        "climb away: declared at {t_declared} s; true z {:.2} m at 0 s, top {z_top:.2} m, \
+         {:.2} m at {:.1} s",
+        first[2], last[2], last[3]
+    );
+    assert!(z_top - first[2] < 0.5, "it climbed {} m", z_top - first[2]);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn torque_mode_paper_simulink_through_the_bridge_meets_the_core_figures() {
     let _guard = serial();
