@@ -253,9 +253,36 @@ impl OuterLoop {
         o_psi * o_z
     }
 
+    /// The heading the law flies with `field`: `[control.yaw]`'s, rad.
+    pub fn heading(&self, field: &FieldSample) -> f64 {
+        match self.params.yaw {
+            YawSpec::Fixed { psi_d } => psi_d,
+            YawSpec::Field => field.psi_field,
+        }
+    }
+
+    /// Back at rest (no integral, vertical thrust axis, no previous attitude): what a law whose
+    /// motors are off holds (`crate::flight`), so that a take-off starts from nothing.
+    pub fn reset(&mut self) {
+        *self = OuterLoop::new(self.params.clone());
+    }
+
     /// One outer step at the state `x`, with the field sample computed from it; `dt` is the
     /// outer period, s.
     pub fn step(&mut self, x: &PlantState, field: &FieldSample, dt: f64) -> Setpoint {
+        let psi_d = self.heading(field);
+        self.step_at_heading(x, field, dt, psi_d)
+    }
+
+    /// [`OuterLoop::step`] with the heading `psi_d` (rad) given instead of `[control.yaw]`'s
+    /// (a take-off turns to it at a bounded rate: `crate::flight`).
+    pub fn step_at_heading(
+        &mut self,
+        x: &PlantState,
+        field: &FieldSample,
+        dt: f64,
+        psi_d: f64,
+    ) -> Setpoint {
         let mut fl = 0u8;
         let z_p = field.d;
         let z_v = x.v - field.f;
@@ -284,10 +311,6 @@ impl OuterLoop {
             fl |= flags::THRUST_CLAMPED;
         }
         let dir = self.thrust_direction(&a, &mut fl);
-        let psi_d = match self.params.yaw {
-            YawSpec::Fixed { psi_d } => psi_d,
-            YawSpec::Field => field.psi_field,
-        };
         let o_d = Self::attitude(&dir, psi_d);
         let (omega_d, omega_d_dot) = match self.last {
             Some((o_prev, w_prev)) => {
@@ -442,6 +465,11 @@ impl InnerLoop {
         0.5 * (self.params.gains.k_o * z_o.norm_squared()
             + self.params.gains.k_wi * z_wi.norm_squared()
             + z_w.norm_squared())
+    }
+
+    /// Back at rest (no integral): what a law whose motors are off holds (`crate::flight`).
+    pub fn reset(&mut self) {
+        self.z_wi = Vector3::zeros();
     }
 
     /// One inner step at the state `x` with the latest setpoint; `dt` is the inner period, s.

@@ -18,6 +18,7 @@ pub mod estimator;
 pub mod failsafe;
 pub mod fault;
 pub mod field;
+pub mod flight;
 pub mod log;
 pub mod metrics;
 pub mod msg;

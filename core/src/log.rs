@@ -72,6 +72,8 @@ pub struct LogRow {
     pub est_v: [f64; 3],
     /// The estimator's orientation `[w, x, y, z]`, body to world.
     pub est_q: [f64; 4],
+    /// The flight's phase (`crate::flight::Phase` code; logged with `[flight]` only).
+    pub phase: u8,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -168,10 +170,12 @@ const COLUMNS: [(&str, Accessor); NCOLS] = [
     ("est_qx", |r| Slot::F(&mut r.est_q[1])),
     ("est_qy", |r| Slot::F(&mut r.est_q[2])),
     ("est_qz", |r| Slot::F(&mut r.est_q[3])),
+    // --- the flight's phase, with `[flight]` ---
+    ("phase", |r| Slot::U(&mut r.phase)),
 ];
 
 /// Number of columns a log may have (every column of the table).
-pub const NCOLS: usize = 73;
+pub const NCOLS: usize = 74;
 
 /// Number of columns every log has (up to `f4`).
 pub const N_ALWAYS: usize = 58;
@@ -179,7 +183,7 @@ pub const N_ALWAYS: usize = 58;
 /// Number of estimate columns (`est_*`, with `[sensors]`).
 pub const N_ESTIMATE: usize = 10;
 
-const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1 + N_ESTIMATE);
+const _: () = assert!(NCOLS == N_ALWAYS + (MAX_ROTORS - 4) + 1 + N_ESTIMATE + 1);
 
 /// Number of leading columns that are the `log.csv` contract of `docs/src/contracts.md`.
 pub const N_CONTRACT: usize = 22;
@@ -216,6 +220,8 @@ pub struct Layout {
     saturation: bool,
     /// The `est_*` columns (a scenario with `[sensors]`).
     estimate: bool,
+    /// The `phase` column (a scenario with `[flight]`).
+    phase: bool,
 }
 
 impl Default for Layout {
@@ -225,6 +231,7 @@ impl Default for Layout {
             rotor_columns: 4,
             saturation: false,
             estimate: false,
+            phase: false,
         }
     }
 }
@@ -238,6 +245,7 @@ impl Layout {
                 rotor_columns: n.clamp(4, MAX_ROTORS),
                 saturation: true,
                 estimate: false,
+                phase: false,
             },
         }
     }
@@ -247,6 +255,12 @@ impl Layout {
     pub fn from_scenario(sc: &crate::scenario::Scenario) -> Layout {
         Layout::for_rotors(sc.plant.built().rotors.as_ref().map(|r| r.count()))
             .with_estimate(sc.sensors.is_some())
+            .with_phase(sc.flight.is_some())
+    }
+
+    /// The same columns, and the `phase` one when `phase`.
+    pub fn with_phase(self, phase: bool) -> Layout {
+        Layout { phase, ..self }
     }
 
     /// The same columns, and the `est_*` ones when `estimate`.
@@ -256,11 +270,16 @@ impl Layout {
 
     /// Indices into [`COLUMNS`] of the columns written, in order.
     fn indices(&self) -> impl Iterator<Item = usize> {
-        let sat = NCOLS - N_ESTIMATE - 1;
-        let estimate = if self.estimate { sat + 1..NCOLS } else { 0..0 };
+        let sat = NCOLS - N_ESTIMATE - 2;
+        let estimate = if self.estimate {
+            sat + 1..sat + 1 + N_ESTIMATE
+        } else {
+            0..0
+        };
         (0..N_ALWAYS - 4 + self.rotor_columns)
             .chain(self.saturation.then_some(sat))
             .chain(estimate)
+            .chain(self.phase.then_some(NCOLS - 1))
     }
 
     /// The header's column names.
@@ -604,7 +623,9 @@ mod tests {
 
     /// Every column of the table: the widest log.
     fn full() -> Layout {
-        Layout::for_rotors(Some(MAX_ROTORS)).with_estimate(true)
+        Layout::for_rotors(Some(MAX_ROTORS))
+            .with_estimate(true)
+            .with_phase(true)
     }
 
     fn write_all(rows: &[LogRow]) -> Vec<u8> {
@@ -725,10 +746,10 @@ mod tests {
             };
             assert_eq!(v, k as f64, "column `{name}` shares its field");
         }
-        // And no field is left out: the f64 fields plus the three integer fields (8 bytes) fill the struct.
+        // And no field is left out: the f64 fields plus the four integer fields (8 bytes) fill the struct.
         assert_eq!(
             std::mem::size_of::<LogRow>(),
-            (NCOLS - 3) * 8 + 8,
+            (NCOLS - 4) * 8 + 8,
             "a LogRow field was added or removed: update COLUMNS (and NCOLS)"
         );
     }

@@ -155,9 +155,8 @@ pub struct SetpointMsg {
     pub v_pv: f64,
     /// [`crate::control::flags`] raised by this step
     pub flags: u8,
-    /// Padding (zero) to the `#[repr(C)]` layout.
-    #[serde(skip)]
-    pub _pad0: u8,
+    /// The flight's phase (`crate::flight::Phase` code; 0 without `[flight]`: always flying).
+    pub phase: u8,
     /// Failsafe code of the outer loop ([`crate::failsafe`]; 0 none).
     pub failsafe: crate::failsafe::Code,
     /// Padding (zero) to the `#[repr(C)]` layout.
@@ -419,7 +418,7 @@ impl SetpointMsg {
             z_vi: s.z_vi.into(),
             v_pv: s.v_pv,
             flags: s.flags,
-            _pad0: 0,
+            phase: crate::flight::NO_SEQUENCE,
             failsafe,
             _pad: [0; 4],
         }
@@ -678,7 +677,7 @@ impl Wire for StateMsg {
     const TYPE_NAME: &'static str = "igc::StateMsg.v4";
 }
 impl Wire for ParamsMsg {
-    const TYPE_NAME: &'static str = "igc::ParamsMsg.v1";
+    const TYPE_NAME: &'static str = "igc::ParamsMsg.v2";
 }
 impl Wire for ParamRequestMsg {
     const TYPE_NAME: &'static str = "igc::ParamRequestMsg.v1";
@@ -687,7 +686,7 @@ impl Wire for FieldMsg {
     const TYPE_NAME: &'static str = "igc::FieldMsg.v1";
 }
 impl Wire for SetpointMsg {
-    const TYPE_NAME: &'static str = "igc::SetpointMsg.v3";
+    const TYPE_NAME: &'static str = "igc::SetpointMsg.v4";
 }
 impl Wire for ActuatorMsg {
     const TYPE_NAME: &'static str = "igc::ActuatorMsg.v3";

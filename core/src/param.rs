@@ -45,10 +45,12 @@ pub enum Param {
     MaxThrust,
     /// `control.yaw.psi_d`, the fixed heading, rad.
     PsiD,
+    /// `flight.command`, a command to the flight sequence (`crate::flight::Command`'s code).
+    FlightCommand,
 }
 
 /// How many [`Param`]s there are.
-pub const COUNT: usize = 19;
+pub const COUNT: usize = 20;
 
 impl Param {
     /// Every parameter, in index order (the order of `PARAM_VALUE.param_index` when present).
@@ -72,6 +74,7 @@ impl Param {
         Param::MinAccel,
         Param::MaxThrust,
         Param::PsiD,
+        Param::FlightCommand,
     ];
 
     /// The name a ground station shows (at most 16 characters, MAVLink's `param_id`).
@@ -101,6 +104,7 @@ impl Param {
             Param::MinAccel => "control.min_accel",
             Param::MaxThrust => "control.max_thrust",
             Param::PsiD => "control.yaw.psi_d",
+            Param::FlightCommand => "flight.command",
         }
     }
 

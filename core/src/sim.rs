@@ -316,6 +316,7 @@ impl Simulation {
         if self.estimator.is_some() {
             (row.est_p, row.est_v, row.est_q) = (fed.p, fed.v, fed.q);
         }
+        row.phase = sp.phase;
         Some(row)
     }
 

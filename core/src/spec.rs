@@ -33,6 +33,10 @@ pub struct ScenarioSpec {
     /// `[sensors]`: the plant's sensors; present, the loops fly the estimator's estimate.
     #[serde(default)]
     pub sensors: Option<SensorsSpec>,
+    /// `[flight]`: the flight as a sequence (`crate::flight`): on the ground, armed, take-off,
+    /// the mission, landing. Absent: the paper's air start, following from t = 0.
+    #[serde(default)]
+    pub flight: Option<FlightSpec>,
     /// `[curve]`: the curve to follow.
     pub curve: CurveSpec,
     /// `[field]`: the vector field's obstacle parameters and limits.
@@ -207,6 +211,64 @@ impl FailsafeSpec {
     /// How long a process may go without a heartbeat before the launcher names it hung.
     pub fn hang(&self) -> std::time::Duration {
         std::time::Duration::from_secs_f64(self.hang_ms * 1e-3)
+    }
+}
+
+/// `[flight]`: where the flight starts and how it takes off and lands (`crate::flight`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlightSpec {
+    /// `ground`: disarmed at rest on `plant.ground_m`, then armed, take-off, the mission;
+    /// `air`: the mission from t = 0 (the paper's start), landing at `land_at` or on command.
+    pub start: FlightStart,
+    /// A ground start arms and takes off at t = 0 by itself; `false`: it waits disarmed for
+    /// the commands (`command`: a `[[param]]` script or a ground station).
+    pub auto_takeoff: bool,
+    /// Take-off: height climbed above the start before the mission takes over, m.
+    pub takeoff_altitude_m: f64,
+    /// Take-off: vertical speed of the climb, m/s.
+    pub climb_speed: f64,
+    /// Take-off: the largest yaw rate while turning to the mission's heading, deg/s.
+    pub yaw_rate_deg_s: f64,
+    /// Spool-up: how long the armed motors idle before the climb, s.
+    pub spool_s: f64,
+    /// Plant time the landing begins, s; absent: the mission flies to the end of the run (it
+    /// lands on command only).
+    pub land_at: Option<f64>,
+    /// Landing: sink rate, m/s; absent: `failsafe.descent_speed`.
+    pub descent_speed: Option<f64>,
+    /// The live command (`command`, `crate::flight::Command`'s code): 0 none, 1 arm,
+    /// 2 take-off, 3 land, 4 return to launch, 5 disarm, 6 disarm even in the air. A command
+    /// acts when the value changes.
+    pub command: f64,
+}
+
+/// `flight.start`.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum FlightStart {
+    /// Disarmed on the ground.
+    #[default]
+    Ground,
+    /// In the air, following (the paper's start).
+    Air,
+}
+
+impl Default for FlightSpec {
+    /// PX4's multicopter defaults where it has one: take-off to 2.5 m (`MIS_TAKEOFF_ALT`) at
+    /// 1.5 m/s (`MPC_TKO_SPEED`), yaw at 45 deg/s at most (`MPC_YAWRAUTO_MAX`).
+    fn default() -> Self {
+        FlightSpec {
+            start: FlightStart::Ground,
+            auto_takeoff: true,
+            takeoff_altitude_m: 2.5,
+            climb_speed: 1.5,
+            yaw_rate_deg_s: 45.0,
+            spool_s: 0.5,
+            land_at: None,
+            descent_speed: None,
+            command: 0.0,
+        }
     }
 }
 

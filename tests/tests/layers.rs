@@ -666,6 +666,7 @@ const CORE_FLOORS: &[(&str, &[&str])] = &[
             "field",
             "control",
             "failsafe",
+            "flight",
             "sensors",
             "estimator",
         ],

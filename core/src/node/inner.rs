@@ -31,6 +31,9 @@ pub struct InnerNode {
     pending: Code,
     /// The outer loop declared the flight lost (its setpoints' lost-flight bits, latched).
     lost: Code,
+    /// The flight's phase on the newest setpoint (`crate::flight`): the motors idle unless it
+    /// flies.
+    phase: u8,
     /// The reaction is `terminate`: once lost, motors off.
     terminate: bool,
     seq: u64,
@@ -58,6 +61,7 @@ impl InnerNode {
             last_out: None,
             pending: 0,
             lost: 0,
+            phase: crate::flight::NO_SEQUENCE,
             terminate: sc.failsafe.on_lost_flight == LostFlightReaction::Terminate,
             seq: 0,
             state_budget: sc.failsafe.state_budget().as_secs_f64(),
@@ -103,6 +107,7 @@ impl Node for InnerNode {
         if check::setpoint(sp) {
             self.setpoint = Some(sp.setpoint());
             self.lost |= sp.failsafe & LOST_FLIGHT;
+            self.phase = sp.phase;
         } else {
             self.faults.reject("setpoint", sp.header.t);
             self.pending |= INVALID_INPUT;
@@ -124,7 +129,13 @@ impl Node for InnerNode {
         let x = state.state();
         let (sp, guard_code) = self.guard.setpoint(&x, Some(&setpoint));
         code |= guard_code;
-        let mut out = self.law.step(&x, &sp, self.schedule.dt);
+        let mut out = if crate::flight::motors_on(self.phase) {
+            self.law.step(&x, &sp, self.schedule.dt)
+        } else {
+            // Disarmed or spooling up: idle, and the law at rest for the take-off.
+            self.law.reset();
+            as_output(idle_command(self.mode))
+        };
         if !actuation_is_valid(&out.actuation) {
             // Never hand a non-finite command on, whatever produced it.
             out = as_output(safe_command(self.mode, &self.vehicle));

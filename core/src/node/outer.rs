@@ -1,14 +1,17 @@
 //! The outer loop: backstepping steps 1-2 (eqs. 22-39) on each outer tick's state and the
 //! field computed from it, behind the field watchdog ([`FieldGuard`]) and the lost-flight
-//! detector ([`LostFlightDetector`]: it has the field's `|D|`).
+//! detector ([`LostFlightDetector`]: it has the field's `|D|`). With `[flight]` it owns the
+//! flight sequence ([`FlightSequence`]), which chooses the field the law follows, and its phase
+//! goes out on each setpoint (the inner loop idles the motors when the phase says so).
 
 use super::Node;
 use crate::control::{OuterLoop, OuterParams, Setpoint};
 use crate::failsafe::{
-    Code, FailsafeParams, FaultLog, FieldGuard, LostFlightDetector, INVALID_INPUT,
+    Code, FailsafeParams, FaultLog, FieldGuard, LostFlightDetector, INVALID_INPUT, LOST_FLIGHT,
 };
 use crate::fault::{NodeKind, Topic};
 use crate::field::FieldSample;
+use crate::flight::{Command, FlightParams, FlightSequence, Guide, NO_SEQUENCE};
 use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
@@ -27,6 +30,14 @@ pub struct OuterNode {
     /// Failsafe bits raised by inputs since the last step.
     pending: Code,
     seq: u64,
+    /// The flight sequence (`[flight]`); none: following from the start.
+    flight: Option<FlightSequence>,
+    /// The phase code the setpoints carry.
+    phase: u8,
+    /// The live `flight.command` value last seen (a command acts when it changes).
+    command_code: f64,
+    /// A command taken with a new parameter revision, for the next state.
+    command: Option<Command>,
 }
 
 impl OuterNode {
@@ -35,8 +46,14 @@ impl OuterNode {
         &self.law
     }
 
+    /// The flight sequence, with `[flight]`.
+    pub fn flight(&self) -> Option<&FlightSequence> {
+        self.flight.as_ref()
+    }
+
     /// The outer loop node of `sc`.
     pub fn from_scenario(sc: &Scenario) -> OuterNode {
+        let flight = FlightParams::from_scenario(sc).map(FlightSequence::new);
         OuterNode {
             law: OuterLoop::from_scenario(sc),
             guard: FieldGuard::new(&FailsafeParams::from_scenario(sc)),
@@ -47,6 +64,10 @@ impl OuterNode {
             last: None,
             pending: 0,
             seq: 0,
+            phase: flight.as_ref().map_or(NO_SEQUENCE, |f| f.phase().code()),
+            flight,
+            command_code: sc.flight.as_ref().map_or(0.0, |f| f.command),
+            command: None,
         }
     }
 
@@ -56,7 +77,7 @@ impl OuterNode {
         let (field, stale) = self.guard.field(&x, self.field.as_ref());
         let code = stale | self.lost.check(&x, field.d.norm());
         let field = self.lost.react(&x, field);
-        let sp = self.law.step(&x, &field, self.schedule.dt_outer());
+        let sp = self.fly(&x, &field, code & LOST_FLIGHT != 0);
         let header = Header {
             t: x.t,
             ..Header::default()
@@ -68,6 +89,59 @@ impl OuterNode {
             // Never hand a non-finite setpoint on: the last good one, flagged.
             (self.last, code | INVALID_INPUT)
         }
+    }
+}
+
+impl OuterNode {
+    /// The law's step at `x` on the field the flight sequence chooses (`mission` the guidance
+    /// field; without `[flight]` always it), or, while the motors idle, a resting setpoint.
+    fn fly(&mut self, x: &crate::plant::PlantState, mission: &FieldSample, lost: bool) -> Setpoint {
+        let dt = self.schedule.dt_outer();
+        let Some(seq) = &mut self.flight else {
+            return self.law.step(x, mission, dt);
+        };
+        if let Some(cmd) = self.command.take() {
+            match seq.command(cmd, x) {
+                Ok(()) => crate::say!("flight: {} at t = {:.3} s", cmd.name(), x.t),
+                Err(why) => {
+                    crate::say!("flight: {} refused at t = {:.3} s: {why}", cmd.name(), x.t)
+                }
+            }
+        }
+        let last_thrust = self.last.map_or(0.0, |sp| sp.thrust);
+        let heading = self.law.heading(mission);
+        let guide = seq.step(x, mission, heading, lost, last_thrust, dt);
+        self.phase = seq.phase().code();
+        match guide {
+            Guide::Idle => {
+                self.law.reset();
+                resting_setpoint(x)
+            }
+            Guide::Follow { field, heading: h } => self.law.step_at_heading(
+                x,
+                &field,
+                dt,
+                h.unwrap_or_else(|| self.law.heading(&field)),
+            ),
+        }
+    }
+}
+
+/// What the outer loop sends while the motors idle: no thrust, the attitude the vehicle has.
+fn resting_setpoint(x: &crate::plant::PlantState) -> Setpoint {
+    use nalgebra::Vector3;
+    Setpoint {
+        t: x.t,
+        thrust: 0.0,
+        o_d: x.o,
+        omega_d: Vector3::zeros(),
+        omega_d_dot: Vector3::zeros(),
+        a: Vector3::zeros(),
+        z_p: Vector3::zeros(),
+        z_v: Vector3::zeros(),
+        z_vi: Vector3::zeros(),
+        v_pv: 0.0,
+        flags: 0,
     }
 }
 
@@ -121,7 +195,9 @@ impl Node for OuterNode {
             source_stamp_ns: state.header.stamp_ns,
         };
         self.seq += 1;
-        Some(SetpointMsg::new(header, &setpoint, code))
+        let mut msg = SetpointMsg::new(header, &setpoint, code);
+        msg.phase = self.phase;
+        Some(msg)
     }
 
     /// Its own tick's field, computed within microseconds, is worth half a period.
@@ -131,6 +207,12 @@ impl Node for OuterNode {
 
     fn retune(&mut self, sc: &Scenario) {
         self.law.retune(OuterParams::from_scenario(sc));
+        let code = sc.flight.as_ref().map_or(0.0, |f| f.command);
+        if code != self.command_code {
+            self.command_code = code;
+            // The scenario's rules made it a command's code.
+            self.command = Command::from_code(code).ok();
+        }
     }
 
     fn fault_log(&self) -> &FaultLog {

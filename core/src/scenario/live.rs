@@ -58,6 +58,7 @@ fn value_of(param: Param, sc: &Scenario) -> Option<f64> {
             YawSpec::Fixed { psi_d } => Some(psi_d),
             YawSpec::Field => None,
         },
+        Param::FlightCommand => sc.flight.as_ref().map(|f| f.command),
         _ => number(param, sc),
     }
 }
@@ -67,6 +68,7 @@ fn write(param: Param, sc: &mut Scenario, value: f64) {
     match param {
         Param::KGObstacle => sc.field.k_g_obstacle = Some(value),
         Param::PsiD => sc.control.yaw = YawSpec::Fixed { psi_d: value },
+        Param::FlightCommand => sc.flight.get_or_insert_with(Default::default).command = value,
         _ => {
             if let Some(number) = number_mut(param, sc) {
                 *number = value;

@@ -54,6 +54,8 @@ pub struct Scenario {
     pub wind: Option<WindSpec>,
     /// `[sensors]`, when the file has one.
     pub sensors: Option<crate::spec::SensorsSpec>,
+    /// `[flight]`, when the file has one (`crate::flight`).
+    pub flight: Option<crate::spec::FlightSpec>,
     /// `[curve]`, with the compiled curve.
     pub curve: Built<CurveSpec, Curve>,
     /// `[field]`.
@@ -249,6 +251,7 @@ impl Scenario {
             plant,
             wind,
             sensors,
+            flight,
             curve,
             field,
             gains,
@@ -272,6 +275,7 @@ impl Scenario {
             plant: Built::new(plant, parts.plant),
             wind,
             sensors,
+            flight,
             curve: Built::new(curve, parts.curve),
             field,
             gains,
@@ -294,7 +298,8 @@ impl Scenario {
 
     /// `[gains]`, `[field]` and `[control]` under the file's rules (what a live change must keep).
     pub(crate) fn check_tunable(&self) -> Result<(), Invalid> {
-        rules::tunable(&self.field, &self.gains, &self.control)
+        rules::tunable(&self.field, &self.gains, &self.control)?;
+        rules::flight_command(self.flight.as_ref())
     }
 
     /// Each `[[param]]` names a parameter the scenario has, at a time in the run, and every value

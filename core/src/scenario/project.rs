@@ -64,6 +64,19 @@ impl FailsafeParams {
     }
 }
 
+impl crate::flight::FlightParams {
+    /// The flight sequence's parameters in `sc`; `None` without `[flight]`.
+    pub fn from_scenario(sc: &Scenario) -> Option<crate::flight::FlightParams> {
+        let flight = sc.flight.as_ref()?;
+        Some(crate::flight::FlightParams::from_specs(
+            flight,
+            &sc.plant,
+            &sc.failsafe,
+            &sc.vehicle,
+        ))
+    }
+}
+
 impl PlantState {
     /// The state `sc` starts from (`[initial]`, at t = 0).
     pub fn from_scenario(sc: &Scenario) -> PlantState {

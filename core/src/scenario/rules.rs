@@ -75,6 +75,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     disturbances(&sc.disturbances, &sc.rates)?;
     wind(sc)?;
     sensors(sc)?;
+    flight(sc)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
     gcs(&sc.gcs)?;
@@ -1064,4 +1065,72 @@ fn sensors(sc: &ScenarioSpec) -> Result<(), Invalid> {
         ));
     }
     Ok(())
+}
+
+/// Longest spool-up, s: PX4 disarms an armed vehicle that has not taken off within 10 s.
+const MAX_SPOOL_S: f64 = 10.0;
+
+/// `[flight]`: a ground to start from and land on, positive take-off figures, a landing within
+/// the run; a ground start at rest on the ground.
+fn flight(sc: &ScenarioSpec) -> Result<(), Invalid> {
+    let Some(f) = &sc.flight else {
+        return Ok(());
+    };
+    let Some(ground) = sc.plant.ground_m else {
+        return Err(Invalid::new(
+            "flight",
+            "needs a ground to take off from and land on: set plant.ground_m".to_string(),
+        ));
+    };
+    positive("flight.takeoff_altitude_m", f.takeoff_altitude_m)?;
+    positive("flight.climb_speed", f.climb_speed)?;
+    positive_at_most("flight.yaw_rate_deg_s", f.yaw_rate_deg_s, 360.0)?;
+    non_negative_at_most("flight.spool_s", f.spool_s, MAX_SPOOL_S)?;
+    if let Some(at) = f.land_at {
+        if !(at.is_finite() && (0.0..sc.duration).contains(&at)) {
+            return Err(Invalid::new(
+                "flight.land_at",
+                format!(
+                    "must be a plant time within the run [0, {}) s, got {at:?}",
+                    sc.duration
+                ),
+            ));
+        }
+    }
+    if let Some(v) = f.descent_speed {
+        positive("flight.descent_speed", v)?;
+    }
+    flight_command(Some(f))?;
+    let start = &sc.initial;
+    if f.start == crate::spec::FlightStart::Ground {
+        if start.position[2] != ground {
+            return Err(Invalid::new(
+                "initial.position",
+                format!(
+                    "a ground start (flight.start = \"ground\") rests on the ground: z must be \
+                     plant.ground_m = {ground} m, got {} m",
+                    start.position[2]
+                ),
+            ));
+        }
+        if start.velocity != [0.0; 3] || start.omega_world != [0.0; 3] {
+            return Err(Invalid::new(
+                "initial.velocity",
+                "a ground start is at rest: initial.velocity and initial.omega_world must be \
+                 zero"
+                    .to_string(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `flight.command` is a command's code (a live change must keep it so).
+pub(super) fn flight_command(f: Option<&crate::spec::FlightSpec>) -> Result<(), Invalid> {
+    match f {
+        Some(f) => crate::flight::Command::from_code(f.command)
+            .map(|_| ())
+            .map_err(|message| Invalid::new("flight.command", message)),
+        None => Ok(()),
+    }
 }

@@ -230,6 +230,7 @@ fn row_of(
     // The field sample has no failsafe byte; the state's next state carries the plant's
     // failsafe over the step whose wrench the row shows.
     row.failsafe = x.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
+    row.phase = s.phase;
     Ok(row)
 }
 

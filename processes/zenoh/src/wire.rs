@@ -5,7 +5,7 @@
 //!
 //! | byte | what |
 //! | --- | --- |
-//! | 0 | [`FORMAT_VERSION`] (2; 1 had byte-wide failsafe codes): the layout of everything below |
+//! | 0 | [`FORMAT_VERSION`] (3; 2 had no setpoint phase and 19 live parameters, 1 had byte-wide failsafe codes): the layout of everything below |
 //! | 1 | type tag ([`Encoded::TAG`]: 1 state, 2 field, 3 setpoint, 4 actuator, 5 params, 6 params/request, 7 heartbeat) |
 //! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad0`, `_pad2`) is not sent and reads as zero |
 //!
@@ -21,7 +21,7 @@ use igc_runtime::heartbeat::Beat;
 use std::fmt;
 
 /// The layout of the bytes after the two header bytes.
-pub const FORMAT_VERSION: u8 = 2;
+pub const FORMAT_VERSION: u8 = 3;
 
 /// Bytes before the body: format version and type tag.
 pub const PREFIX: usize = 2;
@@ -307,6 +307,7 @@ fields!(SetpointMsg, tag 3, {
     z_vi,
     v_pv,
     flags,
+    phase,
     failsafe,
 });
 
@@ -409,10 +410,7 @@ mod tests {
     fn every_sample_type_round_trips_bit_exact() {
         round_trip::<StateMsg>(1, |m| m._pad = [0; 1]);
         round_trip::<FieldMsg>(6, |m| m._pad = [0; 6]);
-        round_trip::<SetpointMsg>(5, |m| {
-            m._pad0 = 0;
-            m._pad = [0; 4];
-        });
+        round_trip::<SetpointMsg>(4, |m| m._pad = [0; 4]);
         round_trip::<ActuatorMsg>(5, |m| {
             m._pad0 = 0;
             m._pad = [0; 4];
@@ -499,9 +497,9 @@ mod tests {
     fn the_core_layouts_are_the_ones_this_format_describes() {
         assert_eq!(StateMsg::TYPE_NAME, "igc::StateMsg.v4");
         assert_eq!(FieldMsg::TYPE_NAME, "igc::FieldMsg.v1");
-        assert_eq!(SetpointMsg::TYPE_NAME, "igc::SetpointMsg.v3");
+        assert_eq!(SetpointMsg::TYPE_NAME, "igc::SetpointMsg.v4");
         assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v3");
-        assert_eq!(ParamsMsg::TYPE_NAME, "igc::ParamsMsg.v1");
+        assert_eq!(ParamsMsg::TYPE_NAME, "igc::ParamsMsg.v2");
         assert_eq!(ParamRequestMsg::TYPE_NAME, "igc::ParamRequestMsg.v1");
         assert_eq!(Beat::TYPE_NAME, "igc::Beat.v1");
         let tags = [1, 2, 3, 4, 5, 6].map(tag_name);

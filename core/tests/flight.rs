@@ -1,0 +1,243 @@
+//! A start and an end on the ground (`[flight]`, `igc::flight`): the shipped ground scenario
+//! takes off from any initial heading, reaches the curve, lands and disarms; commands scripted
+//! through the live parameter `command` do what they say, under PX4's rules; bad `[flight]`
+//! keys are errors that name the key.
+
+use igc::flight::Phase;
+use igc::log::{Layout, LogRow};
+use igc::scenario::Scenario;
+use igc::sim::Simulation;
+use std::path::Path;
+
+const GROUND: &str = "paper-simulink-quad-x-ground";
+/// `plant.ground_m` of the ground scenario, m.
+const GROUND_M: f64 = -12.0;
+
+fn shipped_text(name: &str) -> (String, std::path::PathBuf) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/{name}.toml"));
+    (std::fs::read_to_string(&path).unwrap(), path)
+}
+
+/// The ground scenario with `replace` pairs applied to its text and `extra` appended.
+fn ground(replace: &[(&str, &str)], extra: &str) -> Result<Scenario, String> {
+    let (mut text, path) = shipped_text(GROUND);
+    for (from, to) in replace {
+        assert!(text.contains(from), "`{from}` not in {GROUND}");
+        text = text.replace(from, to);
+    }
+    text.push_str(extra);
+    Scenario::from_str_at(&text, &path).map_err(|e| e.to_string())
+}
+
+/// The ground scenario started at heading `yaw_deg` (psi_d is 0).
+fn at_heading(yaw_deg: f64) -> Scenario {
+    let half = yaw_deg.to_radians() / 2.0;
+    let start = "position = [20.0, -10.0, -12.0]";
+    let turned = format!(
+        "{start}\norientation = [{:?}, 0.0, 0.0, {:?}]",
+        half.cos(),
+        half.sin()
+    );
+    ground(&[(start, &turned)], "").unwrap()
+}
+
+struct Flown {
+    rows: Vec<LogRow>,
+    /// Every phase entered, with its plant time.
+    phases: Vec<(f64, Phase)>,
+}
+
+fn fly(sc: &Scenario) -> Flown {
+    let mut sim = Simulation::from_scenario(sc).quiet();
+    let mut rows = Vec::new();
+    sim.run_checked(|r| rows.push(*r)).unwrap();
+    let phases = sim.outer.flight().unwrap().history().to_vec();
+    Flown { rows, phases }
+}
+
+fn entered(f: &Flown, phase: Phase) -> f64 {
+    f.phases
+        .iter()
+        .find(|p| p.1 == phase)
+        .unwrap_or_else(|| panic!("never {phase:?}: {:?}", f.phases))
+        .0
+}
+
+/// The longest stretch of log rows in `phase` with a rotor at a limit, s.
+fn longest_saturation(f: &Flown, phase: Phase, dt_log: f64) -> f64 {
+    let (mut run, mut longest) = (0usize, 0usize);
+    for r in f.rows.iter().filter(|r| r.phase == phase.code()) {
+        run = if r.saturation != 0 { run + 1 } else { 0 };
+        longest = longest.max(run);
+    }
+    longest as f64 * dt_log
+}
+
+#[test]
+fn from_every_heading_it_takes_off_reaches_the_curve_lands_and_disarms() {
+    for yaw_deg in [0.0, 90.0, 180.0, 270.0] {
+        let sc = at_heading(yaw_deg);
+        let dt_log = sc.rates.plant_dt() * Simulation::from_scenario(&sc).log_every as f64;
+        let f = fly(&sc);
+        let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
+        assert_eq!(
+            order,
+            [
+                Phase::Disarmed,
+                Phase::Armed,
+                Phase::Takeoff,
+                Phase::Mission,
+                Phase::Land,
+                Phase::Landed
+            ],
+            "{yaw_deg} deg"
+        );
+        // The climb of 17 m at 1.5 m/s after 0.5 s of spool-up; measured 12.85 s.
+        let mission = entered(&f, Phase::Mission);
+        assert!(mission < 15.0, "{yaw_deg} deg: mission at {mission} s");
+        // Turning up to 180 deg at 45 deg/s saturates a rotor in short bursts only (measured
+        // 0.09 s at most, 0 s from 0 deg).
+        let sat = longest_saturation(&f, Phase::Takeoff, dt_log);
+        assert!(
+            sat <= 0.2,
+            "{yaw_deg} deg: a rotor at a limit for {sat} s in the take-off"
+        );
+        // On the curve: measured max |D| 0.45 mm over 40-60 s.
+        let max_d = f
+            .rows
+            .iter()
+            .filter(|r| (40.0..60.0).contains(&r.t))
+            .map(|r| r.dist)
+            .fold(0.0, f64::max);
+        assert!(
+            max_d < 0.01,
+            "{yaw_deg} deg: max |D| {max_d} m over 40-60 s"
+        );
+        // Landing from land_at = 60 s at 1 m/s, detected 0.5 s after touch-down: measured 67.15 s.
+        let landed = entered(&f, Phase::Landed);
+        assert!(
+            (60.0..75.0).contains(&landed),
+            "{yaw_deg} deg: landed at {landed} s"
+        );
+        let last = f.rows.last().unwrap();
+        assert_eq!(last.phase, Phase::Landed.code());
+        assert_eq!(
+            last.p[2], GROUND_M,
+            "{yaw_deg} deg: on the ground at the end"
+        );
+        let speed = last.speed;
+        assert!(speed < 1e-9, "{yaw_deg} deg: still moving at {speed} m/s");
+        assert!(
+            f.rows.iter().all(|r| r.failsafe == 0),
+            "{yaw_deg} deg: a failsafe"
+        );
+        // Disarmed: the motors idle (the rotors at their lower limit).
+        assert!(last.u_t < 0.25 * 0.7 * 9.81, "thrust {} N", last.u_t);
+    }
+}
+
+#[test]
+fn the_phase_column_is_logged_with_flight_only() {
+    let with = Layout::from_scenario(&ground(&[], "").unwrap()).header();
+    assert_eq!(with.last(), Some(&"phase"));
+    let without = Layout::from_scenario(&igc::testing::shipped("paper-simulink-quad-x")).header();
+    assert!(!without.contains(&"phase"));
+}
+
+#[test]
+fn scripted_commands_arm_take_off_and_land_and_a_disarm_in_the_air_is_refused() {
+    let script = "
+[[param]]
+at = 1.0
+name = \"command\"
+value = 2.0            # take-off while disarmed: refused
+
+[[param]]
+at = 2.0
+name = \"command\"
+value = 1.0            # arm
+
+[[param]]
+at = 3.0
+name = \"command\"
+value = 2.0            # take-off
+
+[[param]]
+at = 25.0
+name = \"command\"
+value = 5.0            # disarm in the air: refused
+
+[[param]]
+at = 30.0
+name = \"command\"
+value = 3.0            # land
+";
+    let waits = ("land_at = 60.0 ", "auto_takeoff = false\n# land_at = 60.0 ");
+    let sc = ground(&[waits], script).unwrap();
+    let f = fly(&sc);
+    let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
+    assert_eq!(
+        order,
+        [
+            Phase::Disarmed,
+            Phase::Armed,
+            Phase::Takeoff,
+            Phase::Mission,
+            Phase::Land,
+            Phase::Landed
+        ]
+    );
+    let armed = entered(&f, Phase::Armed);
+    assert!((2.0..2.05).contains(&armed), "armed at {armed} s");
+    // Armed for longer than the 0.5 s spool-up: the climb begins with the command.
+    let takeoff = entered(&f, Phase::Takeoff);
+    assert!((3.0..3.05).contains(&takeoff), "take-off at {takeoff} s");
+    // The disarm at 25 s was refused: the order above has no disarm before the landing.
+    let land = entered(&f, Phase::Land);
+    assert!((30.0..30.05).contains(&land), "land at {land} s");
+    // Still on the ground before the arm: the take-off command before it was refused.
+    assert!(f
+        .rows
+        .iter()
+        .filter(|r| r.t < 2.0)
+        .all(|r| r.phase == Phase::Disarmed.code() && r.p[2] == GROUND_M));
+    let last = f.rows.last().unwrap();
+    assert_eq!((last.phase, last.p[2]), (Phase::Landed.code(), GROUND_M));
+}
+
+#[test]
+fn flight_keys_that_break_a_rule_are_named_with_their_line() {
+    let no_ground = ground(&[("ground_m = -12.0", "")], "").unwrap_err();
+    assert!(
+        no_ground.contains("`flight`") && no_ground.contains("plant.ground_m"),
+        "{no_ground}"
+    );
+    let off_ground = ground(
+        &[(
+            "position = [20.0, -10.0, -12.0]",
+            "position = [20.0, -10.0, -11.0]",
+        )],
+        "",
+    )
+    .unwrap_err();
+    assert!(
+        off_ground.contains("`initial.position`") && off_ground.contains("rests on the ground"),
+        "{off_ground}"
+    );
+    let bad_climb = ground(&[("climb_speed = 1.5", "climb_speed = -1.5")], "").unwrap_err();
+    assert!(
+        bad_climb.contains(".toml:") && bad_climb.contains("`flight.climb_speed`"),
+        "{bad_climb}"
+    );
+    let late = ground(&[("land_at = 60.0", "land_at = 95.0")], "").unwrap_err();
+    assert!(late.contains("`flight.land_at`"), "{late}");
+    let bad_command = ground(
+        &[],
+        "\n[[param]]\nat = 1.0\nname = \"command\"\nvalue = 9.0\n",
+    )
+    .unwrap_err();
+    assert!(
+        bad_command.contains("command") && bad_command.contains("command code"),
+        "{bad_command}"
+    );
+}
