@@ -152,6 +152,26 @@ impl Command {
     }
 }
 
+/// Whether `cmd` may act in `phase`, by PX4's rules (no take-off disarmed, no disarm in the air
+/// unless forced, no landing on the ground): `Err` says why not. The sequence and a ground
+/// station's endpoint (`igc-gcs`, which answers `DENIED` with it) apply the same rules.
+pub fn check(phase: Phase, cmd: Command) -> Result<(), &'static str> {
+    use Phase::*;
+    let on_ground = matches!(phase, Disarmed | Armed | Landed);
+    match cmd {
+        Command::None | Command::ForceDisarm => Ok(()),
+        Command::Arm if on_ground => Ok(()),
+        Command::Arm => Err("already armed and flying"),
+        Command::Takeoff if phase == Armed => Ok(()),
+        Command::Takeoff if on_ground => Err("disarmed: arm first"),
+        Command::Takeoff => Err("already flying"),
+        Command::Land | Command::ReturnToLaunch if on_ground => Err("on the ground: not flying"),
+        Command::Land | Command::ReturnToLaunch => Ok(()),
+        Command::Disarm if on_ground => Ok(()),
+        Command::Disarm => Err("in the air: only a forced disarm"),
+    }
+}
+
 /// What the sequence's parameters are, from `[flight]`, `[plant] ground_m`, `[failsafe]` and
 /// the airframe (SI units: m, m/s, rad/s, s, N).
 #[derive(Debug, Clone, PartialEq)]
@@ -325,45 +345,25 @@ impl FlightSequence {
         self.enter(Phase::Land, x.t);
     }
 
-    /// Takes `cmd` at state `x`: `Err` says why it is refused (PX4's rules), and nothing
+    /// Takes `cmd` at state `x`: `Err` says why it is refused ([`check`]), and nothing
     /// changes then.
     pub fn command(&mut self, cmd: Command, x: &PlantState) -> Result<(), &'static str> {
         use Phase::*;
-        let on_ground = matches!(self.phase, Disarmed | Armed | Landed);
+        check(self.phase, cmd)?;
         match cmd {
             Command::None => {}
-            Command::Arm if on_ground => {
-                if self.phase != Armed {
-                    self.enter(Armed, x.t);
-                }
+            Command::Arm if self.phase != Armed => self.enter(Armed, x.t),
+            Command::Takeoff => self.takeoff_asked = true,
+            Command::Land if self.phase != Land => self.begin_land(x, x.p),
+            Command::ReturnToLaunch if self.phase != Return => {
+                self.return_z = x.p.z;
+                self.launch.get_or_insert(x.p);
+                self.enter(Return, x.t);
             }
-            Command::Arm => return Err("already armed and flying"),
-            Command::Takeoff if self.phase == Armed => self.takeoff_asked = true,
-            Command::Takeoff if on_ground => return Err("disarmed: arm first"),
-            Command::Takeoff => return Err("already flying"),
-            Command::Land | Command::ReturnToLaunch if on_ground => {
-                return Err("on the ground: not flying")
+            Command::Disarm | Command::ForceDisarm if !matches!(self.phase, Disarmed | Landed) => {
+                self.enter(Disarmed, x.t)
             }
-            Command::Land => {
-                if self.phase != Land {
-                    self.begin_land(x, x.p);
-                }
-            }
-            Command::ReturnToLaunch => {
-                if self.phase != Return {
-                    self.return_z = x.p.z;
-                    self.launch.get_or_insert(x.p);
-                    self.enter(Return, x.t);
-                }
-            }
-            Command::Disarm if !on_ground => {
-                return Err("in the air: a disarm there must be forced (code 6)")
-            }
-            Command::Disarm | Command::ForceDisarm => {
-                if !matches!(self.phase, Disarmed | Landed) {
-                    self.enter(Disarmed, x.t);
-                }
-            }
+            _ => {}
         }
         Ok(())
     }

@@ -11,10 +11,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn sim_log(name: &str, out: &Path, extra: &[&str]) -> Vec<u8> {
+    sim_log_at(&scenario(name), out, extra)
+}
+
+fn sim_log_at(path: &Path, out: &Path, extra: &[&str]) -> Vec<u8> {
     let status = Command::new(igc())
         .args([
             "sim",
-            scenario(name).to_str().unwrap(),
+            path.to_str().unwrap(),
             "--no-plots",
             "--quiet",
             "--out",
@@ -34,18 +38,19 @@ fn mcap_counts(path: &Path) -> Value {
 
 fn lockstep_matches_sim(name: &str, steps: u64, divider: u64) {
     let out = out_dir(&format!("lockstep-{name}"));
+    lockstep_matches_sim_at(&scenario(name), &out, steps, divider);
+}
+
+/// [`lockstep_matches_sim`] of the scenario file at `path`, in `out`.
+fn lockstep_matches_sim_at(path: &Path, out: &Path, steps: u64, divider: u64) {
+    let out = out.to_path_buf();
     let mut launch = Launch::start(
-        &[
-            scenario(name).to_str().unwrap(),
-            "--clock",
-            "lockstep",
-            "--no-plots",
-        ],
+        &[path.to_str().unwrap(), "--clock", "lockstep", "--no-plots"],
         &out,
     );
     let code = launch.wait(Duration::from_secs(300));
     assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
-    let expected = sim_log(name, &out.join("sim"), &[]);
+    let expected = sim_log_at(path, &out.join("sim"), &[]);
     let got = std::fs::read(out.join("log.csv")).unwrap();
     assert!(got.len() > 1000);
     assert!(
@@ -130,6 +135,47 @@ fn lockstep_with_scripted_parameter_changes_is_bit_identical_to_the_in_process_s
 fn lockstep_with_mismatch_gusts_and_a_sine_torque_is_bit_identical_to_the_in_process_sim() {
     let _serial = serial();
     lockstep_matches_sim("paper-simulink-gusts", 100_000, 10);
+}
+
+/// From the ground and back (`[flight]`): the flight sequence in the outer process, its phase on
+/// the setpoints, the inner process idling the motors while disarmed, the `phase` column.
+#[test]
+fn lockstep_from_the_ground_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    lockstep_matches_sim("paper-simulink-quad-x-ground", 90_000, 10);
+}
+
+/// Commands over the live-parameter path (`[[param]]` with `command`): arm, take-off, a refused
+/// disarm in the air, land; every process sees each at the same state, so the set logs what
+/// `igc sim` logs, bit for bit, and it ends landed and disarmed.
+#[test]
+fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    let out = out_dir("lockstep-flight-commands");
+    let text = std::fs::read_to_string(scenario("paper-simulink-quad-x-ground")).unwrap();
+    let mut text = text
+        .replace("duration = 90.0", "duration = 45.0")
+        .replace("land_at = 60.0 ", "auto_takeoff = false\n# land_at = 60.0 ");
+    for (at, code) in [(1.0, 1.0), (2.0, 2.0), (10.0, 5.0), (20.0, 3.0)] {
+        text.push_str(&format!(
+            "\n[[param]]\nat = {at:?}\nname = \"command\"\nvalue = {code:?}\n"
+        ));
+    }
+    let path = out.join("commanded.toml");
+    std::fs::write(&path, text).unwrap();
+    // What was flown (the set flew the same, bit for bit): the commands did what they say.
+    let sc = igc::scenario::Scenario::from_file(&path).unwrap();
+    let mut sim = igc::sim::Simulation::from_scenario(&sc).quiet();
+    let mut last = None;
+    sim.run(|r| last = Some(*r));
+    let phases: Vec<_> = sim.outer.flight().unwrap().history().to_vec();
+    let last = last.unwrap();
+    assert_eq!(last.phase, igc::flight::Phase::Landed.code(), "{phases:?}");
+    assert_eq!(last.p[2], -12.0, "on the ground");
+    let set = out.join("set");
+    std::fs::create_dir_all(&set).unwrap();
+    lockstep_matches_sim_at(&path, &set, 45_000, 10);
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// The changes of a retuned run are in `run.mcap` too (`/params`, at the plant time they are
