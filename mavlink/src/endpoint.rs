@@ -24,8 +24,14 @@
 //!   (512) of the messages in [`telemetry::SERVED`], `REQUEST_AUTOPILOT_CAPABILITIES` (520) and
 //!   `GET_HOME_POSITION` (410), both superseded by `REQUEST_MESSAGE` but still sent by ground
 //!   stations: the ACK, then the message. `REQUEST_MESSAGE` of a state-based message before the
-//!   first state: `TEMPORARILY_REJECTED`. Everything else: `UNSUPPORTED` (the stack takes no
-//!   commands: no arming, no mode changes, no message rates).
+//!   first state: `TEMPORARILY_REJECTED`. With `[flight]` (`igc::flight`), the flight's
+//!   commands: `COMPONENT_ARM_DISARM` (400; param1 1 arm, 0 disarm, param2 21196 forces it in
+//!   the air), `NAV_TAKEOFF` (22; to `flight.takeoff_altitude_m`, param7 is not used),
+//!   `NAV_LAND` (21, where it is) and `NAV_RETURN_TO_LAUNCH` (20): checked by PX4's rules
+//!   against the phase the latest setpoint carries (`DENIED` and a `STATUSTEXT` why;
+//!   `TEMPORARILY_REJECTED` before the first setpoint), then `ACCEPTED` and sent to the plant's
+//!   slot as the live parameter `command`, as a `PARAM_SET` is. Everything else: `UNSUPPORTED`
+//!   (no mode changes, no message rates; no flight commands without `[flight]`).
 //! - Parameters: [`params`].
 //! - Missions (any `mission_type`): `MISSION_REQUEST_LIST` answers `MISSION_COUNT` 0;
 //!   `MISSION_COUNT` (an upload) `MISSION_ACK` `DENIED`; `MISSION_CLEAR_ALL` `MISSION_ACK`
@@ -54,6 +60,19 @@ use telemetry::{NEEDS_STATE, SERVED};
 
 /// The autopilot's component id (`MAV_COMP_ID_AUTOPILOT1`): the endpoint's.
 pub const COMPONENT: u8 = 1;
+
+/// `COMPONENT_ARM_DISARM` param2 that forces a disarm in the air (PX4's magic number).
+pub const FORCE_DISARM: f32 = 21196.0;
+
+/// A `STATUSTEXT` `WARNING` (at most 50 characters).
+fn status_line(text: &str) -> MavMessage {
+    let text: String = text.chars().take(50).collect();
+    MavMessage::STATUSTEXT(mav::STATUSTEXT_DATA {
+        severity: mav::MavSeverity::MAV_SEVERITY_WARNING,
+        text: text.as_str().into(),
+        ..Default::default()
+    })
+}
 
 /// Messages the endpoint sent, by kind (what a budget of `igc-gcs` then withheld is counted in
 /// [`crate::inbound::LimitCounters::withheld`]).
@@ -278,7 +297,7 @@ impl Endpoint {
     fn command(
         &mut self,
         cmd: mav::MavCmd,
-        param1: f32,
+        [param1, param2]: [f32; 2],
         from: &MavHeader,
         now: &Now,
     ) -> Vec<Answer> {
@@ -300,6 +319,14 @@ impl Endpoint {
             }
             C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => served(self, 148),
             C::MAV_CMD_GET_HOME_POSITION => served(self, 242),
+            C::MAV_CMD_COMPONENT_ARM_DISARM
+            | C::MAV_CMD_NAV_TAKEOFF
+            | C::MAV_CMD_NAV_LAND
+            | C::MAV_CMD_NAV_RETURN_TO_LAUNCH
+                if self.base.flight.is_some() =>
+            {
+                self.flight_command(cmd, [param1, param2], now)
+            }
             _ => (None, R::MAV_RESULT_UNSUPPORTED),
         };
         if result == R::MAV_RESULT_ACCEPTED {
@@ -308,6 +335,49 @@ impl Endpoint {
         let mut out = vec![Self::ack(cmd, result, from)];
         out.extend(msg.map(Answer::Message));
         out
+    }
+
+    /// A flight command (`[flight]`): PX4's rules on the phase the latest setpoint carried, then
+    /// the live parameter `command` to the plant's slot. The `STATUSTEXT` says why one is denied.
+    fn flight_command(
+        &mut self,
+        cmd: mav::MavCmd,
+        [param1, param2]: [f32; 2],
+        now: &Now,
+    ) -> (Option<MavMessage>, mav::MavResult) {
+        use igc::flight::{Command, Phase};
+        use mav::MavCmd as C;
+        use mav::MavResult as R;
+        let command = match cmd {
+            C::MAV_CMD_COMPONENT_ARM_DISARM if param1 == 1.0 => Command::Arm,
+            C::MAV_CMD_COMPONENT_ARM_DISARM if param1 == 0.0 && param2 == FORCE_DISARM => {
+                Command::ForceDisarm
+            }
+            C::MAV_CMD_COMPONENT_ARM_DISARM if param1 == 0.0 => Command::Disarm,
+            C::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let why = "arm/disarm: param1 must be 1 (arm) or 0 (disarm)";
+                return (Some(status_line(why)), R::MAV_RESULT_DENIED);
+            }
+            C::MAV_CMD_NAV_TAKEOFF => Command::Takeoff,
+            C::MAV_CMD_NAV_LAND => Command::Land,
+            _ => Command::ReturnToLaunch,
+        };
+        let Some(phase) = Phase::from_code(now.observed.phase) else {
+            return (None, R::MAV_RESULT_TEMPORARILY_REJECTED);
+        };
+        if let Err(why) = igc::flight::check(phase, command) {
+            let text = format!("{} refused: {why}", command.name());
+            return (Some(status_line(&text)), R::MAV_RESULT_DENIED);
+        }
+        let id = self.next_id;
+        self.next_id = self.next_id.wrapping_add(1).max(1);
+        self.outbox.push(ParamRequestMsg {
+            id,
+            param: igc::param::Param::FlightCommand as u8,
+            value: command.code(),
+            ..ParamRequestMsg::default()
+        });
+        (None, R::MAV_RESULT_ACCEPTED)
     }
 
     /// The answers to one incoming frame (empty: nothing asked of this vehicle).
@@ -388,8 +458,8 @@ impl Endpoint {
             return out;
         }
         match msg {
-            MavMessage::COMMAND_LONG(m) => self.command(m.command, m.param1, from, now),
-            MavMessage::COMMAND_INT(m) => self.command(m.command, m.param1, from, now),
+            MavMessage::COMMAND_LONG(m) => self.command(m.command, [m.param1, m.param2], from, now),
+            MavMessage::COMMAND_INT(m) => self.command(m.command, [m.param1, m.param2], from, now),
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => vec![self.ftp(from, m)],
             MavMessage::TIMESYNC(m) => {
                 self.counters.timesyncs += 1;
@@ -609,6 +679,81 @@ mod tests {
             let check = Signing::new(key.clone(), 1).check(&signed, 1_000);
             assert_eq!(check, Check::Valid, "{a:?}");
         }
+    }
+
+    /// With `[flight]`: ARM, TAKEOFF, LAND, RTL and DISARM are checked by PX4's rules against
+    /// the phase the setpoints carry, and an accepted one goes to the plant's slot as the live
+    /// parameter `command`.
+    #[test]
+    fn flight_commands_follow_px4s_rules_and_go_out_as_the_command_parameter() {
+        use igc::flight::{Command, Phase};
+        use mav::MavCmd as C;
+        use mav::MavResult as R;
+        let sc = igc::testing::shipped("paper-simulink-quad-x-ground");
+        let mut e = Endpoint::new(&sc);
+        let at = |phase: Phase| Now {
+            observed: Observed {
+                have_state: true,
+                phase: phase.code(),
+                ..Observed::default()
+            },
+            ..Now::default()
+        };
+        let before = e.handle(&long(C::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), &Now::default());
+        assert_eq!(result_of(&before), R::MAV_RESULT_TEMPORARILY_REJECTED);
+        let denied = e.handle(&long(C::MAV_CMD_NAV_TAKEOFF, 0.0), &at(Phase::Disarmed));
+        assert_eq!(result_of(&denied), R::MAV_RESULT_DENIED);
+        assert!(
+            matches!(msgs(&denied)[1], MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap().contains("arm first"))
+        );
+        assert!(e.outbox.is_empty(), "nothing sent for a refused command");
+        let sent = |e: &mut Endpoint, cmd, p1, p2, phase| {
+            let mut m = long(cmd, p1);
+            if let Incoming::Message(_, MavMessage::COMMAND_LONG(c)) = &mut m {
+                c.param2 = p2;
+            }
+            let a = e.handle(&m, &at(phase));
+            (
+                result_of(&a),
+                e.outbox.drain(..).map(|r| r.value).collect::<Vec<_>>(),
+            )
+        };
+        let accepted = |codes: Vec<f64>| (R::MAV_RESULT_ACCEPTED, codes);
+        let arm = C::MAV_CMD_COMPONENT_ARM_DISARM;
+        assert_eq!(
+            sent(&mut e, arm, 1.0, 0.0, Phase::Disarmed),
+            accepted(vec![1.0])
+        );
+        let takeoff = C::MAV_CMD_NAV_TAKEOFF;
+        assert_eq!(
+            sent(&mut e, takeoff, 0.0, 0.0, Phase::Armed),
+            accepted(vec![2.0])
+        );
+        let disarm_in_air = sent(&mut e, arm, 0.0, 0.0, Phase::Takeoff);
+        assert_eq!(disarm_in_air, (R::MAV_RESULT_DENIED, vec![]));
+        let forced = sent(&mut e, arm, 0.0, FORCE_DISARM, Phase::Mission);
+        assert_eq!(forced, accepted(vec![Command::ForceDisarm.code()]));
+        let land = C::MAV_CMD_NAV_LAND;
+        assert_eq!(
+            sent(&mut e, land, 0.0, 0.0, Phase::Mission),
+            accepted(vec![3.0])
+        );
+        let rtl = C::MAV_CMD_NAV_RETURN_TO_LAUNCH;
+        assert_eq!(
+            sent(&mut e, rtl, 0.0, 0.0, Phase::Landed).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            sent(&mut e, arm, 0.5, 0.0, Phase::Landed).0,
+            R::MAV_RESULT_DENIED
+        );
+        let m = modes::flight_mode(&at(Phase::Takeoff).observed);
+        assert_eq!((m.name, m.custom_mode), ("TAKEOFF", 4 << 16 | 2 << 24));
+        let armed = mav::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        assert!(m.base_mode.contains(armed));
+        let landed = modes::flight_mode(&at(Phase::Landed).observed);
+        assert_eq!(landed.name, "READY");
+        assert!(!landed.base_mode.contains(armed));
     }
 
     #[test]

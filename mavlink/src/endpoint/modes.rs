@@ -17,6 +17,11 @@
 //! | hover at the last position | `FIELD_STALE` (8) | AUTO.LOITER (Hold) | CRITICAL |
 //! | following / blending / avoiding | none (`INVALID_INPUT` (32) alone: CRITICAL) | OFFBOARD | ACTIVE |
 //!
+//! With `[flight]`, and no failsafe engaged, the flight's phase (on the setpoints) decides
+//! instead: on the ground (disarmed, armed, landed) AUTO.READY and STANDBY, the take-off
+//! AUTO.TAKEOFF, the landing AUTO.LAND, a return AUTO.RTL, all ACTIVE; the mission as above.
+//! `SAFETY_ARMED` is set once a state has come, unless the phase is disarmed or landed.
+//!
 //! The guidance (follow, blend, avoid: the log's `mode` column) runs on board, which PX4 calls
 //! OFFBOARD. What the PX4 modes cannot say goes in `NAMED_VALUE_INT` `igc_mode` (the log's
 //! `mode`, -1 before the first field sample) and `igc_failsafe` (the log's `failsafe` bit mask)
@@ -40,8 +45,12 @@ pub mod px4 {
     pub const MAIN_TERMINATION: u8 = 10;
     /// PX4's AUTO sub-modes.
     pub const AUTO_READY: u8 = 1;
+    /// AUTO sub mode TAKEOFF.
+    pub const AUTO_TAKEOFF: u8 = 2;
     /// AUTO sub mode LOITER (Hold).
     pub const AUTO_LOITER: u8 = 3;
+    /// AUTO sub mode RTL.
+    pub const AUTO_RTL: u8 = 5;
     /// AUTO sub mode LAND.
     pub const AUTO_LAND: u8 = 6;
 
@@ -61,6 +70,9 @@ pub struct Observed {
     /// OR of the failsafe codes of the latest state, setpoint and actuator samples (the log's
     /// `failsafe`).
     pub failsafe: failsafe::Code,
+    /// The flight's phase on the latest setpoint (`igc::flight::Phase` code; 0 without
+    /// `[flight]` or before the first setpoint).
+    pub phase: u8,
 }
 
 /// The heartbeat's view of [`Observed`].
@@ -142,8 +154,16 @@ pub fn flight_mode(o: &Observed) -> FlightMode {
         };
         (px4::MAIN_OFFBOARD, 0, auto, status, "OFFBOARD")
     };
+    let (main, sub, status, name) = match flight_phase(o) {
+        Some((main, sub, status, name)) => (main, sub, status, name),
+        None => (main, sub, status, name),
+    };
     let mut base_mode = flags | F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | F::MAV_MODE_FLAG_HIL_ENABLED;
-    if o.have_state {
+    let disarmed = matches!(
+        igc::flight::Phase::from_code(o.phase),
+        Some(igc::flight::Phase::Disarmed | igc::flight::Phase::Landed)
+    );
+    if o.have_state && !disarmed {
         base_mode |= F::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     FlightMode {
@@ -152,6 +172,34 @@ pub fn flight_mode(o: &Observed) -> FlightMode {
         system_status: status,
         name,
     }
+}
+
+/// The PX4 mode of a flight phase other than the mission (`[flight]`), when no failsafe is
+/// engaged: READY (STANDBY) on the ground, AUTO.TAKEOFF, AUTO.LAND, AUTO.RTL; `None`: the
+/// mode of what the loops do (the table in the module docs).
+fn flight_phase(o: &Observed) -> Option<(u8, u8, mav::MavState, &'static str)> {
+    use igc::flight::Phase;
+    use mav::MavState as S;
+    if !o.have_state || o.failsafe != 0 {
+        return None;
+    }
+    Some(match Phase::from_code(o.phase)? {
+        Phase::Disarmed | Phase::Armed | Phase::Landed => (
+            px4::MAIN_AUTO,
+            px4::AUTO_READY,
+            S::MAV_STATE_STANDBY,
+            "READY",
+        ),
+        Phase::Takeoff => (
+            px4::MAIN_AUTO,
+            px4::AUTO_TAKEOFF,
+            S::MAV_STATE_ACTIVE,
+            "TAKEOFF",
+        ),
+        Phase::Land => (px4::MAIN_AUTO, px4::AUTO_LAND, S::MAV_STATE_ACTIVE, "LAND"),
+        Phase::Return => (px4::MAIN_AUTO, px4::AUTO_RTL, S::MAV_STATE_ACTIVE, "RTL"),
+        Phase::Mission => return None,
+    })
 }
 
 /// One line for a `STATUSTEXT` (at most 50 characters).
@@ -224,6 +272,7 @@ impl Observed {
             have_state: true,
             field_mode: Some(0),
             failsafe,
+            phase: 0,
         }
     }
 }

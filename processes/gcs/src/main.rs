@@ -348,6 +348,7 @@ impl Seen {
             failsafe: self.state_failsafe
                 | self.setpoint.map_or(0, |s| s.failsafe)
                 | self.actuator.map_or(0, |a| a.failsafe),
+            phase: self.setpoint.map_or(0, |s| s.phase),
         }
     }
 }
