@@ -754,6 +754,12 @@ mod tests {
         let landed = modes::flight_mode(&at(Phase::Landed).observed);
         assert_eq!(landed.name, "READY");
         assert!(!landed.base_mode.contains(armed));
+        use mav::MavLandedState as L;
+        let landed_state = |p| telemetry::extended_sys_state(&at(p).observed).landed_state;
+        assert_eq!(landed_state(Phase::Disarmed), L::MAV_LANDED_STATE_ON_GROUND);
+        assert_eq!(landed_state(Phase::Takeoff), L::MAV_LANDED_STATE_TAKEOFF);
+        assert_eq!(landed_state(Phase::Mission), L::MAV_LANDED_STATE_IN_AIR);
+        assert_eq!(landed_state(Phase::Land), L::MAV_LANDED_STATE_LANDING);
     }
 
     #[test]

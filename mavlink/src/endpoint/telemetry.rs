@@ -242,13 +242,21 @@ pub fn sys_status(o: &Observed) -> mav::SYS_STATUS_DATA {
 /// `EXTENDED_SYS_STATE`: in the air once states arrive (the plant has no ground: the scenario
 /// starts airborne and the vehicle flies until the run ends), undefined before.
 pub fn extended_sys_state(o: &Observed) -> mav::EXTENDED_SYS_STATE_DATA {
+    use igc::flight::Phase;
+    use mav::MavLandedState as L;
+    // With `[flight]` the phase says it; without, the vehicle flies from its first state.
+    let landed_state = match (o.have_state, Phase::from_code(o.phase)) {
+        (false, _) => L::MAV_LANDED_STATE_UNDEFINED,
+        (true, Some(Phase::Disarmed | Phase::Armed | Phase::Landed)) => {
+            L::MAV_LANDED_STATE_ON_GROUND
+        }
+        (true, Some(Phase::Takeoff)) => L::MAV_LANDED_STATE_TAKEOFF,
+        (true, Some(Phase::Land)) => L::MAV_LANDED_STATE_LANDING,
+        (true, _) => L::MAV_LANDED_STATE_IN_AIR,
+    };
     mav::EXTENDED_SYS_STATE_DATA {
         vtol_state: mav::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
-        landed_state: if o.have_state {
-            mav::MavLandedState::MAV_LANDED_STATE_IN_AIR
-        } else {
-            mav::MavLandedState::MAV_LANDED_STATE_UNDEFINED
-        },
+        landed_state,
     }
 }
 
