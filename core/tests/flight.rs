@@ -229,6 +229,11 @@ fn flight_keys_that_break_a_rule_are_named_with_their_line() {
         bad_climb.contains(".toml:") && bad_climb.contains("`flight.climb_speed`"),
         "{bad_climb}"
     );
+    let deep = ground(&[("ground_m = -12.0", "ground_m = -60.0")], "").unwrap_err();
+    assert!(
+        deep.contains("`plant.ground_m`") && deep.contains("floor_m"),
+        "{deep}"
+    );
     let late = ground(&[("land_at = 60.0", "land_at = 95.0")], "").unwrap_err();
     assert!(late.contains("`flight.land_at`"), "{late}");
     let bad_command = ground(

@@ -1082,6 +1082,16 @@ fn flight(sc: &ScenarioSpec) -> Result<(), Invalid> {
             "needs a ground to take off from and land on: set plant.ground_m".to_string(),
         ));
     };
+    if ground < sc.failsafe.floor_m {
+        return Err(Invalid::new(
+            "plant.ground_m",
+            format!(
+                "{ground} m is below failsafe.floor_m = {} m: on the ground the flight would be \
+                 declared lost (below-floor)",
+                sc.failsafe.floor_m
+            ),
+        ));
+    }
     positive("flight.takeoff_altitude_m", f.takeoff_altitude_m)?;
     positive("flight.climb_speed", f.climb_speed)?;
     positive_at_most("flight.yaw_rate_deg_s", f.yaw_rate_deg_s, 360.0)?;
