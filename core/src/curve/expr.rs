@@ -742,6 +742,9 @@ enum Op {
     Neg(u32),
     Sin(u32),
     Cos(u32),
+    /// The sine of the operand into the instruction's slot and its cosine into the second slot:
+    /// one libm `sincos` for a node pair `sin(a)`, `cos(a)` (the bits of `sin` and `cos` alone).
+    SinCos(u32, u32),
     Un(Un, u32),
     Bin(Bin, u32, u32),
     Powi(i32, u32),
@@ -788,6 +791,56 @@ impl Instr {
         };
         Instr { dst: i as u32, op }
     }
+
+    /// The slots it writes: its own, and a [`Op::SinCos`]'s cosine.
+    fn writes(&self) -> impl Iterator<Item = u32> {
+        let cos = match self.op {
+            Op::SinCos(_, cos) => Some(cos),
+            _ => None,
+        };
+        std::iter::once(self.dst).chain(cos)
+    }
+}
+
+/// The nodes `kept` of `nodes` (in order) as instructions, each pair `sin(a)`, `cos(a)` of
+/// them fused into one [`Op::SinCos`] at the first of the two: `a` comes before both, and every
+/// reader of either after both.
+fn compile_program(nodes: &[Node], kept: &[usize]) -> Vec<Instr> {
+    let trig_of = |i: usize, want: Un| -> Option<u32> {
+        let Node::Un(op, a) = nodes[i] else {
+            return None;
+        };
+        (op == want).then_some(a)
+    };
+    let partner = |i: usize| -> Option<usize> {
+        let (a, other) = match nodes[i] {
+            Node::Un(Un::Sin, a) => (a, Un::Cos),
+            Node::Un(Un::Cos, a) => (a, Un::Sin),
+            _ => return None,
+        };
+        kept.iter()
+            .copied()
+            .find(|&j| trig_of(j, other) == Some(a))
+    };
+    let mut program = Vec::with_capacity(kept.len());
+    for &i in kept {
+        match partner(i) {
+            Some(j) if j < i => {} // fused into `j`'s instruction
+            Some(j) => {
+                let (sin, cos, a) = match nodes[i] {
+                    Node::Un(Un::Sin, a) => (i, j, a),
+                    Node::Un(_, a) => (j, i, a),
+                    _ => unreachable!("a partner is a sine or a cosine"),
+                };
+                program.push(Instr {
+                    dst: sin as u32,
+                    op: Op::SinCos(a, cos as u32),
+                });
+            }
+            None => program.push(Instr::compile(nodes, i)),
+        }
+    }
+    program
 }
 
 /// A plan's buffer of values, one slot per node.
@@ -858,6 +911,11 @@ fn exec_on<V: Slots + ?Sized>(program: &[Instr], s: f64, t: f64, v: &mut V) {
             Op::Neg(a) => -v.get(a),
             Op::Sin(a) => v.get(a).sin(),
             Op::Cos(a) => v.get(a).cos(),
+            Op::SinCos(a, cos) => {
+                let (sin, c) = v.get(a).sin_cos();
+                v.set(cos, c);
+                sin
+            }
             Op::Un(op, a) => op.apply(v.get(a)),
             Op::Bin(op, a, b) => op.apply(v.get(a), v.get(b)),
             Op::Powi(n, a) => v.get(a).powi(n),
@@ -1259,10 +1317,8 @@ impl Plan {
             depends.push(d);
         }
         let program = |keep: &dyn Fn((bool, bool)) -> bool| -> Vec<Instr> {
-            (0..nodes.len())
-                .filter(|&i| keep(depends[i]))
-                .map(|i| Instr::compile(&nodes, i))
-                .collect()
+            let kept: Vec<usize> = (0..nodes.len()).filter(|&i| keep(depends[i])).collect();
+            compile_program(&nodes, &kept)
         };
         Plan {
             fixed_s: program(&|(on_s, _)| !on_s),
@@ -1276,7 +1332,7 @@ impl Plan {
 
     /// The values of the nodes that depend on `s` only at each point of `along`.
     pub(super) fn sample_cache(&self, along: impl Iterator<Item = f64>) -> SampleCache {
-        let slots: Vec<u32> = self.s_only.iter().map(|ins| ins.dst).collect();
+        let slots: Vec<u32> = self.s_only.iter().flat_map(Instr::writes).collect();
         let mut values = Vec::new();
         with_slots(self.nodes.len(), |v| {
             // The nodes they read that do not depend on `s` are constants: any `t` gives them.
