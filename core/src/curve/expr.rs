@@ -818,9 +818,7 @@ fn compile_program(nodes: &[Node], kept: &[usize]) -> Vec<Instr> {
             Node::Un(Un::Cos, a) => (a, Un::Sin),
             _ => return None,
         };
-        kept.iter()
-            .copied()
-            .find(|&j| trig_of(j, other) == Some(a))
+        kept.iter().copied().find(|&j| trig_of(j, other) == Some(a))
     };
     let mut program = Vec::with_capacity(kept.len());
     for &i in kept {
