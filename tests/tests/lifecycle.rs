@@ -63,7 +63,11 @@ fn assert_early_end_at(text: &str, t: f64) {
         .and_then(|l| l.strip_suffix(" s of 1000.000 s simulated"))
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no early end of a 1000 s run reported:\n{text}"));
-    assert!((early - t).abs() <= 0.05, "{early} s vs {t} s:\n{text}");
+    // Half the rounding step, inclusive: 2.350 s prints as 2.3 (and 2.35 - 2.3 > 0.05 in f64).
+    assert!(
+        (early - t).abs() <= 0.05 + 1e-9,
+        "{early} s vs {t} s:\n{text}"
+    );
 }
 
 /// 200 rows from t = 0 in steps of 10 ms: a fresh 2 s recording.
