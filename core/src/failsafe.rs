@@ -455,10 +455,29 @@ pub fn landing_field(
     latest: &FieldSample,
 ) -> FieldSample {
     let d = Vector3::new(x.p.x - at.x, x.p.y - at.y, 0.0);
+    imposed_field(
+        x.t,
+        -HOVER_GAIN * d - descent_speed * Vector3::z(),
+        Matrix3::from_diagonal(&Vector3::new(-HOVER_GAIN, -HOVER_GAIN, 0.0)),
+        d,
+        latest,
+    )
+}
+
+/// A field the autopilot imposes at plant time `t` (s) in place of the guidance's (a landing,
+/// a take-off, a hold): `f` (m/s) with its Jacobian `df_dp` (1/s), steady, `d` the offset it
+/// closes (m), no obstacle in play; `latest` gives what it keeps (curve point, heading).
+pub fn imposed_field(
+    t: f64,
+    f: Vector3<f64>,
+    df_dp: Matrix3<f64>,
+    d: Vector3<f64>,
+    latest: &FieldSample,
+) -> FieldSample {
     FieldSample {
-        t: x.t,
-        f: -HOVER_GAIN * d - descent_speed * Vector3::z(),
-        df_dp: Matrix3::from_diagonal(&Vector3::new(-HOVER_GAIN, -HOVER_GAIN, 0.0)),
+        t,
+        f,
+        df_dp,
         df_dt: Vector3::zeros(),
         d,
         mode: Mode::Follow,

@@ -11,7 +11,7 @@
 //! are ordered, scripted and identical in lockstep; PX4's rules apply (no disarm in the air
 //! unless forced, no take-off disarmed).
 
-use crate::field::{FieldSample, Mode};
+use crate::field::FieldSample;
 use crate::plant::PlantState;
 use crate::spec::{FailsafeSpec, FlightSpec, FlightStart, PlantSpec, VehicleSpec};
 use nalgebra::{Matrix3, Vector3};
@@ -519,23 +519,13 @@ fn hold_field(
     } else {
         f.z = vertical_speed.copysign(climb);
     }
-    FieldSample {
-        t: x.t,
-        f,
-        df_dp,
-        df_dt: Vector3::zeros(),
-        d,
-        mode: Mode::Follow,
-        obs_dist: f64::INFINITY,
-        eta_g: 0.0,
-        curve_too_fast: false,
-        ..*latest
-    }
+    crate::failsafe::imposed_field(x.t, f, df_dp, d, latest)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::field::Mode;
     use nalgebra::UnitQuaternion;
 
     fn params() -> FlightParams {
