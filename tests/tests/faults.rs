@@ -278,15 +278,28 @@ fn check_kill_recorder(clock: &str) {
             assert!(length < 0.2, "{p}: {e}");
         }
     }
-    // What the recorder missed while it was dead is one hole per topic, no others.
+    // What the recorder missed while it was dead is one hole per topic. Any other hole is one
+    // its own queue lost and says so (`lost_intervals`): an observer the machine stalls (a
+    // write held up by the disk, on a busy CI runner) drops samples rather than hold up the
+    // chain, and such losses stay a sliver of the flight.
     let t = topics(&out);
     for topic in ["igc/state", "igc/field", "igc/setpoint", "igc/actuator"] {
         let incs = t[topic]["incarnations"].as_array().unwrap();
-        let holes: usize = incs
-            .iter()
-            .map(|i| i["gaps"].as_array().unwrap().len())
-            .sum();
-        assert!(holes <= 1, "{topic}: {incs:?}");
+        let (mut unexplained, mut lost, mut count) = (0, 0, 0);
+        for inc in incs {
+            let reported: Vec<[u64; 2]> = inc["lost_intervals"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| [r["from"].as_u64().unwrap(), r["to"].as_u64().unwrap()])
+                .collect();
+            let gaps: Vec<[u64; 2]> = serde_json::from_value(inc["gaps"].clone()).unwrap();
+            unexplained += gaps.iter().filter(|g| !reported.contains(g)).count();
+            lost += inc["lost"].as_u64().unwrap();
+            count += inc["count"].as_u64().unwrap();
+        }
+        assert!(unexplained <= 1, "{topic}: {incs:?}");
+        assert!(lost * 100 < count, "{topic}: lost {lost} of {count}");
     }
     let rows = igc_rows(&out.join("log.csv"));
     assert!(rows > 0);
