@@ -192,6 +192,8 @@ pub struct FlightParams {
     pub land_at: Option<f64>,
     /// Sink rate of the landing, m/s.
     pub descent_speed: f64,
+    /// The return's height above the launch point, m (at least: a higher vehicle keeps its).
+    pub return_altitude: f64,
     /// Height of the ground (world z, up), m.
     pub ground: f64,
     /// Hover thrust `m g` of the controller's airframe, N (the land detector's reference).
@@ -215,6 +217,9 @@ impl FlightParams {
             spool_s: flight.spool_s,
             land_at: flight.land_at,
             descent_speed: flight.descent_speed.unwrap_or(failsafe.descent_speed),
+            return_altitude: flight
+                .return_altitude_m
+                .unwrap_or(flight.takeoff_altitude_m),
             ground: plant.ground_m.unwrap_or(f64::NEG_INFINITY),
             hover_thrust: vehicle.mass * vehicle.g,
         }
@@ -272,6 +277,10 @@ pub struct FlightSequence {
     land_over: Vector3<f64>,
     /// The return's altitude, m.
     return_z: f64,
+    /// Where the return began: it climbs over it to `return_z` before it flies back.
+    return_from: Vector3<f64>,
+    /// The return has reached `return_z` and flies back.
+    return_climbed: bool,
     /// When the land detector's conditions began to hold.
     touchdown_since: Option<f64>,
     /// A take-off was asked while spooling up (or the start is automatic).
@@ -310,6 +319,8 @@ impl FlightSequence {
             heading: 0.0,
             land_over: Vector3::zeros(),
             return_z: 0.0,
+            return_from: Vector3::zeros(),
+            return_climbed: false,
             touchdown_since: None,
             land_at_done: false,
             history: Vec::new(),
@@ -340,6 +351,16 @@ impl FlightSequence {
         self.enter(Phase::Takeoff, x.t);
     }
 
+    /// PX4's return: straight up to the return altitude (clear of what stands between), then
+    /// back over the launch point at that altitude, then the landing.
+    fn begin_return(&mut self, x: &PlantState) {
+        let launch = *self.launch.get_or_insert(x.p);
+        self.return_z = x.p.z.max(launch.z + self.params.return_altitude);
+        self.return_from = x.p;
+        self.return_climbed = false;
+        self.enter(Phase::Return, x.t);
+    }
+
     fn begin_land(&mut self, x: &PlantState, over: Vector3<f64>) {
         self.land_over = over;
         self.enter(Phase::Land, x.t);
@@ -355,11 +376,7 @@ impl FlightSequence {
             Command::Arm if self.phase != Armed => self.enter(Armed, x.t),
             Command::Takeoff => self.takeoff_asked = true,
             Command::Land if self.phase != Land => self.begin_land(x, x.p),
-            Command::ReturnToLaunch if self.phase != Return => {
-                self.return_z = x.p.z;
-                self.launch.get_or_insert(x.p);
-                self.enter(Return, x.t);
-            }
+            Command::ReturnToLaunch if self.phase != Return => self.begin_return(x),
             Command::Disarm | Command::ForceDisarm if !matches!(self.phase, Disarmed | Landed) => {
                 self.enter(Disarmed, x.t)
             }
@@ -404,11 +421,14 @@ impl FlightSequence {
                 heading: None,
             },
             Phase::Return => {
-                let launch = self.launch.unwrap_or(x.p);
+                let over = match self.return_climbed {
+                    true => self.launch.unwrap_or(x.p),
+                    false => self.return_from,
+                };
                 Guide::Follow {
                     field: hold_field(
                         x,
-                        &launch,
+                        &over,
                         self.return_z,
                         p.climb_speed,
                         RETURN_SPEED,
@@ -452,6 +472,9 @@ impl FlightSequence {
                 self.begin_takeoff(x);
             }
             Phase::Takeoff => self.climb(x, mission_heading, dt),
+            Phase::Return if !self.return_climbed => {
+                self.return_climbed = x.p.z >= self.return_z - ALTITUDE_TOLERANCE_M;
+            }
             Phase::Return => {
                 let launch = self.launch.unwrap_or(x.p);
                 if (x.p - launch).xy().norm() <= RETURN_RADIUS_M {
@@ -538,6 +561,7 @@ mod tests {
             spool_s: 0.5,
             land_at: None,
             descent_speed: 0.5,
+            return_altitude: 2.0,
             ground: 0.0,
             hover_thrust: 7.0,
         }
@@ -711,12 +735,38 @@ mod tests {
         let mut away = at(1.0, 5.0, 0.0);
         away.p.x += 10.0;
         s.command(Command::ReturnToLaunch, &away).unwrap();
+        // 2 m above the launch point (z = 5) first, straight up over where it is.
         let Guide::Follow { field, .. } = s.step(&away, &f, 0.0, false, 7.0, 0.01) else {
             panic!()
         };
-        assert!((field.f.norm() - RETURN_SPEED).abs() < 1e-12 && field.f.x < 0.0);
-        s.step(&at(2.0, 5.0, 0.0), &f, 0.0, false, 7.0, 0.01);
+        assert_eq!(
+            field.f,
+            Vector3::new(0.0, 0.0, 1.0),
+            "climbs at climb_speed"
+        );
+        let mut up = away;
+        up.p.z = 6.9;
+        up.p.x += 0.01;
+        let Guide::Follow { field, .. } = s.step(&up, &f, 0.0, false, 7.0, 0.01) else {
+            panic!()
+        };
+        assert!((field.f.xy().norm() - RETURN_SPEED).abs() < 1e-12 && field.f.x < 0.0);
+        assert!((field.f.z - 0.1).abs() < 1e-12, "the last 0.1 m on the way");
+        s.step(&at(2.0, 7.0, 0.0), &f, 0.0, false, 7.0, 0.01);
         assert_eq!(s.phase(), Phase::Land, "over the start: it lands");
+        // Higher than that already: it keeps its height and flies back at once.
+        let mut high = FlightSequence::new(FlightParams {
+            ground_start: false,
+            ..params()
+        });
+        high.step(&at(0.0, 5.0, 0.0), &f, 0.0, false, 7.0, 0.01);
+        let mut above = at(1.0, 9.0, 0.0);
+        above.p.x += 10.0;
+        high.command(Command::ReturnToLaunch, &above).unwrap();
+        let Guide::Follow { field, .. } = high.step(&above, &f, 0.0, false, 7.0, 0.01) else {
+            panic!()
+        };
+        assert!((field.f.norm() - RETURN_SPEED).abs() < 1e-12 && field.f.z == 0.0);
         let mut t = FlightSequence::new(FlightParams {
             ground_start: false,
             ..params()

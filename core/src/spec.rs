@@ -237,6 +237,10 @@ pub struct FlightSpec {
     pub land_at: Option<f64>,
     /// Landing: sink rate, m/s; absent: `failsafe.descent_speed`.
     pub descent_speed: Option<f64>,
+    /// Return to launch: the height above the launch point it climbs to (straight up) before
+    /// it flies back, m (PX4's `RTL_RETURN_ALT`); already higher, it keeps its height. Absent:
+    /// `takeoff_altitude_m`.
+    pub return_altitude_m: Option<f64>,
     /// The live command (`command`, `crate::flight::Command`'s code): 0 none, 1 arm,
     /// 2 take-off, 3 land, 4 return to launch, 5 disarm, 6 disarm even in the air. A command
     /// acts when the value changes.
@@ -267,6 +271,7 @@ impl Default for FlightSpec {
             spool_s: 0.5,
             land_at: None,
             descent_speed: None,
+            return_altitude_m: None,
             command: 0.0,
         }
     }

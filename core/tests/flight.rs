@@ -206,6 +206,73 @@ value = 3.0            # land
 }
 
 #[test]
+fn a_return_to_launch_climbs_straight_up_flies_back_at_its_altitude_and_lands_at_the_launch() {
+    // At 30 s on the curve (near its low side, z about -6 m), a return with PX4's
+    // `RTL_RETURN_ALT` 20 m above the launch point (z = 8 m): up first, then home.
+    let script = "
+[[param]]
+at = 30.0
+name = \"command\"
+value = 4.0            # return to launch
+";
+    let no_land_at = (
+        "land_at = 60.0 ",
+        "return_altitude_m = 20.0\n# land_at = 60.0 ",
+    );
+    let sc = ground(&[no_land_at], script).unwrap();
+    let f = fly(&sc);
+    let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
+    use Phase::*;
+    assert_eq!(
+        order,
+        [Disarmed, Armed, Takeoff, Mission, Return, Land, Landed]
+    );
+    let (t_return, t_land) = (entered(&f, Return), entered(&f, Land));
+    let return_z = GROUND_M + 20.0;
+    let from = f.rows.iter().find(|r| r.t >= t_return).unwrap();
+    // The climb: until within 0.2 m of the return altitude, it stays over where it began.
+    let climbed = f
+        .rows
+        .iter()
+        .find(|r| r.t >= t_return && r.p[2] >= return_z - 0.2)
+        .unwrap_or_else(|| panic!("never at the return altitude"));
+    let drift = f
+        .rows
+        .iter()
+        .filter(|r| r.t >= t_return && r.t <= climbed.t)
+        .map(|r| ((r.p[0] - from.p[0]).powi(2) + (r.p[1] - from.p[1]).powi(2)).sqrt())
+        .fold(0.0, f64::max);
+    // Back over the launch point at the return altitude, then down onto it.
+    let lowest_on_the_way = f
+        .rows
+        .iter()
+        .filter(|r| r.t >= climbed.t && r.t < t_land)
+        .map(|r| r.p[2])
+        .fold(f64::INFINITY, f64::min);
+    let last = f.rows.last().unwrap();
+    let off_launch = ((last.p[0] - 20.0).powi(2) + (last.p[1] + 10.0).powi(2)).sqrt();
+    eprintln!(
+        "return at {t_return:.2} s from z = {:.2} m; at the return altitude at {:.2} s, {drift:.3} m \
+         from where it began; lowest on the way back {lowest_on_the_way:.3} m; land at \
+         {t_land:.2} s; landed {off_launch:.3} m from the launch point",
+        from.p[2], climbed.t
+    );
+    assert!(
+        from.p[2] < return_z - 5.0,
+        "the return began low: {}",
+        from.p[2]
+    );
+    assert!(drift < 1.0, "the climb drifted {drift} m");
+    assert!(lowest_on_the_way > return_z - 0.5, "{lowest_on_the_way}");
+    assert!(
+        off_launch < 0.35,
+        "landed {off_launch} m off the launch point"
+    );
+    assert_eq!((last.phase, last.p[2]), (Landed.code(), GROUND_M));
+    assert!(f.rows.iter().all(|r| r.failsafe == 0), "no failsafe");
+}
+
+#[test]
 fn flight_keys_that_break_a_rule_are_named_with_their_line() {
     let no_ground = ground(&[("ground_m = -12.0", "")], "").unwrap_err();
     assert!(

@@ -1110,6 +1110,9 @@ fn flight(sc: &ScenarioSpec) -> Result<(), Invalid> {
     if let Some(v) = f.descent_speed {
         positive("flight.descent_speed", v)?;
     }
+    if let Some(h) = f.return_altitude_m {
+        positive("flight.return_altitude_m", h)?;
+    }
     flight_command(Some(f))?;
     let start = &sc.initial;
     if f.start == crate::spec::FlightStart::Ground {
