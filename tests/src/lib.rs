@@ -321,3 +321,137 @@ pub fn read_mcap(path: &Path, allow_truncated: bool) -> Result<Value, String> {
     }
     Ok(serde_json::from_slice(&out.stdout).unwrap())
 }
+
+/// A free port on loopback (`udp`: a UDP one, else TCP), for a peer to listen on.
+pub fn free_port(udp: bool) -> u16 {
+    let addr = "127.0.0.1:0";
+    let local = if udp {
+        std::net::UdpSocket::bind(addr).and_then(|s| s.local_addr())
+    } else {
+        std::net::TcpListener::bind(addr).and_then(|s| s.local_addr())
+    };
+    local.expect("a free loopback port").port()
+}
+
+/// A helper program a test runs beside the set (a Python peer, simulator or ground station),
+/// its output in `NAME.stdout` and `NAME.stderr`, stopped by pid on drop (SIGTERM, then
+/// SIGKILL after 3 s).
+pub struct Helper {
+    child: Child,
+    name: String,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Helper {
+    /// Starts `program ARGS` (stdin closed) and waits up to `timeout` until a line of its
+    /// stdout starts with `ready`; panics with its stderr if it exits first.
+    pub fn start(
+        program: &Path,
+        args: &[String],
+        out: &Path,
+        name: &str,
+        ready: &str,
+        timeout: Duration,
+    ) -> Helper {
+        let stdout = out.join(format!("{name}.stdout"));
+        let stderr = out.join(format!("{name}.stderr"));
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{name}: {}: {e}", program.display()));
+        let mut h = Helper {
+            child,
+            name: name.to_string(),
+            stdout,
+            stderr,
+        };
+        let t = Instant::now();
+        while !h.stdout_text().lines().any(|l| l.starts_with(ready)) {
+            if let Some(s) = h.child.try_wait().unwrap() {
+                panic!(
+                    "{name} exited ({s}) before it was ready:\n{}",
+                    h.stderr_text()
+                );
+            }
+            assert!(
+                t.elapsed() < timeout,
+                "{name} not ready after {timeout:?}:\n{}",
+                h.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        h
+    }
+
+    /// `python3 ARGS` ([`Helper::start`], 30 s to be ready).
+    pub fn python(args: &[String], out: &Path, name: &str, ready: &str) -> Helper {
+        let timeout = Duration::from_secs(30);
+        Helper::start(Path::new("python3"), args, out, name, ready, timeout)
+    }
+
+    /// What it printed so far.
+    pub fn stdout_text(&self) -> String {
+        std::fs::read_to_string(&self.stdout).unwrap_or_default()
+    }
+
+    /// What it printed to stderr so far.
+    pub fn stderr_text(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    /// Waits up to `timeout` for its exit code (then it is reaped and Drop has nothing to do).
+    pub fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let t = Instant::now();
+        while t.elapsed() < timeout {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// The JSON after `prefix` on the first stdout line that starts with it.
+    pub fn json_line(&self, prefix: &str) -> Value {
+        let text = self.stdout_text();
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix(prefix))
+            .unwrap_or_else(|| {
+                panic!(
+                    "{}: no `{prefix}` line in:\n{text}\n{}",
+                    self.name,
+                    self.stderr_text()
+                )
+            });
+        serde_json::from_str(line.trim()).unwrap()
+    }
+}
+
+impl Helper {
+    /// Stops it now if it runs: SIGTERM, then SIGKILL after 3 s; its output stays readable.
+    pub fn stop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none()
+                && t.elapsed() < Duration::from_secs(3)
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}

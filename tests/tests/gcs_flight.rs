@@ -8,78 +8,7 @@
 
 use igc_integration_tests::*;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-/// The ground station, stopped by pid on drop.
-struct Station {
-    child: Child,
-    stdout: PathBuf,
-}
-
-impl Station {
-    /// Starts `python3 tests/gcs_flight.py --port PORT` and waits for its `ready`.
-    fn start(port: u16, out: &Path) -> Station {
-        let stdout = out.join("gcs-flight.stdout");
-        let child = Command::new("python3")
-            .arg(root().join("tests/gcs_flight.py"))
-            .args(["--port", &port.to_string()])
-            .stdout(std::fs::File::create(&stdout).unwrap())
-            .stderr(std::fs::File::create(out.join("gcs-flight.stderr")).unwrap())
-            .stdin(Stdio::null())
-            .spawn()
-            .expect("python3");
-        let mut s = Station { child, stdout };
-        let t = Instant::now();
-        while !s.text().lines().any(|l| l.starts_with("ready")) {
-            if let Some(status) = s.child.try_wait().unwrap() {
-                let err = std::fs::read_to_string(out.join("gcs-flight.stderr")).unwrap();
-                panic!("gcs_flight.py exited ({status}) before it was ready:\n{err}");
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(30),
-                "gcs_flight.py not ready"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        s
-    }
-
-    fn text(&self) -> String {
-        std::fs::read_to_string(&self.stdout).unwrap_or_default()
-    }
-
-    /// Waits for its exit code.
-    fn wait(&mut self, timeout: Duration) -> Option<i32> {
-        let t = Instant::now();
-        while t.elapsed() < timeout {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        None
-    }
-}
-
-impl Drop for Station {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe { libc::kill(self.child.id() as i32, libc::SIGKILL) };
-            let _ = self.child.wait();
-        }
-    }
-}
-
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use std::time::Duration;
 
 /// `MAV_RESULT`s.
 const ACCEPTED: u64 = 0;
@@ -96,8 +25,17 @@ fn arm_takeoff_and_land_from_a_ground_station_do_what_they_say() {
         .replace("takeoff_altitude_m = 17.0", "takeoff_altitude_m = 3.0");
     let sc = out.join("commanded.toml");
     std::fs::write(&sc, text).unwrap();
-    let port = free_udp_port();
-    let mut station = Station::start(port, &out);
+    let port = free_port(true);
+    let mut station = Helper::python(
+        &[
+            root().join("tests/gcs_flight.py").display().to_string(),
+            "--port".into(),
+            port.to_string(),
+        ],
+        &out,
+        "gcs-flight",
+        "ready",
+    );
     let to = format!("udpout:127.0.0.1:{port}");
     let mut launch = Launch::start_in_own_group(
         &[
@@ -113,7 +51,7 @@ fn arm_takeoff_and_land_from_a_ground_station_do_what_they_say() {
         &out,
     );
     let code = station.wait(Duration::from_secs(75));
-    let said = station.text();
+    let said = station.stdout_text();
     launch.interrupt();
     launch.wait(Duration::from_secs(30));
     assert_eq!(

@@ -15,116 +15,11 @@
 use igc_integration_tests::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn free_port(udp: bool) -> u16 {
-    if udp {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    } else {
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    }
-}
-
-/// A Python helper (the peer, the ground station), stopped by pid on drop.
-struct Py {
-    child: Child,
-    stdout: PathBuf,
-    stderr: PathBuf,
-}
-
-impl Py {
-    /// Starts `python3 ARGS` and waits until its stdout has a line starting with `ready`.
-    fn start(args: &[String], out: &Path, name: &str, ready: &str) -> Py {
-        let stdout = out.join(format!("{name}.stdout"));
-        let stderr = out.join(format!("{name}.stderr"));
-        let child = Command::new("python3")
-            .args(args)
-            .stdout(std::fs::File::create(&stdout).unwrap())
-            .stderr(std::fs::File::create(&stderr).unwrap())
-            .spawn()
-            .expect("python3");
-        let mut py = Py {
-            child,
-            stdout,
-            stderr,
-        };
-        let t = Instant::now();
-        while !py.stdout_text().lines().any(|l| l.starts_with(ready)) {
-            if let Some(s) = py.child.try_wait().unwrap() {
-                panic!(
-                    "{name} exited ({s}) before it was ready:\n{}",
-                    py.stderr_text()
-                );
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(30),
-                "{name} not ready:\n{}",
-                py.stderr_text()
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        py
-    }
-
-    fn stdout_text(&self) -> String {
-        std::fs::read_to_string(&self.stdout).unwrap_or_default()
-    }
-
-    fn stderr_text(&self) -> String {
-        std::fs::read_to_string(&self.stderr).unwrap_or_default()
-    }
-
-    /// Waits for its exit (then it is reaped and Drop has nothing to do).
-    fn wait(&mut self, timeout: Duration) -> Option<i32> {
-        let t = Instant::now();
-        while t.elapsed() < timeout {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
-    }
-
-    /// The JSON of the stdout line starting with `prefix`.
-    fn json_line(&self, prefix: &str) -> Value {
-        let text = self.stdout_text();
-        let line = text
-            .lines()
-            .find_map(|l| l.strip_prefix(prefix))
-            .unwrap_or_else(|| panic!("no `{prefix}` line in:\n{text}"));
-        serde_json::from_str(line.trim()).unwrap()
-    }
-}
-
-impl Drop for Py {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-            let t = Instant::now();
-            while self.child.try_wait().ok().flatten().is_none()
-                && t.elapsed() < Duration::from_secs(3)
-            {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
 /// The peer of the scenario file `sc` on a free port with `extra` options.
-fn peer_at(sc: &Path, out: &Path, extra: &[&str]) -> (Py, u16) {
+fn peer_at(sc: &Path, out: &Path, extra: &[&str]) -> (Helper, u16) {
     let port = free_port(false);
     let mut args = vec![
         root().join("tests/mavsim.py").display().to_string(),
@@ -135,18 +30,28 @@ fn peer_at(sc: &Path, out: &Path, extra: &[&str]) -> (Py, u16) {
     ];
     args.extend(extra.iter().map(|s| s.to_string()));
     (
-        Py::start(&args, out, "mavsim", "mavsim: listening on"),
+        Helper::python(&args, out, "mavsim", "mavsim: listening on"),
         port,
     )
 }
 
 /// Flies `name` through the bridge against the peer; returns the launcher's exit code.
-fn fly(name: &str, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i32, Launch, Py) {
+fn fly(
+    name: &str,
+    out: &Path,
+    peer_extra: &[&str],
+    launch_extra: &[&str],
+) -> (i32, Launch, Helper) {
     fly_at(&scenario(name), out, peer_extra, launch_extra)
 }
 
 /// Flies the scenario file `sc` through the bridge against the peer.
-fn fly_at(sc: &Path, out: &Path, peer_extra: &[&str], launch_extra: &[&str]) -> (i32, Launch, Py) {
+fn fly_at(
+    sc: &Path,
+    out: &Path,
+    peer_extra: &[&str],
+    launch_extra: &[&str],
+) -> (i32, Launch, Helper) {
     let (mut sim, port) = peer_at(sc, out, peer_extra);
     let link = format!("tcpout:127.0.0.1:{port}");
     let mut args = vec![
@@ -600,7 +505,7 @@ while time.time() < end:
     d["sysid"] = msg.get_srcSystem()
     print("msg " + json.dumps(d), flush=True)
 "#;
-    let mut gs = Py::start(
+    let mut gs = Helper::python(
         &["-c".into(), listener.into(), port.to_string(), "30".into()],
         &out,
         "gcs-listener",
@@ -622,8 +527,7 @@ while time.time() < end:
     let code = launch.wait(Duration::from_secs(120));
     assert_eq!(code, 0, "launch failed:\n{}", launch.stderr_text());
     std::thread::sleep(Duration::from_millis(300));
-    let _ = gs.child.kill();
-    let _ = gs.wait(Duration::from_secs(3));
+    gs.stop();
     let text = gs.stdout_text();
     let msgs: Vec<Value> = text
         .lines()
@@ -859,7 +763,7 @@ fn ground_station_clients_get_an_answer_to_every_request() {
     let out = out_dir("gcs-clients");
     let port = free_port(true);
     // MAVSDK and pymavlink behind a relay that writes both directions to a tlog.
-    let mut clients = Py::start(
+    let mut clients = Helper::python(
         &[
             root().join("tests/gcs_clients.py").display().to_string(),
             "--port".into(),
@@ -1065,7 +969,7 @@ fn gate_flight(name: &str, key: Option<&str>, attack: Option<&str>) -> (Value, V
     if let Some(a) = attack {
         py_args.extend(["--attack".into(), a.into()]);
     }
-    let mut gate = Py::start(&py_args, &out, "gcs-gate", "ready");
+    let mut gate = Helper::python(&py_args, &out, "gcs-gate", "ready");
     let to = format!("udpout:127.0.0.1:{port}");
     let mut launch = Launch::start_in_own_group(
         &[
@@ -1386,7 +1290,7 @@ fn mavproxy_fetches_the_parameter_list_and_shows_the_mode_name() {
     let _guard = serial();
     let out = out_dir("gcs-mavproxy");
     let port = free_port(true);
-    let mavproxy = Py::start(
+    let mavproxy = Helper::python(
         &[
             "-u".into(),
             "-m".into(),
@@ -1460,7 +1364,7 @@ const FLOOD_RATE: f64 = 30_000.0;
 fn flood_flight(name: &str, rate: f64) -> (PathBuf, Value) {
     let out = out_dir(name);
     let port = free_port(true);
-    let mut flooder = Py::start(
+    let mut flooder = Helper::python(
         &[
             root().join("tests/gcs_flood.py").display().to_string(),
             "--port".into(),
@@ -1645,7 +1549,7 @@ fn a_burst_of_parameter_sets_is_recorded_whole_and_every_answer_is_what_is_in_fo
         "[gcs]\nchanges_per_s = 1e6\nchanges_burst = 1e6\ndatagrams_per_s = 1e6\n",
     );
     let port = free_port(true);
-    let mut burst = Py::start(
+    let mut burst = Helper::python(
         &[
             root().join("tests/gcs_burst.py").display().to_string(),
             "--port".into(),

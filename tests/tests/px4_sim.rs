@@ -9,9 +9,8 @@
 //! it fails (the guards' `Drop`).
 
 use igc_integration_tests::*;
-use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 /// The Python that has RotorPy (panics naming the install command when there is none).
@@ -32,112 +31,20 @@ fn rotorpy_python() -> PathBuf {
     python
 }
 
-/// A Python peer (RotorPy's driver, `tests/mavsim.py`), stopped by pid on drop.
-struct Driver {
-    child: Child,
-    stdout: PathBuf,
-    stderr: PathBuf,
-}
-
-impl Driver {
-    /// Starts `tests/rotorpy_px4.py` listening on `port`; returns once it says it is starting.
-    fn start(sc: &Path, port: u16, out: &Path) -> Driver {
-        let args = [
-            root().join("tests/rotorpy_px4.py").display().to_string(),
-            "--scenario".into(),
-            sc.display().to_string(),
-            "--port".into(),
-            port.to_string(),
-            "--truth".into(),
-            out.join("truth.csv").display().to_string(),
-        ];
-        Driver::spawn(
-            &rotorpy_python(),
-            &args,
-            out,
-            "rotorpy",
-            "rotorpy_px4: starting",
-        )
-    }
-
-    /// Starts `python ARGS`; returns once its stdout says `ready`.
-    fn spawn(python: &Path, args: &[String], out: &Path, name: &str, ready: &str) -> Driver {
-        let stdout = out.join(format!("{name}.stdout"));
-        let stderr = out.join(format!("{name}.stderr"));
-        let child = Command::new(python)
-            .args(args)
-            .stdout(std::fs::File::create(&stdout).unwrap())
-            .stderr(std::fs::File::create(&stderr).unwrap())
-            .spawn()
-            .expect("the RotorPy driver");
-        let mut d = Driver {
-            child,
-            stdout,
-            stderr,
-        };
-        let t = Instant::now();
-        while !d.text(&d.stdout).contains(ready) {
-            if let Some(s) = d.child.try_wait().unwrap() {
-                panic!("driver exited ({s}):\n{}", d.text(&d.stderr));
-            }
-            assert!(t.elapsed() < Duration::from_secs(60), "driver not starting");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        d
-    }
-
-    fn text(&self, path: &Path) -> String {
-        std::fs::read_to_string(path).unwrap_or_default()
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Option<i32> {
-        let t = Instant::now();
-        while t.elapsed() < timeout {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        None
-    }
-
-    fn summary(&self) -> Value {
-        self.json_line("rotorpy_px4: summary ")
-    }
-
-    fn json_line(&self, prefix: &str) -> Value {
-        let text = self.text(&self.stdout);
-        let line = text
-            .lines()
-            .find_map(|l| l.strip_prefix(prefix))
-            .unwrap_or_else(|| panic!("no summary:\n{text}\n{}", self.text(&self.stderr)));
-        serde_json::from_str(line).unwrap()
-    }
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-            let t = Instant::now();
-            while self.child.try_wait().ok().flatten().is_none()
-                && t.elapsed() < Duration::from_secs(3)
-            {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+/// RotorPy's driver (`tests/rotorpy_px4.py`) listening on `port`; returns once it says it is
+/// starting (its constructor may then take a while before it listens).
+fn rotorpy_driver(sc: &Path, port: u16, out: &Path) -> Helper {
+    let args = [
+        root().join("tests/rotorpy_px4.py").display().to_string(),
+        "--scenario".into(),
+        sc.display().to_string(),
+        "--port".into(),
+        port.to_string(),
+        "--truth".into(),
+        out.join("truth.csv").display().to_string(),
+    ];
+    let (ready, timeout) = ("rotorpy_px4: starting", Duration::from_secs(60));
+    Helper::start(&rotorpy_python(), &args, out, "rotorpy", ready, timeout)
 }
 
 /// `log.csv` columns by name, as numbers.
@@ -171,9 +78,9 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     let _one = serial();
     let out = out_dir("rotorpy-px4");
     let sc = scenario("rotorpy-px4-quad-x");
-    let port = free_port();
+    let port = free_port(false);
     let started = Instant::now();
-    let mut driver = Driver::start(&sc, port, &out);
+    let mut driver = rotorpy_driver(&sc, port, &out);
     let link = format!("tcpout:127.0.0.1:{port}");
     let args = [
         sc.to_str().unwrap(),
@@ -189,11 +96,11 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     let wall = started.elapsed().as_secs_f64();
     let stderr = launch.stderr_text();
     assert_eq!(code, 0, "{stderr}");
-    assert_eq!(driver_code, Some(0), "{}", driver.text(&driver.stderr));
+    assert_eq!(driver_code, Some(0), "{}", driver.stderr_text());
 
     // 20 s at 200 Hz: states 0..=4000, a command for every one but the last.
     let steps = 4000;
-    let summary = driver.summary();
+    let summary = driver.json_line("rotorpy_px4: summary ");
     assert_eq!(summary["steps"], steps + 1, "{summary}");
     let hil = json(&out.join("hil.json"));
     assert_eq!(hil["states_published"], steps + 1, "{hil}");
@@ -280,7 +187,7 @@ fn a_peer_that_speaks_as_px4s_simulators_is_asked_for_its_state_and_flown_from_t
     let hil = "[hil]\nstate_source = \"hil_state_quaternion\"\npeer_ids = \"first_heard\"\n";
     let base = base.replacen("duration = ", "duration = 3.0 #", 1);
     std::fs::write(&sc, format!("{base}\n{hil}")).unwrap();
-    let port = free_port();
+    let port = free_port(false);
     let args = [
         root().join("tests/mavsim.py").display().to_string(),
         "--scenario".into(),
@@ -293,13 +200,7 @@ fn a_peer_that_speaks_as_px4s_simulators_is_asked_for_its_state_and_flown_from_t
         "255".into(),
         "--px4-sim".into(),
     ];
-    let mut peer = Driver::spawn(
-        Path::new("python3"),
-        &args,
-        &out,
-        "mavsim",
-        "mavsim: listening on",
-    );
+    let mut peer = Helper::python(&args, &out, "mavsim", "mavsim: listening on");
     let link = format!("tcpout:127.0.0.1:{port}");
     let launch_args = [
         sc.to_str().unwrap(),
