@@ -102,7 +102,8 @@ def main():
     z = [position[2], position[2]]
     try:
         for k in range(steps + 1):
-            truth.append((vehicle.t, *state["x"]))
+            qx, qy, qz, qw = state["q"]  # scalar last, FLU body to ENU world
+            truth.append((vehicle.t, *state["x"], qw, qx, qy, qz))
             state = vehicle.step(state, idle, dt)
             z = [min(z[0], state["x"][2]), max(z[1], state["x"][2])]
             if not all(np.isfinite(state["x"])):
@@ -114,7 +115,7 @@ def main():
     vehicle.conn.close()
     if args.truth:
         with open(args.truth, "w") as f:
-            f.write("t,x,y,z\n")
+            f.write("t,px,py,pz,qw,qx,qy,qz\n")
             for row in truth:
                 f.write(",".join(f"{v:.9g}" for v in row) + "\n")
     summary = {

@@ -436,6 +436,12 @@ pub enum StateFilterKind {
     /// A constant-acceleration Kalman filter per world axis on position and velocity; attitude
     /// and rates passed through.
     Kalman,
+    /// The stack's estimator (`igc::estimator`, as in `igc sim` with `[sensors]`), on the
+    /// peer's sensors as PX4's EKF2 flies a simulator: predicted with every `HIL_SENSOR`'s
+    /// gyro and accelerometer (each one a state, the rates the gyro's less its bias), corrected
+    /// with the peer's state message as a motion-capture pose (`[sensors.mocap]`) and with
+    /// `HIL_GPS` (`[sensors.gnss]`). `[sensors]` describes the peer's sensors.
+    Estimator,
 }
 
 /// sqrt(12): a uniform quantisation error of step `q` has the standard deviation `q / sqrt 12`.

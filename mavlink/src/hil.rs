@@ -311,6 +311,9 @@ pub fn state_from_hil_state_quaternion(
 pub struct SensorSample {
     /// Plant time, s: the stamp less the first state's, as [`LinkState::time_usec`].
     pub t: f64,
+    /// The stamp as the peer sent it (a lockstep peer stepping on its sensors takes it back
+    /// on the command).
+    pub peer_time_usec: u64,
     /// Angular rate, FLU body, rad/s (the message's FRD `xgyro..zgyro`).
     pub gyro_body: Option<Vector3<f64>>,
     /// Specific force (what an accelerometer measures: at rest level, 9.8 m/s^2 up), FLU
@@ -381,6 +384,7 @@ pub fn sensor_from_hil_sensor(m: &mav::HIL_SENSOR_DATA, t: f64) -> Result<Sensor
     };
     Ok(SensorSample {
         t,
+        peer_time_usec: m.time_usec,
         gyro_body: body(sensor_fields::GYRO, m.xgyro, m.ygyro, m.zgyro)?,
         accel_body: body(sensor_fields::ACCEL, m.xacc, m.yacc, m.zacc)?,
         mag_body_gauss: body(sensor_fields::MAG, m.xmag, m.ymag, m.zmag)?,
@@ -615,6 +619,10 @@ pub struct FilterConfig {
     pub source: StateSource,
     /// The home that `HIL_STATE_QUATERNION` positions are about.
     pub home: Home,
+    /// The peer's clock starts with whichever comes first, a state or a sensor sample (the
+    /// estimator steps on `HIL_SENSOR`); else with the first state, and samples before it are
+    /// dropped.
+    pub sensor_clock: bool,
 }
 
 impl Default for FilterConfig {
@@ -624,6 +632,7 @@ impl Default for FilterConfig {
             peer_ids: PeerIds::Configured,
             source: StateSource::Odometry,
             home: Home::default(),
+            sensor_clock: false,
         }
     }
 }
@@ -784,6 +793,9 @@ impl LinkDecoder {
 
     /// Plant time, s, of a sample stamped `time_usec`; `None` before the first state.
     fn sample_time(&mut self, time_usec: u64) -> Option<f64> {
+        if self.config.sensor_clock {
+            self.time_base_usec.get_or_insert(time_usec);
+        }
         let t = self
             .time_base_usec
             .map(|base| (time_usec as f64 - base as f64) * 1e-6);
@@ -890,6 +902,14 @@ impl LinkDecoder {
             Err(Reject::Invalid) => c.invalid_values += 1,
             Err(Reject::UnsupportedFrame) => c.unsupported_frame += 1,
             Ok(s) if self.last_time_usec.is_some_and(|t| s.peer_time_usec <= t) => {
+                c.out_of_order += 1
+            }
+            // Before the clock's start (a sensor sample set it): out of order too.
+            Ok(s)
+                if self
+                    .time_base_usec
+                    .is_some_and(|base| s.peer_time_usec < base) =>
+            {
                 c.out_of_order += 1
             }
             Ok(mut s) => {

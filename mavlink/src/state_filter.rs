@@ -200,7 +200,8 @@ impl StateFilter {
     /// accelerometer).
     pub fn new(hil: &HilSpec, home: &Home, g: f64) -> StateFilter {
         let axes = match hil.state_filter {
-            StateFilterKind::None => None,
+            // The estimator is the bridge's own (`igc-hil`), on the sensors: nothing here.
+            StateFilterKind::None | StateFilterKind::Estimator => None,
             StateFilterKind::Kalman => {
                 let sp = hil
                     .filter_position_std_m
@@ -255,6 +256,7 @@ impl StateFilter {
         let kind = match hil.state_filter {
             StateFilterKind::None => "none",
             StateFilterKind::Kalman => "kalman",
+            StateFilterKind::Estimator => "estimator",
         };
         let Some(axes) = &self.axes else {
             return FilterReport {

@@ -65,14 +65,13 @@ fn columns(path: &Path, names: &[&str]) -> Vec<Vec<f64>> {
 }
 
 /// RotorPy's PX4 bridge as it ships (its constructor's arguments chosen, its
-/// `autopilot_controller` on) flies the set in lockstep for the scenario's duration: the link
-/// comes up, RotorPy's ids (pymavlink's 255/0) are first heard and named in `hil.json`, what
-/// the stack does not use (`HIL_SENSOR`) is counted by name, and the end of the link at the
-/// duration is a normal end (exit 0 on both sides). The positions the set flew on are
-/// RotorPy's true ones within `HIL_STATE_QUATERNION`'s quantisation (RotorPy's origin is
-/// `hil.home`). How it flies is measured and printed, not asserted: RotorPy's
-/// `HIL_STATE_QUATERNION` carries FLU body rates where MAVLink says FRD, so a stack that reads
-/// the message by the spec gets the pitch and yaw rates with the wrong sign (docs/src/hil.md).
+/// `autopilot_controller` on) flies the set in lockstep for the scenario's duration as it flies
+/// PX4: from its sensors, through the estimator (`hil.state_filter = "estimator"`: each
+/// `HIL_SENSOR` a step, its `HIL_STATE_QUATERNION` a pose). The link comes up, RotorPy's ids
+/// (pymavlink's 255/0) are first heard and named in `hil.json`, and the end of the link at the
+/// duration is a normal end (exit 0 on both sides). The estimate the set flew on is held to
+/// RotorPy's truth (position RMS <= 5 cm, attitude RMS <= 1 degree), and the true distance to the
+/// curve over 10-20 s to 5 cm.
 #[test]
 fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     let _one = serial();
@@ -117,58 +116,91 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     assert_eq!(hil["peer"]["ids"], "first_heard", "{hil}");
     assert_eq!(hil["time_base_usec"], 0, "RotorPy stamps from 0: {hil}");
     assert!(hil["interval_requests"].as_u64() >= Some(1), "{hil}");
-    let sensors = hil["unused_messages"]["HIL_SENSOR"].as_u64().unwrap_or(0);
-    assert!(sensors >= steps, "HIL_SENSOR counted by name: {hil}");
-    assert_eq!(hil["counters"]["sensor_samples"].as_u64(), Some(sensors));
+    // Every message RotorPy sends is used: HIL_SENSOR steps the estimator, HIL_STATE_QUATERNION
+    // corrects it.
+    let received = &hil["messages_received"];
+    assert!(received["HIL_SENSOR"].as_u64() >= Some(steps + 1), "{hil}");
+    assert_eq!(hil["unused_messages"], serde_json::json!({}), "{hil}");
+    let e = &hil["estimator"];
+    assert_eq!(e["imu_samples"].as_u64(), Some(steps + 1), "{hil}");
+    assert_eq!(e["imu_off_period"], 0, "one HIL_SENSOR a step: {hil}");
+    assert_eq!(e["unhealthy_steps"], 0, "{hil}");
+    let (fused, rejected) = (e["pose_fused"].as_u64(), e["pose_rejected"].as_u64());
+    assert!(fused >= Some(steps * 9 / 10), "{hil}");
     assert!(
         stderr.contains("peer system 255 component 0 (first heard)"),
         "{stderr}"
     );
 
-    // The set flew on RotorPy's positions: the log's against its truth, state for state
-    // (log_every = 2), within half a step of 1e-7 deg (0.56 cm north, 0.43 cm east at 40 deg)
-    // and of 1 mm up.
-    let logged = columns(&out.join("log.csv"), &["t", "px", "py", "pz", "dist"]);
-    let truth = columns(&out.join("truth.csv"), &["t", "x", "y", "z"]);
+    // The estimate the set flew on against RotorPy's truth, state for state (log_every = 2).
+    let names = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"];
+    let logged = columns(&out.join("log.csv"), &names);
+    let truth = columns(&out.join("truth.csv"), &names);
     // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 19.99 s.
     assert_eq!(logged.len(), 2000);
-    assert!(
-        logged.last().unwrap()[0] >= 19.99 - 1e-5,
-        "{:?}",
-        logged.last()
-    );
-    let mut worst = [0.0f64; 3];
+    let (mut sq_position, mut sq_angle, mut worst_position) = (0.0, 0.0, 0.0f64);
     for row in &logged {
         let k = (row[0] * 200.0).round() as usize;
         let true_row = &truth[k];
         assert!((true_row[0] - row[0]).abs() < 1e-5, "{row:?} {true_row:?}");
-        for a in 0..3 {
-            worst[a] = worst[a].max((row[1 + a] - true_row[1 + a]).abs());
-        }
+        let d2: f64 = (1..4).map(|a| (row[a] - true_row[a]).powi(2)).sum();
+        let dot: f64 = (4..8).map(|a| row[a] * true_row[a]).sum();
+        let angle = 2.0 * dot.abs().min(1.0).acos();
+        sq_position += d2;
+        sq_angle += angle * angle;
+        worst_position = worst_position.max(d2.sqrt());
     }
+    let n = logged.len() as f64;
+    let (rms_position, rms_angle_deg) =
+        ((sq_position / n).sqrt(), (sq_angle / n).sqrt().to_degrees());
+    // The true distance to the curve, from RotorPy's positions (x, y, z, t rows).
+    let points = out.join("truth-points.csv");
+    let rows: Vec<String> = truth
+        .iter()
+        .map(|r| format!("{},{},{},{}", r[1], r[2], r[3], r[0]))
+        .collect();
+    std::fs::write(&points, rows.join("\n") + "\n").unwrap();
+    let fields = Command::new(igc())
+        .args(["field", sc.to_str().unwrap(), "--points"])
+        .arg(&points)
+        .output()
+        .unwrap();
     assert!(
-        worst[0] <= 0.0044 && worst[1] <= 0.0057 && worst[2] <= 0.00051,
-        "{worst:?}"
+        fields.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fields.stderr)
     );
-
-    let max_d = |t0: f64| {
-        logged
-            .iter()
-            .filter(|r| r[0] >= t0)
-            .map(|r| r[4])
-            .fold(0.0, f64::max)
-    };
+    // x,y,z,t,Fx,Fy,Fz,dist,...
+    let true_dist = String::from_utf8(fields.stdout)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (v.len() >= 8 && v[3] >= 10.0).then(|| v[7])
+        })
+        .fold(0.0, f64::max);
     println!(
-        "rotorpy_px4: exit 0, {} states in {wall:.1} s wall (RotorPy {:.1} s); max |D| {:.3} m \
-         over the flight, {:.3} m over 10-20 s; altitude {:.2}..{:.2} m; response max {:.0} us; \
-         positions against RotorPy's truth within {worst:?} m",
+        "rotorpy_px4: exit 0, {} states in {wall:.1} s wall (RotorPy {:.1} s), on its sensors \
+         through the estimator ({} poses fused, {} rejected); the estimate against RotorPy's \
+         truth: position RMS {:.2} mm (worst {:.2} mm), attitude RMS {:.3} deg; true max |D| \
+         over 10-20 s {:.1} mm; altitude {:.2}..{:.2} m; response max {:.0} us",
         steps + 1,
         summary["wall_s"].as_f64().unwrap_or(f64::NAN),
-        max_d(0.0),
-        max_d(10.0),
+        fused.unwrap_or(0),
+        rejected.unwrap_or(0),
+        rms_position * 1e3,
+        worst_position * 1e3,
+        rms_angle_deg,
+        true_dist * 1e3,
         summary["z_min"].as_f64().unwrap_or(f64::NAN),
         summary["z_max"].as_f64().unwrap_or(f64::NAN),
         hil["response_max_us"].as_f64().unwrap_or(f64::NAN),
+    );
+    assert!(rms_position <= 0.05, "position RMS {rms_position} m");
+    assert!(rms_angle_deg <= 1.0, "attitude RMS {rms_angle_deg} deg");
+    assert!(
+        true_dist <= 0.05,
+        "true max |D| over 10-20 s: {true_dist} m"
     );
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -27,37 +27,11 @@ impl EstimatorNode {
     /// vehicle is placed) with its sensors' uncertainty.
     pub fn from_scenario(sc: &Scenario) -> Option<EstimatorNode> {
         let params = SensorParams::from_spec(sc.sensors.as_ref()?);
-        let dt = sc.rates.plant_dt();
-        let sensors = Sensors::new(&params, dt);
-        let g = sc.vehicle.g;
-        let filter_params = EstimatorParams::for_sensors(&params, g, sensors.imu_period());
-        let i = &sc.initial;
-        let [w, x, y, z] = i.orientation;
-        let o = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-        let initial = NominalState {
-            t: 0.0,
-            p: i.position.into(),
-            v: i.velocity.into(),
-            o,
-            accel_bias: Vector3::zeros(),
-            gyro_bias: Vector3::zeros(),
-        };
-        let position = params
-            .gnss
-            .map(|g| g.horizontal_sigma)
-            .or(params.mocap.map(|m| m.position_sigma))
-            .unwrap_or(1.0);
-        let sigma = InitialSigma {
-            position: position.max(1e-3),
-            velocity: 0.1,
-            tilt: 0.02,
-            yaw: 0.05,
-            accel_bias: params.imu.accel_bias_sigma.max(1e-3),
-            gyro_bias: params.imu.gyro_bias_sigma.max(1e-4),
-        };
+        let sensors = Sensors::new(&params, sc.rates.plant_dt());
+        let filter = filter_of(sc, sensors.imu_period())?;
         Some(EstimatorNode {
             sensors,
-            filter: Estimator::new(filter_params, initial, &sigma),
+            filter,
             g_plant: sc.plant.built().g,
         })
     }
@@ -117,6 +91,40 @@ impl EstimatorNode {
             ..out
         }
     }
+}
+
+/// The filter of `sc`'s `[sensors]` (`None` without), its IMU sampled every `imu_period` s,
+/// started at `[initial]` (where the vehicle is placed) with its sensors' uncertainty: the
+/// in-process estimator's, and the bridge's on a peer's sensors.
+pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
+    let params = SensorParams::from_spec(sc.sensors.as_ref()?);
+    let g = sc.vehicle.g;
+    let filter_params = EstimatorParams::for_sensors(&params, g, imu_period);
+    let i = &sc.initial;
+    let [w, x, y, z] = i.orientation;
+    let o = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let initial = NominalState {
+        t: 0.0,
+        p: i.position.into(),
+        v: i.velocity.into(),
+        o,
+        accel_bias: Vector3::zeros(),
+        gyro_bias: Vector3::zeros(),
+    };
+    let position = params
+        .gnss
+        .map(|g| g.horizontal_sigma)
+        .or(params.mocap.map(|m| m.position_sigma))
+        .unwrap_or(1.0);
+    let sigma = InitialSigma {
+        position: position.max(1e-3),
+        velocity: 0.1,
+        tilt: 0.02,
+        yaw: 0.05,
+        accel_bias: params.imu.accel_bias_sigma.max(1e-3),
+        gyro_bias: params.imu.gyro_bias_sigma.max(1e-4),
+    };
+    Some(Estimator::new(filter_params, initial, &sigma))
 }
 
 /// `truth` with the estimate's position, velocity and attitude, and the rates of `imu`'s gyro

@@ -15,7 +15,7 @@ mod inner;
 mod outer;
 mod plant;
 
-pub use estimator::EstimatorNode;
+pub use estimator::{filter_of as estimator_of, EstimatorNode};
 pub use guidance::GuidanceNode;
 pub use inlet::Inlet;
 pub use inner::InnerNode;

@@ -78,6 +78,7 @@ pub(super) fn check(sc: &ScenarioSpec) -> Result<Parts, Invalid> {
     flight(sc)?;
     deadlines(&sc.deadlines)?;
     hil(&sc.hil)?;
+    hil_estimator(sc)?;
     gcs(&sc.gcs)?;
     if let (ActuatorOutput::Px4Normalized, Some(r)) = (sc.hil.actuator_output, &sc.vehicle.rotors) {
         if r.force_min < 0.0 {
@@ -819,6 +820,27 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
                 format!("must be in [1e-9, {MAX_MAGNITUDE:e}] (m, m/s, m/s^2), got {v}"),
             ));
         }
+    }
+    Ok(())
+}
+
+/// `hil.state_filter = "estimator"` flies on the estimator: it needs `[sensors]` (what it
+/// believes of the peer's sensors) with a position source, the peer's state message as a
+/// motion-capture pose (`[sensors.mocap]`) or `HIL_GPS` (`[sensors.gnss]`).
+fn hil_estimator(sc: &ScenarioSpec) -> Result<(), Invalid> {
+    if sc.hil.state_filter != crate::spec::StateFilterKind::Estimator {
+        return Ok(());
+    }
+    let positioned = sc
+        .sensors
+        .as_ref()
+        .is_some_and(|s| s.mocap.is_some() || s.gnss.is_some());
+    if !positioned {
+        return Err(Invalid::new(
+            "hil.state_filter",
+            "\"estimator\" needs [sensors] with a position source: [sensors.mocap] (the peer's \
+             state message as a pose) or [sensors.gnss] (HIL_GPS)",
+        ));
     }
     Ok(())
 }

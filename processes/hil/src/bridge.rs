@@ -12,6 +12,7 @@
 //! connected), and the first state may take `hil.connect_timeout_s` more than the others.
 
 use crate::commander::Commander;
+use crate::estimator::HilEstimator;
 use crate::link::{Event, PeerLink};
 use crate::lost::LinkLost;
 use crate::report::Report;
@@ -54,6 +55,8 @@ pub struct Bridge {
     lost: Option<LinkLost>,
     /// `hil.state_filter` on the peer's positions and velocities.
     filter: StateFilter,
+    /// `hil.state_filter = "estimator"`: the states are its, on the peer's sensors.
+    estimator: Option<HilEstimator>,
     /// An end without a state to fail safe on (the link lost before the first).
     failure: Option<String>,
     report: Report,
@@ -84,6 +87,7 @@ impl Bridge {
             applied: AppliedWrench::default(),
             lost: None,
             filter: StateFilter::new(hs, &cx.sc.hil_home(), cx.sc.vehicle.g),
+            estimator: HilEstimator::from_scenario(&cx.sc),
             failure: None,
         })
     }
@@ -122,13 +126,17 @@ impl Bridge {
         })
     }
 
-    /// State `k` from the peer's `st`, with what the last command asked and the guard's code.
-    fn accept(&mut self, mut st: LinkState) -> StateMsg {
+    /// State `k` from the peer's `st` (or the estimator's, flagged when unhealthy), with what
+    /// the last command asked and the guard's code.
+    fn accept(&mut self, mut st: LinkState, estimated: Option<bool>) -> StateMsg {
         let received = Instant::now();
         if let Some((previous, _)) = &self.current {
             st.o = hil::nearest_sign(&st.o, &previous.o);
         }
-        let st = self.filter.apply(&st);
+        let st = match estimated {
+            Some(_) => st,
+            None => self.filter.apply(&st),
+        };
         if let (true, Some(sent)) = (self.lockstep, self.sent_at) {
             self.report.round_trip.add(received.duration_since(sent));
         }
@@ -140,7 +148,12 @@ impl Bridge {
             source_stamp_ns: 0,
         };
         let x = st.plant_state(self.applied.rotor_commands);
-        let state = StateMsg::new(header, &x, &self.applied, self.commands.state_code());
+        let unhealthy = match estimated {
+            Some(false) => igc::failsafe::ESTIMATOR_UNHEALTHY,
+            _ => 0,
+        };
+        let code = self.commands.state_code() | unhealthy;
+        let state = StateMsg::new(header, &x, &self.applied, code);
         self.current = Some((st, received));
         state
     }
@@ -206,16 +219,40 @@ impl Bridge {
 impl Source for Bridge {
     fn next_state(&mut self, cx: &mut Context) -> Res<Option<StateMsg>> {
         if self.lost.is_none() {
-            match self.receive(cx)? {
-                Some(Event::State(st)) => {
-                    let state = self.accept(st);
-                    self.k += 1;
-                    self.report.states_published += 1;
-                    return Ok(Some(state));
+            // The estimator's observations come between its steps, each fused at once.
+            let mut event = self.receive(cx)?;
+            while let Some(Event::Observation(_) | Event::Gnss(_)) = &event {
+                match (&event, self.estimator.as_mut()) {
+                    (Some(Event::Observation(st)), Some(e)) => e.observe(st),
+                    (Some(Event::Gnss(g)), Some(e)) => e.gnss(g),
+                    _ => {}
                 }
-                Some(Event::Closed(reason)) => self.lose(reason),
-                Some(Event::Failed(why)) => self.failure = Some(why),
-                None => return Ok(None),
+                event = self.receive(cx)?;
+            }
+            let stepped = match (event, self.estimator.as_mut()) {
+                (Some(Event::State(st)), _) => Some((st, None)),
+                (Some(Event::Imu(s)), Some(e)) => {
+                    let time_usec = (s.t * 1e6).round() as u64;
+                    let (st, healthy) = e.step(&s, time_usec);
+                    Some((st, Some(healthy)))
+                }
+                (Some(Event::Closed(reason)), _) => {
+                    self.lose(reason);
+                    None
+                }
+                (Some(Event::Failed(why)), _) => {
+                    self.failure = Some(why);
+                    None
+                }
+                (None, _) => return Ok(None),
+                // Estimator events without the estimator are never sent.
+                (Some(_), _) => None,
+            };
+            if let Some((st, estimated)) = stepped {
+                let state = self.accept(st, estimated);
+                self.k += 1;
+                self.report.states_published += 1;
+                return Ok(Some(state));
             }
         }
         let Some(lost) = self.lost.as_mut() else {
@@ -265,6 +302,7 @@ impl Source for Bridge {
         }
         let (hs, home) = (&cx.sc.hil, cx.sc.hil_home());
         self.report.state_filter = self.filter.report(hs, &home, self.dt);
+        self.report.estimator = self.estimator.as_ref().map(HilEstimator::report);
         self.report.actuator_output = hs.actuator_output;
         self.report.thrust_model_factor = hs.thrust_model_factor;
         self.report.write(totals, &cx.args.out)?;

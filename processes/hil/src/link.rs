@@ -12,7 +12,8 @@ use igc::scenario::HilSpec;
 use igc::scenario::PeerIds;
 use igc_mavlink::frame;
 use igc_mavlink::hil::{
-    self, Accepted, Counters, FilterConfig, Home, LinkDecoder, LinkState, MavMessage, PeerHeard,
+    self, Accepted, Counters, FilterConfig, GnssSample, Home, LinkDecoder, LinkState, MavMessage,
+    PeerHeard, SensorSample,
 };
 use igc_mavlink::link::LinkWrite;
 use igc_runtime::ipc::{self, process::PLANT, wake, Waker};
@@ -30,6 +31,13 @@ const READER_NODE: &str = "plant-link";
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
     State(LinkState),
+    /// With the estimator (`hil.state_filter = "estimator"`): a `HIL_SENSOR` with the gyro
+    /// and the accelerometer, the step the bridge publishes a state on.
+    Imu(SensorSample),
+    /// With the estimator: the peer's state message, an observation of the pose.
+    Observation(LinkState),
+    /// With the estimator: a `HIL_GPS` fix.
+    Gnss(GnssSample),
     /// The link ended (closed by the peer, a read error): why.
     Closed(String),
     /// The link could not be opened: why.
@@ -132,6 +140,7 @@ impl PeerLink {
                 0,
             )),
             interval_requests: 0,
+            estimating: estimating(hs),
         };
         let run = run.to_string();
         let reader = std::thread::spawn(move || reading.run(&run));
@@ -187,7 +196,13 @@ fn filter_of(hs: &HilSpec, home: Home) -> FilterConfig {
         peer_ids: hs.peer_ids,
         source: hs.state_source,
         home,
+        sensor_clock: estimating(hs),
     }
+}
+
+/// The bridge steps on the estimator, on the peer's sensors.
+fn estimating(hs: &HilSpec) -> bool {
+    hs.state_filter == igc::scenario::StateFilterKind::Estimator
 }
 
 /// The reader thread's side.
@@ -201,6 +216,8 @@ struct Reading {
     /// `MAV_CMD_SET_MESSAGE_INTERVAL` for the state message, sent until a state has come.
     request: MavMessage,
     interval_requests: u64,
+    /// The estimator's events (sensor steps, observations) in place of states.
+    estimating: bool,
 }
 
 impl Reading {
@@ -272,15 +289,26 @@ impl Reading {
         }
     }
 
-    /// Filters `bytes`; true when a state was passed on.
+    /// Filters `bytes`; true when a step (a state, or with the estimator an IMU sample) was
+    /// passed on.
     fn accept(&mut self, bytes: &[u8]) -> bool {
         let mut news = false;
-        // Sensor samples are parsed and counted; the set flies on states until it has an
-        // estimator to give them to.
         for a in self.decoder.push(bytes) {
-            if let Accepted::State(s) = a {
-                news |= self.events.send(Event::State(s)).is_ok();
+            let (event, step) = match (a, self.estimating) {
+                (Accepted::State(s), false) => (Event::State(s), true),
+                // Without the estimator sensor samples are parsed and counted only.
+                (_, false) | (Accepted::Heartbeat, true) => continue,
+                (Accepted::State(s), true) => (Event::Observation(s), false),
+                (Accepted::Gnss(g), true) => (Event::Gnss(g), false),
+                (Accepted::Sensor(s), true) if s.gyro_body.is_some() && s.accel_body.is_some() => {
+                    (Event::Imu(s), true)
+                }
+                (Accepted::Sensor(_), true) => continue,
+            };
+            if self.events.send(event).is_err() {
+                return news;
             }
+            news |= step;
         }
         news
     }

@@ -16,6 +16,7 @@
 
 mod bridge;
 mod commander;
+mod estimator;
 mod link;
 mod lost;
 mod report;

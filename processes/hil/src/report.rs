@@ -44,7 +44,8 @@ pub struct Report {
     /// Every message taken from the peer, by name.
     pub messages_received: BTreeMap<String, u64>,
     /// Of those, what the set does not use (all but the state message in use and
-    /// HEARTBEAT): counted, not an error. `HIL_SENSOR` and `HIL_GPS` are parsed into samples
+    /// HEARTBEAT, and `HIL_SENSOR` and `HIL_GPS` with the estimator): counted, not an error.
+    /// Without the estimator `HIL_SENSOR` and `HIL_GPS` are parsed into samples
     /// (`counters.sensor_samples`, `counters.gnss_samples`) but not flown on yet.
     pub unused_messages: BTreeMap<String, u64>,
     /// How the run ended, when not by a lost link or a failure.
@@ -56,6 +57,8 @@ pub struct Report {
     pub round_trip_mean_us: f64,
     pub round_trip_max_us: f64,
     pub link_lost: Option<LinkLoss>,
+    /// `hil.state_filter = "estimator"`: what the estimator on the peer's sensors did.
+    pub estimator: Option<crate::estimator::EstimatorReport>,
     /// Torque mode's `HIL_ACTUATOR_CONTROLS` convention and PX4's `THR_MDL_FAC`.
     pub actuator_output: ActuatorOutput,
     pub thrust_model_factor: f64,
@@ -111,7 +114,10 @@ impl Report {
         self.interval_requests = totals.interval_requests;
         self.peer = totals.peer;
         self.time_base_usec = totals.time_base_usec;
-        let used = [hil::state_message_name(self.state_source), "HEARTBEAT"];
+        let mut used = vec![hil::state_message_name(self.state_source), "HEARTBEAT"];
+        if self.estimator.is_some() {
+            used.extend(["HIL_SENSOR", "HIL_GPS"]);
+        }
         for (name, n) in &totals.messages {
             self.messages_received.insert(name.to_string(), *n);
             if !used.contains(name) {

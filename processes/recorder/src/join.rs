@@ -231,6 +231,10 @@ fn row_of(
     // failsafe over the step whose wrench the row shows.
     row.failsafe = x.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
     row.phase = s.phase;
+    // The `est_*` columns (with `[sensors]`): the state the set flew on. The set's states are
+    // the estimator's only over the bridge on a peer's sensors (hil.state_filter =
+    // "estimator"), and the truth is then the peer's own.
+    (row.est_p, row.est_v, row.est_q) = (x.p, x.v, x.q);
     Ok(row)
 }
 

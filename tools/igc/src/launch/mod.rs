@@ -17,7 +17,7 @@ mod set;
 mod spawn;
 mod supervise;
 
-use igc::scenario::Scenario;
+use igc::scenario::{Scenario, StateFilterKind};
 use igc_mavlink::signing;
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{self, process, wake, Res};
@@ -203,10 +203,14 @@ fn left_behind(run: &str) -> Res<Option<String>> {
 /// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
 fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     let mut sc = Scenario::from_str_at(text, &a.scenario)?;
-    if sc.sensors.is_some() {
+    // Over the bridge with `hil.state_filter = "estimator"`, `[sensors]` are the peer's.
+    let on_peer_sensors =
+        a.plant == PlantKind::Hil && sc.hil.state_filter == StateFilterKind::Estimator;
+    if sc.sensors.is_some() && !on_peer_sensors {
         return Err(format!(
-            "{}: [sensors]: the process set does not run the estimator yet (it would fly the \
-             truth, not the sensors): fly it with `igc sim`",
+            "{}: [sensors]: the set's own plant does not run the estimator yet (it would fly \
+             the truth, not the sensors): fly it with `igc sim`, or over the bridge (`--plant \
+             hil`) on a peer's sensors with hil.state_filter = \"estimator\"",
             a.scenario.display()
         )
         .into());
