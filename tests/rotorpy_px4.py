@@ -23,7 +23,7 @@ the rotors stopped when none came.
 Prints `rotorpy_px4: starting` (flushed) before it constructs the vehicle (the constructor
 binds the port), then at exit one line `rotorpy_px4: summary {...}` (JSON: steps, the last
 time, wall time, the lowest and highest altitude, the final position, how the run ended) and,
-with --truth FILE, the true state at every step as CSV (t, x, y, z in ENU m). Exit 0 when every
+with --truth FILE, the true state at every step as CSV (t, px, py, pz in ENU m; qw, qx, qy, qz FLU body to ENU). Exit 0 when every
 step ran (or the bridge ended the link at or after the duration), 1 otherwise, 2 on bad
 arguments.
 """

@@ -995,6 +995,19 @@ position = [20.0, -10.0, 5.0]
             "force_linear",
         );
         assert_eq!(e.key.as_deref(), Some("hil.actuator_output"), "{e}");
+        // The estimator on a peer's sensors needs [sensors] with a position source.
+        let estimator = format!("{GOOD}\n[hil]\nstate_filter = \"estimator\"\n");
+        let e = parse(&estimator).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("hil.state_filter"), "{e}");
+        assert!(e.to_string().contains("[sensors.mocap]"), "{e}");
+        let imu_only = format!("{estimator}\n[sensors]\n[sensors.imu]\npreset = \"ideal\"\n");
+        let e = parse(&imu_only).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("sensors"), "a position source: {e}");
+        let posed = format!("{imu_only}\n[sensors.mocap]\npreset = \"vicon\"\n");
+        assert_eq!(
+            parse(&posed).unwrap().hil.state_filter,
+            StateFilterKind::Estimator
+        );
     }
 
     #[test]

@@ -824,22 +824,16 @@ fn hil(hil: &HilSpec) -> Result<(), Invalid> {
     Ok(())
 }
 
-/// `hil.state_filter = "estimator"` flies on the estimator: it needs `[sensors]` (what it
-/// believes of the peer's sensors) with a position source, the peer's state message as a
-/// motion-capture pose (`[sensors.mocap]`) or `HIL_GPS` (`[sensors.gnss]`).
+/// `hil.state_filter = "estimator"` flies on the estimator: it needs `[sensors]`, what it
+/// believes of the peer's sensors (whose own rule asks for a position source).
 fn hil_estimator(sc: &ScenarioSpec) -> Result<(), Invalid> {
-    if sc.hil.state_filter != crate::spec::StateFilterKind::Estimator {
-        return Ok(());
-    }
-    let positioned = sc
-        .sensors
-        .as_ref()
-        .is_some_and(|s| s.mocap.is_some() || s.gnss.is_some());
-    if !positioned {
+    let estimator = sc.hil.state_filter == crate::spec::StateFilterKind::Estimator;
+    if estimator && sc.sensors.is_none() {
         return Err(Invalid::new(
             "hil.state_filter",
-            "\"estimator\" needs [sensors] with a position source: [sensors.mocap] (the peer's \
-             state message as a pose) or [sensors.gnss] (HIL_GPS)",
+            "\"estimator\" needs [sensors]: what it believes of the peer's sensors, with a \
+             position source, [sensors.mocap] (the peer's state message as a pose) or \
+             [sensors.gnss] (HIL_GPS)",
         ));
     }
     Ok(())
