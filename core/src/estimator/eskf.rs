@@ -146,6 +146,19 @@ impl Filter {
         if !nis.is_finite() || nis > CHI2_GATE[M - 1] {
             return Verdict::Rejected(nis);
         }
+        self.correct(y, h, r, &ph_t, &s_inv);
+        Verdict::Fused(nis)
+    }
+
+    /// The Kalman correction of innovation `y` (gain `P H^T S^-1`).
+    fn correct<const M: usize>(
+        &mut self,
+        y: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        ph_t: &SMatrix<f64, N, M>,
+        s_inv: &SMatrix<f64, M, M>,
+    ) {
         let k = ph_t * s_inv;
         let dx = k * y;
         // Joseph form: stays symmetric positive definite in floating point.
@@ -153,7 +166,6 @@ impl Filter {
         let cov = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
         self.cov = (cov + cov.transpose()) * 0.5;
         self.inject(&dx);
-        Verdict::Fused(nis)
     }
 
     /// Adds an error estimate to the nominal state (the error resets to zero; the covariance

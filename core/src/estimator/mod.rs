@@ -118,6 +118,10 @@ pub struct EstimatorParams {
     pub baro_sigma: Option<f64>,
     /// Magnetometer (1-sigma gauss, world field gauss), when fitted.
     pub mag: Option<(f64, Vector3<f64>)>,
+    /// Height of the ground (world z, m), when known: the estimate is never below it, and
+    /// there it does not sink (a simulator's ground stops the vehicle without the impact in
+    /// its accelerometer; a real IMU sees the impact, and the constraint then does nothing).
+    pub ground: Option<f64>,
 }
 
 impl EstimatorParams {
@@ -138,6 +142,7 @@ impl EstimatorParams {
             mocap: sensors.mocap,
             baro_sigma: sensors.baro.map(|b| b.sigma),
             mag: sensors.mag.map(|m| (m.sigma, m.field_world)),
+            ground: None,
         }
     }
 }
@@ -221,6 +226,9 @@ enum Obs {
     Altitude(f64, f64),
     /// The field in the body frame, its 1-sigma and the world field, gauss.
     Field(Vector3<f64>, f64, Vector3<f64>),
+    /// Not below the ground at this height (world z, m), and not sinking there: a constraint,
+    /// never gated.
+    Ground(f64),
 }
 
 impl Obs {
@@ -249,6 +257,13 @@ impl Obs {
                 h[(0, eskf::P + 2)] = 1.0;
                 let r = SMatrix::<f64, 1, 1>::new(sigma * sigma);
                 f.update(&Vector1::new(z - f.x.p.z), &h, &r)
+            }
+            // A reset of the height and the sinking only: a Kalman update would put the stop
+            // the accelerometer missed into its bias.
+            Obs::Ground(z) => {
+                f.x.p.z = f.x.p.z.max(z);
+                f.x.v.z = f.x.v.z.max(0.0);
+                Verdict::Fused(0.0)
             }
             Obs::Field(field_body, sigma, field_world) => {
                 let predicted = f.x.o.inverse_transform_vector(&field_world);
@@ -280,6 +295,8 @@ pub struct Estimator {
     fused_now: Vec<Obs>,
     last_gyro: Vector3<f64>,
     counts: [SourceCount; 7],
+    /// Steps the estimate was below the ground and held on it.
+    ground_holds: u64,
 }
 
 impl Estimator {
@@ -305,6 +322,7 @@ impl Estimator {
             fused_now: Vec::new(),
             last_gyro: Vector3::zeros(),
             counts: [SourceCount::default(); 7],
+            ground_holds: 0,
         }
     }
 
@@ -368,6 +386,26 @@ impl Estimator {
         while self.history.len() > keep {
             self.history.pop_front();
         }
+        self.hold_above_ground();
+    }
+
+    /// Below the ground (`params.ground`): back onto it, its sinking stopped (kept with the
+    /// step's measurements, so a late one fused in the past meets it again).
+    fn hold_above_ground(&mut self) {
+        let Some(ground) = self.params.ground else {
+            return;
+        };
+        if self.filter.x.p.z < ground {
+            let obs = Obs::Ground(ground);
+            obs.fuse(&mut self.filter);
+            self.fused_now.push(obs);
+            self.ground_holds += 1;
+        }
+    }
+
+    /// How many times the estimate was held on the ground ([`EstimatorParams::ground`]).
+    pub fn ground_holds(&self) -> u64 {
+        self.ground_holds
     }
 
     fn record_and_propagate(&mut self, imu: &ImuSample, fused: Vec<Obs>) {

@@ -136,3 +136,55 @@ fn a_source_rejected_too_long_is_unhealthy_then_reset() {
     assert!((e.nominal().p.x - 80.0).abs() < 1.0);
     assert!(e.health().healthy());
 }
+
+/// Sinking at 0.5 m/s onto a known ground that stops the vehicle without the impact in its
+/// accelerometer (as a simulator's clamped ground does): the estimate stops there instead of
+/// sinking through it, and the fixes that say so are fused, not rejected. Without the ground
+/// known, it sinks and the fixes are rejected.
+#[test]
+fn a_vehicle_stopped_by_the_ground_rests_on_it_in_the_estimate() {
+    let fly = |ground: Option<f64>| {
+        let p = EstimatorParams {
+            ground,
+            ..params(GnssParams::ZED_F9P_RTK)
+        };
+        let sinking = Nominal {
+            p: Vector3::new(0.0, 0.0, 0.05),
+            v: Vector3::new(0.0, 0.0, -0.5),
+            ..at_rest()
+        };
+        let confident = InitialSigma {
+            position: 0.01,
+            velocity: 0.01,
+            ..SIGMA
+        };
+        let mut e = Estimator::new(p, sinking, &confident);
+        // Confident in its sinking, which the fixes agree with until the ground stops it at
+        // 0.1 s.
+        let mut rejected = 0;
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            let z = if t < 0.1 { 0.05 - 0.5 * t } else { 0.0 };
+            if k % 100 == 0 {
+                let v = if t < 0.1 { -0.5 } else { 0.0 };
+                let fix = GnssSample {
+                    t,
+                    p: Vector3::new(0.0, 0.0, z),
+                    v: Vector3::new(0.0, 0.0, v),
+                };
+                let (pos, _) = e.fuse_gnss(&fix);
+                rejected += usize::from(!pos.fused());
+            }
+            e.predict(&rest_imu(t));
+        }
+        (e.nominal().p.z, e.nominal().v.z, rejected, e.ground_holds())
+    };
+    let (z, vz, rejected, holds) = fly(Some(0.0));
+    assert!(z.abs() < 0.01 && vz.abs() < 0.01, "z {z}, vz {vz}");
+    assert_eq!(rejected, 0);
+    assert!(holds > 0);
+    let (z_free, _, rejected_free, holds_free) = fly(None);
+    eprintln!("held: z {z} m, vz {vz} m/s; free: z {z_free} m, {rejected_free} fixes rejected");
+    assert!(z_free < -0.1, "without the ground it sinks: {z_free}");
+    assert!(rejected_free > 0 && holds_free == 0);
+}

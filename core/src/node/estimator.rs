@@ -99,7 +99,10 @@ impl EstimatorNode {
 pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
     let params = SensorParams::from_spec(sc.sensors.as_ref()?);
     let g = sc.vehicle.g;
-    let filter_params = EstimatorParams::for_sensors(&params, g, imu_period);
+    let filter_params = EstimatorParams {
+        ground: sc.plant.ground_m,
+        ..EstimatorParams::for_sensors(&params, g, imu_period)
+    };
     let i = &sc.initial;
     let [w, x, y, z] = i.orientation;
     let o = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
