@@ -46,7 +46,7 @@ pub struct Report {
     /// Of those, what the set does not use (all but the state message in use and
     /// HEARTBEAT, and `HIL_SENSOR` and `HIL_GPS` with the estimator): counted, not an error.
     /// Without the estimator `HIL_SENSOR` and `HIL_GPS` are parsed into samples
-    /// (`counters.sensor_samples`, `counters.gnss_samples`) but not flown on yet.
+    /// (`counters.sensor_samples`, `counters.gnss_samples`) and not flown on.
     pub unused_messages: BTreeMap<String, u64>,
     /// How the run ended, when not by a lost link or a failure.
     pub end: Option<String>,
