@@ -245,14 +245,16 @@ impl Exporter {
         self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
 
-    /// Ends the thread: with `stop`, after the last samples and the stop key are put.
-    pub fn finish(mut self, stop: bool) -> Res<()> {
+    /// Ends the thread: with `stop`, after the last samples and the stop key are put. The
+    /// newest state taken then, (seq, t): the last ones may have come after the gateway last
+    /// looked.
+    pub fn finish(mut self, stop: bool) -> Res<Option<(u64, f64)>> {
         self.finish
             .store(if stop { END_WITH_STOP } else { END }, Ordering::Release);
         match self.thread.take().map(JoinHandle::join) {
             Some(Ok(Err(e))) => Err(e.into()),
             Some(Err(_)) => Err("the gateway's export thread panicked".into()),
-            _ => Ok(()),
+            _ => Ok(self.newest.get()),
         }
     }
 }

@@ -394,9 +394,14 @@ fn run(cx: &mut Context, args: &Args, opened: Opened) -> Res<()> {
         looked: false,
     };
     let result = run_observer(cx, &mut gateway).map(|end| gateway.end(end));
-    let (stats, newest) = (std::mem::take(&mut gateway.stats), gateway.newest);
+    let (stats, seen) = (std::mem::take(&mut gateway.stats), gateway.newest);
     let link = gateway.link.take();
-    let end = close(result, exporter, &importer, session, (subscribers, link))?;
+    let (end, exported) = close(result, exporter, &importer, session, (subscribers, link))?;
+    // How far the run got: the newest state either way, the last exported ones included.
+    let newest = [seen, exported, importer.newest()]
+        .into_iter()
+        .flatten()
+        .max_by_key(|(seq, _)| *seq);
     if end == GatewayEnd::StoppedThere {
         let other = args.part.map_or("other", |p| p.other().name());
         igc::say!("zenoh: the {other} part ended the run");
@@ -425,7 +430,7 @@ fn close(
     importer: &Importer,
     session: zenoh::Session,
     ports: (Vec<zenoh::pubsub::Subscriber<()>>, Option<link::Link>),
-) -> Res<GatewayEnd> {
+) -> Res<(GatewayEnd, Option<(u64, f64)>)> {
     // Ending the run here (the launcher's STOP): the other part learns it after every sample
     // sent before. A gateway that is terminated (its launcher gone) carries no end: the other
     // part sees the link lost, and fails safe.
@@ -437,8 +442,7 @@ fn close(
     drop(ports);
     let _ = session.close().wait();
     let end = result?;
-    exported?;
-    Ok(end)
+    Ok((end, exported?))
 }
 
 /// The gateway on the observer driver: it looks at the link at every wake-up and every
