@@ -67,8 +67,12 @@ def main():
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--integrator", default="RK45")
     ap.add_argument("--truth")
+    ap.add_argument("--seed", type=int, default=1, help="numpy's seed: RotorPy's IMU noise (default 1)")
     args = ap.parse_args()
     plant_hz, duration, position = load(args.scenario)
+    # RotorPy draws its IMU noise from numpy's global generator: seeded, a lockstep flight is
+    # the same flight every time.
+    np.random.seed(args.seed)
 
     from rotorpy.vehicles.px4_multirotor import PX4Multirotor
     from rotorpy.vehicles.px4_sihsim_quadx_params import quad_params

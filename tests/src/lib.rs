@@ -455,3 +455,28 @@ impl Drop for Helper {
         self.stop();
     }
 }
+
+/// The largest distance to `scenario`'s curve (`igc field --points`) of the `x,y,z,t` rows of
+/// `points` (a peer's true positions) with `t0 <= t < t1`, m.
+pub fn max_true_dist(scenario: &Path, points: &Path, t0: f64, t1: f64) -> f64 {
+    let fields = Command::new(igc())
+        .args(["field", &scenario.display().to_string(), "--points"])
+        .arg(points)
+        .output()
+        .unwrap();
+    assert!(
+        fields.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fields.stderr)
+    );
+    // x,y,z,t,Fx,Fy,Fz,dist,...
+    String::from_utf8(fields.stdout)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            let inside = v.len() >= 8 && v[3] >= t0 - 1e-9 && v[3] < t1 - 1e-9;
+            inside.then(|| v[7])
+        })
+        .fold(0.0, f64::max)
+}

@@ -255,25 +255,7 @@ fn quantised_flight_figures(out: &Path, sc: &Path, t0: f64, t1: f64) -> (f64, f6
         .filter(|r| in_window(r[0]))
         .map(|r| r[dist])
         .fold(0.0, f64::max);
-    let fields = Command::new(igc())
-        .args(["field", sc.to_str().unwrap(), "--points"])
-        .arg(out.join("truth.csv"))
-        .output()
-        .unwrap();
-    assert!(
-        fields.status.success(),
-        "{}",
-        String::from_utf8_lossy(&fields.stderr)
-    );
-    // x,y,z,t,Fx,Fy,Fz,dist,...
-    let truth = String::from_utf8(fields.stdout)
-        .unwrap()
-        .lines()
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
-            (v.len() >= 8 && in_window(v[3])).then(|| v[7])
-        })
-        .fold(0.0, f64::max);
+    let truth = max_true_dist(sc, &out.join("truth.csv"), t0, t1);
     let mut worst_std: f64 = 0.0;
     let mut rotor = 1;
     while let Some(c) = h.iter().position(|x| *x == format!("f{rotor}")) {

@@ -160,25 +160,7 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
         .map(|r| format!("{},{},{},{}", r[1], r[2], r[3], r[0]))
         .collect();
     std::fs::write(&points, rows.join("\n") + "\n").unwrap();
-    let fields = Command::new(igc())
-        .args(["field", sc.to_str().unwrap(), "--points"])
-        .arg(&points)
-        .output()
-        .unwrap();
-    assert!(
-        fields.status.success(),
-        "{}",
-        String::from_utf8_lossy(&fields.stderr)
-    );
-    // x,y,z,t,Fx,Fy,Fz,dist,...
-    let true_dist = String::from_utf8(fields.stdout)
-        .unwrap()
-        .lines()
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
-            (v.len() >= 8 && v[3] >= 10.0).then(|| v[7])
-        })
-        .fold(0.0, f64::max);
+    let true_dist = max_true_dist(&sc, &points, 10.0, f64::INFINITY);
     println!(
         "rotorpy_px4: exit 0, {} states in {wall:.1} s wall (RotorPy {:.1} s), on its sensors \
          through the estimator ({} poses fused, {} rejected); the estimate against RotorPy's \

@@ -378,6 +378,18 @@ impl Estimator {
         }
     }
 
+    /// One step of the loops: the estimate now, with the rates of `imu`'s gyro less the bias
+    /// when a sample came (else the last one's), then the sample propagates the estimate one
+    /// period.
+    pub fn step(&mut self, imu: Option<&ImuSample>) -> Estimate {
+        let mut e = self.estimate();
+        if let Some(s) = imu {
+            e.omega_body = s.gyro_body - self.filter.x.gyro_bias;
+            self.predict(s);
+        }
+        e
+    }
+
     /// Propagates the estimate over one IMU period with `imu`.
     pub fn predict(&mut self, imu: &ImuSample) {
         let fused = std::mem::take(&mut self.fused_now);

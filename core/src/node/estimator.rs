@@ -10,7 +10,7 @@ use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, Nomin
 use crate::failsafe::ESTIMATOR_UNHEALTHY;
 use crate::msg::StateMsg;
 use crate::scenario::Scenario;
-use crate::sensors::{ImuSample, SensorParams, Sensors, Truth};
+use crate::sensors::{SensorParams, Sensors, Truth};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// The sensors and the filter of one vehicle.
@@ -76,11 +76,7 @@ impl EstimatorNode {
         if let Some(s) = &r.mag {
             f.fuse_mag(s);
         }
-        let estimate = f.estimate();
-        let out = fed_state(truth, &estimate, r.imu.as_ref(), f.nominal().gyro_bias);
-        if let Some(imu) = &r.imu {
-            f.predict(imu);
-        }
+        let out = fed_state(truth, &f.step(r.imu.as_ref()));
         let code = if f.health().healthy() {
             0
         } else {
@@ -130,21 +126,14 @@ pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
     Some(Estimator::new(filter_params, initial, &sigma))
 }
 
-/// `truth` with the estimate's position, velocity and attitude, and the rates of `imu`'s gyro
-/// less `gyro_bias` (the estimate's own without a new sample).
-fn fed_state(
-    truth: &StateMsg,
-    e: &Estimate,
-    imu: Option<&ImuSample>,
-    gyro_bias: Vector3<f64>,
-) -> StateMsg {
-    let omega_body = imu.map_or(e.omega_body, |s| s.gyro_body - gyro_bias);
+/// `truth` with the estimate's position, velocity, attitude and rates.
+fn fed_state(truth: &StateMsg, e: &Estimate) -> StateMsg {
     let q = e.o.quaternion();
     StateMsg {
         p: e.p.into(),
         v: e.v.into(),
         q: [q.w, q.i, q.j, q.k],
-        omega_world: e.o.transform_vector(&omega_body).into(),
+        omega_world: e.o.transform_vector(&e.omega_body).into(),
         ..*truth
     }
 }

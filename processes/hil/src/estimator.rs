@@ -7,7 +7,7 @@
 //! in-process estimator's (`igc::node::estimator_of`), so `[sensors]` says what it believes of
 //! the peer's sensors.
 
-use igc::estimator::Estimator;
+use igc::estimator::{Estimator, Source};
 use igc::scenario::Scenario;
 use igc::sensors::{GnssSample, ImuSample, PoseSample, SensorParams};
 use igc_mavlink::hil::{self, LinkState, SensorSample};
@@ -32,10 +32,10 @@ pub struct EstimatorReport {
     /// `HIL_SENSOR`s whose stamp was not one step after the last (the filter still steps
     /// one period: a peer's IMU comes once per plant step).
     pub imu_off_period: u64,
-    /// State messages fused as a pose, and rejected by the gate.
+    /// State messages fused as a pose, and rejected by the gate (the filter's counts).
     pub pose_fused: u64,
     pub pose_rejected: u64,
-    /// `HIL_GPS` fixes fused (position and velocity each), rejected, and without a 3D fix.
+    /// `HIL_GPS` positions fused and rejected (the filter's counts), and fixes without 3D.
     pub gnss_fused: u64,
     pub gnss_rejected: u64,
     pub gnss_no_fix: u64,
@@ -79,10 +79,7 @@ impl HilEstimator {
             p: st.p,
             o: st.o,
         };
-        match self.filter.fuse_mocap(&pose).fused() {
-            true => self.report.pose_fused += 1,
-            false => self.report.pose_rejected += 1,
-        }
+        self.filter.fuse_mocap(&pose);
     }
 
     /// A `HIL_GPS` fix (a 3D fix or better), measured `delay_s` before its stamp.
@@ -99,11 +96,7 @@ impl HilEstimator {
             p: g.position_world,
             v: g.velocity_world,
         };
-        let (p, v) = self.filter.fuse_gnss(&fix);
-        match p.fused() && v.fused() {
-            true => self.report.gnss_fused += 1,
-            false => self.report.gnss_rejected += 1,
-        }
+        self.filter.fuse_gnss(&fix);
     }
 
     /// The step of `HIL_SENSOR` `s` (gyro and accelerometer present): the state to publish
@@ -114,29 +107,27 @@ impl HilEstimator {
             unreachable!("the link passes IMU samples only");
         };
         let period = self.filter.params().imu_period;
-        let e = self.filter.estimate();
-        if self.report.imu_samples > 0 && (s.t - e.t).abs() > 0.5 * period {
+        if self.report.imu_samples > 0 && (s.t - self.filter.nominal().t).abs() > 0.5 * period {
             self.report.imu_off_period += 1;
         }
-        let omega_body = gyro - self.filter.nominal().gyro_bias;
+        let healthy = self.filter.health().healthy();
+        let e = self.filter.step(Some(&ImuSample {
+            t: s.t,
+            gyro_body: gyro,
+            accel_body: accel,
+        }));
         let state = LinkState {
             time_usec,
             peer_time_usec: s.peer_time_usec,
             p: e.p,
             v: e.v,
             o: e.o,
-            omega_world: e.o.transform_vector(&omega_body),
+            omega_world: e.o.transform_vector(&e.omega_body),
             specific_force_body: Some(accel),
         };
-        let healthy = self.filter.health().healthy();
         if !healthy {
             self.report.unhealthy_steps += 1;
         }
-        self.filter.predict(&ImuSample {
-            t: s.t,
-            gyro_body: gyro,
-            accel_body: accel,
-        });
         self.report.imu_samples += 1;
         (state, healthy)
     }
@@ -146,7 +137,15 @@ impl HilEstimator {
         let [p, v, a] = self.filter.sigmas();
         let x = self.filter.nominal();
         let arr = |v: Vector3<f64>| [v.x, v.y, v.z];
+        let (pose, gnss) = (
+            self.filter.count(Source::Mocap),
+            self.filter.count(Source::GnssPosition),
+        );
         EstimatorReport {
+            pose_fused: pose.fused,
+            pose_rejected: pose.rejected,
+            gnss_fused: gnss.fused,
+            gnss_rejected: gnss.rejected,
             final_sigma_position_m: arr(p),
             final_sigma_velocity_m_s: arr(v),
             final_sigma_attitude_deg: arr(a.map(f64::to_degrees)),
