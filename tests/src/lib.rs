@@ -216,12 +216,13 @@ impl Launch {
     }
 
     /// Waits for the launcher to exit, within `timeout` (panics past it, with its stderr), and
-    /// returns its exit code (-1 when a signal ended it).
+    /// returns its exit code, 128 + the signal when a signal ended it (as a shell reports it).
     pub fn wait(&mut self, timeout: Duration) -> i32 {
+        use std::os::unix::process::ExitStatusExt;
         let t = Instant::now();
         loop {
             if let Some(s) = self.child.try_wait().unwrap() {
-                return s.code().unwrap_or(-1);
+                return s.code().unwrap_or_else(|| 128 + s.signal().unwrap_or(0));
             }
             assert!(
                 t.elapsed() < timeout,

@@ -623,7 +623,13 @@ fn ctrl_c_at_random_moments_of_a_lockstep_run_is_an_interrupt_every_time() {
         if code != 130 {
             wrong.push(format!("exit code {code}"));
         }
-        if !text.contains("launch: interrupted") {
+        // A Ctrl-C before the launcher's handler is installed (its first milliseconds) ends it
+        // by the signal's default action, with nothing started: the shell's 130 and no words.
+        let started_nothing = launch.all_children().is_empty() && text.trim().is_empty();
+        if started_nothing && after > Duration::from_millis(100) {
+            wrong.push("nothing started and nothing said after 100 ms".to_string());
+        }
+        if !text.contains("launch: interrupted") && !started_nothing {
             wrong.push("no `launch: interrupted`".to_string());
         }
         for bad in ["FAILED", "panicked", "left behind"] {

@@ -95,6 +95,9 @@ pub const GCS: &str = "gcs";
 /// Runs the set; the launcher's exit code (0, 1 on a failure, 128 + the signal when
 /// interrupted).
 pub fn run(a: LaunchArgs) -> Res<i32> {
+    // First: a Ctrl-C from here on stops the set (or what of it exists) and says so. Before this
+    // line the default action ends the launcher, which has started nothing yet.
+    let interrupt = Interrupt::install()?;
     check::arguments(&a)?;
     ipc::init_logging();
     // Read once: the copy every process reads is these bytes, whatever happens to the file.
@@ -105,7 +108,6 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
-    let interrupt = Interrupt::install()?;
     let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a))?;
     // Only once the run id is this launch's: a refused launch removes nothing.
     if a.joins() {
