@@ -1109,6 +1109,26 @@ pub struct SensorsSpec {
     /// `[sensors.mag]`: magnetometer.
     #[serde(default)]
     pub mag: Option<MagSpec>,
+    /// `[sensors.estimator]`: what the estimator believes where it is tuned apart from the
+    /// datasheets (PX4's `EKF2_ACC_NOISE`, `EKF2_GYR_NOISE`, `EKF2_EVP_NOISE`). Absent: it believes
+    /// them.
+    #[serde(default)]
+    pub estimator: Option<EstimatorTuningSpec>,
+}
+
+/// `[sensors.estimator]`: the filter's own noise figures, which the simulated sensors do not
+/// take. A filter flown on a simulator's IMU sampled at its step (RotorPy's 200 Hz,
+/// held between samples) must believe more noise than the part's datasheet, as PX4's EKF2 does
+/// by default (0.35 m/s^2 and 0.015 rad/s per sample).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorTuningSpec {
+    /// Accelerometer white noise density believed, m/s^2/sqrt(Hz).
+    pub accel_noise_density: Option<f64>,
+    /// Gyro white noise density believed, rad/s/sqrt(Hz).
+    pub gyro_noise_density: Option<f64>,
+    /// Motion-capture position 1-sigma believed per axis, m (PX4's `EKF2_EVP_NOISE`).
+    pub mocap_position_sigma: Option<f64>,
 }
 
 /// `sensors.imu.preset`.

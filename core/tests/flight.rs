@@ -7,6 +7,7 @@ use igc::flight::Phase;
 use igc::log::{Layout, LogRow};
 use igc::scenario::Scenario;
 use igc::sim::Simulation;
+use igc::spec::FlightStart;
 use std::path::Path;
 
 const GROUND: &str = "paper-simulink-quad-x-ground";
@@ -133,6 +134,81 @@ fn from_every_heading_it_takes_off_reaches_the_curve_lands_and_disarms() {
         );
         // Disarmed: the motors idle (the rotors at their lower limit).
         assert!(last.u_t < 0.25 * 0.7 * 9.81, "thrust {} N", last.u_t);
+    }
+}
+
+/// The shipped scenarios that declare a ground start (`flight.start = "ground"`).
+fn shipped_ground_scenarios() -> Vec<(String, Scenario)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let sc = Scenario::from_file(&path).unwrap();
+        if sc
+            .flight
+            .as_ref()
+            .is_some_and(|f| f.start == FlightStart::Ground)
+        {
+            let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+            found.push((name, sc));
+        }
+    }
+    found.sort_by(|a, b| a.0.cmp(&b.0));
+    found
+}
+
+/// `sc` started at heading `yaw_deg` about its initial orientation (psi_d 0 for the shipped
+/// ones).
+fn turned(sc: &Scenario, yaw_deg: f64) -> Scenario {
+    let mut sc = sc.clone();
+    let half = yaw_deg.to_radians() / 2.0;
+    sc.initial.orientation = [half.cos(), 0.0, 0.0, half.sin()];
+    sc
+}
+
+#[test]
+fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands() {
+    let shipped = shipped_ground_scenarios();
+    let names: Vec<&str> = shipped.iter().map(|s| s.0.as_str()).collect();
+    assert!(names.contains(&GROUND), "{names:?}");
+    assert!(names.contains(&"rotorpy-px4-quad-x"), "{names:?}");
+    for (name, base) in &shipped {
+        let ground_m = base.plant.ground_m.unwrap();
+        for yaw_deg in [0.0, 90.0, 180.0, 270.0] {
+            let f = fly(&turned(base, yaw_deg));
+            let case = format!("{name} from {yaw_deg} deg");
+            let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
+            assert_eq!(
+                order,
+                [
+                    Phase::Disarmed,
+                    Phase::Armed,
+                    Phase::Takeoff,
+                    Phase::Mission,
+                    Phase::Land,
+                    Phase::Landed
+                ],
+                "{case}"
+            );
+            // On the curve over the last 10 s of the mission (measured: 0.45 mm for the paper's
+            // curve, 2.6-3.8 mm for RotorPy's on its sensors through the estimator).
+            let land = entered(&f, Phase::Land);
+            let max_d = f
+                .rows
+                .iter()
+                .filter(|r| r.t >= land - 10.0 && r.t < land)
+                .map(|r| r.dist)
+                .fold(0.0, f64::max);
+            assert!(max_d < 0.01, "{case}: max |D| {max_d} m over the last 10 s");
+            let last = f.rows.last().unwrap();
+            assert_eq!(last.phase, Phase::Landed.code(), "{case}");
+            assert_eq!(last.p[2], ground_m, "{case}: on the ground at the end");
+            assert!(last.speed < 1e-9, "{case}: moving at {} m/s", last.speed);
+            assert!(f.rows.iter().all(|r| r.failsafe == 0), "{case}: a failsafe");
+        }
     }
 }
 

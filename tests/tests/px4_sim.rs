@@ -8,6 +8,7 @@
 //! Every process the test starts (the launcher, the driver) is stopped by it by pid, also when
 //! it fails (the guards' `Drop`).
 
+use igc::flight::Phase;
 use igc_integration_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -65,15 +66,16 @@ fn columns(path: &Path, names: &[&str]) -> Vec<Vec<f64>> {
 }
 
 /// RotorPy's PX4 bridge as it ships (its constructor's arguments chosen, its
-/// `autopilot_controller` on) flies the set in lockstep for the scenario's duration as it flies
-/// PX4: from its sensors, through the estimator (`hil.state_filter = "estimator"`: each
-/// `HIL_SENSOR` a step, its `HIL_STATE_QUATERNION` a pose). The link comes up, RotorPy's ids
-/// (pymavlink's 255/0) are first heard and named in `hil.json`, and the end of the link at the
-/// duration is a normal end (exit 0 on both sides). The estimate the set flew on is held to
-/// RotorPy's truth (position RMS <= 5 cm, attitude RMS <= 1 degree), and the true distance to the
-/// curve over 10-20 s to 5 cm.
+/// `autopilot_controller` on) flies the set in lockstep from the ground as it flies PX4: from
+/// its sensors, through the estimator (`hil.state_filter = "estimator"`: each `HIL_SENSOR` a
+/// step, its `HIL_STATE_QUATERNION` a pose). The link comes up, RotorPy's ids (pymavlink's
+/// 255/0) are first heard and named in `hil.json`; the vehicle arms, takes off, follows the
+/// curve, lands and disarms; the end of the link at the duration is a normal end (exit 0 on both
+/// sides). The estimate the set flew on is held to RotorPy's truth (position RMS <= 5 cm,
+/// attitude RMS <= 1 degree), and the true distance to the curve over the last 10 s of the
+/// mission to 5 cm.
 #[test]
-fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
+fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
     let _one = serial();
     let out = out_dir("rotorpy-px4");
     let sc = scenario("rotorpy-px4-quad-x");
@@ -97,8 +99,8 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(driver_code, Some(0), "{}", driver.stderr_text());
 
-    // 20 s at 200 Hz: states 0..=4000, a command for every one but the last.
-    let steps = 4000;
+    // 32 s at 200 Hz: states 0..=6400, a command for every one but the last.
+    let steps = 6400;
     let summary = driver.json_line("rotorpy_px4: summary ");
     assert_eq!(summary["steps"], steps + 1, "{summary}");
     let hil = json(&out.join("hil.json"));
@@ -136,8 +138,28 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     let names = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"];
     let logged = columns(&out.join("log.csv"), &names);
     let truth = columns(&out.join("truth.csv"), &names);
-    // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 19.99 s.
-    assert_eq!(logged.len(), 2000);
+    // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 31.99 s.
+    assert_eq!(logged.len(), 3200);
+    // The flight's phases in order, from the log's `phase` column (with the time each began).
+    let phases = columns(&out.join("log.csv"), &["t", "phase"]);
+    let mut entered: Vec<(f64, Phase)> = Vec::new();
+    for row in &phases {
+        let phase = Phase::from_code(row[1] as u8).expect("a phase code");
+        if entered.last().is_none_or(|e| e.1 != phase) {
+            entered.push((row[0], phase));
+        }
+    }
+    let order: Vec<Phase> = entered.iter().map(|e| e.1).collect();
+    use Phase::*;
+    assert_eq!(
+        order,
+        [Armed, Takeoff, Mission, Land, Landed],
+        "{entered:?}"
+    );
+    let begun = |p: Phase| entered.iter().find(|e| e.1 == p).unwrap().0;
+    let (mission, land, landed) = (begun(Mission), begun(Land), begun(Landed));
+    let final_z = truth.last().unwrap()[3];
+    assert!(final_z.abs() < 0.01, "RotorPy's final altitude {final_z} m");
     let (mut sq_position, mut sq_angle, mut worst_position) = (0.0, 0.0, 0.0f64);
     for row in &logged {
         let k = (row[0] * 200.0).round() as usize;
@@ -160,12 +182,13 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
         .map(|r| format!("{},{},{},{}", r[1], r[2], r[3], r[0]))
         .collect();
     std::fs::write(&points, rows.join("\n") + "\n").unwrap();
-    let true_dist = max_true_dist(&sc, &points, 10.0, f64::INFINITY);
+    let true_dist = max_true_dist(&sc, &points, land - 10.0, land);
     println!(
         "rotorpy_px4: exit 0, {} states in {wall:.1} s wall (RotorPy {:.1} s), on its sensors \
          through the estimator ({} poses fused, {} rejected); the estimate against RotorPy's \
-         truth: position RMS {:.2} mm (worst {:.2} mm), attitude RMS {:.3} deg; true max |D| \
-         over 10-20 s {:.1} mm; altitude {:.2}..{:.2} m; response max {:.0} us",
+         truth: position RMS {:.2} mm (worst {:.2} mm), attitude RMS {:.3} deg; mission at \
+         {mission:.2} s, landing at {land:.2} s, landed at {landed:.2} s; true max |D| over the \
+         last 10 s of the mission {:.1} mm; altitude {:.2}..{:.2} m; response max {:.0} us",
         steps + 1,
         summary["wall_s"].as_f64().unwrap_or(f64::NAN),
         fused.unwrap_or(0),
@@ -182,7 +205,8 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_for_the_scenarios_duration() {
     assert!(rms_angle_deg <= 1.0, "attitude RMS {rms_angle_deg} deg");
     assert!(
         true_dist <= 0.05,
-        "true max |D| over 10-20 s: {true_dist} m"
+        "true max |D| over {:.2}-{land:.2} s: {true_dist} m",
+        land - 10.0
     );
     let _ = std::fs::remove_dir_all(&out);
 }

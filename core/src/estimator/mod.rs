@@ -19,6 +19,7 @@ use crate::sensors::{
     BaroSample, GnssParams, GnssSample, ImuParams, ImuSample, MagSample, MocapParams, PoseSample,
     SensorParams,
 };
+use crate::spec::EstimatorTuningSpec;
 use eskf::{isotropic, picks, skew, Covariance, Filter, Nominal, ProcessNoise, Verdict};
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector1, Vector3};
 use std::collections::VecDeque;
@@ -147,6 +148,22 @@ impl EstimatorParams {
     }
 }
 
+impl EstimatorParams {
+    /// The noise of `tuning` believed instead of the datasheets', where it gives one (with the
+    /// same floors).
+    pub fn believe(&mut self, tuning: &EstimatorTuningSpec) {
+        if let (Some(m), Some(sigma)) = (&mut self.mocap, tuning.mocap_position_sigma) {
+            m.position_sigma = sigma;
+        }
+        if let Some(a) = tuning.accel_noise_density {
+            self.process.accel_noise_density = a.max(MIN_ACCEL_NOISE_DENSITY);
+        }
+        if let Some(w) = tuning.gyro_noise_density {
+            self.process.gyro_noise_density = w.max(MIN_GYRO_NOISE_DENSITY);
+        }
+    }
+}
+
 /// The smallest accelerometer noise density the filter assumes, m/s^2/sqrt(Hz) (a noise-free
 /// part's samples are still held over their period while the thrust changes).
 pub const MIN_ACCEL_NOISE_DENSITY: f64 = 1e-4;
@@ -258,11 +275,16 @@ impl Obs {
                 let r = SMatrix::<f64, 1, 1>::new(sigma * sigma);
                 f.update(&Vector1::new(z - f.x.p.z), &h, &r)
             }
-            // A reset of the height and the sinking only: a Kalman update would put the stop
-            // the accelerometer missed into its bias.
+            // A reset, not an update: a Kalman update would put the stop the accelerometer
+            // missed into its bias. Not rising, it is what the simulators' ground does to the
+            // vehicle (this plant's, RotorPy's), which no IMU sample shows: stopped, and stood
+            // level at its heading on its legs.
             Obs::Ground(z) => {
                 f.x.p.z = f.x.p.z.max(z);
-                f.x.v.z = f.x.v.z.max(0.0);
+                if f.x.v.z <= 0.0 {
+                    f.x.v = Vector3::zeros();
+                    f.x.o = level_at_heading(&f.x.o);
+                }
                 Verdict::Fused(0.0)
             }
             Obs::Field(field_body, sigma, field_world) => {
@@ -274,6 +296,12 @@ impl Obs {
             }
         }
     }
+}
+
+/// `o` turned level, its heading kept (the body x axis's azimuth).
+fn level_at_heading(o: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let body_x = o * Vector3::x();
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), body_x.y.atan2(body_x.x))
 }
 
 /// The filter before one IMU step (with the measurements fused since the step before), that

@@ -93,12 +93,16 @@ impl EstimatorNode {
 /// started at `[initial]` (where the vehicle is placed) with its sensors' uncertainty: the
 /// in-process estimator's, and the bridge's on a peer's sensors.
 pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
-    let params = SensorParams::from_spec(sc.sensors.as_ref()?);
+    let spec = sc.sensors.as_ref()?;
+    let params = SensorParams::from_spec(spec);
     let g = sc.vehicle.g;
-    let filter_params = EstimatorParams {
+    let mut filter_params = EstimatorParams {
         ground: sc.plant.ground_m,
         ..EstimatorParams::for_sensors(&params, g, imu_period)
     };
+    if let Some(tuning) = &spec.estimator {
+        filter_params.believe(tuning);
+    }
     let i = &sc.initial;
     let [w, x, y, z] = i.orientation;
     let o = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
@@ -110,10 +114,10 @@ pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
         accel_bias: Vector3::zeros(),
         gyro_bias: Vector3::zeros(),
     };
-    let position = params
+    let position = filter_params
         .gnss
         .map(|g| g.horizontal_sigma)
-        .or(params.mocap.map(|m| m.position_sigma))
+        .or(filter_params.mocap.map(|m| m.position_sigma))
         .unwrap_or(1.0);
     let sigma = InitialSigma {
         position: position.max(1e-3),

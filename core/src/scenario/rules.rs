@@ -1044,6 +1044,23 @@ fn sensors(sc: &ScenarioSpec) -> Result<(), Invalid> {
     ] {
         non_negative(&format!("sensors.imu.{key}"), v)?;
     }
+    if let Some(e) = &spec.estimator {
+        for (key, v) in [
+            ("accel_noise_density", e.accel_noise_density),
+            ("gyro_noise_density", e.gyro_noise_density),
+            ("mocap_position_sigma", e.mocap_position_sigma),
+        ] {
+            if let Some(v) = v {
+                non_negative(&format!("sensors.estimator.{key}"), v)?;
+            }
+        }
+        if e.mocap_position_sigma.is_some() && spec.mocap.is_none() {
+            return Err(Invalid::new(
+                "sensors.estimator.mocap_position_sigma",
+                "needs [sensors.mocap]: there is no motion capture to believe",
+            ));
+        }
+    }
     if let Some(g) = &p.gnss {
         positive_at_most("sensors.gnss.rate_hz", g.rate_hz, plant_hz)?;
         non_negative_at_most("sensors.gnss.delay_s", g.delay_s, MAX_SENSOR_DELAY_S)?;
