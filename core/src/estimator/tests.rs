@@ -188,3 +188,33 @@ fn a_vehicle_stopped_by_the_ground_rests_on_it_in_the_estimate() {
     assert!(z_free < -0.1, "without the ground it sinks: {z_free}");
     assert!(rejected_free > 0 && holds_free == 0);
 }
+
+/// Held on the ground and not rising, the estimate is what the simulators' ground makes of the
+/// vehicle, which no IMU sample shows: stopped (no sliding) and level at its heading. Rising, it
+/// keeps its climb and its attitude (a take-off is not held down).
+#[test]
+fn the_ground_stops_the_estimate_and_stands_it_level_at_its_heading() {
+    let heading = 0.7;
+    let tilted = UnitQuaternion::from_euler_angles(0.02, -0.03, heading);
+    let start = |p: Vector3<f64>, v: Vector3<f64>| {
+        let x = Nominal {
+            p,
+            v,
+            o: tilted,
+            ..at_rest()
+        };
+        Estimator::new(params(GnssParams::ZED_F9P_RTK), x, &SIGMA).filter
+    };
+    let mut landing = start(Vector3::new(1.0, 2.0, -0.01), Vector3::new(0.3, -0.2, -0.4));
+    Obs::Ground(0.0).fuse(&mut landing);
+    let x = &landing.x;
+    assert_eq!((x.p, x.v), (Vector3::new(1.0, 2.0, 0.0), Vector3::zeros()));
+    let (roll, pitch, yaw) = x.o.euler_angles();
+    assert!(roll.abs() < 1e-12 && pitch.abs() < 1e-12, "{roll} {pitch}");
+    assert!((yaw - heading).abs() < 1e-3, "heading {yaw}, was {heading}");
+    let mut rising = start(Vector3::new(0.0, 0.0, -0.01), Vector3::new(0.3, 0.0, 0.5));
+    Obs::Ground(0.0).fuse(&mut rising);
+    assert_eq!(rising.x.v, Vector3::new(0.3, 0.0, 0.5));
+    assert_eq!(rising.x.o, tilted);
+    assert_eq!(rising.x.p.z, 0.0);
+}

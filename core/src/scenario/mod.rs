@@ -1430,4 +1430,45 @@ position = [20.0, -10.0, 5.0]
         assert_eq!(p.imu, crate::sensors::ImuParams::ICM_42688_P);
         assert!(parse(GOOD).unwrap().sensors.is_none());
     }
+
+    #[test]
+    fn the_estimators_own_beliefs_are_checked_and_taken_apart_from_the_sensors() {
+        let gnss = "[sensors.gnss]\npreset = \"neo-m9n\"\n";
+        appended_error(
+            &format!("{gnss}[sensors.estimator]\naccel_noise_density = -1.0\n"),
+            4,
+            "sensors.estimator.accel_noise_density",
+            "",
+        );
+        appended_error(
+            &format!("{gnss}[sensors.estimator]\nmocap_position_sigma = 0.01\n"),
+            4,
+            "sensors.estimator.mocap_position_sigma",
+            "needs [sensors.mocap]",
+        );
+        appended_error(
+            &format!("{gnss}[sensors.estimator]\naccel_noise = 0.35\n"),
+            4,
+            "sensors.estimator.accel_noise",
+            "unknown field",
+        );
+        let believed =
+            "[sensors.estimator]\naccel_noise_density = 2e-2\ngyro_noise_density = 2e-3\n";
+        let sc = parse(&format!("{GOOD}{gnss}{believed}")).unwrap();
+        // The simulated IMU keeps its datasheet; the filter believes the table.
+        let p = crate::sensors::SensorParams::from_spec(sc.sensors.as_ref().unwrap());
+        assert_eq!(p.imu, crate::sensors::ImuParams::ICM_42688_P);
+        let filter = crate::node::estimator_of(&sc, 1e-3).unwrap();
+        let q = filter.params().process;
+        assert_eq!((q.accel_noise_density, q.gyro_noise_density), (2e-2, 2e-3));
+        let plain = parse(&format!("{GOOD}{gnss}")).unwrap();
+        let q = crate::node::estimator_of(&plain, 1e-3)
+            .unwrap()
+            .params()
+            .process;
+        assert_eq!(
+            q.accel_noise_density,
+            crate::sensors::ImuParams::ICM_42688_P.accel_noise_density
+        );
+    }
 }
