@@ -146,9 +146,7 @@ impl EstimatorParams {
             ground: None,
         }
     }
-}
 
-impl EstimatorParams {
     /// The noise of `tuning` believed instead of the datasheets', where it gives one (with the
     /// same floors).
     pub fn believe(&mut self, tuning: &EstimatorTuningSpec) {
