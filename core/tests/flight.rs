@@ -32,14 +32,40 @@ fn ground(replace: &[(&str, &str)], extra: &str) -> Result<Scenario, String> {
 
 /// The ground scenario started at heading `yaw_deg` (psi_d is 0).
 fn at_heading(yaw_deg: f64) -> Scenario {
+    turned(&ground(&[], "").unwrap(), yaw_deg)
+}
+
+/// `sc` started at heading `yaw_deg` about the vertical (psi_d is 0 in the shipped ones).
+fn turned(sc: &Scenario, yaw_deg: f64) -> Scenario {
+    let mut sc = sc.clone();
     let half = yaw_deg.to_radians() / 2.0;
-    let start = "position = [20.0, -10.0, -12.0]";
-    let turned = format!(
-        "{start}\norientation = [{:?}, 0.0, 0.0, {:?}]",
-        half.cos(),
-        half.sin()
-    );
-    ground(&[(start, &turned)], "").unwrap()
+    sc.initial.orientation = [half.cos(), 0.0, 0.0, half.sin()];
+    sc
+}
+
+/// A ground start's phases, in order, from the ground back to it.
+const ON_THE_GROUND_AND_BACK: [Phase; 6] = [
+    Phase::Disarmed,
+    Phase::Armed,
+    Phase::Takeoff,
+    Phase::Mission,
+    Phase::Land,
+    Phase::Landed,
+];
+
+/// The phases `f` went through, in order.
+fn order(f: &Flown) -> Vec<Phase> {
+    f.phases.iter().map(|p| p.1).collect()
+}
+
+/// `f` ended landed on the ground at `ground_m`, at rest, and never in a failsafe.
+fn assert_landed_at_rest(f: &Flown, ground_m: f64, case: &str) {
+    let last = f.rows.last().unwrap();
+    assert_eq!(last.phase, Phase::Landed.code(), "{case}");
+    assert_eq!(last.p[2], ground_m, "{case}: on the ground at the end");
+    let speed = last.speed;
+    assert!(speed < 1e-9, "{case}: still moving at {speed} m/s");
+    assert!(f.rows.iter().all(|r| r.failsafe == 0), "{case}: a failsafe");
 }
 
 struct Flown {
@@ -80,19 +106,8 @@ fn from_every_heading_it_takes_off_reaches_the_curve_lands_and_disarms() {
         let sc = at_heading(yaw_deg);
         let dt_log = sc.rates.plant_dt() * Simulation::from_scenario(&sc).log_every as f64;
         let f = fly(&sc);
-        let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
-        assert_eq!(
-            order,
-            [
-                Phase::Disarmed,
-                Phase::Armed,
-                Phase::Takeoff,
-                Phase::Mission,
-                Phase::Land,
-                Phase::Landed
-            ],
-            "{yaw_deg} deg"
-        );
+        let case = format!("{yaw_deg} deg");
+        assert_eq!(order(&f), ON_THE_GROUND_AND_BACK, "{case}");
         // The climb of 17 m at 1.5 m/s after 0.5 s of spool-up; measured 12.85 s.
         let mission = entered(&f, Phase::Mission);
         assert!(mission < 15.0, "{yaw_deg} deg: mission at {mission} s");
@@ -120,18 +135,8 @@ fn from_every_heading_it_takes_off_reaches_the_curve_lands_and_disarms() {
             (60.0..75.0).contains(&landed),
             "{yaw_deg} deg: landed at {landed} s"
         );
+        assert_landed_at_rest(&f, GROUND_M, &case);
         let last = f.rows.last().unwrap();
-        assert_eq!(last.phase, Phase::Landed.code());
-        assert_eq!(
-            last.p[2], GROUND_M,
-            "{yaw_deg} deg: on the ground at the end"
-        );
-        let speed = last.speed;
-        assert!(speed < 1e-9, "{yaw_deg} deg: still moving at {speed} m/s");
-        assert!(
-            f.rows.iter().all(|r| r.failsafe == 0),
-            "{yaw_deg} deg: a failsafe"
-        );
         // Disarmed: the motors idle (the rotors at their lower limit).
         assert!(last.u_t < 0.25 * 0.7 * 9.81, "thrust {} N", last.u_t);
     }
@@ -160,15 +165,6 @@ fn shipped_ground_scenarios() -> Vec<(String, Scenario)> {
     found
 }
 
-/// `sc` started at heading `yaw_deg` about its initial orientation (psi_d 0 for the shipped
-/// ones).
-fn turned(sc: &Scenario, yaw_deg: f64) -> Scenario {
-    let mut sc = sc.clone();
-    let half = yaw_deg.to_radians() / 2.0;
-    sc.initial.orientation = [half.cos(), 0.0, 0.0, half.sin()];
-    sc
-}
-
 #[test]
 fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands() {
     let shipped = shipped_ground_scenarios();
@@ -180,21 +176,9 @@ fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands(
         for yaw_deg in [0.0, 90.0, 180.0, 270.0] {
             let f = fly(&turned(base, yaw_deg));
             let case = format!("{name} from {yaw_deg} deg");
-            let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
-            assert_eq!(
-                order,
-                [
-                    Phase::Disarmed,
-                    Phase::Armed,
-                    Phase::Takeoff,
-                    Phase::Mission,
-                    Phase::Land,
-                    Phase::Landed
-                ],
-                "{case}"
-            );
-            // On the curve over the last 10 s of the mission (measured: 0.45 mm for the paper's
-            // curve, 2.6-3.8 mm for RotorPy's on its sensors through the estimator).
+            assert_eq!(order(&f), ON_THE_GROUND_AND_BACK, "{case}");
+            // On the curve over the last 10 s of the mission (printed with --nocapture; measured
+            // 0.09 mm for the paper's curve, 3.34-3.62 mm for RotorPy's on its sensors).
             let land = entered(&f, Phase::Land);
             let max_d = f
                 .rows
@@ -202,12 +186,9 @@ fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands(
                 .filter(|r| r.t >= land - 10.0 && r.t < land)
                 .map(|r| r.dist)
                 .fold(0.0, f64::max);
+            eprintln!("{case}: max |D| {:.2} mm over the last 10 s", max_d * 1e3);
             assert!(max_d < 0.01, "{case}: max |D| {max_d} m over the last 10 s");
-            let last = f.rows.last().unwrap();
-            assert_eq!(last.phase, Phase::Landed.code(), "{case}");
-            assert_eq!(last.p[2], ground_m, "{case}: on the ground at the end");
-            assert!(last.speed < 1e-9, "{case}: moving at {} m/s", last.speed);
-            assert!(f.rows.iter().all(|r| r.failsafe == 0), "{case}: a failsafe");
+            assert_landed_at_rest(&f, ground_m, &case);
         }
     }
 }
@@ -251,18 +232,7 @@ value = 3.0            # land
     let waits = ("land_at = 60.0 ", "auto_takeoff = false\n# land_at = 60.0 ");
     let sc = ground(&[waits], script).unwrap();
     let f = fly(&sc);
-    let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
-    assert_eq!(
-        order,
-        [
-            Phase::Disarmed,
-            Phase::Armed,
-            Phase::Takeoff,
-            Phase::Mission,
-            Phase::Land,
-            Phase::Landed
-        ]
-    );
+    assert_eq!(order(&f), ON_THE_GROUND_AND_BACK);
     let armed = entered(&f, Phase::Armed);
     assert!((2.0..2.05).contains(&armed), "armed at {armed} s");
     // Armed for longer than the 0.5 s spool-up: the climb begins with the command.
@@ -297,10 +267,9 @@ value = 4.0            # return to launch
     );
     let sc = ground(&[no_land_at], script).unwrap();
     let f = fly(&sc);
-    let order: Vec<Phase> = f.phases.iter().map(|p| p.1).collect();
     use Phase::*;
     assert_eq!(
-        order,
+        order(&f),
         [Disarmed, Armed, Takeoff, Mission, Return, Land, Landed]
     );
     let (t_return, t_land) = (entered(&f, Return), entered(&f, Land));

@@ -120,8 +120,9 @@ pub struct EstimatorParams {
     /// Magnetometer (1-sigma gauss, world field gauss), when fitted.
     pub mag: Option<(f64, Vector3<f64>)>,
     /// Height of the ground (world z, m), when known: the estimate is never below it, and
-    /// there it does not sink (a simulator's ground stops the vehicle without the impact in
-    /// its accelerometer; a real IMU sees the impact, and the constraint then does nothing).
+    /// there, not rising, it is stopped and level at its heading (a simulator's ground stops
+    /// the vehicle and stands it up without the impact in its IMU; a real IMU sees the impact,
+    /// and the constraint then does nothing).
     pub ground: Option<f64>,
 }
 
@@ -241,8 +242,8 @@ enum Obs {
     Altitude(f64, f64),
     /// The field in the body frame, its 1-sigma and the world field, gauss.
     Field(Vector3<f64>, f64, Vector3<f64>),
-    /// Not below the ground at this height (world z, m), and not sinking there: a constraint,
-    /// never gated.
+    /// Not below the ground at this height (world z, m), and there, not rising, stopped and
+    /// level at its heading: a constraint, never gated.
     Ground(f64),
 }
 
@@ -427,8 +428,9 @@ impl Estimator {
         self.hold_above_ground();
     }
 
-    /// Below the ground (`params.ground`): back onto it, its sinking stopped (kept with the
-    /// step's measurements, so a late one fused in the past meets it again).
+    /// Below the ground (`params.ground`): back onto it and, not rising, stopped and level
+    /// ([`Obs::Ground`]; kept with the step's measurements, so a late one fused in the past
+    /// meets it again).
     fn hold_above_ground(&mut self) {
         let Some(ground) = self.params.ground else {
             return;
