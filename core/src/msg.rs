@@ -18,6 +18,10 @@ use serde::Serialize;
 pub mod service {
     /// The plant's state ([`StateMsg`](super::StateMsg)), every plant step.
     pub const STATE: &str = "igc/state";
+    /// The plant's own state ([`StateMsg`](super::StateMsg)) beside `igc/state` when the set
+    /// flies on the estimator (`[sensors]` on the set's own plant): what the recorder logs as
+    /// the vehicle's, the estimate the loops got in its `est_*` columns.
+    pub const TRUTH: &str = "igc/truth";
     /// Guidance's field sample ([`FieldMsg`](super::FieldMsg)), every outer tick.
     pub const FIELD: &str = "igc/field";
     /// The outer loop's setpoint ([`SetpointMsg`](super::SetpointMsg)), every outer tick.

@@ -903,13 +903,30 @@ fn random_argument_vectors_never_panic() {
 }
 
 #[test]
-fn a_scenario_with_sensors_is_refused_by_launch_saying_the_set_has_no_estimator_yet() {
-    // `igc sim` flies [sensors] through the estimator; the process set does not run it, and
-    // must not fly the truth in its place without a word.
+fn a_scenario_with_sensors_is_refused_where_the_set_cannot_fly_its_estimator() {
+    // The set's own plant flies [sensors] on its estimator (`process_set`); a split set does not
+    // carry the truth between its parts, and over the bridge only the estimator on the peer's
+    // sensors reads them: neither may fly the truth in their place without a word.
     let dir = out_dir("cli-sensors");
     let sc = scenario("paper-simulink-quad-x-rtk");
-    let r = quick(&["launch", s(&sc), "--out", s(&dir)]);
-    r.assert_refused(1, &["[sensors]", "does not run the estimator", s(&sc)]);
+    let r = quick(&[
+        "launch",
+        s(&sc),
+        "--part",
+        "vehicle",
+        "--zenoh",
+        "tcp/127.0.0.1:1",
+        "--run-id",
+        "cli-sensors",
+        "--out",
+        s(&dir),
+    ]);
+    r.assert_refused(1, &["[sensors] with --part", "igc/truth", s(&sc)]);
+    let r = quick(&["launch", s(&sc), "--plant", "hil", "--out", s(&dir)]);
+    r.assert_refused(
+        1,
+        &["[sensors]", "hil.state_filter = \"estimator\"", s(&sc)],
+    );
     assert!(
         !r.stderr.contains("launch: run"),
         "a set was started:\n{}",

@@ -178,6 +178,55 @@ fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// On its sensors (`[sensors]`): the plant's slot runs the estimator as `igc sim` does, the loops
+/// fly its estimate, and the recorder logs the truth it gets beside the states (`igc/truth`)
+/// with the estimate in the `est_*` columns, bit for bit what `igc sim` logs: motion capture,
+/// RTK and standard GNSS (delayed fixes, barometer, magnetometer).
+#[test]
+fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
+    let _serial = serial();
+    for name in [
+        "paper-simulink-quad-x-mocap",
+        "paper-simulink-quad-x-rtk",
+        "paper-simulink-quad-x-gnss",
+    ] {
+        let out = out_dir(&format!("lockstep-{name}"));
+        let mut launch = Launch::start(
+            &[
+                scenario(name).to_str().unwrap(),
+                "--clock",
+                "lockstep",
+                "--no-plots",
+            ],
+            &out,
+        );
+        let code = launch.wait(Duration::from_secs(300));
+        assert_eq!(code, 0, "{name}: launch failed:\n{}", launch.stderr_text());
+        let expected = sim_log(name, &out.join("sim"), &[]);
+        let got = std::fs::read(out.join("log.csv")).unwrap();
+        assert!(got == expected, "{name}: log.csv differs from igc sim's");
+        let truth = &json(&out.join("recorder.json"))["topics"]["igc/truth"];
+        assert_eq!(truth["count"].as_u64(), Some(100_001), "{name}: {truth}");
+        assert_eq!(truth["missing"].as_u64(), Some(0), "{name}: {truth}");
+        // The estimate is not the truth: the set flew on the sensors.
+        let rows = igc::log::read_csv_from(&got[..]).unwrap();
+        let worst = rows
+            .iter()
+            .map(|r| {
+                (0..3)
+                    .map(|i| (r.est_p[i] - r.p[i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        println!("{name}: set == igc sim, 100 001 truths, worst estimate error {worst:.4} m");
+        assert!(
+            worst > 1e-4 && worst < 3.0,
+            "{name}: worst |est_p - p| = {worst} m"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
 /// The changes of a retuned run are in `run.mcap` too (`/params`, at the plant time they are
 /// in force from), as `params.csv` has them.
 #[test]

@@ -3,8 +3,9 @@
 //! and the state the loops fly on made of its estimate (the inner loop's body rates are the
 //! gyro's, bias removed). An unhealthy estimate sets [`ESTIMATOR_UNHEALTHY`] in that state.
 //!
-//! It runs in-process (`crate::sim`) on every plant step, before the loops; the process set
-//! does not run it yet (`igc launch` refuses a scenario with `[sensors]`).
+//! It runs on every plant step, before the loops: in-process (`crate::sim`), and in the process
+//! set in the plant's slot (`igc_runtime::executor::SensedPlant`), which publishes the truth
+//! beside the state it returns.
 
 use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, NominalState};
 use crate::failsafe::ESTIMATOR_UNHEALTHY;

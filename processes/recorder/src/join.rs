@@ -206,12 +206,15 @@ fn unknown_actuator() -> ActuatorMsg {
     }
 }
 
-/// The row of state `x` (next state `x_next`) and the samples it shows (NaN columns for a
-/// `None`). A mode byte that is no mode is logged as received: the raw byte in `mode`, the
-/// values as they came (an observer never refuses a sample).
+/// The row of state `x` (next state `x_next`), the state the set flew on for it (`flown`:
+/// `x` itself, or the estimate when the recorder gets the truth beside the states) and the
+/// samples it shows (NaN columns for a `None`). A mode byte that is no mode is logged as
+/// received: the raw byte in `mode`, the values as they came (an observer never refuses a
+/// sample).
 fn row_of(
     x: &StateMsg,
     x_next: &StateMsg,
+    flown: &StateMsg,
     f: Option<FieldMsg>,
     s: Option<SetpointMsg>,
     a: Option<ActuatorMsg>,
@@ -229,13 +232,21 @@ fn row_of(
     row.mode = f.mode;
     // The field sample has no failsafe byte; the state's next state carries the plant's
     // failsafe over the step whose wrench the row shows.
-    row.failsafe = x.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
+    row.failsafe = x.failsafe | flown.failsafe | x_next.failsafe | s.failsafe | a.failsafe;
     row.phase = s.phase;
-    // The `est_*` columns (with `[sensors]`): the state the set flew on. The set's states are
-    // the estimator's only over the bridge on a peer's sensors (hil.state_filter =
-    // "estimator"), and the truth is then the peer's own.
-    (row.est_p, row.est_v, row.est_q) = (x.p, x.v, x.q);
+    // The `est_*` columns (with `[sensors]`): the state the set flew on. Over the bridge on a
+    // peer's sensors (hil.state_filter = "estimator") the truth is the peer's own, and these
+    // are the states themselves.
+    (row.est_p, row.est_v, row.est_q) = (flown.p, flown.v, flown.q);
     Ok(row)
+}
+
+/// Where row `k`'s truths are ([`Joiner::truth_of`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TruthOf {
+    Here,
+    Coming,
+    Lost,
 }
 
 /// Samples waiting to be joined into log rows.
@@ -248,6 +259,9 @@ pub struct Joiner {
     /// The scenario's scripted faults.
     script: FaultScript,
     states: BTreeMap<u64, StateMsg>,
+    /// The truth beside each state (`igc/truth`), when the states are the estimator's: the
+    /// rows show the truth, the states in their `est_*` columns.
+    truths: Option<BTreeMap<u64, StateMsg>>,
     fields: Track<FieldMsg>,
     setpoints: Track<SetpointMsg>,
     actuators: Track<ActuatorMsg>,
@@ -270,6 +284,7 @@ impl Joiner {
             bound: 2 * schedule.divider.max(1),
             script: FaultScript::default(),
             states: BTreeMap::new(),
+            truths: None,
             fields: Track::new(),
             setpoints: Track::new(),
             actuators: Track::new(),
@@ -284,6 +299,12 @@ impl Joiner {
     /// The scenario's scripted faults (none by default).
     pub fn with_script(mut self, script: FaultScript) -> Joiner {
         self.script = script;
+        self
+    }
+
+    /// The states are an estimate, the truth comes beside them ([`Joiner::truth`]).
+    pub fn with_truth(mut self) -> Joiner {
+        self.truths = Some(BTreeMap::new());
         self
     }
 
@@ -309,6 +330,10 @@ impl Joiner {
     /// The plant restarted (its `seq` went back): rows start again from its new states.
     pub fn new_state_incarnation(&mut self, first: &StateMsg) {
         self.states.clear();
+        if let Some(truths) = &mut self.truths {
+            // Its truths go before its states: the new plant's first may be here already.
+            truths.retain(|_, t| t.header.stamp_ns >= first.header.stamp_ns);
+        }
         self.fields = Track::new();
         self.setpoints = Track::new();
         self.actuators = Track::new();
@@ -319,6 +344,15 @@ impl Joiner {
     pub fn state(&mut self, s: StateMsg) {
         if s.header.seq >= self.counts.next_row {
             self.states.insert(s.header.seq, s);
+        }
+    }
+
+    /// The truth of a state ([`Joiner::with_truth`]; ignored otherwise).
+    pub fn truth(&mut self, s: StateMsg) {
+        if let Some(truths) = &mut self.truths {
+            if s.header.seq >= self.counts.next_row {
+                truths.insert(s.header.seq, s);
+            }
         }
     }
 
@@ -389,8 +423,12 @@ impl Joiner {
                 let Some((&next_seq, _)) = self.states.range(k + 1..).next() else {
                     return Ok(()); // the next state is not here yet
                 };
-                if next_seq == k + 1 {
-                    let newest = *self.states.keys().next_back().unwrap_or(&k);
+                let newest = *self.states.keys().next_back().unwrap_or(&k);
+                let truth = self.truth_of(k, newest, stop);
+                if truth == TruthOf::Coming {
+                    return Ok(()); // published before its state: on its way
+                }
+                if next_seq == k + 1 && truth == TruthOf::Here {
                     match self.make_row(k, base, newest, stop)? {
                         Some(row) => {
                             row.write_line(&self.layout, &mut self.line_buf, out);
@@ -401,16 +439,37 @@ impl Joiner {
                         None => return Ok(()), // wait: a sample may still come
                     }
                 } else {
-                    // State k + 1 never came: the row has no applied wrench.
+                    // State k + 1 (the row's applied wrench) or a truth never came.
                     self.lose_rows(k, k);
                 }
             }
             self.states.remove(&k);
+            if let Some(truths) = &mut self.truths {
+                while truths.first_key_value().is_some_and(|(&j, _)| j <= k) {
+                    truths.pop_first();
+                }
+            }
             let keep = base.min(k);
             self.fields.prune(keep);
             self.setpoints.prune(keep);
             self.actuators.prune(keep);
             self.counts.next_row = k + 1;
+        }
+    }
+
+    /// Are truths `k` and `k + 1` (row `k`'s) here, on their way, or lost? `newest`: the newest
+    /// state here; `stop`: no more samples will come. A truth is published before its state,
+    /// so one missing once states beyond `k + bound` came was lost.
+    fn truth_of(&self, k: u64, newest: u64, stop: bool) -> TruthOf {
+        let Some(truths) = &self.truths else {
+            return TruthOf::Here;
+        };
+        if truths.contains_key(&k) && truths.contains_key(&(k + 1)) {
+            TruthOf::Here
+        } else if stop || newest > k + self.bound {
+            TruthOf::Lost
+        } else {
+            TruthOf::Coming
         }
     }
 
@@ -437,13 +496,12 @@ impl Joiner {
                 self.actuators.realtime(k),
             ),
         };
-        let row = row_of(
-            &self.states[&k],
-            &self.states[&(k + 1)],
-            f.sample(),
-            s.sample(),
-            a.sample(),
-        )?;
+        let flown = &self.states[&k];
+        let (x, x_next) = match &self.truths {
+            Some(truths) => (&truths[&k], &truths[&(k + 1)]),
+            None => (flown, &self.states[&(k + 1)]),
+        };
+        let row = row_of(x, x_next, flown, f.sample(), s.sample(), a.sample())?;
         let c = &mut self.counts;
         if matches!(f, Pick::Older(_)) || matches!(s, Pick::Older(_)) || matches!(a, Pick::Older(_))
         {
@@ -886,5 +944,61 @@ mod tests {
         // A late actuator of the old plant is not joined with the new states.
         j.actuator(actuator(14), false);
         assert!(j.actuators.by_source.is_empty());
+    }
+
+    /// With the truth beside the states (the set on its estimator): each row shows truth `k`,
+    /// the applied wrench and failsafe of truth `k + 1`, the state (the estimate) in its
+    /// `est_*` columns and its failsafe bits; a row waits for a truth still on its way, and a
+    /// truth that never comes loses its row only.
+    #[test]
+    fn the_rows_show_the_truth_and_the_states_as_the_estimate() {
+        use igc::failsafe::{ESTIMATOR_UNHEALTHY, GEOFENCE};
+        let mut j = Joiner::new(Clock::Lockstep, schedule()).with_truth();
+        let mut out = String::new();
+        let truth = |k: u64| StateMsg {
+            p: [1000.0 + k as f64, 0.0, 0.0],
+            failsafe: if k == 11 { GEOFENCE } else { 0 },
+            ..state(k)
+        };
+        let estimate = |k: u64| StateMsg {
+            failsafe: if k == 30 { ESTIMATOR_UNHEALTHY } else { 0 },
+            ..state(k)
+        };
+        for k in 0..=60 {
+            // Truth 20 is lost; truth 41 comes late, after state 41.
+            if k != 20 && k != 41 {
+                j.truth(truth(k));
+            }
+            j.state(estimate(k));
+            j.actuator(actuator(k), false);
+            if k % 10 == 0 {
+                j.field(field(k), false);
+                j.setpoint(setpoint(k), false);
+            }
+            j.join(false, &mut out).unwrap();
+            if k == 45 {
+                // Row 40 waits for truth 41 (states are not yet `bound` beyond it).
+                assert_eq!(j.counts.next_row, 40, "row 40 waits for its truths");
+                j.truth(truth(41));
+            }
+        }
+        j.join(true, &mut out).unwrap();
+        let made: Vec<(f64, f64, u16)> = j
+            .made
+            .iter()
+            .map(|r| (r.p[0], r.est_p[0], r.failsafe))
+            .collect();
+        assert_eq!(
+            made,
+            [
+                (1000.0, 0.0, 0),
+                (1010.0, 10.0, GEOFENCE),
+                (1030.0, 30.0, ESTIMATOR_UNHEALTHY),
+                (1040.0, 40.0, 0),
+                (1050.0, 50.0, 0),
+            ],
+            "rows 0..50 (20 lost; 60 has no next state)"
+        );
+        assert_eq!(j.counts.rows_lost, 1, "row 20, whose truth never came");
     }
 }

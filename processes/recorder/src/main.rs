@@ -69,6 +69,10 @@ struct Args {
     /// (port 0: one the system picks; the recorder says which).
     #[arg(long, value_name = "HOST:PORT")]
     foxglove: Option<String>,
+    /// The plant's slot publishes the truth beside its states (`igc/truth`: the set's own
+    /// plant on its estimator): the rows show the truth, the states in their `est_*` columns.
+    #[arg(long)]
+    truth: bool,
 }
 
 /// Drain period.
@@ -346,6 +350,8 @@ fn previous_report(path: &Path, run: &str) -> Option<Report> {
 /// The four queues.
 struct Ports {
     state: Sub<StateMsg>,
+    /// `igc/truth`, with `--truth`.
+    truth: Option<Sub<StateMsg>>,
     field: Sub<FieldMsg>,
     setpoint: Sub<SetpointMsg>,
     actuator: Sub<ActuatorMsg>,
@@ -359,16 +365,21 @@ fn next_with_publisher<T: igc::msg::Wire>(sub: &Sub<T>) -> Res<Option<(T, u128)>
 }
 
 impl Ports {
-    fn new(node: &Node<Svc>, run: &str) -> Res<Ports> {
+    fn new(node: &Node<Svc>, run: &str, truth: bool) -> Res<Ports> {
+        let states = |name| ipc::subscriber(&ipc::topic::<StateMsg>(node, run, name)?);
         Ok(Ports {
-            state: ipc::subscriber(&ipc::topic::<StateMsg>(node, run, service::STATE)?)?,
+            state: states(service::STATE)?,
+            truth: match truth {
+                true => Some(states(service::TRUTH)?),
+                false => None,
+            },
             field: ipc::subscriber(&ipc::topic::<FieldMsg>(node, run, service::FIELD)?)?,
             setpoint: ipc::subscriber(&ipc::topic::<SetpointMsg>(node, run, service::SETPOINT)?)?,
             actuator: ipc::subscriber(&ipc::topic::<ActuatorMsg>(node, run, service::ACTUATOR)?)?,
         })
     }
 
-    /// Takes what is queued on all four topics: at most one queue's depth per topic, which
+    /// Takes what is queued on all four topics (and the truth, with `--truth`): at most one queue's depth per topic, which
     /// is everything queued when the drain began, so a drain ends even while the publishers
     /// outpace the recorder (then the rows are joined and flushed and the heartbeat goes out
     /// before the next). In rounds of at most [`BATCH`] samples per topic: after a stall the
@@ -378,11 +389,13 @@ impl Ports {
     /// topic may have more queued.
     fn drain(&self, taker: &mut Taker, mcap: &mut Mcap, out: &mut String) -> Res<bool> {
         let mut left = [QUEUE_DEPTH; 4];
+        let mut truths_left = QUEUE_DEPTH;
         loop {
             let taken = [
                 take_some(&self.state, STATE, &mut left, mcap, |s, id| {
                     taker.state(s, id, out)
                 })?,
+                take_truths(self.truth.as_ref(), &mut truths_left, taker)?,
                 take_some(&self.field, FIELD, &mut left, mcap, |s, id| {
                     taker.field(s, id);
                     Ok(())
@@ -397,10 +410,29 @@ impl Ports {
                 })?,
             ];
             if taken.iter().sum::<usize>() == 0 {
-                return Ok(left.contains(&0));
+                return Ok(left.contains(&0) || truths_left == 0);
             }
         }
     }
+}
+
+/// [`take_some`] of the truth's queue (not a channel of the MCAP file: the scene's rows show
+/// the truth).
+fn take_truths(sub: Option<&Sub<StateMsg>>, left: &mut usize, taker: &mut Taker) -> Res<usize> {
+    let Some(sub) = sub else {
+        return Ok(0);
+    };
+    let most = BATCH.min(*left);
+    let mut n = 0;
+    while n < most {
+        let Some((s, id)) = next_with_publisher(sub)? else {
+            break;
+        };
+        taker.truth(s, Some(id));
+        n += 1;
+    }
+    *left -= n;
+    Ok(n)
 }
 
 /// Takes at most [`BATCH`] samples, and at most `left[topic]`, from one queue: each to the
@@ -455,7 +487,7 @@ fn flush(
     } else {
         last_state.saturating_sub(bound)
     };
-    for c in taker.checks.iter_mut() {
+    for c in taker.checks.iter_mut().chain(taker.truth_check.as_mut()) {
         c.update_report(until);
     }
     report.rows = taker.joiner.counts.clone();
@@ -467,6 +499,7 @@ fn flush(
         .iter()
         .zip(taker.checks.iter())
         .map(|(t, c)| (t.to_string(), c.clone()))
+        .chain((taker.truth_check.as_ref()).map(|c| (service::TRUTH.to_string(), c.clone())))
         .collect();
     let text = serde_json::to_string_pretty(&report)? + "\n";
     report.topics.clear();
@@ -711,7 +744,7 @@ fn open_ports(o: Opening<'_>, args: &Args) -> Res<Opened> {
         None => None,
     };
     Ok(Opened {
-        ports: Ports::new(o.node, &a.run)?,
+        ports: Ports::new(o.node, &a.run, args.truth)?,
         live,
         scenario_bytes,
     })
@@ -787,6 +820,9 @@ fn open(
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
+    let truth_check = args
+        .truth
+        .then(|| report.topics.remove(service::TRUTH).unwrap_or_default());
     let csv_path = a.out.join("log.csv");
     let csv = if restarted {
         CsvFile::append(&csv_path, &layout)?
@@ -796,6 +832,9 @@ fn open(
     let mcap = open_mcap(cx, &mut report, scenario_bytes, live)?;
     let mut joiner =
         Joiner::new(a.clock, schedule).with_script(igc::fault::FaultScript::new(&sc.faults));
+    if args.truth {
+        joiner = joiner.with_truth();
+    }
     joiner.layout = layout;
     joiner.counts = report.rows.clone();
     Ok(Recorder {
@@ -808,7 +847,10 @@ fn open(
             mcap,
             report_path: a.out.join("recorder.json"),
         },
-        taker: Taker::new(checks, joiner),
+        taker: Taker {
+            truth_check,
+            ..Taker::new(checks, joiner)
+        },
         report,
         bound: 2 * schedule.divider,
         flush_every: Duration::from_millis(args.flush_ms),

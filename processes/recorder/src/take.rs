@@ -14,6 +14,8 @@ pub const ACTUATOR: usize = 3;
 
 pub struct Taker {
     pub checks: [SeqCheck; 4],
+    /// `igc/truth`'s, when the recorder takes the truth beside the states.
+    pub truth_check: Option<SeqCheck>,
     pub joiner: Joiner,
     /// The newest state and field taken (the status line).
     pub last_state: Option<StateMsg>,
@@ -35,6 +37,7 @@ impl Taker {
     pub fn new(checks: [SeqCheck; 4], joiner: Joiner) -> Taker {
         Taker {
             checks,
+            truth_check: None,
             joiner,
             last_state: None,
             last_field: None,
@@ -58,6 +61,14 @@ impl Taker {
         self.joiner.state(s);
         self.last_state = Some(s);
         Ok(())
+    }
+
+    /// The truth beside a state (the states are the estimator's).
+    pub fn truth(&mut self, s: StateMsg, publisher: Option<u128>) {
+        let check = self.truth_check.get_or_insert_with(SeqCheck::default);
+        check.see(taken(&s.header, publisher));
+        check.see_failsafe(s.failsafe);
+        self.joiner.truth(s);
     }
 
     pub fn field(&mut self, s: FieldMsg, publisher: Option<u128>) {

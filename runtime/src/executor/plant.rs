@@ -120,6 +120,8 @@ struct Metrics {
 struct Driver {
     params: Params,
     states: Pub<StateMsg>,
+    /// The truth beside each state, when the source's states are an estimate.
+    truths: Option<Pub<StateMsg>>,
     commands: Commands,
     waker: Waker,
     recorder: RecorderPace,
@@ -134,7 +136,7 @@ struct Driver {
 /// then STOP to every other process, its failsafe report and, in real time, its latency
 /// histograms.
 pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
-    let mut driver = Driver::open(cx, source.pace())?;
+    let mut driver = Driver::open(cx, source.pace(), source.publishes_truth())?;
     if cx.start()? {
         driver.run(cx, &mut source)?;
     }
@@ -147,7 +149,7 @@ pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
 }
 
 impl Driver {
-    fn open(cx: &Context, pace: Pace) -> Res<Driver> {
+    fn open(cx: &Context, pace: Pace, truth: bool) -> Res<Driver> {
         let mut monitor = Monitor::new(cx.name);
         let metrics = Metrics {
             wake: (pace == Pace::Deadlines).then(|| monitor.metric(metric::WAKE, None)),
@@ -160,6 +162,14 @@ impl Driver {
             // Before the states: whoever sees a state can see the parameters it carries.
             params: Params::open(cx)?,
             states: cx.publish(Topic::State)?,
+            truths: match truth {
+                true => Some(ipc::publisher(&ipc::topic::<StateMsg>(
+                    &cx.node,
+                    &cx.args.run,
+                    igc::msg::service::TRUTH,
+                )?)?),
+                false => None,
+            },
             commands: Commands {
                 sub: cx.subscribe(Topic::Actuator)?,
                 inlet: Inlet::new(Topic::Actuator, &cx.script),
@@ -196,7 +206,7 @@ impl Driver {
             if pace && !self.recorder.wait(cx, k)? {
                 break;
             }
-            self.publish(cx, state)?;
+            self.publish(cx, state, source.truth())?;
             if k >= cx.schedule.steps {
                 break; // the final state: nothing is computed from it
             }
@@ -223,10 +233,22 @@ impl Driver {
         Ok(())
     }
 
-    fn publish(&mut self, cx: &mut Context, mut state: StateMsg) -> Res<()> {
+    /// State `state` and, first, its `truth` (with its stamps): whoever has state `k` can
+    /// find truth `k` queued.
+    fn publish(
+        &mut self,
+        cx: &mut Context,
+        mut state: StateMsg,
+        truth: Option<StateMsg>,
+    ) -> Res<()> {
         let stamp = ipc::monotonic_ns();
         state.header.stamp_ns = stamp;
         state.header.source_stamp_ns = stamp;
+        if let (Some(truths), Some(mut truth)) = (&self.truths, truth) {
+            truth.header = state.header;
+            truth.param_rev = state.param_rev;
+            ipc::send(truths, truth)?;
+        }
         ipc::send(&self.states, state)?;
         cx.heartbeat.progress(state.header.seq, state.header.t)
     }

@@ -3,13 +3,14 @@
 //! an external simulator or vehicle and sends the command there. Everything else (the ports,
 //! the scripted faults, the owed-command waits, losing and regaining the commander, real-time
 //! deadlines, monitoring, heartbeats, pacing to the recorder, STOP and signals) is the driver's,
-//! the same for both.
+//! the same for both. With `[sensors]`, the simulated plant flies on its estimator
+//! ([`SensedPlant`]): the set gets the estimate, the recorder the truth beside it.
 
 use super::context::Context;
 use crate::ipc::Res;
 use igc::failsafe::FaultLog;
 use igc::msg::{ActuatorMsg, StateMsg};
-use igc::node::PlantNode;
+use igc::node::{EstimatorNode, PlantNode};
 
 /// Real time: who keeps the clock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,6 +45,18 @@ pub trait Source {
     /// The failsafe episodes and rejections so far.
     fn fault_log(&self) -> &FaultLog;
 
+    /// Does the source publish the truth beside its states (they are an estimate)? Asked once,
+    /// before the run: the driver opens the `truth` topic then.
+    fn publishes_truth(&self) -> bool {
+        false
+    }
+
+    /// The truth of the state [`Source::next_state`] returned last, when that state is an
+    /// estimate (its stamps are the driver's to set, the state's).
+    fn truth(&self) -> Option<StateMsg> {
+        None
+    }
+
     /// After the run, once STOP is sent: the source's own report; an error fails the process.
     fn finish(&mut self, _cx: &Context) -> Res<()> {
         Ok(())
@@ -66,5 +79,58 @@ impl Source for PlantNode {
 
     fn fault_log(&self) -> &FaultLog {
         PlantNode::fault_log(self)
+    }
+}
+
+/// The simulated plant flown on its sensors: each state the set gets is the estimator's
+/// (`igc::node::EstimatorNode`, on the sensors read from the plant's truth), as `igc::sim`
+/// feeds its loops; the truth goes to the recorder beside it.
+pub struct SensedPlant {
+    plant: PlantNode,
+    estimator: EstimatorNode,
+    /// The truth of the last state returned.
+    truth: Option<StateMsg>,
+}
+
+impl SensedPlant {
+    /// `plant` flown on `estimator`.
+    pub fn new(plant: PlantNode, estimator: EstimatorNode) -> SensedPlant {
+        SensedPlant {
+            plant,
+            estimator,
+            truth: None,
+        }
+    }
+}
+
+impl Source for SensedPlant {
+    fn next_state(&mut self, _cx: &mut Context) -> Res<Option<StateMsg>> {
+        let truth = self.plant.state();
+        let fed = self
+            .estimator
+            .step(&truth, &self.plant.model().acceleration());
+        self.truth = Some(truth);
+        Ok(Some(fed))
+    }
+
+    fn take(&mut self, command: &ActuatorMsg) {
+        self.plant.take(command);
+    }
+
+    fn step(&mut self) -> Res<()> {
+        self.plant.step();
+        Ok(())
+    }
+
+    fn fault_log(&self) -> &FaultLog {
+        self.plant.fault_log()
+    }
+
+    fn publishes_truth(&self) -> bool {
+        true
+    }
+
+    fn truth(&self) -> Option<StateMsg> {
+        self.truth
     }
 }

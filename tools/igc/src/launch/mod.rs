@@ -104,11 +104,12 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
+    let truth = flies_its_estimator(&a, &sc);
     let signing_key = signing_key(&a, &sc)?;
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
-    let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a))?;
+    let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a), truth)?;
     // Only once the run id is this launch's: a refused launch removes nothing.
     if a.joins() {
         out.rejoin(&run)?;
@@ -116,7 +117,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         out.claim(&run)?;
     }
     let scenario_copy = out.keep_scenario(&text)?;
-    let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref())?;
+    let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref(), truth)?;
     let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
     igc::say!(
         "launch: run {run}, {} clock, processes {}",
@@ -144,7 +145,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         _ => report::simulated(&log, &a.out),
     };
     report::processes(simulated, wall, set.all_procs());
-    report::shared_memory(shm);
+    report::shared_memory(shm, 4 + usize::from(truth));
     report_results(&a, &sc, &log, wall, &mut failures);
     failures.extend(report::lost_flight(&a.out, sc.failsafe.on_lost_flight));
     if !matches!(end, End::Interrupted(_)) {
@@ -202,18 +203,30 @@ fn left_behind(run: &str) -> Res<Option<String>> {
     }))
 }
 
+/// Does the set's own plant fly on its estimator (`[sensors]`)? Its slot then publishes the
+/// truth beside the states, and the recorder logs it.
+fn flies_its_estimator(a: &LaunchArgs, sc: &Scenario) -> bool {
+    a.plant != PlantKind::Hil && sc.sensors.is_some()
+}
+
 /// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
 fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     let mut sc = Scenario::from_str_at(text, &a.scenario)?;
-    // Over the bridge with `hil.state_filter = "estimator"`, `[sensors]` are the peer's.
-    let on_peer_sensors =
-        a.plant == PlantKind::Hil && sc.hil.state_filter == StateFilterKind::Estimator;
-    if sc.sensors.is_some() && !on_peer_sensors {
+    let file = a.scenario.display();
+    // Over the bridge, `[sensors]` are the peer's, and only its estimator reads them.
+    let bridge = a.plant == PlantKind::Hil;
+    if sc.sensors.is_some() && bridge && sc.hil.state_filter != StateFilterKind::Estimator {
         return Err(format!(
-            "{}: [sensors]: the set's own plant does not run the estimator yet (it would fly \
-             the truth, not the sensors): fly it with `igc sim`, or over the bridge (`--plant \
-             hil`) on a peer's sensors with hil.state_filter = \"estimator\"",
-            a.scenario.display()
+            "{file}: [sensors] over the bridge describe the peer's sensors, which only \
+             hil.state_filter = \"estimator\" reads: set it, or drop [sensors] to fly the \
+             peer's state"
+        )
+        .into());
+    }
+    if sc.sensors.is_some() && !bridge && a.split.is_some() {
+        return Err(format!(
+            "{file}: [sensors] with --part: the plant's truth (igc/truth) is not carried \
+             between the parts of a split set yet: fly it on one host, or without [sensors]"
         )
         .into());
     }

@@ -43,6 +43,8 @@ pub struct Ports {
     field: Topic<FieldMsg>,
     setpoint: Topic<SetpointMsg>,
     actuator: Topic<ActuatorMsg>,
+    /// `igc/truth`, when the plant's slot publishes it (its one subscriber: the recorder).
+    truth: Option<Topic<StateMsg>>,
     /// Held for the whole run: only one launch at a time has the run id.
     _claim: EventService<ipc::Svc>,
     node: Node<ipc::Svc>,
@@ -53,7 +55,13 @@ impl Ports {
     /// What a set killed with `kill -9` left behind (this run id's or another's) goes first.
     /// Fails at once, naming the other launch, if the run id is in use.
     /// `part`: one part of a split set, whose `members` are its processes and its gateway.
-    pub fn open(run: &str, part: Option<Part>, members: &[&'static str]) -> Res<Ports> {
+    /// `truth`: the plant's slot publishes `igc/truth` beside its states.
+    pub fn open(
+        run: &str,
+        part: Option<Part>,
+        members: &[&'static str],
+        truth: bool,
+    ) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
         let node = ipc::node(run, LAUNCH)?;
@@ -82,6 +90,10 @@ impl Ports {
             field: ipc::topic(&node, run, service::FIELD)?,
             setpoint: ipc::topic(&node, run, service::SETPOINT)?,
             actuator: ipc::topic(&node, run, service::ACTUATOR)?,
+            truth: match truth {
+                true => Some(ipc::topic(&node, run, service::TRUTH)?),
+                false => None,
+            },
             _claim: claim,
             node,
         })
@@ -93,6 +105,10 @@ impl Ports {
             && topic_connected(&self.field, service::FIELD, self.part)
             && topic_connected(&self.setpoint, service::SETPOINT, self.part)
             && topic_connected(&self.actuator, service::ACTUATOR, self.part)
+            && self.truth.as_ref().is_none_or(|t| {
+                let dc = t.dynamic_config();
+                dc.number_of_publishers() >= 1 && dc.number_of_subscribers() >= 1
+            })
             && self
                 .wake_services
                 .iter()

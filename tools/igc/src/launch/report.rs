@@ -193,9 +193,10 @@ pub fn shared_memory_since(since: SystemTime) -> (usize, u64) {
         .unwrap_or((0, 0))
 }
 
-pub fn shared_memory((segments, bytes): (usize, u64)) {
+/// The shared-memory line: `topics`, the sample topics of the run (5 with the truth).
+pub fn shared_memory((segments, bytes): (usize, u64), topics: usize) {
     igc::say!(
-        "  shared memory of the run: {:.1} MiB in {segments} segments (queues of {} samples on 4 topics, plus the wake services)",
+        "  shared memory of the run: {:.1} MiB in {segments} segments (queues of {} samples on {topics} topics, plus the wake services)",
         bytes as f64 / (1024.0 * 1024.0),
         ipc::QUEUE_DEPTH
     );

@@ -19,6 +19,8 @@ pub struct Spawner<'a> {
     bin_dir: PathBuf,
     /// The telemetry's signing key file (checked), when the scenario names one.
     signing_key: Option<&'a Path>,
+    /// The plant's slot publishes the truth beside its states: the recorder takes it.
+    truth: bool,
 }
 
 impl<'a> Spawner<'a> {
@@ -27,6 +29,7 @@ impl<'a> Spawner<'a> {
         run: &'a str,
         scenario: &'a Path,
         signing_key: Option<&'a Path>,
+        truth: bool,
     ) -> Res<Spawner<'a>> {
         let bin_dir = std::env::current_exe()?
             .parent()
@@ -38,6 +41,7 @@ impl<'a> Spawner<'a> {
             scenario,
             bin_dir,
             signing_key,
+            truth,
         })
     }
 
@@ -84,6 +88,9 @@ impl<'a> Spawner<'a> {
         }
         if let (Some(addr), process::RECORDER) = (&a.foxglove, name) {
             cmd.arg("--foxglove").arg(addr);
+        }
+        if self.truth && name == process::RECORDER {
+            cmd.arg("--truth");
         }
         if let (Some(split), GATEWAY) = (&a.split, name) {
             // The vehicle listens on the link's endpoint, only there; the ground connects.
