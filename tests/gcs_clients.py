@@ -168,6 +168,15 @@ def run_mavsdk(port, seconds, out, set_k_v):
     )
     if not isinstance(pos, Exception) and pos is not None:
         res["position"] = [pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m]
+    # The estimator's ODOMETRY (the vehicle flies on its sensors): pose and its variances.
+    odo = until("odometry", telemetry.odometry, lambda o: o is not None and o.time_usec > 0)
+    if not isinstance(odo, Exception) and odo is not None:
+        res["odometry"] = {
+            "time_usec": odo.time_usec,
+            "position_ned": [odo.position_body.x_m, odo.position_body.y_m, odo.position_body.z_m],
+            "q": [odo.q.w, odo.q.x, odo.q.y, odo.q.z],
+            "pose_covariance": [finite(v) for v in odo.pose_covariance.covariance_matrix],
+        }
     time.sleep(2.0)  # into the flight
     try:
         param.set_param_float("k_v", set_k_v)
@@ -257,6 +266,20 @@ def run_pymavlink(port, seconds, out):
     res["ftp"] = None if f is None else list(f.payload[:6]) + [f.payload[12]]
     st = wait("NAMED_VALUE_INT", lambda n: n.name == "igc_mode")
     res["igc_mode"] = None if st is None else st.value
+    e = wait("ESTIMATOR_STATUS")
+    res["estimator_status"] = None if e is None else {
+        "flags": e.flags,
+        "ratios": [e.vel_ratio, e.pos_horiz_ratio, e.pos_vert_ratio, e.mag_ratio],
+        "pos_horiz_accuracy": e.pos_horiz_accuracy,
+        "pos_vert_accuracy": e.pos_vert_accuracy,
+    }
+    o = wait("ODOMETRY")
+    res["odometry"] = None if o is None else {
+        "frame_id": o.frame_id,
+        "child_frame_id": o.child_frame_id,
+        "estimator_type": o.estimator_type,
+        "pose_covariance_diagonal": [finite(o.pose_covariance[i]) for i in (0, 6, 11, 15, 18, 20)],
+    }
     out.update(pymavlink=res)
 
 

@@ -22,6 +22,9 @@ pub mod service {
     /// flies on the estimator (`[sensors]` on the set's own plant): what the recorder logs as
     /// the vehicle's, the estimate the loops got in its `est_*` columns.
     pub const TRUTH: &str = "igc/truth";
+    /// The estimator's status ([`EstimatorMsg`](super::EstimatorMsg)) on each state of a log
+    /// row, when the set flies on it: for the ground station (`ESTIMATOR_STATUS`, `ODOMETRY`).
+    pub const ESTIMATOR: &str = "igc/estimator";
     /// Guidance's field sample ([`FieldMsg`](super::FieldMsg)), every outer tick.
     pub const FIELD: &str = "igc/field";
     /// The outer loop's setpoint ([`SetpointMsg`](super::SetpointMsg)), every outer tick.
@@ -98,6 +101,36 @@ pub struct StateMsg {
     /// The revision of the live parameters in force from this state (`crate::tuning`; 0 the
     /// scenario's own).
     pub param_rev: u32,
+}
+
+/// `estimator`: how sure the estimator is of the state with the same `header.seq`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct EstimatorMsg {
+    /// Time and sequence of the state it is about.
+    pub header: Header,
+    /// 1-sigma of the position, m, world.
+    pub sigma_position: [f64; 3],
+    /// 1-sigma of the velocity, m/s, world.
+    pub sigma_velocity: [f64; 3],
+    /// 1-sigma of the attitude, rad, body.
+    pub sigma_attitude: [f64; 3],
+    /// The gyro bias estimated, rad/s, body.
+    pub gyro_bias: [f64; 3],
+    /// The accelerometer bias estimated, m/s^2, body.
+    pub accel_bias: [f64; 3],
+    /// Each source's last test ratio (normalised innovation squared over its gate: below 1
+    /// passes; NaN before its first measurement), in `crate::estimator::Source::ALL`'s order.
+    pub test_ratio: [f64; 7],
+    /// Resets of the state to a source, all sources.
+    pub resets: u32,
+    /// Bit `i`: `Source::ALL[i]` has been rejected for its whole unhealthy limit.
+    pub rejecting: u8,
+    /// The state or covariance is not finite, or the position is unknown past its limit.
+    pub diverged: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
+    #[serde(skip)]
+    pub _pad: [u8; 2],
 }
 
 /// `field`: what guidance computed.
@@ -293,6 +326,7 @@ macro_rules! stamped {
 }
 stamped!(
     StateMsg,
+    EstimatorMsg,
     FieldMsg,
     SetpointMsg,
     ActuatorMsg,
@@ -679,6 +713,9 @@ impl Wire for Header {
 }
 impl Wire for StateMsg {
     const TYPE_NAME: &'static str = "igc::StateMsg.v4";
+}
+impl Wire for EstimatorMsg {
+    const TYPE_NAME: &'static str = "igc::EstimatorMsg.v1";
 }
 impl Wire for ParamsMsg {
     const TYPE_NAME: &'static str = "igc::ParamsMsg.v2";

@@ -296,6 +296,17 @@ fn a_fifty_metre_gnss_jump_is_rejected_and_counted() {
     assert_eq!(c.resets, 0);
     assert!(worst < 3.0, "{worst}");
     assert!(c.rejecting_since.is_none(), "fused again after the jump");
+    // The ground station's view (ESTIMATOR_STATUS): the last fix's test ratio passes again,
+    // and a source never measured has none.
+    let status = igc::node::estimator_status(&e, igc::msg::Header::default());
+    let ratio = c.test_ratio.expect("measured");
+    assert!(ratio < 1.0, "{c:?}");
+    assert_eq!(status.test_ratio[0], ratio);
+    assert!(
+        status.test_ratio[2].is_nan(),
+        "no motion capture: {status:?}"
+    );
+    assert_eq!((status.rejecting, status.diverged), (0, 0));
 }
 
 /// GNSS 200 ms late (jMAVSim's) on RTK, circling at 2 m/s: fused at its measurement time the

@@ -760,7 +760,8 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         "ready",
     );
     let to = format!("udpout:127.0.0.1:{port}");
-    let sc = scenario("paper-simulink");
+    // On its sensors (RTK GNSS, IMU, baro, mag): the estimator's status and odometry too.
+    let sc = scenario("paper-simulink-quad-x-rtk");
     let mut launch = Launch::start_in_own_group(
         &[
             sc.to_str().unwrap(),
@@ -913,6 +914,57 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         .collect();
     assert_eq!((ftp[0], ftp[3], ftp[5], ftp[6]), (8, 129, 4, 10), "{pm}");
     assert_eq!(pm["igc_mode"], 0, "following: {pm}");
+    // The estimator, as PX4 reports EKF2's: a solution in every axis, its test ratios passing,
+    // RTK's centimetres; its odometry in LOCAL_NED / BODY_FRD with the variances on the
+    // covariance's diagonal (the rates' unknown), read by pymavlink and by MAVSDK.
+    let es = &pm["estimator_status"];
+    let solution = 1 | 2 | 4 | 8 | 16 | 32; // attitude, velocity, position horizontal and vertical
+    assert_eq!(es["flags"].as_u64().unwrap() & solution, solution, "{es}");
+    assert_eq!(
+        es["flags"].as_u64().unwrap() & 1024,
+        0,
+        "no GPS glitch: {es}"
+    );
+    for r in es["ratios"].as_array().unwrap() {
+        assert!((0.0..1.0).contains(&r.as_f64().unwrap()), "{es}");
+    }
+    let accuracy = es["pos_horiz_accuracy"].as_f64().unwrap();
+    assert!(accuracy > 0.0 && accuracy < 0.05, "{es}");
+    let odo = &pm["odometry"];
+    assert_eq!(
+        (
+            &odo["frame_id"],
+            &odo["child_frame_id"],
+            &odo["estimator_type"]
+        ),
+        (
+            &serde_json::json!(1),
+            &serde_json::json!(12),
+            &serde_json::json!(8)
+        ),
+        "LOCAL_NED, BODY_FRD, AUTOPILOT: {odo}"
+    );
+    let diagonal = odo["pose_covariance_diagonal"].as_array().unwrap();
+    for v in diagonal {
+        let v = v.as_f64().expect("finite variances");
+        assert!(v > 0.0 && v < 1e-2, "{odo}");
+    }
+    let sdk_odo = &sdk["odometry"];
+    let q: Vec<f64> = sdk_odo["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        (q.iter().map(|c| c * c).sum::<f64>() - 1.0).abs() < 1e-5,
+        "{sdk_odo}"
+    );
+    let cov = sdk_odo["pose_covariance"].as_array().unwrap();
+    assert!(
+        cov[0].as_f64().is_some_and(|v| v > 0.0 && v < 1e-2),
+        "MAVSDK's pose covariance: {sdk_odo}"
+    );
     // Every request either client made of the vehicle was answered.
     let audit = &r["audit"];
     assert!(audit["requests"].as_u64().unwrap() >= 10, "{audit}");

@@ -73,6 +73,15 @@ impl Source {
     fn index(self) -> usize {
         Source::ALL.iter().position(|s| *s == self).unwrap_or(0)
     }
+
+    /// How many values one measurement has (its gate's degrees of freedom).
+    pub fn dimension(self) -> usize {
+        match self {
+            Source::Baro => 1,
+            Source::Mocap | Source::ExternalPose => 6,
+            _ => 3,
+        }
+    }
 }
 
 /// What happened to one source's measurements.
@@ -86,6 +95,9 @@ pub struct SourceCount {
     pub resets: u64,
     /// Measurement time of the first of the current run of rejections, s.
     pub rejecting_since: Option<f64>,
+    /// The last measurement's test ratio: its normalised innovation squared over the gate
+    /// (below 1 passes, as EKF2's test ratios); `None` before the first.
+    pub test_ratio: Option<f64>,
 }
 
 /// How the filter is tuned: what it believes of its sensors, and its health limits.
@@ -511,6 +523,8 @@ impl Estimator {
     /// Counts a verdict of `source` on a measurement of time `t`.
     fn tally(&mut self, source: Source, t: f64, verdict: Verdict) -> Verdict {
         let c = &mut self.counts[source.index()];
+        let (Verdict::Fused(nis) | Verdict::Rejected(nis)) = verdict;
+        c.test_ratio = Some(nis / eskf::CHI2_GATE[source.dimension() - 1]);
         match verdict {
             Verdict::Fused(_) => {
                 c.fused += 1;

@@ -7,9 +7,9 @@
 //! set in the plant's slot (`igc_runtime::executor::SensedPlant`), which publishes the truth
 //! beside the state it returns.
 
-use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, NominalState};
+use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, NominalState, Source};
 use crate::failsafe::ESTIMATOR_UNHEALTHY;
-use crate::msg::StateMsg;
+use crate::msg::{EstimatorMsg, Header, StateMsg};
 use crate::scenario::Scenario;
 use crate::sensors::{SensorParams, Sensors, Truth};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -87,6 +87,32 @@ impl EstimatorNode {
             failsafe: out.failsafe | code,
             ..out
         }
+    }
+}
+
+/// The status of `filter` for the state of header `header` (the ground station's
+/// `ESTIMATOR_STATUS` and `ODOMETRY` covariances).
+pub fn status_of(filter: &Estimator, header: Header) -> EstimatorMsg {
+    let [p, v, a] = filter.sigmas();
+    let x = filter.nominal();
+    let limit = filter.params().unhealthy_after_s;
+    let counts = Source::ALL.map(|s| filter.count(s));
+    let rejecting = counts.iter().enumerate().fold(0u8, |bits, (i, c)| {
+        let long = c.rejecting_since.is_some_and(|t0| x.t - t0 >= limit);
+        bits | (u8::from(long) << i)
+    });
+    EstimatorMsg {
+        header,
+        sigma_position: p.into(),
+        sigma_velocity: v.into(),
+        sigma_attitude: a.into(),
+        gyro_bias: x.gyro_bias.into(),
+        accel_bias: x.accel_bias.into(),
+        test_ratio: counts.map(|c| c.test_ratio.unwrap_or(f64::NAN)),
+        resets: counts.iter().map(|c| c.resets as u32).sum(),
+        rejecting,
+        diverged: u8::from(filter.health().diverged),
+        _pad: [0; 2],
     }
 }
 

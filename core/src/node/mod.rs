@@ -15,7 +15,7 @@ mod inner;
 mod outer;
 mod plant;
 
-pub use estimator::{filter_of as estimator_of, EstimatorNode};
+pub use estimator::{filter_of as estimator_of, status_of as estimator_status, EstimatorNode};
 pub use guidance::GuidanceNode;
 pub use inlet::Inlet;
 pub use inner::InnerNode;

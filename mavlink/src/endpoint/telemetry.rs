@@ -6,7 +6,9 @@
 use super::modes::{heartbeat, Observed};
 use super::{Endpoint, Now};
 use crate::hil::{cm_per_s, f32s, geodetic, ned_from_enu, q_ned_frd, rates_frd, wxyz_f32, Home};
+use igc::estimator::Source;
 use igc::failsafe;
+use igc::msg::EstimatorMsg;
 use igc::plant::PlantState;
 use mav::MavMessage;
 use mavlink::dialects::common as mav;
@@ -86,6 +88,83 @@ pub fn local_position_ned(time_boot_ms: u32, state: &PlantState) -> mav::LOCAL_P
         vy,
         vz,
     }
+}
+
+/// The largest finite test ratio of `sources` in `e` (0 when none has measured yet).
+fn ratio_of(e: &EstimatorMsg, sources: &[Source]) -> f32 {
+    sources
+        .iter()
+        .map(|s| e.test_ratio[Source::ALL.iter().position(|a| a == s).unwrap_or(0)])
+        .filter(|r| r.is_finite())
+        .fold(0.0, f64::max) as f32
+}
+
+/// `ESTIMATOR_STATUS` of the estimator's status `e` (`time_usec`: its state's plant time):
+/// a solution in every axis unless it diverged, a GNSS glitch while GNSS is rejected, each
+/// kind of measurement's largest test ratio (below 1 passes), and the position's 1-sigma.
+pub fn estimator_status(time_usec: u64, e: &EstimatorMsg) -> mav::ESTIMATOR_STATUS_DATA {
+    use mav::EstimatorStatusFlags as F;
+    let mut flags = F::empty();
+    if e.diverged == 0 {
+        flags = F::ESTIMATOR_ATTITUDE
+            | F::ESTIMATOR_VELOCITY_HORIZ
+            | F::ESTIMATOR_VELOCITY_VERT
+            | F::ESTIMATOR_POS_HORIZ_REL
+            | F::ESTIMATOR_POS_HORIZ_ABS
+            | F::ESTIMATOR_POS_VERT_ABS
+            | F::ESTIMATOR_PRED_POS_HORIZ_REL
+            | F::ESTIMATOR_PRED_POS_HORIZ_ABS;
+    }
+    let gnss = [Source::GnssPosition, Source::GnssVelocity];
+    let bit = |s: &Source| 1u8 << Source::ALL.iter().position(|a| a == s).unwrap_or(0);
+    if gnss.iter().any(|s| e.rejecting & bit(s) != 0) {
+        flags |= F::ESTIMATOR_GPS_GLITCH;
+    }
+    let [sx, sy, sz] = e.sigma_position;
+    let position = [Source::GnssPosition, Source::Mocap, Source::ExternalPose];
+    mav::ESTIMATOR_STATUS_DATA {
+        time_usec,
+        vel_ratio: ratio_of(e, &[Source::GnssVelocity, Source::ExternalVelocity]),
+        pos_horiz_ratio: ratio_of(e, &position),
+        pos_vert_ratio: ratio_of(e, &[position.as_slice(), &[Source::Baro]].concat()),
+        mag_ratio: ratio_of(e, &[Source::Mag]),
+        hagl_ratio: 0.0,
+        tas_ratio: 0.0,
+        pos_horiz_accuracy: sx.hypot(sy) as f32,
+        pos_vert_accuracy: sz as f32,
+        flags,
+    }
+}
+
+/// `ODOMETRY` of the estimate `x` and its status `e`, as PX4 sends its estimator's: pose in
+/// `LOCAL_NED`, velocity and rates in `BODY_FRD`, the variances on the covariances'
+/// diagonals (the rates' unknown: NaN), the resets counted.
+pub fn odometry(time_usec: u64, x: &PlantState, e: &EstimatorMsg) -> mav::ODOMETRY_DATA {
+    let mut m = crate::hil::odometry(x, time_usec);
+    let var = |s: [f64; 3]| Vector3::from(s).component_mul(&Vector3::from(s));
+    let sigma_position_ned = ned_from_enu(&Vector3::from(e.sigma_position));
+    let position_ned = var(sigma_position_ned.into());
+    let attitude = var(e.sigma_attitude); // body, per axis: FLU and FRD alike
+                                          // The world velocity's variances seen in the body frame (the diagonal of R^T S R).
+    let r = x.o.to_rotation_matrix().into_inner();
+    let s_world = nalgebra::Matrix3::from_diagonal(&var(e.sigma_velocity));
+    let velocity_body = (r.transpose() * s_world * r).diagonal();
+    // The diagonal of a 6x6 upper triangle, row by row: 0, 6, 11, 15, 18, 20.
+    let diagonal = [0, 6, 11, 15, 18, 20];
+    m.pose_covariance = [0.0; 21];
+    m.velocity_covariance = [0.0; 21];
+    for (i, v) in position_ned.iter().chain(attitude.iter()).enumerate() {
+        m.pose_covariance[diagonal[i]] = *v as f32;
+    }
+    for (i, v) in velocity_body.iter().enumerate() {
+        m.velocity_covariance[diagonal[i]] = *v as f32;
+    }
+    for &i in &diagonal[3..] {
+        m.velocity_covariance[i] = f32::NAN;
+    }
+    m.reset_counter = e.resets.min(u8::MAX as u32) as u8;
+    m.estimator_type = mav::MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT;
+    m
 }
 
 /// `POSITION_TARGET_LOCAL_NED` with the field's closest point `r*` as the position
@@ -398,5 +477,64 @@ mod tests {
     fn version_bytes_are_px4s_layout() {
         assert_eq!(sw_version("1.14.3"), 0x010E_0300);
         assert_eq!(sw_version("0.1.0"), 0x0001_0000);
+    }
+
+    /// The estimator's status and odometry, against hand-worked values: a vehicle yawed 90
+    /// degrees (body x along world y, ENU) whose world velocity is sure along world x
+    /// (east) and unsure along world y (north): in its body that is sure across (right) and
+    /// unsure ahead (forward); NED swaps the position's east and north.
+    #[test]
+    fn the_estimators_status_and_odometry_say_what_it_knows_in_px4s_frames() {
+        let e = EstimatorMsg {
+            sigma_position: [0.01, 0.02, 0.03],
+            sigma_velocity: [0.1, 0.5, 0.2],
+            sigma_attitude: [0.001, 0.002, 0.003],
+            test_ratio: [0.5, 0.2, f64::NAN, 0.7, 0.1, f64::NAN, f64::NAN],
+            resets: 2,
+            ..EstimatorMsg::default()
+        };
+        let s = estimator_status(5_000_000, &e);
+        assert_eq!(s.flags.bits(), 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512);
+        assert_eq!(
+            (
+                s.vel_ratio,
+                s.pos_horiz_ratio,
+                s.pos_vert_ratio,
+                s.mag_ratio
+            ),
+            (0.2, 0.5, 0.7, 0.1)
+        );
+        assert!((s.pos_horiz_accuracy - 0.05f64.sqrt() as f32 * 0.1).abs() < 1e-7);
+        assert_eq!(s.pos_vert_accuracy, 0.03);
+        let glitch = EstimatorMsg {
+            rejecting: 1, // GNSS position
+            diverged: 1,
+            ..e
+        };
+        assert_eq!(estimator_status(0, &glitch).flags.bits(), 1024);
+        let x = PlantState {
+            t: 5.0,
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            o: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+            omega_world: Vector3::zeros(),
+            rotor_forces: [0.0; igc::rotors::MAX_ROTORS],
+        };
+        let o = odometry(5_000_000, &x, &e);
+        let close = |a: f32, b: f64| (a as f64 - b).abs() < 1e-9;
+        let pose: Vec<f32> = [0, 6, 11, 15, 18, 20]
+            .map(|i| o.pose_covariance[i])
+            .to_vec();
+        for (got, want) in pose.iter().zip([4e-4, 1e-4, 9e-4, 1e-6, 4e-6, 9e-6]) {
+            assert!(close(*got, want), "{pose:?}");
+        }
+        let vel = [0, 6, 11, 15].map(|i| o.velocity_covariance[i]);
+        assert!(
+            close(vel[0], 0.25) && close(vel[1], 0.01) && close(vel[2], 0.04),
+            "{vel:?}"
+        );
+        assert!(vel[3].is_nan(), "the rates' variance is unknown");
+        assert_eq!(o.pose_covariance[1], 0.0);
+        assert_eq!((o.reset_counter, o.time_usec), (2, 5_000_000));
     }
 }

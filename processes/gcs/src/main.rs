@@ -10,6 +10,8 @@
 //! - at 1 Hz: `HEARTBEAT` (PX4 mode of what the stack does), `SYS_STATUS`,
 //!   `EXTENDED_SYS_STATE`, `HOME_POSITION`, `GPS_GLOBAL_ORIGIN`, `NAMED_VALUE_INT` `igc_mode`
 //!   and `igc_failsafe`; a `STATUSTEXT` when the mode or a failsafe changes;
+//! - when the set flies on its estimator (`igc/estimator`): `ESTIMATOR_STATUS` at 1 Hz and
+//!   `ODOMETRY` (the estimate with its variances) at `--rate-hz`;
 //! - answers to what ground stations ask (commands, parameters, missions, FTP, time sync):
 //!   `igc_mavlink::endpoint`; a `PARAM_SET` the scenario's rules allow goes to the plant's slot
 //!   (`igc/params/request`), and its `PARAM_VALUE` follows once the change is in force
@@ -33,7 +35,7 @@
 
 use clap::Parser;
 use igc::fault::Topic;
-use igc::msg::{ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc::msg::{service, ActuatorMsg, EstimatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::msg::{ParamRequestMsg, ParamsMsg};
 use igc_mavlink::endpoint::modes::{self, Observed};
 use igc_mavlink::endpoint::telemetry::{self, time_ms};
@@ -328,6 +330,11 @@ impl Sender {
     }
 }
 
+/// MAVLink's `time_usec` of a plant time `t`, s.
+fn time_us(t: f64) -> u64 {
+    (t * 1e6).round().max(0.0) as u64
+}
+
 /// The newest samples the endpoint shows.
 #[derive(Default)]
 struct Seen {
@@ -336,6 +343,8 @@ struct Seen {
     field: Option<FieldMsg>,
     setpoint: Option<SetpointMsg>,
     actuator: Option<ActuatorMsg>,
+    /// The estimator's newest status, when the set flies on one (`[sensors]`).
+    estimator: Option<EstimatorMsg>,
     /// The newest state's failsafe code, on a log row or not.
     state_failsafe: igc::failsafe::Code,
 }
@@ -360,6 +369,8 @@ struct Ports {
     field: Sub<FieldMsg>,
     setpoint: Sub<SetpointMsg>,
     actuator: Sub<ActuatorMsg>,
+    /// The estimator's status (published only when the set flies on one).
+    estimator: Sub<EstimatorMsg>,
     /// Live parameters: changes in force (any source).
     params: Sub<ParamsMsg>,
     /// This ground station's requests, to the plant's slot.
@@ -374,6 +385,7 @@ impl Ports {
             field: cx.subscribe(Topic::Field)?,
             setpoint: cx.subscribe(Topic::Setpoint)?,
             actuator: cx.subscribe(Topic::Actuator)?,
+            estimator: ipc::subscriber(&ipc::topic(node, run, service::ESTIMATOR)?)?,
             params: ipc::subscriber(&ipc::params_topic(node, run)?)?,
             requests: ipc::publisher(&ipc::param_request_topic(node, run)?)?,
         })
@@ -519,6 +531,12 @@ impl Gcs {
         for v in modes::named_values(now_ms, &observed) {
             s.message(MavMessage::NAMED_VALUE_INT(v))?;
         }
+        if let Some(e) = &self.seen.estimator {
+            s.message(MavMessage::ESTIMATOR_STATUS(telemetry::estimator_status(
+                time_us(e.header.t),
+                e,
+            )))?;
+        }
         self.next_heartbeat = now_wall + Duration::from_secs(1);
         Ok(())
     }
@@ -554,6 +572,14 @@ impl Gcs {
         out.message(MavMessage::GLOBAL_POSITION_INT(
             telemetry::global_position_int(ms, &x, home),
         ))?;
+        if let Some(e) = &self.seen.estimator {
+            // The estimate's own odometry, with the uncertainty it had then.
+            out.message(MavMessage::ODOMETRY(telemetry::odometry(
+                time_us(x.t),
+                &x,
+                e,
+            )))?;
+        }
         if let Some(f) = &self.seen.field {
             out.message(MavMessage::POSITION_TARGET_LOCAL_NED(
                 telemetry::position_target_local_ned(
@@ -598,6 +624,7 @@ impl Observer for Gcs {
         seen.field = ipc::latest(&self.ports.field)?.or(seen.field);
         seen.setpoint = ipc::latest(&self.ports.setpoint)?.or(seen.setpoint);
         seen.actuator = ipc::latest(&self.ports.actuator)?.or(seen.actuator);
+        seen.estimator = ipc::latest(&self.ports.estimator)?.or(seen.estimator);
         Ok(Flow::Wait)
     }
 

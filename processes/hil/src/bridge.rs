@@ -22,7 +22,7 @@ use igc::node::CommandInput;
 use igc::plant::AppliedWrench;
 use igc_mavlink::hil::{self, LinkState};
 use igc_mavlink::state_filter::StateFilter;
-use igc_runtime::executor::{Context, Pace, Source};
+use igc_runtime::executor::{Context, EstimatorStatus, Pace, Source};
 use igc_runtime::ipc::{Res, WaitEnd};
 use std::time::{Duration, Instant};
 
@@ -57,6 +57,8 @@ pub struct Bridge {
     filter: StateFilter,
     /// `hil.state_filter = "estimator"`: the states are its, on the peer's sensors.
     estimator: Option<HilEstimator>,
+    /// Its status to the ground station, with the estimator.
+    status: Option<EstimatorStatus>,
     /// An end without a state to fail safe on (the link lost before the first).
     failure: Option<String>,
     report: Report,
@@ -67,6 +69,7 @@ impl Bridge {
     pub fn new(cx: &Context, link: &str) -> Res<Bridge> {
         let commander = Commander::new(&cx.sc, &cx.args.scenario, cx.lockstep())?;
         let hs = &cx.sc.hil;
+        let estimator = HilEstimator::from_scenario(&cx.sc);
         Ok(Bridge {
             report: Report::new(link, hs.state_source),
             spec: link.to_string(),
@@ -87,7 +90,11 @@ impl Bridge {
             applied: AppliedWrench::default(),
             lost: None,
             filter: StateFilter::new(hs, &cx.sc.hil_home(), cx.sc.vehicle.g),
-            estimator: HilEstimator::from_scenario(&cx.sc),
+            status: estimator
+                .as_ref()
+                .map(|_| EstimatorStatus::open(cx))
+                .transpose()?,
+            estimator,
             failure: None,
         })
     }
@@ -250,6 +257,9 @@ impl Source for Bridge {
             };
             if let Some((st, estimated)) = stepped {
                 let state = self.accept(st, estimated);
+                if let (Some(status), Some(e)) = (&self.status, &self.estimator) {
+                    status.send(e.filter(), state.header)?;
+                }
                 self.k += 1;
                 self.report.states_published += 1;
                 return Ok(Some(state));

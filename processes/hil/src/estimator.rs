@@ -68,6 +68,11 @@ impl HilEstimator {
         })
     }
 
+    /// The filter.
+    pub fn filter(&self) -> &Estimator {
+        &self.filter
+    }
+
     /// The peer's state message `st`: a pose at its stamp (position and attitude; its rates
     /// and velocity are not used).
     pub fn observe(&mut self, st: &LinkState) {

@@ -12,7 +12,10 @@ fn main() -> std::process::ExitCode {
     executor::main("plant", |cx| {
         let plant = PlantNode::from_scenario(&cx.sc);
         match EstimatorNode::from_scenario(&cx.sc) {
-            Some(estimator) => executor::run_plant(cx, SensedPlant::new(plant, estimator)),
+            Some(estimator) => {
+                let sensed = SensedPlant::new(cx, plant, estimator)?;
+                executor::run_plant(cx, sensed)
+            }
             None => executor::run_plant(cx, plant),
         }
     })

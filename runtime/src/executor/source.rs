@@ -8,7 +8,10 @@
 
 use super::context::Context;
 use crate::ipc::Res;
+use crate::ipc::{self, Pub};
+use igc::estimator::Estimator;
 use igc::failsafe::FaultLog;
+use igc::msg::{service, EstimatorMsg, Header};
 use igc::msg::{ActuatorMsg, StateMsg};
 use igc::node::{EstimatorNode, PlantNode};
 
@@ -88,18 +91,48 @@ impl Source for PlantNode {
 pub struct SensedPlant {
     plant: PlantNode,
     estimator: EstimatorNode,
+    status: EstimatorStatus,
     /// The truth of the last state returned.
     truth: Option<StateMsg>,
 }
 
 impl SensedPlant {
-    /// `plant` flown on `estimator`.
-    pub fn new(plant: PlantNode, estimator: EstimatorNode) -> SensedPlant {
-        SensedPlant {
+    /// `plant` flown on `estimator`, its status published through `cx`.
+    pub fn new(cx: &Context, plant: PlantNode, estimator: EstimatorNode) -> Res<SensedPlant> {
+        Ok(SensedPlant {
             plant,
             estimator,
+            status: EstimatorStatus::open(cx)?,
             truth: None,
+        })
+    }
+}
+
+/// The estimator's status (`igc/estimator`) on the states of the log rows: what the ground
+/// station reads (`ESTIMATOR_STATUS`, `ODOMETRY`'s covariances), as often as it sends states.
+pub struct EstimatorStatus {
+    publisher: Pub<EstimatorMsg>,
+    log_every: u64,
+}
+
+impl EstimatorStatus {
+    /// The publisher of the process of `cx`.
+    pub fn open(cx: &Context) -> Res<EstimatorStatus> {
+        let topic = ipc::topic::<EstimatorMsg>(&cx.node, &cx.args.run, service::ESTIMATOR)?;
+        Ok(EstimatorStatus {
+            publisher: ipc::publisher(&topic)?,
+            log_every: cx.schedule.log_every.max(1),
+        })
+    }
+
+    /// `filter`'s status for the state of `header`, when that state is on a log row.
+    pub fn send(&self, filter: &Estimator, header: Header) -> Res<()> {
+        if !header.seq.is_multiple_of(self.log_every) {
+            return Ok(());
         }
+        let mut m = igc::node::estimator_status(filter, header);
+        m.header.stamp_ns = ipc::monotonic_ns();
+        ipc::send(&self.publisher, m)
     }
 }
 
@@ -109,6 +142,7 @@ impl Source for SensedPlant {
         let fed = self
             .estimator
             .step(&truth, &self.plant.model().acceleration());
+        self.status.send(self.estimator.estimator(), truth.header)?;
         self.truth = Some(truth);
         Ok(Some(fed))
     }
