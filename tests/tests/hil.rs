@@ -965,6 +965,17 @@ fn ground_station_clients_get_an_answer_to_every_request() {
         cov[0].as_f64().is_some_and(|v| v > 0.0 && v < 1e-2),
         "MAVSDK's pose covariance: {sdk_odo}"
     );
+    // In real time too, the recorder joined every truth with its state: no row lost.
+    let rec = json(&out.join("recorder.json"));
+    let truth = &rec["topics"]["igc/truth"];
+    assert!(truth["count"].as_u64().unwrap() > 1000, "{truth}");
+    assert_eq!(truth["missing"], 0, "{truth}");
+    assert_eq!(rec["rows_lost"], 0, "{rec}");
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert!(
+        log.lines().next().unwrap().ends_with("est_qz"),
+        "the estimate's columns"
+    );
     // Every request either client made of the vehicle was answered.
     let audit = &r["audit"];
     assert!(audit["requests"].as_u64().unwrap() >= 10, "{audit}");
