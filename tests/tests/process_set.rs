@@ -185,10 +185,12 @@ fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim
 #[test]
 fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
     let _serial = serial();
-    for name in [
-        "paper-simulink-quad-x-mocap",
-        "paper-simulink-quad-x-rtk",
-        "paper-simulink-quad-x-gnss",
+    // Motion capture for 30 s (its MCAP file read too: the Python reader takes a while), RTK and
+    // GNSS for the whole 100 s.
+    for (name, duration) in [
+        ("paper-simulink-quad-x-mocap", "30"),
+        ("paper-simulink-quad-x-rtk", "100"),
+        ("paper-simulink-quad-x-gnss", "100"),
     ] {
         let out = out_dir(&format!("lockstep-{name}"));
         let mut launch = Launch::start(
@@ -196,18 +198,33 @@ fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
                 scenario(name).to_str().unwrap(),
                 "--clock",
                 "lockstep",
+                "--duration",
+                duration,
                 "--no-plots",
             ],
             &out,
         );
         let code = launch.wait(Duration::from_secs(300));
         assert_eq!(code, 0, "{name}: launch failed:\n{}", launch.stderr_text());
-        let expected = sim_log(name, &out.join("sim"), &[]);
+        let expected = sim_log(name, &out.join("sim"), &["--duration", duration]);
         let got = std::fs::read(out.join("log.csv")).unwrap();
         assert!(got == expected, "{name}: log.csv differs from igc sim's");
+        let states = duration.parse::<u64>().unwrap() * 1000 + 1;
         let truth = &json(&out.join("recorder.json"))["topics"]["igc/truth"];
-        assert_eq!(truth["count"].as_u64(), Some(100_001), "{name}: {truth}");
+        assert_eq!(truth["count"].as_u64(), Some(states), "{name}: {truth}");
         assert_eq!(truth["missing"].as_u64(), Some(0), "{name}: {truth}");
+        if duration == "30" {
+            // Both in the MCAP file (read by the `mcap` package): the estimate on `igc/state`,
+            // the truth on `igc/truth`.
+            let mcap = mcap_counts(&out.join("run.mcap"));
+            for topic in ["igc/state", "igc/truth"] {
+                assert_eq!(
+                    mcap[topic]["count"].as_u64(),
+                    Some(states),
+                    "{topic}: {mcap}"
+                );
+            }
+        }
         // The estimate is not the truth: the set flew on the sensors.
         let rows = igc::log::read_csv_from(&got[..]).unwrap();
         let worst = rows
@@ -218,7 +235,7 @@ fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
                     .fold(0.0, f64::max)
             })
             .fold(0.0, f64::max);
-        println!("{name}: set == igc sim, 100 001 truths, worst estimate error {worst:.4} m");
+        println!("{name}: set == igc sim, {states} truths, worst estimate error {worst:.4} m");
         assert!(
             worst > 1e-4 && worst < 3.0,
             "{name}: worst |est_p - p| = {worst} m"

@@ -105,6 +105,8 @@ struct Mcap {
     params_channel: u16,
     /// Its index among [`channel_specs`] (the live view's).
     params_live: usize,
+    /// The truth's channel and live index, with `--truth`.
+    truth: Option<(u16, usize)>,
     scratch: Vec<u8>,
     /// MCAP time of plant time 0, ns (see [`foxglove::plant_ns`]).
     epoch_ns: u64,
@@ -131,9 +133,12 @@ fn raw_schema(title: &str) -> String {
     format!(r#"{{"title":"{title}","type":"object"}}"#)
 }
 
+/// The raw truth's channel (`--truth`): after every other, so the others keep their indexes.
+const TRUTH_TITLE: &str = "igc.StateMsg";
+
 /// Every channel of the MCAP file, in the order of the live view's channel indexes: the four
-/// raw topics, then the scene's.
-fn channel_specs() -> Vec<ChannelSpec> {
+/// raw topics, the scene's, the parameter changes, and with `truth` the truth's.
+fn channel_specs(truth: bool) -> Vec<ChannelSpec> {
     let raw = TOPICS.iter().zip(TITLES).map(|(topic, title)| ChannelSpec {
         topic: topic.to_string(),
         schema_name: title.to_string(),
@@ -144,13 +149,25 @@ fn channel_specs() -> Vec<ChannelSpec> {
         schema_name: PARAMS_TITLE.to_string(),
         schema: raw_schema(PARAMS_TITLE).into_bytes(),
     };
+    let truth = truth.then(|| ChannelSpec {
+        topic: service::TRUTH.to_string(),
+        schema_name: TRUTH_TITLE.to_string(),
+        schema: raw_schema(TRUTH_TITLE).into_bytes(),
+    });
     raw.chain(foxglove::channel_specs())
         .chain(std::iter::once(params))
+        .chain(truth)
         .collect()
 }
 
 impl Mcap {
-    fn create(path: &Path, scene: Scene, info: &RunInfo, live: Option<Live>) -> Res<Mcap> {
+    fn create(
+        path: &Path,
+        scene: Scene,
+        info: &RunInfo,
+        live: Option<Live>,
+        truth: bool,
+    ) -> Res<Mcap> {
         let mut file = McapFile::create(path)?;
         let mut channels = [0u16; 4];
         for (i, topic) in TOPICS.iter().enumerate() {
@@ -172,6 +189,19 @@ impl Mcap {
         let params_channel =
             file.writer
                 .add_channel(params_schema, PARAMS_TOPIC, "json", &BTreeMap::new())?;
+        let truth = match truth {
+            true => {
+                let schema = raw_schema(TRUTH_TITLE);
+                let id = file
+                    .writer
+                    .add_schema(TRUTH_TITLE, "jsonschema", schema.as_bytes())?;
+                let channel =
+                    file.writer
+                        .add_channel(id, service::TRUTH, "json", &BTreeMap::new())?;
+                Some((channel, channel_specs(true).len() - 1))
+            }
+            false => None,
+        };
         file.writer.attach(&mcap::Attachment {
             log_time: info.epoch_ns,
             create_time: info.epoch_ns,
@@ -209,7 +239,8 @@ impl Mcap {
             file,
             channels,
             params_channel,
-            params_live: channel_specs().len() - 1,
+            params_live: channel_specs(false).len() - 1,
+            truth,
             scratch: Vec::with_capacity(2048),
             epoch_ns: info.epoch_ns,
             scene,
@@ -218,6 +249,24 @@ impl Mcap {
     }
 
     fn write<T: Serialize>(&mut self, topic: usize, h: &Header, msg: &T) -> Res<()> {
+        self.write_on((self.channels[topic], topic), h, msg)
+    }
+
+    /// The truth beside a state (`--truth`).
+    fn write_truth(&mut self, s: &StateMsg) -> Res<()> {
+        match self.truth {
+            Some(channel) => self.write_on(channel, &s.header, s),
+            None => Ok(()),
+        }
+    }
+
+    /// `msg` on MCAP channel `channel` (and the live view's channel `live`).
+    fn write_on<T: Serialize>(
+        &mut self,
+        (channel, live): (u16, usize),
+        h: &Header,
+        msg: &T,
+    ) -> Res<()> {
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, msg)?;
         // Plant time, as the scene channels: Foxglove plays the flight at its pace. The
@@ -225,15 +274,15 @@ impl Mcap {
         let ns = foxglove::plant_ns(self.epoch_ns, h.t);
         self.file.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
-                channel_id: self.channels[topic],
+                channel_id: channel,
                 sequence: h.seq as u32,
                 log_time: ns,
                 publish_time: ns,
             },
             &self.scratch,
         )?;
-        if let Some(live) = &mut self.live {
-            live.log(topic, &self.scratch, ns);
+        if let Some(live_view) = &mut self.live {
+            live_view.log(live, &self.scratch, ns);
         }
         Ok(())
     }
@@ -395,7 +444,7 @@ impl Ports {
                 take_some(&self.state, STATE, &mut left, mcap, |s, id| {
                     taker.state(s, id, out)
                 })?,
-                take_truths(self.truth.as_ref(), &mut truths_left, taker)?,
+                take_truths(self.truth.as_ref(), &mut truths_left, mcap, taker)?,
                 take_some(&self.field, FIELD, &mut left, mcap, |s, id| {
                     taker.field(s, id);
                     Ok(())
@@ -416,9 +465,13 @@ impl Ports {
     }
 }
 
-/// [`take_some`] of the truth's queue (not a channel of the MCAP file: the scene's rows show
-/// the truth).
-fn take_truths(sub: Option<&Sub<StateMsg>>, left: &mut usize, taker: &mut Taker) -> Res<usize> {
+/// [`take_some`] of the truth's queue.
+fn take_truths(
+    sub: Option<&Sub<StateMsg>>,
+    left: &mut usize,
+    mcap: &mut Mcap,
+    taker: &mut Taker,
+) -> Res<usize> {
     let Some(sub) = sub else {
         return Ok(0);
     };
@@ -428,6 +481,7 @@ fn take_truths(sub: Option<&Sub<StateMsg>>, left: &mut usize, taker: &mut Taker)
         let Some((s, id)) = next_with_publisher(sub)? else {
             break;
         };
+        mcap.write_truth(&s)?;
         taker.truth(s, Some(id));
         n += 1;
     }
@@ -740,7 +794,7 @@ fn open_ports(o: Opening<'_>, args: &Args) -> Res<Opened> {
     // The live view before the ports: an address it cannot serve (the port in use) ends the
     // recorder before its ports connect, so the launcher never starts the clock.
     let live = match &args.foxglove {
-        Some(spec) => Some(start_live(spec)?),
+        Some(spec) => Some(start_live(spec, args.truth)?),
         None => None,
     };
     Ok(Opened {
@@ -765,9 +819,9 @@ fn run(cx: &mut Context, args: &Args, opened: Opened) -> Res<()> {
 }
 
 /// The live view on `spec` (`--foxglove HOST:PORT`).
-fn start_live(spec: &str) -> Res<Live> {
+fn start_live(spec: &str, truth: bool) -> Res<Live> {
     let addr = live::parse_addr(spec).map_err(|why| format!("--foxglove {spec}: {why}"))?;
-    let live = Live::start(addr, &channel_specs())?;
+    let live = Live::start(addr, &channel_specs(truth))?;
     igc::say!(
         "recorder: live view on ws://{} (Foxglove: Open connection -> Foxglove WebSocket)",
         live.addr()
@@ -829,7 +883,7 @@ fn open(
     } else {
         CsvFile::create(&csv_path, &layout)?
     };
-    let mcap = open_mcap(cx, &mut report, scenario_bytes, live)?;
+    let mcap = open_mcap(cx, &mut report, scenario_bytes, live, args.truth)?;
     let mut joiner =
         Joiner::new(a.clock, schedule).with_script(igc::fault::FaultScript::new(&sc.faults));
     if args.truth {
@@ -865,6 +919,7 @@ fn open_mcap(
     report: &mut Report,
     scenario_bytes: &[u8],
     live: Option<Live>,
+    truth: bool,
 ) -> Res<Mcap> {
     let a = &cx.args;
     let mcap_index = if report.recorder_starts > 1 {
@@ -890,6 +945,7 @@ fn open_mcap(
         Scene::from_scenario(&cx.sc),
         &info,
         live,
+        truth,
     )?;
     report.mcap_files.push(name);
     Ok(mcap)
