@@ -39,6 +39,8 @@ pub struct Scene {
     pub v_r: f64,
     /// Times of disturbances (drawn as vertical dashed lines), s.
     pub disturbance_times: Vec<f64>,
+    /// The loops flew on an estimate (`[sensors]`): `estimator.png` shows its errors.
+    pub estimated: bool,
 }
 
 /// What drawing a figure or a part of one returns (plotters' errors differ by backend: boxed).
@@ -118,8 +120,13 @@ pub fn write_figures(
         ("speed.png", fig_speed),
         ("lyapunov.png", fig_lyapunov),
     ];
-    let mut written = Vec::with_capacity(figures.len());
-    for (name, draw) in figures {
+    // With `[sensors]`: how far the estimate the loops flew on was from the truth (over the
+    // bridge the log's truth is the estimate itself: no figure then).
+    let truth_known = rows.iter().any(|r| r.est_p != r.p);
+    let estimator: Option<(&str, Fig)> =
+        (scene.estimated && truth_known).then_some(("estimator.png", fig_estimator));
+    let mut written = Vec::with_capacity(figures.len() + 1);
+    for (name, draw) in figures.into_iter().chain(estimator) {
         let path = out_dir.join(name);
         draw(&path, &data, scene).map_err(|e| format!("{}: {e}", path.display()))?;
         written.push(path);
@@ -845,6 +852,45 @@ fn fig_errors(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     draw_time_figure(path, "errors", d, s, &panels)
 }
 
+/// The estimator's errors against the truth (`[sensors]`): position and velocity per axis, and
+/// the attitude's angle.
+fn fig_estimator(path: &Path, d: &Data, s: &Scene) -> DrawResult {
+    let axes = ["x", "y", "z"];
+    let comp = |caption: &str, sym: &str, unit: &str, f: &dyn Fn(&LogRow, usize) -> f64| Panel {
+        caption: caption.into(),
+        y_desc: format!("{sym} ({unit})"),
+        lines: (0..3)
+            .map(|k| line(format!("{sym},{}", axes[k]), XYZ[k], d.col(|r| f(r, k))))
+            .collect(),
+        ..Panel::default()
+    };
+    let attitude_deg = |r: &LogRow| {
+        let dot: f64 = (0..4).map(|i| r.q[i] * r.est_q[i]).sum();
+        2.0 * dot.abs().min(1.0).acos().to_degrees()
+    };
+    let panels = [
+        comp(
+            "Position error of the estimate",
+            "p_est - p",
+            "m",
+            &|r, k| r.est_p[k] - r.p[k],
+        ),
+        comp(
+            "Velocity error of the estimate",
+            "v_est - v",
+            "m/s",
+            &|r, k| r.est_v[k] - r.v[k],
+        ),
+        Panel {
+            caption: "Attitude error of the estimate (the angle between the two)".into(),
+            y_desc: "angle (deg)".into(),
+            lines: vec![line("attitude error", PURPLE, d.col(attitude_deg))],
+            ..Panel::default()
+        },
+    ];
+    draw_time_figure(path, "estimator", d, s, &panels)
+}
+
 /// Fig. 4: thrust, torques and (with a rotor model) rotor forces.
 fn fig_controls(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     let axes = ["x", "y", "z"];
@@ -1300,6 +1346,7 @@ pub fn scene(sc: &Scenario, name: &str) -> Result<Scene, Box<dyn Error>> {
         lambda: has_obstacles.then_some(sc.field.lambda),
         v_r: sc.gains.v_r,
         disturbance_times: sc.disturbances.iter().map(|d| d.t_start).collect(),
+        estimated: sc.sensors.is_some(),
     })
 }
 
@@ -1398,6 +1445,27 @@ mod tests {
         };
         let files = write_figures(&dir, &rows, &scene).unwrap();
         assert_eq!(files.len(), 7);
+        // On sensors, the estimator's errors too.
+        let sensed = Scene {
+            estimated: true,
+            ..scene.clone()
+        };
+        let off: Vec<LogRow> = rows
+            .iter()
+            .map(|r| LogRow {
+                est_p: [0.01, 0.0, 0.0],
+                est_q: [1.0, 0.0, 0.0, 0.0],
+                ..*r
+            })
+            .collect();
+        assert_eq!(
+            write_figures(&dir, &rows, &sensed).unwrap().len(),
+            7,
+            "est = p"
+        );
+        let files = write_figures(&dir, &off, &sensed).unwrap();
+        assert_eq!(files.len(), 8);
+        assert!(files[7].ends_with("estimator.png"));
         for f in &files {
             assert!(
                 std::fs::metadata(f).unwrap().len() > 1000,
