@@ -70,7 +70,8 @@ impl Source {
         }
     }
 
-    fn index(self) -> usize {
+    /// Its place in [`Source::ALL`] (and in the counters).
+    pub fn index(self) -> usize {
         Source::ALL.iter().position(|s| *s == self).unwrap_or(0)
     }
 
@@ -79,7 +80,10 @@ impl Source {
         match self {
             Source::Baro => 1,
             Source::Mocap | Source::ExternalPose => 6,
-            _ => 3,
+            Source::GnssPosition
+            | Source::GnssVelocity
+            | Source::Mag
+            | Source::ExternalVelocity => 3,
         }
     }
 }
@@ -569,6 +573,8 @@ impl Estimator {
         let c = &mut self.counts[source.index()];
         c.resets += 1;
         c.rejecting_since = None;
+        // The state now agrees with the source: its last (rejected) ratio no longer holds.
+        c.test_ratio = Some(0.0);
     }
 
     /// A velocity measurement of time `t` with noise `r`.

@@ -94,7 +94,7 @@ pub fn local_position_ned(time_boot_ms: u32, state: &PlantState) -> mav::LOCAL_P
 fn ratio_of(e: &EstimatorMsg, sources: &[Source]) -> f32 {
     sources
         .iter()
-        .map(|s| e.test_ratio[Source::ALL.iter().position(|a| a == s).unwrap_or(0)])
+        .map(|s| e.test_ratio[s.index()])
         .filter(|r| r.is_finite())
         .fold(0.0, f64::max) as f32
 }
@@ -102,6 +102,9 @@ fn ratio_of(e: &EstimatorMsg, sources: &[Source]) -> f32 {
 /// `ESTIMATOR_STATUS` of the estimator's status `e` (`time_usec`: its state's plant time):
 /// a solution in every axis unless it diverged, a GNSS glitch while GNSS is rejected, each
 /// kind of measurement's largest test ratio (below 1 passes), and the position's 1-sigma.
+/// The filter gates each measurement whole (a GNSS fix in 3-D, a pose in 6-D), not per axis as
+/// EKF2 does: a fix's or a pose's one ratio stands for its horizontal and vertical position
+/// alike (and a pose's includes its attitude).
 pub fn estimator_status(time_usec: u64, e: &EstimatorMsg) -> mav::ESTIMATOR_STATUS_DATA {
     use mav::EstimatorStatusFlags as F;
     let mut flags = F::empty();
@@ -116,7 +119,7 @@ pub fn estimator_status(time_usec: u64, e: &EstimatorMsg) -> mav::ESTIMATOR_STAT
             | F::ESTIMATOR_PRED_POS_HORIZ_ABS;
     }
     let gnss = [Source::GnssPosition, Source::GnssVelocity];
-    let bit = |s: &Source| 1u8 << Source::ALL.iter().position(|a| a == s).unwrap_or(0);
+    let bit = |s: &Source| 1u8 << s.index();
     if gnss.iter().any(|s| e.rejecting & bit(s) != 0) {
         flags |= F::ESTIMATOR_GPS_GLITCH;
     }
@@ -144,8 +147,9 @@ pub fn odometry(time_usec: u64, x: &PlantState, e: &EstimatorMsg) -> mav::ODOMET
     let var = |s: [f64; 3]| Vector3::from(s).component_mul(&Vector3::from(s));
     let sigma_position_ned = ned_from_enu(&Vector3::from(e.sigma_position));
     let position_ned = var(sigma_position_ned.into());
-    let attitude = var(e.sigma_attitude); // body, per axis: FLU and FRD alike
-                                          // The world velocity's variances seen in the body frame (the diagonal of R^T S R).
+    // Body, per axis: FLU and FRD alike.
+    let attitude = var(e.sigma_attitude);
+    // The world velocity's variances seen in the body frame (the diagonal of R^T S R).
     let r = x.o.to_rotation_matrix().into_inner();
     let s_world = nalgebra::Matrix3::from_diagonal(&var(e.sigma_velocity));
     let velocity_body = (r.transpose() * s_world * r).diagonal();
@@ -162,7 +166,8 @@ pub fn odometry(time_usec: u64, x: &PlantState, e: &EstimatorMsg) -> mav::ODOMET
     for &i in &diagonal[3..] {
         m.velocity_covariance[i] = f32::NAN;
     }
-    m.reset_counter = e.resets.min(u8::MAX as u32) as u8;
+    // A counter the clients watch for changes: it wraps, as PX4's does.
+    m.reset_counter = e.resets as u8;
     m.estimator_type = mav::MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT;
     m
 }

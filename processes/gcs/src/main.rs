@@ -573,7 +573,8 @@ impl Gcs {
             telemetry::global_position_int(ms, &x, home),
         ))?;
         if let Some(e) = &self.seen.estimator {
-            // The estimate's own odometry, with the uncertainty it had then.
+            // The estimate's odometry, with the newest status (from this log row or an
+            // earlier one: both are published on log rows).
             out.message(MavMessage::ODOMETRY(telemetry::odometry(
                 time_us(x.t),
                 &x,

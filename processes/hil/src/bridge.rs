@@ -257,9 +257,6 @@ impl Source for Bridge {
             };
             if let Some((st, estimated)) = stepped {
                 let state = self.accept(st, estimated);
-                if let (Some(status), Some(e)) = (&self.status, &self.estimator) {
-                    status.send(e.filter(), state.header)?;
-                }
                 self.k += 1;
                 self.report.states_published += 1;
                 return Ok(Some(state));
@@ -299,6 +296,14 @@ impl Source for Bridge {
 
     fn fault_log(&self) -> &FaultLog {
         self.commands.fault_log()
+    }
+
+    /// The estimator's status beside each state it made (`igc/estimator`).
+    fn published(&mut self, state: &StateMsg) -> Res<()> {
+        match (&self.status, &self.estimator) {
+            (Some(status), Some(e)) => status.send(e.filter(), state.header),
+            _ => Ok(()),
+        }
     }
 
     fn finish(&mut self, cx: &Context) -> Res<()> {

@@ -347,12 +347,12 @@ impl Joiner {
         }
     }
 
-    /// The truth of a state ([`Joiner::with_truth`]; ignored otherwise).
+    /// The truth of a state ([`Joiner::with_truth`]; ignored otherwise). Kept whatever its
+    /// `seq`: a restarted plant's first truths come before its first state, while the rows
+    /// still count the old plant's (those of rows already made go with the next row).
     pub fn truth(&mut self, s: StateMsg) {
         if let Some(truths) = &mut self.truths {
-            if s.header.seq >= self.counts.next_row {
-                truths.insert(s.header.seq, s);
-            }
+            truths.insert(s.header.seq, s);
         }
     }
 
@@ -443,11 +443,10 @@ impl Joiner {
                     self.lose_rows(k, k);
                 }
             }
-            self.states.remove(&k);
+            let done = self.states.remove(&k).map_or(0, |s| s.header.stamp_ns);
             if let Some(truths) = &mut self.truths {
-                while truths.first_key_value().is_some_and(|(&j, _)| j <= k) {
-                    truths.pop_first();
-                }
+                // Up to this one, but not a restarted plant's (published after it: newer).
+                truths.retain(|&j, t| j > k || t.header.stamp_ns > done);
             }
             let keep = base.min(k);
             self.fields.prune(keep);
@@ -1000,5 +999,60 @@ mod tests {
             "rows 0..50 (20 lost; 60 has no next state)"
         );
         assert_eq!(j.counts.rows_lost, 1, "row 20, whose truth never came");
+    }
+
+    /// A restarted plant publishes its first truth before its first state: a drain can take
+    /// the truth while the old plant's rows are still being finished. It is kept for the new
+    /// plant's first row.
+    #[test]
+    fn a_restarted_plants_first_truth_taken_before_its_state_makes_its_row() {
+        let mut j = Joiner::new(Clock::Lockstep, schedule()).with_truth();
+        let mut out = String::new();
+        let feed = |j: &mut Joiner, s: StateMsg, truth_first: bool| {
+            if truth_first {
+                j.truth(s);
+            }
+            j.state(s);
+            let k = s.header.seq;
+            let restamped = |h: Header| Header {
+                source_stamp_ns: s.header.stamp_ns,
+                ..h
+            };
+            let mut a = actuator(k);
+            a.header = restamped(a.header);
+            j.actuator(a, false);
+            if k % 10 == 0 {
+                let (mut f, mut sp) = (field(k), setpoint(k));
+                (f.header, sp.header) = (restamped(f.header), restamped(sp.header));
+                j.field(f, false);
+                j.setpoint(sp, false);
+            }
+        };
+        for k in 0..=35 {
+            feed(&mut j, state(k), true);
+        }
+        j.join(false, &mut out).unwrap();
+        let new = |k: u64| {
+            let mut s = state(k);
+            s.header.stamp_ns += 1_000_000;
+            s.header.source_stamp_ns += 1_000_000;
+            s
+        };
+        // The new plant's truth 0 comes, then (as the Taker does on a new incarnation) the old
+        // rows are finished, then its state 0.
+        j.truth(new(0));
+        j.join(true, &mut out).unwrap();
+        j.new_state_incarnation(&new(0));
+        let made_before = j.made.len();
+        for k in 0..=11 {
+            if k > 0 {
+                j.truth(new(k));
+            }
+            feed(&mut j, new(k), false);
+            j.join(false, &mut out).unwrap();
+        }
+        j.join(true, &mut out).unwrap();
+        let rows: Vec<f64> = j.made[made_before..].iter().map(|r| r.t).collect();
+        assert_eq!(rows, [0.0, 0.01], "the new plant's rows 0 and 10");
     }
 }

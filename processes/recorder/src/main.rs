@@ -396,7 +396,7 @@ fn previous_report(path: &Path, run: &str) -> Option<Report> {
     (r.run == run).then_some(r)
 }
 
-/// The four queues.
+/// The four queues, and the truth's with `--truth`.
 struct Ports {
     state: Sub<StateMsg>,
     /// `igc/truth`, with `--truth`.
@@ -617,7 +617,8 @@ fn carry_on(mut r: Report, out: &Path, csv_path: &Path) -> Report {
 
 /// What the recording lacks, on stderr at the end (the counts are in `recorder.json`).
 fn say_losses(taker: &Taker, clock: Clock) {
-    for (topic, c) in TOPICS.iter().zip(&taker.checks) {
+    let truth = taker.truth_check.as_ref().map(|c| (&service::TRUTH, c));
+    for (topic, c) in TOPICS.iter().zip(&taker.checks).chain(truth) {
         if c.lost > 0 {
             let span = match (c.lost_intervals.first(), c.lost_intervals.last()) {
                 (Some(a), Some(b)) => format!(
@@ -637,7 +638,7 @@ fn say_losses(taker: &Taker, clock: Clock) {
     let r = &taker.joiner.counts;
     if r.rows_lost > 0 {
         igc::say!(
-            "recorder: {} log rows not made: their state or next state never reached the recorder",
+            "recorder: {} log rows not made: their state, next state or (with the truth beside the states) a truth never reached the recorder",
             r.rows_lost
         );
     }
@@ -874,9 +875,9 @@ fn open(
     for (i, t) in TOPICS.iter().enumerate() {
         checks[i] = report.topics.remove(*t).unwrap_or_default();
     }
-    let truth_check = args
-        .truth
-        .then(|| report.topics.remove(service::TRUTH).unwrap_or_default());
+    let truth_check = args.truth.then(|| {
+        (report.topics.remove(service::TRUTH)).unwrap_or_else(|| SeqCheck::new(true, None))
+    });
     let csv_path = a.out.join("log.csv");
     let csv = if restarted {
         CsvFile::append(&csv_path, &layout)?

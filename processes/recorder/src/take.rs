@@ -65,9 +65,10 @@ impl Taker {
 
     /// The truth beside a state (the states are the estimator's).
     pub fn truth(&mut self, s: StateMsg, publisher: Option<u128>) {
-        let check = self.truth_check.get_or_insert_with(SeqCheck::default);
-        check.see(taken(&s.header, publisher));
-        check.see_failsafe(s.failsafe);
+        if let Some(check) = &mut self.truth_check {
+            check.see(taken(&s.header, publisher));
+            check.see_failsafe(s.failsafe);
+        }
         self.joiner.truth(s);
     }
 

@@ -206,7 +206,8 @@ impl Driver {
             if pace && !self.recorder.wait(cx, k)? {
                 break;
             }
-            self.publish(cx, state, source.truth())?;
+            let published = self.publish(cx, state, source.truth())?;
+            source.published(&published)?;
             if k >= cx.schedule.steps {
                 break; // the final state: nothing is computed from it
             }
@@ -240,7 +241,7 @@ impl Driver {
         cx: &mut Context,
         mut state: StateMsg,
         truth: Option<StateMsg>,
-    ) -> Res<()> {
+    ) -> Res<StateMsg> {
         let stamp = ipc::monotonic_ns();
         state.header.stamp_ns = stamp;
         state.header.source_stamp_ns = stamp;
@@ -250,7 +251,8 @@ impl Driver {
             ipc::send(truths, truth)?;
         }
         ipc::send(&self.states, state)?;
-        cx.heartbeat.progress(state.header.seq, state.header.t)
+        cx.heartbeat.progress(state.header.seq, state.header.t)?;
+        Ok(state)
     }
 
     fn wake_consumers(&self, cx: &Context, k: u64) -> Res<()> {

@@ -60,6 +60,11 @@ pub trait Source {
         None
     }
 
+    /// After the driver published `state` (stamped): what goes out beside it.
+    fn published(&mut self, _state: &StateMsg) -> Res<()> {
+        Ok(())
+    }
+
     /// After the run, once STOP is sent: the source's own report; an error fails the process.
     fn finish(&mut self, _cx: &Context) -> Res<()> {
         Ok(())
@@ -125,7 +130,8 @@ impl EstimatorStatus {
         })
     }
 
-    /// `filter`'s status for the state of `header`, when that state is on a log row.
+    /// `filter`'s status for the state of `header` (as published), when that state is on a
+    /// log row.
     pub fn send(&self, filter: &Estimator, header: Header) -> Res<()> {
         if !header.seq.is_multiple_of(self.log_every) {
             return Ok(());
@@ -142,7 +148,6 @@ impl Source for SensedPlant {
         let fed = self
             .estimator
             .step(&truth, &self.plant.model().acceleration());
-        self.status.send(self.estimator.estimator(), truth.header)?;
         self.truth = Some(truth);
         Ok(Some(fed))
     }
@@ -166,5 +171,9 @@ impl Source for SensedPlant {
 
     fn truth(&self) -> Option<StateMsg> {
         self.truth
+    }
+
+    fn published(&mut self, state: &StateMsg) -> Res<()> {
+        self.status.send(self.estimator.estimator(), state.header)
     }
 }

@@ -866,7 +866,8 @@ fn fig_estimator(path: &Path, d: &Data, s: &Scene) -> DrawResult {
     };
     let attitude_deg = |r: &LogRow| {
         let dot: f64 = (0..4).map(|i| r.q[i] * r.est_q[i]).sum();
-        2.0 * dot.abs().min(1.0).acos().to_degrees()
+        // `clamp` keeps a NaN (a diverged estimate) a NaN, not a zero error.
+        2.0 * dot.abs().clamp(0.0, 1.0).acos().to_degrees()
     };
     let panels = [
         comp(
