@@ -1021,7 +1021,7 @@ mod tests {
             let mut a = actuator(k);
             a.header = restamped(a.header);
             j.actuator(a, false);
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 let (mut f, mut sp) = (field(k), setpoint(k));
                 (f.header, sp.header) = (restamped(f.header), restamped(sp.header));
                 j.field(f, false);
