@@ -97,8 +97,10 @@ pub struct SensedPlant {
     plant: PlantNode,
     estimator: EstimatorNode,
     status: EstimatorStatus,
-    /// The truth of the last state returned.
+    /// The truth of the last state estimated.
     truth: Option<StateMsg>,
+    /// The estimate of the plant's state now, not yet returned.
+    next: Option<StateMsg>,
 }
 
 impl SensedPlant {
@@ -109,7 +111,17 @@ impl SensedPlant {
             estimator,
             status: EstimatorStatus::open(cx)?,
             truth: None,
+            next: None,
         })
+    }
+
+    /// The sensors read the plant's state now and the estimator steps on them (what `igc::sim`
+    /// does before its loops).
+    fn estimate(&mut self) {
+        let truth = self.plant.state();
+        let acceleration_world = self.plant.model().acceleration();
+        self.next = Some(self.estimator.step(&truth, &acceleration_world));
+        self.truth = Some(truth);
     }
 }
 
@@ -144,20 +156,21 @@ impl EstimatorStatus {
 
 impl Source for SensedPlant {
     fn next_state(&mut self, _cx: &mut Context) -> Res<Option<StateMsg>> {
-        let truth = self.plant.state();
-        let fed = self
-            .estimator
-            .step(&truth, &self.plant.model().acceleration());
-        self.truth = Some(truth);
-        Ok(Some(fed))
+        if self.next.is_none() {
+            self.estimate(); // the first state
+        }
+        Ok(self.next.take())
     }
 
     fn take(&mut self, command: &ActuatorMsg) {
         self.plant.take(command);
     }
 
+    /// The plant's step, then the estimate of the state it reached: in real time the
+    /// estimator's cost is in the slot's `compute` figure with the plant's.
     fn step(&mut self) -> Res<()> {
         self.plant.step();
+        self.estimate();
         Ok(())
     }
 
