@@ -571,9 +571,11 @@ fn a_full_disk_stops_the_run_with_whole_lines_and_the_file_named() {
             ))),
         "{text}"
     );
-    // Whole lines only, and as many as fitted.
+    // Whole lines only, and as many as fitted. How many fit depends on how well the MCAP
+    // file's chunks compress, which depends on how many samples each 100 ms flush holds: on a
+    // loaded machine (the set slower than real time) 44 rows fitted, on a quiet one more.
     let t = row_times(&run);
-    assert!(t.len() > 50, "{} rows:\n{text}", t.len());
+    assert!(t.len() > 20, "{} rows:\n{text}", t.len());
     assert!(!text.contains("fields"), "{text}");
     // What ran is what the log holds, and the run says it ended early; no process panicked or
     // was left running.
