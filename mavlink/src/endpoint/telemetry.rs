@@ -19,6 +19,11 @@ pub fn time_ms(t: f64) -> u32 {
     (t * 1e3).round().clamp(0.0, u32::MAX as f64) as u32
 }
 
+/// `time_usec` of a plant time `t`, s.
+pub fn time_us(t: f64) -> u64 {
+    (t * 1e6).round().max(0.0) as u64
+}
+
 /// Messages that `REQUEST_MESSAGE` serves (ids): HEARTBEAT, SYS_STATUS, ATTITUDE,
 /// ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, GPS_GLOBAL_ORIGIN,
 /// AUTOPILOT_VERSION, HOME_POSITION, EXTENDED_SYS_STATE.

@@ -38,7 +38,7 @@ use igc::fault::Topic;
 use igc::msg::{service, ActuatorMsg, EstimatorMsg, FieldMsg, SetpointMsg, StateMsg};
 use igc::msg::{ParamRequestMsg, ParamsMsg};
 use igc_mavlink::endpoint::modes::{self, Observed};
-use igc_mavlink::endpoint::telemetry::{self, time_ms};
+use igc_mavlink::endpoint::telemetry::{self, time_ms, time_us};
 use igc_mavlink::endpoint::{Answer, Endpoint, Now};
 use igc_mavlink::gate::GcsConfig;
 use igc_mavlink::hil::{self, MavMessage};
@@ -328,11 +328,6 @@ impl Sender {
     fn message(&mut self, m: MavMessage) -> Res<()> {
         self.send(&Answer::Message(m))
     }
-}
-
-/// MAVLink's `time_usec` of a plant time `t`, s.
-fn time_us(t: f64) -> u64 {
-    (t * 1e6).round().max(0.0) as u64
 }
 
 /// The newest samples the endpoint shows.

@@ -418,10 +418,7 @@ impl Ports {
         let states = |name| ipc::subscriber(&ipc::topic::<StateMsg>(node, run, name)?);
         Ok(Ports {
             state: states(service::STATE)?,
-            truth: match truth {
-                true => Some(states(service::TRUTH)?),
-                false => None,
-            },
+            truth: truth.then(|| states(service::TRUTH)).transpose()?,
             field: ipc::subscriber(&ipc::topic::<FieldMsg>(node, run, service::FIELD)?)?,
             setpoint: ipc::subscriber(&ipc::topic::<SetpointMsg>(node, run, service::SETPOINT)?)?,
             actuator: ipc::subscriber(&ipc::topic::<ActuatorMsg>(node, run, service::ACTUATOR)?)?,

@@ -162,14 +162,12 @@ impl Driver {
             // Before the states: whoever sees a state can see the parameters it carries.
             params: Params::open(cx)?,
             states: cx.publish(Topic::State)?,
-            truths: match truth {
-                true => Some(ipc::publisher(&ipc::topic::<StateMsg>(
-                    &cx.node,
-                    &cx.args.run,
-                    igc::msg::service::TRUTH,
-                )?)?),
-                false => None,
-            },
+            truths: truth
+                .then(|| {
+                    let topic = ipc::topic(&cx.node, &cx.args.run, igc::msg::service::TRUTH)?;
+                    ipc::publisher(&topic)
+                })
+                .transpose()?,
             commands: Commands {
                 sub: cx.subscribe(Topic::Actuator)?,
                 inlet: Inlet::new(Topic::Actuator, &cx.script),

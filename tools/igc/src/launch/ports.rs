@@ -90,10 +90,9 @@ impl Ports {
             field: ipc::topic(&node, run, service::FIELD)?,
             setpoint: ipc::topic(&node, run, service::SETPOINT)?,
             actuator: ipc::topic(&node, run, service::ACTUATOR)?,
-            truth: match truth {
-                true => Some(ipc::topic(&node, run, service::TRUTH)?),
-                false => None,
-            },
+            truth: truth
+                .then(|| ipc::topic(&node, run, service::TRUTH))
+                .transpose()?,
             _claim: claim,
             node,
         })
