@@ -1,7 +1,7 @@
-//! `igc._igc`: igc-core from Python. The scenario ([`scenario`]), the flight and the field at
-//! arrays of points, the laws stepped by hand ([`laws`]) and the whole controller chain
-//! ([`laws::Controller`], what `igc.rotorpy` drives), and sweeps ([`sweep`]). Every call that runs Rust over many
-//! points or steps releases the GIL; arrays come in and go out as numpy arrays.
+//! `igc._igc`: igc-core from Python. The scenario (module `scenario`), the flight and the field
+//! at arrays of points, the laws stepped by hand (`laws`) and the whole controller chain
+//! (`laws::Controller`, what `igc.rotorpy` drives), and sweeps (`sweep`). Every call that runs
+//! Rust over many points or steps releases the GIL; arrays come in and go out as numpy arrays.
 
 use pyo3::prelude::*;
 
