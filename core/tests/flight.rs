@@ -165,12 +165,27 @@ fn shipped_ground_scenarios() -> Vec<(String, Scenario)> {
     found
 }
 
+/// What `|D|` must stay within over the last 10 s of a mission: 1 cm; flown on GNSS fixes alone
+/// (no motion capture), three times the receiver's stated horizontal error, as no estimate is
+/// better than its fixes for long (measured 22 mm for jMAVSim's, 5 cm fixes).
+fn following_bound_m(sc: &Scenario) -> f64 {
+    let Some(spec) = &sc.sensors else {
+        return 0.01;
+    };
+    let params = igc::sensors::SensorParams::from_spec(spec);
+    match (params.mocap, params.gnss) {
+        (None, Some(gnss)) => (3.0 * gnss.horizontal_sigma).max(0.01),
+        _ => 0.01,
+    }
+}
+
 #[test]
 fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands() {
     let shipped = shipped_ground_scenarios();
     let names: Vec<&str> = shipped.iter().map(|s| s.0.as_str()).collect();
     assert!(names.contains(&GROUND), "{names:?}");
     assert!(names.contains(&"rotorpy-px4-quad-x"), "{names:?}");
+    assert!(names.contains(&"jmavsim-quad-x"), "{names:?}");
     for (name, base) in &shipped {
         let ground_m = base.plant.ground_m.unwrap();
         for yaw_deg in [0.0, 90.0, 180.0, 270.0] {
@@ -187,7 +202,8 @@ fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands(
                 .map(|r| r.dist)
                 .fold(0.0, f64::max);
             eprintln!("{case}: max |D| {:.2} mm over the last 10 s", max_d * 1e3);
-            assert!(max_d < 0.01, "{case}: max |D| {max_d} m over the last 10 s");
+            let bound = following_bound_m(base);
+            assert!(max_d < bound, "{case}: max |D| {max_d} m over the last 10 s");
             assert_landed_at_rest(&f, ground_m, &case);
         }
     }
