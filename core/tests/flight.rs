@@ -203,7 +203,10 @@ fn every_shipped_ground_scenario_takes_off_from_every_heading_follows_and_lands(
                 .fold(0.0, f64::max);
             eprintln!("{case}: max |D| {:.2} mm over the last 10 s", max_d * 1e3);
             let bound = following_bound_m(base);
-            assert!(max_d < bound, "{case}: max |D| {max_d} m over the last 10 s");
+            assert!(
+                max_d < bound,
+                "{case}: max |D| {max_d} m over the last 10 s"
+            );
             assert_landed_at_rest(&f, ground_m, &case);
         }
     }
