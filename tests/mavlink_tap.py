@@ -15,11 +15,33 @@ the true distance to the curve. jMAVSim sends its NED z in mm as `alt`: `--alt-a
 import argparse
 import math
 import socket
+import sys
 import threading
+import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
 EARTH_RADIUS_M = 6378137.0
+
+
+def close(sock):
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    sock.close()
+
+
+def connect(host, port, timeout_s):
+    """Connects to the simulator, retrying while it starts (a JVM takes seconds)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return socket.create_connection((host, port))
+        except ConnectionRefusedError:
+            if time.monotonic() > deadline:
+                sys.exit(f"mavlink_tap: nothing listens on {host}:{port} after {timeout_s} s")
+            time.sleep(0.2)
 
 
 def main():
@@ -38,7 +60,8 @@ def main():
     server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     server.bind(("127.0.0.1", a.listen))
     server.listen(1)
-    sim = socket.create_connection((host, int(port)))
+    print(f"mavlink_tap: listening on {a.listen}", flush=True)
+    sim = connect(host, int(port), timeout_s=60.0)
     bridge, _ = server.accept()
     server.close()
     for s in (sim, bridge):
@@ -55,7 +78,10 @@ def main():
             data = sim.recv(65536)
             if not data:
                 break
-            bridge.sendall(data)
+            try:
+                bridge.sendall(data)
+            except OSError:
+                break
             for m in parser.parse_buffer(data) or []:
                 kind = m.get_type()
                 if kind in ("HIL_SENSOR", "HIL_STATE_QUATERNION") and first_usec is None:
@@ -67,17 +93,22 @@ def main():
                         * math.cos(math.radians(lat0)))
                 up = -m.alt / 1000.0 if a.alt_as_ned_z_mm else m.alt / 1000.0 - alt0
                 out.write(f"{east!r},{north!r},{up!r},{(m.time_usec - first_usec) / 1e6!r}\n")
-        bridge.close()
+        close(bridge)
 
     relay = threading.Thread(target=upward)
     relay.start()
     while True:
-        data = bridge.recv(65536)
-        if not data:
+        try:
+            data = bridge.recv(65536)
+            if not data:
+                break
+            sim.sendall(data)
+        except OSError:
             break
-        sim.sendall(data)
-    sim.close()
+    # Either side's end ends the relay: shutting the other down wakes the thread reading it.
+    close(sim)
     relay.join()
+    close(bridge)
     out.close()
 
 

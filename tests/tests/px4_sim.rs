@@ -292,3 +292,143 @@ fn a_peer_that_speaks_as_px4s_simulators_is_asked_for_its_state_and_flown_from_t
     assert_eq!(summary["ignored"]["wrong_time"], 0, "{summary}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// jMAVSim, PX4's Java simulator, as it ships (its default quadrotor, `-lockstep -r 1000
+/// -no-gui`), flies the set from its ground on its sensors: `HIL_SENSOR` steps the estimator,
+/// `HIL_GPS` (20 Hz, 200 ms late) corrects it; its `HIL_STATE_QUATERNION`, asked for, is the
+/// truth, recorded by the relay between the two (`tests/mavlink_tap.py`). Both sides run to the
+/// end, the vehicle arms, waits for the GNSS's fix on the ground, takes off, follows the curve,
+/// lands and disarms; the estimate within 5 cm RMS of jMAVSim's truth and the true distance to
+/// the curve within 5 cm over the last 10 s of following.
+///
+/// By hand: no package registry has jMAVSim, so the test command cannot fetch it. Build it from
+/// its repository (docs/src/hil.md), then
+/// `IGC_JMAVSIM_DIR=DIR cargo test --release -p igc-integration-tests --test px4_sim --
+/// --ignored jmavsim --nocapture`, `DIR` holding its compiled classes in `out/` and `lib/`.
+#[test]
+#[ignore = "needs jMAVSim built by hand (IGC_JMAVSIM_DIR), which no package registry has"]
+fn jmavsim_flies_the_set_from_its_ground_on_its_sensors() {
+    let _one = serial();
+    let dir = PathBuf::from(
+        std::env::var_os("IGC_JMAVSIM_DIR")
+            .expect("IGC_JMAVSIM_DIR: a jMAVSim checkout with its classes in out/ (see the doc)"),
+    );
+    let out = out_dir("jmavsim");
+    let sc = scenario("jmavsim-quad-x");
+    let (sim_port, tap_port) = (free_port(false), free_port(false));
+    // In its own directory: it reads its MAVLink schema from `mavlink/message_definitions`
+    // there (`exec`: the pid the guard stops is the JVM's).
+    let command = format!(
+        "cd '{}' && exec java -Djava.awt.headless=true -cp 'out:lib/*' \
+         me.drton.jmavsim.Simulator -tcp 127.0.0.1:{sim_port} -lockstep -r 1000 -no-gui",
+        dir.display()
+    );
+    let ready = ("Options parsed", Duration::from_secs(30));
+    let sh_args = ["-c".to_string(), command];
+    let _jmavsim = Helper::start(Path::new("sh"), &sh_args, &out, "jmavsim", ready.0, ready.1);
+    let truth = out.join("truth-points.csv");
+    let tap_args = [
+        root().join("tests/mavlink_tap.py").display().to_string(),
+        "--listen".into(),
+        tap_port.to_string(),
+        "--to".into(),
+        format!("127.0.0.1:{sim_port}"),
+        "--home".into(),
+        "47.397742,8.545594,488".into(),
+        "--alt-as-ned-z-mm".into(),
+        "--points".into(),
+        truth.display().to_string(),
+    ];
+    let mut tap = Helper::python(&tap_args, &out, "tap", "mavlink_tap: listening");
+    let link = format!("tcpout:127.0.0.1:{tap_port}");
+    let args = [
+        sc.to_str().unwrap(),
+        "--plant",
+        "hil",
+        "--link",
+        &link,
+        "--no-plots",
+    ];
+    let started = Instant::now();
+    let mut launch = Launch::start(&args, &out);
+    let code = launch.wait(Duration::from_secs(600));
+    let wall = started.elapsed().as_secs_f64();
+    assert_eq!(code, 0, "{}", launch.stderr_text());
+    assert_eq!(
+        tap.wait(Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        tap.stderr_text()
+    );
+
+    // 48 s at 1 kHz: states 0..=48000, a command for every one but the last.
+    let hil = json(&out.join("hil.json"));
+    assert_eq!(hil["commands_sent"], 48000, "{hil}");
+    assert!(hil["link_lost"].is_null(), "{hil}");
+    assert_eq!(hil["peer"]["ids"], "first_heard", "{hil}");
+    let e = &hil["estimator"];
+    assert_eq!(e["imu_off_period"], 0, "one HIL_SENSOR a step: {hil}");
+    assert_eq!(e["unhealthy_steps"], 0, "{hil}");
+    assert_eq!(e["gnss_rejected"], 0, "{hil}");
+    assert!(
+        e["gnss_fused"].as_u64() >= Some(700),
+        "20 Hz from the fix on: {hil}"
+    );
+
+    let phases = columns(&out.join("log.csv"), &["t", "phase"]);
+    let mut entered: Vec<(f64, Phase)> = Vec::new();
+    for row in &phases {
+        let phase = Phase::from_code(row[1] as u8).expect("a phase code");
+        if entered.last().is_none_or(|e| e.1 != phase) {
+            entered.push((row[0], phase));
+        }
+    }
+    let order: Vec<Phase> = entered.iter().map(|e| e.1).collect();
+    use Phase::*;
+    assert_eq!(
+        order,
+        [Armed, Takeoff, Mission, Land, Landed],
+        "{entered:?}"
+    );
+    let begun = |p: Phase| entered.iter().find(|e| e.1 == p).unwrap().0;
+    let (mission, land) = (begun(Mission), begun(Land));
+
+    // The estimate against jMAVSim's truth at the same plant times, over the mission.
+    let logged = columns(&out.join("log.csv"), &["t", "px", "py", "pz"]);
+    let true_rows = columns(&truth, &["t", "x", "y", "z"]);
+    let by_ms: std::collections::HashMap<i64, &Vec<f64>> = true_rows
+        .iter()
+        .map(|r| ((r[0] * 1e3).round() as i64, r))
+        .collect();
+    let (mut sq, mut n, mut worst) = (0.0, 0usize, 0.0f64);
+    for row in logged.iter().filter(|r| r[0] >= mission && r[0] < land) {
+        let Some(t) = by_ms.get(&((row[0] * 1e3).round() as i64)) else {
+            continue;
+        };
+        let d2: f64 = (1..4).map(|a| (row[a] - t[a]).powi(2)).sum();
+        sq += d2;
+        n += 1;
+        worst = worst.max(d2.sqrt());
+    }
+    assert!(
+        n * 10 >= 9 * ((land - mission) * 100.0) as usize,
+        "{n} rows with a truth"
+    );
+    let rms = (sq / n as f64).sqrt();
+    let true_dist = max_true_dist(&sc, &truth, land - 10.0, land);
+    let final_z = true_rows.last().unwrap()[3];
+    println!(
+        "jmavsim: exit 0 in {wall:.1} s wall; mission at {mission:.2} s, landing at {land:.2} s; \
+         {} fixes fused; the estimate against jMAVSim's truth: position RMS {:.1} mm (worst \
+         {:.1} mm); true max |D| over the last 10 s of the mission {:.1} mm; final height {:.3} m",
+        e["gnss_fused"],
+        rms * 1e3,
+        worst * 1e3,
+        true_dist * 1e3,
+        final_z
+    );
+    assert!(final_z.abs() < 0.05, "jMAVSim's final height {final_z} m");
+    assert!(rms <= 0.05, "position RMS {rms} m");
+    assert!(true_dist <= 0.05, "true max |D| {true_dist} m");
+    let _ = std::fs::remove_dir_all(&out);
+}
