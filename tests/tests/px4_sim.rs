@@ -65,6 +65,28 @@ fn columns(path: &Path, names: &[&str]) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The flight's phases in `log`'s `phase` column: asserts they came in the order of a flight
+/// from the ground and back (armed, take-off, mission, land, landed) and returns when the
+/// mission, the landing and the landed phase began, s.
+fn from_the_ground_and_back(log: &Path) -> [f64; 3] {
+    let mut entered: Vec<(f64, Phase)> = Vec::new();
+    for row in columns(log, &["t", "phase"]) {
+        let phase = Phase::from_code(row[1] as u8).expect("a phase code");
+        if entered.last().is_none_or(|e| e.1 != phase) {
+            entered.push((row[0], phase));
+        }
+    }
+    let order: Vec<Phase> = entered.iter().map(|e| e.1).collect();
+    use Phase::*;
+    assert_eq!(
+        order,
+        [Armed, Takeoff, Mission, Land, Landed],
+        "{entered:?}"
+    );
+    let begun = |p: Phase| entered.iter().find(|e| e.1 == p).unwrap().0;
+    [begun(Mission), begun(Land), begun(Landed)]
+}
+
 /// RotorPy's PX4 bridge as it ships (its constructor's arguments chosen, its
 /// `autopilot_controller` on) flies the set in lockstep from the ground as it flies PX4: from
 /// its sensors, through the estimator (`hil.state_filter = "estimator"`: each `HIL_SENSOR` a
@@ -140,24 +162,7 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
     let truth = columns(&out.join("truth.csv"), &names);
     // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 31.99 s.
     assert_eq!(logged.len(), 3200);
-    // The flight's phases in order, from the log's `phase` column (with the time each began).
-    let phases = columns(&out.join("log.csv"), &["t", "phase"]);
-    let mut entered: Vec<(f64, Phase)> = Vec::new();
-    for row in &phases {
-        let phase = Phase::from_code(row[1] as u8).expect("a phase code");
-        if entered.last().is_none_or(|e| e.1 != phase) {
-            entered.push((row[0], phase));
-        }
-    }
-    let order: Vec<Phase> = entered.iter().map(|e| e.1).collect();
-    use Phase::*;
-    assert_eq!(
-        order,
-        [Armed, Takeoff, Mission, Land, Landed],
-        "{entered:?}"
-    );
-    let begun = |p: Phase| entered.iter().find(|e| e.1 == p).unwrap().0;
-    let (mission, land, landed) = (begun(Mission), begun(Land), begun(Landed));
+    let [mission, land, landed] = from_the_ground_and_back(&out.join("log.csv"));
     let final_z = truth.last().unwrap()[3];
     assert!(final_z.abs() < 0.01, "RotorPy's final altitude {final_z} m");
     let (mut sq_position, mut sq_angle, mut worst_position) = (0.0, 0.0, 0.0f64);
@@ -375,23 +380,7 @@ fn jmavsim_flies_the_set_from_its_ground_on_its_sensors() {
         "20 Hz from the fix on: {hil}"
     );
 
-    let phases = columns(&out.join("log.csv"), &["t", "phase"]);
-    let mut entered: Vec<(f64, Phase)> = Vec::new();
-    for row in &phases {
-        let phase = Phase::from_code(row[1] as u8).expect("a phase code");
-        if entered.last().is_none_or(|e| e.1 != phase) {
-            entered.push((row[0], phase));
-        }
-    }
-    let order: Vec<Phase> = entered.iter().map(|e| e.1).collect();
-    use Phase::*;
-    assert_eq!(
-        order,
-        [Armed, Takeoff, Mission, Land, Landed],
-        "{entered:?}"
-    );
-    let begun = |p: Phase| entered.iter().find(|e| e.1 == p).unwrap().0;
-    let (mission, land) = (begun(Mission), begun(Land));
+    let [mission, land, _] = from_the_ground_and_back(&out.join("log.csv"));
 
     // The estimate against jMAVSim's truth at the same plant times, over the mission.
     let logged = columns(&out.join("log.csv"), &["t", "px", "py", "pz"]);
