@@ -10,6 +10,7 @@ use crate::field::{FieldSample, Mode};
 use crate::param::ParamSet;
 use crate::plant::{Actuation, AppliedWrench, PlantState};
 use crate::rotors::RotorForces;
+use crate::sensors::{BaroSample, GnssSample, ImuSample, MagSample, PoseSample, Readings};
 use crate::tuning::{Change, Request};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -25,6 +26,9 @@ pub mod service {
     /// The estimator's status ([`EstimatorMsg`](super::EstimatorMsg)) on each state of a log
     /// row, when the set flies on it: for the ground station (`ESTIMATOR_STATUS`, `ODOMETRY`).
     pub const ESTIMATOR: &str = "igc/estimator";
+    /// What the sensors read ([`SensorMsg`](super::SensorMsg)), every plant step, from the
+    /// plant's slot to the estimator's process, when the set flies on its estimator.
+    pub const SENSORS: &str = "igc/sensors";
     /// Guidance's field sample ([`FieldMsg`](super::FieldMsg)), every outer tick.
     pub const FIELD: &str = "igc/field";
     /// The outer loop's setpoint ([`SetpointMsg`](super::SetpointMsg)), every outer tick.
@@ -131,6 +135,64 @@ pub struct EstimatorMsg {
     /// Padding (zero) to the `#[repr(C)]` layout.
     #[serde(skip)]
     pub _pad: [u8; 2],
+}
+
+/// `sensors`: what the plant's sensors (or a peer's, through the bridge) read on one plant step,
+/// for the estimator's process, with the vehicle's own report beside them.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SensorMsg {
+    /// Time and sequence of the plant state they were read on (the state the estimator
+    /// publishes for them has the same).
+    pub header: Header,
+    /// The vehicle's own report besides its motion: the applied wrench, the rotor forces, its
+    /// failsafe code and the parameter revision in force. Its `p`, `v`, `q` and `omega_world`
+    /// are NaN: the estimator's state puts its estimate there.
+    pub vehicle: StateMsg,
+    /// IMU sample time, s.
+    pub imu_t: f64,
+    /// Body rates, rad/s (FLU).
+    pub gyro_body: [f64; 3],
+    /// Specific force, m/s^2 (FLU).
+    pub accel_body: [f64; 3],
+    /// When the GNSS fix was measured, s (it arrives later by its delay).
+    pub gnss_t: f64,
+    /// GNSS position, m, world.
+    pub gnss_p: [f64; 3],
+    /// GNSS velocity, m/s, world.
+    pub gnss_v: [f64; 3],
+    /// When the motion-capture frame was measured, s.
+    pub mocap_t: f64,
+    /// Motion-capture position, m, world.
+    pub mocap_p: [f64; 3],
+    /// Motion-capture attitude `[w, x, y, z]`, body to world.
+    pub mocap_q: [f64; 4],
+    /// Barometer sample time, s.
+    pub baro_t: f64,
+    /// Barometric world `z`, m.
+    pub baro_altitude: f64,
+    /// Magnetometer sample time, s.
+    pub mag_t: f64,
+    /// The magnetic field in the body frame (FLU), gauss.
+    pub mag_field_body: [f64; 3],
+    /// Which readings arrived on this step ([`sensor_bits`]).
+    pub present: u8,
+    /// Padding (zero) to the `#[repr(C)]` layout.
+    pub _pad: [u8; 7],
+}
+
+/// `SensorMsg::present`: one bit per reading.
+pub mod sensor_bits {
+    /// An IMU sample.
+    pub const IMU: u8 = 1;
+    /// A GNSS fix.
+    pub const GNSS: u8 = 2;
+    /// A motion-capture frame.
+    pub const MOCAP: u8 = 4;
+    /// A barometer reading.
+    pub const BARO: u8 = 8;
+    /// A magnetometer reading.
+    pub const MAG: u8 = 16;
 }
 
 /// `field`: what guidance computed.
@@ -326,6 +388,7 @@ macro_rules! stamped {
 }
 stamped!(
     StateMsg,
+    SensorMsg,
     EstimatorMsg,
     FieldMsg,
     SetpointMsg,
@@ -396,6 +459,77 @@ impl StateMsg {
             torque_world: self.applied_torque_world.into(),
             rotor_commands: self.applied_rotor_commands,
             saturation: self.applied_saturation,
+        }
+    }
+}
+
+impl SensorMsg {
+    /// Readings `r` of the plant state `vehicle` (its header is theirs; its motion is left out).
+    pub fn new(vehicle: &StateMsg, r: &Readings) -> SensorMsg {
+        use sensor_bits::*;
+        let nan3 = [f64::NAN; 3];
+        let mut m = SensorMsg {
+            header: vehicle.header,
+            vehicle: StateMsg {
+                p: nan3,
+                v: nan3,
+                q: [f64::NAN; 4],
+                omega_world: nan3,
+                ..*vehicle
+            },
+            ..Default::default()
+        };
+        if let Some(s) = &r.imu {
+            m.present |= IMU;
+            (m.imu_t, m.gyro_body, m.accel_body) = (s.t, s.gyro_body.into(), s.accel_body.into());
+        }
+        if let Some(s) = &r.gnss {
+            m.present |= GNSS;
+            (m.gnss_t, m.gnss_p, m.gnss_v) = (s.t, s.p.into(), s.v.into());
+        }
+        if let Some(s) = &r.mocap {
+            m.present |= MOCAP;
+            (m.mocap_t, m.mocap_p, m.mocap_q) = (s.t, s.p.into(), quat_wxyz(&s.o));
+        }
+        if let Some(s) = &r.baro {
+            m.present |= BARO;
+            (m.baro_t, m.baro_altitude) = (s.t, s.altitude);
+        }
+        if let Some(s) = &r.mag {
+            m.present |= MAG;
+            (m.mag_t, m.mag_field_body) = (s.t, s.field_body.into());
+        }
+        m
+    }
+
+    /// The readings it carries, as read (every `f64` copied).
+    pub fn readings(&self) -> Readings {
+        use sensor_bits::*;
+        let has = |bit: u8| self.present & bit != 0;
+        Readings {
+            imu: has(IMU).then(|| ImuSample {
+                t: self.imu_t,
+                gyro_body: self.gyro_body.into(),
+                accel_body: self.accel_body.into(),
+            }),
+            gnss: has(GNSS).then(|| GnssSample {
+                t: self.gnss_t,
+                p: self.gnss_p.into(),
+                v: self.gnss_v.into(),
+            }),
+            mocap: has(MOCAP).then(|| PoseSample {
+                t: self.mocap_t,
+                p: self.mocap_p.into(),
+                o: unit_from_wxyz(&self.mocap_q),
+            }),
+            baro: has(BARO).then_some(BaroSample {
+                t: self.baro_t,
+                altitude: self.baro_altitude,
+            }),
+            mag: has(MAG).then(|| MagSample {
+                t: self.mag_t,
+                field_body: self.mag_field_body.into(),
+            }),
         }
     }
 }
@@ -714,6 +848,9 @@ impl Wire for Header {
 impl Wire for StateMsg {
     const TYPE_NAME: &'static str = "igc::StateMsg.v4";
 }
+impl Wire for SensorMsg {
+    const TYPE_NAME: &'static str = "igc::SensorMsg.v1";
+}
 impl Wire for EstimatorMsg {
     const TYPE_NAME: &'static str = "igc::EstimatorMsg.v1";
 }
@@ -736,6 +873,42 @@ impl Wire for ActuatorMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every reading of a sensed step, and none, crosses bit for bit; the vehicle's motion never
+    /// does (the estimator supplies it).
+    #[test]
+    fn sensor_samples_carry_every_reading_as_read_and_no_motion() {
+        use sensor_bits::*;
+        for (name, every) in [
+            ("paper-simulink-quad-x-rtk", IMU | GNSS | BARO | MAG),
+            ("paper-simulink-quad-x-mocap", IMU | MOCAP),
+        ] {
+            let sc = crate::testing::shipped(name);
+            let mut plant = crate::node::PlantNode::from_scenario(&sc);
+            let mut sensors = crate::node::SensorNode::from_scenario(&sc).unwrap();
+            let (mut seen, mut steps) = (0u8, 0);
+            while seen != every && steps < 2000 {
+                let truth = plant.state();
+                let r = sensors.read(&truth, &plant.model().acceleration());
+                let m = SensorMsg::new(&truth, &r);
+                assert_eq!(m.readings(), r, "{name}, step {steps}");
+                assert_eq!(m.header, truth.header);
+                assert!(m.vehicle.p.iter().chain(&m.vehicle.q).all(|x| x.is_nan()));
+                assert_eq!(
+                    (m.vehicle.applied_thrust, m.vehicle.param_rev),
+                    (truth.applied_thrust, truth.param_rev)
+                );
+                seen |= m.present;
+                plant.step();
+                steps += 1;
+            }
+            assert_eq!(seen, every, "{name}: {seen:#b} in {steps} steps");
+        }
+        let sc = crate::testing::shipped("paper-simulink");
+        let mut plant = crate::node::PlantNode::from_scenario(&sc);
+        let none = SensorMsg::new(&plant.state(), &Readings::default());
+        assert_eq!((none.present, none.readings()), (0, Readings::default()));
+    }
 
     #[test]
     fn checks_reject_every_corruption_and_accept_clean_samples() {

@@ -62,6 +62,8 @@ pub mod wake {
     pub const SETPOINT: EventId = EventId::new(4);
     /// A new command (inner loop to the plant's slot).
     pub const ACTUATOR: EventId = EventId::new(5);
+    /// A new sensor sample (the plant's slot to the estimator).
+    pub const SENSORS: EventId = EventId::new(6);
     /// The launcher starts the run (every process is connected).
     pub const START: EventId = EventId::new(8);
     /// The run is over (the plant's slot after the final state, or the launcher).
@@ -78,6 +80,9 @@ pub mod wake {
 pub mod process {
     /// The plant's slot (the simulated plant or the MAVLink bridge).
     pub const PLANT: &str = "plant";
+    /// The estimator, between the plant's sensors and the loops (a set with `[sensors]` on
+    /// its own plant).
+    pub const ESTIMATOR: &str = "estimator";
     /// The vector-field guidance.
     pub const GUIDANCE: &str = "guidance";
     /// The outer (position) loop.
@@ -88,8 +93,15 @@ pub mod process {
     pub const RECORDER: &str = "recorder";
     /// The ground-station endpoint (`igc-gcs`): an observer, woken only by the plant's STOP.
     pub const GCS: &str = "gcs";
-    /// Every process a single-host set starts (telemetry aside).
-    pub const ALL: [&str; 5] = [PLANT, GUIDANCE, OUTER, INNER, RECORDER];
+    /// Every process a single-host set may start (telemetry aside).
+    pub const ALL: [&str; 6] = [PLANT, ESTIMATOR, GUIDANCE, OUTER, INNER, RECORDER];
+    /// The processes a single-host set starts, in order (telemetry aside): the estimator only
+    /// when the set flies on it.
+    pub fn of_set(estimator: bool) -> Vec<&'static str> {
+        ALL.into_iter()
+            .filter(|&p| estimator || p != ESTIMATOR)
+            .collect()
+    }
 }
 
 /// Who subscribes to which topic (the launcher waits for exactly these before the start).
@@ -103,7 +115,8 @@ pub mod topology {
         (SETPOINT, &[INNER, RECORDER]),
         (ACTUATOR, &[PLANT, RECORDER]),
     ];
-    /// The one process that publishes each topic.
+    /// The one process that publishes each topic (`state` is the estimator's in a set that
+    /// flies on it, which is never split).
     pub const PUBLISHER: [(&str, &str); 4] = [
         (STATE, PLANT),
         (FIELD, GUIDANCE),

@@ -60,7 +60,8 @@ mod tests {
             .flat_map(|p| p.processes().iter().copied())
             .collect();
         all.sort_unstable();
-        let mut expected = ALL.to_vec();
+        // A split set never flies on an estimator (`[sensors]` with `--part` is refused).
+        let mut expected = of_set(false);
         expected.sort_unstable();
         assert_eq!(all, expected);
         assert_eq!(Part::Vehicle.other(), Part::Ground);

@@ -1,45 +1,36 @@
-//! The estimator's slot between the plant and the loops: the plant's sensors sampled from its
-//! truth (`crate::sensors`), the error-state Kalman filter fed by them (`crate::estimator`),
-//! and the state the loops fly on made of its estimate (the inner loop's body rates are the
-//! gyro's, bias removed). An unhealthy estimate sets [`ESTIMATOR_UNHEALTHY`] in that state.
+//! The estimator between the plant and the loops, in two halves as the process set runs them:
+//! - [`SensorNode`]: the plant's sensors, sampled from its truth (`crate::sensors`), in the
+//!   plant's slot, which sends what they read to the estimator's process;
+//! - [`FilterNode`]: the error-state Kalman filter fed by those readings (`crate::estimator`),
+//!   and the state the loops fly on made of its estimate (the inner loop's body rates are the
+//!   gyro's, bias removed). An unhealthy estimate sets [`ESTIMATOR_UNHEALTHY`] in that state.
 //!
-//! It runs on every plant step, before the loops: in-process (`crate::sim`), and in the process
-//! set in the plant's slot (`igc_runtime::executor::SensedPlant`), which publishes the truth
-//! beside the state it returns.
+//! [`EstimatorNode`] chains the two on every plant step, before the loops, for `crate::sim`;
+//! the process set runs the same halves in `igc-plant` and `igc-estimator`, in the same order.
 
 use crate::estimator::{Estimate, Estimator, EstimatorParams, InitialSigma, NominalState, Source};
 use crate::failsafe::ESTIMATOR_UNHEALTHY;
 use crate::msg::{EstimatorMsg, Header, StateMsg};
 use crate::scenario::Scenario;
-use crate::sensors::{SensorParams, Sensors, Truth};
+use crate::sensors::{Readings, SensorParams, Sensors, Truth};
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// The sensors and the filter of one vehicle.
+/// The sensors of the plant: what they read of its truth.
 #[derive(Debug, Clone)]
-pub struct EstimatorNode {
+pub struct SensorNode {
     sensors: Sensors,
-    filter: Estimator,
     /// The plant's gravity, m/s^2 (what the accelerometer's truth is taken against).
     g_plant: f64,
 }
 
-impl EstimatorNode {
-    /// The estimator of `sc` (`None` without `[sensors]`), started at `[initial]` (where the
-    /// vehicle is placed) with its sensors' uncertainty.
-    pub fn from_scenario(sc: &Scenario) -> Option<EstimatorNode> {
+impl SensorNode {
+    /// The sensors of `sc` (`None` without `[sensors]`).
+    pub fn from_scenario(sc: &Scenario) -> Option<SensorNode> {
         let params = SensorParams::from_spec(sc.sensors.as_ref()?);
-        let sensors = Sensors::new(&params, sc.rates.plant_dt());
-        let filter = filter_of(sc, sensors.imu_period())?;
-        Some(EstimatorNode {
-            sensors,
-            filter,
+        Some(SensorNode {
+            sensors: Sensors::new(&params, sc.rates.plant_dt()),
             g_plant: sc.plant.built().g,
         })
-    }
-
-    /// The filter.
-    pub fn estimator(&self) -> &Estimator {
-        &self.filter
     }
 
     /// The sensors.
@@ -47,10 +38,9 @@ impl EstimatorNode {
         &self.sensors
     }
 
-    /// The sensors read plant state `truth` (its acceleration `acceleration_world`, m/s^2);
-    /// the filter fuses what arrived and steps with the IMU; returns the state the loops fly
-    /// on: `truth` with the estimate in place of position, velocity, attitude and rates.
-    pub fn step(&mut self, truth: &StateMsg, acceleration_world: &Vector3<f64>) -> StateMsg {
+    /// What the sensors read of plant state `truth` (its acceleration `acceleration_world`,
+    /// m/s^2).
+    pub fn read(&mut self, truth: &StateMsg, acceleration_world: &Vector3<f64>) -> Readings {
         let x = truth.state();
         let gravity = Vector3::new(0.0, 0.0, self.g_plant);
         let sensed = Truth {
@@ -63,7 +53,34 @@ impl EstimatorNode {
                 .o
                 .inverse_transform_vector(&(acceleration_world + gravity)),
         };
-        let r = self.sensors.step(truth.header.seq, &sensed);
+        self.sensors.step(truth.header.seq, &sensed)
+    }
+}
+
+/// The filter as a node: the readings of one plant step in, the state the loops fly on out.
+#[derive(Debug, Clone)]
+pub struct FilterNode {
+    filter: Estimator,
+}
+
+impl FilterNode {
+    /// The filter of `sc` (`None` without `[sensors]`), started at `[initial]` (where the
+    /// vehicle is placed) with its sensors' uncertainty.
+    pub fn from_scenario(sc: &Scenario) -> Option<FilterNode> {
+        let params = SensorParams::from_spec(sc.sensors.as_ref()?);
+        let filter = filter_of(sc, params.imu_period(sc.rates.plant_dt()))?;
+        Some(FilterNode { filter })
+    }
+
+    /// The filter.
+    pub fn estimator(&self) -> &Estimator {
+        &self.filter
+    }
+
+    /// The filter fuses what arrived in `r` and steps with its IMU sample; returns the state
+    /// the loops fly on: `vehicle` (the plant's report of this step) with the estimate's
+    /// position, velocity, attitude and rates, and [`ESTIMATOR_UNHEALTHY`] when unhealthy.
+    pub fn step(&mut self, vehicle: &StateMsg, r: &Readings) -> StateMsg {
         let f = &mut self.filter;
         if let Some(s) = &r.gnss {
             f.fuse_gnss(s);
@@ -77,7 +94,7 @@ impl EstimatorNode {
         if let Some(s) = &r.mag {
             f.fuse_mag(s);
         }
-        let out = fed_state(truth, &f.step(r.imu.as_ref()));
+        let out = fed_state(vehicle, &f.step(r.imu.as_ref()));
         let code = if f.health().healthy() {
             0
         } else {
@@ -87,6 +104,40 @@ impl EstimatorNode {
             failsafe: out.failsafe | code,
             ..out
         }
+    }
+}
+
+/// The sensors and the filter of one vehicle, chained (the in-process run).
+#[derive(Debug, Clone)]
+pub struct EstimatorNode {
+    sensors: SensorNode,
+    filter: FilterNode,
+}
+
+impl EstimatorNode {
+    /// The estimator of `sc` (`None` without `[sensors]`).
+    pub fn from_scenario(sc: &Scenario) -> Option<EstimatorNode> {
+        Some(EstimatorNode {
+            sensors: SensorNode::from_scenario(sc)?,
+            filter: FilterNode::from_scenario(sc)?,
+        })
+    }
+
+    /// The filter.
+    pub fn estimator(&self) -> &Estimator {
+        self.filter.estimator()
+    }
+
+    /// The sensors.
+    pub fn sensors(&self) -> &Sensors {
+        self.sensors.sensors()
+    }
+
+    /// The sensors read plant state `truth` (its acceleration `acceleration_world`, m/s^2),
+    /// and the filter steps on what they read: the state the loops fly on.
+    pub fn step(&mut self, truth: &StateMsg, acceleration_world: &Vector3<f64>) -> StateMsg {
+        let r = self.sensors.read(truth, acceleration_world);
+        self.filter.step(truth, &r)
     }
 }
 
@@ -157,14 +208,14 @@ pub fn filter_of(sc: &Scenario, imu_period: f64) -> Option<Estimator> {
     Some(Estimator::new(filter_params, initial, &sigma))
 }
 
-/// `truth` with the estimate's position, velocity, attitude and rates.
-fn fed_state(truth: &StateMsg, e: &Estimate) -> StateMsg {
+/// `vehicle` with the estimate's position, velocity, attitude and rates.
+fn fed_state(vehicle: &StateMsg, e: &Estimate) -> StateMsg {
     let q = e.o.quaternion();
     StateMsg {
         p: e.p.into(),
         v: e.v.into(),
         q: [q.w, q.i, q.j, q.k],
         omega_world: e.o.transform_vector(&e.omega_body).into(),
-        ..*truth
+        ..*vehicle
     }
 }

@@ -15,7 +15,9 @@ mod inner;
 mod outer;
 mod plant;
 
-pub use estimator::{filter_of as estimator_of, status_of as estimator_status, EstimatorNode};
+pub use estimator::{
+    filter_of as estimator_of, status_of as estimator_status, EstimatorNode, FilterNode, SensorNode,
+};
 pub use guidance::GuidanceNode;
 pub use inlet::Inlet;
 pub use inner::InnerNode;

@@ -107,6 +107,13 @@ fn period_steps(rate_hz: f64, dt: f64) -> u64 {
     ((1.0 / (rate_hz * dt)).round() as u64).max(1)
 }
 
+impl SensorParams {
+    /// The IMU's period on a plant of step `dt`, s (whole plant steps, as [`Sensors`] samples).
+    pub fn imu_period(&self, dt: f64) -> f64 {
+        period_steps(self.imu.rate_hz, dt) as f64 * dt
+    }
+}
+
 /// Plant steps of a delay.
 fn delay_steps(delay_s: f64, dt: f64) -> u64 {
     (delay_s / dt).round() as u64

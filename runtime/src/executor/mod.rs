@@ -1,8 +1,9 @@
 //! The one executor under every control process. A process is a core node handed to
-//! [`run_node`] (guidance, outer, inner) or [`run_plant`] (the plant); the executor owns what
-//! no node should know: the ports, waiting for the sample computed from state `k` in lockstep,
-//! losing and regaining a producer, absolute periods in real time, the scripted faults'
-//! delivery, monitoring, heartbeats, STOP and signals.
+//! [`run_node`] (guidance, outer, inner), [`run_plant`] (the plant) or [`run_estimator`] (the
+//! estimator, with `[sensors]`); the executor owns what no node should know: the ports, waiting
+//! for the sample computed from state `k` in lockstep, losing and regaining a producer,
+//! absolute periods in real time, the scripted faults' delivery, monitoring, heartbeats, STOP
+//! and signals.
 //!
 //! - Lockstep: every node steps on exactly the states and inputs `igc::sim` gives it, so the set
 //!   is bit-identical to the in-process run. A node owed an input (the outer loop a tick's field,
@@ -17,6 +18,7 @@
 //! the run cleanly (exit 0: the launcher tells an interrupt from a failure).
 
 mod context;
+mod estimator;
 mod node;
 mod observer;
 mod pace;
@@ -26,6 +28,7 @@ mod source;
 mod spin;
 
 pub use context::{main, main_with, Context};
+pub use estimator::run_estimator;
 pub use node::run_node;
 pub use observer::{observe, run_observer, End, Flow, Observer, Opening, Outside, Turn};
 pub use pace::RECORDER_LAG;

@@ -12,7 +12,7 @@ use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{self, metric, MetricId, Monitor};
 use iceoryx2::port::update_connections::UpdateConnections;
 use igc::fault::Topic;
-use igc::msg::{ActuatorMsg, ParamRequestMsg, ParamsMsg, StateMsg};
+use igc::msg::{service, ActuatorMsg, ParamRequestMsg, ParamsMsg, SensorMsg, StateMsg};
 use igc::node::Inlet;
 use igc::schedule::LockstepStage;
 use igc::tuning::Tuning;
@@ -116,12 +116,22 @@ struct Metrics {
     sensor_to_actuator: MetricId,
 }
 
+/// Where the slot's states go.
+enum Outlet {
+    /// To the loops, on `state`.
+    States(Pub<StateMsg>),
+    /// The set flies on the estimator's process: the states are the truth, on `truth` (for
+    /// the recorder), and what the sensors read of each goes to the estimator on `sensors`.
+    Sensed {
+        truths: Pub<StateMsg>,
+        sensors: Pub<SensorMsg>,
+    },
+}
+
 /// The slot's ports and its view of the others.
 struct Driver {
     params: Params,
-    states: Pub<StateMsg>,
-    /// The truth beside each state, when the source's states are an estimate.
-    truths: Option<Pub<StateMsg>>,
+    outlet: Outlet,
     commands: Commands,
     waker: Waker,
     recorder: RecorderPace,
@@ -136,7 +146,7 @@ struct Driver {
 /// then STOP to every other process, its failsafe report and, in real time, its latency
 /// histograms.
 pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
-    let mut driver = Driver::open(cx, source.pace(), source.publishes_truth())?;
+    let mut driver = Driver::open(cx, source.pace(), source.sensed())?;
     if cx.start()? {
         driver.run(cx, &mut source)?;
     }
@@ -149,7 +159,7 @@ pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
 }
 
 impl Driver {
-    fn open(cx: &Context, pace: Pace, truth: bool) -> Res<Driver> {
+    fn open(cx: &Context, pace: Pace, sensed: bool) -> Res<Driver> {
         let mut monitor = Monitor::new(cx.name);
         let metrics = Metrics {
             wake: (pace == Pace::Deadlines).then(|| monitor.metric(metric::WAKE, None)),
@@ -161,13 +171,15 @@ impl Driver {
         Ok(Driver {
             // Before the states: whoever sees a state can see the parameters it carries.
             params: Params::open(cx)?,
-            states: cx.publish(Topic::State)?,
-            truths: truth
-                .then(|| {
-                    let topic = ipc::topic(&cx.node, &cx.args.run, igc::msg::service::TRUTH)?;
-                    ipc::publisher(&topic)
-                })
-                .transpose()?,
+            outlet: if sensed {
+                let (run, node) = (&cx.args.run, &cx.node);
+                Outlet::Sensed {
+                    truths: ipc::publisher(&ipc::topic(node, run, service::TRUTH)?)?,
+                    sensors: ipc::publisher(&ipc::topic(node, run, service::SENSORS)?)?,
+                }
+            } else {
+                Outlet::States(cx.publish(Topic::State)?)
+            },
             commands: Commands {
                 sub: cx.subscribe(Topic::Actuator)?,
                 inlet: Inlet::new(Topic::Actuator, &cx.script),
@@ -176,7 +188,7 @@ impl Driver {
             waker: Waker::new(
                 &cx.node,
                 &cx.args.run,
-                &[GUIDANCE, OUTER, INNER, RECORDER, GCS],
+                &[ESTIMATOR, GUIDANCE, OUTER, INNER, RECORDER, GCS],
             )?,
             recorder: RecorderPace::new(cx)?,
             commander: Producer::new(
@@ -204,7 +216,7 @@ impl Driver {
             if pace && !self.recorder.wait(cx, k)? {
                 break;
             }
-            let published = self.publish(cx, state, source.truth())?;
+            let published = self.publish(cx, state, source)?;
             source.published(&published)?;
             if k >= cx.schedule.steps {
                 break; // the final state: nothing is computed from it
@@ -232,28 +244,35 @@ impl Driver {
         Ok(())
     }
 
-    /// State `state` and, first, its `truth` (with its stamps): whoever has state `k` can
-    /// find truth `k` queued.
-    fn publish(
+    /// State `state`, stamped: to the loops, or (sensed) as the truth with what the sensors
+    /// read of it to the estimator, which wakes the loops with its state.
+    fn publish<S: Source>(
         &mut self,
         cx: &mut Context,
         mut state: StateMsg,
-        truth: Option<StateMsg>,
+        source: &S,
     ) -> Res<StateMsg> {
         let stamp = ipc::monotonic_ns();
         state.header.stamp_ns = stamp;
         state.header.source_stamp_ns = stamp;
-        if let (Some(truths), Some(mut truth)) = (&self.truths, truth) {
-            truth.header = state.header;
-            truth.param_rev = state.param_rev;
-            ipc::send(truths, truth)?;
+        match &self.outlet {
+            Outlet::States(states) => ipc::send(states, state)?,
+            Outlet::Sensed { truths, sensors } => {
+                // The truth first: whoever has state `k` can find truth `k` queued.
+                ipc::send(truths, state)?;
+                if let Some(m) = source.sensors(&state) {
+                    ipc::send(sensors, m)?;
+                }
+            }
         }
-        ipc::send(&self.states, state)?;
         cx.heartbeat.progress(state.header.seq, state.header.t)?;
         Ok(state)
     }
 
     fn wake_consumers(&self, cx: &Context, k: u64) -> Res<()> {
+        if let Outlet::Sensed { .. } = self.outlet {
+            return self.waker.wake(ESTIMATOR, wake::SENSORS);
+        }
         self.waker.wake(INNER, wake::STATE)?;
         if cx.schedule.is_tick(k) {
             self.waker.wake(GUIDANCE, wake::OUTER_TICK)?;

@@ -3,8 +3,9 @@
 //! an external simulator or vehicle and sends the command there. Everything else (the ports,
 //! the scripted faults, the owed-command waits, losing and regaining the commander, real-time
 //! deadlines, monitoring, heartbeats, pacing to the recorder, STOP and signals) is the driver's,
-//! the same for both. With `[sensors]`, the simulated plant flies on its estimator
-//! ([`SensedPlant`]): the set gets the estimate, the recorder the truth beside it.
+//! the same for both. With `[sensors]`, the simulated plant is read by its sensors
+//! ([`SensedPlant`]): its states are the truth, for the recorder, and what the sensors read goes
+//! to the estimator's process (`super::run_estimator`), whose states the loops fly on.
 
 use super::context::Context;
 use crate::ipc::Res;
@@ -12,8 +13,9 @@ use crate::ipc::{self, Pub};
 use igc::estimator::Estimator;
 use igc::failsafe::FaultLog;
 use igc::msg::{service, EstimatorMsg, Header};
-use igc::msg::{ActuatorMsg, StateMsg};
-use igc::node::{EstimatorNode, PlantNode};
+use igc::msg::{ActuatorMsg, SensorMsg, StateMsg};
+use igc::node::{PlantNode, SensorNode};
+use igc::sensors::Readings;
 
 /// Real time: who keeps the clock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,15 +50,16 @@ pub trait Source {
     /// The failsafe episodes and rejections so far.
     fn fault_log(&self) -> &FaultLog;
 
-    /// Does the source publish the truth beside its states (they are an estimate)? Asked once,
-    /// before the run: the driver opens the `truth` topic then.
-    fn publishes_truth(&self) -> bool {
+    /// Does the set fly on the estimator's process? Then the states this source returns are
+    /// the truth: the driver publishes them on `truth`, and [`Source::sensors`] of each on
+    /// `sensors`, for the estimator. Asked once, before the run.
+    fn sensed(&self) -> bool {
         false
     }
 
-    /// The truth of the state [`Source::next_state`] returned last, when that state is an
-    /// estimate (its stamps are the driver's to set, the state's).
-    fn truth(&self) -> Option<StateMsg> {
+    /// What the sensors read of the state [`Source::next_state`] returned last, `stamped` as
+    /// the driver published it (a sensed source only).
+    fn sensors(&self, _stamped: &StateMsg) -> Option<SensorMsg> {
         None
     }
 
@@ -90,38 +93,23 @@ impl Source for PlantNode {
     }
 }
 
-/// The simulated plant flown on its sensors: each state the set gets is the estimator's
-/// (`igc::node::EstimatorNode`, on the sensors read from the plant's truth), as `igc::sim`
-/// feeds its loops; the truth goes to the recorder beside it.
+/// The simulated plant read by its sensors (`igc::node::SensorNode`), as `igc::sim` reads it:
+/// its states go out as the truth, and what the sensors read of each to the estimator.
 pub struct SensedPlant {
     plant: PlantNode,
-    estimator: EstimatorNode,
-    status: EstimatorStatus,
-    /// The truth of the last state estimated.
-    truth: Option<StateMsg>,
-    /// The estimate of the plant's state now, not yet returned.
-    next: Option<StateMsg>,
+    sensors: SensorNode,
+    /// What the sensors read of the last state returned.
+    readings: Readings,
 }
 
 impl SensedPlant {
-    /// `plant` flown on `estimator`, its status published through `cx`.
-    pub fn new(cx: &Context, plant: PlantNode, estimator: EstimatorNode) -> Res<SensedPlant> {
-        Ok(SensedPlant {
+    /// `plant` read by `sensors`.
+    pub fn new(plant: PlantNode, sensors: SensorNode) -> SensedPlant {
+        SensedPlant {
             plant,
-            estimator,
-            status: EstimatorStatus::open(cx)?,
-            truth: None,
-            next: None,
-        })
-    }
-
-    /// The sensors read the plant's state now and the estimator steps on them (what `igc::sim`
-    /// does before its loops).
-    fn estimate(&mut self) {
-        let truth = self.plant.state();
-        let acceleration_world = self.plant.model().acceleration();
-        self.next = Some(self.estimator.step(&truth, &acceleration_world));
-        self.truth = Some(truth);
+            sensors,
+            readings: Readings::default(),
+        }
     }
 }
 
@@ -155,22 +143,20 @@ impl EstimatorStatus {
 }
 
 impl Source for SensedPlant {
+    /// The plant's state now, read by the sensors (what `igc::sim` does before its loops).
     fn next_state(&mut self, _cx: &mut Context) -> Res<Option<StateMsg>> {
-        if self.next.is_none() {
-            self.estimate(); // the first state
-        }
-        Ok(self.next.take())
+        let truth = self.plant.state();
+        let acceleration_world = self.plant.model().acceleration();
+        self.readings = self.sensors.read(&truth, &acceleration_world);
+        Ok(Some(truth))
     }
 
     fn take(&mut self, command: &ActuatorMsg) {
         self.plant.take(command);
     }
 
-    /// The plant's step, then the estimate of the state it reached: in real time the
-    /// estimator's cost is in the slot's `compute` figure with the plant's.
     fn step(&mut self) -> Res<()> {
         self.plant.step();
-        self.estimate();
         Ok(())
     }
 
@@ -178,15 +164,11 @@ impl Source for SensedPlant {
         self.plant.fault_log()
     }
 
-    fn publishes_truth(&self) -> bool {
+    fn sensed(&self) -> bool {
         true
     }
 
-    fn truth(&self) -> Option<StateMsg> {
-        self.truth
-    }
-
-    fn published(&mut self, state: &StateMsg) -> Res<()> {
-        self.status.send(self.estimator.estimator(), state.header)
+    fn sensors(&self, stamped: &StateMsg) -> Option<SensorMsg> {
+        Some(SensorMsg::new(stamped, &self.readings))
     }
 }

@@ -104,12 +104,13 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
-    let truth = flies_its_estimator(&a, &sc);
+    let sensed = flies_its_estimator(&a, &sc);
     let signing_key = signing_key(&a, &sc)?;
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
     let launched_at = SystemTime::now() - Duration::from_secs(1);
-    let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &names(&a), truth)?;
+    let members = names(&a, sensed);
+    let ports = Ports::open(&run, a.split.as_ref().map(|s| s.part), &members, sensed)?;
     // Only once the run id is this launch's: a refused launch removes nothing.
     if a.joins() {
         out.rejoin(&run)?;
@@ -117,8 +118,8 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         out.claim(&run)?;
     }
     let scenario_copy = out.keep_scenario(&text)?;
-    let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref(), truth)?;
-    let mut set = Set::spawn(&spawner, &ports, &names(&a))?;
+    let spawner = Spawner::new(&a, &run, &scenario_copy, signing_key.as_deref(), sensed)?;
+    let mut set = Set::spawn(&spawner, &ports, &members)?;
     igc::say!(
         "launch: run {run}, {} clock, processes {}",
         clock_name(a.clock),
@@ -145,7 +146,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         _ => report::simulated(&log, &a.out),
     };
     report::processes(simulated, wall, set.all_procs());
-    report::shared_memory(shm, 4 + usize::from(truth));
+    report::shared_memory(shm, 4 + 2 * usize::from(sensed));
     report_results(&a, &sc, &log, wall, &mut failures);
     failures.extend(report::lost_flight(&a.out, sc.failsafe.on_lost_flight));
     if !matches!(end, End::Interrupted(_)) {
@@ -204,7 +205,7 @@ fn left_behind(run: &str) -> Res<Option<String>> {
 }
 
 /// Does the set's own plant fly on its estimator (`[sensors]`)? Its slot then publishes the
-/// truth beside the states, and the recorder logs it.
+/// truth and its sensors' readings, `igc-estimator` the states, and the recorder logs both.
 fn flies_its_estimator(a: &LaunchArgs, sc: &Scenario) -> bool {
     a.plant != PlantKind::Hil && sc.sensors.is_some()
 }
@@ -236,11 +237,11 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     Ok(sc)
 }
 
-/// The processes to start, in order: the five (or a part's own and its gateway), and telemetry
-/// when asked for.
-pub fn names(a: &LaunchArgs) -> Vec<&'static str> {
+/// The processes to start, in order: the five, and the estimator when the set flies on it
+/// (`sensed`), or a part's own and its gateway; telemetry when asked for.
+pub fn names(a: &LaunchArgs, sensed: bool) -> Vec<&'static str> {
     let mut names = match &a.split {
-        None => process::ALL.to_vec(),
+        None => process::of_set(sensed),
         Some(s) => {
             let mut v = s.part.processes().to_vec();
             v.push(GATEWAY);

@@ -6,7 +6,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventCreateError;
 use iceoryx2::service::port_factory::event::PortFactory as EventService;
-use igc::msg::{self, service, ActuatorMsg, FieldMsg, SetpointMsg, StateMsg};
+use igc::msg::{self, service, ActuatorMsg, FieldMsg, SensorMsg, SetpointMsg, StateMsg};
 use igc_runtime::error::Context;
 use igc_runtime::heartbeat::Watch;
 use igc_runtime::ipc::{self, process, topology, Inbox, Res, Topic, Waker};
@@ -15,11 +15,12 @@ use igc_runtime::part::{Part, GATEWAY};
 /// The launcher's node name within its run.
 const LAUNCH: &str = "launch";
 
-/// Every node a run's processes make (`igc-<run>-<name>`): the five, the launcher, telemetry,
+/// Every node a run's processes make (`igc-<run>-<name>`): the six, the launcher, telemetry,
 /// and the bridge's reader thread (`processes/hil/src/link.rs`). The leftovers check matches
 /// names exactly: a prefix would take run `a-b`'s nodes for run `a`'s.
-const RUN_NODES: [&str; 9] = [
+const RUN_NODES: [&str; 10] = [
     process::PLANT,
+    process::ESTIMATOR,
     process::GUIDANCE,
     process::OUTER,
     process::INNER,
@@ -43,8 +44,9 @@ pub struct Ports {
     field: Topic<FieldMsg>,
     setpoint: Topic<SetpointMsg>,
     actuator: Topic<ActuatorMsg>,
-    /// `igc/truth`, when the plant's slot publishes it (its one subscriber: the recorder).
-    truth: Option<Topic<StateMsg>>,
+    /// `igc/truth` and `igc/sensors`, when the set flies on its estimator (their one
+    /// subscribers: the recorder, and the estimator).
+    sensed: Option<(Topic<StateMsg>, Topic<SensorMsg>)>,
     /// Held for the whole run: only one launch at a time has the run id.
     _claim: EventService<ipc::Svc>,
     node: Node<ipc::Svc>,
@@ -55,12 +57,13 @@ impl Ports {
     /// What a set killed with `kill -9` left behind (this run id's or another's) goes first.
     /// Fails at once, naming the other launch, if the run id is in use.
     /// `part`: one part of a split set, whose `members` are its processes and its gateway.
-    /// `truth`: the plant's slot publishes `igc/truth` beside its states.
+    /// `sensed`: the plant's slot publishes `igc/truth` and `igc/sensors`, the estimator the
+    /// states.
     pub fn open(
         run: &str,
         part: Option<Part>,
         members: &[&'static str],
-        truth: bool,
+        sensed: bool,
     ) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
@@ -90,8 +93,13 @@ impl Ports {
             field: ipc::topic(&node, run, service::FIELD)?,
             setpoint: ipc::topic(&node, run, service::SETPOINT)?,
             actuator: ipc::topic(&node, run, service::ACTUATOR)?,
-            truth: truth
-                .then(|| ipc::topic(&node, run, service::TRUTH))
+            sensed: sensed
+                .then(|| -> Res<_> {
+                    Ok((
+                        ipc::topic(&node, run, service::TRUTH)?,
+                        ipc::topic(&node, run, service::SENSORS)?,
+                    ))
+                })
                 .transpose()?,
             _claim: claim,
             node,
@@ -104,10 +112,10 @@ impl Ports {
             && topic_connected(&self.field, service::FIELD, self.part)
             && topic_connected(&self.setpoint, service::SETPOINT, self.part)
             && topic_connected(&self.actuator, service::ACTUATOR, self.part)
-            && self.truth.as_ref().is_none_or(|t| {
-                let dc = t.dynamic_config();
-                dc.number_of_publishers() >= 1 && dc.number_of_subscribers() >= 1
-            })
+            && self
+                .sensed
+                .as_ref()
+                .is_none_or(|(truth, sensors)| one_to_one(truth) && one_to_one(sensors))
             && self
                 .wake_services
                 .iter()
@@ -165,6 +173,12 @@ fn in_use(own: &Node<ipc::Svc>, run: &str) -> String {
         "run id {run} is in use by {holder}: give this launch another --run-id, or leave \
          --run-id out for a fresh one"
     )
+}
+
+/// A topic with its one publisher and its one subscriber.
+fn one_to_one<T: msg::Wire>(topic: &Topic<T>) -> bool {
+    let dc = topic.dynamic_config();
+    dc.number_of_publishers() >= 1 && dc.number_of_subscribers() >= 1
 }
 
 fn topic_connected<T: msg::Wire>(topic: &Topic<T>, name: &str, part: Option<Part>) -> bool {

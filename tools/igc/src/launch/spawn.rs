@@ -19,8 +19,8 @@ pub struct Spawner<'a> {
     bin_dir: PathBuf,
     /// The telemetry's signing key file (checked), when the scenario names one.
     signing_key: Option<&'a Path>,
-    /// The plant's slot publishes the truth beside its states: the recorder takes it.
-    truth: bool,
+    /// The set flies on `igc-estimator`: the recorder takes the plant's truth beside its states.
+    sensed: bool,
 }
 
 impl<'a> Spawner<'a> {
@@ -29,7 +29,7 @@ impl<'a> Spawner<'a> {
         run: &'a str,
         scenario: &'a Path,
         signing_key: Option<&'a Path>,
-        truth: bool,
+        sensed: bool,
     ) -> Res<Spawner<'a>> {
         let bin_dir = std::env::current_exe()?
             .parent()
@@ -41,7 +41,7 @@ impl<'a> Spawner<'a> {
             scenario,
             bin_dir,
             signing_key,
-            truth,
+            sensed,
         })
     }
 
@@ -89,7 +89,7 @@ impl<'a> Spawner<'a> {
         if let (Some(addr), process::RECORDER) = (&a.foxglove, name) {
             cmd.arg("--foxglove").arg(addr);
         }
-        if self.truth && name == process::RECORDER {
+        if self.sensed && name == process::RECORDER {
             cmd.arg("--truth");
         }
         if let (Some(split), GATEWAY) = (&a.split, name) {
@@ -158,11 +158,13 @@ fn clock_arg(c: Clock) -> &'static str {
     }
 }
 
-/// SCHED_FIFO priorities in real time: the inner loop highest, then plant, outer, a split
-/// set's gateway, guidance; the recorder is not real-time.
+/// SCHED_FIFO priorities in real time: the inner loop highest, then the estimator, plant,
+/// outer, a split set's gateway, guidance; the recorder is not real-time.
 fn rt_priority(name: &str) -> u8 {
     match name {
         process::INNER => 80,
+        // On the path from the plant's sensors to the inner loop, as EKF2 is in PX4.
+        process::ESTIMATOR => 75,
         process::PLANT => 70,
         process::OUTER => 60,
         process::GUIDANCE => 50,
@@ -183,9 +185,9 @@ fn default_pin(clock: Clock, name: &str) -> Option<usize> {
         // here against ~7 us on one core). The recorder drains on the other core. (With
         // `--no-pin` they may spin on each other's samples instead: `docs/performance.md`.)
         Clock::Lockstep => Some(if name == process::RECORDER { 1 } else { 0 }),
-        // Real time: plant and inner share a core, guidance and outer the other.
+        // Real time: plant, estimator and inner share a core, guidance and outer the other.
         Clock::Realtime => Some(match name {
-            process::PLANT | process::INNER => 0,
+            process::PLANT | process::ESTIMATOR | process::INNER => 0,
             _ => 1,
         }),
     }
