@@ -57,6 +57,14 @@ fn lockstep_matches_sim_at(path: &Path, out: &Path, steps: u64, divider: u64) {
         got == expected,
         "the recorder's log.csv differs from the in-process sim's"
     );
+    // Without [sensors], no estimator: the five.
+    let processes = &json(&out.join("launch.json"))["processes"];
+    let names: Vec<&String> = processes.as_object().unwrap().keys().collect();
+    assert_eq!(
+        names,
+        ["guidance", "inner", "outer", "plant", "recorder"],
+        "{processes}"
+    );
     // The parameter changes, at the same states.
     let params = |dir: &Path| std::fs::read_to_string(dir.join("params.csv")).unwrap();
     assert_eq!(params(&out), params(&out.join("sim")), "params.csv");
@@ -178,10 +186,11 @@ fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// On its sensors (`[sensors]`): the plant's slot runs the estimator as `igc sim` does, the loops
-/// fly its estimate, and the recorder logs the truth it gets beside the states (`igc/truth`)
-/// with the estimate in the `est_*` columns, bit for bit what `igc sim` logs: motion capture,
-/// RTK and standard GNSS (delayed fixes, barometer, magnetometer).
+/// On its sensors (`[sensors]`): the plant's slot sends what its sensors read to the estimator's
+/// own process (`igc-estimator`, a sixth), the loops fly its estimate, and the recorder logs the
+/// plant's truth (`igc/truth`) with the estimate in the `est_*` columns, bit for bit what
+/// `igc sim` logs: motion capture, RTK and standard GNSS (delayed fixes, barometer,
+/// magnetometer).
 #[test]
 fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
     let _serial = serial();
@@ -206,6 +215,12 @@ fn lockstep_on_the_estimator_is_bit_identical_to_the_in_process_sim() {
         );
         let code = launch.wait(Duration::from_secs(300));
         assert_eq!(code, 0, "{name}: launch failed:\n{}", launch.stderr_text());
+        let processes = &json(&out.join("launch.json"))["processes"];
+        let pid = |p: &str| processes[p]["pids"][0].as_u64();
+        assert!(
+            pid("estimator").is_some() && pid("estimator") != pid("plant"),
+            "{name}: the estimator is a process of its own: {processes}"
+        );
         let expected = sim_log(name, &out.join("sim"), &["--duration", duration]);
         let got = std::fs::read(out.join("log.csv")).unwrap();
         assert!(got == expected, "{name}: log.csv differs from igc sim's");
