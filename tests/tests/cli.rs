@@ -605,7 +605,16 @@ const COUNTS: &[&str] = &[
     "18446744073709551616",
 ];
 const PROCESSES: &[&str] = &[
-    "plant", "guidance", "outer", "inner", "recorder", "gcs", "PLANT", "", "=",
+    "plant",
+    "estimator",
+    "guidance",
+    "outer",
+    "inner",
+    "recorder",
+    "gcs",
+    "PLANT",
+    "",
+    "=",
 ];
 const JUNK: &[&str] = &[
     "--",

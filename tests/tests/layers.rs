@@ -21,6 +21,7 @@ const CRATE_SOURCES: &[&str] = &[
     "mavlink/src",
     "tools/igc/src",
     "processes/plant/src",
+    "processes/estimator/src",
     "processes/guidance/src",
     "processes/outer/src",
     "processes/inner/src",
