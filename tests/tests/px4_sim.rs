@@ -145,12 +145,25 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
     let received = &hil["messages_received"];
     assert!(received["HIL_SENSOR"].as_u64() >= Some(steps + 1), "{hil}");
     assert_eq!(hil["unused_messages"], serde_json::json!({}), "{hil}");
-    let e = &hil["estimator"];
-    assert_eq!(e["imu_samples"].as_u64(), Some(steps + 1), "{hil}");
-    assert_eq!(e["imu_off_period"], 0, "one HIL_SENSOR a step: {hil}");
-    assert_eq!(e["unhealthy_steps"], 0, "{hil}");
-    let (fused, rejected) = (e["pose_fused"].as_u64(), e["pose_rejected"].as_u64());
-    assert!(fused >= Some(steps * 9 / 10), "{hil}");
+    let given = &hil["sensors"];
+    assert_eq!(given["imu_samples"].as_u64(), Some(steps + 1), "{hil}");
+    assert_eq!(given["imu_off_period"], 0, "one HIL_SENSOR a step: {hil}");
+    assert_eq!(
+        given["poses_replaced"], 0,
+        "one state message a step: {hil}"
+    );
+    // The estimator, a process of the set, stepped on every one of them.
+    let e = json(&out.join("estimator.json"));
+    assert_eq!(e["imu_steps"].as_u64(), Some(steps + 1), "{e}");
+    assert_eq!(e["unhealthy_steps"], 0, "{e}");
+    let pose = &e["sources"]["mocap"];
+    let (fused, rejected) = (pose["fused"].as_u64(), pose["rejected"].as_u64());
+    assert!(fused >= Some(steps * 9 / 10), "{e}");
+    assert_eq!(
+        fused.zip(rejected).map(|(f, r)| f + r),
+        given["poses"].as_u64(),
+        "{e}"
+    );
     assert!(
         stderr.contains("peer system 255 component 0 (first heard)"),
         "{stderr}"
@@ -371,13 +384,17 @@ fn jmavsim_flies_the_set_from_its_ground_on_its_sensors() {
     assert_eq!(hil["commands_sent"], 48000, "{hil}");
     assert!(hil["link_lost"].is_null(), "{hil}");
     assert_eq!(hil["peer"]["ids"], "first_heard", "{hil}");
-    let e = &hil["estimator"];
-    assert_eq!(e["imu_off_period"], 0, "one HIL_SENSOR a step: {hil}");
-    assert_eq!(e["unhealthy_steps"], 0, "{hil}");
-    assert_eq!(e["gnss_rejected"], 0, "{hil}");
+    assert_eq!(
+        hil["sensors"]["imu_off_period"], 0,
+        "one HIL_SENSOR a step: {hil}"
+    );
+    let e = json(&out.join("estimator.json"));
+    assert_eq!(e["unhealthy_steps"], 0, "{e}");
+    let gnss = &e["sources"]["gnss-position"];
+    assert_eq!(gnss["rejected"], 0, "{e}");
     assert!(
-        e["gnss_fused"].as_u64() >= Some(700),
-        "20 Hz from the fix on: {hil}"
+        gnss["fused"].as_u64() >= Some(700),
+        "20 Hz from the fix on: {e}"
     );
 
     let [mission, land, _] = from_the_ground_and_back(&out.join("log.csv"));

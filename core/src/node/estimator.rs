@@ -14,6 +14,8 @@ use crate::msg::{EstimatorMsg, Header, StateMsg};
 use crate::scenario::Scenario;
 use crate::sensors::{Readings, SensorParams, Sensors, Truth};
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// The sensors of the plant: what they read of its truth.
 #[derive(Debug, Clone)]
@@ -61,6 +63,36 @@ impl SensorNode {
 #[derive(Debug, Clone)]
 pub struct FilterNode {
     filter: Estimator,
+    /// Steps, with an IMU sample, and whose state was flagged unhealthy.
+    steps: u64,
+    imu_steps: u64,
+    unhealthy_steps: u64,
+}
+
+/// What the filter did over a run (`estimator.json` of the process set).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FilterReport {
+    /// Steps (states published), with an IMU sample, and flagged unhealthy.
+    pub steps: u64,
+    pub imu_steps: u64,
+    pub unhealthy_steps: u64,
+    /// Per source (`gnss_position`, ...): fused, rejected by the gate, resets.
+    pub sources: BTreeMap<&'static str, SourceReport>,
+    /// The 1-sigma of position (m), velocity (m/s) and attitude (deg) at the end, per axis.
+    pub final_sigma_position_m: [f64; 3],
+    pub final_sigma_velocity_m_s: [f64; 3],
+    pub final_sigma_attitude_deg: [f64; 3],
+    /// The gyro and accelerometer biases estimated at the end (rad/s, m/s^2, FLU).
+    pub final_gyro_bias: [f64; 3],
+    pub final_accel_bias: [f64; 3],
+}
+
+/// One source's counts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SourceReport {
+    pub fused: u64,
+    pub rejected: u64,
+    pub resets: u64,
 }
 
 impl FilterNode {
@@ -69,7 +101,42 @@ impl FilterNode {
     pub fn from_scenario(sc: &Scenario) -> Option<FilterNode> {
         let params = SensorParams::from_spec(sc.sensors.as_ref()?);
         let filter = filter_of(sc, params.imu_period(sc.rates.plant_dt()))?;
-        Some(FilterNode { filter })
+        Some(FilterNode {
+            filter,
+            steps: 0,
+            imu_steps: 0,
+            unhealthy_steps: 0,
+        })
+    }
+
+    /// What it did so far.
+    pub fn report(&self) -> FilterReport {
+        let f = &self.filter;
+        let [p, v, a] = f.sigmas();
+        let x = f.nominal();
+        let sources = Source::ALL
+            .iter()
+            .map(|&s| {
+                let c = f.count(s);
+                let counts = SourceReport {
+                    fused: c.fused,
+                    rejected: c.rejected,
+                    resets: c.resets,
+                };
+                (s.name(), counts)
+            })
+            .collect();
+        FilterReport {
+            steps: self.steps,
+            imu_steps: self.imu_steps,
+            unhealthy_steps: self.unhealthy_steps,
+            sources,
+            final_sigma_position_m: p.into(),
+            final_sigma_velocity_m_s: v.into(),
+            final_sigma_attitude_deg: a.map(f64::to_degrees).into(),
+            final_gyro_bias: x.gyro_bias.into(),
+            final_accel_bias: x.accel_bias.into(),
+        }
     }
 
     /// The filter.
@@ -100,6 +167,9 @@ impl FilterNode {
         } else {
             ESTIMATOR_UNHEALTHY
         };
+        self.steps += 1;
+        self.imu_steps += u64::from(r.imu.is_some());
+        self.unhealthy_steps += u64::from(code != 0);
         StateMsg {
             failsafe: out.failsafe | code,
             ..out

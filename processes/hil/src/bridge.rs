@@ -12,18 +12,19 @@
 //! connected), and the first state may take `hil.connect_timeout_s` more than the others.
 
 use crate::commander::Commander;
-use crate::estimator::HilEstimator;
 use crate::link::{Event, PeerLink};
 use crate::lost::LinkLost;
 use crate::report::Report;
+use crate::sensors::PeerSensors;
 use igc::failsafe::FaultLog;
-use igc::msg::{ActuatorMsg, Header, StateMsg};
+use igc::msg::{ActuatorMsg, Header, SensorMsg, StateMsg};
 use igc::node::CommandInput;
 use igc::plant::AppliedWrench;
+use igc::sensors::Readings;
 use igc_mavlink::hil::{self, LinkState};
 use igc_mavlink::state_filter::StateFilter;
-use igc_runtime::executor::{Context, EstimatorStatus, Pace, Source};
-use igc_runtime::ipc::{Res, WaitEnd};
+use igc_runtime::executor::{Context, Pace, Source};
+use igc_runtime::ipc::{self, Res, Sub, WaitEnd};
 use std::time::{Duration, Instant};
 
 pub struct Bridge {
@@ -55,10 +56,14 @@ pub struct Bridge {
     lost: Option<LinkLost>,
     /// `hil.state_filter` on the peer's positions and velocities.
     filter: StateFilter,
-    /// `hil.state_filter = "estimator"`: the states are its, on the peer's sensors.
-    estimator: Option<HilEstimator>,
-    /// Its status to the ground station, with the estimator.
-    status: Option<EstimatorStatus>,
+    /// `hil.state_filter = "estimator"`: the peer's sensors go to `igc-estimator`, whose
+    /// states the set flies on.
+    sensors: Option<PeerSensors>,
+    /// What the peer's sensors read for the last state.
+    readings: Readings,
+    /// The estimator's states (with the sensors): the attitude a command's torque is turned
+    /// into the body with is the one the inner loop flew on.
+    estimates: Option<Sub<StateMsg>>,
     /// An end without a state to fail safe on (the link lost before the first).
     failure: Option<String>,
     report: Report,
@@ -69,7 +74,11 @@ impl Bridge {
     pub fn new(cx: &Context, link: &str) -> Res<Bridge> {
         let commander = Commander::new(&cx.sc, &cx.args.scenario, cx.lockstep())?;
         let hs = &cx.sc.hil;
-        let estimator = HilEstimator::from_scenario(&cx.sc);
+        let sensors = PeerSensors::from_scenario(&cx.sc);
+        let estimates = match sensors {
+            Some(_) => Some(cx.subscribe(igc::fault::Topic::State)?),
+            None => None,
+        };
         Ok(Bridge {
             report: Report::new(link, hs.state_source),
             spec: link.to_string(),
@@ -90,11 +99,9 @@ impl Bridge {
             applied: AppliedWrench::default(),
             lost: None,
             filter: StateFilter::new(hs, &cx.sc.hil_home(), cx.sc.vehicle.g),
-            status: estimator
-                .as_ref()
-                .map(|_| EstimatorStatus::open(cx))
-                .transpose()?,
-            estimator,
+            sensors,
+            readings: Readings::default(),
+            estimates,
             failure: None,
         })
     }
@@ -133,14 +140,15 @@ impl Bridge {
         })
     }
 
-    /// State `k` from the peer's `st` (or the estimator's, flagged when unhealthy), with what
-    /// the last command asked and the guard's code.
-    fn accept(&mut self, mut st: LinkState, estimated: Option<bool>) -> StateMsg {
+    /// State `k` from the peer's `st` (filtered as `hil.state_filter` says; with the sensors as
+    /// is, the estimator's state is the set's), with what the last command asked and the
+    /// guard's code.
+    fn accept(&mut self, mut st: LinkState) -> StateMsg {
         let received = Instant::now();
         if let Some((previous, _)) = &self.current {
             st.o = hil::nearest_sign(&st.o, &previous.o);
         }
-        let st = match estimated {
+        let st = match self.sensors {
             Some(_) => st,
             None => self.filter.apply(&st),
         };
@@ -155,14 +163,41 @@ impl Bridge {
             source_stamp_ns: 0,
         };
         let x = st.plant_state(self.applied.rotor_commands);
-        let unhealthy = match estimated {
-            Some(false) => igc::failsafe::ESTIMATOR_UNHEALTHY,
-            _ => 0,
-        };
-        let code = self.commands.state_code() | unhealthy;
+        let code = self.commands.state_code();
         let state = StateMsg::new(header, &x, &self.applied, code);
         self.current = Some((st, received));
         state
+    }
+
+    /// The step of `HIL_SENSOR` `s`: at its time, the vehicle where the newest estimate has it
+    /// (the estimator's state for this step comes after it).
+    fn sensor_step(&self, s: &hil::SensorSample) -> LinkState {
+        let (p, v, o, omega_world) = match &self.current {
+            Some((st, _)) => (st.p, st.v, st.o, st.omega_world),
+            None => Default::default(),
+        };
+        LinkState {
+            time_usec: (s.t * 1e6).round() as u64,
+            peer_time_usec: s.peer_time_usec,
+            p,
+            v,
+            o,
+            omega_world,
+            specific_force_body: s.accel_body,
+        }
+    }
+
+    /// With the sensors: the newest state has the estimator's motion for it (the state the
+    /// inner loop's command was computed from, in lockstep).
+    fn take_estimates(&mut self) -> Res<()> {
+        let (Some(sub), Some((st, _))) = (&self.estimates, self.current.as_mut()) else {
+            return Ok(());
+        };
+        while let Some(e) = ipc::next(sub)? {
+            let x = e.state();
+            (st.p, st.v, st.o, st.omega_world) = (x.p, x.v, x.o, x.omega_world);
+        }
+        Ok(())
     }
 
     /// The link ended for `reason`: the fail-safe on the last state, or, before the first, the
@@ -194,6 +229,7 @@ impl Bridge {
 
     /// Sends what the guard lets through at the newest state; a failed write loses the link.
     fn send_guarded(&mut self) -> Res<()> {
+        self.take_estimates()?;
         let Some((st, received)) = self.current else {
             return Ok(());
         };
@@ -226,22 +262,21 @@ impl Bridge {
 impl Source for Bridge {
     fn next_state(&mut self, cx: &mut Context) -> Res<Option<StateMsg>> {
         if self.lost.is_none() {
-            // The estimator's observations come between its steps, each fused at once.
+            // The observations come between the sensor steps, each gathered for the next.
             let mut event = self.receive(cx)?;
             while let Some(Event::Observation(_) | Event::Gnss(_)) = &event {
-                match (&event, self.estimator.as_mut()) {
+                match (&event, self.sensors.as_mut()) {
                     (Some(Event::Observation(st)), Some(e)) => e.observe(st),
                     (Some(Event::Gnss(g)), Some(e)) => e.gnss(g),
                     _ => {}
                 }
                 event = self.receive(cx)?;
             }
-            let stepped = match (event, self.estimator.as_mut()) {
-                (Some(Event::State(st)), _) => Some((st, None)),
+            let stepped = match (event, self.sensors.as_mut()) {
+                (Some(Event::State(st)), _) => Some(st),
                 (Some(Event::Imu(s)), Some(e)) => {
-                    let time_usec = (s.t * 1e6).round() as u64;
-                    let (st, healthy) = e.step(&s, time_usec);
-                    Some((st, Some(healthy)))
+                    self.readings = e.step(&s);
+                    Some(self.sensor_step(&s))
                 }
                 (Some(Event::Closed(reason)), _) => {
                     self.lose(reason);
@@ -252,11 +287,11 @@ impl Source for Bridge {
                     None
                 }
                 (None, _) => return Ok(None),
-                // Estimator events without the estimator are never sent.
+                // Sensor events without the sensors are never sent.
                 (Some(_), _) => None,
             };
-            if let Some((st, estimated)) = stepped {
-                let state = self.accept(st, estimated);
+            if let Some(st) = stepped {
+                let state = self.accept(st);
                 self.k += 1;
                 self.report.states_published += 1;
                 return Ok(Some(state));
@@ -265,6 +300,8 @@ impl Source for Bridge {
         let Some(lost) = self.lost.as_mut() else {
             return Ok(None);
         };
+        // No sensor reads anything meanwhile: the estimator holds its estimate.
+        self.readings = Readings::default();
         let state = lost.republish(cx, self.k, &self.applied)?;
         if state.is_some() {
             self.k += 1;
@@ -298,12 +335,17 @@ impl Source for Bridge {
         self.commands.fault_log()
     }
 
-    /// The estimator's status beside each state it made (`igc/estimator`).
-    fn published(&mut self, state: &StateMsg) -> Res<()> {
-        match (&self.status, &self.estimator) {
-            (Some(status), Some(e)) => status.send(e.filter(), state.header),
-            _ => Ok(()),
-        }
+    fn sensed(&self) -> bool {
+        self.sensors.is_some()
+    }
+
+    /// The peer's own state is no truth to log: the estimate is what the set has.
+    fn publishes_truth(&self) -> bool {
+        false
+    }
+
+    fn sensors(&self, stamped: &StateMsg) -> Option<SensorMsg> {
+        Some(SensorMsg::new(stamped, &self.readings))
     }
 
     fn finish(&mut self, cx: &Context) -> Res<()> {
@@ -317,7 +359,7 @@ impl Source for Bridge {
         }
         let (hs, home) = (&cx.sc.hil, cx.sc.hil_home());
         self.report.state_filter = self.filter.report(hs, &home, self.dt);
-        self.report.estimator = self.estimator.as_ref().map(HilEstimator::report);
+        self.report.sensors = self.sensors.as_ref().map(PeerSensors::report);
         self.report.actuator_output = hs.actuator_output;
         self.report.thrust_model_factor = hs.thrust_model_factor;
         self.report.write(totals, &cx.args.out)?;

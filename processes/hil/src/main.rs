@@ -16,10 +16,10 @@
 
 mod bridge;
 mod commander;
-mod estimator;
 mod link;
 mod lost;
 mod report;
+mod sensors;
 
 use clap::Parser;
 use igc_runtime::args::ProcessArgs;

@@ -57,8 +57,9 @@ pub struct Report {
     pub round_trip_mean_us: f64,
     pub round_trip_max_us: f64,
     pub link_lost: Option<LinkLoss>,
-    /// `hil.state_filter = "estimator"`: what the estimator on the peer's sensors did.
-    pub estimator: Option<crate::estimator::EstimatorReport>,
+    /// `hil.state_filter = "estimator"`: what the bridge gave the estimator of the peer's
+    /// sensors (the filter's own counts: `estimator.json`).
+    pub sensors: Option<crate::sensors::SensorsReport>,
     /// Torque mode's `HIL_ACTUATOR_CONTROLS` convention and PX4's `THR_MDL_FAC`.
     pub actuator_output: ActuatorOutput,
     pub thrust_model_factor: f64,
@@ -115,7 +116,7 @@ impl Report {
         self.peer = totals.peer;
         self.time_base_usec = totals.time_base_usec;
         let mut used = vec![hil::state_message_name(self.state_source), "HEARTBEAT"];
-        if self.estimator.is_some() {
+        if self.sensors.is_some() {
             used.extend(["HIL_SENSOR", "HIL_GPS"]);
         }
         for (name, n) in &totals.messages {

@@ -1,7 +1,8 @@
 //! The driver of the estimator's process (`igc-estimator`), where PX4 has EKF2: woken by each
 //! sample of the plant's sensors, it steps the filter ([`FilterNode`]) and publishes the state
 //! the loops fly on, waking them as the plant's slot does in a set without an estimator. Its
-//! status goes to the ground station on the states of the log rows.
+//! status goes to the ground station on the states of the log rows, and its report, at the end,
+//! to `OUT/estimator.json`.
 //!
 //! Lockstep needs nothing of its own here: the plant waits for the command computed from
 //! state `k`, which the inner loop computes from this process's state `k`.
@@ -65,8 +66,17 @@ pub fn run_estimator(cx: &mut Context, mut filter: FilterNode) -> Res<()> {
             break; // the final state: the loops see it and end
         }
     }
+    write_report(cx, &filter)?;
     if !lockstep {
         cx.write_latency(&monitor)?;
     }
     Ok(())
+}
+
+/// `OUT/estimator.json`: what the filter did; an error names the file.
+fn write_report(cx: &Context, filter: &FilterNode) -> Res<()> {
+    let path = cx.args.out.join("estimator.json");
+    let text = serde_json::to_string_pretty(&filter.report())?;
+    std::fs::write(&path, text + "\n")
+        .map_err(|e| format!("cannot write its report {}: {e}", path.display()).into())
 }

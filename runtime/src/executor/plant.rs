@@ -120,11 +120,14 @@ struct Metrics {
 enum Outlet {
     /// To the loops, on `state`.
     States(Pub<StateMsg>),
-    /// The set flies on the estimator's process: the states are the truth, on `truth` (for
-    /// the recorder), and what the sensors read of each goes to the estimator on `sensors`.
+    /// The set flies on the estimator's process: what the sensors read of each state goes to
+    /// it on `sensors`, and the states themselves, when they are the truth, on `truth` (for the
+    /// recorder).
     Sensed {
-        truths: Pub<StateMsg>,
+        truths: Option<Pub<StateMsg>>,
         sensors: Pub<SensorMsg>,
+        /// The estimator's states, looked at once, for the final one.
+        estimates: Sub<StateMsg>,
     },
 }
 
@@ -146,7 +149,8 @@ struct Driver {
 /// then STOP to every other process, its failsafe report and, in real time, its latency
 /// histograms.
 pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
-    let mut driver = Driver::open(cx, source.pace(), source.sensed())?;
+    let sensed = source.sensed().then(|| source.publishes_truth());
+    let mut driver = Driver::open(cx, source.pace(), sensed)?;
     if cx.start()? {
         driver.run(cx, &mut source)?;
     }
@@ -159,7 +163,8 @@ pub fn run_plant<S: Source>(cx: &mut Context, mut source: S) -> Res<()> {
 }
 
 impl Driver {
-    fn open(cx: &Context, pace: Pace, sensed: bool) -> Res<Driver> {
+    /// `sensed`: the set flies on the estimator's process (`Some`), with the truth (`true`).
+    fn open(cx: &Context, pace: Pace, sensed: Option<bool>) -> Res<Driver> {
         let mut monitor = Monitor::new(cx.name);
         let metrics = Metrics {
             wake: (pace == Pace::Deadlines).then(|| monitor.metric(metric::WAKE, None)),
@@ -171,14 +176,19 @@ impl Driver {
         Ok(Driver {
             // Before the states: whoever sees a state can see the parameters it carries.
             params: Params::open(cx)?,
-            outlet: if sensed {
-                let (run, node) = (&cx.args.run, &cx.node);
-                Outlet::Sensed {
-                    truths: ipc::publisher(&ipc::topic(node, run, service::TRUTH)?)?,
-                    sensors: ipc::publisher(&ipc::topic(node, run, service::SENSORS)?)?,
+            outlet: match sensed {
+                Some(truth) => {
+                    let (run, node) = (&cx.args.run, &cx.node);
+                    let truths = truth
+                        .then(|| ipc::publisher(&ipc::topic(node, run, service::TRUTH)?))
+                        .transpose()?;
+                    Outlet::Sensed {
+                        truths,
+                        sensors: ipc::publisher(&ipc::topic(node, run, service::SENSORS)?)?,
+                        estimates: cx.subscribe(Topic::State)?,
+                    }
                 }
-            } else {
-                Outlet::States(cx.publish(Topic::State)?)
+                None => Outlet::States(cx.publish(Topic::State)?),
             },
             commands: Commands {
                 sub: cx.subscribe(Topic::Actuator)?,
@@ -219,7 +229,9 @@ impl Driver {
             let published = self.publish(cx, state, source)?;
             source.published(&published)?;
             if k >= cx.schedule.steps {
-                break; // the final state: nothing is computed from it
+                // The final state: nothing is computed from it (but the estimate of it).
+                self.await_final_estimate(cx, k)?;
+                break;
             }
             self.wake_consumers(cx, k)?;
             let go_on = if self.lockstep {
@@ -244,8 +256,8 @@ impl Driver {
         Ok(())
     }
 
-    /// State `state`, stamped: to the loops, or (sensed) as the truth with what the sensors
-    /// read of it to the estimator, which wakes the loops with its state.
+    /// State `state`, stamped: to the loops, or (sensed) what the sensors read of it to the
+    /// estimator, which wakes the loops with its state, and `state` as the truth.
     fn publish<S: Source>(
         &mut self,
         cx: &mut Context,
@@ -257,9 +269,13 @@ impl Driver {
         state.header.source_stamp_ns = stamp;
         match &self.outlet {
             Outlet::States(states) => ipc::send(states, state)?,
-            Outlet::Sensed { truths, sensors } => {
+            Outlet::Sensed {
+                truths, sensors, ..
+            } => {
                 // The truth first: whoever has state `k` can find truth `k` queued.
-                ipc::send(truths, state)?;
+                if let Some(truths) = truths {
+                    ipc::send(truths, state)?;
+                }
                 if let Some(m) = source.sensors(&state) {
                     ipc::send(sensors, m)?;
                 }
@@ -267,6 +283,30 @@ impl Driver {
         }
         cx.heartbeat.progress(state.header.seq, state.header.t)?;
         Ok(state)
+    }
+
+    /// Sensed, at the final state `k`: wakes the estimator and waits (as long as for a
+    /// command) until it has published its state `k`, so that STOP, which follows, finds it
+    /// queued for every subscriber.
+    fn await_final_estimate(&mut self, cx: &mut Context, k: u64) -> Res<()> {
+        let Outlet::Sensed { estimates, .. } = &self.outlet else {
+            return Ok(());
+        };
+        self.waker.wake(ESTIMATOR, wake::SENSORS)?;
+        let seen = || {
+            let mut newest = None;
+            while let Some(s) = ipc::next(estimates)? {
+                newest = Some(s.header.seq);
+            }
+            Ok(newest.filter(|&seq| seq >= k).map(|_| ()))
+        };
+        if let Err(WaitEnd::TimedOut) = cx.wait_for(self.commander.wait, seen)? {
+            igc::say!(
+                "{}: the estimator did not publish the final state {k}",
+                cx.name
+            );
+        }
+        Ok(())
     }
 
     fn wake_consumers(&self, cx: &Context, k: u64) -> Res<()> {

@@ -50,11 +50,17 @@ pub trait Source {
     /// The failsafe episodes and rejections so far.
     fn fault_log(&self) -> &FaultLog;
 
-    /// Does the set fly on the estimator's process? Then the states this source returns are
-    /// the truth: the driver publishes them on `truth`, and [`Source::sensors`] of each on
-    /// `sensors`, for the estimator. Asked once, before the run.
+    /// Does the set fly on the estimator's process? Then the driver publishes
+    /// [`Source::sensors`] of each state on `sensors`, for the estimator, which publishes the
+    /// states the loops fly on. Asked once, before the run.
     fn sensed(&self) -> bool {
         false
+    }
+
+    /// Sensed: are the states this source returns the vehicle's truth (the driver publishes
+    /// them on `truth`, for the recorder)? A bridge's peer may have none to give.
+    fn publishes_truth(&self) -> bool {
+        self.sensed()
     }
 
     /// What the sensors read of the state [`Source::next_state`] returned last, `stamped` as

@@ -104,7 +104,7 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("{}: cannot read: {e}", a.scenario.display()))?;
     let sc = scenario(&a, &text)?;
-    let sensed = flies_its_estimator(&a, &sc);
+    let sensed = sensed(&a, &sc);
     let signing_key = signing_key(&a, &sc)?;
     let run = a.run_id.clone().unwrap_or_else(check::default_run_id);
     let mut out = OutDir::lock(&a.out, outdir::launch_outputs(), &text)?;
@@ -146,7 +146,10 @@ pub fn run(a: LaunchArgs) -> Res<i32> {
         _ => report::simulated(&log, &a.out),
     };
     report::processes(simulated, wall, set.all_procs());
-    report::shared_memory(shm, 4 + 2 * usize::from(sensed));
+    report::shared_memory(
+        shm,
+        4 + usize::from(sensed.estimator) + usize::from(sensed.truth),
+    );
     report_results(&a, &sc, &log, wall, &mut failures);
     failures.extend(report::lost_flight(&a.out, sc.failsafe.on_lost_flight));
     if !matches!(end, End::Interrupted(_)) {
@@ -204,10 +207,27 @@ fn left_behind(run: &str) -> Res<Option<String>> {
     }))
 }
 
-/// Does the set's own plant fly on its estimator (`[sensors]`)? Its slot then publishes the
-/// truth and its sensors' readings, `igc-estimator` the states, and the recorder logs both.
-fn flies_its_estimator(a: &LaunchArgs, sc: &Scenario) -> bool {
-    a.plant != PlantKind::Hil && sc.sensors.is_some()
+/// How the set flies on `igc-estimator` (with `[sensors]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sensed {
+    /// The estimator is a process of the set: the plant's slot publishes what the sensors
+    /// read (`igc/sensors`), the estimator the states.
+    pub estimator: bool,
+    /// The plant's slot publishes its states as the truth (`igc/truth`; the set's own plant,
+    /// not a bridge's peer), which the recorder logs beside the estimate.
+    pub truth: bool,
+}
+
+/// How the set flies on its estimator: the set's own plant with `[sensors]`, or the bridge
+/// with `hil.state_filter = "estimator"` (the scenario's rules: [`scenario`]).
+fn sensed(a: &LaunchArgs, sc: &Scenario) -> Sensed {
+    let bridge = a.plant == PlantKind::Hil;
+    let estimator =
+        sc.sensors.is_some() && (!bridge || sc.hil.state_filter == StateFilterKind::Estimator);
+    Sensed {
+        estimator,
+        truth: estimator && !bridge,
+    }
 }
 
 /// The scenario from `text` (read from `a.scenario`), with `--duration` (checked already).
@@ -224,6 +244,17 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
         )
         .into());
     }
+    if let (true, Some(spec)) = (bridge, &sc.sensors) {
+        let imu_hz = igc::sensors::SensorParams::from_spec(spec).imu.rate_hz;
+        let plant_hz = 1.0 / sc.rates.plant_dt();
+        if (imu_hz - plant_hz).abs() > 1e-9 * plant_hz {
+            return Err(format!(
+                "{file}: sensors.imu.rate_hz = {imu_hz} over the bridge: the peer's HIL_SENSOR \
+                 steps the set once a plant step, so it must be rates.plant_hz = {plant_hz}"
+            )
+            .into());
+        }
+    }
     if sc.sensors.is_some() && !bridge && a.split.is_some() {
         return Err(format!(
             "{file}: [sensors] with --part: the plant's truth (igc/truth) is not carried \
@@ -237,11 +268,11 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     Ok(sc)
 }
 
-/// The processes to start, in order: the five, and the estimator when the set flies on it
-/// (`sensed`), or a part's own and its gateway; telemetry when asked for.
-pub fn names(a: &LaunchArgs, sensed: bool) -> Vec<&'static str> {
+/// The processes to start, in order: the five, and the estimator when the set flies on it, or
+/// a part's own and its gateway; telemetry when asked for.
+pub fn names(a: &LaunchArgs, sensed: Sensed) -> Vec<&'static str> {
     let mut names = match &a.split {
-        None => process::of_set(sensed),
+        None => process::of_set(sensed.estimator),
         Some(s) => {
             let mut v = s.part.processes().to_vec();
             v.push(GATEWAY);

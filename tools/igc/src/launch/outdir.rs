@@ -42,6 +42,7 @@ pub fn launch_outputs() -> Vec<String> {
         "summary.json",
         "latency.json",
         "hil.json",
+        "estimator.json",
         "zenoh.json",
         "gcs.json",
         "launch.json",

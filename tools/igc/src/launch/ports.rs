@@ -44,9 +44,10 @@ pub struct Ports {
     field: Topic<FieldMsg>,
     setpoint: Topic<SetpointMsg>,
     actuator: Topic<ActuatorMsg>,
-    /// `igc/truth` and `igc/sensors`, when the set flies on its estimator (their one
-    /// subscribers: the recorder, and the estimator).
-    sensed: Option<(Topic<StateMsg>, Topic<SensorMsg>)>,
+    /// `igc/sensors` when the set flies on its estimator (its one subscriber: the estimator),
+    /// and `igc/truth` when the plant's slot publishes its truth (the recorder).
+    sensors: Option<Topic<SensorMsg>>,
+    truth: Option<Topic<StateMsg>>,
     /// Held for the whole run: only one launch at a time has the run id.
     _claim: EventService<ipc::Svc>,
     node: Node<ipc::Svc>,
@@ -57,13 +58,13 @@ impl Ports {
     /// What a set killed with `kill -9` left behind (this run id's or another's) goes first.
     /// Fails at once, naming the other launch, if the run id is in use.
     /// `part`: one part of a split set, whose `members` are its processes and its gateway.
-    /// `sensed`: the plant's slot publishes `igc/truth` and `igc/sensors`, the estimator the
-    /// states.
+    /// `sensed`: the plant's slot publishes `igc/sensors` (and `igc/truth`), the estimator
+    /// the states.
     pub fn open(
         run: &str,
         part: Option<Part>,
         members: &[&'static str],
-        sensed: bool,
+        sensed: super::Sensed,
     ) -> Res<Ports> {
         remove_dead_nodes();
         // The launcher handles SIGINT/SIGTERM itself: iceoryx2 must not take them over.
@@ -93,13 +94,13 @@ impl Ports {
             field: ipc::topic(&node, run, service::FIELD)?,
             setpoint: ipc::topic(&node, run, service::SETPOINT)?,
             actuator: ipc::topic(&node, run, service::ACTUATOR)?,
-            sensed: sensed
-                .then(|| -> Res<_> {
-                    Ok((
-                        ipc::topic(&node, run, service::TRUTH)?,
-                        ipc::topic(&node, run, service::SENSORS)?,
-                    ))
-                })
+            sensors: sensed
+                .estimator
+                .then(|| ipc::topic(&node, run, service::SENSORS))
+                .transpose()?,
+            truth: sensed
+                .truth
+                .then(|| ipc::topic(&node, run, service::TRUTH))
                 .transpose()?,
             _claim: claim,
             node,
@@ -112,10 +113,8 @@ impl Ports {
             && topic_connected(&self.field, service::FIELD, self.part)
             && topic_connected(&self.setpoint, service::SETPOINT, self.part)
             && topic_connected(&self.actuator, service::ACTUATOR, self.part)
-            && self
-                .sensed
-                .as_ref()
-                .is_none_or(|(truth, sensors)| one_to_one(truth) && one_to_one(sensors))
+            && self.sensors.as_ref().is_none_or(one_to_one)
+            && self.truth.as_ref().is_none_or(one_to_one)
             && self
                 .wake_services
                 .iter()

@@ -2,7 +2,7 @@
 //! Every process, a restarted one too, reads the run's copy of the scenario (in `--out`), not
 //! the file given: an edit of that file during the run changes nothing.
 
-use super::{LaunchArgs, PlantKind, GCS};
+use super::{LaunchArgs, PlantKind, Sensed, GCS};
 use igc_runtime::args::Clock;
 use igc_runtime::ipc::{process, Res};
 use igc_runtime::part::{Part, GATEWAY};
@@ -19,8 +19,9 @@ pub struct Spawner<'a> {
     bin_dir: PathBuf,
     /// The telemetry's signing key file (checked), when the scenario names one.
     signing_key: Option<&'a Path>,
-    /// The set flies on `igc-estimator`: the recorder takes the plant's truth beside its states.
-    sensed: bool,
+    /// How the set flies on `igc-estimator` (the recorder takes the plant's truth beside the
+    /// states, when there is one).
+    sensed: Sensed,
 }
 
 impl<'a> Spawner<'a> {
@@ -29,7 +30,7 @@ impl<'a> Spawner<'a> {
         run: &'a str,
         scenario: &'a Path,
         signing_key: Option<&'a Path>,
-        sensed: bool,
+        sensed: Sensed,
     ) -> Res<Spawner<'a>> {
         let bin_dir = std::env::current_exe()?
             .parent()
@@ -89,7 +90,7 @@ impl<'a> Spawner<'a> {
         if let (Some(addr), process::RECORDER) = (&a.foxglove, name) {
             cmd.arg("--foxglove").arg(addr);
         }
-        if self.sensed && name == process::RECORDER {
+        if self.sensed.truth && name == process::RECORDER {
             cmd.arg("--truth");
         }
         if let (Some(split), GATEWAY) = (&a.split, name) {
