@@ -209,9 +209,9 @@ pub struct ActuatorMsg {
     pub header: Header,
     /// 0 torque (thrust + `u_tau`), 1 rate (thrust + body rates)
     pub mode: u8,
-    /// Padding (zero) to the `#[repr(C)]` layout.
-    #[serde(skip)]
-    pub _pad0: u8,
+    /// The flight's phase of the setpoint it follows (`SetpointMsg::phase`): the plant's slot
+    /// checks a flight command against it (`crate::tuning`).
+    pub phase: u8,
     /// Failsafe code of the inner loop ([`crate::failsafe`]; 0 none).
     pub failsafe: crate::failsafe::Code,
     /// Padding (zero) to the `#[repr(C)]` layout.
@@ -490,7 +490,7 @@ impl ActuatorMsg {
         ActuatorMsg {
             header,
             mode,
-            _pad0: 0,
+            phase: crate::flight::NO_SEQUENCE,
             failsafe,
             _pad: [0; 4],
             thrust,
@@ -730,7 +730,7 @@ impl Wire for SetpointMsg {
     const TYPE_NAME: &'static str = "igc::SetpointMsg.v4";
 }
 impl Wire for ActuatorMsg {
-    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v3";
+    const TYPE_NAME: &'static str = "igc::ActuatorMsg.v4";
 }
 
 #[cfg(test)]

@@ -281,6 +281,9 @@ impl Simulation {
             inl.actuator.push(a);
         }
         while let Some(a) = inl.actuator.pop(s.header.t) {
+            if crate::msg::check::actuator(&a) {
+                self.tuning.heard_phase(a.phase);
+            }
             self.plant.take(&a);
         }
         self.plant.step();

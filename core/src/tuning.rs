@@ -11,7 +11,10 @@
 //! lockstep run with changes is bit-identical to `igc sim`.
 //!
 //! A value is checked by the scenario's own rules ([`Scenario::with_param`]): what a file may not
-//! say, a change may not set.
+//! say, a change may not set. A flight command (`command`) is also checked by PX4's rules
+//! ([`crate::flight::check`]) against the flight's phase the slot last heard of (the phase of the
+//! setpoint the newest command followed, [`Tuning::heard_phase`]): one the flight sequence would
+//! refuse is refused here, so it is logged `refused` and never reaches the sequence.
 //!
 //! Tuning speaks its own plain types ([`Change`], [`Request`]); `crate::msg` converts them to and
 //! from the wire samples, so this module knows nothing of iceoryx2's layouts.
@@ -78,6 +81,9 @@ pub struct Tuning {
     requests: std::collections::VecDeque<Request>,
     /// Changes made so far (each one's `seq`).
     made: u64,
+    /// The flight's phase a command is checked against (`None`: without `[flight]`, or not
+    /// known, as after a restart: the flight sequence's own check is the only one then).
+    phase: Option<crate::flight::Phase>,
 }
 
 impl Tuning {
@@ -97,13 +103,23 @@ impl Tuning {
             next_scripted: 0,
             requests: std::collections::VecDeque::new(),
             made: 0,
+            phase: crate::flight::FlightParams::from_scenario(sc)
+                .map(|p| crate::flight::FlightSequence::new(p).phase()),
         }
+    }
+
+    /// The phase code (`crate::flight::Phase`) of the newest valid command taken: the phase the
+    /// flight sequence is in when it takes the next command (`NO_SEQUENCE`: not known).
+    pub fn heard_phase(&mut self, code: u8) {
+        self.phase = crate::flight::Phase::from_code(code);
     }
 
     /// A restarted plant's slot starts again from the scenario's values (revision 0; a changed
     /// set lived in the process that died): the change that tells every node so, to publish
     /// before the first state. A node takes a lower revision than its own as this new start.
     pub fn restart(&mut self, t: f64) -> Change {
+        // The flight may be anywhere: its phase is known again with the first command.
+        self.phase = None;
         let mut c = self.change(t, COUNT as u8, f64::NAN, source::RESTART, 0);
         c.status = status::APPLIED;
         c
@@ -157,18 +173,35 @@ impl Tuning {
 
     fn apply(&mut self, t: f64, p: Param, value: f64, source: u8, id: u32) -> Change {
         let previous = self.set.get(p).unwrap_or(f64::NAN);
-        match self.sc.with_param(p, value) {
-            Ok(sc) => {
+        let flight_allows =
+            |_: &Scenario| p != Param::FlightCommand || self.flight_allows(t, value);
+        match self.sc.with_param(p, value).ok().filter(flight_allows) {
+            Some(sc) => {
                 self.sc = sc;
                 self.set = ParamSet::from_scenario(&self.sc);
                 self.rev += 1;
                 self.change(t, p as u8, previous, source, id)
             }
-            Err(_) => {
+            None => {
                 let mut c = self.change(t, p as u8, previous, source, id);
                 c.status = status::REFUSED;
                 c.requested = value;
                 c
+            }
+        }
+    }
+
+    /// Whether the flight sequence, in the phase last heard of, takes the command `value` (said
+    /// on stderr when it does not, as the sequence says it).
+    fn flight_allows(&self, t: f64, value: f64) -> bool {
+        let (Some(phase), Ok(cmd)) = (self.phase, crate::flight::Command::from_code(value)) else {
+            return true;
+        };
+        match crate::flight::check(phase, cmd) {
+            Ok(()) => true,
+            Err(why) => {
+                crate::say!("flight: {} refused at t = {t:.3} s: {why}", cmd.name());
+                false
             }
         }
     }
@@ -383,6 +416,37 @@ mod tests {
         }
         let tuned = node.due(1).unwrap();
         assert_eq!((tuned.gains.k_o, tuned.gains.k_v), (50.0, sc.gains.k_v));
+    }
+
+    #[test]
+    fn a_flight_command_the_sequence_would_refuse_is_refused_and_changes_nothing() {
+        use crate::flight::{Command, Phase, NO_SEQUENCE};
+        let sc = crate::testing::shipped("paper-simulink-quad-x-ground");
+        let mut tuning = Tuning::from_scenario(&sc);
+        let ask = |tuning: &mut Tuning, cmd: Command, id: u32| {
+            tuning.request(request(Param::FlightCommand, cmd.code(), id));
+            let m = tuning.due(id as f64);
+            (m[0].status, m[0].rev, m[0].set.get(Param::FlightCommand))
+        };
+        // Disarmed on the ground at the start: no take-off.
+        let refused = ask(&mut tuning, Command::Takeoff, 1);
+        assert_eq!(refused, (status::REFUSED, 0, Some(0.0)));
+        assert_eq!(
+            ask(&mut tuning, Command::Arm, 2),
+            (status::APPLIED, 1, Some(1.0))
+        );
+        // In the air (the phase the commands carry): a disarm only forced.
+        tuning.heard_phase(Phase::Mission.code());
+        let refused = ask(&mut tuning, Command::Disarm, 3);
+        assert_eq!(refused, (status::REFUSED, 1, Some(1.0)));
+        let forced = ask(&mut tuning, Command::ForceDisarm, 4);
+        assert_eq!(forced, (status::APPLIED, 2, Some(6.0)));
+        // Not known (no phase on the commands, or restarted): the sequence's own check only.
+        tuning.heard_phase(NO_SEQUENCE);
+        assert_eq!(ask(&mut tuning, Command::Land, 5).0, status::APPLIED);
+        tuning.heard_phase(Phase::Landed.code());
+        tuning.restart(6.0);
+        assert_eq!(ask(&mut tuning, Command::Land, 7).0, status::APPLIED);
     }
 
     #[test]

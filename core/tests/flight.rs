@@ -72,6 +72,8 @@ struct Flown {
     rows: Vec<LogRow>,
     /// Every phase entered, with its plant time.
     phases: Vec<(f64, Phase)>,
+    /// `params.csv` as `igc sim` writes it.
+    params_csv: String,
 }
 
 fn fly(sc: &Scenario) -> Flown {
@@ -79,7 +81,15 @@ fn fly(sc: &Scenario) -> Flown {
     let mut rows = Vec::new();
     sim.run_checked(|r| rows.push(*r)).unwrap();
     let phases = sim.outer.flight().unwrap().history().to_vec();
-    Flown { rows, phases }
+    let mut params_csv = igc::log::PARAMS_CSV_HEADER.to_string();
+    for m in &sim.param_changes {
+        params_csv.push_str(&igc::log::params_csv_line(m));
+    }
+    Flown {
+        rows,
+        phases,
+        params_csv,
+    }
 }
 
 fn entered(f: &Flown, phase: Phase) -> f64 {
@@ -268,6 +278,27 @@ value = 3.0            # land
         .all(|r| r.phase == Phase::Disarmed.code() && r.p[2] == GROUND_M));
     let last = f.rows.last().unwrap();
     assert_eq!((last.phase, last.p[2]), (Phase::Landed.code(), GROUND_M));
+    // `params.csv` says which the sequence refused: those rows `refused`, the set and its
+    // revision unchanged by them.
+    let rows: Vec<Vec<&str>> = f
+        .params_csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let got: Vec<(&str, &str, &str)> = rows.iter().map(|r| (r[1], r[3], r[6])).collect();
+    assert_eq!(
+        got,
+        [
+            ("0", "2", "refused"),
+            ("1", "1", "applied"),
+            ("2", "2", "applied"),
+            ("2", "5", "refused"),
+            ("3", "3", "applied"),
+        ],
+        "{}",
+        f.params_csv
+    );
 }
 
 #[test]

@@ -146,7 +146,8 @@ fn lockstep_from_the_ground_is_bit_identical_to_the_in_process_sim() {
 }
 
 /// Commands over the live-parameter path (`[[param]]` with `command`): arm, take-off, a refused
-/// disarm in the air, land; every process sees each at the same state, so the set logs what
+/// disarm in the air (`refused` in `params.csv`: the plant's slot checks it against the phase
+/// its commands carry), land; every process sees each at the same state, so the set logs what
 /// `igc sim` logs, bit for bit, and it ends landed and disarmed.
 #[test]
 fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim() {
@@ -172,6 +173,11 @@ fn lockstep_with_scripted_flight_commands_is_bit_identical_to_the_in_process_sim
     let last = last.unwrap();
     assert_eq!(last.phase, igc::flight::Phase::Landed.code(), "{phases:?}");
     assert_eq!(last.p[2], -12.0, "on the ground");
+    // The disarm in the air is `refused` in `igc sim`'s `params.csv` (so in the set's, the same
+    // bytes), the rest applied.
+    let status: Vec<u8> = sim.param_changes.iter().map(|m| m.status).collect();
+    use igc::tuning::status::{APPLIED, REFUSED};
+    assert_eq!(status, [APPLIED, APPLIED, REFUSED, APPLIED]);
     let set = out.join("set");
     std::fs::create_dir_all(&set).unwrap();
     lockstep_matches_sim_at(&path, &set, 45_000, 10);

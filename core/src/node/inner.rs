@@ -77,7 +77,9 @@ impl InnerNode {
             source_stamp_ns: state.header.stamp_ns,
         };
         self.seq += 1;
-        ActuatorMsg::new(header, out, code)
+        let mut msg = ActuatorMsg::new(header, out, code);
+        msg.phase = self.phase;
+        msg
     }
 
     fn without_state(&self) -> InnerOutput {

@@ -5,9 +5,9 @@
 //!
 //! | byte | what |
 //! | --- | --- |
-//! | 0 | [`FORMAT_VERSION`] (3; 2 had no setpoint phase and 19 live parameters, 1 had byte-wide failsafe codes): the layout of everything below |
+//! | 0 | [`FORMAT_VERSION`] (4; 3 had no actuator phase, 2 no setpoint phase and 19 live parameters, 1 had byte-wide failsafe codes): the layout of everything below |
 //! | 1 | type tag ([`Encoded::TAG`]: 1 state, 2 field, 3 setpoint, 4 actuator, 5 params, 6 params/request, 7 heartbeat) |
-//! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad0`, `_pad2`) is not sent and reads as zero |
+//! | 2.. | the fields of the `#[repr(C)]` type in declaration order, each little-endian (`f64` as its IEEE 754 bits, so NaN payloads and signed zeros pass unchanged), arrays element by element, the `Header` as its five fields; padding (`_pad`, `_pad2`) is not sent and reads as zero |
 //!
 //! So a body has a fixed length per type ([`Encoded::LEN`]), and a sample of another length,
 //! version or tag is refused with what it was ([`WireError`]), never read partly. The core's
@@ -21,7 +21,7 @@ use igc_runtime::heartbeat::Beat;
 use std::fmt;
 
 /// The layout of the bytes after the two header bytes.
-pub const FORMAT_VERSION: u8 = 3;
+pub const FORMAT_VERSION: u8 = 4;
 
 /// Bytes before the body: format version and type tag.
 pub const PREFIX: usize = 2;
@@ -314,6 +314,7 @@ fields!(SetpointMsg, tag 3, {
 fields!(ActuatorMsg, tag 4, {
     header,
     mode,
+    phase,
     failsafe,
     thrust,
     torque_world,
@@ -411,10 +412,7 @@ mod tests {
         round_trip::<StateMsg>(1, |m| m._pad = [0; 1]);
         round_trip::<FieldMsg>(6, |m| m._pad = [0; 6]);
         round_trip::<SetpointMsg>(4, |m| m._pad = [0; 4]);
-        round_trip::<ActuatorMsg>(5, |m| {
-            m._pad0 = 0;
-            m._pad = [0; 4];
-        });
+        round_trip::<ActuatorMsg>(4, |m| m._pad = [0; 4]);
         round_trip::<ParamsMsg>(9, |m| {
             m._pad = [0; 5];
             m._pad2 = [0; 4];
@@ -498,7 +496,7 @@ mod tests {
         assert_eq!(StateMsg::TYPE_NAME, "igc::StateMsg.v4");
         assert_eq!(FieldMsg::TYPE_NAME, "igc::FieldMsg.v1");
         assert_eq!(SetpointMsg::TYPE_NAME, "igc::SetpointMsg.v4");
-        assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v3");
+        assert_eq!(ActuatorMsg::TYPE_NAME, "igc::ActuatorMsg.v4");
         assert_eq!(ParamsMsg::TYPE_NAME, "igc::ParamsMsg.v2");
         assert_eq!(ParamRequestMsg::TYPE_NAME, "igc::ParamRequestMsg.v1");
         assert_eq!(Beat::TYPE_NAME, "igc::Beat.v1");

@@ -220,6 +220,9 @@ impl Driver {
                 break;
             }
             while let Some(a) = self.commands.inlet.pop(t) {
+                if igc::msg::check::actuator(&a) {
+                    self.params.tuning.heard_phase(a.phase);
+                }
                 source.take(&a);
             }
             let before_step = ipc::monotonic_ns();
