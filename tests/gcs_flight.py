@@ -33,6 +33,9 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
+# NAV_TAKEOFF's param7 as MAVSDK's action.takeoff() sends it: the configured take-off altitude.
+NAN = float("nan")
+
 # PX4's custom_mode: main mode in byte 2, sub mode in byte 3.
 MODES = {
     (4, 1): "READY",
@@ -106,10 +109,10 @@ def fly(port, seconds):
     s.until("the vehicle's heartbeat", seconds, lambda: s.vehicle is not None and s.down_m is not None)
     s.pump(1.5)  # the gate binds this station's address at its first heartbeat
     r = {"disarmed_at_start": s.armed is False, "start_down_m": s.down_m}
-    r["takeoff_disarmed"] = s.command(mav.MAV_CMD_NAV_TAKEOFF)
+    r["takeoff_disarmed"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=NAN)
     r["arm"] = s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     s.until("armed", 5, lambda: s.armed)
-    r["takeoff"] = s.command(mav.MAV_CMD_NAV_TAKEOFF)
+    r["takeoff"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=NAN)
     start = s.down_m
     s.until("climbing 1 m", 10, lambda: s.down_m < start - 1.0)
     r["disarm_in_air"] = s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)

@@ -152,6 +152,54 @@ impl Command {
     }
 }
 
+/// The lowest take-off a command may ask for, m above the ground.
+pub const MIN_TAKEOFF_HEIGHT_M: f64 = 1.0;
+
+/// What a value of the live parameter `command` asks: a command's code (0 to 6), or, negative,
+/// a take-off to `-value` m above the ground (`MAV_CMD_NAV_TAKEOFF` with an altitude; code 2
+/// climbs to `takeoff_altitude_m`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Order {
+    /// The command.
+    pub command: Command,
+    /// A take-off's height above the ground, m (`None`: `takeoff_altitude_m`).
+    pub takeoff_height: Option<f64>,
+}
+
+impl Order {
+    /// The order of a `command` value (the scenario's rules allow no other).
+    pub fn from_value(value: f64) -> Result<Order, String> {
+        if value < 0.0 {
+            let height = -value;
+            if !(height.is_finite() && height >= MIN_TAKEOFF_HEIGHT_M) {
+                return Err(format!(
+                    "a negative command is a take-off to that height above the ground, at least \
+                     {MIN_TAKEOFF_HEIGHT_M} m; got {value:?}"
+                ));
+            }
+            return Ok(Order {
+                command: Command::Takeoff,
+                takeoff_height: Some(height),
+            });
+        }
+        Command::from_code(value).map(Order::from)
+    }
+
+    /// The `command` value of a take-off to `height` m above the ground.
+    pub fn takeoff_to(height: f64) -> f64 {
+        -height
+    }
+}
+
+impl From<Command> for Order {
+    fn from(command: Command) -> Order {
+        Order {
+            command,
+            takeoff_height: None,
+        }
+    }
+}
+
 /// Whether `cmd` may act in `phase`, by PX4's rules (no take-off disarmed, no disarm in the air
 /// unless forced, no landing on the ground): `Err` says why not. The sequence and a ground
 /// station's endpoint (`igc-gcs`, which answers `DENIED` with it) apply the same rules.
@@ -285,6 +333,10 @@ pub struct FlightSequence {
     touchdown_since: Option<f64>,
     /// A take-off was asked while spooling up (or the start is automatic).
     takeoff_asked: bool,
+    /// The height above the ground the take-off asked for (`None`: `takeoff_altitude`).
+    takeoff_height: Option<f64>,
+    /// The climb of this take-off above its launch point, m.
+    climb: f64,
     /// `land_at` has begun its landing (once per run).
     land_at_done: bool,
     /// Every phase entered, with its plant time (the run's report and the tests).
@@ -312,6 +364,8 @@ impl FlightSequence {
         };
         FlightSequence {
             takeoff_asked: params.auto_takeoff,
+            takeoff_height: None,
+            climb: params.takeoff_altitude,
             params,
             phase,
             since: None,
@@ -348,6 +402,11 @@ impl FlightSequence {
         self.launch = Some(x.p);
         self.heading = heading_of(x);
         self.takeoff_asked = false;
+        self.climb = match self.takeoff_height.take() {
+            Some(h) if self.params.ground.is_finite() => self.params.ground + h - x.p.z,
+            Some(h) => h,
+            None => self.params.takeoff_altitude,
+        };
         self.enter(Phase::Takeoff, x.t);
     }
 
@@ -369,12 +428,21 @@ impl FlightSequence {
     /// Takes `cmd` at state `x`: `Err` says why it is refused ([`check`]), and nothing
     /// changes then.
     pub fn command(&mut self, cmd: Command, x: &PlantState) -> Result<(), &'static str> {
+        self.order(Order::from(cmd), x)
+    }
+
+    /// Takes `order` at state `x` ([`FlightSequence::command`]; a take-off to its height).
+    pub fn order(&mut self, order: Order, x: &PlantState) -> Result<(), &'static str> {
         use Phase::*;
+        let cmd = order.command;
         check(self.phase, cmd)?;
         match cmd {
             Command::None => {}
             Command::Arm if self.phase != Armed => self.enter(Armed, x.t),
-            Command::Takeoff => self.takeoff_asked = true,
+            Command::Takeoff => {
+                self.takeoff_asked = true;
+                self.takeoff_height = order.takeoff_height;
+            }
             Command::Land if self.phase != Land => self.begin_land(x, x.p),
             Command::ReturnToLaunch if self.phase != Return => self.begin_return(x),
             Command::Disarm | Command::ForceDisarm if !matches!(self.phase, Disarmed | Landed) => {
@@ -410,7 +478,7 @@ impl FlightSequence {
             Phase::Disarmed | Phase::Armed | Phase::Landed => Guide::Idle,
             Phase::Takeoff => {
                 let launch = self.launch.unwrap_or(x.p);
-                let target_z = launch.z + p.takeoff_altitude;
+                let target_z = launch.z + self.climb;
                 Guide::Follow {
                     field: hold_field(x, &launch, target_z, p.climb_speed, f64::INFINITY, mission),
                     heading: Some(self.heading),
@@ -491,13 +559,13 @@ impl FlightSequence {
         let p = &self.params;
         let launch = self.launch.unwrap_or(x.p);
         let height = x.p.z - launch.z;
-        if height >= AIRBORNE_M.min(0.5 * p.takeoff_altitude) {
+        if height >= AIRBORNE_M.min(0.5 * self.climb) {
             let step = p.yaw_rate * dt;
             self.heading =
                 wrap(self.heading + wrap(mission_heading - self.heading).clamp(-step, step));
         }
         let turned = wrap(mission_heading - self.heading).abs() <= 1e-9;
-        if turned && height >= p.takeoff_altitude - ALTITUDE_TOLERANCE_M {
+        if turned && height >= self.climb - ALTITUDE_TOLERANCE_M {
             self.enter(Phase::Mission, x.t);
         }
     }
@@ -722,6 +790,59 @@ mod tests {
         );
         assert!(Command::from_code(2.5).is_err() && Command::from_code(7.0).is_err());
         assert_eq!(Command::from_code(4.0), Ok(Command::ReturnToLaunch));
+    }
+
+    #[test]
+    fn a_take_off_to_a_commanded_height_climbs_there_and_the_next_to_the_default() {
+        let ground = FlightParams {
+            auto_takeoff: false,
+            ..params()
+        };
+        let mut s = FlightSequence::new(ground);
+        let f = curve();
+        let x = at(0.0, 0.0, 0.0);
+        s.step(&x, &f, 0.0, false, 0.0, 0.01);
+        s.command(Command::Arm, &x).unwrap();
+        let order = Order::from_value(Order::takeoff_to(5.0)).unwrap();
+        assert_eq!(
+            (order.command, order.takeoff_height),
+            (Command::Takeoff, Some(5.0))
+        );
+        s.order(order, &x).unwrap();
+        s.step(&at(0.6, 0.0, 0.0), &f, 0.0, false, 0.0, 0.01);
+        assert_eq!(s.phase(), Phase::Takeoff);
+        // 4.5 m up, below the commanded 5 m (the default is 2 m): still climbing, at 0.5 m/s.
+        let Guide::Follow { field, .. } = s.step(&at(1.0, 4.5, 0.0), &f, 0.0, false, 0.0, 0.01)
+        else {
+            panic!()
+        };
+        assert!((field.f.z - 0.5).abs() < 1e-12, "{}", field.f.z);
+        assert_eq!(s.phase(), Phase::Takeoff);
+        s.step(&at(1.1, 4.9, 0.0), &f, 0.0, false, 0.0, 0.01);
+        assert_eq!(s.phase(), Phase::Mission, "within the tolerance of 5 m");
+        // Landed and armed again, a plain take-off climbs to the default 2 m.
+        s.command(Command::Land, &at(2.0, 4.9, 0.0)).unwrap();
+        for k in 0..60 {
+            s.step(
+                &at(3.0 + k as f64 * 0.01, 0.0, 0.0),
+                &f,
+                0.0,
+                false,
+                0.0,
+                0.01,
+            );
+        }
+        assert_eq!(s.phase(), Phase::Landed);
+        let x = at(4.0, 0.0, 0.0);
+        s.command(Command::Arm, &x).unwrap();
+        s.command(Command::Takeoff, &x).unwrap();
+        s.step(&at(4.6, 0.0, 0.0), &f, 0.0, false, 0.0, 0.01);
+        s.step(&at(5.0, 1.9, 0.0), &f, 0.0, false, 0.0, 0.01);
+        assert_eq!(s.phase(), Phase::Mission, "the default 2 m");
+        // Too low, or not a number: not an order.
+        for v in [-0.5, f64::NEG_INFINITY, f64::NAN, 2.5] {
+            assert!(Order::from_value(v).is_err(), "{v}");
+        }
     }
 
     #[test]

@@ -242,8 +242,9 @@ pub struct FlightSpec {
     /// `takeoff_altitude_m`.
     pub return_altitude_m: Option<f64>,
     /// The live command (`command`, `crate::flight::Command`'s code): 0 none, 1 arm,
-    /// 2 take-off, 3 land, 4 return to launch, 5 disarm, 6 disarm even in the air. A command
-    /// acts when the value changes.
+    /// 2 take-off (to `takeoff_altitude_m`), 3 land, 4 return to launch, 5 disarm, 6 disarm
+    /// even in the air; negative, a take-off to `-command` m above the ground (at least
+    /// `crate::flight::MIN_TAKEOFF_HEIGHT_M`). A command acts when the value changes.
     pub command: f64,
 }
 

@@ -194,9 +194,10 @@ impl Tuning {
     /// Whether the flight sequence, in the phase last heard of, takes the command `value` (said
     /// on stderr when it does not, as the sequence says it).
     fn flight_allows(&self, t: f64, value: f64) -> bool {
-        let (Some(phase), Ok(cmd)) = (self.phase, crate::flight::Command::from_code(value)) else {
+        let (Some(phase), Ok(order)) = (self.phase, crate::flight::Order::from_value(value)) else {
             return true;
         };
+        let cmd = order.command;
         match crate::flight::check(phase, cmd) {
             Ok(()) => true,
             Err(why) => {

@@ -26,7 +26,11 @@
 //!   stations: the ACK, then the message. `REQUEST_MESSAGE` of a state-based message before the
 //!   first state: `TEMPORARILY_REJECTED`. With `[flight]` (`igc::flight`), the flight's
 //!   commands: `COMPONENT_ARM_DISARM` (400; param1 1 arm, 0 disarm, param2 21196 forces it in
-//!   the air), `NAV_TAKEOFF` (22; to `flight.takeoff_altitude_m`, param7 is not used),
+//!   the air), `NAV_TAKEOFF` (22; param7 the altitude above mean sea level, as PX4 takes it,
+//!   `COMMAND_INT`'s z also above home in a `GLOBAL_RELATIVE_ALT` frame: the climb to that
+//!   altitude, `home.alt_m` being the local frame's origin as `HOME_POSITION` reports it; NaN, as
+//!   MAVSDK sends, to `flight.takeoff_altitude_m`; below [`igc::flight::MIN_TAKEOFF_HEIGHT_M`]
+//!   above the ground, or infinite: `DENIED`),
 //!   `NAV_LAND` (21, where it is) and `NAV_RETURN_TO_LAUNCH` (20): checked by PX4's rules
 //!   against the phase the latest setpoint carries (`DENIED` and a `STATUSTEXT` why;
 //!   `TEMPORARILY_REJECTED` before the first setpoint), then `ACCEPTED` and sent to the plant's
@@ -298,6 +302,7 @@ impl Endpoint {
         &mut self,
         cmd: mav::MavCmd,
         [param1, param2]: [f32; 2],
+        altitude: f64,
         from: &MavHeader,
         now: &Now,
     ) -> Vec<Answer> {
@@ -325,7 +330,7 @@ impl Endpoint {
             | C::MAV_CMD_NAV_RETURN_TO_LAUNCH
                 if self.base.flight.is_some() =>
             {
-                self.flight_command(cmd, [param1, param2], now)
+                self.flight_command(cmd, [param1, param2], altitude, now)
             }
             _ => (None, R::MAV_RESULT_UNSUPPORTED),
         };
@@ -339,15 +344,18 @@ impl Endpoint {
 
     /// A flight command (`[flight]`): PX4's rules on the phase the latest setpoint carried, then
     /// the live parameter `command` to the plant's slot. The `STATUSTEXT` says why one is denied.
+    /// `altitude`: a take-off's, m above mean sea level (NaN: `takeoff_altitude_m`).
     fn flight_command(
         &mut self,
         cmd: mav::MavCmd,
         [param1, param2]: [f32; 2],
+        altitude: f64,
         now: &Now,
     ) -> (Option<MavMessage>, mav::MavResult) {
-        use igc::flight::{Command, Phase};
+        use igc::flight::{Command, Order, Phase};
         use mav::MavCmd as C;
         use mav::MavResult as R;
+        let mut value = None;
         let command = match cmd {
             C::MAV_CMD_COMPONENT_ARM_DISARM if param1 == 1.0 => Command::Arm,
             C::MAV_CMD_COMPONENT_ARM_DISARM if param1 == 0.0 && param2 == FORCE_DISARM => {
@@ -358,7 +366,26 @@ impl Endpoint {
                 let why = "arm/disarm: param1 must be 1 (arm) or 0 (disarm)";
                 return (Some(status_line(why)), R::MAV_RESULT_DENIED);
             }
-            C::MAV_CMD_NAV_TAKEOFF => Command::Takeoff,
+            C::MAV_CMD_NAV_TAKEOFF if altitude.is_nan() => Command::Takeoff,
+            C::MAV_CMD_NAV_TAKEOFF => {
+                // The ground's height in the local frame, whose origin is home.
+                let ground = self.base.plant.ground_m.unwrap_or(0.0);
+                let height = altitude - self.home.alt_m - ground;
+                let v = Order::takeoff_to(height);
+                if Order::from_value(v).is_err() {
+                    let why = if height.is_finite() {
+                        format!(
+                            "takeoff refused: {height:.1} m up, below {}",
+                            igc::flight::MIN_TAKEOFF_HEIGHT_M
+                        )
+                    } else {
+                        "takeoff refused: altitude not finite".to_string()
+                    };
+                    return (Some(status_line(&why)), R::MAV_RESULT_DENIED);
+                }
+                value = Some(v);
+                Command::Takeoff
+            }
             C::MAV_CMD_NAV_LAND => Command::Land,
             _ => Command::ReturnToLaunch,
         };
@@ -374,7 +401,7 @@ impl Endpoint {
         self.outbox.push(ParamRequestMsg {
             id,
             param: igc::param::Param::FlightCommand as u8,
-            value: command.code(),
+            value: value.unwrap_or(command.code()),
             ..ParamRequestMsg::default()
         });
         (None, R::MAV_RESULT_ACCEPTED)
@@ -458,8 +485,20 @@ impl Endpoint {
             return out;
         }
         match msg {
-            MavMessage::COMMAND_LONG(m) => self.command(m.command, [m.param1, m.param2], from, now),
-            MavMessage::COMMAND_INT(m) => self.command(m.command, [m.param1, m.param2], from, now),
+            MavMessage::COMMAND_LONG(m) => {
+                let altitude = f64::from(m.param7);
+                self.command(m.command, [m.param1, m.param2], altitude, from, now)
+            }
+            MavMessage::COMMAND_INT(m) => {
+                use mav::MavFrame as F;
+                #[allow(deprecated)] // the superseded frame, which ground stations still send
+                let above_home = matches!(
+                    m.frame,
+                    F::MAV_FRAME_GLOBAL_RELATIVE_ALT | F::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                );
+                let altitude = f64::from(m.z) + if above_home { self.home.alt_m } else { 0.0 };
+                self.command(m.command, [m.param1, m.param2], altitude, from, now)
+            }
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => vec![self.ftp(from, m)],
             MavMessage::TIMESYNC(m) => {
                 self.counters.timesyncs += 1;
@@ -628,6 +667,74 @@ mod tests {
         )
     }
 
+    /// `NAV_TAKEOFF` to `param7` (m above mean sea level; NaN: the default).
+    fn takeoff_at(param7: f32) -> Incoming {
+        let mut m = long(mav::MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0);
+        if let Incoming::Message(_, MavMessage::COMMAND_LONG(c)) = &mut m {
+            c.param7 = param7;
+        }
+        m
+    }
+
+    /// `NAV_TAKEOFF`'s param7 is the altitude above mean sea level (PX4's): home's altitude (the
+    /// origin, as `HOME_POSITION` says) plus 5 m climbs to z = 5 m, 17 m above this ground; NaN
+    /// (MAVSDK's) to `takeoff_altitude_m` (code 2); too low, or infinite, is denied and why.
+    #[test]
+    fn a_takeoffs_param7_is_its_altitude_above_mean_sea_level_and_nan_the_default() {
+        use igc::flight::{Order, Phase};
+        use mav::MavResult as R;
+        let sc = igc::testing::shipped("paper-simulink-quad-x-ground");
+        assert_eq!(sc.plant.ground_m, Some(-12.0));
+        let mut e = Endpoint::new(&sc);
+        let armed = Now {
+            observed: Observed {
+                have_state: true,
+                phase: Phase::Armed.code(),
+                ..Observed::default()
+            },
+            ..Now::default()
+        };
+        let home_mm = telemetry::home_position(&e.home).altitude;
+        let home = home_mm as f32 / 1000.0;
+        let ask = |e: &mut Endpoint, m: &Incoming| {
+            let a = e.handle(m, &armed);
+            let values: Vec<f64> = e.outbox.drain(..).map(|r| r.value).collect();
+            (result_of(&a), values, texts(&a))
+        };
+        let (r, values, _) = ask(&mut e, &takeoff_at(home + 5.0));
+        assert_eq!((r, values.clone()), (R::MAV_RESULT_ACCEPTED, vec![-17.0]));
+        let order = Order::from_value(values[0]).unwrap();
+        assert_eq!(order.takeoff_height, Some(17.0));
+        let (r, values, _) = ask(&mut e, &takeoff_at(f32::NAN));
+        assert_eq!((r, values), (R::MAV_RESULT_ACCEPTED, vec![2.0]));
+        // COMMAND_INT: z above home in a relative frame.
+        let int = Incoming::Message(
+            header(255, 190),
+            MavMessage::COMMAND_INT(mav::COMMAND_INT_DATA {
+                command: mav::MavCmd::MAV_CMD_NAV_TAKEOFF,
+                frame: mav::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                z: 5.0,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            }),
+        );
+        let (r, values, _) = ask(&mut e, &int);
+        assert_eq!((r, values), (R::MAV_RESULT_ACCEPTED, vec![-17.0]));
+        // 0.5 m above the ground (home 12 m above it), and infinity: denied, and why.
+        for (p7, why) in [
+            (home - 11.5, "takeoff refused: 0.5 m up, below 1"),
+            (f32::INFINITY, "takeoff refused: altitude not finite"),
+            (f32::NEG_INFINITY, "takeoff refused: altitude not finite"),
+        ] {
+            let (r, values, texts) = ask(&mut e, &takeoff_at(p7));
+            assert_eq!(
+                (r, values, texts),
+                (R::MAV_RESULT_DENIED, vec![], vec![why.to_string()])
+            );
+        }
+    }
+
     fn result_of(a: &[Answer]) -> mav::MavResult {
         match msgs(a)[0] {
             MavMessage::COMMAND_ACK(ack) => {
@@ -701,7 +808,7 @@ mod tests {
         };
         let before = e.handle(&long(C::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), &Now::default());
         assert_eq!(result_of(&before), R::MAV_RESULT_TEMPORARILY_REJECTED);
-        let denied = e.handle(&long(C::MAV_CMD_NAV_TAKEOFF, 0.0), &at(Phase::Disarmed));
+        let denied = e.handle(&takeoff_at(f32::NAN), &at(Phase::Disarmed));
         assert_eq!(result_of(&denied), R::MAV_RESULT_DENIED);
         assert!(
             matches!(msgs(&denied)[1], MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap().contains("arm first"))
@@ -711,6 +818,7 @@ mod tests {
             let mut m = long(cmd, p1);
             if let Incoming::Message(_, MavMessage::COMMAND_LONG(c)) = &mut m {
                 c.param2 = p2;
+                c.param7 = f32::NAN;
             }
             let a = e.handle(&m, &at(phase));
             (

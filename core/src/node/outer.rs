@@ -11,7 +11,7 @@ use crate::failsafe::{
 };
 use crate::fault::{NodeKind, Topic};
 use crate::field::FieldSample;
-use crate::flight::{Command, FlightParams, FlightSequence, Guide, NO_SEQUENCE};
+use crate::flight::{FlightParams, FlightSequence, Guide, Order, NO_SEQUENCE};
 use crate::msg::{check, FieldMsg, Header, SetpointMsg, StateMsg};
 use crate::scenario::Scenario;
 use crate::schedule::Schedule;
@@ -37,7 +37,7 @@ pub struct OuterNode {
     /// The live `flight.command` value last seen (a command acts when it changes).
     command_code: f64,
     /// A command taken with a new parameter revision, for the next state.
-    command: Option<Command>,
+    command: Option<Order>,
 }
 
 impl OuterNode {
@@ -100,8 +100,9 @@ impl OuterNode {
         let Some(seq) = &mut self.flight else {
             return self.law.step(x, mission, dt);
         };
-        if let Some(cmd) = self.command.take() {
-            match seq.command(cmd, x) {
+        if let Some(order) = self.command.take() {
+            let cmd = order.command;
+            match seq.order(order, x) {
                 Ok(()) => crate::say!("flight: {} at t = {:.3} s", cmd.name(), x.t),
                 Err(why) => {
                     crate::say!("flight: {} refused at t = {:.3} s: {why}", cmd.name(), x.t)
@@ -211,7 +212,7 @@ impl Node for OuterNode {
         if code != self.command_code {
             self.command_code = code;
             // The scenario's rules made it a command's code.
-            self.command = Command::from_code(code).ok();
+            self.command = Order::from_value(code).ok();
         }
     }
 

@@ -1171,10 +1171,11 @@ fn flight(sc: &ScenarioSpec) -> Result<(), Invalid> {
     Ok(())
 }
 
-/// `flight.command` is a command's code (a live change must keep it so).
+/// `flight.command` is a command's code, or a take-off's height (`crate::flight::Order`; a live
+/// change must keep it so).
 pub(super) fn flight_command(f: Option<&crate::spec::FlightSpec>) -> Result<(), Invalid> {
     match f {
-        Some(f) => crate::flight::Command::from_code(f.command)
+        Some(f) => crate::flight::Order::from_value(f.command)
             .map(|_| ())
             .map_err(|message| Invalid::new("flight.command", message)),
         None => Ok(()),
