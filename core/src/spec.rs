@@ -384,6 +384,10 @@ pub struct HilSpec {
     pub thrust_model_factor: f64,
     /// What the bridge does to the peer's position and velocity before publishing them.
     pub state_filter: StateFilterKind,
+    /// With `state_filter = "estimator"`: the peer's state message is its ground truth (a
+    /// simulator's), logged as the truth beside the estimate the set flies on (`p` the
+    /// truth, `est_*` the estimate), as the set's own plant logs its own.
+    pub state_is_truth: bool,
     /// `kalman`: white-jerk power spectral density of the constant-acceleration model,
     /// (m/s^3)^2 / Hz, the same on every axis.
     pub filter_jerk_psd: f64,
@@ -465,6 +469,7 @@ impl Default for HilSpec {
             actuator_output: ActuatorOutput::ForceLinear,
             thrust_model_factor: 0.0,
             state_filter: StateFilterKind::None,
+            state_is_truth: false,
             filter_jerk_psd: DEFAULT_FILTER_JERK_PSD,
             filter_position_std_m: None,
             filter_velocity_std_m_s: 0.01 / SQRT_12,

@@ -171,8 +171,29 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
 
     // The estimate the set flew on against RotorPy's truth, state for state (log_every = 2).
     let names = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"];
-    let logged = columns(&out.join("log.csv"), &names);
+    let est = [
+        "t", "est_px", "est_py", "est_pz", "est_qw", "est_qx", "est_qy", "est_qz",
+    ];
+    let logged = columns(&out.join("log.csv"), &est);
     let truth = columns(&out.join("truth.csv"), &names);
+    // The log's truth is RotorPy's state as its HIL_STATE_QUATERNION says (`hil.state_is_truth`):
+    // RotorPy's own, within the message's steps (1e-7 deg, 1.1 cm of latitude; mm of altitude).
+    let logged_truth = columns(&out.join("log.csv"), &names);
+    let recorded = &json(&out.join("recorder.json"))["topics"]["igc/truth"];
+    assert_eq!(recorded["count"].as_u64(), Some(steps + 1), "{recorded}");
+    let truth_gap = logged_truth
+        .iter()
+        .map(|row| {
+            let true_row = &truth[(row[0] * 200.0).round() as usize];
+            (1..4)
+                .map(|a| (row[a] - true_row[a]).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        truth_gap < 0.02,
+        "the logged truth is {truth_gap} m off RotorPy's"
+    );
     // A row every other state, the final state's not logged (as in `igc sim`): 0 .. 31.99 s.
     assert_eq!(logged.len(), 3200);
     let [mission, land, landed] = from_the_ground_and_back(&out.join("log.csv"));
@@ -206,7 +227,8 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
          through the estimator ({} poses fused, {} rejected); the estimate against RotorPy's \
          truth: position RMS {:.2} mm (worst {:.2} mm), attitude RMS {:.3} deg; mission at \
          {mission:.2} s, landing at {land:.2} s, landed at {landed:.2} s; true max |D| over the \
-         last 10 s of the mission {:.1} mm; altitude {:.2}..{:.2} m; response max {:.0} us",
+         last 10 s of the mission {:.1} mm; altitude {:.2}..{:.2} m; response max {:.0} us; the \
+         logged truth within {:.1} mm of RotorPy's",
         steps + 1,
         summary["wall_s"].as_f64().unwrap_or(f64::NAN),
         fused.unwrap_or(0),
@@ -218,6 +240,7 @@ fn rotorpy_px4_bridge_flies_the_set_in_lockstep_from_the_ground_and_back() {
         summary["z_min"].as_f64().unwrap_or(f64::NAN),
         summary["z_max"].as_f64().unwrap_or(f64::NAN),
         hil["response_max_us"].as_f64().unwrap_or(f64::NAN),
+        truth_gap * 1e3,
     );
     assert!(rms_position <= 0.05, "position RMS {rms_position} m");
     assert!(rms_angle_deg <= 1.0, "attitude RMS {rms_angle_deg} deg");

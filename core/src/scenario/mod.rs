@@ -1008,6 +1008,11 @@ position = [20.0, -10.0, 5.0]
             parse(&posed).unwrap().hil.state_filter,
             StateFilterKind::Estimator
         );
+        // The peer's state as the truth: only beside an estimate.
+        let e = parse(&format!("{GOOD}\n[hil]\nstate_is_truth = true\n")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("hil.state_is_truth"), "{e}");
+        let truth = posed.replace("state_filter = ", "state_is_truth = true\nstate_filter = ");
+        assert!(parse(&truth).unwrap().hil.state_is_truth);
     }
 
     #[test]

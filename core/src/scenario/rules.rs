@@ -836,6 +836,13 @@ fn hil_estimator(sc: &ScenarioSpec) -> Result<(), Invalid> {
              [sensors.gnss] (HIL_GPS)",
         ));
     }
+    if sc.hil.state_is_truth && !estimator {
+        return Err(Invalid::new(
+            "hil.state_is_truth",
+            "needs hil.state_filter = \"estimator\": without it the peer's state is what the \
+             set flies on, not a truth beside an estimate",
+        ));
+    }
     Ok(())
 }
 

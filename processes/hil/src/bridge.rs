@@ -25,6 +25,7 @@ use igc_mavlink::hil::{self, LinkState};
 use igc_mavlink::state_filter::StateFilter;
 use igc_runtime::executor::{Context, Pace, Source};
 use igc_runtime::ipc::{self, Res, Sub, WaitEnd};
+use nalgebra::UnitQuaternion;
 use std::time::{Duration, Instant};
 
 pub struct Bridge {
@@ -64,6 +65,13 @@ pub struct Bridge {
     /// The estimator's states (with the sensors): the attitude a command's torque is turned
     /// into the body with is the one the inner loop flew on.
     estimates: Option<Sub<StateMsg>>,
+    /// The newest estimate's attitude (with the sensors).
+    estimated_o: Option<UnitQuaternion<f64>>,
+    /// With the sensors, `hil.state_is_truth`: the peer's state messages are its truth, the
+    /// states published (the newest at each step) beside the estimate.
+    truth: bool,
+    /// The peer's newest state message (with the sensors).
+    peer_state: Option<LinkState>,
     /// An end without a state to fail safe on (the link lost before the first).
     failure: Option<String>,
     report: Report,
@@ -99,9 +107,12 @@ impl Bridge {
             applied: AppliedWrench::default(),
             lost: None,
             filter: StateFilter::new(hs, &cx.sc.hil_home(), cx.sc.vehicle.g),
+            truth: sensors.is_some() && hs.state_is_truth,
             sensors,
             readings: Readings::default(),
             estimates,
+            estimated_o: None,
+            peer_state: None,
             failure: None,
         })
     }
@@ -169,11 +180,16 @@ impl Bridge {
         state
     }
 
-    /// The step of `HIL_SENSOR` `s`: at its time, the vehicle where the newest estimate has it
-    /// (the estimator's state for this step comes after it).
+    /// The step of `HIL_SENSOR` `s`: at its time, the vehicle where the peer's newest state
+    /// message has it when that is the truth, else where the newest estimate has it (the
+    /// estimator's state for this step comes after it).
     fn sensor_step(&self, s: &hil::SensorSample) -> LinkState {
-        let (p, v, o, omega_world) = match &self.current {
-            Some((st, _)) => (st.p, st.v, st.o, st.omega_world),
+        let vehicle = match self.truth {
+            true => self.peer_state,
+            false => self.current.map(|(st, _)| st),
+        };
+        let (p, v, o, omega_world) = match &vehicle {
+            Some(st) => (st.p, st.v, st.o, st.omega_world),
             None => Default::default(),
         };
         LinkState {
@@ -195,7 +211,10 @@ impl Bridge {
         };
         while let Some(e) = ipc::next(sub)? {
             let x = e.state();
-            (st.p, st.v, st.o, st.omega_world) = (x.p, x.v, x.o, x.omega_world);
+            self.estimated_o = Some(x.o);
+            if !self.truth {
+                (st.p, st.v, st.o, st.omega_world) = (x.p, x.v, x.o, x.omega_world);
+            }
         }
         Ok(())
     }
@@ -239,7 +258,12 @@ impl Bridge {
         if !(self.lockstep || fresh || code != 0) {
             return Ok(());
         }
-        let (msg, asked) = self.commander.command(&actuation, &st)?;
+        // The attitude the inner loop flew on: the estimate's, with the sensors.
+        let flown = LinkState {
+            o: self.estimated_o.unwrap_or(st.o),
+            ..st
+        };
+        let (msg, asked) = self.commander.command(&actuation, &flown)?;
         let sent = match &self.link {
             Some(link) => link.send(&msg),
             None => Err(std::io::ErrorKind::NotConnected.into()),
@@ -266,7 +290,10 @@ impl Source for Bridge {
             let mut event = self.receive(cx)?;
             while let Some(Event::Observation(_) | Event::Gnss(_)) = &event {
                 match (&event, self.sensors.as_mut()) {
-                    (Some(Event::Observation(st)), Some(e)) => e.observe(st),
+                    (Some(Event::Observation(st)), Some(e)) => {
+                        e.observe(st);
+                        self.peer_state = Some(*st);
+                    }
                     (Some(Event::Gnss(g)), Some(e)) => e.gnss(g),
                     _ => {}
                 }
@@ -339,9 +366,9 @@ impl Source for Bridge {
         self.sensors.is_some()
     }
 
-    /// The peer's own state is no truth to log: the estimate is what the set has.
+    /// The peer's state messages, when they are its truth (`hil.state_is_truth`).
     fn publishes_truth(&self) -> bool {
-        false
+        self.truth
     }
 
     fn sensors(&self, stamped: &StateMsg) -> Option<SensorMsg> {

@@ -213,8 +213,9 @@ pub struct Sensed {
     /// The estimator is a process of the set: the plant's slot publishes what the sensors
     /// read (`igc/sensors`), the estimator the states.
     pub estimator: bool,
-    /// The plant's slot publishes its states as the truth (`igc/truth`; the set's own plant,
-    /// not a bridge's peer), which the recorder logs beside the estimate.
+    /// The plant's slot publishes its states as the truth (`igc/truth`: the set's own plant's,
+    /// or a peer's state messages with `hil.state_is_truth`), which the recorder logs beside
+    /// the estimate.
     pub truth: bool,
 }
 
@@ -226,7 +227,7 @@ fn sensed(a: &LaunchArgs, sc: &Scenario) -> Sensed {
         sc.sensors.is_some() && (!bridge || sc.hil.state_filter == StateFilterKind::Estimator);
     Sensed {
         estimator,
-        truth: estimator && !bridge,
+        truth: estimator && (!bridge || sc.hil.state_is_truth),
     }
 }
 
