@@ -450,7 +450,7 @@ fn jmavsim_flies_the_set_from_its_ground_on_its_sensors() {
         "jmavsim: exit 0 in {wall:.1} s wall; mission at {mission:.2} s, landing at {land:.2} s; \
          {} fixes fused; the estimate against jMAVSim's truth: position RMS {:.1} mm (worst \
          {:.1} mm); true max |D| over the last 10 s of the mission {:.1} mm; final height {:.3} m",
-        e["gnss_fused"],
+        gnss["fused"],
         rms * 1e3,
         worst * 1e3,
         true_dist * 1e3,
