@@ -382,8 +382,15 @@ pub struct HilSpec {
     /// `px4_normalized`: PX4's `THR_MDL_FAC`, the thrust curve's quadratic share in [0, 1]:
     /// `f / force_max = (1 - fac) u + fac u^2` for the command `u` in [0, 1].
     pub thrust_model_factor: f64,
-    /// What the bridge does to the peer's position and velocity before publishing them.
+    /// What the bridge does to the peer's state, as flown: `state_filter` as written, else
+    /// `"estimator"` with `[sensors]` (PX4 flies a simulator from its sensors), else `"none"`
+    /// (the peer's state message, its ground truth, flown as it comes). Set by
+    /// [`HilSpec::resolve`].
+    #[serde(skip)]
     pub state_filter: StateFilterKind,
+    /// `state_filter` as the file writes it (`None`: not written).
+    #[serde(rename = "state_filter")]
+    pub state_filter_given: Option<StateFilterKind>,
     /// With `state_filter = "estimator"`: the peer's state message is its ground truth (a
     /// simulator's), logged as the truth beside the estimate the set flies on (`p` the
     /// truth, `est_*` the estimate), as the set's own plant logs its own.
@@ -469,6 +476,7 @@ impl Default for HilSpec {
             actuator_output: ActuatorOutput::ForceLinear,
             thrust_model_factor: 0.0,
             state_filter: StateFilterKind::None,
+            state_filter_given: None,
             state_is_truth: false,
             filter_jerk_psd: DEFAULT_FILTER_JERK_PSD,
             filter_position_std_m: None,
@@ -476,6 +484,21 @@ impl Default for HilSpec {
             filter_accelerometer: false,
             filter_accel_std_m_s2: 9.80665e-3 / SQRT_12,
         }
+    }
+}
+
+impl HilSpec {
+    /// [`HilSpec::state_filter`] from what the file wrote and whether it has `[sensors]`; a
+    /// filter set in code without the file (`state_filter_given` `None`, `state_filter` not
+    /// `"none"`) stays.
+    pub fn resolve(&mut self, has_sensors: bool) {
+        self.state_filter = match self.state_filter_given {
+            Some(kind) => kind,
+            None if has_sensors && self.state_filter == StateFilterKind::None => {
+                StateFilterKind::Estimator
+            }
+            None => self.state_filter,
+        };
     }
 }
 

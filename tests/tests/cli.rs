@@ -931,10 +931,27 @@ fn a_scenario_with_sensors_is_refused_where_the_set_cannot_fly_its_estimator() {
         s(&dir),
     ]);
     r.assert_refused(1, &["[sensors] with --part", "igc/truth", s(&sc)]);
-    let r = quick(&["launch", s(&sc), "--plant", "hil", "--out", s(&dir)]);
+    // Over the bridge [sensors] make the estimator the default; a filter of the peer's state
+    // written beside them is refused.
+    std::fs::create_dir_all(&dir).unwrap();
+    let on_state = dir.join("rtk-on-the-state.toml");
+    let text = std::fs::read_to_string(&sc).unwrap() + "\n[hil]\nstate_filter = \"kalman\"\n";
+    std::fs::write(&on_state, text).unwrap();
+    let r = quick(&[
+        "launch",
+        s(&on_state),
+        "--plant",
+        "hil",
+        "--out",
+        s(&dir.join("o")),
+    ]);
     r.assert_refused(
         1,
-        &["[sensors]", "hil.state_filter = \"estimator\"", s(&sc)],
+        &[
+            "[sensors]",
+            "hil.state_filter = \"estimator\"",
+            s(&on_state),
+        ],
     );
     assert!(
         !r.stderr.contains("launch: run"),

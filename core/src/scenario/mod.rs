@@ -242,7 +242,8 @@ impl Scenario {
     /// Checks the values the types cannot (signs, orderings, definiteness, expressions) and
     /// builds the curve, the obstacles and the vehicle; the error names the first key that
     /// breaks a rule.
-    pub fn from_spec(spec: ScenarioSpec) -> Result<Scenario, Invalid> {
+    pub fn from_spec(mut spec: ScenarioSpec) -> Result<Scenario, Invalid> {
+        spec.hil.resolve(spec.sensors.is_some());
         let parts = rules::check(&spec)?;
         let ScenarioSpec {
             description,
@@ -1007,6 +1008,20 @@ position = [20.0, -10.0, 5.0]
         assert_eq!(
             parse(&posed).unwrap().hil.state_filter,
             StateFilterKind::Estimator
+        );
+        // Not written: the estimator with [sensors] (PX4 flies a simulator on its sensors),
+        // the peer's state without; written, as written.
+        assert_eq!(parse(GOOD).unwrap().hil.state_filter, StateFilterKind::None);
+        let unwritten = posed.replace("state_filter = \"estimator\"\n", "");
+        assert!(!unwritten.contains("state_filter"), "{unwritten}");
+        assert_eq!(
+            parse(&unwritten).unwrap().hil.state_filter,
+            StateFilterKind::Estimator
+        );
+        let kalman = posed.replace("\"estimator\"", "\"kalman\"");
+        assert_eq!(
+            parse(&kalman).unwrap().hil.state_filter,
+            StateFilterKind::Kalman
         );
         // The peer's state as the truth: only beside an estimate.
         let e = parse(&format!("{GOOD}\n[hil]\nstate_is_truth = true\n")).unwrap_err();

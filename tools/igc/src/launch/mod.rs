@@ -240,8 +240,8 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
     if sc.sensors.is_some() && bridge && sc.hil.state_filter != StateFilterKind::Estimator {
         return Err(format!(
             "{file}: [sensors] over the bridge describe the peer's sensors, which only \
-             hil.state_filter = \"estimator\" reads: set it, or drop [sensors] to fly the \
-             peer's state"
+             hil.state_filter = \"estimator\" (the default with [sensors]) reads: drop \
+             hil.state_filter, or drop [sensors] to fly the peer's state"
         )
         .into());
     }
