@@ -10,8 +10,9 @@ prints `ready` (flushed) and waits for the vehicle's heartbeat. Then, as the gro
 1. the vehicle is disarmed (`HEARTBEAT.base_mode` without `SAFETY_ARMED`) on the ground;
 2. `MAV_CMD_NAV_TAKEOFF` (22) while disarmed: the `COMMAND_ACK` (PX4: refused);
 3. `MAV_CMD_COMPONENT_ARM_DISARM` (400, param1 1): the ACK, then armed in the heartbeat;
-4. `MAV_CMD_NAV_TAKEOFF`: the ACK, the PX4 mode AUTO.TAKEOFF, the height rising by 1 m
-   (`LOCAL_POSITION_NED`, NED: z down);
+4. `MAV_CMD_NAV_TAKEOFF` with param7 5 m above its `GLOBAL_POSITION_INT.alt` (an altitude above
+   mean sea level, as PX4 takes it): the ACK, the PX4 mode AUTO.TAKEOFF, the height rising by 1 m
+   (`LOCAL_POSITION_NED`, NED: z down), and the mission from 5 m up;
 5. ARM_DISARM param1 0 in the air: the ACK (PX4: refused without param2 = 21196);
 6. the mission (OFFBOARD), then `MAV_CMD_NAV_LAND` (21): the ACK, AUTO.LAND, and disarmed on
    the ground (the land detector).
@@ -55,6 +56,7 @@ class Station:
         self.modes = []
         self.armed = None
         self.down_m = None  # LOCAL_POSITION_NED z (down), m
+        self.alt_m = None  # GLOBAL_POSITION_INT alt (above mean sea level), m
         self.vehicle = None
 
     def beat(self):
@@ -81,6 +83,8 @@ class Station:
                     self.modes.append(name)
             elif t == "LOCAL_POSITION_NED":
                 self.down_m = m.z
+            elif t == "GLOBAL_POSITION_INT":
+                self.alt_m = m.alt * 1e-3
             out.append(m)
         return out
 
@@ -106,13 +110,19 @@ class Station:
 def fly(port, seconds):
     s = Station(port)
     print("ready", flush=True)
-    s.until("the vehicle's heartbeat", seconds, lambda: s.vehicle is not None and s.down_m is not None)
+    s.until(
+        "the vehicle's heartbeat",
+        seconds,
+        lambda: s.vehicle is not None and s.down_m is not None and s.alt_m is not None,
+    )
     s.pump(1.5)  # the gate binds this station's address at its first heartbeat
     r = {"disarmed_at_start": s.armed is False, "start_down_m": s.down_m}
     r["takeoff_disarmed"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=NAN)
     r["arm"] = s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     s.until("armed", 5, lambda: s.armed)
-    r["takeoff"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=NAN)
+    # A take-off to 5 m above where it stands: param7 is an altitude above mean sea level.
+    r["takeoff_to_amsl_m"] = s.alt_m + 5.0
+    r["takeoff"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=r["takeoff_to_amsl_m"])
     start = s.down_m
     s.until("climbing 1 m", 10, lambda: s.down_m < start - 1.0)
     r["disarm_in_air"] = s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
