@@ -1,11 +1,13 @@
 //! `igc-hil`: the MAVLink hardware-in-the-loop bridge. It takes the plant's slot in the set (same
 //! node and wake-up names, same topics) on the plant's executor: it receives the vehicle state
-//! from a simulator or a vehicle over a MAVLink 2 link, publishes it as `state`, and sends the
-//! guarded actuator command back (`HIL_ACTUATOR_CONTROLS` in torque mode, `SET_ATTITUDE_TARGET`
-//! in rate mode). Conversions and the input filter are `igc_mavlink::hil`; the protocol is in
-//! docs/src/hil.md.
+//! from a simulator or a vehicle over a MAVLink 2 link and publishes it as `state` (or, with
+//! `hil.state_filter = "estimator"`, the peer's sensors as `sensors`, for `igc-estimator`), and
+//! sends the guarded actuator command back (`HIL_ACTUATOR_CONTROLS` in torque mode,
+//! `SET_ATTITUDE_TARGET` in rate mode). Conversions and the input filter are `igc_mavlink::hil`;
+//! the protocol is in docs/src/hil.md.
 //!
 //! - `bridge`: the executor's source (states from the peer, commands to it).
+//! - `sensors`: the peer's sensor messages gathered into one sample a `HIL_SENSOR`.
 //! - `link`: the transport, the input filter's reader thread, heartbeats to the peer.
 //! - `commander`: commands as MAVLink messages.
 //! - `lost`: the fail-safe when the link goes silent: no state for `hil.link_timeout_ms` (wall)
