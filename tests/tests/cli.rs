@@ -958,4 +958,22 @@ fn a_scenario_with_sensors_is_refused_where_the_set_cannot_fly_its_estimator() {
         "a set was started:\n{}",
         r.stderr
     );
+    // The peer's HIL_SENSOR steps the set: an IMU at another rate than the plant's is refused.
+    let slow_imu = dir.join("rtk-slow-imu.toml");
+    let text = std::fs::read_to_string(&sc).unwrap().replacen(
+        "preset = \"icm-42688-p\"",
+        "preset = \"icm-42688-p\"\nrate_hz = 500.0",
+        1,
+    );
+    std::fs::write(&slow_imu, text).unwrap();
+    let out = dir.join("o");
+    let r = quick(&["launch", s(&slow_imu), "--plant", "hil", "--out", s(&out)]);
+    r.assert_refused(
+        1,
+        &[
+            "sensors.imu.rate_hz = 500",
+            "rates.plant_hz = 1000",
+            s(&slow_imu),
+        ],
+    );
 }
