@@ -10,9 +10,10 @@ prints `ready` (flushed) and waits for the vehicle's heartbeat. Then, as the gro
 1. the vehicle is disarmed (`HEARTBEAT.base_mode` without `SAFETY_ARMED`) on the ground;
 2. `MAV_CMD_NAV_TAKEOFF` (22) while disarmed: the `COMMAND_ACK` (PX4: refused);
 3. `MAV_CMD_COMPONENT_ARM_DISARM` (400, param1 1): the ACK, then armed in the heartbeat;
-4. `MAV_CMD_NAV_TAKEOFF` with param7 5 m above its `GLOBAL_POSITION_INT.alt` (an altitude above
-   mean sea level, as PX4 takes it): the ACK, the PX4 mode AUTO.TAKEOFF, the height rising by 1 m
-   (`LOCAL_POSITION_NED`, NED: z down), and the mission from 5 m up;
+4. `MAV_CMD_NAV_TAKEOFF` with param7 16 m above its `GLOBAL_POSITION_INT.alt` (an altitude
+   above mean sea level, as PX4 takes it; the scenario's own take-off is 17 m): the ACK, the PX4
+   mode AUTO.TAKEOFF, the height rising by 1 m (`LOCAL_POSITION_NED`, NED: z down), and the
+   mission from 16 m up;
 5. ARM_DISARM param1 0 in the air: the ACK (PX4: refused without param2 = 21196);
 6. the mission (OFFBOARD), then `MAV_CMD_NAV_LAND` (21): the ACK, AUTO.LAND, and disarmed on
    the ground (the land detector).
@@ -120,8 +121,9 @@ def fly(port, seconds):
     r["takeoff_disarmed"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=NAN)
     r["arm"] = s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     s.until("armed", 5, lambda: s.armed)
-    # A take-off to 5 m above where it stands: param7 is an altitude above mean sea level.
-    r["takeoff_to_amsl_m"] = s.alt_m + 5.0
+    # A take-off to 16 m above where it stands (1 m below the scenario's take-off height, so
+    # the mission begins just below the curve): param7 is an altitude above mean sea level.
+    r["takeoff_to_amsl_m"] = s.alt_m + 16.0
     r["takeoff"] = s.command(mav.MAV_CMD_NAV_TAKEOFF, p7=r["takeoff_to_amsl_m"])
     start = s.down_m
     s.until("climbing 1 m", 10, lambda: s.down_m < start - 1.0)

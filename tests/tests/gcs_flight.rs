@@ -99,10 +99,11 @@ fn arm_takeoff_and_land_from_a_ground_station_do_what_they_say() {
         (start - 12.0).abs() < 1e-3 && (end - 12.0).abs() < 1e-3,
         "{r}"
     );
-    // The take-off's param7 (5 m above the ground, in metres above mean sea level): the
-    // mission began there, within the take-off's 0.2 m.
+    // The take-off's param7 (16 m above the ground, in metres above mean sea level; the
+    // scenario's own take-off height is 17 m): the mission began there, within the take-off's
+    // 0.2 m.
     let mission = r["mission_down_m"].as_f64().unwrap();
-    assert!((mission - (start - 5.0)).abs() < 0.25, "{r}");
+    assert!((mission - (start - 16.0)).abs() < 0.25, "{r}");
     // The commands are in the log as changes of `command` from the ground station.
     let changes = std::fs::read_to_string(out.join("params.csv")).unwrap();
     let commands: Vec<&str> = changes
