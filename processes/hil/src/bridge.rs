@@ -24,7 +24,7 @@ use igc::sensors::Readings;
 use igc_mavlink::hil::{self, LinkState};
 use igc_mavlink::state_filter::StateFilter;
 use igc_runtime::executor::{Context, Pace, Source};
-use igc_runtime::ipc::{self, Res, Sub, WaitEnd};
+use igc_runtime::ipc::{Res, WaitEnd};
 use nalgebra::UnitQuaternion;
 use std::time::{Duration, Instant};
 
@@ -62,10 +62,8 @@ pub struct Bridge {
     sensors: Option<PeerSensors>,
     /// What the peer's sensors read for the last state.
     readings: Readings,
-    /// The estimator's states (with the sensors): the attitude a command's torque is turned
-    /// into the body with is the one the inner loop flew on.
-    estimates: Option<Sub<StateMsg>>,
-    /// The newest estimate's attitude (with the sensors).
+    /// The newest estimate's attitude (with the sensors, from the driver): a command's torque
+    /// is turned into the body with the attitude the inner loop flew on.
     estimated_o: Option<UnitQuaternion<f64>>,
     /// With the sensors, `hil.state_is_truth`: the peer's state messages are its truth, the
     /// states published (the newest at each step) beside the estimate.
@@ -83,10 +81,6 @@ impl Bridge {
         let commander = Commander::new(&cx.sc, &cx.args.scenario, cx.lockstep())?;
         let hs = &cx.sc.hil;
         let sensors = PeerSensors::from_scenario(&cx.sc);
-        let estimates = match sensors {
-            Some(_) => Some(cx.subscribe(igc::fault::Topic::State)?),
-            None => None,
-        };
         Ok(Bridge {
             report: Report::new(link, hs.state_source),
             spec: link.to_string(),
@@ -110,7 +104,6 @@ impl Bridge {
             truth: sensors.is_some() && hs.state_is_truth,
             sensors,
             readings: Readings::default(),
-            estimates,
             estimated_o: None,
             peer_state: None,
             failure: None,
@@ -203,22 +196,6 @@ impl Bridge {
         }
     }
 
-    /// With the sensors: the newest state has the estimator's motion for it (the state the
-    /// inner loop's command was computed from, in lockstep).
-    fn take_estimates(&mut self) -> Res<()> {
-        let (Some(sub), Some((st, _))) = (&self.estimates, self.current.as_mut()) else {
-            return Ok(());
-        };
-        while let Some(e) = ipc::next(sub)? {
-            let x = e.state();
-            self.estimated_o = Some(x.o);
-            if !self.truth {
-                (st.p, st.v, st.o, st.omega_world) = (x.p, x.v, x.o, x.omega_world);
-            }
-        }
-        Ok(())
-    }
-
     /// The link ended for `reason`: the fail-safe on the last state, or, before the first, the
     /// end. A peer that ends the link at or after the scenario's duration (on its own clock, or
     /// once it has stepped it all) has not been lost: the run ends normally.
@@ -248,7 +225,6 @@ impl Bridge {
 
     /// Sends what the guard lets through at the newest state; a failed write loses the link.
     fn send_guarded(&mut self) -> Res<()> {
-        self.take_estimates()?;
         let Some((st, received)) = self.current else {
             return Ok(());
         };
@@ -373,6 +349,16 @@ impl Source for Bridge {
 
     fn sensors(&self, stamped: &StateMsg) -> Option<SensorMsg> {
         Some(SensorMsg::new(stamped, &self.readings))
+    }
+
+    /// The newest state has the estimator's motion for it (the state the inner loop's command
+    /// was computed from, in lockstep), unless the states are the peer's truth.
+    fn estimated(&mut self, state: &StateMsg) {
+        let x = state.state();
+        self.estimated_o = Some(x.o);
+        if let (false, Some((st, _))) = (self.truth, self.current.as_mut()) {
+            (st.p, st.v, st.o, st.omega_world) = (x.p, x.v, x.o, x.omega_world);
+        }
     }
 
     fn finish(&mut self, cx: &Context) -> Res<()> {

@@ -8,11 +8,11 @@
 //! state `k`, which the inner loop computes from this process's state `k`.
 
 use super::context::Context;
-use super::source::EstimatorStatus;
-use crate::ipc::{self, process::*, wake, Res, Sub, WaitEnd, Waker};
+use crate::ipc::{self, process::*, wake, Pub, Res, Sub, WaitEnd, Waker};
 use crate::timing::{metric, Monitor};
+use igc::estimator::Estimator;
 use igc::fault::Topic;
-use igc::msg::{service, Header, SensorMsg};
+use igc::msg::{service, EstimatorMsg, Header, SensorMsg};
 use igc::node::FilterNode;
 use std::time::Duration;
 
@@ -79,4 +79,33 @@ fn write_report(cx: &Context, filter: &FilterNode) -> Res<()> {
     let text = serde_json::to_string_pretty(&filter.report())?;
     std::fs::write(&path, text + "\n")
         .map_err(|e| format!("cannot write its report {}: {e}", path.display()).into())
+}
+
+/// The estimator's status (`igc/estimator`) on the states of the log rows: what the ground
+/// station reads (`ESTIMATOR_STATUS`, `ODOMETRY`'s covariances), as often as it sends states.
+struct EstimatorStatus {
+    publisher: Pub<EstimatorMsg>,
+    log_every: u64,
+}
+
+impl EstimatorStatus {
+    /// The publisher of the process of `cx`.
+    fn open(cx: &Context) -> Res<EstimatorStatus> {
+        let topic = ipc::topic::<EstimatorMsg>(&cx.node, &cx.args.run, service::ESTIMATOR)?;
+        Ok(EstimatorStatus {
+            publisher: ipc::publisher(&topic)?,
+            log_every: cx.schedule.log_every.max(1),
+        })
+    }
+
+    /// `filter`'s status for the state of `header` (as published), when that state is on a
+    /// log row.
+    fn send(&self, filter: &Estimator, header: Header) -> Res<()> {
+        if !header.seq.is_multiple_of(self.log_every) {
+            return Ok(());
+        }
+        let mut m = igc::node::estimator_status(filter, header);
+        m.header.stamp_ns = ipc::monotonic_ns();
+        ipc::send(&self.publisher, m)
+    }
 }

@@ -33,7 +33,7 @@ pub use node::run_node;
 pub use observer::{observe, run_observer, End, Flow, Observer, Opening, Outside, Turn};
 pub use pace::RECORDER_LAG;
 pub use plant::run_plant;
-pub use source::{EstimatorStatus, Pace, SensedPlant, Source};
+pub use source::{Pace, SensedPlant, Source};
 pub use spin::{cores_now, Awaited, SpinPolicy};
 
 use igc::fault::Topic;

@@ -126,7 +126,8 @@ enum Outlet {
     Sensed {
         truths: Option<Pub<StateMsg>>,
         sensors: Pub<SensorMsg>,
-        /// The estimator's states, looked at once, for the final one.
+        /// The estimator's states: the newest to the source before each step, and the final
+        /// one awaited before STOP.
         estimates: Sub<StateMsg>,
     },
 }
@@ -226,8 +227,7 @@ impl Driver {
             if pace && !self.recorder.wait(cx, k)? {
                 break;
             }
-            let published = self.publish(cx, state, source)?;
-            source.published(&published)?;
+            self.publish(cx, state, source)?;
             if k >= cx.schedule.steps {
                 // The final state: nothing is computed from it (but the estimate of it).
                 self.await_final_estimate(cx, k)?;
@@ -249,6 +249,7 @@ impl Driver {
                 }
                 source.take(&a);
             }
+            self.hand_estimate(source)?;
             let before_step = ipc::monotonic_ns();
             source.step()?;
             if !self.lockstep {
@@ -261,12 +262,7 @@ impl Driver {
 
     /// State `state`, stamped: to the loops, or (sensed) what the sensors read of it to the
     /// estimator, which wakes the loops with its state, and `state` as the truth.
-    fn publish<S: Source>(
-        &mut self,
-        cx: &mut Context,
-        mut state: StateMsg,
-        source: &S,
-    ) -> Res<StateMsg> {
+    fn publish<S: Source>(&mut self, cx: &mut Context, mut state: StateMsg, source: &S) -> Res<()> {
         let stamp = ipc::monotonic_ns();
         state.header.stamp_ns = stamp;
         state.header.source_stamp_ns = stamp;
@@ -285,7 +281,22 @@ impl Driver {
             }
         }
         cx.heartbeat.progress(state.header.seq, state.header.t)?;
-        Ok(state)
+        Ok(())
+    }
+
+    /// Sensed: the estimator's newest state to the source, before it steps.
+    fn hand_estimate<S: Source>(&mut self, source: &mut S) -> Res<()> {
+        let Outlet::Sensed { estimates, .. } = &self.outlet else {
+            return Ok(());
+        };
+        let mut newest = None;
+        while let Some(s) = ipc::next(estimates)? {
+            newest = Some(s);
+        }
+        if let Some(s) = newest {
+            source.estimated(&s);
+        }
+        Ok(())
     }
 
     /// Sensed, at the final state `k`: wakes the estimator and waits (as long as for a

@@ -9,10 +9,7 @@
 
 use super::context::Context;
 use crate::ipc::Res;
-use crate::ipc::{self, Pub};
-use igc::estimator::Estimator;
 use igc::failsafe::FaultLog;
-use igc::msg::{service, EstimatorMsg, Header};
 use igc::msg::{ActuatorMsg, SensorMsg, StateMsg};
 use igc::node::{PlantNode, SensorNode};
 use igc::sensors::Readings;
@@ -69,10 +66,9 @@ pub trait Source {
         None
     }
 
-    /// After the driver published `state` (stamped): what goes out beside it.
-    fn published(&mut self, _state: &StateMsg) -> Res<()> {
-        Ok(())
-    }
+    /// Sensed, before each step: the estimator's newest state (in lockstep the one the
+    /// commands taken were computed from).
+    fn estimated(&mut self, _state: &StateMsg) {}
 
     /// After the run, once STOP is sent: the source's own report; an error fails the process.
     fn finish(&mut self, _cx: &Context) -> Res<()> {
@@ -116,35 +112,6 @@ impl SensedPlant {
             sensors,
             readings: Readings::default(),
         }
-    }
-}
-
-/// The estimator's status (`igc/estimator`) on the states of the log rows: what the ground
-/// station reads (`ESTIMATOR_STATUS`, `ODOMETRY`'s covariances), as often as it sends states.
-pub struct EstimatorStatus {
-    publisher: Pub<EstimatorMsg>,
-    log_every: u64,
-}
-
-impl EstimatorStatus {
-    /// The publisher of the process of `cx`.
-    pub fn open(cx: &Context) -> Res<EstimatorStatus> {
-        let topic = ipc::topic::<EstimatorMsg>(&cx.node, &cx.args.run, service::ESTIMATOR)?;
-        Ok(EstimatorStatus {
-            publisher: ipc::publisher(&topic)?,
-            log_every: cx.schedule.log_every.max(1),
-        })
-    }
-
-    /// `filter`'s status for the state of `header` (as published), when that state is on a
-    /// log row.
-    pub fn send(&self, filter: &Estimator, header: Header) -> Res<()> {
-        if !header.seq.is_multiple_of(self.log_every) {
-            return Ok(());
-        }
-        let mut m = igc::node::estimator_status(filter, header);
-        m.header.stamp_ns = ipc::monotonic_ns();
-        ipc::send(&self.publisher, m)
     }
 }
 
