@@ -931,6 +931,22 @@ fn a_scenario_with_sensors_is_refused_where_the_set_cannot_fly_its_estimator() {
         s(&dir),
     ]);
     r.assert_refused(1, &["[sensors] with --part", "igc/truth", s(&sc)]);
+    // Over the bridge too: the estimator's process has no part yet.
+    let r = quick(&[
+        "launch",
+        s(&sc),
+        "--plant",
+        "hil",
+        "--part",
+        "vehicle",
+        "--zenoh",
+        "tcp/127.0.0.1:1",
+        "--run-id",
+        "cli-sensors-hil",
+        "--out",
+        s(&dir),
+    ]);
+    r.assert_refused(1, &["[sensors] with --part", "igc-estimator", s(&sc)]);
     // Over the bridge [sensors] make the estimator the default; a filter of the peer's state
     // written beside them is refused.
     std::fs::create_dir_all(&dir).unwrap();

@@ -256,10 +256,11 @@ fn scenario(a: &LaunchArgs, text: &str) -> Res<Scenario> {
             .into());
         }
     }
-    if sc.sensors.is_some() && !bridge && a.split.is_some() {
+    if sc.sensors.is_some() && a.split.is_some() {
         return Err(format!(
-            "{file}: [sensors] with --part: the plant's truth (igc/truth) is not carried \
-             between the parts of a split set yet: fly it on one host, or without [sensors]"
+            "{file}: [sensors] with --part: a split set does not place igc-estimator in a part, \
+             nor carry the plant's truth (igc/truth) between its parts, yet: fly it on one \
+             host, or without [sensors]"
         )
         .into());
     }
