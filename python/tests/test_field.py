@@ -39,9 +39,10 @@ def test_field_at_1e5_points_matches_scalar_path(name):
         f"({1e6 * vector_s / N:.2f} us/point), a Python loop of field_at {loop_s:.3f} s "
         f"({1e6 * loop_s / N:.2f} us/point): {ratio:.1f}x"
     )
-    # The floor is what holds on a loaded two-core machine: the Rust evaluation (the global
-    # closest-point search) is most of a single call's cost, so the ratio is bounded by it.
-    assert ratio >= 2.0
+    # The figure is the benchmark (33-50x on the quiet two-core VM); the floor is what holds
+    # on a loaded one, where the call gets one core of its two. The Rust evaluation (the
+    # global closest-point search's sampling) is most of a single call's cost.
+    assert ratio >= 5.0
 
 
 def test_time_per_point_and_checks():

@@ -291,15 +291,17 @@ fn quantised_flight_figures(out: &Path, sc: &Path, t0: f64, t1: f64) -> (f64, f6
 fn quantised_flight(filter: &str) -> (f64, f64, f64, Value) {
     let _guard = serial();
     let out = out_dir(&format!("hil-hsq-{filter}"));
-    // The unfiltered flight chatters past the lost-flight tilt limit (120 deg for 0.3 s, at
-    // 11.4 s): switched off, so that both flights run their 50 s and are compared.
+    // The unfiltered flight chatters past the lost-flight limits: the tilt (120 deg for 0.3 s,
+    // at 11.4 s) and, on some bits of the arithmetic, the speed and the floor near its end (48 s).
+    // Switched off, so that both flights run their 50 s and are compared.
     let sc = scenario_with(
         "paper-simulink-quad-x",
         &out,
         &format!(
             "[hil]\nactuator_output = \"px4_normalized\"\nthrust_model_factor = 0.6\n\
              state_source = \"hil_state_quaternion\"\nstate_filter = \"{filter}\"\n\
-             filter_accelerometer = true\n[failsafe]\ntilt_limit_deg = 180.0\n"
+             filter_accelerometer = true\n[failsafe]\ntilt_limit_deg = 180.0\n\
+             speed_limit = 1000.0\nfloor_m = -10000.0\n"
         ),
     );
     let truth = out.join("truth.csv");

@@ -70,6 +70,14 @@ impl Local {
     }
 }
 
+/// The rounding noise of `g = (r - p).r'` at `l` (a few ulps of its terms): `|g|` below it is a
+/// root as far as `g` can tell.
+#[inline]
+fn g_noise(l: &Local, p: &Vector3<f64>) -> f64 {
+    let d = l.r - p;
+    8.0 * f64::EPSILON * (l.r.norm() + p.norm() + d.norm()) * l.r1.norm()
+}
+
 /// A sample of the global search.
 #[derive(Debug, Clone, Copy)]
 struct Sample {
@@ -86,9 +94,9 @@ impl Curve {
     /// minima (on open curves the ends count, compared with their one neighbour), refines each
     /// with Newton on `g(s) = (r - p).r'` inside the bracket of its two neighbouring samples (the
     /// bracket shrinks with the sign of `g`; bisection whenever the Newton step leaves the bracket,
-    /// `g' <= 0`, or the steps stop shrinking), and keeps the closest (the earlier sample on exact
-    /// ties). Never farther than the best sample. Open curves clamp at their ends; closed curves
-    /// return `s` in `[s_min, s_max)`.
+    /// `g' <= 0`, or the steps stop shrinking; done where `|g|` is within its rounding), and
+    /// keeps the closest (the earlier sample on exact ties). Never farther than the best sample.
+    /// Open curves clamp at their ends; closed curves return `s` in `[s_min, s_max)`.
     ///
     /// Global up to the sampling resolution: two minima within one sample spacing are not told
     /// apart. Where the argmin is not unique (focal points, self-intersections) the result is the
@@ -148,6 +156,8 @@ impl Curve {
 
     #[inline]
     fn local(&self, s: f64, t: f64) -> Local {
+        #[cfg(test)]
+        tests::LOCAL_EVALS.with(|n| n.set(n.get() + 1));
         let v: [f64; 9] = self.run(&self.local, s, t);
         Local {
             r: Vector3::new(v[0], v[1], v[2]),
@@ -230,28 +240,46 @@ impl Curve {
         });
     }
 
-    fn best_of_scan(&self, p: &Vector3<f64>, t: f64, buf: &[Sample]) -> CurvePoint {
-        // The best sampled local minima, sorted by distance; ties keep the earlier sample.
+    /// The best [`GLOBAL_CANDIDATES`] sampled local minima of `buf` (a sample no farther than
+    /// its neighbours; on open curves the ends have one), sorted by distance, ties keeping the
+    /// earlier sample; and how many there are.
+    fn sampled_minima(&self, buf: &[Sample]) -> ([usize; GLOBAL_CANDIDATES], usize) {
         let mut cand = [0usize; GLOBAL_CANDIDATES];
         let mut count = 0;
-        for (i, x) in buf.iter().enumerate() {
-            let d = x.d2;
-            let is_min = d.is_finite()
-                && self.prev(i).is_none_or(|j| d <= buf[j].d2)
-                && self.next(i).is_none_or(|j| d <= buf[j].d2);
-            if !is_min {
-                continue;
+        let mut take = |i: usize, cand: &mut [usize; GLOBAL_CANDIDATES]| {
+            let d = buf[i].d2;
+            // Full: only a sample closer than the last candidate gets in.
+            if !d.is_finite() || (count == GLOBAL_CANDIDATES && d >= buf[cand[count - 1]].d2) {
+                return;
             }
             let pos = cand[..count]
                 .iter()
                 .position(|&j| buf[j].d2 > d)
                 .unwrap_or(count);
-            if pos < GLOBAL_CANDIDATES {
-                cand.copy_within(pos..GLOBAL_CANDIDATES - 1, pos + 1);
-                cand[pos] = i;
-                count = (count + 1).min(GLOBAL_CANDIDATES);
+            cand.copy_within(pos..GLOBAL_CANDIDATES - 1, pos + 1);
+            cand[pos] = i;
+            count = (count + 1).min(GLOBAL_CANDIDATES);
+        };
+        let n = buf.len();
+        let d2 = |i: usize| buf[i].d2;
+        // In sample order, for the ties: the first end, the interior, the last end.
+        if self.prev(0).is_none_or(|j| d2(0) <= d2(j)) && d2(0) <= d2(1) {
+            take(0, &mut cand);
+        }
+        for i in 1..n - 1 {
+            let d = buf[i].d2;
+            if d <= buf[i - 1].d2 && d <= buf[i + 1].d2 {
+                take(i, &mut cand);
             }
         }
+        if self.next(n - 1).is_none_or(|j| d2(n - 1) <= d2(j)) && d2(n - 1) <= d2(n - 2) {
+            take(n - 1, &mut cand);
+        }
+        (cand, count)
+    }
+
+    fn best_of_scan(&self, p: &Vector3<f64>, t: f64, buf: &[Sample]) -> CurvePoint {
+        let (cand, count) = self.sampled_minima(buf);
         let mut best: Option<(f64, f64, Local)> = None;
         for &i in &cand[..count] {
             let si = buf[i].s;
@@ -294,6 +322,11 @@ impl Curve {
         let mut dx = dx_old;
         for _ in 0..BRACKETED_MAX_ITER {
             let (_, g, h) = l.fgh(p);
+            // At the root within rounding: a further step would follow the noise of `g`, and the
+            // safeguard would bisect the bracket down to `tol` (a step per halving).
+            if g.abs() <= g_noise(&l, p) {
+                break;
+            }
             // The distance decreases towards the minimum: shrink the bracket on that side.
             if g > 0.0 {
                 hi = s;
@@ -943,6 +976,51 @@ mod tests {
             tracked.s,
             global.s
         );
+    }
+
+    thread_local! {
+        /// `Curve::local` evaluations on this thread (the global search's refinements).
+        pub(super) static LOCAL_EVALS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+    }
+
+    /// The global search's refinement converges as Newton does, to a root of `g` within its
+    /// rounding, from points near and far: a few evaluations per candidate, not a bisection of
+    /// the bracket down to the tolerance once `g` is noise (the search used to take about 17 a
+    /// candidate, 44 a point on the obstacle experiment's curve). Its distance is no more than
+    /// a dense scan's.
+    #[test]
+    fn the_global_search_refines_each_candidate_in_a_few_evaluations_to_the_dense_minimum() {
+        let mut u = crate::testing::uniform();
+        for c in [paper(), ros(), circle()] {
+            for t in [0.0, 7.31] {
+                let dense: Vec<Vector3<f64>> = (0..20_000)
+                    .map(|i| c.position(TAU * i as f64 / 20_000.0, t))
+                    .collect();
+                let (mut evals, n) = (0, 500);
+                for _ in 0..n {
+                    let p = Vector3::new(15.0 * u(), 15.0 * u(), 15.0 * u());
+                    let before = LOCAL_EVALS.with(|e| e.get());
+                    let cp = c.closest_global(&p, t);
+                    evals += LOCAL_EVALS.with(|e| e.get()) - before;
+                    let d = (cp.r - p).norm();
+                    let d_dense = dense
+                        .iter()
+                        .map(|r| (r - p).norm())
+                        .fold(f64::MAX, f64::min);
+                    assert!(
+                        d <= d_dense + 1e-12,
+                        "p = {p}, t = {t}: {d} against {d_dense}"
+                    );
+                    let g = (cp.r - p).dot(&cp.dr_ds);
+                    assert!(g.abs() <= 1e-11 * (1.0 + d), "p = {p}, t = {t}: g = {g:e}");
+                }
+                let per_point = evals as f64 / n as f64;
+                assert!(
+                    per_point <= 15.0,
+                    "t = {t}: {per_point} evaluations a point"
+                );
+            }
+        }
     }
 
     /// Many points at one time share the samples: each result the bits of the search alone.
