@@ -17,14 +17,18 @@
 //! - Eq. 20's `dD_lambda/dt` is the partial time derivative at `p` of the obstacle's own motion
 //!   (translation and rotation) and of the sliding of its nearest point over the surface
 //!   ([`NearestObstacle::d_lambda_rate`]), not a point obstacle's `-v`.
-//! - `dF/dp` and `dF/dt` are central finite differences of the branch of eq. 8 active at the
-//!   sample (same mode, same obstacle, same circulation), so they stay bounded across the switch.
+//! - `dF/dp` and `dF/dt` are those of the branch of eq. 8 active at the sample (same mode, same
+//!   obstacle, same circulation), so they stay bounded across the switch: in closed form while
+//!   following the curve (`field/jacobian.rs`), central finite differences of the branch near
+//!   an obstacle.
 
 use crate::curve::{ClosestPointTracker, Curve, CurveAt, CurvePoint};
 use crate::obstacle::{NearestObstacle, ObstacleSet};
 use crate::spec::{FieldSpec, GainsSpec};
 use nalgebra::{Matrix3, Vector3};
 use std::f64::consts::FRAC_2_PI;
+
+mod jacobian;
 
 /// Which case of eq. 8 gave `F`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -432,8 +436,29 @@ impl VectorField {
         }
     }
 
-    /// `dF/dp` and `dF/dt` of the branch active in `center` by central differences.
+    /// `dF/dp` and `dF/dt` of the branch active in `center`: in closed form when following the
+    /// curve, else (and where the closed form does not hold) by
+    /// [`Self::derivatives_by_differences`].
     pub fn derivatives(
+        &self,
+        p: &Vector3<f64>,
+        t: f64,
+        center: &FieldEval,
+        circulation: Option<&Circulation>,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
+        if center.mode == Mode::Follow {
+            if let Some(d) =
+                jacobian::curve_field_derivatives(&self.curve, &self.params, p, t, &center.curve)
+            {
+                return d;
+            }
+        }
+        self.derivatives_by_differences(p, t, center, circulation)
+    }
+
+    /// `dF/dp` and `dF/dt` of the branch active in `center` by central differences (steps
+    /// `field.jacobian_step_p` and `field.jacobian_step_t`).
+    pub fn derivatives_by_differences(
         &self,
         p: &Vector3<f64>,
         t: f64,
@@ -555,6 +580,7 @@ mod tests {
     use super::*;
     use crate::spec::{CurveSpec, Direction, ObstacleSpec, ShapeSpec};
     use approx::assert_relative_eq;
+    use std::f64::consts::TAU;
 
     fn params(v_r: f64, k_g: f64) -> FieldParams {
         FieldParams {
@@ -724,7 +750,8 @@ mod tests {
             let e = vf.eval(&p, t);
             assert_relative_eq!(e.f, phi(&p, t), epsilon = 1e-9);
             let (jac, df_dt) = vf.derivatives(&p, t, &e, None);
-            // Independent reference: complex-free high-order differences of the closed form.
+            // Independent reference: five-point differences of the closed form (error about
+            // 1e-12 at this step; the field's own closed form has no truncation error).
             let h = 1e-4;
             for i in 0..3 {
                 let mut dp = Vector3::zeros();
@@ -733,13 +760,76 @@ mod tests {
                     - 8.0 * phi(&(p - dp), t)
                     + phi(&(p - 2.0 * dp), t))
                     / (12.0 * h);
-                assert_relative_eq!(jac.column(i).into_owned(), col, epsilon = 1e-5);
+                assert_relative_eq!(jac.column(i).into_owned(), col, epsilon = 1e-9);
             }
             let dt_ref = (-phi(&p, t + 2.0 * h) + 8.0 * phi(&p, t + h) - 8.0 * phi(&p, t - h)
                 + phi(&p, t - 2.0 * h))
                 / (12.0 * h);
-            assert_relative_eq!(df_dt, dt_ref, epsilon = 1e-5);
+            assert_relative_eq!(df_dt, dt_ref, epsilon = 1e-9);
         }
+    }
+
+    /// The closed form (`field/jacobian.rs`) against central differences of the same branch,
+    /// on a moving closed curve, a decreasing one, an open one (with points beyond its ends,
+    /// where `s*` is pinned) and a curve that outruns the vehicle (`Phi = v_r Phi_T/|Phi_T|`).
+    #[test]
+    fn closed_form_jacobian_matches_central_differences_of_the_branch() {
+        let mut fast = paper_field();
+        fast.curve = curve("10*cos(s)", "10*sin(s)", "3*t", (0.0, TAU), true);
+        let mut decreasing = paper_field();
+        decreasing.curve = Curve::from_spec(&CurveSpec {
+            x: "10*cos(s)".into(),
+            y: "4*sin(s) + sin(0.3*t)".into(),
+            z: "0.5*t".into(),
+            s_min: 0.0,
+            s_max: TAU,
+            closed: true,
+            direction: Direction::Decreasing,
+            samples: 128,
+        })
+        .unwrap();
+        let mut open = paper_field();
+        open.curve = curve("s", "0.1*s^2 + sin(t)", "cos(0.2*t)*s", (-5.0, 5.0), false);
+        let (mut checked, mut too_fast) = ([0usize; 4], 0);
+        for (n, vf) in [&paper_field(), &decreasing, &open, &fast]
+            .into_iter()
+            .enumerate()
+        {
+            for (p, t) in points(300, 12.0) {
+                // Near the fast curve (a circle rising at 3 m/s), where it outruns the vehicle.
+                let p = if n == 3 {
+                    let rim = 10.0 + 1e-3 * p.y;
+                    Vector3::new(rim * p.x.cos(), rim * p.x.sin(), 3.0 * t + 1e-3 * p.z)
+                } else {
+                    p
+                };
+                let e = vf.eval(&p, t);
+                let Some((jac, df_dt)) =
+                    jacobian::curve_field_derivatives(&vf.curve, &vf.params, &p, t, &e.curve)
+                else {
+                    continue;
+                };
+                assert_eq!(vf.derivatives(&p, t, &e, None), (jac, df_dt));
+                let (jac_fd, df_dt_fd) = vf.derivatives_by_differences(&p, t, &e, None);
+                let scale = 1.0 + jac_fd.norm();
+                assert!(
+                    (jac - jac_fd).norm() <= 1e-7 * scale,
+                    "curve {n}, p = {p}, t = {t}: {jac} against {jac_fd}"
+                );
+                assert!(
+                    (df_dt - df_dt_fd).norm() <= 1e-7 * (1.0 + df_dt_fd.norm()),
+                    "curve {n}, p = {p}, t = {t}: {df_dt} against {df_dt_fd}"
+                );
+                checked[n] += 1;
+                too_fast += usize::from(e.curve.too_fast);
+            }
+        }
+        // Almost every point has the closed form (the rest: at or past a focal point).
+        assert!(checked.iter().all(|&c| c >= 250), "{checked:?}");
+        assert!(
+            too_fast >= 50,
+            "{too_fast} points where the curve outruns the vehicle"
+        );
     }
 
     #[test]

@@ -428,9 +428,13 @@ impl Plant {
         };
         let force = self.with_drag(force, &o, &x.v);
         let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
-        let (jw, jw_inv) = veh.inertia_world_and_inv(&o);
-        let torque_world = o.transform_vector(torque_body);
-        let w_dot = jw_inv * (torque_world - x.w.cross(&(jw * x.w)) + a_omega);
+        // `J_w = R J_B R^T` applied as three products with vectors, not formed: the same law
+        // for a third of the arithmetic.
+        let r = *o.to_rotation_matrix().matrix();
+        let rt = r.transpose();
+        let momentum_world = r * (veh.inertia_body * (rt * x.w));
+        let net_world = r * torque_body - x.w.cross(&momentum_world) + a_omega;
+        let w_dot = r * (veh.inertia_body_inv * (rt * net_world));
         let d = Deriv {
             p: x.v,
             v: v_dot,

@@ -49,14 +49,6 @@ impl Vehicle {
         r.matrix() * self.inertia_body * r.matrix().transpose()
     }
 
-    /// [`Vehicle::inertia_world`] and [`Vehicle::inertia_world_inv`] (the same bits), from one
-    /// rotation matrix.
-    pub fn inertia_world_and_inv(&self, o: &UnitQuaternion<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
-        let r = o.to_rotation_matrix();
-        let (r, rt) = (r.matrix(), r.matrix().transpose());
-        (r * self.inertia_body * rt, r * self.inertia_body_inv * rt)
-    }
-
     /// `J_w(o)^-1 = R J_B^-1 R^T`.
     pub fn inertia_world_inv(&self, o: &UnitQuaternion<f64>) -> Matrix3<f64> {
         let r = o.to_rotation_matrix();

@@ -1069,20 +1069,22 @@ impl Expr {
     }
 }
 
-/// Indices of a component's expressions: `r`, `dr/ds`, `d2r/ds2`, `dr/dt`, `d2r/dsdt`.
+/// Indices of a component's expressions: `r`, `dr/ds`, `d2r/ds2`, `dr/dt`, `d2r/dsdt`,
+/// `d2r/dt2`.
 pub(super) const R: usize = 0;
 pub(super) const DS: usize = 1;
 pub(super) const DSS: usize = 2;
 pub(super) const DT: usize = 3;
 pub(super) const DST: usize = 4;
+pub(super) const DTT: usize = 5;
 
-/// One coordinate of `r(s, t)`: `r`, `dr/ds`, `d2r/ds2`, `dr/dt`, `d2r/dsdt`.
+/// One coordinate of `r(s, t)`: `r`, `dr/ds`, `d2r/ds2`, `dr/dt`, `d2r/dsdt`, `d2r/dt2`.
 #[derive(Clone, Debug)]
 pub(super) struct Component {
     /// The expression as checked (whitespace as spaces), for errors.
     pub(super) text: String,
-    /// Indexed by [`R`], [`DS`], [`DSS`], [`DT`], [`DST`].
-    e: [Expr; 5],
+    /// Indexed by [`R`], [`DS`], [`DSS`], [`DT`], [`DST`], [`DTT`].
+    e: [Expr; 6],
 }
 
 impl Component {
@@ -1111,13 +1113,15 @@ impl Component {
             let dss = ds.finite_difference(Var::S);
             let dt = reference.finite_difference(Var::T);
             let dst = dt.finite_difference(Var::S);
-            [reference.clone(), ds, dss, dt, dst]
+            let dtt = dt.finite_difference(Var::T);
+            [reference.clone(), ds, dss, dt, dst, dtt]
         });
         for (k, lower, wrt) in [
             (DS, R, Var::S),
             (DSS, DS, Var::S),
             (DT, R, Var::T),
             (DST, DT, Var::S),
+            (DTT, DT, Var::T),
         ] {
             if e[k].is_finite_difference() {
                 continue;
@@ -1143,17 +1147,25 @@ impl Component {
         Ok(Component { text, e })
     }
 
-    /// The value and its four derivatives as unchecked tapes; `None` if this parser does not
+    /// The value and its five derivatives as unchecked tapes; `None` if this parser does not
     /// read `text` (exmex accepts a little more, such as infix `s min 2`).
-    fn compile(text: &str) -> Option<[Expr; 5]> {
+    fn compile(text: &str) -> Option<[Expr; 6]> {
         let mut b = Builder::default();
         let r = parse_into(&mut b, text)?;
         let ds = b.derivative(r, Var::S);
         let dss = b.derivative(ds, Var::S);
         let dt = b.derivative(r, Var::T);
         let dst = b.derivative(dt, Var::S);
-        let labels = ["", "d/ds of ", "d2/ds2 of ", "d/dt of ", "d2/dsdt of "];
-        let mut out = [r, ds, dss, dt, dst]
+        let dtt = b.derivative(dt, Var::T);
+        let labels = [
+            "",
+            "d/ds of ",
+            "d2/ds2 of ",
+            "d/dt of ",
+            "d2/dsdt of ",
+            "d2/dt2 of ",
+        ];
+        let mut out = [r, ds, dss, dt, dst, dtt]
             .into_iter()
             .zip(labels)
             .map(|(root, label)| {
@@ -1172,8 +1184,8 @@ impl Component {
         }))
     }
 
-    /// The value and the four derivatives at `(s, t)`, each evaluated alone.
-    pub(super) fn eval_each(&self, s: f64, t: f64) -> [f64; 5] {
+    /// The value and the five derivatives at `(s, t)`, each evaluated alone.
+    pub(super) fn eval_each(&self, s: f64, t: f64) -> [f64; 6] {
         self.e.each_ref().map(|e| e.eval(s, t))
     }
 
@@ -1688,7 +1700,8 @@ mod tests {
                 let dt = (f(s, t + h) - f(s, t - h)) / (2.0 * h);
                 let dss = (c.e[DS].eval(s + h, t) - c.e[DS].eval(s - h, t)) / (2.0 * h);
                 let dst = (c.e[DT].eval(s + h, t) - c.e[DT].eval(s - h, t)) / (2.0 * h);
-                for (k, want) in [(DS, ds), (DSS, dss), (DT, dt), (DST, dst)] {
+                let dtt = (c.e[DT].eval(s, t + h) - c.e[DT].eval(s, t - h)) / (2.0 * h);
+                for (k, want) in [(DS, ds), (DSS, dss), (DT, dt), (DST, dst), (DTT, dtt)] {
                     let got = c.e[k].eval(s, t);
                     assert!(
                         (got - want).abs() <= 1e-6 * (1.0 + want.abs()),

@@ -40,7 +40,7 @@ mod expr;
 
 pub use closest::{ClosestPointTracker, CurveAt};
 pub use expr::check_expression;
-use expr::{Component, Plan, SampleCache, DS, DSS, DST, DT, R};
+use expr::{Component, Plan, SampleCache, DS, DSS, DST, DT, DTT, R};
 
 /// The curve and its derivatives at one (s, t).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,6 +71,8 @@ pub struct Curve {
     local: Plan,
     /// `dr/dt`, `d2r/dsdt`.
     feed_forward: Plan,
+    /// `d2r/dt2`.
+    accel: Plan,
     /// `r`, `dr/ds`, `d2r/ds2`, `dr/dt`, `d2r/dsdt`.
     full: Plan,
     s_min: f64,
@@ -135,6 +137,7 @@ impl Curve {
             pos_at_samples: SampleCache::default(),
             local: Plan::new(&comps, &each(&[R, DS, DSS])),
             feed_forward: Plan::new(&comps, &each(&[DT, DST])),
+            accel: Plan::new(&comps, &each(&[DTT])),
             full: Plan::new(&comps, &each(&[R, DS, DSS, DT, DST])),
             comps,
             s_min: spec.s_min,
@@ -174,7 +177,7 @@ impl Curve {
     pub fn undefined_at(&self, t: f64) -> Option<String> {
         for s in self.probe_points() {
             for (name, c) in ["x", "y", "z"].iter().zip(&self.comps) {
-                let what = ["its value", "d/ds", "d2/ds2", "d/dt", "d2/dsdt"];
+                let what = ["its value", "d/ds", "d2/ds2", "d/dt", "d2/dsdt", "d2/dt2"];
                 for (what, v) in what.iter().zip(c.eval_each(s, t)) {
                     if !v.is_finite() {
                         return Some(format!(
@@ -231,6 +234,13 @@ impl Curve {
             dr_dt: vec(3),
             d2r_dsdt: vec(4),
         }
+    }
+
+    /// `d2r/dt2` at `(s, t)`, m/s^2: the curve's acceleration at fixed `s`, for the field's
+    /// time derivative in closed form.
+    #[inline]
+    pub fn d2r_dt2(&self, s: f64, t: f64) -> Vector3<f64> {
+        Vector3::from(self.run::<3>(&self.accel, s, t))
     }
 
     /// `r(s, t)` only, m: the cheapest evaluation.
