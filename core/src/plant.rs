@@ -421,17 +421,18 @@ impl Plant {
     ) -> Deriv {
         let veh = &self.vehicle;
         let o = UnitQuaternion::new_unchecked(x.o);
-        let k_b = o.transform_vector(&Vector3::z());
+        // One rotation matrix for every body vector of the step.
+        let r = *o.to_rotation_matrix().matrix();
+        let rt = r.transpose();
+        let k_b = r.column(2).into_owned();
         let force = match lateral_body {
             None => thrust * k_b + a_v,
-            Some(lateral) => thrust * k_b + o.transform_vector(lateral) + a_v,
+            Some(lateral) => thrust * k_b + r * lateral + a_v,
         };
         let force = self.with_drag(force, &o, &x.v);
         let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
         // `J_w = R J_B R^T` applied as three products with vectors, not formed: the same law
         // for a third of the arithmetic.
-        let r = *o.to_rotation_matrix().matrix();
-        let rt = r.transpose();
         let momentum_world = r * (veh.inertia_body * (rt * x.w));
         let net_world = r * torque_body - x.w.cross(&momentum_world) + a_omega;
         let w_dot = r * (veh.inertia_body_inv * (rt * net_world));

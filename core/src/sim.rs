@@ -181,7 +181,7 @@ impl Simulation {
             setpoint: None,
             actuator: None,
         };
-        sim.state = sim.stamp(state);
+        sim.stamp_state();
         sim
     }
 
@@ -197,15 +197,14 @@ impl Simulation {
 
     /// A state as the plant's slot publishes it: the parameter changes due before it handed to
     /// every node, then the state with the revision in force.
-    fn stamp(&mut self, mut state: StateMsg) -> StateMsg {
-        for change in self.tuning.due(state.header.t) {
+    fn stamp_state(&mut self) {
+        for change in self.tuning.due(self.state.header.t) {
             for r in &mut self.retuners {
                 r.take(&change);
             }
             self.param_changes.push(ParamsMsg::from(&change));
         }
-        state.param_rev = self.tuning.rev();
-        state
+        self.state.param_rev = self.tuning.rev();
     }
 
     /// A ground station's request (as `igc-gcs` sends it to the plant's slot): applied before
@@ -243,11 +242,13 @@ impl Simulation {
     pub fn step(&mut self) -> Option<LogRow> {
         let s = self.state;
         let k = s.header.seq;
-        let fed = self.fed(&s);
+        // Without an estimator the loops get `s` itself (no copy of it).
+        let estimate = self.estimate(&s);
+        let fed = estimate.as_ref().unwrap_or(&s);
         let inl = &mut self.inlets;
-        let for_guidance = inl.guidance_state.pass_ref(&fed);
-        let for_outer = inl.outer_state.pass_ref(&fed);
-        let for_inner = inl.inner_state.pass_ref(&fed);
+        let for_guidance = inl.guidance_state.pass_ref(fed);
+        let for_outer = inl.outer_state.pass_ref(fed);
+        let for_inner = inl.inner_state.pass_ref(fed);
         let [r_guidance, r_outer, r_inner] = &mut self.retuners;
         if let Some(f) = run_node(
             &mut self.guidance,
@@ -287,19 +288,17 @@ impl Simulation {
             self.plant.take(&a);
         }
         self.plant.step();
-        let next = self.plant.state();
-        self.state = self.stamp(next);
+        self.state = self.plant.state();
+        self.stamp_state();
         k.is_multiple_of(self.log_every)
-            .then(|| self.row(&s, &fed))
+            .then(|| self.row(&s, fed))
             .flatten()
     }
 
-    /// The state the loops get for plant state `s`: the estimator's (`[sensors]`), else `s`.
-    fn fed(&mut self, s: &StateMsg) -> StateMsg {
-        match &mut self.estimator {
-            None => *s,
-            Some(e) => e.step(s, &self.plant.model().acceleration()),
-        }
+    /// The estimator's state for plant state `s` (`[sensors]`): what the loops get instead.
+    fn estimate(&mut self, s: &StateMsg) -> Option<StateMsg> {
+        let e = self.estimator.as_mut()?;
+        Some(e.step(s, &self.plant.model().acceleration()))
     }
 
     /// The log row of state `s` (the next state is published): the newest field, setpoint and

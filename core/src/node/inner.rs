@@ -24,8 +24,8 @@ pub struct InnerNode {
     faults: FaultLog,
     /// The newest valid setpoint; none before the first (no command until then).
     setpoint: Option<Setpoint>,
-    /// The last valid state (the safe command is stamped with it).
-    last_state: Option<StateMsg>,
+    /// The header of the last valid state (the safe command is stamped with it).
+    last_state: Option<Header>,
     /// The last command computed from a valid state; held open loop while there is no state.
     last_out: Option<InnerOutput>,
     pending: Code,
@@ -68,13 +68,14 @@ impl InnerNode {
         }
     }
 
-    fn publish(&mut self, state: &StateMsg, out: &InnerOutput, code: Code) -> ActuatorMsg {
+    /// The command for the state of header `of`.
+    fn publish(&mut self, of: &Header, out: &InnerOutput, code: Code) -> ActuatorMsg {
         let header = Header {
-            t: state.header.t,
+            t: of.t,
             seq: self.seq,
             stamp_ns: 0,
-            source_seq: state.header.seq,
-            source_stamp_ns: state.header.stamp_ns,
+            source_seq: of.seq,
+            source_stamp_ns: of.stamp_ns,
         };
         self.seq += 1;
         let mut msg = ActuatorMsg::new(header, out, code);
@@ -123,9 +124,9 @@ impl Node for InnerNode {
             let code = STATE_STALE | INVALID_INPUT | std::mem::take(&mut self.pending);
             self.faults.update(state.header.t, code);
             let safe = self.without_state();
-            return Some(self.publish(state, &safe, code));
+            return Some(self.publish(&state.header, &safe, code));
         }
-        self.last_state = Some(*state);
+        self.last_state = Some(state.header);
         let mut code = std::mem::take(&mut self.pending);
         let setpoint = self.setpoint?;
         let x = state.state();
@@ -150,7 +151,7 @@ impl Node for InnerNode {
         }
         self.faults.update(x.t, code);
         self.last_out = Some(out);
-        Some(self.publish(state, &out, code))
+        Some(self.publish(&state.header, &out, code))
     }
 
     fn starved_after(&self) -> Option<f64> {
@@ -160,7 +161,7 @@ impl Node for InnerNode {
     /// No state within budget: the safe command, flagged, stamped with the last state.
     fn starved(&mut self) -> Option<ActuatorMsg> {
         let last = self.last_state?;
-        self.faults.update(last.header.t, STATE_STALE);
+        self.faults.update(last.t, STATE_STALE);
         let safe = self.without_state();
         Some(self.publish(&last, &safe, STATE_STALE))
     }
