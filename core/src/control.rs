@@ -23,7 +23,7 @@ use crate::plant::{Actuation, PlantState};
 use crate::quat::{advance, left_jacobian_inv, omega_body_from_world, rotation_error, shortest};
 use crate::spec::{ControlSpec, FieldSpec, GainsSpec, InputMode, VehicleSpec, YawSpec};
 use crate::vehicle::Vehicle;
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// Setpoint flags (bits).
 pub mod flags {
@@ -477,7 +477,9 @@ impl InnerLoop {
         let tau = x.t - sp.t;
         let o_ref = advance(&sp.o_d, &sp.omega_d, tau);
         let omega_ref = sp.omega_d + sp.omega_d_dot * tau;
-        let z_o = rotation_error(&x.o, &o_ref);
+        // `rotation_error(o, o_ref)`, with its quaternion kept for `z_o_dot`.
+        let e = shortest(&(x.o * o_ref.inverse()));
+        let z_o = e.scaled_axis();
         let k_o = self.params.gains.k_o;
         let phi = omega_ref - k_o * z_o;
         match self.params.mode {
@@ -496,14 +498,17 @@ impl InnerLoop {
             InputMode::Torque => {
                 let w = x.omega_world;
                 let z_w = w - phi;
-                let e = shortest(&(x.o * o_ref.inverse()));
                 let z_o_dot = left_jacobian_inv(&z_o) * (w - e.transform_vector(&omega_ref));
                 let phi_dot = sp.omega_d_dot - k_o * z_o_dot;
                 let z_wi = self.z_wi;
                 let g = &self.params.gains;
                 let u_aux = phi_dot - g.k_w * z_w - g.k_wi * z_wi - k_o * z_o;
-                let jw: Matrix3<f64> = self.params.vehicle.inertia_world(&x.o);
-                let torque = jw * u_aux + w.cross(&(jw * w));
+                // `J_w = R J_B R^T` applied by products with vectors, not formed.
+                let r = *x.o.to_rotation_matrix().matrix();
+                let rt = r.transpose();
+                let j_body = &self.params.vehicle.inertia_body;
+                let jw = |v: &Vector3<f64>| r * (j_body * (rt * v));
+                let torque = jw(&u_aux) + w.cross(&jw(&w));
                 let v_ow = self.lyapunov(&z_o, &z_w, &z_wi);
                 self.z_wi += z_w * dt;
                 InnerOutput {
@@ -530,6 +535,7 @@ mod tests {
     use crate::plant::{Disturbances, Plant};
     use crate::scenario::VehicleSpec;
     use approx::assert_relative_eq;
+    use nalgebra::Matrix3;
 
     fn outer() -> OuterLoop {
         OuterLoop::new(OuterParams {

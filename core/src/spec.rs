@@ -657,10 +657,11 @@ pub struct FieldSpec {
     /// Gain of `G_o` in the obstacle field, 1/m (default: the curve's `k_G`).
     #[serde(default)]
     pub k_g_obstacle: Option<f64>,
-    /// Finite-difference steps of the field's Jacobian, m and s.
+    /// Position step of the field's Jacobian by finite differences, m (near an obstacle and
+    /// past a focal point of the curve; following the curve it is in closed form).
     #[serde(default = "default_fd_step")]
     pub jacobian_step_p: f64,
-    /// Time step of the field's finite difference in t, s.
+    /// Time step of the field's finite difference in t, s (where `jacobian_step_p` is used).
     #[serde(default = "default_fd_step")]
     pub jacobian_step_t: f64,
     /// Bound on `|F_dot|`, m/s^2: the switch is discontinuous, its derivative is not a number.

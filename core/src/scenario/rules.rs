@@ -516,13 +516,36 @@ fn curve(c: &CurveSpec) -> Result<Curve, Invalid> {
     // Expressions that parse can still fail to make a curve (a value or derivative that is not
     // finite on the range, a point, a closed curve that does not close): the error names the
     // component's key when the curve's message names the component.
-    Curve::from_spec(c).map_err(|m| {
+    built_curve(c).map_err(|m| {
         let key = ["x", "y", "z"]
             .into_iter()
             .find(|n| m.starts_with(&format!("curve {n} ")))
             .map_or("curve".to_string(), |n| format!("curve.{n}"));
         Invalid::new(key, m)
     })
+}
+
+thread_local! {
+    /// The last curve built on this thread, with its spec.
+    static LAST_CURVE: std::cell::RefCell<Option<(CurveSpec, Curve)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// [`Curve::from_spec`], kept for the next call with the same spec: building a curve compiles
+/// and checks its expressions (3 M instructions for the paper's), which a sweep of thousands of
+/// flights of one curve would do for each. The result is a function of the spec alone.
+fn built_curve(c: &CurveSpec) -> Result<Curve, String> {
+    let cached = LAST_CURVE.with_borrow(|last| {
+        last.as_ref()
+            .filter(|(spec, _)| spec == c)
+            .map(|(_, curve)| curve.clone())
+    });
+    if let Some(curve) = cached {
+        return Ok(curve);
+    }
+    let curve = Curve::from_spec(c)?;
+    LAST_CURVE.set(Some((c.clone(), curve.clone())));
+    Ok(curve)
 }
 
 /// The tables a live change may touch (`crate::tuning`).
