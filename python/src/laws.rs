@@ -240,7 +240,8 @@ impl Setpoint {
 }
 
 /// The guidance law: the scenario's field with its closest-point tracker (warm-started from
-/// the previous step), obstacle circulation, and derivatives by central differences.
+/// the previous step), obstacle circulation, and the derivatives (in closed form following the
+/// curve, by central differences near an obstacle).
 #[pyclass(module = "igc._igc")]
 pub struct Guidance {
     law: field::Guidance,
