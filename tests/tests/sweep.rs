@@ -155,15 +155,20 @@ fn an_invalid_draw_is_a_row_with_its_error_not_a_crash() {
 
 #[test]
 fn failsafes_of_the_flights_are_counted_in_rows_not_printed() {
-    // A plant a tenth as inert as believed: the inner loop's first commands are out of range
-    // (an invalid-input failsafe at 5 ms) and the flight diverges at the disturbance.
+    // A state corrupted at 5 s (NaN): each loop rejects it and engages a failsafe, which a
+    // single `igc sim` prints; the flight then goes on.
     let dir = out_dir("sweep-quiet");
+    let base = dir.join("base.toml");
+    let faulty = format!(
+        "{}\n[[fault]]\nkind = \"corrupt\"\ntopic = \"state\"\nt_start = 5.0\nvalue = nan\n",
+        read(&scenario("paper-simulink"))
+    );
+    std::fs::write(&base, faulty).unwrap();
     let file = dir.join("s.toml");
     let text = format!(
-        "scenario = \"{}\"\nseed = 1\ndraws = 1\n[set]\nduration = 51.0\n\
-         \"plant.inertia\" = [0.12416, 0.12416, 0.12416]\n[[grid]]\nkey = \"gains.k_v\"\n\
-         values = [10.0, 12.0]\n[metrics]\nwindows = [[40.0, 50.0]]\n",
-        scenario("paper-simulink").display()
+        "scenario = \"{}\"\nseed = 1\ndraws = 1\n[set]\nduration = 20.0\n[[grid]]\n\
+         key = \"gains.k_v\"\nvalues = [10.0, 12.0]\n[metrics]\nwindows = [[10.0, 20.0]]\n",
+        base.display()
     );
     std::fs::write(&file, text).unwrap();
     let out = dir.join("out");
@@ -176,6 +181,7 @@ fn failsafes_of_the_flights_are_counted_in_rows_not_printed() {
         .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
         .collect();
     assert!(episodes.iter().all(|&n| n > 0), "{rows}");
+    assert!(!rows.contains("diverged"), "{rows}");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!stderr.contains("failsafe"), "{stderr}");
     assert!(!stderr.contains("rejected"), "{stderr}");
