@@ -85,7 +85,7 @@ pub(super) fn curve_field_derivatives(
 
     // H = sign sqrt(1 - G^2).
     let one_minus = 1.0 - g * g;
-    if !(one_minus > 0.0) {
+    if one_minus.is_nan() || one_minus <= 0.0 {
         return None;
     }
     let h = curve.direction_sign() * one_minus.sqrt();
@@ -122,7 +122,7 @@ pub(super) fn curve_field_derivatives(
         // eta = -st + sqrt(st^2 + v_r^2 - |Phi_T|^2), st = Phi_S.Phi_T.
         let st = phi_s.dot(&phi_t);
         let disc = st * st + v_r * v_r - phi_t.norm_squared();
-        if !(disc > 0.0) {
+        if disc.is_nan() || disc <= 0.0 {
             return None;
         }
         let root = disc.sqrt();
