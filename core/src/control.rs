@@ -503,12 +503,10 @@ impl InnerLoop {
                 let z_wi = self.z_wi;
                 let g = &self.params.gains;
                 let u_aux = phi_dot - g.k_w * z_w - g.k_wi * z_wi - k_o * z_o;
-                // `J_w = R J_B R^T` applied by products with vectors, not formed.
                 let r = *x.o.to_rotation_matrix().matrix();
-                let rt = r.transpose();
-                let j_body = &self.params.vehicle.inertia_body;
-                let jw = |v: &Vector3<f64>| r * (j_body * (rt * v));
-                let torque = jw(&u_aux) + w.cross(&jw(&w));
+                let veh = &self.params.vehicle;
+                let torque =
+                    veh.inertia_world_times(&r, &u_aux) + w.cross(&veh.inertia_world_times(&r, &w));
                 let v_ow = self.lyapunov(&z_o, &z_w, &z_wi);
                 self.z_wi += z_w * dt;
                 InnerOutput {

@@ -423,7 +423,6 @@ impl Plant {
         let o = UnitQuaternion::new_unchecked(x.o);
         // One rotation matrix for every body vector of the step.
         let r = *o.to_rotation_matrix().matrix();
-        let rt = r.transpose();
         let k_b = r.column(2).into_owned();
         let force = match lateral_body {
             None => thrust * k_b + a_v,
@@ -431,11 +430,9 @@ impl Plant {
         };
         let force = self.with_drag(force, &o, &x.v);
         let v_dot = Vector3::new(0.0, 0.0, -veh.g) + force / veh.mass;
-        // `J_w = R J_B R^T` applied as three products with vectors, not formed: the same law
-        // for a third of the arithmetic.
-        let momentum_world = r * (veh.inertia_body * (rt * x.w));
+        let momentum_world = veh.inertia_world_times(&r, &x.w);
         let net_world = r * torque_body - x.w.cross(&momentum_world) + a_omega;
-        let w_dot = r * (veh.inertia_body_inv * (rt * net_world));
+        let w_dot = veh.inertia_world_inv_times(&r, &net_world);
         let d = Deriv {
             p: x.v,
             v: v_dot,

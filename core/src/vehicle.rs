@@ -1,7 +1,7 @@
 //! Airframe: mass and inertia, and the rotor model ([`crate::rotors`]) when it has one.
 
 use crate::spec::VehicleSpec;
-use nalgebra::{Matrix3, UnitQuaternion};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 pub use crate::rotors::RotorModel;
 
@@ -54,13 +54,23 @@ impl Vehicle {
         let r = o.to_rotation_matrix();
         r.matrix() * self.inertia_body_inv * r.matrix().transpose()
     }
+
+    /// `J_w v = R (J_B (R^T v))` for the rotation matrix `r` of the attitude: the world inertia
+    /// applied without forming it (three products with vectors, a third of the arithmetic).
+    pub fn inertia_world_times(&self, r: &Matrix3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        r * (self.inertia_body * (r.transpose() * v))
+    }
+
+    /// `J_w^-1 v = R (J_B^-1 (R^T v))`, as [`Vehicle::inertia_world_times`].
+    pub fn inertia_world_inv_times(&self, r: &Matrix3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        r * (self.inertia_body_inv * (r.transpose() * v))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use nalgebra::Vector3;
 
     #[test]
     fn world_inertia_rotates_with_the_body() {
@@ -81,6 +91,32 @@ mod tests {
             jw * v.inertia_world_inv(&o),
             Matrix3::identity(),
             epsilon = 1e-12
+        );
+    }
+
+    /// The world inertia applied by products with vectors is the formed one's product.
+    #[test]
+    fn world_inertia_applied_equals_the_formed_matrix_times_the_vector() {
+        let v = Vehicle::from_spec(&VehicleSpec {
+            mass: 1.0,
+            inertia: [0.01, 0.02, 0.03],
+            inertia_products: [0.001, -0.002, 0.0005],
+            g: 9.81,
+            rotors: None,
+            rate_time_constant: 0.02,
+        });
+        let o = UnitQuaternion::from_euler_angles(0.3, -1.1, 2.4);
+        let r = *o.to_rotation_matrix().matrix();
+        let w = Vector3::new(0.7, -2.0, 5.5);
+        assert_relative_eq!(
+            v.inertia_world_times(&r, &w),
+            v.inertia_world(&o) * w,
+            epsilon = 1e-15
+        );
+        assert_relative_eq!(
+            v.inertia_world_inv_times(&r, &w),
+            v.inertia_world_inv(&o) * w,
+            epsilon = 1e-11
         );
     }
 }
